@@ -1,0 +1,5 @@
+"""The ``antmorph`` command line."""
+
+from antmorph.cli.main import main
+
+__all__ = ["main"]
