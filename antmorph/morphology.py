@@ -130,6 +130,36 @@ def spec(morphology: Morphology | None = None) -> mujoco.MjSpec:
     return model_spec
 
 
+ANKLE_JOINTS = ("ankle_1", "ankle_2", "ankle_3", "ankle_4")
+
+AXIS_QUIRK_ARMATURE = math.sqrt(2.0) - 1.0
+"""pybullet keeps the ankle axes unnormalised (length √2): the link turns at √2·q̇ while its pose
+advances at q̇. Its dynamics equal a normalised joint with the torque divided by √2 (the ankle
+motors' gear in ant.xml) and (√2 − 1) x the link's inertia about the axis as armature
+(docs/port.md, "Unnormalised ankle axes")."""
+
+
 def build(morphology: Morphology | None = None) -> mujoco.MjModel:
-    """Compile the body: masses and inertias follow the edited geometry."""
-    return spec(morphology).compile()
+    """Compile the body: masses, inertias and the ankle armature follow the edited geometry."""
+    model = spec(morphology).compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    for joint_name in ANKLE_JOINTS:
+        joint = model.joint(joint_name)
+        model.dof_armature[joint.dofadr[0]] = AXIS_QUIRK_ARMATURE * _inertia_about_joint(
+            model, data, joint.id
+        )
+    return model
+
+
+def _inertia_about_joint(model: mujoco.MjModel, data: mujoco.MjData, joint_id: int) -> float:
+    """Moment of inertia of a leaf body about its hinge axis through the joint anchor."""
+    body = model.jnt_bodyid[joint_id]
+    axis = data.xaxis[joint_id]
+    rotation = data.ximat[body].reshape(3, 3)
+    inertia_world = rotation @ np.diag(model.body_inertia[body]) @ rotation.T
+    offset = data.xipos[body] - data.xanchor[joint_id]
+    perpendicular = offset - axis * (offset @ axis)
+    return float(
+        axis @ inertia_world @ axis + model.body_mass[body] * perpendicular @ perpendicular
+    )

@@ -8,6 +8,8 @@
     * a free joint on the torso and a floor (pybullet adds both outside the file);
     * motors in pybullet's action order (hip_1, ankle_1, ..., ankle_4) with gear 250 =
       power 2.5 x power_coef 100; ctrl is clipped to [-1, 1] like pybullet's apply_action;
+      the ankles get 250/√2 and an armature set in antmorph.morphology.build, which together
+      reproduce the dynamics of pybullet's unnormalised ankle axes;
     * 4 Euler substeps of 0.004125 s per control step, gravity 9.8;
     * friction 1.2 on both sides of every contact (Bullet multiplies 1.5 x 0.8, MuJoCo takes
       the max), margin 0, no self-collision (Bullet's OR filter rule is MuJoCo's rule).
@@ -80,12 +82,12 @@
 
   <actuator>
     <motor name="hip_1" joint="hip_1"/>
-    <motor name="ankle_1" joint="ankle_1"/>
+    <motor name="ankle_1" joint="ankle_1" gear="176.7767"/>
     <motor name="hip_2" joint="hip_2"/>
-    <motor name="ankle_2" joint="ankle_2"/>
+    <motor name="ankle_2" joint="ankle_2" gear="176.7767"/>
     <motor name="hip_3" joint="hip_3"/>
-    <motor name="ankle_3" joint="ankle_3"/>
+    <motor name="ankle_3" joint="ankle_3" gear="176.7767"/>
     <motor name="hip_4" joint="hip_4"/>
-    <motor name="ankle_4" joint="ankle_4"/>
+    <motor name="ankle_4" joint="ankle_4" gear="176.7767"/>
   </actuator>
 </mujoco>
