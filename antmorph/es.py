@@ -1,0 +1,200 @@
+"""OpenAI-ES with the arithmetic of estool's ``OpenES``, over explicit state and positional noise.
+
+Sources: Salimans et al. 2017 (arXiv:1703.03864); hardmaru/estool ``es.py`` (``OpenES``,
+``compute_centered_ranks``, ``Adam``), summarised in reference/algorithm.md §5. The layout follows
+evosax's ``open_es.py``: a frozen configuration, an immutable state passed in and returned, the
+seed in the signature.
+
+Where this differs from estool (none of it changes a generation with finite fitness beyond the
+last bits of a sum):
+
+- Noise is drawn by position, not from the global ``np.random``: half-population row ``k`` of
+  generation ``g`` is ``seeding.rng(seed, ES_NOISE, g, k).standard_normal(n)``. Candidates are
+  laid out as estool's ε = [ε_half; −ε_half], so mirrored pairs sit at ``(k, k + pop/2)``, and
+  any process can rebuild candidate ``i`` alone (:func:`candidate`).
+- :meth:`OpenES.tell` regenerates the rows instead of keeping the (pop × n) matrix, and sums
+  εᵀz row by row with the pair weights ``z_k − z_{k+pop/2}``: the same formula, a fixed summation
+  order without BLAS, hence the same bits whatever the thread count.
+- Adam's ``m`` and ``v`` are float64 from the start. estool starts them as float32 zeros and they
+  become float64 at the first update (g is float64), with identical values.
+- Non-finite fitness (NaN, +inf, −inf) ranks below every finite fitness, among themselves in index
+  order; estool's ``argsort`` would rank NaN best. :meth:`OpenES.tell` reports how many there were.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from antmorph import seeding
+from antmorph.seeding import Purpose
+
+INIT_MEAN_KEY = 0  # the mean is stream (INIT, 0); other initial draws take other keys of INIT
+
+
+def perturbation(seed: int, generation: int, index: int, popsize: int, n: int) -> np.ndarray:
+    """ε of candidate ``index``: noise row ``index mod pop/2``, negated in the second half."""
+    if not 0 <= index < popsize:
+        raise IndexError(f"candidate {index} outside a population of {popsize}")
+    half = popsize // 2
+    row = seeding.rng(seed, Purpose.ES_NOISE, generation, index % half).standard_normal(n)
+    return row if index < half else -row
+
+
+def candidate(
+    mean: np.ndarray, sigma: float, seed: int, generation: int, index: int, popsize: int
+) -> np.ndarray:
+    """Candidate ``index`` of a generation, bit-identical to row ``index`` of :meth:`OpenES.ask`."""
+    return mean + sigma * perturbation(seed, generation, index, popsize, mean.size)
+
+
+def centered_ranks(fitness: np.ndarray) -> tuple[np.ndarray, int]:
+    """estool's centred ranks (float32 in [−0.5, 0.5], ties in argsort order), non-finite values
+    ranked lowest in index order; returns the ranks and the number of non-finite values."""
+    finite = np.isfinite(fitness)
+    (kept,) = np.nonzero(finite)
+    order = np.concatenate([np.flatnonzero(~finite), kept[fitness[kept].argsort()]])
+    ranks = np.empty(fitness.size, dtype=int)
+    ranks[order] = np.arange(fitness.size)
+    y = ranks.astype(np.float32)
+    y /= fitness.size - 1
+    y -= 0.5
+    return y, int(fitness.size - kept.size)
+
+
+@dataclass(frozen=True, eq=False)
+class ESState:
+    """Everything that changes from one generation to the next; ``mean``, ``m``, ``v`` float64."""
+
+    mean: np.ndarray
+    m: np.ndarray  # Adam's first moment
+    v: np.ndarray  # Adam's second moment
+    t: int  # Adam's update count (its bias correction)
+    sigma: float
+    learning_rate: float
+    generation: int
+
+    _HEADER = struct.Struct("<4sHqqqdd")  # magic, format version, n, t, generation, σ, lr
+    _MAGIC, _VERSION = b"AMES", 1
+
+    def to_bytes(self) -> bytes:
+        """A compact, deterministic encoding (header + three little-endian float64 buffers)."""
+        header = self._HEADER.pack(
+            self._MAGIC, self._VERSION, self.mean.size, self.t, self.generation,
+            self.sigma, self.learning_rate,
+        )  # fmt: skip
+        return header + b"".join(a.astype("<f8").tobytes() for a in (self.mean, self.m, self.v))
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> ESState:
+        magic, version, n, t, generation, sigma, lr = cls._HEADER.unpack_from(data)
+        if (magic, version) != (cls._MAGIC, cls._VERSION):
+            raise ValueError(f"not an ES state of format {cls._VERSION}: {magic!r} v{version}")
+        if len(data) != cls._HEADER.size + 3 * 8 * n:
+            raise ValueError(f"ES state of {len(data)} bytes, expected {3 * 8 * n} after header")
+        mean, m, v = np.frombuffer(data, "<f8", offset=cls._HEADER.size).astype(float).reshape(3, n)
+        return cls(mean, m, v, t, sigma, lr, generation)
+
+
+class Told(NamedTuple):
+    state: ESState
+    nonfinite: int  # individuals whose fitness was NaN or ±inf
+
+
+@dataclass(frozen=True)
+class OpenES:
+    """Static configuration; paper settings (Pedersen & Risi 2021) as defaults."""
+
+    seed: int
+    popsize: int = 500
+    sigma_init: float = 0.1
+    sigma_decay: float = 0.999
+    sigma_limit: float = 0.01
+    learning_rate: float = 0.1
+    learning_rate_decay: float = 0.9999
+    learning_rate_limit: float = 0.001
+    weight_decay: float = 0.0
+    beta1: float = 0.99  # estool's Adam, not the usual 0.9
+    beta2: float = 0.999
+    epsilon: float = 1e-8
+
+    def __post_init__(self) -> None:
+        if self.popsize < 2 or self.popsize % 2:
+            raise ValueError(f"mirrored sampling needs an even population >= 2, got {self.popsize}")
+
+    def init(
+        self, n_params: int | None = None, *, init_std: float = 0.0, mean: np.ndarray | None = None
+    ) -> ESState:
+        """Generation 0 at ``mean``, or at zeros (estool), or N(0, init_std²) (the paper: 0.1)."""
+        if mean is None:
+            rng = seeding.rng(self.seed, Purpose.INIT, INIT_MEAN_KEY)
+            mean = rng.normal(0.0, init_std, n_params) if init_std else np.zeros(n_params)
+        elif n_params is not None and np.size(mean) != n_params:
+            raise ValueError(f"mean of size {np.size(mean)} given for {n_params} parameters")
+        mean = np.array(mean, dtype=float).ravel()
+        zeros = np.zeros_like(mean)
+        return ESState(mean, zeros, zeros.copy(), 0, self.sigma_init, self.learning_rate, 0)
+
+    def ask(self, state: ESState) -> np.ndarray:
+        """All candidates of the generation, (popsize × n); workers use :func:`candidate`."""
+        args = state.mean, state.sigma, self.seed, state.generation
+        return np.stack([candidate(*args, i, self.popsize) for i in range(self.popsize)])
+
+    def tell(self, state: ESState, fitness: np.ndarray) -> Told:
+        """One estool update from the fitness of every candidate (higher is better)."""
+        fitness = np.asarray(fitness, dtype=float)
+        if fitness.shape != (self.popsize,):
+            raise ValueError(f"expected {self.popsize} fitness values, got shape {fitness.shape}")
+        reward, nonfinite = centered_ranks(fitness)
+        if self.weight_decay > 0:
+            reward += -self.weight_decay * self._mean_squares(state)
+        z = (reward - np.mean(reward)) / np.std(reward)  # float32, as in estool
+        half = self.popsize // 2
+        gradient = np.zeros_like(state.mean)  # εᵀz, pair k contributing ε_k·(z_k − z_{k+half})
+        for k, weight in enumerate(z[:half].astype(float) - z[half:]):
+            gradient += weight * perturbation(
+                self.seed, state.generation, k, self.popsize, gradient.size
+            )
+        gradient *= 1.0 / (self.popsize * state.sigma)
+        # estool's Adam on −g: bias correction folded into the step size.
+        t = state.t + 1
+        a = state.learning_rate * np.sqrt(1 - self.beta2**t) / (1 - self.beta1**t)
+        g = -gradient
+        m = self.beta1 * state.m + (1 - self.beta1) * g
+        v = self.beta2 * state.v + (1 - self.beta2) * (g * g)
+        step = -a * m / (np.sqrt(v) + self.epsilon)
+        sigma, lr = state.sigma, state.learning_rate
+        sigma = sigma * self.sigma_decay if sigma > self.sigma_limit else sigma
+        lr = lr * self.learning_rate_decay if lr > self.learning_rate_limit else lr
+        return Told(ESState(state.mean + step, m, v, t, sigma, lr, state.generation + 1), nonfinite)
+
+    def resize(self, state: ESState, mean: np.ndarray, *, fresh: bool = False) -> ESState:
+        """Continue on new coordinates, e.g. the K-Means centres at a merge.
+
+        Adam restarts (m = v = 0 and t = 0): its moments belong to coordinates that no longer
+        exist, and t only counts the updates folded into them. Keeping t with zeroed moments would
+        drop the bias correction and let steps overshoot (≈1.5× lr for hundreds of generations
+        after a merge at generation 600). σ and lr keep their decayed values and schedules, since
+        a merge re-parametrises the run rather than restarting it; the generation counter goes
+        on, so noise streams never repeat. ``fresh=True`` is what a new estool ``OpenES`` gives:
+        σ and lr back to ``sigma_init`` and ``learning_rate`` as well.
+        """
+        restarted = self.init(mean=mean)
+        if fresh:
+            return replace(restarted, generation=state.generation)
+        return replace(
+            restarted,
+            sigma=state.sigma,
+            learning_rate=state.learning_rate,
+            generation=state.generation,
+        )
+
+    def _mean_squares(self, state: ESState) -> np.ndarray:
+        """mean(θ²) of every candidate, as estool's ``compute_weight_decay`` takes it."""
+        args = state.mean, state.sigma, self.seed, state.generation
+        return np.array(
+            [np.mean(np.square(candidate(*args, i, self.popsize))) for i in range(self.popsize)]
+        )

@@ -1,0 +1,184 @@
+"""Worker processes on this machine, one per core: the default executor.
+
+Workers start with ``forkserver`` (``spawn`` where that is missing), never ``fork``: the master
+may hold a database engine, and forked connections corrupt it. Each worker has its own pipe, so
+the master knows which problems and which payload a worker already holds and ships each once
+(a problem once per worker, a payload once per worker and call), and it sees a worker die at
+once (its process sentinel): the chunk it held goes to a fresh worker. Chunks are re-run whole,
+which is safe because results are deterministic by item.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import pickle
+import traceback
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+from antmorph.exec.base import (
+    MAX_DEATHS,
+    Executor,
+    Problem,
+    WorkerDeathError,
+    available_cores,
+    describe_death,
+    guided_chunks,
+    pin_blas_threads,
+    run_chunk,
+)
+
+
+class WorkerError(Exception):
+    """Chained under an exception raised in a worker; its message is the worker's traceback."""
+
+
+class ProcessPoolExecutor(Executor):
+    def __init__(self, workers: int | None = None, *, max_deaths: int = MAX_DEATHS) -> None:
+        self.workers = workers or available_cores()
+        self.max_deaths = max_deaths
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        self._context = mp.get_context(method)
+        self._idle: list[_Worker] = []
+        self._calls = 0
+
+    def map(self, problem: Problem, payload: Any, items: Sequence[Any]) -> list[Any]:
+        items = list(items)
+        self._calls += 1
+        message = _Message(problem.key, pickle.dumps(problem), self._calls, pickle.dumps(payload))
+        pending = deque(guided_chunks(len(items), self.workers))
+        busy: dict[Connection, tuple[_Worker, range]] = {}
+        results: list[Any] = [None] * len(items)
+        deaths: list[str] = []
+        try:
+            while pending or busy:
+                while pending and len(busy) < self.workers:
+                    worker, chunk = self._worker(), pending.popleft()
+                    worker.send(message, [items[i] for i in chunk])
+                    busy[worker.conn] = worker, chunk
+                sentinels = {w.process.sentinel: w.conn for w, _ in busy.values()}
+                for ready in wait([*busy, *sentinels]):
+                    conn = sentinels.get(ready, ready)
+                    if conn not in busy:
+                        continue  # its reply and its sentinel were both ready
+                    worker, chunk = busy.pop(conn)
+                    reply = worker.receive()
+                    if reply is None:
+                        deaths.append(f"worker {worker.process.pid} {worker.death()}")
+                        worker.stop()
+                        if len(deaths) >= self.max_deaths:
+                            raise WorkerDeathError(
+                                f"{len(deaths)} worker processes died running problem "
+                                f"{problem.key!r} ({'; '.join(deaths)}); items "
+                                f"{chunk.start}..{chunk.stop - 1} were in the last one"
+                            )
+                        pending.appendleft(chunk)
+                        continue
+                    self._idle.append(worker)
+                    results[chunk.start : chunk.stop] = reply.unwrap()
+        finally:
+            for worker, _ in busy.values():  # never let a stale reply reach the next call
+                worker.stop()
+        return results
+
+    def close(self) -> None:
+        while self._idle:
+            self._idle.pop().stop()
+
+    def _worker(self) -> _Worker:
+        return self._idle.pop() if self._idle else _Worker.start(self._context)
+
+
+@dataclass(frozen=True)
+class _Reply:
+    results: list | None
+    error: Exception | None = None
+    remote_traceback: str = ""
+
+    def unwrap(self) -> list:
+        """The results, or the worker's exception raised here with its traceback chained."""
+        if self.error is not None:
+            raise self.error from WorkerError(self.remote_traceback)
+        return self.results
+
+
+@dataclass(frozen=True)
+class _Message:
+    key: str
+    problem: bytes
+    call: int
+    payload: bytes
+
+
+@dataclass
+class _Worker:
+    process: mp.process.BaseProcess
+    conn: Connection
+    problems: set[str] = field(default_factory=set)  # keys this worker holds
+    call: int = 0  # the call whose payload it holds
+
+    @classmethod
+    def start(cls, context: mp.context.BaseContext) -> _Worker:
+        conn, child_conn = context.Pipe()
+        process = context.Process(target=_serve, args=(child_conn,), daemon=True)
+        process.start()
+        child_conn.close()
+        return cls(process, conn)
+
+    def send(self, message: _Message, items: list) -> None:
+        problem = None if message.key in self.problems else message.problem
+        payload = None if message.call == self.call else message.payload
+        self.problems.add(message.key)
+        self.call = message.call
+        with contextlib.suppress(OSError):  # if it died, receive() reports it
+            self.conn.send((message.key, problem, payload, items))
+
+    def receive(self) -> _Reply | None:
+        """The worker's reply to its chunk, or None if it died."""
+        try:
+            return self.conn.recv()
+        except (EOFError, OSError):
+            return None
+
+    def death(self) -> str:
+        self.process.join(timeout=5)
+        return describe_death(self.process.exitcode)
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+        self.process.join(timeout=1)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+        self.conn.close()
+
+
+def _serve(conn: Connection) -> None:
+    """A worker's life: receive chunks, reply with results or the exception, until told to stop."""
+    pin_blas_threads()
+    problems: dict[str, Problem] = {}
+    payload = None
+    while (message := conn.recv()) is not None:
+        key, problem, new_payload, items = message
+        try:
+            if problem is not None:
+                problems[key] = pickle.loads(problem)
+            if new_payload is not None:
+                payload = pickle.loads(new_payload)
+            reply = _Reply(run_chunk(problems[key], payload, items))
+        except Exception as exc:
+            reply = _Reply(None, _picklable(exc), traceback.format_exc())
+        conn.send(reply)
+
+
+def _picklable(exc: Exception) -> Exception:
+    try:
+        pickle.loads(pickle.dumps(exc))
+    except Exception:
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+    return exc
