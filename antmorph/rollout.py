@@ -1,0 +1,121 @@
+"""One episode of a policy on a body: the unit of work of every ES worker and evaluation.
+
+The per-step order is the one of the code the paper built on (reference/algorithm.md §1.6):
+forward with the current weights → act → physics → reward → Hebbian update of every layer from
+this step's activations; the step that ends the episode gets no update.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
+from antmorph.morphology import Morphology, standard
+from antmorph.policies import PolicySpec
+
+FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
+"""Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one episode produced: its fitness, its length and the summed reward terms."""
+
+    fitness: float
+    steps: int
+    terms: tuple[float, ...] = field(default=(0.0,) * len(REWARD_TERMS))
+
+
+@dataclass
+class Episode:
+    """A body, a task and a network, built once and reused for many episodes."""
+
+    policy_spec: PolicySpec
+    morphology: Morphology = field(default_factory=standard)
+    task: str = "walk"
+    max_steps: int = MAX_STEPS
+
+    def __post_init__(self) -> None:
+        if self.max_steps < 1:
+            raise ValueError(f"episodes need at least one step, got max_steps={self.max_steps}")
+        self.loop = FastLoop(
+            AntPhysics.from_morphology(self.morphology), make_task(self.task), self.max_steps
+        )
+        self.policy = self.policy_spec.build()
+        self._fitness_terms = FITNESS_TERMS[self.task]
+        self._observation = np.zeros(self.loop.task.observation.shape)
+
+    def run(self, params: np.ndarray, seed: int, training: bool = True, recorder=None) -> Outcome:
+        """One episode with ``params`` as the genome; ``seed`` fixes every draw in it.
+
+        The seed is split into two independent streams: the body's initial joint angles and the
+        network's initial weights (and input noise, in training episodes).
+        """
+        body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
+        policy, loop, observation = self.policy, self.loop, self._observation
+        policy.set_params(params)
+        policy.reset(np.random.default_rng(network_stream), training=training)
+        np.copyto(observation, loop.reset(np.random.default_rng(body_stream)))
+        totals = np.zeros(len(REWARD_TERMS))
+        while True:
+            action = policy.act(observation)
+            next_observation, terms, done = loop.step(action)
+            totals += terms
+            if done:
+                break
+            if recorder is not None:
+                recorder.record(policy)
+            policy.learn()
+            np.copyto(observation, next_observation)
+        return Outcome(
+            fitness=float(totals[self._fitness_terms].sum()),
+            steps=loop.steps,
+            terms=tuple(float(t) for t in totals),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeProblem:
+    """An ES problem for the executors: fitness of a genome = one training episode."""
+
+    policy_spec: PolicySpec
+    morphology: Morphology = field(default_factory=standard)
+    task: str = "walk"
+    max_steps: int = MAX_STEPS
+
+    @property
+    def key(self) -> str:
+        """Identity for worker caches: changes with the rules' assignment, body or length."""
+        spec = self.policy_spec
+        digest = hashlib.sha256()
+        digest.update(repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise)).encode())
+        if spec.assignment is not None:
+            digest.update(spec.assignment.tobytes())
+        digest.update(repr((self.morphology, self.task, self.max_steps)).encode())
+        return digest.hexdigest()[:16]
+
+    def build(self):
+        """The worker-side evaluator ``evaluate(params, seed) -> Outcome``."""
+        episode = Episode(self.policy_spec, self.morphology, self.task, self.max_steps)
+
+        def evaluate(params: np.ndarray, seed: int) -> Outcome:
+            return episode.run(params, seed, training=True)
+
+        return evaluate
+
+
+def episode(
+    policy_spec: PolicySpec,
+    params: np.ndarray,
+    morphology: Morphology | None = None,
+    seed: int = 0,
+    task: str = "walk",
+    max_steps: int = MAX_STEPS,
+    training: bool = True,
+) -> Outcome:
+    """Run one episode from scratch (builds the body and network; for one-off use)."""
+    runner = Episode(policy_spec, morphology or standard(), task, max_steps)
+    return runner.run(params, seed, training=training)
