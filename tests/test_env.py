@@ -156,9 +156,10 @@ def test_time_limit_is_counted_in_control_steps():
     environment = env.load(seed=0, max_steps=25)
     environment.reset()
     rng = np.random.default_rng(0)
+    ankles_into_range = np.array([0, 1, 0, -1, 0, -1, 0, 1])  # keeps the ant on its feet
     steps = 0
     while True:
-        timestep = environment.step(rng.uniform(-0.2, 0.2, 8))
+        timestep = environment.step(rng.uniform(-0.2, 0.2, 8) + ankles_into_range)
         steps += 1
         if timestep.last():
             break
