@@ -1,0 +1,82 @@
+"""Where each connection, weight and activation lives in the flat buffers of a network.
+
+Connection index order (used by the static genome, the rule assignment and every buffer):
+layer by layer, and inside a layer **pre-major**, ``offset_l + i·n_out + j`` for pre-synaptic
+unit ``i`` and post-synaptic unit ``j``. That is the C order of a layer's ``(n_in, n_out)`` weight
+matrix, and the order HML's ``hebbian_update_ABCD_lr_D_in`` gives its rule rows
+(reference/algorithm.md §1.5, A18), so HML checkpoints map one to one.
+
+Activations sit in one flat vector as well: the observation, then each layer's output.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Unit counts per layer, input first: ``(28, 128, 64, 8)`` for the paper's network."""
+
+    sizes: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        sizes = tuple(int(n) for n in self.sizes)
+        if len(sizes) < 2 or min(sizes) < 1:
+            raise ValueError(f"a network needs at least two layers of >= 1 unit, got {sizes}")
+        object.__setattr__(self, "sizes", sizes)
+
+    @classmethod
+    def of(cls, obs_dim: int, hidden: tuple[int, ...], act_dim: int) -> Layout:
+        return cls((obs_dim, *hidden, act_dim))
+
+    @cached_property
+    def shapes(self) -> tuple[tuple[int, int], ...]:
+        """``(n_in, n_out)`` of each weight matrix."""
+        return tuple(zip(self.sizes[:-1], self.sizes[1:]))
+
+    @cached_property
+    def weight_offsets(self) -> tuple[int, ...]:
+        """First connection index of each layer, then the total."""
+        return tuple(np.cumsum([0, *(n_in * n_out for n_in, n_out in self.shapes)]).tolist())
+
+    @cached_property
+    def unit_offsets(self) -> tuple[int, ...]:
+        """First activation index of each layer (observation = layer 0), then the total."""
+        return tuple(np.cumsum([0, *self.sizes]).tolist())
+
+    @property
+    def n_connections(self) -> int:
+        return self.weight_offsets[-1]
+
+    @property
+    def n_units(self) -> int:
+        return self.unit_offsets[-1]
+
+    def connection(self, layer: int, pre: int, post: int) -> int:
+        """Flat index of the connection from unit ``pre`` to unit ``post`` of weight layer
+        ``layer`` (0 = observation → first hidden layer)."""
+        return self.weight_offsets[layer] + pre * self.shapes[layer][1] + post
+
+    def layer_views(self, flat: np.ndarray) -> list[np.ndarray]:
+        """``(n_in, n_out)`` views of each layer's block of a flat per-connection array."""
+        return [
+            flat[start:stop].reshape(shape)
+            for start, stop, shape in zip(self.weight_offsets, self.weight_offsets[1:], self.shapes)
+        ]
+
+    def endpoints(self, connections: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Indices into the flat activation vector of each connection's pre- and post-synaptic
+        unit."""
+        connections = np.asarray(connections, dtype=np.int64)
+        if connections.size and (connections.min() < 0 or connections.max() >= self.n_connections):
+            raise ValueError(f"connection indices must lie in [0, {self.n_connections})")
+        offsets = np.asarray(self.weight_offsets)
+        layer = np.searchsorted(offsets, connections, side="right") - 1
+        n_out = np.asarray(self.sizes[1:])[layer]
+        pre, post = np.divmod(connections - offsets[layer], n_out)
+        units = np.asarray(self.unit_offsets)
+        return units[layer] + pre, units[layer + 1] + post

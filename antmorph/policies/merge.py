@@ -1,0 +1,85 @@
+"""Merging rules with K-Means: similar rules become one, connections follow their cluster.
+
+Settings (reference/algorithm.md A11, A14): raw, unscaled coefficient space; ``n_init=10`` as in
+scikit-learn before 1.4 (the paper is from 2021), k-means++ initialisation, Lloyd iterations, the
+default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured on 2 cores along the
+paper's schedule from 12,288 N(0, 0.1) rules: 12,288 → 6,144 takes 26-31 s (k-means++ seeding
+dominates; Lloyd converges in ~5 iterations), → 3,072 8 s, → 1,536 5 s, → 768 and → 384 under
+1 s: under a minute per run, negligible next to the 200 generations between merges, so no
+faster settings (``init="random"``, a lower ``n_init``) are needed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.cluster import KMeans
+
+from antmorph.policies.rules import ASSIGNMENT_DTYPE
+
+KMEANS_SETTINGS = {"n_init": 10, "init": "k-means++", "algorithm": "lloyd"}
+"""Passed to ``sklearn.cluster.KMeans`` at every merge (recorded with each merge event)."""
+
+
+@dataclass(frozen=True)
+class MergeResult:
+    """The reduced rule set and what K-Means found."""
+
+    rules: np.ndarray
+    """``(n_rules, width)``: the cluster centres, the new rule table."""
+    assignment: np.ndarray
+    """Connection → new rule: ``labels[old assignment]``."""
+    labels: np.ndarray
+    """Old rule → new rule."""
+    inertia: float
+    """Sum of squared distances of the old rules to their centre."""
+    n_iter: int
+    """Lloyd iterations of the best of the ``n_init`` runs."""
+
+    @property
+    def n_rules(self) -> int:
+        return self.rules.shape[0]
+
+    @property
+    def rules_per_cluster(self) -> np.ndarray:
+        """How many old rules each new rule replaces."""
+        return np.bincount(self.labels, minlength=self.n_rules)
+
+    @property
+    def connections_per_rule(self) -> np.ndarray:
+        """How many connections follow each new rule."""
+        return np.bincount(self.assignment, minlength=self.n_rules)
+
+
+def merge(rules: np.ndarray, assignment: np.ndarray, n_rules: int, seed: int) -> MergeResult:
+    """Cluster the rule table ``(current, width)`` into ``n_rules`` rules, 1 <= n_rules < current.
+
+    ``seed`` is scikit-learn's ``random_state`` (an int in [0, 2**32)); the same inputs and seed
+    give the same result.
+    """
+    table = np.asarray(rules, dtype=np.float64)
+    if table.ndim != 2:
+        raise ValueError(f"the rule table must be 2-D (rules x parameters), got {table.shape}")
+    current = table.shape[0]
+    if isinstance(n_rules, bool) or not isinstance(n_rules, (int, np.integer)):
+        raise ValueError(f"the target rule count must be an integer, got {n_rules!r}")
+    if not 1 <= n_rules < current:
+        raise ValueError(
+            f"a merge must reduce the rule count: target must be in [1, {current - 1}] "
+            f"for {current} rules, got {n_rules}"
+        )
+    if not np.isfinite(table).all():
+        raise ValueError("the rule table holds NaN or infinite values")
+    old_assignment = np.asarray(assignment)
+    if old_assignment.size and (old_assignment.min() < 0 or old_assignment.max() >= current):
+        raise ValueError(f"the assignment refers to rules outside [0, {current})")
+    kmeans = KMeans(n_clusters=int(n_rules), random_state=seed, **KMEANS_SETTINGS).fit(table)
+    labels = kmeans.labels_.astype(ASSIGNMENT_DTYPE)
+    return MergeResult(
+        rules=kmeans.cluster_centers_,
+        assignment=labels[old_assignment],
+        labels=labels,
+        inertia=float(kmeans.inertia_),
+        n_iter=int(kmeans.n_iter_),
+    )

@@ -1,0 +1,153 @@
+"""The networks a rollout drives: static and Hebbian, 28→…→8, no biases, tanh on every layer.
+
+Life cycle (one policy per worker, reused across episodes; ``spec.build()`` makes it)::
+
+    policy.set_params(genome)                # per genome: weights, or rules gathered per connection
+    policy.reset(rng, training=True)         # per episode: initial weights, input noise on/off
+    loop:  action = policy.act(obs)          # forward with the current weights
+           ... physics step ...
+           policy.learn()                    # Hebbian update from this step's activations
+
+Random draws, all from the ``rng`` given to ``reset``: the initial weights (Hebbian, in
+``reset``), then the input noise (``act``, training only, ``obs_dim`` normals per step).
+
+Precision: float64 throughout. float32 saved 5 µs of ~14 µs per step, but unnormalised Hebbian
+weights integrate ~1000 rounding errors per episode and the closed loop with the physics
+amplifies them, so float32 episodes drift from float64 ones; float64 keeps the kernels equal to
+a plain per-connection loop to the last bit.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from antmorph.policies import kernels, rules
+
+if TYPE_CHECKING:
+    from antmorph.policies.analysis import DeltaRecorder
+    from antmorph.policies.spec import PolicySpec
+
+INIT_WEIGHT_BOUND = 0.1
+"""Hebbian weights start U(−0.1, 0.1) at every episode (HML ``weights_init``)."""
+
+
+def _read_only(view: np.ndarray) -> np.ndarray:
+    view.flags.writeable = False
+    return view
+
+
+class Policy:
+    """What is common to all networks: buffers, the forward pass, input noise."""
+
+    def __init__(self, spec: PolicySpec) -> None:
+        self.spec = spec
+        layout = spec.layout
+        self._sizes = np.asarray(layout.sizes, dtype=np.int64)
+        self._weights = np.zeros(layout.n_connections)
+        self._acts = np.zeros(layout.n_units)
+        self._noise = np.zeros(spec.obs_dim)
+        self._noise_rng: np.random.Generator | None = None
+        self._has_params = False
+        starts = layout.unit_offsets
+        self._layer_acts = tuple(
+            _read_only(self._acts[a:b]) for a, b in zip(starts[:-1], starts[1:])
+        )
+        self._action = self._layer_acts[-1]
+        # Compile the kernels (or load them from numba's cache) now, not inside the first episode.
+        self.act(self._noise)
+
+    def set_params(self, params: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def reset(self, rng: np.random.Generator, training: bool) -> None:
+        """Start an episode; input noise (if the spec has any) is drawn from ``rng`` iff
+        ``training``."""
+        if not self._has_params:
+            raise RuntimeError("call set_params(genome) before reset()")
+        self._acts[:] = 0.0
+        self._noise_rng = rng if training and self.spec.input_noise > 0 else None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Forward pass with the current weights; returns tanh(output), the action.
+
+        The returned array is a read-only view that the next ``act`` overwrites: copy it to keep it.
+        """
+        if self._noise_rng is None:
+            kernels.forward(obs, self._noise, 0.0, self._weights, self._sizes, self._acts)
+        else:
+            self._noise_rng.standard_normal(out=self._noise)
+            kernels.forward(
+                obs, self._noise, self.spec.input_noise, self._weights, self._sizes, self._acts
+            )
+        return self._action
+
+    def learn(self) -> None:
+        """Plasticity step after the physics step; a static network does nothing."""
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Current weights, flat in connection order (read-only view)."""
+        return _read_only(self._weights[:])
+
+    @property
+    def activations(self) -> tuple[np.ndarray, ...]:
+        """Activity of every layer in the last ``act``: the (noisy) observation, each hidden
+        layer, the action (read-only views)."""
+        return self._layer_acts
+
+
+class StaticPolicy(Policy):
+    """The genome is the weights; they stay fixed during an episode."""
+
+    def set_params(self, params: np.ndarray) -> None:
+        values = np.asarray(params, dtype=np.float64)
+        if values.shape != self._weights.shape:
+            raise ValueError(
+                f"a static genome holds {self._weights.size} weights, got shape {values.shape}"
+            )
+        self._weights[:] = values
+        self._has_params = True
+
+
+class HebbianPolicy(Policy):
+    """The genome is a rule table; weights start random and follow their connection's rule.
+
+    ABC networks run the same kernel with D = 0 and η = 1, which computes exactly
+    ``A·o_i·o_j + B·o_i + C·o_j``.
+
+    Attach a ``DeltaRecorder`` as ``policy.recorder`` to collect the Δw of chosen rules.
+    """
+
+    def __init__(self, spec: PolicySpec) -> None:
+        self._width = spec.rule_width
+        # Rows A, B, C, D, η per connection; the ABC kind keeps D = 0, η = 1.
+        self._coeffs = np.zeros((len(rules.ABCD_COLUMNS), spec.n_connections))
+        self._coeffs[4] = 1.0
+        self.recorder: DeltaRecorder | None = None
+        super().__init__(spec)
+        kernels.hebbian_update(self._weights, self._coeffs, self._sizes, self._acts)
+
+    def set_params(self, params: np.ndarray) -> None:
+        """Gather each connection's rule from the table, once per genome (not per step)."""
+        table = rules.rule_table(params, self.spec.n_rules, self._width)
+        for column in range(self._width):
+            np.take(table[:, column], self.spec.assignment, out=self._coeffs[column])
+        self._has_params = True
+
+    def reset(self, rng: np.random.Generator, training: bool) -> None:
+        """Draw the initial weights U(−0.1, 0.1) from ``rng``, then as ``Policy.reset``."""
+        super().reset(rng, training)
+        self._weights[:] = rng.uniform(-INIT_WEIGHT_BOUND, INIT_WEIGHT_BOUND, self._weights.size)
+
+    def learn(self) -> None:
+        """``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)`` on every layer, from the last ``act``."""
+        if self.recorder is not None:
+            self.recorder.record(self._acts, self._coeffs)
+        kernels.hebbian_update(self._weights, self._coeffs, self._sizes, self._acts)
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """``(5, n_connections)``: rows A, B, C, D, η of each connection's rule (read-only)."""
+        return _read_only(self._coeffs[:])
