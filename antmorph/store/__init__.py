@@ -1,0 +1,89 @@
+"""The run database: every run, generation, checkpoint, merge, assignment and evaluation.
+
+Open it with :class:`RunStore` (a path, a SQLAlchemy URL, or ``$ANTMORPH_DB`` /
+``./antmorph.db``); bring an older database forward with :func:`upgrade`. The schema and how to
+query it without antmorph are in ``docs/database.md``.
+"""
+
+from __future__ import annotations
+
+import os
+
+from sqlalchemy.engine import URL
+
+from antmorph.store.arrays import decode_array, decode_float64, encode_array, encode_float64
+from antmorph.store.engine import DATABASE_ENV, DEFAULT_DATABASE, database_url
+from antmorph.store.errors import (
+    DuplicateRunNameError,
+    MissingDatabaseError,
+    NotAnAntmorphDatabaseError,
+    RunInProgressError,
+    SchemaTooNewError,
+    SchemaTooOldError,
+    StoreError,
+    UnknownMergeEventError,
+    UnknownRunError,
+)
+from antmorph.store.provenance import collect_provenance, config_hash, version_differences
+from antmorph.store.records import (
+    STALE,
+    BranchPoint,
+    Checkpoint,
+    EvaluationBatch,
+    EvaluationEpisode,
+    GenerationCurves,
+    GenerationRecord,
+    Lineage,
+    MergeEvent,
+    MergeRecord,
+    RunInfo,
+    RunStatus,
+    RunSummary,
+)
+from antmorph.store.repository import DEFAULT_STALE_AFTER_S, RunStore
+from antmorph.store.schema import SCHEMA_VERSION, upgrade_database
+
+
+def upgrade(target: str | os.PathLike[str] | URL | None = None) -> tuple[int, int]:
+    """``antmorph db upgrade``: bring a database to the current schema; (old, new) versions."""
+    return upgrade_database(database_url(target))
+
+
+__all__ = [
+    "DATABASE_ENV",
+    "DEFAULT_DATABASE",
+    "DEFAULT_STALE_AFTER_S",
+    "SCHEMA_VERSION",
+    "STALE",
+    "BranchPoint",
+    "Checkpoint",
+    "DuplicateRunNameError",
+    "EvaluationBatch",
+    "EvaluationEpisode",
+    "GenerationCurves",
+    "GenerationRecord",
+    "Lineage",
+    "MergeEvent",
+    "MergeRecord",
+    "MissingDatabaseError",
+    "NotAnAntmorphDatabaseError",
+    "RunInProgressError",
+    "RunInfo",
+    "RunStatus",
+    "RunStore",
+    "RunSummary",
+    "SchemaTooNewError",
+    "SchemaTooOldError",
+    "StoreError",
+    "UnknownMergeEventError",
+    "UnknownRunError",
+    "collect_provenance",
+    "config_hash",
+    "database_url",
+    "decode_array",
+    "decode_float64",
+    "encode_array",
+    "encode_float64",
+    "upgrade",
+    "version_differences",
+]

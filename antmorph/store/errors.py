@@ -1,0 +1,43 @@
+"""Errors of the run store: each one is a single line a user can act on.
+
+The command line prints ``str(error)`` for any :class:`StoreError` and exits non-zero, so every
+message names the database and, where there is one, the command that fixes the problem.
+"""
+
+from __future__ import annotations
+
+
+class StoreError(Exception):
+    """Anything the run store refuses or cannot do."""
+
+
+class MissingDatabaseError(StoreError, FileNotFoundError):
+    """The database does not exist and the caller asked not to create it."""
+
+
+class NotAnAntmorphDatabaseError(StoreError):
+    """The file or database holds something else; it is left untouched."""
+
+
+class SchemaTooOldError(StoreError):
+    """The database was written by an older antmorph; ``antmorph db upgrade`` brings it forward."""
+
+
+class SchemaTooNewError(StoreError):
+    """The database was written by a newer antmorph; this one cannot read it safely."""
+
+
+class UnknownRunError(StoreError, LookupError):
+    """No run has this id or name."""
+
+
+class UnknownMergeEventError(StoreError, LookupError):
+    """No merge event has this id."""
+
+
+class DuplicateRunNameError(StoreError, ValueError):
+    """Run names are unique within a database."""
+
+
+class RunInProgressError(StoreError):
+    """The run's process is alive (fresh heartbeat): a second writer would corrupt its history."""

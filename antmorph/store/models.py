@@ -1,0 +1,307 @@
+"""The tables of the run store, each with the queries that read or change it.
+
+Times are Unix seconds (float, UTC); arrays are blobs encoded by :mod:`antmorph.store.arrays`.
+SQLite stores a NaN REAL as NULL, so nullable float columns read NULL as NaN where noted.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, aliased, mapped_column, relationship
+
+from antmorph.store.errors import UnknownMergeEventError, UnknownRunError
+
+RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "INTERRUPTED")
+KEEP_REASONS = ("merge", "periodic")
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(value) for value in values)})"
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {
+        dict[str, Any]: sa.JSON,
+        bytes: sa.LargeBinary,
+        float: sa.Double,
+    }
+
+
+class Meta(Base):
+    """One row: the schema version of the file and the antmorph that last wrote the schema.
+
+    Its layout never changes, so any antmorph can tell an old database from a new one.
+    """
+
+    __tablename__ = "antmorph_meta"
+    __table_args__ = (sa.CheckConstraint("id = 1", name="ck_antmorph_meta_single_row"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    schema_version: Mapped[int]
+    library_version: Mapped[str] = mapped_column(sa.String(32))
+
+
+class Run(Base):
+    """One evolution run, with where it came from (parent run, merge event) and how it ran."""
+
+    __tablename__ = "runs"
+    __table_args__ = (sa.CheckConstraint(_in("status", RUN_STATUSES), name="ck_runs_status"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(sa.String(256), unique=True)
+    preset: Mapped[str | None] = mapped_column(sa.String(128))
+    config: Mapped[dict[str, Any]]
+    config_hash: Mapped[str] = mapped_column(sa.String(64), index=True)
+    seed: Mapped[int] = mapped_column(sa.BigInteger)
+    status: Mapped[str] = mapped_column(sa.String(16))
+    created_at: Mapped[float]
+    started_at: Mapped[float]
+    ended_at: Mapped[float | None]
+    heartbeat_at: Mapped[float]
+    provenance: Mapped[dict[str, Any]]
+    parent_run_id: Mapped[int | None] = mapped_column(sa.ForeignKey("runs.id"), index=True)
+    branched_from_merge_id: Mapped[int | None] = mapped_column(
+        sa.ForeignKey("merge_events.id", use_alter=True, name="fk_runs_branched_from_merge_id"),
+        index=True,
+    )
+
+    @classmethod
+    def find_by_name(cls, session: Session, name: str) -> Run | None:
+        return session.scalars(sa.select(cls).where(cls.name == name)).one_or_none()
+
+    @classmethod
+    def find(cls, session: Session, ref: int | str) -> Run | None:
+        """By id (an int) or by name (a str; a str of digits that names no run is taken as id)."""
+        if isinstance(ref, str):
+            run = cls.find_by_name(session, ref)
+            if run is not None or not ref.isdigit():
+                return run
+            ref = int(ref)
+        return session.get(cls, ref)
+
+    @classmethod
+    def find_or_raise(cls, session: Session, ref: int | str, location: str) -> Run:
+        run = cls.find(session, ref)
+        if run is None:
+            what = f"id {ref}" if isinstance(ref, int) else f"name or id {ref!r}"
+            raise UnknownRunError(f"no run with {what} in {location}")
+        return run
+
+    @classmethod
+    def select_with_progress(cls) -> sa.Select:
+        """Runs with their last generation and best mean fitness: one statement, two index
+        seeks per run (the primary key and ``ix_generations_run_mean``), never a table scan."""
+        last_generation = (
+            sa.select(sa.func.max(Generation.generation))
+            .where(Generation.run_id == cls.id)
+            .scalar_subquery()
+        )
+        best_mean = (
+            sa.select(sa.func.max(Generation.fitness_mean))
+            .where(Generation.run_id == cls.id)
+            .scalar_subquery()
+        )
+        return sa.select(cls, last_generation, best_mean).order_by(cls.id)
+
+    @classmethod
+    def ancestors(cls, session: Session, run_id: int) -> list[Run]:
+        """The parent chain, parent first: one recursive query."""
+        chain = (
+            sa.select(cls.parent_run_id.label("id"), sa.literal(1).label("depth"))
+            .where(cls.id == run_id)
+            .cte("chain", recursive=True)
+        )
+        parent = aliased(cls)
+        chain = chain.union_all(
+            sa.select(parent.parent_run_id, chain.c.depth + 1).where(parent.id == chain.c.id)
+        )
+        query = sa.select(cls).join(chain, cls.id == chain.c.id).order_by(chain.c.depth)
+        return list(session.scalars(query))
+
+    @classmethod
+    def children(cls, session: Session, run_id: int) -> list[Run]:
+        return list(session.scalars(sa.select(cls).where(cls.parent_run_id == run_id)))
+
+
+class Generation(Base):
+    """One generation of a run: every individual's fitness and the summary of the curves.
+
+    The summaries are over the finite fitnesses (NULL when there is none); ``nonfinite_count``
+    says how many were left out. ``fitness`` is raw little-endian float64, last in the row so that
+    summary reads stay on the leaf pages.
+    """
+
+    __tablename__ = "generations"
+    __table_args__ = (sa.Index("ix_generations_run_mean", "run_id", "fitness_mean"),)
+
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"), primary_key=True)
+    generation: Mapped[int] = mapped_column(primary_key=True)
+    fitness_mean: Mapped[float | None]
+    fitness_max: Mapped[float | None]
+    fitness_min: Mapped[float | None]
+    fitness_std: Mapped[float | None]
+    nonfinite_count: Mapped[int]
+    sigma: Mapped[float]
+    learning_rate: Mapped[float]
+    rule_count: Mapped[int]
+    env_steps: Mapped[int] = mapped_column(sa.BigInteger)
+    wall_time_s: Mapped[float]
+    recorded_at: Mapped[float]
+    fitness: Mapped[bytes]
+
+    @classmethod
+    def curves(cls, session: Session, run_id: int) -> list[sa.Row]:
+        """Every generation of a run in order, one query."""
+        columns = [column for column in cls.__table__.columns if column.name != "run_id"]
+        query = sa.select(*columns).where(cls.run_id == run_id).order_by(cls.generation)
+        return list(session.execute(query))
+
+    @classmethod
+    def delete_after(cls, session: Session, run_id: int, generation: int) -> None:
+        session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
+
+
+class RuleAssignment(Base):
+    """Which rule each connection uses: version 0 at run start, one more per merge."""
+
+    __tablename__ = "rule_assignments"
+    __table_args__ = (sa.UniqueConstraint("run_id", "version"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"))
+    version: Mapped[int]
+    generation: Mapped[int | None]  # the merge that made it; NULL for the run-start version
+    rule_index: Mapped[bytes]  # per connection, the index of its rule (narrowest unsigned int)
+
+    @classmethod
+    def latest(cls, session: Session, run_id: int) -> RuleAssignment | None:
+        query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.version.desc()).limit(1)
+        return session.scalars(query).first()
+
+    @classmethod
+    def delete_after(cls, session: Session, run_id: int, generation: int) -> None:
+        session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
+
+
+class Checkpoint(Base):
+    """The ES state after a generation (merge included), enough to resume exactly.
+
+    Each run keeps a rolling latest (``kept`` NULL, replaced every generation) and the snapshots
+    kept at merges and every K generations.
+    """
+
+    __tablename__ = "checkpoints"
+    __table_args__ = (
+        sa.UniqueConstraint("run_id", "generation"),
+        sa.CheckConstraint(_in("kept", KEEP_REASONS), name="ck_checkpoints_kept"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"))
+    generation: Mapped[int]
+    assignment_id: Mapped[int | None] = mapped_column(sa.ForeignKey("rule_assignments.id"))
+    kept: Mapped[str | None] = mapped_column(sa.String(16))
+    recorded_at: Mapped[float]
+    state: Mapped[bytes]
+
+    rule_assignment: Mapped[RuleAssignment | None] = relationship(lazy="joined")
+
+    @classmethod
+    def latest(cls, session: Session, run_id: int) -> Checkpoint | None:
+        query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.generation.desc()).limit(1)
+        return session.scalars(query).first()
+
+    @classmethod
+    def drop_rolling(cls, session: Session, run_id: int) -> None:
+        """Remove the previous rolling checkpoint: the new one replaces it."""
+        session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.kept.is_(None)))
+
+    @classmethod
+    def delete_after(cls, session: Session, run_id: int, generation: int) -> None:
+        session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
+
+
+class MergeEvent(Base):
+    """A K-Means merge of the rule table; its post-merge checkpoint is a point to branch from."""
+
+    __tablename__ = "merge_events"
+    __table_args__ = (sa.UniqueConstraint("run_id", "generation"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"))
+    generation: Mapped[int]
+    rules_before: Mapped[int]
+    rules_after: Mapped[int]
+    inertia: Mapped[float]
+    checkpoint_id: Mapped[int] = mapped_column(sa.ForeignKey("checkpoints.id"))
+    assignment_id: Mapped[int] = mapped_column(sa.ForeignKey("rule_assignments.id"))
+    recorded_at: Mapped[float]
+    cluster_sizes: Mapped[bytes]
+    rule_table_before: Mapped[bytes]
+    rule_table_after: Mapped[bytes]
+
+    @classmethod
+    def find_or_raise(cls, session: Session, event_id: int, location: str) -> MergeEvent:
+        event = session.get(cls, event_id)
+        if event is None:
+            raise UnknownMergeEventError(f"no merge event with id {event_id} in {location}")
+        return event
+
+    @classmethod
+    def of_run(cls, session: Session, run_id: int) -> list[MergeEvent]:
+        query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.generation)
+        return list(session.scalars(query))
+
+    @classmethod
+    def delete_after(cls, session: Session, run_id: int, generation: int) -> None:
+        session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
+
+
+class EvaluationBatch(Base):
+    """One evaluation of a run's ES mean (of one generation) on a set of morphologies."""
+
+    __tablename__ = "evaluation_batches"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"), index=True)
+    generation: Mapped[int]
+    recorded_at: Mapped[float]
+
+
+class Evaluation(Base):
+    """One evaluation episode: its score, the summed reward terms and its length.
+
+    The float columns are nullable only because SQLite stores NaN as NULL; they read back as NaN.
+    """
+
+    __tablename__ = "evaluations"
+    __table_args__ = (sa.UniqueConstraint("batch_id", "morphology", "episode"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    batch_id: Mapped[int] = mapped_column(sa.ForeignKey("evaluation_batches.id"))
+    morphology: Mapped[str] = mapped_column(sa.String(64))
+    episode: Mapped[int]
+    ankle_fl: Mapped[float]
+    ankle_fr: Mapped[float]
+    ankle_bl: Mapped[float]
+    ankle_br: Mapped[float]
+    score: Mapped[float | None]
+    alive: Mapped[float | None]
+    progress: Mapped[float | None]
+    electricity: Mapped[float | None]
+    joints_at_limit: Mapped[float | None]
+    feet_collision: Mapped[float | None]
+    steps: Mapped[int]
+
+    @classmethod
+    def of_run(cls, session: Session, run_id: int) -> list[sa.Row]:
+        """Every episode of every batch of a run, in the order they were recorded: one query."""
+        query = (
+            sa.select(*cls.__table__.columns)
+            .join(EvaluationBatch, EvaluationBatch.id == cls.batch_id)
+            .where(EvaluationBatch.run_id == run_id)
+            .order_by(cls.id)
+        )
+        return list(session.execute(query))

@@ -1,0 +1,174 @@
+"""What goes into the store and what comes out: plain, immutable values.
+
+Reads return these rather than ORM objects, so nothing lazy-loads after its session has closed
+(no hidden N+1 queries, no detached-instance errors in reports).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+
+class RunStatus(str, Enum):
+    """What the run's own process last said about it."""
+
+    RUNNING = "RUNNING"
+    FINISHED = "FINISHED"
+    FAILED = "FAILED"
+    INTERRUPTED = "INTERRUPTED"
+
+
+STALE = "STALE"
+"""The derived state of a RUNNING run whose heartbeat is older than the grace period: its
+process died (SIGKILL, power cut, OOM), and it can be resumed."""
+
+
+@dataclass(frozen=True)
+class GenerationRecord:
+    """One generation as the run loop reports it; the store derives the fitness summaries."""
+
+    generation: int
+    fitness: np.ndarray
+    sigma: float
+    learning_rate: float
+    rule_count: int
+    env_steps: int
+    wall_time_s: float
+
+
+@dataclass(frozen=True)
+class MergeRecord:
+    """A merge done in the generation it is recorded with (the checkpoint is post-merge)."""
+
+    rule_table_before: np.ndarray
+    rule_table_after: np.ndarray
+    assignment: np.ndarray
+    inertia: float
+    cluster_sizes: np.ndarray
+
+
+@dataclass(frozen=True)
+class EvaluationEpisode:
+    """One evaluation episode: score, summed reward terms, length."""
+
+    morphology: str
+    ankles: tuple[float, float, float, float]
+    episode: int
+    score: float
+    alive: float
+    progress: float
+    electricity: float
+    joints_at_limit: float
+    feet_collision: float
+    steps: int
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    id: int
+    name: str
+    preset: str | None
+    config: dict[str, Any]
+    config_hash: str
+    seed: int
+    status: RunStatus
+    created_at: float
+    started_at: float
+    ended_at: float | None
+    heartbeat_at: float
+    provenance: dict[str, Any]
+    parent_run_id: int | None
+    branched_from_merge_id: int | None
+    is_stale: bool
+
+    @property
+    def state(self) -> str:
+        """The status, or ``STALE`` for a RUNNING run whose process died."""
+        return STALE if self.is_stale else self.status.value
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """A run as listings show it."""
+
+    run: RunInfo
+    last_generation: int | None
+    best_mean_fitness: float | None
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """What an exact resume needs: the ES state after ``generation`` and the rules in force.
+
+    ``run_id`` is the run that wrote it: a branch that has not finished a generation of its own
+    resumes from its parent's post-merge checkpoint.
+    """
+
+    run_id: int
+    generation: int
+    state: bytes
+    assignment: np.ndarray | None
+    assignment_version: int | None
+
+
+@dataclass(frozen=True)
+class GenerationCurves:
+    """Every generation of a run, column by column; ``fitness`` is (generations, population)."""
+
+    run_id: int
+    generation: np.ndarray
+    fitness: np.ndarray
+    fitness_mean: np.ndarray
+    fitness_max: np.ndarray
+    fitness_min: np.ndarray
+    fitness_std: np.ndarray
+    nonfinite_count: np.ndarray
+    sigma: np.ndarray
+    learning_rate: np.ndarray
+    rule_count: np.ndarray
+    env_steps: np.ndarray
+    wall_time_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class MergeEvent:
+    id: int
+    run_id: int
+    generation: int
+    rules_before: int
+    rules_after: int
+    rule_table_before: np.ndarray
+    rule_table_after: np.ndarray
+    inertia: float
+    cluster_sizes: np.ndarray
+    recorded_at: float
+
+
+@dataclass(frozen=True)
+class BranchPoint:
+    """A merge event with the post-merge checkpoint a branch starts from."""
+
+    event: MergeEvent
+    checkpoint: Checkpoint
+
+
+@dataclass(frozen=True)
+class EvaluationBatch:
+    id: int
+    run_id: int
+    generation: int
+    recorded_at: float
+    episodes: tuple[EvaluationEpisode, ...]
+
+
+@dataclass(frozen=True)
+class Lineage:
+    """Where a run came from (parent first) and the runs branched from it."""
+
+    run: RunInfo
+    ancestors: tuple[RunInfo, ...]
+    children: tuple[RunInfo, ...]

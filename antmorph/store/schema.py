@@ -1,0 +1,197 @@
+"""Schema versioning: create a fresh database, refuse what is not ours, upgrade old ones.
+
+A home-made scheme rather than Alembic: the ``antmorph_meta`` row (schema version + library
+version, a layout that never changes) is read with a read-only connection before anything else
+touches the file, so a foreign file is refused without a byte changed; the models are the single
+source of the current schema (``create_all``); and each schema change is one plain function in
+:data:`MIGRATIONS`, applied inside one ``BEGIN IMMEDIATE`` transaction (SQLite DDL is
+transactional, so a killed upgrade leaves the old schema intact). This needs no dependency, no
+script directory shipped as package data, and nothing imported at CLI start-up beyond SQLAlchemy.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import sqlalchemy as sa
+from sqlalchemy.engine import URL, Engine
+
+from antmorph import __version__
+from antmorph.store.engine import (
+    READER,
+    create_engine,
+    describe,
+    open_sqlite_read_only,
+    sqlite_file,
+)
+from antmorph.store.errors import (
+    MissingDatabaseError,
+    NotAnAntmorphDatabaseError,
+    SchemaTooNewError,
+    SchemaTooOldError,
+    StoreError,
+)
+from antmorph.store.models import Base, Meta
+
+SCHEMA_VERSION = 1
+"""The schema these models describe. Bump it with every change and add the migration below."""
+
+MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {}
+"""``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
+transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
+
+_META_QUERY = f"SELECT schema_version, library_version FROM {Meta.__tablename__} WHERE id = 1"
+
+
+@dataclass(frozen=True)
+class SchemaState:
+    """What a database holds: ``schema_version`` is ``None`` for an empty one."""
+
+    schema_version: int | None
+    library_version: str | None = None
+
+
+def upgrade_command(location: str) -> str:
+    return f"antmorph db upgrade --db {location}"
+
+
+def open_database(url: URL, *, create: bool) -> Engine:
+    """An engine on a database of the current schema, created first if empty and ``create``.
+
+    Raises :class:`MissingDatabaseError`, :class:`NotAnAntmorphDatabaseError`,
+    :class:`SchemaTooOldError` or :class:`SchemaTooNewError` with a one-line message.
+    """
+    location = describe(url)
+    engine = _engine_on_existing(url, location, allow_empty=create)
+    try:
+        with engine.execution_options(**READER).connect() as connection:
+            state = _state_of(connection, location)
+        if state.schema_version is None:
+            if not create:
+                raise MissingDatabaseError(f"no antmorph database at {location}")
+            state = _initialize(engine, location)
+        _require_current(state, location)
+    except BaseException:
+        engine.dispose()
+        raise
+    return engine
+
+
+def upgrade_database(url: URL) -> tuple[int, int]:
+    """Bring a database to the current schema; returns (old, new) versions. Idempotent.
+
+    This is what ``antmorph db upgrade --db PATH`` calls.
+    """
+    location = describe(url)
+    engine = _engine_on_existing(url, location, allow_empty=False)
+    try:
+        with engine.begin() as connection:  # BEGIN IMMEDIATE: one upgrader at a time
+            state = _state_of(connection, location)
+            if state.schema_version is None:
+                raise MissingDatabaseError(f"no antmorph database at {location}")
+            old = state.schema_version
+            if old > SCHEMA_VERSION:
+                _require_current(state, location)
+            for version in range(old, SCHEMA_VERSION):
+                if version not in MIGRATIONS:
+                    raise StoreError(f"no upgrade from schema {version} of {location}")
+                MIGRATIONS[version](connection)
+            connection.execute(
+                sa.update(Meta)
+                .where(Meta.id == 1)
+                .values(schema_version=SCHEMA_VERSION, library_version=__version__)
+            )
+    finally:
+        engine.dispose()
+    return old, SCHEMA_VERSION
+
+
+def _engine_on_existing(url: URL, location: str, *, allow_empty: bool) -> Engine:
+    """An engine, once a SQLite file has been checked read-only: a read-write connection
+    switches the file to WAL, which a foreign file must never see."""
+    state = _inspect_sqlite_file(url)
+    if state is not None and state.schema_version is None and not allow_empty:
+        raise MissingDatabaseError(f"no antmorph database at {location}")
+    return create_engine(url)
+
+
+def _inspect_sqlite_file(url: URL) -> SchemaState | None:
+    """The state of an existing SQLite file, read without changing it; ``None`` if not a file.
+
+    A missing file reads as empty: creating it is then safe.
+    """
+    path = sqlite_file(url)
+    if path is None:
+        return None
+    location = str(path)
+    if not path.exists():
+        return SchemaState(None)
+    connection = open_sqlite_read_only(path)
+    if connection is None:
+        raise NotAnAntmorphDatabaseError(
+            f"{location} is not an antmorph database (not a SQLite file); it was left untouched"
+        )
+    try:
+        tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
+        return _state_from(tables, lambda: connection.execute(_META_QUERY).fetchone(), location)
+    except sqlite3.DatabaseError as error:
+        raise NotAnAntmorphDatabaseError(
+            f"{location} is not a readable SQLite database ({error}); it was left untouched"
+        ) from error
+    finally:
+        connection.close()
+
+
+def _state_of(connection: sa.Connection, location: str) -> SchemaState:
+    tables = set(sa.inspect(connection).get_table_names())
+    return _state_from(tables, lambda: connection.exec_driver_sql(_META_QUERY).first(), location)
+
+
+def _state_from(
+    tables: set[str], read_meta: Callable[[], tuple[int, str] | None], location: str
+) -> SchemaState:
+    tables = {name for name in tables if not name.startswith("sqlite_")}
+    if not tables:
+        return SchemaState(None)
+    meta = read_meta() if Meta.__tablename__ in tables else None
+    if meta is None:
+        shown = ", ".join(sorted(tables)[:5])
+        raise NotAnAntmorphDatabaseError(
+            f"{location} is not an antmorph database (it has tables {shown} and no "
+            f"{Meta.__tablename__}); it was left untouched"
+        )
+    return SchemaState(int(meta[0]), str(meta[1]))
+
+
+def _initialize(engine: Engine, location: str) -> SchemaState:
+    """Create the schema unless a concurrent opener did: the check and the creation share one
+    ``BEGIN IMMEDIATE`` transaction, so first-time opens cannot race."""
+    with engine.begin() as connection:
+        state = _state_of(connection, location)
+        if state.schema_version is None:
+            Base.metadata.create_all(connection)
+            connection.execute(
+                sa.insert(Meta).values(
+                    id=1, schema_version=SCHEMA_VERSION, library_version=__version__
+                )
+            )
+            state = SchemaState(SCHEMA_VERSION, __version__)
+    return state
+
+
+def _require_current(state: SchemaState, location: str) -> None:
+    version = state.schema_version
+    if version is not None and version < SCHEMA_VERSION:
+        raise SchemaTooOldError(
+            f"{location} has schema {version} (antmorph {state.library_version}); this antmorph "
+            f"{__version__} needs schema {SCHEMA_VERSION}: back it up, then run "
+            f"`{upgrade_command(location)}`"
+        )
+    if version is not None and version > SCHEMA_VERSION:
+        raise SchemaTooNewError(
+            f"{location} was created by a newer antmorph ({state.library_version}, schema "
+            f"{version}); this is antmorph {__version__} (schema {SCHEMA_VERSION}): upgrade "
+            "antmorph to open it"
+        )
