@@ -11,6 +11,8 @@ import numpy as np
 
 from antmorph.exec.base import BuiltProblem, Problem
 
+_builds: dict[str, int] = {}  # times this process built each problem
+
 
 class ToyOutcome(NamedTuple):
     fitness: float
@@ -99,6 +101,17 @@ class BlasThreads:
         from threadpoolctl import threadpool_info
 
         return lambda payload, item: max((p["num_threads"] for p in threadpool_info()), default=1)
+
+
+@dataclass(frozen=True)
+class WorkerIdentity:
+    """Each item → (process id, times this process has built this problem)."""
+
+    key: str = "worker-identity"
+
+    def build(self) -> BuiltProblem:
+        _builds[self.key] = builds = _builds.get(self.key, 0) + 1
+        return lambda payload, item: (os.getpid(), builds)
 
 
 def _create(path: str) -> bool:

@@ -1,0 +1,193 @@
+"""OpenES against estool's formulas written out independently, plus convergence and resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from antmorph import seeding
+from antmorph.es import ESState, OpenES, candidate, centered_ranks, perturbation
+from antmorph.seeding import Purpose
+
+
+def estool_centered_ranks(x: np.ndarray) -> np.ndarray:
+    ranks = np.empty(len(x), dtype=int)
+    ranks[x.argsort()] = np.arange(len(x))
+    y = ranks.astype(np.float32)
+    y /= x.size - 1
+    y -= 0.5
+    return y
+
+
+class EstoolReference:
+    """estool's OpenES (antithetic, rank fitness) and Adam, noise from the stated streams."""
+
+    def __init__(self, es: OpenES, mu: np.ndarray) -> None:
+        self.es, self.mu = es, mu.copy()
+        self.sigma, self.learning_rate = es.sigma_init, es.learning_rate
+        self.m = np.zeros(mu.size, dtype=np.float32)
+        self.v = np.zeros(mu.size, dtype=np.float32)
+        self.t = 0
+
+    def ask(self, generation: int) -> np.ndarray:
+        half = self.es.popsize // 2
+        rows = [seeding.rng(self.es.seed, Purpose.ES_NOISE, generation, k) for k in range(half)]
+        epsilon_half = np.stack([rng.standard_normal(self.mu.size) for rng in rows])
+        self.epsilon = np.concatenate([epsilon_half, -epsilon_half])
+        self.solutions = self.mu.reshape(1, -1) + self.epsilon * self.sigma
+        return self.solutions
+
+    def tell(self, fitness: np.ndarray) -> None:
+        es = self.es
+        reward = estool_centered_ranks(np.array(fitness))
+        if es.weight_decay > 0:
+            reward += -es.weight_decay * np.mean(self.solutions * self.solutions, axis=1)
+        normalized = (reward - np.mean(reward)) / np.std(reward)
+        change_mu = 1.0 / (es.popsize * self.sigma) * np.dot(self.epsilon.T, normalized)
+        globalg = -change_mu
+        self.t += 1
+        a = self.learning_rate * np.sqrt(1 - es.beta2**self.t) / (1 - es.beta1**self.t)
+        self.m = es.beta1 * self.m + (1 - es.beta1) * globalg
+        self.v = es.beta2 * self.v + (1 - es.beta2) * (globalg * globalg)
+        self.mu = self.mu + -a * self.m / (np.sqrt(self.v) + es.epsilon)
+        if self.sigma > es.sigma_limit:
+            self.sigma *= es.sigma_decay
+        if self.learning_rate > es.learning_rate_limit:
+            self.learning_rate *= es.learning_rate_decay
+
+
+def sphere(x: np.ndarray) -> np.ndarray:
+    return -np.sum((x - 1.0) ** 2, axis=-1)
+
+
+# Decays that reach their limits within a few generations: σ 0.1 → 0.05 → 0.025 → 0.0125.
+FAST_DECAYS = dict(sigma_decay=0.5, sigma_limit=0.02, learning_rate_decay=0.5)
+
+
+@pytest.mark.parametrize("weight_decay", [0.0, 0.01])
+def test_tell_matches_estool_formulas(weight_decay):
+    es = OpenES(
+        seed=11, popsize=16, learning_rate_limit=0.03, weight_decay=weight_decay, **FAST_DECAYS
+    )
+    state = es.init(7, init_std=0.1)
+    reference = EstoolReference(es, state.mean)
+    fitness_rng = np.random.default_rng(0)
+    for generation in range(6):
+        expected = reference.ask(generation)
+        solutions = es.ask(state)
+        np.testing.assert_array_equal(solutions, state.mean + reference.epsilon * state.sigma)
+        np.testing.assert_allclose(solutions, expected, rtol=1e-12, atol=1e-15)
+        fitness = fitness_rng.normal(size=es.popsize).round(1)  # rounding makes ties
+        state, nonfinite = es.tell(state, fitness)
+        reference.tell(fitness)
+        assert nonfinite == 0 and state.generation == generation + 1 and state.t == reference.t
+        np.testing.assert_allclose(state.mean, reference.mu, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(state.m, reference.m, rtol=1e-10, atol=1e-15)
+        np.testing.assert_allclose(state.v, reference.v, rtol=1e-10, atol=1e-15)
+        assert (state.sigma, state.learning_rate) == (reference.sigma, reference.learning_rate)
+    assert state.sigma == 0.0125 and state.learning_rate == 0.025  # stopped one step past a limit
+
+
+def test_centered_ranks_are_estools_on_finite_input_ties_included():
+    fitness = np.random.default_rng(1).integers(0, 5, size=40).astype(float)
+    ranks, nonfinite = centered_ranks(fitness)
+    assert ranks.dtype == np.float32 and nonfinite == 0
+    np.testing.assert_array_equal(ranks, estool_centered_ranks(fitness))
+
+
+def test_nonfinite_fitness_ranks_last_in_index_order_and_is_counted():
+    fitness = np.array([np.nan, 1.0, -np.inf, 0.0, np.inf, 2.0])
+    ranks, nonfinite = centered_ranks(fitness)
+    assert nonfinite == 3
+    np.testing.assert_array_equal(ranks * 5 + 0.5 * 5, [0, 4, 1, 3, 2, 5])
+
+    es = OpenES(seed=2, popsize=6)
+    state, counted = es.tell(es.init(3), fitness)
+    assert counted == 3 and np.all(np.isfinite(state.mean))
+
+
+def test_candidates_rebuild_alone_and_mirror():
+    es = OpenES(seed=5, popsize=10)
+    state = es.tell(es.init(4, init_std=0.1), np.arange(10.0)).state
+    solutions = es.ask(state)
+    for i in range(es.popsize):
+        rebuilt = candidate(state.mean, state.sigma, es.seed, state.generation, i, es.popsize)
+        np.testing.assert_array_equal(rebuilt, solutions[i])
+    np.testing.assert_array_equal(perturbation(5, 1, 7, 10, 4), -perturbation(5, 1, 2, 10, 4))
+    with pytest.raises(IndexError):
+        perturbation(5, 1, 10, 10, 4)
+
+
+def test_initial_means():
+    es = OpenES(seed=9)
+    np.testing.assert_array_equal(es.init(5).mean, np.zeros(5))
+    expected = seeding.rng(9, Purpose.INIT, 0).normal(0.0, 0.1, 5)
+    np.testing.assert_array_equal(es.init(5, init_std=0.1).mean, expected)
+    np.testing.assert_array_equal(es.init(mean=[1, 2]).mean, [1.0, 2.0])
+    with pytest.raises(ValueError):
+        es.init(3, mean=[1, 2])
+    with pytest.raises(ValueError):
+        OpenES(seed=0, popsize=7)
+
+
+def test_converges_on_sphere():
+    es = OpenES(seed=1, popsize=40, learning_rate=0.05, learning_rate_decay=0.99, sigma_decay=0.99)
+    state = es.init(10)
+    for _ in range(300):
+        state = es.tell(state, sphere(es.ask(state))).state
+    assert np.max(np.abs(state.mean - 1.0)) < 0.03
+
+
+def test_converges_on_rastrigin_from_a_distant_start():
+    def rastrigin(x):
+        return -(10 * x.shape[-1] + np.sum(x**2 - 10 * np.cos(2 * np.pi * x), axis=-1))
+
+    # A wide σ smooths the local optima away; its decay then settles into the global basin.
+    es = OpenES(seed=3, popsize=100, sigma_init=1.5, sigma_decay=0.99, learning_rate_decay=0.995)
+    state = es.init(mean=np.full(4, 2.5))
+    for _ in range(400):
+        state = es.tell(state, rastrigin(es.ask(state))).state
+    assert np.max(np.abs(state.mean)) < 0.05 and rastrigin(state.mean) > -0.1
+
+
+def evolve(es: OpenES, state: ESState, generations: int) -> ESState:
+    for _ in range(generations):
+        solutions = es.ask(state)
+        noise = seeding.rng(1, Purpose.EPISODE, state.generation).normal(size=es.popsize)
+        state = es.tell(state, sphere(solutions) + noise).state
+    return state
+
+
+def test_resume_from_bytes_is_bit_identical():
+    es = OpenES(seed=4, popsize=12, **FAST_DECAYS)
+    straight = evolve(es, es.init(6, init_std=0.1), 6)
+    halfway = evolve(es, es.init(6, init_std=0.1), 3)
+    resumed = evolve(es, ESState.from_bytes(halfway.to_bytes()), 3)
+    assert resumed.to_bytes() == straight.to_bytes()
+
+
+def test_state_bytes_reject_other_data():
+    data = OpenES(seed=0).init(3).to_bytes()
+    with pytest.raises(ValueError):
+        ESState.from_bytes(b"XXXX" + data[4:])
+    with pytest.raises(ValueError):
+        ESState.from_bytes(data[:-8])
+
+
+def test_resize_keeps_schedule_and_restarts_adam():
+    es = OpenES(seed=6, popsize=10, **FAST_DECAYS)
+    state = evolve(es, es.init(8), 3)
+    new_mean = np.arange(3.0)
+
+    resized = es.resize(state, new_mean)
+    np.testing.assert_array_equal(resized.mean, new_mean)
+    assert (resized.sigma, resized.learning_rate) == (state.sigma, state.learning_rate)
+    assert resized.generation == state.generation and resized.t == 0
+    assert not resized.m.any() and not resized.v.any() and resized.m.shape == (3,)
+    # A restarted Adam's first step moves every coordinate by almost exactly lr.
+    after = es.tell(resized, np.arange(10.0)).state
+    np.testing.assert_allclose(np.abs(after.mean - new_mean), state.learning_rate, rtol=1e-4)
+
+    fresh = es.resize(state, new_mean, fresh=True)
+    assert (fresh.sigma, fresh.learning_rate) == (es.sigma_init, es.learning_rate)
+    assert fresh.generation == state.generation and fresh.t == 0

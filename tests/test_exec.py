@@ -1,0 +1,112 @@
+"""Executors: identical results everywhere, problems built once per worker, dead workers recovered.
+
+Real worker processes and a real local Ray instance; nothing is mocked.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from antmorph.es import OpenES
+from antmorph.exec import (
+    GenerationProblem,
+    ProcessPoolExecutor,
+    SerialExecutor,
+    WorkerDeathError,
+    run_generation,
+)
+from antmorph.exec.base import guided_chunks
+from antmorph.exec.generation import GenerationPayload
+from antmorph.exec.ray_executor import RayExecutor
+from antmorph.exec.toy import BlasThreads, KillsWorker, NoisyQuadratic, RaisesAt, WorkerIdentity
+
+ES = OpenES(seed=7, popsize=24)
+TOY = NoisyQuadratic(dim=6, steps=2)
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    with RayExecutor(workers=2) as executor:
+        yield executor
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with ProcessPoolExecutor(workers=2) as executor:
+        yield executor
+
+
+def evolve(executor, generations: int = 3) -> tuple[list[np.ndarray], bytes]:
+    state, history = ES.init(6, init_std=0.1), []
+    for _ in range(generations):
+        generation = run_generation(executor, ES, state, TOY)
+        history.append(generation.fitness)
+        state = generation.state
+    return history, state.to_bytes()
+
+
+def payload_and_expected() -> tuple[GenerationPayload, list]:
+    state = ES.init(6, init_std=0.1)
+    payload = GenerationPayload(state.mean, state.sigma, ES.seed, state.generation, ES.popsize)
+    return payload, SerialExecutor().map(GenerationProblem(TOY), payload, range(ES.popsize))
+
+
+def test_guided_chunks_cover_the_items_in_order_and_shrink():
+    chunks = list(guided_chunks(500, 4))
+    assert [i for chunk in chunks for i in chunk] == list(range(500))
+    sizes = [len(chunk) for chunk in chunks]
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
+
+
+def test_every_executor_gives_the_serial_results(pool, ray_executor):
+    expected_fitness, expected_state = evolve(SerialExecutor())
+    with ProcessPoolExecutor(workers=1) as single:
+        runs = {"pool-1": evolve(single), "pool-2": evolve(pool), "ray-2": evolve(ray_executor)}
+    for name, (fitness, state) in runs.items():
+        np.testing.assert_array_equal(np.stack(fitness), np.stack(expected_fitness), err_msg=name)
+        assert state == expected_state, name
+
+
+@pytest.mark.parametrize("name", ["pool", "ray"])
+def test_workers_build_once_and_run_one_blas_thread(name, pool, ray_executor):
+    executor = {"pool": pool, "ray": ray_executor}[name]
+    first = executor.map(WorkerIdentity(), None, range(20))
+    second = executor.map(WorkerIdentity(), None, range(20))
+    assert {builds for _, builds in first + second} == {1}
+    assert set(executor.map(BlasThreads(), None, range(8))) == {1}
+
+
+@pytest.mark.parametrize("name", ["pool", "ray"])
+def test_a_killed_worker_is_replaced_and_its_chunk_rerun(name, pool, ray_executor, tmp_path):
+    executor = {"pool": pool, "ray": ray_executor}[name]
+    payload, expected = payload_and_expected()
+    once = KillsWorker(GenerationProblem(TOY), item=13, marker=str(tmp_path / "killed"))
+    assert executor.map(once, payload, range(ES.popsize)) == expected
+    assert (tmp_path / "killed").exists()
+
+
+@pytest.mark.parametrize("name", ["pool", "ray"])
+def test_a_problem_that_always_kills_fails_clearly(name, pool, ray_executor):
+    executor = {"pool": pool, "ray": ray_executor}[name]
+    payload, expected = payload_and_expected()
+    always = KillsWorker(GenerationProblem(TOY), item=13)
+    with pytest.raises(WorkerDeathError, match="3 .* died running problem 'kills-worker"):
+        executor.map(always, payload, range(ES.popsize))
+    assert executor.map(GenerationProblem(TOY), payload, range(ES.popsize)) == expected
+
+
+def test_pool_names_the_signal():
+    with (
+        ProcessPoolExecutor(workers=1, max_deaths=1) as executor,
+        pytest.raises(WorkerDeathError, match="killed by SIGKILL"),
+    ):
+        executor.map(KillsWorker(RaisesAt(None), item=0), None, [0])
+
+
+@pytest.mark.parametrize("name", ["serial", "pool", "ray"])
+def test_a_problem_error_surfaces_and_the_executor_goes_on(name, pool, ray_executor):
+    executor = {"serial": SerialExecutor(), "pool": pool, "ray": ray_executor}[name]
+    with pytest.raises(ValueError, match="bad item 3"):
+        executor.map(RaisesAt(3), None, range(10))
+    assert executor.map(RaisesAt(None), None, range(10)) == list(range(10))
