@@ -1,7 +1,8 @@
 """What goes into the store and what comes out: plain, immutable values.
 
 Reads return these rather than ORM objects, so nothing lazy-loads after its session has closed
-(no hidden N+1 queries, no detached-instance errors in reports).
+(no hidden N+1 queries, no detached-instance errors in reports). Records that hold arrays compare
+by identity (``eq=False``): element-wise array equality has no single truth value.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ STALE = "STALE"
 process died (SIGKILL, power cut, OOM), and it can be resumed."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GenerationRecord:
     """One generation as the run loop reports it; the store derives the fitness summaries."""
 
@@ -40,7 +41,7 @@ class GenerationRecord:
     wall_time_s: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MergeRecord:
     """A merge done in the generation it is recorded with (the checkpoint is post-merge)."""
 
@@ -100,7 +101,7 @@ class RunSummary:
     best_mean_fitness: float | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Checkpoint:
     """What an exact resume needs: the ES state after ``generation`` and the rules in force.
 
@@ -115,7 +116,7 @@ class Checkpoint:
     assignment_version: int | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GenerationCurves:
     """Every generation of a run, column by column; ``fitness`` is (generations, population)."""
 
@@ -134,7 +135,7 @@ class GenerationCurves:
     wall_time_s: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MergeEvent:
     id: int
     run_id: int
@@ -148,7 +149,7 @@ class MergeEvent:
     recorded_at: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BranchPoint:
     """A merge event with the post-merge checkpoint a branch starts from."""
 

@@ -81,7 +81,7 @@ class RunStore:
         self.stale_after_s = stale_after_s
         self._engine = open_database(self.url, create=create)
         self._writes = sessionmaker(self._engine, expire_on_commit=False)
-        self._reads = sessionmaker(self._engine.execution_options(**READER))
+        self._reads = sessionmaker(self._engine.execution_options(**READER), expire_on_commit=False)
 
     def __getstate__(self) -> dict[str, Any]:
         return {"url": self.url, "stale_after_s": self.stale_after_s}

@@ -1,0 +1,350 @@
+"""Round-trips, lineage, resume, stale runs and schema checks of the run store, on real files."""
+
+from __future__ import annotations
+
+import pickle
+import sqlite3
+import time
+
+import numpy as np
+import pytest
+
+from antmorph import store
+from antmorph.store import (
+    EvaluationEpisode,
+    GenerationRecord,
+    MergeRecord,
+    RunStatus,
+    RunStore,
+)
+from antmorph.store import schema as store_schema
+
+SPECIAL = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e150, 1.0 / 3.0])
+
+
+def generation(index: int, fitness: np.ndarray | None = None) -> GenerationRecord:
+    if fitness is None:
+        fitness = np.random.default_rng(index).normal(size=20)
+    return GenerationRecord(
+        generation=index,
+        fitness=fitness,
+        sigma=0.1 * 0.999**index,
+        learning_rate=0.1 * 0.9999**index,
+        rule_count=12,
+        env_steps=1000 * index,
+        wall_time_s=0.5,
+    )
+
+
+def merge(rules_before: int = 12, rules_after: int = 6) -> MergeRecord:
+    rng = np.random.default_rng(7)
+    return MergeRecord(
+        rule_table_before=rng.normal(size=(rules_before, 5)),
+        rule_table_after=rng.normal(size=(rules_after, 5)),
+        assignment=rng.integers(0, rules_after, size=48),
+        inertia=1.25,
+        cluster_sizes=np.full(rules_after, 2),
+    )
+
+
+@pytest.fixture
+def db(tmp_path):
+    with RunStore(tmp_path / "antmorph.db") as opened:
+        yield opened
+
+
+def new_run(db: RunStore, name: str = "run", **kwargs) -> int:
+    return db.create_run(
+        name=name,
+        config={"pop": 20, "sigma": 0.1},
+        seed=42,
+        initial_assignment=np.arange(48) % 12,
+        **kwargs,
+    )
+
+
+def assert_bits_equal(actual: np.ndarray, expected: np.ndarray) -> None:
+    assert actual.dtype == np.float64
+    assert actual.tobytes() == np.asarray(expected, dtype=np.float64).tobytes()
+
+
+def test_arrays_round_trip_bit_exactly():
+    assert_bits_equal(store.decode_float64(store.encode_float64(SPECIAL)), SPECIAL)
+    table = np.stack([SPECIAL, SPECIAL[::-1]]).astype(">f8")  # big-endian in, same values out
+    decoded = store.decode_array(store.encode_array(table))
+    assert decoded.shape == (2, 7) and decoded.dtype == np.dtype("<f8")
+    assert decoded.tobytes() == table.astype("<f8").tobytes()
+    with pytest.raises(TypeError):
+        store.encode_array(np.array([object()]))
+
+
+def test_run_round_trip_and_lookup(db):
+    run_id = new_run(db, preset="demo", provenance={"versions": {"numpy": "1"}})
+    run = db.get_run(run_id)
+    assert db.get_run("run") == run and db.get_run(str(run_id)) == run
+    assert (run.name, run.preset, run.seed, run.status) == ("run", "demo", 42, RunStatus.RUNNING)
+    assert run.config == {"pop": 20, "sigma": 0.1}
+    assert run.config_hash == store.config_hash({"sigma": 0.1, "pop": 20})
+    assert run.provenance == {"versions": {"numpy": "1"}}
+    assert run.state == "RUNNING" and run.ended_at is None
+    with pytest.raises(store.DuplicateRunNameError, match="already exists"):
+        new_run(db)
+    with pytest.raises(store.UnknownRunError, match="no run with name or id 'nope'"):
+        db.get_run("nope")
+    with pytest.raises(store.UnknownRunError, match="no run with id 99"):
+        db.record_generation(99, generation(0), b"")
+    with pytest.raises(store.UnknownMergeEventError, match="no merge event with id 5"):
+        db.get_merge_event(5)
+
+
+def test_default_provenance_names_the_versions(db):
+    provenance = db.get_run(new_run(db)).provenance
+    assert {"python", "numpy", "mujoco", "scikit-learn", "sqlalchemy", "antmorph"} <= set(
+        provenance["versions"]
+    )
+    assert provenance["hostname"] and provenance["platform"]
+    assert isinstance(provenance["threadpools"], list)
+    changed = dict(provenance["versions"], numpy="0.0")
+    assert store.version_differences(provenance, {"versions": changed}) == [
+        f"numpy {provenance['versions']['numpy']} -> 0.0"
+    ]
+
+
+def test_generation_curves_keep_every_fitness_bit_exact(db):
+    run_id = new_run(db)
+    fitnesses = [np.random.default_rng(g).normal(size=7) for g in range(3)] + [SPECIAL]
+    for index, fitness in enumerate(fitnesses):
+        db.record_generation(run_id, generation(index, fitness), b"state")
+    all_nonfinite = np.full(7, np.nan)
+    db.record_generation(run_id, generation(4, all_nonfinite), b"state")
+    curves = db.generations(run_id)
+    assert curves.generation.tolist() == [0, 1, 2, 3, 4]
+    assert_bits_equal(curves.fitness, np.stack([*fitnesses, all_nonfinite]))
+    finite = SPECIAL[np.isfinite(SPECIAL)]
+    assert curves.fitness_mean[3] == finite.mean() and curves.fitness_max[3] == finite.max()
+    assert curves.fitness_min[3] == finite.min() and curves.fitness_std[3] == finite.std()
+    assert curves.nonfinite_count.tolist() == [0, 0, 0, 3, 7]
+    assert np.isnan(curves.fitness_mean[4])
+    assert curves.sigma[2] == 0.1 * 0.999**2 and curves.env_steps.tolist()[-1] == 4000
+    summary = db.list_runs()[0]
+    assert summary.last_generation == 4
+    assert summary.best_mean_fitness == np.nanmax(curves.fitness_mean)
+
+
+def test_checkpoints_roll_and_are_kept_at_merges_and_every_k(db, tmp_path):
+    run_id = new_run(db)
+    event_id = None
+    for index in range(10):
+        event = db.record_generation(
+            run_id,
+            generation(index),
+            f"state {index}".encode(),
+            merge=merge() if index == 4 else None,
+            keep_every=3,
+        )
+        event_id = event_id or event
+    kept = sqlite3.connect(tmp_path / "antmorph.db").execute(
+        "SELECT generation, kept FROM checkpoints ORDER BY generation"
+    )
+    expected = [(2, "periodic"), (4, "merge"), (5, "periodic"), (8, "periodic"), (9, None)]
+    assert kept.fetchall() == expected
+    latest = db.latest_checkpoint(run_id)
+    assert (latest.generation, latest.state, latest.assignment_version) == (9, b"state 9", 1)
+    np.testing.assert_array_equal(latest.assignment, merge().assignment)
+    point = db.get_merge_event(event_id)
+    assert (point.event.generation, point.event.rules_before, point.event.rules_after) == (4, 12, 6)
+    assert_bits_equal(point.event.rule_table_before, merge().rule_table_before)
+    assert_bits_equal(point.event.rule_table_after, merge().rule_table_after)
+    assert point.event.inertia == 1.25 and point.event.cluster_sizes.tolist() == [2] * 6
+    assert (point.checkpoint.generation, point.checkpoint.state) == (4, b"state 4")
+    np.testing.assert_array_equal(point.checkpoint.assignment, merge().assignment)
+    assert [event.id for event in db.merge_events(run_id)] == [event_id]
+
+
+def test_a_generation_is_all_or_nothing(db):
+    run_id = new_run(db)
+    db.record_generation(run_id, generation(0), b"zero")
+    with pytest.raises(store.StoreError, match="database error"):
+        db.record_generation(run_id, generation(0), b"again", merge=merge())  # duplicate row
+    assert db.latest_checkpoint(run_id).state == b"zero"
+    assert db.merge_events(run_id) == [] and len(db.generations(run_id).generation) == 1
+
+
+def test_branch_lineage_and_its_starting_checkpoint(db):
+    parent = new_run(db, name="parent")
+    for index in range(3):
+        at_merge = merge() if index == 1 else None
+        db.record_generation(parent, generation(index), bytes([index]), merge=at_merge)
+    event_id = db.merge_events(parent)[0].id
+    point = db.get_merge_event(event_id)
+    branch = db.create_run(
+        name="branch",
+        config={},
+        seed=42,
+        initial_assignment=point.checkpoint.assignment,
+        branched_from_merge_id=event_id,
+    )
+    grandchild = new_run(db, name="grandchild")
+    start = db.latest_checkpoint(branch)
+    assert (start.run_id, start.generation, start.state) == (parent, 1, bytes([1]))
+    db.set_status(branch, RunStatus.INTERRUPTED)
+    resumed = db.resume_run(branch)  # killed before its first generation
+    assert (resumed.run_id, resumed.generation, resumed.state) == (parent, 1, bytes([1]))
+    assert db.generations(parent).generation.tolist() == [0, 1, 2]
+    lineage = db.lineage(branch)
+    assert lineage.run.parent_run_id == parent and lineage.run.branched_from_merge_id == event_id
+    assert [run.name for run in lineage.ancestors] == ["parent"]
+    assert [run.name for run in db.lineage(parent).children] == ["branch"]
+    assert db.lineage(grandchild).ancestors == ()
+
+
+def test_resume_deletes_what_lies_beyond_the_checkpoint(db, tmp_path):
+    run_id = new_run(db)
+    for index in range(4):
+        db.record_generation(run_id, generation(index), bytes([index]))
+    with pytest.raises(store.RunInProgressError, match="is running"):
+        db.resume_run(run_id)
+    db.set_status(run_id, RunStatus.INTERRUPTED)
+    assert db.get_run(run_id).ended_at is not None
+    # A writer that broke the one-transaction rule: generations without their checkpoint.
+    with sqlite3.connect(tmp_path / "antmorph.db") as raw:
+        raw.execute(
+            "INSERT INTO generations SELECT run_id, generation + 10, fitness_mean, fitness_max,"
+            " fitness_min, fitness_std, nonfinite_count, sigma, learning_rate, rule_count,"
+            " env_steps, wall_time_s, recorded_at, fitness FROM generations"
+        )
+    checkpoint = db.resume_run(run_id)
+    assert (checkpoint.generation, checkpoint.state) == (3, bytes([3]))
+    assert db.generations(run_id).generation.tolist() == [0, 1, 2, 3]
+    run = db.get_run(run_id)
+    assert run.status is RunStatus.RUNNING and run.ended_at is None
+    with pytest.raises(ValueError, match="resume_run"):
+        db.set_status(run_id, RunStatus.RUNNING)
+
+
+def test_stale_runs_are_detected(tmp_path):
+    with RunStore(tmp_path / "antmorph.db", stale_after_s=0.2) as db:
+        alive, dead, done = new_run(db, "alive"), new_run(db, "dead"), new_run(db, "done")
+        db.set_status(done, RunStatus.FINISHED)
+        time.sleep(0.3)
+        db.heartbeat(alive)
+        assert [run.id for run in db.stale_runs()] == [dead]
+        states = {summary.run.name: summary.run.state for summary in db.list_runs()}
+        assert states == {"alive": "RUNNING", "dead": store.STALE, "done": "FINISHED"}
+        assert db.resume_run(dead) is None  # nothing done yet: start from scratch
+        assert db.stale_runs() == []
+
+
+def test_evaluations_round_trip(db):
+    run_id = new_run(db)
+    episodes = [
+        EvaluationEpisode(name, ankles, episode, score, 1.0, 2.0, -0.5, -0.1, 0.0, 1000)
+        for name, ankles in (("standard", (0.4,) * 4), ("FL-0.35", (0.35, 0.4, 0.4, 0.4)))
+        for episode, score in enumerate([1.5, np.inf, np.nan])
+    ]
+    first = db.record_evaluation(run_id, 1599, episodes)
+    second = db.record_evaluation(run_id, 600, episodes[:1])
+    batches = db.evaluations(run_id)
+    assert [(batch.id, batch.generation) for batch in batches] == [(first, 1599), (second, 600)]
+    got = batches[0].episodes
+    assert [e.score for e in got[:2]] == [1.5, np.inf] and np.isnan(got[2].score)
+    assert [dataclass_without_score(e) for e in got] == list(map(dataclass_without_score, episodes))
+    assert batches[1].episodes == tuple(episodes[:1])
+
+
+def dataclass_without_score(episode: EvaluationEpisode) -> tuple:
+    return (episode.morphology, episode.ankles, episode.episode, episode.steps, episode.progress)
+
+
+def test_store_pickles_as_its_url(db):
+    run_id = new_run(db)
+    clone = pickle.loads(pickle.dumps(db))
+    assert clone.url == db.url and clone.get_run(run_id).name == "run"
+    clone.close()
+
+
+def test_missing_database_is_not_created_when_asked_not_to(tmp_path):
+    path = tmp_path / "missing.db"
+    with pytest.raises(store.MissingDatabaseError, match="no antmorph database at"):
+        RunStore(path, create=False)
+    assert not path.exists()
+
+
+@pytest.mark.parametrize(
+    "make_file",
+    [
+        pytest.param(lambda path: path.write_bytes(np.random.bytes(8192)), id="random-binary"),
+        pytest.param(
+            lambda path: sqlite3.connect(path).execute("CREATE TABLE t (x)").connection.commit(),
+            id="other-sqlite",
+        ),
+        pytest.param(lambda path: _wal_sqlite(path), id="other-sqlite-wal"),
+    ],
+)
+def test_foreign_files_are_refused_and_left_untouched(tmp_path, make_file):
+    path = tmp_path / "foreign.db"
+    make_file(path)
+    before = sorted(p.name for p in tmp_path.iterdir()), path.read_bytes()
+    for attempt in (lambda: RunStore(path), lambda: store.upgrade(path)):
+        with pytest.raises(store.NotAnAntmorphDatabaseError, match="left untouched"):
+            attempt()
+    assert (sorted(p.name for p in tmp_path.iterdir()), path.read_bytes()) == before
+
+
+def _wal_sqlite(path):
+    connection = sqlite3.connect(path)
+    connection.execute("PRAGMA journal_mode=WAL")
+    connection.execute("CREATE TABLE t (x)")
+    connection.commit()
+    connection.close()
+
+
+def test_newer_schema_is_refused(tmp_path):
+    path = tmp_path / "antmorph.db"
+    RunStore(path).close()
+    with sqlite3.connect(path) as raw:
+        raw.execute("UPDATE antmorph_meta SET schema_version = 99, library_version = '9.0'")
+    for attempt in (lambda: RunStore(path), lambda: store.upgrade(path)):
+        with pytest.raises(store.SchemaTooNewError, match="created by a newer antmorph"):
+            attempt()
+
+
+def test_older_schema_asks_for_the_upgrade_command_and_upgrades(tmp_path, monkeypatch):
+    path = tmp_path / "antmorph.db"
+    with RunStore(path) as db:
+        run_id = new_run(db)
+        db.record_generation(run_id, generation(0), b"state")
+        indexes_before = _index_names(path)
+
+    def add_notes_column(connection):
+        connection.exec_driver_sql("ALTER TABLE runs ADD COLUMN notes TEXT")
+
+    # This antmorph is one schema ahead of the file: schema 2 adds runs.notes.
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 2)
+    monkeypatch.setitem(store_schema.MIGRATIONS, 1, add_notes_column)
+    with pytest.raises(store.SchemaTooOldError) as refused:
+        RunStore(path)
+    assert f"antmorph db upgrade --db {path}" in str(refused.value)
+    assert "\n" not in str(refused.value)
+    assert store.upgrade(path) == (1, 2)
+    assert store.upgrade(path) == (2, 2)  # idempotent
+    assert _index_names(path) == indexes_before
+    with RunStore(path, create=False) as db:
+        assert db.generations(run_id).generation.tolist() == [0]
+    columns = [row[1] for row in sqlite3.connect(path).execute("PRAGMA table_info(runs)")]
+    assert "notes" in columns
+
+
+def _index_names(path) -> set[str]:
+    rows = sqlite3.connect(path).execute("SELECT name FROM sqlite_master WHERE type = 'index'")
+    return {row[0] for row in rows}
+
+
+def test_sqlite_connection_policy(db, tmp_path):
+    raw = sqlite3.connect(tmp_path / "antmorph.db")
+    assert raw.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    with db._engine.connect() as connection:
+        pragma = connection.exec_driver_sql
+        assert pragma("PRAGMA foreign_keys").scalar() == 1
+        assert pragma("PRAGMA synchronous").scalar() == 1  # NORMAL
+        assert pragma("PRAGMA busy_timeout").scalar() == 20000
