@@ -7,6 +7,11 @@ paper's schedule from 12,288 N(0, 0.1) rules: 12,288 → 6,144 takes 26-31 s (k-
 dominates; Lloyd converges in ~5 iterations), → 3,072 8 s, → 1,536 5 s, → 768 and → 384 under
 1 s: under a minute per run, negligible next to the 200 generations between merges, so no
 faster settings (``init="random"``, a lower ``n_init``) are needed.
+
+K-Means runs on one thread: scikit-learn sums its thread-local partial centres in whatever order
+the threads finish, so with 2 threads the centres differed from 1 thread in the last bit
+(5.6e-17), which would make a merge depend on the machine's core count. One thread cost nothing
+measurable (12,288 → 6,144: 33 s on 1 thread, 40 s on 2, on a busy 2-core machine).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from antmorph.policies.rules import ASSIGNMENT_DTYPE
 
@@ -74,7 +80,8 @@ def merge(rules: np.ndarray, assignment: np.ndarray, n_rules: int, seed: int) ->
     old_assignment = np.asarray(assignment)
     if old_assignment.size and (old_assignment.min() < 0 or old_assignment.max() >= current):
         raise ValueError(f"the assignment refers to rules outside [0, {current})")
-    kmeans = KMeans(n_clusters=int(n_rules), random_state=seed, **KMEANS_SETTINGS).fit(table)
+    with threadpool_limits(limits=1):
+        kmeans = KMeans(n_clusters=int(n_rules), random_state=seed, **KMEANS_SETTINGS).fit(table)
     labels = kmeans.labels_.astype(ASSIGNMENT_DTYPE)
     return MergeResult(
         rules=kmeans.cluster_centers_,

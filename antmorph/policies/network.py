@@ -11,10 +11,11 @@ Life cycle (one policy per worker, reused across episodes; ``spec.build()`` make
 Random draws, all from the ``rng`` given to ``reset``: the initial weights (Hebbian, in
 ``reset``), then the input noise (``act``, training only, ``obs_dim`` normals per step).
 
-Precision: float64 throughout. float32 saved 5 µs of ~14 µs per step, but unnormalised Hebbian
-weights integrate ~1000 rounding errors per episode and the closed loop with the physics
-amplifies them, so float32 episodes drift from float64 ones; float64 keeps the kernels equal to
-a plain per-connection loop to the last bit.
+Precision: float64 throughout. float32 would save about 5 µs of ~14 µs per step, but the
+unnormalised Hebbian weights integrate every rounding error: over 960 steps on the same inputs,
+float32 weights drifted 5e-6 (relative) and actions up to 1e-5 from float64, differences that
+contact-rich physics amplifies in closed loop. float64 keeps the kernels equal to a plain
+per-connection loop (up to 1 ulp of tanh) and the policy step well under the physics step.
 """
 
 from __future__ import annotations
