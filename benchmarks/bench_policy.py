@@ -1,13 +1,14 @@
 """Cost of one policy step (act + learn) as a ratio to one control step of the physics.
 
 Measured in one process, in alternating rounds, so that machine noise hits both sides alike;
-each figure is the best round, since noise only ever adds time. The control step is 4 × ``mujoco.mj_step`` on the standard body under a mild
-trot-like control (±0.3, about 3.8 contacts per step): the cheapest of the nonzero controls
-tried (±0.8 and uniform random cost 1.4-1.9x more), so the ratios err on the high side.
-Policies: the 12,288-rule Hebbian network (where Evolve & Merge starts), the 384-rule one (where
-it ends), and the static network; plus the best plain numpy version of the Hebbian step, to show
-why the kernels use numba. Also reported: numba's
-one-off compile cost in a fresh process with an empty cache, and its cache load after that.
+each figure is the best round, since noise only ever adds time. The control step is
+4 × ``mujoco.mj_step`` on the standard body under a mild trot-like control (±0.3, about 3.8
+contacts per step): the cheapest of the nonzero controls tried (±0.8 and uniform random cost
+1.4-1.9x more), so the ratios err on the high side. Policies: the 12,288-rule Hebbian network
+(where Evolve & Merge starts), the 384-rule one (where it ends) and the static network; plus the
+best plain numpy version of the Hebbian step, which shows why the kernels use numba. Also
+reported: numba's one-off compile cost in a fresh process with an empty cache, and its cache
+load after that.
 
     python benchmarks/bench_policy.py [--steps 2000] [--rounds 7]
 
