@@ -129,6 +129,8 @@ class OpenES:
         self, n_params: int | None = None, *, init_std: float = 0.0, mean: np.ndarray | None = None
     ) -> ESState:
         """Generation 0 at ``mean``, or at zeros (estool), or N(0, init_std²) (the paper: 0.1)."""
+        if n_params is None and mean is None:
+            raise ValueError("give the number of parameters or the initial mean")
         if mean is None:
             rng = seeding.rng(self.seed, Purpose.INIT, INIT_MEAN_KEY)
             mean = rng.normal(0.0, init_std, n_params) if init_std else np.zeros(n_params)

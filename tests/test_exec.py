@@ -11,7 +11,7 @@ import pytest
 from antmorph.es import OpenES
 from antmorph.exec import (
     GenerationProblem,
-    ProcessPoolExecutor,
+    PoolExecutor,
     SerialExecutor,
     WorkerDeathError,
     run_generation,
@@ -19,7 +19,14 @@ from antmorph.exec import (
 from antmorph.exec.base import guided_chunks
 from antmorph.exec.generation import GenerationPayload
 from antmorph.exec.ray_executor import RayExecutor
-from antmorph.exec.toy import BlasThreads, KillsWorker, NoisyQuadratic, RaisesAt, WorkerIdentity
+from antmorph.exec.toy import (
+    BlasThreads,
+    Echo,
+    KillsWorker,
+    NoisyQuadratic,
+    RaisesAt,
+    WorkerIdentity,
+)
 
 ES = OpenES(seed=7, popsize=24)
 TOY = NoisyQuadratic(dim=6, steps=2)
@@ -33,7 +40,7 @@ def ray_executor():
 
 @pytest.fixture(scope="module")
 def pool():
-    with ProcessPoolExecutor(workers=2) as executor:
+    with PoolExecutor(workers=2) as executor:
         yield executor
 
 
@@ -61,7 +68,7 @@ def test_guided_chunks_cover_the_items_in_order_and_shrink():
 
 def test_every_executor_gives_the_serial_results(pool, ray_executor):
     expected_fitness, expected_state = evolve(SerialExecutor())
-    with ProcessPoolExecutor(workers=1) as single:
+    with PoolExecutor(workers=1) as single:
         runs = {"pool-1": evolve(single), "pool-2": evolve(pool), "ray-2": evolve(ray_executor)}
     for name, (fitness, state) in runs.items():
         np.testing.assert_array_equal(np.stack(fitness), np.stack(expected_fitness), err_msg=name)
@@ -98,10 +105,10 @@ def test_a_problem_that_always_kills_fails_clearly(name, pool, ray_executor):
 
 def test_pool_names_the_signal():
     with (
-        ProcessPoolExecutor(workers=1, max_deaths=1) as executor,
+        PoolExecutor(workers=1, max_deaths=1) as executor,
         pytest.raises(WorkerDeathError, match="killed by SIGKILL"),
     ):
-        executor.map(KillsWorker(RaisesAt(None), item=0), None, [0])
+        executor.map(KillsWorker(Echo(), item=0), None, [0])
 
 
 @pytest.mark.parametrize("name", ["serial", "pool", "ray"])
@@ -109,4 +116,4 @@ def test_a_problem_error_surfaces_and_the_executor_goes_on(name, pool, ray_execu
     executor = {"serial": SerialExecutor(), "pool": pool, "ray": ray_executor}[name]
     with pytest.raises(ValueError, match="bad item 3"):
         executor.map(RaisesAt(3), None, range(10))
-    assert executor.map(RaisesAt(None), None, range(10)) == list(range(10))
+    assert executor.map(Echo(), None, range(10)) == list(range(10))

@@ -8,13 +8,13 @@ optional dependency, imported only there).
 
 from antmorph.exec.base import Executor, Problem, WorkerDeathError
 from antmorph.exec.generation import GenerationProblem, evaluate_generation, run_generation
-from antmorph.exec.pool import ProcessPoolExecutor
+from antmorph.exec.pool import PoolExecutor
 from antmorph.exec.serial import SerialExecutor
 
 __all__ = [
     "Executor",
     "GenerationProblem",
-    "ProcessPoolExecutor",
+    "PoolExecutor",
     "Problem",
     "SerialExecutor",
     "WorkerDeathError",

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import pickle
+import signal
 import traceback
 from collections import deque
 from collections.abc import Sequence
@@ -37,7 +38,7 @@ class WorkerError(Exception):
     """Chained under an exception raised in a worker; its message is the worker's traceback."""
 
 
-class ProcessPoolExecutor(Executor):
+class PoolExecutor(Executor):
     def __init__(self, workers: int | None = None, *, max_deaths: int = MAX_DEATHS) -> None:
         self.workers = workers or available_cores()
         self.max_deaths = max_deaths
@@ -159,7 +160,9 @@ class _Worker:
 
 
 def _serve(conn: Connection) -> None:
-    """A worker's life: receive chunks, reply with results or the exception, until told to stop."""
+    """A worker's life: receive chunks, reply with results or the exception, until told to stop.
+    Ctrl-C is the master's to handle: it stops the workers."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     pin_blas_threads()
     problems: dict[str, Problem] = {}
     payload = None

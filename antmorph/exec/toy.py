@@ -73,6 +73,16 @@ class KillsWorker:
 
 
 @dataclass(frozen=True)
+class Echo:
+    """Each item back, the payload unused: what an executor costs by itself."""
+
+    key: str = "echo"
+
+    def build(self) -> BuiltProblem:
+        return lambda payload, item: item
+
+
+@dataclass(frozen=True)
 class RaisesAt:
     """Raises ``ValueError`` at ``item``: a bug in a problem, which must surface, not be retried."""
 

@@ -1,0 +1,108 @@
+"""One ES generation at pop 500 on 1 and 2 worker processes: speed-up and the master's share.
+
+The master's part of a generation is the ES update (``tell``, which regenerates the noise rows)
+plus the executor's own cost (shipping the payload, dispatching chunks, collecting results),
+measured by mapping a no-op problem with the same payload. Workers rebuild their candidates from
+seeds, so the master never forms the (pop × n) candidate matrix: ``ask`` costs it nothing.
+
+    python benchmarks/bench_es.py [--problem episode|toy] [--steps 200] [--popsize 500]
+
+``episode`` (default): ``antmorph.rollout.EpisodeProblem``, the Hebbian network with one rule per
+connection (12,288 rules, 61,440 parameters) on the standard body, episodes cut at ``--steps``
+(they may end earlier, when the ant falls). ``toy``: a problem of the same size doing ``--steps``
+rounds of network-sized numpy work per candidate.
+
+The share is then extrapolated to 1000-step episodes: the workers' time scaled by
+1000 / (mean steps measured), the master's part unchanged, on 2 workers and on 16 (the workers'
+time divided by 8, as if it scaled perfectly; the master's part does not shrink).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+from antmorph.es import OpenES
+from antmorph.exec import PoolExecutor, evaluate_generation
+from antmorph.exec.generation import GenerationPayload, GenerationProblem
+from antmorph.exec.toy import Echo, NoisyQuadratic
+
+N_PARAMS = 12_288 * 5
+
+
+def make_problem(name: str, steps: int):
+    if name == "toy":
+        return NoisyQuadratic(dim=N_PARAMS, steps=steps)
+    from antmorph.policies import PolicySpec
+    from antmorph.rollout import EpisodeProblem
+
+    spec = PolicySpec.hebbian_per_connection()
+    assert spec.num_params == N_PARAMS
+    return EpisodeProblem(spec, max_steps=steps)
+
+
+def timed(fn, *args):
+    start = time.perf_counter()
+    result = fn(*args)
+    return time.perf_counter() - start, result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problem", choices=("episode", "toy"), default="episode")
+    parser.add_argument("--steps", type=int, default=200, help="episode length cap")
+    parser.add_argument("--popsize", type=int, default=500)
+    args = parser.parse_args()
+
+    problem = make_problem(args.problem, args.steps)
+    es = OpenES(seed=0, popsize=args.popsize)
+    state = es.init(N_PARAMS, init_std=0.1)
+    fitness = np.random.default_rng(0).normal(size=es.popsize)
+    tell = statistics.median(timed(es.tell, state, fitness)[0] for _ in range(3))
+    payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
+    print(
+        f"{args.problem} problem, {N_PARAMS} parameters, pop {es.popsize}, cap {args.steps} steps"
+    )
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (others' work skews it)")
+    print(f"master: tell {tell:.3f} s")
+
+    generation, shipping, outcomes = {}, {}, {}
+    for workers in (1, 2):
+        with PoolExecutor(workers) as executor:
+            executor.map(GenerationProblem(problem), payload, range(workers))  # build everywhere
+            shipping[workers] = min(
+                timed(executor.map, Echo(), payload, range(es.popsize))[0] for _ in range(3)
+            )
+            elapsed, outcomes[workers] = timed(evaluate_generation, executor, es, state, problem)
+        generation[workers] = elapsed + tell
+        print(
+            f"{workers} worker(s): generation {generation[workers]:.2f} s "
+            f"(evaluation {elapsed:.2f} s, of which executor overhead {shipping[workers]:.3f} s)"
+        )
+    assert np.array_equal(outcomes[1].fitness, outcomes[2].fitness), "results depend on workers"
+
+    speedup = generation[1] / generation[2]
+    master = tell + shipping[2]
+    share = master / generation[2]
+    mean_steps = float(outcomes[2].steps.mean())
+    work = (generation[2] - master) * 1000 / mean_steps  # 2 workers, 1000-step episodes
+    share_1000 = master / (work + master)
+    share_1000_16 = master / (work * 2 / 16 + master)
+    print(f"mean episode length {mean_steps:.0f} steps; speed-up 2 vs 1 worker {speedup:.2f}")
+    print(
+        f"master share {share:.3f} measured; with 1000-step episodes {share_1000:.3f} on 2 workers"
+    )
+    print(f"and {share_1000_16:.3f} on 16 workers (extrapolated)")
+    print(
+        f"RESULT speedup_2_workers={speedup:.3f} master_share={share:.4f} "
+        f"master_share_1000_steps={share_1000:.4f} master_share_1000_steps_16_workers="
+        f"{share_1000_16:.4f} tell_s={tell:.3f} mean_steps={mean_steps:.0f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
