@@ -20,6 +20,7 @@ per-connection loop (up to 1 ulp of tanh) and the policy step well under the phy
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -39,7 +40,7 @@ def _read_only(view: np.ndarray) -> np.ndarray:
     return view
 
 
-class Policy:
+class Policy(ABC):
     """What is common to all networks: buffers, the forward pass, input noise."""
 
     def __init__(self, spec: PolicySpec) -> None:
@@ -59,8 +60,9 @@ class Policy:
         # Compile the kernels (or load them from numba's cache) now, not inside the first episode.
         self.act(self._noise)
 
+    @abstractmethod
     def set_params(self, params: np.ndarray) -> None:
-        raise NotImplementedError
+        """Load a genome (``spec.num_params`` floats); once per genome, not per episode."""
 
     def reset(self, rng: np.random.Generator, training: bool) -> None:
         """Start an episode; input noise (if the spec has any) is drawn from ``rng`` iff
@@ -84,8 +86,9 @@ class Policy:
             )
         return self._action
 
+    @abstractmethod
     def learn(self) -> None:
-        """Plasticity step after the physics step; a static network does nothing."""
+        """Plasticity step, after the physics step, from the activations of the last ``act``."""
 
     @property
     def weights(self) -> np.ndarray:
@@ -110,6 +113,9 @@ class StaticPolicy(Policy):
             )
         self._weights[:] = values
         self._has_params = True
+
+    def learn(self) -> None:
+        """Nothing: the weights are the genome."""
 
 
 class HebbianPolicy(Policy):
@@ -138,7 +144,7 @@ class HebbianPolicy(Policy):
         self._has_params = True
 
     def reset(self, rng: np.random.Generator, training: bool) -> None:
-        """Draw the initial weights U(−0.1, 0.1) from ``rng``, then as ``Policy.reset``."""
+        """As ``Policy.reset``; the initial weights U(−0.1, 0.1) are ``rng``'s first draws."""
         super().reset(rng, training)
         self._weights[:] = rng.uniform(-INIT_WEIGHT_BOUND, INIT_WEIGHT_BOUND, self._weights.size)
 
