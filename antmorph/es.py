@@ -178,11 +178,12 @@ class OpenES:
 
         Adam restarts (m = v = 0 and t = 0): its moments belong to coordinates that no longer
         exist, and t only counts the updates folded into them. Keeping t with zeroed moments would
-        drop the bias correction and let steps overshoot (≈1.5× lr for hundreds of generations
-        after a merge at generation 600). σ and lr keep their decayed values and schedules, since
-        a merge re-parametrises the run rather than restarting it; the generation counter goes
-        on, so noise streams never repeat. ``fresh=True`` is what a new estool ``OpenES`` gives:
-        σ and lr back to ``sigma_init`` and ``learning_rate`` as well.
+        drop the bias correction and let steps overshoot: after a merge at generation 600, up to
+        1.5× lr, and above 1.2× for some 650 generations (for a steady gradient). σ and lr keep
+        their decayed values and schedules, since a merge re-parametrises the run rather than
+        restarting it; the generation counter goes on, so noise streams never repeat.
+        ``fresh=True`` is what a new estool ``OpenES`` gives: σ and lr back to ``sigma_init``
+        and ``learning_rate`` as well.
         """
         restarted = self.init(mean=mean)
         if fresh:

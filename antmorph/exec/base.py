@@ -3,7 +3,8 @@
 A :class:`Problem` is the heavy, slowly changing part (a body, a network layout, a rule
 assignment: constant between merges). A worker builds it once and keeps the built function under
 ``problem.key``. The payload is what changes every call (the ES mean, σ, generation, seed); it is
-shipped once per chunk of items, never per item. Items are small (candidate indices).
+shipped at most once per chunk of items, never per item (the pool sends it once per worker and
+call, Ray puts it in the object store once per call). Items are small (candidate indices).
 
 Results are deterministic by item, so work lost with a dead worker is simply run again.
 """
@@ -11,6 +12,7 @@ Results are deterministic by item, so work lost with a dead worker is simply run
 from __future__ import annotations
 
 import os
+import signal
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
@@ -24,7 +26,8 @@ _built: OrderedDict[str, BuiltProblem] = OrderedDict()  # this process's built p
 class Problem(Protocol):
     """Picklable description of a problem; two problems with the same key build the same thing."""
 
-    key: str
+    @property
+    def key(self) -> str: ...
 
     def build(self) -> BuiltProblem: ...
 
@@ -96,8 +99,6 @@ def available_cores() -> int:
 def describe_death(exitcode: int | None) -> str:
     """'killed by SIGKILL' rather than 'exit code -9'."""
     if exitcode is not None and exitcode < 0:
-        import signal
-
         try:
             return f"killed by {signal.Signals(-exitcode).name}"
         except ValueError:

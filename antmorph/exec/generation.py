@@ -32,7 +32,10 @@ Evaluate = Callable[[np.ndarray, int], Outcome]  # evaluate(params, episode_seed
 
 
 class EvaluatorProblem(Protocol):
-    key: str
+    """A :class:`~antmorph.exec.base.Problem` whose built function is an evaluator."""
+
+    @property
+    def key(self) -> str: ...
 
     def build(self) -> Evaluate: ...
 

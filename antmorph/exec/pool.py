@@ -6,6 +6,9 @@ the master knows which problems and which payload a worker already holds and shi
 (a problem once per worker, a payload once per worker and call), and it sees a worker die at
 once (its process sentinel): the chunk it held goes to a fresh worker. Chunks are re-run whole,
 which is safe because results are deterministic by item.
+
+As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
+``if __name__ == "__main__":`` guard: workers import the main module.
 """
 
 from __future__ import annotations

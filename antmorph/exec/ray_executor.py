@@ -57,13 +57,12 @@ class RayExecutor(Executor):
 
         self._owns_ray = not ray.is_initialized()
         if self._owns_ray:
-            local = {"num_cpus": workers or available_cores()} if address is None else {}
+            local = {"num_cpus": workers or available_cores(), "include_dashboard": False}
             ray.init(
                 address=address,
-                include_dashboard=False,
                 logging_level=logging.WARNING,
                 log_to_driver=False,
-                **local,
+                **(local if address is None else {}),
             )
         self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
         self.max_deaths = max_deaths
