@@ -23,16 +23,17 @@ SPECIAL = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e150, 1.0 / 3.0])
 
 
 def generation(index: int, fitness: np.ndarray | None = None) -> GenerationRecord:
+    """Numbers as the run loop has them: numpy scalars, not Python ones."""
     if fitness is None:
         fitness = np.random.default_rng(index).normal(size=20)
     return GenerationRecord(
-        generation=index,
+        generation=np.int64(index),
         fitness=fitness,
-        sigma=0.1 * 0.999**index,
+        sigma=np.float64(0.1 * 0.999**index),
         learning_rate=0.1 * 0.9999**index,
-        rule_count=12,
-        env_steps=1000 * index,
-        wall_time_s=0.5,
+        rule_count=np.int64(12),
+        env_steps=np.int64(1000 * index),
+        wall_time_s=np.float32(0.5),
     )
 
 

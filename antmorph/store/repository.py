@@ -148,7 +148,7 @@ class RunStore:
                 preset=preset,
                 config=config,
                 config_hash=config_hash(config),
-                seed=seed,
+                seed=int(seed),
                 status=RunStatus.RUNNING.value,
                 created_at=now,
                 started_at=now,
@@ -185,7 +185,7 @@ class RunStore:
         generation (``(generation + 1) % keep_every == 0``). Returns the merge event's id.
         """
         now = time.time()
-        index = generation.generation
+        index = int(generation.generation)  # numpy integers do not bind in sqlite3
         fitness = arrays.encode_float64(generation.fitness)
         with self._transaction() as session:
             run = Run.find_or_raise(session, run_id, self.location)
@@ -203,11 +203,11 @@ class RunStore:
                     run_id=run_id,
                     generation=index,
                     **_fitness_summary(generation.fitness),
-                    sigma=generation.sigma,
-                    learning_rate=generation.learning_rate,
-                    rule_count=generation.rule_count,
-                    env_steps=generation.env_steps,
-                    wall_time_s=generation.wall_time_s,
+                    sigma=float(generation.sigma),
+                    learning_rate=float(generation.learning_rate),
+                    rule_count=int(generation.rule_count),
+                    env_steps=int(generation.env_steps),
+                    wall_time_s=float(generation.wall_time_s),
                     recorded_at=now,
                     fitness=fitness,
                 )
@@ -233,7 +233,7 @@ class RunStore:
                 generation=index,
                 rules_before=len(merge.rule_table_before),
                 rules_after=len(merge.rule_table_after),
-                inertia=merge.inertia,
+                inertia=float(merge.inertia),
                 checkpoint_id=saved.id,
                 assignment_id=assignment.id,
                 recorded_at=now,
@@ -296,7 +296,9 @@ class RunStore:
         """Store one evaluation of the ES mean of ``generation``; returns the batch id."""
         with self._transaction() as session:
             Run.find_or_raise(session, run_id, self.location)
-            batch = EvaluationBatch(run_id=run_id, generation=generation, recorded_at=time.time())
+            batch = EvaluationBatch(
+                run_id=run_id, generation=int(generation), recorded_at=time.time()
+            )
             session.add(batch)
             session.flush()
             rows = [_evaluation_row(batch.id, episode) for episode in episodes]
