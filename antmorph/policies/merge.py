@@ -2,16 +2,16 @@
 
 Settings (reference/algorithm.md A11, A14): raw, unscaled coefficient space; ``n_init=10`` as in
 scikit-learn before 1.4 (the paper is from 2021), k-means++ initialisation, Lloyd iterations, the
-default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured on 2 cores along the
-paper's schedule from 12,288 N(0, 0.1) rules: 12,288 → 6,144 takes 26-31 s (k-means++ seeding
-dominates; Lloyd converges in ~5 iterations), → 3,072 8 s, → 1,536 5 s, → 768 and → 384 under
-1 s: under a minute per run, negligible next to the 200 generations between merges, so no
-faster settings (``init="random"``, a lower ``n_init``) are needed.
+default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured with ``merge``
+itself along the paper's schedule from 12,288 N(0, 0.1) rules, on one thread of a busy 2-core
+machine: → 6,144 31 s (k-means++ seeding dominates; Lloyd converges in 5 iterations), → 3,072
+8 s, → 1,536 2 s, → 768 0.7 s, → 384 0.2 s; 43 s per run, negligible next to the 200
+generations between merges, so no faster settings (``init="random"``, a lower ``n_init``).
 
 K-Means runs on one thread: scikit-learn sums its thread-local partial centres in whatever order
 the threads finish, so with 2 threads the centres differed from 1 thread in the last bit
 (5.6e-17), which would make a merge depend on the machine's core count. One thread cost nothing
-measurable (12,288 → 6,144: 33 s on 1 thread, 40 s on 2, on a busy 2-core machine).
+measurable (12,288 → 6,144: 33 s on 1 thread, 40 s on 2, on the same busy machine).
 """
 
 from __future__ import annotations
