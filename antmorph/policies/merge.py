@@ -4,7 +4,8 @@ Settings (reference/algorithm.md A11, A14): raw, unscaled coefficient space; ``n
 scikit-learn before 1.4 (the paper is from 2021), k-means++ initialisation, Lloyd iterations, the
 default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured with ``merge``
 itself along the paper's schedule from 12,288 N(0, 0.1) rules, on one thread of a busy 2-core
-machine: → 6,144 31 s (k-means++ seeding dominates; Lloyd converges in 5 iterations), → 3,072
+machine: → 6,144 31 s (k-means++ seeding is 2.3 s of each of the 10 runs; Lloyd then needs 5
+iterations), → 3,072
 8 s, → 1,536 2 s, → 768 0.7 s, → 384 0.2 s; 43 s per run, negligible next to the 200
 generations between merges, so no faster settings (``init="random"``, a lower ``n_init``).
 
