@@ -5,9 +5,9 @@ scikit-learn before 1.4 (the paper is from 2021), k-means++ initialisation, Lloy
 default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured with ``merge``
 itself along the paper's schedule from 12,288 N(0, 0.1) rules, on one thread of a busy 2-core
 machine: → 6,144 31 s (k-means++ seeding is 2.3 s of each of the 10 runs; Lloyd then needs 5
-iterations), → 3,072
-8 s, → 1,536 2 s, → 768 0.7 s, → 384 0.2 s; 43 s per run, negligible next to the 200
-generations between merges, so no faster settings (``init="random"``, a lower ``n_init``).
+iterations), → 3,072 8 s, → 1,536 2 s, → 768 0.7 s, → 384 0.2 s; 43 s per run, negligible next
+to the 200 generations between merges, so no faster settings (``init="random"``, a lower
+``n_init``).
 
 K-Means runs on one thread: scikit-learn sums its thread-local partial centres in whatever order
 the threads finish, so with 2 threads the centres differed from 1 thread in the last bit
