@@ -25,6 +25,7 @@ from antmorph.exec.toy import (
     KillsWorker,
     NoisyQuadratic,
     RaisesAt,
+    ToyOutcome,
     WorkerIdentity,
 )
 
@@ -57,6 +58,22 @@ def payload_and_expected() -> tuple[GenerationPayload, list]:
     state = ES.init(6, init_std=0.1)
     payload = GenerationPayload(state.mean, state.sigma, ES.seed, state.generation, ES.popsize)
     return payload, SerialExecutor().map(GenerationProblem(TOY), payload, range(ES.popsize))
+
+
+class FallsOverSometimes:
+    """An evaluator whose episodes blow up (NaN) for a third of the seeds."""
+
+    key = "falls-over-sometimes"
+
+    def build(self):
+        return lambda params, seed: ToyOutcome(np.nan if seed % 3 == 0 else -seed % 7, 1)
+
+
+def test_nonfinite_fitness_is_counted_through_a_generation():
+    state = ES.init(6)
+    generation = run_generation(SerialExecutor(), ES, state, FallsOverSometimes())
+    assert generation.nonfinite == np.isnan(generation.fitness).sum() > 0
+    assert np.all(np.isfinite(generation.state.mean))
 
 
 def test_guided_chunks_cover_the_items_in_order_and_shrink():
