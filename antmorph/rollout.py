@@ -48,7 +48,7 @@ class Episode:
         self._fitness_terms = FITNESS_TERMS[self.task]
         self._observation = np.zeros(self.loop.task.observation.shape)
 
-    def run(self, params: np.ndarray, seed: int, training: bool = True, recorder=None) -> Outcome:
+    def run(self, params: np.ndarray, seed: int, training: bool = True) -> Outcome:
         """One episode with ``params`` as the genome; ``seed`` fixes every draw in it.
 
         The seed is split into two independent streams: the body's initial joint angles and the
@@ -66,8 +66,6 @@ class Episode:
             totals += terms
             if done:
                 break
-            if recorder is not None:
-                recorder.record(policy)
             policy.learn()
             np.copyto(observation, next_observation)
         return Outcome(

@@ -1,0 +1,278 @@
+"""The run loop: generations, the merge schedule, checkpoints, resume and branch.
+
+One generation is: rebuild and evaluate every candidate on the executor → ES update → (a merge,
+if the schedule says so) → one database transaction with the generation, the ES checkpoint
+and the merge event. A run killed at any moment therefore resumes from its last committed
+generation, and because every random stream is keyed by (seed, generation, index), the resumed
+run is identical to one that never stopped.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from antmorph import seeding
+from antmorph.es import ESState, OpenES
+from antmorph.exec import Executor, evaluate_generation
+from antmorph.morphology import by_name
+from antmorph.policies import PolicySpec, merge
+from antmorph.presets import RunConfig
+from antmorph.rollout import EpisodeProblem
+from antmorph.seeding import Purpose
+from antmorph.store import (
+    Checkpoint,
+    GenerationRecord,
+    MergeRecord,
+    RunStatus,
+    RunStore,
+    collect_provenance,
+    version_differences,
+)
+
+
+@dataclass(frozen=True)
+class GenerationReport:
+    """What the progress display shows after each committed generation."""
+
+    run_id: int
+    generation: int
+    total: int
+    fitness_mean: float
+    fitness_max: float
+    rule_count: int
+    env_steps: int
+    wall_time_s: float
+    nonfinite: int
+    merged_to: int | None  # rule count after a merge in this generation
+
+
+Listener = Callable[[GenerationReport], None]
+
+
+class RunInterruptedError(Exception):
+    """Ctrl-C during a run: it is stored as INTERRUPTED and can be resumed."""
+
+    def __init__(self, run_id: int, generation: int) -> None:
+        super().__init__(f"run {run_id} interrupted; {generation} generations are stored")
+        self.run_id = run_id
+        self.generation = generation
+
+
+def es_of(config: RunConfig, seed: int) -> OpenES:
+    return OpenES(
+        seed=seed,
+        popsize=config.popsize,
+        sigma_init=config.sigma_init,
+        sigma_decay=config.sigma_decay,
+        sigma_limit=config.sigma_limit,
+        learning_rate=config.learning_rate,
+        learning_rate_decay=config.learning_rate_decay,
+        learning_rate_limit=config.learning_rate_limit,
+        weight_decay=config.weight_decay,
+    )
+
+
+def spec_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> PolicySpec:
+    """The network in force at a checkpoint: the initial one with the stored rule assignment."""
+    spec = config.policy_spec(seed)
+    if checkpoint is None or checkpoint.assignment is None or spec.kind == "static":
+        return spec
+    assignment = checkpoint.assignment
+    state = ESState.from_bytes(checkpoint.state)
+    return spec.with_rules(state.mean.size // spec.rule_width, assignment)
+
+
+def start(
+    store: RunStore,
+    config: RunConfig,
+    seed: int,
+    executor: Executor,
+    *,
+    name: str | None = None,
+    preset: str | None = None,
+    listener: Listener | None = None,
+) -> int:
+    """Create a run and evolve it to the end; returns its id."""
+    spec = config.policy_spec(seed)
+    run_id = store.create_run(
+        name=name or _default_name(preset or config.model, seed),
+        config=config.to_dict(),
+        seed=seed,
+        initial_assignment=spec.assignment,
+        preset=preset,
+    )
+    state = es_of(config, seed).init(spec.num_params, init_std=config.init_std)
+    _evolve(store, run_id, config, seed, spec, state, executor, listener)
+    return run_id
+
+
+def resume(
+    store: RunStore,
+    run_ref: int | str,
+    executor: Executor,
+    *,
+    listener: Listener | None = None,
+    warn: Callable[[str], None] = lambda message: None,
+) -> int:
+    """Continue a stopped run from its last committed generation."""
+    run = store.get_run(run_ref)
+    for difference in version_differences(run.provenance, collect_provenance()):
+        warn(f"resuming under other versions than the run started with: {difference}")
+    config = RunConfig.from_dict(run.config)
+    checkpoint = store.resume_run(run.id)
+    spec = spec_at(config, run.seed, checkpoint)
+    if checkpoint is None:
+        state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
+    else:
+        state = ESState.from_bytes(checkpoint.state)
+    _evolve(store, run.id, config, run.seed, spec, state, executor, listener)
+    return run.id
+
+
+def branch(
+    store: RunStore,
+    merge_event_id: int,
+    executor: Executor,
+    *,
+    generations: int | None = None,
+    merge_at: tuple[int, ...] = (),
+    name: str | None = None,
+    listener: Listener | None = None,
+) -> int:
+    """A child run from a merge's post-merge state, to the parent's total by default.
+
+    It keeps the parent's seed, so its noise streams are those the parent would have used; it
+    differs from the parent only in the merges it does (none unless ``merge_at`` asks).
+    """
+    point = store.get_merge_event(merge_event_id)
+    parent = store.get_run(point.event.run_id)
+    parent_config = RunConfig.from_dict(parent.config)
+    start_generation = point.event.generation + 1
+    config = parent_config.replace(
+        generations=generations or parent_config.generations,
+        merge_at=tuple(g for g in merge_at if g > start_generation),
+    )
+    if config.generations <= start_generation:
+        raise ValueError(
+            f"the branch starts after generation {start_generation}; "
+            f"--generations must be larger, got {config.generations}"
+        )
+    run_id = store.create_run(
+        name=name or f"{parent.name}-{point.event.rules_after}rules",
+        config=config.to_dict(),
+        seed=parent.seed,
+        initial_assignment=point.checkpoint.assignment,
+        preset=parent.preset,
+        branched_from_merge_id=merge_event_id,
+    )
+    spec = spec_at(config, parent.seed, point.checkpoint)
+    state = ESState.from_bytes(point.checkpoint.state)
+    _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
+    return run_id
+
+
+def _evolve(
+    store: RunStore,
+    run_id: int,
+    config: RunConfig,
+    seed: int,
+    spec: PolicySpec,
+    state: ESState,
+    executor: Executor,
+    listener: Listener | None,
+) -> None:
+    es = es_of(config, seed)
+    body = by_name(config.morphology)
+    problem = EpisodeProblem(spec, body, "walk", config.episode_steps)
+    try:
+        while state.generation < config.generations:
+            generation, sigma, learning_rate = state.generation, state.sigma, state.learning_rate
+            started = time.perf_counter()
+            evaluated = evaluate_generation(executor, es, state, problem)
+            told = es.tell(state, evaluated.fitness)
+            state, merge_record = told.state, None
+            if generation + 1 in config.merge_at:
+                spec, state, merge_record = _merge(es, config, seed, spec, state)
+                problem = EpisodeProblem(spec, body, "walk", config.episode_steps)
+            record = GenerationRecord(
+                generation=generation,
+                fitness=evaluated.fitness,
+                sigma=sigma,
+                learning_rate=learning_rate,
+                rule_count=_rule_count(spec, merge_record),
+                env_steps=int(evaluated.steps.sum()),
+                wall_time_s=time.perf_counter() - started,
+            )
+            store.record_generation(
+                run_id, record, state.to_bytes(), merge=merge_record,
+                keep_every=config.checkpoint_every,
+            )  # fmt: skip
+            if listener is not None:
+                listener(_report(run_id, config, record, told.nonfinite, merge_record))
+    except KeyboardInterrupt:
+        store.set_status(run_id, RunStatus.INTERRUPTED)
+        raise RunInterruptedError(run_id, state.generation) from None
+    except BaseException:
+        store.set_status(run_id, RunStatus.FAILED)
+        raise
+    store.set_status(run_id, RunStatus.FINISHED)
+
+
+def _merge(
+    es: OpenES, config: RunConfig, seed: int, spec: PolicySpec, state: ESState
+) -> tuple[PolicySpec, ESState, MergeRecord]:
+    """Halve the rule count with K-Means on the ES mean's rule table."""
+    width = spec.rule_width
+    table = state.mean.reshape(spec.n_rules, width)
+    target = max(1, spec.n_rules // 2)
+    kmeans_seed = seeding.derive_seed(seed, Purpose.MERGE, state.generation)
+    result = merge(table, spec.assignment, target, seed=kmeans_seed)
+    merged_spec = spec.with_rules(result.n_rules, result.assignment)
+    merged_state = es.resize(state, result.rules.ravel(), fresh=config.fresh_es_at_merge)
+    record = MergeRecord(
+        rule_table_before=table,
+        rule_table_after=result.rules,
+        assignment=result.assignment,
+        inertia=result.inertia,
+        cluster_sizes=result.rules_per_cluster,
+    )
+    return merged_spec, merged_state, record
+
+
+def _rule_count(spec: PolicySpec, merge_record: MergeRecord | None) -> int:
+    """Rules in force during the generation (before its merge, if any)."""
+    if spec.kind == "static":
+        return 0
+    if merge_record is not None:
+        return len(merge_record.rule_table_before)
+    return spec.n_rules
+
+
+def _report(
+    run_id: int,
+    config: RunConfig,
+    record: GenerationRecord,
+    nonfinite: int,
+    merge_record: MergeRecord | None,
+) -> GenerationReport:
+    finite = record.fitness[np.isfinite(record.fitness)]
+    return GenerationReport(
+        run_id=run_id,
+        generation=record.generation,
+        total=config.generations,
+        fitness_mean=float(finite.mean()) if finite.size else float("nan"),
+        fitness_max=float(finite.max()) if finite.size else float("nan"),
+        rule_count=record.rule_count,
+        env_steps=record.env_steps,
+        wall_time_s=record.wall_time_s,
+        nonfinite=nonfinite,
+        merged_to=None if merge_record is None else len(merge_record.rule_table_after),
+    )
+
+
+def _default_name(label: str, seed: int) -> str:
+    return f"{label}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -1,0 +1,136 @@
+"""The paper's models as named run configurations, and a demo that finishes in minutes.
+
+A ``RunConfig`` is everything that decides a run's results apart from its seed; it is stored
+with the run (as JSON) and hashed. Options of ``antmorph run`` override single fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from antmorph.morphology import by_name
+from antmorph.policies import PolicySpec
+from antmorph.policies.spec import PAPER_HIDDEN, SMALL_HIDDEN
+
+PAPER_MERGES = (600, 800, 1000, 1200, 1400)
+"""Evolve & Merge: merge after 600 generations, then every 200 (12,288 → … → 384 rules)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A model and its ES settings (paper values as defaults)."""
+
+    model: str  # "static", "hebbian" or "abc"
+    hidden: tuple[int, ...] = PAPER_HIDDEN
+    n_rules: int | None = None  # None: one rule per connection; K: K rules, random assignment
+    input_noise: float = 0.0  # σ of the observation noise in training episodes
+    generations: int = 1600
+    popsize: int = 500
+    episode_steps: int = 1000
+    merge_at: tuple[int, ...] = ()  # after how many generations the rule count is halved
+    morphology: str = "standard"  # the training body
+    sigma_init: float = 0.1
+    sigma_decay: float = 0.999
+    sigma_limit: float = 0.01
+    learning_rate: float = 0.1
+    learning_rate_decay: float = 0.9999
+    learning_rate_limit: float = 0.001
+    weight_decay: float = 0.0
+    init_std: float = 0.1  # the ES mean starts N(0, init_std²)
+    fresh_es_at_merge: bool = False  # True: σ and lr back to their initial values at a merge
+    checkpoint_every: int = 100  # keep an ES snapshot every this many generations
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        object.__setattr__(self, "merge_at", tuple(sorted(int(g) for g in self.merge_at)))
+        checks = [
+            (self.model in ("static", "hebbian", "abc"), f"unknown model {self.model!r}"),
+            (self.generations >= 1, "generations must be at least 1"),
+            (self.popsize >= 2 and self.popsize % 2 == 0, "popsize must be even and >= 2"),
+            (self.episode_steps >= 1, "episode-steps must be at least 1"),
+            (self.checkpoint_every >= 1, "checkpoint-every must be at least 1"),
+            (not (self.model == "static" and self.merge_at), "a static network has no rules"),
+            (all(0 < g < self.generations for g in self.merge_at),
+             f"merges must fall inside the run's {self.generations} generations"),
+            (len(set(self.merge_at)) == len(self.merge_at), "merge generations repeat"),
+        ]  # fmt: skip
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        by_name(self.morphology)  # raises on a bad body
+
+    def policy_spec(self, seed: int) -> PolicySpec:
+        """The network at generation 0 (the random assignment is drawn from the run's seed)."""
+        from antmorph import seeding
+
+        if self.model == "static":
+            return PolicySpec.static(self.hidden, self.input_noise)
+        if self.model == "abc":
+            return PolicySpec.abc(self.hidden)
+        if self.n_rules is None:
+            return PolicySpec.hebbian_per_connection(self.hidden)
+        assignment_rng = seeding.rng(seed, seeding.Purpose.INIT, 1)
+        return PolicySpec.hebbian_random_rules(self.n_rules, assignment_rng, self.hidden)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = dataclasses.asdict(self)
+        data["hidden"] = list(self.hidden)
+        data["merge_at"] = list(self.merge_at)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> RunConfig:
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, RunConfig] = {
+    "static": RunConfig("static", description="plain static network 28-128-64-8 (12,288)"),
+    "small-static": RunConfig(
+        "static", hidden=SMALL_HIDDEN, description="small static network 28-32-16-8 (1,536)"
+    ),
+    "noisy-0.05": RunConfig(
+        "static", input_noise=0.05, description="static, input noise N(0, 0.05) in training"
+    ),
+    "noisy-0.1": RunConfig(
+        "static", input_noise=0.1, description="static, input noise N(0, 0.1) in training"
+    ),
+    "rules-500": RunConfig(
+        "hebbian", n_rules=500, description="500 ABCD rules from the start, random assignment"
+    ),
+    "abc": RunConfig("abc", description="ABC rule (no D, no η) per connection (36,864)"),
+    "abcd": RunConfig("hebbian", description="αABCD: one ABCD rule per connection (61,440)"),
+    "evolve-merge": RunConfig(
+        "hebbian",
+        merge_at=PAPER_MERGES,
+        description="Evolve & Merge: 12,288 rules halved at 600/800/1,000/1,200/1,400",
+    ),
+    "demo": RunConfig(
+        "hebbian",
+        n_rules=1536,
+        generations=30,
+        popsize=40,
+        episode_steps=300,
+        merge_at=(10, 20),
+        checkpoint_every=10,
+        description="Evolve & Merge in miniature (1,536 → 768 → 384 rules), minutes on 2 cores",
+    ),
+}
+"""The paper's models (Table 1; the 6,144 … 384-rule models are branches of evolve-merge's
+merge events, `antmorph branch --from-merge`), and the demo."""
+
+
+def get_preset(name: str) -> RunConfig:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}") from None

@@ -1,0 +1,1 @@
+"""Reports from the store: Table 1 and breakdowns (rich tables), figures (PNG), exports."""

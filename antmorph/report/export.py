@@ -1,0 +1,123 @@
+"""Everything stored for a run, as plain JSON-able data in a stable order.
+
+Two runs with the same config and seed export identical content once ids, names and times
+are left out (``content_only=True``): that is the reproducibility check users can run.
+Non-finite floats become the strings "nan", "inf" and "-inf" (JSON has no such numbers).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from typing import Any
+
+import numpy as np
+
+from antmorph.store import RunStore
+
+
+def _number(value: float) -> float | str:
+    value = float(value)
+    if math.isnan(value):
+        return "nan"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+def _floats(array: np.ndarray) -> list:
+    return [_number(v) for v in np.asarray(array, dtype=float).ravel()]
+
+
+def export_run(store: RunStore, run_ref: int | str, *, content_only: bool = False) -> dict:
+    """The run, its generations, merge events, checkpoints' generations and evaluations."""
+    run = store.get_run(run_ref)
+    curves = store.generations(run.id)
+    generations = [
+        {
+            "generation": int(curves.generation[i]),
+            "fitness": _floats(curves.fitness[i]),
+            "fitness_mean": _number(curves.fitness_mean[i]),
+            "fitness_max": _number(curves.fitness_max[i]),
+            "fitness_min": _number(curves.fitness_min[i]),
+            "fitness_std": _number(curves.fitness_std[i]),
+            "nonfinite": int(curves.nonfinite_count[i]),
+            "sigma": float(curves.sigma[i]),
+            "learning_rate": float(curves.learning_rate[i]),
+            "rule_count": int(curves.rule_count[i]),
+            "env_steps": int(curves.env_steps[i]),
+            **({} if content_only else {"wall_time_s": float(curves.wall_time_s[i])}),
+        }
+        for i in range(curves.generation.size)
+    ]
+    merges = [
+        {
+            **({} if content_only else {"id": event.id}),
+            "generation": event.generation,
+            "rules_before": event.rules_before,
+            "rules_after": event.rules_after,
+            "inertia": _number(event.inertia),
+            "cluster_sizes": [int(c) for c in event.cluster_sizes],
+            "rule_table_after": _floats(event.rule_table_after),
+        }
+        for event in store.merge_events(run.id)
+    ]
+    evaluations = [
+        {
+            "generation": batch.generation,
+            "episodes": [
+                {
+                    "morphology": e.morphology,
+                    "ankles": list(e.ankles),
+                    "episode": e.episode,
+                    "score": _number(e.score),
+                    "alive": _number(e.alive),
+                    "progress": _number(e.progress),
+                    "electricity": _number(e.electricity),
+                    "joints_at_limit": _number(e.joints_at_limit),
+                    "feet_collision": _number(e.feet_collision),
+                    "steps": e.steps,
+                }  # fmt: skip
+                for e in sorted(batch.episodes, key=lambda e: (e.morphology, e.episode))
+            ],
+        }
+        for batch in store.evaluations(run.id)
+    ]
+    checkpoint = store.latest_checkpoint(run.id)
+    data: dict[str, Any] = {
+        "run": {
+            "preset": run.preset,
+            "seed": run.seed,
+            "config": run.config,
+            "config_hash": run.config_hash,
+            "status": run.status.value,
+            "final_mean": None if checkpoint is None else _final_mean(checkpoint.state),
+        },
+        "generations": generations,
+        "merge_events": merges,
+        "evaluations": evaluations,
+    }
+    if not content_only:
+        data["run"].update(
+            id=run.id, name=run.name, created_at=run.created_at, ended_at=run.ended_at,
+            parent_run_id=run.parent_run_id, branched_from_merge_id=run.branched_from_merge_id,
+            provenance=run.provenance,
+        )  # fmt: skip
+    return data
+
+
+def _final_mean(state: bytes) -> list:
+    from antmorph.es import ESState
+
+    return _floats(ESState.from_bytes(state).mean)
+
+
+def generations_csv(data: dict) -> str:
+    """The per-generation table as CSV (one row per generation, fitness summaries only)."""
+    columns = [k for k in (data["generations"][0] if data["generations"] else {}) if k != "fitness"]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(data["generations"])
+    return buffer.getvalue()
