@@ -117,13 +117,18 @@ def resume(
     *,
     listener: Listener | None = None,
     warn: Callable[[str], None] = lambda message: None,
+    force: bool = False,
 ) -> int:
-    """Continue a stopped run from its last committed generation."""
+    """Continue a stopped run from its last committed generation.
+
+    ``force`` resumes a RUNNING run whose heartbeat is still fresh (its process was killed
+    moments ago); never use it while that process may still be writing.
+    """
     run = store.get_run(run_ref)
     for difference in version_differences(run.provenance, collect_provenance()):
         warn(f"resuming under other versions than the run started with: {difference}")
     config = RunConfig.from_dict(run.config)
-    checkpoint = store.resume_run(run.id)
+    checkpoint = store.resume_run(run.id, force=force)
     spec = spec_at(config, run.seed, checkpoint)
     if checkpoint is None:
         state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)

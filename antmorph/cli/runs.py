@@ -110,9 +110,17 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
 @click.command()
 @click.argument("run_ref", metavar="RUN")
 @db_option
+@click.option(
+    "--force", is_flag=True,
+    help="Resume a RUNNING run whose process was killed before its heartbeat went stale.",
+)  # fmt: skip
 @with_executor_options
-def resume(run_ref, db, workers, executor_kind, ray_address):
-    """Continue RUN (id or name) from its last committed generation."""
+def resume(run_ref, db, force, workers, executor_kind, ray_address):
+    """Continue RUN (id or name) from its last committed generation.
+
+    A run that was interrupted (Ctrl-C) or whose process died (shown as STALE by `antmorph
+    runs`) resumes to exactly the result it would have had.
+    """
     from antmorph import experiment
 
     with open_store(db) as store:
@@ -125,7 +133,7 @@ def resume(run_ref, db, workers, executor_kind, ray_address):
             _progress(total, start, info.name) as listener,
         ):
             experiment.resume(
-                store, info.id, executor, listener=listener,
+                store, info.id, executor, listener=listener, force=force,
                 warn=lambda message: console.print(f"[yellow]warning:[/] {message}"),
             )  # fmt: skip
     console.print(f"run {info.id} ({info.name}) finished")

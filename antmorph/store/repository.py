@@ -251,20 +251,21 @@ class RunStore:
         with self._transaction(write=False) as session:
             return self._resume_point(session, Run.find_or_raise(session, run_id, self.location))
 
-    def resume_run(self, run_id: int) -> Checkpoint | None:
+    def resume_run(self, run_id: int, *, force: bool = False) -> Checkpoint | None:
         """Make a run RUNNING again and return the checkpoint to continue from.
 
         Anything recorded beyond that checkpoint is deleted (there is none unless a writer broke
         the one-transaction rule). A RUNNING run with a fresh heartbeat is refused: its process
-        may still be writing.
+        may still be writing, unless ``force`` says its process is known to be dead.
         """
         now = time.time()
         with self._transaction() as session:
             run = Run.find_or_raise(session, run_id, self.location)
-            if run.status == RunStatus.RUNNING.value and not self._is_stale(run, now):
+            alive = run.status == RunStatus.RUNNING.value and not self._is_stale(run, now)
+            if alive and not force:
                 raise RunInProgressError(
                     f"run {run.name!r} is running (heartbeat {now - run.heartbeat_at:.0f} s ago);"
-                    f" resume it once its process has stopped"
+                    f" resume it once its process has stopped, or with --force if it was killed"
                 )
             checkpoint = self._resume_point(session, run)
             last = checkpoint.generation if checkpoint is not None else -1

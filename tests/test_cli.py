@@ -1,0 +1,234 @@
+"""The paper end to end from the terminal, on tiny configs: real processes, a real SQLite file."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib import image
+
+# Small enough for CI, large enough that a generation takes a noticeable fraction of a second
+# (so a signal can land mid-run) and both merges happen.
+TINY = [
+    "--preset", "demo", "--generations", "8", "--popsize", "8", "--episode-steps", "120",
+    "--merge-at", "3,6", "--seed", "5",
+]  # fmt: skip
+
+
+def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    if check and result.returncode != 0:
+        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
+    return result
+
+
+def start(*args: str, db: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def committed_generations(db: Path) -> int:
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as connection:
+            return connection.execute("SELECT count(*) FROM generations").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+def wait_for_generations(db: Path, count: int, process: subprocess.Popen) -> None:
+    deadline = time.time() + 300
+    while committed_generations(db) < count:
+        assert process.poll() is None, process.communicate()[1]
+        assert time.time() < deadline, "the run made no progress"
+        time.sleep(0.02)
+
+
+def content(db: Path, run: str) -> dict:
+    return json.loads(antmorph("export", run, "--content-only", db=db).stdout)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> dict:
+    """An uninterrupted tiny run on one serial process."""
+    db = tmp_path_factory.mktemp("reference") / "runs.db"
+    antmorph("run", *TINY, "--executor", "serial", "--name", "straight", db=db)
+    return content(db, "straight")
+
+
+def test_an_uninterrupted_run_stores_every_generation_and_both_merges(reference):
+    assert [g["generation"] for g in reference["generations"]] == list(range(8))
+    assert [(m["rules_before"], m["rules_after"]) for m in reference["merge_events"]] == [
+        (1536, 768),
+        (768, 384),
+    ]
+    assert reference["run"]["status"] == "FINISHED"
+    assert len(reference["run"]["final_mean"]) == 384 * 5
+
+
+def test_results_do_not_depend_on_the_number_of_workers(reference, tmp_path):
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--workers", "2", "--name", "pool", db=db)
+    assert content(db, "pool") == reference
+
+
+@pytest.mark.parametrize("how", ["sigkill", "ctrl-c"])
+def test_a_stopped_run_resumes_to_exactly_the_uninterrupted_result(reference, tmp_path, how):
+    db = tmp_path / "runs.db"
+    process = start("run", *TINY, "--executor", "serial", "--name", "stopped", db=db)
+    wait_for_generations(db, 2, process)
+    process.send_signal(signal.SIGKILL if how == "sigkill" else signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    if how == "ctrl-c":
+        assert process.returncode == 130, stderr
+        assert "antmorph resume" in stderr
+        assert content(db, "stopped")["run"]["status"] == "INTERRUPTED"
+    else:
+        assert process.returncode == -signal.SIGKILL
+        with sqlite3.connect(db) as connection:
+            assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    stored = committed_generations(db)
+    assert 2 <= stored < 8
+    if how == "sigkill":  # its heartbeat is fresh: a plain resume refuses, --force is needed
+        refused = antmorph("resume", "stopped", db=db, check=False)
+        assert refused.returncode == 1 and "--force" in refused.stderr
+    force = ("--force",) if how == "sigkill" else ()
+    antmorph("resume", "stopped", *force, "--executor", "serial", db=db)
+    assert content(db, "stopped") == reference
+
+
+def test_branch_from_every_merge_event_and_lineage(tmp_path):
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--executor", "serial", "--name", "parent", db=db)
+    with sqlite3.connect(db) as connection:
+        events = connection.execute(
+            "SELECT id, generation, rules_after FROM merge_events ORDER BY id"
+        ).fetchall()
+    assert len(events) == 2
+    for event_id, generation, rules_after in events:
+        antmorph("branch", "--from-merge", str(event_id), "--executor", "serial", db=db)
+        child = f"parent-{rules_after}rules"
+        exported = json.loads(antmorph("export", child, db=db).stdout)
+        assert exported["run"]["branched_from_merge_id"] == event_id
+        assert exported["run"]["parent_run_id"] == 1
+        generations = [g["generation"] for g in exported["generations"]]
+        assert generations == list(range(generation + 1, 8))  # to the parent's total
+        assert {g["rule_count"] for g in exported["generations"]} == {rules_after}
+        assert exported["merge_events"] == []  # no further merges unless asked
+    shown = antmorph("show", "parent", db=db).stdout
+    assert "branches:" in shown
+
+
+def test_a_branch_replays_the_parent_until_it_would_merge(tmp_path):
+    """Same seed, same post-merge state: the branch's first generations equal the parent's."""
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--executor", "serial", "--name", "parent", db=db)
+    antmorph("branch", "--from-merge", "2", "--executor", "serial", "--name", "child", db=db)
+    parent = content(db, "parent")["generations"]
+    child = content(db, "child")["generations"]
+    assert child == parent[6:]  # after the last merge nothing differs
+
+
+def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--executor", "serial", "--name", "scored", db=db)
+    evaluated = antmorph(
+        "evaluate", "scored", "--episodes", "2", "--episode-steps", "60",
+        "--morphologies", "standard,FL-0.35,FL+BR-0.37,0.4/0.38/0.4/0.4", db=db,
+    )  # fmt: skip
+    assert "FL+BR-0.37" in evaluated.stdout
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT count(*) FROM evaluations").fetchone()[0] == 8
+    plots = tmp_path / "plots"
+    reported = antmorph("report", "--plots", str(plots), "--strip-steps", "60", db=db)
+    assert "Table 1" in reported.stdout and "1,920" in reported.stdout
+    assert "Per-morphology" in reported.stdout
+    names = sorted(p.name for p in plots.glob("*.png"))
+    assert names == [
+        "novel_score_boxes.png", "rule_strips_run1.png", "score_vs_reduction.png",
+        "training_curves.png",
+    ]  # fmt: skip
+    for path in plots.glob("*.png"):
+        pixels = image.imread(path)
+        assert pixels.shape[0] > 100 and pixels.shape[1] > 100
+        assert np.std(pixels[..., :3]) > 0.01, f"{path.name} is blank"
+
+
+def test_user_errors_are_one_line_and_leave_the_database_untouched(tmp_path):
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--generations", "2", "--merge-at", "1", "--executor", "serial", db=db)
+    before = digest(db)
+    mistakes = [
+        ("show", "no-such-run"),
+        ("resume", "99"),
+        ("branch", "--from-merge", "42"),
+        ("run", "--preset", "no-such-preset"),
+        ("evaluate", "1", "--morphologies", "FL-0.30x"),
+        ("evaluate", "1", "--morphologies", "0.4/0.4/0.4/-1"),
+        ("run", "--preset", "static", "--merge-at", "5", "--generations", "9"),
+    ]
+    for args in mistakes:
+        result = antmorph(*args, db=db, check=False)
+        assert result.returncode == 1, (args, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
+        assert "Traceback" not in result.stderr
+    assert digest(db) == before
+
+
+def test_foreign_and_missing_databases_are_refused_untouched(tmp_path):
+    foreign = tmp_path / "foreign.db"
+    with sqlite3.connect(foreign) as connection:
+        connection.execute("CREATE TABLE accounts (id INTEGER PRIMARY KEY, owner TEXT)")
+    noise = tmp_path / "noise.db"
+    noise.write_bytes(np.random.default_rng(0).bytes(4096))
+    for path in (foreign, noise):
+        before = digest(path)
+        for args in (("runs",), ("run", *TINY)):
+            result = antmorph(*args, db=path, check=False)
+            assert result.returncode == 1 and result.stderr.startswith("error: "), result.stderr
+            assert len(result.stderr.strip().splitlines()) == 1
+        assert digest(path) == before
+    missing = antmorph("runs", db=tmp_path / "missing.db", check=False)
+    assert missing.returncode == 1 and "error:" in missing.stderr
+    assert not (tmp_path / "missing.db").exists()
+
+
+def test_a_newer_schema_is_refused(tmp_path):
+    db = tmp_path / "runs.db"
+    antmorph("run", *TINY, "--generations", "1", "--merge-at", "", "--executor", "serial", db=db)
+    connection = sqlite3.connect(db)
+    with connection:
+        connection.execute("UPDATE antmorph_meta SET schema_version = schema_version + 1")
+    connection.close()  # the last connection folds the WAL into the file
+    before = digest(db)
+    result = antmorph("runs", db=db, check=False)
+    assert result.returncode == 1 and "newer" in result.stderr
+    assert digest(db) == before
+
+
+def test_help_lists_presets_and_version():
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", "run", "--help"], capture_output=True, text=True
+    )
+    assert "evolve-merge" in result.stdout and "demo" in result.stdout
+    version = subprocess.run(
+        [sys.executable, "-m", "antmorph", "--version"], capture_output=True, text=True
+    )
+    assert "antmorph, version" in version.stdout
