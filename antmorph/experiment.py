@@ -9,6 +9,7 @@ run is identical to one that never stopped.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -63,17 +64,13 @@ class RunInterruptedError(Exception):
 
 
 def es_of(config: RunConfig, seed: int) -> OpenES:
-    return OpenES(
-        seed=seed,
-        popsize=config.popsize,
-        sigma_init=config.sigma_init,
-        sigma_decay=config.sigma_decay,
-        sigma_limit=config.sigma_limit,
-        learning_rate=config.learning_rate,
-        learning_rate_decay=config.learning_rate_decay,
-        learning_rate_limit=config.learning_rate_limit,
-        weight_decay=config.weight_decay,
-    )
+    """The ES of a run: every OpenES setting the config names (the rest keep estool's values)."""
+    settings = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(OpenES)
+        if f.name != "seed" and hasattr(config, f.name)
+    }
+    return OpenES(seed=seed, **settings)
 
 
 def spec_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> PolicySpec:
