@@ -26,14 +26,9 @@ def replay(trajectory: dict) -> dict:
     """Run the reference actions from the reference initial angles, 200 steps, past done."""
     physics = AntPhysics.from_morphology()
     task = Walk(random=0)
+    task.start_from(trajectory["initial"]["joint_q"])
     loop = FastLoop(physics, task, max_steps=10**9)
     reset_obs = loop.reset().copy()
-    physics.set_joint_angles(np.array(trajectory["initial"]["joint_q"]))
-    physics.reset_ratchet()
-    physics.after_reset()
-    task._potential = task._potential_of(physics.centroid())
-    task._measure(physics)
-    reset_obs = task.observation.copy()
     ours, first_done = [], None
     for t, step in enumerate(trajectory["steps"]):
         obs, terms, done = loop.step(np.array(step["action"]))

@@ -77,12 +77,18 @@ class Walk(control.Task):
         self._action = np.zeros(ACTION_SIZE)
         self._potential = 0.0
         self._feet_contact = np.zeros(4)
+        self._start_angles: np.ndarray | None = None
 
     def reseed(self, random: int | np.random.Generator | None) -> None:
         """Use ``random`` (a seed or a Generator) for every draw of the following episodes."""
         if not isinstance(random, np.random.Generator):
             random = np.random.default_rng(random)
         self.random = random
+
+    def start_from(self, joint_angles: np.ndarray | None) -> None:
+        """Start the following episodes from these joint angles instead of random ones (to
+        replay a recorded start, e.g. pybullet's reference trajectories); None undoes it."""
+        self._start_angles = None if joint_angles is None else np.array(joint_angles, float)
 
     # -- episode -----------------------------------------------------------------------------
 
@@ -92,9 +98,11 @@ class Walk(control.Task):
         qpos = physics.data.qpos
         qpos[0:3] = (0.0, 0.0, INITIAL_TORSO_HEIGHT)
         qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-        physics.set_joint_angles(
-            self.random.uniform(-INITIAL_JOINT_NOISE, INITIAL_JOINT_NOISE, size=ACTION_SIZE)
-        )
+        if self._start_angles is None:
+            angles = self.random.uniform(-INITIAL_JOINT_NOISE, INITIAL_JOINT_NOISE, ACTION_SIZE)
+        else:
+            angles = self._start_angles
+        physics.set_joint_angles(angles)
         physics.reset_ratchet()
         physics.after_reset()
         self._feet_contact[:] = 0.0
