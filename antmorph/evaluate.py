@@ -87,7 +87,7 @@ def evaluate_run(
     mean = ESState.from_bytes(checkpoint.state).mean
     steps = max_steps or config.episode_steps
     items = [
-        EvaluationItem(body, e, seeding.derive_seed(run.seed, Purpose.EVALUATION, _key(body), e))
+        EvaluationItem(body, e, episode_seed(run.seed, body, e))
         for body in (morphologies or default_morphologies())
         for e in range(episodes)
     ]
@@ -95,6 +95,11 @@ def evaluate_run(
     results = executor.map(problem, mean, items)
     batch = store.record_evaluation(run.id, checkpoint.generation, results)
     return batch, results
+
+
+def episode_seed(run_seed: int, morphology: Morphology, episode: int) -> int:
+    """The seed of evaluation episode ``episode`` on ``morphology`` for a run."""
+    return seeding.derive_seed(run_seed, Purpose.EVALUATION, _key(morphology), episode)
 
 
 def _key(morphology: Morphology) -> int:

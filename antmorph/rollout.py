@@ -8,6 +8,7 @@ this step's activations; the step that ends the episode gets no update.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +19,11 @@ from antmorph.policies import PolicySpec
 
 FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
 """Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
+
+
+StepObserver = Callable[[FastLoop, np.ndarray], None]
+"""Called after each control step with the loop (physics, task, step count) and the reward
+terms summed so far."""
 
 
 @dataclass(frozen=True)
@@ -48,11 +54,19 @@ class Episode:
         self._fitness_terms = FITNESS_TERMS[self.task]
         self._observation = np.zeros(self.loop.task.observation.shape)
 
-    def run(self, params: np.ndarray, seed: int, training: bool = True) -> Outcome:
+    def run(
+        self,
+        params: np.ndarray,
+        seed: int,
+        training: bool = True,
+        on_step: StepObserver | None = None,
+    ) -> Outcome:
         """One episode with ``params`` as the genome; ``seed`` fixes every draw in it.
 
         The seed is split into two independent streams: the body's initial joint angles and the
-        network's initial weights (and input noise, in training episodes).
+        network's initial weights (and input noise, in training episodes). ``on_step`` (for
+        rendering) sees the loop after every control step and the terms summed so far; it must
+        not change anything, so an observed episode is the same episode.
         """
         body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
         policy, loop, observation = self.policy, self.loop, self._observation
@@ -64,6 +78,8 @@ class Episode:
             action = policy.act(observation)
             next_observation, terms, done = loop.step(action)
             totals += terms
+            if on_step is not None:
+                on_step(loop, totals)
             if done:
                 break
             policy.learn()
