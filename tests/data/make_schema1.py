@@ -1,5 +1,6 @@
 """Made with antmorph 0.1.0 (schema 1) at commit 0305b0c: the file upgrade tests start from."""
 import sys
+
 from antmorph import experiment
 from antmorph.evaluate import evaluate_run
 from antmorph.exec import SerialExecutor
@@ -15,8 +16,9 @@ with RunStore(path) as store, SerialExecutor() as ex:
     st = RunConfig("static", hidden=(4, 4), generations=2, popsize=4, episode_steps=15)
     r2 = experiment.start(store, st, 1, ex, name="static-s1", preset="static")
     ev = store.merge_events(r1)[0]
-    r3 = experiment.branch(store, ev.id, ex, name="heb-s3-8rules")
+    experiment.branch(store, ev.id, ex, name="heb-s3-8rules")
     evaluate_run(store, r1, ex, episodes=2, morphologies=[standard(), by_name("FL-0.35")])
-    evaluate_run(store, r1, ex, episodes=1, morphologies=[by_name("0.4,0.4,0.38,0.4")], max_steps=10)
+    custom = [by_name("0.4,0.4,0.38,0.4")]
+    evaluate_run(store, r1, ex, episodes=1, morphologies=custom, max_steps=10)
     evaluate_run(store, r2, ex, episodes=2, morphologies=[standard(), by_name("BR-0.39")])
 print("ok")
