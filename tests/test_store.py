@@ -320,15 +320,16 @@ def test_older_schema_asks_for_the_upgrade_command_and_upgrades(tmp_path, monkey
     def add_notes_column(connection):
         connection.exec_driver_sql("ALTER TABLE runs ADD COLUMN notes TEXT")
 
-    # This antmorph is one schema ahead of the file: schema 2 adds runs.notes.
-    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", 2)
-    monkeypatch.setitem(store_schema.MIGRATIONS, 1, add_notes_column)
+    # This antmorph is one schema ahead of the file: the next schema adds runs.notes.
+    current = store_schema.SCHEMA_VERSION
+    monkeypatch.setattr(store_schema, "SCHEMA_VERSION", current + 1)
+    monkeypatch.setitem(store_schema.MIGRATIONS, current, add_notes_column)
     with pytest.raises(store.SchemaTooOldError) as refused:
         RunStore(path)
     assert f"antmorph db upgrade --db {path}" in str(refused.value)
     assert "\n" not in str(refused.value)
-    assert store.upgrade(path) == (1, 2)
-    assert store.upgrade(path) == (2, 2)  # idempotent
+    assert store.upgrade(path) == (current, current + 1)
+    assert store.upgrade(path) == (current + 1, current + 1)  # idempotent
     assert _index_names(path) == indexes_before
     with RunStore(path, create=False) as db:
         assert db.generations(run_id).generation.tolist() == [0]

@@ -39,6 +39,7 @@ from antmorph.store.records import (
     RunInfo,
     RunStatus,
     RunSummary,
+    StoredProtocol,
 )
 from antmorph.store.repository import DEFAULT_STALE_AFTER_S, RunStore
 from antmorph.store.schema import SCHEMA_VERSION, upgrade_database
@@ -75,6 +76,7 @@ __all__ = [
     "SchemaTooNewError",
     "SchemaTooOldError",
     "StoreError",
+    "StoredProtocol",
     "UnknownMergeEventError",
     "UnknownRunError",
     "collect_provenance",

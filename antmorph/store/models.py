@@ -259,8 +259,33 @@ class MergeEvent(Base):
         session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
 
 
+class EvaluationProtocol(Base):
+    """A named evaluation protocol: which bodies, how many episodes each, how long, which task.
+
+    ``definition`` is the protocol as JSON (see :mod:`antmorph.evaluate`); a name means one
+    definition for the life of the database, so Table 1 columns never change meaning.
+    """
+
+    __tablename__ = "evaluation_protocols"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(sa.String(128), unique=True)
+    definition: Mapped[dict[str, Any]]
+    created_at: Mapped[float]
+
+    @classmethod
+    def find_by_name(cls, session: Session, name: str) -> EvaluationProtocol | None:
+        return session.scalars(sa.select(cls).where(cls.name == name)).one_or_none()
+
+
 class EvaluationBatch(Base):
-    """One evaluation of a run's ES mean (of one generation) on a set of morphologies."""
+    """One `antmorph evaluate` of a run's ES mean (of one generation): the protocol it asked
+    for and the episode length. Episodes are keyed by (run, generation, episode length, body,
+    task, episode index), whatever batch stored them: a rerun adds only what is missing.
+
+    ``max_steps`` and ``protocol_id`` are NULL for batches recorded before schema 2, whose
+    episode length was not kept: they are shown, never counted in a protocol.
+    """
 
     __tablename__ = "evaluation_batches"
 
@@ -268,6 +293,8 @@ class EvaluationBatch(Base):
     run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"), index=True)
     generation: Mapped[int]
     recorded_at: Mapped[float]
+    protocol_id: Mapped[int | None] = mapped_column(sa.ForeignKey("evaluation_protocols.id"))
+    max_steps: Mapped[int | None]
 
 
 class Evaluation(Base):
@@ -294,6 +321,7 @@ class Evaluation(Base):
     joints_at_limit: Mapped[float | None]
     feet_collision: Mapped[float | None]
     steps: Mapped[int]
+    task: Mapped[str | None] = mapped_column(sa.String(16))  # walk or distance
 
     @classmethod
     def of_run(cls, session: Session, run_id: int) -> list[sa.Row]:
@@ -305,3 +333,19 @@ class Evaluation(Base):
             .order_by(cls.id)
         )
         return list(session.execute(query))
+
+    @classmethod
+    def keys_of(
+        cls, session: Session, run_id: int, generation: int, max_steps: int
+    ) -> set[tuple[str, str, int]]:
+        """(body, task, episode) of every episode stored for this ES mean and episode length."""
+        query = (
+            sa.select(cls.morphology, cls.task, cls.episode)
+            .join(EvaluationBatch, EvaluationBatch.id == cls.batch_id)
+            .where(
+                EvaluationBatch.run_id == run_id,
+                EvaluationBatch.generation == generation,
+                EvaluationBatch.max_steps == max_steps,
+            )
+        )
+        return {tuple(row) for row in session.execute(query)}

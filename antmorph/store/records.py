@@ -66,6 +66,7 @@ class EvaluationEpisode:
     joints_at_limit: float
     feet_collision: float
     steps: int
+    task: str | None = None  # walk (training reward) or distance; None only before schema 2
 
 
 @dataclass(frozen=True)
@@ -159,11 +160,25 @@ class BranchPoint:
 
 @dataclass(frozen=True)
 class EvaluationBatch:
+    """One `antmorph evaluate` call: the protocol it asked for, the episode length (``None``
+    for batches from before schema 2) and the episodes it stored."""
+
     id: int
     run_id: int
     generation: int
     recorded_at: float
     episodes: tuple[EvaluationEpisode, ...]
+    protocol: str | None = None
+    max_steps: int | None = None
+
+
+@dataclass(frozen=True)
+class StoredProtocol:
+    """An evaluation protocol as the database keeps it: its name and its definition (JSON)."""
+
+    name: str
+    definition: dict[str, Any]
+    created_at: float
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from antmorph.store.models import (
 from antmorph.store.models import (
     Evaluation,
     EvaluationBatch,
+    EvaluationProtocol,
     Generation,
     MergeEvent,
     RuleAssignment,
@@ -47,6 +48,7 @@ from antmorph.store.records import (
     RunInfo,
     RunStatus,
     RunSummary,
+    StoredProtocol,
 )
 from antmorph.store.records import (
     EvaluationBatch as EvaluationBatchRecord,
@@ -291,21 +293,78 @@ class RunStore:
         with self._transaction() as session:
             Run.find_or_raise(session, run_id, self.location).heartbeat_at = time.time()
 
+    def define_protocol(self, name: str, definition: dict[str, Any]) -> None:
+        """Keep an evaluation protocol under ``name``; a name, once stored, is one definition.
+
+        Raises :class:`StoreError` when ``name`` already means another definition.
+        """
+        with self._transaction() as session:
+            stored = EvaluationProtocol.find_by_name(session, name)
+            if stored is None:
+                session.add(
+                    EvaluationProtocol(name=name, definition=definition, created_at=time.time())
+                )
+            elif stored.definition != definition:
+                raise StoreError(
+                    f"evaluation protocol {name!r} in {self.location} is defined otherwise "
+                    f"({_describe_protocol(stored.definition)}); choose another name"
+                )
+
+    def protocols(self) -> list[StoredProtocol]:
+        """Every evaluation protocol this database has used, in the order they were defined."""
+        with self._transaction(write=False) as session:
+            rows = session.scalars(sa.select(EvaluationProtocol).order_by(EvaluationProtocol.id))
+            return [StoredProtocol(r.name, r.definition, r.created_at) for r in rows]
+
+    def evaluated(self, run_id: int, generation: int, max_steps: int) -> set[tuple[str, str, int]]:
+        """(body, task, episode) already stored for this ES mean and episode length."""
+        with self._transaction(write=False) as session:
+            return Evaluation.keys_of(session, run_id, int(generation), int(max_steps))
+
     def record_evaluation(
-        self, run_id: int, generation: int, episodes: Sequence[EvaluationEpisode]
+        self,
+        run_id: int,
+        generation: int,
+        episodes: Sequence[EvaluationEpisode],
+        *,
+        max_steps: int | None = None,
+        protocol: str | None = None,
+        batch_id: int | None = None,
     ) -> int:
-        """Store one evaluation of the ES mean of ``generation``; returns the batch id."""
+        """Store evaluation episodes of the ES mean of ``generation``; returns the batch id.
+
+        The first call of an `evaluate` opens a batch; later chunks pass its ``batch_id`` and
+        are added to it, each in its own transaction, so an evaluation stopped halfway keeps
+        what it finished. With ``max_steps``, an episode already stored for the same ES mean,
+        episode length, body, task and index (by any batch) is not stored twice.
+        """
         with self._transaction() as session:
             Run.find_or_raise(session, run_id, self.location)
-            batch = EvaluationBatch(
-                run_id=run_id, generation=int(generation), recorded_at=time.time()
-            )
-            session.add(batch)
-            session.flush()
-            rows = [_evaluation_row(batch.id, episode) for episode in episodes]
+            if batch_id is None:
+                protocol_row = (
+                    None if protocol is None else EvaluationProtocol.find_by_name(session, protocol)
+                )
+                batch = EvaluationBatch(
+                    run_id=run_id,
+                    generation=int(generation),
+                    recorded_at=time.time(),
+                    protocol_id=None if protocol_row is None else protocol_row.id,
+                    max_steps=None if max_steps is None else int(max_steps),
+                )
+                session.add(batch)
+                session.flush()
+                batch_id = batch.id
+            done: set[tuple[str, str, int]] = set()
+            if max_steps is not None:
+                done = Evaluation.keys_of(session, run_id, int(generation), int(max_steps))
+            rows = [
+                _evaluation_row(batch_id, episode)
+                for episode in episodes
+                if (episode.morphology, episode.task, episode.episode) not in done
+            ]
             if rows:
                 session.execute(sa.insert(Evaluation), rows)
-            return batch.id
+            return batch_id
 
     # -- lookups and reports --------------------------------------------------------------------
 
@@ -380,20 +439,22 @@ class RunStore:
         """Every evaluation of a run, batch by batch, episodes in recorded order."""
         with self._transaction(write=False) as session:
             Run.find_or_raise(session, run_id, self.location)
-            batches = session.scalars(
-                sa.select(EvaluationBatch)
+            batches = session.execute(
+                sa.select(EvaluationBatch, EvaluationProtocol.name)
+                .outerjoin(EvaluationProtocol, EvaluationProtocol.id == EvaluationBatch.protocol_id)
                 .where(EvaluationBatch.run_id == run_id)
                 .order_by(EvaluationBatch.id)
             ).all()
             rows = Evaluation.of_run(session, run_id)
-        episodes: dict[int, list[EvaluationEpisode]] = {batch.id: [] for batch in batches}
+        episodes: dict[int, list[EvaluationEpisode]] = {batch.id: [] for batch, _ in batches}
         for row in rows:
             episodes[row.batch_id].append(_evaluation_episode(row))
         return [
             EvaluationBatchRecord(
-                batch.id, run_id, batch.generation, batch.recorded_at, tuple(episodes[batch.id])
-            )
-            for batch in batches
+                batch.id, run_id, batch.generation, batch.recorded_at, tuple(episodes[batch.id]),
+                protocol=protocol, max_steps=batch.max_steps,
+            )  # fmt: skip
+            for batch, protocol in batches
         ]
 
     def lineage(self, run_id: int) -> Lineage:
@@ -501,7 +562,16 @@ def _evaluation_row(batch_id: int, episode: EvaluationEpisode) -> dict[str, Any]
         "ankle_br": br,
         **{term: float(getattr(episode, term)) for term in _REWARD_TERMS},
         "steps": int(episode.steps),
+        "task": episode.task,
     }
+
+
+def _describe_protocol(definition: dict[str, Any]) -> str:
+    bodies = definition.get("bodies", ())
+    return (
+        f"{len(bodies)} bodies × {definition.get('episodes')} episodes × "
+        f"{definition.get('max_steps')} steps"
+    )
 
 
 def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:
@@ -514,4 +584,5 @@ def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:
             for term in _REWARD_TERMS
         },
         steps=row.steps,
+        task=row.task,
     )

@@ -33,12 +33,30 @@ from antmorph.store.errors import (
     SchemaTooOldError,
     StoreError,
 )
-from antmorph.store.models import Base, Meta
+from antmorph.store.models import Base, EvaluationProtocol, Meta
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """The schema these models describe. Bump it with every change and add the migration below."""
 
-MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {}
+
+def _add_evaluation_protocols(connection: sa.Connection) -> None:
+    """Schema 1 → 2: named evaluation protocols; each batch keeps its protocol and episode
+    length, each episode its task. Old batches did not record their episode length, so they
+    keep NULL there (shown apart, never counted in a protocol); the task of an old episode
+    follows from its body, as antmorph 0.1 chose it."""
+    EvaluationProtocol.__table__.create(connection)
+    for statement in (
+        "ALTER TABLE evaluation_batches ADD COLUMN protocol_id INTEGER "
+        "REFERENCES evaluation_protocols (id)",
+        "ALTER TABLE evaluation_batches ADD COLUMN max_steps INTEGER",
+        "ALTER TABLE evaluations ADD COLUMN task VARCHAR(16)",
+        "UPDATE evaluations SET task = CASE WHEN ankle_fl = 0.4 AND ankle_fr = 0.4 "
+        "AND ankle_bl = 0.4 AND ankle_br = 0.4 THEN 'walk' ELSE 'distance' END",
+    ):
+        connection.exec_driver_sql(statement)
+
+
+MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {1: _add_evaluation_protocols}
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
 
