@@ -7,6 +7,11 @@ the master knows which problems and which payload a worker already holds and shi
 once (its process sentinel): the chunk it held goes to a fresh worker. Chunks are re-run whole,
 which is safe because results are deterministic by item.
 
+Workers die with their master: on Linux the kernel signals them when their parent (the
+forkserver, which itself exits when the master does) dies (``PR_SET_PDEATHSIG``); elsewhere a
+thread watches the parent pid. A worker whose master has gone exits quietly, mid-chunk, instead of
+finishing the chunk and printing a ``BrokenPipeError`` traceback.
+
 As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
 ``if __name__ == "__main__":`` guard: workers import the main module.
 """
@@ -14,9 +19,14 @@ As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing as mp
+import os
 import pickle
 import signal
+import sys
+import threading
+import time
 import traceback
 from collections import deque
 from collections.abc import Sequence
@@ -128,7 +138,7 @@ class _Worker:
     @classmethod
     def start(cls, context: mp.context.BaseContext) -> _Worker:
         conn, child_conn = context.Pipe()
-        process = context.Process(target=_serve, args=(child_conn,), daemon=True)
+        process = context.Process(target=_serve, args=(child_conn, os.getpid()), daemon=True)
         process.start()
         child_conn.close()
         return cls(process, conn)
@@ -162,11 +172,19 @@ class _Worker:
         self.conn.close()
 
 
-def _serve(conn: Connection) -> None:
-    """A worker's life: receive chunks, reply with results or the exception, until told to stop.
-    Ctrl-C is the master's to handle: it stops the workers."""
+def _serve(conn: Connection, master_pid: int) -> None:
+    """A worker's life: receive chunks, reply with results or the exception, until told to stop
+    or the master is gone. Ctrl-C is the master's to handle: it stops the workers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(master_pid)
     pin_blas_threads()
+    try:
+        _serve_chunks(conn)
+    except (EOFError, OSError):  # the master closed the pipe or died: nobody wants the reply
+        os._exit(0)
+
+
+def _serve_chunks(conn: Connection) -> None:
     problems: dict[str, Problem] = {}
     payload = None
     while (message := conn.recv()) is not None:
@@ -180,6 +198,51 @@ def _serve(conn: Connection) -> None:
         except Exception as exc:
             reply = _Reply(None, _picklable(exc), traceback.format_exc())
         conn.send(reply)
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_PARENT_POLL_S = 0.5
+
+
+def _die_with_parent(master_pid: int) -> None:
+    """Make this worker end when its parent does, even in the middle of a chunk.
+
+    The parent is the master (``spawn``) or the forkserver, which exits with the master. SIGKILL
+    leaves no traceback and needs no cooperation from code that is busy in a rollout. If the
+    master died before the request took effect, there is nothing to wait for.
+    """
+    parent = os.getppid()
+    if not _request_parent_death_signal():
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if not _alive(master_pid) or os.getppid() != parent:
+        os._exit(0)
+
+
+def _request_parent_death_signal() -> bool:
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int) -> None:
+    """The portable fallback: once the parent has gone, this process is re-parented."""
+    while os.getppid() == parent:
+        time.sleep(_PARENT_POLL_S)
+    os._exit(0)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _picklable(exc: Exception) -> Exception:
