@@ -33,6 +33,7 @@ from antmorph.store import (
     collect_provenance,
     version_differences,
 )
+from antmorph.training import get_protocol
 
 
 @dataclass(frozen=True)
@@ -189,7 +190,8 @@ def _evolve(
 ) -> None:
     es = es_of(config, seed)
     body = by_name(config.morphology)
-    problem = EpisodeProblem(spec, body, "walk", config.episode_steps)
+    protocol = get_protocol(config.training_protocol)
+    problem = EpisodeProblem.of_protocol(protocol, spec, body, config.episode_steps)
     try:
         while state.generation < config.generations:
             generation, sigma, learning_rate = state.generation, state.sigma, state.learning_rate
@@ -199,7 +201,7 @@ def _evolve(
             state, merge_record = told.state, None
             if generation + 1 in config.merge_at:
                 spec, state, merge_record = _merge(es, config, seed, spec, state)
-                problem = EpisodeProblem(spec, body, "walk", config.episode_steps)
+                problem = EpisodeProblem.of_protocol(protocol, spec, body, config.episode_steps)
             record = GenerationRecord(
                 generation=generation,
                 fitness=evaluated.fitness,

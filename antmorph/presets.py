@@ -13,6 +13,7 @@ from typing import Any
 from antmorph.morphology import by_name
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import PAPER_HIDDEN, SMALL_HIDDEN
+from antmorph.training import HML, get_protocol
 
 PAPER_MERGES = (600, 800, 1000, 1200, 1400)
 """Evolve & Merge: merge after 600 generations, then every 200 (12,288 → … → 384 rules)."""
@@ -41,6 +42,7 @@ class RunConfig:
     init_std: float = 0.1  # the ES mean starts N(0, init_std²)
     fresh_es_at_merge: bool = False  # True: σ and lr back to their initial values at a merge
     checkpoint_every: int = 100  # keep an ES snapshot every this many generations
+    training_protocol: str = "antbullet"  # a name in antmorph.training.PROTOCOLS (docs/training.md)
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -61,6 +63,12 @@ class RunConfig:
             if not ok:
                 raise ValueError(message)
         by_name(self.morphology)  # raises on a bad body
+        protocol = get_protocol(self.training_protocol)  # raises on an unknown protocol
+        if self.episode_steps <= protocol.burn_in_steps:
+            raise ValueError(
+                f"episode-steps must exceed the {protocol.name} protocol's "
+                f"{protocol.burn_in_steps} burn-in steps"
+            )
 
     def policy_spec(self, seed: int) -> PolicySpec:
         """The network at generation 0 (the random assignment is drawn from the run's seed)."""
@@ -127,6 +135,19 @@ PRESETS: dict[str, RunConfig] = {
 }
 """The paper's models (Table 1; the 6,144 … 384-rule models are branches of evolve-merge's
 merge events, `antmorph branch --from-merge`), and the demo."""
+
+PRESETS.update(
+    {
+        f"{name}-{HML.name}": config.replace(
+            training_protocol=HML.name,
+            description=f"{config.description}; trained under the {HML.name} protocol",
+        )
+        for name, config in list(PRESETS.items())
+    }
+)
+"""Every model also trained under HebbianMetaLearning's protocol (``static-hml`` …
+``demo-hml``), so that a study can compare the two (docs/training.md). The protocol is the
+run's ``training_protocol`` setting; these are the same configs with that one field changed."""
 
 
 def get_preset(name: str) -> RunConfig:

@@ -2,7 +2,9 @@
 
 The per-step order is the one of the code the paper built on (reference/algorithm.md §1.6):
 forward with the current weights → act → physics → reward → Hebbian update of every layer from
-this step's activations; the step that ends the episode gets no update.
+this step's activations; the step that ends the episode gets no update. What ends a training
+episode, and what its fitness sums, is the run's training protocol (:mod:`antmorph.training`);
+the default, ``antbullet``, is AntBulletEnv-v0's own episode, and evaluation always uses it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
 from antmorph.morphology import Morphology, standard
 from antmorph.policies import PolicySpec
+from antmorph.training import ANTBULLET, PROGRESS, TrainingProtocol
 
 FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
 """Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
@@ -37,22 +40,33 @@ class Outcome:
 
 @dataclass
 class Episode:
-    """A body, a task and a network, built once and reused for many episodes."""
+    """A body, a task and a network, built once and reused for many episodes.
+
+    ``task`` decides what the fitness sums; ``protocol`` how the episode runs (burn-in, grace
+    period, early stop). A protocol names its task, which the caller passes on
+    (``EpisodeProblem`` does): evaluation keeps its own task per body with the default loop.
+    """
 
     policy_spec: PolicySpec
     morphology: Morphology = field(default_factory=standard)
     task: str = "walk"
     max_steps: int = MAX_STEPS
+    protocol: TrainingProtocol = ANTBULLET
 
     def __post_init__(self) -> None:
-        if self.max_steps < 1:
-            raise ValueError(f"episodes need at least one step, got max_steps={self.max_steps}")
+        if self.max_steps <= self.protocol.burn_in_steps:
+            raise ValueError(
+                f"episodes need at least one policy step after the {self.protocol.name} "
+                f"protocol's {self.protocol.burn_in_steps} burn-in steps, "
+                f"got max_steps={self.max_steps}"
+            )
         self.loop = FastLoop(
             AntPhysics.from_morphology(self.morphology), make_task(self.task), self.max_steps
         )
         self.policy = self.policy_spec.build()
         self._fitness_terms = FITNESS_TERMS[self.task]
         self._observation = np.zeros(self.loop.task.observation.shape)
+        self._still = np.zeros(self.loop.task.action_spec(self.loop.physics).shape)
 
     def run(
         self,
@@ -65,23 +79,33 @@ class Episode:
 
         The seed is split into two independent streams: the body's initial joint angles and the
         network's initial weights (and input noise, in training episodes). ``on_step`` (for
-        rendering) sees the loop after every control step and the terms summed so far; it must
-        not change anything, so an observed episode is the same episode.
+        rendering) sees the loop after every control step, burn-in included, and the terms
+        summed so far (burn-in excluded); it must not change anything, so an observed episode is
+        the same episode.
         """
         body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
         policy, loop, observation = self.policy, self.loop, self._observation
+        protocol = self.protocol
         policy.set_params(params)
         policy.reset(np.random.default_rng(network_stream), training=training)
         np.copyto(observation, loop.reset(np.random.default_rng(body_stream)))
         totals = np.zeros(len(REWARD_TERMS))
+        self._burn_in(on_step, totals)
+        policy_steps, negative_run = 0, 0
         while True:
             action = policy.act(observation)
             next_observation, terms, done = loop.step(action)
             totals += terms
+            policy_steps += 1
             if on_step is not None:
                 on_step(loop, totals)
-            if done:
-                break
+            checked = policy_steps > protocol.fall_grace_steps
+            if done and (checked or loop.steps >= loop.max_steps):
+                break  # a fall once the grace period is over, or the time limit
+            if checked and protocol.negative_progress_limit is not None:
+                negative_run = negative_run + 1 if terms[PROGRESS] < 0.0 else 0
+                if negative_run > protocol.negative_progress_limit:
+                    break
             policy.learn()
             np.copyto(observation, next_observation)
         return Outcome(
@@ -89,6 +113,26 @@ class Episode:
             steps=loop.steps,
             terms=tuple(float(t) for t in totals),
         )
+
+    def _burn_in(self, on_step: StepObserver | None, totals: np.ndarray) -> None:
+        """The protocol's zero-action steps: rewards and falls ignored (HML keeps neither).
+
+        Without learning the network does not run, so its first action sees the observation
+        of the reset, as in HML, which discards the burn-in's observations
+        (``__ = env.step(action)``); with learning it acts (its action unused) and learns from
+        every burn-in observation, the last of which it then acts on.
+        """
+        policy, loop, observation = self.policy, self.loop, self._observation
+        learn = self.protocol.learn_during_burn_in
+        for _ in range(self.protocol.burn_in_steps):
+            if learn:
+                policy.act(observation)
+            next_observation, _, _ = loop.step(self._still)
+            if on_step is not None:
+                on_step(loop, totals)
+            if learn:
+                policy.learn()
+                np.copyto(observation, next_observation)
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,21 +143,36 @@ class EpisodeProblem:
     morphology: Morphology = field(default_factory=standard)
     task: str = "walk"
     max_steps: int = MAX_STEPS
+    protocol: TrainingProtocol = ANTBULLET
+
+    @classmethod
+    def of_protocol(
+        cls,
+        protocol: TrainingProtocol,
+        policy_spec: PolicySpec,
+        morphology: Morphology,
+        max_steps: int,
+    ) -> EpisodeProblem:
+        """The training episode of ``protocol``: its loop and the task its fitness sums."""
+        return cls(policy_spec, morphology, protocol.task, max_steps, protocol)
 
     @property
     def key(self) -> str:
-        """Identity for worker caches: changes with the rules' assignment, body or length."""
+        """Identity for worker caches: changes with the rules' assignment, body, length or
+        protocol."""
         spec = self.policy_spec
         digest = hashlib.sha256()
         digest.update(repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise)).encode())
         if spec.assignment is not None:
             digest.update(spec.assignment.tobytes())
-        digest.update(repr((self.morphology, self.task, self.max_steps)).encode())
+        digest.update(repr((self.morphology, self.task, self.max_steps, self.protocol)).encode())
         return digest.hexdigest()[:16]
 
     def build(self):
         """The worker-side evaluator ``evaluate(params, seed) -> Outcome``."""
-        episode = Episode(self.policy_spec, self.morphology, self.task, self.max_steps)
+        episode = Episode(
+            self.policy_spec, self.morphology, self.task, self.max_steps, self.protocol
+        )
 
         def evaluate(params: np.ndarray, seed: int) -> Outcome:
             return episode.run(params, seed, training=True)
