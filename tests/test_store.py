@@ -1,13 +1,20 @@
-"""Round-trips, lineage, resume, stale runs and schema checks of the run store, on real files."""
+"""Round-trips, lineage, resume, stale runs and schema checks of the run store: on real SQLite
+files and, where ``$ANTMORPH_TEST_PG_URL`` names a server, on real PostgreSQL databases."""
 
 from __future__ import annotations
 
+import os
 import pickle
+import socket
 import sqlite3
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
+import sqlalchemy as sa
+from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph import store
 from antmorph.store import (
@@ -49,9 +56,22 @@ def merge(rules_before: int = 12, rules_after: int = 6) -> MergeRecord:
 
 
 @pytest.fixture
-def db(tmp_path):
+def db(database_url):  # noqa: F811
+    with RunStore(database_url) as opened:
+        yield opened
+
+
+@pytest.fixture
+def sqlite_db(tmp_path):
     with RunStore(tmp_path / "antmorph.db") as opened:
         yield opened
+
+
+def sql(db: RunStore, statement: str, **parameters) -> list[tuple]:
+    """Raw SQL through the store's own engine, on either backend (rows of a SELECT)."""
+    with db._engine.begin() as connection:
+        result = connection.execute(sa.text(statement), parameters)
+        return [tuple(row) for row in result] if result.returns_rows else []
 
 
 def new_run(db: RunStore, name: str = "run", **kwargs) -> int:
@@ -90,7 +110,7 @@ def test_run_round_trip_and_lookup(db):
     assert run.state == "RUNNING" and run.ended_at is None
     with pytest.raises(store.DuplicateRunNameError, match="already exists"):
         new_run(db)
-    with pytest.raises(store.UnknownRunError, match="no run with name or id 'nope'"):
+    with pytest.raises(store.UnknownRunError, match="no run with name 'nope'"):
         db.get_run("nope")
     with pytest.raises(store.UnknownRunError, match="no run with id 99"):
         db.record_generation(99, generation(0), b"")
@@ -132,7 +152,7 @@ def test_generation_curves_keep_every_fitness_bit_exact(db):
     assert summary.best_mean_fitness == np.nanmax(curves.fitness_mean)
 
 
-def test_checkpoints_roll_and_are_kept_at_merges_and_every_k(db, tmp_path):
+def test_checkpoints_roll_and_are_kept_at_merges_and_every_k(db):
     run_id = new_run(db)
     event_id = None
     for index in range(10):
@@ -144,11 +164,9 @@ def test_checkpoints_roll_and_are_kept_at_merges_and_every_k(db, tmp_path):
             keep_every=3,
         )
         event_id = event_id or event
-    kept = sqlite3.connect(tmp_path / "antmorph.db").execute(
-        "SELECT generation, kept FROM checkpoints ORDER BY generation"
-    )
+    kept = sql(db, "SELECT generation, kept FROM checkpoints ORDER BY generation")
     expected = [(2, "periodic"), (4, "merge"), (5, "periodic"), (8, "periodic"), (9, None)]
-    assert kept.fetchall() == expected
+    assert kept == expected
     latest = db.latest_checkpoint(run_id)
     assert (latest.generation, latest.state, latest.assignment_version) == (9, b"state 9", 1)
     np.testing.assert_array_equal(latest.assignment, merge().assignment)
@@ -199,7 +217,7 @@ def test_branch_lineage_and_its_starting_checkpoint(db):
     assert db.lineage(grandchild).ancestors == ()
 
 
-def test_resume_deletes_what_lies_beyond_the_checkpoint(db, tmp_path):
+def test_resume_deletes_what_lies_beyond_the_checkpoint(db):
     run_id = new_run(db)
     for index in range(4):
         db.record_generation(run_id, generation(index), bytes([index]))
@@ -208,12 +226,12 @@ def test_resume_deletes_what_lies_beyond_the_checkpoint(db, tmp_path):
     db.set_status(run_id, RunStatus.INTERRUPTED)
     assert db.get_run(run_id).ended_at is not None
     # A writer that broke the one-transaction rule: generations without their checkpoint.
-    with sqlite3.connect(tmp_path / "antmorph.db") as raw:
-        raw.execute(
-            "INSERT INTO generations SELECT run_id, generation + 10, fitness_mean, fitness_max,"
-            " fitness_min, fitness_std, nonfinite_count, sigma, learning_rate, rule_count,"
-            " env_steps, wall_time_s, recorded_at, fitness FROM generations"
-        )
+    sql(
+        db,
+        "INSERT INTO generations SELECT run_id, generation + 10, fitness_mean, fitness_max,"
+        " fitness_min, fitness_std, nonfinite_count, sigma, learning_rate, rule_count,"
+        " env_steps, wall_time_s, recorded_at, fitness, fitness_crc32 FROM generations",
+    )
     checkpoint = db.resume_run(run_id)
     assert (checkpoint.generation, checkpoint.state) == (3, bytes([3]))
     assert db.generations(run_id).generation.tolist() == [0, 1, 2, 3]
@@ -223,17 +241,75 @@ def test_resume_deletes_what_lies_beyond_the_checkpoint(db, tmp_path):
         db.set_status(run_id, RunStatus.RUNNING)
 
 
-def test_stale_runs_are_detected(tmp_path):
-    with RunStore(tmp_path / "antmorph.db", stale_after_s=0.2) as db:
-        alive, dead, done = new_run(db, "alive"), new_run(db, "dead"), new_run(db, "done")
-        db.set_status(done, RunStatus.FINISHED)
-        time.sleep(0.3)
-        db.heartbeat(alive)
-        assert [run.id for run in db.stale_runs()] == [dead]
-        states = {summary.run.name: summary.run.state for summary in db.list_runs()}
-        assert states == {"alive": "RUNNING", "dead": store.STALE, "done": "FINISHED"}
-        assert db.resume_run(dead) is None  # nothing done yet: start from scratch
-        assert db.stale_runs() == []
+def create_run_in_another_process(url: str, name: str) -> None:
+    """A real process that creates a RUNNING run, holds it, and exits (as if SIGKILLed)."""
+    code = (
+        "import sys; from antmorph.store import RunStore; "
+        "RunStore(sys.argv[1]).create_run(name=sys.argv[2], config={}, seed=0, "
+        "initial_assignment=None)"
+    )
+    subprocess.run([sys.executable, "-c", code, url, name], check=True, timeout=120)
+
+
+def test_a_run_whose_holder_is_gone_is_stale_at_once_and_resumes_without_force(db):
+    create_run_in_another_process(str(db.url.render_as_string(False)), "dead")
+    alive, done = new_run(db, "alive"), new_run(db, "done")
+    db.set_status(done, RunStatus.FINISHED)
+    states = {summary.run.name: summary.run.state for summary in db.list_runs()}
+    assert states == {"dead": store.STALE, "alive": "RUNNING", "done": "FINISHED"}
+    assert [run.name for run in db.stale_runs()] == ["dead"]
+    dead = db.get_run("dead")
+    assert dead.holder.endswith(f"@{socket.gethostname()}")
+    assert db.resume_run(dead.id) is None  # no flag: its holder is gone; nothing done yet
+    assert db.get_run(dead.id).holder == f"{os.getpid()}@{socket.gethostname()}"
+    assert db.stale_runs() == []
+    for force in (False, True):  # a live holder on this host is never overridden
+        with pytest.raises(store.RunInProgressError, match=f"process {os.getpid()} on this host"):
+            db.resume_run(alive, force=force)
+
+
+def test_a_recycled_pid_is_not_the_holder(db):
+    run_id = new_run(db)
+    # The holder's pid exists (it is ours) but that process started at another moment.
+    (start,) = sql(db, "SELECT holder_start FROM runs WHERE id = :id", id=run_id)[0]
+    recycled = start.rsplit("/", 1)[0] + "/1"
+    sql(db, "UPDATE runs SET holder_start = :start WHERE id = :id", start=recycled, id=run_id)
+    assert db.get_run(run_id).state == store.STALE
+    db.resume_run(run_id)
+    assert db.get_run(run_id).state == "RUNNING"
+
+
+def test_a_holder_on_another_host_falls_back_to_the_heartbeat(database_url):  # noqa: F811
+    with RunStore(database_url, stale_after_s=0.5) as db:
+        run_id = new_run(db, "elsewhere")
+        sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
+            id=run_id)  # fmt: skip
+        assert db.get_run(run_id).state == "RUNNING"
+        with pytest.raises(store.RunInProgressError, match="process 4242 on node-17.*heartbeat"):
+            db.resume_run(run_id)
+        time.sleep(0.6)
+        assert db.get_run(run_id).state == store.STALE
+        db.resume_run(run_id)
+        other = new_run(db, "forced")
+        sql(db, "UPDATE runs SET holder_host = 'node-17' WHERE id = :id", id=other)
+        db.resume_run(other, force=True)  # the user knows that process is dead
+
+
+def test_a_process_that_lost_its_run_stops_writing_it(db):
+    run_id = new_run(db)
+    db.record_generation(run_id, generation(0), b"zero")
+    # Another machine resumed it with --force while this process was still alive.
+    sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
+        id=run_id)  # fmt: skip
+    for write in (
+        lambda: db.record_generation(run_id, generation(1), b"one"),
+        lambda: db.heartbeat(run_id),
+        lambda: db.set_status(run_id, RunStatus.FAILED),
+    ):
+        with pytest.raises(store.RunTakenOverError, match="now held by process 4242 on node-17"):
+            write()
+    assert db.generations(run_id).generation.tolist() == [0]
+    assert db.get_run(run_id).status is RunStatus.RUNNING
 
 
 def test_evaluations_round_trip(db):
@@ -342,7 +418,8 @@ def _index_names(path) -> set[str]:
     return {row[0] for row in rows}
 
 
-def test_sqlite_connection_policy(db, tmp_path):
+def test_sqlite_connection_policy(sqlite_db, tmp_path):
+    db = sqlite_db
     raw = sqlite3.connect(tmp_path / "antmorph.db")
     assert raw.execute("PRAGMA journal_mode").fetchone() == ("wal",)
     with db._engine.connect() as connection:

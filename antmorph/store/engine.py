@@ -5,7 +5,10 @@ several machines). On SQLite every connection gets WAL (readers never block the 
 ``synchronous=NORMAL`` (a process crash loses nothing committed; a power cut can lose at most the
 last commits, never consistency), foreign keys, a 20 s busy timeout, and transactions that take
 the write lock when they begin (``BEGIN IMMEDIATE``): a deferred transaction that upgrades to a
-writer mid-way fails with "database is locked" at once, whatever the timeout.
+writer mid-way fails with "database is locked" at once, whatever the timeout. A SQLite file this
+process cannot write (a read-only directory or file system) is opened read-only, so reports
+still work there. On PostgreSQL (psycopg 3 unless the URL names another driver) read
+transactions are REPEATABLE READ and READ ONLY: one snapshot, as SQLite's WAL readers see.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ import sqlalchemy as sa
 from sqlalchemy import event
 from sqlalchemy.engine import URL, Engine, make_url
 
+from antmorph.store.errors import ReadOnlyDatabaseError
+
 DEFAULT_DATABASE = "antmorph.db"
 """The file used when neither an argument nor ``$ANTMORPH_DB`` names one."""
 
@@ -30,9 +35,13 @@ BUSY_TIMEOUT_S = 20.0
 READER = {"antmorph_reader": True}
 """Execution options of an engine whose transactions only read (``BEGIN DEFERRED`` on SQLite)."""
 
+POSTGRES_READER = {"isolation_level": "REPEATABLE READ", "postgresql_readonly": True}
+"""What a PostgreSQL read transaction adds: every statement in it sees one snapshot."""
+
 _SQLITE_HEADER = b"SQLite format 3\x00"
 
 _live_engines: weakref.WeakSet[Engine] = weakref.WeakSet()
+_read_only_engines: weakref.WeakSet[Engine] = weakref.WeakSet()
 
 
 def database_url(target: str | os.PathLike[str] | URL | None = None) -> URL:
@@ -42,9 +51,12 @@ def database_url(target: str | os.PathLike[str] | URL | None = None) -> URL:
     if isinstance(target, URL):
         return target
     text = os.fspath(target)
-    if "://" in text:
-        return make_url(text)
-    return URL.create("sqlite", database=os.path.abspath(text))
+    if "://" not in text:
+        return URL.create("sqlite", database=os.path.abspath(text))
+    url = make_url(text)
+    if url.drivername in ("postgresql", "postgres"):  # antmorph[postgres] installs psycopg 3
+        url = url.set(drivername="postgresql+psycopg")
+    return url
 
 
 def sqlite_file(url: URL) -> Path | None:
@@ -60,13 +72,25 @@ def describe(url: URL) -> str:
     return str(path) if path is not None else url.render_as_string(hide_password=True)
 
 
+def reader_options(url: URL) -> dict[str, object]:
+    """Execution options of read transactions on this database."""
+    return READER | (POSTGRES_READER if url.get_backend_name() == "postgresql" else {})
+
+
 def create_engine(url: URL) -> Engine:
     """An engine with antmorph's connection policy (see the module docstring)."""
     path = sqlite_file(url)
-    if path is not None:
+    read_only = path is not None and path.exists() and not _writable(path)
+    if path is not None and not read_only:
         path.parent.mkdir(parents=True, exist_ok=True)
     if url.get_backend_name() != "sqlite":
         engine = sa.create_engine(url, pool_pre_ping=True)
+    elif read_only:
+        engine = sa.create_engine(
+            "sqlite://", creator=lambda: _connect_read_only(path), poolclass=sa.pool.NullPool
+        )
+        event.listen(engine, "begin", _begin_sqlite_transaction)
+        _read_only_engines.add(engine)
     else:
         engine = sa.create_engine(url, connect_args={"timeout": BUSY_TIMEOUT_S})
         event.listen(engine, "connect", _configure_sqlite_connection)
@@ -75,18 +99,45 @@ def create_engine(url: URL) -> Engine:
     return engine
 
 
+def is_read_only(engine: Engine) -> bool:
+    """Whether the engine was opened read-only (a SQLite file this process cannot write)."""
+    return engine in _read_only_engines
+
+
+def _writable(path: Path) -> bool:
+    """Whether this process can write the file and create its ``-wal``/``-shm`` beside it."""
+    return os.access(path, os.W_OK) and os.access(path.parent, os.W_OK | os.X_OK)
+
+
+def _connect_read_only(path: Path) -> sqlite3.Connection:
+    connection = open_sqlite_read_only(path)
+    if connection is None:  # the schema check refused non-SQLite files before this
+        raise sqlite3.DatabaseError(f"{path} is not a SQLite file")
+    connection.isolation_level = None
+    return connection
+
+
 def open_sqlite_read_only(path: Path) -> sqlite3.Connection | None:
     """A connection that cannot change the file, or ``None`` when it is not a SQLite file.
 
     A WAL-mode file opened with ``mode=ro`` still gets ``-wal``/``-shm`` files created beside it;
-    when there is no ``-wal`` there is nothing to replay, and ``immutable=1`` creates nothing.
+    when there is no ``-wal`` there is nothing to replay, and ``immutable=1`` creates nothing. A
+    ``-wal`` with committed data in a directory this process cannot write cannot be read safely
+    (SQLite needs its ``-shm`` index): that is one :class:`ReadOnlyDatabaseError` line.
     """
     with path.open("rb") as file:
         header = file.read(100)
     if header and not header.startswith(_SQLITE_HEADER):  # an empty file is an empty database
         return None
     wal_mode = len(header) > 19 and header[18] == 2
-    replay_wal = wal_mode and Path(f"{path}-wal").exists()
+    wal = Path(f"{path}-wal")
+    replay_wal = wal_mode and wal.exists() and wal.stat().st_size > 0
+    shm_ready = Path(f"{path}-shm").exists() or os.access(path.parent, os.W_OK | os.X_OK)
+    if replay_wal and not shm_ready:
+        raise ReadOnlyDatabaseError(
+            f"cannot read {path}: its {wal.name} holds committed data and {path.parent} is not "
+            "writable; copy the database with its -wal file to a writable directory"
+        )
     mode = "mode=ro" if not wal_mode or replay_wal else "immutable=1"
     return sqlite3.connect(f"{path.as_uri()}?{mode}", uri=True, timeout=BUSY_TIMEOUT_S)
 

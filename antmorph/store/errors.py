@@ -41,3 +41,19 @@ class DuplicateRunNameError(StoreError, ValueError):
 
 class RunInProgressError(StoreError):
     """The run's process is alive (fresh heartbeat): a second writer would corrupt its history."""
+
+
+class InvalidRunNameError(StoreError, ValueError):
+    """Run names are not empty and not all digits (those read as run ids)."""
+
+
+class ReadOnlyDatabaseError(StoreError):
+    """The database can be read here but not written (a read-only directory or file system)."""
+
+
+class CorruptBlobError(StoreError):
+    """A stored blob does not match the checksum written with it: the data changed on disk."""
+
+
+class RunTakenOverError(StoreError):
+    """Another process resumed this run: this one must stop writing it."""

@@ -1,7 +1,9 @@
 """The tables of the run store, each with the queries that read or change it.
 
 Times are Unix seconds (float, UTC); arrays are blobs encoded by :mod:`antmorph.store.arrays`.
-SQLite stores a NaN REAL as NULL, so nullable float columns read NULL as NaN where noted.
+SQLite stores a NaN REAL as NULL, so nullable float columns read NULL as NaN where noted. Every
+blob column ``x`` has an ``x_crc32`` beside it, written in the same transaction and checked on
+every read (:mod:`antmorph.store.integrity`).
 """
 
 from __future__ import annotations
@@ -66,28 +68,53 @@ class Run(Base):
         sa.ForeignKey("merge_events.id", use_alter=True, name="fk_runs_branched_from_merge_id"),
         index=True,
     )
+    # The process that writes the run (antmorph.store.liveness): host, pid, start identity.
+    holder_host: Mapped[str | None] = mapped_column(sa.String(255))
+    holder_pid: Mapped[int | None]
+    holder_start: Mapped[str | None] = mapped_column(sa.String(128))
+    note: Mapped[str | None] = mapped_column(sa.Text)
+
+    tags: Mapped[list[RunTag]] = relationship(
+        lazy="selectin", order_by="RunTag.tag", cascade="all, delete-orphan"
+    )
 
     @classmethod
     def find_by_name(cls, session: Session, name: str) -> Run | None:
         return session.scalars(sa.select(cls).where(cls.name == name)).one_or_none()
 
     @classmethod
-    def find(cls, session: Session, ref: int | str) -> Run | None:
-        """By id (an int) or by name (a str; a str of digits that names no run is taken as id)."""
-        if isinstance(ref, str):
-            run = cls.find_by_name(session, ref)
-            if run is not None or not ref.isdigit():
-                return run
+    def find(cls, session: Session, ref: int | str, *, for_update: bool = False) -> Run | None:
+        """By id (an int, or a str of digits: names are never all digits) or by name.
+
+        ``for_update`` locks the row until the transaction ends (PostgreSQL; SQLite's write
+        transactions hold the whole database already).
+        """
+        if isinstance(ref, str) and ref.isdigit():
             ref = int(ref)
-        return session.get(cls, ref)
+        column = cls.name if isinstance(ref, str) else cls.id
+        query = sa.select(cls).where(column == ref)
+        if for_update:
+            query = query.with_for_update()
+        return session.scalars(query).one_or_none()
 
     @classmethod
-    def find_or_raise(cls, session: Session, ref: int | str, location: str) -> Run:
-        run = cls.find(session, ref)
+    def find_or_raise(
+        cls, session: Session, ref: int | str, location: str, *, for_update: bool = False
+    ) -> Run:
+        run = cls.find(session, ref, for_update=for_update)
         if run is None:
-            what = f"id {ref}" if isinstance(ref, int) else f"name or id {ref!r}"
+            what = f"id {ref}" if isinstance(ref, int) or ref.isdigit() else f"name {ref!r}"
             raise UnknownRunError(f"no run with {what} in {location}")
         return run
+
+    @classmethod
+    def descendants(cls, session: Session, run_id: int) -> list[Run]:
+        """Every run branched from this one, from its branches, and so on: one recursive query."""
+        tree = sa.select(cls.id).where(cls.parent_run_id == run_id).cte("tree", recursive=True)
+        child = aliased(cls)
+        tree = tree.union_all(sa.select(child.id).where(child.parent_run_id == tree.c.id))
+        query = sa.select(cls).join(tree, cls.id == tree.c.id).order_by(cls.id)
+        return list(session.scalars(query))
 
     @classmethod
     def select_with_progress(cls) -> sa.Select:
@@ -125,6 +152,15 @@ class Run(Base):
         return list(session.scalars(sa.select(cls).where(cls.parent_run_id == run_id)))
 
 
+class RunTag(Base):
+    """A label on a run (``antmorph tag``); ``antmorph runs --tag`` selects by it."""
+
+    __tablename__ = "run_tags"
+
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"), primary_key=True)
+    tag: Mapped[str] = mapped_column(sa.String(64), primary_key=True, index=True)
+
+
 class Generation(Base):
     """One generation of a run: every individual's fitness and the summary of the curves.
 
@@ -150,6 +186,7 @@ class Generation(Base):
     wall_time_s: Mapped[float]
     recorded_at: Mapped[float]
     fitness: Mapped[bytes]
+    fitness_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
     def curves(cls, session: Session, run_id: int) -> list[sa.Row]:
@@ -174,6 +211,7 @@ class RuleAssignment(Base):
     version: Mapped[int]
     generation: Mapped[int | None]  # the merge that made it; NULL for the run-start version
     rule_index: Mapped[bytes]  # per connection, the index of its rule (narrowest unsigned int)
+    rule_index_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
     def latest(cls, session: Session, run_id: int) -> RuleAssignment | None:
@@ -205,6 +243,7 @@ class Checkpoint(Base):
     kept: Mapped[str | None] = mapped_column(sa.String(16))
     recorded_at: Mapped[float]
     state: Mapped[bytes]
+    state_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     rule_assignment: Mapped[RuleAssignment | None] = relationship(lazy="joined")
 
@@ -241,6 +280,9 @@ class MergeEvent(Base):
     cluster_sizes: Mapped[bytes]
     rule_table_before: Mapped[bytes]
     rule_table_after: Mapped[bytes]
+    cluster_sizes_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
+    rule_table_before_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
+    rule_table_after_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
     def find_or_raise(cls, session: Session, event_id: int, location: str) -> MergeEvent:

@@ -24,8 +24,9 @@ class RunStatus(str, Enum):
 
 
 STALE = "STALE"
-"""The derived state of a RUNNING run whose heartbeat is older than the grace period: its
-process died (SIGKILL, power cut, OOM), and it can be resumed."""
+"""The derived state of a RUNNING run whose process died (SIGKILL, power cut, OOM): its holder is
+gone from this host, or, held on another host, its heartbeat is older than the grace period. It
+can be resumed at once."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +87,9 @@ class RunInfo:
     parent_run_id: int | None
     branched_from_merge_id: int | None
     is_stale: bool
+    holder: str | None = None  # "pid@host" of the process that last held it
+    tags: tuple[str, ...] = ()
+    note: str | None = None
 
     @property
     def state(self) -> str:

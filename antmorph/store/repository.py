@@ -2,14 +2,21 @@
 
 Each method is one transaction. Writes take SQLite's write lock up front (``BEGIN IMMEDIATE``);
 reads are deferred transactions, which in WAL mode see one consistent snapshot and never block
-the writer. A generation, its checkpoint, its merge and the heartbeat commit together or not at
-all, so the last checkpoint is always the last committed generation.
+the writer (on PostgreSQL: REPEATABLE READ, READ ONLY). Under :meth:`RunStore.reading` every read
+shares one such transaction, so a command that reads several things sees them as of one moment.
+A generation, its checkpoint, its merge and the heartbeat commit together or not at all, so the
+last checkpoint is always the last committed generation. Every blob is checked against its
+CRC-32 when it is read (:mod:`antmorph.store.integrity`), and a run is written only by the
+process that holds it (:mod:`antmorph.store.liveness`).
 """
 
 from __future__ import annotations
 
+import fnmatch
 import math
 import os
+import sqlite3
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -21,9 +28,25 @@ from sqlalchemy.engine import URL
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
-from antmorph.store import arrays
-from antmorph.store.engine import READER, database_url, describe
-from antmorph.store.errors import DuplicateRunNameError, RunInProgressError, StoreError
+from antmorph.store import arrays, integrity, liveness
+from antmorph.store.engine import (
+    database_url,
+    describe,
+    is_read_only,
+    open_sqlite_read_only,
+    reader_options,
+    sqlite_file,
+)
+from antmorph.store.errors import (
+    CorruptBlobError,
+    DuplicateRunNameError,
+    InvalidRunNameError,
+    ReadOnlyDatabaseError,
+    RunInProgressError,
+    RunTakenOverError,
+    StoreError,
+)
+from antmorph.store.liveness import Holder, Liveness
 from antmorph.store.models import (
     Checkpoint as CheckpointRow,
 )
@@ -35,6 +58,7 @@ from antmorph.store.models import (
     MergeEvent,
     RuleAssignment,
     Run,
+    RunTag,
 )
 from antmorph.store.provenance import collect_provenance, config_hash
 from antmorph.store.records import (
@@ -59,8 +83,11 @@ from antmorph.store.records import (
 from antmorph.store.schema import open_database
 
 DEFAULT_STALE_AFTER_S = 300.0
-"""A RUNNING run without a heartbeat for this long is taken as dead (the run loop beats at least
-once per generation; a generation at pop 500 takes well under a minute)."""
+"""A RUNNING run held by a process on another host is taken as dead once its heartbeat is this
+old (the run loop beats at least once per generation; a generation at pop 500 takes well under a
+minute). On the holder's own host, liveness is checked directly and the heartbeat is not needed."""
+
+MAX_TAG_LENGTH = 64
 
 
 class RunStore:
@@ -82,8 +109,12 @@ class RunStore:
         self.location = describe(self.url)
         self.stale_after_s = stale_after_s
         self._engine = open_database(self.url, create=create)
+        self.read_only = is_read_only(self._engine)
         self._writes = sessionmaker(self._engine, expire_on_commit=False)
-        self._reads = sessionmaker(self._engine.execution_options(**READER), expire_on_commit=False)
+        self._reads = sessionmaker(
+            self._engine.execution_options(**reader_options(self.url)), expire_on_commit=False
+        )
+        self._local = threading.local()  # the snapshot session of reading(), per thread
 
     def __getstate__(self) -> dict[str, Any]:
         return {"url": self.url, "stale_after_s": self.stale_after_s}
@@ -101,21 +132,60 @@ class RunStore:
         self._engine.dispose()
 
     @contextmanager
+    def reading(self) -> Iterator[RunStore]:
+        """Every read of the store in this block shares one read transaction: one snapshot.
+
+        A command that reads a run's row, its generations and its checkpoint sees them as of one
+        moment, however a run writes meanwhile (SQLite: one deferred transaction in WAL mode;
+        PostgreSQL: REPEATABLE READ, READ ONLY). Reentrant; writes inside it are refused.
+        """
+        if getattr(self._local, "snapshot", None) is not None:
+            yield self
+            return
+        session = self._reads()
+        self._local.snapshot = session
+        try:
+            yield self
+        finally:
+            self._local.snapshot = None
+            try:
+                session.rollback()
+            finally:
+                session.close()
+
+    @contextmanager
     def _transaction(self, *, write: bool = True) -> Iterator[Session]:
         """The one place that commits, rolls back and translates database errors."""
+        snapshot = getattr(self._local, "snapshot", None)
+        if snapshot is not None:
+            if write:
+                raise RuntimeError("RunStore: a write inside reading()")
+            try:
+                yield snapshot
+            except SQLAlchemyError as error:
+                raise self._database_error(error) from error
+            return
+        if write and self.read_only:
+            raise ReadOnlyDatabaseError(
+                f"{self.location} is read-only here (its directory or file system cannot be "
+                "written): it can be read, not changed"
+            )
         session = (self._writes if write else self._reads)()
         try:
             yield session
             session.commit()
         except SQLAlchemyError as error:
             session.rollback()
-            reason = getattr(error, "orig", None) or error
-            raise StoreError(f"database error in {self.location}: {reason}") from error
+            raise self._database_error(error) from error
         except BaseException:
             session.rollback()
             raise
         finally:
             session.close()
+
+    def _database_error(self, error: SQLAlchemyError) -> StoreError:
+        reason = str(getattr(error, "orig", None) or error).strip().splitlines()
+        return StoreError(f"database error in {self.location}: {reason[0] if reason else error}")
 
     # -- the run loop ---------------------------------------------------------------------------
 
@@ -136,11 +206,10 @@ class RunStore:
         network). A branch names its merge event; its parent is that event's run.
         """
         now = time.time()
+        _check_name(name)
+        holder = liveness.this_process()
         with self._transaction() as session:
-            if Run.find_by_name(session, name) is not None:
-                raise DuplicateRunNameError(
-                    f"a run named {name!r} already exists in {self.location}"
-                )
+            self._require_free_name(session, name)
             parent_run_id = None
             if branched_from_merge_id is not None:
                 event = MergeEvent.find_or_raise(session, branched_from_merge_id, self.location)
@@ -158,15 +227,18 @@ class RunStore:
                 provenance=collect_provenance() if provenance is None else provenance,
                 parent_run_id=parent_run_id,
                 branched_from_merge_id=branched_from_merge_id,
+                **_holder_columns(holder),
             )
             session.add(run)
             session.flush()
             if initial_assignment is not None:
+                rule_index = arrays.encode_indices(initial_assignment)
                 session.add(
                     RuleAssignment(
                         run_id=run.id,
                         version=0,
-                        rule_index=arrays.encode_indices(initial_assignment),
+                        rule_index=rule_index,
+                        rule_index_crc32=integrity.checksum(rule_index),
                     )
                 )
             return run.id
@@ -190,14 +262,17 @@ class RunStore:
         index = int(generation.generation)  # numpy integers do not bind in sqlite3
         fitness = arrays.encode_float64(generation.fitness)
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location)
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            self._require_holder(run)
             assignment = RuleAssignment.latest(session, run_id)
             if merge is not None:
+                rule_index = arrays.encode_indices(merge.assignment)
                 assignment = RuleAssignment(
                     run_id=run_id,
                     version=assignment.version + 1 if assignment else 0,
                     generation=index,
-                    rule_index=arrays.encode_indices(merge.assignment),
+                    rule_index=rule_index,
+                    rule_index_crc32=integrity.checksum(rule_index),
                 )
                 session.add(assignment)
             session.add(
@@ -212,6 +287,7 @@ class RunStore:
                     wall_time_s=float(generation.wall_time_s),
                     recorded_at=now,
                     fitness=fitness,
+                    fitness_crc32=integrity.checksum(fitness),
                 )
             )
             CheckpointRow.drop_rolling(session, run_id)
@@ -224,12 +300,18 @@ class RunStore:
                 kept=kept,
                 recorded_at=now,
                 state=checkpoint,
+                state_crc32=integrity.checksum(checkpoint),
             )
             session.add(saved)
             run.heartbeat_at = now
             if merge is None:
                 return None
             session.flush()
+            blobs = {
+                "cluster_sizes": arrays.encode_indices(merge.cluster_sizes),
+                "rule_table_before": arrays.encode_array(merge.rule_table_before),
+                "rule_table_after": arrays.encode_array(merge.rule_table_after),
+            }
             event = MergeEvent(
                 run_id=run_id,
                 generation=index,
@@ -239,9 +321,8 @@ class RunStore:
                 checkpoint_id=saved.id,
                 assignment_id=assignment.id,
                 recorded_at=now,
-                cluster_sizes=arrays.encode_indices(merge.cluster_sizes),
-                rule_table_before=arrays.encode_array(merge.rule_table_before),
-                rule_table_after=arrays.encode_array(merge.rule_table_after),
+                **blobs,
+                **{integrity.checksum_column(k): integrity.checksum(v) for k, v in blobs.items()},
             )
             session.add(event)
             session.flush()
@@ -254,21 +335,21 @@ class RunStore:
             return self._resume_point(session, Run.find_or_raise(session, run_id, self.location))
 
     def resume_run(self, run_id: int, *, force: bool = False) -> Checkpoint | None:
-        """Make a run RUNNING again and return the checkpoint to continue from.
+        """Make this process the run's holder, RUNNING again; return the checkpoint to continue
+        from.
 
-        Anything recorded beyond that checkpoint is deleted (there is none unless a writer broke
-        the one-transaction rule). A RUNNING run with a fresh heartbeat is refused: its process
-        may still be writing, unless ``force`` says its process is known to be dead.
+        A RUNNING run is taken over at once when its holder is gone from this host (SIGKILL,
+        OOM, reboot): no flag, no waiting. A holder alive on this host is refused, ``force`` or
+        not. A holder on another host cannot be checked: the heartbeat decides (stale after
+        ``stale_after_s``), and ``force`` says the user knows that process is dead; if it is not,
+        its next write finds it no longer holds the run and it stops. Anything recorded beyond
+        the checkpoint is deleted (there is none unless a writer broke the one-transaction rule).
         """
         now = time.time()
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location)
-            alive = run.status == RunStatus.RUNNING.value and not self._is_stale(run, now)
-            if alive and not force:
-                raise RunInProgressError(
-                    f"run {run.name!r} is running (heartbeat {now - run.heartbeat_at:.0f} s ago);"
-                    f" resume it once its process has stopped, or with --force if it was killed"
-                )
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            if run.status == RunStatus.RUNNING.value:
+                self._refuse_if_held(run, now, force=force)
             checkpoint = self._resume_point(session, run)
             last = checkpoint.generation if checkpoint is not None else -1
             for model in (MergeEvent, CheckpointRow, RuleAssignment, Generation):
@@ -276,6 +357,8 @@ class RunStore:
             run.status = RunStatus.RUNNING.value
             run.started_at = run.heartbeat_at = now
             run.ended_at = None
+            for column, value in _holder_columns(liveness.this_process()).items():
+                setattr(run, column, value)
             return checkpoint
 
     def set_status(self, run_id: int, status: RunStatus) -> None:
@@ -284,14 +367,17 @@ class RunStore:
         if status is RunStatus.RUNNING:
             raise ValueError("a run becomes RUNNING through create_run or resume_run")
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location)
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            self._require_holder(run)
             run.status = status.value
             run.ended_at = time.time()
 
     def heartbeat(self, run_id: int) -> None:
         """Say the run's process is alive (``record_generation`` does this too)."""
         with self._transaction() as session:
-            Run.find_or_raise(session, run_id, self.location).heartbeat_at = time.time()
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            self._require_holder(run)
+            run.heartbeat_at = time.time()
 
     def define_protocol(self, name: str, definition: dict[str, Any]) -> None:
         """Keep an evaluation protocol under ``name``; a name, once stored, is one definition.
@@ -360,7 +446,7 @@ class RunStore:
             rows = [
                 _evaluation_row(batch_id, episode)
                 for episode in episodes
-                if (episode.morphology, episode.task, episode.episode) not in done
+                if (tuple(episode.ankles), episode.task, episode.episode) not in done
             ]
             if rows:
                 session.execute(sa.insert(Evaluation), rows)
@@ -383,19 +469,21 @@ class RunStore:
             ]
 
     def stale_runs(self) -> list[RunInfo]:
-        """RUNNING runs whose heartbeat is older than ``stale_after_s``: dead, resumable."""
-        cutoff = time.time() - self.stale_after_s
-        query = sa.select(Run).where(
-            Run.status == RunStatus.RUNNING.value, Run.heartbeat_at < cutoff
-        )
+        """RUNNING runs whose process died (its holder is gone from this host, or on another
+        host its heartbeat is older than ``stale_after_s``): resumable at once."""
+        query = sa.select(Run).where(Run.status == RunStatus.RUNNING.value).order_by(Run.id)
+        now = time.time()
         with self._transaction(write=False) as session:
-            return [self._run_info(run, time.time()) for run in session.scalars(query)]
+            infos = [self._run_info(run, now) for run in session.scalars(query)]
+        return [info for info in infos if info.is_stale]
 
     def generations(self, run_id: int) -> GenerationCurves:
-        """All generation curves of a run, from one query."""
+        """All generation curves of a run, from one query; every fitness blob is checked."""
         with self._transaction(write=False) as session:
             Run.find_or_raise(session, run_id, self.location)
             rows = Generation.curves(session, run_id)
+            for row in rows:
+                self._verified(session, "generations", row, "fitness", run_id=run_id)
         columns = dict(zip(rows[0]._fields, zip(*rows))) if rows else {}
 
         def column(name: str, dtype: type) -> np.ndarray:
@@ -405,7 +493,8 @@ class RunStore:
             return np.array(values, dtype=dtype)
 
         blobs = columns.get("fitness", ())
-        fitness = np.frombuffer(b"".join(blobs), dtype=arrays.FLOAT64_LE).reshape(len(blobs), -1)
+        fitness = np.frombuffer(b"".join(blobs), dtype=arrays.FLOAT64_LE)
+        fitness = fitness.reshape(len(blobs), -1) if blobs else np.empty((0, 0))
         return GenerationCurves(
             run_id=run_id,
             generation=column("generation", int),
@@ -426,14 +515,18 @@ class RunStore:
         """The merges of a run in generation order."""
         with self._transaction(write=False) as session:
             Run.find_or_raise(session, run_id, self.location)
-            return [_merge_event(event) for event in MergeEvent.of_run(session, run_id)]
+            return [
+                self._merge_event(session, event) for event in MergeEvent.of_run(session, run_id)
+            ]
 
     def get_merge_event(self, event_id: int) -> BranchPoint:
         """A merge event with its post-merge checkpoint and assignment: what a branch needs."""
         with self._transaction(write=False) as session:
             event = MergeEvent.find_or_raise(session, event_id, self.location)
             checkpoint = session.get(CheckpointRow, event.checkpoint_id)
-            return BranchPoint(_merge_event(event), _checkpoint(checkpoint))
+            return BranchPoint(
+                self._merge_event(session, event), self._checkpoint(session, checkpoint)
+            )
 
     def evaluations(self, run_id: int) -> list[EvaluationBatchRecord]:
         """Every evaluation of a run, batch by batch, episodes in recorded order."""
@@ -468,10 +561,277 @@ class RunStore:
                 tuple(self._run_info(r, now) for r in Run.children(session, run.id)),
             )
 
+    # -- managing runs --------------------------------------------------------------------------
+
+    def branches(self, ref: int | str) -> list[RunInfo]:
+        """Every run branched from this one, directly or from its branches, in id order."""
+        now = time.time()
+        with self._transaction(write=False) as session:
+            run = Run.find_or_raise(session, ref, self.location)
+            return [self._run_info(r, now) for r in Run.descendants(session, run.id)]
+
+    def delete_runs(self, refs: Sequence[int | str]) -> list[RunInfo]:
+        """Delete runs, their branches (whose history starts in them) and everything stored for
+        them, in one transaction; returns what was deleted. A running run is refused, and
+        nothing is deleted then. Other runs are not touched."""
+        now = time.time()
+        with self._transaction() as session:
+            doomed: dict[int, Run] = {}
+            for ref in refs:
+                run = Run.find_or_raise(session, ref, self.location, for_update=True)
+                for member in (run, *Run.descendants(session, run.id)):
+                    doomed[member.id] = member
+            for run in doomed.values():
+                if run.status == RunStatus.RUNNING.value:
+                    self._refuse_if_held(run, now, force=False, verb="delete")
+            deleted = [self._run_info(run, now) for run in sorted(doomed.values(), key=_id)]
+            ids = list(doomed)
+            batches = sa.select(EvaluationBatch.id).where(EvaluationBatch.run_id.in_(ids))
+            session.execute(sa.delete(Evaluation).where(Evaluation.batch_id.in_(batches)))
+            session.execute(
+                sa.update(Run).where(Run.id.in_(ids)).values(
+                    parent_run_id=None, branched_from_merge_id=None
+                )
+            )
+            for model in (EvaluationBatch, MergeEvent, CheckpointRow, RuleAssignment, Generation,
+                          RunTag):  # fmt: skip
+                session.execute(sa.delete(model).where(model.run_id.in_(ids)))
+            session.execute(sa.delete(Run).where(Run.id.in_(ids)))
+            session.expunge_all()
+            return deleted
+
+    def rename_run(self, ref: int | str, name: str) -> RunInfo:
+        """Give a run a new (unique, not all-digit) name."""
+        _check_name(name)
+        with self._transaction() as session:
+            run = Run.find_or_raise(session, ref, self.location, for_update=True)
+            if run.name != name:
+                self._require_free_name(session, name)
+                run.name = name
+            return self._run_info(run, time.time())
+
+    def tag_run(
+        self, ref: int | str, add: Sequence[str] = (), remove: Sequence[str] = ()
+    ) -> RunInfo:
+        """Add and remove labels on a run; returns it with its tags."""
+        for tag in add:
+            _check_tag(tag)
+        with self._transaction() as session:
+            run = Run.find_or_raise(session, ref, self.location, for_update=True)
+            have = {tag.tag: tag for tag in run.tags}
+            for tag in remove:
+                if tag in have:
+                    run.tags.remove(have.pop(tag))
+            for tag in add:
+                if tag not in have:
+                    have[tag] = RunTag(tag=tag)
+                    run.tags.append(have[tag])
+            session.flush()
+            return self._run_info(run, time.time())
+
+    def note_run(self, ref: int | str, note: str | None) -> RunInfo:
+        """Set (or with ``None`` or "" clear) a run's free-text note."""
+        with self._transaction() as session:
+            run = Run.find_or_raise(session, ref, self.location, for_update=True)
+            run.note = note or None
+            return self._run_info(run, time.time())
+
+    def find_runs(
+        self,
+        *,
+        states: Sequence[str] = (),
+        presets: Sequence[str] = (),
+        tags: Sequence[str] = (),
+        name: str | None = None,
+    ) -> list[RunSummary]:
+        """:meth:`list_runs` narrowed: any of ``states`` (STALE included) and ``presets``, every
+        one of ``tags``, and names matching the shell pattern ``name`` (``*``, ``?``, ``[…]``)."""
+        wanted = {state.upper() for state in states}
+        return [
+            summary
+            for summary in self.list_runs()
+            if (not wanted or summary.run.state in wanted)
+            and (not presets or summary.run.preset in presets)
+            and set(tags) <= set(summary.run.tags)
+            and (name is None or fnmatch.fnmatchcase(summary.run.name, name))
+        ]
+
+    # -- database maintenance -------------------------------------------------------------------
+
+    def check(self) -> list[str]:
+        """Every problem in the database, one line each; empty when it is sound.
+
+        Each blob against its checksum (one blob in memory at a time), and on SQLite the file's
+        own structure (``PRAGMA integrity_check``) and its foreign keys.
+        """
+        problems: list[str] = []
+        with self.reading(), self._transaction(write=False) as session:
+            names = dict(session.execute(sa.select(Run.id, Run.name)).all())
+            tables = {model.__tablename__: model for model in
+                      (Generation, CheckpointRow, RuleAssignment, MergeEvent)}  # fmt: skip
+            for table, columns in integrity.BLOBS.items():
+                model = tables[table]
+                keys = list(model.__table__.primary_key.columns)
+                position = [c for c in ("generation", "version") if c in model.__table__.c]
+                for key in session.execute(sa.select(*keys).order_by(*keys)).all():
+                    blobs = [model.__table__.c[name] for name in columns] + [
+                        model.__table__.c[integrity.checksum_column(name)] for name in columns
+                    ]
+                    query = sa.select(
+                        model.__table__.c.run_id,
+                        *(model.__table__.c[name] for name in position),
+                        *blobs,
+                    ).where(*(column == value for column, value in zip(keys, key)))
+                    rows = session.execute(query).all()
+                    for problem in integrity.scan_rows(rows, table, names):
+                        problems.append(problem.message(self.location))
+            if self._engine.dialect.name == "sqlite":
+                connection = session.connection()
+                for (result,) in connection.exec_driver_sql("PRAGMA integrity_check"):
+                    if result != "ok":
+                        problems.append(f"{self.location}: SQLite integrity check: {result}")
+                for row in connection.exec_driver_sql("PRAGMA foreign_key_check"):
+                    problems.append(
+                        f"{self.location}: table {row[0]} row {row[1]} refers to a missing "
+                        f"row of {row[2]}"
+                    )
+        return problems
+
+    def backup(self, destination: str | os.PathLike[str]) -> int:
+        """A consistent single-file copy of a SQLite database, while runs write; returns its
+        size in bytes. SQLite's online backup copies one snapshot; the copy is then switched out
+        of WAL mode, so it is one self-contained file, and checked before it is kept."""
+        path = sqlite_file(self.url)
+        if path is None:
+            raise StoreError(
+                f"antmorph db backup copies SQLite files; back up {self.location} with the "
+                "server's tools (pg_dump)"
+            )
+        target = os.path.abspath(os.fspath(destination))
+        if os.path.exists(target):
+            raise StoreError(f"{target} exists; antmorph db backup never overwrites a file")
+        partial = f"{target}.partial"
+        source = open_sqlite_read_only(path)
+        try:
+            copy = sqlite3.connect(partial)
+            try:
+                source.backup(copy)
+                copy.execute("PRAGMA journal_mode=DELETE")
+                verdict = copy.execute("PRAGMA integrity_check").fetchone()[0]
+            finally:
+                copy.close()
+            if verdict != "ok":
+                raise StoreError(f"the copy of {self.location} failed its check: {verdict}")
+            os.replace(partial, target)
+        except sqlite3.Error as error:
+            raise StoreError(f"cannot back up {self.location} to {target}: {error}") from error
+        finally:
+            source.close()
+            for leftover in (partial, f"{partial}-journal"):
+                if os.path.exists(leftover):
+                    os.remove(leftover)
+        return os.path.getsize(target)
+
     # -- helpers --------------------------------------------------------------------------------
 
+    def _liveness(self, run: Run) -> Liveness:
+        return liveness.liveness(_holder(run))
+
     def _is_stale(self, run: Run, now: float) -> bool:
-        return run.status == RunStatus.RUNNING.value and now - run.heartbeat_at > self.stale_after_s
+        """A RUNNING run whose process died: its holder is gone from this host, or (holder on
+        another host, or none recorded) its heartbeat is older than ``stale_after_s``."""
+        if run.status != RunStatus.RUNNING.value:
+            return False
+        state = self._liveness(run)
+        if state is not Liveness.UNKNOWN:
+            return state is Liveness.GONE
+        return now - run.heartbeat_at > self.stale_after_s
+
+    def _refuse_if_held(self, run: Run, now: float, *, force: bool, verb: str = "resume") -> None:
+        """Raise :class:`RunInProgressError` unless the RUNNING run's process is known dead."""
+        holder, age = _holder(run), now - run.heartbeat_at
+        state = self._liveness(run)
+        if state is Liveness.GONE:
+            return
+        if state is Liveness.ALIVE:
+            raise RunInProgressError(
+                f"run {run.name!r} is running: process {holder.pid} on this host holds it "
+                f"(heartbeat {age:.0f} s ago); stop it first (Ctrl-C, or kill {holder.pid}), "
+                f"then {verb} it"
+            )
+        if force or age > self.stale_after_s:
+            return
+        who = holder.describe() if holder is not None else "a process antmorph did not record"
+        raise RunInProgressError(
+            f"run {run.name!r} is held by {who}, which cannot be checked from "
+            f"{liveness.this_process().host}, and its heartbeat is {age:.0f} s old (stale after "
+            f"{self.stale_after_s:.0f} s); {verb} it once that process has stopped"
+            + (", or with --force if you know it is dead" if verb == "resume" else "")
+        )
+
+    def _require_holder(self, run: Run) -> None:
+        """Refuse a write from a process that no longer holds the run (it was resumed elsewhere
+        with ``--force``): it stops instead of writing a generation twice."""
+        holder = _holder(run)
+        if holder is not None and not liveness.is_this_process(holder):
+            raise RunTakenOverError(
+                f"run {run.name!r} in {self.location} is now held by {holder.describe()}; "
+                f"this process ({os.getpid()}) stopped writing it"
+            )
+
+    def _require_free_name(self, session: Session, name: str) -> None:
+        if Run.find_by_name(session, name) is not None:
+            raise DuplicateRunNameError(f"a run named {name!r} already exists in {self.location}")
+
+    def _verified(
+        self, session: Session, table: str, row: Any, column: str, run_id: int | None = None
+    ) -> bytes:
+        """The blob ``row.<column>`` once it matches its checksum; else :class:`CorruptBlobError`
+        naming the run, where in it, and the column."""
+        blob = getattr(row, column)
+        stored = getattr(row, integrity.checksum_column(column))
+        if integrity.matches(blob, stored):
+            return blob
+        run_id = row.run_id if run_id is None else run_id
+        run = session.get(Run, run_id)
+        problem = integrity.BlobProblem(
+            table, column, run_id, None if run is None else run.name,
+            integrity.position(table, row), missing=stored is None,
+        )  # fmt: skip
+        raise CorruptBlobError(problem.message(self.location))
+
+    def _checkpoint(self, session: Session, row: CheckpointRow) -> Checkpoint:
+        state = self._verified(session, "checkpoints", row, "state")
+        assignment = row.rule_assignment
+        rule_index = (
+            None
+            if assignment is None
+            else self._verified(session, "rule_assignments", assignment, "rule_index")
+        )
+        return Checkpoint(
+            run_id=row.run_id,
+            generation=row.generation,
+            state=state,
+            assignment=None if rule_index is None else arrays.decode_indices(rule_index),
+            assignment_version=None if assignment is None else assignment.version,
+        )
+
+    def _merge_event(self, session: Session, event: MergeEvent) -> MergeEventRecord:
+        def blob(column: str) -> bytes:
+            return self._verified(session, "merge_events", event, column)
+
+        return MergeEventRecord(
+            id=event.id,
+            run_id=event.run_id,
+            generation=event.generation,
+            rules_before=event.rules_before,
+            rules_after=event.rules_after,
+            rule_table_before=arrays.decode_array(blob("rule_table_before")),
+            rule_table_after=arrays.decode_array(blob("rule_table_after")),
+            inertia=event.inertia,
+            cluster_sizes=arrays.decode_indices(blob("cluster_sizes")),
+            recorded_at=event.recorded_at,
+        )
 
     def _run_info(self, run: Run, now: float) -> RunInfo:
         return RunInfo(
@@ -490,17 +850,19 @@ class RunStore:
             parent_run_id=run.parent_run_id,
             branched_from_merge_id=run.branched_from_merge_id,
             is_stale=self._is_stale(run, now),
+            holder=None if run.holder_pid is None else f"{run.holder_pid}@{run.holder_host}",
+            tags=tuple(tag.tag for tag in run.tags),
+            note=run.note,
         )
 
-    @staticmethod
-    def _resume_point(session: Session, run: Run) -> Checkpoint | None:
+    def _resume_point(self, session: Session, run: Run) -> Checkpoint | None:
         own = CheckpointRow.latest(session, run.id)
         if own is not None:
-            return _checkpoint(own)
+            return self._checkpoint(session, own)
         if run.branched_from_merge_id is None:
             return None
         event = session.get(MergeEvent, run.branched_from_merge_id)
-        return _checkpoint(session.get(CheckpointRow, event.checkpoint_id))
+        return self._checkpoint(session, session.get(CheckpointRow, event.checkpoint_id))
 
 
 def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:
@@ -521,30 +883,38 @@ def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _checkpoint(row: CheckpointRow) -> Checkpoint:
-    assignment = row.rule_assignment
-    return Checkpoint(
-        run_id=row.run_id,
-        generation=row.generation,
-        state=row.state,
-        assignment=None if assignment is None else arrays.decode_indices(assignment.rule_index),
-        assignment_version=None if assignment is None else assignment.version,
-    )
+def _id(run: Run) -> int:
+    return run.id
 
 
-def _merge_event(event: MergeEvent) -> MergeEventRecord:
-    return MergeEventRecord(
-        id=event.id,
-        run_id=event.run_id,
-        generation=event.generation,
-        rules_before=event.rules_before,
-        rules_after=event.rules_after,
-        rule_table_before=arrays.decode_array(event.rule_table_before),
-        rule_table_after=arrays.decode_array(event.rule_table_after),
-        inertia=event.inertia,
-        cluster_sizes=arrays.decode_indices(event.cluster_sizes),
-        recorded_at=event.recorded_at,
-    )
+def _holder(run: Run) -> Holder | None:
+    if run.holder_pid is None or run.holder_host is None:
+        return None
+    return Holder(run.holder_host, run.holder_pid, run.holder_start)
+
+
+def _holder_columns(holder: Holder) -> dict[str, Any]:
+    return {"holder_host": holder.host, "holder_pid": holder.pid, "holder_start": holder.start}
+
+
+def _check_name(name: str) -> None:
+    """Names are what people type: not empty, not all digits (those read as run ids)."""
+    if not name or not name.strip():
+        raise InvalidRunNameError("a run name cannot be empty")
+    if name.isdigit():
+        raise InvalidRunNameError(
+            f"a run name cannot be all digits ({name!r} would read as a run id); "
+            f"try {'run-' + name!r}"
+        )
+    if len(name) > 256:
+        raise InvalidRunNameError(f"a run name has at most 256 characters, got {len(name)}")
+
+
+def _check_tag(tag: str) -> None:
+    if not tag or tag != tag.strip() or len(tag) > MAX_TAG_LENGTH:
+        raise InvalidRunNameError(
+            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces, got {tag!r}"
+        )
 
 
 _REWARD_TERMS = ("score", "alive", "progress", "electricity", "joints_at_limit", "feet_collision")

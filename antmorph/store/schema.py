@@ -19,6 +19,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import URL, Engine
 
 from antmorph import __version__
+from antmorph.store import integrity
 from antmorph.store.engine import (
     READER,
     create_engine,
@@ -33,9 +34,9 @@ from antmorph.store.errors import (
     SchemaTooOldError,
     StoreError,
 )
-from antmorph.store.models import Base, EvaluationProtocol, Meta
+from antmorph.store.models import Base, EvaluationProtocol, Meta, RunTag
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """The schema these models describe. Bump it with every change and add the migration below."""
 
 
@@ -56,7 +57,34 @@ def _add_evaluation_protocols(connection: sa.Connection) -> None:
         connection.exec_driver_sql(statement)
 
 
-MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {1: _add_evaluation_protocols}
+def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
+    """Schema 2 → 3: each run's holder (host, pid, process start) and note, run tags, and a
+    CRC-32 beside every blob, computed here for every blob already stored."""
+    RunTag.__table__.create(connection)
+    for column in (
+        "holder_host VARCHAR(255)", "holder_pid INTEGER", "holder_start VARCHAR(128)",
+        "note TEXT",
+    ):  # fmt: skip
+        connection.exec_driver_sql(f"ALTER TABLE runs ADD COLUMN {column}")
+    for table, columns in integrity.BLOBS.items():
+        keys = ("run_id", "generation") if table == "generations" else ("id",)
+        where = " AND ".join(f"{key} = :{key}" for key in keys)
+        for column in columns:
+            crc = integrity.checksum_column(column)
+            connection.exec_driver_sql(f"ALTER TABLE {table} ADD COLUMN {crc} BIGINT")
+            read = sa.text(f"SELECT {column} FROM {table} WHERE {where}")
+            write = sa.text(f"UPDATE {table} SET {crc} = :crc WHERE {where}")
+            # One blob in memory at a time: a paper-scale database holds gigabytes of them.
+            for row in connection.exec_driver_sql(f"SELECT {', '.join(keys)} FROM {table}").all():
+                key = dict(zip(keys, row))
+                blob = connection.execute(read, key).scalar_one()
+                connection.execute(write, {**key, "crc": integrity.checksum(blob)})
+
+
+MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
+    1: _add_evaluation_protocols,
+    2: _add_holders_checksums_and_labels,
+}
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
 
@@ -106,6 +134,7 @@ def upgrade_database(url: URL) -> tuple[int, int]:
     engine = _engine_on_existing(url, location, allow_empty=False)
     try:
         with engine.begin() as connection:  # BEGIN IMMEDIATE: one upgrader at a time
+            _lock_schema(connection)
             state = _state_of(connection, location)
             if state.schema_version is None:
                 raise MissingDatabaseError(f"no antmorph database at {location}")
@@ -185,8 +214,10 @@ def _state_from(
 
 def _initialize(engine: Engine, location: str) -> SchemaState:
     """Create the schema unless a concurrent opener did: the check and the creation share one
-    ``BEGIN IMMEDIATE`` transaction, so first-time opens cannot race."""
+    ``BEGIN IMMEDIATE`` transaction (on PostgreSQL, one holding the schema lock), so first-time
+    opens cannot race."""
     with engine.begin() as connection:
+        _lock_schema(connection)
         state = _state_of(connection, location)
         if state.schema_version is None:
             Base.metadata.create_all(connection)
@@ -197,6 +228,19 @@ def _initialize(engine: Engine, location: str) -> SchemaState:
             )
             state = SchemaState(SCHEMA_VERSION, __version__)
     return state
+
+
+SCHEMA_LOCK = 0x616E746D6F727068  # "antmorph"
+"""The PostgreSQL advisory lock that creating or upgrading the schema holds."""
+
+
+def _lock_schema(connection: sa.Connection) -> None:
+    """Serialise schema changes. SQLite's ``BEGIN IMMEDIATE`` already holds the write lock; on
+    PostgreSQL two first-time openers would both create the tables (a unique violation in the
+    system catalogues) without this transaction-scoped advisory lock. The check that follows it
+    then sees what the other opener committed."""
+    if connection.dialect.name == "postgresql":
+        connection.execute(sa.text("SELECT pg_advisory_xact_lock(:key)"), {"key": SCHEMA_LOCK})
 
 
 def _require_current(state: SchemaState, location: str) -> None:

@@ -1,0 +1,81 @@
+"""Checksums of stored blobs: written with them, checked whenever they are read.
+
+``PRAGMA integrity_check`` sees only SQLite's own structure: a flipped bit inside a checkpoint
+passes it, and a branch would then continue from another ES mean without a word. So every blob
+column ``x`` has an ``x_crc32`` column, the CRC-32 (``zlib.crc32``) of the exact bytes, written in
+the transaction that writes the blob. Reading a blob whose checksum does not match raises
+:class:`CorruptBlobError` naming the run, the generation and the column; ``antmorph db check``
+scans a whole database.
+
+Why CRC-32: it catches every burst of up to 32 flipped bits and all but 2⁻³² of the rest, which
+is what storage corruption looks like; it costs about 1 ms on a 1.5 MB checkpoint, where SHA-256
+costs 10 ms. It does not protect against deliberate edits (nothing in a file you can write does).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+BLOBS: dict[str, tuple[str, ...]] = {
+    "generations": ("fitness",),
+    "checkpoints": ("state",),
+    "rule_assignments": ("rule_index",),
+    "merge_events": ("cluster_sizes", "rule_table_before", "rule_table_after"),
+}
+"""Every checksummed blob column, by table; the checksum column is ``<column>_crc32``."""
+
+
+def checksum(blob: bytes) -> int:
+    """The CRC-32 of a blob, as an unsigned 32-bit integer."""
+    return zlib.crc32(blob)
+
+
+def checksum_column(column: str) -> str:
+    return f"{column}_crc32"
+
+
+def matches(blob: bytes | None, stored: int | None) -> bool:
+    return blob is not None and stored is not None and checksum(blob) == stored
+
+
+@dataclass(frozen=True)
+class BlobProblem:
+    """One blob whose bytes do not match its checksum (or that has none)."""
+
+    table: str
+    column: str
+    run_id: int
+    run_name: str | None
+    where: str  # "generation 5", "version 1 (generation 4)"
+    missing: bool
+
+    def message(self, location: str) -> str:
+        run = f"run {self.run_name!r} (id {self.run_id})" if self.run_name else f"run {self.run_id}"
+        what = "has no checksum" if self.missing else "does not match its checksum"
+        return (
+            f"corrupt data in {location}: {self.table}.{self.column} of {run}, {self.where}, "
+            f"{what}; `antmorph db check` lists every damaged blob"
+        )
+
+
+def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[BlobProblem]:
+    """Problems among rows of ``table`` carrying ``run_id``, a position and each blob with its
+    checksum (as :func:`antmorph.store.repository.RunStore.check` selects them)."""
+    for row in rows:
+        for column in BLOBS[table]:
+            blob, stored = getattr(row, column), getattr(row, checksum_column(column))
+            if not matches(blob, stored):
+                yield BlobProblem(
+                    table, column, row.run_id, names.get(row.run_id), position(table, row),
+                    missing=stored is None,
+                )  # fmt: skip
+
+
+def position(table: str, row) -> str:
+    """Where in its run a row is, as messages say it."""
+    if table == "rule_assignments":
+        made = "run start" if row.generation is None else f"generation {row.generation}"
+        return f"assignment version {row.version} ({made})"
+    return f"generation {row.generation}"
