@@ -1,0 +1,126 @@
+"""Which OpenGL back end renders offscreen, chosen once per process, with a one-line failure.
+
+MuJoCo renders through an OpenGL context, and on a machine with no display (SSH, CI) that
+context comes from EGL (a GPU driver, or Mesa's software one) or OSMesa (Mesa in software).
+PyOpenGL fixes its platform the first time it is imported, so a process cannot try EGL, fail
+and fall back to OSMesa. Each candidate is therefore tried in a short child process first, and
+the first that can create a context is used here. A ``MUJOCO_GL`` set by the user wins and is
+not probed. ``mujoco.Renderer`` is not used: it takes the back end that ``import mujoco``
+picked from ``MUJOCO_GL`` at import time, before this module could choose one.
+
+``antmorph`` itself sets ``MUJOCO_GL=disable`` on import (training never renders, and GLFW on a
+machine without a display only prints warnings), so "disable" counts as no choice here.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+
+AUTO_ORDER = ("egl", "osmesa")
+"""Tried in this order when ``MUJOCO_GL`` is unset: EGL uses a GPU where there is one."""
+
+PACKAGES = {
+    "egl": "libegl1 libegl-mesa0",
+    "osmesa": "libosmesa6",
+    "glfw": "a display and libglfw3",
+}
+"""What to install (Debian/Ubuntu names) for each back end."""
+
+NO_CHOICE = ("", "disable", "disabled", "off", "false", "0")
+"""Values of ``MUJOCO_GL`` that leave the choice to ``backend()``."""
+
+PROBE_TIMEOUT_S = 60.0
+"""A context is created in well under a second; the limit only guards against a hung driver."""
+
+_PROBE = """
+import importlib, sys
+context = importlib.import_module("mujoco." + sys.argv[1]).GLContext(16, 16)
+context.make_current()
+context.free()
+"""
+
+
+class BackendError(ValueError):
+    """No OpenGL back end works: a problem the user fixes by installing a package.
+
+    A ``ValueError``, so that the command line prints it as its one ``error:`` line.
+    """
+
+
+def context_class(name: str):
+    """The ``GLContext`` class of a back end (importing it fixes PyOpenGL's platform)."""
+    if name == "egl":
+        from mujoco.egl import GLContext
+    elif name == "osmesa":
+        from mujoco.osmesa import GLContext
+    elif name == "glfw":
+        from mujoco.glfw import GLContext
+    else:
+        raise BackendError(f"MUJOCO_GL={name!r} is not a back end antmorph can render with; "
+                           f"use one of {', '.join(PACKAGES)}")  # fmt: skip
+    return GLContext
+
+
+@functools.cache
+def backend() -> str:
+    """The back end of this process: the user's ``MUJOCO_GL``, else the first that works."""
+    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if chosen in NO_CHOICE:
+        failures = {}
+        for name in AUTO_ORDER:
+            failures[name] = _probe(name)
+            if failures[name] is None:
+                chosen = name
+                break
+        else:
+            tried = "; ".join(f"{name}: {reason}" for name, reason in failures.items())
+            raise BackendError(
+                f"no OpenGL back end for offscreen rendering ({tried}); install "
+                f"{PACKAGES['osmesa']} (apt-get install {PACKAGES['osmesa']}) or "
+                f"{PACKAGES['egl']}, or set MUJOCO_GL"
+            )
+    os.environ["MUJOCO_GL"] = chosen
+    if chosen in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+    return chosen
+
+
+def gl_context(width: int, height: int):
+    """A current OpenGL context of at least ``width`` x ``height`` pixels, or BackendError."""
+    name = backend()
+    try:
+        context = context_class(name)(width, height)
+        context.make_current()
+    except BackendError:
+        raise
+    except Exception as error:  # ImportError, RuntimeError, PyOpenGL's errors: all one cause
+        raise BackendError(
+            f"MUJOCO_GL={name} cannot render offscreen ({_first_line(error)}); install "
+            f"{PACKAGES.get(name, PACKAGES['osmesa'])} or set MUJOCO_GL to another back end"
+        ) from None
+    return context
+
+
+def _probe(name: str) -> str | None:
+    """``None`` if a child process can create a ``name`` context, else why not (one line)."""
+    env = {**os.environ, "MUJOCO_GL": name, "PYOPENGL_PLATFORM": name}
+    try:
+        result = subprocess.run(
+            [sys.executable, "-c", _PROBE, name],
+            env=env, capture_output=True, text=True, timeout=PROBE_TIMEOUT_S,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return f"no context after {PROBE_TIMEOUT_S:.0f} s"
+    if result.returncode == 0:
+        return None
+    lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
+    return _first_line(lines[-1] if lines else f"exit status {result.returncode}")
+
+
+def _first_line(error: object, limit: int = 120) -> str:
+    text = str(error).strip().splitlines()
+    line = text[0] if text else type(error).__name__
+    return line if len(line) <= limit else line[: limit - 1] + "…"

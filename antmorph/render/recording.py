@@ -1,0 +1,145 @@
+"""The episode to show: a run's stored policy, and one evaluation episode of it, recorded.
+
+Nothing here renders. An episode is simulated once, by the same ``Episode.run`` that
+``evaluate`` calls with the same seed, task and length, and only observed (``on_step`` copies
+the joint positions and the summed reward terms); frames are drawn from the recording
+afterwards. So the score printed under a video is evaluate's score of that episode, and
+simulation cost and rendering cost stay apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from antmorph.env import CONTROL_TIMESTEP
+from antmorph.es import ESState
+from antmorph.evaluate import episode_seed, task_for
+from antmorph.experiment import spec_at
+from antmorph.morphology import Morphology
+from antmorph.policies import PolicySpec
+from antmorph.presets import RunConfig
+from antmorph.rollout import FITNESS_TERMS, Episode, Outcome
+from antmorph.store import Checkpoint, RunStore
+
+
+@dataclass(frozen=True, eq=False)
+class StoredPolicy:
+    """A run's ES mean at one checkpoint, with what ``evaluate`` runs it with."""
+
+    run_name: str
+    run_seed: int
+    generation: int
+    spec: PolicySpec
+    params: np.ndarray
+    max_steps: int
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """One episode, step by step: the state after every control step and the terms so far."""
+
+    morphology: Morphology
+    task: str
+    episode: int
+    seed: int
+    max_steps: int
+    qpos: np.ndarray
+    """(steps, nq): joint positions after each control step."""
+    totals: np.ndarray
+    """(steps, reward terms): the terms summed up to and including each step."""
+    outcome: Outcome
+
+    @property
+    def steps(self) -> int:
+        return len(self.qpos)
+
+    @property
+    def score(self) -> np.ndarray:
+        """The task's fitness so far after each step; the last entry is the episode's score."""
+        return self.totals[:, FITNESS_TERMS[self.task]].sum(axis=1)
+
+    @property
+    def distance(self) -> np.ndarray:
+        """Metres walked towards +x after each step (progress x control step)."""
+        return self.totals[:, 1] * CONTROL_TIMESTEP
+
+
+def load_policy(
+    store: RunStore, run_ref: int | str, generation: int | None = None, steps: int | None = None
+) -> StoredPolicy:
+    """The ES mean ``evaluate`` would score: last checkpoint, or a kept one of ``generation``."""
+    run = store.get_run(run_ref)
+    if generation is None:
+        checkpoint = store.latest_checkpoint(run.id)
+        if checkpoint is None:
+            raise ValueError(f"run {run.name!r} has no finished generation to render")
+    else:
+        checkpoint = checkpoint_at(store, run.id, generation)
+    config = RunConfig.from_dict(run.config)
+    if steps is not None and steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {steps}")
+    return StoredPolicy(
+        run_name=run.name,
+        run_seed=run.seed,
+        generation=checkpoint.generation,
+        spec=spec_at(config, run.seed, checkpoint),
+        params=ESState.from_bytes(checkpoint.state).mean,
+        max_steps=steps or config.episode_steps,
+    )
+
+
+def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
+    """The checkpoint kept after ``generation``: one of the run's own, or for a branch, the
+    post-merge checkpoint it started from.
+
+    RunStore has no public read of one generation's checkpoint; this reads the store's own
+    models through its read transaction and converts with its own function, changing nothing.
+    """
+    import sqlalchemy as sa
+
+    from antmorph.store import repository
+    from antmorph.store.models import Checkpoint as CheckpointRow
+
+    with store._transaction(write=False) as session:
+        rows = session.scalars(sa.select(CheckpointRow).where(CheckpointRow.run_id == run_id))
+        kept = {row.generation: row for row in rows}
+        if generation in kept:
+            return repository._checkpoint(kept[generation])
+    start = store.latest_checkpoint(run_id)
+    if start is not None and start.generation == generation and start.run_id != run_id:
+        return start
+    available = sorted(kept) + ([start.generation] if start and start.run_id != run_id else [])
+    listed = ", ".join(str(g) for g in sorted(set(available))) or "none"
+    raise ValueError(
+        f"run {run_id} kept no checkpoint of generation {generation}; kept generations: {listed}"
+    )
+
+
+def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Recording:
+    """Evaluation episode ``episode`` of the policy on a body, exactly as ``evaluate`` runs it."""
+    if episode < 0:
+        raise ValueError(f"the episode index must be 0 or more, got {episode}")
+    task = task_for(morphology)
+    seed = episode_seed(policy.run_seed, morphology, episode)
+    runner = Episode(policy.spec, morphology, task, policy.max_steps)
+    qpos, totals = [], []
+
+    def observe(loop, summed: np.ndarray) -> None:
+        qpos.append(loop.physics.data.qpos.copy())
+        totals.append(summed.copy())
+
+    outcome = runner.run(policy.params, seed, training=False, on_step=observe)
+    return Recording(
+        morphology, task, episode, seed, policy.max_steps,
+        np.array(qpos), np.array(totals), outcome,
+    )  # fmt: skip
+
+
+def frame_steps(steps: int, every: int) -> np.ndarray:
+    """Indices of the steps drawn: every ``every``-th from the first, and always the last."""
+    if every < 1:
+        raise ValueError(f"--every must be at least 1, got {every}")
+    chosen = np.arange(0, steps, every)
+    return chosen if chosen[-1] == steps - 1 else np.append(chosen, steps - 1)

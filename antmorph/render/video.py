@@ -1,0 +1,217 @@
+"""Recorded episodes to a video, a GIF or a folder of PNGs; several bodies side by side.
+
+Bodies are drawn in lock-step, one tile each, and every composed frame goes straight to the
+writer, so memory does not grow with the episode (GIF aside: Pillow assembles it at the end).
+A body whose episode ended early holds its last frame while the others go on.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from antmorph.env import CONTROL_TIMESTEP
+from antmorph.render.offscreen import SHADOWS, Offscreen
+from antmorph.render.recording import Recording, frame_steps
+from antmorph.render.scene import fixed_camera, tracking_camera, visual_model
+
+EVERY = 2
+"""Draw every other control step: 1,000 steps give 500 frames, ~30 frames per simulated second."""
+
+SIZE = (640, 480)
+"""Width, height of one body's tile."""
+
+VIDEO_SUFFIXES = (".mp4",)
+GIF_SUFFIX = ".gif"
+CAMERAS = ("track", "fixed")
+"""track: follows the ant from the side; fixed: a still camera that frames the whole path."""
+
+MP4_QUALITY = 7
+"""imageio-ffmpeg's 0-10 scale: 7 keeps the grid lines crisp at a few hundred kB per minute."""
+
+ProgressCallback = Callable[[int, int], None]
+"""Called with (frames written, frames in all) after each frame."""
+
+
+def default_fps(every: int = EVERY) -> int:
+    """The frame rate that plays the episode in real time."""
+    return max(1, round(1.0 / (CONTROL_TIMESTEP * every)))
+
+
+def render_video(
+    recordings: Sequence[Recording],
+    path: str | Path,
+    *,
+    size: tuple[int, int] = SIZE,
+    every: int = EVERY,
+    fps: int | None = None,
+    camera: str = "track",
+    shadows: bool = SHADOWS,
+    progress: ProgressCallback | None = None,
+) -> Path:
+    """Write the episodes as one video (``.mp4``), GIF (``.gif``) or PNG folder; its path."""
+    path = Path(path)
+    width, height = _check_size(size)
+    if camera not in CAMERAS:
+        raise ValueError(f"unknown camera {camera!r}; choose from {', '.join(CAMERAS)}")
+    columns = math.ceil(math.sqrt(len(recordings)))
+    rows = math.ceil(len(recordings) / columns)
+    schedules = [frame_steps(r.steps, every) for r in recordings]
+    n_frames = max(len(s) for s in schedules)
+    writer = _open_writer(path, fps or default_fps(every))
+    renderers: list[Offscreen] = []
+    try:
+        for recording in recordings:
+            renderers.append(Offscreen(visual_model(recording.morphology), width, height,
+                                       shadows=shadows))  # fmt: skip
+        cameras = [
+            tracking_camera(r.model) if camera == "track"
+            else fixed_camera(rec.qpos[:, :2], width / height)
+            for r, rec in zip(renderers, recordings)
+        ]  # fmt: skip
+        canvas = np.zeros((rows * height, columns * width, 3), dtype=np.uint8)
+        for frame in range(n_frames):
+            for k, (renderer, recording, schedule) in enumerate(
+                zip(renderers, recordings, schedules)
+            ):
+                step = schedule[min(frame, len(schedule) - 1)]
+                tile = renderer.render(recording.qpos[step], cameras[k], overlay(recording, step))
+                row, column = divmod(k, columns)
+                canvas[row * height : (row + 1) * height, column * width : (column + 1) * width] = (
+                    tile
+                )
+            writer.append(canvas)
+            if progress is not None:
+                progress(frame + 1, n_frames)
+    except BaseException:
+        writer.abort()
+        raise
+    else:
+        writer.close()
+    finally:
+        for renderer in renderers:
+            renderer.close()
+    return path
+
+
+def overlay(recording: Recording, step: int, *, score: bool = True) -> tuple[str, str]:
+    """The text of a tile: body (and task), step, distance walked, score so far."""
+    ended = step == recording.steps - 1 and recording.steps < recording.max_steps
+    labels = [f"{recording.morphology.name}", "step", "distance"]
+    values = [
+        f"{recording.task}",
+        f"{step + 1} / {recording.max_steps}" + ("  (fell)" if ended else ""),
+        f"{_signed_zero(recording.distance[step], 2):+.2f} m",
+    ]
+    if score:
+        labels.append("score")
+        values.append(f"{_signed_zero(recording.score[step], 1):.1f}")
+    return "\n".join(labels), "\n".join(values)
+
+
+def _signed_zero(value: float, digits: int) -> float:
+    """Round, and drop the sign of a zero, so that a standing ant reads 0.00, not -0.00."""
+    return round(float(value), digits) + 0.0
+
+
+def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+    width, height = (int(x) for x in size)
+    if not (16 <= width <= 4096 and 16 <= height <= 4096) or width % 2 or height % 2:
+        raise ValueError(
+            f"frame size must be even numbers from 16 to 4096 (video encoders need even sizes), "
+            f"got {width}x{height}"
+        )
+    return width, height
+
+
+class _Writer:
+    """Frames to a file or folder; ``abort`` removes what an interrupted write left."""
+
+    def __init__(self, path: Path, fps: int) -> None:
+        self.path, self.fps, self.count = path, fps, 0
+
+    def append(self, frame: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def abort(self) -> None:
+        self.close()
+        if self.path.is_file():
+            self.path.unlink()
+
+
+class _VideoWriter(_Writer):
+    def __init__(self, path: Path, fps: int) -> None:
+        super().__init__(path, fps)
+        import imageio.v2 as imageio
+
+        # macro_block_size=1: keep the exact size (even sizes suffice for yuv420p).
+        self._writer = imageio.get_writer(
+            path, fps=fps, codec="libx264", quality=MP4_QUALITY, macro_block_size=1,
+            pixelformat="yuv420p",
+        )  # fmt: skip
+
+    def append(self, frame: np.ndarray) -> None:
+        self._writer.append_data(frame)
+        self.count += 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class _GifWriter(_Writer):
+    def __init__(self, path: Path, fps: int) -> None:
+        super().__init__(path, fps)
+        self._frames: list[np.ndarray] = []
+
+    def append(self, frame: np.ndarray) -> None:
+        self._frames.append(frame.copy())
+        self.count += 1
+
+    def close(self) -> None:
+        import imageio.v3 as iio
+
+        if self._frames:
+            # GIF delays are whole centiseconds; loop=0 repeats for ever.
+            iio.imwrite(self.path, np.stack(self._frames), plugin="pillow",
+                        duration=1000.0 / self.fps, loop=0)  # fmt: skip
+            self._frames = []
+
+    def abort(self) -> None:
+        self._frames = []
+        super().abort()
+
+
+class _FolderWriter(_Writer):
+    def __init__(self, path: Path, fps: int) -> None:
+        super().__init__(path, fps)
+        path.mkdir(parents=True, exist_ok=True)
+
+    def append(self, frame: np.ndarray) -> None:
+        import imageio.v3 as iio
+
+        iio.imwrite(self.path / f"{self.count:05d}.png", frame)
+        self.count += 1
+
+    def abort(self) -> None:
+        pass  # frames written so far are kept: they are whole files
+
+
+def _open_writer(path: Path, fps: int) -> _Writer:
+    suffix = path.suffix.lower()
+    if suffix in VIDEO_SUFFIXES:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return _VideoWriter(path, fps)
+    if suffix == GIF_SUFFIX:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return _GifWriter(path, fps)
+    if suffix == "" or path.is_dir():
+        return _FolderWriter(path, fps)
+    raise ValueError(
+        f"cannot write {path.name!r}: name a .mp4 or .gif file, or a folder for PNG frames"
+    )
