@@ -41,11 +41,12 @@ def main() -> None:
 
 
 def _register() -> None:
-    from antmorph.cli import inspect, report, runs
+    from antmorph.cli import inspect, render, report, runs
 
     for command in (
         runs.run, runs.resume, runs.branch, runs.evaluate, report.report,
         inspect.runs, inspect.show, inspect.export, inspect.db, inspect.presets,
+        render.render, render.view,
     ):  # fmt: skip
         main.add_command(command)
 
