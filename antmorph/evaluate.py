@@ -1,15 +1,23 @@
-"""Scores of a run's ES mean on the standard body and the 30 novel ones, in parallel.
+"""Scores of a run's ES mean under a named evaluation protocol, in parallel and resumable.
 
-On the standard body the score is the training reward (the paper's "original score"); on a
-novel body it is progress only (distance walked in +x), so that staying alive earns nothing.
-Episode ``e`` on morphology ``m`` draws from ``(seed, EVALUATION, crc32(m.name), e)``: the same
-episodes whatever subset of bodies is asked for and however many workers run them.
+A protocol is which bodies, how many episodes each and how long they last; the task follows from
+the body. On the standard body the score is the training reward (the paper's "original score");
+on any other body it is progress only (distance walked in +x), so that staying alive earns
+nothing. ``paper`` is the paper's protocol: the standard body and the 30 novel ones, 100
+episodes each, 1,000 steps.
+
+Episode ``e`` on body ``m`` draws from ``(run seed, EVALUATION, crc32(m.ankles), e)``: the same
+episodes whatever protocol asks for them, whatever subset of bodies and however many workers run
+them. Episodes are stored chunk by chunk, keyed by (ES mean, episode length, body, task, index),
+so an evaluation stopped halfway continues where it stopped and equals one done at once.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +33,11 @@ from antmorph.rollout import Episode
 from antmorph.seeding import Purpose
 from antmorph.store import EvaluationEpisode, RunStore
 
+PAPER_EPISODES = 100
+PAPER_STEPS = 1000
+CHUNK_EPISODES = 100
+"""Episodes per commit: about 5 s of work on 2 cores at 1,000 steps; little lost to a kill."""
+
 
 def default_morphologies() -> list[Morphology]:
     """The standard body first, then the paper's 30 variants."""
@@ -33,6 +46,112 @@ def default_morphologies() -> list[Morphology]:
 
 def task_for(morphology: Morphology) -> str:
     return "walk" if morphology.ankles == standard().ankles else "distance"
+
+
+@dataclass(frozen=True)
+class EvaluationProtocol:
+    """Bodies × episodes × steps; each body's task follows from the body (:func:`task_for`)."""
+
+    name: str
+    bodies: tuple[Morphology, ...]
+    episodes: int
+    max_steps: int
+
+    def __post_init__(self) -> None:
+        if not self.bodies:
+            raise ValueError(f"evaluation protocol {self.name!r} names no body")
+        if self.episodes < 1 or self.max_steps < 1:
+            raise ValueError("an evaluation protocol needs at least one episode of one step")
+        if len({body.ankles for body in self.bodies}) != len(self.bodies):
+            raise ValueError(f"evaluation protocol {self.name!r} names a body twice")
+
+    @property
+    def definition(self) -> dict:
+        """What the database keeps (and compares) under the protocol's name."""
+        return {
+            "bodies": [
+                {"name": b.name, "ankles": list(b.ankles), "task": task_for(b)} for b in self.bodies
+            ],
+            "episodes": self.episodes,
+            "max_steps": self.max_steps,
+        }
+
+    @classmethod
+    def from_definition(cls, name: str, definition: dict) -> EvaluationProtocol:
+        bodies = tuple(Morphology(tuple(b["ankles"]), b["name"]) for b in definition["bodies"])
+        return cls(name, bodies, int(definition["episodes"]), int(definition["max_steps"]))
+
+    @property
+    def size(self) -> int:
+        return len(self.bodies) * self.episodes
+
+    def keys(self) -> set[tuple[tuple[float, ...], str, int]]:
+        """(ankles, task, episode) of every episode the protocol needs."""
+        return {(b.ankles, task_for(b), e) for b in self.bodies for e in range(self.episodes)}
+
+    def describe(self) -> str:
+        return f"{len(self.bodies)} bodies × {self.episodes} episodes × {self.max_steps} steps"
+
+    def is_paper_shaped(self) -> bool:
+        """The standard body and all 30 novel ones: Table 1's columns can be filled."""
+        return {b.ankles for b in self.bodies} == {b.ankles for b in default_morphologies()}
+
+
+PAPER = EvaluationProtocol("paper", tuple(default_morphologies()), PAPER_EPISODES, PAPER_STEPS)
+QUICK = EvaluationProtocol("quick", tuple(default_morphologies()), 10, PAPER_STEPS)
+BUILTIN_PROTOCOLS = {protocol.name: protocol for protocol in (PAPER, QUICK)}
+"""paper: the paper's protocol (3,100 episodes). quick: the same bodies, 10 episodes each."""
+
+
+def resolve_protocol(
+    store: RunStore,
+    name: str | None = None,
+    *,
+    bodies: Sequence[Morphology] | None = None,
+    episodes: int | None = None,
+    max_steps: int | None = None,
+) -> EvaluationProtocol:
+    """The protocol a command asks for: a built-in or stored name, or a new one from options.
+
+    Options that change a known protocol need a new name; options without a name make a
+    protocol named by its content (``custom-1a2b3c``), kept apart from the paper's columns.
+    """
+    known = {**{p.name: p for p in stored_protocols(store)}, **BUILTIN_PROTOCOLS}
+    base = known.get(name or "paper")
+    if base is None and bodies is None and episodes is None and max_steps is None:
+        names = ", ".join(sorted(known))
+        raise ValueError(
+            f"unknown evaluation protocol {name!r}; known: {names} (or define one with "
+            "--morphologies/--episodes/--episode-steps)"
+        )
+    template = base or PAPER
+    protocol = EvaluationProtocol(
+        name or "custom",
+        tuple(bodies) if bodies is not None else template.bodies,
+        episodes or template.episodes,
+        max_steps or template.max_steps,
+    )
+    if base is not None and protocol.definition == base.definition:
+        return base
+    if name is None:
+        for candidate in known.values():
+            if candidate.definition == protocol.definition:
+                return candidate
+        digest = hashlib.sha256(json.dumps(protocol.definition, sort_keys=True).encode())
+        return EvaluationProtocol(
+            f"custom-{digest.hexdigest()[:6]}", protocol.bodies, protocol.episodes,
+            protocol.max_steps,
+        )  # fmt: skip
+    if base is not None:
+        raise ValueError(
+            f"evaluation protocol {name!r} is {base.describe()}; to evaluate otherwise, "
+            "give the new protocol its own name with --protocol NAME"
+        )
+    return protocol
+
+
+def stored_protocols(store: RunStore) -> list[EvaluationProtocol]:
+    return [EvaluationProtocol.from_definition(p.name, p.definition) for p in store.protocols()]
 
 
 @dataclass(frozen=True)
@@ -60,24 +179,41 @@ class EvaluationProblem:
             outcome = episodes[body].run(params, item.seed, training=False)
             return EvaluationEpisode(
                 body.name, body.ankles, item.episode, outcome.fitness, *outcome.terms,
-                steps=outcome.steps,
+                steps=outcome.steps, task=task_for(body),
             )  # fmt: skip
 
         return evaluate
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """What one `evaluate` left in the store for a run: every episode of the protocol so far."""
+
+    run_id: int
+    generation: int
+    protocol: EvaluationProtocol
+    added: int  # episodes this call computed
+    episodes: tuple[EvaluationEpisode, ...]  # the protocol's episodes now stored
+
+    @property
+    def complete(self) -> bool:
+        return len(self.episodes) == self.protocol.size
+
+
+Progress = Callable[[int, int], None]
+"""Called with (episodes of the protocol stored, episodes it needs) after every commit."""
 
 
 def evaluate_run(
     store: RunStore,
     run_ref: int | str,
     executor: Executor,
+    protocol: EvaluationProtocol = PAPER,
     *,
-    episodes: int = 100,
-    morphologies: Sequence[Morphology] | None = None,
-    max_steps: int | None = None,
-) -> tuple[int, list[EvaluationEpisode]]:
-    """Evaluate the ES mean of the run's last checkpoint and store it; (batch id, episodes)."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    progress: Progress | None = None,
+) -> EvaluationResult:
+    """Evaluate the ES mean of the run's last checkpoint under ``protocol``, adding only the
+    episodes not stored yet, one commit per chunk; Ctrl-C keeps every finished chunk."""
     run = store.get_run(run_ref)
     checkpoint = store.latest_checkpoint(run.id)
     if checkpoint is None:
@@ -85,16 +221,54 @@ def evaluate_run(
     config = RunConfig.from_dict(run.config)
     spec = spec_at(config, run.seed, checkpoint)
     mean = ESState.from_bytes(checkpoint.state).mean
-    steps = max_steps or config.episode_steps
-    items = [
+    generation, steps = checkpoint.generation, protocol.max_steps
+    store.define_protocol(protocol.name, protocol.definition)
+    done = store.evaluated(run.id, generation, steps)
+    needed = protocol.keys()
+    todo = [
         EvaluationItem(body, e, episode_seed(run.seed, body, e))
-        for body in (morphologies or default_morphologies())
-        for e in range(episodes)
+        for body in protocol.bodies
+        for e in range(protocol.episodes)
+        if (body.ankles, task_for(body), e) not in done
     ]
-    problem = EvaluationProblem(spec, steps, key=f"evaluate[{run.id}:{checkpoint.generation}]")
-    results = executor.map(problem, mean, items)
-    batch = store.record_evaluation(run.id, checkpoint.generation, results)
-    return batch, results
+    stored = len(needed & done)
+    if progress is not None:
+        progress(stored, protocol.size)
+    problem = EvaluationProblem(
+        spec, steps, key=f"evaluate[{run.id}:{generation}:{steps}:{checkpoint.assignment_version}]"
+    )
+    batch = None
+    for start in range(0, len(todo), CHUNK_EPISODES):
+        chunk = todo[start : start + CHUNK_EPISODES]
+        results = executor.map(problem, mean, chunk)
+        batch = store.record_evaluation(
+            run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
+        )
+        stored += len(chunk)
+        if progress is not None:
+            progress(stored, protocol.size)
+    return EvaluationResult(
+        run.id, generation, protocol, len(todo),
+        tuple(protocol_episodes(store, run.id, generation, protocol)),
+    )  # fmt: skip
+
+
+def protocol_episodes(
+    store: RunStore, run_id: int, generation: int, protocol: EvaluationProtocol
+) -> list[EvaluationEpisode]:
+    """The stored episodes of ``protocol`` for the ES mean of ``generation``, by body and index,
+    whichever `evaluate` calls stored them."""
+    needed = protocol.keys()
+    found: dict[tuple[tuple[float, ...], str, int], EvaluationEpisode] = {}
+    for batch in store.evaluations(run_id):
+        if batch.generation != generation or batch.max_steps != protocol.max_steps:
+            continue
+        for episode in batch.episodes:
+            key = (tuple(episode.ankles), episode.task, episode.episode)
+            if key in needed:
+                found.setdefault(key, episode)
+    order = {body.ankles: i for i, body in enumerate(protocol.bodies)}
+    return sorted(found.values(), key=lambda e: (order[tuple(e.ankles)], e.episode))
 
 
 def episode_seed(run_seed: int, morphology: Morphology, episode: int) -> int:

@@ -1,7 +1,11 @@
-"""`antmorph report`: the paper's Table 1, breakdowns, lineage and figures."""
+"""`antmorph report` (Table 1, breakdowns, lineage, figures) and `antmorph compare` (is model A
+more robust than model B, and how sure are we)."""
 
 from __future__ import annotations
 
+import contextlib
+import json
+from itertools import combinations
 from pathlib import Path
 
 import click
@@ -9,65 +13,271 @@ from rich.console import Console
 
 from antmorph.cli.options import db_option, open_store
 
+protocol_option = click.option(
+    "--protocol", default="paper", show_default=True,
+    help="Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
+    "episodes × 1,000 steps; quick: × 10; or any protocol `antmorph evaluate` stored).",
+)  # fmt: skip
+unfinished_option = click.option(
+    "--include-unfinished", is_flag=True,
+    help="Count runs that are not FINISHED (scored at their last checkpoint).",
+)  # fmt: skip
+json_option = click.option("--json", "as_json", is_flag=True, help="Print the numbers as JSON.")
+
 
 @click.command()
 @click.argument("run_refs", metavar="[RUN]...", nargs=-1)
 @db_option
 @click.option("--preset", "presets", multiple=True, help="Include every run of this preset.")
-@click.option("--plots", type=click.Path(file_okay=False, path_type=Path), help="Write PNGs here.")
-@click.option("--strip-steps", type=click.IntRange(min=1), default=1000, show_default=True,
-              help="Episode length for the rule strip plots.")  # fmt: skip
-def report(run_refs, db, presets, plots, strip_steps):
+@protocol_option
+@unfinished_option
+@click.option("--plots", type=click.Path(file_okay=False, path_type=Path),
+              help="Write the figures into this directory.")  # fmt: skip
+@click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"]), default="png",
+              show_default=True, help="Figure file format (PNG at 200 dpi).")  # fmt: skip
+@click.option("--strip-steps", type=click.IntRange(min=1),
+              help="Episode length of the rule strip plots [default: the run's].")  # fmt: skip
+@json_option
+def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, strip_steps, as_json):
     """Table 1 for RUNs (ids or names; default: every run), per-body scores, lineage, plots.
 
-    Branches of a merge are reported as '<N> rules' models, as in the paper. Scores come from
-    each run's latest `antmorph evaluate`.
+    A row is a model: runs that share every setting that decides results (the config without
+    name, description and seed; a branch adds its parent and merge). Only FINISHED runs whose
+    evaluation under --protocol is complete count; the others are listed with the reason.
+    Evaluations outside the protocol (custom bodies, short checks) appear in the per-body
+    breakdown only. Under the table: the paper's comparisons where the runs exist.
     """
-    from antmorph.report.tables import breakdown_table, lineage_table, run_scores, table_one
+    from antmorph.report.scores import build_rows
+    from antmorph.report.tables import (
+        breakdown_table,
+        comparison_lines,
+        comparisons_table,
+        left_out_lines,
+        lineage_table,
+        rows_json,
+        runs_table,
+        table_one,
+    )
 
-    out = Console()
-    with open_store(db) as store:
-        runs = [store.get_run(int(r) if r.isdigit() else r) for r in run_refs]
-        if presets or not runs:
-            wanted = set(presets)
-            runs += [s.run for s in store.list_runs() if not wanted or s.run.preset in wanted]
-        runs = list({run.id: run for run in runs}.values())
-        if not runs:
-            raise ValueError(f"no runs to report in {store.location}")
-        scores = [run_scores(store, run) for run in runs]
-        out.print(table_one(scores))
-        if any(score.per_body for score in scores):
-            out.print(breakdown_table([s for s in scores if s.per_body]))
+    out = Console(highlight=False)
+    with open_store(db) as store, _snapshot(store):
+        chosen = _protocol(store, protocol)
+        runs = _select_runs(store, run_refs, presets)
+        rows = build_rows(store, runs, chosen, include_unfinished=include_unfinished)
+        paper = _paper_comparisons(rows)
+        written = [] if plots is None else _figures(store, rows, plots, fmt, strip_steps)
+        if as_json:
+            click.echo(json.dumps({
+                "protocol": {"name": chosen.name, **chosen.definition},
+                "rows": rows_json(rows),
+                "comparisons": [c.to_json() for c in paper],
+                "figures": [str(p) for p in written],
+            }, indent=1))  # fmt: skip
+            return
+        out.print(table_one(rows, chosen))
+        for line in left_out_lines(rows):
+            out.print(line, markup=False)
+        if any(row.used for row in rows):
+            out.print(runs_table(rows))
+        if paper:
+            out.print(comparisons_table(paper, "The paper's comparisons (per-run scores)"))
+            for line in comparison_lines(paper):
+                out.print(line, markup=False)
+        scores = [s for row in rows for s in (*row.used, *(s for s, _ in row.left_out))]
+        evaluated = [s for s in scores if s.per_body or s.others]
+        if evaluated:
+            out.print(breakdown_table(evaluated, chosen))
         else:
-            out.print("no evaluations yet: run `antmorph evaluate RUN` for scores")
+            out.print("no evaluations yet: run `antmorph evaluate RUN` for scores", markup=False)
         out.print(lineage_table(store, runs))
-        if plots is not None:
-            for path in _figures(store, scores, plots, strip_steps):
-                out.print(f"wrote {path}")
+        for path in written:
+            out.print(f"wrote {path}", markup=False)
 
 
-def _figures(store, scores, directory: Path, strip_steps: int) -> list[Path]:
+@click.command()
+@click.argument("refs", metavar="A B [C]...", nargs=-1, required=True)
+@db_option
+@protocol_option
+@unfinished_option
+@json_option
+def compare(refs, db, protocol, include_unfinished, as_json):
+    """Compare models: is A more robust than B, and how sure are we?
+
+    Each argument is a model (a row label of `antmorph report`, or its id), a preset (all its
+    runs, if they are one model) or a single run. For every pair: per-run scores side by side,
+    the difference of means with a 95% bootstrap interval, a two-sided Mann–Whitney U test over
+    the per-run scores and over the per-body means, and Cliff's delta. With fewer than 3 runs
+    a side there is no test: it says so instead of printing a p-value that would mislead.
+    """
+    from antmorph.report.scores import METRICS
+    from antmorph.report.statistics import compare as compare_metric
+    from antmorph.report.statistics import compare_bodies
+    from antmorph.report.tables import comparison_lines, comparisons_table, rows_json
+
+    if len(refs) < 2:
+        raise ValueError("compare needs at least two models, runs or presets")
+    out = Console(highlight=False)
+    with open_store(db) as store, _snapshot(store):
+        chosen = _protocol(store, protocol)
+        rows = [_model(store, ref, chosen, include_unfinished) for ref in refs]
+    comparisons, bodies = [], []
+    for a, b in combinations(rows, 2):
+        for metric in METRICS:
+            comparisons.append(
+                compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
+                               what=_METRIC_WORDS[metric])  # fmt: skip
+            )
+        bodies.append(compare_bodies(a.label, b.label, _body_means(a), _body_means(b)))
+    if as_json:
+        click.echo(json.dumps({
+            "protocol": {"name": chosen.name, **chosen.definition},
+            "models": rows_json(rows),
+            "comparisons": [c.to_json() for c in comparisons],
+            "per_body": [b.to_json() for b in bodies if b is not None],
+        }, indent=1))  # fmt: skip
+        return
+    from antmorph.report.tables import runs_table
+
+    out.print(runs_table(rows))
+    for row in rows:
+        if not row.used:
+            reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out) or "no runs"
+            out.print(f"{row.label}: no run counts ({reasons})", markup=False)
+    out.print(comparisons_table(comparisons, f"Comparisons under protocol {chosen.name}"))
+    for line in comparison_lines(comparisons, bodies):
+        out.print(line, markup=False)
+
+
+_METRIC_WORDS = {
+    "original": "original score",
+    "novel": "mean novel score",
+    "worst_novel": "worst-body score",
+}
+
+
+def _snapshot(store):
+    """One read transaction for the whole command where the store offers it."""
+    reading = getattr(store, "reading", None)
+    return reading() if reading is not None else contextlib.nullcontext()
+
+
+def _protocol(store, name: str):
+    from antmorph.evaluate import resolve_protocol
+
+    return resolve_protocol(store, name)
+
+
+def _select_runs(store, run_refs, presets):
+    runs = [store.get_run(_ref(r)) for r in run_refs]
+    if presets or not runs:
+        wanted = set(presets)
+        runs += [s.run for s in store.list_runs() if not wanted or s.run.preset in wanted]
+    runs = list({run.id: run for run in runs}.values())
+    if not runs:
+        raise ValueError(f"no runs to report in {store.location}")
+    return runs
+
+
+def _model(store, ref: str, protocol, include_unfinished: bool):
+    """A model row from a row label, a model id prefix, a preset or a run."""
+    from antmorph.report.scores import build_rows
+
+    everything = [s.run for s in store.list_runs()]
+    rows = build_rows(store, everything, protocol, include_unfinished=include_unfinished)
+    for row in rows:
+        if ref in (row.label, row.identity.label) or (
+            len(ref) >= 6 and row.identity.key.startswith(ref)
+        ):
+            return row
+    of_preset = [row for row in rows if _preset_of(row) == ref]
+    if len(of_preset) == 1:
+        return of_preset[0]
+    if len(of_preset) > 1:
+        labels = "; ".join(row.label for row in of_preset)
+        raise ValueError(
+            f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
+            "name one of them"
+        )
+    run = store.get_run(_ref(ref))  # raises the one-line unknown-run error
+    return build_rows(store, [run], protocol, include_unfinished=include_unfinished)[0]
+
+
+def _preset_of(row) -> str | None:
+    members = row.trained or [s.run for s in row.used] or [s.run for s, _ in row.left_out]
+    presets = {run.preset for run in members}
+    return presets.pop() if len(presets) == 1 and row.identity.branch is None else None
+
+
+def _body_means(row) -> dict[str, float]:
+    """Each body's mean score across the row's runs (novel bodies only)."""
+    import numpy as np
+
+    bodies: dict[str, list[float]] = {}
+    for scores in row.used:
+        for body, mean in scores.per_body.items():
+            if scores.reductions[body] > 0:
+                bodies.setdefault(body, []).append(mean)
+    return {body: float(np.mean(values)) for body, values in bodies.items()}
+
+
+def _paper_comparisons(rows):
+    """Every reduced rule set against αABCD, and αABCD against the static network, where
+    both rows exist: the comparisons the paper's conclusions rest on."""
+    from antmorph.report.statistics import compare as compare_metric
+
+    def kind(row) -> str | None:
+        config = row.identity.config
+        if config.get("model") == "static" and not config.get("input_noise"):
+            return "static"
+        if config.get("model") == "hebbian":
+            plain = config.get("n_rules") is None and not config.get("merge_at")
+            return "abcd" if plain and row.identity.branch is None else "rules"
+        return None
+
+    def first(name: str):
+        return next((r for r in rows if kind(r) == name and r.used), None)
+
+    abcd, static = first("abcd"), first("static")
+    pairs = [(r, abcd) for r in rows if abcd is not None and kind(r) == "rules" and r.used]
+    if abcd is not None and static is not None:
+        pairs.append((abcd, static))
+    return [
+        compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
+                       what=_METRIC_WORDS[metric])  # fmt: skip
+        for a, b in pairs
+        for metric in ("novel", "worst_novel")
+    ]
+
+
+def _figures(store, rows, directory: Path, fmt: str, strip_steps: int | None) -> list[Path]:
     from antmorph.report import figures
 
-    written = [figures.training_curves(store, scores, directory / "training_curves.png")]
-    evaluated = [s for s in scores if s.per_body]
-    if evaluated:
-        written.append(figures.score_boxes(evaluated, directory / "novel_score_boxes.png"))
-        written.append(figures.score_vs_reduction(evaluated, directory / "score_vs_reduction.png"))
-    for score in scores:
-        strips = _rule_deltas(store, score.run, strip_steps)
+    written = [figures.training_curves(store, rows, directory / f"training_curves.{fmt}")]
+    if any(row.used for row in rows):
+        written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}"))
+        written.append(figures.score_vs_reduction(rows, directory / f"score_vs_reduction.{fmt}"))
+    for row in rows:
+        members = [s.run for s in row.used] or row.trained
+        if not members:
+            continue
+        run = members[0]
+        strips = _rule_deltas(store, run, strip_steps)
         if strips is not None:
-            deltas, counts = strips
-            path = directory / f"rule_strips_run{score.run.id}.png"
-            title = f"Top-10 rules of {score.run.name} ({score.model}): Δw in one episode"
+            deltas, counts, steps, seed = strips
+            path = directory / f"rule_strips_run{run.id}.{fmt}"
+            title = (f"Top-10 rules of {run.name} ({row.label}): Δw over one episode, "
+                     f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
             written.append(figures.rule_strips(deltas, counts, title, path))
     return written
 
 
-def _rule_deltas(store, run, steps: int):
-    """Δw of the ten most-followed rules over one standard-body episode of the ES mean."""
+def _rule_deltas(store, run, steps: int | None):
+    """Δw of the ten most-followed rules over evaluation episode 0 of the ES mean on the
+    standard body (the episode `evaluate` scores first)."""
     from antmorph.es import ESState
+    from antmorph.evaluate import episode_seed
     from antmorph.experiment import spec_at
+    from antmorph.morphology import standard
     from antmorph.policies import DeltaRecorder, rule_usage
     from antmorph.presets import RunConfig
     from antmorph.rollout import Episode
@@ -76,10 +286,17 @@ def _rule_deltas(store, run, steps: int):
     config = RunConfig.from_dict(run.config)
     if checkpoint is None or config.model != "hebbian":
         return None
+    steps = steps or config.episode_steps
     spec = spec_at(config, run.seed, checkpoint)
-    episode = Episode(spec, max_steps=min(steps, config.episode_steps))
+    episode = Episode(spec, max_steps=steps)
     recorder = DeltaRecorder(spec, max_steps=steps)
     episode.policy.recorder = recorder
-    episode.run(ESState.from_bytes(checkpoint.state).mean, seed=run.seed, training=False)
+    seed = episode_seed(run.seed, standard(), 0)
+    outcome = episode.run(ESState.from_bytes(checkpoint.state).mean, seed=seed, training=False)
     usage = rule_usage(spec.assignment, spec.n_rules)
-    return recorder.as_dict(), {int(rule): int(usage[rule]) for rule in recorder.rules}
+    counts = {int(rule): int(usage[rule]) for rule in recorder.rules}
+    return recorder.as_dict(), counts, outcome.steps, seed
+
+
+def _ref(text: str) -> int | str:
+    return int(text) if text.isdigit() else text

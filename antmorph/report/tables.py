@@ -1,138 +1,213 @@
-"""The paper's Table 1 and the per-morphology breakdown, from what the store holds."""
+"""The paper's Table 1, the per-body breakdown, comparisons and lineage as rich tables, and the
+same numbers as JSON. User text (run names, labels) is never read as rich markup."""
 
 from __future__ import annotations
 
-from collections import defaultdict
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
+from rich.markup import escape
 from rich.table import Table
 
-from antmorph.es import ESState
-from antmorph.morphology import standard
-from antmorph.store import EvaluationEpisode, RunInfo, RunStore
+from antmorph.evaluate import EvaluationProtocol, EvaluationResult
+from antmorph.report.scores import METRICS, ModelRow, RunScores
+from antmorph.report.statistics import BodyComparison, Comparison
+from antmorph.store import RunInfo, RunStore
 
 
-@dataclass(frozen=True)
-class RunScores:
-    """One run's model, parameter count and latest evaluation."""
-
-    run: RunInfo
-    model: str
-    parameters: int
-    original: float | None  # mean score on the standard body
-    novel: float | None  # mean score over every novel body's episodes
-    worst_novel: float | None  # lowest per-body mean over the novel bodies
-    per_body: dict[str, float]  # body name -> mean score
-    reductions: dict[str, float]  # body name -> ankle reduction
-
-
-def model_label(run: RunInfo, rule_count: int | None) -> str:
-    """Table 1's row name: the preset, or '<N> rules' for a branch of a merge."""
-    if run.branched_from_merge_id is not None and rule_count:
-        return f"{rule_count:,} rules"
-    return run.preset or run.config.get("model", "?")
-
-
-def run_scores(store: RunStore, run: RunInfo) -> RunScores:
-    checkpoint = store.latest_checkpoint(run.id)
-    parameters = 0 if checkpoint is None else ESState.from_bytes(checkpoint.state).mean.size
-    width = {"hebbian": 5, "abc": 3}.get(run.config.get("model"))
-    rules = parameters // width if width else None
-    batches = store.evaluations(run.id)
-    episodes = batches[-1].episodes if batches else ()
-    by_body: dict[str, list[float]] = defaultdict(list)
-    reductions: dict[str, float] = {}
-    for episode in episodes:
-        by_body[episode.morphology].append(episode.score)
-        reductions[episode.morphology] = round(0.4 - min(episode.ankles), 10)
-    per_body = {name: float(np.mean(scores)) for name, scores in by_body.items()}
-    standard_name = standard().name
-    novel_means = [m for name, m in per_body.items() if name != standard_name]
-    novel_scores = [e.score for e in episodes if e.morphology != standard_name]
-    return RunScores(
-        run=run,
-        model=model_label(run, rules),
-        parameters=parameters,
-        original=per_body.get(standard_name),
-        novel=float(np.mean(novel_scores)) if novel_scores else None,
-        worst_novel=min(novel_means) if novel_means else None,
-        per_body=per_body,
-        reductions=reductions,
-    )
-
-
-def _mean_std(values: Sequence[float | None]) -> str:
-    values = [v for v in values if v is not None]
+def mean_std(values: Sequence[float]) -> str:
+    """'mean ± std' across runs (sample std, ddof 1); one value alone; '-' for none."""
+    values = [v for v in values if v is not None and math.isfinite(v)]
     if not values:
         return "-"
+    digits = 0 if abs(np.mean(values)) >= 100 else 1  # the paper's thousands, a demo's units
     if len(values) == 1:
-        return f"{values[0]:,.0f}"
-    return f"{np.mean(values):,.0f} ± {np.std(values):,.0f}"
+        return f"{values[0]:,.{digits}f}"
+    return f"{np.mean(values):,.{digits}f} ± {np.std(values, ddof=1):,.{digits}f}"
 
 
-def table_one(scores: Sequence[RunScores]) -> Table:
-    """Parameters, original score and novel score per model, mean ± std across its runs."""
-    table = Table(title="Table 1: parameters and scores (mean ± std across runs)")
-    for column in ("model", "runs", "parameters", "orig. score", "novel score", "worst novel"):
-        table.add_column(column, justify="left" if column == "model" else "right")
-    groups: dict[str, list[RunScores]] = defaultdict(list)
-    for score in scores:
-        groups[score.model].append(score)
-    for model, members in groups.items():
+def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
+    """Parameters and scores per model, mean ± std across the runs that count."""
+    table = Table(
+        title=f"Table 1: scores under protocol {escape(protocol.name)!s} ({protocol.describe()}); "
+        "mean ± std across runs",
+        title_justify="left",
+    )
+    for column in ("model", "id", "runs", "left out", "parameters", "orig. score",
+                   "novel score", "worst novel"):  # fmt: skip
+        table.add_column(column, justify="left" if column in ("model", "id") else "right")
+    for row in rows:
         table.add_row(
-            model,
-            str(len(members)),
-            f"{members[0].parameters:,}",
-            _mean_std([m.original for m in members]),
-            _mean_std([m.novel for m in members]),
-            _mean_std([m.worst_novel for m in members]),
-        )
-    return table
-
-
-def breakdown_table(scores: Sequence[RunScores]) -> Table:
-    """Mean score of every run on every body it was evaluated on."""
-    table = Table(title="Per-morphology mean scores")
-    table.add_column("body")
-    for score in scores:
-        table.add_column(f"{score.run.name}", justify="right")
-    bodies = sorted({b for s in scores for b in s.per_body}, key=lambda n: (n != "standard", n))
-    for body in bodies:
-        cells = [f"{s.per_body[body]:,.1f}" if body in s.per_body else "-" for s in scores]
-        table.add_row(body, *cells)
-    return table
-
-
-def evaluation_table(run_name: str, episodes: Sequence[EvaluationEpisode]) -> Table:
-    """One evaluation: per body, mean ± std score and mean length."""
-    table = Table(title=f"Evaluation of {run_name}")
-    for column in ("body", "episodes", "score", "steps"):
-        table.add_column(column, justify="left" if column == "body" else "right")
-    by_body: dict[str, list[EvaluationEpisode]] = defaultdict(list)
-    for episode in episodes:
-        by_body[episode.morphology].append(episode)
-    for body, group in by_body.items():
-        scores = [e.score for e in group]
-        table.add_row(
-            body, str(len(group)), f"{np.mean(scores):,.1f} ± {np.std(scores):,.1f}",
-            f"{np.mean([e.steps for e in group]):.0f}",
+            escape(row.label), row.identity.short, str(len(row.used)),
+            str(len(row.left_out)) if row.left_out else "-",
+            f"{row.parameters:,}" if row.parameters else "-",
+            *(mean_std(row.values(metric).tolist()) for metric in METRICS),
         )  # fmt: skip
+    return table
+
+
+def left_out_lines(rows: Sequence[ModelRow]) -> list[str]:
+    """Why each run that is not counted was left out, one line each; what a star means."""
+    lines = [
+        f"left out of {row.label}: run {scores.run.id} {scores.run.name}: {reason}"
+        for row in rows
+        for scores, reason in row.left_out
+    ]
+    if any("*" in row.label for row in rows):
+        lines.append("* settings differ from the preset's own: `antmorph show RUN` lists them")
+    return lines
+
+
+def runs_table(rows: Sequence[ModelRow]) -> Table:
+    """Every run that counts, with its own scores: what the row's mean ± std is made of."""
+    table = Table(title="Runs in Table 1", title_justify="left")
+    for column in ("model", "run", "seed", "generation", "orig.", "novel", "worst novel",
+                   "worst body", "best body"):  # fmt: skip
+        table.add_column(column, justify="left" if column in ("model", "run") else "right")
+    for row in rows:
+        for s in row.used:
+            table.add_row(
+                escape(row.label), escape(f"{s.run.id} {s.run.name}"), str(s.run.seed),
+                str(s.generation), *(_number(s.metric(m), _digits(s.metric(m))) for m in METRICS),
+                s.worst_body or "-", s.best_body or "-",
+            )  # fmt: skip
+    return table
+
+
+def breakdown_table(scores: Sequence[RunScores], protocol: EvaluationProtocol) -> Table:
+    """Mean score of every run on every body: the protocol's bodies first, then every other
+    evaluation (custom bodies, short checks), labelled with how it was asked for."""
+    table = Table(title="Per-body mean scores", title_justify="left")
+    table.add_column("body")
+    table.add_column("evaluation")
+    for s in scores:
+        table.add_column(escape(f"{s.run.id} {s.run.name}"), justify="right")
+    for body in protocol.bodies:
+        if any(body.name in s.per_body for s in scores):
+            cells = [_number(s.per_body.get(body.name), 1) for s in scores]
+            table.add_row(body.name, escape(protocol.name), *cells)
+    extra = sorted({(o.label, b) for s in scores for o in s.others for b in o.per_body})
+    for label, body in extra:
+        cells = []
+        for s in scores:
+            values = [o.per_body[body] for o in s.others if o.label == label and body in o.per_body]
+            cells.append(_number(values[0] if values else None, 1))
+        table.add_row(escape(body), escape(label), *cells)
+    return table
+
+
+def comparisons_table(comparisons: Sequence[Comparison], title: str) -> Table:
+    table = Table(title=title, title_justify="left")
+    for column in ("A", "B", "metric", "runs", "mean A − B", "95% CI", "MWU p", "Cliff's δ"):
+        table.add_column(column, justify="left" if column in ("A", "B", "metric") else "right")
+    for c in comparisons:
+        d = _digits(c.difference)
+        ci = "-" if c.ci_low is None else f"[{c.ci_low:+,.{d}f}, {c.ci_high:+,.{d}f}]"
+        table.add_row(
+            escape(c.a), escape(c.b), c.metric, f"{len(c.a_values)} vs {len(c.b_values)}",
+            _number(c.difference, _digits(c.difference), signed=True), ci,
+            "-" if c.p_value is None else f"{c.p_value:.3g}",
+            "-" if c.cliffs_delta is None else f"{c.cliffs_delta:+.2f}",
+        )  # fmt: skip
+    return table
+
+
+def comparison_lines(
+    comparisons: Sequence[Comparison], bodies: Sequence[BodyComparison | None] = ()
+) -> list[str]:
+    lines = [f"{c.metric}: {c.sentence}" for c in comparisons]
+    lines += [f"per body: {b.sentence}" for b in bodies if b is not None]
+    return lines
+
+
+def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -> Table:
+    """One screen after `evaluate`: what is stored, and the scores once it is complete."""
+    protocol = result.protocol
+    table = Table(title=f"Evaluation of {escape(name)} under {escape(protocol.name)} "
+                  f"({protocol.describe()})", title_justify="left", show_header=False)  # fmt: skip
+    table.add_column(style="bold")
+    table.add_column(justify="right")
+    table.add_row("ES mean of generation", str(result.generation))
+    table.add_row("episodes stored", f"{len(result.episodes):,} of {protocol.size:,} "
+                  f"({result.added:,} computed now)")  # fmt: skip
+    by_body = scores.per_body
+    if scores.complete:
+        if scores.original is not None:
+            table.add_row("original score", _number(scores.original, 1))
+        if scores.novel is not None:
+            table.add_row("novel mean", _number(scores.novel, 1))
+            table.add_row("worst body", f"{scores.worst_body}  {by_body[scores.worst_body]:,.1f}")
+            table.add_row("best body", f"{scores.best_body}  {by_body[scores.best_body]:,.1f}")
+        if scores.novel is None and scores.original is None:
+            for body, mean in by_body.items():
+                table.add_row(body, _number(mean, 1))
+    else:
+        table.add_row("scores", "incomplete: run `antmorph evaluate` again to continue")
     return table
 
 
 def lineage_table(store: RunStore, runs: Sequence[RunInfo]) -> Table:
     """Where each run came from: parent and the merge event it branched from."""
-    table = Table(title="Lineage")
+    table = Table(title="Lineage", title_justify="left")
     for column in ("run", "state", "parent", "from merge", "children"):
         table.add_column(column)
     for run in runs:
         lineage = store.lineage(run.id)
         parent = lineage.ancestors[0].name if lineage.ancestors else "-"
         table.add_row(
-            f"{run.id} {run.name}", run.state, parent,
+            escape(f"{run.id} {run.name}"), run.state, escape(parent),
             str(run.branched_from_merge_id or "-"),
             ", ".join(str(child.id) for child in lineage.children) or "-",
         )  # fmt: skip
     return table
+
+
+def _digits(value: float | None) -> int:
+    return 0 if value is not None and math.isfinite(value) and abs(value) >= 100 else 1
+
+
+def _number(value: float | None, digits: int = 0, signed: bool = False) -> str:
+    if value is None or not math.isfinite(value):
+        return "-"
+    return f"{value:{'+' if signed else ''},.{digits}f}"
+
+
+# -- JSON --------------------------------------------------------------------------------------
+
+
+def _finite(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def run_json(s: RunScores) -> dict:
+    return {
+        "id": s.run.id, "name": s.run.name, "seed": s.run.seed, "state": s.run.state,
+        "generation": s.generation, "complete": s.complete,
+        "episodes_stored": s.episodes_stored, "episodes_needed": s.episodes_needed,
+        **{metric: _finite(s.metric(metric)) for metric in METRICS},
+        "worst_body": s.worst_body, "best_body": s.best_body,
+        "per_body": {body: _finite(mean) for body, mean in s.per_body.items()},
+        "other_evaluations": {o.label: o.per_body for o in s.others},
+    }  # fmt: skip
+
+
+def rows_json(rows: Sequence[ModelRow]) -> list[dict]:
+    out = []
+    for row in rows:
+        summary = {}
+        for metric in METRICS:
+            values = row.values(metric)
+            summary[metric] = {
+                "mean": _finite(float(values.mean())) if values.size else None,
+                "std": _finite(float(values.std(ddof=1))) if values.size > 1 else None,
+                "n": int(values.size),
+            }
+        out.append({
+            "label": row.label, "model_id": row.identity.key, "parameters": row.parameters,
+            "config": row.identity.config, "branch": row.identity.branch,
+            **summary,
+            "runs": [run_json(s) for s in row.used],
+            "left_out": [{"run": run_json(s), "reason": reason} for s, reason in row.left_out],
+        })  # fmt: skip
+    return out

@@ -1,0 +1,137 @@
+"""Which runs are the same model: one Table 1 row is a set of runs that share every setting
+that decides results.
+
+The identity of a run is its stored config, normalised through :class:`RunConfig` (so a config
+written before a field existed equals one with that field's default), without the settings that
+decide nothing: its description and how often snapshots are kept. The seed is not part of it: the
+runs of a model differ by seed. A branch is its parent's identity, the merge it starts from
+(generation and rule count) and its own settings. The preset name is only a label.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from antmorph.presets import PRESETS, RunConfig
+from antmorph.store import RunInfo, RunStore
+
+NOT_RESULT_DECIDING = ("description", "checkpoint_every")
+"""Config fields that change no stored result: left out of a model's identity."""
+
+
+@dataclass(frozen=True)
+class ModelIdentity:
+    """``key``: a hash of everything that decides results; ``base``: the preset (or, for a
+    branch, its rule count and its parent's preset) that labels start from."""
+
+    key: str
+    base: str
+    config: dict[str, Any]
+    default: dict[str, Any] | None  # the deciding config of the preset, if there is one
+    branch: tuple[str, int, int] | None = None  # (parent key, merge generation, rules after)
+
+    @property
+    def short(self) -> str:
+        return self.key[:8]
+
+    @property
+    def label(self) -> str:
+        """The base, starred when its settings are not the preset's own."""
+        customised = self.default is not None and self.config != self.default
+        return f"{self.base}*" if customised else self.base
+
+
+def deciding_config(config: dict[str, Any]) -> dict[str, Any]:
+    """The config as every field's value, minus what decides nothing."""
+    try:
+        full = RunConfig.from_dict(config).to_dict()
+    except (TypeError, ValueError):  # a config this antmorph cannot read: compare it as stored
+        full = dict(config)
+    return {k: v for k, v in sorted(full.items()) if k not in NOT_RESULT_DECIDING}
+
+
+class IdentityResolver:
+    """Identities of runs, parents looked up once (a branch's identity includes its parent's)."""
+
+    def __init__(self, store: RunStore) -> None:
+        self.store = store
+        self._cache: dict[int, ModelIdentity] = {}
+
+    def __call__(self, run: RunInfo) -> ModelIdentity:
+        if run.id not in self._cache:
+            self._cache[run.id] = self._identity(run)
+        return self._cache[run.id]
+
+    def _identity(self, run: RunInfo) -> ModelIdentity:
+        config = deciding_config(run.config)
+        preset = PRESETS.get(run.preset) if run.preset else None
+        default = None if preset is None else deciding_config(preset.to_dict())
+        base = run.preset if preset is not None else f"{config.get('model', '?')} (no preset)"
+        branch = None
+        if run.branched_from_merge_id is not None:
+            event = self._merge_event(run)
+            if event is not None:
+                parent = self(self.store.get_run(event.run_id))
+                branch = (parent.key, event.generation, event.rules_after)
+                base = f"{event.rules_after:,} rules of {parent.label}"
+                default = None  # a branch's settings follow its parent's, shown by the base
+            else:  # the parent is gone: the merge event id is all that is left of it
+                branch = ("", run.branched_from_merge_id, 0)
+                base = f"branch of merge {run.branched_from_merge_id} · {base}"
+        payload = json.dumps({"config": config, "branch": branch}, sort_keys=True)
+        key = hashlib.sha256(payload.encode()).hexdigest()
+        return ModelIdentity(key, base, config, default, branch)
+
+    def _merge_event(self, run: RunInfo):
+        parent_id = run.parent_run_id
+        if parent_id is None:
+            return None
+        try:
+            events = self.store.merge_events(parent_id)
+        except Exception:  # noqa: BLE001 — a parent deleted under us reads as gone
+            return None
+        return next((e for e in events if e.id == run.branched_from_merge_id), None)
+
+
+def labels(identities: list[ModelIdentity]) -> dict[str, str]:
+    """key → what a reader sees: the label, then the settings that tell apart models of the same
+    label (``demo* · 12 gen`` vs ``demo* · 50 gen``), then the short hash if that is not enough.
+    A star marks settings that are not the preset's own; `antmorph show` lists them."""
+    unique = list({i.key: i for i in identities}.values())
+    groups: dict[str, list[ModelIdentity]] = {}
+    for identity in unique:
+        groups.setdefault(identity.label, []).append(identity)
+    named: dict[str, str] = {}
+    for label, members in groups.items():
+        if len(members) == 1:
+            named[members[0].key] = label
+            continue
+        fields = sorted({k for m in members for k in m.config
+                         if len({_show(n.config.get(k)) for n in members}) > 1})  # fmt: skip
+        for m in members:
+            parts = [_setting(k, m.config.get(k)) for k in fields]
+            if m.branch is not None and not parts:
+                parts = [f"merge at {m.branch[1] + 1}"]
+            named[m.key] = " · ".join([label, *parts])
+    counts: dict[str, int] = {}
+    for label in named.values():
+        counts[label] = counts.get(label, 0) + 1
+    return {
+        key: label if counts[label] == 1 else f"{label} #{key[:8]}"
+        for key, label in named.items()
+    }
+
+
+def _setting(key: str, value: Any) -> str:
+    if key == "generations":
+        return f"{value} gen"
+    return f"{key}={_show(value)}"
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return ",".join(map(str, value)) or "none"
+    return str(value)

@@ -1,0 +1,190 @@
+"""Per-run scores under one evaluation protocol, and Table 1's rows built from them.
+
+A run counts in its model's row only when it is FINISHED (unless unfinished runs are asked for)
+and every episode of the protocol is stored for the ES mean of its last checkpoint; every other
+run of the row is listed as left out, with the reason. Episodes outside the protocol (a custom
+body, a 2-episode check, an evaluation from before schema 2) are kept as "other evaluations":
+shown in the per-body breakdown, never in the protocol's columns.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from antmorph.es import ESState
+from antmorph.evaluate import EvaluationProtocol
+from antmorph.morphology import standard
+from antmorph.report.identity import IdentityResolver, ModelIdentity, labels
+from antmorph.store import EvaluationBatch, EvaluationEpisode, RunInfo, RunStatus, RunStore
+
+METRICS = {
+    "original": "original score (standard body, training reward)",
+    "novel": "novel score (mean over the novel bodies, distance)",
+    "worst_novel": "worst novel score (lowest per-body mean)",
+}
+
+
+@dataclass(frozen=True)
+class OtherEvaluation:
+    """Episodes of a run outside the protocol, grouped by how they were asked for."""
+
+    label: str  # e.g. "custom-1a2b3c · 2 ep × 300 steps · gen 29"
+    per_body: dict[str, float]
+
+
+@dataclass(frozen=True)
+class RunScores:
+    """One run under one protocol: what is stored, and the scores if it is complete."""
+
+    run: RunInfo
+    parameters: int
+    generation: int | None  # the ES mean evaluated: the run's last checkpoint
+    episodes_stored: int
+    episodes_needed: int
+    per_body: dict[str, float]  # protocol body name -> mean score (bodies evaluated so far)
+    reductions: dict[str, float]  # protocol body name -> ankle reduction
+    others: tuple[OtherEvaluation, ...] = ()
+
+    @property
+    def complete(self) -> bool:
+        return self.episodes_needed > 0 and self.episodes_stored == self.episodes_needed
+
+    @property
+    def original(self) -> float | None:
+        return self.per_body.get(standard().name) if self.complete else None
+
+    def _novel_means(self) -> dict[str, float]:
+        return {b: m for b, m in self.per_body.items() if self.reductions[b] > 0}
+
+    @property
+    def novel(self) -> float | None:
+        means = self._novel_means()  # equal episodes per body: the mean of means is the mean
+        return float(np.mean(list(means.values()))) if self.complete and means else None
+
+    @property
+    def worst_body(self) -> str | None:
+        means = self._novel_means()
+        return min(means, key=means.get) if self.complete and means else None
+
+    @property
+    def best_body(self) -> str | None:
+        means = self._novel_means()
+        return max(means, key=means.get) if self.complete and means else None
+
+    @property
+    def worst_novel(self) -> float | None:
+        worst = self.worst_body
+        return None if worst is None else self.per_body[worst]
+
+    def metric(self, name: str) -> float | None:
+        return getattr(self, name)
+
+
+def run_scores(store: RunStore, run: RunInfo, protocol: EvaluationProtocol) -> RunScores:
+    checkpoint = store.latest_checkpoint(run.id)
+    parameters = 0 if checkpoint is None else ESState.from_bytes(checkpoint.state).mean.size
+    generation = None if checkpoint is None else checkpoint.generation
+    batches = store.evaluations(run.id)
+    counted, others = _split(batches, generation, protocol)
+    names = {body.ankles: body.name for body in protocol.bodies}
+    by_body: dict[str, list[float]] = defaultdict(list)
+    for episode in counted:
+        by_body[names[tuple(episode.ankles)]].append(episode.score)
+    return RunScores(
+        run=run,
+        parameters=parameters,
+        generation=generation,
+        episodes_stored=len(counted),
+        episodes_needed=protocol.size,
+        per_body={
+            body.name: float(np.mean(by_body[body.name]))
+            for body in protocol.bodies
+            if by_body.get(body.name)
+        },
+        reductions={body.name: body.reduction for body in protocol.bodies},
+        others=others,
+    )
+
+
+def _split(
+    batches: Sequence[EvaluationBatch], generation: int | None, protocol: EvaluationProtocol
+) -> tuple[list[EvaluationEpisode], tuple[OtherEvaluation, ...]]:
+    """The protocol's episodes for the evaluated ES mean (each once), and everything else."""
+    needed = protocol.keys()
+    counted: dict[tuple, EvaluationEpisode] = {}
+    other: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for batch in batches:
+        same_mean = batch.generation == generation and batch.max_steps == protocol.max_steps
+        for episode in batch.episodes:
+            key = (tuple(episode.ankles), episode.task, episode.episode)
+            if same_mean and key in needed:
+                counted.setdefault(key, episode)
+            else:
+                other[_other_label(batch)][episode.morphology].append(episode.score)
+    others = tuple(
+        OtherEvaluation(label, {b: float(np.mean(s)) for b, s in bodies.items()})
+        for label, bodies in other.items()
+    )
+    return list(counted.values()), others
+
+
+def _other_label(batch: EvaluationBatch) -> str:
+    steps = "steps not recorded" if batch.max_steps is None else f"{batch.max_steps} steps"
+    return f"{batch.protocol or 'before schema 2'} · {steps} · gen {batch.generation}"
+
+
+@dataclass
+class ModelRow:
+    """One Table 1 row: a model, the runs that count, and those left out with the reason."""
+
+    identity: ModelIdentity
+    label: str
+    used: list[RunScores] = field(default_factory=list)
+    left_out: list[tuple[RunScores, str]] = field(default_factory=list)
+    trained: list[RunInfo] = field(default_factory=list)  # runs whose curves are drawn
+
+    @property
+    def parameters(self) -> int:
+        members = self.used or [s for s, _ in self.left_out]
+        return members[0].parameters if members else 0
+
+    def values(self, metric: str) -> np.ndarray:
+        return np.array([s.metric(metric) for s in self.used], dtype=float)
+
+
+def build_rows(
+    store: RunStore,
+    runs: Sequence[RunInfo],
+    protocol: EvaluationProtocol,
+    *,
+    include_unfinished: bool = False,
+) -> list[ModelRow]:
+    """Table 1's rows, in the order their first run appears."""
+    resolve = IdentityResolver(store)
+    rows: dict[str, ModelRow] = {}
+    for run in runs:
+        identity = resolve(run)
+        row = rows.setdefault(identity.key, ModelRow(identity, identity.label))
+        scores = run_scores(store, run, protocol)
+        finished = run.status is RunStatus.FINISHED
+        if not finished and not include_unfinished:
+            row.left_out.append((scores, f"{run.state.lower()}, not finished"))
+            continue
+        row.trained.append(run)
+        if scores.episodes_stored == 0:
+            row.left_out.append((scores, f"not evaluated under {protocol.name!r}"))
+        elif not scores.complete:
+            row.left_out.append((
+                scores, f"evaluation incomplete ({scores.episodes_stored:,} of "
+                f"{scores.episodes_needed:,} episodes)",
+            ))  # fmt: skip
+        else:
+            row.used.append(scores)
+    shown = labels([row.identity for row in rows.values()])
+    for row in rows.values():
+        row.label = shown[row.identity.key]
+    return list(rows.values())
