@@ -219,11 +219,18 @@ def _evolve(
                 listener(_report(run_id, config, record, told.nonfinite, merge_record))
     except KeyboardInterrupt:
         store.set_status(run_id, RunStatus.INTERRUPTED)
-        raise RunInterruptedError(run_id, state.generation) from None
+        raise RunInterruptedError(run_id, _committed(store, run_id)) from None
     except BaseException:
         store.set_status(run_id, RunStatus.FAILED)
         raise
     store.set_status(run_id, RunStatus.FINISHED)
+
+
+def _committed(store: RunStore, run_id: int) -> int:
+    """Generations done as the store has them: Ctrl-C can land after ``tell`` (or a merge) and
+    before the commit, when the ES state in memory is a generation ahead of what a resume gets."""
+    checkpoint = store.latest_checkpoint(run_id)
+    return 0 if checkpoint is None else checkpoint.generation + 1
 
 
 def _merge(

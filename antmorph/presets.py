@@ -7,6 +7,11 @@ with the run (as JSON) and hashed. Options of ``antmorph run`` override single f
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -155,3 +160,155 @@ def get_preset(name: str) -> RunConfig:
         return PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}") from None
+
+
+# -- settings from the command line and config files (`antmorph run --set`, `--config`) ---------
+# Generic over the dataclass's fields and type hints, so a field added to RunConfig can be set
+# without touching this code.
+
+_TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
+_NONE = ("none", "null")
+
+
+def setting_names() -> list[str]:
+    """Every field of RunConfig, in declaration order: what `--set` and `--config` accept."""
+    return [f.name for f in dataclasses.fields(RunConfig)]
+
+
+def parse_setting(name: str, text: str) -> Any:
+    """The value of ``name`` from command-line text: ``768``, ``0.05``, ``true``, ``64,32``,
+    ``none``. An unknown name or a value of the wrong type is a one-line ValueError that lists
+    the settings, or says what the setting takes."""
+    hint = _setting_type(name)
+    try:
+        value = _parse(text.strip(), hint)
+    except ValueError:
+        raise ValueError(f"{name}={text!r}: {name} takes {_describe(hint)}") from None
+    _check_setting(name, value)
+    return value
+
+
+def coerce_setting(name: str, value: Any) -> Any:
+    """The value of ``name`` from a TOML file: typed already (``[64, 32]``, ``0.05``), or text
+    parsed as on the command line (``"none"``)."""
+    if isinstance(value, str):
+        return parse_setting(name, value)
+    hint = _setting_type(name)
+    try:
+        value = _coerce(value, hint)
+    except ValueError:
+        raise ValueError(f"{name} = {value!r}: {name} takes {_describe(hint)}") from None
+    _check_setting(name, value)
+    return value
+
+
+def configure(
+    base: RunConfig, changes: Mapping[str, Any], *, warn: Callable[[str], None] | None = None
+) -> RunConfig:
+    """``base`` (a preset) with ``changes``; a preset cut short loses the merges past its end.
+
+    Only the base's merges are dropped, with a warning: merges that ``changes`` asks for and
+    that fall outside the run stay an error (RunConfig refuses them).
+    """
+    changes = dict(changes)
+    generations = changes.get("generations", base.generations)
+    if "merge_at" not in changes:
+        kept = tuple(g for g in base.merge_at if g < generations)
+        dropped = [g for g in base.merge_at if g >= generations]
+        if dropped and warn is not None:
+            warn(
+                f"the preset's merges after generation {', '.join(map(str, dropped))} fall "
+                f"outside the run's {generations} generations: dropped (--merge-at sets merges)"
+            )
+        changes["merge_at"] = kept
+    return base.replace(**changes)
+
+
+def _setting_type(name: str) -> Any:
+    hints = typing.get_type_hints(RunConfig)
+    if name not in hints or name not in setting_names():
+        close = difflib.get_close_matches(name, setting_names(), n=1)
+        maybe = f" (did you mean {close[0]}?)" if close else ""
+        raise ValueError(f"unknown setting {name!r}{maybe}; settings: {', '.join(setting_names())}")
+    return hints[name]
+
+
+def _check_setting(name: str, value: Any) -> None:
+    """What the type cannot say: merges are given in order, never silently reordered."""
+    if name == "merge_at" and list(value) != sorted(set(value)):
+        suggestion = ",".join(map(str, sorted(set(value)))) or "none"
+        raise ValueError(
+            f"merge generations must increase without repeats, got "
+            f"{','.join(map(str, value))}; did you mean {suggestion}?"
+        )
+
+
+def _optional(hint: Any) -> tuple[Any, bool]:
+    """(the type, whether None is allowed) of ``X``, ``X | None`` or ``Optional[X]``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], len(args) < len(typing.get_args(hint))
+    return hint, False
+
+
+def _parse(text: str, hint: Any) -> Any:
+    inner, nullable = _optional(hint)
+    if nullable and text.lower() in _NONE:
+        return None
+    if typing.get_origin(inner) is tuple:
+        if text.lower() in ("", *_NONE):
+            return ()
+        element = typing.get_args(inner)[0]
+        return tuple(_parse(part.strip(), element) for part in text.split(","))
+    if inner is bool:
+        if text.lower() not in _TRUE + _FALSE:
+            raise ValueError(text)
+        return text.lower() in _TRUE
+    return _coerce(text, inner)
+
+
+def _coerce(value: Any, hint: Any) -> Any:
+    inner, nullable = _optional(hint)
+    origin = typing.get_origin(inner)
+    if value is None and nullable:
+        return None
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(value)
+        return tuple(_coerce(v, typing.get_args(inner)[0]) for v in value)
+    if origin is typing.Literal:
+        if value not in typing.get_args(inner):
+            raise ValueError(value)
+        return value
+    if inner is bool:
+        if not isinstance(value, bool):
+            raise ValueError(value)
+        return value
+    if inner is int:
+        if isinstance(value, (bool, float)):
+            raise ValueError(value)
+        return int(value)
+    if inner is float:
+        if isinstance(value, bool) or not math.isfinite(number := float(value)):
+            raise ValueError(value)
+        return number
+    if inner is str:
+        if not isinstance(value, str):
+            raise ValueError(value)
+        return value
+    raise ValueError(value)  # a type this parser does not know: refuse rather than guess
+
+
+def _describe(hint: Any) -> str:
+    """What a setting takes, in words: 'an integer or none', 'integers like 64,32'."""
+    inner, nullable = _optional(hint)
+    if typing.get_origin(inner) is tuple:
+        words = "integers like 64,32 (or none)" if typing.get_args(inner)[0] is int else "a list"
+    elif typing.get_origin(inner) is typing.Literal:
+        words = "one of " + ", ".join(map(str, typing.get_args(inner)))
+    else:
+        words = {int: "an integer", float: "a number", bool: "true or false", str: "text"}.get(
+            inner, str(inner)
+        )
+    return f"{words} or none" if nullable else words

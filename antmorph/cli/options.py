@@ -1,8 +1,31 @@
-"""Options shared by several commands: the database and the executor."""
+"""Options shared by several commands: the database, the executor, the seed, merges, progress
+output and settings, each checked here so that a mistake is one line before anything starts."""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
 import click
+
+MAX_SEED = 2**63 - 1
+"""Seeds are stored as 64-bit signed integers (SQLite INTEGER, PostgreSQL BIGINT)."""
+
+WORKERS_PER_CORE_LIMIT = 4
+"""More pool workers than this per core is refused: each is a process with its own MuJoCo and
+numba state (about 70 MB), and past one per core they only take turns (issue 10 measured
+--workers 1000 on 2 cores: 3.8 GB and 14× slower). Results never depend on the count."""
+
+Warn = Callable[[str], None]
+
+
+def _plain_warning(message: str) -> None:
+    click.echo(f"warning: {message}", err=True)
+
+
+# -- the database ---------------------------------------------------------------------------------
 
 db_option = click.option(
     "--db",
@@ -12,12 +35,78 @@ db_option = click.option(
     help="Database file or SQLAlchemy URL [default: $ANTMORPH_DB or ./antmorph.db].",
 )
 
+
+def open_store(db: str | None, *, create: bool = False):
+    """The store ``--db`` names, or a one-line StoreError: an empty name, a directory, a missing
+    directory (never created behind the user's back), an unknown kind of URL, a missing driver,
+    a server that refuses the connection, a disk that fills while the schema is written."""
+    from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
+
+    from antmorph.store import RunStore, StoreError
+    from antmorph.store.engine import database_url, describe, sqlite_file
+
+    if db is not None and not db.strip():
+        raise StoreError("--db is empty: give a database file or a SQLAlchemy URL")
+    try:
+        url = database_url(db)
+    except (ArgumentError, ValueError) as error:
+        raise StoreError(f"--db {db!r} is not a file path or a database URL ({error})") from None
+    path = sqlite_file(url)
+    if path is not None:
+        _check_database_file(path, create=create)
+    try:
+        return RunStore(url, create=create)
+    except NoSuchModuleError:
+        raise StoreError(
+            f"unknown kind of database {url.drivername!r} in {describe(url)}: give a file path, "
+            "sqlite:///PATH or postgresql://USER@HOST/DB"
+        ) from None
+    except ImportError as error:
+        raise StoreError(_missing_driver(url, error)) from None
+    except DBAPIError as error:
+        reason = " ".join(str(error.orig).split())
+        raise StoreError(f"cannot open {describe(url)}: {reason}") from None
+
+
+def _check_database_file(path: Path, *, create: bool) -> None:
+    from antmorph.store import StoreError
+
+    if path.is_dir():
+        example = path / "antmorph.db"
+        raise StoreError(f"{path} is a directory; give a database file, e.g. {example}")
+    if create and not path.exists():
+        parent = path.parent
+        if not parent.exists():
+            raise StoreError(f"cannot create {path}: the directory {parent} does not exist")
+        if not parent.is_dir():
+            raise StoreError(f"cannot create {path}: {parent} is not a directory")
+
+
+def _missing_driver(url, error: ImportError) -> str:
+    from antmorph.store.engine import describe
+
+    if url.get_backend_name() == "postgresql":
+        if url.get_driver_name() in ("psycopg", "psycopg_async"):
+            return (
+                f"{describe(url)} needs the PostgreSQL driver psycopg 3: "
+                "pip install 'antmorph[postgres]'"
+            )
+        return (
+            f"{describe(url)} names the driver {url.get_driver_name()}, which is not installed "
+            f"({error}); use postgresql://… with pip install 'antmorph[postgres]'"
+        )
+    return f"{describe(url)} needs a driver that is not installed ({error})"
+
+
+# -- the executor ---------------------------------------------------------------------------------
+
 executor_options = [
     click.option(
         "--workers",
         type=click.IntRange(min=1),
         default=None,
-        help="Rollout workers [default: one per core].",
+        help="Rollout workers [default: one per core; more than one per core warns, more than "
+        f"{WORKERS_PER_CORE_LIMIT} per core is refused].",
     ),
     click.option(
         "--executor",
@@ -42,13 +131,9 @@ def with_executor_options(command):
     return command
 
 
-def open_store(db: str | None, *, create: bool = False):
-    from antmorph.store import RunStore
-
-    return RunStore(db, create=create)
-
-
-def make_executor(kind: str, workers: int | None, ray_address: str | None):
+def make_executor(
+    kind: str, workers: int | None, ray_address: str | None, *, warn: Warn = _plain_warning
+):
     """The executor the options ask for (results do not depend on the choice)."""
     if kind == "serial":
         from antmorph.exec import SerialExecutor
@@ -62,4 +147,204 @@ def make_executor(kind: str, workers: int | None, ray_address: str | None):
         return RayExecutor(workers=workers, address=ray_address)
     from antmorph.exec import PoolExecutor
 
-    return PoolExecutor(workers)
+    return PoolExecutor(check_workers(workers, warn=warn))
+
+
+def check_workers(workers: int | None, *, warn: Warn = _plain_warning) -> int | None:
+    """Pool workers beyond the cores here cost memory and time for nothing (a Ray cluster has
+    its own cores, so this is for the pool only)."""
+    from antmorph.exec.base import available_cores
+
+    if workers is None:
+        return None
+    cores = available_cores()
+    limit = WORKERS_PER_CORE_LIMIT * cores
+    if workers > limit:
+        raise ValueError(
+            f"--workers {workers} on {cores} cores: at most {limit} ({WORKERS_PER_CORE_LIMIT} per "
+            "core); more only cost memory and time, and results do not depend on the count"
+        )
+    if workers > cores:
+        warn(
+            f"--workers {workers} on {cores} cores: the extra workers take turns and cost "
+            "memory; results do not depend on the count"
+        )
+    return workers
+
+
+# -- run settings ---------------------------------------------------------------------------------
+
+
+def _seed(_ctx, _param, value: int | None) -> int | None:
+    if value is not None and value > MAX_SEED:
+        raise click.BadParameter(
+            f"{value} is too large: seeds go up to 2**63 - 1 = {MAX_SEED} (stored as 64-bit "
+            "integers)"
+        )
+    return value
+
+
+seed_option = click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=None,
+    callback=_seed,
+    help="Root seed of every random stream, 0 … 2**63 - 1 [default: 0].",
+)
+
+
+class MergeAt(click.ParamType):
+    """``600,800``: generations after which rules are halved, increasing; ``none`` for none."""
+
+    name = "GENERATIONS"
+
+    def convert(self, value, param, ctx):
+        from antmorph.presets import parse_setting
+
+        if isinstance(value, tuple):
+            return value
+        try:
+            return parse_setting("merge_at", value)
+        except ValueError as error:
+            self.fail(str(error).replace("merge_at=", "").replace("merge_at", "--merge-at"))
+
+
+MERGE_AT = MergeAt()
+
+
+def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
+    from antmorph.presets import parse_setting
+
+    settings: dict[str, Any] = {}
+    for item in values:
+        name, equals, text = item.partition("=")
+        if not equals:
+            raise click.BadParameter(f"expected NAME=VALUE, e.g. sigma_init=0.05; got {item!r}")
+        try:
+            settings[name.strip()] = parse_setting(name.strip(), text)
+        except ValueError as error:
+            raise click.BadParameter(str(error)) from None
+    return settings
+
+
+settings_options = [
+    click.option(
+        "--set",
+        "settings",
+        multiple=True,
+        metavar="NAME=VALUE",
+        callback=_settings,
+        help="Any setting of the run's configuration (repeatable), e.g. --set sigma_init=0.05 "
+        "--set n_rules=768 --set hidden=64,32 --set merge_at=none; an unknown name lists them.",
+    ),
+    click.option(
+        "--config",
+        "config_file",
+        type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        help="A TOML file of settings (and optionally preset, seed, name); the preset gives the "
+        "rest, and options and --set override the file.",
+    ),
+]
+
+
+def with_settings_options(command):
+    for option in reversed(settings_options):
+        command = option(command)
+    return command
+
+
+FILE_KEYS = ("preset", "seed", "name")
+"""What a --config file may hold besides the RunConfig settings."""
+
+
+def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(settings, {preset, seed, name}) from a TOML file of top-level keys, every value checked
+    as --set checks it."""
+    from antmorph.presets import coerce_setting, setting_names
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise ValueError("--config needs Python 3.11 or `pip install tomli`") from None
+    try:
+        with path.open("rb") as file:
+            data = tomllib.load(file)
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{path} is not valid TOML: {error}") from None
+    extra = {key: data.pop(key) for key in FILE_KEYS if key in data}
+    for key, kind in (("preset", str), ("name", str), ("seed", int)):
+        if key in extra and (not isinstance(extra[key], kind) or isinstance(extra[key], bool)):
+            raise ValueError(f"{path}: {key} must be {'an integer' if kind is int else 'text'}")
+    if "seed" in extra and not 0 <= extra["seed"] <= MAX_SEED:
+        raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {extra['seed']}")
+    settings = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            raise ValueError(
+                f"{path}: [{key}] is a table; settings are top-level keys: "
+                f"{', '.join([*FILE_KEYS, *setting_names()])}"
+            )
+        try:
+            settings[key] = coerce_setting(key, value)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
+    return settings, extra
+
+
+def run_config(
+    preset: str | None,
+    config_file: Path | None,
+    explicit: dict[str, Any],
+    settings: dict[str, Any],
+    *,
+    warn: Warn = _plain_warning,
+):
+    """(config, preset name, file extras) with preset < config file < options and --set.
+
+    An option and a --set of the same setting must agree; a preset cut short by --generations
+    loses its later merges with a warning, while merges asked for outside the run are an error.
+    """
+    from antmorph.presets import configure, get_preset
+
+    from_file, extra = read_config_file(config_file) if config_file else ({}, {})
+    for name, value in explicit.items():
+        if name in settings and settings[name] != value:
+            raise ValueError(
+                f"{name} is given twice: --{name.replace('_', '-')} and --set {name}=…"
+            )
+    preset = preset or extra.get("preset") or "demo"
+    changes = {**from_file, **explicit, **settings}
+    return configure(get_preset(preset), changes, warn=warn), preset, extra
+
+
+# -- progress output ------------------------------------------------------------------------------
+
+progress_options = [
+    click.option(
+        "--log-format",
+        type=click.Choice(["auto", "bar", "text", "json"]),
+        default="auto",
+        show_default=True,
+        help="Progress: a live bar (auto when stderr is a terminal), one plain line per "
+        "generation (auto otherwise: nohup, a log file), or JSON lines with the same fields.",
+    ),
+    click.option(
+        "--quiet", "-q", is_flag=True, help="No progress: only warnings, errors, the last line."
+    ),
+]
+
+
+def with_progress_options(command):
+    for option in reversed(progress_options):
+        command = option(command)
+    return command
+
+
+def is_terminal(stream) -> bool:
+    try:
+        return stream.isatty() and os.environ.get("TERM") != "dumb"
+    except (AttributeError, ValueError):
+        return False

@@ -7,9 +7,20 @@ import time
 
 import click
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from antmorph.cli.options import db_option, make_executor, open_store, with_executor_options
+from antmorph.cli.options import (
+    MERGE_AT,
+    check_workers,
+    db_option,
+    make_executor,
+    open_store,
+    run_config,
+    seed_option,
+    with_executor_options,
+    with_progress_options,
+    with_settings_options,
+)
+from antmorph.cli.progress import Field, progress_reporter
 from antmorph.presets import PRESETS
 
 console = Console(stderr=True)
@@ -19,92 +30,106 @@ def _preset_help() -> str:
     return "; ".join(f"{name}: {config.description}" for name, config in PRESETS.items())
 
 
-def _int_list(value: str | None) -> tuple[int, ...] | None:
-    if value is None:
-        return None
-    value = value.strip()
-    if value in ("", "none"):
-        return ()
-    try:
-        return tuple(int(part) for part in value.split(","))
-    except ValueError:
-        raise click.BadParameter(f"expected generations like 600,800,1000; got {value!r}") from None
+RUN_FIELDS = (
+    Field("mean", "mean", "{:.1f}", keep=3),
+    Field("max", "max", "{:.1f}", keep=1),
+    Field("rules", "rules", keep=2),
+    Field("steps_per_s", "steps/s", "{:.0f}", suffix=True),
+)
+"""What a run's progress shows after each generation (on a narrow terminal, mean and rules
+stay longest); text and JSON lines add elapsed and ETA."""
 
 
 @contextlib.contextmanager
-def _progress(total: int, start: int, label: str):
-    """A rich progress bar fed by the run loop's GenerationReports."""
-    columns = (
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("mean {task.fields[mean]:>9}  max {task.fields[max]:>9}  "
-                   "rules {task.fields[rules]:>6}  {task.fields[rate]:>7} steps/s"),
-        TimeRemainingColumn(),
-    )  # fmt: skip
-    with Progress(*columns, console=console, transient=False) as progress:
-        task = progress.add_task(
-            label, total=total, completed=start, mean="-", max="-", rules="-", rate="-"
-        )
+def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
+    """A reporter (bar, log lines or JSON lines) and the listener that feeds it the run loop's
+    GenerationReports."""
+    with progress_reporter(
+        total, start, label, fields=RUN_FIELDS, log_format=log_format, quiet=quiet
+    ) as reporter:
 
         def listener(report) -> None:
+            done = report.generation + 1
             if report.merged_to is not None:
-                progress.console.print(
-                    f"  merge after generation {report.generation + 1}: "
-                    f"{report.rule_count} → {report.merged_to} rules"
-                )
-            rate = report.env_steps / max(report.wall_time_s, 1e-9)
-            progress.update(
-                task, completed=report.generation + 1, mean=f"{report.fitness_mean:.1f}",
-                max=f"{report.fitness_max:.1f}",
-                rules=str(report.merged_to or report.rule_count or "-"), rate=f"{rate:.0f}",
+                reporter.note(
+                    f"merge after generation {done}: {report.rule_count} → {report.merged_to} "
+                    "rules", event="merge", generation=done, rules_before=report.rule_count,
+                    rules_after=report.merged_to,
+                )  # fmt: skip
+            reporter.update(
+                done, mean=report.fitness_mean, max=report.fitness_max,
+                rules=report.merged_to or report.rule_count or None,
+                steps_per_s=report.env_steps / max(report.wall_time_s, 1e-9),
             )  # fmt: skip
             if report.nonfinite:
-                progress.console.print(
-                    f"  generation {report.generation}: {report.nonfinite} non-finite "
-                    "fitness values, ranked last"
-                )
+                reporter.note(
+                    f"generation {report.generation}: {report.nonfinite} non-finite fitness "
+                    "values, ranked last", event="nonfinite", generation=report.generation,
+                    count=report.nonfinite,
+                )  # fmt: skip
 
-        yield listener
+        yield reporter, listener
 
 
 @click.command()
-@click.option("--preset", default="demo", show_default=True, help=f"Model to run. {_preset_help()}")
+@click.option(
+    "--preset", default=None, help=f"Model to run [default: demo]. {_preset_help()}"
+)  # fmt: skip
 @db_option
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@seed_option
 @click.option("--generations", type=click.IntRange(min=1), help="Override the preset's count.")
 @click.option("--popsize", type=click.IntRange(min=2), help="Population size (even).")
 @click.option("--episode-steps", type=click.IntRange(min=1), help="Control steps per episode.")
-@click.option("--merge-at", help="Generations after which rules are halved, e.g. 600,800.")
+@click.option(
+    "--merge-at", type=MERGE_AT,
+    help="Generations after which rules are halved, increasing, e.g. 600,800; `none` for no "
+    "merges [default: the preset's, less those past --generations].",
+)  # fmt: skip
 @click.option("--checkpoint-every", type=click.IntRange(min=1), help="Keep a snapshot every N.")
 @click.option("--name", help="Run name [default: preset, seed and time].")
+@with_settings_options
 @with_executor_options
+@with_progress_options
 def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpoint_every, name,
-        workers, executor_kind, ray_address):  # fmt: skip
-    """Evolve a model from a preset (options override its settings).
+        settings, config_file, workers, executor_kind, ray_address, log_format, quiet):  # fmt: skip
+    """Evolve a model from a preset (options, --set and --config override its settings).
 
-    Ctrl-C stops after storing what is done; `antmorph resume RUN` continues it exactly.
+    Settings come from the preset, then the --config file, then the options and --set
+    (`antmorph run --preset evolve-merge --set sigma_init=0.05 --set n_rules=768`). Ctrl-C
+    stops after storing what is done; `antmorph resume RUN` continues it exactly.
     """
     from antmorph import experiment
-    from antmorph.presets import get_preset
 
-    overrides = {
+    explicit = {
         "generations": generations, "popsize": popsize, "episode_steps": episode_steps,
-        "merge_at": _int_list(merge_at), "checkpoint_every": checkpoint_every,
+        "merge_at": merge_at, "checkpoint_every": checkpoint_every,
     }  # fmt: skip
-    config = get_preset(preset).replace(**{k: v for k, v in overrides.items() if v is not None})
+    explicit = {k: v for k, v in explicit.items() if v is not None}
+    warnings: list[str] = []
+    config, preset, extra = run_config(
+        preset, config_file, explicit, settings, warn=warnings.append
+    )
+    seed = extra.get("seed", 0) if seed is None else seed
+    if executor_kind == "pool":  # refuse before the database is created
+        check_workers(workers, warn=lambda message: None)
     with (
         open_store(db, create=True) as store,
-        make_executor(executor_kind, workers, ray_address) as executor,
-        _progress(config.generations, 0, preset) as listener,
+        _progress(config.generations, 0, preset, log_format, quiet) as (reporter, listener),
+        make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
     ):
+        for message in warnings:
+            reporter.warn(message)
         started = time.perf_counter()
         run_id = experiment.start(
-            store, config, seed, executor, name=name, preset=preset, listener=listener
-        )
+            store, config, seed, executor, name=name or extra.get("name"), preset=preset,
+            listener=listener,
+        )  # fmt: skip
         info = store.get_run(run_id)
-    console.print(
-        f"run {run_id} ({info.name}) finished in {time.perf_counter() - started:.0f} s; "
-        f"next: antmorph evaluate {run_id}"
-    )
+    seconds = time.perf_counter() - started
+    reporter.summary(
+        f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: antmorph evaluate {run_id}",
+        run_id=run_id, name=info.name, seconds=round(seconds, 1),
+    )  # fmt: skip
 
 
 @click.command()
@@ -115,7 +140,8 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
     help="Resume a RUNNING run whose process was killed before its heartbeat went stale.",
 )  # fmt: skip
 @with_executor_options
-def resume(run_ref, db, force, workers, executor_kind, ray_address):
+@with_progress_options
+def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, quiet):
     """Continue RUN (id or name) from its last committed generation.
 
     A run that was interrupted (Ctrl-C) or whose process died (shown as STALE by `antmorph
@@ -129,24 +155,27 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address):
         start = 0 if done is None else done.generation + 1
         total = info.config["generations"]
         with (
-            make_executor(executor_kind, workers, ray_address) as executor,
-            _progress(total, start, info.name) as listener,
+            _progress(total, start, info.name, log_format, quiet) as (reporter, listener),
+            make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):
             experiment.resume(
-                store, info.id, executor, listener=listener, force=force,
-                warn=lambda message: console.print(f"[yellow]warning:[/] {message}"),
-            )  # fmt: skip
-    console.print(f"run {info.id} ({info.name}) finished")
+                store, info.id, executor, listener=listener, force=force, warn=reporter.warn
+            )
+    reporter.summary(f"run {info.id} ({info.name}) finished", run_id=info.id, name=info.name)
 
 
 @click.command()
 @click.option("--from-merge", "event_id", type=int, required=True, help="Merge event id.")
 @db_option
 @click.option("--generations", type=click.IntRange(min=1), help="Total [default: the parent's].")
-@click.option("--merge-at", help="Further merges, e.g. 1200,1400 [default: none].")
+@click.option(
+    "--merge-at", type=MERGE_AT, help="Further merges, e.g. 1200,1400 [default: none]."
+)  # fmt: skip
 @click.option("--name", help="Run name [default: parent name and rule count].")
 @with_executor_options
-def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ray_address):
+@with_progress_options
+def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ray_address,
+           log_format, quiet):  # fmt: skip
     """Continue the rule set of a merge event as its own run (the paper's reduced models)."""
     from antmorph import experiment
 
@@ -156,14 +185,18 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
         total = generations or parent.config["generations"]
         label = f"branch {point.event.rules_after} rules"
         with (
-            make_executor(executor_kind, workers, ray_address) as executor,
-            _progress(total, point.event.generation + 1, label) as listener,
-        ):
+            _progress(total, point.event.generation + 1, label, log_format, quiet) as (
+                reporter, listener),
+            make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
+        ):  # fmt: skip
             run_id = experiment.branch(
                 store, event_id, executor, generations=generations,
-                merge_at=_int_list(merge_at) or (), name=name, listener=listener,
+                merge_at=merge_at or (), name=name, listener=listener,
             )  # fmt: skip
-    console.print(f"branch run {run_id} from merge event {event_id} finished")
+    reporter.summary(
+        f"branch run {run_id} from merge event {event_id} finished",
+        run_id=run_id, merge_event=event_id,
+    )  # fmt: skip
 
 
 @click.command()
