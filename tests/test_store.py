@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import os
 import pickle
+import shutil
 import socket
 import sqlite3
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -427,3 +429,259 @@ def test_sqlite_connection_policy(sqlite_db, tmp_path):
         assert pragma("PRAGMA foreign_keys").scalar() == 1
         assert pragma("PRAGMA synchronous").scalar() == 1  # NORMAL
         assert pragma("PRAGMA busy_timeout").scalar() == 20000
+
+
+# -- schema 3: integrity, consistent reads, names, management ------------------------------------
+
+SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
+
+
+def table_layout(path) -> dict[str, list[tuple]]:
+    connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    tables = [row[0] for row in connection.execute(
+        "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
+    )]  # fmt: skip
+    layout = {
+        table: sorted(row[1:4] for row in connection.execute(f"PRAGMA table_info({table})"))
+        for table in tables
+    }
+    connection.close()
+    return layout
+
+
+def test_a_schema1_database_upgrades_with_nothing_lost_and_checksums_filled(tmp_path):
+    path = tmp_path / "old.db"
+    shutil.copyfile(SCHEMA1, path)
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
+        counts = {
+            table: raw.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+            for table in ("runs", "generations", "checkpoints", "merge_events", "evaluations")
+        }
+        fitness = raw.execute("SELECT fitness FROM generations ORDER BY run_id, generation")
+        fitness = [blob for (blob,) in fitness]
+    with pytest.raises(store.SchemaTooOldError, match=f"antmorph db upgrade --db {path}"):
+        RunStore(path, create=False)
+    assert store.upgrade(path) == (1, store.SCHEMA_VERSION)
+    fresh = tmp_path / "fresh.db"
+    RunStore(fresh).close()
+    assert table_layout(path) == table_layout(fresh)  # the upgraded schema is the current one
+    with RunStore(path, create=False) as db, db.reading():
+        assert db.check() == []
+        runs = {summary.run.name: summary for summary in db.list_runs()}
+        assert set(runs) == {"heb-s3", "static-s1", "heb-s3-8rules"}
+        assert sum(len(db.generations(s.run.id).generation) for s in runs.values()) == len(fitness)
+        stored = np.concatenate([db.generations(s.run.id).fitness.ravel() for s in runs.values()])
+        assert stored.tobytes() == b"".join(fitness)
+        [event] = db.merge_events(runs["heb-s3"].run.id)
+        point = db.get_merge_event(event.id)  # checksums of old blobs verify
+        assert point.checkpoint.assignment is not None
+        branch = runs["heb-s3-8rules"].run
+        assert db.lineage(branch.id).ancestors[0].name == "heb-s3"
+        assert sum(len(b.episodes) for s in runs.values() for b in db.evaluations(s.run.id)) == (
+            counts["evaluations"]
+        )
+        assert all(s.run.holder is None and s.run.tags == () for s in runs.values())
+    with sqlite3.connect(path) as raw:
+        for table in ("runs", "generations", "checkpoints", "merge_events"):
+            assert raw.execute(f"SELECT count(*) FROM {table}").fetchone()[0] == counts[table]
+
+
+def flip_a_bit(db: RunStore, table: str, column: str, where: str) -> None:
+    """Corrupt one stored blob in place, as a failing disk would: one bit, same length."""
+    [(key, blob)] = sql(db, f"SELECT {'rowid' if table == 'generations' else 'id'}, {column} "
+                            f"FROM {table} WHERE {where}")  # fmt: skip
+    damaged = bytearray(blob)
+    damaged[len(damaged) // 2] ^= 0x04
+    key_column = "rowid" if table == "generations" else "id"
+    sql(db, f"UPDATE {table} SET {column} = :blob WHERE {key_column} = :key",
+        blob=bytes(damaged), key=key)  # fmt: skip
+
+
+def test_a_flipped_bit_in_any_blob_is_one_line_naming_run_generation_and_blob(sqlite_db):
+    db = sqlite_db
+    run_id = new_run(db, "damaged")
+    for index in range(3):
+        db.record_generation(run_id, generation(index), bytes(range(256)) * 4,
+                             merge=merge() if index == 1 else None)  # fmt: skip
+    assert db.check() == []
+    [event] = db.merge_events(run_id)
+    cases = [
+        ("checkpoints", "state", "generation = 1", lambda: db.get_merge_event(event.id)),
+        ("checkpoints", "state", "generation = 2", lambda: db.latest_checkpoint(run_id)),
+        ("generations", "fitness", "generation = 0", lambda: db.generations(run_id)),
+        ("merge_events", "rule_table_after", "generation = 1", lambda: db.merge_events(run_id)),
+        ("merge_events", "cluster_sizes", "generation = 1", lambda: db.get_merge_event(event.id)),
+        ("rule_assignments", "rule_index", "version = 1", lambda: db.latest_checkpoint(run_id)),
+    ]
+    for table, column, where, read in cases:
+        flip_a_bit(db, table, column, where)
+        with pytest.raises(store.CorruptBlobError) as caught:
+            read()
+        message = str(caught.value)
+        assert f"{table}.{column} of run 'damaged' (id {run_id})" in message, message
+        assert "generation" in message and "\n" not in message
+        [found] = db.check()
+        assert f"{table}.{column}" in found and where.split(" = ")[1] in found
+        flip_a_bit(db, table, column, where)  # the same bit again: repaired
+        assert db.check() == []
+
+
+def test_runs_in_every_state_read_back(db):
+    empty = new_run(db, "empty")  # no generation, no checkpoint
+    curves = db.generations(empty)
+    assert curves.fitness.shape == (0, 0) and curves.generation.size == 0
+    assert db.latest_checkpoint(empty) is None and db.merge_events(empty) == []
+    failed = new_run(db, "failed")
+    db.record_generation(failed, generation(0), b"s")
+    db.set_status(failed, RunStatus.FAILED)
+    states = {s.run.name: (s.run.state, s.last_generation) for s in db.list_runs()}
+    assert states == {"empty": ("RUNNING", None), "failed": ("FAILED", 0)}
+
+
+def test_reading_shares_one_snapshot_and_is_reentrant(database_url):  # noqa: F811
+    with RunStore(database_url) as writer, RunStore(database_url, create=False) as reader:
+        run_id = new_run(writer)
+        writer.record_generation(run_id, generation(0), b"zero")
+        with reader.reading():
+            before = reader.generations(run_id).generation.tolist()
+            writer.record_generation(run_id, generation(1), b"one")  # commits meanwhile
+            with reader.reading():
+                assert reader.latest_checkpoint(run_id).state == b"zero"
+            assert reader.list_runs()[0].last_generation == 0
+            assert reader.generations(run_id).generation.tolist() == before == [0]
+            with pytest.raises(RuntimeError, match="write inside reading"):
+                reader.heartbeat(run_id)
+        assert reader.latest_checkpoint(run_id).state == b"one"
+
+
+def test_names_that_would_read_as_ids_are_refused(db):
+    for bad in ("1", "007", "", "   "):
+        with pytest.raises(store.InvalidRunNameError):
+            new_run(db, bad)
+    run_id = new_run(db, "[/]")
+    with pytest.raises(store.InvalidRunNameError, match="would read as a run id"):
+        db.rename_run(run_id, "42")
+    assert db.get_run("[/]").id == run_id and db.get_run(str(run_id)).name == "[/]"
+
+
+def test_rename_tag_and_note(db):
+    first, second = new_run(db, "first"), new_run(db, "second")
+    assert db.rename_run(first, "renamed").name == "renamed"
+    with pytest.raises(store.DuplicateRunNameError):
+        db.rename_run(first, "second")
+    assert db.tag_run(first, add=["paper", "seed-1"]).tags == ("paper", "seed-1")
+    assert db.tag_run(first, add=["paper"], remove=["seed-1"]).tags == ("paper",)
+    db.tag_run(second, add=["paper", "ablation"])
+    assert db.note_run(second, "σ too high [red]").note == "σ too high [red]"
+    assert db.get_run(second).note == "σ too high [red]"
+    assert db.note_run(second, "").note is None
+    assert [s.run.name for s in db.find_runs(tags=["paper"])] == ["renamed", "second"]
+    assert [s.run.name for s in db.find_runs(tags=["paper", "ablation"])] == ["second"]
+    assert [s.run.name for s in db.find_runs(name="re*")] == ["renamed"]
+    assert [s.run.name for s in db.find_runs(states=["finished"])] == []
+    with pytest.raises(store.InvalidRunNameError):
+        db.tag_run(first, add=[" padded "])
+
+
+def test_delete_takes_branches_and_nothing_else(db):
+    parent = new_run(db, "parent")
+    for index in range(3):
+        db.record_generation(parent, generation(index), bytes([index]),
+                             merge=merge() if index == 1 else None)  # fmt: skip
+    db.set_status(parent, RunStatus.FINISHED)
+    [event] = db.merge_events(parent)
+    child = db.create_run(name="child", config={}, seed=42, initial_assignment=np.arange(48) % 6,
+                          branched_from_merge_id=event.id)  # fmt: skip
+    db.record_generation(child, generation(2), b"c")
+    db.set_status(child, RunStatus.FINISHED)
+    other = new_run(db, "other")
+    db.record_generation(other, generation(0), b"o")
+    db.tag_run(other, add=["keep"])
+    db.set_status(other, RunStatus.FINISHED)
+    db.record_evaluation(child, 2, [EvaluationEpisode("standard", (0.4,) * 4, 0, 1.0, 1.0, 2.0,
+                                                      -0.5, -0.1, 0.0, 10, "walk")])  # fmt: skip
+    before = export_all(db, other)
+    busy = new_run(db, "busy")
+    with pytest.raises(store.RunInProgressError):
+        db.delete_runs(["busy"])
+    assert [r.name for r in db.branches("parent")] == ["child"]
+    deleted = db.delete_runs(["parent"])
+    assert [r.name for r in deleted] == ["parent", "child"]
+    assert [s.run.name for s in db.list_runs()] == ["other", "busy"]
+    assert export_all(db, other) == before
+    assert db.check() == []
+    for table in ("generations", "checkpoints", "merge_events", "rule_assignments",
+                  "evaluation_batches"):  # fmt: skip
+        runs_left = {row[0] for row in sql(db, f"SELECT DISTINCT run_id FROM {table}")}
+        assert runs_left <= {other, busy}, table
+
+
+def export_all(db: RunStore, run_id: int) -> tuple:
+    curves = db.generations(run_id)
+    info = db.get_run(run_id)
+    return (info, curves.fitness.tobytes(), db.latest_checkpoint(run_id).state)
+
+
+def read_only_directory(tmp_path: Path) -> Path:
+    """A directory this process cannot write: chmod for a normal user; a read-only bind mount
+    for root (which ignores permissions); skip where neither is possible."""
+    source, view = tmp_path / "data", tmp_path / "view"
+    source.mkdir()
+    view.mkdir()
+    if os.geteuid() != 0:
+        return source
+    mounted = subprocess.run(["mount", "--bind", str(source), str(view)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot make a read-only directory as root here: {mounted.stderr!r}")
+    subprocess.run(["mount", "-o", "remount,ro,bind", str(view)], check=True)
+    return view
+
+
+@pytest.fixture
+def read_only_dir(tmp_path):
+    directory = read_only_directory(tmp_path)
+    writable = tmp_path / "data"
+    yield directory, writable
+    if directory != writable:
+        subprocess.run(["umount", str(directory)], check=False)
+    else:
+        writable.chmod(0o755)
+
+
+def test_a_database_in_a_read_only_directory_can_be_read(read_only_dir):
+    directory, writable = read_only_dir
+    with RunStore(writable / "antmorph.db") as db:
+        run_id = new_run(db)
+        db.record_generation(run_id, generation(0), b"zero")
+        db.set_status(run_id, RunStatus.FINISHED)
+    if directory == writable:
+        writable.chmod(0o555)
+    with RunStore(directory / "antmorph.db", create=False) as db:
+        assert db.read_only
+        with db.reading():
+            assert db.generations(run_id).generation.tolist() == [0]
+            assert db.check() == []
+        with pytest.raises(store.ReadOnlyDatabaseError, match="read-only here"):
+            db.rename_run(run_id, "other")
+    assert sorted(p.name for p in directory.iterdir()) == ["antmorph.db"]
+
+
+def test_backup_is_one_consistent_file_while_a_run_writes(tmp_path):
+    path = tmp_path / "antmorph.db"
+    with RunStore(path) as db:
+        run_id = new_run(db)
+        for index in range(5):
+            db.record_generation(run_id, generation(index), bytes([index]) * 1000)
+        # The generations so far sit in the -wal file: copying antmorph.db alone would lose them.
+        assert Path(f"{path}-wal").stat().st_size > 0
+        size = db.backup(tmp_path / "copy.db")
+        with pytest.raises(store.StoreError, match="never overwrites"):
+            db.backup(tmp_path / "copy.db")
+        db.record_generation(run_id, generation(5), b"later")
+    assert size == (tmp_path / "copy.db").stat().st_size
+    assert not (tmp_path / "copy.db-wal").exists()
+    with sqlite3.connect(tmp_path / "copy.db") as raw:
+        assert raw.execute("PRAGMA journal_mode").fetchone() == ("delete",)
+    with RunStore(tmp_path / "copy.db", create=False) as copy:
+        assert copy.generations(run_id).generation.tolist() == [0, 1, 2, 3, 4]
+        assert copy.check() == []

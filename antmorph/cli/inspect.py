@@ -1,18 +1,36 @@
-"""Commands that read: runs, show, export, presets, db upgrade."""
+"""Commands that read: runs, show, export, presets, db upgrade/check/backup.
+
+Each read command reads one snapshot (``RunStore.reading``), and everything a user typed (run
+names, tags, notes, presets) is printed as text, never parsed as rich markup.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import click
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from antmorph.cli.options import db_option, open_store
 
+STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
+SORTS = {
+    "id": lambda s: s.run.id,
+    "name": lambda s: s.run.name,
+    "started": lambda s: s.run.started_at,
+    "state": lambda s: s.run.state,
+    "generations": lambda s: -1 if s.last_generation is None else s.last_generation,
+    "best": lambda s: -math.inf if s.best_mean_fitness is None else s.best_mean_fitness,
+}
+
 
 def _ref(text: str) -> int | str:
+    """A run as typed: digits are an id (names are never all digits), anything else a name."""
     return int(text) if text.isdigit() else text
 
 
@@ -20,13 +38,45 @@ def _when(timestamp: float | None) -> str:
     return "-" if timestamp is None else time.strftime("%Y-%m-%d %H:%M", time.localtime(timestamp))
 
 
+def _summary_json(summary) -> dict:
+    run = summary.run
+    return {
+        "id": run.id, "name": run.name, "preset": run.preset, "state": run.state,
+        "status": run.status.value, "seed": run.seed, "config_hash": run.config_hash,
+        "generations_done": 0 if summary.last_generation is None else summary.last_generation + 1,
+        "generations": run.config.get("generations"), "best_mean": summary.best_mean_fitness,
+        "created_at": run.created_at, "started_at": run.started_at, "ended_at": run.ended_at,
+        "heartbeat_at": run.heartbeat_at, "holder": run.holder, "parent_run_id": run.parent_run_id,
+        "branched_from_merge_id": run.branched_from_merge_id, "tags": list(run.tags),
+        "note": run.note,
+    }  # fmt: skip
+
+
 @click.command()
 @db_option
-def runs(db):
-    """List every run: state (STALE = its process died; resumable), progress, best mean."""
-    with open_store(db) as store:
-        summaries = store.list_runs()
-    table = Table(title=f"runs in {store.location}")
+@click.option(
+    "--state", "states", multiple=True, type=click.Choice(STATES, case_sensitive=False),
+    help="Only runs in this state (repeatable). STALE: its process died; resume it.",
+)  # fmt: skip
+@click.option("--preset", "presets", multiple=True, help="Only runs of this preset (repeatable).")
+@click.option("--tag", "tags", multiple=True, help="Only runs with this tag (repeatable: all).")
+@click.option("--name", "name", metavar="GLOB", help="Only names matching, e.g. 'paper-*'.")
+@click.option(
+    "--sort", type=click.Choice(sorted(SORTS)), default="id", show_default=True,
+    help="Order of the listing (best and generations: highest first).",
+)  # fmt: skip
+@click.option("--limit", type=click.IntRange(min=1), help="At most this many runs.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
+def runs(db, states, presets, tags, name, sort, limit, as_json):
+    """List runs: state (STALE = its process died; resumable), progress, best mean, tags."""
+    with open_store(db) as store, store.reading():
+        summaries = store.find_runs(states=states, presets=presets, tags=tags, name=name)
+    summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
+    summaries = summaries[:limit] if limit else summaries
+    if as_json:
+        click.echo(json.dumps([_summary_json(s) for s in summaries], indent=1))
+        return
+    table = Table(title=Text(f"runs in {store.location}"))
     for column in (
         "id",
         "name",
@@ -36,17 +86,18 @@ def runs(db):
         "best mean",
         "started",
         "parent",
+        "tags",
     ):
         table.add_column(column)
     for summary in summaries:
         run = summary.run
         done = 0 if summary.last_generation is None else summary.last_generation + 1
         best = "-" if summary.best_mean_fitness is None else f"{summary.best_mean_fitness:,.1f}"
-        table.add_row(
+        table.add_row(*(Text(cell) for cell in (
             str(run.id), run.name, run.preset or "-", run.state,
             f"{done}/{run.config.get('generations', '?')}", best, _when(run.started_at),
-            str(run.parent_run_id or "-"),
-        )  # fmt: skip
+            str(run.parent_run_id or "-"), ", ".join(run.tags) or "-",
+        )))  # fmt: skip
     Console().print(table)
 
 
@@ -56,20 +107,27 @@ def runs(db):
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
     out = Console()
-    with open_store(db) as store:
+    with open_store(db) as store, store.reading():
         run = store.get_run(_ref(run_ref))
         curves = store.generations(run.id)
         events = store.merge_events(run.id)
         batches = store.evaluations(run.id)
         lineage = store.lineage(run.id)
-    out.print(f"[bold]run {run.id}[/] {run.name}  preset={run.preset}  seed={run.seed}  "
-              f"state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
-    out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}")
+    out.print(f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
+              f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
+    holder = f"  holder {escape(run.holder)}" if run.holder else ""
+    out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
+    if run.tags:
+        out.print(Text("tags: " + ", ".join(run.tags)))
+    if run.note:
+        out.print(Text(f"note: {run.note}"))
     if lineage.ancestors:
         chain = " ← ".join(f"{r.id} {r.name}" for r in lineage.ancestors)
-        out.print(f"branched from merge event {run.branched_from_merge_id} of: {chain}")
+        out.print(Text(f"branched from merge event {run.branched_from_merge_id} of: {chain}"))
+    elif run.branched_from_merge_id is not None or run.parent_run_id is not None:
+        out.print(f"branched from merge event {run.branched_from_merge_id} of a deleted run")
     if lineage.children:
-        out.print("branches: " + ", ".join(f"{r.id} {r.name}" for r in lineage.children))
+        out.print(Text("branches: " + ", ".join(f"{r.id} {r.name}" for r in lineage.children)))
     out.print_json(data=run.config)
     if curves.generation.size:
         last = curves.generation.size - 1
@@ -86,12 +144,14 @@ def show(run_ref, db):
         table.add_row(str(event.id), str(event.generation + 1), rules, f"{event.inertia:.4g}")
     if events:
         out.print(table)
+    if not curves.generation.size:
+        out.print("no generation stored yet")
     for batch in batches:
         out.print(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
                   f"{len(batch.episodes)} episodes")  # fmt: skip
-    out.print("provenance: " + ", ".join(
+    out.print(Text("provenance: " + ", ".join(
         f"{k}={v}" for k, v in run.provenance.items() if not isinstance(v, (dict, list))
-    ))  # fmt: skip
+    )))  # fmt: skip
 
 
 @click.command()
@@ -148,3 +208,34 @@ def upgrade(db):
 
     old, new = upgrade_database(db)
     click.echo(f"schema {old} → {new}" if old != new else f"already at schema {new}")
+
+
+@db.command()
+@db_option
+def check(db):
+    """Check every stored blob against its checksum (and SQLite's own structure).
+
+    Exit status 1 and one line per problem when anything is damaged.
+    """
+    with open_store(db) as store:
+        problems = store.check()
+    for problem in problems:
+        click.echo(problem)
+    if problems:
+        click.echo(f"{len(problems)} problem(s) in {store.location}", err=True)
+        raise SystemExit(1)
+    click.echo(f"{store.location}: every blob matches its checksum; no problem found")
+
+
+@db.command()
+@click.argument("destination", metavar="DEST", type=click.Path(dir_okay=False))
+@db_option
+def backup(destination, db):
+    """Copy a SQLite database, live runs and all, into one consistent file DEST.
+
+    A WAL database is the .db file plus its -wal file (committed data not yet folded in): never
+    copy the .db alone. DEST is a single file (no -wal) that antmorph or sqlite3 open directly.
+    """
+    with open_store(db) as store:
+        size = store.backup(destination)
+    click.echo(f"{store.location} → {destination} ({size / 1e6:.1f} MB, checked)")

@@ -137,7 +137,8 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
 @db_option
 @click.option(
     "--force", is_flag=True,
-    help="Resume a RUNNING run whose process was killed before its heartbeat went stale.",
+    help="Resume a run held by a process on another host that you know is dead, before its "
+    "heartbeat goes stale (a process on this host is checked, and never overridden).",
 )  # fmt: skip
 @with_executor_options
 @with_progress_options
@@ -145,7 +146,8 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
     """Continue RUN (id or name) from its last committed generation.
 
     A run that was interrupted (Ctrl-C) or whose process died (shown as STALE by `antmorph
-    runs`) resumes to exactly the result it would have had.
+    runs`) resumes to exactly the result it would have had. A run whose process was killed on
+    this host resumes at once; one still running is refused, naming its process.
     """
     from antmorph import experiment
 

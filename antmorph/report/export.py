@@ -31,7 +31,13 @@ def _floats(array: np.ndarray) -> list:
 
 
 def export_run(store: RunStore, run_ref: int | str, *, content_only: bool = False) -> dict:
-    """The run, its generations, merge events, checkpoints' generations and evaluations."""
+    """The run, its generations, merge events, checkpoints' generations and evaluations, all
+    read from one snapshot: a run writing meanwhile never shows half a generation."""
+    with store.reading():
+        return _export(store, run_ref, content_only=content_only)
+
+
+def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
     run = store.get_run(run_ref)
     curves = store.generations(run.id)
     generations = [
@@ -102,7 +108,7 @@ def export_run(store: RunStore, run_ref: int | str, *, content_only: bool = Fals
         data["run"].update(
             id=run.id, name=run.name, created_at=run.created_at, ended_at=run.ended_at,
             parent_run_id=run.parent_run_id, branched_from_merge_id=run.branched_from_merge_id,
-            provenance=run.provenance,
+            provenance=run.provenance, tags=list(run.tags), note=run.note,
         )  # fmt: skip
     return data
 

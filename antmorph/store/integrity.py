@@ -51,13 +51,12 @@ class BlobProblem:
     where: str  # "generation 5", "version 1 (generation 4)"
     missing: bool
 
-    def message(self, location: str) -> str:
+    def message(self, location: str, *, hint: bool = True) -> str:
         run = f"run {self.run_name!r} (id {self.run_id})" if self.run_name else f"run {self.run_id}"
         what = "has no checksum" if self.missing else "does not match its checksum"
-        return (
-            f"corrupt data in {location}: {self.table}.{self.column} of {run}, {self.where}, "
-            f"{what}; `antmorph db check` lists every damaged blob"
-        )
+        blob = f"{self.table}.{self.column}"
+        line = f"corrupt data in {location}: {blob} of {run}, {self.where}, {what}"
+        return f"{line}; `antmorph db check` lists every damaged blob" if hint else line
 
 
 def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[BlobProblem]:

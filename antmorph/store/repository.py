@@ -430,6 +430,8 @@ class RunStore:
                 protocol_row = (
                     None if protocol is None else EvaluationProtocol.find_by_name(session, protocol)
                 )
+                if protocol is not None and protocol_row is None:
+                    raise StoreError(f"no evaluation protocol {protocol!r} in {self.location}")
                 batch = EvaluationBatch(
                     run_id=run_id,
                     generation=int(generation),
@@ -684,7 +686,7 @@ class RunStore:
                     ).where(*(column == value for column, value in zip(keys, key)))
                     rows = session.execute(query).all()
                     for problem in integrity.scan_rows(rows, table, names):
-                        problems.append(problem.message(self.location))
+                        problems.append(problem.message(self.location, hint=False))
             if self._engine.dialect.name == "sqlite":
                 connection = session.connection()
                 for (result,) in connection.exec_driver_sql("PRAGMA integrity_check"):
