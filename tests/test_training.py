@@ -255,9 +255,10 @@ def test_the_problem_of_a_protocol_and_its_cache_key():
 # -- runs under hml: the reproducibility guarantees of the default --------------------------------
 
 HML_RUN = get_preset("demo-hml").replace(
-    generations=5, popsize=8, episode_steps=260, merge_at=(2, 4)
+    generations=5, popsize=8, episode_steps=340, merge_at=(2, 4)
 )
-"""260 steps: burn-in, the grace period and 19 checked steps; two merges to branch from."""
+"""340 steps: burn-in, the grace period and 99 checked steps (enough for some early stops);
+two merges to branch from."""
 
 
 def fingerprint(store: RunStore, run_id: int) -> dict:
@@ -281,8 +282,8 @@ def test_hml_runs_score_progress_and_stop_early(hml_reference):
     store, run_id, reference = hml_reference
     assert store.get_run(run_id).config["training_protocol"] == "hml"
     steps = np.array(reference["env_steps"])
-    assert np.all(steps <= 8 * 260) and np.any(steps < 8 * 260)  # some stopped early
-    assert np.all(np.array(reference["fitness"]) < 40)  # progress only: no +1 a step
+    assert np.all(steps <= 8 * 340) and np.any(steps < 8 * 340)  # some stopped early
+    assert np.all(np.array(reference["fitness"]) < 150)  # progress only: alive alone gives ~300
 
 
 def test_hml_runs_do_not_depend_on_the_executor(hml_reference, tmp_path):
