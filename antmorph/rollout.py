@@ -54,10 +54,11 @@ class Episode:
     protocol: TrainingProtocol = ANTBULLET
 
     def __post_init__(self) -> None:
-        if self.max_steps <= self.protocol.burn_in_steps:
+        burn_in = self.protocol.burn_in_steps
+        if self.max_steps <= burn_in:
+            after = f" after the {self.protocol.name} protocol's {burn_in} burn-in steps"
             raise ValueError(
-                f"episodes need at least one policy step after the {self.protocol.name} "
-                f"protocol's {self.protocol.burn_in_steps} burn-in steps, "
+                f"episodes need at least one step{after if burn_in else ''}, "
                 f"got max_steps={self.max_steps}"
             )
         self.loop = FastLoop(
