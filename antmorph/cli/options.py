@@ -65,6 +65,8 @@ def open_store(db: str | None, *, create: bool = False):
         raise StoreError(_missing_driver(url, error)) from None
     except DBAPIError as error:
         reason = " ".join(str(error.orig).split())
+        if path is not None and reason in ("disk I/O error", "database or disk is full"):
+            reason += " (is the disk full, or the file over a size limit?)"
         raise StoreError(f"cannot open {describe(url)}: {reason}") from None
 
 

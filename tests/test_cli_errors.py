@@ -1,0 +1,379 @@
+"""Every mistake and every machine failure of issue 10 is one `error:` line, exit status 1, and
+an untouched database; workers die with their master; Ctrl-C counts what is stored.
+
+Real `antmorph` processes on real SQLite files; a real PostgreSQL server (started here as the
+`postgres` user, on a unix socket in a temporary directory, with password authentication) for
+the connection errors.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import resource
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+QUICK = [
+    "--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps", "30",
+    "--set", "n_rules=16", "--merge-at", "1", "--executor", "serial", "--quiet",
+]  # fmt: skip
+PG_BIN = Path("/usr/lib/postgresql/15/bin")
+
+
+def antmorph(*args: str, timeout: float = 600, **popen) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "antmorph", *args],
+        capture_output=True, text=True, timeout=timeout, **popen,
+    )  # fmt: skip
+
+
+def assert_one_error_line(result: subprocess.CompletedProcess, *fragments: str) -> str:
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert "Traceback" not in result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory) -> Path:
+    """A database with one finished run (with a merge), folded into one file (no -wal)."""
+    db = tmp_path_factory.mktemp("stored") / "runs.db"
+    result = antmorph("run", *QUICK, "--name", "one", "--db", str(db))
+    assert result.returncode == 0, result.stderr
+    sqlite3.connect(db).close()
+    return db
+
+
+# -- the database named by --db -------------------------------------------------------------------
+
+
+def test_a_directory_an_empty_name_and_unknown_urls_are_one_line(stored):
+    before = digest(stored)
+    cases = [
+        (("runs", "--db", str(stored.parent)), "is a directory"),
+        (("run", *QUICK, "--db", str(stored.parent)), "is a directory"),
+        (("runs", "--db", ""), "--db is empty"),
+        (("run", *QUICK, "--db", ""), "--db is empty"),
+        (("runs", "--db", "bogus://x"), "unknown kind of database 'bogus'"),
+        (("run", *QUICK, "--db", "bogus://x"), "unknown kind of database"),
+        (("runs", "--db", "://nothing"), "is not a file path or a database URL"),
+        (("runs", "--db", "postgresql+psycopg2://me@localhost/x"), "psycopg2"),
+    ]
+    for args, fragment in cases:
+        assert_one_error_line(antmorph(*args, cwd=stored.parent), fragment)
+    assert digest(stored) == before
+    assert sorted(p.name for p in stored.parent.iterdir()) == ["runs.db"]
+
+
+def test_a_missing_directory_is_never_created(tmp_path):
+    missing = tmp_path / "nonexistent" / "dir" / "x.db"
+    line = assert_one_error_line(antmorph("run", *QUICK, "--db", str(missing)), "does not exist")
+    assert str(missing.parent) in line
+    assert not (tmp_path / "nonexistent").exists()
+    not_a_directory = assert_one_error_line(
+        antmorph("run", *QUICK, "--db", "/dev/null/x.db"), "is not a directory"
+    )
+    assert "/dev/null" in not_a_directory
+
+
+def test_a_missing_postgresql_driver_names_the_extra(tmp_path):
+    """psycopg absent (shadowed by a module that fails to import, as an uninstalled one does)."""
+    fake = tmp_path / "no-psycopg" / "psycopg"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ModuleNotFoundError(\"No module named 'psycopg'\")\n")
+    env = {**os.environ, "PYTHONPATH": str(fake.parent)}
+    for url in ("postgresql://me@localhost/runs", "postgresql+psycopg://me@localhost/runs"):
+        assert_one_error_line(antmorph("runs", "--db", url, env=env), "antmorph[postgres]")
+
+
+def test_disk_full_while_the_schema_is_created(tmp_path):
+    """A file-size limit (EFBIG, as a full disk gives ENOSPC) while the first run creates the
+    schema; the file left behind holds no schema, so the same command works once there is room."""
+    db = tmp_path / "full.db"
+
+    def small_files() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
+        resource.setrlimit(resource.RLIMIT_FSIZE, (16384, 16384))
+
+    full = antmorph("run", *QUICK, "--db", str(db), preexec_fn=small_files)
+    assert_one_error_line(full, str(db))
+    result = antmorph("run", *QUICK, "--name", "later", "--db", str(db))
+    assert result.returncode == 0, result.stderr
+    assert "later" in antmorph("runs", "--db", str(db)).stdout
+
+
+def test_writing_to_a_full_device_or_an_impossible_directory(stored):
+    before = digest(stored)
+    assert_one_error_line(
+        antmorph("export", "one", "-o", "/dev/full", "--db", str(stored)), "No space left"
+    )
+    report = antmorph("report", "--plots", "/dev/null/x", "--db", str(stored))
+    assert_one_error_line(report, "/dev/null/x", "Not a directory")
+    assert digest(stored) == before
+
+
+# -- options ------------------------------------------------------------------------------------
+
+
+def test_seeds_are_bounded_by_what_the_store_holds(stored, tmp_path):
+    before = digest(stored)
+    too_large = antmorph("run", *QUICK, "--seed", str(2**63), "--db", str(stored))
+    assert_one_error_line(too_large, "--seed", str(2**63 - 1))
+    assert digest(stored) == before
+    db = tmp_path / "largest.db"
+    largest = antmorph(
+        "run", *QUICK, "--generations", "1", "--merge-at", "none", "--seed", str(2**63 - 1),
+        "--db", str(db),
+    )  # fmt: skip
+    assert largest.returncode == 0, largest.stderr
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT seed FROM runs").fetchone()[0] == 2**63 - 1
+
+
+def test_too_many_workers_are_refused_before_anything_starts(stored, tmp_path):
+    before = digest(stored)
+    db = tmp_path / "new.db"
+    for target in (stored, db):
+        assert_one_error_line(
+            antmorph("run", *QUICK[:-3], "--workers", "1000", "--db", str(target)),
+            "--workers 1000",
+            "per core",
+        )
+    assert digest(stored) == before and not db.exists()
+
+
+def test_more_workers_than_cores_warn_and_a_sane_count_is_silent():
+    from antmorph.cli.options import WORKERS_PER_CORE_LIMIT, check_workers
+    from antmorph.exec.base import available_cores
+
+    cores = available_cores()
+    said: list[str] = []
+    assert check_workers(cores, warn=said.append) == cores and said == []
+    assert check_workers(cores + 1, warn=said.append) == cores + 1
+    assert len(said) == 1 and "cores" in said[0]
+    with pytest.raises(ValueError, match="per core"):
+        check_workers(WORKERS_PER_CORE_LIMIT * cores + 1)
+
+
+def test_merges_out_of_order_are_refused_with_the_sorted_suggestion(stored):
+    before = digest(stored)
+    for args in (("--merge-at", "5,3"), ("--set", "merge_at=5,3"), ("--merge-at", "3,3")):
+        result = antmorph("run", "--generations", "9", *args, "--db", str(stored))
+        line = assert_one_error_line(result)
+        assert "3,5?" in line or "3?" in line, line
+    assert digest(stored) == before
+
+
+def test_click_usage_errors_are_one_line_too(stored):
+    before = digest(stored)
+    for args in (("run", "--bogus"), ("no-such-command",), ("run", "--popsize", "x")):
+        assert_one_error_line(antmorph(*args, "--db", str(stored)), "--help")
+    assert digest(stored) == before
+
+
+# -- PostgreSQL ---------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def postgres():
+    """(socket directory, password) of a PostgreSQL 15 server with password authentication,
+    listening on a unix socket only; stopped and removed at the end."""
+    if not (PG_BIN / "initdb").exists() or shutil.which("runuser") is None:
+        pytest.skip(f"no PostgreSQL server binaries at {PG_BIN}")
+    if os.geteuid() != 0:
+        pytest.skip("starting the PostgreSQL server as the postgres user needs root")
+    directory = Path(tempfile.mkdtemp(prefix="antmorph-pg-"))
+    password = "right-password"
+    (directory / "pw").write_text(password + "\n")
+    shutil.chown(directory, "postgres")
+    shutil.chown(directory / "pw", "postgres")
+    as_postgres = ["runuser", "-u", "postgres", "--"]
+
+    def pg(tool: str, *args: str) -> None:
+        subprocess.run([*as_postgres, str(PG_BIN / tool), *args], check=True,
+                       capture_output=True, timeout=120)  # fmt: skip
+
+    try:
+        pg("initdb", "-D", f"{directory}/data", "-U", "antmorph", "-A", "scram-sha-256",
+           f"--pwfile={directory}/pw", "--no-sync")  # fmt: skip
+        pg("pg_ctl", "-D", f"{directory}/data", "-l", f"{directory}/log", "-w", "-o",
+           f"-k {directory} -c listen_addresses='' -p 5432 -c fsync=off", "start")  # fmt: skip
+        subprocess.run(
+            [*as_postgres, str(PG_BIN / "createdb"), "-h", str(directory), "-U", "antmorph",
+             "runs"], check=True, capture_output=True, timeout=60,
+            env={**os.environ, "PGPASSWORD": password},
+        )  # fmt: skip
+        yield directory, password
+    finally:
+        if (directory / "data" / "postmaster.pid").exists():
+            stop = [str(PG_BIN / "pg_ctl"), "-D", f"{directory}/data", "-m", "fast", "-w", "stop"]
+            subprocess.run([*as_postgres, *stop], capture_output=True, timeout=120)
+        shutil.rmtree(directory, ignore_errors=True)
+
+
+def test_postgresql_connection_errors_are_one_line(postgres):
+    directory, password = postgres
+    right = f"postgresql://antmorph:{password}@/runs?host={directory}"
+    cases = [
+        (right.replace(password, "wrong"), "password authentication failed"),
+        (f"{right}&port=5999", "No such file or directory"),
+        (right.replace("/runs?", "/no_such_db?"), "no_such_db"),
+    ]
+    for (url, fragment), command in zip(cases, (("run", *QUICK), ("runs",), ("runs",))):
+        line = assert_one_error_line(antmorph(*command, "--db", url), "cannot open", fragment)
+        assert "wrong" not in line  # the password is never printed
+    first = antmorph("run", *QUICK, "--name", "on-postgres", "--db", right)  # the right one works
+    assert first.returncode == 0, first.stderr
+    assert antmorph("export", "on-postgres", "--db", right).returncode == 0
+
+
+# -- processes ----------------------------------------------------------------------------------
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (pool workers are the forkserver's children)."""
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = [], [pid]
+    while frontier:
+        pid = frontier.pop()
+        children = [child for child, parent in parents.items() if parent == pid]
+        found += children
+        frontier += children
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def committed_generations(db: Path) -> int:
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as connection:
+            return connection.execute("SELECT count(*) FROM generations").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_workers_die_with_their_master_quietly(tmp_path):
+    db = tmp_path / "runs.db"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "20",
+         "--popsize", "8", "--episode-steps", "400", "--merge-at", "none", "--workers", "2",
+         "--db", str(db)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + 300
+    while committed_generations(db) < 1:
+        assert process.poll() is None, process.communicate()[1]
+        assert time.time() < deadline, "the run made no progress"
+        time.sleep(0.05)
+    time.sleep(0.3)  # into the next generation: both workers are busy with a chunk
+    workers = descendants(process.pid)
+    assert len(workers) >= 3  # the forkserver and its two workers
+    process.kill()
+    _, stderr = process.communicate(timeout=60)
+    deadline = time.time() + 5
+    while any(running(pid) for pid in workers) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(running(pid) for pid in workers), "workers outlived their master"
+    time.sleep(0.5)  # anything a worker would still print
+    assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_three_worker_deaths_in_one_generation_are_one_line(tmp_path):
+    db = tmp_path / "runs.db"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "3",
+         "--popsize", "8", "--episode-steps", "300", "--merge-at", "none", "--workers", "1",
+         "--quiet", "--db", str(db)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    killed: set[int] = set()
+
+    def kill_workers() -> None:  # the forkserver's children, as soon as they appear
+        while process.poll() is None:
+            for child in descendants(process.pid):
+                if child not in killed and _is_worker(child):
+                    killed.add(child)
+                    os.kill(child, signal.SIGKILL)
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_workers, daemon=True)
+    killer.start()
+    _, stderr = process.communicate(timeout=300)
+    killer.join(timeout=10)
+    result = subprocess.CompletedProcess(process.args, process.returncode, "", stderr)
+    assert_one_error_line(result, "3 worker processes died", "killed by SIGKILL")
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT status FROM runs").fetchone()[0] == "FAILED"
+
+
+def _is_worker(pid: int) -> bool:
+    """A pool worker: a child of the forkserver (the master's other child, the resource
+    tracker, has its own command line)."""
+    try:
+        parent = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        command = Path(f"/proc/{parent}/cmdline").read_bytes()
+    except (OSError, ValueError):
+        return False
+    return b"forkserver" in command and b"resource_tracker" not in command
+
+
+# -- Ctrl-C ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("merging", [True, False])
+def test_ctrl_c_between_the_update_and_its_commit_counts_what_is_stored(tmp_path, merging):
+    """Ctrl-C lands after the ES update (and the merge) of generation 2, before its commit:
+    2 generations are stored, not 3."""
+    from antmorph import experiment
+    from antmorph.exec import SerialExecutor
+    from antmorph.presets import get_preset
+    from antmorph.store import RunStore
+
+    config = get_preset("demo").replace(
+        generations=5, popsize=2, episode_steps=10, n_rules=8, merge_at=(3,) if merging else ()
+    )
+    with RunStore(tmp_path / "runs.db") as store, SerialExecutor() as executor:
+        record = store.record_generation
+
+        def interrupted_at_the_third(run_id, generation, *args, **kwargs):
+            if generation.generation == 2:
+                raise KeyboardInterrupt
+            return record(run_id, generation, *args, **kwargs)
+
+        store.record_generation = interrupted_at_the_third
+        with pytest.raises(experiment.RunInterruptedError) as raised:
+            experiment.start(store, config, 0, executor, name="stopped")
+        assert raised.value.generation == 2
+        assert store.latest_checkpoint(raised.value.run_id).generation == 1
