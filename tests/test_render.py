@@ -57,6 +57,26 @@ def db(tmp_path_factory) -> Path:
     return path
 
 
+GL_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM")
+
+
+@pytest.fixture(autouse=True)
+def _gl_environment():
+    """In-process rendering binds PyOpenGL and sets PYOPENGL_PLATFORM; later tests' (and other
+    modules') child processes must not inherit that."""
+    saved = {name: os.environ.get(name) for name in GL_ENV}
+    yield
+    for name, value in saved.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+def without(*names: str) -> dict:
+    return {k: v for k, v in os.environ.items() if k not in names}
+
+
 def decode(path: Path) -> np.ndarray:
     frames = np.asarray(iio.imread(path))
     return frames[..., :3]
@@ -97,8 +117,9 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
         )
         assert float(printed[name]) == pytest.approx(outcome.fitness, abs=5e-5)
     pngs = sorted((tmp_path / "frames").glob("*.png"))
-    assert len(pngs) == max(len(frame_steps(int(n), 2)) for n in re.findall(r"(\d+) steps",
-                                                                             result.stdout))
+    assert len(pngs) == max(
+        len(frame_steps(int(n), 2)) for n in re.findall(r"(\d+) steps", result.stdout)
+    )
     assert iio.imread(pngs[0]).shape[:2] == (120, 320)  # two bodies side by side
 
 
@@ -113,35 +134,43 @@ def test_a_kept_generation_can_be_rendered_and_a_missing_one_is_one_line(db, tmp
     ]
 
 
-def _walkers(spec: PolicySpec, episode: Episode) -> dict[int, tuple[np.ndarray, float]]:
-    """Constructed policies: random small static networks, the first that walks at least
-    0.3 m forwards (+1) and backwards (-1) in 200 steps, with the distance evaluate measures."""
-    found: dict[int, tuple[np.ndarray, float]] = {}
-    for k in range(60):
+WALK_FROM = 30
+"""Compare the frame of this step (the ant has landed from its start 0.75 m up) with the last."""
+
+
+def _walkers(spec: PolicySpec) -> dict[int, StoredPolicy]:
+    """Constructed policies: random small static networks, the first that walk at least 0.5 m
+    forwards (+1) and backwards (-1) between step 30 and the end, as evaluate measures it."""
+    found: dict[int, StoredPolicy] = {}
+    for k in range(80):
         params = np.random.default_rng(k).normal(0.0, 0.3 if k % 2 else 1.0, spec.num_params)
-        outcome = episode.run(params, episode_seed(0, standard(), 0), training=False)
-        distance = outcome.terms[1] * 0.0165  # progress: metres per 0.0165 s control step
-        direction = int(np.sign(distance))
-        if abs(distance) > 0.3 and direction not in found:
-            found[direction] = (params, distance)
+        policy = StoredPolicy("constructed", 0, 0, spec, params, 300)
+        recording = record(policy, standard())
+        if recording.steps <= 2 * WALK_FROM:
+            continue
+        walked = recording.distance[-1] - recording.distance[WALK_FROM]
+        if abs(walked) > 0.5:
+            found.setdefault(int(np.sign(walked)), policy)
         if len(found) == 2:
             return found
-    pytest.fail(f"no constructed policy walks 0.3 m both ways: {found}")
+    pytest.fail(f"no constructed policy walks 0.5 m both ways: {sorted(found)}")
 
 
 def test_the_ant_moves_in_the_image_the_way_it_walks(tmp_path):
-    """A still camera: the ant's pixels go right (+x) exactly when evaluate's distance is > 0."""
+    """A still camera: the ant's pixels go right (+x) exactly when evaluate's distance grows."""
     spec = PolicySpec.static(SMALL_HIDDEN)
-    episode = Episode(spec, standard(), "walk", 200)
-    for direction, (params, distance) in _walkers(spec, episode).items():
-        policy = StoredPolicy("constructed", 0, 0, spec, params, 200)
+    for direction, policy in _walkers(spec).items():
         recording = record(policy, standard())
-        assert recording.distance[-1] == pytest.approx(distance, abs=1e-9)
+        outcome = Episode(spec, standard(), "walk", 300).run(
+            policy.params, episode_seed(0, standard(), 0), training=False
+        )
+        assert recording.distance[-1] == pytest.approx(outcome.terms[1] * 0.0165, abs=1e-9)
         path = render_video([recording], tmp_path / f"{direction}", size=(320, 240),
-                            every=1000, camera="fixed")  # fmt: skip
-        first, last = (iio.imread(p)[..., :3].astype(int) for p in sorted(path.glob("*.png")))
-        shift = _ant_x(last) - _ant_x(first)
-        assert np.sign(shift) == direction and abs(shift) > 10, (distance, shift)
+                            every=WALK_FROM, camera="fixed")  # fmt: skip
+        frames = sorted(path.glob("*.png"))
+        landed, last = (iio.imread(p)[..., :3].astype(int) for p in (frames[1], frames[-1]))
+        shift = _ant_x(last) - _ant_x(landed)
+        assert np.sign(shift) == direction and abs(shift) > 20, (direction, shift)
 
 
 def _ant_x(frame: np.ndarray) -> float:
@@ -159,18 +188,24 @@ def test_a_filmstrip_has_a_row_per_body_and_the_frames_asked_for(tmp_path):
     path = write_filmstrip(recordings, tmp_path / "strip.png", frames=4, size=(96, 72))
     sheet = iio.imread(path)
     assert sheet.shape[:2] == (2 * 72, 4 * 96)
-    shortened = sheet[72:, :, :3].astype(int)  # FL-0.35's row draws the shorter ankle red
-    assert ((shortened[..., 0] > 150) & (shortened[..., 1] < 90)).sum() > 0
+    for row, has_red in ((sheet[:72], False), (sheet[72:], True)):  # FL-0.35: a red ankle
+        red, green, blue = (row[..., c].astype(int) for c in range(3))
+        assert bool(((red > 90) & (red > 2 * green) & (red > 2 * blue)).any()) == has_red
 
 
-def test_a_missing_gl_back_end_is_one_line(db, tmp_path):
-    """OSMesa asked for, but PyOpenGL bound to EGL: the back end cannot start."""
-    env = {**os.environ, "MUJOCO_GL": "osmesa", "PYOPENGL_PLATFORM": "egl"}
+def test_a_gl_back_end_that_cannot_start_is_one_line(db, tmp_path):
+    """GLFW asked for on a machine without a display: no context, and a line saying what to do.
+
+    (dm_control, imported by the simulation, warns about GLFW first when MUJOCO_GL=glfw is set;
+    that is the environment's choice, before antmorph's code runs.)
+    """
+    env = {**without("DISPLAY", "WAYLAND_DISPLAY", *GL_ENV), "MUJOCO_GL": "glfw"}
     result = antmorph("render", "tiny", "-o", str(tmp_path / "x.gif"), db=db, env=env)
     assert result.returncode == 1
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: MUJOCO_GL=osmesa cannot render")
-    assert "libosmesa6" in lines[0]
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [result.stderr.strip().splitlines()[-1]]
+    assert errors[0].startswith("error: MUJOCO_GL=glfw cannot render offscreen (")
+    assert "apt-get install libosmesa6" in errors[0]
     assert not (tmp_path / "x.gif").exists()
 
 
@@ -187,8 +222,7 @@ def test_user_errors_are_one_line(db, tmp_path):
 
 
 def test_view_without_a_display_says_so_in_one_line(db):
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    result = antmorph("view", "tiny", db=db, env=env)
+    result = antmorph("view", "tiny", db=db, env=without("DISPLAY", "WAYLAND_DISPLAY"))
     assert result.returncode == 1
     assert result.stderr.strip().splitlines() == [
         "error: antmorph view needs a display (DISPLAY is not set); on this machine use "
@@ -202,5 +236,7 @@ def test_training_and_evaluation_import_nothing_of_rendering():
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('OpenGL', 'imageio', "
         "'imageio_ffmpeg', 'glfw') or m.startswith('antmorph.render')))"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=without(*GL_ENV)
+    )
     assert result.stdout.strip() == "[]", result.stdout + result.stderr

@@ -68,16 +68,30 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
 @click.argument("run_ref", metavar="RUN")
 @db_option
 @_with_policy_options
-@click.option("-o", "--output", metavar="PATH",
-              help="walk.mp4, walk.gif, or a folder for PNG frames [default: RUN.mp4].")
-@click.option("--size", default="640x480", show_default=True, callback=_size,
-              help="Size of each body's tile.")
-@click.option("--every", type=click.IntRange(min=1), default=2, show_default=True,
-              help="Draw every N-th control step (2: ~30 frames per simulated second).")
+@click.option(
+    "-o",
+    "--output",
+    metavar="PATH",
+    help="walk.mp4, walk.gif, or a folder for PNG frames [default: RUN.mp4].",
+)
+@click.option(
+    "--size", default="640x480", show_default=True, callback=_size, help="Size of each body's tile."
+)
+@click.option(
+    "--every",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Draw every N-th control step (2: ~30 frames per simulated second).",
+)
 @click.option("--fps", type=click.IntRange(min=1), help="[default: real time, 1 / (0.0165 s x N)]")
-@click.option("--camera", type=click.Choice(["track", "fixed"]), default="track",
-              show_default=True,
-              help="track: follow the ant from the side; fixed: a still camera on the whole path.")
+@click.option(
+    "--camera",
+    type=click.Choice(["track", "fixed"]),
+    default="track",
+    show_default=True,
+    help="track: follow the ant from the side; fixed: a still camera on the whole path.",
+)
 @click.option("--shadows", is_flag=True, help="Draw shadows (about 5x slower in software GL).")
 def render(run_ref, db, morphologies, generation, episode, steps, output, size, every, fps,
            camera, shadows):  # fmt: skip
@@ -96,7 +110,10 @@ def render(run_ref, db, morphologies, generation, episode, steps, output, size, 
     with console.status(f"simulating {len(bodies)} episode(s) of {policy.run_name}"):
         recordings = [record(policy, body, episode) for body in bodies]
     columns = (
-        TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()
+        TextColumn("[bold]rendering"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
     )
     with Progress(*columns, console=console, transient=True) as progress:
         task = progress.add_task("frames", total=None)

@@ -5,19 +5,24 @@ context comes from EGL (a GPU driver, or Mesa's software one) or OSMesa (Mesa in
 PyOpenGL fixes its platform the first time it is imported, so a process cannot try EGL, fail
 and fall back to OSMesa. Each candidate is therefore tried in a short child process first, and
 the first that can create a context is used here. A ``MUJOCO_GL`` set by the user wins and is
-not probed. ``mujoco.Renderer`` is not used: it takes the back end that ``import mujoco``
-picked from ``MUJOCO_GL`` at import time, before this module could choose one.
+not probed (so does a ``PYOPENGL_PLATFORM`` of egl or osmesa, which binds PyOpenGL to it).
+``mujoco.Renderer`` is not used: it takes the back end that ``import mujoco`` picked from
+``MUJOCO_GL`` at import time, before this module could choose one.
 
 ``antmorph`` itself sets ``MUJOCO_GL=disable`` on import (training never renders, and GLFW on a
-machine without a display only prints warnings), so "disable" counts as no choice here.
+machine without a display only prints warnings), so "disable" counts as no choice here. The
+choice is not written back to ``MUJOCO_GL``: MuJoCo and dm_control read it only at import, and
+child processes (training workers) should not inherit a GL back end.
 """
 
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import subprocess
 import sys
+import warnings
 
 AUTO_ORDER = ("egl", "osmesa")
 """Tried in this order when ``MUJOCO_GL`` is unset: EGL uses a GPU where there is one."""
@@ -68,6 +73,9 @@ def context_class(name: str):
 def backend() -> str:
     """The back end of this process: the user's ``MUJOCO_GL``, else the first that works."""
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    platform = os.environ.get("PYOPENGL_PLATFORM", "").strip().lower()
+    if chosen in NO_CHOICE and platform in AUTO_ORDER:
+        chosen = platform  # PyOpenGL is bound to it already: the only one that can work
     if chosen in NO_CHOICE:
         failures = {}
         for name in AUTO_ORDER:
@@ -82,26 +90,36 @@ def backend() -> str:
                 f"{PACKAGES['osmesa']} (apt-get install {PACKAGES['osmesa']}) or "
                 f"{PACKAGES['egl']}, or set MUJOCO_GL"
             )
-    os.environ["MUJOCO_GL"] = chosen
-    if chosen in ("egl", "osmesa"):
-        os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
     return chosen
 
 
 def gl_context(width: int, height: int):
     """A current OpenGL context of at least ``width`` x ``height`` pixels, or BackendError."""
     name = backend()
-    try:
-        context = context_class(name)(width, height)
-        context.make_current()
-    except BackendError:
-        raise
-    except Exception as error:  # ImportError, RuntimeError, PyOpenGL's errors: all one cause
-        raise BackendError(
-            f"MUJOCO_GL={name} cannot render offscreen ({_first_line(error)}); install "
-            f"{PACKAGES.get(name, PACKAGES['osmesa'])} or set MUJOCO_GL to another back end"
-        ) from None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            context = context_class(name)(width, height)
+            context.make_current()
+        except BackendError:
+            raise
+        except Exception as error:  # ImportError, RuntimeError, PyOpenGL's: all one cause
+            raise unusable(name, error) from None
+        if name == "glfw" and caught:  # GLFW reports a missing display as warnings, then fails
+            reason = caught[0].message
+            del context  # its finaliser warns again: let it do so in here
+            gc.collect()
+            raise unusable(name, reason)
     return context
+
+
+def unusable(name: str, reason: object) -> BackendError:
+    """The one line for a back end that cannot render here, and what would fix it."""
+    fix = (
+        f"install {PACKAGES[name]}" if name in ("egl", "osmesa") else
+        f"unset MUJOCO_GL, or set it to osmesa (apt-get install {PACKAGES['osmesa']}) or egl"
+    )  # fmt: skip
+    return BackendError(f"MUJOCO_GL={name} cannot render offscreen ({_first_line(reason)}); {fix}")
 
 
 def _probe(name: str) -> str | None:

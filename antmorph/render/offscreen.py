@@ -39,7 +39,10 @@ class Offscreen:
                 mujoco.mjtFontScale.mjFONTSCALE_150)  # fmt: skip
             self._context = mujoco.MjrContext(model, font)
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
-        except Exception:
+        except mujoco.FatalError as error:  # a context that exists but cannot draw
+            self._gl.free()
+            raise backend.unusable(backend.backend(), error) from None
+        except BaseException:
             self._gl.free()
             raise
         self._scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
