@@ -105,11 +105,8 @@ def test_a_stopped_run_resumes_to_exactly_the_uninterrupted_result(reference, tm
             assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     stored = committed_generations(db)
     assert 2 <= stored < 8
-    if how == "sigkill":  # its heartbeat is fresh: a plain resume refuses, --force is needed
-        refused = antmorph("resume", "stopped", db=db, check=False)
-        assert refused.returncode == 1 and "--force" in refused.stderr
-    force = ("--force",) if how == "sigkill" else ()
-    antmorph("resume", "stopped", *force, "--executor", "serial", db=db)
+    # Its holder is gone from this host: a plain resume continues at once, no flag, no waiting.
+    antmorph("resume", "stopped", "--executor", "serial", db=db)
     assert content(db, "stopped") == reference
 
 
@@ -149,16 +146,18 @@ def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--executor", "serial", "--name", "scored", db=db)
     evaluated = antmorph(
-        "evaluate", "scored", "--episodes", "2", "--episode-steps", "60",
+        "evaluate", "scored", "--protocol", "check", "--episodes", "2", "--episode-steps", "60",
         "--morphologies", "standard,FL-0.35,FL+BR-0.37,0.4/0.38/0.4/0.4", db=db,
     )  # fmt: skip
-    assert "FL+BR-0.37" in evaluated.stdout
+    assert "8 of 8" in evaluated.stdout and "novel mean" in evaluated.stdout
     with sqlite3.connect(db) as connection:
         assert connection.execute("SELECT count(*) FROM evaluations").fetchone()[0] == 8
     plots = tmp_path / "plots"
-    reported = antmorph("report", "--plots", str(plots), "--strip-steps", "60", db=db)
+    reported = antmorph(
+        "report", "--protocol", "check", "--plots", str(plots), "--strip-steps", "60", db=db
+    )
     assert "Table 1" in reported.stdout and "1,920" in reported.stdout
-    assert "Per-morphology" in reported.stdout
+    assert "Per-body mean scores" in reported.stdout and "FL+BR-0.37" in reported.stdout
     names = sorted(p.name for p in plots.glob("*.png"))
     assert names == [
         "novel_score_boxes.png", "rule_strips_run1.png", "score_vs_reduction.png",

@@ -1,0 +1,286 @@
+"""The store through the real command line, on a SQLite file and on a real PostgreSQL server:
+liveness-aware resume after SIGKILL, snapshots that never tear, checksums, old databases,
+read-only directories and backups. Real processes throughout; nothing is mocked."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stores import database_url  # noqa: F401  (the backend fixture)
+
+from antmorph.report.export import export_run
+from antmorph.store import RunStore
+
+TINY = [
+    "--preset", "demo", "--generations", "6", "--popsize", "6", "--episode-steps", "60",
+    "--merge-at", "2,4", "--seed", "11",
+]  # fmt: skip
+SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
+
+
+def antmorph(*args: str, db: str, check: bool = True, stdin: str | None = None):
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        capture_output=True, text=True, timeout=600, input=stdin,
+        env=dict(os.environ, COLUMNS="200"),  # listings are not cut to a narrow terminal
+    )  # fmt: skip
+    if check and result.returncode != 0:
+        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
+    return result
+
+
+def one_line_error(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    return lines[0]
+
+
+def content(db: str, run: str) -> dict:
+    return json.loads(antmorph("export", run, "--content-only", db=db).stdout)
+
+
+def generations_stored(db: str) -> int:
+    try:
+        with RunStore(db, create=False) as store:
+            return sum(0 if s.last_generation is None else s.last_generation + 1
+                       for s in store.list_runs())  # fmt: skip
+    except Exception:  # not created yet
+        return 0
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> dict:
+    """The uninterrupted run, on SQLite, in one serial process."""
+    db = str(tmp_path_factory.mktemp("reference") / "runs.db")
+    antmorph("run", *TINY, "--executor", "serial", "--name", "straight", db=db)
+    return content(db, "straight")
+
+
+def test_sigkill_then_immediate_resume_branch_evaluate_report(
+    reference, database_url, tmp_path  # noqa: F811
+):
+    db = database_url
+    process = subprocess.Popen(
+        [sys.executable, "-m", "antmorph", "run", *TINY, "--executor", "serial", "--name",
+         "killed", "--db", db], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while generations_stored(db) < 2:
+        assert process.poll() is None, process.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=60)
+    listed = json.loads(antmorph("runs", "--json", db=db).stdout)
+    assert [(run["name"], run["state"]) for run in listed] == [("killed", "STALE")]
+    assert listed[0]["holder"].startswith(f"{process.pid}@")
+    # No flag and no waiting: the holder is gone from this host.
+    antmorph("resume", "killed", "--executor", "serial", db=db)
+    assert content(db, "killed") == reference  # same content as SQLite's uninterrupted run
+    with RunStore(db, create=False) as store:
+        first_merge = store.merge_events(store.get_run("killed").id)[0]
+    antmorph("branch", "--from-merge", str(first_merge.id), "--executor", "serial",
+             "--name", "branch", db=db)  # fmt: skip
+    branch = content(db, "branch")
+    assert [g["generation"] for g in branch["generations"]] == list(range(3, 6))
+    antmorph("evaluate", "branch", "--episodes", "1", "--episode-steps", "20",
+             "--morphologies", "standard,FL-0.35", "--executor", "serial", db=db)  # fmt: skip
+    reported = antmorph("report", "--plots", str(tmp_path / "plots"), "--strip-steps", "20",
+                        db=db).stdout  # fmt: skip
+    assert "branch" in reported
+    assert (tmp_path / "plots" / "training_curves.png").exists()
+
+
+def test_a_live_run_is_refused_naming_its_process(database_url):  # noqa: F811
+    db = database_url
+    process = subprocess.Popen(
+        [sys.executable, "-m", "antmorph", "run", *TINY, "--generations", "5000", "--merge-at", "",
+         "--executor", "serial", "--name", "alive", "--db", db],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while generations_stored(db) < 1:
+            assert process.poll() is None, process.stderr.read()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        for flags in ((), ("--force",)):
+            refused = one_line_error(antmorph("resume", "alive", *flags, db=db, check=False))
+            assert f"process {process.pid} on this host" in refused
+        refused = one_line_error(antmorph("rm", "alive", "--yes", db=db, check=False))
+        assert f"process {process.pid}" in refused
+        assert process.poll() is None  # nothing disturbed it
+    finally:
+        process.kill()
+        process.wait(timeout=60)
+
+
+WRITER = textwrap.dedent(
+    """
+    import sys
+    import time
+    import numpy as np
+    from antmorph.es import ESState
+    from antmorph.store import GenerationRecord, RunStore
+
+    url, generations = sys.argv[1], int(sys.argv[2])
+    size = 64
+    with RunStore(url) as db:
+        run_id = db.create_run(name="written", config={"generations": generations}, seed=0,
+                               initial_assignment=None)
+        print(run_id, flush=True)
+        for g in range(generations):
+            fitness = np.full(8, float(g))
+            state = ESState(np.full(size, float(g)), np.zeros(size), np.zeros(size), g, 0.1,
+                            0.1, g + 1)
+            db.record_generation(run_id, GenerationRecord(g, fitness, 0.1, 0.1, 0, 10, 0.0),
+                                 state.to_bytes())
+            time.sleep(0.02)
+    """
+)
+
+
+def test_export_during_writes_never_sees_a_torn_snapshot(database_url):  # noqa: F811
+    """Each export's final mean comes from the checkpoint of its last generation."""
+    RunStore(database_url).close()
+    writer = subprocess.Popen(
+        [sys.executable, "-c", WRITER, database_url, "100000"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        run_id = int(writer.stdout.readline())
+        reads, seen = 0, set()
+        deadline = time.monotonic() + 90
+        with RunStore(database_url, create=False) as store:
+            while (reads < 300 or len(seen) < 20) and time.monotonic() < deadline:
+                data = export_run(store, run_id, content_only=True)
+                generations = [g["generation"] for g in data["generations"]]
+                if not generations:
+                    continue
+                assert generations == list(range(len(generations)))
+                last = generations[-1]
+                assert data["run"]["final_mean"][0] == float(last), (reads, last)
+                assert data["generations"][-1]["fitness"][0] == float(last)
+                reads += 1
+                seen.add(last)
+        assert reads >= 300 and len(seen) >= 20, (reads, len(seen))  # reads raced real writes
+        for _ in range(3):  # and the command itself
+            exported = json.loads(antmorph("export", str(run_id), db=database_url).stdout)
+            assert exported["run"]["final_mean"][0] == exported["generations"][-1]["generation"]
+    finally:
+        writer.kill()
+        writer.wait(timeout=60)
+
+
+def flip_a_bit_in_the_first_merge_checkpoint(path: str) -> None:
+    with sqlite3.connect(path) as raw:
+        [(key, blob)] = raw.execute(
+            "SELECT id, state FROM checkpoints WHERE kept = 'merge' ORDER BY generation LIMIT 1"
+        ).fetchall()
+        damaged = bytearray(blob)
+        damaged[len(damaged) // 3] ^= 0x01
+        raw.execute("UPDATE checkpoints SET state = ? WHERE id = ?", (bytes(damaged), key))
+
+
+def test_a_flipped_bit_stops_branch_and_db_check_lists_it(tmp_path):
+    db = str(tmp_path / "runs.db")
+    antmorph("run", *TINY, "--generations", "3", "--merge-at", "2", "--executor", "serial",
+             "--name", "hit", db=db)  # fmt: skip
+    assert antmorph("db", "check", db=db).returncode == 0
+    flip_a_bit_in_the_first_merge_checkpoint(db)
+    with sqlite3.connect(db) as raw:  # SQLite's own check cannot see it
+        assert raw.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+    refused = one_line_error(antmorph("branch", "--from-merge", "1", db=db, check=False))
+    assert "checkpoints.state of run 'hit' (id 1), generation 1" in refused
+    checked = antmorph("db", "check", db=db, check=False)
+    assert checked.returncode == 1
+    assert checked.stdout.strip().splitlines() == [
+        f"corrupt data in {db}: checkpoints.state of run 'hit' (id 1), generation 1, does not "
+        "match its checksum"
+    ]
+    assert len(json.loads(antmorph("runs", "--json", db=db).stdout)) == 1  # nothing branched
+
+
+def test_a_schema1_database_says_upgrade_then_reads_everything(tmp_path):
+    db = str(tmp_path / "old.db")
+    Path(db).write_bytes(SCHEMA1.read_bytes())
+    message = one_line_error(antmorph("runs", db=db, check=False))
+    assert f"antmorph db upgrade --db {db}" in message
+    upgraded = antmorph("db", "upgrade", db=db)
+    assert "→ 3" in upgraded.stdout
+    assert antmorph("db", "check", db=db).returncode == 0
+    listed = json.loads(antmorph("runs", "--json", db=db).stdout)
+    assert [run["name"] for run in listed] == ["heb-s3", "static-s1", "heb-s3-8rules"]
+    for run in listed:
+        exported = json.loads(antmorph("export", str(run["id"]), db=db).stdout)
+        assert exported["generations"][-1]["generation"] == run["generations_done"] - 1
+    assert "heb-s3-8rules" in antmorph("show", "heb-s3", db=db).stdout
+    assert "Table 1" in antmorph("report", db=db).stdout
+
+
+def test_read_commands_work_in_a_read_only_directory(tmp_path):
+    from test_store import read_only_directory
+
+    directory = read_only_directory(tmp_path)
+    writable = tmp_path / "data"
+    try:
+        antmorph("run", *TINY, "--generations", "1", "--merge-at", "", "--executor", "serial",
+                 "--name", "ro", db=str(writable / "runs.db"))  # fmt: skip
+        if directory == writable:
+            writable.chmod(0o555)
+        db = str(directory / "runs.db")
+        assert "ro" in antmorph("runs", db=db).stdout
+        assert "ro" in antmorph("show", "ro", db=db).stdout
+        assert json.loads(antmorph("export", "ro", db=db).stdout)["run"]["name"] == "ro"
+        refused = one_line_error(antmorph("rename", "ro", "other", db=db, check=False))
+        assert "read-only here" in refused
+        assert sorted(p.name for p in directory.iterdir()) == ["runs.db"]
+    finally:
+        if directory != writable:
+            subprocess.run(["umount", str(directory)], check=False)
+        else:
+            writable.chmod(0o755)
+
+
+def test_backup_of_a_live_database_is_one_file_that_opens(tmp_path):
+    db = str(tmp_path / "runs.db")
+    antmorph("run", *TINY, "--generations", "2", "--merge-at", "1", "--executor", "serial",
+             "--name", "kept", db=db)  # fmt: skip
+    copy = tmp_path / "backup.db"
+    antmorph("db", "backup", str(copy), db=db)
+    assert not Path(f"{copy}-wal").exists()
+    assert content(str(copy), "kept") == content(db, "kept")
+    again = one_line_error(antmorph("db", "backup", str(copy), db=db, check=False))
+    assert "never overwrites" in again
+    if os.environ.get("ANTMORPH_TEST_PG_URL"):
+        refused = one_line_error(
+            antmorph("db", "backup", str(tmp_path / "pg.db"), db=os.environ["ANTMORPH_TEST_PG_URL"],
+                     check=False)  # fmt: skip
+        )
+        assert "pg_dump" in refused
+
+
+def test_zero_generation_runs_and_markup_names_show_and_export(tmp_path):
+    db = str(tmp_path / "runs.db")
+    with RunStore(db) as store:
+        empty = store.create_run(name="[/]", config={"generations": 5}, seed=1,
+                                 initial_assignment=np.arange(4))  # fmt: skip
+        failed = store.create_run(name="[bold red]x", config={}, seed=2, initial_assignment=None)
+        store.set_status(failed, "FAILED")
+    listed = antmorph("runs", db=db).stdout
+    assert "[/]" in listed and "[bold red]x" in listed
+    assert "no generation stored yet" in antmorph("show", "[/]", db=db).stdout
+    exported = json.loads(antmorph("export", str(empty), db=db).stdout)
+    assert exported["generations"] == [] and exported["run"]["final_mean"] is None
+    assert antmorph("export", "[bold red]x", "--format", "csv", db=db).returncode == 0
+    assert "Traceback" not in antmorph("report", db=db, check=False).stderr
