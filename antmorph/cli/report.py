@@ -65,7 +65,7 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
         runs = _select_runs(store, run_refs, presets)
         rows = build_rows(store, runs, chosen, include_unfinished=include_unfinished)
         paper = _paper_comparisons(rows)
-        written = [] if plots is None else _figures(store, rows, plots, fmt, strip_steps)
+        written = [] if plots is None else _figures(store, rows, chosen, plots, fmt, strip_steps)
         if as_json:
             click.echo(json.dumps({
                 "protocol": {"name": chosen.name, **chosen.definition},
@@ -249,13 +249,14 @@ def _paper_comparisons(rows):
     ]
 
 
-def _figures(store, rows, directory: Path, fmt: str, strip_steps: int | None) -> list[Path]:
+def _figures(store, rows, protocol, directory: Path, fmt: str, strip_steps) -> list[Path]:
     from antmorph.report import figures
 
     written = [figures.training_curves(store, rows, directory / f"training_curves.{fmt}")]
     if any(row.used for row in rows):
         written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}"))
         written.append(figures.score_vs_reduction(rows, directory / f"score_vs_reduction.{fmt}"))
+    written += _filmstrips(store, rows, directory, protocol.max_steps)
     for row in rows:
         members = [s.run for s in row.used] or row.trained
         if not members:
@@ -269,6 +270,39 @@ def _figures(store, rows, directory: Path, fmt: str, strip_steps: int | None) ->
                      f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
             written.append(figures.rule_strips(deltas, counts, title, path))
     return written
+
+
+def _filmstrips(store, rows, directory: Path, steps: int) -> list[Path]:
+    """Per model, 8 frames of its first run's ES mean on the standard body and on the model's
+    hardest body (the most reduced ankle of its worst leg), episode 0 as `evaluate` plays it.
+    Episodes last as long as the protocol's. Without an OpenGL back end the report goes on
+    without them and says why."""
+    from antmorph.render import filmstrip
+    from antmorph.render.backend import BackendError
+
+    written = []
+    for index, row in enumerate(rows, start=1):
+        members = [s.run for s in row.used] or row.trained
+        if not members:
+            continue
+        path = directory / f"filmstrip_{index}_run{members[0].id}.png"  # frames: PNG only
+        bodies = ["standard", _hardest_body(row)]
+        try:
+            written.append(filmstrip(store, members[0].id, bodies, path, steps=steps))
+        except BackendError as error:
+            Console(stderr=True).print(f"no filmstrips: {error}", markup=False)
+            break
+    return written
+
+
+def _hardest_body(row) -> str:
+    """The most reduced body of the leg set whose most reduced body scores lowest."""
+    means = _body_means(row)
+    if not means:
+        return "FL-0.35"
+    scores = row.used[0]
+    deepest = max(scores.reductions[b] for b in means)
+    return min((b for b in means if scores.reductions[b] == deepest), key=means.get)
 
 
 def _rule_deltas(store, run, steps: int | None):

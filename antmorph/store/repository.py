@@ -402,8 +402,10 @@ class RunStore:
             rows = session.scalars(sa.select(EvaluationProtocol).order_by(EvaluationProtocol.id))
             return [StoredProtocol(r.name, r.definition, r.created_at) for r in rows]
 
-    def evaluated(self, run_id: int, generation: int, max_steps: int) -> set[tuple[str, str, int]]:
-        """(body, task, episode) already stored for this ES mean and episode length."""
+    def evaluated(
+        self, run_id: int, generation: int, max_steps: int
+    ) -> set[tuple[tuple[float, ...], str, int]]:
+        """(ankles, task, episode) already stored for this ES mean and episode length."""
         with self._transaction(write=False) as session:
             return Evaluation.keys_of(session, run_id, int(generation), int(max_steps))
 
@@ -442,7 +444,7 @@ class RunStore:
                 session.add(batch)
                 session.flush()
                 batch_id = batch.id
-            done: set[tuple[str, str, int]] = set()
+            done: set[tuple[tuple[float, ...], str, int]] = set()
             if max_steps is not None:
                 done = Evaluation.keys_of(session, run_id, int(generation), int(max_steps))
             rows = [

@@ -1,0 +1,194 @@
+"""evaluate → report → compare through the real CLI on tiny real runs: resumable evaluation,
+protocol columns that partial checks never touch, figures a paper would print."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib import image
+
+RUN = [
+    "--preset", "demo", "--generations", "3", "--popsize", "6", "--episode-steps", "40",
+    "--merge-at", "2", "--executor", "serial",
+]  # fmt: skip
+TINY = ["--protocol", "tiny", "--morphologies", "standard,FL-0.35,BR-0.39,FL+BR-0.37",
+        "--episodes", "2", "--episode-steps", "40"]  # fmt: skip
+LONG = ["--protocol", "long", "--morphologies", "standard,FL-0.35,BR-0.39", "--episodes", "100",
+        "--episode-steps", "60", "--executor", "serial"]  # fmt: skip
+DATA = Path(__file__).parent / "data"
+
+
+def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        capture_output=True, text=True, timeout=600, env={**os.environ, "COLUMNS": "160"},
+    )  # fmt: skip
+    if check and result.returncode != 0:
+        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
+    return result
+
+
+def stored_episodes(db: Path) -> list[tuple]:
+    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as connection:
+        return connection.execute(
+            "SELECT morphology, task, episode, score, alive, progress, electricity, "
+            "joints_at_limit, feet_collision, steps FROM evaluations "
+            "ORDER BY morphology, task, episode"
+        ).fetchall()
+
+
+def count_episodes(db: Path) -> int:
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as connection:
+            return connection.execute("SELECT count(*) FROM evaluations").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """Three seeds of one model and one run of another, trained once for the module."""
+    db = tmp_path_factory.mktemp("trained") / "runs.db"
+    for seed in (1, 2, 3):
+        antmorph("run", *RUN, "--seed", str(seed), "--name", f"three-{seed}", db=db)
+    antmorph("run", *RUN, "--generations", "4", "--seed", "1", "--name", "four", db=db)
+    return db
+
+
+def copy_of(db: Path, directory: Path) -> Path:
+    """A consistent copy of the trained database (SQLite's backup API: WAL content included)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    target = directory / "runs.db"
+    with sqlite3.connect(db) as source, sqlite3.connect(target) as copy:
+        source.backup(copy)
+    return target
+
+
+def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tmp_path):
+    straight = copy_of(trained, tmp_path / "straight")
+    killed = copy_of(trained, tmp_path / "killed")
+    antmorph("evaluate", "three-1", *LONG, db=straight)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "antmorph", "evaluate", "three-1", *LONG, "--db", str(killed)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.time() + 300
+    while count_episodes(killed) < 100:  # the first chunk is committed
+        assert process.poll() is None and time.time() < deadline
+        time.sleep(0.01)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert 100 <= count_episodes(killed) < 300, "the kill missed the middle of the evaluation"
+    half = json.loads(antmorph("report", "three-1", "--protocol", "long", "--json", db=killed)
+                      .stdout)  # fmt: skip
+    assert half["rows"][0]["runs"] == []
+    assert "evaluation incomplete" in half["rows"][0]["left_out"][0]["reason"]
+    resumed = antmorph("evaluate", "three-1", *LONG, db=killed)
+    assert "300 of 300" in resumed.stdout
+    assert stored_episodes(killed) == stored_episodes(straight)
+    tables = [
+        json.loads(antmorph("report", "--protocol", "long", "--json", db=db).stdout)["rows"]
+        for db in (straight, killed)
+    ]
+    assert tables[0] == tables[1]
+    again = antmorph("evaluate", "three-1", *LONG, db=killed)
+    assert "(0 computed now)" in again.stdout and count_episodes(killed) == 300
+
+
+def test_partial_checks_never_change_the_protocol_columns(trained, tmp_path):
+    db = copy_of(trained, tmp_path)
+    antmorph("evaluate", "three-1", "three-2", "three-3", "four", *TINY, db=db)
+    before = json.loads(antmorph("report", "--protocol", "tiny", "--json", db=db).stdout)
+    antmorph("evaluate", "three-1", "--morphologies", "0.4/0.4/0.38/0.4", "--episodes", "2", db=db)
+    antmorph("evaluate", "three-2", "--protocol", "tiny-short", "--morphologies", "standard",
+             "--episodes", "1", "--episode-steps", "10", db=db)  # fmt: skip
+    after = json.loads(antmorph("report", "--protocol", "tiny", "--json", db=db).stdout)
+    strip = [{k: v for k, v in row.items() if k not in ("runs",)} for row in after["rows"]]
+    assert strip == [{k: v for k, v in row.items() if k not in ("runs",)} for row in
+                     before["rows"]]  # fmt: skip
+    for old, new in zip(before["rows"], after["rows"]):
+        assert [r["per_body"] for r in old["runs"]] == [r["per_body"] for r in new["runs"]]
+    labels = [row["label"] for row in after["rows"]]
+    assert labels == ["demo* · 3 gen", "demo* · 4 gen"]
+    assert [len(row["runs"]) for row in after["rows"]] == [3, 1]
+    text = antmorph("report", "--protocol", "tiny", db=db).stdout
+    assert "FL0.4-FR0.4-BL0.38-BR0.4" in text and "tiny-short" in text  # shown apart
+    # Under the paper's protocol: 0.4/0.4/0.38/0.4 is BL-0.38 and those 2 episodes of 1,000
+    # steps are the paper's own, so they count towards it, and the run is marked incomplete.
+    paper = json.loads(antmorph("report", "--json", db=db).stdout)
+    assert all(not row["runs"] for row in paper["rows"])
+    reasons = {item["run"]["name"]: item["reason"] for row in paper["rows"]
+               for item in row["left_out"]}  # fmt: skip
+    assert reasons == {
+        "three-1": "evaluation incomplete (2 of 3,100 episodes)",
+        "three-2": "not evaluated under 'paper'",
+        "three-3": "not evaluated under 'paper'",
+        "four": "not evaluated under 'paper'",
+    }
+
+
+def test_report_figures_are_real_pictures(trained, tmp_path):
+    db = copy_of(trained, tmp_path)
+    antmorph("evaluate", "three-1", "three-2", "three-3", "four", *TINY, db=db)
+    plots = tmp_path / "plots"
+    shown = antmorph("report", "--protocol", "tiny", "--plots", str(plots), db=db).stdout
+    names = sorted(p.name for p in plots.glob("*.png"))
+    assert {"novel_score_boxes.png", "score_vs_reduction.png", "training_curves.png"} <= set(names)
+    assert any(name.startswith("rule_strips_run") for name in names)
+    strips = [name for name in names if name.startswith("filmstrip_")]
+    assert len(strips) == 2  # one per model: standard body and its hardest body, 8 frames each
+    for path in plots.glob("*.png"):
+        pixels = image.imread(path)
+        expected = (480, 2560) if path.name in strips else (900, 1600)  # 200 dpi figures
+        assert pixels.shape[0] >= expected[0] and pixels.shape[1] >= expected[1], path.name
+        assert np.std(pixels[..., :3]) > 0.01, f"{path.name} is blank"
+        assert f"wrote {path}" in shown
+    pdfs = tmp_path / "pdf"
+    antmorph("report", "--protocol", "tiny", "--plots", str(pdfs), "--format", "pdf", db=db)
+    assert all(p.read_bytes()[:4] == b"%PDF" for p in pdfs.glob("*.pdf"))
+    assert len(list(pdfs.glob("*.pdf"))) == len(names) - len(strips)
+
+
+def test_a_schema_1_evaluation_is_kept_and_shown_apart(tmp_path):
+    db = tmp_path / "old.db"
+    shutil.copy(DATA / "schema1.sqlite", db)
+    refused = antmorph("report", db=db, check=False)
+    assert refused.returncode == 1 and "antmorph db upgrade" in refused.stderr
+    antmorph("db", "upgrade", db=db)
+    data = json.loads(antmorph("report", "--json", db=db).stdout)
+    runs = {item["run"]["name"]: item for row in data["rows"] for item in row["left_out"]}
+    assert set(runs) == {"heb-s3", "static-s1", "heb-s3-8rules"}
+    old = runs["heb-s3"]["run"]["other_evaluations"]
+    assert set(old) == {"before schema 2 · steps not recorded · gen 3"}
+    assert set(old["before schema 2 · steps not recorded · gen 3"]) == {
+        "standard", "FL-0.35", "FL0.4-FR0.4-BL0.38-BR0.4",
+    }  # fmt: skip
+
+
+def test_evaluate_user_errors_are_one_line(trained, tmp_path):
+    db = copy_of(trained, tmp_path)
+    before = db.read_bytes()
+    for args in (
+        ("evaluate", "three-1", "--protocol", "paper", "--episodes", "2"),
+        ("evaluate", "three-1", "--protocol", "nope"),
+        ("report", "--protocol", "nope"),
+        ("compare", "three-1"),
+        ("compare", "three-1", "no-such-model"),
+    ):
+        result = antmorph(*args, db=db, check=False)
+        assert result.returncode in (1, 2), (args, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert lines and "Traceback" not in result.stderr, (args, result.stderr)
+        if result.returncode == 1:
+            assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
+    assert db.read_bytes() == before
