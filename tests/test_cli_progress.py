@@ -1,0 +1,112 @@
+"""Progress for people and for log files: one plain line per generation when stderr is not a
+terminal, JSON lines, --quiet, a bar that fits 80 columns, a final line that is never cut."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from antmorph.cli.progress import Field, bar_line, progress_reporter
+
+LONG_NAME = "a-run-name-long-enough-that-an-eighty-column-line-could-never-hold-it-whole"
+TINY = [
+    "run", "--generations", "3", "--popsize", "2", "--episode-steps", "20", "--set",
+    "n_rules=16", "--merge-at", "2", "--executor", "serial", "--name", LONG_NAME,
+]  # fmt: skip
+LINE = re.compile(
+    r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d demo generation (\d)/3 mean \S+ max \S+ rules \d+ "
+    r"\d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
+)
+
+
+def antmorph(*args: str, db: Path, **env: str) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        capture_output=True, text=True, timeout=600, env={**os.environ, **env},
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    return result
+
+
+def test_a_log_file_gets_one_line_per_generation_and_the_whole_last_line(tmp_path):
+    stderr = antmorph(*TINY, db=tmp_path / "runs.db").stderr.splitlines()
+    progress = [LINE.match(line) for line in stderr]
+    assert [int(m.group(1)) for m in progress if m] == [1, 2, 3], stderr
+    assert any(line.endswith("demo merge after generation 2: 16 → 8 rules") for line in stderr)
+    assert stderr[-1].startswith(f"run 1 ({LONG_NAME}) finished in ")
+    assert stderr[-1].endswith("next: antmorph evaluate 1")
+    assert len(stderr) == 5
+
+
+def test_json_lines_carry_the_same_fields(tmp_path):
+    stderr = antmorph(*TINY, "--log-format", "json", db=tmp_path / "runs.db").stderr
+    records = [json.loads(line) for line in stderr.splitlines()]
+    progress = [r for r in records if r["event"] == "progress"]
+    assert [r["generation"] for r in progress] == [1, 2, 3]
+    for record in progress:
+        assert {"time", "label", "total", "mean", "max", "rules", "steps_per_s", "elapsed_s",
+                "eta_s"} <= set(record)  # fmt: skip
+        assert record["total"] == 3 and isinstance(record["mean"], float)
+    assert [r["rules_after"] for r in records if r["event"] == "merge"] == [8]
+    assert records[-1]["event"] == "finished" and records[-1]["name"] == LONG_NAME
+
+
+def test_quiet_keeps_only_the_last_line(tmp_path):
+    stderr = antmorph(*TINY, "--quiet", db=tmp_path / "runs.db").stderr.splitlines()
+    assert len(stderr) == 1 and stderr[0].startswith(f"run 1 ({LONG_NAME}) finished")
+
+
+def test_the_bar_fits_80_columns_and_the_last_line_is_whole(tmp_path):
+    stderr = antmorph(*TINY, "--log-format", "bar", db=tmp_path / "runs.db", COLUMNS="80").stderr
+    lines = stderr.splitlines()
+    bar = [line for line in lines if "3/3" in line]
+    assert bar and all(len(line) <= 80 for line in bar), lines
+    assert "eta 0:00:00" in bar[-1] and "mean" in bar[-1] and "rules" in bar[-1]
+    assert lines[-1].startswith(f"run 1 ({LONG_NAME}) finished")
+
+
+FIELDS = [("mean -1234.5", 3), ("max 2345.6", 1), ("rules 12288", 2), ("5200 steps/s", 0)]
+
+
+@pytest.mark.parametrize("width", [200, 120, 100, 80, 60, 40, 30])
+@pytest.mark.parametrize("label", ["demo", "evolve-merge-s1-20261216-131500-with-a-long-tail"])
+def test_bar_lines_fit_any_width_dropping_the_least_important_first(width, label):
+    line = bar_line(label, 1200, 1600, FIELDS, "12:34:56", "4:11:52", width=width).plain
+    assert len(line) <= width, (width, line)
+    assert "1200/1600" in line and "eta 4:11:52" in line
+    shown = [text for text, _ in FIELDS if text in line]
+    by_keep = [text for text, _ in sorted(FIELDS, key=lambda f: -f[1])]
+    assert by_keep[: len(shown)] == [t for t in by_keep if t in shown]  # lowest keep go first
+    if width >= 120 and label == "demo":
+        assert "12:34:56" in line and len(shown) == 4
+
+
+def test_text_reporter_spacing_and_nonfinite_values():
+    stream = io.StringIO()
+    fields = [Field("mean", "mean", "{:.1f}"), Field("rate", "episodes/s", "{:.1f}", suffix=True)]
+    with progress_reporter(
+        5, 0, "eval", fields=fields, unit="episode", log_format="text", stream=stream, every_s=60
+    ) as reporter:
+        for done in range(1, 6):
+            reporter.update(done, mean=float(done), rate=2.0)
+        reporter.note("a body done")
+    reporter.summary("evaluated 5 episodes")
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 4  # the first update, the last (always), the note, the summary
+    assert "eval episode 1/5 mean 1.0 2.0 episodes/s" in lines[0]
+    assert "episode 5/5" in lines[1] and "eta 0:00:00" in lines[1]
+    assert lines[-1] == "evaluated 5 episodes"  # the summary is not stamped: it is the result
+    stream = io.StringIO()
+    with progress_reporter(2, 0, "x", fields=fields, log_format="json", stream=stream) as reporter:
+        reporter.update(1, mean=float("nan"))
+    record = json.loads(stream.getvalue())
+    assert record["mean"] is None and record["generation"] == 1
+    with pytest.raises(TypeError, match="no such progress fields"):
+        reporter.update(2, colour=1)
