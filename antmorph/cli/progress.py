@@ -268,7 +268,8 @@ def bar_line(
     if show_bar:
         size = min(MAX_BAR, MIN_BAR + max(0, width - length()))
         filled = round(size * completed / total) if total else size
-        line.append("━" * filled, style="bar.complete")
+        done_style = "bar.finished" if completed >= total else "bar.complete"
+        line.append("━" * filled, style=done_style)
         line.append("━" * (size - filled), style="bar.back")
         line.append("  ")
     line.append(count, style="progress.download")
