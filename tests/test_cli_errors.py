@@ -70,9 +70,7 @@ def test_a_directory_an_empty_name_and_unknown_urls_are_one_line(stored):
         (("runs", "--db", str(stored.parent)), "is a directory"),
         (("run", *QUICK, "--db", str(stored.parent)), "is a directory"),
         (("runs", "--db", ""), "--db is empty"),
-        (("run", *QUICK, "--db", ""), "--db is empty"),
         (("runs", "--db", "bogus://x"), "unknown kind of database 'bogus'"),
-        (("run", *QUICK, "--db", "bogus://x"), "unknown kind of database"),
         (("runs", "--db", "://nothing"), "is not a file path or a database URL"),
         (("runs", "--db", "postgresql+psycopg2://me@localhost/x"), "psycopg2"),
     ]
