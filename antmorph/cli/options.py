@@ -222,6 +222,8 @@ def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
         name, equals, text = item.partition("=")
         if not equals:
             raise click.BadParameter(f"expected NAME=VALUE, e.g. sigma_init=0.05; got {item!r}")
+        if name.strip() in FILE_KEYS:
+            raise click.BadParameter(f"{name.strip()} is not a setting of the model: use --{name}")
         try:
             settings[name.strip()] = parse_setting(name.strip(), text)
         except ValueError as error:

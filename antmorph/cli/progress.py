@@ -113,11 +113,14 @@ class Reporter:
 
     # -- what commands call --------------------------------------------------------------------
 
-    def update(self, completed: int, **values: Any) -> None:
-        """``completed`` units are done; ``values`` for the fields (missing ones keep theirs)."""
+    def update(self, completed: int, *, total: int | None = None, **values: Any) -> None:
+        """``completed`` units are done (of a new ``total``, when the work turns out larger or
+        smaller); ``values`` for the fields (missing ones keep theirs)."""
         unknown = set(values) - {f.key for f in self.fields}
         if unknown:
             raise TypeError(f"no such progress fields: {', '.join(sorted(unknown))}")
+        if total is not None:
+            self.total = total
         self.completed = completed
         self.values.update(values)
         self._updated = time.monotonic()
