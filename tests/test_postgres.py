@@ -1,0 +1,112 @@
+"""PostgreSQL as a shared server: first runs racing on an empty database, several writers with
+readers. Real server (``$ANTMORPH_TEST_PG_URL``), real processes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from stores import postgres_url  # noqa: F401  (the fixture)
+
+from antmorph.store import SCHEMA_VERSION, GenerationRecord, RunStore
+
+FIRST_RUN = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from antmorph.store import GenerationRecord, RunStore
+
+    url, name, generations = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    with RunStore(url) as db:  # the first open of an empty database creates the schema
+        run_id = db.create_run(name=name, config={}, seed=0, initial_assignment=np.arange(12))
+        for g in range(generations):
+            fitness = np.random.default_rng(g).normal(size=10)
+            db.record_generation(run_id, GenerationRecord(g, fitness, 0.1, 0.1, 12, 10, 0.0),
+                                 bytes([g % 256]) * 5000)
+    """
+)
+
+
+def start(url: str, name: str, generations: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", FIRST_RUN, url, name, str(generations)],
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+def test_concurrent_first_runs_on_an_empty_database_all_succeed(postgres_url):  # noqa: F811
+    processes = [start(postgres_url, f"first-{i}", 3) for i in range(12)]
+    # and two through the real command line, racing the others
+    command = [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "1",
+               "--popsize", "2", "--episode-steps", "5", "--merge-at", "", "--executor",
+               "serial", "--db", postgres_url]  # fmt: skip
+    processes += [
+        subprocess.Popen([*command, "--name", f"cli-{i}"], stderr=subprocess.PIPE, text=True,
+                         stdout=subprocess.DEVNULL)  # fmt: skip
+        for i in range(2)
+    ]
+    failures = []
+    for process in processes:
+        _, stderr = process.communicate(timeout=600)
+        if process.returncode != 0:
+            failures.append(stderr.strip().splitlines()[-1:])
+    assert failures == []
+    with RunStore(postgres_url, create=False) as db:
+        names = sorted(summary.run.name for summary in db.list_runs())
+        assert names == sorted([f"first-{i}" for i in range(12)] + ["cli-0", "cli-1"])
+        with db._engine.connect() as connection:
+            meta = connection.exec_driver_sql("SELECT schema_version FROM antmorph_meta").all()
+        assert meta == [(SCHEMA_VERSION,)]
+        assert db.check() == []
+
+
+def test_several_writers_with_readers_lose_nothing(postgres_url):  # noqa: F811
+    RunStore(postgres_url).close()
+    generations = 60
+    writers = [start(postgres_url, f"writer-{i}", generations) for i in range(3)]
+    reads = 0
+    with RunStore(postgres_url, create=False) as db:
+        while any(writer.poll() is None for writer in writers):
+            with db.reading():
+                for summary in db.list_runs():
+                    curves = db.generations(summary.run.id)
+                    done = curves.generation.size
+                    assert curves.generation.tolist() == list(range(done))
+                    checkpoint = db.latest_checkpoint(summary.run.id)
+                    if done:
+                        assert checkpoint.generation == done - 1
+                        assert checkpoint.state == bytes([(done - 1) % 256]) * 5000
+            reads += 1
+            time.sleep(0.01)
+        assert [writer.wait() for writer in writers] == [0, 0, 0], [
+            writer.stderr.read() for writer in writers
+        ]
+        expected = np.stack([np.random.default_rng(g).normal(size=10) for g in range(generations)])
+        for summary in db.list_runs():
+            curves = db.generations(summary.run.id)
+            assert curves.generation.tolist() == list(range(generations))
+            assert curves.fitness.tobytes() == expected.tobytes()
+    assert reads > 5
+
+
+def test_a_generation_record_on_postgres_round_trips_special_floats(postgres_url):  # noqa: F811
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e150])
+    with RunStore(postgres_url) as db:
+        run_id = db.create_run(name="special", config={}, seed=2**63 - 1, initial_assignment=None)
+        db.record_generation(run_id, GenerationRecord(0, special, 0.1, 0.1, 0, 1, 0.0), b"s")
+        assert db.generations(run_id).fitness.tobytes() == special.tobytes()
+        assert db.get_run(run_id).seed == 2**63 - 1
+
+
+def test_the_server_url_without_a_driver_uses_psycopg(postgres_url):  # noqa: F811
+    plain = postgres_url.replace("postgresql+psycopg://", "postgresql://")
+    with RunStore(plain) as db:
+        assert db.url.drivername == "postgresql+psycopg"
+        assert db.list_runs() == []
+
+
+pytestmark = pytest.mark.timeout(900)
