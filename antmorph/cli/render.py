@@ -92,7 +92,7 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
     show_default=True,
     help="track: follow the ant from the side; fixed: a still camera on the whole path.",
 )
-@click.option("--shadows", is_flag=True, help="Draw shadows (about 5x slower in software GL).")
+@click.option("--shadows", is_flag=True, help="Draw shadows (about 6x slower in software GL).")
 def render(run_ref, db, morphologies, generation, episode, steps, output, size, every, fps,
            camera, shadows):  # fmt: skip
     """Film one episode of RUN's ES mean, offscreen (no display or GPU needed).

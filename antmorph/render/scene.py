@@ -33,6 +33,12 @@ TRACKING = {"distance": 3.2, "azimuth": 90.0, "elevation": -18.0}
 FIXED_ELEVATION = -25.0
 """The still camera looks down a little more steeply, to show the path on the grid."""
 
+FIXED_MARGIN_M = 3.0
+"""Width the still camera sees beyond the path: the ant's span (1.6 m) and room around it."""
+
+FIXED_LOOKAT_Z = 0.6
+"""Aim above the ant, so that it sits in the lower half of the frame, clear of the text."""
+
 MAX_GEOMS = 200
 """Scene capacity: the ant has 17 geoms; the rest is room for the floor's tiles."""
 
@@ -86,10 +92,10 @@ def fixed_camera(path_xy: np.ndarray, aspect: float) -> mujoco.MjvCamera:
     """
     low, high = np.nanmin(path_xy, axis=0), np.nanmax(path_xy, axis=0)
     centre = (low + high) / 2
-    extent = max(high[0] - low[0], (high[1] - low[1]) * aspect, 1.0) + 1.6  # + the ant's span
+    extent = max(high[0] - low[0], (high[1] - low[1]) * aspect, 1.0) + FIXED_MARGIN_M
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = (centre[0], centre[1], 0.3)
+    camera.lookat[:] = (centre[0], centre[1], FIXED_LOOKAT_Z)
     # 45° vertical field of view (MuJoCo's default): the width seen at distance d is
     # 2·d·tan(22.5°)·aspect; choose d so that the path fits.
     camera.distance = extent / (2 * np.tan(np.radians(22.5)) * aspect)
