@@ -125,7 +125,7 @@ def render(run_ref, db, morphologies, generation, episode, steps, output, size, 
         what = "all reward terms" if r.task == "walk" else "progress only"
         click.echo(
             f"{r.morphology.name}: score {r.outcome.fitness:.4f} ({r.task}: {what}), "
-            f"distance {r.distance[-1]:+.2f} m, {r.outcome.steps} steps "
+            f"distance {round(float(r.distance[-1]), 2) + 0.0:+.2f} m, {r.outcome.steps} steps "
             f"(generation {policy.generation}, evaluation episode {r.episode})"
         )
     click.echo(f"wrote {written} in {time.perf_counter() - started:.1f} s")
