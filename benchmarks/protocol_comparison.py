@@ -59,17 +59,16 @@ def models(popsize: int, generations: int, episode_steps: int) -> dict[str, RunC
     }
 
 
-def train(store: RunStore, name: str, config: RunConfig, seed: int, workers: int) -> int:
+def train(store: RunStore, name: str, config: RunConfig, seed: int, pool: PoolExecutor) -> int:
     """Run (or resume, or find finished) the run called ``name``."""
     existing = {summary.run.name: summary.run for summary in store.list_runs()}
-    with PoolExecutor(workers=workers) as pool:
-        listener = _progress(name)
-        if name not in existing:
-            return experiment.start(store, config, seed, pool, name=name, listener=listener)
-        run = existing[name]
-        if run.status != RunStatus.FINISHED:
-            experiment.resume(store, run.id, pool, listener=listener, force=True)
-        return run.id
+    listener = _progress(name)
+    if name not in existing:
+        return experiment.start(store, config, seed, pool, name=name, listener=listener)
+    run = existing[name]
+    if run.status != RunStatus.FINISHED:
+        experiment.resume(store, run.id, pool, listener=listener, force=True)
+    return run.id
 
 
 def _progress(name: str):
@@ -127,16 +126,17 @@ def measure(store: RunStore, run_id: int, episodes: int) -> dict:
 def table(results: dict[tuple[str, str], dict], episodes: int) -> str:
     lines = [
         "| model | protocol | fitness mean, first → last 5 gens | distance, paper evaluation "
-        "(m) | steps before the fall | distance, falls ignored (m) | torso height (m) | walks? |",
+        "(m) | episodes that fall | distance, falls ignored (m) | torso height (m) | walks? |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for (model, protocol), r in results.items():
         means = r["curves"].fitness_mean
-        walks = bool(np.mean(r["eval_m"]) >= WALKING_METRES and np.all(r["eval_steps"] == 1000))
+        upright = np.all(r["eval_steps"] == EVALUATION_STEPS)
+        walks = bool(np.mean(r["eval_m"]) >= WALKING_METRES and upright)
         lines.append(
             f"| {model} | {protocol} | {means[:5].mean():.1f} → {means[-5:].mean():.1f} "
             f"| {r['eval_m'].mean():.2f} ± {r['eval_m'].std():.2f} "
-            f"| {np.median(r['eval_steps']):.0f} "
+            f"| {np.sum(r['eval_steps'] < EVALUATION_STEPS)} of {episodes} "
             f"| {r['free_m'].mean():.2f} ± {r['free_m'].std():.2f} "
             f"| {np.median(r['free_z']):.2f} | {'yes' if walks else 'no'} |"
         )
@@ -190,12 +190,12 @@ def main() -> None:
     args = parser.parse_args()
     started = time.perf_counter()
     results = {}
-    with RunStore(args.db) as store:
+    with RunStore(args.db) as store, PoolExecutor(workers=args.workers) as pool:
         for model, config in models(args.popsize, args.generations, args.episode_steps).items():
             for protocol in PROTOCOLS:
                 name = f"{model}-{protocol}"
                 run_id = train(store, name, config.replace(training_protocol=protocol),
-                               args.seed, args.workers)  # fmt: skip
+                               args.seed, pool)  # fmt: skip
                 results[(model, protocol)] = measure(store, run_id, args.episodes)
     args.out.mkdir(parents=True, exist_ok=True)
     text = table(results, args.episodes)
