@@ -93,7 +93,7 @@ def test_sigkill_then_immediate_resume_branch_evaluate_report(
     antmorph("branch", "--from-merge", str(first_merge.id), "--executor", "serial",
              "--name", "branch", db=db)  # fmt: skip
     branch = content(db, "branch")
-    assert [g["generation"] for g in branch["generations"]] == list(range(3, 6))
+    assert [g["generation"] for g in branch["generations"]] == list(range(2, 6))  # after merge 1
     antmorph("evaluate", "branch", "--episodes", "1", "--episode-steps", "20",
              "--morphologies", "standard,FL-0.35", "--executor", "serial", db=db)  # fmt: skip
     reported = antmorph("report", "--plots", str(tmp_path / "plots"), "--strip-steps", "20",

@@ -866,6 +866,11 @@ class RunStore:
         if run.branched_from_merge_id is None:
             return None
         event = session.get(MergeEvent, run.branched_from_merge_id)
+        if event is None:  # only a database edited by hand gets here (a foreign key keeps it)
+            raise StoreError(
+                f"run {run.name!r} in {self.location} branched from merge event "
+                f"{run.branched_from_merge_id}, which is gone: it has no state to resume from"
+            )
         return self._checkpoint(session, session.get(CheckpointRow, event.checkpoint_id))
 
 
