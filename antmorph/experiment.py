@@ -10,6 +10,7 @@ run is identical to one that never stopped.
 from __future__ import annotations
 
 import dataclasses
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -119,14 +120,21 @@ def resume(
 ) -> int:
     """Continue a stopped run from its last committed generation.
 
-    ``force`` resumes a RUNNING run whose heartbeat is still fresh (its process was killed
-    moments ago); never use it while that process may still be writing.
+    A run whose process died on this host resumes at once; ``force`` is for a run held by a
+    process on another host, whose heartbeat is still fresh, that the user knows is dead (if it
+    is not, it stops at its next commit). A live process on this host is never overridden.
     """
     run = store.get_run(run_ref)
     for difference in version_differences(run.provenance, collect_provenance()):
         warn(f"resuming under other versions than the run started with: {difference}")
     config = RunConfig.from_dict(run.config)
     checkpoint = store.resume_run(run.id, force=force)
+    if run.status is RunStatus.RUNNING and run.holder and not run.holder.endswith(
+        f"@{socket.gethostname()}"
+    ):  # another host's process could not be checked: say what the takeover rested on
+        age = time.time() - run.heartbeat_at
+        reason = "--force" if force and not run.is_stale else f"its heartbeat was {age:.0f} s old"
+        warn(f"took over run {run.name!r} from process {run.holder} on another host ({reason})")
     spec = spec_at(config, run.seed, checkpoint)
     if checkpoint is None:
         state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
