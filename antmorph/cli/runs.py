@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import time
 
 import click
@@ -202,31 +203,81 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
 
 
 @click.command()
-@click.argument("run_ref", metavar="RUN")
+@click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
-@click.option("--episodes", type=click.IntRange(min=1), default=100, show_default=True)
+@click.option(
+    "--protocol", default=None,
+    help="Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
+    "1,000 steps), quick (× 10 episodes), one stored before, or a NEW name for the protocol "
+    "that --morphologies/--episodes/--episode-steps define.",
+)  # fmt: skip
+@click.option("--episodes", type=click.IntRange(min=1), help="Episodes per body [paper: 100].")
 @click.option(
     "--morphologies",
     help="Comma list: standard, novel (all 30), FL-0.35, or lengths 0.4/0.4/0.38/0.4 "
-    "[default: all 31].",
+    "[paper: standard and all 30 novel bodies].",
 )
-@click.option("--episode-steps", type=click.IntRange(min=1), help="[default: the run's]")
+@click.option(
+    "--episode-steps", type=click.IntRange(min=1), help="Steps per episode [paper: 1000]."
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @with_executor_options
-def evaluate(run_ref, db, episodes, morphologies, episode_steps, workers, executor_kind,
-             ray_address):  # fmt: skip
-    """Score RUN's ES mean on the standard body and the 30 novel ones; stored."""
-    from antmorph.evaluate import evaluate_run
-    from antmorph.report.tables import evaluation_table
+@with_progress_options
+def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, as_json, workers,
+             executor_kind, ray_address, log_format, quiet):  # fmt: skip
+    """Score each RUN's ES mean under an evaluation protocol; stored as it goes.
+
+    The standard body is scored by the training reward, every other body by distance walked.
+    Each chunk of episodes is committed when done: Ctrl-C (or a kill) keeps it, and running
+    the same command again continues where it stopped. Episodes outside the paper's protocol
+    (other bodies, fewer episodes, other lengths) are stored under their own protocol and
+    shown apart by `antmorph report`, never mixed into Table 1's columns.
+    """
+    from antmorph.evaluate import evaluate_run, resolve_protocol
+    from antmorph.report.scores import run_scores
+    from antmorph.report.tables import evaluation_summary, run_json
 
     bodies = _morphologies(morphologies)
+    summaries = []
     with open_store(db) as store, make_executor(executor_kind, workers, ray_address) as executor:
-        info = store.get_run(_ref(run_ref))
-        with console.status(f"evaluating {info.name}: {episodes} episodes per body"):
-            _, results = evaluate_run(
-                store, info.id, executor, episodes=episodes, morphologies=bodies,
-                max_steps=episode_steps,
-            )  # fmt: skip
-    Console().print(evaluation_table(info.name, results))
+        chosen = resolve_protocol(
+            store, protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps
+        )
+        infos = [store.get_run(_ref(ref)) for ref in run_refs]
+        for info in infos:
+            with _episode_progress(f"evaluate {info.name}", log_format, quiet) as progress:
+                result = evaluate_run(store, info.id, executor, chosen, progress=progress)
+            scores = run_scores(store, store.get_run(info.id), chosen)
+            summaries.append(run_json(scores) | {"protocol": chosen.name, "added": result.added})
+            if not as_json:
+                Console(highlight=False).print(evaluation_summary(info.name, result, scores))
+    if as_json:
+        click.echo(json.dumps(summaries, indent=1))
+
+
+EVALUATE_FIELDS = (Field("rate", "episodes/s", "{:.1f}", suffix=True),)
+
+
+@contextlib.contextmanager
+def _episode_progress(label: str, log_format: str, quiet: bool):
+    """Episodes stored / needed, episodes/s and ETA after every commit: a bar on a terminal,
+    a line at most every 10 s in a log (the last always), or JSON lines."""
+    with progress_reporter(
+        0, 0, label, fields=EVALUATE_FIELDS, unit="episode", log_format=log_format,
+        quiet=quiet, every_s=10.0,
+    ) as reporter:  # fmt: skip
+        first: list[tuple[float, int]] = []
+
+        def update(done: int, total: int) -> None:
+            now = time.perf_counter()
+            first.append((now, done))
+            t0, d0 = first[0]
+            rate = (done - d0) / (now - t0) if now > t0 and done > d0 else None
+            if not first[1:]:  # what was stored before this call is not this call's speed
+                reporter.start = done
+            reporter.update(done, total=total, rate=rate)
+
+        yield update
 
 
 def _morphologies(value: str | None):

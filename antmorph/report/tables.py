@@ -124,10 +124,10 @@ def comparison_lines(
 def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -> Table:
     """One screen after `evaluate`: what is stored, and the scores once it is complete."""
     protocol = result.protocol
-    table = Table(title=f"Evaluation of {escape(name)} under {escape(protocol.name)} "
-                  f"({protocol.describe()})", title_justify="left", show_header=False)  # fmt: skip
+    table = Table(title=f"Evaluation of {escape(name)}", title_justify="left", show_header=False)
     table.add_column(style="bold")
     table.add_column(justify="right")
+    table.add_row("protocol", f"{escape(protocol.name)}: {protocol.describe()}")
     table.add_row("ES mean of generation", str(result.generation))
     table.add_row("episodes stored", f"{len(result.episodes):,} of {protocol.size:,} "
                   f"({result.added:,} computed now)")  # fmt: skip
