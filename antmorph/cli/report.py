@@ -136,8 +136,9 @@ def compare(refs, db, protocol, include_unfinished, as_json):
             "per_body": [b.to_json() for b in bodies if b is not None],
         }, indent=1))  # fmt: skip
         return
-    from antmorph.report.tables import runs_table
+    from antmorph.report.tables import runs_table, table_one
 
+    out.print(table_one(rows, chosen))
     out.print(runs_table(rows))
     for row in rows:
         if not row.used:
