@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph.store import GenerationRecord, RunStore
+from antmorph.store import SCHEMA_VERSION, GenerationRecord, RunStore
 
 POPULATION = 50
 
@@ -77,7 +77,7 @@ def test_concurrent_first_opens_create_the_schema_once(tmp_path):
         opener.join(timeout=60)
     assert [opener.exitcode for opener in openers] == [0] * 6
     rows = sqlite3.connect(path).execute("SELECT schema_version FROM antmorph_meta").fetchall()
-    assert rows == [(1,)]
+    assert rows == [(SCHEMA_VERSION,)]
 
 
 WRITER = textwrap.dedent(
