@@ -106,6 +106,8 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
 @db_option
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
+    from antmorph.report.identity import IdentityResolver
+
     out = Console()
     with open_store(db) as store, store.reading():
         run = store.get_run(_ref(run_ref))
@@ -113,8 +115,11 @@ def show(run_ref, db):
         events = store.merge_events(run.id)
         batches = store.evaluations(run.id)
         lineage = store.lineage(run.id)
+        model = IdentityResolver(store)(run)
     out.print(f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
               f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
+    out.print(Text(f"model {model.short} ({model.label}): the Table 1 row of every run with the "
+                   "same result-deciding settings"))  # fmt: skip
     holder = f"  holder {escape(run.holder)}" if run.holder else ""
     out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
     if run.tags:
@@ -147,8 +152,10 @@ def show(run_ref, db):
     if not curves.generation.size:
         out.print("no generation stored yet")
     for batch in batches:
-        out.print(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
-                  f"{len(batch.episodes)} episodes")  # fmt: skip
+        steps = "length not recorded" if batch.max_steps is None else f"{batch.max_steps} steps"
+        out.print(Text(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
+                       f"{len(batch.episodes)} episodes of {steps}, protocol "
+                       f"{batch.protocol or '-'}"))  # fmt: skip
     out.print(Text("provenance: " + ", ".join(
         f"{k}={v}" for k, v in run.provenance.items() if not isinstance(v, (dict, list))
     )))  # fmt: skip
