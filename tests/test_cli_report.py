@@ -96,6 +96,9 @@ def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tm
     resumed = antmorph("evaluate", "three-1", *LONG, db=killed)
     assert "300 of 300" in resumed.stdout
     assert stored_episodes(killed) == stored_episodes(straight)
+    exports = [json.loads(antmorph("export", "three-1", "--content-only", db=db).stdout)
+               for db in (straight, killed)]  # fmt: skip
+    assert exports[0] == exports[1]  # two `evaluate` calls export as one
     tables = [
         json.loads(antmorph("report", "--protocol", "long", "--json", db=db).stdout)["rows"]
         for db in (straight, killed)

@@ -69,27 +69,8 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
         }
         for event in store.merge_events(run.id)
     ]
-    evaluations = [
-        {
-            "generation": batch.generation,
-            "episodes": [
-                {
-                    "morphology": e.morphology,
-                    "ankles": list(e.ankles),
-                    "episode": e.episode,
-                    "score": _number(e.score),
-                    "alive": _number(e.alive),
-                    "progress": _number(e.progress),
-                    "electricity": _number(e.electricity),
-                    "joints_at_limit": _number(e.joints_at_limit),
-                    "feet_collision": _number(e.feet_collision),
-                    "steps": e.steps,
-                }  # fmt: skip
-                for e in sorted(batch.episodes, key=lambda e: (e.morphology, e.episode))
-            ],
-        }
-        for batch in store.evaluations(run.id)
-    ]
+    batches = store.evaluations(run.id)
+    evaluations = _evaluations(batches)
     checkpoint = store.latest_checkpoint(run.id)
     data: dict[str, Any] = {
         "run": {
@@ -105,12 +86,45 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
         "evaluations": evaluations,
     }
     if not content_only:
+        data["evaluation_batches"] = [
+            {"id": b.id, "generation": b.generation, "max_steps": b.max_steps,
+             "protocol": b.protocol, "recorded_at": b.recorded_at, "episodes": len(b.episodes)}
+            for b in batches
+        ]  # fmt: skip
         data["run"].update(
             id=run.id, name=run.name, created_at=run.created_at, ended_at=run.ended_at,
             parent_run_id=run.parent_run_id, branched_from_merge_id=run.branched_from_merge_id,
             provenance=run.provenance, tags=list(run.tags), note=run.note,
         )  # fmt: skip
     return data
+
+
+def _evaluations(batches) -> list[dict]:
+    """Evaluation episodes by the ES mean (generation) and episode length they belong to, each
+    once and in a stable order, whichever `evaluate` calls stored them: an evaluation stopped
+    and continued exports as one done at once."""
+    groups: dict[tuple[int, int | None], dict[tuple, Any]] = {}
+    for batch in batches:
+        group = groups.setdefault((batch.generation, batch.max_steps), {})
+        for e in batch.episodes:
+            group.setdefault((e.morphology, e.task or "", e.episode), e)
+    return [
+        {
+            "generation": generation,
+            "max_steps": max_steps,
+            "episodes": [
+                {
+                    "morphology": e.morphology, "ankles": list(e.ankles), "task": e.task,
+                    "episode": e.episode, "score": _number(e.score), "alive": _number(e.alive),
+                    "progress": _number(e.progress), "electricity": _number(e.electricity),
+                    "joints_at_limit": _number(e.joints_at_limit),
+                    "feet_collision": _number(e.feet_collision), "steps": e.steps,
+                }  # fmt: skip
+                for _, e in sorted(groups[(generation, max_steps)].items())
+            ],
+        }
+        for generation, max_steps in sorted(groups, key=lambda k: (k[0], k[1] or 0))
+    ]
 
 
 def _final_mean(state: bytes) -> list:
