@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,42 @@ def test_the_server_url_without_a_driver_uses_psycopg(postgres_url):  # noqa: F8
 
 
 pytestmark = pytest.mark.timeout(900)
+
+
+def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(postgres_url):  # noqa: F811
+    """The writer either reconnects and goes on, or fails and exits; either way its run ends
+    up resumable at once (its holder is checked), and no committed generation is lost."""
+    from urllib.parse import parse_qs, urlparse
+
+    socket_dir = Path(parse_qs(urlparse(postgres_url).query).get("host", [""])[0])
+    if not (socket_dir / "data").is_dir():
+        pytest.skip("the test server was not started by .ci/postgres: cannot restart it")
+    writer = start(postgres_url, "restarted", 100_000)
+    deadline = time.monotonic() + 120
+    while not generations_of(postgres_url, "restarted"):
+        assert writer.poll() is None and time.monotonic() < deadline, writer.stderr.read()
+        time.sleep(0.1)
+    restart = Path(__file__).resolve().parents[1] / ".ci" / "postgres"
+    subprocess.run([str(restart), "restart", str(socket_dir)], check=True, timeout=120)
+    after_restart = generations_of(postgres_url, "restarted")
+    time.sleep(3)
+    if writer.poll() is None:  # it reconnected (pool_pre_ping): it must be committing again
+        assert generations_of(postgres_url, "restarted") > after_restart
+        assert RunStore(postgres_url, create=False).get_run("restarted").state == "RUNNING"
+    writer.kill()  # then it dies, as a process may at any time
+    writer.wait(timeout=60)
+    with RunStore(postgres_url, create=False) as db:
+        run = db.get_run("restarted")
+        assert run.state in ("STALE", "FAILED"), run.state  # never RUNNING with no process
+        done = db.generations(run.id).generation.tolist()
+        assert done == list(range(len(done)))
+        checkpoint = db.resume_run(run.id)  # no flag needed
+        assert checkpoint.generation == done[-1]
+
+
+def generations_of(url: str, name: str) -> int:
+    try:
+        with RunStore(url, create=False) as db:
+            return len(db.generations(db.get_run(name).id).generation)
+    except Exception:
+        return 0
