@@ -855,7 +855,7 @@ class RunStore:
             branched_from_merge_id=run.branched_from_merge_id,
             is_stale=self._is_stale(run, now),
             holder=None if run.holder_pid is None else f"{run.holder_pid}@{run.holder_host}",
-            tags=tuple(tag.tag for tag in run.tags),
+            tags=tuple(sorted(tag.tag for tag in run.tags)),
             note=run.note,
         )
 
