@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from antmorph.policies.rules import ASSIGNMENT_DTYPE
@@ -81,6 +80,9 @@ def merge(rules: np.ndarray, assignment: np.ndarray, n_rules: int, seed: int) ->
     old_assignment = np.asarray(assignment)
     if old_assignment.size and (old_assignment.min() < 0 or old_assignment.max() >= current):
         raise ValueError(f"the assignment refers to rules outside [0, {current})")
+    from sklearn.cluster import KMeans  # here, not at import: scikit-learn takes seconds to load,
+    # and every command (and every worker) imports this module, most never to merge
+
     with threadpool_limits(limits=1):
         kmeans = KMeans(n_clusters=int(n_rules), random_state=seed, **KMEANS_SETTINGS).fit(table)
     labels = kmeans.labels_.astype(ASSIGNMENT_DTYPE)
