@@ -379,10 +379,10 @@ class Evaluation(Base):
     @classmethod
     def keys_of(
         cls, session: Session, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[str, str, int]]:
-        """(body, task, episode) of every episode stored for this ES mean and episode length."""
+    ) -> set[tuple[tuple[float, ...], str, int]]:
+        """(ankles, task, episode) of every episode stored for this ES mean and episode length."""
         query = (
-            sa.select(cls.morphology, cls.task, cls.episode)
+            sa.select(cls.ankle_fl, cls.ankle_fr, cls.ankle_bl, cls.ankle_br, cls.task, cls.episode)
             .join(EvaluationBatch, EvaluationBatch.id == cls.batch_id)
             .where(
                 EvaluationBatch.run_id == run_id,
@@ -390,4 +390,4 @@ class Evaluation(Base):
                 EvaluationBatch.max_steps == max_steps,
             )
         )
-        return {tuple(row) for row in session.execute(query)}
+        return {(tuple(row[:4]), row[4], row[5]) for row in session.execute(query)}
