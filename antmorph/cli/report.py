@@ -3,7 +3,6 @@ more robust than model B, and how sure are we)."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 from itertools import combinations
 from pathlib import Path
@@ -60,7 +59,7 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
     )
 
     out = Console(highlight=False)
-    with open_store(db) as store, _snapshot(store):
+    with open_store(db) as store, store.reading():
         chosen = _protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
         rows = build_rows(store, runs, chosen, include_unfinished=include_unfinished)
@@ -117,7 +116,7 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     if len(refs) < 2:
         raise ValueError("compare needs at least two models, runs or presets")
     out = Console(highlight=False)
-    with open_store(db) as store, _snapshot(store):
+    with open_store(db) as store, store.reading():
         chosen = _protocol(store, protocol)
         rows = [_model(store, ref, chosen, include_unfinished) for ref in refs]
     comparisons, bodies = [], []
@@ -154,12 +153,6 @@ _METRIC_WORDS = {
     "novel": "mean novel score",
     "worst_novel": "worst-body score",
 }
-
-
-def _snapshot(store):
-    """One read transaction for the whole command where the store offers it."""
-    reading = getattr(store, "reading", None)
-    return reading() if reading is not None else contextlib.nullcontext()
 
 
 def _protocol(store, name: str):

@@ -92,21 +92,10 @@ def load_policy(
 
 def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
     """The checkpoint kept after ``generation``: one of the run's own, or for a branch, the
-    post-merge checkpoint it started from.
-
-    RunStore has no public read of one generation's checkpoint yet; this reads the store's own
-    models through its read transaction and converts (checksum verified) with its own method,
-    changing nothing. A ``RunStore.checkpoint_at(run_id, generation)`` should replace it.
-    """
-    import sqlalchemy as sa
-
-    from antmorph.store.models import Checkpoint as CheckpointRow
-
-    with store._transaction(write=False) as session:
-        rows = session.scalars(sa.select(CheckpointRow).where(CheckpointRow.run_id == run_id))
-        kept = {row.generation: row for row in rows}
-        if generation in kept:
-            return store._checkpoint(session, kept[generation])
+    post-merge checkpoint it started from."""
+    kept = store.kept_checkpoints(run_id)
+    if generation in kept:
+        return kept[generation]
     start = store.latest_checkpoint(run_id)
     if start is not None and start.generation == generation and start.run_id != run_id:
         return start

@@ -334,6 +334,18 @@ class RunStore:
         with self._transaction(write=False) as session:
             return self._resume_point(session, Run.find_or_raise(session, run_id, self.location))
 
+    def kept_checkpoints(self, run_id: int) -> dict[int, Checkpoint]:
+        """Every checkpoint the run keeps (its snapshots and its rolling latest), by generation;
+        a branch's post-merge starting point is not among them (see :meth:`latest_checkpoint`)."""
+        with self._transaction(write=False) as session:
+            Run.find_or_raise(session, run_id, self.location)
+            rows = session.scalars(
+                sa.select(CheckpointRow)
+                .where(CheckpointRow.run_id == run_id)
+                .order_by(CheckpointRow.generation)
+            )
+            return {row.generation: self._checkpoint(session, row) for row in rows}
+
     def resume_run(self, run_id: int, *, force: bool = False) -> Checkpoint | None:
         """Make this process the run's holder, RUNNING again; return the checkpoint to continue
         from.
