@@ -166,6 +166,12 @@ def test_compare_reports_the_sign_and_scipys_p_value():
     assert flipped.ci_high < 0
 
 
+def test_a_perfect_separation_of_three_runs_says_more_are_needed():
+    result = compare("novel", "A", "B", [5.0, 6.0, 7.0], [1.0, 2.0, 3.0])
+    assert result.p_value == pytest.approx(0.1) and result.cliffs_delta == 1.0
+    assert "smallest p that 3 vs 3 runs can give" in result.sentence
+
+
 def test_compare_claims_nothing_with_too_few_runs():
     for a, b in (([3.0], [1.0]), ([3.0, 4.0], [1.0, 2.0, 0.5])):
         result = compare("worst_novel", "A", "B", a, b)

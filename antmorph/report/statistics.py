@@ -20,6 +20,7 @@ With 3 a side the smallest is 0.1; 5 a side (the paper's seeds) can reach 0.008.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -148,6 +149,9 @@ def _sentence(what, a, b, x, y, difference, wins, pairs, p, delta) -> str:
     reading = (
         "a difference at the 5% level" if p < ALPHA else "no difference shown at the 5% level"
     )
+    floor = 2.0 / math.comb(x.size + y.size, x.size)  # every a above every b, exactly
+    if p >= ALPHA and p <= floor * (1 + 1e-9):
+        reading += f" (the smallest p that {x.size} vs {y.size} runs can give: more runs needed)"
     return (
         f"{a}'s {what} is higher than {b}'s in {_count(wins)} of {pairs} run pairs "
         f"(Cliff's δ = {delta:+.2f}), two-sided Mann–Whitney p = {_p(p)}: {reading}"
