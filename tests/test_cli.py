@@ -160,8 +160,8 @@ def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
     assert "Per-body mean scores" in reported.stdout and "FL+BR-0.37" in reported.stdout
     names = sorted(p.name for p in plots.glob("*.png"))
     assert names == [
-        "novel_score_boxes.png", "rule_strips_run1.png", "score_vs_reduction.png",
-        "training_curves.png",
+        "filmstrip_1_run1.png", "novel_score_boxes.png", "rule_strips_run1.png",
+        "score_vs_reduction.png", "training_curves.png",
     ]  # fmt: skip
     for path in plots.glob("*.png"):
         pixels = image.imread(path)
