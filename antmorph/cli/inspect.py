@@ -243,6 +243,15 @@ def backup(destination, db):
     A WAL database is the .db file plus its -wal file (committed data not yet folded in): never
     copy the .db alone. DEST is a single file (no -wal) that antmorph or sqlite3 open directly.
     """
+    from antmorph.store import StoreError, database_url
+    from antmorph.store.engine import describe, sqlite_file
+
+    url = database_url(db)
+    if sqlite_file(url) is None:  # before connecting: a server's database may be empty or away
+        raise StoreError(
+            f"antmorph db backup copies SQLite files; back up {describe(url)} with the "
+            "server's tools (pg_dump)"
+        )
     with open_store(db) as store:
         size = store.backup(destination)
     click.echo(f"{store.location} → {destination} ({size / 1e6:.1f} MB, checked)")
