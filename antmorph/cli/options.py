@@ -352,3 +352,15 @@ def is_terminal(stream) -> bool:
         return stream.isatty() and os.environ.get("TERM") != "dumb"
     except (AttributeError, ValueError):
         return False
+
+
+def parse_bodies(value: str, option: str):
+    """Bodies from a comma list: 'standard', 'novel' (all 30), FL-0.35, or 0.4/0.4/0.38/0.4."""
+    from antmorph.morphology import by_name, novel
+
+    bodies = []
+    for name in filter(None, (part.strip() for part in value.split(","))):
+        bodies.extend(novel() if name == "novel" else [by_name(name.replace("/", ","))])
+    if not bodies:
+        raise ValueError(f"{option} names no body")
+    return bodies

@@ -9,7 +9,7 @@ import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from antmorph.cli.options import db_option, open_store
+from antmorph.cli.options import db_option, open_store, parse_bodies
 
 console = Console(stderr=True)
 
@@ -43,18 +43,6 @@ def _with_policy_options(command):
 
 def _ref(text: str) -> int | str:
     return int(text) if text.isdigit() else text
-
-
-def _bodies(value: str):
-    """Bodies from a comma list, as `evaluate --morphologies` takes them."""
-    from antmorph.morphology import by_name, novel
-
-    bodies = []
-    for name in filter(None, (part.strip() for part in value.split(","))):
-        bodies.extend(novel() if name == "novel" else [by_name(name.replace("/", ","))])
-    if not bodies:
-        raise ValueError("--morphology names no body")
-    return bodies
 
 
 def _size(_ctx, _param, value: str) -> tuple[int, int]:
@@ -102,7 +90,7 @@ def render(run_ref, db, morphologies, generation, episode, steps, output, size, 
     """
     from antmorph.render import load_policy, record, render_video
 
-    bodies = _bodies(morphologies)
+    bodies = parse_bodies(morphologies, "--morphology")
     with open_store(db) as store:
         policy = load_policy(store, _ref(run_ref), generation, steps)
     path = output or f"{re.sub(r'[^A-Za-z0-9_.+-]+', '_', policy.run_name)}.mp4"
@@ -145,7 +133,7 @@ def view(run_ref, db, morphologies, generation, episode, steps):
     from antmorph.render.viewer import view as open_viewer
 
     check_display()
-    bodies = _bodies(morphologies)
+    bodies = parse_bodies(morphologies, "--morphology")
     with open_store(db) as store:
         policy = load_policy(store, _ref(run_ref), generation, steps)
     open_viewer(bodies, lambda body: record(policy, body, episode))

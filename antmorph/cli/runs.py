@@ -15,6 +15,7 @@ from antmorph.cli.options import (
     db_option,
     make_executor,
     open_store,
+    parse_bodies,
     run_config,
     seed_option,
     with_executor_options,
@@ -237,7 +238,7 @@ def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, as_j
     from antmorph.report.scores import run_scores
     from antmorph.report.tables import evaluation_summary, run_json
 
-    bodies = _morphologies(morphologies)
+    bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
     summaries = []
     with open_store(db) as store, make_executor(executor_kind, workers, ray_address) as executor:
         chosen = resolve_protocol(
@@ -278,20 +279,6 @@ def _episode_progress(label: str, log_format: str, quiet: bool):
             reporter.update(done, total=total, rate=rate)
 
         yield update
-
-
-def _morphologies(value: str | None):
-    """Bodies from a comma list: 'standard', 'novel' (all 30), FL-0.35, or 0.4/0.4/0.38/0.4."""
-    from antmorph.morphology import by_name, novel
-
-    if value is None:
-        return None
-    bodies = []
-    for name in filter(None, (part.strip() for part in value.split(","))):
-        bodies.extend(novel() if name == "novel" else [by_name(name.replace("/", ","))])
-    if not bodies:
-        raise ValueError("--morphologies names no body")
-    return bodies
 
 
 def _ref(text: str) -> int | str:
