@@ -195,3 +195,18 @@ def test_evaluate_user_errors_are_one_line(trained, tmp_path):
         if result.returncode == 1:
             assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
     assert db.read_bytes() == before
+
+
+def test_runs_with_nothing_stored_never_break_the_report(trained, tmp_path):
+    from antmorph.presets import PRESETS
+    from antmorph.store import RunStatus, RunStore
+
+    db = copy_of(trained, tmp_path)
+    with RunStore(db) as store:
+        empty = store.create_run(name="empty", config=PRESETS["demo"].to_dict(), seed=9,
+                                 initial_assignment=None, preset="demo")  # fmt: skip
+        store.set_status(empty, RunStatus.INTERRUPTED)
+    for extra in ((), ("--include-unfinished",)):
+        shown = antmorph("report", *extra, "--plots", str(tmp_path / "plots"), db=db)
+        assert "run 5 empty" in shown.stdout and "Traceback" not in shown.stderr
+

@@ -276,8 +276,10 @@ def _filmstrips(store, rows, directory: Path, steps: int) -> list[Path]:
 
     written = []
     for index, row in enumerate(rows, start=1):
-        members = [s.run for s in row.used] or row.trained
-        if not members:
+        members = [s.run for s in row.used] or [
+            run for run in row.trained if store.latest_checkpoint(run.id) is not None
+        ]
+        if not members:  # nothing trained yet: no ES mean to film
             continue
         path = directory / f"filmstrip_{index}_run{members[0].id}.png"  # frames: PNG only
         bodies = ["standard", _hardest_body(row)]
