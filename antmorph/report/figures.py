@@ -66,7 +66,7 @@ def training_curves(store: RunStore, rows: Sequence[ModelRow], path: Path) -> Pa
                         color=colour[row.identity.key])  # fmt: skip
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
-    ax.set_ylabel("population mean fitness")
+    ax.set_ylabel("population mean fitness (each model's training fitness)")
     ax.set_title("Training curves: mean across runs, band ± std; dotted: merges (→ rules left)")
     if drawn:
         ax.legend(fontsize="small")
