@@ -194,11 +194,13 @@ def presets():
     from antmorph.presets import PRESETS
 
     table = Table(title="presets")
-    for column in ("preset", "model", "generations", "popsize", "merges", "description"):
+    for column in ("preset", "model", "training", "generations", "popsize", "merges",
+                   "description"):  # fmt: skip
         table.add_column(column)
     for name, config in PRESETS.items():
-        table.add_row(name, config.model, str(config.generations), str(config.popsize),
-                      ",".join(map(str, config.merge_at)) or "-", config.description)  # fmt: skip
+        table.add_row(name, config.model, config.training_protocol, str(config.generations),
+                      str(config.popsize), ",".join(map(str, config.merge_at)) or "-",
+                      config.description)  # fmt: skip
     Console().print(table)
 
 
