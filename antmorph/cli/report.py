@@ -118,7 +118,11 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     out = Console(highlight=False)
     with open_store(db) as store, store.reading():
         chosen = _protocol(store, protocol)
-        rows = [_model(store, ref, chosen, include_unfinished) for ref in refs]
+        from antmorph.report.scores import build_rows
+
+        everything = [s.run for s in store.list_runs()]
+        every_row = build_rows(store, everything, chosen, include_unfinished=include_unfinished)
+        rows = [_model(store, ref, every_row, chosen, include_unfinished) for ref in refs]
     comparisons, bodies = [], []
     for a, b in combinations(rows, 2):
         for metric in METRICS:
@@ -172,12 +176,11 @@ def _select_runs(store, run_refs, presets):
     return runs
 
 
-def _model(store, ref: str, protocol, include_unfinished: bool):
-    """A model row from a row label, a model id prefix, a preset or a run."""
+def _model(store, ref: str, rows, protocol, include_unfinished: bool):
+    """A model row from a row label, a model id prefix, a preset or a run (``rows``: every
+    model of the database, built once for all the arguments)."""
     from antmorph.report.scores import build_rows
 
-    everything = [s.run for s in store.list_runs()]
-    rows = build_rows(store, everything, protocol, include_unfinished=include_unfinished)
     for row in rows:
         if ref in (row.label, row.identity.label) or (
             len(ref) >= 6 and row.identity.key.startswith(ref)
