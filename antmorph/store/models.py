@@ -391,3 +391,75 @@ class Evaluation(Base):
             )
         )
         return {(tuple(row[:4]), row[4], row[5]) for row in session.execute(query)}
+
+
+# -- studies (schema 4): a stored plan of tasks, claimed by `antmorph study run` processes ------
+
+STUDY_TASK_KINDS = ("run", "branch", "evaluate", "report")
+STUDY_TASK_STATES = ("PENDING", "RUNNING", "DONE", "FAILED")
+
+
+class Study(Base):
+    """A named plan (``antmorph study create``): its settings as given, the hash of the task
+    list they produced (a second create of the name must produce the same list), and this
+    machine's measured throughput once `study plan` has measured it."""
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(sa.String(128), unique=True)
+    settings: Mapped[dict[str, Any]]
+    plan_hash: Mapped[str] = mapped_column(sa.String(64))
+    created_at: Mapped[float]
+    throughput: Mapped[dict[str, Any] | None]
+
+    tasks: Mapped[list[StudyTask]] = relationship(
+        lazy="raise", order_by="StudyTask.position", cascade="all, delete-orphan"
+    )
+
+
+class StudyTask(Base):
+    """One task of a study: a run, a branch, an evaluation or the report, with its exact spec.
+
+    ``claim`` counts claims: a process takes a task with ``UPDATE … WHERE claim = <seen>``, so of
+    two processes that saw the same free task exactly one gets it, on any backend. A RUNNING
+    task records its holder like a run (:mod:`antmorph.store.liveness`); one whose holder is
+    gone is free again.
+    """
+
+    __tablename__ = "study_tasks"
+    __table_args__ = (
+        sa.UniqueConstraint("study_id", "key"),
+        sa.CheckConstraint(_in("kind", STUDY_TASK_KINDS), name="ck_study_tasks_kind"),
+        sa.CheckConstraint(_in("state", STUDY_TASK_STATES), name="ck_study_tasks_state"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(sa.ForeignKey("studies.id"), index=True)
+    key: Mapped[str] = mapped_column(sa.String(256))
+    kind: Mapped[str] = mapped_column(sa.String(16))
+    position: Mapped[int]
+    spec: Mapped[dict[str, Any]]
+    cost_steps: Mapped[int] = mapped_column(sa.BigInteger)  # at most this many env steps
+    state: Mapped[str] = mapped_column(sa.String(16))
+    claim: Mapped[int] = mapped_column(default=0)
+    attempts: Mapped[int] = mapped_column(default=0)
+    holder_host: Mapped[str | None] = mapped_column(sa.String(255))
+    holder_pid: Mapped[int | None]
+    holder_start: Mapped[str | None] = mapped_column(sa.String(128))
+    heartbeat_at: Mapped[float | None]
+    started_at: Mapped[float | None]
+    finished_at: Mapped[float | None]
+    error: Mapped[str | None] = mapped_column(sa.Text)
+
+
+class StudyTaskDependency(Base):
+    """``task_id`` waits for ``depends_on_id`` to be DONE, or, with ``merge_generation``, only
+    for that task's run to have committed its merge after that generation (a branch starts from
+    the merge, not from the end of its parent)."""
+
+    __tablename__ = "study_task_dependencies"
+
+    task_id: Mapped[int] = mapped_column(sa.ForeignKey("study_tasks.id"), primary_key=True)
+    depends_on_id: Mapped[int] = mapped_column(sa.ForeignKey("study_tasks.id"), primary_key=True)
+    merge_generation: Mapped[int | None]

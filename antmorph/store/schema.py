@@ -34,9 +34,17 @@ from antmorph.store.errors import (
     SchemaTooOldError,
     StoreError,
 )
-from antmorph.store.models import Base, EvaluationProtocol, Meta, RunTag
+from antmorph.store.models import (
+    Base,
+    EvaluationProtocol,
+    Meta,
+    RunTag,
+    Study,
+    StudyTask,
+    StudyTaskDependency,
+)
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """The schema these models describe. Bump it with every change and add the migration below."""
 
 
@@ -81,9 +89,17 @@ def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
                 connection.execute(write, {**key, "crc": integrity.checksum(blob)})
 
 
+def _add_studies(connection: sa.Connection) -> None:
+    """Schema 3 → 4: studies, their tasks and the tasks' dependencies (antmorph study); new
+    tables only, nothing already stored changes."""
+    for model in (Study, StudyTask, StudyTaskDependency):
+        model.__table__.create(connection)
+
+
 MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
     1: _add_evaluation_protocols,
     2: _add_holders_checksums_and_labels,
+    3: _add_studies,
 }
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
