@@ -100,13 +100,13 @@ def main() -> None:
 
 
 def _register() -> None:
-    from antmorph.cli import inspect, manage, render, report, runs
+    from antmorph.cli import inspect, manage, render, report, runs, study
 
     for command in (
         runs.run, runs.resume, runs.branch, runs.evaluate, report.report, report.compare,
         inspect.runs, inspect.show, inspect.export, inspect.db, inspect.presets,
         render.render, render.view,
-        manage.rm, manage.rename, manage.tag, manage.note,
+        manage.rm, manage.rename, manage.tag, manage.note, study.study,
     ):  # fmt: skip
         main.add_command(command)
 

@@ -1,0 +1,469 @@
+"""`antmorph study`: the paper's whole experiment (or a smaller one) as one stored plan.
+
+create → plan → run → report; show and list say where a study stands. See docs/study.md.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from antmorph.cli.options import (
+    MERGE_AT,
+    check_workers,
+    db_option,
+    make_executor,
+    open_store,
+    parse_bodies,
+    with_executor_options,
+    with_progress_options,
+)
+from antmorph.cli.progress import Field, progress_reporter
+
+STUDY_FIELDS = (
+    Field("running", "running", keep=2),
+    Field("steps_per_s", "steps/s", "{:.0f}", suffix=True, keep=1),
+)
+
+
+@click.group()
+def study() -> None:
+    """A stored plan of runs, branches, evaluations and the report, run by `study run`.
+
+    `antmorph study create NAME --scale quick` stores every task with its exact config;
+    `study plan NAME` estimates the cost; `study run NAME` (any number of processes, on any
+    machines sharing the database) executes what is ready until the study is done; kill it
+    at any moment and run it again: it continues, with results identical to an uninterrupted
+    study. Scales: paper (the paper exactly), medium (about a day on 2 cores), quick (about an
+    hour on 2 cores); `antmorph study create --help` says what each can and cannot show.
+    """
+
+
+@study.command()
+@click.argument("name")
+@db_option
+@click.option("--scale", "scale_name", default="paper", show_default=True,
+              type=click.Choice(["paper", "medium", "quick"]),
+              help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
+              "seeds, protocol paper (about 1,000 core-hours). medium: 320 generations of 64 × "
+              "500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores): the "
+              "ant stands and starts to move; enough runs for the robustness tests, not the "
+              "paper's gaits. quick: 80 generations of 40 × 400 steps, static, αABCD and "
+              "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
+              "3 episodes × 400 steps), about an hour on 2 cores: the whole pipeline and the "
+              "first phase of learning (standing), not walking, so not the paper's "
+              "findings.")  # fmt: skip
+@click.option("--seeds", default=None,
+              help="A count (5: seeds 0-4) or a comma list (0,1,2) [default: the scale's].")
+@click.option("--models", default=None,
+              help="Comma list of presets [paper, medium: Table 1's eight; quick: static,abcd,"
+              "evolve-merge]; a model that merges also gets branches from its first merges.")
+@click.option("--protocol", default=None,
+              help="Evaluation protocol [default: the scale's]: paper, quick, study-quick, one "
+              "stored before, or a NEW name for what --morphologies/--episodes/--episode-steps "
+              "define.")  # fmt: skip
+@click.option("--morphologies", help="Bodies of a new protocol (as `antmorph evaluate`).")
+@click.option("--episodes", type=click.IntRange(min=1), help="Episodes per body of a new protocol.")
+@click.option("--episode-steps", "eval_steps", type=click.IntRange(min=1),
+              help="Steps per episode of a new protocol.")  # fmt: skip
+@click.option("--set", "settings", multiple=True, metavar="NAME=VALUE",
+              help="A setting of every run, over the scale's (repeatable): --set popsize=8.")
+@click.option("--merge-at", type=MERGE_AT,
+              help="Merge schedule of the models that merge [default: the paper's, scaled].")
+@click.option("--branches", type=click.IntRange(min=0), default=4, show_default=True,
+              help="Branch from this many of a merging run's first merges (never its last).")
+@click.option("--report-dir", type=click.Path(file_okay=False),
+              help="Where the final report task writes Table 1 and the figures [default: "
+              "./NAME-report, made absolute now].")  # fmt: skip
+def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes, eval_steps,
+           settings, merge_at, branches, report_dir):  # fmt: skip
+    """Store study NAME: every run, branch, evaluation and the report, with dependencies.
+
+    Creating the same study again changes nothing; another plan under an existing name is
+    refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
+    """
+    from antmorph.study import build_plan, get_scale
+    from antmorph.study.tasks import StudyStore
+
+    scale = get_scale(scale_name)
+    seed_list = _seeds(seeds, scale.seeds)
+    model_list = _models(models, scale.models)
+    overrides = _overrides(settings)
+    with _maybe_store(db) as store:
+        chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
+    out = str(Path(report_dir or f"{name}-report").resolve())
+    plan = build_plan(name, scale, seeds=seed_list, models=model_list, protocol=chosen,
+                      overrides=overrides, merge_at=merge_at, branches=branches,
+                      report_dir=out)  # fmt: skip
+    with open_store(db, create=True) as store, StudyStore(store.url) as studies:
+        if name in studies.names() and studies.get(name).plan_hash == plan.hash:
+            created = False
+        else:
+            if name in studies.names():
+                studies.create(plan)  # raises: another plan under this name
+            store.define_protocol(chosen.name, chosen.definition)
+            _, created = studies.create(plan)
+    runs = sum(t.kind == "run" for t in plan.tasks)
+    branched = sum(t.kind == "branch" for t in plan.tasks)
+    verb = "created" if created else "exists, unchanged:"
+    click.echo(
+        f"study {name} {verb} {len(plan.tasks)} tasks ({runs} runs, {branched} branches, "
+        f"{runs + branched} evaluations under protocol {chosen.name}, 1 report into {out}); "
+        f"next: antmorph study plan {name}, then antmorph study run {name}", err=True,
+    )  # fmt: skip
+
+
+@study.command(name="plan")
+@click.argument("name")
+@db_option
+@click.option("--cores", default=None,
+              help="Comma list of core counts to give wall times for [default: this machine's, "
+              "64, 512].")  # fmt: skip
+@click.option("--measure", is_flag=True,
+              help="Measure this machine's throughput again (otherwise the stored measurement, "
+              "made the first time).")  # fmt: skip
+@click.option("--measure-seconds", type=click.FloatRange(min=0.1), default=3.0,
+              show_default=True, help="Seconds of episodes per network when measuring.")
+@click.option("--json", "as_json", is_flag=True, help="Print the estimate as JSON.")
+def plan_command(name, db, cores, measure, measure_seconds, as_json):
+    """Estimate study NAME's cost: env steps, core-hours, wall time on N cores.
+
+    Throughput is measured here once (control steps per second of one process, per network of
+    the study, training episodes) and stored with the study; steps are upper bounds (episodes
+    that end early cost less).
+    """
+    from antmorph.exec.base import available_cores
+    from antmorph.study.cost import estimate, measure_throughput
+    from antmorph.study.tasks import StudyStore
+
+    counts = _int_list(cores, "--cores") if cores else [available_cores(), 64, 512]
+    with open_store(db) as store, StudyStore(store.url) as studies:
+        info = studies.get(name)
+        throughput = info.throughput
+        if measure or throughput is None:
+            throughput = measure_throughput(info, measure_seconds)
+            studies.set_throughput(name, throughput)
+    result = estimate(info, throughput, counts)
+    if as_json:
+        click.echo(json.dumps({
+            "study": name, "steps": result.steps, "total_steps": result.total_steps,
+            "core_hours": result.core_hours, "critical_path_hours": result.critical_path_hours,
+            "wall_hours": {str(n): h for n, h in result.wall_hours.items()},
+            "throughput": throughput,
+        }, indent=1))  # fmt: skip
+        return
+    out = Console(highlight=False)
+    table = Table(title=f"study {name}: cost at most (episodes that end early cost less)")
+    for column in ("tasks", "env steps"):
+        table.add_column(column, justify="right")
+    for kind, steps in result.steps.items():
+        n = sum(t.kind == kind for t in info.tasks)
+        table.add_row(f"{n} {kind}", f"{steps:,}")
+    table.add_row("total", f"{result.total_steps:,}")
+    out.print(table)
+    rates = ", ".join(f"{k} {v:,.0f}" for k, v in throughput["steps_per_s"].items())
+    measured = time.strftime("%Y-%m-%d %H:%M", time.localtime(throughput["measured_at"]))
+    out.print(f"throughput on {throughput['host']} ({measured}, one process, control steps/s): "
+              f"{rates}", markup=False)  # fmt: skip
+    out.print(f"core-hours: {result.core_hours:,.1f}; critical path (unlimited cores): "
+              f"{_hours(result.critical_path_hours)}", markup=False)  # fmt: skip
+    for n, hours in result.wall_hours.items():
+        out.print(f"wall time on {n} cores: {_hours(hours)}", markup=False)
+
+
+@study.command()
+@click.argument("name")
+@db_option
+@click.option("--json", "as_json", is_flag=True, help="Print every task as JSON.")
+def show(name, db, as_json):
+    """Every task of study NAME: state, run progress, holder, what it waits for."""
+    from antmorph.study.tasks import StudyStore
+
+    with open_store(db) as store, StudyStore(store.url) as studies:
+        info = studies.get(name)
+        runs = {s.run.name: s for s in store.list_runs()}
+    tasks = [_task_json(task, runs) for task in info.tasks]
+    if as_json:
+        click.echo(json.dumps({"study": name, "settings": info.settings, "counts": info.counts(),
+                               "tasks": tasks}, indent=1))  # fmt: skip
+        return
+    table = Table(title=f"study {name} ({info.settings['scale']} scale, protocol "
+                  f"{info.settings['protocol']}): " + ", ".join(
+                      f"{n} {s}" for s, n in info.counts().items() if n))  # fmt: skip
+    for column in ("task", "state", "progress", "run", "holder"):
+        table.add_column(column)
+    for task in tasks:
+        state = task["state"] + (" (stale)" if task["stale"] else "")
+        table.add_row(task["key"], state, task["progress"], task["run"] or "-",
+                      task["holder"] or "-")  # fmt: skip
+    Console(highlight=False).print(table)
+    for task in info.tasks:
+        if task.error:
+            click.echo(f"{task.key} failed: {task.error.splitlines()[0]}")
+
+
+@study.command(name="list")
+@db_option
+def list_command(db):
+    """Every study in the database, with its progress."""
+    from antmorph.study.tasks import StudyStore
+
+    with open_store(db) as store, StudyStore(store.url) as studies:
+        infos = [studies.get(name) for name in studies.names()]
+    table = Table(title="studies")
+    for column in ("study", "scale", "seeds", "models", "protocol", "tasks done"):
+        table.add_column(column)
+    for info in infos:
+        counts, s = info.counts(), info.settings
+        table.add_row(info.name, s["scale"], ",".join(map(str, s["seeds"])), ",".join(s["models"]),
+                      s["protocol"], f"{counts['DONE']}/{len(info.tasks)}")  # fmt: skip
+    Console(highlight=False).print(table)
+
+
+@study.command(name="run")
+@click.argument("name")
+@db_option
+@click.option("--concurrent-runs", "concurrent", type=click.IntRange(min=1), default=1,
+              show_default=True,
+              help="Tasks at once in this process. On Ray they share the cluster's actors, so "
+              "one run's ES update overlaps the others' rollouts (4 or more on a cluster); on "
+              "the pool each gets its own --workers processes.")  # fmt: skip
+@click.option("--retry-failed", is_flag=True, help="Run FAILED tasks again.")
+@with_executor_options
+@with_progress_options
+def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_address,
+                log_format, quiet):  # fmt: skip
+    """Execute study NAME's ready tasks until it is done, then write its report.
+
+    Idempotent and resumable: SIGKILL it at any moment and run it again (here or on another
+    machine with the same database) and it continues, with results identical to an
+    uninterrupted study. Several `study run` processes share the work; none takes a task
+    another live process holds. Ctrl-C stops after the current generations.
+    """
+    from antmorph.study.runner import StudyRunner
+    from antmorph.study.tasks import StudyStore
+
+    if executor_kind == "pool":
+        check_workers(workers, warn=lambda message: None)
+    with open_store(db) as store, StudyStore(store.url) as studies:
+        info = studies.get(name)
+        if retry_failed:
+            studies.retry_failed(name)
+        url = store.url
+    total = len(info.tasks)
+    started = time.perf_counter()
+    with progress_reporter(total, info.counts()["DONE"], f"study {name}", fields=STUDY_FIELDS,
+                           unit="task", log_format=log_format, quiet=quiet,
+                           every_s=10.0) as reporter:  # fmt: skip
+        events = _events(reporter, url, name)
+        with _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick:
+            outcome = StudyRunner(url, name, pick, concurrent=concurrent, events=events).run()
+        with StudyStore(url) as studies:
+            final = studies.get(name)
+    seconds = time.perf_counter() - started
+    counts = final.counts()
+    if outcome.interrupted:
+        reporter.summary(f"interrupted: {counts['DONE']}/{total} tasks done; continue with "
+                         f"`antmorph study run {name}`", event="interrupted")  # fmt: skip
+        raise SystemExit(130)
+    if counts["FAILED"]:
+        first = outcome.failed[0] if outcome.failed else f"see antmorph study show {name}"
+        raise ValueError(f"study {name}: {counts['FAILED']} tasks failed ({first}); fix, then "
+                         f"`antmorph study run {name} --retry-failed`")  # fmt: skip
+    if final.done:
+        out = final.settings.get("report_dir")
+        reporter.summary(f"study {name} done: {total} tasks in {seconds:.0f} s here; report in "
+                         f"{out}", study=name, seconds=round(seconds, 1))  # fmt: skip
+    else:
+        reporter.summary(f"study {name}: {counts['DONE']}/{total} tasks done; the rest are "
+                         "held by other processes", study=name)  # fmt: skip
+
+
+@study.command()
+@click.argument("name")
+@db_option
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Directory for Table 1 (table1.txt, report.json) and figures/ [default: the "
+              "study's report directory]; also becomes the study's report directory.")  # fmt: skip
+def report(name, db, out):
+    """Write study NAME's report now (Table 1 and the `report --plots` figures), done or not:
+    a model appears once its runs are finished and evaluated."""
+    from antmorph.study.runner import write_report
+    from antmorph.study.tasks import StudyStore
+
+    with open_store(db) as store, StudyStore(store.url) as studies:
+        if out is not None:
+            studies.set_report_dir(name, str(Path(out).resolve()))
+        info = studies.get(name)
+        directory = write_report(store, info, info.settings["report_dir"])
+    click.echo((directory / "table1.txt").read_text(), nl=False)
+    click.echo(f"wrote {directory}", err=True)
+
+
+# -- helpers --------------------------------------------------------------------------------------
+
+
+def _seeds(text: str | None, default: int) -> list[int]:
+    if text is None:
+        return list(range(default))
+    values = _int_list(text, "--seeds")
+    if len(values) == 1 and "," not in text:
+        return list(range(values[0]))
+    return values
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"{option} takes a count or a comma list of integers, got {text!r}") \
+            from None
+    if not values or any(v < 0 for v in values):
+        raise ValueError(f"{option} takes non-negative integers, got {text!r}")
+    return values
+
+
+def _models(text: str | None, default) -> list[str]:
+    from antmorph.presets import get_preset
+
+    models = list(default) if text is None else [m.strip() for m in text.split(",") if m.strip()]
+    for model in models:
+        get_preset(model)  # one line naming the presets
+    return models
+
+
+def _overrides(settings) -> dict:
+    from antmorph.presets import parse_setting
+
+    overrides = {}
+    for item in settings:
+        key, equals, value = item.partition("=")
+        if not equals:
+            raise ValueError(f"--set takes NAME=VALUE, got {item!r}")
+        if key.strip() == "merge_at":
+            raise ValueError("--set merge_at: use --merge-at (it applies to the models that merge)")
+        overrides[key.strip()] = parse_setting(key.strip(), value)
+    return overrides
+
+
+class _NoProtocols:
+    """Where the database does not exist yet: only the built-in protocols are known."""
+
+    def protocols(self):
+        return []
+
+
+def _maybe_store(db):
+    from contextlib import nullcontext
+
+    from antmorph.store.engine import database_url, sqlite_file
+
+    path = sqlite_file(database_url(db))
+    if path is not None and not path.exists():
+        return nullcontext(_NoProtocols())
+    return open_store(db)
+
+
+def _protocol(store, scale, name, morphologies, episodes, steps):
+    from antmorph.evaluate import resolve_protocol
+    from antmorph.study import SCALES
+
+    own = {s.protocol.name: s.protocol for s in SCALES.values()}
+    options = (morphologies, episodes, steps)
+    if all(o is None for o in options) and (name is None or name in own):
+        return own[name] if name else scale.protocol
+    bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
+    return resolve_protocol(store, name, bodies=bodies, episodes=episodes, max_steps=steps)
+
+
+def _task_json(task, runs) -> dict:
+    run_name = task.spec.get("name") or task.spec.get("run")
+    summary = runs.get(run_name)
+    progress = "-"
+    if task.kind in ("run", "branch") and summary is not None:
+        done = (summary.last_generation + 1) if summary.last_generation is not None else 0
+        progress = f"{done}/{task.spec['config']['generations']} generations"
+    elif task.kind in ("run", "branch"):
+        progress = f"0/{task.spec['config']['generations']} generations"
+    return {
+        "key": task.key, "kind": task.kind, "state": task.state, "stale": task.stale,
+        "run": run_name if summary is not None else None, "progress": progress,
+        "holder": task.holder, "attempts": task.attempts, "depends": list(task.depends),
+        "cost_steps": task.cost_steps, "error": task.error,
+    }  # fmt: skip
+
+
+def _hours(hours: float) -> str:
+    return f"{hours * 60:.0f} min" if hours < 2 else f"{hours:.1f} h ({hours / 24:.1f} days)"
+
+
+def _events(reporter, url, name):
+    """The runner's events as progress: a line per task started and ended, and a progress
+    update (tasks done, tasks running, steps/s over the last minute) after each generation."""
+    from antmorph.study.runner import Events
+
+    state = {"done": reporter.completed, "running": 0, "steps": []}
+
+    def started(task):
+        state["running"] += 1
+        reporter.note(f"started {task.key}", event="task_started", task=task.key)
+        _update()
+
+    def finished(task, seconds):
+        state["done"] += 1
+        state["running"] -= 1
+        reporter.note(f"done {task.key} in {seconds:.0f} s", event="task_done", task=task.key,
+                      seconds=round(seconds, 1))  # fmt: skip
+        _update()
+
+    def failed(task, message):
+        state["running"] -= 1
+        reporter.warn(f"task {task.key} failed: {message}")
+        _update()
+
+    def generation(task, report):
+        now = time.monotonic()
+        state["steps"] = [(t, s) for t, s in state["steps"] if now - t < 60] + [
+            (now, report.env_steps)]  # fmt: skip
+        _update()
+
+    def _update():
+        window = state["steps"]
+        rate = None
+        if len(window) > 1 and window[-1][0] > window[0][0]:
+            rate = sum(s for _, s in window[1:]) / (window[-1][0] - window[0][0])
+        reporter.update(state["done"], running=state["running"], steps_per_s=rate)
+
+    return Events(started=started, finished=finished, failed=failed, generation=generation,
+                  warn=reporter.warn)  # fmt: skip
+
+
+class _Executors:
+    """One executor per slot on the pool and serial executors; one shared by all on Ray."""
+
+    def __init__(self, kind, workers, address, slots, warn) -> None:
+        self.kind, self.workers, self.address, self.warn = kind, workers, address, warn
+        self.made: dict[int, object] = {}
+        import threading
+
+        self._lock = threading.Lock()
+
+    def __enter__(self):
+        return self.pick
+
+    def pick(self, slot: int):
+        key = 0 if self.kind == "ray" else slot
+        with self._lock:
+            if key not in self.made:
+                self.made[key] = make_executor(self.kind, self.workers, self.address,
+                                               warn=self.warn)  # fmt: skip
+            return self.made[key]
+
+    def __exit__(self, *exc) -> None:
+        for executor in self.made.values():
+            executor.close()

@@ -1,0 +1,140 @@
+"""A study's tasks from its models × seeds × scale: what `antmorph study create` stores.
+
+Every task carries what it needs to run on any machine: a run its exact config (``to_dict``) and
+a deterministic name, so that a task restarted after a kill finds and resumes its own run; a
+branch its parent task and merge; an evaluation its target and protocol; the report its
+directory. Tasks are ordered so that the runs that gate branches start first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from antmorph.evaluate import EvaluationProtocol
+from antmorph.presets import RunConfig, configure, get_preset
+from antmorph.study.scales import BRANCHED_MERGES, Scale
+
+REPORT_KEY = "report"
+
+
+@dataclass(frozen=True)
+class PlannedTask:
+    key: str
+    kind: str  # run, branch, evaluate, report
+    spec: dict[str, Any]
+    cost_steps: int  # env steps at most (episodes that end early cost less)
+    depends: tuple[tuple[str, int | None], ...] = ()  # (task key, merge generation or None)
+
+
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    settings: dict[str, Any]
+    tasks: tuple[PlannedTask, ...] = field(default=())
+
+    @property
+    def hash(self) -> str:
+        """What a second `study create` of the same name must reproduce exactly."""
+        content = {
+            "settings": {k: v for k, v in self.settings.items() if k != "report_dir"},
+            "tasks": [[t.key, t.kind, t.spec, t.cost_steps, list(t.depends)] for t in self.tasks],
+        }
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+
+def build_plan(
+    name: str,
+    scale: Scale,
+    *,
+    seeds: Sequence[int],
+    models: Sequence[str],
+    protocol: EvaluationProtocol,
+    overrides: dict[str, Any] | None = None,
+    merge_at: tuple[int, ...] | None = None,
+    branches: int = BRANCHED_MERGES,
+    report_dir: str | None = None,
+) -> Plan:
+    """The plan; a ValueError names the first bad model, seed list or setting."""
+    _check_unique("seed", list(seeds))
+    _check_unique("model", list(models))
+    if not models:
+        raise ValueError("a study needs at least one model")
+    overrides = dict(overrides or {})
+    configs = {model: _config(model, scale, overrides, merge_at) for model in models}
+    order = sorted(models, key=lambda m: (not configs[m].merge_at, list(models).index(m)))
+    runs, branched, evaluations = [], [], []
+    for model in order:
+        for seed in seeds:
+            run = _run_task(name, model, seed, configs[model])
+            runs.append(run)
+            branched += _branch_tasks(run, configs[model], seed, branches)
+    for task in [*runs, *branched]:
+        evaluations.append(_evaluate_task(task, protocol))
+    report = PlannedTask(
+        REPORT_KEY, "report", {"protocol": protocol.name, "out": report_dir}, 0,
+        tuple((task.key, None) for task in evaluations),
+    )  # fmt: skip
+    settings = {
+        "scale": scale.name, "seeds": list(seeds), "models": list(models),
+        "protocol": protocol.name, "protocol_definition": protocol.definition,
+        "overrides": overrides, "merge_at": None if merge_at is None else list(merge_at),
+        "branches": branches, "report_dir": report_dir,
+    }  # fmt: skip
+    return Plan(name, settings, (*runs, *branched, *evaluations, report))
+
+
+def _check_unique(what: str, values: list) -> None:
+    repeated = sorted({str(v) for v in values if values.count(v) > 1})
+    if repeated:
+        raise ValueError(f"the {what} list repeats {', '.join(repeated)}: each {what} once")
+
+
+def _config(model: str, scale: Scale, overrides: dict[str, Any], merge_at) -> RunConfig:
+    """The preset at the scale: the scale's budget, the overrides, and for a model that merges,
+    the scale's merge schedule (or the one asked for)."""
+    base = get_preset(model)
+    changes = {**scale.settings(), **overrides}
+    merges = base.merge_at and (merge_at if merge_at is not None else scale.merge_at)
+    changes["merge_at"] = tuple(merges or ())
+    try:
+        return configure(base, changes)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"model {model}: {error}") from None
+
+
+def _run_task(study: str, model: str, seed: int, config: RunConfig) -> PlannedTask:
+    spec = {"preset": model, "seed": seed, "name": f"{study}-{model}-s{seed}",
+            "config": config.to_dict()}  # fmt: skip
+    return PlannedTask(f"run/{model}/s{seed}", "run", spec, _steps(config, config.generations))
+
+
+def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) -> list[PlannedTask]:
+    """Branches from the run's merges but the last (whose rule set is the run's own end)."""
+    tasks, rules = [], config.policy_spec(seed).n_rules if config.model != "static" else 0
+    branch_config = config.replace(merge_at=())
+    for generation in config.merge_at[:-1][:limit]:
+        rules = max(1, rules // 2)
+        spec = {
+            "preset": run.spec["preset"], "seed": seed, "parent": run.key,
+            "merge_generation": generation, "rules": rules,
+            "name": f"{run.spec['name']}-{rules}rules", "config": branch_config.to_dict(),
+        }  # fmt: skip
+        tasks.append(PlannedTask(
+            f"branch/{run.spec['preset']}/s{seed}/{rules}rules", "branch", spec,
+            _steps(config, config.generations - generation), ((run.key, generation),),
+        ))  # fmt: skip
+    return tasks
+
+
+def _evaluate_task(target: PlannedTask, protocol: EvaluationProtocol) -> PlannedTask:
+    spec = {"target": target.key, "run": target.spec["name"], "protocol": protocol.name}
+    cost = protocol.size * protocol.max_steps
+    return PlannedTask(f"evaluate/{target.key}", "evaluate", spec, cost, ((target.key, None),))
+
+
+def _steps(config: RunConfig, generations: int) -> int:
+    return generations * config.popsize * config.episode_steps

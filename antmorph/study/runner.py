@@ -1,0 +1,299 @@
+"""`antmorph study run`: execute a study's ready tasks, K at a time, until none is left.
+
+Each of the K slots is a thread that claims a task (:mod:`antmorph.study.tasks`), runs it and
+records how it ended. Every task is idempotent by construction: a run or branch has a
+deterministic name, so a task claimed again after its process died finds its run and resumes
+it (the run loop's own guarantee makes the result identical to an uninterrupted run); an
+evaluation adds only the episodes not stored yet; the report rewrites its files. So a SIGKILL at
+any moment loses at most the generation or the chunk of episodes in flight.
+
+The slots share the workers: on Ray, one executor whose actors queue the chunks of every run, so
+while one run's master does its ES update and commit, the other runs' rollouts keep the actors
+busy; on the process pool, each slot has its own workers and the kernel shares the cores.
+Ctrl-C asks every slot to stop after its current generation (or chunk of episodes); a second
+Ctrl-C stops at once (the runs then resume from their last commit, as after a kill).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from antmorph import experiment
+from antmorph.evaluate import EvaluationProtocol, evaluate_run
+from antmorph.presets import RunConfig
+from antmorph.store import RunStatus, RunStore, UnknownRunError
+from antmorph.study.tasks import StudyInfo, StudyStore, TaskInfo
+
+POLL_S = 2.0
+"""How often an idle slot looks for a task that another process's work has made ready."""
+
+REPORT_COLUMNS = 160
+"""Width of the report's text tables."""
+
+HEARTBEAT_S = 30.0
+"""How often the tasks this process holds beat (a holder on another host is judged by it)."""
+
+
+class StudyStopped(KeyboardInterrupt):
+    """Raised inside a slot's task at its next commit once the study was asked to stop; the run
+    loop treats it as Ctrl-C (INTERRUPTED, resumable)."""
+
+
+@dataclass
+class Events:
+    """What the runner tells the progress display, from any slot (calls are serialised)."""
+
+    started: Callable[[TaskInfo], None] = lambda task: None
+    finished: Callable[[TaskInfo, float], None] = lambda task, seconds: None
+    failed: Callable[[TaskInfo, str], None] = lambda task, message: None
+    generation: Callable[[TaskInfo, object], None] = lambda task, report: None
+    episodes: Callable[[TaskInfo, int, int], None] = lambda task, done, total: None
+    warn: Callable[[str], None] = lambda message: None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __call__(self, name: str, *args) -> None:
+        with self.lock:
+            getattr(self, name)(*args)
+
+
+@dataclass
+class Outcome:
+    done: int = 0
+    failed: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+
+class StudyRunner:
+    """Runs one study's tasks in ``concurrent`` slots; ``executor_for(slot)`` gives each slot's
+    executor (the same object for every slot when it is shared)."""
+
+    def __init__(self, target, name: str, executor_for, *, concurrent: int = 1,
+                 events: Events | None = None, poll_s: float = POLL_S) -> None:  # fmt: skip
+        self.target, self.name, self.executor_for = target, name, executor_for
+        self.concurrent, self.events, self.poll_s = concurrent, events or Events(), poll_s
+        self.stop = threading.Event()
+        self.outcome = Outcome()
+        self._held: dict[int, TaskInfo] = {}
+        self._lock = threading.Lock()
+
+    def run(self) -> Outcome:
+        with StudyStore(self.target) as studies:
+            study = studies.get(self.name)
+        slots = [threading.Thread(target=self._slot, args=(i, study), daemon=True,
+                                  name=f"study-slot-{i}") for i in range(self.concurrent)]
+        beat = threading.Thread(target=self._beat, daemon=True, name="study-heartbeat")
+        for thread in (*slots, beat):
+            thread.start()
+        try:
+            for thread in slots:
+                while thread.is_alive():
+                    thread.join(timeout=0.5)
+        except KeyboardInterrupt:
+            self.outcome.interrupted = True
+            self.stop.set()
+            self.events("warn", "stopping: every task stops after its current generation or "
+                                "chunk of episodes (Ctrl-C again to stop now)")  # fmt: skip
+            for thread in slots:
+                while thread.is_alive():
+                    thread.join(timeout=0.5)
+        self.stop.set()
+        return self.outcome
+
+    # -- one slot --------------------------------------------------------------------------------
+
+    def _slot(self, slot: int, study: StudyInfo) -> None:
+        with StudyStore(self.target) as studies, RunStore(self.target, create=False) as store:
+            while not self.stop.is_set():
+                task = studies.claim(study.id)
+                if task is None:
+                    if self._finished(studies):
+                        return
+                    self.stop.wait(self.poll_s)
+                    continue
+                self._hold(task)
+                self._execute(slot, task, studies, store, study)
+                self._hold(task, release=True)
+
+    def _finished(self, studies: StudyStore) -> bool:
+        """Nothing left this process could ever claim: every task DONE, FAILED or waiting on a
+        FAILED one. Tasks running in other processes (or whose merge is to come) mean wait."""
+        info = studies.get(self.name)
+        blocked = _blocked(info)
+        return all(t.state == "DONE" or t.key in blocked for t in info.tasks)
+
+    def _execute(self, slot, task: TaskInfo, studies: StudyStore, store: RunStore, study) -> None:
+        started = time.perf_counter()
+        self.events("started", task)
+        try:
+            execute(task, store, self.executor_for(slot), study, self.events, self.stop)
+        except (KeyboardInterrupt, experiment.RunInterruptedError):
+            studies.release(task)
+            return
+        except Exception as error:
+            message = f"{type(error).__name__}: {error}".splitlines()[0]
+            studies.fail(task, message + "\n" + traceback.format_exc())
+            with self._lock:
+                self.outcome.failed.append(f"{task.key}: {message}")
+            self.events("failed", task, message)
+            return
+        studies.finish(task)
+        with self._lock:
+            self.outcome.done += 1
+        self.events("finished", task, time.perf_counter() - started)
+
+    def _hold(self, task: TaskInfo, *, release: bool = False) -> None:
+        with self._lock:
+            if release:
+                self._held.pop(task.id, None)
+            else:
+                self._held[task.id] = task
+
+    def _beat(self) -> None:
+        with StudyStore(self.target) as studies:
+            while not self.stop.wait(HEARTBEAT_S):
+                with self._lock:
+                    held = list(self._held.values())
+                with contextlib.suppress(Exception):  # a missed beat is retried; never fatal
+                    studies.heartbeat(held)
+
+
+def _blocked(info: StudyInfo) -> set[str]:
+    """Keys of tasks that can never run: FAILED, or depending (at any depth) on a FAILED one."""
+    by_key = {t.key: t for t in info.tasks}
+    blocked = {t.key for t in info.tasks if t.state == "FAILED"}
+    changed = True
+    while changed:
+        changed = False
+        for task in info.tasks:
+            if task.key not in blocked and any(d in blocked for d in task.depends):
+                blocked.add(task.key)
+                changed = True
+    return blocked | {k for k in by_key if k in blocked}
+
+
+# -- what each kind of task does ----------------------------------------------------------------
+
+
+def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events: Events,
+            stop: threading.Event) -> None:  # fmt: skip
+    """Do the task, or what is left of it (it may have been started by a process now dead)."""
+    def listener(report) -> None:
+        events("generation", task, report)
+        if stop.is_set():
+            raise StudyStopped
+
+    def progress(done: int, total: int) -> None:
+        events("episodes", task, done, total)
+        if stop.is_set() and done < total:
+            raise StudyStopped
+
+    kind = task.kind
+    if kind == "run":
+        _run(task.spec, store, executor, listener)
+    elif kind == "branch":
+        _branch(task, store, executor, study, listener)
+    elif kind == "evaluate":
+        protocol = EvaluationProtocol.from_definition(
+            study.settings["protocol"], study.settings["protocol_definition"]
+        )
+        result = evaluate_run(store, task.spec["run"], executor, protocol, progress=progress)
+        if not result.complete:
+            raise RuntimeError(f"evaluation of {task.spec['run']} is incomplete")
+    elif kind == "report":
+        write_report(store, study, task.spec.get("out") or study.settings.get("report_dir"))
+    else:
+        raise ValueError(f"unknown task kind {kind!r}")
+
+
+def _existing(store: RunStore, name: str):
+    try:
+        return store.get_run(name)
+    except UnknownRunError:
+        return None
+
+
+def _run(spec: dict, store: RunStore, executor, listener) -> None:
+    run = _existing(store, spec["name"])
+    if run is None:
+        config = RunConfig.from_dict(spec["config"])
+        experiment.start(store, config, spec["seed"], executor, name=spec["name"],
+                         preset=spec["preset"], listener=listener)  # fmt: skip
+    elif run.status is not RunStatus.FINISHED:
+        _check_config(run, spec)
+        experiment.resume(store, run.id, executor, listener=listener)
+
+
+def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listener) -> None:
+    spec = task.spec
+    run = _existing(store, spec["name"])
+    if run is not None:
+        if run.status is not RunStatus.FINISHED:
+            _check_config(run, spec)
+            experiment.resume(store, run.id, executor, listener=listener)
+        return
+    parent_spec = next(t.spec for t in study.tasks if t.key == spec["parent"])
+    parent = store.get_run(parent_spec["name"])
+    merge = next(
+        (m for m in store.merge_events(parent.id) if m.generation == spec["merge_generation"] - 1),
+        None,
+    )
+    if merge is None:
+        raise RuntimeError(f"run {parent.name} has no merge after generation "
+                           f"{spec['merge_generation']}")  # fmt: skip
+    config = RunConfig.from_dict(spec["config"])
+    experiment.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
+                      name=spec["name"], listener=listener)  # fmt: skip
+
+
+def _check_config(run, spec: dict) -> None:
+    """A run found under a task's name must be the task's run, not one made by hand."""
+    if RunConfig.from_dict(run.config) != RunConfig.from_dict(spec["config"]):
+        raise ValueError(f"run {run.name!r} exists with another config than the study plans; "
+                         "rename or remove it (antmorph rename / rm)")  # fmt: skip
+
+
+@contextlib.contextmanager
+def _columns(width: int):
+    """rich sizes tables from $COLUMNS when it writes to a file."""
+    old = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = str(width)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = old
+
+
+def study_runs(study: StudyInfo) -> list[str]:
+    """The run names of a study's runs and branches, in plan order."""
+    return [t.spec["name"] for t in study.tasks if t.kind in ("run", "branch")]
+
+
+def write_report(store: RunStore, study: StudyInfo, out: str | None) -> Path:
+    """Table 1 (text and JSON) and the `report --plots` figures of the study's runs into
+    ``out`` (default ``./<study>-report``)."""
+    from antmorph.cli.report import report as report_command
+
+    directory = Path(out or f"{study.name}-report")
+    directory.mkdir(parents=True, exist_ok=True)
+    db = store.url.render_as_string(hide_password=False)
+    common = [*study_runs(study), "--db", db, "--protocol", study.settings["protocol"]]
+    for extra, filename in (  # wide tables: the file is read in an editor, not a terminal
+        (["--plots", str(directory / "figures")], "table1.txt"), (["--json"], "report.json"),
+    ):  # fmt: skip
+        text = io.StringIO()
+        with contextlib.redirect_stdout(text), _columns(REPORT_COLUMNS):
+            report_command.main([*common, *extra], standalone_mode=False,
+                                prog_name="antmorph report")  # fmt: skip
+        (directory / filename).write_text(text.getvalue())
+    return directory

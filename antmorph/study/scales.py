@@ -1,0 +1,90 @@
+"""The three sizes of a study: ``paper`` (the paper exactly), ``medium`` (about a day on 2 cores)
+and ``quick`` (about an hour on 2 cores).
+
+A scale fixes the ES budget (population, generations, episode length), the merge schedule of
+Evolve & Merge (the paper's 600/800/1,000/1,200/1,400 of 1,600, scaled to the same fractions of
+the run), the default seeds and models, and the evaluation protocol. Every other setting (σ, lr
+and their decays, the network, the training protocol) stays the preset's. The figures behind the
+choices (env steps per core-second on this machine, what learns at which size) are in
+docs/study.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from antmorph.evaluate import PAPER, QUICK, EvaluationProtocol, default_morphologies
+from antmorph.presets import PAPER_MERGES
+
+PAPER_GENERATIONS = 1600
+TABLE_ONE_PRESETS = (
+    "static", "small-static", "noisy-0.05", "noisy-0.1", "rules-500", "abc", "abcd",
+    "evolve-merge",
+)  # fmt: skip
+"""Table 1's eight trained models; its four other rows are branches of evolve-merge."""
+
+BRANCHED_MERGES = 4
+"""The paper's 6,144, 3,072, 1,536 and 768-rule models: branches from the first four merges
+(the fifth merge's 384 rules are the Evolve & Merge run itself)."""
+
+STUDY_QUICK = EvaluationProtocol("study-quick", tuple(default_morphologies()), 3, 400)
+"""The quick study's evaluation: the 31 bodies, 3 episodes each, as long as its training
+episodes (400 steps): 93 episodes a model and seed, 37,200 steps at most."""
+
+
+@dataclass(frozen=True)
+class Scale:
+    """What a study's runs are given, and what its numbers can and cannot show."""
+
+    name: str
+    popsize: int
+    generations: int
+    episode_steps: int
+    seeds: int
+    models: tuple[str, ...]
+    protocol: EvaluationProtocol
+    shows: str
+
+    @property
+    def merge_at(self) -> tuple[int, ...]:
+        """The paper's merge generations at the same fractions of this scale's run."""
+        return tuple(round(g * self.generations / PAPER_GENERATIONS) for g in PAPER_MERGES)
+
+    def settings(self) -> dict[str, int]:
+        """The RunConfig fields a scale sets on every run (merges: only on models that merge)."""
+        return {
+            "popsize": self.popsize,
+            "generations": self.generations,
+            "episode_steps": self.episode_steps,
+        }
+
+
+PAPER_SCALE = Scale(
+    "paper", 500, PAPER_GENERATIONS, 1000, 5, TABLE_ONE_PRESETS, PAPER,
+    "the paper's Table 1 and figures as published: 12 models × 5 seeds, 1,600 generations of "
+    "500, 1,000-step episodes, 100 evaluation episodes per body; about 1,000 core-hours, a "
+    "cluster's job",
+)  # fmt: skip
+MEDIUM_SCALE = Scale(
+    "medium", 64, 320, 500, 5, TABLE_ONE_PRESETS, QUICK,
+    "all 12 models × 5 seeds at a fifth of the generations, an eighth of the population and "
+    "half-length episodes (merges at 120/160/200/240/280), evaluated with 10 episodes per body: "
+    "enough for the ant to stand and start to move, and for the robustness comparisons to have "
+    "5 runs a side; not the paper's gaits or absolute scores; about a day on 2 cores",
+)  # fmt: skip
+QUICK_SCALE = Scale(
+    "quick", 40, 80, 400, 3, ("static", "abcd", "evolve-merge"), STUDY_QUICK,
+    "static, αABCD and Evolve & Merge with its four branches (7 Table 1 rows) × 3 seeds, 80 "
+    "generations of 40, 400-step episodes, merges at 30/40/50/60/70, 3 evaluation episodes per "
+    "body: the whole pipeline end to end and the first phase of learning (standing up, the "
+    "alive bonus); the ant does not walk yet, so novel scores (distance) stay near 0 and the "
+    "paper's robustness findings cannot show; about an hour on 2 cores",
+)  # fmt: skip
+SCALES = {scale.name: scale for scale in (PAPER_SCALE, MEDIUM_SCALE, QUICK_SCALE)}
+
+
+def get_scale(name: str) -> Scale:
+    try:
+        return SCALES[name]
+    except KeyError:
+        raise ValueError(f"unknown scale {name!r}; choose from {', '.join(SCALES)}") from None

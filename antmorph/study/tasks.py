@@ -1,0 +1,339 @@
+"""The stored side of a study: create it from a plan, claim ready tasks, record how they end.
+
+Claiming is safe with any number of `study run` processes on any number of machines sharing one
+database: a process reads the study's tasks, picks the first free one whose dependencies are met,
+and takes it with ``UPDATE … WHERE id = :id AND claim = :seen`` in a write transaction (SQLite:
+``BEGIN IMMEDIATE``, one writer at a time; PostgreSQL: the row lock of the UPDATE, after which
+the loser's WHERE no longer matches). Exactly one process sees one row changed. A task is free
+when PENDING, or RUNNING with a holder known dead (:mod:`antmorph.store.liveness`: gone from this
+host, or on another host with a heartbeat older than the grace period). A live holder's task is
+never taken.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+
+from antmorph.store import DEFAULT_STALE_AFTER_S, StoreError
+from antmorph.store import liveness as live
+from antmorph.store.engine import database_url, describe
+from antmorph.store.models import MergeEvent, Run, Study, StudyTask, StudyTaskDependency
+from antmorph.store.schema import open_database
+from antmorph.study.plan import Plan
+
+PENDING, RUNNING, DONE, FAILED = "PENDING", "RUNNING", "DONE", "FAILED"
+
+
+class UnknownStudyError(StoreError):
+    """No study of that name."""
+
+
+class TaskLostError(StoreError):
+    """This process no longer holds a task (another process took it over as dead)."""
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    id: int
+    key: str
+    kind: str
+    spec: dict[str, Any]
+    cost_steps: int
+    state: str
+    claim: int
+    holder: str | None
+    attempts: int
+    started_at: float | None
+    finished_at: float | None
+    error: str | None
+    depends: tuple[str, ...]
+    stale: bool = False  # RUNNING, but its holder is dead: the next claim takes it
+
+
+@dataclass(frozen=True)
+class StudyInfo:
+    id: int
+    name: str
+    settings: dict[str, Any]
+    plan_hash: str
+    created_at: float
+    throughput: dict[str, Any] | None
+    tasks: tuple[TaskInfo, ...]
+
+    def counts(self) -> dict[str, int]:
+        states = [PENDING, RUNNING, DONE, FAILED]
+        return {state: sum(task.state == state for task in self.tasks) for state in states}
+
+    @property
+    def done(self) -> bool:
+        return all(task.state == DONE for task in self.tasks)
+
+
+class StudyStore:
+    """The studies of one database (path or URL), opened as :class:`RunStore` opens it."""
+
+    def __init__(self, target, *, stale_after_s: float = DEFAULT_STALE_AFTER_S) -> None:
+        self.url = database_url(target)
+        self.location = describe(self.url)
+        self.stale_after_s = stale_after_s
+        self._engine = open_database(self.url, create=False)
+        self._sessions = sessionmaker(self._engine, expire_on_commit=False)
+
+    def close(self) -> None:
+        self._engine.dispose()
+
+    def __enter__(self) -> StudyStore:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _transaction(self) -> Iterator[Session]:
+        session = self._sessions()
+        try:
+            yield session
+            session.commit()
+        except SQLAlchemyError as error:
+            session.rollback()
+            reason = str(getattr(error, "orig", None) or error).strip().splitlines()
+            raise StoreError(f"database error in {self.location}: {reason[0]}") from error
+        except BaseException:
+            session.rollback()
+            raise
+        finally:
+            session.close()
+
+    # -- the plan -------------------------------------------------------------------------------
+
+    def create(self, plan: Plan) -> tuple[int, bool]:
+        """Store the plan; (study id, whether it was new). The same plan again changes nothing;
+        another plan under an existing name is a ValueError, with nothing written."""
+        with self._transaction() as session:
+            existing = session.scalars(sa.select(Study).where(Study.name == plan.name)).first()
+            if existing is not None:
+                if existing.plan_hash != plan.hash:
+                    raise ValueError(
+                        f"a study named {plan.name!r} exists in {self.location} with another "
+                        f"plan ({_differences(existing.settings, plan.settings)}); choose another "
+                        "name, or run the existing one"
+                    )
+                return existing.id, False
+            study = Study(name=plan.name, settings=plan.settings, plan_hash=plan.hash,
+                          created_at=time.time(), throughput=None)  # fmt: skip
+            session.add(study)
+            session.flush()
+            ids = {}
+            for position, task in enumerate(plan.tasks):
+                row = StudyTask(
+                    study_id=study.id, key=task.key, kind=task.kind, position=position,
+                    spec=task.spec, cost_steps=task.cost_steps, state=PENDING, claim=0,
+                    attempts=0,
+                )  # fmt: skip
+                session.add(row)
+                session.flush()
+                ids[task.key] = row.id
+            for task in plan.tasks:
+                for key, merge_generation in task.depends:
+                    session.add(StudyTaskDependency(
+                        task_id=ids[task.key], depends_on_id=ids[key],
+                        merge_generation=merge_generation,
+                    ))  # fmt: skip
+            return study.id, True
+
+    def get(self, name: str) -> StudyInfo:
+        with self._transaction() as session:
+            study = self._find(session, name)
+            return self._info(session, study, time.time())
+
+    def names(self) -> list[str]:
+        with self._transaction() as session:
+            return list(session.scalars(sa.select(Study.name).order_by(Study.id)))
+
+    def set_throughput(self, name: str, throughput: dict[str, Any]) -> None:
+        with self._transaction() as session:
+            self._find(session, name).throughput = throughput
+
+    def set_report_dir(self, name: str, out: str) -> None:
+        """Where the report task writes (a setting outside the plan's hash)."""
+        with self._transaction() as session:
+            study = self._find(session, name)
+            study.settings = {**study.settings, "report_dir": out}
+            for task in self._tasks(session, study.id):
+                if task.kind == "report":
+                    task.spec = {**task.spec, "out": out}
+
+    def retry_failed(self, name: str) -> int:
+        with self._transaction() as session:
+            study = self._find(session, name)
+            failed = [t for t in self._tasks(session, study.id) if t.state == FAILED]
+            for task in failed:
+                task.state, task.error = PENDING, None
+            return len(failed)
+
+    # -- claiming and finishing -----------------------------------------------------------------
+
+    def claim(self, study_id: int) -> TaskInfo | None:
+        """Take the first free task whose dependencies are met; None if there is none now."""
+        holder = live.this_process()
+        while True:
+            with self._transaction() as session:
+                now = time.time()
+                tasks = self._tasks(session, study_id)
+                depends = self._depends(session, study_id)
+                chosen = next(
+                    (t for t in tasks if self._free(t, now) and self._ready(session, t, tasks,
+                                                                             depends)),
+                    None,
+                )  # fmt: skip
+                if chosen is None:
+                    return None
+                seen = chosen.claim
+                changed = session.execute(
+                    sa.update(StudyTask)
+                    .where(StudyTask.id == chosen.id, StudyTask.claim == seen)
+                    .values(state=RUNNING, claim=seen + 1, attempts=StudyTask.attempts + 1,
+                            holder_host=holder.host, holder_pid=holder.pid,
+                            holder_start=holder.start, heartbeat_at=now, started_at=now,
+                            error=None)  # fmt: skip
+                    .execution_options(synchronize_session=False)
+                ).rowcount
+                if changed == 1:
+                    row = session.get(StudyTask, chosen.id, populate_existing=True)
+                    return self._task_info(row, depends, now)
+            # another process took it between our read and our write: look again
+
+    def heartbeat(self, tasks: list[TaskInfo]) -> None:
+        if not tasks:
+            return
+        with self._transaction() as session:
+            for task in tasks:
+                session.execute(
+                    sa.update(StudyTask)
+                    .where(StudyTask.id == task.id, StudyTask.claim == task.claim)
+                    .values(heartbeat_at=time.time())
+                    .execution_options(synchronize_session=False)
+                )
+
+    def finish(self, task: TaskInfo) -> None:
+        self._end(task, DONE)
+
+    def release(self, task: TaskInfo) -> None:
+        """Back to PENDING (Ctrl-C): the next `study run` continues it."""
+        self._end(task, PENDING)
+
+    def fail(self, task: TaskInfo, error: str) -> None:
+        self._end(task, FAILED, error)
+
+    def _end(self, task: TaskInfo, state: str, error: str | None = None) -> None:
+        with self._transaction() as session:
+            changed = session.execute(
+                sa.update(StudyTask)
+                .where(StudyTask.id == task.id, StudyTask.claim == task.claim)
+                .values(state=state, error=error, holder_host=None, holder_pid=None,
+                        holder_start=None, finished_at=time.time() if state == DONE else None)
+                .execution_options(synchronize_session=False)
+            ).rowcount  # fmt: skip
+            if changed != 1:
+                raise TaskLostError(
+                    f"task {task.key} was taken over by another process; this one stopped"
+                )
+
+    # -- helpers --------------------------------------------------------------------------------
+
+    def _find(self, session: Session, name: str) -> Study:
+        study = session.scalars(sa.select(Study).where(Study.name == name)).first()
+        if study is None:
+            known = ", ".join(session.scalars(sa.select(Study.name).order_by(Study.id))) or "none"
+            raise UnknownStudyError(f"no study named {name!r} in {self.location} (studies: "
+                                    f"{known}); create it with `antmorph study create {name}`")
+        return study
+
+    def _tasks(self, session: Session, study_id: int) -> list[StudyTask]:
+        query = sa.select(StudyTask).where(StudyTask.study_id == study_id)
+        return list(session.scalars(query.order_by(StudyTask.position)))
+
+    def _depends(self, session: Session, study_id: int) -> dict[int, list[tuple[int, int | None]]]:
+        query = (
+            sa.select(StudyTaskDependency)
+            .join(StudyTask, StudyTask.id == StudyTaskDependency.task_id)
+            .where(StudyTask.study_id == study_id)
+        )
+        depends: dict[int, list[tuple[int, int | None]]] = {}
+        for row in session.scalars(query):
+            depends.setdefault(row.task_id, []).append((row.depends_on_id, row.merge_generation))
+        return depends
+
+    def _free(self, task: StudyTask, now: float) -> bool:
+        return task.state == PENDING or (task.state == RUNNING and self._dead(task, now))
+
+    def _dead(self, task: StudyTask, now: float) -> bool:
+        holder = _holder(task)
+        state = live.liveness(holder)
+        if state is not live.Liveness.UNKNOWN:
+            return state is live.Liveness.GONE
+        return now - (task.heartbeat_at or 0.0) > self.stale_after_s
+
+    def _ready(self, session, task: StudyTask, tasks, depends) -> bool:
+        by_id = {t.id: t for t in tasks}
+        for depends_on, merge_generation in depends.get(task.id, []):
+            other = by_id[depends_on]
+            if other.state == DONE:
+                continue
+            if merge_generation is None or not _merged(session, other, merge_generation):
+                return False
+        return True
+
+    def _info(self, session: Session, study: Study, now: float) -> StudyInfo:
+        depends, rows = self._depends(session, study.id), self._tasks(session, study.id)
+        tasks = tuple(self._task_info(t, depends, now, rows) for t in rows)
+        return StudyInfo(study.id, study.name, study.settings, study.plan_hash,
+                         study.created_at, study.throughput, tasks)  # fmt: skip
+
+    def _task_info(self, row: StudyTask, depends, now: float, tasks=None) -> TaskInfo:
+        keys = {t.id: t.key for t in tasks} if tasks is not None else {}
+        holder = _holder(row)
+        return TaskInfo(
+            row.id, row.key, row.kind, row.spec, row.cost_steps, row.state, row.claim,
+            None if holder is None else f"{holder.pid}@{holder.host}", row.attempts,
+            row.started_at, row.finished_at, row.error,
+            tuple(keys.get(d, str(d)) for d, _ in depends.get(row.id, [])),
+            stale=row.state == RUNNING and self._dead(row, now),
+        )  # fmt: skip
+
+
+def _merged(session: Session, task: StudyTask, merge_generation: int) -> bool:
+    """Whether the run of ``task`` has committed its merge after ``merge_generation``
+    generations (stored at generation index ``merge_generation - 1``)."""
+    query = (
+        sa.select(MergeEvent.id)
+        .join(Run, Run.id == MergeEvent.run_id)
+        .where(Run.name == task.spec["name"], MergeEvent.generation == merge_generation - 1)
+    )
+    return session.execute(query).first() is not None
+
+
+def _holder(task: StudyTask) -> live.Holder | None:
+    if task.holder_pid is None or task.holder_host is None:
+        return None
+    return live.Holder(task.holder_host, task.holder_pid, task.holder_start)
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
+    keys = [k for k in new if k != "report_dir" and old.get(k) != new.get(k)]
+    return "; ".join(f"{k}: {_short(old.get(k))} → {_short(new.get(k))}" for k in keys[:3]) or (
+        "the same settings under another antmorph: the tasks' configs differ"
+    )
+
+
+def _short(value: Any) -> str:
+    text = str(value)
+    return text if len(text) <= 40 else text[:37] + "..."
