@@ -168,6 +168,7 @@ class EvaluationProblem:
     policy_spec: PolicySpec
     max_steps: int
     key: str
+    port_version: int
 
     def build(self):
         episodes: dict[Morphology, Episode] = {}
@@ -175,7 +176,13 @@ class EvaluationProblem:
         def evaluate(params: np.ndarray, item: EvaluationItem) -> EvaluationEpisode:
             body = item.morphology
             if body not in episodes:
-                episodes[body] = Episode(self.policy_spec, body, task_for(body), self.max_steps)
+                episodes[body] = Episode(
+                    self.policy_spec,
+                    body,
+                    task_for(body),
+                    self.max_steps,
+                    port_version=self.port_version,
+                )
             outcome = episodes[body].run(params, item.seed, training=False)
             return EvaluationEpisode(
                 body.name, body.ankles, item.episode, outcome.fitness, *outcome.terms,
@@ -235,7 +242,10 @@ def evaluate_run(
     if progress is not None:
         progress(stored, protocol.size)
     problem = EvaluationProblem(
-        spec, steps, key=f"evaluate[{run.id}:{generation}:{steps}:{checkpoint.assignment_version}]"
+        spec,
+        steps,
+        key=f"evaluate[{run.id}:{generation}:{steps}:{checkpoint.assignment_version}]",
+        port_version=config.port_version,
     )
     batch = None
     for start in range(0, len(todo), CHUNK_EPISODES):

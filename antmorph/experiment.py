@@ -199,7 +199,9 @@ def _evolve(
     es = es_of(config, seed)
     body = by_name(config.morphology)
     protocol = get_protocol(config.training_protocol)
-    problem = EpisodeProblem.of_protocol(protocol, spec, body, config.episode_steps)
+    problem = EpisodeProblem.of_protocol(
+        protocol, spec, body, config.episode_steps, config.port_version
+    )
     try:
         while state.generation < config.generations:
             generation, sigma, learning_rate = state.generation, state.sigma, state.learning_rate
@@ -209,7 +211,9 @@ def _evolve(
             state, merge_record = told.state, None
             if generation + 1 in config.merge_at:
                 spec, state, merge_record = _merge(es, config, seed, spec, state)
-                problem = EpisodeProblem.of_protocol(protocol, spec, body, config.episode_steps)
+                problem = EpisodeProblem.of_protocol(
+                    protocol, spec, body, config.episode_steps, config.port_version
+                )
             record = GenerationRecord(
                 generation=generation,
                 fitness=evaluated.fitness,

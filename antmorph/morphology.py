@@ -3,7 +3,10 @@
 A morphology is four ankle lengths, one per leg. The "ankle" is the lower-leg capsule
 (``*_ankle_geom``, ``fromto 0 0 0 ±L ±L 0`` in its body frame); ``L`` is 0.4 on the standard body.
 Changing ``L`` moves the capsule's far end along the same diagonal, so the segment is ``L·√2``
-long, and MuJoCo recomputes that body's mass and inertia from the new geometry (density 1000).
+long, and the body's mass and inertia follow the new geometry (density 1000).
+
+The port is versioned (``PORT_VERSIONS``): a change to how the body moves is a change to results,
+so every run stores the port version it was trained on and is replayed on that version.
 """
 
 from __future__ import annotations
@@ -35,6 +38,19 @@ MAX_ANKLE = 2.0
 """Longest ankle accepted: five times the standard; beyond it the body is no longer an ant."""
 
 _ASSET = "ant.xml"
+
+PORT_VERSIONS = {
+    1: "link inertias of the exact capsules (antmorph 0.1, 0.2)",
+    2: "link inertias as pybullet computes them: each link's AABB box (antmorph 0.3)",
+}
+"""Revisions of the port's dynamics (docs/port.md, "Port versions"). New runs use the latest;
+a run stored without one was trained on version 1."""
+
+PORT_VERSION = max(PORT_VERSIONS)
+
+BULLET_MARGIN = 0.04
+"""m. The collision margin of pybullet's compound shapes, which their AABB (and so the box
+inertia of a link without <inertial>) includes."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +90,9 @@ class Morphology:
         """How much the shortest ankle lost against the standard (0 for the standard body)."""
         return round(STANDARD_ANKLE - min(self.ankles), 10)
 
-    def build(self) -> mujoco.MjModel:
+    def build(self, port_version: int = PORT_VERSION) -> mujoco.MjModel:
         """The compiled MuJoCo model of this body."""
-        return build(self)
+        return build(self, port_version)
 
 
 def standard() -> Morphology:
@@ -139,9 +155,13 @@ motors' gear in ant.xml) and (√2 − 1) x the link's inertia about the axis as
 (docs/port.md, "Unnormalised ankle axes")."""
 
 
-def build(morphology: Morphology | None = None) -> mujoco.MjModel:
+def build(morphology: Morphology | None = None, port_version: int = PORT_VERSION) -> mujoco.MjModel:
     """Compile the body: masses, inertias and the ankle armature follow the edited geometry."""
-    model = spec(morphology).compile()
+    check_port_version(port_version)
+    model_spec = spec(morphology)
+    if port_version >= 2:
+        _set_bullet_inertias(model_spec)
+    model = model_spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     for joint_name in ANKLE_JOINTS:
@@ -150,6 +170,62 @@ def build(morphology: Morphology | None = None) -> mujoco.MjModel:
             model, data, joint.id
         )
     return model
+
+
+def check_port_version(port_version: int) -> None:
+    if port_version not in PORT_VERSIONS:
+        known = ", ".join(f"{v} ({text})" for v, text in PORT_VERSIONS.items())
+        raise ValueError(f"unknown port version {port_version!r}; this antmorph knows {known}")
+
+
+def _set_bullet_inertias(model_spec: mujoco.MjSpec) -> None:
+    """Give every leg link the inertia pybullet gives an MJCF link without <inertial>.
+
+    pybullet takes the solid box of the link's compound-shape AABB, margin included, diagonal
+    in the link frame (``btCompoundShape::calculateLocalInertia``): the capsules' products of
+    inertia are lost and the legs are 1.7–2.2x heavier about their hinges than the exact
+    capsules (docs/port.md, "Link inertias"). The torso, a single sphere at its link origin,
+    keeps its exact inertia, as in Bullet. Mass and centre of mass stay those of the capsules.
+
+    The inertias go into the spec before compiling: MuJoCo keeps each body's collision
+    bounding volumes in its inertial frame, so inertias changed after compiling would silently
+    lose contacts.
+    """
+    compiled = model_spec.compile()
+    data = mujoco.MjData(compiled)
+    mujoco.mj_kinematics(compiled, data)
+    for body in model_spec.bodies[1:]:
+        index = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, body.name)
+        box = _aabb_box_inertia(compiled, data, index)
+        body.explicitinertial = True
+        body.mass = compiled.body_mass[index]
+        body.ipos = compiled.body_ipos[index]
+        if box is None:  # the torso
+            body.iquat = compiled.body_iquat[index]
+            body.inertia = compiled.body_inertia[index]
+        else:
+            body.iquat = (1.0, 0.0, 0.0, 0.0)  # diagonal in the link frame
+            body.inertia = box
+    model_spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
+
+
+def _aabb_box_inertia(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> np.ndarray | None:
+    """Principal moments of the solid box spanning the body's capsules (plus Bullet's margin)
+    in its own frame, or None for a single sphere at the body origin (the torso)."""
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+    if not geoms or model.geom_type[geoms[0]] == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return None
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    rotation = data.xmat[body].reshape(3, 3)
+    for g in geoms:
+        centre = rotation.T @ (data.geom_xpos[g] - data.xpos[body])
+        axis = rotation.T @ data.geom_xmat[g].reshape(3, 3)[:, 2]
+        radius = model.geom_size[g, 0]
+        half = model.geom_size[g, 1] if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
+        for end in (centre + half * axis, centre - half * axis):
+            lo, hi = np.minimum(lo, end - radius), np.maximum(hi, end + radius)
+    x, y, z = hi - lo + 2 * BULLET_MARGIN
+    return model.body_mass[body] / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
 
 
 def _inertia_about_joint(model: mujoco.MjModel, data: mujoco.MjData, joint_id: int) -> float:

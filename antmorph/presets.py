@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from antmorph.morphology import by_name
+from antmorph.morphology import PORT_VERSION, by_name, check_port_version
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import PAPER_HIDDEN, SMALL_HIDDEN
 from antmorph.training import HML, get_protocol
@@ -48,6 +48,7 @@ class RunConfig:
     fresh_es_at_merge: bool = False  # True: σ and lr back to their initial values at a merge
     checkpoint_every: int = 100  # keep an ES snapshot every this many generations
     training_protocol: str = "antbullet"  # a name in antmorph.training.PROTOCOLS (docs/training.md)
+    port_version: int = PORT_VERSION  # the port's dynamics (antmorph.morphology.PORT_VERSIONS)
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -68,6 +69,7 @@ class RunConfig:
             if not ok:
                 raise ValueError(message)
         by_name(self.morphology)  # raises on a bad body
+        check_port_version(self.port_version)
         protocol = get_protocol(self.training_protocol)  # raises on an unknown protocol
         if self.episode_steps <= protocol.burn_in_steps:
             raise ValueError(
@@ -96,11 +98,13 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """A stored config. One stored before port versions existed was trained on version 1:
+        it keeps replaying there."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
-        return cls(**data)
+        return cls(**{"port_version": 1, **data})
 
     def replace(self, **changes: Any) -> RunConfig:
         return dataclasses.replace(self, **changes)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
-from antmorph.morphology import Morphology, standard
+from antmorph.morphology import PORT_VERSION, Morphology, standard
 from antmorph.policies import PolicySpec
 from antmorph.training import ANTBULLET, PROGRESS, TrainingProtocol
 
@@ -52,6 +52,7 @@ class Episode:
     task: str = "walk"
     max_steps: int = MAX_STEPS
     protocol: TrainingProtocol = ANTBULLET
+    port_version: int = PORT_VERSION
 
     def __post_init__(self) -> None:
         burn_in = self.protocol.burn_in_steps
@@ -62,7 +63,9 @@ class Episode:
                 f"got max_steps={self.max_steps}"
             )
         self.loop = FastLoop(
-            AntPhysics.from_morphology(self.morphology), make_task(self.task), self.max_steps
+            AntPhysics.from_morphology(self.morphology, self.port_version),
+            make_task(self.task),
+            self.max_steps,
         )
         self.policy = self.policy_spec.build()
         self._fitness_terms = FITNESS_TERMS[self.task]
@@ -145,6 +148,7 @@ class EpisodeProblem:
     task: str = "walk"
     max_steps: int = MAX_STEPS
     protocol: TrainingProtocol = ANTBULLET
+    port_version: int = PORT_VERSION
 
     @classmethod
     def of_protocol(
@@ -153,9 +157,10 @@ class EpisodeProblem:
         policy_spec: PolicySpec,
         morphology: Morphology,
         max_steps: int,
+        port_version: int = PORT_VERSION,
     ) -> EpisodeProblem:
         """The training episode of ``protocol``: its loop and the task its fitness sums."""
-        return cls(policy_spec, morphology, protocol.task, max_steps, protocol)
+        return cls(policy_spec, morphology, protocol.task, max_steps, protocol, port_version)
 
     @property
     def key(self) -> str:
@@ -167,12 +172,18 @@ class EpisodeProblem:
         if spec.assignment is not None:
             digest.update(spec.assignment.tobytes())
         digest.update(repr((self.morphology, self.task, self.max_steps, self.protocol)).encode())
+        digest.update(f"port {self.port_version}".encode())
         return digest.hexdigest()[:16]
 
     def build(self):
         """The worker-side evaluator ``evaluate(params, seed) -> Outcome``."""
         episode = Episode(
-            self.policy_spec, self.morphology, self.task, self.max_steps, self.protocol
+            self.policy_spec,
+            self.morphology,
+            self.task,
+            self.max_steps,
+            self.protocol,
+            self.port_version,
         )
 
         def evaluate(params: np.ndarray, seed: int) -> Outcome:
@@ -189,7 +200,10 @@ def episode(
     task: str = "walk",
     max_steps: int = MAX_STEPS,
     training: bool = True,
+    port_version: int = PORT_VERSION,
 ) -> Outcome:
     """Run one episode from scratch (builds the body and network; for one-off use)."""
-    runner = Episode(policy_spec, morphology or standard(), task, max_steps)
+    runner = Episode(
+        policy_spec, morphology or standard(), task, max_steps, port_version=port_version
+    )
     return runner.run(params, seed, training=training)

@@ -14,6 +14,10 @@ steps, on both engines, and the same with the port's candidate changes one at a 
 Needs pybullet and gym 0.23.1 (``pip install 'antmorph[parity]'``), never the tool itself.
 
     python benchmarks/parity_dynamics.py [--steps 10]
+    python benchmarks/parity_dynamics.py --write-reference tests/data/pybullet_saturated.json
+
+``--write-reference`` records pybullet's in-air responses (every joint, ±1, angle and speed at
+each of the first REFERENCE_STEPS steps) for ``tests/test_env.py``, which pins the port to them.
 """
 
 from __future__ import annotations
@@ -287,12 +291,55 @@ def gait(engine: str, steps: int, variant: str = "port", seed: int = 0) -> dict[
             "beyond": np.mean(beyond, axis=0), "falls": falls}  # fmt: skip
 
 
+REFERENCE_STEPS = 10
+
+
+def write_reference(path: str) -> None:
+    """pybullet's in-air response of every joint to a constant ±1, step by step, and its
+    link masses and inertias (getDynamicsInfo)."""
+    import json
+
+    import pybullet
+
+    bullet = Bullet()
+    responses = []
+    for joint, name in enumerate(JOINTS):
+        for sign in (1.0, -1.0):
+            bullet.place(True, 3.0)
+            action = np.zeros(8)
+            action[joint] = sign
+            angles, speeds = [], []
+            for _ in range(REFERENCE_STEPS):
+                q, qd = bullet.step(action)
+                angles.append(float(q[joint]))
+                speeds.append(float(qd[joint]))
+            responses.append({"joint": name, "action": sign, "angle": angles, "speed": speeds})
+    record = {
+        "source": f"pybullet {pybullet.getAPIVersion()} AntBulletEnv-v0 (gym 0.23.1), "
+        "benchmarks/parity_dynamics.py --write-reference",
+        "pose": POSE.tolist(),
+        "torso_height": 3.0,
+        "gravity": 0.0,
+        "responses": responses,
+        "links": [{"link": name, "mass": mass, "inertia": inertia.tolist()}
+                  for name, mass, inertia in bullet.inertias()],  # fmt: skip
+    }
+    with open(path, "w") as f:
+        json.dump(record, f, indent=1)
+        f.write("\n")
+    print(f"wrote {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--gait-steps", type=int, default=300)
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--write-reference", metavar="PATH")
     args = parser.parse_args()
+    if args.write_reference:
+        write_reference(args.write_reference)
+        return
     bullet = Bullet()
     ports = {v: Port(v) for v in ("port", "box", "drag", "box+drag")}
     print("link inertias (pybullet getDynamicsInfo local inertia diagonal vs port diagonal):")

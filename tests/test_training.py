@@ -26,23 +26,23 @@ from antmorph.store import RunStore
 from antmorph.training import ANTBULLET, HML, PROTOCOLS, TrainingProtocol, get_protocol
 
 REFERENCE = Path(__file__).parent / "data" / "antbullet_reference.json"
-"""Fingerprints of two tiny runs recorded with the code before training protocols existed."""
+"""Fingerprints of tiny runs: those on port version 1 recorded with the code before training
+protocols (and port versions) existed, those on port version 2 with antmorph 0.3.0, which
+introduced it. Old runs must replay on their own port exactly as they were trained."""
 
+_DEMO_MERGE = get_preset("demo").replace(generations=3, popsize=8, episode_steps=40, merge_at=(2,))
+_SMALL_STATIC_NOISY = RunConfig(
+    "static", hidden=(32, 16), input_noise=0.05, generations=2, popsize=8, episode_steps=250
+)
 REFERENCE_RUNS = {
     # a Hebbian run with a merge; some of its 40-step episodes end with a fall
-    "demo-merge": (
-        get_preset("demo").replace(generations=3, popsize=8, episode_steps=40, merge_at=(2,)),
-        0,
-    ),
+    "demo-merge": (_DEMO_MERGE.replace(port_version=1), 0),
     # a static run with input noise, long enough that about half its episodes end with a fall
-    "small-static-noisy": (
-        RunConfig(
-            "static", hidden=(32, 16), input_noise=0.05, generations=2, popsize=8,
-            episode_steps=250,
-        ),
-        3,
-    ),
-}  # fmt: skip
+    "small-static-noisy": (_SMALL_STATIC_NOISY.replace(port_version=1), 3),
+    # the same on port version 2 (Bullet's link inertias)
+    "demo-merge-port-2": (_DEMO_MERGE.replace(port_version=2), 0),
+    "small-static-noisy-port-2": (_SMALL_STATIC_NOISY.replace(port_version=2), 3),
+}
 
 
 def _sha(values: np.ndarray) -> str:
@@ -62,7 +62,7 @@ def reference_fingerprint(config: RunConfig, seed: int, db: Path) -> dict:
         }
 
 
-def test_antbullet_runs_are_those_of_before_training_protocols(tmp_path):
+def test_antbullet_runs_are_those_recorded_on_their_port_version(tmp_path):
     expected = json.loads(REFERENCE.read_text())
     for name, (config, seed) in REFERENCE_RUNS.items():
         assert reference_fingerprint(config, seed, tmp_path / f"{name}.db") == expected[name], name

@@ -106,6 +106,8 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
 @db_option
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
+    from antmorph.morphology import PORT_VERSIONS
+    from antmorph.presets import RunConfig
     from antmorph.report.identity import IdentityResolver
 
     out = Console()
@@ -120,6 +122,8 @@ def show(run_ref, db):
               f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
     out.print(Text(f"model {model.short} ({model.label}): the Table 1 row of every run with the "
                    "same result-deciding settings"))  # fmt: skip
+    port = RunConfig.from_dict(run.config).port_version
+    out.print(Text(f"port version {port}: {PORT_VERSIONS[port]}"))
     holder = f"  holder {escape(run.holder)}" if run.holder else ""
     out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
     if run.tags:

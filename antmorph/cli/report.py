@@ -321,7 +321,7 @@ def _rule_deltas(store, run, steps: int | None):
         return None
     steps = steps or config.episode_steps
     spec = spec_at(config, run.seed, checkpoint)
-    episode = Episode(spec, max_steps=steps)
+    episode = Episode(spec, max_steps=steps, port_version=config.port_version)
     recorder = DeltaRecorder(spec, max_steps=steps)
     episode.policy.recorder = recorder
     seed = episode_seed(run.seed, standard(), 0)

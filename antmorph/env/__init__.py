@@ -13,7 +13,7 @@ from dm_control.rl import control
 from antmorph.env.fast import FastLoop
 from antmorph.env.physics import CONTROL_TIMESTEP, JOINTS, N_SUBSTEPS, AntPhysics
 from antmorph.env.tasks import MAX_STEPS, REWARD_TERMS, Distance, RewardTerms, Walk
-from antmorph.morphology import Morphology
+from antmorph.morphology import PORT_VERSION, Morphology
 
 TASKS = {"walk": Walk, "distance": Distance}
 """walk: the training task (AntBullet reward); distance: progress only (novel-body score)."""
@@ -48,9 +48,11 @@ def load(
     task: str = "walk",
     seed: int | np.random.Generator | None = None,
     max_steps: int = MAX_STEPS,
+    port_version: int = PORT_VERSION,
 ) -> control.Environment:
-    """A dm_control Environment of the ant with the given ankle lengths (standard if None)."""
-    physics = AntPhysics.from_morphology(morphology)
+    """A dm_control Environment of the ant with the given ankle lengths (standard if None), on
+    a version of the port (the latest if not given)."""
+    physics = AntPhysics.from_morphology(morphology, port_version)
     # Half a step of slack: dm_control compares a float step limit, 16.5 / 0.0165 is not exact.
     time_limit = (max_steps - 0.5) * CONTROL_TIMESTEP
     return control.Environment(

@@ -53,14 +53,17 @@ class AntPhysics(dm_mujoco.Physics):
     """dm_control Physics of the ant with accessors and the ratchet-emulating control step."""
 
     @classmethod
-    def from_morphology(cls, morphology: morph.Morphology | None = None) -> AntPhysics:
-        """Physics of a body; any per-leg ankle lengths."""
-        model = morph.build(morphology)
+    def from_morphology(
+        cls, morphology: morph.Morphology | None = None, port_version: int = morph.PORT_VERSION
+    ) -> AntPhysics:
+        """Physics of a body (any per-leg ankle lengths) on a version of the port."""
+        model = morph.build(morphology, port_version)
         # Let divergence show as non-finite state (which ends the episode) instead of
         # MuJoCo silently resetting mjData to the initial pose.
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         physics = cls.from_model(DmMjModel(model))
         physics.morphology = morphology or morph.standard()
+        physics.port_version = port_version
         return physics
 
     def _reload_from_data(self, data) -> None:

@@ -17,7 +17,7 @@ from antmorph.env import CONTROL_TIMESTEP
 from antmorph.es import ESState
 from antmorph.evaluate import episode_seed, task_for
 from antmorph.experiment import spec_at
-from antmorph.morphology import Morphology
+from antmorph.morphology import PORT_VERSION, Morphology
 from antmorph.policies import PolicySpec
 from antmorph.presets import RunConfig
 from antmorph.rollout import FITNESS_TERMS, Episode, Outcome
@@ -34,6 +34,7 @@ class StoredPolicy:
     spec: PolicySpec
     params: np.ndarray
     max_steps: int
+    port_version: int = PORT_VERSION
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +88,7 @@ def load_policy(
         spec=spec_at(config, run.seed, checkpoint),
         params=ESState.from_bytes(checkpoint.state).mean,
         max_steps=steps or config.episode_steps,
+        port_version=config.port_version,
     )
 
 
@@ -112,7 +114,9 @@ def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Re
         raise ValueError(f"the episode index must be 0 or more, got {episode}")
     task = task_for(morphology)
     seed = episode_seed(policy.run_seed, morphology, episode)
-    runner = Episode(policy.spec, morphology, task, policy.max_steps)
+    runner = Episode(
+        policy.spec, morphology, task, policy.max_steps, port_version=policy.port_version
+    )
     qpos, totals = [], []
 
     def observe(loop, summed: np.ndarray) -> None:

@@ -128,6 +128,8 @@ def labels(identities: list[ModelIdentity]) -> dict[str, str]:
 def _setting(key: str, value: Any) -> str:
     if key == "generations":
         return f"{value} gen"
+    if key == "port_version":
+        return f"port {value}"
     return f"{key}={_show(value)}"
 
 

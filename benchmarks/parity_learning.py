@@ -1,0 +1,291 @@
+"""Where evolution goes: the port and pybullet's AntBulletEnv-v0 side by side (docs/port.md).
+
+The same network code, genomes, OpenES and episode seeds on both engines; only the physics
+differs. Three parts, each printed as a table:
+
+(c) **evolution side by side**: the same OpenES (seed, population, σ, learning rate) on both
+    engines for a static network and an αABCD Hebbian one, the population-mean fitness every
+    tenth generation and the falls (episodes ended before the time limit) per engine;
+(a) **replays at saturated actions**: the evolved means (every tenth generation, both engines,
+    both models) replayed on both engines from the same seeds: per-joint mean |q̇|, reward
+    terms, falls and the mean |action| (how saturated the controller is);
+(b) **cross-evaluation**: each engine's final means scored on both engines.
+
+It ends in one ``RESULT`` line: ``joint_speed_ratio`` (of the port / pybullet ratios of mean
+|q̇|, eight joints × two models, the one furthest from 1), ``electricity_ratio`` (the same over
+the two models), ``fall_ratio_hebbian`` (falls in the
+Hebbian evolution, port / pybullet) and ``curve_gap`` (the largest relative gap of the
+population-mean curves at every tenth generation, over both models).
+
+Needs pybullet and gym 0.23.1 (``pip install 'antmorph[parity]'``), never the tool itself.
+
+    python benchmarks/parity_learning.py [--generations 100] [--popsize 64] [--steps 500]
+        [--port-version 2] [--workers 2] [--replay-seeds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from antmorph import seeding
+from antmorph.env import JOINTS, REWARD_TERMS
+from antmorph.es import candidate
+from antmorph.experiment import es_of
+from antmorph.morphology import PORT_VERSION, standard
+from antmorph.policies import PolicySpec
+from antmorph.presets import RunConfig
+from antmorph.rollout import Episode
+from antmorph.seeding import Purpose
+
+ENGINES = ("port", "pybullet")
+MODELS = ("static", "hebbian")
+EVERY = 10  # generations between points of the curves and replayed means
+ELECTRICITY = REWARD_TERMS.index("electricity")
+
+
+@dataclass(frozen=True)
+class Stats:
+    """One episode: what the tables need."""
+
+    fitness: float
+    steps: int
+    fell: bool
+    terms: np.ndarray  # summed reward terms
+    speed: np.ndarray  # mean |q̇| per joint
+    saturation: float  # mean |action|
+
+
+# -- one episode on each engine ---------------------------------------------------------------
+
+
+class BulletEpisode:
+    """antmorph's network on AntBulletEnv-v0, run as ``rollout.Episode`` runs the port: the
+    same seed split (body's initial angles, network), the same step order, fall = done."""
+
+    def __init__(self, spec: PolicySpec, max_steps: int) -> None:
+        import gym
+        import pybullet_envs  # noqa: F401  (registers AntBulletEnv-v0)
+
+        self.env = gym.make("AntBulletEnv-v0").unwrapped
+        self.policy = spec.build()
+        self.max_steps = max_steps
+
+    def run(self, params: np.ndarray, seed: int) -> Stats:
+        body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
+        env, policy = self.env, self.policy
+        env.np_random = np.random.default_rng(body_stream)  # gym 0.23.1's generator type
+        policy.set_params(params)
+        policy.reset(np.random.default_rng(network_stream), training=True)
+        env.robot.np_random = env.np_random
+        observation = env.reset()
+        totals, speeds, saturation, steps = np.zeros(len(REWARD_TERMS)), np.zeros(8), 0.0, 0
+        while True:
+            action = policy.act(observation)
+            observation, _, done, _ = env.step(action)
+            totals += env.rewards
+            speeds += np.abs([j.current_position()[1] for j in env.robot.ordered_joints])
+            saturation += float(np.abs(np.clip(action, -1, 1)).mean())
+            steps += 1
+            if done or steps >= self.max_steps:
+                break
+            policy.learn()
+        return Stats(float(totals.sum()), steps, bool(done), totals, speeds / steps,
+                     saturation / steps)  # fmt: skip
+
+
+class PortEpisode:
+    """``rollout.Episode`` itself, observed."""
+
+    def __init__(self, spec: PolicySpec, max_steps: int, port_version: int) -> None:
+        self.episode = Episode(spec, standard(), "walk", max_steps, port_version=port_version)
+
+    def run(self, params: np.ndarray, seed: int) -> Stats:
+        speeds, saturation = np.zeros(8), [0.0]
+        episode = self.episode
+
+        def observe(loop, _totals) -> None:
+            speeds[:] += np.abs(loop.physics.joint_velocities())
+            saturation[0] += float(np.abs(loop.physics.data.ctrl).mean())
+
+        outcome = episode.run(params, seed, training=True, on_step=observe)
+        fell = outcome.steps < episode.max_steps
+        return Stats(outcome.fitness, outcome.steps, fell, np.array(outcome.terms),
+                     speeds / outcome.steps, saturation[0] / outcome.steps)  # fmt: skip
+
+
+# -- workers (forked: each builds its episodes once) -------------------------------------------
+
+_SETUP: dict = {}
+_EPISODES: dict = {}
+
+
+def _episode(engine: str, model: str):
+    key = (engine, model)
+    if key not in _EPISODES:
+        spec, steps = _SETUP["specs"][model], _SETUP["steps"]
+        _EPISODES[key] = (
+            BulletEpisode(spec, steps)
+            if engine == "pybullet"
+            else PortEpisode(spec, steps, _SETUP["port_version"])
+        )
+    return _EPISODES[key]
+
+
+def _candidate(job) -> Stats:
+    engine, model, mean, sigma, seed, generation, index, popsize = job
+    params = candidate(mean, sigma, seed, generation, index, popsize)
+    episode_seed = seeding.derive_seed(seed, Purpose.EPISODE, generation, index)
+    return _episode(engine, model).run(params, episode_seed)
+
+
+def _replay(job) -> Stats:
+    engine, model, params, seed = job
+    return _episode(engine, model).run(params, seed)
+
+
+# -- the three parts --------------------------------------------------------------------------
+
+
+def evolve(pool, engine: str, model: str, config: RunConfig, seed: int):
+    """OpenES on one engine. Returns the population-mean curve, falls per generation and the
+    ES mean every EVERY generations (and the last)."""
+    es = es_of(config, seed)
+    state = es.init(_SETUP["specs"][model].num_params, init_std=config.init_std)
+    curve, falls, means = [], [], {}
+    for generation in range(config.generations):
+        if generation % EVERY == 0:
+            means[generation] = state.mean.copy()
+        jobs = [(engine, model, state.mean, state.sigma, es.seed, generation, i, es.popsize)
+                for i in range(es.popsize)]  # fmt: skip
+        stats = pool.map(_candidate, jobs, chunksize=4)
+        fitness = np.array([s.fitness for s in stats])
+        curve.append(float(fitness.mean()))
+        falls.append(sum(s.fell for s in stats))
+        state = es.tell(state, fitness).state
+    means[config.generations] = state.mean.copy()
+    return np.array(curve), np.array(falls), means
+
+
+def replay(pool, model: str, means: dict, seeds: int) -> dict[str, list[Stats]]:
+    """Every mean on both engines, from the same episode seeds."""
+    jobs = [(model, params, 10_000 + s) for params in means for s in range(seeds)]
+    return {
+        engine: pool.map(_replay, [(engine, m, p, s) for m, p, s in jobs], chunksize=2)
+        for engine in ENGINES
+    }
+
+
+def worst(ratios) -> float:
+    """The ratio furthest from 1 either way (1.3 and 1/1.3 are as far)."""
+    ratios = np.asarray(ratios, dtype=float)
+    return float(ratios[np.nanargmax(np.abs(np.log(ratios)))])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--generations", type=int, default=100)
+    parser.add_argument("--popsize", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--port-version", type=int, default=PORT_VERSION)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--replay-seeds", type=int, default=3)
+    parser.add_argument("--cross-episodes", type=int, default=10)
+    args = parser.parse_args()
+    configs = {
+        model: RunConfig(model, generations=args.generations, popsize=args.popsize,
+                         episode_steps=args.steps, port_version=args.port_version)
+        for model in MODELS
+    }  # fmt: skip
+    _SETUP.update(
+        specs={m: c.policy_spec(args.seed) for m, c in configs.items()},
+        steps=args.steps,
+        port_version=args.port_version,
+    )
+    started = time.perf_counter()
+    print(f"port version {args.port_version} vs pybullet; seed {args.seed}, population "
+          f"{args.popsize}, {args.generations} generations, {args.steps}-step episodes")
+    results: dict = {}
+    with mp.get_context("fork").Pool(args.workers) as pool:
+        for model in MODELS:
+            for engine in ENGINES:
+                results[model, engine] = evolve(pool, engine, model, configs[model], args.seed)
+                print(f"  evolved {model} on {engine} ({time.perf_counter() - started:.0f} s)",
+                      flush=True)  # fmt: skip
+        replays = {
+            model: replay(pool, model, [m for e in ENGINES for m in results[model, e][2].values()],
+                          args.replay_seeds)
+            for model in MODELS
+        }  # fmt: skip
+        cross = {
+            (model, trained): replay(pool, model, [results[model, trained][2][args.generations]],
+                                     args.cross_episodes)
+            for model in MODELS
+            for trained in ENGINES
+        }  # fmt: skip
+
+    print(f"\n(c) population-mean fitness every {EVERY} generations (falls in brackets)")
+    gaps = []
+    for model in MODELS:
+        (port_curve, port_falls, _), (bullet_curve, bullet_falls, _) = (
+            results[model, e] for e in ENGINES
+        )
+        print(f"  {model}:  gen " + " ".join(f"{g:>7d}" for g in range(0, args.generations, EVERY)))
+        for name, curve, falls in (("port", port_curve, port_falls),
+                                   ("pybullet", bullet_curve, bullet_falls)):  # fmt: skip
+            points = " ".join(f"{curve[g]:7.1f}" for g in range(0, args.generations, EVERY))
+            print(f"    {name:9s}{points}   [{falls.sum()} falls]")
+        points = np.arange(EVERY, args.generations, EVERY)
+        gap = np.abs(port_curve[points] - bullet_curve[points]) / np.abs(bullet_curve[points])
+        gaps.append(float(gap.max()) if gap.size else float("nan"))
+        print(f"    relative gap at generations {EVERY}, {2 * EVERY}, …: max {gaps[-1]:.3f}")
+    hebbian_falls = [results["hebbian", e][1][1:].sum() for e in ENGINES]
+
+    print("\n(a) evolved means replayed on both engines: mean |q̇| per joint, terms, falls")
+    print(f"  {'':18s}" + " ".join(f"{j:>8s}" for j in JOINTS) + "   |a|  falls  " +
+          " ".join(f"{t[:8]:>8s}" for t in REWARD_TERMS))  # fmt: skip
+    speed_ratios, electricity_ratios = [], []
+    for model in MODELS:
+        per_engine = {}
+        for engine in ENGINES:
+            stats = replays[model][engine]
+            speed = np.mean([s.speed for s in stats], axis=0)
+            terms = np.mean([s.terms for s in stats], axis=0)
+            per_engine[engine] = speed, terms
+            saturation, falls = np.mean([s.saturation for s in stats]), sum(s.fell for s in stats)
+            print(f"  {model + ' ' + engine:18s}" + " ".join(f"{v:8.3f}" for v in speed)
+                  + f" {saturation:5.2f} {falls:5d}  " + " ".join(f"{v:8.1f}" for v in terms))
+        ratio = per_engine["port"][0] / per_engine["pybullet"][0]
+        term_ratio = per_engine["port"][1] / per_engine["pybullet"][1]
+        print(f"  {model + ' ratio':18s}" + " ".join(f"{v:8.2f}" for v in ratio) + "             "
+              + " ".join(f"{v:8.2f}" for v in term_ratio))  # fmt: skip
+        speed_ratios.extend(ratio)
+        electricity_ratios.append(float(term_ratio[ELECTRICITY]))
+
+    print(f"\n(b) final means (generation {args.generations}) on both engines, "
+          f"{args.cross_episodes} episodes: mean return (progress)")  # fmt: skip
+    print(f"  {'trained on':18s}" + "".join(f"{'on ' + e:>20s}" for e in ENGINES))
+    for (model, trained), by_engine in cross.items():
+        cells = "".join(
+            f"{np.mean([s.fitness for s in by_engine[e]]):12.1f} "
+            f"({np.mean([s.terms[1] for s in by_engine[e]]):5.1f})"
+            for e in ENGINES
+        )
+        print(f"  {model + ' ' + trained:18s}{cells}")
+
+    print(f"\n{time.perf_counter() - started:.0f} s")
+    print(
+        f"RESULT joint_speed_ratio={worst(speed_ratios):.3f} "
+        f"electricity_ratio={worst(electricity_ratios):.3f} "
+        f"fall_ratio_hebbian={hebbian_falls[0] / max(hebbian_falls[1], 1):.3f} "
+        f"curve_gap={max(gaps):.3f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
