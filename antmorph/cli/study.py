@@ -80,8 +80,11 @@ def study() -> None:
 @click.option("--report-dir", type=click.Path(file_okay=False),
               help="Where the final report task writes Table 1 and the figures [default: "
               "./NAME-report, made absolute now].")  # fmt: skip
+@click.option("--figures/--no-figures", default=True, show_default=True,
+              help="Whether the report task draws the `report --plots` figures (they render "
+              "episodes offscreen: a machine without EGL or OSMesa needs --no-figures).")
 def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes, eval_steps,
-           settings, merge_at, branches, report_dir):  # fmt: skip
+           settings, merge_at, branches, report_dir, figures):  # fmt: skip
     """Store study NAME: every run, branch, evaluation and the report, with dependencies.
 
     Creating the same study again changes nothing; another plan under an existing name is
@@ -99,7 +102,7 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
     out = str(Path(report_dir or f"{name}-report").resolve())
     plan = build_plan(name, scale, seeds=seed_list, models=model_list, protocol=chosen,
                       overrides=overrides, merge_at=merge_at, branches=branches,
-                      report_dir=out)  # fmt: skip
+                      report_dir=out, figures=figures)  # fmt: skip
     with open_store(db, create=True) as store, StudyStore(store.url) as studies:
         if name in studies.names() and studies.get(name).plan_hash == plan.hash:
             created = False
@@ -250,20 +253,21 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
 
     if executor_kind == "pool":
         check_workers(workers, warn=lambda message: None)
+    # One connection stays open for the whole command: a process whose last connection to a
+    # SQLite file closes and reopens while another process exits can read a half-removed WAL.
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
         if retry_failed:
             studies.retry_failed(name)
-        url = store.url
-    total = len(info.tasks)
-    started = time.perf_counter()
-    with progress_reporter(total, info.counts()["DONE"], f"study {name}", fields=STUDY_FIELDS,
-                           unit="task", log_format=log_format, quiet=quiet,
-                           every_s=10.0) as reporter:  # fmt: skip
-        events = _events(reporter, url, name)
-        with _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick:
-            outcome = StudyRunner(url, name, pick, concurrent=concurrent, events=events).run()
-        with StudyStore(url) as studies:
+        url, total = store.url, len(info.tasks)
+        started = time.perf_counter()
+        with progress_reporter(total, info.counts()["DONE"], f"study {name}",
+                               fields=STUDY_FIELDS, unit="task", log_format=log_format,
+                               quiet=quiet, every_s=10.0) as reporter:  # fmt: skip
+            events = _events(reporter, url, name)
+            with _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick:
+                runner = StudyRunner(url, name, pick, concurrent=concurrent, events=events)
+                outcome = runner.run()
             final = studies.get(name)
     seconds = time.perf_counter() - started
     counts = final.counts()
@@ -300,7 +304,9 @@ def report(name, db, out):
         if out is not None:
             studies.set_report_dir(name, str(Path(out).resolve()))
         info = studies.get(name)
-        directory = write_report(store, info, info.settings["report_dir"])
+        report_task = next(t for t in info.tasks if t.kind == "report")
+        directory = write_report(store, info, info.settings["report_dir"],
+                                 figures=report_task.spec.get("figures", True))  # fmt: skip
     click.echo((directory / "table1.txt").read_text(), nl=False)
     click.echo(f"wrote {directory}", err=True)
 
@@ -359,14 +365,20 @@ class _NoProtocols:
 
 
 def _maybe_store(db):
+    """The store to resolve protocols in, read only; where there is no database yet (a new
+    file, an empty server database), none: nothing is created before the plan is valid."""
     from contextlib import nullcontext
 
+    from antmorph.store import MissingDatabaseError
     from antmorph.store.engine import database_url, sqlite_file
 
     path = sqlite_file(database_url(db))
     if path is not None and not path.exists():
         return nullcontext(_NoProtocols())
-    return open_store(db)
+    try:
+        return open_store(db)
+    except MissingDatabaseError:
+        return nullcontext(_NoProtocols())
 
 
 def _protocol(store, scale, name, morphologies, episodes, steps):

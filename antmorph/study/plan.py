@@ -57,6 +57,7 @@ def build_plan(
     merge_at: tuple[int, ...] | None = None,
     branches: int = BRANCHED_MERGES,
     report_dir: str | None = None,
+    figures: bool = True,
 ) -> Plan:
     """The plan; a ValueError names the first bad model, seed list or setting."""
     _check_unique("seed", list(seeds))
@@ -75,7 +76,7 @@ def build_plan(
     for task in [*runs, *branched]:
         evaluations.append(_evaluate_task(task, protocol))
     report = PlannedTask(
-        REPORT_KEY, "report", {"protocol": protocol.name, "out": report_dir}, 0,
+        REPORT_KEY, "report", {"protocol": protocol.name, "out": report_dir, "figures": figures}, 0,
         tuple((task.key, None) for task in evaluations),
     )  # fmt: skip
     settings = {

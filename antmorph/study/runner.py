@@ -35,6 +35,7 @@ from antmorph.study.tasks import StudyInfo, StudyStore, TaskInfo
 POLL_S = 2.0
 """How often an idle slot looks for a task that another process's work has made ready."""
 
+REPORT_OPEN_TRIES = 5
 REPORT_COLUMNS = 160
 """Width of the report's text tables."""
 
@@ -208,7 +209,8 @@ def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events:
         if not result.complete:
             raise RuntimeError(f"evaluation of {task.spec['run']} is incomplete")
     elif kind == "report":
-        write_report(store, study, task.spec.get("out") or study.settings.get("report_dir"))
+        out = task.spec.get("out") or study.settings.get("report_dir")
+        write_report(store, study, out, figures=task.spec.get("figures", True))
     else:
         raise ValueError(f"unknown task kind {kind!r}")
 
@@ -279,7 +281,8 @@ def study_runs(study: StudyInfo) -> list[str]:
     return [t.spec["name"] for t in study.tasks if t.kind in ("run", "branch")]
 
 
-def write_report(store: RunStore, study: StudyInfo, out: str | None) -> Path:
+def write_report(store: RunStore, study: StudyInfo, out: str | None, *,
+                 figures: bool = True) -> Path:  # fmt: skip
     """Table 1 (text and JSON) and the `report --plots` figures of the study's runs into
     ``out`` (default ``./<study>-report``)."""
     from antmorph.cli.report import report as report_command
@@ -289,11 +292,28 @@ def write_report(store: RunStore, study: StudyInfo, out: str | None) -> Path:
     db = store.url.render_as_string(hide_password=False)
     common = [*study_runs(study), "--db", db, "--protocol", study.settings["protocol"]]
     for extra, filename in (  # wide tables: the file is read in an editor, not a terminal
-        (["--plots", str(directory / "figures")], "table1.txt"), (["--json"], "report.json"),
+        (["--plots", str(directory / "figures")] if figures else [], "table1.txt"),
+        (["--json"], "report.json"),
     ):  # fmt: skip
-        text = io.StringIO()
-        with contextlib.redirect_stdout(text), _columns(REPORT_COLUMNS):
-            report_command.main([*common, *extra], standalone_mode=False,
-                                prog_name="antmorph report")  # fmt: skip
-        (directory / filename).write_text(text.getvalue())
+        text = _report_text(report_command, [*common, *extra])
+        (directory / filename).write_text(text)
     return directory
+
+
+def _report_text(command, args: list[str]) -> str:
+    """What `antmorph report ARGS` prints. Opening a SQLite file checks it read-only first,
+    and that check can read a half-switched WAL state when another process closes its last
+    connection at that instant (a one-off "disk I/O error"): it is retried."""
+    from antmorph.store import NotAnAntmorphDatabaseError
+
+    for attempt in range(REPORT_OPEN_TRIES):
+        text = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(text), _columns(REPORT_COLUMNS):
+                command.main(args, standalone_mode=False, prog_name="antmorph report")
+            return text.getvalue()
+        except NotAnAntmorphDatabaseError:
+            if attempt == REPORT_OPEN_TRIES - 1:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
