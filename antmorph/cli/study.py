@@ -50,12 +50,14 @@ def study() -> None:
 @click.option("--scale", "scale_name", default="paper", show_default=True,
               type=click.Choice(["paper", "medium", "quick"]),
               help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
-              "seeds, protocol paper (about 1,000 core-hours). medium: 320 generations of 64 × "
-              "500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores): the "
+              "seeds, protocol paper (at most 1,800 core-hours here). medium: 320 generations of "
+              "64 × 500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores, "
+              "at most 14 h by `study plan`): the "
               "ant stands and starts to move; enough runs for the robustness tests, not the "
-              "paper's gaits. quick: 80 generations of 40 × 400 steps, static, αABCD and "
+              "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
               "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
-              "3 episodes × 400 steps), about an hour on 2 cores: the whole pipeline and the "
+              "3 episodes × 400 steps), about an hour on 2 cores (at most 52 min by `study "
+              "plan`): the whole pipeline and the "
               "first phase of learning (standing), not walking, so not the paper's "
               "findings.")  # fmt: skip
 @click.option("--seeds", default=None,

@@ -62,7 +62,7 @@ class Scale:
 PAPER_SCALE = Scale(
     "paper", 500, PAPER_GENERATIONS, 1000, 5, TABLE_ONE_PRESETS, PAPER,
     "the paper's Table 1 and figures as published: 12 models × 5 seeds, 1,600 generations of "
-    "500, 1,000-step episodes, 100 evaluation episodes per body; about 1,000 core-hours, a "
+    "500, 1,000-step episodes, 100 evaluation episodes per body; at most 1,800 core-hours here, a "
     "cluster's job",
 )  # fmt: skip
 MEDIUM_SCALE = Scale(
@@ -73,9 +73,9 @@ MEDIUM_SCALE = Scale(
     "5 runs a side; not the paper's gaits or absolute scores; about a day on 2 cores",
 )  # fmt: skip
 QUICK_SCALE = Scale(
-    "quick", 40, 80, 400, 3, ("static", "abcd", "evolve-merge"), STUDY_QUICK,
+    "quick", 64, 80, 400, 3, ("static", "abcd", "evolve-merge"), STUDY_QUICK,
     "static, αABCD and Evolve & Merge with its four branches (7 Table 1 rows) × 3 seeds, 80 "
-    "generations of 40, 400-step episodes, merges at 30/40/50/60/70, 3 evaluation episodes per "
+    "generations of 64, 400-step episodes, merges at 30/40/50/60/70, 3 evaluation episodes per "
     "body: the whole pipeline end to end and the first phase of learning (standing up, the "
     "alive bonus); the ant does not walk yet, so novel scores (distance) stay near 0 and the "
     "paper's robustness findings cannot show; about an hour on 2 cores",
