@@ -44,8 +44,12 @@ def start(*args: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
 
 
-def create(db: str, name: str, *extra: str) -> None:
-    result = antmorph("study", "create", name, "--db", db, *TINY, *extra)
+def create(db: str, name: str, *extra: str, report: Path | None = None) -> None:
+    """The tiny study; its report goes next to a SQLite file (or to ``report``), never into
+    the directory the tests run in."""
+    where = report or Path(db).parent / f"{name}-report"
+    result = antmorph("study", "create", name, "--db", db, *TINY, "--report-dir", str(where),
+                      *extra)  # fmt: skip
     assert result.returncode == 0, result.stderr
 
 
@@ -63,7 +67,7 @@ def reference(tmp_path_factory):
     """The uninterrupted study on the process pool, with its report and figures."""
     directory = tmp_path_factory.mktemp("reference")
     db = str(directory / "study.db")
-    create(db, "ref", "--report-dir", str(directory / "report"))
+    create(db, "ref", report=directory / "report")
     result = antmorph("study", "run", "ref", "--db", db, "--workers", "2", "--log-format", "json")
     assert result.returncode == 0, result.stderr
     return db, contents(db, "ref"), directory / "report"
@@ -127,7 +131,7 @@ def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, 
     _, expected, _ = reference
     db = str(tmp_path / "study.db") if backend == "sqlite" else empty_postgres_database()
     try:
-        create(db, "ref", "--no-figures")
+        create(db, "ref", "--no-figures", report=tmp_path / "report")
         processes = [start("study", "run", "ref", "--db", db, "--executor", "serial",
                            "--log-format", "json") for _ in range(2)]  # fmt: skip
         taken = []
@@ -182,7 +186,8 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
         (["create", "x", "--models", "abcd,nonsense"], "unknown preset 'nonsense'"),
         (["create", "x", "--seeds", "0,1,0"], "repeats 0"),
         (["create", "x", "--models", "abcd,abcd"], "repeats abcd"),
-        (["create", "mine", *TINY, "--seeds", "0,1,2"], "exists"),
+        (["create", "mine", *TINY, "--seeds", "0,1,2", "--report-dir", str(tmp_path)],
+         "exists"),
         (["create", "x", "--scale", "huge"], "huge"),
         (["create", "x", "--set", "popsize=3"], "popsize must be even"),
         (["show", "nothing"], "no study named 'nothing'"),
@@ -195,7 +200,8 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
         assert fragment in lines[0], (args, lines[0])
         assert digest(db) == before, args
-    again = antmorph("study", "create", "mine", "--db", str(db), *TINY, "--no-figures")
+    again = antmorph("study", "create", "mine", "--db", str(db), *TINY, "--no-figures",
+                     "--report-dir", str(tmp_path / "mine-report"))  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert digest(db) == before  # the same plan again: nothing to write
     missing = tmp_path / "missing.db"
@@ -254,5 +260,6 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
         assert db.check() == []
         assert db.get_run("heb-s3").tags == ("paper", "seed-3")
         assert db.get_run("static-s1").note == "a static baseline"
-    later = antmorph("study", "create", "later", "--db", str(path), "--scale", "quick")
+    later = antmorph("study", "create", "later", "--db", str(path), "--scale", "quick",
+                     "--report-dir", str(tmp_path / "later-report"))  # fmt: skip
     assert later.returncode == 0, later.stderr  # an upgraded database takes studies
