@@ -47,6 +47,29 @@ def open_store(path: str) -> None:
     RunStore(path).close()
 
 
+def open_and_write_for(path: str, name: str, seconds: float) -> None:
+    """Open the store, add a run, close it, again and again: every open checks the file's
+    schema read-only while the other process creates and deletes its -wal."""
+    end, n = time.monotonic() + seconds, 0
+    while time.monotonic() < end:
+        with RunStore(path) as db:
+            db.create_run(name=f"{name}-{n}", config={}, seed=0, initial_assignment=None)
+        n += 1
+
+
+def test_opening_while_another_process_opens_and_closes_never_fails(tmp_path):
+    path = str(tmp_path / "antmorph.db")
+    RunStore(path).close()
+    context = multiprocessing.get_context("spawn")
+    workers = [context.Process(target=open_and_write_for, args=(path, name, 4.0))
+               for name in ("a", "b")]  # fmt: skip
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(timeout=120)
+    assert [worker.exitcode for worker in workers] == [0, 0]
+
+
 def test_two_processes_write_two_runs_into_one_file(tmp_path):
     path = str(tmp_path / "antmorph.db")
     context = multiprocessing.get_context("spawn")

@@ -131,7 +131,10 @@ def open_sqlite_read_only(path: Path) -> sqlite3.Connection | None:
         return None
     wal_mode = len(header) > 19 and header[18] == 2
     wal = Path(f"{path}-wal")
-    replay_wal = wal_mode and wal.exists() and wal.stat().st_size > 0
+    try:
+        replay_wal = wal_mode and wal.stat().st_size > 0
+    except FileNotFoundError:  # none, or deleted just now by a writer closing it
+        replay_wal = False
     shm_ready = Path(f"{path}-shm").exists() or os.access(path.parent, os.W_OK | os.X_OK)
     if replay_wal and not shm_ready:
         raise ReadOnlyDatabaseError(

@@ -12,6 +12,7 @@ script directory shipped as package data, and nothing imported at CLI start-up b
 from __future__ import annotations
 
 import sqlite3
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -180,6 +181,12 @@ def _engine_on_existing(url: URL, location: str, *, allow_empty: bool) -> Engine
     return create_engine(url)
 
 
+INSPECT_ATTEMPTS = 5
+"""Reads of a file's schema before giving up on it. The read-only connection's mode depends on
+whether a ``-wal`` exists, which a writer in another process can change under it (it creates
+one as it starts, deletes it as it closes): a read that fails so is tried again."""
+
+
 def _inspect_sqlite_file(url: URL) -> SchemaState | None:
     """The state of an existing SQLite file, read without changing it; ``None`` if not a file.
 
@@ -189,6 +196,19 @@ def _inspect_sqlite_file(url: URL) -> SchemaState | None:
     if path is None:
         return None
     location = str(path)
+    for attempt in range(1, INSPECT_ATTEMPTS + 1):
+        try:
+            return _read_sqlite_state(path, location)
+        except sqlite3.DatabaseError as error:
+            if attempt == INSPECT_ATTEMPTS:
+                raise NotAnAntmorphDatabaseError(
+                    f"{location} is not a readable SQLite database ({error}); it was left untouched"
+                ) from error
+            time.sleep(0.02 * attempt)  # a writer in another process opening or closing it
+    raise AssertionError("unreachable")
+
+
+def _read_sqlite_state(path, location: str) -> SchemaState:
     if not path.exists():
         return SchemaState(None)
     connection = open_sqlite_read_only(path)
@@ -199,10 +219,6 @@ def _inspect_sqlite_file(url: URL) -> SchemaState | None:
     try:
         tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
         return _state_from(tables, lambda: connection.execute(_META_QUERY).fetchone(), location)
-    except sqlite3.DatabaseError as error:
-        raise NotAnAntmorphDatabaseError(
-            f"{location} is not a readable SQLite database ({error}); it was left untouched"
-        ) from error
     finally:
         connection.close()
 
