@@ -110,3 +110,13 @@ def test_text_reporter_spacing_and_nonfinite_values():
     assert record["mean"] is None and record["generation"] == 1
     with pytest.raises(TypeError, match="no such progress fields"):
         reporter.update(2, colour=1)
+
+
+def test_a_command_that_knows_its_remaining_time_overrides_the_per_unit_eta():
+    stream = io.StringIO()
+    with progress_reporter(43, 0, "study", unit="task", log_format="json", stream=stream) as r:
+        r.update(1)  # one unit of 43 done at once: a per-unit ETA would be tiny
+        r.update(2, remaining_s=3600.0)  # the study weighs its tasks by planned steps
+    first, second = (json.loads(line) for line in stream.getvalue().splitlines())
+    assert first["eta_s"] < 60
+    assert 3590 <= second["eta_s"] <= 3600

@@ -108,14 +108,24 @@ class Reporter:
         self._began = time.monotonic()
         self._updated = self._began
         self._last_line = -math.inf
+        self._remaining: float | None = None
         self._console = Console(file=stream, highlight=False)
         self._display: Live | None = None
 
     # -- what commands call --------------------------------------------------------------------
 
-    def update(self, completed: int, *, total: int | None = None, **values: Any) -> None:
+    def update(
+        self,
+        completed: int,
+        *,
+        total: int | None = None,
+        remaining_s: float | None = None,
+        **values: Any,
+    ) -> None:
         """``completed`` units are done (of a new ``total``, when the work turns out larger or
-        smaller); ``values`` for the fields (missing ones keep theirs)."""
+        smaller); ``values`` for the fields (missing ones keep theirs). ``remaining_s`` is the
+        command's own estimate of the time left, for units of very unequal size (a study's
+        tasks); without it the ETA assumes every unit costs the same."""
         unknown = set(values) - {f.key for f in self.fields}
         if unknown:
             raise TypeError(f"no such progress fields: {', '.join(sorted(unknown))}")
@@ -123,6 +133,7 @@ class Reporter:
             self.total = total
         self.completed = completed
         self.values.update(values)
+        self._remaining = remaining_s
         self._updated = time.monotonic()
         if self.quiet or self.log_format == "bar":
             if self._display is not None:
@@ -194,6 +205,8 @@ class Reporter:
         done = self.completed - self.start
         if self.completed >= self.total:
             return elapsed, 0.0
+        if self._remaining is not None:
+            return elapsed, max(0.0, self._remaining - (now - self._updated))
         if done <= 0:
             return elapsed, None
         at_update = (self._updated - self._began) / done * (self.total - self.completed)

@@ -266,7 +266,7 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
         with progress_reporter(total, info.counts()["DONE"], f"study {name}",
                                fields=STUDY_FIELDS, unit="task", log_format=log_format,
                                quiet=quiet, every_s=10.0) as reporter:  # fmt: skip
-            events = _events(reporter, url, name)
+            events = _events(reporter, info)
             with _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick:
                 runner = StudyRunner(url, name, pick, concurrent=concurrent, events=events)
                 outcome = runner.run()
@@ -416,12 +416,25 @@ def _hours(hours: float) -> str:
     return f"{hours * 60:.0f} min" if hours < 2 else f"{hours:.1f} h ({hours / 24:.1f} days)"
 
 
-def _events(reporter, url, name):
+def _events(reporter, info):
     """The runner's events as progress: a line per task started and ended, and a progress
-    update (tasks done, tasks running, steps/s over the last minute) after each generation."""
+    update (tasks done, tasks running, steps/s over the last minute) after each generation.
+
+    Tasks differ a thousandfold in cost, so the ETA weighs each by its planned env steps: the
+    work done is the planned steps of the finished tasks plus each running task's fraction
+    (generations or episodes) of its own, and its rate is what this process added."""
     from antmorph.study.runner import Events
 
-    state = {"done": reporter.completed, "running": 0, "steps": []}
+    cost = {t.key: t.cost_steps for t in info.tasks}
+    state = {"done": reporter.completed, "running": 0, "steps": [], "fraction": {},
+             "work": sum(t.cost_steps for t in info.tasks if t.state == "DONE"), "gained": 0.0}
+    total_work, began = sum(cost.values()), time.monotonic()
+
+    def advance(task, fraction: float, first_step: float) -> None:
+        """The task has reached ``fraction`` of its work (``first_step``: one unit's share)."""
+        before = state["fraction"].get(task.key, max(0.0, fraction - first_step))
+        state["fraction"][task.key] = fraction
+        state["gained"] += cost[task.key] * (fraction - before)
 
     def started(task):
         state["running"] += 1
@@ -429,6 +442,9 @@ def _events(reporter, url, name):
         _update()
 
     def finished(task, seconds):
+        advance(task, 1.0, 1.0)
+        state["fraction"].pop(task.key, None)
+        state["work"] += cost[task.key]
         state["done"] += 1
         state["running"] -= 1
         reporter.note(f"done {task.key} in {seconds:.0f} s", event="task_done", task=task.key,
@@ -436,14 +452,22 @@ def _events(reporter, url, name):
         _update()
 
     def failed(task, message):
+        state["fraction"].pop(task.key, None)
         state["running"] -= 1
         reporter.warn(f"task {task.key} failed: {message}")
         _update()
 
     def generation(task, report):
+        start = task.spec.get("merge_generation", 0)
+        length = max(1, report.total - start)
+        advance(task, (report.generation + 1 - start) / length, 1 / length)
         now = time.monotonic()
         state["steps"] = [(t, s) for t, s in state["steps"] if now - t < 60] + [
             (now, report.env_steps)]  # fmt: skip
+        _update()
+
+    def episodes(task, done, total):
+        advance(task, done / max(1, total), 1 / max(1, total))
         _update()
 
     def _update():
@@ -451,10 +475,15 @@ def _events(reporter, url, name):
         rate = None
         if len(window) > 1 and window[-1][0] > window[0][0]:
             rate = sum(s for _, s in window[1:]) / (window[-1][0] - window[0][0])
-        reporter.update(state["done"], running=state["running"], steps_per_s=rate)
+        work = state["work"] + sum(cost[k] * f for k, f in state["fraction"].items())
+        remaining = None
+        if state["gained"] > 0:
+            remaining = (total_work - work) * (time.monotonic() - began) / state["gained"]
+        reporter.update(state["done"], running=state["running"], steps_per_s=rate,
+                        remaining_s=remaining)  # fmt: skip
 
     return Events(started=started, finished=finished, failed=failed, generation=generation,
-                  warn=reporter.warn)  # fmt: skip
+                  episodes=episodes, warn=reporter.warn)  # fmt: skip
 
 
 class _Executors:
