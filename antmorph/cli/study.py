@@ -175,7 +175,8 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     measured = time.strftime("%Y-%m-%d %H:%M", time.localtime(throughput["measured_at"]))
     out.print(f"throughput on {throughput['host']} ({measured}, one process, control steps/s): "
               f"{rates}", markup=False)  # fmt: skip
-    out.print(f"core-hours: {result.core_hours:,.1f}; critical path (unlimited cores): "
+    out.print(f"core-hours: {result.core_hours:,.1f}; critical path (unlimited cores, one "
+              f"episode per generation; the ES masters' updates and merges come on top): "
               f"{_hours(result.critical_path_hours)}", markup=False)  # fmt: skip
     for n, hours in result.wall_hours.items():
         out.print(f"wall time on {n} cores: {_hours(hours)}", markup=False)
@@ -413,6 +414,8 @@ def _task_json(task, runs) -> dict:
 
 
 def _hours(hours: float) -> str:
+    if hours < 1 / 60:
+        return f"{hours * 3600:.0f} s"
     return f"{hours * 60:.0f} min" if hours < 2 else f"{hours:.1f} h ({hours / 24:.1f} days)"
 
 
