@@ -46,6 +46,48 @@ def in_air_response(port_version: int, joint: int, action: float) -> tuple[np.nd
     return np.array(angles), np.array(speeds)
 
 
+STEPS = json.loads((Path(__file__).parent / "data" / "antbullet_reference_steps.json").read_text())
+TRAJECTORIES = {t["name"]: t for t in STEPS["trajectories"]}
+
+
+def replay(port_version: int, trajectory: dict) -> dict:
+    """pybullet's 200 reference actions from its initial angles, on the port, past done."""
+    from antmorph.env import FastLoop, Walk
+
+    task = Walk(random=0)
+    task.start_from(trajectory["joint_q"])
+    loop = FastLoop(AntPhysics.from_morphology(port_version=port_version), task, max_steps=10**9)
+    reset = loop.reset().copy()
+    terms, first_done, step1 = [], None, None
+    for t, action in enumerate(trajectory["actions"]):
+        observation, step_terms, done = loop.step(np.array(action))
+        step1 = observation.copy() if t == 0 else step1
+        first_done = t if done and first_done is None else first_done
+        terms.append(np.array(step_terms))
+    return {"reset": reset, "step1": step1, "first_done": first_done,
+            "terms": np.sum(terms, axis=0)}  # fmt: skip
+
+
+@pytest.mark.parametrize("port_version", sorted(PORT_VERSIONS))
+def test_the_parity_figures_of_docs_port_md_hold_on_every_version(port_version):
+    """Reset to 1e-6, the first step to rounding, the zero-action collapse at pybullet's step."""
+    for trajectory in TRAJECTORIES.values():
+        result = replay(port_version, trajectory)
+        assert np.abs(result["reset"] - trajectory["reset_obs"]).max() < 1e-6
+        assert np.abs(result["step1"] - trajectory["step1_obs"]).max() < 0.05
+    zero = replay(port_version, TRAJECTORIES["zero"])
+    assert zero["first_done"] == TRAJECTORIES["zero"]["first_done"] == 19
+
+
+def test_version_2_brings_every_term_of_the_trot_closer_to_pybullet():
+    """Progress, electricity and joints-at-limit of the 200-step reference trot: version 2 off
+    by 1.8 / 19.2 / 5.2 (version 1: 7.7 / 26.5 / 20.1, progress of the wrong sign)."""
+    reference = np.sum(TRAJECTORIES["trot"]["reward_terms"], axis=0)
+    errors = {v: np.abs(replay(v, TRAJECTORIES["trot"])["terms"] - reference)[1:4] for v in (1, 2)}
+    assert np.all(errors[2] < errors[1])
+    assert np.all(errors[2] < (3.0, 25.0, 8.0))
+
+
 def test_new_runs_use_the_latest_port_version_and_unknown_versions_are_refused():
     assert PORT_VERSION == max(PORT_VERSIONS) == 2
     with pytest.raises(ValueError, match="unknown port version 3"):
@@ -128,7 +170,8 @@ def test_runs_on_two_port_versions_are_two_models_and_show_says_which(tmp_path):
     tiny = ["--generations", "1", "--popsize", "2", "--episode-steps", "20", "--executor",
             "serial", "--quiet"]  # fmt: skip
     for name, version in (("new", 2), ("old", 1)):
-        made = antmorph("run", "--preset", "demo", "--name", name, "--set", f"port_version={version}", *tiny)
+        made = antmorph("run", "--preset", "demo", "--name", name,
+                        "--set", f"port_version={version}", *tiny)  # fmt: skip
         assert made.returncode == 0, made.stderr
     shown = antmorph("show", "old").stdout
     assert f"port version 1: {PORT_VERSIONS[1]}" in " ".join(shown.split())
