@@ -6,7 +6,8 @@ free base) or standing on the floor; the angle and speed of the driven joint ove
 steps, on both engines, and the same with the port's candidate changes one at a time:
 
 - ``box``: link inertias as Bullet computes them for an MJCF body without <inertial> (the
-  diagonal inertia of the link's AABB box, ``btCompoundShape::calculateLocalInertia``);
+  diagonal inertia of the link's AABB box, ``btCompoundShape::calculateLocalInertia``): port
+  version 2 since antmorph 0.3, where ``port`` is version 1;
 - ``drag``: Bullet's link drag (``btMultiBody`` linear and angular damping 0.04 with its
   quadratic term) as external forces every substep;
 - ``box+drag``.
@@ -77,10 +78,11 @@ class Bullet:
 
 
 class Port:
+    """``port`` = port version 1 (the capsules' exact inertias), ``box`` = version 2 (Bullet's
+    box inertias, ``morphology._set_bullet_inertias``), either with ``+drag``."""
+
     def __init__(self, variant: str = "port") -> None:
-        self.physics = AntPhysics.from_morphology()
-        if "box" in variant:
-            self.physics = physics_with_box_inertias()
+        self.physics = AntPhysics.from_morphology(port_version=2 if "box" in variant else 1)
         self.m, self.d = self.physics.model.ptr, self.physics.data.ptr
         self.drag = "drag" in variant
 
@@ -105,70 +107,6 @@ class Port:
             self.physics.step()
         return self.physics.joint_angles().copy(), self.physics.joint_velocities().copy()
 
-
-BULLET_MARGIN = 0.04
-"""btCompoundShape's collision margin, which its AABB (and so the box inertia) includes."""
-
-
-def physics_with_box_inertias() -> AntPhysics:
-    """The standard body with Bullet's inertias, set in the MjSpec before compiling: MuJoCo's
-    collision bounding volumes live in each body's inertial frame, so an inertial frame changed
-    after compiling would silently break contacts."""
-    from dm_control.mujoco.wrapper import MjModel as DmMjModel
-
-    from antmorph import morphology as morph
-
-    spec = morph.spec(morph.standard())
-    compiled = spec.compile()
-    box_inertias(compiled)
-    for body in spec.bodies[1:]:
-        index = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, body.name)
-        body.explicitinertial = True
-        body.mass = compiled.body_mass[index]
-        body.ipos = compiled.body_ipos[index]
-        body.iquat = compiled.body_iquat[index]
-        body.inertia = compiled.body_inertia[index]
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    for name in morph.ANKLE_JOINTS:
-        joint = model.joint(name)
-        model.dof_armature[joint.dofadr[0]] = morph.AXIS_QUIRK_ARMATURE * (
-            morph._inertia_about_joint(model, data, joint.id)
-        )
-    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
-    physics = AntPhysics.from_model(DmMjModel(model))
-    physics.morphology = morph.standard()
-    return physics
-
-
-def box_inertias(m: mujoco.MjModel) -> None:
-    """Each body's inertia as Bullet gives an MJCF link without <inertial>: the solid box of
-    its compound shape's AABB (margin included) in the link frame, diagonal in that frame
-    (``btCompoundShape::calculateLocalInertia``; the capsules' products of inertia are lost),
-    about the COM. Reproduces pybullet's getDynamicsInfo to 4 digits on every link: thigh
-    (0.1639, 0.1639, 0.2527), lower leg (0.5263, 0.5263, 0.9229); the torso, one sphere at its
-    link origin and no compound, keeps its exact 1.6362."""
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)
-    for body in range(1, m.nbody):
-        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body]
-        if not geoms or m.geom_type[geoms[0]] == mujoco.mjtGeom.mjGEOM_SPHERE:
-            continue  # the torso: one sphere at the link origin, whose exact inertia Bullet uses
-        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-        rot = d.xmat[body].reshape(3, 3)
-        for g in geoms:
-            centre = rot.T @ (d.geom_xpos[g] - d.xpos[body])
-            axis = rot.T @ d.geom_xmat[g].reshape(3, 3)[:, 2]
-            r = m.geom_size[g, 0]
-            half = m.geom_size[g, 1] if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
-            for end in (centre + half * axis, centre - half * axis):
-                lo, hi = np.minimum(lo, end - r), np.maximum(hi, end + r)
-        x, y, z = hi - lo + 2 * BULLET_MARGIN
-        mass = m.body_mass[body]
-        m.body_inertia[body] = mass / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
-        m.body_iquat[body] = (1.0, 0.0, 0.0, 0.0)  # diagonal in the body (link) frame
 
 
 def apply_link_drag(m: mujoco.MjModel, d: mujoco.MjData) -> None:
