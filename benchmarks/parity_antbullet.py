@@ -3,7 +3,7 @@
 Replays the reference action sequences of shared/reference/antbullet_reference_traj.json from
 the same initial joint angles, and runs the random-action episodes of antbullet.md §9.
 
-    python benchmarks/parity_antbullet.py [--reference PATH]
+    python benchmarks/parity_antbullet.py [--reference PATH] [--port-version N]
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from antmorph.env import REWARD_TERMS, AntPhysics, FastLoop, Walk
+from antmorph.morphology import PORT_VERSION
 
 DEFAULT_REFERENCE = (
     Path(__file__).resolve().parents[2] / "shared/reference/antbullet_reference_traj.json"
@@ -22,9 +23,12 @@ DEFAULT_REFERENCE = (
 PYBULLET_RANDOM = {"mean_return": 334.5, "std_return": 201.1, "mean_length": 679.0}
 
 
+PORT = {"version": PORT_VERSION}  # --port-version
+
+
 def replay(trajectory: dict) -> dict:
     """Run the reference actions from the reference initial angles, 200 steps, past done."""
-    physics = AntPhysics.from_morphology()
+    physics = AntPhysics.from_morphology(port_version=PORT["version"])
     task = Walk(random=0)
     task.start_from(trajectory["initial"]["joint_q"])
     loop = FastLoop(physics, task, max_steps=10**9)
@@ -53,7 +57,7 @@ def replay(trajectory: dict) -> dict:
 
 def random_episodes(n: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Episodes of uniform random actions, seeds 0..n-1, actions from default_rng(1000 + s)."""
-    physics = AntPhysics.from_morphology()
+    physics = AntPhysics.from_morphology(port_version=PORT["version"])
     loop = FastLoop(physics, Walk())
     returns, lengths = [], []
     for seed in range(n):
@@ -72,7 +76,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE)
     parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--port-version", type=int, default=PORT_VERSION)
     args = parser.parse_args()
+    PORT["version"] = args.port_version
+    print(f"port version {args.port_version}")
     reference = json.loads(args.reference.read_text())
     rows = {}
     for trajectory in reference["trajectories"]:

@@ -19,8 +19,11 @@ population-mean curves at every tenth generation, over both models).
 
 Needs pybullet and gym 0.23.1 (``pip install 'antmorph[parity]'``), never the tool itself.
 
-    python benchmarks/parity_learning.py [--generations 100] [--popsize 64] [--steps 500]
-        [--port-version 2] [--workers 2] [--replay-seeds 3]
+    python benchmarks/parity_learning.py [--generations 100] [--popsize 32] [--steps 300]
+        [--port-version 2] [--workers 2] [--replay-seeds 3] [--cache DIR]
+
+pybullet runs at about a third of the port's speed, so its evolutions (which do not depend on
+the port version) are kept in ``--cache`` and reused when the same settings come again.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import argparse
 import multiprocessing as mp
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -171,6 +175,22 @@ def evolve(pool, engine: str, model: str, config: RunConfig, seed: int):
     return np.array(curve), np.array(falls), means
 
 
+def evolve_cached(pool, engine: str, model: str, config: RunConfig, seed: int, cache):
+    """``evolve``, kept in ``cache`` for pybullet (whose runs no port version changes)."""
+    if engine != "pybullet" or cache is None:
+        return evolve(pool, engine, model, config, seed)
+    path = Path(cache) / (f"pybullet-{model}-seed{seed}-pop{config.popsize}-"
+                          f"gen{config.generations}-steps{config.episode_steps}.npz")  # fmt: skip
+    if path.exists():
+        data = np.load(path)
+        means = {int(k[5:]): data[k] for k in data.files if k.startswith("mean_")}
+        return data["curve"], data["falls"], means
+    curve, falls, means = evolve(pool, engine, model, config, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, curve=curve, falls=falls, **{f"mean_{g}": m for g, m in means.items()})
+    return curve, falls, means
+
+
 def replay(pool, model: str, means: dict, seeds: int) -> dict[str, list[Stats]]:
     """Every mean on both engines, from the same episode seeds."""
     jobs = [(model, params, 10_000 + s) for params in means for s in range(seeds)]
@@ -189,13 +209,14 @@ def worst(ratios) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--generations", type=int, default=100)
-    parser.add_argument("--popsize", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--popsize", type=int, default=32)
+    parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--port-version", type=int, default=PORT_VERSION)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--replay-seeds", type=int, default=3)
     parser.add_argument("--cross-episodes", type=int, default=10)
+    parser.add_argument("--cache", metavar="DIR", help="keep pybullet's evolutions here")
     args = parser.parse_args()
     configs = {
         model: RunConfig(model, generations=args.generations, popsize=args.popsize,
@@ -214,7 +235,9 @@ def main() -> None:
     with mp.get_context("fork").Pool(args.workers) as pool:
         for model in MODELS:
             for engine in ENGINES:
-                results[model, engine] = evolve(pool, engine, model, configs[model], args.seed)
+                results[model, engine] = evolve_cached(
+                    pool, engine, model, configs[model], args.seed, args.cache
+                )
                 print(f"  evolved {model} on {engine} ({time.perf_counter() - started:.0f} s)",
                       flush=True)  # fmt: skip
         replays = {
