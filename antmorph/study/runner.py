@@ -301,10 +301,11 @@ def write_report(store: RunStore, study: StudyInfo, out: str | None, *,
 
 
 def _report_text(command, args: list[str]) -> str:
-    """What `antmorph report ARGS` prints. Opening a SQLite file checks it read-only first,
-    and that check can read a half-switched WAL state when another process closes its last
-    connection at that instant (a one-off "disk I/O error"): it is retried."""
-    from antmorph.store import NotAnAntmorphDatabaseError
+    """What `antmorph report ARGS` prints. Opening the SQLite file again in this process has
+    failed, rarely, with a one-off "disk I/O error" (once at the end of a 70-minute quick study,
+    once with two processes on one file; the cause is not found, and the same open a moment
+    later succeeds): it is retried."""
+    from antmorph.store import NotAnAntmorphDatabaseError, StoreError
 
     for attempt in range(REPORT_OPEN_TRIES):
         text = io.StringIO()
@@ -312,8 +313,9 @@ def _report_text(command, args: list[str]) -> str:
             with contextlib.redirect_stdout(text), _columns(REPORT_COLUMNS):
                 command.main(args, standalone_mode=False, prog_name="antmorph report")
             return text.getvalue()
-        except NotAnAntmorphDatabaseError:
-            if attempt == REPORT_OPEN_TRIES - 1:
+        except (NotAnAntmorphDatabaseError, StoreError) as error:
+            transient = isinstance(error, NotAnAntmorphDatabaseError) or "disk I/O" in str(error)
+            if not transient or attempt == REPORT_OPEN_TRIES - 1:
                 raise
-            time.sleep(0.5)
+            time.sleep(0.5 * (attempt + 1))
     raise AssertionError("unreachable")
