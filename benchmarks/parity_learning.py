@@ -209,6 +209,8 @@ def worst(ratios) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--generations", type=int, default=100)
+    parser.add_argument("--hebbian-generations", type=int, default=None,
+                        help="generations of the Hebbian side-by-side [default: --generations]")
     parser.add_argument("--popsize", type=int, default=32)
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
@@ -218,8 +220,10 @@ def main() -> None:
     parser.add_argument("--cross-episodes", type=int, default=10)
     parser.add_argument("--cache", metavar="DIR", help="keep pybullet's evolutions here")
     args = parser.parse_args()
+    generations = {"static": args.generations,
+                   "hebbian": args.hebbian_generations or args.generations}
     configs = {
-        model: RunConfig(model, generations=args.generations, popsize=args.popsize,
+        model: RunConfig(model, generations=generations[model], popsize=args.popsize,
                          episode_steps=args.steps, port_version=args.port_version)
         for model in MODELS
     }  # fmt: skip
@@ -230,7 +234,7 @@ def main() -> None:
     )
     started = time.perf_counter()
     print(f"port version {args.port_version} vs pybullet; seed {args.seed}, population "
-          f"{args.popsize}, {args.generations} generations, {args.steps}-step episodes")
+          f"{args.popsize}, {generations} generations, {args.steps}-step episodes")
     results: dict = {}
     with mp.get_context("fork").Pool(args.workers) as pool:
         for model in MODELS:
@@ -246,7 +250,7 @@ def main() -> None:
             for model in MODELS
         }  # fmt: skip
         cross = {
-            (model, trained): replay(pool, model, [results[model, trained][2][args.generations]],
+            (model, trained): replay(pool, model, [results[model, trained][2][generations[model]]],
                                      args.cross_episodes)
             for model in MODELS
             for trained in ENGINES
@@ -258,12 +262,13 @@ def main() -> None:
         (port_curve, port_falls, _), (bullet_curve, bullet_falls, _) = (
             results[model, e] for e in ENGINES
         )
-        print(f"  {model}:  gen " + " ".join(f"{g:>7d}" for g in range(0, args.generations, EVERY)))
+        every = range(0, generations[model], EVERY)
+        print(f"  {model}:  gen " + " ".join(f"{g:>7d}" for g in every))
         for name, curve, falls in (("port", port_curve, port_falls),
                                    ("pybullet", bullet_curve, bullet_falls)):  # fmt: skip
-            points = " ".join(f"{curve[g]:7.1f}" for g in range(0, args.generations, EVERY))
+            points = " ".join(f"{curve[g]:7.1f}" for g in every)
             print(f"    {name:9s}{points}   [{falls.sum()} falls]")
-        points = np.arange(EVERY, args.generations, EVERY)
+        points = np.arange(EVERY, generations[model], EVERY)
         gap = np.abs(port_curve[points] - bullet_curve[points]) / np.abs(bullet_curve[points])
         gaps.append(float(gap.max()) if gap.size else float("nan"))
         print(f"    relative gap at generations {EVERY}, {2 * EVERY}, …: max {gaps[-1]:.3f}")
@@ -290,7 +295,7 @@ def main() -> None:
         speed_ratios.extend(ratio)
         electricity_ratios.append(float(term_ratio[ELECTRICITY]))
 
-    print(f"\n(b) final means (generation {args.generations}) on both engines, "
+    print(f"\n(b) final means (generation {generations}) on both engines, "
           f"{args.cross_episodes} episodes: mean return (progress)")  # fmt: skip
     print(f"  {'trained on':18s}" + "".join(f"{'on ' + e:>20s}" for e in ENGINES))
     for (model, trained), by_engine in cross.items():
