@@ -263,7 +263,7 @@ def _figures(store, rows, protocol, directory: Path, fmt: str, strip_steps) -> l
         if strips is not None:
             deltas, counts, steps, seed = strips
             path = directory / f"rule_strips_run{run.id}.{fmt}"
-            title = (f"Top-10 rules of {run.name} ({row.label}): Δw over one episode, "
+            title = (f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
                      f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
             written.append(figures.rule_strips(deltas, counts, title, path))
     return written
