@@ -122,8 +122,11 @@ def show(run_ref, db):
               f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
     out.print(Text(f"model {model.short} ({model.label}): the Table 1 row of every run with the "
                    "same result-deciding settings"))  # fmt: skip
-    port = RunConfig.from_dict(run.config).port_version
-    out.print(Text(f"port version {port}: {PORT_VERSIONS[port]}"))
+    try:
+        port = RunConfig.from_dict(run.config).port_version
+        out.print(Text(f"port version {port}: {PORT_VERSIONS[port]}"))
+    except (TypeError, ValueError):  # a run stored through the API with a config of its own
+        out.print("port version: - (its config is not a RunConfig)")
     holder = f"  holder {escape(run.holder)}" if run.holder else ""
     out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
     if run.tags:
