@@ -1,0 +1,84 @@
+"""What every test module shares: an in-process CLI, the one-line error check, and the
+PostgreSQL server the second store runs on.
+
+- ``cli(*args)`` runs ``antmorph ARGS`` in this process through click's ``CliRunner`` (no
+  interpreter start-up, no import of the package again: milliseconds instead of seconds). Use
+  a real subprocess only where a test needs a signal, a kill, a second process or a terminal.
+- ``assert_one_error_line(result, *fragments)`` takes a ``CliRunner`` result or a
+  ``subprocess.CompletedProcess`` alike.
+- PostgreSQL: with ``$ANTMORPH_TEST_PG_URL`` unset and PostgreSQL's binaries installed
+  (``apt-get install postgresql``), the session starts a throwaway server with ``.ci/postgres``
+  (unix socket in a temporary directory, no TCP port) and stops it at the end, so the README's
+  test command covers both backends wherever it can. Without the binaries the PostgreSQL cases
+  are skipped, saying why (tests/stores.py).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+PG_ENV = "ANTMORPH_TEST_PG_URL"  # read by tests/stores.py when a test module imports it
+ROOT = Path(__file__).resolve().parent.parent
+_SERVER: dict[str, str] = {}
+
+
+def pytest_configure(config) -> None:
+    """Start a throwaway PostgreSQL server before any test module reads ``$ANTMORPH_TEST_PG_URL``."""
+    if os.environ.get(PG_ENV) or not glob.glob("/usr/lib/postgresql/*/bin/initdb"):
+        return
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # the controller started it and exported the URL
+        return
+    directory = tempfile.mkdtemp(prefix="antmorph-pg.")
+    started = subprocess.run(
+        ["bash", str(ROOT / ".ci" / "postgres"), "start", directory],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    if started.returncode != 0:
+        subprocess.run(["bash", str(ROOT / ".ci" / "postgres"), "stop", directory])
+        return  # the PostgreSQL cases skip, naming the variable
+    os.environ[PG_ENV] = started.stdout.strip()
+    _SERVER["dir"] = directory
+
+
+def pytest_unconfigure(config) -> None:
+    if "dir" in _SERVER:
+        subprocess.run(
+            ["bash", str(ROOT / ".ci" / "postgres"), "stop", _SERVER.pop("dir")],
+            capture_output=True, timeout=120,
+        )  # fmt: skip
+
+
+@pytest.fixture
+def cli():
+    """``cli(*args, input=None, env=None)`` → click's ``Result`` (``exit_code``, ``stdout``,
+    ``stderr``) of ``antmorph ARGS`` run in this process."""
+    from antmorph.cli import main
+
+    def invoke(*args: str, input: str | None = None, env: dict[str, str] | None = None):
+        runner = CliRunner()
+        return runner.invoke(main, [str(a) for a in args], input=input, env=env,
+                             catch_exceptions=False)  # fmt: skip
+
+    return invoke
+
+
+def exit_status(result) -> int:
+    return result.returncode if hasattr(result, "returncode") else result.exit_code
+
+
+def assert_one_error_line(result, *fragments: str) -> str:
+    """One ``error:`` line on stderr, exit status 1, no traceback; each fragment in the line."""
+    assert exit_status(result) == 1, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert "Traceback" not in result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
