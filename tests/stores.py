@@ -1,9 +1,10 @@
 """The databases the store tests run on: a SQLite file, and a real PostgreSQL server.
 
-PostgreSQL comes from ``$ANTMORPH_TEST_PG_URL`` (``.ci/run`` starts a throwaway server on a unix
-socket and sets it; locally: ``export ANTMORPH_TEST_PG_URL=$(.ci/postgres start /tmp/pg)``).
-Each test gets a database of its own, created empty on that server and dropped afterwards.
-Without the variable the PostgreSQL cases are skipped, saying why.
+PostgreSQL comes from ``$ANTMORPH_TEST_PG_URL``: tests/conftest.py starts a throwaway server on a
+unix socket (``.ci/postgres``) and sets it whenever PostgreSQL's binaries are installed; a server
+of your own works too (``export ANTMORPH_TEST_PG_URL=postgresql+psycopg://…``). Each test gets a
+database of its own, created empty on that server and dropped afterwards. Without either, the
+PostgreSQL cases are skipped, saying why.
 
 Import the fixtures into a test module (``from stores import database_url  # noqa: F401``).
 """
@@ -18,7 +19,7 @@ from sqlalchemy.engine import make_url
 
 PG_ENV = "ANTMORPH_TEST_PG_URL"
 PG_URL = os.environ.get(PG_ENV)
-NO_PG = f"no PostgreSQL server: set {PG_ENV} (.ci/run does; see tests/stores.py)"
+NO_PG = f"no PostgreSQL server: install postgresql or set {PG_ENV} (see tests/stores.py)"
 
 needs_postgres = pytest.mark.skipif(PG_URL is None, reason=NO_PG)
 BACKENDS = [
