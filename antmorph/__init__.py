@@ -6,4 +6,4 @@ import os as _os
 # without a display the default (GLFW) only prints warnings. Users may still choose one.
 _os.environ.setdefault("MUJOCO_GL", "disable")
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"

@@ -129,6 +129,7 @@ def resume(
         warn(f"resuming under other versions than the run started with: {difference}")
     config = RunConfig.from_dict(run.config)
     checkpoint = store.resume_run(run.id, force=force)
+    store.record_resume(run.id)  # `antmorph show` lists what each resume ran under
     if run.status is RunStatus.RUNNING and run.holder and not run.holder.endswith(
         f"@{socket.gethostname()}"
     ):  # another host's process could not be checked: say what the takeover rested on

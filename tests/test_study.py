@@ -246,7 +246,7 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
                   if t != "antmorph_meta"}  # fmt: skip
     with pytest.raises(store.SchemaTooOldError, match="antmorph db upgrade"):
         RunStore(path, create=False)
-    assert store.upgrade(path) == (3, 4)
+    assert store.upgrade(path) == (3, store.SCHEMA_VERSION)
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
     from test_store import table_layout

@@ -50,6 +50,14 @@ class InvalidRunNameError(StoreError, ValueError):
 class ReadOnlyDatabaseError(StoreError):
     """The database can be read here but not written (a read-only directory or file system)."""
 
+    @classmethod
+    def here(cls, location: str) -> ReadOnlyDatabaseError:
+        """What every write to such a database says, ``antmorph db upgrade`` included."""
+        return cls(
+            f"{location} is read-only here (its directory or file system cannot be written): "
+            "it can be read, not changed"
+        )
+
 
 class CorruptBlobError(StoreError):
     """A stored blob does not match the checksum written with it: the data changed on disk."""

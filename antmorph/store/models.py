@@ -4,6 +4,12 @@ Times are Unix seconds (float, UTC); arrays are blobs encoded by :mod:`antmorph.
 SQLite stores a NaN REAL as NULL, so nullable float columns read NULL as NaN where noted. Every
 blob column ``x`` has an ``x_crc32`` beside it, written in the same transaction and checked on
 every read (:mod:`antmorph.store.integrity`).
+
+Every id a user sees or types (runs, merge events, evaluation batches and protocols, studies and
+their tasks, run sessions) is never given twice, even after its row is deleted: a run id in a log
+or a paper never names another run later. SQLite tables get ``AUTOINCREMENT`` (:data:`NEVER_REUSED`;
+plain rowids reuse the largest id once its row is gone); PostgreSQL's ``SERIAL`` sequences never
+go back.
 """
 
 from __future__ import annotations
@@ -17,6 +23,9 @@ from antmorph.store.errors import UnknownMergeEventError, UnknownRunError
 
 RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "INTERRUPTED")
 KEEP_REASONS = ("merge", "periodic")
+SESSION_KINDS = ("start", "resume", "branch")
+NEVER_REUSED = {"sqlite_autoincrement": True}
+"""Table options of a table whose ids users see: SQLite's ``AUTOINCREMENT`` never reuses an id."""
 
 
 def _in(column: str, values: tuple[str, ...]) -> str:
@@ -49,7 +58,10 @@ class Run(Base):
     """One evolution run, with where it came from (parent run, merge event) and how it ran."""
 
     __tablename__ = "runs"
-    __table_args__ = (sa.CheckConstraint(_in("status", RUN_STATUSES), name="ck_runs_status"),)
+    __table_args__ = (
+        sa.CheckConstraint(_in("status", RUN_STATUSES), name="ck_runs_status"),
+        NEVER_REUSED,
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(sa.String(256), unique=True)
@@ -161,6 +173,31 @@ class RunTag(Base):
     tag: Mapped[str] = mapped_column(sa.String(64), primary_key=True, index=True)
 
 
+class RunSession(Base):
+    """One process's stint on a run (schema 5): how it began (``start``, ``resume``, ``branch``),
+    when, the first generation it computed and the provenance it ran with. A run made before
+    schema 5 has one row from its stored provenance; its earlier resumes were not recorded.
+    Deleting a run deletes its sessions (``ON DELETE CASCADE``)."""
+
+    __tablename__ = "run_sessions"
+    __table_args__ = (
+        sa.CheckConstraint(_in("kind", SESSION_KINDS), name="ck_run_sessions_kind"),
+        NEVER_REUSED,
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(sa.String(16))
+    generation: Mapped[int]
+    recorded_at: Mapped[float]
+    provenance: Mapped[dict[str, Any]]
+
+    @classmethod
+    def of_run(cls, session: Session, run_id: int) -> list[RunSession]:
+        query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.id)
+        return list(session.scalars(query))
+
+
 class Generation(Base):
     """One generation of a run: every individual's fitness and the summary of the curves.
 
@@ -266,7 +303,7 @@ class MergeEvent(Base):
     """A K-Means merge of the rule table; its post-merge checkpoint is a point to branch from."""
 
     __tablename__ = "merge_events"
-    __table_args__ = (sa.UniqueConstraint("run_id", "generation"),)
+    __table_args__ = (sa.UniqueConstraint("run_id", "generation"), NEVER_REUSED)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"))
@@ -309,6 +346,7 @@ class EvaluationProtocol(Base):
     """
 
     __tablename__ = "evaluation_protocols"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(sa.String(128), unique=True)
@@ -330,6 +368,7 @@ class EvaluationBatch(Base):
     """
 
     __tablename__ = "evaluation_batches"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     run_id: Mapped[int] = mapped_column(sa.ForeignKey("runs.id"), index=True)
@@ -405,6 +444,7 @@ class Study(Base):
     machine's measured throughput once `study plan` has measured it."""
 
     __tablename__ = "studies"
+    __table_args__ = NEVER_REUSED
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(sa.String(128), unique=True)
@@ -432,6 +472,7 @@ class StudyTask(Base):
         sa.UniqueConstraint("study_id", "key"),
         sa.CheckConstraint(_in("kind", STUDY_TASK_KINDS), name="ck_study_tasks_kind"),
         sa.CheckConstraint(_in("state", STUDY_TASK_STATES), name="ck_study_tasks_state"),
+        NEVER_REUSED,
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)

@@ -97,6 +97,23 @@ class RunInfo:
         return STALE if self.is_stale else self.status.value
 
 
+SESSION_KINDS = ("start", "resume", "branch")
+"""How a process began writing a run: ``start`` (a new run), ``resume`` or ``branch`` (a new run
+that continues from another's merge)."""
+
+
+@dataclass(frozen=True)
+class ProvenanceRecord:
+    """One process's stint on a run: how it began (:data:`SESSION_KINDS`), when, the first
+    generation it computed, and the software and machine it ran on
+    (:func:`antmorph.store.provenance.collect_provenance`)."""
+
+    kind: str
+    at: float
+    generation: int
+    provenance: dict[str, Any]
+
+
 @dataclass(frozen=True)
 class RunSummary:
     """A run as listings show it."""

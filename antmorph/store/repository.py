@@ -58,6 +58,7 @@ from antmorph.store.models import (
     MergeEvent,
     RuleAssignment,
     Run,
+    RunSession,
     RunTag,
 )
 from antmorph.store.provenance import collect_provenance, config_hash
@@ -69,6 +70,7 @@ from antmorph.store.records import (
     GenerationRecord,
     Lineage,
     MergeRecord,
+    ProvenanceRecord,
     RunInfo,
     RunStatus,
     RunSummary,
@@ -166,10 +168,7 @@ class RunStore:
                 raise self._database_error(error) from error
             return
         if write and self.read_only:
-            raise ReadOnlyDatabaseError(
-                f"{self.location} is read-only here (its directory or file system cannot be "
-                "written): it can be read, not changed"
-            )
+            raise ReadOnlyDatabaseError.here(self.location)
         session = (self._writes if write else self._reads)()
         try:
             yield session
@@ -203,17 +202,19 @@ class RunStore:
         """A new RUNNING run; returns its id.
 
         ``initial_assignment`` is version 0 of the rule assignment (``None`` for a static
-        network). A branch names its merge event; its parent is that event's run.
+        network). A branch names its merge event; its parent is that event's run. Its first
+        provenance record (``start``, or ``branch``) is written with it.
         """
         now = time.time()
         _check_name(name)
         holder = liveness.this_process()
+        provenance = collect_provenance() if provenance is None else provenance
         with self._transaction() as session:
             self._require_free_name(session, name)
-            parent_run_id = None
+            parent_run_id, first_generation = None, 0
             if branched_from_merge_id is not None:
                 event = MergeEvent.find_or_raise(session, branched_from_merge_id, self.location)
-                parent_run_id = event.run_id
+                parent_run_id, first_generation = event.run_id, event.generation + 1
             run = Run(
                 name=name,
                 preset=preset,
@@ -224,13 +225,15 @@ class RunStore:
                 created_at=now,
                 started_at=now,
                 heartbeat_at=now,
-                provenance=collect_provenance() if provenance is None else provenance,
+                provenance=provenance,
                 parent_run_id=parent_run_id,
                 branched_from_merge_id=branched_from_merge_id,
                 **_holder_columns(holder),
             )
             session.add(run)
             session.flush()
+            kind = "start" if branched_from_merge_id is None else "branch"
+            _add_session(session, run.id, kind, first_generation, provenance, now)
             if initial_assignment is not None:
                 rule_index = arrays.encode_indices(initial_assignment)
                 session.add(
@@ -333,6 +336,33 @@ class RunStore:
         the post-merge checkpoint it branched from; ``None`` for a run with nothing done."""
         with self._transaction(write=False) as session:
             return self._resume_point(session, Run.find_or_raise(session, run_id, self.location))
+
+    def record_resume(self, run_id: int, provenance: dict[str, Any] | None = None) -> int:
+        """Keep the provenance of this process's resume of a run (which it holds, after
+        :meth:`resume_run`); returns the first generation it will compute."""
+        provenance = collect_provenance() if provenance is None else provenance
+        with self._transaction() as session:
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            self._require_holder(run)
+            checkpoint = CheckpointRow.latest(session, run.id)
+            if checkpoint is not None:
+                first = checkpoint.generation + 1
+            elif run.branched_from_merge_id is not None:
+                first = session.get(MergeEvent, run.branched_from_merge_id).generation + 1
+            else:
+                first = 0
+            _add_session(session, run.id, "resume", first, provenance, time.time())
+            return first
+
+    def provenance_history(self, run_id: int) -> list[ProvenanceRecord]:
+        """What the run was made with and resumed under: one record per start, branch and
+        resume, oldest first. A run made before schema 5 has one, from its stored provenance."""
+        with self._transaction(write=False) as session:
+            Run.find_or_raise(session, run_id, self.location)
+            return [
+                ProvenanceRecord(row.kind, row.recorded_at, row.generation, row.provenance)
+                for row in RunSession.of_run(session, run_id)
+            ]
 
     def kept_checkpoints(self, run_id: int) -> dict[int, Checkpoint]:
         """Every checkpoint the run keeps (its snapshots and its rolling latest), by generation;
@@ -884,6 +914,16 @@ class RunStore:
                 f"{run.branched_from_merge_id}, which is gone: it has no state to resume from"
             )
         return self._checkpoint(session, session.get(CheckpointRow, event.checkpoint_id))
+
+
+def _add_session(
+    session: Session, run_id: int, kind: str, generation: int, provenance: dict[str, Any],
+    now: float,
+) -> None:
+    session.add(RunSession(
+        run_id=run_id, kind=kind, generation=int(generation), recorded_at=now,
+        provenance=provenance,
+    ))  # fmt: skip
 
 
 def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import sqlite3
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import sqlalchemy as sa
@@ -25,27 +26,33 @@ from antmorph.store.engine import (
     READER,
     create_engine,
     describe,
+    is_read_only,
     open_sqlite_read_only,
     sqlite_file,
 )
 from antmorph.store.errors import (
     MissingDatabaseError,
     NotAnAntmorphDatabaseError,
+    ReadOnlyDatabaseError,
     SchemaTooNewError,
     SchemaTooOldError,
     StoreError,
 )
 from antmorph.store.models import (
     Base,
+    EvaluationBatch,
     EvaluationProtocol,
+    MergeEvent,
     Meta,
+    Run,
+    RunSession,
     RunTag,
     Study,
     StudyTask,
     StudyTaskDependency,
 )
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """The schema these models describe. Bump it with every change and add the migration below."""
 
 
@@ -97,10 +104,62 @@ def _add_studies(connection: sa.Connection) -> None:
         model.__table__.create(connection)
 
 
+NEVER_REUSED_TABLES = (Run, MergeEvent, EvaluationProtocol, EvaluationBatch, Study, StudyTask)
+"""The tables whose ids users see or type, rebuilt with ``AUTOINCREMENT`` by the schema 5
+upgrade of a SQLite file (:mod:`antmorph.store.models`)."""
+
+
+def _keep_ids_and_sessions(connection: sa.Connection) -> None:
+    """Schema 4 → 5: ids are never given twice, and every start, branch and resume keeps its
+    provenance (``run_sessions``).
+
+    On SQLite each table of :data:`NEVER_REUSED_TABLES` is rebuilt with ``AUTOINCREMENT``; its
+    sequence starts at the largest id present. An id whose row was deleted before the upgrade
+    left no trace in the file: if it was the largest, the next new row gets it once more (the
+    last time). PostgreSQL's sequences never went back: nothing to rebuild there. Each run gets
+    one provenance record from the provenance it stored (``branch`` for a branch, else
+    ``start``); resumes before schema 5 were not recorded."""
+    if connection.dialect.name == "sqlite":
+        for model in NEVER_REUSED_TABLES:
+            _rebuild_sqlite_table(connection, model.__table__)
+    RunSession.__table__.create(connection)
+    connection.exec_driver_sql(
+        "INSERT INTO run_sessions (run_id, kind, generation, recorded_at, provenance) "
+        "SELECT r.id, CASE WHEN r.branched_from_merge_id IS NULL THEN 'start' ELSE 'branch' END, "
+        "COALESCE(m.generation + 1, 0), r.created_at, r.provenance "
+        "FROM runs r LEFT JOIN merge_events m ON m.id = r.branched_from_merge_id ORDER BY r.id"
+    )
+
+
+def _rebuild_sqlite_table(connection: sa.Connection, table: sa.Table) -> None:
+    """Recreate ``table`` as the models define it, rows and ids kept (SQLite's ALTER TABLE
+    cannot change a primary key). The rows wait in a temporary table; the file's foreign keys
+    are off for the upgrade and checked before it commits (:func:`upgrade_database`), the
+    procedure SQLite's documentation gives for schema changes. Inserting the old ids into an
+    ``AUTOINCREMENT`` table sets its ``sqlite_sequence`` row to the largest of them."""
+    name, held = table.name, f"antmorph_upgrade_{table.name}"
+    stored = {row[1] for row in connection.exec_driver_sql(f"PRAGMA table_info({name})")}
+    columns = [column.name for column in table.columns]
+    if stored != set(columns):
+        raise StoreError(
+            f"table {name} has columns {', '.join(sorted(stored))}; schema 4 has "
+            f"{', '.join(sorted(columns))}: it was changed by hand, and is left as it was"
+        )
+    listed = ", ".join(columns)
+    connection.exec_driver_sql(f"CREATE TEMP TABLE {held} AS SELECT {listed} FROM {name}")
+    connection.exec_driver_sql(f"DROP TABLE {name}")
+    table.create(connection)
+    connection.exec_driver_sql(
+        f"INSERT INTO {name} ({listed}) SELECT {listed} FROM {held} ORDER BY id"
+    )
+    connection.exec_driver_sql(f"DROP TABLE {held}")
+
+
 MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
     1: _add_evaluation_protocols,
     2: _add_holders_checksums_and_labels,
     3: _add_studies,
+    4: _keep_ids_and_sessions,
 }
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
@@ -145,12 +204,20 @@ def open_database(url: URL, *, create: bool) -> Engine:
 def upgrade_database(url: URL) -> tuple[int, int]:
     """Bring a database to the current schema; returns (old, new) versions. Idempotent.
 
-    This is what ``antmorph db upgrade --db PATH`` calls.
+    This is what ``antmorph db upgrade --db PATH`` calls. A database this process can only
+    read (:class:`ReadOnlyDatabaseError`) is refused as every other write is, unless it is
+    current already.
     """
     location = describe(url)
     engine = _engine_on_existing(url, location, allow_empty=False)
     try:
-        with engine.begin() as connection:  # BEGIN IMMEDIATE: one upgrader at a time
+        if is_read_only(engine):
+            return _upgrade_read_only(engine, location)
+        with (
+            engine.connect() as connection,
+            _foreign_keys_off(connection),
+            connection.begin(),  # BEGIN IMMEDIATE: one upgrader at a time
+        ):
             _lock_schema(connection)
             state = _state_of(connection, location)
             if state.schema_version is None:
@@ -167,9 +234,49 @@ def upgrade_database(url: URL) -> tuple[int, int]:
                 .where(Meta.id == 1)
                 .values(schema_version=SCHEMA_VERSION, library_version=__version__)
             )
+            _require_foreign_keys(connection, location)
     finally:
         engine.dispose()
     return old, SCHEMA_VERSION
+
+
+def _upgrade_read_only(engine: Engine, location: str) -> tuple[int, int]:
+    with engine.execution_options(**READER).connect() as connection:
+        state = _state_of(connection, location)
+    if state.schema_version is None:
+        raise MissingDatabaseError(f"no antmorph database at {location}")
+    if state.schema_version > SCHEMA_VERSION:
+        _require_current(state, location)
+    if state.schema_version < SCHEMA_VERSION:
+        raise ReadOnlyDatabaseError.here(location)
+    return SCHEMA_VERSION, SCHEMA_VERSION
+
+
+@contextmanager
+def _foreign_keys_off(connection: sa.Connection) -> Iterator[None]:
+    """SQLite's foreign keys off for an upgrade that rebuilds tables (a ``DROP TABLE`` would
+    otherwise orphan every row that refers to it). The pragma is ignored inside a transaction,
+    so it goes to the driver's connection before the upgrade begins."""
+    if connection.dialect.name != "sqlite":
+        yield
+        return
+    driver = connection.connection.dbapi_connection
+    driver.execute("PRAGMA foreign_keys=OFF")
+    try:
+        yield
+    finally:
+        driver.execute("PRAGMA foreign_keys=ON")
+
+
+def _require_foreign_keys(connection: sa.Connection, location: str) -> None:
+    """Refuse to commit an upgrade that left a row referring to a missing one."""
+    if connection.dialect.name != "sqlite":
+        return
+    for table, rowid, parent, _ in connection.exec_driver_sql("PRAGMA foreign_key_check"):
+        raise StoreError(
+            f"cannot upgrade {location}: table {table} row {rowid} refers to a missing row of "
+            f"{parent}; it was left as it was (`antmorph db check` lists such rows)"
+        )
 
 
 def _engine_on_existing(url: URL, location: str, *, allow_empty: bool) -> Engine:
