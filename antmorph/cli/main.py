@@ -20,13 +20,14 @@ class AntmorphGroup(click.Group):
 
     def invoke(self, ctx: click.Context):
         from antmorph.experiment import RunInterruptedError
+        from antmorph.text import command, plural
 
         try:
             return super().invoke(ctx)
         except RunInterruptedError as interrupted:
             click.echo(
-                f"interrupted: {interrupted.generation} generations stored; "
-                f"continue with `antmorph resume {interrupted.run_id}`",
+                f"interrupted: {plural(interrupted.generation, 'generation')} stored; "
+                f"continue with `{command('resume', interrupted.run_id)}`",
                 err=True,
             )
             sys.exit(130)
@@ -100,13 +101,13 @@ def main() -> None:
 
 
 def _register() -> None:
-    from antmorph.cli import inspect, manage, render, report, runs, study
+    from antmorph.cli import inspect, manage, render, report, runs, study, verify
 
     for command in (
         runs.run, runs.resume, runs.branch, runs.evaluate, report.report, report.compare,
         inspect.runs, inspect.show, inspect.export, inspect.db, inspect.presets,
         render.render, render.view,
-        manage.rm, manage.rename, manage.tag, manage.note, study.study,
+        manage.rm, manage.rename, manage.tag, manage.note, study.study, verify.verify,
     ):  # fmt: skip
         main.add_command(command)
 

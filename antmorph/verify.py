@@ -1,0 +1,857 @@
+"""Replay what a database stores on this install and compare it bit for bit (``antmorph verify``).
+
+A stored result is only as good as the claim that it replays. Three kinds of check, each through
+the very code that produced the result, never a re-implementation of it:
+
+- **training**: generation ``g`` again from the ES state kept before it (the checkpoint after
+  generation ``g - 1``, the run's initial state for generation 0, or the merge a branch started
+  from), evaluated on the executor by :func:`antmorph.exec.evaluate_generation`, updated by
+  :meth:`OpenES.tell` and merged by the run loop's own merge when the schedule says so; compared:
+  every individual's fitness, the generation's env-step total (the store keeps the total, not
+  each individual's count), σ and lr, the rule count, and the ES state after it (its bytes) when
+  that state is kept;
+- **merge**: the run loop's merge (:func:`antmorph.experiment._merge`, scikit-learn K-Means with
+  the merge's seed) on the stored rule table before it; compared: the new rule table, the new
+  assignment, the cluster sizes and the inertia;
+- **evaluation**: a deterministic sample of stored evaluation episodes, spread across bodies,
+  replayed by :class:`antmorph.evaluate.EvaluationProblem` with each episode's own seed;
+  compared: score, steps and every reward term.
+
+"Bit for bit" means equal float64 values (a NaN matches a NaN); ES states are compared as their
+exact bytes. Everything is read in one snapshot before any replay starts, and nothing is written:
+the reads run inside :meth:`RunStore.reading`, which refuses writes. Alongside, the versions
+every session of the run recorded (start, resumes, branch) are set against this install's, so
+that a difference comes with its likely cause.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from antmorph.es import ESState
+from antmorph.evaluate import EvaluationItem, EvaluationProblem, episode_seed
+from antmorph.exec import Executor, evaluate_generation
+from antmorph.experiment import _merge as run_loop_merge
+from antmorph.experiment import _rule_count as run_loop_rule_count
+from antmorph.experiment import es_of, spec_at
+from antmorph.morphology import Morphology, by_name
+from antmorph.policies import PolicySpec
+from antmorph.presets import RunConfig
+from antmorph.rollout import EpisodeProblem
+from antmorph.store import (
+    Checkpoint,
+    EvaluationEpisode,
+    MergeEvent,
+    RunInfo,
+    RunStore,
+    collect_provenance,
+)
+from antmorph.training import get_protocol
+
+DEFAULT_GENERATIONS = 3
+"""Training generations replayed per run unless ``--generations`` says otherwise: the first,
+the last replayable one and one between (each a whole population of episodes)."""
+
+DEFAULT_EPISODES = 5
+"""Stored evaluation episodes replayed per run unless ``--episodes`` says otherwise."""
+
+COMPARED_PACKAGES = ("antmorph", "mujoco", "numpy", "numba", "scikit-learn", "python")
+"""What can change a replayed number: the physics, the arithmetic, the JIT, K-Means, the code."""
+
+REWARD_TERMS = ("alive", "progress", "electricity", "joints_at_limit", "feet_collision")
+
+SHOWN_DIFFERENCES = 2
+"""Differences a check's line spells out with both values; the rest it names."""
+
+OK, DIFFERS, SKIPPED = "ok", "DIFFERS", "skipped"
+
+T = TypeVar("T")
+
+
+# -- what a check found ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One compared quantity that does not replay: the first differing element, and how many."""
+
+    what: str  # "fitness", "env steps", "ES state", "score", …
+    stored: Any
+    replayed: Any
+    index: int | None = None  # the first differing element of a vector
+    count: int = 1  # how many elements differ
+    size: int = 1  # of how many
+
+    def describe(self) -> str:
+        where = self.what if self.index is None else f"{self.what}[{self.index}]"
+        line = f"{where}: stored {_show(self.stored)} replayed {_show(self.replayed)}"
+        if self.count > 1:
+            line += f" ({self.count} of {self.size} differ)"
+        return line
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "what": self.what, "index": self.index, "stored": _json_value(self.stored),
+            "replayed": _json_value(self.replayed), "count": self.count, "size": self.size,
+        }  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Check:
+    """One replay and its verdict: ``ok``, ``DIFFERS`` or ``skipped`` (with the reason)."""
+
+    kind: str  # training | merge | evaluation
+    label: str  # "generation 12", "standard #3"
+    compared: tuple[str, ...] = ()
+    differences: tuple[Difference, ...] = ()
+    note: str = ""  # where the replay started, which checkpoint, …
+    skipped: str | None = None
+    generation: int | None = None
+
+    @property
+    def status(self) -> str:
+        if self.skipped is not None:
+            return SKIPPED
+        return DIFFERS if self.differences else OK
+
+    def describe(self) -> str:
+        """The check's line: kind, what, verdict, and what was compared or what differs."""
+        if self.status == SKIPPED:
+            detail = self.skipped
+        elif self.status == DIFFERS:
+            shown, rest = self.differences[:SHOWN_DIFFERENCES], self.differences[SHOWN_DIFFERENCES:]
+            detail = "; ".join(d.describe() for d in shown)
+            if rest:
+                detail += f"; {', '.join(d.what for d in rest)} differ too"
+        else:
+            detail = ", ".join(self.compared)
+        if self.note:
+            detail = f"{detail} ({self.note})"
+        return f"{self.kind:<11} {self.label:<22} {self.status:<8} {detail}"
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind, "label": self.label, "generation": self.generation,
+            "status": self.status.lower(), "compared": list(self.compared),
+            "differences": [d.to_json() for d in self.differences], "note": self.note or None,
+            "skipped": self.skipped,
+        }  # fmt: skip
+
+
+# -- provenance: what the run recorded against this install --------------------------------------
+
+
+@dataclass(frozen=True)
+class Session:
+    """One process that wrote the run (its start, a resume, a branch) and what it ran on."""
+
+    kind: str  # start | resume | branch
+    at: float | None
+    generation: int | None  # the first generation it computed
+    provenance: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Environment:
+    """What a provenance record says about the software and machine, as verify compares it."""
+
+    versions: dict[str, str | None]  # None: recorded as missing; absent: not recorded
+    blas: tuple[str, ...] | None  # "openblas 0.3.27 (Haswell)"; None: not recorded
+    cpu_model: str | None
+    cpu_flags: tuple[str, ...] | None
+    machine: str | None
+
+    @classmethod
+    def of(cls, provenance: dict[str, Any]) -> Environment:
+        cpu = provenance.get("cpu") or {}
+        pools = provenance.get("threadpools")
+        return cls(
+            versions=dict(provenance.get("versions") or {}),
+            blas=None if pools is None else _blas(pools),
+            cpu_model=cpu.get("model"),
+            cpu_flags=None if cpu.get("flags") is None else tuple(sorted(cpu["flags"])),
+            machine=provenance.get("machine"),
+        )
+
+    def describe(self) -> str:
+        versions = ", ".join(
+            f"{name} {self.versions[name] or 'missing'}" if name in self.versions
+            else f"{name} not recorded"
+            for name in COMPARED_PACKAGES
+        )  # fmt: skip
+        blas = "not recorded" if self.blas is None else ", ".join(self.blas) or "none"
+        cpu = self.cpu_model or "not recorded"
+        flags = "" if self.cpu_flags is None else f", {len(self.cpu_flags)} flags"
+        return f"{versions}; BLAS {blas}; CPU {cpu}{flags} ({self.machine or '?'})"
+
+    def unrecorded(self) -> list[str]:
+        """What verify compares that this record does not hold (older antmorphs kept less)."""
+        missing = [name for name in COMPARED_PACKAGES if name not in self.versions]
+        if self.blas is None:
+            missing.append("BLAS")
+        if self.cpu_model is None and self.cpu_flags is None:
+            missing.append("CPU")
+        return missing
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "versions": {name: self.versions.get(name) for name in COMPARED_PACKAGES},
+            "blas": None if self.blas is None else list(self.blas), "cpu_model": self.cpu_model,
+            "cpu_flags": None if self.cpu_flags is None else len(self.cpu_flags),
+            "machine": self.machine, "unrecorded": self.unrecorded(),
+        }  # fmt: skip
+
+    def differences(self, here: Environment) -> list[tuple[str, str, str]]:
+        """(what, recorded, here) for everything recorded that this install has otherwise."""
+        found = []
+        for name in COMPARED_PACKAGES:
+            if name in self.versions and self.versions[name] != here.versions.get(name):
+                found.append((name, str(self.versions[name]), str(here.versions.get(name))))
+        if self.blas is not None and here.blas is not None:  # one the run had and this lacks
+            # (not the other way round: scikit-learn brings its own BLAS once a merge loads it)
+            missing = [blas for blas in self.blas if blas not in here.blas]
+            if missing:
+                found.append(("BLAS", ", ".join(missing), ", ".join(here.blas) or "none"))
+        if self.machine and here.machine and self.machine != here.machine:
+            found.append(("machine", self.machine, here.machine))
+        if self.cpu_model and here.cpu_model and self.cpu_model != here.cpu_model:
+            found.append(("CPU model", self.cpu_model, here.cpu_model))
+        if self.cpu_flags is not None and here.cpu_flags is not None:
+            missing = sorted(set(self.cpu_flags) - set(here.cpu_flags))
+            extra = sorted(set(here.cpu_flags) - set(self.cpu_flags))
+            if missing or extra:
+                found.append(("CPU flags", _flag_list("missing here", missing),
+                              _flag_list("new here", extra)))  # fmt: skip
+        return found
+
+
+def this_install() -> dict[str, Any]:
+    """The provenance a run started here now would record, with numba's version and the CPU
+    (model and flags) added when the store's record does not have them."""
+    provenance = collect_provenance()
+    versions = dict(provenance.get("versions") or {})
+    if "numba" not in versions:
+        versions["numba"] = _package_version("numba")
+    return {**provenance, "versions": versions, "cpu": provenance.get("cpu") or cpu_description()}
+
+
+def cpu_description() -> dict[str, Any]:
+    """The CPU model and its feature flags (``/proc/cpuinfo``; elsewhere the platform's name)."""
+    import platform
+
+    model, flags = platform.processor() or None, None
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name":
+            model = value.strip() or model
+        elif key in ("flags", "Features") and flags is None:  # x86, ARM
+            flags = sorted(set(value.split()))
+    return {"model": model, "flags": flags}
+
+
+def sessions_of(store: RunStore, run: RunInfo) -> list[Session]:
+    """Every session that wrote the run, oldest first; the run's own provenance (its start)
+    where the store keeps no history."""
+    history = getattr(store, "provenance_history", None)
+    if history is not None:
+        records = history(run.id)
+        if records:
+            return [Session(r.kind, r.at, r.generation, dict(r.provenance)) for r in records]
+    kind = "branch" if run.branched_from_merge_id is not None else "start"
+    return [Session(kind, run.created_at, None, dict(run.provenance or {}))]
+
+
+# -- the plan: everything a replay needs, read in one snapshot -----------------------------------
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """Settings forced on the replay instead of the run's own (to see what a change does)."""
+
+    port_version: int | None = None
+    training_protocol: str | None = None
+
+    def apply(self, config: RunConfig) -> RunConfig:
+        changes = {f.name: getattr(self, f.name) for f in fields(self)}
+        changes = {name: value for name, value in changes.items() if value is not None}
+        return config.replace(**changes) if changes else config
+
+    def describe(self, config: RunConfig) -> list[str]:
+        return [
+            f"{f.name.replace('_', ' ')} {getattr(self, f.name)} forced "
+            f"(the run's: {getattr(config, f.name)})"
+            for f in fields(self)
+            if getattr(self, f.name) is not None
+        ]
+
+
+@dataclass(frozen=True, eq=False)
+class TrainingReplay:
+    """Generation ``generation`` from the state before it, and what the store has for it."""
+
+    generation: int
+    source: str
+    spec: PolicySpec
+    state: ESState
+    fitness: np.ndarray
+    env_steps: int
+    sigma: float
+    learning_rate: float
+    rule_count: int
+    after: Checkpoint | None  # the stored ES state after the generation, if kept
+
+
+@dataclass(frozen=True, eq=False)
+class MergeReplay:
+    """A stored merge with the assignment before it and the one it stored."""
+
+    event: MergeEvent
+    before: np.ndarray
+    after: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeReplay:
+    episode: EvaluationEpisode
+    generation: int
+    max_steps: int
+    checkpoint: Checkpoint
+
+
+@dataclass(frozen=True, eq=False)
+class RunPlan:
+    run: RunInfo
+    config: RunConfig  # the run's, with the overrides applied
+    forced: tuple[str, ...]
+    training: tuple[TrainingReplay, ...]
+    merges: tuple[MergeReplay, ...]
+    episodes: tuple[EpisodeReplay, ...]
+    skipped: tuple[Check, ...]
+    sessions: tuple[Session, ...]
+    here: dict[str, Any]  # this install's provenance, taken as a run takes it: before any work
+
+    @property
+    def size(self) -> int:
+        """Checks to run (for progress)."""
+        return len(self.training) + len(self.merges) + len(self.episodes)
+
+
+def plan_run(
+    store: RunStore,
+    run_ref: int | str,
+    *,
+    generations: int = DEFAULT_GENERATIONS,
+    episodes: int = DEFAULT_EPISODES,
+    overrides: Overrides = Overrides(),  # noqa: B008 (frozen, never changed)
+) -> RunPlan:
+    """What to replay for a run, read in one snapshot of ``store``; nothing is written."""
+    with store.reading():
+        run = store.get_run(run_ref)
+        stored_config = RunConfig.from_dict(run.config)
+        config = overrides.apply(stored_config)
+        kept = store.kept_checkpoints(run.id)
+        start = _starting_point(store, run, stored_config)
+        training = _training_plan(store, run, stored_config, kept, start, generations)
+        merges = _merge_plan(store, run, stored_config)
+        sampled, skipped = _episode_plan(store, run, kept, start, episodes)
+        sessions = sessions_of(store, run)
+    return RunPlan(
+        run, config, tuple(overrides.describe(stored_config)), tuple(training), tuple(merges),
+        tuple(sampled), tuple(skipped), tuple(sessions), this_install(),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class _Start:
+    """Where the run's first generation began: its initial state, or a branch's merge."""
+
+    generation: int
+    source: str
+    checkpoint: Checkpoint | None
+
+
+def _starting_point(store: RunStore, run: RunInfo, config: RunConfig) -> _Start:
+    if run.branched_from_merge_id is None:
+        return _Start(0, "from the run's initial state", None)
+    point = store.get_merge_event(run.branched_from_merge_id)
+    return _Start(
+        point.checkpoint.generation + 1,
+        f"from merge event {point.event.id} it branched from",
+        point.checkpoint,
+    )
+
+
+def _training_plan(
+    store: RunStore,
+    run: RunInfo,
+    config: RunConfig,
+    kept: dict[int, Checkpoint],
+    start: _Start,
+    count: int,
+) -> list[TrainingReplay]:
+    """``count`` generations spread over those that can be replayed: each one after a kept
+    checkpoint (or the run's start) and stored itself."""
+    if count == 0:
+        return []
+    curves = store.generations(run.id)
+    row = {int(g): i for i, g in enumerate(curves.generation)}
+    starts = {start.generation: (start.source, start.checkpoint)}
+    for generation, checkpoint in sorted(kept.items()):
+        starts.setdefault(generation + 1, (f"from the checkpoint after generation {generation}",
+                                           checkpoint))  # fmt: skip
+    replayable = sorted(g for g in starts if g in row)
+    plans = []
+    for generation in spread(replayable, count):
+        source, checkpoint = starts[generation]
+        spec = spec_at(config, run.seed, checkpoint)
+        if checkpoint is None:  # what experiment.start begins from
+            state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
+        else:
+            state = ESState.from_bytes(checkpoint.state)
+        i = row[generation]
+        plans.append(TrainingReplay(
+            generation, source, spec, state, curves.fitness[i].copy(),
+            int(curves.env_steps[i]), float(curves.sigma[i]), float(curves.learning_rate[i]),
+            int(curves.rule_count[i]), kept.get(generation),
+        ))  # fmt: skip
+    return plans
+
+
+def _merge_plan(store: RunStore, run: RunInfo, config: RunConfig) -> list[MergeReplay]:
+    """Every merge of the run, with the assignment in force before it: the previous merge's, or
+    the one the run began with (the random one drawn from its seed, or its branch point's)."""
+    if config.model == "static":
+        return []
+    if run.branched_from_merge_id is None:
+        before = config.policy_spec(run.seed).assignment
+    else:
+        before = store.get_merge_event(run.branched_from_merge_id).checkpoint.assignment
+    plans = []
+    for event in store.merge_events(run.id):
+        after = store.get_merge_event(event.id).checkpoint.assignment
+        plans.append(MergeReplay(event, before, after))
+        before = after
+    return plans
+
+
+def _episode_plan(
+    store: RunStore,
+    run: RunInfo,
+    kept: dict[int, Checkpoint],
+    start: _Start,
+    count: int,
+) -> tuple[list[EpisodeReplay], list[Check]]:
+    """``count`` stored episodes spread across bodies (see :func:`spread`), and a skipped line
+    for each kind of episode that cannot be replayed."""
+    checkpoints = dict(kept)
+    if start.checkpoint is not None:
+        checkpoints.setdefault(start.checkpoint.generation, start.checkpoint)
+    groups: dict[tuple, list[EpisodeReplay]] = {}
+    seen: set[tuple] = set()
+    unknown_length, not_kept = 0, set()
+    for batch in store.evaluations(run.id):
+        for episode in batch.episodes:
+            key = (batch.generation, batch.max_steps, tuple(episode.ankles), episode.task,
+                   episode.episode)  # fmt: skip
+            if key in seen:
+                continue
+            seen.add(key)
+            if batch.max_steps is None:
+                unknown_length += 1
+            elif batch.generation not in checkpoints:
+                not_kept.add(batch.generation)
+            else:
+                group = groups.setdefault(key[:4], [])
+                group.append(EpisodeReplay(
+                    episode, batch.generation, batch.max_steps, checkpoints[batch.generation]
+                ))  # fmt: skip
+    for group in groups.values():
+        group.sort(key=lambda replay: replay.episode.episode)
+    skipped = []
+    if unknown_length and count:
+        skipped.append(Check(
+            "evaluation", f"{unknown_length} episodes",
+            skipped="stored before schema 2, which did not record their episode length",
+        ))  # fmt: skip
+    for generation in sorted(not_kept) if count else ():
+        skipped.append(Check(
+            "evaluation", f"generation {generation}", generation=generation,
+            skipped=f"the ES mean of generation {generation} is no longer kept (the run went on "
+            "after it was evaluated)",
+        ))  # fmt: skip
+    return spread_across(list(groups.values()), count), skipped
+
+
+def spread(items: Sequence[T], count: int) -> list[T]:
+    """``count`` of ``items`` evenly spaced, first and last included (all of them if fewer)."""
+    if count >= len(items):
+        return list(items)
+    if count == 1:
+        return [items[len(items) // 2]]
+    positions = sorted({round(k * (len(items) - 1) / (count - 1)) for k in range(count)})
+    return [items[p] for p in positions]
+
+
+def spread_across(groups: Sequence[Sequence[T]], count: int) -> list[T]:
+    """``count`` items from groups (bodies): one from each of ``count`` evenly spaced groups, in
+    each group its items in order; with more items asked than groups, round after round."""
+    chosen: list[T] = []
+    depth = 0
+    while len(chosen) < count:
+        available = [group for group in groups if depth < len(group)]
+        if not available:
+            break
+        need = count - len(chosen)
+        if need < len(available):
+            available = [available[k * len(available) // need] for k in range(need)]
+        chosen.extend(group[depth] for group in available)
+        depth += 1
+    return chosen
+
+
+# -- the replays ----------------------------------------------------------------------------------
+
+Progress = Callable[[int, int, str], None]
+"""Called with (checks done, checks planned, what runs next)."""
+
+
+@dataclass(frozen=True, eq=False)
+class RunVerification:
+    """Every check of one run, its sessions, and how this install differs from each."""
+
+    run: RunInfo
+    checks: tuple[Check, ...]
+    sessions: tuple[Session, ...]
+    here: Environment
+    forced: tuple[str, ...] = ()
+
+    @property
+    def differs(self) -> bool:
+        return any(check.status == DIFFERS for check in self.checks)
+
+    @property
+    def replayed(self) -> int:
+        return sum(check.status != SKIPPED for check in self.checks)
+
+    def session_differences(self) -> list[tuple[Session, list[tuple[str, str, str]]]]:
+        return [(s, Environment.of(s.provenance).differences(self.here)) for s in self.sessions]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "id": self.run.id, "name": self.run.name,
+            "verdict": "differs" if self.differs else "ok",
+            "forced": list(self.forced),
+            "checks": [check.to_json() for check in self.checks],
+            "provenance": {
+                "sessions": [
+                    {"kind": s.kind, "at": s.at, "generation": s.generation,
+                     "environment": Environment.of(s.provenance).to_json(),
+                     "differences_here": [dict(zip(("what", "recorded", "here"), d))
+                                          for d in found]}
+                    for s, found in self.session_differences()
+                ],
+                "this_install": self.here.to_json(),
+            },
+        }  # fmt: skip
+
+
+def replay(
+    plan: RunPlan, executor: Executor, *, progress: Progress | None = None
+) -> RunVerification:
+    """Run every check of ``plan`` on ``executor`` (training and evaluation episodes on every
+    worker, merges one per worker) and compare with what was stored."""
+    done = 0
+
+    def advance(step: int, upcoming: str) -> None:
+        nonlocal done
+        done += step
+        if progress is not None:
+            progress(done, plan.size, upcoming)
+
+    checks: list[Check] = []
+    advance(0, "training")
+    for item in plan.training:
+        checks.append(_replay_training(plan, item, executor))
+        advance(1, "training")
+    if plan.merges:
+        checks.extend(_replay_merges(plan, executor))
+        advance(len(plan.merges), "evaluation")
+    for group in _by_problem(plan.episodes):
+        checks.extend(_replay_episodes(plan, group, executor))
+        advance(len(group), "evaluation")
+    checks.extend(plan.skipped)
+    here = Environment.of(plan.here)
+    return RunVerification(plan.run, tuple(checks), plan.sessions, here, plan.forced)
+
+
+def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) -> Check:
+    """One generation as ``experiment._evolve`` computes it, compared with the store."""
+    config, seed = plan.config, plan.run.seed
+    es = es_of(config, seed)
+    protocol = get_protocol(config.training_protocol)
+    problem = EpisodeProblem.of_protocol(
+        protocol, item.spec, by_name(config.morphology), config.episode_steps,
+        config.port_version,
+    )  # fmt: skip
+    evaluated = evaluate_generation(executor, es, item.state, problem)
+    state, spec, merge_record = es.tell(item.state, evaluated.fitness).state, item.spec, None
+    if item.generation + 1 in config.merge_at:
+        spec, state, merge_record = run_loop_merge(es, config, seed, spec, state)
+    differences = [
+        *_vector_difference("fitness", item.fitness, evaluated.fitness),
+        *_scalar_difference("env steps", item.env_steps, int(evaluated.steps.sum())),
+        *_scalar_difference("σ", item.sigma, item.state.sigma),
+        *_scalar_difference("lr", item.learning_rate, item.state.learning_rate),
+        *_scalar_difference("rules", item.rule_count, run_loop_rule_count(spec, merge_record)),
+    ]
+    compared = [f"{item.fitness.size} fitnesses", "env steps", "σ and lr", "rule count"]
+    if item.after is not None:
+        differences += _state_difference(ESState.from_bytes(item.after.state), state)
+        compared.append("ES state")
+        if item.after.assignment is not None and spec.assignment is not None:
+            differences += _array_difference("assignment", item.after.assignment, spec.assignment)
+            compared.append("assignment")
+    else:
+        compared.append(f"(the ES state after generation {item.generation} is not kept)")
+    return Check(
+        "training", f"generation {item.generation}", tuple(compared), tuple(differences),
+        note=item.source, generation=item.generation,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MergeJob:
+    """One merge to redo on a worker: the rule table before it and the network it belonged to."""
+
+    config: RunConfig
+    seed: int
+    spec: PolicySpec
+    table: np.ndarray
+    generation: int
+
+
+@dataclass(frozen=True)
+class MergeProblem:
+    """Worker side of the merge check: the run loop's merge on a stored rule table."""
+
+    key: str = "verify-merge"
+
+    def build(self) -> Callable[[None, MergeJob], Any]:
+        return _redo_merge
+
+
+def _redo_merge(_payload: None, job: MergeJob):
+    """``experiment._merge`` on the stored table: the state it merges is the ES mean after the
+    merge's generation (its rule table, and the generation counter the K-Means seed comes from)."""
+    config = job.config
+    mean = np.asarray(job.table, dtype=float).ravel()
+    zeros = np.zeros_like(mean)
+    state = ESState(mean, zeros, zeros.copy(), 0, config.sigma_init, config.learning_rate,
+                    job.generation + 1)  # fmt: skip
+    _, _, record = run_loop_merge(es_of(config, job.seed), config, job.seed, job.spec, state)
+    return record
+
+
+def _replay_merges(plan: RunPlan, executor: Executor) -> list[Check]:
+    config, seed = plan.config, plan.run.seed
+    initial = config.policy_spec(seed)
+    jobs = [
+        MergeJob(config, seed, initial.with_rules(item.event.rules_before, item.before),
+                 item.event.rule_table_before, item.event.generation)
+        for item in plan.merges
+    ]  # fmt: skip
+    records = executor.map(MergeProblem(), None, jobs)
+    checks = []
+    for item, record in zip(plan.merges, records):
+        event = item.event
+        differences = [
+            *_scalar_difference("rules", event.rules_after, len(record.rule_table_after)),
+            *_array_difference("rule table", event.rule_table_after, record.rule_table_after),
+            *_array_difference("assignment", item.after, record.assignment),
+            *_array_difference("cluster sizes", event.cluster_sizes, record.cluster_sizes),
+            *_scalar_difference("inertia", event.inertia, record.inertia),
+        ]
+        checks.append(Check(
+            "merge", f"generation {event.generation}",
+            (f"{event.rules_before} → {event.rules_after} rules", "rule table", "assignment",
+             "cluster sizes", "inertia"),
+            tuple(differences), generation=event.generation,
+        ))  # fmt: skip
+    return checks
+
+
+def _by_problem(episodes: Sequence[EpisodeReplay]) -> list[list[EpisodeReplay]]:
+    """Episodes that share an ES mean and an episode length: one executor call each."""
+    groups: dict[tuple[int, int], list[EpisodeReplay]] = {}
+    for item in episodes:
+        groups.setdefault((item.generation, item.max_steps), []).append(item)
+    return list(groups.values())
+
+
+def _replay_episodes(
+    plan: RunPlan, group: Sequence[EpisodeReplay], executor: Executor
+) -> list[Check]:
+    """Stored evaluation episodes of one ES mean replayed as ``evaluate_run`` ran them."""
+    config, seed = plan.config, plan.run.seed
+    first = group[0]
+    spec = spec_at(config, seed, first.checkpoint)
+    mean = ESState.from_bytes(first.checkpoint.state).mean
+    problem = EvaluationProblem(
+        spec, first.max_steps, key=_evaluation_key(spec, first.max_steps, config.port_version),
+        port_version=config.port_version,
+    )  # fmt: skip
+    items = []
+    for item in group:
+        episode = item.episode
+        body = Morphology(tuple(episode.ankles), episode.morphology)
+        seed_of = episode_seed(seed, body, episode.episode)
+        items.append(EvaluationItem(body, episode.episode, seed_of))
+    results = executor.map(problem, mean, items)
+    checks = []
+    for item, result in zip(group, results):
+        stored = item.episode
+        differences = [
+            *_scalar_difference("score", stored.score, result.score),
+            *_scalar_difference("steps", stored.steps, result.steps),
+            *(d for term in REWARD_TERMS
+              for d in _scalar_difference(term, getattr(stored, term), getattr(result, term))),
+        ]  # fmt: skip
+        if stored.task is not None:
+            differences += _scalar_difference("task", stored.task, result.task)
+        checks.append(Check(
+            "evaluation", f"{stored.morphology} #{stored.episode}",
+            ("score", "steps", "reward terms"), tuple(differences),
+            note=f"ES mean of generation {item.generation}, {item.max_steps} steps",
+            generation=item.generation,
+        ))  # fmt: skip
+    return checks
+
+
+def _evaluation_key(spec: PolicySpec, max_steps: int, port_version: int) -> str:
+    """Worker-cache identity from the content (network, rules, length, port), so that no cached
+    evaluator of another run, database or forced setting can stand in for this one."""
+    digest = hashlib.sha256(repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise,
+                                  max_steps, port_version)).encode())  # fmt: skip
+    if spec.assignment is not None:
+        digest.update(np.ascontiguousarray(spec.assignment).tobytes())
+    return f"verify-evaluate[{digest.hexdigest()[:16]}]"
+
+
+# -- comparisons ----------------------------------------------------------------------------------
+
+
+def same(a: Any, b: Any) -> bool:
+    """Equal values, a NaN matching a NaN (SQLite keeps a NaN as NULL, read back as NaN)."""
+    if isinstance(a, float) or isinstance(b, float):
+        a, b = float(a), float(b)
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return a == b
+
+
+def _scalar_difference(what: str, stored: Any, replayed: Any) -> list[Difference]:
+    return [] if same(stored, replayed) else [Difference(what, stored, replayed)]
+
+
+def _vector_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> list[Difference]:
+    stored, replayed = np.asarray(stored, dtype=float), np.asarray(replayed, dtype=float)
+    if stored.shape != replayed.shape:
+        return [Difference(f"{what} count", stored.size, replayed.size)]
+    unequal = ~((stored == replayed) | (np.isnan(stored) & np.isnan(replayed)))
+    (where,) = np.nonzero(unequal)
+    if where.size == 0:
+        return []
+    first = int(where[0])
+    return [Difference(what, float(stored[first]), float(replayed[first]), first,
+                       int(where.size), int(stored.size))]  # fmt: skip
+
+
+def _array_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> list[Difference]:
+    stored, replayed = np.asarray(stored), np.asarray(replayed)
+    if stored.shape != replayed.shape:
+        return [Difference(f"{what} shape", stored.shape, replayed.shape)]
+    flat_stored, flat_replayed = stored.ravel(), replayed.ravel()
+    if stored.dtype.kind == "f" or replayed.dtype.kind == "f":
+        found = _vector_difference(what, flat_stored, flat_replayed)
+    else:
+        (where,) = np.nonzero(flat_stored != flat_replayed)
+        found = [] if where.size == 0 else [Difference(
+            what, int(flat_stored[where[0]]), int(flat_replayed[where[0]]), int(where[0]),
+            int(where.size), int(flat_stored.size),
+        )]  # fmt: skip
+    return found
+
+
+def _state_difference(stored: ESState, replayed: ESState) -> list[Difference]:
+    """The ES state's bytes; when they differ, the first part that does, and both hashes."""
+    if stored.to_bytes() == replayed.to_bytes():
+        return []
+    for part in ("generation", "t", "sigma", "learning_rate", "mean", "m", "v"):
+        compare = _vector_difference if part in ("mean", "m", "v") else _scalar_difference
+        found = compare(f"ES state {part}", getattr(stored, part), getattr(replayed, part))
+        if found:
+            return found
+    return [Difference("ES state sha256", _sha(stored), _sha(replayed))]
+
+
+def _sha(state: ESState) -> str:
+    return hashlib.sha256(state.to_bytes()).hexdigest()[:16]
+
+
+def _show(value: Any) -> str:
+    """Floats with every digit that tells them apart (``repr``), the rest as text."""
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    return str(value)
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else str(float(value))
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _blas(pools: list[dict[str, Any]]) -> tuple[str, ...]:
+    """Each BLAS threadpoolctl found, as 'openblas 0.3.27 (Haswell)' (thread counts left out:
+    workers pin them to one)."""
+    found = set()
+    for pool in pools:
+        if pool.get("user_api") != "blas":
+            continue
+        text = f"{pool.get('internal_api')} {pool.get('version')}"
+        if pool.get("architecture"):
+            text += f" ({pool['architecture']})"
+        found.add(text)
+    return tuple(sorted(found))
+
+
+def _flag_list(label: str, flags: list[str]) -> str:
+    if not flags:
+        return f"none {label}"
+    shown = ", ".join(flags[:8]) + (", …" if len(flags) > 8 else "")
+    return f"{len(flags)} {label}: {shown}"
+
+
+def _package_version(name: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
