@@ -14,7 +14,11 @@ last bits of a sum):
   any process can rebuild candidate ``i`` alone (:func:`candidate`).
 - :meth:`OpenES.tell` regenerates the rows instead of keeping the (pop × n) matrix, and sums
   εᵀz row by row with the pair weights ``z_k − z_{k+pop/2}``: the same formula, a fixed summation
-  order without BLAS, hence the same bits whatever the thread count.
+  order without BLAS, hence the same bits whatever the thread count. Each row is drawn into one
+  reused buffer (``standard_normal(out=...)``, the same draws): a fresh 491 kB row per pair
+  (61,440 parameters) sits at glibc's mmap threshold, and depending on what the process imported
+  before, every row became an mmap or a heap trim with fresh page faults, which made ``tell``
+  1.8 times slower (0.35 s against 0.20 s at pop 500; benchmarks/bench_es.py).
 - Adam's ``m`` and ``v`` are float64 from the start. estool starts them as float32 zeros and they
   become float64 at the first update (g is float64), with identical values.
 - Non-finite fitness (NaN, +inf, −inf) ranks below every finite fitness, among themselves in index
@@ -35,20 +39,38 @@ from antmorph.seeding import Purpose
 INIT_MEAN_KEY = 0  # the mean is stream (INIT, 0); other initial draws take other keys of INIT
 
 
-def perturbation(seed: int, generation: int, index: int, popsize: int, n: int) -> np.ndarray:
-    """ε of candidate ``index``: noise row ``index mod pop/2``, negated in the second half."""
+def perturbation(
+    seed: int, generation: int, index: int, popsize: int, n: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """ε of candidate ``index``: noise row ``index mod pop/2``, negated in the second half.
+
+    ``out`` (float64, ``n`` values), when given, receives ε and is returned: callers that draw
+    many rows reuse one buffer instead of allocating a row each time.
+    """
     if not 0 <= index < popsize:
         raise IndexError(f"candidate {index} outside a population of {popsize}")
     half = popsize // 2
-    row = seeding.rng(seed, Purpose.ES_NOISE, generation, index % half).standard_normal(n)
-    return row if index < half else -row
+    row = seeding.rng(seed, Purpose.ES_NOISE, generation, index % half).standard_normal(n, out=out)
+    return row if index < half else np.negative(row, out=row)
 
 
 def candidate(
-    mean: np.ndarray, sigma: float, seed: int, generation: int, index: int, popsize: int
+    mean: np.ndarray,
+    sigma: float,
+    seed: int,
+    generation: int,
+    index: int,
+    popsize: int,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Candidate ``index`` of a generation, bit-identical to row ``index`` of :meth:`OpenES.ask`."""
-    return mean + sigma * perturbation(seed, generation, index, popsize, mean.size)
+    """Candidate ``index`` of a generation, bit-identical to row ``index`` of :meth:`OpenES.ask`.
+
+    ``mean + σ·ε``, computed in ``out`` (float64, like ``mean``) when given, else in a new array.
+    """
+    params = perturbation(seed, generation, index, popsize, mean.size, out=out)
+    params *= sigma  # σ·ε and then mean + σ·ε, in place: the same bits as the expression
+    params += mean
+    return params
 
 
 def centered_ranks(fitness: np.ndarray) -> tuple[np.ndarray, int]:
@@ -143,7 +165,10 @@ class OpenES:
     def ask(self, state: ESState) -> np.ndarray:
         """All candidates of the generation, (popsize × n); workers use :func:`candidate`."""
         args = state.mean, state.sigma, self.seed, state.generation
-        return np.stack([candidate(*args, i, self.popsize) for i in range(self.popsize)])
+        solutions = np.empty((self.popsize, state.mean.size))
+        for i in range(self.popsize):
+            candidate(*args, i, self.popsize, out=solutions[i])
+        return solutions
 
     def tell(self, state: ESState, fitness: np.ndarray) -> Told:
         """One estool update from the fitness of every candidate (higher is better)."""
@@ -156,10 +181,11 @@ class OpenES:
         z = (reward - np.mean(reward)) / np.std(reward)  # float32, as in estool
         half = self.popsize // 2
         gradient = np.zeros_like(state.mean)  # εᵀz, pair k contributing ε_k·(z_k − z_{k+half})
+        row = np.empty_like(gradient)  # every pair's ε_k, then its term, in turn
         for k, weight in enumerate(z[:half].astype(float) - z[half:]):
-            gradient += weight * perturbation(
-                self.seed, state.generation, k, self.popsize, gradient.size
-            )
+            perturbation(self.seed, state.generation, k, self.popsize, row.size, out=row)
+            row *= weight
+            gradient += row
         gradient *= 1.0 / (self.popsize * state.sigma)
         # estool's Adam on −g: bias correction folded into the step size.
         t = state.t + 1
@@ -198,6 +224,8 @@ class OpenES:
     def _mean_squares(self, state: ESState) -> np.ndarray:
         """mean(θ²) of every candidate, as estool's ``compute_weight_decay`` takes it."""
         args = state.mean, state.sigma, self.seed, state.generation
-        return np.array(
-            [np.mean(np.square(candidate(*args, i, self.popsize))) for i in range(self.popsize)]
-        )
+        row = np.empty_like(state.mean)
+        squares = np.empty(self.popsize)
+        for i in range(self.popsize):
+            squares[i] = np.mean(np.square(candidate(*args, i, self.popsize, out=row), out=row))
+        return squares

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import resource
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -191,3 +196,63 @@ def test_resize_keeps_schedule_and_restarts_adam():
     fresh = es.resize(state, new_mean, fresh=True)
     assert (fresh.sigma, fresh.learning_rate) == (es.sigma_init, es.learning_rate)
     assert fresh.generation == state.generation and fresh.t == 0
+
+
+FAULTS_SCRIPT = """
+import resource
+import numpy as np
+from antmorph.es import OpenES
+from antmorph.exec import SerialExecutor, evaluate_generation
+
+class First:  # an evaluator problem whose episode costs nothing: only the rebuild is measured
+    key = "first-parameter"
+    def build(self):
+        class Outcome:
+            def __init__(self, fitness): self.fitness, self.steps = fitness, 1
+        return lambda params, seed: Outcome(float(params[0]))
+
+def faults():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+es = OpenES(seed=0, popsize=200)
+state = es.init(32768, init_std=0.1)
+fitness = np.random.default_rng(0).normal(size=es.popsize)
+executor = SerialExecutor()
+es.tell(state, fitness), es.ask(state), evaluate_generation(executor, es, state, First())
+counts = []
+for step in (lambda: es.tell(state, fitness), lambda: es.ask(state),
+             lambda: evaluate_generation(executor, es, state, First())):
+    before = faults()
+    step()
+    counts.append(faults() - before)
+print(*counts)
+"""
+
+
+def test_tell_ask_and_the_workers_draw_rows_into_one_buffer_not_a_fresh_array_each():
+    """A fresh row per pair (or per candidate) is an mmap and fresh page faults whenever rows sit
+    above glibc's mmap threshold, which made the master's ``tell`` 1.8 times slower. Here every
+    large allocation is an mmap (``MALLOC_MMAP_THRESHOLD_``), so page faults count the rows that
+    were allocated: a few arrays' worth, not two rows per pair (100 here) or three per candidate
+    (200)."""
+    env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
+    result = subprocess.run([sys.executable, "-c", FAULTS_SCRIPT], capture_output=True,
+                            text=True, env=env, check=True)  # fmt: skip
+    told, asked, workers = map(int, result.stdout.split())
+    row = 32768 * 8 // resource.getpagesize()  # pages of one row
+    assert told < 30 * row, told  # the gradient, its buffer, Adam's arrays
+    assert asked < 1.5 * 200 * row, asked  # the (pop × n) result itself
+    assert workers < 10 * row, workers  # the worker's buffer and the payload
+
+
+def test_rows_drawn_into_a_buffer_are_the_rows_drawn_alone():
+    es = OpenES(seed=7, popsize=8)
+    state = es.tell(es.init(5, init_std=0.1), np.arange(8.0)).state
+    buffer = np.full(5, np.nan)
+    for i in range(es.popsize):
+        alone = perturbation(es.seed, state.generation, i, es.popsize, 5)
+        assert perturbation(es.seed, state.generation, i, es.popsize, 5, out=buffer) is buffer
+        np.testing.assert_array_equal(buffer, alone)
+        args = state.mean, state.sigma, es.seed, state.generation, i, es.popsize
+        expected = state.mean + state.sigma * alone
+        np.testing.assert_array_equal(candidate(*args, out=buffer), expected)

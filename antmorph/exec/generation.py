@@ -5,14 +5,16 @@ An episode problem plugs in by convention: a :class:`~antmorph.exec.base.Problem
 ``.steps``). :class:`GenerationProblem` turns it into a problem over candidate indices: for index
 ``i`` a worker rebuilds the candidate from (mean, σ, root seed, generation, i) and runs the
 episode with seed ``derive_seed(root, EPISODE, generation, i)``. Only the mean and four numbers
-travel, once per chunk; the (pop × n) candidate matrix never exists.
+travel, once per chunk; the (pop × n) candidate matrix never exists. Each worker rebuilds its
+candidates into one buffer (a fresh 491 kB array per candidate would be an mmap or a heap trim
+with fresh page faults, as it was in the ES update), so ``evaluate`` must copy what it keeps of
+``params``: the next candidate overwrites them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -28,7 +30,7 @@ class Outcome(Protocol):
     steps: int  # environment steps taken
 
 
-Evaluate = Callable[[np.ndarray, int], Outcome]  # evaluate(params, episode_seed)
+Evaluate = Callable[[np.ndarray, int], Outcome]  # evaluate(params, episode_seed); params reused
 
 
 class EvaluatorProblem(Protocol):
@@ -62,16 +64,24 @@ class GenerationProblem:
         return f"generation[{self.evaluator.key}]"
 
     def build(self) -> Callable[[GenerationPayload, int], tuple[float, int]]:
-        return partial(_evaluate_candidate, self.evaluator.build())
+        return _CandidateEvaluator(self.evaluator.build())
 
 
-def _evaluate_candidate(
-    evaluate: Evaluate, payload: GenerationPayload, index: int
-) -> tuple[float, int]:
-    p = payload
-    params = candidate(p.mean, p.sigma, p.seed, p.generation, index, p.popsize)
-    outcome = evaluate(params, seeding.derive_seed(p.seed, Purpose.EPISODE, p.generation, index))
-    return float(outcome.fitness), int(outcome.steps)
+class _CandidateEvaluator:
+    """A worker's evaluator over candidate indices, with the buffer its candidates are built in."""
+
+    def __init__(self, evaluate: Evaluate) -> None:
+        self.evaluate = evaluate
+        self.params = np.empty(0)
+
+    def __call__(self, payload: GenerationPayload, index: int) -> tuple[float, int]:
+        p = payload
+        if self.params.shape != p.mean.shape:
+            self.params = np.empty_like(p.mean, dtype=np.float64)
+        params = candidate(p.mean, p.sigma, p.seed, p.generation, index, p.popsize, self.params)
+        episode_seed = seeding.derive_seed(p.seed, Purpose.EPISODE, p.generation, index)
+        outcome = self.evaluate(params, episode_seed)
+        return float(outcome.fitness), int(outcome.steps)
 
 
 class Evaluated(NamedTuple):
