@@ -6,4 +6,13 @@ import os as _os
 # without a display the default (GLFW) only prints warnings. Users may still choose one.
 _os.environ.setdefault("MUJOCO_GL", "disable")
 
+# mujoco refuses a MUJOCO_GL it does not know when it is imported, which would fail every
+# command with a traceback; keep the value for `antmorph render` to name in one line instead.
+UNKNOWN_MUJOCO_GL = None
+if _os.environ["MUJOCO_GL"].strip().lower() not in (
+    "", "disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true", "1",
+    "glfw", "glx", "egl", "osmesa", "wgl", "cgl",
+):  # fmt: skip
+    UNKNOWN_MUJOCO_GL, _os.environ["MUJOCO_GL"] = _os.environ["MUJOCO_GL"], "disable"
+
 __version__ = "0.4.0"

@@ -16,6 +16,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import assert_one_error_line
 
 from antmorph.es import ESState
 from antmorph.evaluate import episode_seed, task_for
@@ -26,6 +27,7 @@ from antmorph.policies.spec import SMALL_HIDDEN
 from antmorph.presets import RunConfig
 from antmorph.render import StoredPolicy, record, render_video, write_filmstrip
 from antmorph.render.recording import frame_steps
+from antmorph.render.video import overlay
 from antmorph.rollout import Episode
 from antmorph.store import RunStore
 
@@ -84,13 +86,14 @@ def decode(path: Path) -> np.ndarray:
 
 def frame_count(output: str) -> int:
     """Frames of an episode of the printed length: steps 1, 3, 5, ... and always the last."""
-    steps = int(re.search(r", (\d+) steps", output)[1])
+    steps = int(re.search(r", (\d+) of \d+ steps", output)[1])
     return len(frame_steps(steps, 2))
 
 
 def test_render_writes_a_gif_and_an_mp4_of_the_episode(db, tmp_path):
     for name in ("walk.gif", "walk.mp4"):
-        result = ok(antmorph("render", "tiny", *SMALL, "-o", str(tmp_path / name), db=db))
+        result = ok(antmorph("render", "tiny", *SMALL, "--steps", str(STEPS),
+                             "-o", str(tmp_path / name), db=db))  # fmt: skip
         frames, count = decode(tmp_path / name), frame_count(result.stdout)
         assert count > 5
         assert frames.shape == (count, 120, 160, 3), name
@@ -102,9 +105,9 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
     """Same body, same evaluation episode, same code path: the same number."""
     result = ok(antmorph(
         "render", "tiny", "--morphology", "standard,FL-0.35", "--episode", "3", *SMALL,
-        "-o", str(tmp_path / "frames"), db=db,
+        "--steps", str(STEPS), "-o", str(tmp_path / "frames"), db=db,
     ))  # fmt: skip
-    printed = dict(re.findall(r"^(\S+): score (-?[\d.]+)", result.stdout, re.MULTILINE))
+    printed = dict(re.findall(r"^(\S+): score (\S+) ", result.stdout, re.MULTILINE))
     with RunStore(db, create=False) as store:
         run = store.get_run("tiny")
         checkpoint = store.latest_checkpoint(run.id)
@@ -115,10 +118,10 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
         outcome = Episode(spec, body, task_for(body), STEPS).run(
             mean, episode_seed(run.seed, body, 3), training=False
         )
-        assert float(printed[name]) == pytest.approx(outcome.fitness, abs=5e-5)
+        assert float(printed[name]) == outcome.fitness  # printed exactly (repr)
     pngs = sorted((tmp_path / "frames").glob("*.png"))
     assert len(pngs) == max(
-        len(frame_steps(int(n), 2)) for n in re.findall(r"(\d+) steps", result.stdout)
+        len(frame_steps(int(n), 2)) for n in re.findall(r"(\d+) of \d+ steps", result.stdout)
     )
     assert iio.imread(pngs[0]).shape[:2] == (120, 320)  # two bodies side by side
 
@@ -193,20 +196,109 @@ def test_a_filmstrip_has_a_row_per_body_and_the_frames_asked_for(tmp_path):
         assert bool(((red > 90) & (red > 2 * green) & (red > 2 * blue)).any()) == has_red
 
 
-def test_a_gl_back_end_that_cannot_start_is_one_line(db, tmp_path):
-    """GLFW asked for on a machine without a display: no context, and a line saying what to do.
+PROTOCOL = ["--morphologies", "standard,FL-0.35", "--episodes", "2", "--episode-steps", "40"]
 
-    (dm_control, imported by the simulation, warns about GLFW first when MUJOCO_GL=glfw is set;
-    that is the environment's choice, before antmorph's code runs.)
-    """
-    env = {**without("DISPLAY", "WAYLAND_DISPLAY", *GL_ENV), "MUJOCO_GL": "glfw"}
-    result = antmorph("render", "tiny", "-o", str(tmp_path / "x.gif"), db=db, env=env)
-    assert result.returncode == 1
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert errors == [result.stderr.strip().splitlines()[-1]]
-    assert errors[0].startswith("error: MUJOCO_GL=glfw cannot render offscreen (")
-    assert "apt-get install libosmesa6" in errors[0]
+
+def test_render_plays_the_episode_evaluate_stored_under_the_protocol(db, tmp_path, cli):
+    """The score printed is the stored one, to the last bit, for the protocol's episode length
+    (not the run's 60 training steps); by default the protocol is evaluate's, paper (1,000)."""
+    evaluated = cli("evaluate", "tiny", "--db", db, "--protocol", "short", *PROTOCOL,
+                    "--executor", "serial", "--quiet")  # fmt: skip
+    assert evaluated.exit_code == 0, evaluated.stderr
+    with RunStore(db, create=False) as store:
+        (batch,) = [b for b in store.evaluations(store.get_run("tiny").id) if b.protocol == "short"]
+    stored = {(e.morphology, e.episode): e.score for e in batch.episodes}
+    result = ok(antmorph(
+        "render", "tiny", "--protocol", "short", "--morphology", "FL-0.35,standard",
+        "--episode", "1", *SMALL, "-o", str(tmp_path / "frames"), db=db,
+    ))  # fmt: skip
+    printed = dict(re.findall(r"^(\S+): score (\S+) .* of 40 steps \(generation 1, evaluation "
+                              r"episode 1 of protocol short; evaluate stored the same score\)$",
+                              result.stdout, re.MULTILINE))  # fmt: skip
+    assert set(printed) == {"FL-0.35", "standard"}, result.stdout
+    for body, score in printed.items():
+        assert float(score) == stored[(body, 1)]
+    default = ok(antmorph("render", "tiny", "--every", "1000", *SMALL,
+                          "-o", str(tmp_path / "paper.gif"), db=db))  # fmt: skip
+    paper = re.compile(r"^standard: score \S+ .*, \d+ of 1000 steps \(generation 1, "
+                       r"evaluation episode 0 of protocol paper\)$", re.MULTILINE)  # fmt: skip
+    assert paper.search(default.stdout), default.stdout
+
+
+def test_the_last_frame_shows_the_final_score():
+    spec = PolicySpec.static(SMALL_HIDDEN)
+    policy = StoredPolicy("zero", 0, 0, spec, np.zeros(spec.num_params), 20)
+    recording = record(policy, standard())
+    labels, values = overlay(recording, recording.steps - 1)
+    assert labels.splitlines()[-1] == "final score"
+    assert values.splitlines()[-1] == f"{recording.outcome.fitness:.4f}"
+    assert overlay(recording, 0)[0].splitlines()[-1] == "score"
+
+
+def shadowed(tmp_path: Path, *libraries: str) -> str:
+    """A folder of empty files named like these libraries: put first on LD_LIBRARY_PATH, the
+    loader finds them before the installed ones and fails, as on a machine without them."""
+    folder = tmp_path / "missing-libraries"
+    folder.mkdir(exist_ok=True)
+    for library in libraries:
+        for suffix in ("", *(f".{i}" for i in range(10))):
+            (folder / f"lib{library}.so{suffix}").touch()
+    return str(folder)
+
+
+@pytest.mark.parametrize(
+    "chosen, libraries, fragments",
+    [
+        ("osmesa", ("OSMesa",),
+         ("error: MUJOCO_GL=osmesa cannot render offscreen (", "OSMesaCreateContextExt",
+          "); install libosmesa6")),
+        ("egl", ("EGL",), ("error: MUJOCO_GL=egl cannot render offscreen (", "EGL",
+                           "); install libegl1 libegl-mesa0")),
+        (None, ("OSMesa", "EGL"),
+         ("error: no OpenGL back end for offscreen rendering (egl: ImportError", "; osmesa: "
+          "NullFunctionError: Attempt to call an undefined function OSMesaCreateContextExt",
+          "install libosmesa6")),
+        ("nonsense", (), ("error: MUJOCO_GL='nonsense' is not a back end antmorph can render "
+                          "with; use one of egl, osmesa, glfw",)),
+    ],
+)  # fmt: skip
+def test_a_missing_gl_library_is_one_line(db, tmp_path, chosen, libraries, fragments):
+    """No 'Exception ignored in GLContext.__del__' under the line, no import traceback (an EGL
+    that dm_control could not bind failed every command at import), and the cause named."""
+    env = without(*GL_ENV, "LD_LIBRARY_PATH")
+    env["LD_LIBRARY_PATH"] = shadowed(tmp_path, *libraries)
+    if chosen is not None:
+        env["MUJOCO_GL"] = chosen
+    result = antmorph("render", "tiny", "--steps", "2", "-o", str(tmp_path / "x.gif"), db=db,
+                      env=env)  # fmt: skip
+    line = assert_one_error_line(result, *fragments)
+    assert "AttributeError" not in line
     assert not (tmp_path / "x.gif").exists()
+    assert ok(antmorph("runs", db=db, env=env)).stderr == ""  # other commands are untouched
+
+
+@pytest.mark.parametrize("display", [None, ":9999"])
+def test_a_gl_back_end_that_cannot_start_is_one_line(db, tmp_path, display):
+    """GLFW asked for without a display, or with one that names no X server: one line saying
+    what to do, and no GLFW warning before it."""
+    env = {**without("DISPLAY", "WAYLAND_DISPLAY", *GL_ENV), "MUJOCO_GL": "glfw"}
+    if display:
+        env["DISPLAY"] = display
+    result = antmorph("render", "tiny", "-o", str(tmp_path / "x.gif"), db=db, env=env)
+    line = assert_one_error_line(result, "error: MUJOCO_GL=glfw cannot render offscreen (",
+                                 "apt-get install libosmesa6")  # fmt: skip
+    if display:
+        assert "(X11: Failed to open display :9999);" in line
+    assert not (tmp_path / "x.gif").exists()
+
+
+def test_view_on_a_display_that_cannot_be_opened_is_one_line(db):
+    env = {**without("WAYLAND_DISPLAY"), "DISPLAY": ":9999"}
+    result = antmorph("view", "tiny", "--steps", "2", db=db, env=env)
+    assert_one_error_line(
+        result, "error: antmorph view cannot open a window on display :9999 (X11: Failed to open "
+        "display :9999); use `antmorph render RUN -o walk.mp4` instead"
+    )  # fmt: skip
 
 
 def test_user_errors_are_one_line(db, tmp_path):

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from antmorph.cli.options import db_option, open_store, parse_bodies
+from antmorph.text import plural
 
 console = Console(stderr=True)
 
@@ -30,7 +31,13 @@ _policy_options = [
         "body (its seed comes from the run's seed, the body and the index).",
     ),
     click.option(
-        "--steps", type=click.IntRange(min=1), help="Episode length [default: the run's].",
+        "--protocol", default="paper", show_default=True,
+        help="Evaluation protocol whose episode is played (its length; paper and quick: "
+        "1,000 steps), so that the score is the one `evaluate --protocol` stores.",
+    ),
+    click.option(
+        "--steps", type=click.IntRange(min=1),
+        help="Episode length, like evaluate --episode-steps [default: the protocol's].",
     ),
 ]  # fmt: skip
 
@@ -81,21 +88,24 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
     help="track: follow the ant from the side; fixed: a still camera on the whole path.",
 )
 @click.option("--shadows", is_flag=True, help="Draw shadows (about 6x slower in software GL).")
-def render(run_ref, db, morphologies, generation, episode, steps, output, size, every, fps,
-           camera, shadows):  # fmt: skip
+def render(run_ref, db, morphologies, generation, episode, protocol, steps, output, size, every,
+           fps, camera, shadows):  # fmt: skip
     """Film one episode of RUN's ES mean, offscreen (no display or GPU needed).
 
-    The episode is the one `antmorph evaluate` scores for that body and episode index, run by
-    the same code: the scores printed at the end are evaluate's.
+    The episode is the one `antmorph evaluate --protocol` scores for that body and episode
+    index, run by the same code: the scores printed at the end are evaluate's (and where
+    evaluate has stored that episode, its stored score is named beside).
     """
-    from antmorph.render import load_policy, record, render_video
+    from antmorph.render import record, render_video
+    from antmorph.render.recording import stored_score
 
     bodies = parse_bodies(morphologies, "--morphology")
-    with open_store(db) as store:
-        policy = load_policy(store, _ref(run_ref), generation, steps)
+    with open_store(db) as store, store.reading():
+        policy, protocol_name = _policy(store, run_ref, generation, protocol, steps)
+        batches = store.evaluations(store.get_run(_ref(run_ref)).id)
     path = output or f"{re.sub(r'[^A-Za-z0-9_.+-]+', '_', policy.run_name)}.mp4"
     started = time.perf_counter()
-    with console.status(f"simulating {len(bodies)} episode(s) of {policy.run_name}"):
+    with console.status(f"simulating {plural(len(bodies), 'episode')} of {policy.run_name}"):
         recordings = [record(policy, body, episode) for body in bodies]
     columns = (
         TextColumn("[bold]rendering"),
@@ -110,30 +120,60 @@ def render(run_ref, db, morphologies, generation, episode, steps, output, size, 
             progress=lambda done, total: progress.update(task, completed=done, total=total),
         )  # fmt: skip
     for r in recordings:
-        what = "all reward terms" if r.task == "walk" else "progress only"
-        click.echo(
-            f"{r.morphology.name}: score {r.outcome.fitness:.4f} ({r.task}: {what}), "
-            f"distance {round(float(r.distance[-1]), 2) + 0.0:+.2f} m, {r.outcome.steps} steps "
-            f"(generation {policy.generation}, evaluation episode {r.episode})"
-        )
+        click.echo(_score_line(r, policy, protocol_name, stored_score(batches, policy, r)))
     click.echo(f"wrote {written} in {time.perf_counter() - started:.1f} s")
+
+
+def _policy(store, run_ref: str, generation, protocol: str, steps):
+    """The stored policy, playing the protocol's episode length unless ``--steps`` says
+    otherwise; and the protocol named in the score line (none for another length)."""
+    from antmorph.evaluate import BUILTIN_PROTOCOLS, resolve_protocol, stored_protocols
+    from antmorph.render import load_policy
+
+    known = sorted({*BUILTIN_PROTOCOLS, *(p.name for p in stored_protocols(store))})
+    if protocol not in known:
+        raise ValueError(f"unknown evaluation protocol {protocol!r}; known: {', '.join(known)} "
+                         "(--steps N plays an episode of another length)")  # fmt: skip
+    chosen = resolve_protocol(store, protocol)
+    policy = load_policy(store, _ref(run_ref), generation, steps or chosen.max_steps)
+    return policy, chosen.name if policy.max_steps == chosen.max_steps else None
+
+
+def _score_line(recording, policy, protocol: str | None, stored: float | None) -> str:
+    """The score exactly (Python's shortest repr of the float, as evaluate stores it), what it
+    sums, and which stored evaluation it is."""
+    r = recording
+    what = "all reward terms" if r.task == "walk" else "progress only"
+    of = f" of protocol {protocol}" if protocol else ""
+    if stored is None:
+        check = ""
+    elif stored == r.outcome.fitness:
+        check = "; evaluate stored the same score"
+    else:
+        check = f"; evaluate stored {stored!r}"
+    return (
+        f"{r.morphology.name}: score {r.outcome.fitness!r} ({r.task}: {what}), "
+        f"distance {round(float(r.distance[-1]), 2) + 0.0:+.2f} m, {r.outcome.steps} of "
+        f"{r.max_steps} steps (generation {policy.generation}, evaluation episode "
+        f"{r.episode}{of}{check})"
+    )
 
 
 @click.command()
 @click.argument("run_ref", metavar="RUN")
 @db_option
 @_with_policy_options
-def view(run_ref, db, morphologies, generation, episode, steps):
+def view(run_ref, db, morphologies, generation, episode, protocol, steps):
     """Watch RUN's ES mean walk in MuJoCo's viewer, in real time (needs a display).
 
     Keys: space pauses, backspace restarts, N switches to the next body of --morphology.
     """
-    from antmorph.render import load_policy, record
+    from antmorph.render import record
     from antmorph.render.viewer import check_display
     from antmorph.render.viewer import view as open_viewer
 
     check_display()
     bodies = parse_bodies(morphologies, "--morphology")
-    with open_store(db) as store:
-        policy = load_policy(store, _ref(run_ref), generation, steps)
+    with open_store(db) as store, store.reading():
+        policy, _ = _policy(store, run_ref, generation, protocol, steps)
     open_viewer(bodies, lambda body: record(policy, body, episode))

@@ -7,15 +7,38 @@ ratchet in between (docs/port.md, "Joint limits at reset").
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from dm_control import mujoco as dm_mujoco
-from dm_control.mujoco.wrapper import MjModel as DmMjModel
 
-from antmorph import morphology as morph
-from antmorph.env._kernels import advance_ratchet
+
+def _import_dm_control_without_its_renderer():
+    """dm_control binds an OpenGL back end named by ``MUJOCO_GL`` when it is imported, and a
+    back end this machine lacks (EGL without libEGL, GLFW without a display) fails the import
+    or prints GLFW warnings: every command would. antmorph only simulates with dm_control
+    (``antmorph render`` drives MuJoCo's contexts itself, antmorph/render/backend.py), so
+    dm_control is imported with its renderer disabled and the user's ``MUJOCO_GL`` is put
+    back for the renderer."""
+    chosen = os.environ.get("MUJOCO_GL")
+    os.environ["MUJOCO_GL"] = "disable"
+    try:
+        import dm_control.mujoco  # noqa: F401
+    finally:
+        if chosen is None:
+            os.environ.pop("MUJOCO_GL", None)
+        else:
+            os.environ["MUJOCO_GL"] = chosen
+
+
+_import_dm_control_without_its_renderer()
+
+from dm_control import mujoco as dm_mujoco  # noqa: E402
+from dm_control.mujoco.wrapper import MjModel as DmMjModel  # noqa: E402
+
+from antmorph import morphology as morph  # noqa: E402
+from antmorph.env._kernels import advance_ratchet  # noqa: E402
 
 JOINTS = ("hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3", "hip_4", "ankle_4")
 """Actuated joints in pybullet's action order (FL, FR, BL, BR; hip then ankle)."""

@@ -17,9 +17,11 @@ child processes (training workers) should not inherit a GL back end.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import gc
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -42,10 +44,21 @@ PROBE_TIMEOUT_S = 60.0
 
 _PROBE = """
 import importlib, sys
-context = importlib.import_module("mujoco." + sys.argv[1]).GLContext(16, 16)
-context.make_current()
-context.free()
+try:
+    cls = importlib.import_module("mujoco." + sys.argv[1]).GLContext
+    context = cls.__new__(cls)
+    try:
+        context.__init__(16, 16)
+        context.make_current()
+    except BaseException:
+        context.free = lambda: None  # half made: its finaliser would raise over the cause
+        raise
+    context.free()
+except Exception as error:
+    print(f"{type(error).__name__}: {error}", file=sys.stderr)
+    sys.exit(1)
 """
+"""Creates and frees one small context; on failure its last stderr line is the cause."""
 
 
 class BackendError(ValueError):
@@ -72,7 +85,9 @@ def context_class(name: str):
 @functools.cache
 def backend() -> str:
     """The back end of this process: the user's ``MUJOCO_GL``, else the first that works."""
-    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    from antmorph import UNKNOWN_MUJOCO_GL
+
+    chosen = (UNKNOWN_MUJOCO_GL or os.environ.get("MUJOCO_GL", "")).strip().lower()
     platform = os.environ.get("PYOPENGL_PLATFORM", "").strip().lower()
     if chosen in NO_CHOICE and platform in AUTO_ORDER:
         chosen = platform  # PyOpenGL is bound to it already: the only one that can work
@@ -99,18 +114,42 @@ def gl_context(width: int, height: int):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            context = context_class(name)(width, height)
-            context.make_current()
+            context = _create(context_class(name), width, height)
         except BackendError:
             raise
         except Exception as error:  # ImportError, RuntimeError, PyOpenGL's: all one cause
             raise unusable(name, error) from None
         if name == "glfw" and caught:  # GLFW reports a missing display as warnings, then fails
-            reason = caught[0].message
+            reason = glfw_reason(caught[0].message)
             del context  # its finaliser warns again: let it do so in here
             gc.collect()
             raise unusable(name, reason)
     return context
+
+
+def _create(cls, width: int, height: int):
+    """A current context of ``cls``; one that fails half made is disarmed before it is dropped.
+
+    MuJoCo's contexts free themselves in ``__del__``, which assumes ``__init__`` finished: an
+    OSMesa context whose library is missing would print an ``Exception ignored in
+    GLContext.__del__`` traceback under the one-line error. Building the object in two steps
+    keeps a reference to it, so its ``free`` can be made a no-op first.
+    """
+    context = cls.__new__(cls)
+    try:
+        context.__init__(width, height)
+        context.make_current()
+    except BaseException:
+        _disarm(context)
+        raise
+    return context
+
+
+def _disarm(context) -> None:
+    """Free what a half-made context holds, if it can, then make its finaliser do nothing."""
+    with contextlib.suppress(Exception):
+        context.free()
+    context.free = lambda: None
 
 
 def unusable(name: str, reason: object) -> BackendError:
@@ -120,6 +159,13 @@ def unusable(name: str, reason: object) -> BackendError:
         f"unset MUJOCO_GL, or set it to osmesa (apt-get install {PACKAGES['osmesa']}) or egl"
     )  # fmt: skip
     return BackendError(f"MUJOCO_GL={name} cannot render offscreen ({_first_line(reason)}); {fix}")
+
+
+def glfw_reason(message: object) -> str:
+    """GLFW's words in a warning ``(65550) b'X11: Failed to open display :99'``."""
+    text = str(message).strip()
+    match = re.fullmatch(r"\(\d+\) b?(['\"])(.*)\1", text)
+    return match[2] if match else text
 
 
 def _probe(name: str) -> str | None:

@@ -9,19 +9,20 @@ simulation cost and rendering cost stay apart.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.es import ESState
-from antmorph.evaluate import episode_seed, task_for
+from antmorph.evaluate import PAPER_STEPS, episode_seed, task_for
 from antmorph.experiment import spec_at
 from antmorph.morphology import PORT_VERSION, Morphology
 from antmorph.policies import PolicySpec
 from antmorph.presets import RunConfig
 from antmorph.rollout import FITNESS_TERMS, Episode, Outcome
-from antmorph.store import Checkpoint, RunStore
+from antmorph.store import Checkpoint, EvaluationBatch, RunStore
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +71,11 @@ class Recording:
 def load_policy(
     store: RunStore, run_ref: int | str, generation: int | None = None, steps: int | None = None
 ) -> StoredPolicy:
-    """The ES mean ``evaluate`` would score: last checkpoint, or a kept one of ``generation``."""
+    """The ES mean ``evaluate`` would score: last checkpoint, or a kept one of ``generation``.
+
+    Episodes last ``steps`` control steps, by default the paper protocol's 1,000, as
+    ``evaluate`` plays them (not the run's training length: a score is comparable with a
+    stored one only for the same length)."""
     run = store.get_run(run_ref)
     if generation is None:
         checkpoint = store.latest_checkpoint(run.id)
@@ -87,7 +92,7 @@ def load_policy(
         generation=checkpoint.generation,
         spec=spec_at(config, run.seed, checkpoint),
         params=ESState.from_bytes(checkpoint.state).mean,
-        max_steps=steps or config.episode_steps,
+        max_steps=steps or PAPER_STEPS,
         port_version=config.port_version,
     )
 
@@ -106,6 +111,24 @@ def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
     raise ValueError(
         f"run {run_id} kept no checkpoint of generation {generation}; kept generations: {listed}"
     )
+
+
+def stored_score(
+    batches: Sequence[EvaluationBatch], policy: StoredPolicy, recording: Recording
+) -> float | None:
+    """The score ``evaluate`` stored for the recorded episode (same ES mean, episode length,
+    body, task and index) in a run's ``batches``, or ``None`` where it has not evaluated it."""
+    for batch in batches:
+        if batch.generation != policy.generation or batch.max_steps != policy.max_steps:
+            continue
+        for episode in batch.episodes:
+            if (
+                tuple(episode.ankles) == recording.morphology.ankles
+                and episode.task == recording.task
+                and episode.episode == recording.episode
+            ):
+                return episode.score
+    return None
 
 
 def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Recording:

@@ -32,6 +32,9 @@ CAMERAS = ("track", "fixed")
 MP4_QUALITY = 7
 """imageio-ffmpeg's 0-10 scale: 7 keeps the grid lines crisp at a few hundred kB per minute."""
 
+FINAL_DIGITS = 4
+"""Decimals of the final score on the last frame."""
+
 ProgressCallback = Callable[[int, int], None]
 """Called with (frames written, frames in all) after each frame."""
 
@@ -98,15 +101,20 @@ def render_video(
 
 
 def overlay(recording: Recording, step: int, *, score: bool = True) -> tuple[str, str]:
-    """The text of a tile: body (and task), step, distance walked, score so far."""
-    ended = step == recording.steps - 1 and recording.steps < recording.max_steps
+    """The text of a tile: body (and task), step, distance walked, score so far; on the last
+    step the final score to FINAL_DIGITS, as the command prints it (and evaluate stores it)."""
+    last = step == recording.steps - 1
+    ended = last and recording.steps < recording.max_steps
     labels = [f"{recording.morphology.name}", "step", "distance"]
     values = [
         f"{recording.task}",
         f"{step + 1} / {recording.max_steps}" + ("  (fell)" if ended else ""),
         f"{_signed_zero(recording.distance[step], 2):+.2f} m",
     ]
-    if score:
+    if score and last:
+        labels.append("final score")
+        values.append(f"{_signed_zero(recording.outcome.fitness, FINAL_DIGITS):.{FINAL_DIGITS}f}")
+    elif score:
         labels.append("score")
         values.append(f"{_signed_zero(recording.score[step], 1):.1f}")
     return "\n".join(labels), "\n".join(values)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.morphology import Morphology
+from antmorph.render.backend import glfw_reason
 from antmorph.render.recording import Recording
 from antmorph.render.scene import TRACKING, visual_model
 from antmorph.render.video import overlay
@@ -38,13 +39,38 @@ class NoDisplayError(ValueError):
 
 
 def check_display() -> None:
-    """Refuse, in one line, where no window can open (SSH, CI, a container)."""
+    """Refuse, in one line, where no window can open (SSH, CI, a container, a DISPLAY that
+    names no X server)."""
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):
         raise NoDisplayError(
             "antmorph view needs a display (DISPLAY is not set); on this machine use "
             "`antmorph render RUN -o walk.mp4` instead"
+        )
+    _check_glfw()
+
+
+def _check_glfw() -> None:
+    """Start GLFW here, where its failure can be one line: MuJoCo's viewer starts it in its own
+    thread, where a display that cannot be opened prints GLFW's warnings, "ERROR: could not
+    initialize GLFW" and ends the process. A started GLFW stays started for the viewer."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            import glfw
+
+            started = glfw.init()
+        except Exception as error:  # no libglfw, or glfw's own error reporting raised
+            started, caught = False, [*caught, warnings.WarningMessage(error, Warning, "", 0)]
+    if not started:
+        reason = glfw_reason(caught[0].message) if caught else "GLFW could not start"
+        raise NoDisplayError(
+            f"antmorph view cannot open a window on display "
+            f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY') or '-'} "
+            f"({reason}); use `antmorph render RUN -o walk.mp4` instead"
         )
 
 
