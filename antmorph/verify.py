@@ -167,6 +167,7 @@ class Environment:
     cpu_model: str | None
     cpu_flags: tuple[str, ...] | None
     machine: str | None
+    source: str | None  # the antmorph checkout's commit ("fe09b68", "fe09b68+dirty")
 
     @classmethod
     def of(cls, provenance: dict[str, Any]) -> Environment:
@@ -178,6 +179,7 @@ class Environment:
             cpu_model=cpu.get("model"),
             cpu_flags=None if cpu.get("flags") is None else tuple(sorted(cpu["flags"])),
             machine=provenance.get("machine"),
+            source=_source(provenance.get("git")),
         )
 
     def describe(self) -> str:
@@ -205,7 +207,7 @@ class Environment:
             "versions": {name: self.versions.get(name) for name in COMPARED_PACKAGES},
             "blas": None if self.blas is None else list(self.blas), "cpu_model": self.cpu_model,
             "cpu_flags": None if self.cpu_flags is None else len(self.cpu_flags),
-            "machine": self.machine, "unrecorded": self.unrecorded(),
+            "machine": self.machine, "source": self.source, "unrecorded": self.unrecorded(),
         }  # fmt: skip
 
     def differences(self, here: Environment) -> list[tuple[str, str, str]]:
@@ -219,6 +221,8 @@ class Environment:
             missing = [blas for blas in self.blas if blas not in here.blas]
             if missing:
                 found.append(("BLAS", ", ".join(missing), ", ".join(here.blas) or "none"))
+        if self.source and here.source and self.source != here.source:
+            found.append(("source", self.source, here.source))
         if self.machine and here.machine and self.machine != here.machine:
             found.append(("machine", self.machine, here.machine))
         if self.cpu_model and here.cpu_model and self.cpu_model != here.cpu_model:
@@ -623,11 +627,10 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
         if item.after.assignment is not None and spec.assignment is not None:
             differences += _array_difference("assignment", item.after.assignment, spec.assignment)
             compared.append("assignment")
-    else:
-        compared.append(f"(the ES state after generation {item.generation} is not kept)")
+    note = item.source if item.after is not None else f"{item.source}; the state after is not kept"
     return Check(
         "training", f"generation {item.generation}", tuple(compared), tuple(differences),
-        note=item.source, generation=item.generation,
+        note=note, generation=item.generation,
     )  # fmt: skip
 
 
@@ -838,6 +841,13 @@ def _blas(pools: list[dict[str, Any]]) -> tuple[str, ...]:
             text += f" ({pool['architecture']})"
         found.add(text)
     return tuple(sorted(found))
+
+
+def _source(git: Any) -> str | None:
+    """The checkout's commit as provenance records it, or ``None`` (not run from a checkout)."""
+    if not isinstance(git, dict) or not git.get("commit"):
+        return None
+    return str(git["commit"])[:7] + ("+dirty" if git.get("dirty") else "")
 
 
 def _flag_list(label: str, flags: list[str]) -> str:
