@@ -5,6 +5,11 @@ plus the executor's own cost (shipping the payload, dispatching chunks, collecti
 measured by mapping a no-op problem with the same payload. Workers rebuild their candidates from
 seeds, so the master never forms the (pop × n) candidate matrix: ``ask`` costs it nothing.
 
+``tell`` is timed inside a real `antmorph run` process (αABCD, 61,440 parameters, the same
+population, 2 pool workers, short episodes), not in this one: before the noise rows were drawn
+into one buffer its speed depended on the heap that the process's imports and work had left
+(0.2 s in one process, 0.35 s or more in another), so only the real master measures the master.
+
     python benchmarks/bench_es.py [--problem episode|toy] [--steps 200] [--popsize 500]
 
 ``episode`` (default): ``antmorph.rollout.EpisodeProblem``, the Hebbian network with one rule per
@@ -20,9 +25,14 @@ time divided by 8, as if it scaled perfectly; the master's part does not shrink)
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +42,45 @@ from antmorph.exec.generation import GenerationPayload, GenerationProblem
 from antmorph.exec.toy import Echo, NoisyQuadratic
 
 N_PARAMS = 12_288 * 5
+MASTER_GENERATIONS = 5  # of the run whose master's tell is timed; the median is reported
+MASTER_EPISODE_STEPS = 20  # its episodes: short, only the master's update is of interest
+
+MASTER_TELL = """
+import json, sys, time
+from antmorph.cli import main  # first, as the `antmorph` command; tell is wrapped before it runs
+from antmorph.es import OpenES
+
+times, tell = [], OpenES.tell
+
+def timed_tell(self, state, fitness):
+    start, cpu = time.perf_counter(), time.thread_time()
+    told = tell(self, state, fitness)
+    times.append((time.perf_counter() - start, time.thread_time() - cpu))
+    return told
+
+OpenES.tell = timed_tell
+try:
+    main(sys.argv[1:], prog_name="antmorph")
+except SystemExit as end:
+    if end.code:
+        raise
+print(json.dumps(times), file=sys.stderr)
+"""
+
+
+def master_tell_s(popsize: int, db: Path) -> tuple[float, float]:
+    """Median seconds of ``tell`` in a real `antmorph run` process (αABCD: 61,440 parameters),
+    on 2 pool workers: the master as it runs, imports, store and executor included. Wall time,
+    and the CPU time of the master's thread (page faults included), which others' work on a
+    shared machine inflates less."""
+    command = [
+        sys.executable, "-c", MASTER_TELL, "run", "--preset", "abcd", "--db", str(db),
+        "--popsize", str(popsize), "--generations", str(MASTER_GENERATIONS),
+        "--episode-steps", str(MASTER_EPISODE_STEPS), "--workers", "2", "--quiet",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, check=True)
+    wall, cpu = zip(*json.loads(result.stderr.strip().splitlines()[-1]))
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def make_problem(name: str, steps: int):
@@ -62,13 +111,16 @@ def main() -> None:
     es = OpenES(seed=0, popsize=args.popsize)
     state = es.init(N_PARAMS, init_std=0.1)
     fitness = np.random.default_rng(0).normal(size=es.popsize)
-    tell = statistics.median(timed(es.tell, state, fitness)[0] for _ in range(3))
+    here = statistics.median(timed(es.tell, state, fitness)[0] for _ in range(3))
+    with tempfile.TemporaryDirectory() as scratch:
+        tell, tell_cpu = master_tell_s(es.popsize, Path(scratch) / "master.db")
     payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
     print(
         f"{args.problem} problem, {N_PARAMS} parameters, pop {es.popsize}, cap {args.steps} steps"
     )
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (others' work skews it)")
-    print(f"master: tell {tell:.3f} s")
+    print(f"master: tell {tell:.3f} s ({tell_cpu:.3f} s CPU) in an `antmorph run` process "
+          f"({here:.3f} s in this one)")  # fmt: skip
 
     generation, shipping, outcomes = {}, {}, {}
     for workers in (1, 2):
@@ -100,7 +152,8 @@ def main() -> None:
     print(
         f"RESULT speedup_2_workers={speedup:.3f} master_share={share:.4f} "
         f"master_share_1000_steps={share_1000:.4f} master_share_1000_steps_16_workers="
-        f"{share_1000_16:.4f} tell_s={tell:.3f} mean_steps={mean_steps:.0f}"
+        f"{share_1000_16:.4f} tell_s={tell:.3f} tell_cpu_s={tell_cpu:.3f} "
+        f"mean_steps={mean_steps:.0f}"
     )
 
 
