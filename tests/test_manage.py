@@ -125,3 +125,39 @@ def test_rename_tag_note_and_the_runs_filters(tmp_path):
 
 
 pytestmark = pytest.mark.timeout(900)
+
+
+def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # noqa: F811
+    """Before schema 5, SQLite gave the largest id again once its row was gone: `rm` of the
+    newest run, and the next run (its merge event, its evaluation batch) took its id."""
+    import sqlalchemy as sa
+
+    from antmorph.store import EvaluationEpisode
+
+    db = database_url
+    ids = make_runs(db)
+    episode = EvaluationEpisode("standard", (0.4,) * 4, 0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 5, "walk")
+    with RunStore(db) as store:
+        store.set_status(ids["busy"], RunStatus.FINISHED)
+        batch = store.record_evaluation(ids["busy"], 1, [episode], max_steps=5)
+        [event] = store.merge_events(ids["parent"])
+    for name in ("busy", "parent"):  # the newest run, then a run with a merge and a branch
+        assert cli("rm", name, "--yes", "--db", db).exit_code == 0
+    with RunStore(db) as store:
+        again = store.create_run(name="again", config={"generations": 3}, seed=1,
+                                 initial_assignment=np.arange(8) % 4)  # fmt: skip
+        merge = MergeRecord(np.ones((4, 5)), np.ones((2, 5)), np.arange(8) % 2, 0.5,
+                            np.array([2, 2]))  # fmt: skip
+        new_event = store.record_generation(again, GenerationRecord(0, np.ones(4), 0.1, 0.1, 4,
+                                            10, 0.0), state(0), merge=merge)  # fmt: skip
+        new_batch = store.record_evaluation(again, 0, [episode], max_steps=5)
+        with store._engine.connect() as connection:
+            sessions = connection.execute(sa.text("SELECT run_id FROM run_sessions")).scalars()
+            assert sorted(sessions) == sorted([ids["other"], again])  # rm took its sessions
+    assert again > max(ids.values())
+    assert new_event > event.id and new_batch > batch
+    listed = json.loads(cli("runs", "--json", "--db", db).stdout)
+    assert [(run["id"], run["name"]) for run in listed] == [(ids["other"], "other"),
+                                                           (again, "again")]  # fmt: skip
+    gone = cli("show", str(ids["busy"]), "--db", db)
+    assert gone.exit_code == 1 and f"no run with id {ids['busy']}" in gone.stderr

@@ -19,7 +19,7 @@ import pytest
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.report.export import export_run
-from antmorph.store import RunStore
+from antmorph.store import GenerationRecord, RunStatus, RunStore
 
 TINY = [
     "--preset", "demo", "--generations", "6", "--popsize", "6", "--episode-steps", "60",
@@ -217,7 +217,7 @@ def test_a_schema1_database_says_upgrade_then_reads_everything(tmp_path):
     message = one_line_error(antmorph("runs", db=db, check=False))
     assert f"antmorph db upgrade --db {db}" in message
     upgraded = antmorph("db", "upgrade", db=db)
-    assert "→ 4" in upgraded.stdout
+    assert "schema 1 → 5" in upgraded.stdout
     assert antmorph("db", "check", db=db).returncode == 0
     listed = json.loads(antmorph("runs", "--json", db=db).stdout)
     assert [run["name"] for run in listed] == ["heb-s3", "static-s1", "heb-s3-8rules"]
@@ -284,3 +284,133 @@ def test_zero_generation_runs_and_markup_names_show_and_export(tmp_path):
     assert exported["generations"] == [] and exported["run"]["final_mean"] is None
     assert antmorph("export", "[bold red]x", "--format", "csv", db=db).returncode == 0
     assert "Traceback" not in antmorph("report", db=db, check=False).stderr
+
+
+def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(tmp_path, cli):
+    """Before schema 5 a run kept the provenance of its start only: a resume under another
+    setting (here OMP_NUM_THREADS) left no trace."""
+    from antmorph import experiment
+    from antmorph.exec import SerialExecutor
+    from antmorph.presets import RunConfig
+
+    db = str(tmp_path / "runs.db")
+    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
+                       episode_steps=15, merge_at=(1,))  # fmt: skip
+
+    def stop_after_the_first(report) -> None:  # Ctrl-C once generation 0 is committed
+        raise KeyboardInterrupt
+
+    with RunStore(db) as store, SerialExecutor() as executor:
+        with pytest.raises(experiment.RunInterruptedError):
+            experiment.start(store, config, 5, executor, name="twice",
+                             listener=stop_after_the_first)  # fmt: skip
+        first = store.provenance_history(store.get_run("twice").id)
+    environment = {"OMP_NUM_THREADS": "1" if os.environ.get("OMP_NUM_THREADS") != "1" else "2"}
+    resumed = cli("resume", "twice", "--executor", "serial", "--quiet", "--db", db,
+                  env=environment)  # fmt: skip
+    assert resumed.exit_code == 0, resumed.stderr
+    with RunStore(db, create=False) as store:
+        run = store.get_run("twice")
+        [event] = store.merge_events(run.id)
+        history = store.provenance_history(run.id)
+    assert [(r.kind, r.generation) for r in history] == [("start", 0), ("resume", 1)]
+    assert history[0] == first[0] and history[0].provenance == run.provenance
+    assert history[1].provenance["thread_env"]["OMP_NUM_THREADS"] == environment["OMP_NUM_THREADS"]
+    assert history[1].at > history[0].at
+    branched = cli("branch", "--from-merge", event.id, "--name", "twig", "--executor", "serial",
+                   "--quiet", "--db", db)  # fmt: skip
+    assert branched.exit_code == 0, branched.stderr
+    with RunStore(db, create=False) as store:
+        [twig] = store.provenance_history(store.get_run("twig").id)
+    assert (twig.kind, twig.generation) == ("branch", event.generation + 1)
+
+    shown = cli("show", "twice", "--db", db, env={"COLUMNS": "300"}).stdout
+    lines = [line.strip() for line in shown.splitlines()]
+    start = next(line for line in lines if line.startswith("start "))
+    assert "at generation 0:" in start and f"antmorph {run.provenance['versions']['antmorph']}" in (
+        start
+    )
+    resume = next(line for line in lines if line.startswith("resume "))
+    before = os.environ.get("OMP_NUM_THREADS")
+    assert resume.endswith(
+        f"at generation 1: changed: OMP_NUM_THREADS {before} -> {environment['OMP_NUM_THREADS']}"
+    )
+
+
+BACKUP_STATE_BYTES = 2 << 20  # 2 MiB checkpoints: each commit makes the writer checkpoint its WAL
+BACKUP_PREFILL = 50  # generations before the backup: a copy long enough for the writer to start
+
+BACKUP_WRITER = textwrap.dedent("""
+    import select, sys
+    import numpy as np
+    from antmorph.store import GenerationRecord, RunStatus, RunStore
+
+    path, run_id, generation = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    print("ready", flush=True)
+    sys.stdin.readline()  # the backup has begun: only now open the file (and create its -wal)
+    with RunStore(path, create=False) as store:
+        store.resume_run(run_id)  # this process holds the run from here on
+        while not select.select([sys.stdin], [], [], 0)[0]:  # until the test says stop
+            state = np.random.default_rng(generation).bytes(int(sys.argv[4]))
+            record = GenerationRecord(generation, np.full(4, float(generation)), 0.1, 0.1, 0,
+                                      10, 0.0)
+            store.record_generation(run_id, record, state, keep_every=1)
+            print(generation, flush=True)
+            generation += 1
+""")
+
+
+def backup_state(generation: int) -> bytes:
+    return np.random.default_rng(generation).bytes(BACKUP_STATE_BYTES)
+
+
+@pytest.mark.parametrize("attempt", range(3))
+def test_a_backup_while_a_writer_starts_is_one_commit_point_of_the_source(tmp_path, attempt):
+    """The source has no -wal when the backup opens it (every connection closed), and a writer
+    in another process starts once the copy has begun, committing a generation (and
+    checkpointing its WAL into the file) again and again. A source opened `immutable=1` was
+    copied while those checkpoints rewrote its pages: torn copies that were called checked."""
+    db, copy = tmp_path / "runs.db", tmp_path / "copy.db"
+    with RunStore(db) as store:
+        run_id = store.create_run(name="live", config={"generations": 10**6}, seed=0,
+                                  initial_assignment=None)  # fmt: skip
+        for generation in range(BACKUP_PREFILL):
+            record = GenerationRecord(generation, np.full(4, float(generation)), 0.1, 0.1, 0,
+                                      10, 0.0)  # fmt: skip
+            store.record_generation(run_id, record, backup_state(generation), keep_every=1)
+        store.set_status(run_id, RunStatus.INTERRUPTED)  # for the writer to resume
+    assert not Path(f"{db}-wal").exists()  # the last connection folded it in
+    writer = subprocess.Popen(
+        [sys.executable, "-c", BACKUP_WRITER, str(db), str(run_id), str(BACKUP_PREFILL),
+         str(BACKUP_STATE_BYTES)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert writer.stdout.readline().strip() == "ready"
+        backup = subprocess.Popen(
+            [sys.executable, "-m", "antmorph", "db", "backup", str(copy), "--db", str(db)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        while backup.poll() is None and not Path(f"{copy}.partial").exists():
+            time.sleep(0.001)  # the event: the copy has begun
+        writer.stdin.write("go\n")
+        writer.stdin.flush()
+        first = writer.stdout.readline().strip()  # the writer's first commit
+        out, err = backup.communicate()
+    finally:
+        writer.stdin.write("stop\n")
+        writer.stdin.close()
+        rest = writer.stdout.read().split()
+        writer.wait()
+    assert backup.returncode == 0, err
+    assert writer.returncode == 0 and first == str(BACKUP_PREFILL)
+    assert antmorph("db", "check", db=str(copy)).returncode == 0
+    with RunStore(copy, create=False) as store, store.reading():
+        curves = store.generations(run_id)
+        last = int(curves.generation[-1])
+        assert BACKUP_PREFILL - 1 <= last <= BACKUP_PREFILL + len(rest)
+        assert curves.generation.tolist() == list(range(last + 1))
+        assert curves.fitness.tolist() == [[float(g)] * 4 for g in range(last + 1)]
+        kept = store.kept_checkpoints(run_id)
+        assert sorted(kept) == list(range(last + 1))
+        assert all(kept[g].state == backup_state(g) for g in (0, last // 2, last))

@@ -117,6 +117,7 @@ def show(run_ref, db):
         events = store.merge_events(run.id)
         batches = store.evaluations(run.id)
         lineage = store.lineage(run.id)
+        history = store.provenance_history(run.id)
         model = IdentityResolver(store)(run)
     out.print(f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
               f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
@@ -163,9 +164,29 @@ def show(run_ref, db):
         out.print(Text(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
                        f"{len(batch.episodes)} episodes of {steps}, protocol "
                        f"{batch.protocol or '-'}"))  # fmt: skip
-    out.print(Text("provenance: " + ", ".join(
-        f"{k}={v}" for k, v in run.provenance.items() if not isinstance(v, (dict, list))
-    )))  # fmt: skip
+    for line in _provenance_lines(history):
+        out.print(Text(line))
+
+
+def _provenance_lines(history) -> list[str]:
+    """Each start, branch and resume of a run: what it ran with, then what changed since the
+    record before it (``show``)."""
+    from antmorph.store.provenance import provenance_differences, source_commit
+
+    lines = ["provenance (each start, branch and resume, oldest first):"]
+    previous = None
+    for record in history:
+        head = f"  {record.kind} {_when(record.at)} at generation {record.generation}: "
+        if previous is None:
+            p = record.provenance
+            versions = ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items())
+            lines.append(head + f"{versions}; host {p.get('hostname')} ({p.get('platform')}), "
+                         f"{p.get('cpu_count')} CPUs, source {source_commit(p)}")  # fmt: skip
+        else:
+            changed = provenance_differences(previous.provenance, record.provenance)
+            lines.append(head + ("changed: " + "; ".join(changed) if changed else "no change"))
+        previous = record
+    return lines
 
 
 @click.command()

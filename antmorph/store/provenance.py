@@ -19,6 +19,8 @@ from typing import Any
 
 PACKAGES = ("numpy", "mujoco", "scikit-learn", "sqlalchemy", "antmorph")
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+MACHINE_KEYS = ("hostname", "platform", "machine", "cpu_count", "executable")
+"""What :func:`provenance_differences` compares besides versions, threads and the commit."""
 
 
 def config_hash(config: dict[str, Any]) -> str:
@@ -58,6 +60,32 @@ def version_differences(recorded: dict[str, Any], current: dict[str, Any]) -> li
         for name in sorted(old.keys() | new.keys())
         if old.get(name) != new.get(name)
     ]
+
+
+def provenance_differences(recorded: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """What changed from one provenance record to the next: package versions
+    (:func:`version_differences`), then the host, platform, interpreter, thread settings and
+    source commit, one short line each (``hostname vm -> lab2``)."""
+    lines = version_differences(recorded, current)
+    for key in MACHINE_KEYS:
+        if recorded.get(key) != current.get(key):
+            lines.append(f"{key} {recorded.get(key)} -> {current.get(key)}")
+    old_env, new_env = recorded.get("thread_env") or {}, current.get("thread_env") or {}
+    for name in sorted(old_env.keys() | new_env.keys()):
+        if old_env.get(name) != new_env.get(name):
+            lines.append(f"{name} {old_env.get(name)} -> {new_env.get(name)}")
+    old_source, new_source = source_commit(recorded), source_commit(current)
+    if old_source != new_source:
+        lines.append(f"source {old_source} -> {new_source}")
+    return lines
+
+
+def source_commit(provenance: dict[str, Any]) -> str:
+    """The source commit a provenance names (``9811bc7``, ``9811bc7+dirty``), or ``-``."""
+    git = provenance.get("git")
+    if not isinstance(git, dict) or not git.get("commit"):
+        return "-"
+    return str(git["commit"])[:7] + ("+dirty" if git.get("dirty") else "")
 
 
 def _git_state() -> dict[str, Any] | None:

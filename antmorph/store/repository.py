@@ -30,6 +30,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from antmorph.store import arrays, integrity, liveness
 from antmorph.store.engine import (
+    BUSY_TIMEOUT_S,
     database_url,
     describe,
     is_read_only,
@@ -746,7 +747,12 @@ class RunStore:
     def backup(self, destination: str | os.PathLike[str]) -> int:
         """A consistent single-file copy of a SQLite database, while runs write; returns its
         size in bytes. SQLite's online backup copies one snapshot; the copy is then switched out
-        of WAL mode, so it is one self-contained file, and checked before it is kept."""
+        of WAL mode, so it is one self-contained file, and checked before it is kept.
+
+        The source is opened as any reader is (:func:`_backup_source`), never ``immutable``: a
+        writer that starts during the copy would otherwise fold its WAL into pages being copied.
+        The copy is one backup step, inside one read transaction: the writers' checkpoints
+        cannot move past it, and their new commits are simply not in the copy."""
         path = sqlite_file(self.url)
         if path is None:
             raise StoreError(
@@ -757,17 +763,23 @@ class RunStore:
         if os.path.exists(target):
             raise StoreError(f"{target} exists; antmorph db backup never overwrites a file")
         partial = f"{target}.partial"
-        source = open_sqlite_read_only(path)
+        source = self._backup_source(path)
         try:
             copy = sqlite3.connect(partial)
             try:
-                source.backup(copy)
+                source.backup(copy, pages=-1)  # one step: one snapshot, never restarted
                 copy.execute("PRAGMA journal_mode=DELETE")
                 verdict = copy.execute("PRAGMA integrity_check").fetchone()[0]
+                orphans = copy.execute("PRAGMA foreign_key_check").fetchall()
             finally:
                 copy.close()
             if verdict != "ok":
                 raise StoreError(f"the copy of {self.location} failed its check: {verdict}")
+            if orphans:
+                raise StoreError(
+                    f"the copy of {self.location} failed its check: table {orphans[0][0]} row "
+                    f"{orphans[0][1]} refers to a missing row of {orphans[0][2]}"
+                )
             os.replace(partial, target)
         except sqlite3.Error as error:
             raise StoreError(f"cannot back up {self.location} to {target}: {error}") from error
@@ -777,6 +789,15 @@ class RunStore:
                 if os.path.exists(leftover):
                     os.remove(leftover)
         return os.path.getsize(target)
+
+    def _backup_source(self, path) -> sqlite3.Connection:
+        """A connection that reads the file as every reader does, with WAL locks: it sees one
+        committed state however writers commit and checkpoint meanwhile. In a directory this
+        process cannot write, no ``-shm`` (the locks) can be made: it is the read-only
+        connection every read there uses, which is a snapshot only while nobody writes."""
+        if self.read_only:
+            return open_sqlite_read_only(path)
+        return sqlite3.connect(path, timeout=BUSY_TIMEOUT_S)
 
     # -- helpers --------------------------------------------------------------------------------
 

@@ -186,7 +186,7 @@ def open_database(url: URL, *, create: bool) -> Engine:
     :class:`SchemaTooOldError` or :class:`SchemaTooNewError` with a one-line message.
     """
     location = describe(url)
-    engine = _engine_on_existing(url, location, allow_empty=create)
+    engine = _engine_on_existing(url, location, allow_empty=create, require_current=True)
     try:
         with engine.execution_options(**READER).connect() as connection:
             state = _state_of(connection, location)
@@ -279,12 +279,17 @@ def _require_foreign_keys(connection: sa.Connection, location: str) -> None:
         )
 
 
-def _engine_on_existing(url: URL, location: str, *, allow_empty: bool) -> Engine:
+def _engine_on_existing(
+    url: URL, location: str, *, allow_empty: bool, require_current: bool = False
+) -> Engine:
     """An engine, once a SQLite file has been checked read-only: a read-write connection
-    switches the file to WAL, which a foreign file must never see."""
+    switches the file to WAL, which a foreign file must never see, nor one of another schema
+    that is refused (it stays byte for byte as it was until `antmorph db upgrade`)."""
     state = _inspect_sqlite_file(url)
     if state is not None and state.schema_version is None and not allow_empty:
         raise MissingDatabaseError(f"no antmorph database at {location}")
+    if state is not None and require_current:
+        _require_current(state, location)
     return create_engine(url)
 
 
