@@ -30,7 +30,6 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -53,6 +52,7 @@ from antmorph.store import (
     RunStore,
     collect_provenance,
 )
+from antmorph.store.provenance import cpu_info
 from antmorph.training import get_protocol
 
 DEFAULT_GENERATIONS = 3
@@ -237,32 +237,13 @@ class Environment:
 
 
 def this_install() -> dict[str, Any]:
-    """The provenance a run started here now would record, with numba's version and the CPU
-    (model and flags) added when the store's record does not have them."""
+    """The provenance a run started here now records (numba's version and the CPU added should
+    the store's record lack them)."""
     provenance = collect_provenance()
     versions = dict(provenance.get("versions") or {})
     if "numba" not in versions:
         versions["numba"] = _package_version("numba")
-    return {**provenance, "versions": versions, "cpu": provenance.get("cpu") or cpu_description()}
-
-
-def cpu_description() -> dict[str, Any]:
-    """The CPU model and its feature flags (``/proc/cpuinfo``; elsewhere the platform's name)."""
-    import platform
-
-    model, flags = platform.processor() or None, None
-    try:
-        text = Path("/proc/cpuinfo").read_text(errors="replace")
-    except OSError:
-        text = ""
-    for line in text.splitlines():
-        key, _, value = line.partition(":")
-        key = key.strip()
-        if key == "model name":
-            model = value.strip() or model
-        elif key in ("flags", "Features") and flags is None:  # x86, ARM
-            flags = sorted(set(value.split()))
-    return {"model": model, "flags": flags}
+    return {**provenance, "versions": versions, "cpu": provenance.get("cpu") or cpu_info()}
 
 
 def sessions_of(store: RunStore, run: RunInfo) -> list[Session]:

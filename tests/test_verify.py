@@ -81,8 +81,14 @@ def copy(trained, tmp_path) -> Path:
 # -- it replays -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("executor", [["--executor", "serial"], ["--workers", "2"]],
-                         ids=["serial", "pool"])  # fmt: skip
+EXECUTORS = {
+    "serial": ["--executor", "serial"],
+    "pool": ["--workers", "2"],
+    "ray": ["--executor", "ray", "--workers", "2"],
+}
+
+
+@pytest.mark.parametrize("executor", EXECUTORS.values(), ids=EXECUTORS.keys())
 def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained, executor):
     before, listing = digest(trained), files(trained.parent)
     result = cli("verify", "heb", "static", "--db", trained, *executor, "--quiet")
@@ -101,6 +107,17 @@ def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained,
     assert digest(trained) == before and files(trained.parent) == listing
 
 
+def test_a_backup_copy_not_in_wal_mode_is_read_read_only(cli, trained, tmp_path):
+    """A read-write connection would switch the copy to WAL (its header's bytes change)."""
+    backup = tmp_path / "backup.db"
+    cli("db", "backup", str(backup), "--db", trained)
+    before = digest(backup)
+    result = cli("verify", "heb", "--db", backup, "--generations", "1", "--episodes", "1",
+                 *SERIAL)  # fmt: skip
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert digest(backup) == before and files(tmp_path) == ["backup.db"]
+
+
 def test_the_json_keeps_every_check_and_the_provenance(cli, trained):
     result = cli("verify", "heb", "--db", trained, "--json", *SERIAL)
     assert result.exit_code == 0, result.stderr
@@ -113,8 +130,41 @@ def test_the_json_keeps_every_check_and_the_provenance(cli, trained):
     session = run["provenance"]["sessions"][0]
     assert session["kind"] == "start"
     assert session["environment"]["versions"]["antmorph"] is not None
+    assert session["environment"]["unrecorded"] == []  # numba and the CPU are recorded too
     here = run["provenance"]["this_install"]
-    assert here["versions"]["numba"] is not None and "CPU" not in here["unrecorded"]
+    assert here["versions"]["numba"] is not None and here["unrecorded"] == []
+
+
+def test_what_the_run_recorded_otherwise_is_named(cli, copy):
+    """The provenance of the run's start, edited as if made elsewhere: each change is named."""
+    with sqlite3.connect(copy) as connection:
+        tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
+        for table in ["runs", "run_sessions"] if "run_sessions" in tables else ["runs"]:
+            column = "id" if table == "runs" else "run_id"
+            ((text,),) = connection.execute(
+                f"SELECT provenance FROM {table} WHERE {column} = "
+                "(SELECT id FROM runs WHERE name = 'heb')"
+            ).fetchall()  # fmt: skip
+            provenance = json.loads(text)
+            provenance["versions"]["numpy"] = "1.0.0"
+            provenance["cpu"] = {"model": "Other CPU",
+                                 "flags": [*provenance["cpu"]["flags"], "fakeflag"]}
+            for pool in provenance["threadpools"]:
+                pool["architecture"] = "SkylakeX"
+            connection.execute(
+                f"UPDATE {table} SET provenance = ? WHERE {column} = "
+                "(SELECT id FROM runs WHERE name = 'heb')", (json.dumps(provenance),),
+            )  # fmt: skip
+    sqlite3.connect(copy).close()
+    result = cli("verify", "heb", "--db", copy, "--generations", "1", "--episodes", "1", *SERIAL)
+    assert result.exit_code == 0  # the numbers still replay: only what the run recorded changed
+    (line,) = [line for line in lines(result, "provenance") if "differs from start" in line]
+    report = json.loads(cli("verify", "heb", "--db", copy, "--json", "--generations", "0",
+                            "--episodes", "0", *SERIAL).stdout)  # fmt: skip
+    here = report["runs"][0]["provenance"]["this_install"]
+    assert f"numpy 1.0.0 → {here['versions']['numpy']}" in line
+    assert "(SkylakeX) → " in line and "CPU model Other CPU → " in line
+    assert "CPU flags 1 missing here: fakeflag → none new here" in line
 
 
 def test_episodes_are_sampled_across_bodies_then_round_after_round(cli, trained):
@@ -153,6 +203,18 @@ KILLED_RUN = textwrap.dedent(
 )
 
 
+def as_if_made_by_an_older_antmorph(db: Path, run: str) -> None:
+    """Drop what antmorph 0.3 did not record (numba, the CPU) from the run's provenance."""
+    with sqlite3.connect(db) as connection:
+        ((text,),) = connection.execute("SELECT provenance FROM runs WHERE name = ?", (run,))
+        provenance = json.loads(text)
+        del provenance["versions"]["numba"], provenance["cpu"]
+        connection.execute(
+            "UPDATE runs SET provenance = ? WHERE name = ?", (json.dumps(provenance), run)
+        )
+    sqlite3.connect(db).close()
+
+
 def test_a_run_killed_after_a_commit_and_resumed_replays(cli, tmp_path):
     db = tmp_path / "runs.db"
     process = subprocess.Popen(
@@ -167,7 +229,9 @@ def test_a_run_killed_after_a_commit_and_resumed_replays(cli, tmp_path):
     assert stale.exit_code == 0, stale.stdout + stale.stderr
     # generation 0 from the initial state; generation 1's checkpoint before it was not kept
     assert [line.split()[2] for line in lines(stale, "training")] == ["0"]
-    cli("resume", "killed", *SERIAL, "--db", db)
+    as_if_made_by_an_older_antmorph(db, "killed")
+    resumed = cli("resume", "killed", *SERIAL, "--db", db)
+    assert resumed.exit_code == 0 and "numba" not in resumed.stderr  # not recorded: not a change
     before = digest(db)
     result = cli("verify", "killed", "--db", db, "--generations", "9", *SERIAL)
     assert result.exit_code == 0, result.stdout + result.stderr

@@ -9,6 +9,8 @@ writer mid-way fails with "database is locked" at once, whatever the timeout. A 
 process cannot write (a read-only directory or file system) is opened read-only, so reports
 still work there. On PostgreSQL (psycopg 3 unless the URL names another driver) read
 transactions are REPEATABLE READ and READ ONLY: one snapshot, as SQLite's WAL readers see.
+A SQLite JSON value whose text does not parse reads as
+:class:`~antmorph.store.integrity.UnreadableJSON`, so that the reader can name its run.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from sqlalchemy import event
 from sqlalchemy.engine import URL, Engine, make_url
 
 from antmorph.store.errors import ReadOnlyDatabaseError
+from antmorph.store.integrity import read_json
 
 DEFAULT_DATABASE = "antmorph.db"
 """The file used when neither an argument nor ``$ANTMORPH_DB`` names one."""
@@ -80,23 +83,33 @@ def reader_options(url: URL) -> dict[str, object]:
 def create_engine(url: URL) -> Engine:
     """An engine with antmorph's connection policy (see the module docstring)."""
     path = sqlite_file(url)
-    read_only = path is not None and path.exists() and not _writable(path)
+    read_only = path is not None and path.exists() and (asks_read_only(url) or not _writable(path))
     if path is not None and not read_only:
         path.parent.mkdir(parents=True, exist_ok=True)
     if url.get_backend_name() != "sqlite":
         engine = sa.create_engine(url, pool_pre_ping=True)
     elif read_only:
         engine = sa.create_engine(
-            "sqlite://", creator=lambda: _connect_read_only(path), poolclass=sa.pool.NullPool
-        )
+            "sqlite://", creator=lambda: _connect_read_only(path), poolclass=sa.pool.NullPool,
+            json_deserializer=read_json,
+        )  # fmt: skip
         event.listen(engine, "begin", _begin_sqlite_transaction)
         _read_only_engines.add(engine)
     else:
-        engine = sa.create_engine(url, connect_args={"timeout": BUSY_TIMEOUT_S})
+        engine = sa.create_engine(
+            url, connect_args={"timeout": BUSY_TIMEOUT_S}, json_deserializer=read_json
+        )
         event.listen(engine, "connect", _configure_sqlite_connection)
         event.listen(engine, "begin", _begin_sqlite_transaction)
     _live_engines.add(engine)
     return engine
+
+
+def asks_read_only(url: URL) -> bool:
+    """``sqlite:///PATH?mode=ro``: open the file read-only even where it could be written. A
+    read-write connection switches a file that is not in WAL mode (a ``db backup`` copy) to WAL,
+    which changes its bytes; ``antmorph verify`` must leave a file as it found it."""
+    return url.get_backend_name() == "sqlite" and url.query.get("mode") == "ro"
 
 
 def is_read_only(engine: Engine) -> bool:

@@ -17,7 +17,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-PACKAGES = ("numpy", "mujoco", "scikit-learn", "sqlalchemy", "antmorph")
+PACKAGES = ("numpy", "mujoco", "numba", "scikit-learn", "sqlalchemy", "antmorph")
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 MACHINE_KEYS = ("hostname", "platform", "machine", "cpu_count", "executable")
 """What :func:`provenance_differences` compares besides versions, threads and the commit."""
@@ -48,16 +48,36 @@ def collect_provenance() -> dict[str, Any]:
         "executable": sys.executable,
         "thread_env": {name: os.environ.get(name) for name in THREAD_ENV},
         "threadpools": threadpool_info(),
+        "cpu": cpu_info(),
         "git": _git_state(),
     }
 
 
+def cpu_info() -> dict[str, Any]:
+    """The CPU model and its feature flags (``/proc/cpuinfo``; elsewhere the platform's name):
+    BLAS and numba pick their kernels by them, which can change the last bits of a result."""
+    model, flags = platform.processor() or None, None
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name":
+            model = value.strip() or model
+        elif key in ("flags", "Features") and flags is None:  # x86, ARM
+            flags = sorted(set(value.split()))
+    return {"model": model, "flags": flags}
+
+
 def version_differences(recorded: dict[str, Any], current: dict[str, Any]) -> list[str]:
-    """One line per package whose version differs, e.g. ``numpy 2.4.6 -> 2.5.0``."""
+    """One line per package whose version differs, e.g. ``numpy 2.4.6 -> 2.5.0``; a package
+    the record does not name (an older antmorph tracked fewer) is not a difference."""
     old, new = recorded.get("versions", {}), current.get("versions", {})
     return [
         f"{name} {old.get(name)} -> {new.get(name)}"
-        for name in sorted(old.keys() | new.keys())
+        for name in sorted(old.keys())
         if old.get(name) != new.get(name)
     ]
 
