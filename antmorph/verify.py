@@ -347,7 +347,7 @@ def plan_run(
         stored_config = RunConfig.from_dict(run.config)
         config = overrides.apply(stored_config)
         kept = store.kept_checkpoints(run.id)
-        start = _starting_point(store, run, stored_config)
+        start = _starting_point(store, run)
         training = _training_plan(store, run, stored_config, kept, start, generations)
         merges = _merge_plan(store, run, stored_config)
         sampled, skipped = _episode_plan(store, run, kept, start, episodes)
@@ -367,7 +367,7 @@ class _Start:
     checkpoint: Checkpoint | None
 
 
-def _starting_point(store: RunStore, run: RunInfo, config: RunConfig) -> _Start:
+def _starting_point(store: RunStore, run: RunInfo) -> _Start:
     if run.branched_from_merge_id is None:
         return _Start(0, "from the run's initial state", None)
     point = store.get_merge_event(run.branched_from_merge_id)

@@ -182,6 +182,8 @@ def _verdict(results) -> str:
     runs = f"{len(results)} run{'s' if len(results) != 1 else ''}"
     skipped = len(checks) - len(replayed)
     tail = f" ({skipped} skipped)" if skipped else ""
+    if not replayed:
+        return f"verdict: ok: {runs} with nothing stored that can be replayed{tail}"
     if not bad:
         return (
             f"verdict: ok: {len(replayed)} checks of {runs} replay bit for bit on this "
