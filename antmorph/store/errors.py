@@ -65,3 +65,12 @@ class CorruptBlobError(StoreError):
 
 class RunTakenOverError(StoreError):
     """Another process resumed this run: this one must stop writing it."""
+
+
+class RunDeletedError(StoreError):
+    """The run this process writes was deleted under it (by hand: ``antmorph rm`` refuses a run
+    whose holder is alive): it stops at its next commit, and nothing more is stored."""
+
+
+class RunFinishedError(StoreError):
+    """A FINISHED run has no generation left to resume: it is branched or evaluated instead."""

@@ -18,7 +18,7 @@ import os
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -43,6 +43,8 @@ from antmorph.store.errors import (
     DuplicateRunNameError,
     InvalidRunNameError,
     ReadOnlyDatabaseError,
+    RunDeletedError,
+    RunFinishedError,
     RunInProgressError,
     RunTakenOverError,
     StoreError,
@@ -118,6 +120,7 @@ class RunStore:
             self._engine.execution_options(**reader_options(self.url)), expire_on_commit=False
         )
         self._local = threading.local()  # the snapshot session of reading(), per thread
+        self._held: dict[int, str] = {}  # run id -> name, of the runs this store writes as holder
 
     def __getstate__(self) -> dict[str, Any]:
         return {"url": self.url, "stale_after_s": self.stale_after_s}
@@ -245,6 +248,7 @@ class RunStore:
                         rule_index_crc32=integrity.checksum(rule_index),
                     )
                 )
+            self._held[run.id] = name
             return run.id
 
     def record_generation(
@@ -266,8 +270,7 @@ class RunStore:
         index = int(generation.generation)  # numpy integers do not bind in sqlite3
         fitness = arrays.encode_float64(generation.fitness)
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
-            self._require_holder(run)
+            run = self._held_run(session, run_id)
             assignment = RuleAssignment.latest(session, run_id)
             if merge is not None:
                 rule_index = arrays.encode_indices(merge.assignment)
@@ -387,10 +390,16 @@ class RunStore:
         ``stale_after_s``), and ``force`` says the user knows that process is dead; if it is not,
         its next write finds it no longer holds the run and it stops. Anything recorded beyond
         the checkpoint is deleted (there is none unless a writer broke the one-transaction rule).
+        A FINISHED run is refused (:class:`RunFinishedError`), and left as it was.
         """
         now = time.time()
         with self._transaction() as session:
             run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+            if run.status == RunStatus.FINISHED.value:
+                raise RunFinishedError(
+                    f"run {run.id} ({run.name}) is FINISHED; nothing to resume (branch or "
+                    "evaluate it)"
+                )
             if run.status == RunStatus.RUNNING.value:
                 self._refuse_if_held(run, now, force=force)
             checkpoint = self._resume_point(session, run)
@@ -402,24 +411,25 @@ class RunStore:
             run.ended_at = None
             for column, value in _holder_columns(liveness.this_process()).items():
                 setattr(run, column, value)
+            self._held[run.id] = run.name
             return checkpoint
 
-    def set_status(self, run_id: int, status: RunStatus) -> None:
-        """End a run: FINISHED, FAILED or INTERRUPTED (use :meth:`resume_run` to restart one)."""
+    def set_status(self, run_id: int, status: RunStatus) -> RunInfo:
+        """End a run: FINISHED, FAILED or INTERRUPTED (use :meth:`resume_run` to restart one);
+        returns the run as this, its holder's last commit, leaves it (under its current name)."""
         status = RunStatus(status)
         if status is RunStatus.RUNNING:
             raise ValueError("a run becomes RUNNING through create_run or resume_run")
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
-            self._require_holder(run)
+            run = self._held_run(session, run_id)
             run.status = status.value
             run.ended_at = time.time()
+            return self._run_info(run, run.ended_at)
 
     def heartbeat(self, run_id: int) -> None:
         """Say the run's process is alive (``record_generation`` does this too)."""
         with self._transaction() as session:
-            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
-            self._require_holder(run)
+            run = self._held_run(session, run_id)
             run.heartbeat_at = time.time()
 
     def define_protocol(self, name: str, definition: dict[str, Any]) -> None:
@@ -617,10 +627,14 @@ class RunStore:
             run = Run.find_or_raise(session, ref, self.location)
             return [self._run_info(r, now) for r in Run.descendants(session, run.id)]
 
-    def delete_runs(self, refs: Sequence[int | str]) -> list[RunInfo]:
+    def delete_runs(
+        self, refs: Sequence[int | str], *, confirmed: Collection[int] | None = None
+    ) -> list[RunInfo]:
         """Delete runs, their branches (whose history starts in them) and everything stored for
-        them, in one transaction; returns what was deleted. A running run is refused, and
-        nothing is deleted then. Other runs are not touched."""
+        them, in one transaction; returns what was deleted. A running run is refused (its
+        holder is alive on this host, or on another its heartbeat is fresh), and nothing is
+        deleted then. Other runs are not touched. ``confirmed``: the ids the user agreed to
+        delete; a branch started since is refused, not deleted unasked."""
         now = time.time()
         with self._transaction() as session:
             doomed: dict[int, Run] = {}
@@ -628,6 +642,13 @@ class RunStore:
                 run = Run.find_or_raise(session, ref, self.location, for_update=True)
                 for member in (run, *Run.descendants(session, run.id)):
                     doomed[member.id] = member
+            unasked = sorted(set(doomed) - set(confirmed)) if confirmed is not None else []
+            if unasked:
+                listed = ", ".join(f"{i} {doomed[i].name!r}" for i in unasked)
+                raise RunInProgressError(
+                    f"branched since you were asked: {listed}; nothing deleted (run the "
+                    "command again to be asked about every branch)"
+                )
             for run in doomed.values():
                 if run.status == RunStatus.RUNNING.value:
                     self._refuse_if_held(run, now, force=False, verb="delete")
@@ -835,6 +856,21 @@ class RunStore:
             f"{self.stale_after_s:.0f} s); {verb} it once that process has stopped"
             + (", or with --force if you know it is dead" if verb == "resume" else "")
         )
+
+    def _held_run(self, session: Session, run_id: int) -> Run:
+        """The run this process writes, locked, once it is sure it still holds it. A run deleted
+        under it (``rm`` refuses a live holder: by hand, then) is :class:`RunDeletedError`, one
+        taken over :class:`RunTakenOverError`; either way the holder stops, storing nothing."""
+        run = Run.find(session, run_id, for_update=True)
+        if run is None:
+            name = self._held.get(run_id)
+            raise RunDeletedError(
+                f"run {run_id}{'' if name is None else f' ({name})'} was deleted while it "
+                "trained; nothing more is stored"
+            )
+        self._require_holder(run)
+        self._held[run.id] = run.name  # renamed meanwhile: the holder's lines use the new name
+        return run
 
     def _require_holder(self, run: Run) -> None:
         """Refuse a write from a process that no longer holds the run (it was resumed elsewhere
