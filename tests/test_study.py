@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import random
 import shutil
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -263,3 +265,103 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
     later = antmorph("study", "create", "later", "--db", str(path), "--scale", "quick",
                      "--report-dir", str(tmp_path / "later-report"))  # fmt: skip
     assert later.returncode == 0, later.stderr  # an upgraded database takes studies
+
+
+# -- estimates and progress ------------------------------------------------------------------------
+
+ONE_RUN = [
+    "--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one",
+    "--morphologies", "standard", "--episodes", "1", "--episode-steps", "15",
+    "--set", "popsize=4", "--set", "episode_steps=15", "--set", "generations=2",
+    "--set", "hidden=4,4", "--no-figures",
+]  # fmt: skip
+
+
+def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_load(tmp_path):
+    db = str(tmp_path / "study.db")
+    create(db, "mine")
+    result = antmorph("study", "plan", "mine", "--db", db, "--measure-seconds", "0.3", "--json",
+                      "--cores", "2,64")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    estimate = json.loads(result.stdout)
+    measured = estimate["throughput"]
+    # hidden 8, 8: 352 connections, one rule each; merges after 2 and 3 generations of 8
+    assert set(measured["merge_s"]) == {"352x5", "176x5"}
+    assert set(measured["tell_s"]) == {"8x1760", "8x880", "8x440"}
+    assert all(s > 0 for s in [*measured["merge_s"].values(), *measured["tell_s"].values()])
+    assert estimate["merge_hours"] > 0 and estimate["update_hours"] > 0
+    one_run = (sum(measured["merge_s"].values()) + 2 * measured["tell_s"]["8x1760"]
+               + measured["tell_s"]["8x880"] + 2 * measured["tell_s"]["8x440"])  # fmt: skip
+    assert estimate["critical_path_hours"] * 3600 > one_run  # a run's merges lie on its path
+    assert estimate["wall_hours"]["64"] == estimate["critical_path_hours"]
+    assert measured["cpus"] == os.cpu_count() and len(measured["load"]) == 3
+    assert measured["host"] == socket.gethostname() and estimate["measured_elsewhere"] is None
+    text = antmorph("study", "plan", "mine", "--db", db)
+    assert text.returncode == 0, text.stderr
+    assert f"measured on {socket.gethostname()} ({os.cpu_count()} CPUs" in text.stdout
+    assert "load average" in text.stdout and "K-Means per merge" in text.stdout
+    assert "ES update per generation" in text.stdout and "of which ES updates" in text.stdout
+
+
+def test_study_run_logs_each_tasks_generations_and_remeasures_on_another_machine(cli, tmp_path):
+    db = tmp_path / "study.db"
+    made = cli("study", "create", "one", "--db", db, *ONE_RUN, "--report-dir", tmp_path / "r")
+    assert made.exit_code == 0, made.stderr
+    planned = cli("study", "plan", "one", "--db", db, "--measure-seconds", "0.2")
+    assert planned.exit_code == 0, planned.stderr
+    with StudyStore(db) as studies:
+        stored = studies.get("one").throughput
+        studies.set_throughput("one", {**stored, "host": "elsewhere", "measured_at": 0.0})
+    result = cli("study", "run", "one", "--db", db, "--executor", "serial", "--log-format", "text")
+    assert result.exit_code == 0, result.stderr
+    lines = result.stderr.splitlines()
+    assert any("run/abcd/s0 1/2 generations (its first generation here" in line for line in lines)
+    assert any("task 0/3 running 1 task run/abcd/s0 started" in line for line in lines)
+    assert any(f"on another machine (host elsewhere (here {socket.gethostname()}))" in line
+               for line in lines), result.stderr  # fmt: skip
+    assert any("estimate for the 3 tasks left" in line for line in lines), result.stderr
+    with StudyStore(db) as studies:
+        again = studies.get("one").throughput
+    assert again["host"] == socket.gethostname() and again["measured_at"] > 0
+
+
+def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
+    """Ten minutes for the first 1 % (a merge, numba's compile), then 0.1 % of the work per
+    10 s: half an hour later the ETA is that of the present rate, not of the average since the
+    start (which stayed a quarter too long)."""
+    from antmorph.cli.study import _events
+    from antmorph.experiment import GenerationReport
+    from antmorph.study.tasks import TaskInfo
+
+    class Reporter:
+        completed = 0
+
+        def update(self, completed, remaining_s=None, **values):
+            self.remaining_s = remaining_s
+
+        def note(self, *args, **kwargs):
+            pass
+
+        warn = note
+
+    generations = 100_000
+    task = TaskInfo(1, "run/abcd/s0", "run", {"config": {"generations": generations}}, 10**6,
+                    "RUNNING", 1, None, 1, None, None, None, ())  # fmt: skip
+    info = type("Info", (), {"tasks": (task,)})()
+    now = [0.0]
+    reporter = Reporter()
+    events, _ = _events(reporter, info, clock=lambda: now[0])
+    events("started", task)
+
+    def commit(generation):
+        events("generation", task, GenerationReport(1, generation, generations, 0.0, 0.0, 0,
+                                                    100, 1.0, 0, None))  # fmt: skip
+
+    now[0] = 600.0
+    commit(0)
+    commit(999)  # 1 % after ten minutes
+    for step in range(1, 181):  # then 0.1 % every 10 s for half an hour
+        now[0] = 600.0 + 10 * step
+        commit(999 + 100 * step)
+    truth = (1 - 0.01 - 0.18) / 0.001 * 10
+    assert abs(reporter.remaining_s - truth) < 0.1 * truth, (reporter.remaining_s, truth)

@@ -5,7 +5,10 @@ create → plan → run → report; show and list say where a study stands. See 
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
+import threading
 import time
 from pathlib import Path
 
@@ -27,8 +30,15 @@ from antmorph.cli.progress import Field, progress_reporter
 
 STUDY_FIELDS = (
     Field("running", "running", keep=2),
+    Field("current", "task", keep=3),  # where the (first) running task is: 12/80 generations
     Field("steps_per_s", "steps/s", "{:.0f}", suffix=True, keep=1),
 )
+TICK_S = 30.0
+"""`study run` logs a progress line at least this often, even while no generation ends (a
+merge's K-Means once left 104 s between lines)."""
+
+ETA_WINDOW_S = 600.0
+"""Time constant of the rate behind `study run`'s ETA (:class:`_WorkRate`)."""
 
 
 @click.group()
@@ -138,28 +148,28 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
 def plan_command(name, db, cores, measure, measure_seconds, as_json):
     """Estimate study NAME's cost: env steps, core-hours, wall time on N cores.
 
-    Throughput is measured here once (control steps per second of one process, per network of
-    the study, training episodes) and stored with the study; steps are upper bounds (episodes
-    that end early cost less).
+    This machine is measured once (control steps per second of one process, per network of the
+    study, training episodes; the ES update per generation at each population and parameter
+    count; each merge's K-Means) and the measurement is stored with the study, with the machine
+    and its load then; steps are upper bounds (episodes that end early cost less).
     """
     from antmorph.exec.base import available_cores
-    from antmorph.study.cost import estimate, measure_throughput
+    from antmorph.study.cost import estimate, other_machine
     from antmorph.study.tasks import StudyStore
 
     counts = _int_list(cores, "--cores") if cores else [available_cores(), 64, 512]
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
-        throughput = info.throughput
-        if measure or throughput is None:
-            throughput = measure_throughput(info, measure_seconds)
-            studies.set_throughput(name, throughput)
+        throughput = _measured(studies, info, measure_seconds, again=measure)
+    elsewhere = other_machine(throughput)
     result = estimate(info, throughput, counts)
     if as_json:
         click.echo(json.dumps({
             "study": name, "steps": result.steps, "total_steps": result.total_steps,
-            "core_hours": result.core_hours, "critical_path_hours": result.critical_path_hours,
+            "core_hours": result.core_hours, "update_hours": result.update_hours,
+            "merge_hours": result.merge_hours, "critical_path_hours": result.critical_path_hours,
             "wall_hours": {str(n): h for n, h in result.wall_hours.items()},
-            "throughput": throughput,
+            "throughput": throughput, "measured_elsewhere": elsewhere,
         }, indent=1))  # fmt: skip
         return
     out = Console(highlight=False)
@@ -171,15 +181,82 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
         table.add_row(f"{n} {kind}", f"{steps:,}")
     table.add_row("total", f"{result.total_steps:,}")
     out.print(table)
-    rates = ", ".join(f"{k} {v:,.0f}" for k, v in throughput["steps_per_s"].items())
-    measured = time.strftime("%Y-%m-%d %H:%M", time.localtime(throughput["measured_at"]))
-    out.print(f"throughput on {throughput['host']} ({measured}, one process, control steps/s): "
-              f"{rates}", markup=False)  # fmt: skip
-    out.print(f"core-hours: {result.core_hours:,.1f}; critical path (unlimited cores, one "
-              f"episode per generation; the ES masters' updates and merges come on top): "
-              f"{_hours(result.critical_path_hours)}", markup=False)  # fmt: skip
+    for line in _measurement_lines(throughput):
+        out.print(line, markup=False)
+    if elsewhere:
+        out.print(f"note: that is another machine ({elsewhere}); `antmorph study plan {name} "
+                  "--measure` measures this one (`study run` does so itself)", markup=False)
+    out.print(f"core-hours: {result.core_hours:,.1f} (of which ES updates "
+              f"{_hours(result.update_hours)}, merges {_hours(result.merge_hours)}); critical "
+              "path (unlimited cores: one episode and one ES update per generation, and the "
+              f"merges; the store's commits and the report's figures left out): "
+              f"{_hours(result.critical_path_hours)}",
+              markup=False)  # fmt: skip
     for n, hours in result.wall_hours.items():
         out.print(f"wall time on {n} cores: {_hours(hours)}", markup=False)
+
+
+def _plan_note(studies, info, note) -> None:
+    """At the start of `study run`: `study plan`'s estimate of what is left, from the stored
+    measurement, measured again first where it was made on another machine."""
+    from antmorph.exec.base import available_cores
+    from antmorph.study.cost import MEASURE_S, estimate
+
+    if info.throughput is None or info.done:
+        return
+    throughput = _measured(studies, info, MEASURE_S, note=note)
+    if throughput is not info.throughput:
+        for line in _measurement_lines(throughput):
+            note(line, event="measured")
+    done = frozenset(t.key for t in info.tasks if t.state == "DONE")
+    cores = available_cores()
+    left = estimate(info, throughput, [cores], done)
+    note(f"study plan's estimate for the {len(info.tasks) - len(done)} tasks left: at most "
+         f"{_hours(left.wall_hours[cores])} on {cores} cores (its steps are upper bounds)",
+         event="estimate", hours=round(left.wall_hours[cores], 4))  # fmt: skip
+
+
+def _measured(studies, info, seconds: float, *, again: bool = False, note=None) -> dict:
+    """The study's stored measurement of this machine, completed with the ES updates and merges
+    an older one lacks; measured (and stored) where there is none, where ``again``, or where
+    ``note`` is given (`study run`) and it was made on another machine, which ``note`` is told."""
+    from antmorph.study.cost import measure, missing, other_machine, provenance
+
+    stored = info.throughput
+    elsewhere = None if stored is None else other_machine(stored)
+    if stored is None or again or (note is not None and elsewhere):
+        if stored is not None and not again:
+            note(f"the study's throughput was {provenance(stored)}, on another machine "
+                 f"({elsewhere}): measuring this one")  # fmt: skip
+        throughput = measure(info, seconds)
+    elif missing(info, stored) and not elsewhere:
+        throughput = measure(info, seconds, known=stored)
+    else:
+        return stored
+    studies.set_throughput(info.name, throughput)
+    return throughput
+
+
+def _measurement_lines(throughput: dict) -> list[str]:
+    from antmorph.study.cost import provenance
+
+    rates = ", ".join(f"{k} {v:,.0f}" for k, v in throughput["steps_per_s"].items())
+    lines = [f"throughput {provenance(throughput)}; one process, control steps/s: {rates}"]
+    tells = [(k.split("x"), v) for k, v in throughput.get("tell_s", {}).items()]
+    merges = [(k.split("x"), v) for k, v in throughput.get("merge_s", {}).items()]
+    if tells:
+        lines.append("ES update per generation (the master): " + ", ".join(
+            f"pop {int(p)} x {int(n):,} parameters {_seconds(v)}" for (p, n), v in tells))
+    if merges:
+        lines.append("K-Means per merge (one thread): " + ", ".join(
+            f"{int(r):,} rules {_seconds(v)}" for (r, _), v in merges))
+    return lines
+
+
+def _seconds(seconds: float) -> str:
+    if seconds < 0.1:
+        return f"{seconds * 1000:.1f} ms"
+    return f"{seconds:.2f} s" if seconds < 10 else f"{seconds:.0f} s"
 
 
 @study.command()
@@ -267,8 +344,10 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
         with progress_reporter(total, info.counts()["DONE"], f"study {name}",
                                fields=STUDY_FIELDS, unit="task", log_format=log_format,
                                quiet=quiet, every_s=10.0) as reporter:  # fmt: skip
-            events = _events(reporter, info)
-            with _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick:
+            _plan_note(studies, info, reporter.note)
+            events, tick = _events(reporter, info)
+            with (_Executors(executor_kind, workers, ray_address, concurrent, reporter.warn)
+                  as pick, _ticking(events, tick)):  # fmt: skip
                 runner = StudyRunner(url, name, pick, concurrent=concurrent, events=events)
                 outcome = runner.run()
             final = studies.get(name)
@@ -419,44 +498,56 @@ def _hours(hours: float) -> str:
     return f"{hours * 60:.0f} min" if hours < 2 else f"{hours:.1f} h ({hours / 24:.1f} days)"
 
 
-def _events(reporter, info):
-    """The runner's events as progress: a line per task started and ended, and a progress
-    update (tasks done, tasks running, steps/s over the last minute) after each generation.
+def _events(reporter, info, clock=time.monotonic):
+    """The runner's events as progress: a line per task started and ended, a line at each task's
+    first generation here, and a progress update (tasks done, tasks running, where the running
+    task is, steps/s over the last minute) after each generation or chunk of episodes; ``tick``
+    (every second) updates once TICK_S pass without one, so a log never goes quiet for long.
 
     Tasks differ a thousandfold in cost, so the ETA weighs each by its planned env steps: the
     work done is the planned steps of the finished tasks plus each running task's fraction
-    (generations or episodes) of its own, and its rate is what this process added."""
+    (generations or episodes) of its own. Its rate is this process's, exponentially weighted
+    (:class:`_WorkRate`). Returns the events and ``tick``."""
     from antmorph.study.runner import Events
 
     cost = {t.key: t.cost_steps for t in info.tasks}
     state = {"done": reporter.completed, "running": 0, "steps": [], "fraction": {},
-             "work": sum(t.cost_steps for t in info.tasks if t.state == "DONE"), "gained": 0.0}
-    total_work, began = sum(cost.values()), time.monotonic()
+             "work": sum(t.cost_steps for t in info.tasks if t.state == "DONE"),
+             "where": {}, "began": {}, "updated": clock()}  # fmt: skip
+    total_work = sum(cost.values())
+    rate = _WorkRate(clock())
 
     def advance(task, fraction: float, first_step: float) -> None:
         """The task has reached ``fraction`` of its work (``first_step``: one unit's share)."""
         before = state["fraction"].get(task.key, max(0.0, fraction - first_step))
         state["fraction"][task.key] = fraction
-        state["gained"] += cost[task.key] * (fraction - before)
+        if fraction > before:
+            rate.credit(cost[task.key] * (fraction - before), clock())
 
     def started(task):
         state["running"] += 1
+        state["where"][task.key] = f"{task.key} started"
+        state["began"][task.key] = clock()
         reporter.note(f"started {task.key}", event="task_started", task=task.key)
         _update()
 
+    def ended(task) -> None:
+        state["fraction"].pop(task.key, None)
+        state["where"].pop(task.key, None)
+        state["began"].pop(task.key, None)
+        state["running"] -= 1
+
     def finished(task, seconds):
         advance(task, 1.0, 1.0)
-        state["fraction"].pop(task.key, None)
+        ended(task)
         state["work"] += cost[task.key]
         state["done"] += 1
-        state["running"] -= 1
         reporter.note(f"done {task.key} in {seconds:.0f} s", event="task_done", task=task.key,
                       seconds=round(seconds, 1))  # fmt: skip
         _update()
 
     def failed(task, message):
-        state["fraction"].pop(task.key, None)
-        state["running"] -= 1
+        ended(task)
         reporter.warn(f"task {task.key} failed: {message}")
         _update()
 
@@ -464,29 +555,84 @@ def _events(reporter, info):
         start = task.spec.get("merge_generation", 0)
         length = max(1, report.total - start)
         advance(task, (report.generation + 1 - start) / length, 1 / length)
-        now = time.monotonic()
+        now = clock()
         state["steps"] = [(t, s) for t, s in state["steps"] if now - t < 60] + [
             (now, report.env_steps)]  # fmt: skip
+        where = f"{task.key} {report.generation + 1}/{report.total} generations"
+        if state["where"].get(task.key, "").endswith(" started"):
+            seconds = now - state["began"].get(task.key, now)
+            reporter.note(f"{where} (its first generation here, {seconds:.0f} s after it started)",
+                          event="task_progress", task=task.key, done=report.generation + 1,
+                          total=report.total)  # fmt: skip
+        state["where"][task.key] = where
         _update()
 
     def episodes(task, done, total):
         advance(task, done / max(1, total), 1 / max(1, total))
+        state["where"][task.key] = f"{task.key} {done}/{total} episodes"
         _update()
 
     def _update():
         window = state["steps"]
-        rate = None
+        steps_per_s = None
         if len(window) > 1 and window[-1][0] > window[0][0]:
-            rate = sum(s for _, s in window[1:]) / (window[-1][0] - window[0][0])
+            steps_per_s = sum(s for _, s in window[1:]) / (window[-1][0] - window[0][0])
         work = state["work"] + sum(cost[k] * f for k, f in state["fraction"].items())
-        remaining = None
-        if state["gained"] > 0:
-            remaining = (total_work - work) * (time.monotonic() - began) / state["gained"]
-        reporter.update(state["done"], running=state["running"], steps_per_s=rate,
-                        remaining_s=remaining)  # fmt: skip
+        remaining = None if rate.per_s is None else (total_work - work) / rate.per_s
+        where = list(state["where"].values())
+        here = None if not where else where[0] + (f" (+{len(where) - 1} more)" if where[1:] else "")
+        state["updated"] = clock()
+        reporter.update(state["done"], running=state["running"], current=here,
+                        steps_per_s=steps_per_s, remaining_s=remaining)  # fmt: skip
 
-    return Events(started=started, finished=finished, failed=failed, generation=generation,
-                  episodes=episodes, warn=reporter.warn)  # fmt: skip
+    def tick():
+        if clock() - state["updated"] >= TICK_S:
+            _update()
+
+    events = Events(started=started, finished=finished, failed=failed, generation=generation,
+                    episodes=episodes, warn=reporter.warn)  # fmt: skip
+    return events, tick
+
+
+class _WorkRate:
+    """Planned steps credited per second, exponentially weighted with time constant
+    ETA_WINDOW_S: each credit adds its work and the seconds since the last one, and everything
+    before it fades by exp(−seconds / ETA_WINDOW_S). Recent work counts most, so a slow stretch
+    (a merge's K-Means, numba's first compile, a wait for another process's task) fades within
+    minutes; the average since the start kept it for the whole study. While less than a window
+    has passed it is that average."""
+
+    def __init__(self, began: float, window_s: float = ETA_WINDOW_S) -> None:
+        self.work, self.seconds, self.last, self.window_s = 0.0, 0.0, began, window_s
+
+    def credit(self, work: float, now: float) -> None:
+        fade = math.exp(-(now - self.last) / self.window_s)
+        self.work = self.work * fade + work
+        self.seconds = self.seconds * fade + (now - self.last)
+        self.last = now
+
+    @property
+    def per_s(self) -> float | None:
+        return self.work / self.seconds if self.work > 0 and self.seconds > 0 else None
+
+
+@contextlib.contextmanager
+def _ticking(events, tick):
+    """Call ``tick`` every second (under the events' lock) while the study runs."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(1.0):
+            with events.lock:
+                tick()
+
+    thread = threading.Thread(target=loop, daemon=True, name="study-progress")
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 class _Executors:

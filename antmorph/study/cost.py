@@ -1,20 +1,30 @@
 """What a study will cost before it runs: env steps, core-hours, wall time on N cores.
 
 Steps are upper bounds (every training episode to its time limit; a falling ant ends sooner).
-Core-seconds come from this machine's measured throughput: control steps per second of one
-process running training episodes of each network in the study (the policy's act + Hebbian
-update included, which for the 128-64 Hebbian network costs about as much as the physics),
-measured by :func:`measure_throughput` and stored with the study. Wall time on N cores is the
-larger of the total work over N and the critical path: a run cannot go faster than one episode
-per generation however many cores it gets, and a branch starts at its parent's merge.
+Core-seconds come from this machine's measurements, stored with the study (:func:`measure`):
+
+- control steps per second of one process running training episodes of each network in the
+  study (the policy's act + Hebbian update included, which for the 128-64 Hebbian network costs
+  about as much as the physics);
+- the ES master's update (``tell``) per generation, at each population × parameter count the
+  study's runs pass through (a merge halves the parameters);
+- each merge's K-Means, per rule count: a merge from 12,288 rules took 130 s under load while a
+  tiny study's whole plan said 11 s, so merges are measured, not assumed negligible.
+
+Wall time on N cores is the larger of the total work over N and the critical path: a run cannot
+go faster than one episode and one ES update per generation, plus its merges, however many cores
+it gets, and a branch starts at its parent's merge. Left out: the store's commit per generation
+and the executor's dispatch (milliseconds, docs/study.md).
 """
 
 from __future__ import annotations
 
+import os
 import platform
 import socket
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -23,13 +33,124 @@ from antmorph.study.tasks import StudyInfo, TaskInfo
 MEASURE_S = 3.0
 """Seconds of episodes per network when `study plan` measures (after a short warm-up)."""
 
+TELLS = 2
+"""ES updates timed per population × parameter count (after one untimed); the median counts."""
+
+MACHINE_KEYS = ("host", "cpus", "cpu_model")
+"""What says a measurement belongs to this machine (an older one may lack the last two)."""
+
 
 def network_of(config: dict) -> str:
     """What decides the per-step cost of a config: model and hidden layers."""
     return f"{config['model']}:{'-'.join(map(str, config['hidden']))}"
 
 
-def measure_throughput(study: StudyInfo, seconds: float = MEASURE_S) -> dict:
+def tell_key(popsize: int, n_params: int) -> str:
+    return f"{popsize}x{n_params}"
+
+
+def merge_key(rules: int, width: int) -> str:
+    return f"{rules}x{width}"
+
+
+def this_machine() -> dict:
+    """Host name, CPU count and CPU model of this machine."""
+    return {"host": socket.gethostname(), "cpus": os.cpu_count(), "cpu_model": _cpu_model()}
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def other_machine(throughput: dict) -> str | None:
+    """How the machine a measurement was made on differs from this one; None if it does not
+    (fields an older measurement lacks are not compared)."""
+    here = this_machine()
+    differ = [f"{key} {throughput[key]} (here {here[key]})" for key in MACHINE_KEYS
+              if key in throughput and throughput[key] != here[key]]  # fmt: skip
+    return ", ".join(differ) or None
+
+
+def provenance(throughput: dict) -> str:
+    """Where, when and under what load a measurement was made, in words."""
+    when = time.strftime("%Y-%m-%d %H:%M", time.localtime(throughput["measured_at"]))
+    machine = throughput["host"]
+    if "cpus" in throughput:
+        machine += f" ({throughput['cpus']} CPUs, {throughput['cpu_model']})"
+    load = throughput.get("load")
+    under = (f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1, 5, 15 min; others' "
+             "work lowers the throughput)" if load else "load not recorded")  # fmt: skip
+    return f"measured on {machine} at {when}, {under}"
+
+
+# -- what the study's runs go through --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Generations of a run at one parameter count, and the merge that ends them (if any)."""
+
+    generations: int
+    popsize: int
+    n_params: int
+    merge: tuple[int, int] | None  # (rules before, rule width) of the merge after them
+
+
+def segments(task: TaskInfo) -> list[Segment]:
+    """A run's or branch's generations, split at its merges (a merge halves the rule count)."""
+    from antmorph.presets import RunConfig
+
+    config = RunConfig.from_dict(task.spec["config"])
+    spec = config.policy_spec(task.spec.get("seed", 0))
+    width = spec.rule_width
+    start = task.spec.get("merge_generation", 0)
+    rules = task.spec.get("rules", spec.n_rules)
+    parts, generation = [], start
+    for merge_at in [g for g in config.merge_at if g > start] if width else []:
+        parts.append(Segment(merge_at - generation, config.popsize, rules * width, (rules, width)))
+        generation, rules = merge_at, max(1, rules // 2)
+    n_params = rules * width if width else spec.num_params
+    parts.append(Segment(config.generations - generation, config.popsize, n_params, None))
+    return parts
+
+
+def _training(study: StudyInfo) -> list[TaskInfo]:
+    return [t for t in study.tasks if t.kind in ("run", "branch")]
+
+
+# -- measuring -------------------------------------------------------------------------------------
+
+
+def measure(study: StudyInfo, seconds: float = MEASURE_S, known: dict | None = None) -> dict:
+    """This machine's throughput for the study: steps/s per network, the ES update per
+    population × parameter count, the K-Means of each merge; with the machine and the load.
+
+    ``known``: a measurement of this machine to complete rather than repeat (the updates and
+    merges it lacks are measured; an older measurement has none)."""
+    if known is None:
+        load = os.getloadavg()
+        result = {**this_machine(), "measured_at": time.time(), "load": list(load),
+                  "seconds": seconds, "steps_per_s": measure_steps(study, seconds)}  # fmt: skip
+    else:
+        result = dict(known)
+    tells, merges = dict(result.get("tell_s", {})), dict(result.get("merge_s", {}))
+    for task in _training(study):
+        for part in segments(task):
+            key = tell_key(part.popsize, part.n_params)
+            if key not in tells:
+                tells[key] = measure_tell(part.popsize, part.n_params)
+            if part.merge is not None and merge_key(*part.merge) not in merges:
+                merges[merge_key(*part.merge)] = measure_merge(*part.merge)
+    return {**result, "tell_s": tells, "merge_s": merges}
+
+
+def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, float]:
     """Control steps per second of one process, for each network of the study's runs."""
     from antmorph.morphology import standard
     from antmorph.presets import RunConfig
@@ -37,9 +158,8 @@ def measure_throughput(study: StudyInfo, seconds: float = MEASURE_S) -> dict:
     from antmorph.training import get_protocol
 
     configs = {}
-    for task in study.tasks:
-        if task.kind in ("run", "branch"):
-            configs.setdefault(network_of(task.spec["config"]), task.spec["config"])
+    for task in _training(study):
+        configs.setdefault(network_of(task.spec["config"]), task.spec["config"])
     rates = {}
     for network, data in configs.items():
         config = RunConfig.from_dict(data)
@@ -57,14 +177,63 @@ def measure_throughput(study: StudyInfo, seconds: float = MEASURE_S) -> dict:
             steps += evaluate(params, episodes + 1).steps
             episodes += 1
         rates[network] = steps / (time.perf_counter() - start)
-    return {"host": socket.gethostname(), "machine": platform.processor() or platform.machine(),
-            "measured_at": time.time(), "seconds": seconds, "steps_per_s": rates}  # fmt: skip
+    return rates
+
+
+def measure_tell(popsize: int, n_params: int) -> float:
+    """Seconds of one ES update at this population and parameter count (median of TELLS)."""
+    from antmorph.es import OpenES
+
+    es = OpenES(seed=0, popsize=popsize)
+    state = es.init(n_params, init_std=0.1)
+    fitness = np.random.default_rng(0).normal(size=popsize)
+    es.tell(state, fitness)
+    times = []
+    for _ in range(TELLS):
+        start = time.perf_counter()
+        es.tell(state, fitness)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def measure_merge(rules: int, width: int) -> float:
+    """Seconds of the merge of ``rules`` N(0, 0.1²) rules into half as many, with the merge's
+    K-Means settings on one thread: one of its ``n_init`` runs is timed and counted ``n_init``
+    times (the runs differ only in their seeding; one alone keeps `study plan` to seconds)."""
+    from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
+
+    from antmorph.policies.merge import KMEANS_SETTINGS
+
+    table = np.random.default_rng(0).normal(0.0, 0.1, (rules, width))
+    once = {**KMEANS_SETTINGS, "n_init": 1}
+    with threadpool_limits(limits=1):
+        KMeans(n_clusters=max(1, min(8, rules // 2)), random_state=0, **once).fit(table[:16])
+        start = time.perf_counter()
+        KMeans(n_clusters=max(1, rules // 2), random_state=0, **once).fit(table)
+        elapsed = time.perf_counter() - start
+    return elapsed * KMEANS_SETTINGS["n_init"]
+
+
+def missing(study: StudyInfo, throughput: dict) -> bool:
+    """Whether a stored measurement lacks an ES update or a merge the study needs."""
+    tells, merges = throughput.get("tell_s", {}), throughput.get("merge_s", {})
+    return any(
+        tell_key(p.popsize, p.n_params) not in tells
+        or (p.merge is not None and merge_key(*p.merge) not in merges)
+        for task in _training(study) for p in segments(task)
+    )  # fmt: skip
+
+
+# -- the estimate ----------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Estimate:
     steps: dict[str, int]  # by task kind
-    core_hours: float
+    core_hours: float  # everything, the masters' updates and the merges included
+    update_hours: float  # of which the ES masters' updates
+    merge_hours: float  # of which the merges' K-Means
     wall_hours: dict[int, float]  # by core count
     critical_path_hours: float
 
@@ -73,54 +242,93 @@ class Estimate:
         return sum(self.steps.values())
 
 
-def estimate(study: StudyInfo, throughput: dict, cores: list[int]) -> Estimate:
-    rates = throughput["steps_per_s"]
-    slowest = min(rates.values()) if rates else 1.0
-    by_key = {t.key: t for t in study.tasks}
+class _Costs:
+    """Seconds of a study's pieces from a measurement."""
 
-    def rate(task: TaskInfo) -> float:
+    def __init__(self, study: StudyInfo, throughput: dict) -> None:
+        self.rates = throughput["steps_per_s"]
+        self.slowest = min(self.rates.values()) if self.rates else 1.0
+        self.tells = throughput.get("tell_s", {})
+        self.merges = throughput.get("merge_s", {})
+        self.by_key = {t.key: t for t in study.tasks}
+
+    def rate(self, task: TaskInfo) -> float:
         if task.kind == "evaluate":
-            target = by_key[task.spec["target"]]
-            return rates.get(network_of(target.spec["config"]), slowest)
+            task = self.by_key[task.spec["target"]]
         if task.kind in ("run", "branch"):
-            return rates.get(network_of(task.spec["config"]), slowest)
-        return slowest
+            return self.rates.get(network_of(task.spec["config"]), self.slowest)
+        return self.slowest
 
+    def tell(self, part: Segment) -> float:
+        return self.tells.get(tell_key(part.popsize, part.n_params), 0.0)
+
+    def merge(self, part: Segment) -> float:
+        return 0.0 if part.merge is None else self.merges.get(merge_key(*part.merge), 0.0)
+
+    def generation(self, task: TaskInfo, part: Segment) -> float:
+        """One generation with unlimited cores: one episode, then the master's update."""
+        return task.spec["config"]["episode_steps"] / self.rate(task) + self.tell(part)
+
+    def until(self, task: TaskInfo, generation: int | None = None) -> float:
+        """A run's or branch's seconds with unlimited cores, to the merge after ``generation``
+        generations (committed with that generation), or to its end."""
+        seconds, at = 0.0, task.spec.get("merge_generation", 0)
+        for part in segments(task):
+            if generation is not None and at >= generation:
+                break
+            seconds += part.generations * self.generation(task, part) + self.merge(part)
+            at += part.generations
+        return seconds
+
+
+def estimate(study: StudyInfo, throughput: dict, cores: list[int],
+             done: frozenset[str] = frozenset()) -> Estimate:  # fmt: skip
+    """The study's cost; tasks in ``done`` cost nothing (what is left of a study under way)."""
+    costs = _Costs(study, throughput)
     steps: dict[str, int] = {}
-    core_s = 0.0
+    core_s = update_s = merge_s = 0.0
     for task in study.tasks:
         steps[task.kind] = steps.get(task.kind, 0) + task.cost_steps
-        core_s += task.cost_steps / rate(task)
-    critical = _critical_path_s(study, by_key, rate)
+        if task.key in done:
+            continue
+        core_s += task.cost_steps / costs.rate(task)
+        if task.kind in ("run", "branch"):
+            for part in segments(task):
+                update_s += part.generations * costs.tell(part)
+                merge_s += costs.merge(part)
+    core_s += update_s + merge_s
+    critical = _critical_path_s(study, costs, done)
     wall = {n: max(core_s / n, critical) / 3600 for n in cores}
-    return Estimate(steps, core_s / 3600, wall, critical / 3600)
+    return Estimate(steps, core_s / 3600, update_s / 3600, merge_s / 3600, wall, critical / 3600)
 
 
-def _critical_path_s(study: StudyInfo, by_key, rate) -> float:
-    """The longest chain of tasks with unlimited cores: each run one episode per generation."""
+def _critical_path_s(study: StudyInfo, costs: _Costs, done: frozenset[str]) -> float:
+    """The longest chain of tasks with unlimited cores: each run one episode and one ES update
+    per generation, and its merges; a branch starts at its parent's merge."""
+    starts: dict[str, float] = {}
     ends: dict[str, float] = {}
     episode_steps = study.settings["protocol_definition"]["max_steps"]
     for task in study.tasks:  # plan order puts every task after its dependencies
         start = 0.0
         for key in task.depends:
-            other = by_key[key]
-            if task.kind == "branch":  # from the merge, a fraction of the parent's way
-                fraction = task.spec["merge_generation"] / other.spec["config"]["generations"]
-                parent_s = _shortest_s(other, rate, episode_steps)
-                start = max(start, ends[key] - parent_s * (1 - fraction))
+            other = costs.by_key[key]
+            if task.kind == "branch":  # from the merge, part of the parent's way
+                at = starts[key] + (0.0 if key in done else
+                                    costs.until(other, task.spec["merge_generation"]))
+                start = max(start, at)
             else:
                 start = max(start, ends[key])
-        ends[task.key] = start + _shortest_s(task, rate, episode_steps)
+        starts[task.key] = start
+        ends[task.key] = start + (0.0 if task.key in done else
+                                  _shortest_s(task, costs, episode_steps))  # fmt: skip
     return max(ends.values(), default=0.0)
 
 
-def _shortest_s(task: TaskInfo, rate, episode_steps: int) -> float:
-    """A task's duration with unlimited cores: a run does one episode per generation, an
-    evaluation one episode."""
+def _shortest_s(task: TaskInfo, costs: _Costs, episode_steps: int) -> float:
+    """A task's duration with unlimited cores: a run its generations and merges, an evaluation
+    one episode."""
     if task.kind in ("run", "branch"):
-        config = task.spec["config"]
-        generations = task.cost_steps // (config["popsize"] * config["episode_steps"])
-        return generations * config["episode_steps"] / rate(task)
+        return costs.until(task)
     if task.kind == "evaluate":
-        return episode_steps / rate(task)
+        return episode_steps / costs.rate(task)
     return 0.0
