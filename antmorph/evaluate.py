@@ -31,7 +31,15 @@ from antmorph.policies import PolicySpec
 from antmorph.presets import RunConfig
 from antmorph.rollout import Episode
 from antmorph.seeding import Purpose
-from antmorph.store import EvaluationEpisode, RunStore
+from antmorph.store import (
+    Checkpoint,
+    EvaluationEpisode,
+    RunDeletedError,
+    RunInfo,
+    RunStatus,
+    RunStore,
+    UnknownRunError,
+)
 
 PAPER_EPISODES = 100
 PAPER_STEPS = 1000
@@ -201,6 +209,7 @@ class EvaluationResult:
     protocol: EvaluationProtocol
     added: int  # episodes this call computed
     episodes: tuple[EvaluationEpisode, ...]  # the protocol's episodes now stored
+    checkpoint: Checkpoint | None = None  # the one whose ES mean was scored
 
     @property
     def complete(self) -> bool:
@@ -211,6 +220,80 @@ Progress = Callable[[int, int], None]
 """Called with (episodes of the protocol stored, episodes it needs) after every commit."""
 
 
+class EvaluationInterruptedError(Exception):
+    """Ctrl-C during an evaluation: every committed chunk is kept; the same call continues."""
+
+    def __init__(self, run: RunInfo, protocol: EvaluationProtocol, stored: int) -> None:
+        super().__init__(
+            f"evaluation of run {run.id} interrupted; {stored:,} of {protocol.size:,} episodes "
+            f"of protocol {protocol.name} stored"
+        )
+        self.run, self.protocol, self.stored = run, protocol, stored
+
+
+def is_training(run: RunInfo) -> bool:
+    """RUNNING with a live holder: its last checkpoint moves on with every generation."""
+    return run.status is RunStatus.RUNNING and not run.is_stale
+
+
+def _stays(run: RunInfo, checkpoint: Checkpoint) -> bool:
+    """Whether a checkpoint is kept for good: one after a merge or after every
+    ``checkpoint_every``-th generation, or a branch's starting point (its parent's, after a
+    merge). The run's rolling latest is not: its next commit replaces it."""
+    config = RunConfig.from_dict(run.config)
+    done = checkpoint.generation + 1
+    return checkpoint.run_id != run.id or done % config.checkpoint_every == 0 or (
+        done in config.merge_at
+    )
+
+
+def scored_checkpoint(store: RunStore, run: RunInfo, generation: int | None) -> Checkpoint:
+    """The checkpoint whose ES mean `evaluate` scores: the last one, or the one kept after
+    ``generation``. A run still training is refused without ``generation`` (its last checkpoint
+    is a moving target: episodes of one generation, then a summary of the next), and is scored
+    only at a checkpoint kept for good with it."""
+    training = is_training(run)
+    if generation is None and not training:
+        checkpoint = store.latest_checkpoint(run.id)
+        if checkpoint is None:
+            raise ValueError(f"run {run.name!r} has no finished generation to evaluate")
+        return checkpoint
+    kept = store.kept_checkpoints(run.id)
+    start = store.latest_checkpoint(run.id)
+    if start is not None and start.run_id != run.id:  # a branch with no generation of its own
+        kept[start.generation] = start
+    if training:
+        kept = {g: checkpoint for g, checkpoint in kept.items() if _stays(run, checkpoint)}
+    if generation is None:
+        raise ValueError(_still_training(run, sorted(kept)))
+    if generation not in kept:
+        listed = ", ".join(map(str, sorted(kept))) or "none"
+        still = " (it is still training: the latest is not kept for good)" if training else ""
+        raise ValueError(
+            f"run {run.id} ({run.name}) kept no checkpoint of generation {generation}{still}; "
+            f"kept generations: {listed}"
+        )
+    return kept[generation]
+
+
+def _still_training(run: RunInfo, snapshots: Sequence[int]) -> str:
+    from antmorph.text import command
+
+    message = f"run {run.id} ({run.name}) is still training"
+    if not snapshots:
+        every = RunConfig.from_dict(run.config).checkpoint_every
+        return (
+            f"{message} and keeps no checkpoint yet (one after every {every} generations); "
+            f"evaluate it once it has finished, or then `--generation G` scores a kept checkpoint"
+        )
+    latest = snapshots[-1]
+    return (
+        f"{message}; the latest kept checkpoint is generation {latest}: "
+        f"`{command('evaluate', run.id, '--generation', latest)}` scores it "
+        "(`--generation G` scores any kept checkpoint), or evaluate it once it has finished"
+    )
+
+
 def evaluate_run(
     store: RunStore,
     run_ref: int | str,
@@ -218,13 +301,17 @@ def evaluate_run(
     protocol: EvaluationProtocol = PAPER,
     *,
     progress: Progress | None = None,
+    generation: int | None = None,
 ) -> EvaluationResult:
-    """Evaluate the ES mean of the run's last checkpoint under ``protocol``, adding only the
-    episodes not stored yet, one commit per chunk; Ctrl-C keeps every finished chunk."""
+    """Evaluate the ES mean of the run's last checkpoint (or the one kept after ``generation``)
+    under ``protocol``, adding only the episodes not stored yet, one commit per chunk.
+
+    Ctrl-C keeps every finished chunk (:class:`EvaluationInterruptedError` says how many); a run
+    still training is refused without ``generation`` (:func:`scored_checkpoint`); a run deleted
+    meanwhile stops it at its next commit (:class:`RunDeletedError`).
+    """
     run = store.get_run(run_ref)
-    checkpoint = store.latest_checkpoint(run.id)
-    if checkpoint is None:
-        raise ValueError(f"run {run.name!r} has no finished generation to evaluate")
+    checkpoint = scored_checkpoint(store, run, generation)
     config = RunConfig.from_dict(run.config)
     spec = spec_at(config, run.seed, checkpoint)
     mean = ESState.from_bytes(checkpoint.state).mean
@@ -248,18 +335,27 @@ def evaluate_run(
         port_version=config.port_version,
     )
     batch = None
-    for start in range(0, len(todo), CHUNK_EPISODES):
-        chunk = todo[start : start + CHUNK_EPISODES]
-        results = executor.map(problem, mean, chunk)
-        batch = store.record_evaluation(
-            run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
-        )
-        stored += len(chunk)
-        if progress is not None:
-            progress(stored, protocol.size)
+    try:
+        for start in range(0, len(todo), CHUNK_EPISODES):
+            chunk = todo[start : start + CHUNK_EPISODES]
+            results = executor.map(problem, mean, chunk)
+            batch = store.record_evaluation(
+                run.id, generation, results, max_steps=steps, protocol=protocol.name,
+                batch_id=batch,
+            )  # fmt: skip
+            stored += len(chunk)
+            if progress is not None:
+                progress(stored, protocol.size)
+    except KeyboardInterrupt:  # the chunk in flight may or may not have committed: count them
+        stored = len(needed & store.evaluated(run.id, generation, steps))
+        raise EvaluationInterruptedError(run, protocol, stored) from None
+    except UnknownRunError:
+        raise RunDeletedError(
+            f"run {run.id} ({run.name}) was deleted while it was evaluated; nothing more is stored"
+        ) from None
     return EvaluationResult(
         run.id, generation, protocol, len(todo),
-        tuple(protocol_episodes(store, run.id, generation, protocol)),
+        tuple(protocol_episodes(store, run.id, generation, protocol)), checkpoint,
     )  # fmt: skip
 
 

@@ -12,7 +12,8 @@ from __future__ import annotations
 import dataclasses
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +30,12 @@ from antmorph.store import (
     Checkpoint,
     GenerationRecord,
     MergeRecord,
+    RunDeletedError,
+    RunFinishedError,
+    RunInfo,
     RunStatus,
     RunStore,
+    RunTakenOverError,
     collect_provenance,
     version_differences,
 )
@@ -54,15 +59,26 @@ class GenerationReport:
 
 
 Listener = Callable[[GenerationReport], None]
+Ended = Callable[[RunInfo], None]
+"""Called with the run as its last commit left it (FINISHED, under its current name)."""
 
 
 class RunInterruptedError(Exception):
     """Ctrl-C during a run: it is stored as INTERRUPTED and can be resumed."""
 
-    def __init__(self, run_id: int, generation: int) -> None:
+    def __init__(
+        self, run_id: int, generation: int, *, name: str | None = None, total: int | None = None
+    ) -> None:
         super().__init__(f"run {run_id} interrupted; {generation} generations are stored")
         self.run_id = run_id
         self.generation = generation
+        self.name = name  # the run's name when it stopped (it may have been renamed meanwhile)
+        self.total = total  # the generations it runs to
+
+
+def finished_message(run: RunInfo) -> str:
+    """Why a FINISHED run is not resumed: its generations are all done."""
+    return f"run {run.id} ({run.name}) is FINISHED; nothing to resume (branch or evaluate it)"
 
 
 def es_of(config: RunConfig, seed: int) -> OpenES:
@@ -94,8 +110,15 @@ def start(
     name: str | None = None,
     preset: str | None = None,
     listener: Listener | None = None,
+    close_executor: bool = False,
+    ended: Ended | None = None,
 ) -> int:
-    """Create a run and evolve it to the end; returns its id."""
+    """Create a run and evolve it to the end; returns its id.
+
+    ``close_executor`` stops the executor's workers before the run's last commit, so that the
+    run stays held (RUNNING) until none of its work runs (the command line's executor serves
+    one run; a study's serves many and stays open); ``ended`` gets the run as that commit left it.
+    """
     spec = config.policy_spec(seed)
     run_id = store.create_run(
         name=name or _default_name(preset or config.model, seed),
@@ -104,8 +127,9 @@ def start(
         initial_assignment=spec.assignment,
         preset=preset,
     )
-    state = es_of(config, seed).init(spec.num_params, init_std=config.init_std)
-    _evolve(store, run_id, config, seed, spec, state, executor, listener)
+    with _holding(store, run_id, executor, close_executor, ended):
+        state = es_of(config, seed).init(spec.num_params, init_std=config.init_std)
+        _evolve(store, run_id, config, seed, spec, state, executor, listener)
     return run_id
 
 
@@ -117,31 +141,42 @@ def resume(
     listener: Listener | None = None,
     warn: Callable[[str], None] = lambda message: None,
     force: bool = False,
+    close_executor: bool = False,
+    ended: Ended | None = None,
 ) -> int:
     """Continue a stopped run from its last committed generation.
 
     A run whose process died on this host resumes at once; ``force`` is for a run held by a
     process on another host, whose heartbeat is still fresh, that the user knows is dead (if it
-    is not, it stops at its next commit). A live process on this host is never overridden.
+    is not, it stops at its next commit). A live process on this host is never overridden, and
+    a FINISHED run is refused (:class:`RunFinishedError`): nothing is left to resume.
+    ``close_executor`` and ``ended`` as for :func:`start`.
     """
     run = store.get_run(run_ref)
+    if run.status is RunStatus.FINISHED:  # before any warning: the refusal is the one line
+        raise RunFinishedError(finished_message(run))
     for difference in version_differences(run.provenance, collect_provenance()):
         warn(f"resuming under other versions than the run started with: {difference}")
     config = RunConfig.from_dict(run.config)
     checkpoint = store.resume_run(run.id, force=force)
-    store.record_resume(run.id)  # `antmorph show` lists what each resume ran under
-    if run.status is RunStatus.RUNNING and run.holder and not run.holder.endswith(
-        f"@{socket.gethostname()}"
-    ):  # another host's process could not be checked: say what the takeover rested on
-        age = time.time() - run.heartbeat_at
-        reason = "--force" if force and not run.is_stale else f"its heartbeat was {age:.0f} s old"
-        warn(f"took over run {run.name!r} from process {run.holder} on another host ({reason})")
-    spec = spec_at(config, run.seed, checkpoint)
-    if checkpoint is None:
-        state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
-    else:
-        state = ESState.from_bytes(checkpoint.state)
-    _evolve(store, run.id, config, run.seed, spec, state, executor, listener)
+    with _holding(store, run.id, executor, close_executor, ended):
+        store.record_resume(run.id)  # `antmorph show` lists what each resume ran under
+        if run.status is RunStatus.RUNNING and run.holder and not run.holder.endswith(
+            f"@{socket.gethostname()}"
+        ):  # another host's process could not be checked: say what the takeover rested on
+            age = time.time() - run.heartbeat_at
+            reason = (
+                "--force" if force and not run.is_stale else f"its heartbeat was {age:.0f} s old"
+            )
+            warn(
+                f"took over run {run.name!r} from process {run.holder} on another host ({reason})"
+            )
+        spec = spec_at(config, run.seed, checkpoint)
+        if checkpoint is None:
+            state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
+        else:
+            state = ESState.from_bytes(checkpoint.state)
+        _evolve(store, run.id, config, run.seed, spec, state, executor, listener)
     return run.id
 
 
@@ -154,11 +189,14 @@ def branch(
     merge_at: tuple[int, ...] = (),
     name: str | None = None,
     listener: Listener | None = None,
+    close_executor: bool = False,
+    ended: Ended | None = None,
 ) -> int:
     """A child run from a merge's post-merge state, to the parent's total by default.
 
     It keeps the parent's seed, so its noise streams are those the parent would have used; it
     differs from the parent only in the merges it does (none unless ``merge_at`` asks).
+    ``close_executor`` and ``ended`` as for :func:`start`.
     """
     point = store.get_merge_event(merge_event_id)
     parent = store.get_run(point.event.run_id)
@@ -181,9 +219,10 @@ def branch(
         preset=parent.preset,
         branched_from_merge_id=merge_event_id,
     )
-    spec = spec_at(config, parent.seed, point.checkpoint)
-    state = ESState.from_bytes(point.checkpoint.state)
-    _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
+    with _holding(store, run_id, executor, close_executor, ended):
+        spec = spec_at(config, parent.seed, point.checkpoint)
+        state = ESState.from_bytes(point.checkpoint.state)
+        _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
     return run_id
 
 
@@ -203,40 +242,58 @@ def _evolve(
     problem = EpisodeProblem.of_protocol(
         protocol, spec, body, config.episode_steps, config.port_version
     )
-    try:
-        while state.generation < config.generations:
-            generation, sigma, learning_rate = state.generation, state.sigma, state.learning_rate
-            started = time.perf_counter()
-            evaluated = evaluate_generation(executor, es, state, problem)
-            told = es.tell(state, evaluated.fitness)
-            state, merge_record = told.state, None
-            if generation + 1 in config.merge_at:
-                spec, state, merge_record = _merge(es, config, seed, spec, state)
-                problem = EpisodeProblem.of_protocol(
-                    protocol, spec, body, config.episode_steps, config.port_version
-                )
-            record = GenerationRecord(
-                generation=generation,
-                fitness=evaluated.fitness,
-                sigma=sigma,
-                learning_rate=learning_rate,
-                rule_count=_rule_count(spec, merge_record),
-                env_steps=int(evaluated.steps.sum()),
-                wall_time_s=time.perf_counter() - started,
+    while state.generation < config.generations:
+        generation, sigma, learning_rate = state.generation, state.sigma, state.learning_rate
+        started = time.perf_counter()
+        evaluated = evaluate_generation(executor, es, state, problem)
+        told = es.tell(state, evaluated.fitness)
+        state, merge_record = told.state, None
+        if generation + 1 in config.merge_at:
+            spec, state, merge_record = _merge(es, config, seed, spec, state)
+            problem = EpisodeProblem.of_protocol(
+                protocol, spec, body, config.episode_steps, config.port_version
             )
-            store.record_generation(
-                run_id, record, state.to_bytes(), merge=merge_record,
-                keep_every=config.checkpoint_every,
-            )  # fmt: skip
-            if listener is not None:
-                listener(_report(run_id, config, record, told.nonfinite, merge_record))
+        record = GenerationRecord(
+            generation=generation,
+            fitness=evaluated.fitness,
+            sigma=sigma,
+            learning_rate=learning_rate,
+            rule_count=_rule_count(spec, merge_record),
+            env_steps=int(evaluated.steps.sum()),
+            wall_time_s=time.perf_counter() - started,
+        )
+        store.record_generation(
+            run_id, record, state.to_bytes(), merge=merge_record,
+            keep_every=config.checkpoint_every,
+        )  # fmt: skip
+        if listener is not None:
+            listener(_report(run_id, config, record, told.nonfinite, merge_record))
+
+
+@contextmanager
+def _holding(
+    store: RunStore, run_id: int, executor: Executor, close_executor: bool, ended: Ended | None
+) -> Iterator[None]:
+    """What this process does with a run it holds, from the commit that made it the holder to
+    the run's last commit. Ctrl-C ends the run INTERRUPTED (resumable) and an error FAILED; a run
+    deleted or taken over under it is not this process's to end, and is left as it is."""
+    try:
+        yield
+        if close_executor:
+            executor.close()
     except KeyboardInterrupt:
-        store.set_status(run_id, RunStatus.INTERRUPTED)
-        raise RunInterruptedError(run_id, _committed(store, run_id)) from None
+        info = store.set_status(run_id, RunStatus.INTERRUPTED)
+        raise RunInterruptedError(
+            run_id, _committed(store, run_id), name=info.name, total=info.config.get("generations")
+        ) from None
+    except (RunDeletedError, RunTakenOverError):
+        raise
     except BaseException:
         store.set_status(run_id, RunStatus.FAILED)
         raise
-    store.set_status(run_id, RunStatus.FINISHED)
+    info = store.set_status(run_id, RunStatus.FINISHED)
+    if ended is not None:
+        ended(info)
 
 
 def _committed(store: RunStore, run_id: int) -> int:

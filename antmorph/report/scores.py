@@ -19,7 +19,14 @@ from antmorph.es import ESState
 from antmorph.evaluate import EvaluationProtocol
 from antmorph.morphology import standard
 from antmorph.report.identity import IdentityResolver, ModelIdentity, labels
-from antmorph.store import EvaluationBatch, EvaluationEpisode, RunInfo, RunStatus, RunStore
+from antmorph.store import (
+    Checkpoint,
+    EvaluationBatch,
+    EvaluationEpisode,
+    RunInfo,
+    RunStatus,
+    RunStore,
+)
 
 METRICS = {
     "original": "original score (standard body, training reward)",
@@ -84,8 +91,15 @@ class RunScores:
         return getattr(self, name)
 
 
-def run_scores(store: RunStore, run: RunInfo, protocol: EvaluationProtocol) -> RunScores:
-    checkpoint = store.latest_checkpoint(run.id)
+def run_scores(
+    store: RunStore,
+    run: RunInfo,
+    protocol: EvaluationProtocol,
+    checkpoint: Checkpoint | None = None,
+) -> RunScores:
+    """A run's scores for the ES mean of ``checkpoint`` (`evaluate` passes the one it scored:
+    a run still training has moved on since); by default its last, as Table 1 counts."""
+    checkpoint = store.latest_checkpoint(run.id) if checkpoint is None else checkpoint
     parameters = 0 if checkpoint is None else ESState.from_bytes(checkpoint.state).mean.size
     generation = None if checkpoint is None else checkpoint.generation
     batches = store.evaluations(run.id)
