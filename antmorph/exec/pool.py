@@ -8,9 +8,13 @@ once (its process sentinel): the chunk it held goes to a fresh worker. Chunks ar
 which is safe because results are deterministic by item.
 
 Workers die with their master: on Linux the kernel signals them when their parent (the
-forkserver, which itself exits when the master does) dies (``PR_SET_PDEATHSIG``); elsewhere a
-thread watches the parent pid. A worker whose master has gone exits quietly, mid-chunk, instead of
-finishing the chunk and printing a ``BrokenPipeError`` traceback.
+forkserver, which itself exits when the master does) dies (``PR_SET_PDEATHSIG``), asked for right
+after the fork, before the worker imports anything (:mod:`antmorph._lifeline`, preloaded by the
+forkserver); elsewhere a thread watches the parent pid. A worker whose master has gone exits
+quietly, mid-chunk, instead of finishing the chunk and printing a ``BrokenPipeError`` traceback.
+The forkserver starts with SIGINT blocked, and its workers inherit that: Ctrl-C in a terminal
+reaches the whole process group, and it is the master's to handle (it stops the workers), never
+a ``KeyboardInterrupt`` traceback from a worker that is still starting.
 
 As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
 ``if __name__ == "__main__":`` guard: workers import the main module.
@@ -19,12 +23,10 @@ As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import multiprocessing as mp
 import os
 import pickle
 import signal
-import sys
 import threading
 import time
 import traceback
@@ -34,6 +36,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
+from antmorph._lifeline import request_parent_death_signal
 from antmorph.exec.base import (
     MAX_DEATHS,
     Executor,
@@ -45,6 +48,9 @@ from antmorph.exec.base import (
     pin_blas_threads,
     run_chunk,
 )
+
+LIFELINE = "antmorph._lifeline"
+"""The module the forkserver preloads so that its children die with it from their first step."""
 
 
 class WorkerError(Exception):
@@ -59,6 +65,7 @@ class PoolExecutor(Executor):
         self._context = mp.get_context(method)
         self._idle: list[_Worker] = []
         self._calls = 0
+        self._forkserver_checked = False
 
     def map(self, problem: Problem, payload: Any, items: Sequence[Any]) -> list[Any]:
         items = list(items)
@@ -104,7 +111,26 @@ class PoolExecutor(Executor):
             self._idle.pop().stop()
 
     def _worker(self) -> _Worker:
-        return self._idle.pop() if self._idle else _Worker.start(self._context)
+        if self._idle:
+            return self._idle.pop()
+        if not self._forkserver_checked and self._context.get_start_method() == "forkserver":
+            _start_forkserver(self._context)
+            self._forkserver_checked = True
+        return _Worker.start(self._context)
+
+
+def _start_forkserver(context: mp.context.BaseContext) -> None:
+    """This process's forkserver, unless it runs already: with :mod:`antmorph._lifeline`
+    preloaded, and started with SIGINT blocked (as multiprocessing starts its resource tracker),
+    which the forkserver and every worker it forks inherit."""
+    from multiprocessing import forkserver
+
+    context.set_forkserver_preload(["__main__", LIFELINE])  # "__main__" is multiprocessing's own
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 @dataclass(frozen=True)
@@ -200,7 +226,6 @@ def _serve_chunks(conn: Connection) -> None:
         conn.send(reply)
 
 
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 _PARENT_POLL_S = 0.5
 
 
@@ -212,20 +237,10 @@ def _die_with_parent(master_pid: int) -> None:
     master died before the request took effect, there is nothing to wait for.
     """
     parent = os.getppid()
-    if not _request_parent_death_signal():
+    if not request_parent_death_signal():
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     if not _alive(master_pid) or os.getppid() != parent:
         os._exit(0)
-
-
-def _request_parent_death_signal() -> bool:
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
 
 
 def _watch_parent(parent: int) -> None:
