@@ -1,5 +1,9 @@
-"""The ``antmorph`` command line."""
+"""The ``antmorph`` command line (loaded under :func:`antmorph._startup.loading`: Ctrl-C while
+it loads is one line and exit status 130, as at any later moment)."""
 
-from antmorph.cli.main import main
+from antmorph._startup import loading
+
+with loading():
+    from antmorph.cli.main import main
 
 __all__ = ["main"]

@@ -203,15 +203,18 @@ def _provenance_lines(history) -> list[str]:
 )
 @click.option("--output", "-o", type=click.Path(dir_okay=False), help="File [default: stdout].")
 def export(run_ref, db, fmt, content_only, output):
-    """Everything stored for RUN, stably ordered, as JSON (or CSV for pandas)."""
+    """Everything stored for RUN, stably ordered, as JSON (or CSV for pandas).
+
+    -o FILE is written whole or not at all: a full disk or Ctrl-C halfway leaves FILE as it was.
+    """
+    from antmorph.atomic import write_text
     from antmorph.report.export import export_run, generations_csv
 
     with open_store(db) as store:
         data = export_run(store, _ref(run_ref), content_only=content_only)
     text = json.dumps(data, indent=1, sort_keys=True) if fmt == "json" else generations_csv(data)
     if output:
-        with open(output, "w") as handle:
-            handle.write(text)
+        write_text(output, text)
     else:
         click.echo(text)
 

@@ -1,8 +1,11 @@
-"""Entry point: the click group every command hangs off, and the one-line error policy."""
+"""Entry point: the click group every command hangs off, the one-line error policy, and the
+one-line Ctrl-C policy."""
 
 from __future__ import annotations
 
 import os
+import shlex
+import signal
 import sys
 
 import click
@@ -12,36 +15,119 @@ from antmorph import __version__
 TRACEBACK_ENV = "ANTMORPH_TRACEBACK"
 """Set to 1 to see the traceback behind an `error:` line (for bug reports)."""
 
+INTERRUPTED = 130
+"""Exit status after Ctrl-C, every command alike: 128 + SIGINT, as a shell reports a process that
+SIGINT ended."""
+
+STARTING = "interrupted during start-up: nothing was read or stored"
+
+READ_ONLY = frozenset({"runs", "show", "export", "presets", "report", "compare", "render", "view",
+                       "verify"})  # fmt: skip
+"""Commands that never change the database (export, report and render write files: atomically)."""
+
 
 class AntmorphGroup(click.Group):
     """Anything a user can get wrong, or that the machine refuses (a full disk, a database that
     will not connect, workers that keep dying), becomes one line on stderr and exit status 1.
-    The line says what failed and where; the traceback is for ``ANTMORPH_TRACEBACK=1``."""
+    The line says what failed and where; the traceback is for ``ANTMORPH_TRACEBACK=1``.
+
+    Ctrl-C, at any moment and in any command, is one ``interrupted: …`` line saying what is
+    stored and how to continue, and exit status 130 (click's own would be ``Aborted!`` and 1)."""
+
+    def main(self, args=None, *rest, **extra):
+        self.argv = list(sys.argv[1:] if args is None else args)  # "the same command", to retype
+        try:
+            return super().main(args, *rest, **extra)
+        finally:
+            if args is None:  # the command line's own process: its command is over, and Python
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # winding down is not interrupted
+
+    def make_context(self, info_name, args, parent=None, **extra) -> click.Context:
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except KeyboardInterrupt:
+            _exit_interrupted(STARTING)
 
     def invoke(self, ctx: click.Context):
-        from antmorph.experiment import RunInterruptedError
-        from antmorph.text import command, plural
-
         try:
             return super().invoke(ctx)
-        except RunInterruptedError as interrupted:
-            click.echo(
-                f"interrupted: {plural(interrupted.generation, 'generation')} stored; "
-                f"continue with `{command('resume', interrupted.run_id)}`",
-                err=True,
-            )
-            sys.exit(130)
+        except KeyboardInterrupt:
+            _exit_interrupted(self._interrupted(ctx, None))
         except BrokenPipeError:  # `antmorph runs | head`: the reader left, nothing to say
             _silence_stdout()
             sys.exit(1)
         except click.exceptions.Exit:
             raise
         except Exception as error:
+            interrupted = self._interrupted(ctx, error)
+            if interrupted is not None:
+                _exit_interrupted(interrupted)
             message = one_line_error(error)
             if message is None or os.environ.get(TRACEBACK_ENV):
                 raise
             click.echo(f"error: {message}", err=True)
             sys.exit(1)
+
+    def _interrupted(self, ctx: click.Context, error: Exception | None) -> str | None:
+        """The ``interrupted:`` line for Ctrl-C (``error`` None) or for the run loop's or the
+        evaluation's report of one; None for any other error."""
+        from antmorph.text import command
+
+        if error is not None:
+            return _stopped_work(error, self._again())
+        name = ctx.invoked_subcommand
+        if name in ("run", "resume", "branch"):
+            return (
+                "interrupted: every generation committed before it is kept, nothing half-done; "
+                f"`{command('runs')}` shows the run, `antmorph resume RUN` continues it"
+            )
+        if name in ("evaluate", "study"):
+            return (
+                "interrupted: everything committed before it is kept, nothing half-done; the "
+                f"same command continues: `{self._again()}`"
+            )
+        if name in READ_ONLY:
+            return "interrupted: nothing was changed (a file being written is left out whole)"
+        if name is None:
+            return STARTING
+        return (
+            f"interrupted: `antmorph {name}` changes the database in one transaction, whole or "
+            f"not at all; `{command('runs')}` shows which"
+        )
+
+    def _again(self) -> str:
+        return shlex.join(["antmorph", *getattr(self, "argv", ())])
+
+
+def _stopped_work(error: Exception, again: str) -> str | None:
+    """What a run or an evaluation stopped by Ctrl-C left stored, and how to continue it.
+    (Their modules are looked up, not imported: an error raised before they were loaded is
+    neither, and a one-line error should not wait a second for MuJoCo to load.)"""
+    from antmorph.text import command, plural
+
+    experiment = sys.modules.get("antmorph.experiment")
+    evaluate = sys.modules.get("antmorph.evaluate")
+    if experiment is not None and isinstance(error, experiment.RunInterruptedError):
+        who = f"run {error.run_id}" + ("" if error.name is None else f" ({error.name})")
+        done = (
+            f"{error.generation:,} of {plural(error.total, 'generation')}"
+            if error.total else plural(error.generation, "generation")
+        )  # fmt: skip
+        again = command("resume", error.run_id)
+        return f"interrupted: {who}: {done} stored; continue with `{again}`"
+    if evaluate is not None and isinstance(error, evaluate.EvaluationInterruptedError):
+        run, protocol = error.run, error.protocol
+        return (
+            f"interrupted: run {run.id} ({run.name}): {error.stored:,} of "
+            f"{plural(protocol.size, 'episode')} of protocol {protocol.name} stored; the same "
+            f"command continues: `{again}`"
+        )
+    return None
+
+
+def _exit_interrupted(line: str):
+    click.echo(line, err=True)
+    sys.exit(INTERRUPTED)
 
 
 def one_line_error(error: BaseException) -> str | None:

@@ -19,9 +19,10 @@ from antmorph.cli.options import db_option, open_store
 def rm(run_refs, db, yes):
     """Delete runs and everything stored for them (generations, checkpoints, merges, evaluations).
 
-    A running run is refused. A run's branches start from its merge events and their history
-    lives in it, so they go with it: antmorph lists them and asks first (--yes skips the
-    question).
+    A running run is refused (its process is alive on this host, or on another host its
+    heartbeat is fresh): stop it first. A run's branches start from its merge events and their
+    history lives in it, so they go with it: antmorph lists them and asks first (--yes skips the
+    question), and deletes exactly the runs it named.
     """
     with open_store(db) as store:
         with store.reading():
@@ -33,17 +34,29 @@ def rm(run_refs, db, yes):
                 for branch in store.branches(run.id)
                 if branch.id not in named
             }
+        confirmed = None
         if branches and not yes:
             listed = ", ".join(f"{b.id} {b.name!r}" for b in branches.values())
-            click.confirm(
+            if not _confirm(
                 f"{len(branches)} branch(es) of these runs will be deleted too: {listed}. "
-                "Delete?",
-                abort=True,
-                err=True,
-            )
-        deleted = store.delete_runs([run.id for run in runs])
+                "Delete?"
+            ):
+                raise click.ClickException("nothing deleted (not confirmed; --yes does not ask)")
+            confirmed = named | set(branches)
+        deleted = store.delete_runs([run.id for run in runs], confirmed=confirmed)
     for run in deleted:
         click.echo(f"deleted run {run.id} ({run.name})")
+
+
+def _confirm(question: str) -> bool:
+    """Whether the user answers yes (no answer, or end of input, is no). Unlike click.confirm,
+    Ctrl-C at the question stays Ctrl-C: one ``interrupted:`` line and status 130, as anywhere."""
+    click.echo(f"{question} [y/N]: ", nl=False, err=True)
+    try:
+        answer = input()
+    except EOFError:
+        answer = ""
+    return answer.strip().lower() in ("y", "yes")
 
 
 @click.command()
@@ -51,7 +64,8 @@ def rm(run_refs, db, yes):
 @click.argument("new_name", metavar="NEW_NAME")
 @db_option
 def rename(run_ref, new_name, db):
-    """Give RUN a new name (unique; not all digits, which would read as an id)."""
+    """Give RUN a new name (unique; not all digits, which would read as an id). A running run
+    can be renamed: its process names it by id, and its last line gives the new name."""
     with open_store(db) as store:
         old = store.get_run(_ref(run_ref))
         run = store.rename_run(old.id, new_name)
