@@ -1,0 +1,106 @@
+"""What people type and read: numbers in ASCII digits, names without control characters, counts
+with the right noun, long values cut short in messages, and the command to type next.
+
+Python's ``int()`` and ``float()`` take any Unicode digit (``int("８") == 8``) and underscores
+(``int("1_0") == 10``); a setting typed that way would be stored as a number nobody typed, so
+every number antmorph reads from text goes through :func:`parse_int` or :func:`parse_float`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shlex
+import unicodedata
+
+ECHO_LIMIT = 40
+"""Characters of a value a message repeats; a longer one is cut, with its length."""
+
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+_DECIMAL = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
+_CONTROL = ("Cc", "Zl", "Zp")  # C0/C1 controls (newline, tab, escape …) and line separators
+_IRREGULAR = {"body": "bodies", "branch": "branches", "process": "processes"}
+
+_database: str | None = None
+
+
+def shown(value: object) -> str:
+    """``repr(value)``, cut to its first :data:`ECHO_LIMIT` characters (and its length) when
+    longer: a 100,000-character tag must not become a 100 kB error line."""
+    text = value if isinstance(value, str) else str(value)
+    if len(text) <= ECHO_LIMIT:
+        return repr(value) if isinstance(value, str) else text
+    return f"{text[:ECHO_LIMIT]!r}… ({len(text):,} characters)"
+
+
+def parse_int(text: str) -> int:
+    """An integer in ASCII digits (an optional sign, no underscores); a ValueError otherwise."""
+    stripped = text.strip()
+    if not _INTEGER.fullmatch(stripped):
+        raise ValueError(f"{shown(text)} is not an integer (digits 0-9)")
+    return int(stripped)
+
+
+def parse_float(text: str) -> float:
+    """A finite number in ASCII (``0.05``, ``-1``, ``1e-3``); a ValueError otherwise."""
+    stripped = text.strip()
+    if not _DECIMAL.fullmatch(stripped) or not math.isfinite(number := float(stripped)):
+        raise ValueError(f"{shown(text)} is not a number (digits 0-9, e.g. 0.05 or 1e-3)")
+    return number
+
+
+def is_id(text: str) -> bool:
+    """Whether ``text`` reads as a numeric id: ASCII digits only (``"１"`` does not)."""
+    return text.isascii() and text.isdigit()
+
+
+def name_problem(name: str, what: str = "a run name") -> str | None:
+    """Why ``name`` cannot name something people type and read back, or None: it is empty,
+    starts or ends with a space, or holds a newline, tab or another control character."""
+    if not name or not name.strip():
+        return f"{what} cannot be empty"
+    if name != name.strip():
+        return f"{what} cannot start or end with a space: {shown(name)}; try {shown(name.strip())}"
+    control = next((c for c in name if unicodedata.category(c) in _CONTROL), None)
+    if control is not None:
+        return f"{what} cannot hold control characters ({control!r}): {shown(name)}"
+    return None
+
+
+def plural(count: int, noun: str) -> str:
+    """``1 body``, ``2 bodies``, ``1,600 generations``: the count with its noun agreeing."""
+    if count == 1:
+        return f"{count:,} {noun}"
+    consonant_y = noun.endswith("y") and noun[-2:-1] not in tuple("aeiou")
+    many = _IRREGULAR.get(noun) or (f"{noun[:-1]}ies" if consonant_y else f"{noun}s")
+    return f"{count:,} {many}"
+
+
+def use_database(text: str | None) -> None:
+    """The database the commands of this process act on, as the user named it (``--db`` or
+    ``$ANTMORPH_DB``); None for the default ./antmorph.db. The CLI sets it once per command."""
+    global _database
+    _database = text
+
+
+def command(*arguments: object) -> str:
+    """``antmorph ARGUMENTS…`` as a shell would take it (``command("study", "plan", name)``),
+    with ``--db …`` when the database is not the default, so that a hint acts on the database
+    it was printed for, not on ./antmorph.db. A URL's password shows as ``***``: the hint is
+    printed into logs, and whoever types it knows the password."""
+    words = ["antmorph", *(shlex.quote(str(a)) for a in arguments)]
+    if _database is not None:
+        words += ["--db", shlex.quote(_without_password(_database))]
+    return " ".join(words)
+
+
+def _without_password(text: str) -> str:
+    if "://" not in text:
+        return text
+    try:
+        from sqlalchemy.engine import make_url
+
+        url = make_url(text)
+    except Exception:  # not a URL after all: shown as typed
+        return text
+    return url.render_as_string(hide_password=True) if url.password else text
