@@ -19,6 +19,8 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from antmorph.text import parse_float, shown
+
 LEGS = ("FL", "FR", "BL", "BR")
 """Leg codes in action order: front-left, front-right, back-left, back-right."""
 
@@ -68,10 +70,10 @@ class Morphology:
             )
         for leg, length in zip(LEGS, ankles):
             if not isinstance(length, (int, float, np.floating, np.integer)):
-                raise ValueError(f"ankle length of {leg} must be a number, got {length!r}")
+                raise ValueError(f"ankle length of {leg} must be a number, got {shown(length)}")
             if not math.isfinite(length) or length <= 0 or length > MAX_ANKLE:
                 raise ValueError(
-                    f"ankle length of {leg} must be in (0, {MAX_ANKLE}], got {length!r}"
+                    f"ankle length of {leg} must be in (0, {MAX_ANKLE}], got {shown(length)}"
                 )
         object.__setattr__(self, "ankles", tuple(float(x) for x in ankles))
 
@@ -113,17 +115,23 @@ def novel() -> list[Morphology]:
     return variants
 
 
+LENGTHS_EXAMPLE = "0.4/0.4/0.38/0.4"
+"""Four ankle lengths as every command takes them (FL/FR/BL/BR): slashes, because the options
+that take bodies (--morphologies, --morphology) are comma lists of bodies."""
+
+
 def by_name(name: str) -> Morphology:
-    """``standard``, a novel variant's name (``FR-0.36``), or four lengths ``0.4,0.4,0.38,0.4``."""
+    """``standard``, a novel variant's name (``FR-0.36``), or four lengths ``0.4/0.4/0.38/0.4``
+    (or ``0.4,0.4,0.38,0.4``), in ASCII digits."""
     known = {m.name: m for m in [standard(), *novel()]}
     if name in known:
         return known[name]
     try:
-        lengths = [float(part) for part in name.split(",")]
+        lengths = [parse_float(part) for part in name.replace("/", ",").split(",")]
     except ValueError:
         raise ValueError(
-            f"unknown morphology {name!r}: use 'standard', a novel name such as 'FL-0.35', "
-            "or four ankle lengths such as '0.4,0.4,0.38,0.4'"
+            f"unknown morphology {shown(name)}: use 'standard', a novel name such as 'FL-0.35', "
+            f"or four ankle lengths (FL/FR/BL/BR) such as '{LENGTHS_EXAMPLE}'"
         ) from None
     return Morphology.from_lengths(lengths)
 

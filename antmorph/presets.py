@@ -17,11 +17,20 @@ from typing import Any
 
 from antmorph.morphology import PORT_VERSION, by_name, check_port_version
 from antmorph.policies import PolicySpec
-from antmorph.policies.spec import PAPER_HIDDEN, SMALL_HIDDEN
+from antmorph.policies.spec import ACT_DIM, OBS_DIM, PAPER_HIDDEN, SMALL_HIDDEN
+from antmorph.text import parse_float, parse_int, plural, shown
 from antmorph.training import HML, get_protocol
 
 PAPER_MERGES = (600, 800, 1000, 1200, 1400)
 """Evolve & Merge: merge after 600 generations, then every 200 (12,288 → … → 384 rules)."""
+
+MAX_COUNT = 1_000_000
+"""Most generations, population, episode steps or checkpoint interval a run may ask for: 625 ×
+the paper's generations, 2,000 × its population, 1,000 × its episodes. A larger count is a typo
+(or a run that could never end), refused before anything starts."""
+
+MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
+"""The widest hidden layer and the most hidden layers (the paper's network is 128, 64)."""
 
 
 @dataclass(frozen=True)
@@ -55,15 +64,15 @@ class RunConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
         object.__setattr__(self, "merge_at", tuple(sorted(int(g) for g in self.merge_at)))
         checks = [
-            (self.model in ("static", "hebbian", "abc"), f"unknown model {self.model!r}"),
-            (self.generations >= 1, "generations must be at least 1"),
-            (self.popsize >= 2 and self.popsize % 2 == 0, "popsize must be even and >= 2"),
-            (self.episode_steps >= 1, "episode-steps must be at least 1"),
-            (self.checkpoint_every >= 1, "checkpoint-every must be at least 1"),
+            (self.model in ("static", "hebbian", "abc"), f"unknown model {shown(self.model)}"),
+            *_count_checks(self),
+            (self.popsize % 2 == 0, f"popsize must be even (mirrored pairs), got {self.popsize}"),
             (not (self.model == "static" and self.merge_at), "a static network has no rules"),
             (all(0 < g < self.generations for g in self.merge_at),
-             f"merges must fall inside the run's {self.generations} generations"),
+             f"merges must fall inside the run's {plural(self.generations, 'generation')}"),
             (len(set(self.merge_at)) == len(self.merge_at), "merge generations repeat"),
+            *_network_checks(self),
+            *_es_checks(self),
         ]  # fmt: skip
         for ok, message in checks:
             if not ok:
@@ -108,6 +117,61 @@ class RunConfig:
 
     def replace(self, **changes: Any) -> RunConfig:
         return dataclasses.replace(self, **changes)
+
+
+def _count_checks(config: RunConfig) -> list[tuple[bool, str]]:
+    """Every count in 1 … MAX_COUNT (popsize from 2), the message naming the setting's range."""
+    counts = (("generations", 1), ("popsize", 2), ("episode_steps", 1), ("checkpoint_every", 1))
+    return [
+        (low <= value <= MAX_COUNT, f"{name.replace('_', '-')} must be {low} … {MAX_COUNT:,}, "
+         f"got {shown(value)}" + (" (too large)" if value > MAX_COUNT else ""))
+        for name, low in counts
+        for value in [getattr(config, name)]
+    ]  # fmt: skip
+
+
+def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
+    """Layer widths a machine can hold, and no more rules than connections to follow them."""
+    hidden = config.hidden
+    layers = (OBS_DIM, *hidden, ACT_DIM)
+    connections = sum(a * b for a, b in zip(layers, layers[1:]))
+    n_rules = config.n_rules
+    return [
+        (len(hidden) <= MAX_HIDDEN_LAYERS and all(1 <= h <= MAX_HIDDEN_UNITS for h in hidden),
+         f"hidden takes at most {MAX_HIDDEN_LAYERS} layers of 1 … {MAX_HIDDEN_UNITS:,} units, "
+         f"got {shown(','.join(map(str, hidden)))}"),
+        (n_rules is None or 1 <= n_rules <= connections,
+         f"n_rules must be 1 … {connections:,} (the network's connections) or none, got "
+         f"{shown(n_rules)}"),
+    ]  # fmt: skip
+
+
+def _es_checks(config: RunConfig) -> list[tuple[bool, str]]:
+    """OpenAI-ES's settings in the ranges where they mean something: a step size and a learning
+    rate above 0, decays that shrink them (a factor in (0, 1]) to a limit between 0 and the
+    start, and no negative noise, weight decay or initial spread."""
+
+    def finite(value) -> bool:
+        return isinstance(value, (int, float)) and math.isfinite(value)
+
+    def check(name: str, ok: bool, words: str) -> tuple[bool, str]:
+        value = getattr(config, name)
+        return finite(value) and ok, f"{name} must be {words}, got {shown(value)}"
+
+    c = config
+    return [
+        check("sigma_init", c.sigma_init > 0, "> 0"),
+        check("sigma_decay", 0 < c.sigma_decay <= 1, "in (0, 1]"),
+        check("sigma_limit", 0 <= c.sigma_limit <= c.sigma_init,
+              f"in [0, sigma_init = {c.sigma_init:g}]"),
+        check("learning_rate", c.learning_rate > 0, "> 0"),
+        check("learning_rate_decay", 0 < c.learning_rate_decay <= 1, "in (0, 1]"),
+        check("learning_rate_limit", 0 <= c.learning_rate_limit <= c.learning_rate,
+              f"in [0, learning_rate = {c.learning_rate:g}]"),
+        check("weight_decay", c.weight_decay >= 0, ">= 0"),
+        check("init_std", c.init_std >= 0, ">= 0"),
+        check("input_noise", c.input_noise >= 0, ">= 0"),
+    ]  # fmt: skip
 
 
 PRESETS: dict[str, RunConfig] = {
@@ -163,7 +227,8 @@ def get_preset(name: str) -> RunConfig:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}") from None
+        known = ", ".join(PRESETS)
+        raise ValueError(f"unknown preset {shown(name)}; choose from {known}") from None
 
 
 # -- settings from the command line and config files (`antmorph run --set`, `--config`) ---------
@@ -181,13 +246,19 @@ def setting_names() -> list[str]:
 
 def parse_setting(name: str, text: str) -> Any:
     """The value of ``name`` from command-line text: ``768``, ``0.05``, ``true``, ``64,32``,
-    ``none``. An unknown name or a value of the wrong type is a one-line ValueError that lists
-    the settings, or says what the setting takes."""
+    ``none``. An unknown name, an empty value or a value of the wrong type is a one-line
+    ValueError that lists the settings, or says what the setting takes (numbers in ASCII digits:
+    ``８`` is refused, not read as 8)."""
     hint = _setting_type(name)
+    if not text.strip():
+        raise ValueError(f"{name}= is empty: {name} takes {_describe(hint)}")
     try:
         value = _parse(text.strip(), hint)
     except ValueError:
-        raise ValueError(f"{name}={text!r}: {name} takes {_describe(hint)}") from None
+        ascii_only = " in ASCII digits (0-9)" if _foreign_digits(text) else ""
+        raise ValueError(
+            f"{name}={shown(text)}: {name} takes {_describe(hint)}{ascii_only}"
+        ) from None
     _check_setting(name, value)
     return value
 
@@ -201,7 +272,7 @@ def coerce_setting(name: str, value: Any) -> Any:
     try:
         value = _coerce(value, hint)
     except ValueError:
-        raise ValueError(f"{name} = {value!r}: {name} takes {_describe(hint)}") from None
+        raise ValueError(f"{name} = {shown(value)}: {name} takes {_describe(hint)}") from None
     _check_setting(name, value)
     return value
 
@@ -221,8 +292,9 @@ def configure(
         dropped = [g for g in base.merge_at if g >= generations]
         if dropped and warn is not None:
             warn(
-                f"the preset's merges after generation {', '.join(map(str, dropped))} fall "
-                f"outside the run's {generations} generations: dropped (--merge-at sets merges)"
+                f"the preset's merges after {', '.join(map(str, dropped))} generations fall "
+                f"outside the run's {plural(generations, 'generation')}: dropped (--merge-at "
+                "sets merges)"
             )
         changes["merge_at"] = kept
     return base.replace(**changes)
@@ -233,7 +305,9 @@ def _setting_type(name: str) -> Any:
     if name not in hints or name not in setting_names():
         close = difflib.get_close_matches(name, setting_names(), n=1)
         maybe = f" (did you mean {close[0]}?)" if close else ""
-        raise ValueError(f"unknown setting {name!r}{maybe}; settings: {', '.join(setting_names())}")
+        raise ValueError(
+            f"unknown setting {shown(name)}{maybe}; settings: {', '.join(setting_names())}"
+        )
     return hints[name]
 
 
@@ -245,6 +319,11 @@ def _check_setting(name: str, value: Any) -> None:
             f"merge generations must increase without repeats, got "
             f"{','.join(map(str, value))}; did you mean {suggestion}?"
         )
+
+
+def _foreign_digits(text: str) -> bool:
+    """Whether ``text`` holds a digit of another script (``８``), which Python's int() reads."""
+    return any(c.isdigit() and not c.isascii() for c in text)
 
 
 def _optional(hint: Any) -> tuple[Any, bool]:
@@ -261,7 +340,7 @@ def _parse(text: str, hint: Any) -> Any:
     if nullable and text.lower() in _NONE:
         return None
     if typing.get_origin(inner) is tuple:
-        if text.lower() in ("", *_NONE):
+        if text.lower() in _NONE:
             return ()
         element = typing.get_args(inner)[0]
         return tuple(_parse(part.strip(), element) for part in text.split(","))
@@ -269,6 +348,10 @@ def _parse(text: str, hint: Any) -> Any:
         if text.lower() not in _TRUE + _FALSE:
             raise ValueError(text)
         return text.lower() in _TRUE
+    if inner is int:
+        return parse_int(text)
+    if inner is float:
+        return parse_float(text)
     return _coerce(text, inner)
 
 
@@ -292,8 +375,10 @@ def _coerce(value: Any, hint: Any) -> Any:
     if inner is int:
         if isinstance(value, (bool, float)):
             raise ValueError(value)
-        return int(value)
+        return parse_int(value) if isinstance(value, str) else int(value)
     if inner is float:
+        if isinstance(value, str):
+            return parse_float(value)
         if isinstance(value, bool) or not math.isfinite(number := float(value)):
             raise ValueError(value)
         return number

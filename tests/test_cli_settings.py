@@ -133,7 +133,9 @@ def test_every_field_is_settable_from_text_so_new_fields_work_unchanged():
             text = "none" if value is None else str(value)
         assert parse_setting(field.name, text) == value, field.name
     assert parse_setting("n_rules", "none") is None
-    assert parse_setting("merge_at", "") == () == parse_setting("merge_at", "none")
+    assert parse_setting("merge_at", "none") == ()
+    with pytest.raises(ValueError, match="is empty"):  # `none` says no merges; "" says nothing
+        parse_setting("merge_at", "")
 
 
 def test_config_files_are_checked_like_set(tmp_path):

@@ -10,6 +10,8 @@ from typing import Any
 
 import click
 
+from antmorph.text import is_id, name_problem, parse_float, parse_int, shown, use_database
+
 MAX_SEED = 2**63 - 1
 """Seeds are stored as 64-bit signed integers (SQLite INTEGER, PostgreSQL BIGINT)."""
 
@@ -25,13 +27,117 @@ def _plain_warning(message: str) -> None:
     click.echo(f"warning: {message}", err=True)
 
 
+# -- numbers and names as typed -------------------------------------------------------------------
+
+
+class Integer(click.ParamType):
+    """An integer in ASCII digits within [low, high]. click's INT takes whatever Python's int()
+    takes (``８``, ``1_000``); a value out of range says which end it passed, and how far the
+    range goes, rather than a rule it does not break."""
+
+    name = "integer"
+
+    def __init__(self, low: int, high: int, why: str = "") -> None:
+        self.low, self.high, self.why = low, high, why
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) and not isinstance(value, bool):
+            number = value
+        else:
+            try:
+                number = parse_int(str(value))
+            except ValueError as error:
+                self.fail(str(error), param, ctx)
+        if number < self.low:
+            self.fail(f"{shown(number)} is too small: at least {self.low:,}", param, ctx)
+        if number > self.high:
+            self.fail(f"{shown(number)} is too large: at most {self.high:,}{self.why}", param, ctx)
+        return number
+
+
+class Number(click.ParamType):
+    """A finite number in ASCII digits within [low, high] (click's FLOAT takes ``３.０``)."""
+
+    name = "number"
+
+    def __init__(self, low: float, high: float) -> None:
+        self.low, self.high = low, high
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            number = value
+        else:
+            try:
+                number = parse_float(str(value))
+            except ValueError as error:
+                self.fail(str(error), param, ctx)
+        if not self.low <= number <= self.high:
+            self.fail(f"{number:g} is not in {self.low:g} … {self.high:g}", param, ctx)
+        return number
+
+
+def count(low: int = 1, high: int | None = None) -> Integer:
+    """A count option's type: ASCII digits, at least ``low``, at most a run's largest count."""
+    from antmorph.presets import MAX_COUNT
+
+    return Integer(low, MAX_COUNT if high is None else high)
+
+
+def run_ref(text: str) -> int | str:
+    """A run as typed: ASCII digits are an id (names are never all digits), anything else a
+    name. Digits of another script (``１``) would be read as an id by int(): refused."""
+    if text.isdigit() and not is_id(text):
+        raise ValueError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
+    return int(text) if is_id(text) else text
+
+
+def _run_name(_ctx, _param, value: str | None) -> str | None:
+    """``--name`` checked as the store checks it, before any database is opened or created:
+    an empty name is refused, never taken to mean the default one."""
+    from antmorph.store.repository import _check_name  # the store's rule, one place
+
+    if value is not None:
+        try:
+            _check_name(value)
+        except ValueError as error:
+            raise click.BadParameter(str(error)) from None
+    return value
+
+
+def name_option(help: str):
+    return click.option("--name", callback=_run_name, help=help)
+
+
+def _protocol_name(_ctx, _param, value: str | None) -> str | None:
+    """An empty ``--protocol`` is refused: it would silently mean the paper's protocol."""
+    if value is not None:
+        problem = name_problem(value, "a protocol name")
+        if problem is not None:
+            raise click.BadParameter(problem)
+    return value
+
+
+def protocol_option(default: str | None, help: str):
+    return click.option(
+        "--protocol", default=default, show_default=default is not None,
+        callback=_protocol_name, help=help,
+    )  # fmt: skip
+
+
 # -- the database ---------------------------------------------------------------------------------
+
+def _remember_database(_ctx, _param, value: str | None) -> str | None:
+    """Hints name the database they were printed for (antmorph.text.command)."""
+    use_database(value)
+    return value
+
 
 db_option = click.option(
     "--db",
     envvar="ANTMORPH_DB",
     default=None,
     metavar="PATH|URL",
+    callback=_remember_database,
     help="Database file or SQLAlchemy URL [default: $ANTMORPH_DB or ./antmorph.db].",
 )
 
@@ -105,7 +211,7 @@ def _missing_driver(url, error: ImportError) -> str:
 executor_options = [
     click.option(
         "--workers",
-        type=click.IntRange(min=1),
+        type=Integer(1, 1_000_000),
         default=None,
         help="Rollout workers [default: one per core; more than one per core warns, more than "
         f"{WORKERS_PER_CORE_LIMIT} per core is refused].",
@@ -177,20 +283,12 @@ def check_workers(workers: int | None, *, warn: Warn = _plain_warning) -> int | 
 # -- run settings ---------------------------------------------------------------------------------
 
 
-def _seed(_ctx, _param, value: int | None) -> int | None:
-    if value is not None and value > MAX_SEED:
-        raise click.BadParameter(
-            f"{value} is too large: seeds go up to 2**63 - 1 = {MAX_SEED} (stored as 64-bit "
-            "integers)"
-        )
-    return value
-
+SEED = Integer(0, MAX_SEED, " = 2**63 - 1 (seeds are stored as 64-bit integers)")
 
 seed_option = click.option(
     "--seed",
-    type=click.IntRange(min=0),
+    type=SEED,
     default=None,
-    callback=_seed,
     help="Root seed of every random stream, 0 … 2**63 - 1 [default: 0].",
 )
 
@@ -205,6 +303,8 @@ class MergeAt(click.ParamType):
 
         if isinstance(value, tuple):
             return value
+        if not value.strip():
+            self.fail("an empty value; give generations such as 600,800, or none for no merges")
         try:
             return parse_setting("merge_at", value)
         except ValueError as error:
@@ -283,7 +383,14 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         if key in extra and (not isinstance(extra[key], kind) or isinstance(extra[key], bool)):
             raise ValueError(f"{path}: {key} must be {'an integer' if kind is int else 'text'}")
     if "seed" in extra and not 0 <= extra["seed"] <= MAX_SEED:
-        raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {extra['seed']}")
+        raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {shown(extra['seed'])}")
+    if "name" in extra:
+        from antmorph.store.repository import _check_name
+
+        try:
+            _check_name(extra["name"])
+        except ValueError as error:
+            raise ValueError(f"{path}: name: {error}") from None
     settings = {}
     for key, value in data.items():
         if isinstance(value, dict):
@@ -319,7 +426,8 @@ def run_config(
             raise ValueError(
                 f"{name} is given twice: --{name.replace('_', '-')} and --set {name}=…"
             )
-    preset = preset or extra.get("preset") or "demo"
+    if preset is None:  # an empty --preset is an unknown preset, not the default one
+        preset = extra.get("preset", "demo")
     changes = {**from_file, **explicit, **settings}
     return configure(get_preset(preset), changes, warn=warn), preset, extra
 
@@ -360,7 +468,7 @@ def parse_bodies(value: str, option: str):
 
     bodies = []
     for name in filter(None, (part.strip() for part in value.split(","))):
-        bodies.extend(novel() if name == "novel" else [by_name(name.replace("/", ","))])
+        bodies.extend(novel() if name == "novel" else [by_name(name)])
     if not bodies:
         raise ValueError(f"{option} names no body")
     return bodies
