@@ -11,12 +11,17 @@ from rich.console import Console
 
 from antmorph.cli.options import (
     MERGE_AT,
+    Integer,
     check_workers,
+    count,
     db_option,
     make_executor,
+    name_option,
     open_store,
     parse_bodies,
+    protocol_option,
     run_config,
+    run_ref,
     seed_option,
     with_executor_options,
     with_progress_options,
@@ -24,6 +29,7 @@ from antmorph.cli.options import (
 )
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.presets import PRESETS
+from antmorph.text import command
 
 console = Console(stderr=True)
 
@@ -79,16 +85,16 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
 )  # fmt: skip
 @db_option
 @seed_option
-@click.option("--generations", type=click.IntRange(min=1), help="Override the preset's count.")
-@click.option("--popsize", type=click.IntRange(min=2), help="Population size (even).")
-@click.option("--episode-steps", type=click.IntRange(min=1), help="Control steps per episode.")
+@click.option("--generations", type=count(), help="Override the preset's count (at most 10^6).")
+@click.option("--popsize", type=count(2), help="Population size (even, at most 10^6).")
+@click.option("--episode-steps", type=count(), help="Control steps per episode (at most 10^6).")
 @click.option(
     "--merge-at", type=MERGE_AT,
     help="Generations after which rules are halved, increasing, e.g. 600,800; `none` for no "
     "merges [default: the preset's, less those past --generations].",
 )  # fmt: skip
-@click.option("--checkpoint-every", type=click.IntRange(min=1), help="Keep a snapshot every N.")
-@click.option("--name", help="Run name [default: preset, seed and time].")
+@click.option("--checkpoint-every", type=count(), help="Keep a snapshot every N.")
+@name_option("Run name [default: preset, seed and time].")
 @with_settings_options
 @with_executor_options
 @with_progress_options
@@ -123,13 +129,14 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
             reporter.warn(message)
         started = time.perf_counter()
         run_id = experiment.start(
-            store, config, seed, executor, name=name or extra.get("name"), preset=preset,
-            listener=listener,
+            store, config, seed, executor, name=extra.get("name") if name is None else name,
+            preset=preset, listener=listener,
         )  # fmt: skip
         info = store.get_run(run_id)
     seconds = time.perf_counter() - started
     reporter.summary(
-        f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: antmorph evaluate {run_id}",
+        f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: "
+        f"{command('evaluate', run_id)}",
         run_id=run_id, name=info.name, seconds=round(seconds, 1),
     )  # fmt: skip
 
@@ -169,13 +176,14 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
 
 
 @click.command()
-@click.option("--from-merge", "event_id", type=int, required=True, help="Merge event id.")
+@click.option("--from-merge", "event_id", type=Integer(1, 2**63 - 1), required=True,
+              help="Merge event id (antmorph show RUN lists them).")  # fmt: skip
 @db_option
-@click.option("--generations", type=click.IntRange(min=1), help="Total [default: the parent's].")
+@click.option("--generations", type=count(), help="Total [default: the parent's].")
 @click.option(
     "--merge-at", type=MERGE_AT, help="Further merges, e.g. 1200,1400 [default: none]."
 )  # fmt: skip
-@click.option("--name", help="Run name [default: parent name and rule count].")
+@name_option("Run name [default: parent name and rule count].")
 @with_executor_options
 @with_progress_options
 def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ray_address,
@@ -206,21 +214,18 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
 @click.command()
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
-@click.option(
-    "--protocol", default=None,
-    help="Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
+@protocol_option(
+    None, "Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
     "1,000 steps), quick (× 10 episodes), one stored before, or a NEW name for the protocol "
     "that --morphologies/--episodes/--episode-steps define.",
 )  # fmt: skip
-@click.option("--episodes", type=click.IntRange(min=1), help="Episodes per body [paper: 100].")
+@click.option("--episodes", type=count(), help="Episodes per body [paper: 100].")
 @click.option(
     "--morphologies",
     help="Comma list: standard, novel (all 30), FL-0.35, or lengths 0.4/0.4/0.38/0.4 "
     "[paper: standard and all 30 novel bodies].",
 )
-@click.option(
-    "--episode-steps", type=click.IntRange(min=1), help="Steps per episode [paper: 1000]."
-)
+@click.option("--episode-steps", type=count(), help="Steps per episode [paper: 1000].")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @with_executor_options
 @with_progress_options
@@ -281,5 +286,4 @@ def _episode_progress(label: str, log_format: str, quiet: bool):
         yield update
 
 
-def _ref(text: str) -> int | str:
-    return int(text) if text.isdigit() else text
+_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
