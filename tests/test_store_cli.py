@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_error_line
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.report.export import export_run
@@ -332,9 +333,8 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
     )
     resume = next(line for line in lines if line.startswith("resume "))
     before = os.environ.get("OMP_NUM_THREADS")
-    assert resume.endswith(
-        f"at generation 1: changed: OMP_NUM_THREADS {before} -> {environment['OMP_NUM_THREADS']}"
-    )
+    assert "at generation 1: changed: " in resume  # and the commit, if one came in between
+    assert f"OMP_NUM_THREADS {before} -> {environment['OMP_NUM_THREADS']}" in resume
 
 
 BACKUP_STATE_BYTES = 2 << 20  # 2 MiB checkpoints: each commit makes the writer checkpoint its WAL
@@ -414,3 +414,100 @@ def test_a_backup_while_a_writer_starts_is_one_commit_point_of_the_source(tmp_pa
         kept = store.kept_checkpoints(run_id)
         assert sorted(kept) == list(range(last + 1))
         assert all(kept[g].state == backup_state(g) for g in (0, last // 2, last))
+
+
+SCHEMA4 = Path(__file__).parent / "data" / "schema4.sqlite"
+
+
+@pytest.fixture(scope="module")
+def sound_db(tmp_path_factory) -> Path:
+    """Real runs made by antmorph 0.3.0 (merges, a branch, evaluations), upgraded."""
+    path = tmp_path_factory.mktemp("sound") / "runs.db"
+    path.write_bytes(SCHEMA4.read_bytes())
+    antmorph("db", "upgrade", db=str(path))
+    sqlite3.connect(path).close()  # one file: the digests below see every byte
+    return path
+
+
+def damage(sound: Path, tmp_path: Path, statement: str, *parameters) -> Path:
+    """A copy of the sound database with one row changed as a hand edit or a bad tool would;
+    a changed blob gets its matching checksum (``?crc`` stands for it)."""
+    import zlib
+
+    path = tmp_path / "damaged.db"
+    path.write_bytes(sound.read_bytes())
+    raw = sqlite3.connect(path)
+    blob = next((p for p in parameters if isinstance(p, bytes)), None)
+    with raw:
+        raw.execute(statement, [zlib.crc32(blob) if p == "?crc" else p for p in parameters])
+    raw.close()  # the last connection folds the change into the one file
+    return path
+
+
+def digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tmp_path, cli):
+    """A config that is not JSON made every command fail with a parser message naming no run,
+    an empty fitness blob with its own CRC failed with numpy's reshape, and db check saw
+    neither (nor any other blob of the wrong shape)."""
+    from antmorph.es import ESState
+    from antmorph.store.arrays import encode_array
+
+    assert cli("db", "check", "--db", sound_db).exit_code == 0  # real runs: no false alarm
+
+    path = damage(sound_db, tmp_path, "UPDATE runs SET config = substr(config, 1, 20) "
+                  "WHERE name = 'static-s1'")  # fmt: skip
+    before = digest(path)
+    listed = cli("runs", "--json", "--db", path)
+    assert [run["name"] for run in json.loads(listed.stdout)] == ["heb-s3", "heb-s3-8rules"]
+    assert_one_error_line(listed, "run 2 (static-s1): stored config is not valid JSON")
+    for command in (("show", "static-s1"), ("export", "2")):
+        assert_one_error_line(cli(*command, "--db", path),
+                              "run 2 (static-s1): stored config is not valid JSON")  # fmt: skip
+    assert "heb-s3" in cli("show", "heb-s3", "--db", path).stdout  # the others still read
+    checked = cli("db", "check", "--db", path)
+    assert checked.exit_code == 1
+    assert "run 2 (static-s1): stored config is not valid JSON" in checked.stdout
+    assert digest(path) == before
+    assert cli("rm", "static-s1", "--db", path).exit_code == 0  # a damaged run can be deleted
+    assert cli("runs", "--db", path).exit_code == 0
+
+    path = damage(sound_db, tmp_path, "UPDATE generations SET fitness = ?, fitness_crc32 = ? "
+                  "WHERE run_id = 1 AND generation = 1", b"", "?crc")  # fmt: skip
+    for command in ("show", "export"):
+        line = assert_one_error_line(cli(command, "heb-s3", "--db", path), "run 1 (heb-s3)",
+                                     "generation 1 holds 0 values")  # fmt: skip
+        assert "reshape" not in line
+
+    es_state = ESState(np.zeros(7), np.zeros(7), np.zeros(7), 1, 0.1, 0.1, 2).to_bytes()
+    table = encode_array(np.zeros((3, 5)))
+    cases = [
+        ("UPDATE runs SET config = json_set(config, '$.popsize', 3) WHERE id = 2", (),
+         "run 2 (static-s1): stored config is not a valid RunConfig (popsize must be even"),
+        ("UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE run_id = 1 AND "
+         "generation = 1", (b"", "?crc"),
+         "generations.fitness of run 'heb-s3' (id 1), generation 1, holds 0 fitness values, "
+         "not the config's popsize 4"),
+        ("UPDATE checkpoints SET state = ?, state_crc32 = ? WHERE run_id = 2", (es_state, "?crc"),
+         "checkpoints.state of run 'static-s1' (id 2), generation 1, holds 7 parameters; the "
+         "network then had"),
+        ("UPDATE merge_events SET rule_table_after = ?, rule_table_after_crc32 = ? WHERE "
+         "run_id = 1", (table, "?crc"),
+         "merge_events.rule_table_after of run 'heb-s3' (id 1), generation 1, has shape (3, 5), "
+         "not (8, 5)"),
+        ("UPDATE rule_assignments SET rule_index = ?, rule_index_crc32 = ? WHERE run_id = 1 AND "
+         "version = 1", (encode_array(np.full(160, 8, dtype=np.uint8)), "?crc"),
+         "rule_assignments.rule_index of run 'heb-s3' (id 1), assignment version 1 (generation "
+         "1), names rule 8; the run then had 8 rules"),
+        ("UPDATE run_sessions SET provenance = '{' WHERE run_id = 3", (),
+         "table run_sessions row 3: stored provenance is not valid JSON"),
+    ]
+    for statement, parameters, expected in cases:
+        path = damage(sound_db, tmp_path, statement, *parameters)
+        checked = cli("db", "check", "--db", path)
+        assert checked.exit_code == 1 and checked.stdout.count("\n") == 1, checked.stdout
+        assert expected in checked.stdout, checked.stdout

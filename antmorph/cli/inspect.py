@@ -68,9 +68,17 @@ def _summary_json(summary) -> dict:
 @click.option("--limit", type=click.IntRange(min=1), help="At most this many runs.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
 def runs(db, states, presets, tags, name, sort, limit, as_json):
-    """List runs: state (STALE = its process died; resumable), progress, best mean, tags."""
+    """List runs: state (STALE = its process died; resumable), progress, best mean, tags.
+
+    A run whose stored record is damaged is left out of the listing and named on stderr after
+    it, one `error:` line each (exit status 1).
+    """
+    damaged: list[str] = []
     with open_store(db) as store, store.reading():
-        summaries = store.find_runs(states=states, presets=presets, tags=tags, name=name)
+        summaries = store.find_runs(
+            states=states, presets=presets, tags=tags, name=name, damaged=damaged
+        )
+    click.get_current_context().call_on_close(lambda: _refuse_damaged(damaged))
     summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
     summaries = summaries[:limit] if limit else summaries
     if as_json:
@@ -99,6 +107,14 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
             str(run.parent_run_id or "-"), ", ".join(run.tags) or "-",
         )))  # fmt: skip
     Console().print(table)
+
+
+def _refuse_damaged(damaged: list[str]) -> None:
+    """Once the readable runs are listed: one `error:` line per damaged run, exit status 1."""
+    for line in damaged:
+        click.echo(f"error: {line}", err=True)
+    if damaged:
+        raise SystemExit(1)
 
 
 @click.command()

@@ -79,7 +79,7 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
             "config": run.config,
             "config_hash": run.config_hash,
             "status": run.status.value,
-            "final_mean": None if checkpoint is None else _final_mean(checkpoint.state),
+            "final_mean": None if checkpoint is None else _final_mean(store, run, checkpoint),
         },
         "generations": generations,
         "merge_events": merges,
@@ -127,10 +127,22 @@ def _evaluations(batches) -> list[dict]:
     ]
 
 
-def _final_mean(state: bytes) -> list:
-    from antmorph.es import ESState
+def _final_mean(store: RunStore, run, checkpoint) -> list:
+    """The ES mean of the last checkpoint; a state that passes its checksum yet does not decode
+    is one line naming the run (`antmorph db check` finds it too)."""
+    import struct
 
-    return _floats(ESState.from_bytes(state).mean)
+    from antmorph.es import ESState
+    from antmorph.store import DamagedRecordError
+
+    try:
+        return _floats(ESState.from_bytes(checkpoint.state).mean)
+    except (ValueError, struct.error) as error:
+        raise DamagedRecordError(
+            f"run {run.id} ({run.name}): the checkpoint of generation {checkpoint.generation} is "
+            f"not an ES state ({error}), in {store.location}; `antmorph db check` lists every "
+            "damaged record"
+        ) from error
 
 
 def generations_csv(data: dict) -> str:

@@ -15,6 +15,7 @@ from antmorph.store.arrays import decode_array, decode_float64, encode_array, en
 from antmorph.store.engine import DATABASE_ENV, DEFAULT_DATABASE, database_url
 from antmorph.store.errors import (
     CorruptBlobError,
+    DamagedRecordError,
     DuplicateRunNameError,
     InvalidRunNameError,
     MissingDatabaseError,
@@ -66,6 +67,7 @@ __all__ = [
     "BranchPoint",
     "Checkpoint",
     "CorruptBlobError",
+    "DamagedRecordError",
     "DuplicateRunNameError",
     "EvaluationBatch",
     "EvaluationEpisode",

@@ -63,11 +63,16 @@ class CorruptBlobError(StoreError):
     """A stored blob does not match the checksum written with it: the data changed on disk."""
 
 
+class DamagedRecordError(StoreError):
+    """Stored data that passes its checksum but cannot be what the run wrote: JSON that does not
+    parse, a blob whose shape does not fit the run's config (antmorph.store.validity)."""
+
+
 class RunTakenOverError(StoreError):
     """Another process resumed this run: this one must stop writing it."""
 
 
-class RunDeletedError(StoreError):
+class RunDeletedError(UnknownRunError):
     """The run this process writes was deleted under it (by hand: ``antmorph rm`` refuses a run
     whose holder is alive): it stops at its next commit, and nothing more is stored."""
 

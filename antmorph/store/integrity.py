@@ -14,9 +14,13 @@ costs 10 ms. It does not protect against deliberate edits (nothing in a file you
 
 from __future__ import annotations
 
+import json
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
+
+from antmorph.store.errors import DamagedRecordError
 
 BLOBS: dict[str, tuple[str, ...]] = {
     "generations": ("fitness",),
@@ -78,3 +82,40 @@ def position(table: str, row) -> str:
         made = "run start" if row.generation is None else f"generation {row.generation}"
         return f"assignment version {row.version} ({made})"
     return f"generation {row.generation}"
+
+
+class UnreadableJSON:
+    """What a JSON column reads as when its stored text does not parse (a hand edit, a tool
+    that wrote half of it): the row still loads, so a listing can show the other runs, and the
+    reader that needs the value names the run (:class:`DamagedRecordError`). Anything else that
+    touches it gets that error too, one line, never a traceback from deep inside a report."""
+
+    __slots__ = ("reason", "text")
+
+    def __init__(self, text: str | bytes, reason: str) -> None:
+        self.text, self.reason = text, reason
+
+    def refuse(self, *_args: object, **_kwargs: object):
+        raise DamagedRecordError(
+            f"a stored JSON value is not valid JSON ({self.reason}); `antmorph db check` names "
+            "its row"
+        )
+
+    __getitem__ = __iter__ = __len__ = __contains__ = refuse
+
+    def __getattr__(self, name: str):  # .get, .items, .keys …
+        if name.startswith("__"):
+            raise AttributeError(name)
+        self.refuse()
+
+    def __repr__(self) -> str:
+        return f"UnreadableJSON({self.reason!r})"
+
+
+def read_json(text: str | bytes) -> Any:
+    """The engine's JSON reader (``json_deserializer``): :class:`UnreadableJSON` for text that
+    does not parse, instead of an error that names no row."""
+    try:
+        return json.loads(text)
+    except ValueError as error:
+        return UnreadableJSON(text, str(error))

@@ -28,7 +28,7 @@ from sqlalchemy.engine import URL
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
-from antmorph.store import arrays, integrity, liveness
+from antmorph.store import arrays, integrity, liveness, validity
 from antmorph.store.engine import (
     BUSY_TIMEOUT_S,
     database_url,
@@ -40,6 +40,7 @@ from antmorph.store.engine import (
 )
 from antmorph.store.errors import (
     CorruptBlobError,
+    DamagedRecordError,
     DuplicateRunNameError,
     InvalidRunNameError,
     ReadOnlyDatabaseError,
@@ -362,11 +363,15 @@ class RunStore:
         """What the run was made with and resumed under: one record per start, branch and
         resume, oldest first. A run made before schema 5 has one, from its stored provenance."""
         with self._transaction(write=False) as session:
-            Run.find_or_raise(session, run_id, self.location)
-            return [
+            run = Run.find_or_raise(session, run_id, self.location)
+            records = [
                 ProvenanceRecord(row.kind, row.recorded_at, row.generation, row.provenance)
                 for row in RunSession.of_run(session, run_id)
             ]
+        for record in records:
+            if isinstance(record.provenance, integrity.UnreadableJSON):
+                raise self._damaged(run, f"provenance of its {record.kind}", record.provenance)
+        return records
 
     def kept_checkpoints(self, run_id: int) -> dict[int, Checkpoint]:
         """Every checkpoint the run keeps (its snapshots and its rolling latest), by generation;
@@ -511,19 +516,35 @@ class RunStore:
 
     # -- lookups and reports --------------------------------------------------------------------
 
-    def get_run(self, ref: int | str) -> RunInfo:
-        """A run by id or name."""
+    def get_run(self, ref: int | str, *, readable: bool = True) -> RunInfo:
+        """A run by id or name; :class:`DamagedRecordError` naming it if its stored config or
+        provenance does not parse (``readable=False``: no matter, for ``antmorph rm``, whose
+        RunInfo then holds :class:`~antmorph.store.integrity.UnreadableJSON` there)."""
         with self._transaction(write=False) as session:
-            return self._run_info(Run.find_or_raise(session, ref, self.location), time.time())
+            run = Run.find_or_raise(session, ref, self.location)
+            if readable:
+                self._require_readable(run)
+            return self._run_info(run, time.time())
 
-    def list_runs(self) -> list[RunSummary]:
-        """Every run with its last generation and best mean fitness, in id order."""
+    def list_runs(self, *, damaged: list[str] | None = None) -> list[RunSummary]:
+        """Every run with its last generation and best mean fitness, in id order.
+
+        A run whose stored config or provenance does not parse raises
+        :class:`DamagedRecordError` naming it; with a ``damaged`` list, it is left out and
+        that one-line message appended instead (``antmorph runs`` lists the others)."""
         now = time.time()
+        summaries = []
         with self._transaction(write=False) as session:
-            return [
-                RunSummary(self._run_info(run, now), last, best)
-                for run, last, best in session.execute(Run.select_with_progress())
-            ]
+            for run, last, best in session.execute(Run.select_with_progress()):
+                try:
+                    self._require_readable(run)
+                except DamagedRecordError as error:
+                    if damaged is None:
+                        raise
+                    damaged.append(str(error))
+                    continue
+                summaries.append(RunSummary(self._run_info(run, now), last, best))
+        return summaries
 
     def stale_runs(self) -> list[RunInfo]:
         """RUNNING runs whose process died (its holder is gone from this host, or on another
@@ -537,10 +558,18 @@ class RunStore:
     def generations(self, run_id: int) -> GenerationCurves:
         """All generation curves of a run, from one query; every fitness blob is checked."""
         with self._transaction(write=False) as session:
-            Run.find_or_raise(session, run_id, self.location)
+            run = Run.find_or_raise(session, run_id, self.location)
             rows = Generation.curves(session, run_id)
             for row in rows:
                 self._verified(session, "generations", row, "fitness", run_id=run_id)
+            odd = validity.fitness_problem([len(row.fitness) for row in rows])
+            if odd is not None:
+                raise DamagedRecordError(
+                    f"run {run.id} ({run.name}): generations.fitness of generation "
+                    f"{rows[odd].generation} holds {len(rows[odd].fitness) / 8:g} values where "
+                    f"generation {rows[0].generation} holds {len(rows[0].fitness) / 8:g}, in "
+                    f"{self.location}; `antmorph db check` lists every damaged record"
+                )
         columns = dict(zip(rows[0]._fields, zip(*rows))) if rows else {}
 
         def column(name: str, dtype: type) -> np.ndarray:
@@ -711,13 +740,15 @@ class RunStore:
         presets: Sequence[str] = (),
         tags: Sequence[str] = (),
         name: str | None = None,
+        damaged: list[str] | None = None,
     ) -> list[RunSummary]:
         """:meth:`list_runs` narrowed: any of ``states`` (STALE included) and ``presets``, every
-        one of ``tags``, and names matching the shell pattern ``name`` (``*``, ``?``, ``[…]``)."""
+        one of ``tags``, and names matching the shell pattern ``name`` (``*``, ``?``, ``[…]``).
+        ``damaged`` as for :meth:`list_runs`."""
         wanted = {state.upper() for state in states}
         return [
             summary
-            for summary in self.list_runs()
+            for summary in self.list_runs(damaged=damaged)
             if (not wanted or summary.run.state in wanted)
             and (not presets or summary.run.preset in presets)
             and set(tags) <= set(summary.run.tags)
@@ -729,12 +760,17 @@ class RunStore:
     def check(self) -> list[str]:
         """Every problem in the database, one line each; empty when it is sound.
 
-        Each blob against its checksum (one blob in memory at a time), and on SQLite the file's
-        own structure (``PRAGMA integrity_check``) and its foreign keys.
+        Each blob against its checksum (one blob in memory at a time); what readers rely on
+        beyond that (:mod:`antmorph.store.validity`: JSON that parses, a config that is a
+        RunConfig, blob shapes that fit it); and on SQLite the file's own structure (``PRAGMA
+        integrity_check``) and its foreign keys.
         """
         problems: list[str] = []
         with self.reading(), self._transaction(write=False) as session:
             names = dict(session.execute(sa.select(Run.id, Run.name)).all())
+            problems.extend(validity.json_problems(session, self.location, names))
+            for run in session.execute(sa.select(*validity.RUN_COLUMNS).order_by(Run.id)):
+                problems.extend(validity.run_problems(session, self.location, run))
             tables = {model.__tablename__: model for model in
                       (Generation, CheckpointRow, RuleAssignment, MergeEvent)}  # fmt: skip
             for table, columns in integrity.BLOBS.items():
@@ -861,12 +897,12 @@ class RunStore:
         """The run this process writes, locked, once it is sure it still holds it. A run deleted
         under it (``rm`` refuses a live holder: by hand, then) is :class:`RunDeletedError`, one
         taken over :class:`RunTakenOverError`; either way the holder stops, storing nothing."""
-        run = Run.find(session, run_id, for_update=True)
-        if run is None:
-            name = self._held.get(run_id)
+        if run_id not in self._held:  # not a run this store made or resumed: look it up
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+        elif (run := Run.find(session, run_id, for_update=True)) is None:
             raise RunDeletedError(
-                f"run {run_id}{'' if name is None else f' ({name})'} was deleted while it "
-                "trained; nothing more is stored"
+                f"run {run_id} ({self._held[run_id]}) was deleted while it trained; nothing "
+                "more is stored"
             )
         self._require_holder(run)
         self._held[run.id] = run.name  # renamed meanwhile: the holder's lines use the new name
@@ -923,6 +959,18 @@ class RunStore:
         def blob(column: str) -> bytes:
             return self._verified(session, "merge_events", event, column)
 
+        try:
+            return self._decoded_merge_event(event, blob)
+        except (ValueError, TypeError, EOFError) as error:  # numpy's words for a bad npy record
+            run = session.get(Run, event.run_id)
+            raise DamagedRecordError(
+                f"run {event.run_id} ({None if run is None else run.name}): the merge event of "
+                f"generation {event.generation} does not decode ({error}), in {self.location}; "
+                "`antmorph db check` lists every damaged record"
+            ) from error
+
+    @staticmethod
+    def _decoded_merge_event(event: MergeEvent, blob) -> MergeEventRecord:
         return MergeEventRecord(
             id=event.id,
             run_id=event.run_id,
@@ -934,6 +982,19 @@ class RunStore:
             inertia=event.inertia,
             cluster_sizes=arrays.decode_indices(blob("cluster_sizes")),
             recorded_at=event.recorded_at,
+        )
+
+    def _require_readable(self, run: Run) -> None:
+        """Refuse, naming the run, a run whose stored config or provenance does not parse."""
+        for column in ("config", "provenance"):
+            value = getattr(run, column)
+            if isinstance(value, integrity.UnreadableJSON):
+                raise self._damaged(run, column, value)
+
+    def _damaged(self, run: Run, what: str, value: integrity.UnreadableJSON) -> StoreError:
+        return DamagedRecordError(
+            f"run {run.id} ({run.name}): stored {what} is not valid JSON ({value.reason}), in "
+            f"{self.location}; `antmorph db check` lists every damaged record"
         )
 
     def _run_info(self, run: Run, now: float) -> RunInfo:
@@ -1016,22 +1077,29 @@ def _holder_columns(holder: Holder) -> dict[str, Any]:
 
 
 def _check_name(name: str) -> None:
-    """Names are what people type: not empty, not all digits (those read as run ids)."""
-    if not name or not name.strip():
-        raise InvalidRunNameError("a run name cannot be empty")
+    """Names are what people type and read back: not empty, no surrounding spaces or control
+    characters (antmorph.text.name_problem), not all digits (those read as run ids)."""
+    from antmorph.text import name_problem, shown
+
+    if len(name) > 256:
+        raise InvalidRunNameError(f"a run name has at most 256 characters, got {len(name):,}")
+    problem = name_problem(name)
+    if problem is not None:
+        raise InvalidRunNameError(problem)
     if name.isdigit():
         raise InvalidRunNameError(
-            f"a run name cannot be all digits ({name!r} would read as a run id); "
-            f"try {'run-' + name!r}"
+            f"a run name cannot be all digits ({shown(name)} would read as a run id); "
+            f"try {shown('run-' + name)}"
         )
-    if len(name) > 256:
-        raise InvalidRunNameError(f"a run name has at most 256 characters, got {len(name)}")
 
 
 def _check_tag(tag: str) -> None:
-    if not tag or tag != tag.strip() or len(tag) > MAX_TAG_LENGTH:
+    from antmorph.text import name_problem, shown
+
+    if not tag or name_problem(tag, "a tag") is not None or len(tag) > MAX_TAG_LENGTH:
         raise InvalidRunNameError(
-            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces, got {tag!r}"
+            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces or control "
+            f"characters, got {shown(tag)}"
         )
 
 
@@ -1055,11 +1123,12 @@ def _evaluation_row(batch_id: int, episode: EvaluationEpisode) -> dict[str, Any]
 
 
 def _describe_protocol(definition: dict[str, Any]) -> str:
-    bodies = definition.get("bodies", ())
-    return (
-        f"{len(bodies)} bodies × {definition.get('episodes')} episodes × "
-        f"{definition.get('max_steps')} steps"
-    )
+    from antmorph.text import plural
+
+    counts = ((len(definition.get("bodies", ())), "body"),
+              (definition.get("episodes"), "episode"), (definition.get("max_steps"), "step"))
+    return " × ".join(plural(n, noun) if isinstance(n, int) else f"{n} {noun}s"
+                      for n, noun in counts)  # fmt: skip
 
 
 def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:

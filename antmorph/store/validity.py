@@ -1,0 +1,271 @@
+"""What every reader relies on beyond the checksums: JSON that parses, a run config that is a
+:class:`~antmorph.presets.RunConfig`, and blobs whose shapes fit it.
+
+A checksum says the bytes are those that were written; it cannot say they were right. A config
+edited by hand into invalid JSON, or an empty fitness blob written with its own CRC, passes it,
+and then every reader fails without naming the run. ``antmorph db check``
+(:meth:`antmorph.store.RunStore.check`) runs :func:`json_problems` and :func:`run_problems`;
+readers raise :class:`~antmorph.store.errors.DamagedRecordError` naming the run where they meet
+such data.
+
+The shapes, from the run's config and its merges: every fitness vector holds ``popsize``
+values; every checkpoint is an ES state of as many parameters as the network had then (the
+weights of a static network; rules in force × rule width otherwise); every rule assignment has
+one rule index per connection, each below the rules of its version; every merge's tables are
+(rules before × width) and (rules after × width), its cluster sizes one per new rule, summing
+to the rules before. A run whose config is not antmorph's (no ``model``: stored through the
+store's API) has its JSON checked, not its shapes. Fitness and checkpoint blobs are measured in
+the database (``length``, a header prefix), never loaded whole.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import sqlalchemy as sa
+from sqlalchemy.orm import Session
+
+from antmorph.store import arrays
+from antmorph.store.models import Checkpoint, Generation, MergeEvent, RuleAssignment, Run
+
+JSON_COLUMNS: dict[str, tuple[str, ...]] = {
+    "runs": ("config", "provenance"),
+    "run_sessions": ("provenance",),
+    "evaluation_protocols": ("definition",),
+    "studies": ("settings", "throughput"),
+    "study_tasks": ("spec",),
+}
+"""Every JSON column, by table (each table's key is ``id``)."""
+
+ES_HEADER = struct.Struct("<4sHqqqdd")
+"""The head of an ES state (antmorph.es.ESState.to_bytes): magic, format, n, t, generation, σ,
+lr; then 3 × n float64 (mean, Adam's m and v)."""
+ES_MAGIC = b"AMES"
+
+RUN_COLUMNS = (
+    Run.id, Run.name, Run.seed, sa.type_coerce(Run.config, sa.Text).label("config"),
+    Run.branched_from_merge_id,
+)  # fmt: skip
+"""What :func:`run_problems` reads of each run: the config as stored, parsed here."""
+
+
+def json_problems(session: Session, location: str, names: dict[int, str]) -> Iterator[str]:
+    """Every stored JSON value that does not parse, one line each. The text is read as stored
+    (SQLite keeps JSON as text; a PostgreSQL json column cannot hold anything else)."""
+    connection = session.connection()
+    tables = set(sa.inspect(connection).get_table_names())
+    for table, columns in JSON_COLUMNS.items():
+        if table not in tables:
+            continue
+        listed = ", ".join(columns)
+        for row in connection.exec_driver_sql(f"SELECT id, {listed} FROM {table} ORDER BY id"):
+            for column, value in zip(columns, row[1:]):
+                reason = json_reason(value)
+                if reason is None:
+                    continue
+                where = (
+                    f"run {row[0]} ({names.get(row[0])})" if table == "runs"
+                    else f"table {table} row {row[0]}"
+                )  # fmt: skip
+                yield f"{location}: {where}: stored {column} is not valid JSON ({reason})"
+
+
+def json_reason(value: Any) -> str | None:
+    """Why a stored JSON text does not parse; ``None`` when it does (or was parsed already)."""
+    if not isinstance(value, (str, bytes)):
+        return None
+    try:
+        json.loads(value)
+    except ValueError as error:
+        return str(error)
+    return None
+
+
+def run_problems(session: Session, location: str, run: sa.Row) -> Iterator[str]:
+    """Everything about one run's config and blob shapes that readers would trip on."""
+    config = run.config
+    if isinstance(config, (str, bytes)):  # SQLite's text; PostgreSQL's driver parses json
+        if json_reason(config) is not None:
+            return  # json_problems has said why
+        config = json.loads(config)
+    if not isinstance(config, dict):
+        yield f"{location}: run {run.id} ({run.name}): stored config is not a JSON object"
+        return
+    if "model" not in config:  # stored through the API with a config of its own
+        return
+    from antmorph.presets import RunConfig
+
+    try:
+        spec = RunConfig.from_dict(config).policy_spec(run.seed)
+    except (TypeError, ValueError) as error:
+        yield f"{location}: run {run.id} ({run.name}): stored config is not a valid RunConfig " \
+              f"({error})"  # fmt: skip
+        return
+    shapes = _Shapes(session, location, run, spec)
+    yield from shapes.fitness(int(config["popsize"]))
+    yield from shapes.checkpoints()
+    yield from shapes.assignments()
+    yield from shapes.merges()
+
+
+class _Shapes:
+    """The expected shapes of one run's blobs, and the rows that do not have them."""
+
+    def __init__(self, session: Session, location: str, run: sa.Row, spec) -> None:
+        self.session, self.location, self.run, self.spec = session, location, run, spec
+        self.events = session.execute(
+            sa.select(MergeEvent.generation, MergeEvent.rules_before, MergeEvent.rules_after)
+            .where(MergeEvent.run_id == run.id)
+            .order_by(MergeEvent.generation)
+        ).all()
+        self.start_rules = spec.n_rules
+        if run.branched_from_merge_id is not None:
+            parent = session.get(MergeEvent, run.branched_from_merge_id)
+            self.start_rules = None if parent is None else parent.rules_after
+
+    def problem(self, table: str, column: str, where: str, what: str) -> str:
+        return (
+            f"damaged data in {self.location}: {table}.{column} of run {self.run.name!r} "
+            f"(id {self.run.id}), {where}, {what}"
+        )
+
+    def rules_at(self, generation: int) -> int | None:
+        """Rules in force after ``generation`` (its merge included)."""
+        rules = self.start_rules
+        for event in self.events:
+            if event.generation <= generation:
+                rules = event.rules_after
+        return rules
+
+    def parameters_at(self, generation: int) -> int | None:
+        if self.spec.kind == "static":
+            return self.spec.n_connections
+        rules = self.rules_at(generation)
+        return None if rules is None else rules * self.spec.rule_width
+
+    def fitness(self, popsize: int) -> Iterator[str]:
+        query = (
+            sa.select(Generation.generation, sa.func.length(Generation.fitness))
+            .where(Generation.run_id == self.run.id)
+            .order_by(Generation.generation)
+        )
+        for generation, size in self.session.execute(query):
+            if size != 8 * popsize:
+                yield self.problem(
+                    "generations", "fitness", f"generation {generation}",
+                    f"holds {size / 8:g} fitness values, not the config's popsize {popsize}",
+                )  # fmt: skip
+
+    def checkpoints(self) -> Iterator[str]:
+        query = (
+            sa.select(
+                Checkpoint.generation,
+                sa.func.length(Checkpoint.state),
+                sa.func.substr(Checkpoint.state, 1, ES_HEADER.size),
+            )
+            .where(Checkpoint.run_id == self.run.id)
+            .order_by(Checkpoint.generation)
+        )
+        for generation, size, head in self.session.execute(query):
+            what = self._state_problem(generation, size, bytes(head or b""))
+            if what is not None:
+                yield self.problem("checkpoints", "state", f"generation {generation}", what)
+
+    def _state_problem(self, generation: int, size: int, head: bytes) -> str | None:
+        if len(head) < ES_HEADER.size or head[:4] != ES_MAGIC:
+            return f"is not an ES state ({size} bytes)"
+        n = ES_HEADER.unpack(head)[2]
+        if size != ES_HEADER.size + 3 * 8 * n:
+            return f"is an ES state of {size} bytes, where {n} parameters take " \
+                   f"{ES_HEADER.size + 24 * n}"  # fmt: skip
+        expected = self.parameters_at(generation)
+        if expected is not None and n != expected:
+            return f"holds {n} parameters; the network then had {expected}"
+        return None
+
+    def assignments(self) -> Iterator[str]:
+        made_by = {event.generation: event.rules_after for event in self.events}
+        keys = self.session.execute(
+            sa.select(RuleAssignment.id, RuleAssignment.version, RuleAssignment.generation)
+            .where(RuleAssignment.run_id == self.run.id)
+            .order_by(RuleAssignment.version)
+        ).all()
+        for key, version, generation in keys:
+            blob = self.session.scalar(
+                sa.select(RuleAssignment.rule_index).where(RuleAssignment.id == key)
+            )
+            rules = self.start_rules if generation is None else made_by.get(generation)
+            where = f"assignment version {version} " + (
+                "(run start)" if generation is None else f"(generation {generation})"
+            )
+            what = _assignment_problem(blob, self.spec.n_connections, rules)
+            if what is not None:
+                yield self.problem("rule_assignments", "rule_index", where, what)
+
+    def merges(self) -> Iterator[str]:
+        width = self.spec.rule_width
+        for event in self.events:
+            row = self.session.execute(
+                sa.select(MergeEvent.cluster_sizes, MergeEvent.rule_table_before,
+                          MergeEvent.rule_table_after)
+                .where(MergeEvent.run_id == self.run.id,
+                       MergeEvent.generation == event.generation)
+            ).one()  # fmt: skip
+            expected = {
+                "rule_table_before": (event.rules_before, width),
+                "rule_table_after": (event.rules_after, width),
+                "cluster_sizes": (event.rules_after,),
+            }
+            for column, shape in expected.items():
+                what = _array_problem(getattr(row, column), shape)
+                if what is None and column == "cluster_sizes":
+                    total = int(arrays.decode_indices(row.cluster_sizes).sum())
+                    if total != event.rules_before:
+                        what = f"sums to {total}, not the {event.rules_before} rules merged"
+                if what is not None:
+                    yield self.problem(
+                        "merge_events", column, f"generation {event.generation}", what
+                    )
+
+
+def _decoded(blob: bytes) -> np.ndarray | str:
+    try:
+        return arrays.decode_array(blob)
+    except (ValueError, TypeError, EOFError) as error:
+        return f"is not an npy array ({error})"
+
+
+def _array_problem(blob: bytes, shape: tuple[int, ...]) -> str | None:
+    array = _decoded(blob)
+    if isinstance(array, str):
+        return array
+    if array.shape != shape:
+        return f"has shape {array.shape}, not {shape}"
+    return None
+
+
+def _assignment_problem(blob: bytes, connections: int, rules: int | None) -> str | None:
+    array = _decoded(blob)
+    if isinstance(array, str):
+        return array
+    if array.shape != (connections,):
+        return f"has shape {array.shape}, not one rule per connection ({connections},)"
+    if array.dtype.kind not in "iu":
+        return f"holds {array.dtype} values, not rule indices"
+    if rules is not None and array.size and int(array.max()) >= rules:
+        return f"names rule {int(array.max())}; the run then had {rules} rules"
+    return None
+
+
+def fitness_problem(sizes: list[int]) -> int | None:
+    """The index of the first fitness blob whose length differs from the first's (or is not a
+    whole number of float64), ``None`` when they can be read as one array."""
+    for index, size in enumerate(sizes):
+        if size % 8 or size != sizes[0]:
+            return index
+    return None
+
