@@ -10,7 +10,6 @@ import click
 
 from antmorph.cli.inspect import _ref
 from antmorph.cli.options import db_option, open_store
-from antmorph.text import plural
 
 
 @click.command()
@@ -27,7 +26,7 @@ def rm(run_refs, db, yes):
     """
     with open_store(db) as store:
         with store.reading():
-            runs = [store.get_run(_ref(ref)) for ref in run_refs]
+            runs = [store.get_run(_ref(ref), readable=False) for ref in run_refs]  # damaged too
             named = {run.id for run in runs}
             branches = {
                 branch.id: branch
@@ -39,7 +38,7 @@ def rm(run_refs, db, yes):
         if branches and not yes:
             listed = ", ".join(f"{b.id} {b.name!r}" for b in branches.values())
             if not _confirm(
-                f"{plural(len(branches), 'branch')} of these runs will be deleted too: {listed}. "
+                f"{len(branches)} branch(es) of these runs will be deleted too: {listed}. "
                 "Delete?"
             ):
                 raise click.ClickException("nothing deleted (not confirmed; --yes does not ask)")

@@ -27,7 +27,6 @@ from antmorph.store import (
     RunStatus,
     RunStore,
 )
-from antmorph.text import plural
 
 METRICS = {
     "original": "original score (standard body, training reward)",
@@ -195,7 +194,7 @@ def build_rows(
         elif not scores.complete:
             row.left_out.append((
                 scores, f"evaluation incomplete ({scores.episodes_stored:,} of "
-                f"{plural(scores.episodes_needed, 'episode')})",
+                f"{scores.episodes_needed:,} episodes)",
             ))  # fmt: skip
         else:
             row.used.append(scores)
