@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import threading
 import time
 from pathlib import Path
@@ -18,15 +19,20 @@ from rich.table import Table
 
 from antmorph.cli.options import (
     MERGE_AT,
+    Integer,
+    Number,
     check_workers,
+    count,
     db_option,
     make_executor,
     open_store,
     parse_bodies,
+    protocol_option,
     with_executor_options,
     with_progress_options,
 )
 from antmorph.cli.progress import Field, progress_reporter
+from antmorph.text import command, parse_int, plural, shown
 
 STUDY_FIELDS = (
     Field("running", "running", keep=2),
@@ -75,20 +81,21 @@ def study() -> None:
 @click.option("--models", default=None,
               help="Comma list of presets [paper, medium: Table 1's eight; quick: static,abcd,"
               "evolve-merge]; a model that merges also gets branches from its first merges.")
-@click.option("--protocol", default=None,
-              help="Evaluation protocol [default: the scale's]: paper, quick, study-quick, one "
-              "stored before, or a NEW name for what --morphologies/--episodes/--episode-steps "
-              "define.")  # fmt: skip
+@protocol_option(None, "Evaluation protocol [default: the scale's]: paper, quick, study-quick, "
+                 "one stored before, or a NEW name for what --morphologies/--episodes/"
+                 "--episode-steps define.")  # fmt: skip
 @click.option("--morphologies", help="Bodies of a new protocol (as `antmorph evaluate`).")
-@click.option("--episodes", type=click.IntRange(min=1), help="Episodes per body of a new protocol.")
-@click.option("--episode-steps", "eval_steps", type=click.IntRange(min=1),
+@click.option("--episodes", type=count(), help="Episodes per body of a new protocol.")
+@click.option("--episode-steps", "eval_steps", type=count(),
               help="Steps per episode of a new protocol.")  # fmt: skip
 @click.option("--set", "settings", multiple=True, metavar="NAME=VALUE",
               help="A setting of every run, over the scale's (repeatable): --set popsize=8.")
 @click.option("--merge-at", type=MERGE_AT,
               help="Merge schedule of the models that merge [default: the paper's, scaled].")
-@click.option("--branches", type=click.IntRange(min=0), default=4, show_default=True,
-              help="Branch from this many of a merging run's first merges (never its last).")
+@click.option("--branches", type=Integer(0, 1000), default=None,
+              help="Branch from this many of a merging run's first merges (never its last; more "
+              "than there are is refused) [default: 4, or all but the last merge where there "
+              "are fewer].")  # fmt: skip
 @click.option("--report-dir", type=click.Path(file_okay=False),
               help="Where the final report task writes Table 1 and the figures [default: "
               "./NAME-report, made absolute now].")  # fmt: skip
@@ -105,16 +112,20 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
     from antmorph.study import build_plan, get_scale
     from antmorph.study.tasks import StudyStore
 
+    if report_dir is not None and not report_dir.strip():
+        raise ValueError("--report-dir is empty: give a directory, e.g. ./quick-report")
     scale = get_scale(scale_name)
     seed_list = _seeds(seeds, scale.seeds)
     model_list = _models(models, scale.models)
     overrides = _overrides(settings)
     with _maybe_store(db) as store:
         chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
-    out = str(Path(report_dir or f"{name}-report").resolve())
+    out = str(Path(f"{name}-report" if report_dir is None else report_dir).resolve())
     plan = build_plan(name, scale, seeds=seed_list, models=model_list, protocol=chosen,
                       overrides=overrides, merge_at=merge_at, branches=branches,
                       report_dir=out, figures=figures)  # fmt: skip
+    _check_report_dir(Path(out), "--report-dir" if report_dir is not None else
+                      "the report directory")  # fmt: skip
     with open_store(db, create=True) as store, StudyStore(store.url) as studies:
         if name in studies.names() and studies.get(name).plan_hash == plan.hash:
             created = False
@@ -127,9 +138,10 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
     branched = sum(t.kind == "branch" for t in plan.tasks)
     verb = "created" if created else "exists, unchanged:"
     click.echo(
-        f"study {name} {verb} {len(plan.tasks)} tasks ({runs} runs, {branched} branches, "
-        f"{runs + branched} evaluations under protocol {chosen.name}, 1 report into {out}); "
-        f"next: antmorph study plan {name}, then antmorph study run {name}", err=True,
+        f"study {name} {verb} {plural(len(plan.tasks), 'task')} ({plural(runs, 'run')}, "
+        f"{plural(branched, 'branch')}, {plural(runs + branched, 'evaluation')} under protocol "
+        f"{chosen.name}, 1 report into {out}); next: {command('study', 'plan', name)}, then "
+        f"{command('study', 'run', name)}", err=True,
     )  # fmt: skip
 
 
@@ -142,7 +154,7 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
 @click.option("--measure", is_flag=True,
               help="Measure this machine's throughput again (otherwise the stored measurement, "
               "made the first time).")  # fmt: skip
-@click.option("--measure-seconds", type=click.FloatRange(min=0.1), default=3.0,
+@click.option("--measure-seconds", type=Number(0.1, 3600.0), default=3.0,
               show_default=True, help="Seconds of episodes per network when measuring.")
 @click.option("--json", "as_json", is_flag=True, help="Print the estimate as JSON.")
 def plan_command(name, db, cores, measure, measure_seconds, as_json):
@@ -311,7 +323,7 @@ def list_command(db):
 @study.command(name="run")
 @click.argument("name")
 @db_option
-@click.option("--concurrent-runs", "concurrent", type=click.IntRange(min=1), default=1,
+@click.option("--concurrent-runs", "concurrent", type=Integer(1, 1000), default=1,
               show_default=True,
               help="Tasks at once in this process. On Ray they share the cluster's actors, so "
               "one run's ES update overlaps the others' rollouts (4 or more on a cluster); on "
@@ -355,12 +367,13 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
     counts = final.counts()
     if outcome.interrupted:
         reporter.summary(f"interrupted: {counts['DONE']}/{total} tasks done; continue with "
-                         f"`antmorph study run {name}`", event="interrupted")  # fmt: skip
+                         f"`{command('study', 'run', name)}`", event="interrupted")  # fmt: skip
         raise SystemExit(130)
     if counts["FAILED"]:
-        first = outcome.failed[0] if outcome.failed else f"see antmorph study show {name}"
-        raise ValueError(f"study {name}: {counts['FAILED']} tasks failed ({first}); fix, then "
-                         f"`antmorph study run {name} --retry-failed`")  # fmt: skip
+        first = outcome.failed[0] if outcome.failed else f"see {command('study', 'show', name)}"
+        again = command("study", "run", name, "--retry-failed")
+        raise ValueError(f"study {name}: {plural(counts['FAILED'], 'task')} failed ({first}); "
+                         f"fix, then `{again}`")  # fmt: skip
     if final.done:
         out = final.settings.get("report_dir")
         reporter.summary(f"study {name} done: {total} tasks in {seconds:.0f} s here; report in "
@@ -397,23 +410,46 @@ def report(name, db, out):
 
 
 def _seeds(text: str | None, default: int) -> list[int]:
+    """``5``: seeds 0-4; ``0,1,2``: those seeds. Zero seeds, or more than a study may have, are
+    refused (build_plan)."""
+    from antmorph.study.plan import MAX_SEEDS
+
     if text is None:
         return list(range(default))
     values = _int_list(text, "--seeds")
     if len(values) == 1 and "," not in text:
+        if not 1 <= values[0] <= MAX_SEEDS:
+            raise ValueError(f"--seeds {shown(text)}: a study has 1 … {MAX_SEEDS:,} seeds (a "
+                             "count such as 5, or a list such as 0,1,2)")  # fmt: skip
         return list(range(values[0]))
     return values
 
 
 def _int_list(text: str, option: str) -> list[int]:
+    """Integers in ASCII digits, comma-separated; none, or a negative one, is refused."""
     try:
-        values = [int(part) for part in text.split(",") if part.strip()]
+        values = [parse_int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise ValueError(f"{option} takes a count or a comma list of integers, got {text!r}") \
-            from None
+        raise ValueError(f"{option} takes a count or a comma list of integers (digits 0-9), "
+                         f"got {shown(text)}") from None  # fmt: skip
     if not values or any(v < 0 for v in values):
-        raise ValueError(f"{option} takes non-negative integers, got {text!r}")
+        raise ValueError(f"{option} takes non-negative integers, got {shown(text)}")
     return values
+
+
+def _check_report_dir(directory: Path, what: str) -> None:
+    """The report directory must be creatable and writable now, not when the report task
+    fails at the end of a study: its nearest existing ancestor is a writable directory."""
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a "
+                         "directory")  # fmt: skip
+    if not os.access(existing, os.W_OK | os.X_OK):
+        verb = "written" if existing == directory else "created"
+        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable "
+                         "here")  # fmt: skip
 
 
 def _models(text: str | None, default) -> list[str]:

@@ -1,0 +1,351 @@
+"""What a user types is checked before anything starts (issue 18, "inputs"): numbers in ASCII
+digits and within ranges a user can read, names without control characters, no empty value
+taken for the default; hints that keep the database; lookups that say what exists.
+
+Every refusal is one `error:` line, exit status 1, and a database left byte-identical. Runs are
+tiny (popsize 4, hidden 4,4, 50 steps) and in-process (the `cli` fixture of tests/conftest.py).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import shlex
+import shutil
+import sqlite3
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from conftest import assert_one_error_line
+
+TINY = [
+    "--generations", "2", "--popsize", "4", "--episode-steps", "50", "--set", "n_rules=16",
+    "--set", "hidden=4,4", "--merge-at", "1", "--executor", "serial", "--quiet",
+]  # fmt: skip
+TINY_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
+
+
+def invoke(*args: str, env: dict[str, str] | None = None):
+    from antmorph.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args], env=env, catch_exceptions=False)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory) -> Path:
+    """Run 1 'mine' (demo, a merge after generation 1) evaluated under protocol 'tiny' (two
+    bodies, one 5-step episode each), and run 2 'other' (demo-hml) never evaluated; folded into
+    one file, so that its bytes are the database."""
+    db = tmp_path_factory.mktemp("stored") / "runs.db"
+    for preset, name in (("demo", "mine"), ("demo-hml", "other")):
+        result = invoke("run", "--preset", preset, *TINY, "--name", name, "--db", db)
+        assert result.exit_code == 0, result.stderr
+    result = invoke("evaluate", "mine", "--protocol", "tiny", "--morphologies",
+                    "standard,FL-0.35", *TINY_EVALUATION, "--db", db)  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    sqlite3.connect(db).close()
+    return db
+
+
+@pytest.fixture
+def copy(stored, tmp_path) -> Path:
+    """A copy of the stored database that a test may change."""
+    target = tmp_path / "copy.db"
+    shutil.copy(stored, target)
+    return target
+
+
+def refused(cli, db: Path, *args: str, fragments=()) -> str:
+    """``antmorph ARGS --db DB`` is one error line (with each fragment), the database intact."""
+    before = digest(db)
+    line = assert_one_error_line(cli(*args, "--db", db), *fragments)
+    assert digest(db) == before, args
+    return line
+
+
+# -- item 1: numbers in ASCII digits, counts with upper bounds ----------------------------------
+
+
+RUN = ("run", "--preset", "demo", *TINY)
+EVALUATE = ("evaluate", "mine", "--morphologies", "standard", *TINY_EVALUATION)
+
+
+@pytest.mark.parametrize("args", [
+    (*RUN, "--popsize", "８"), (*RUN, "--generations", "２"), (*RUN, "--seed", "７"),
+    (*RUN, "--set", "checkpoint_every=８"), (*RUN, "--set", "hidden=６４,32"),
+    (*RUN, "--set", "sigma_init=０.1"), (*RUN, "--merge-at", "１"),
+    (*RUN, "--episode-steps", "1_000"), (*RUN, "--executor", "pool", "--workers", "２"),
+    ("branch", "--from-merge", "１", "--executor", "serial", "--quiet"),
+    ("runs", "--limit", "３"), (*EVALUATE, "--episodes", "２"), ("show", "１"),
+    ("study", "create", "s", "--seeds", "３"), ("study", "create", "s", "--seeds", "0,１"),
+    ("render", "mine", "--steps", "５"), ("render", "mine", "--size", "６４x48"),
+    (*EVALUATE, "--morphologies", "０.4/0.4/0.38/0.4"),
+])  # fmt: skip
+def test_numbers_are_read_in_ascii_digits_only(cli, copy, tmp_path, monkeypatch, args):
+    """int('８') == 8 and float('０.4') == 0.4 in Python: such a value was stored as a number
+    nobody typed. Before: `--popsize ８` trained a population of 8, `show １` showed run 1."""
+    monkeypatch.chdir(tmp_path)  # whatever the command would write, it is not here
+    refused(cli, copy, *args)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.db"]
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (("--generations", "99999999999999999999999"), ("too large", "1,000,000")),
+    (("--popsize", "99999999999999999999999"), ("too large", "1,000,000")),
+    (("--set", "generations=10000000"), ("generations must be 1 … 1,000,000", "too large")),
+    (("--set", "popsize=99999999999999999999999"), ("too large",)),
+    (("--set", "hidden=100000"), ("4,096 units",)),
+    (("--set", "n_rules=0"), ("n_rules must be 1 …",)),
+])  # fmt: skip
+def test_counts_have_upper_bounds_that_say_so(cli, tmp_path, args, fragments):
+    """Before: `--generations 99999999999999999999999` started training, and a huge popsize was
+    refused as 'must be even and >= 2'."""
+    db = tmp_path / "runs.db"
+    small = ("--set", "hidden=4,4", "--episode-steps", "50", "--executor", "serial", "--quiet")
+    line = assert_one_error_line(cli("run", "--preset", "demo", *small, *args, "--db", db),
+                                 *fragments)  # fmt: skip
+    assert "even" not in line
+    assert not db.exists()
+
+
+# -- item 1: empty and odd values are refused, never taken for the default --------------------
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (("--merge-at", ""), "--merge-at"),
+    (("--set", "merge_at="), "merge_at= is empty"),
+    (("--name", ""), "cannot be empty"),
+    (("--name", " "), "cannot be empty"),
+    (("--name", " mine2"), "start or end with a space"),
+    (("--name", "mine2 "), "start or end with a space"),
+    (("--name", "a\nb"), "control characters"),
+    (("--name", "a\tb"), "control characters"),
+    (("--name", "a\x1b[31mb"), "control characters"),
+    (("--preset", ""), "unknown preset ''"),
+])  # fmt: skip
+def test_empty_names_and_control_characters_are_refused(cli, copy, args, fragment):
+    """Before: `--merge-at ""` meant no merges and `--name ""` the default name, while `" "`
+    was refused; a newline in a name broke every listing."""
+    refused(cli, copy, "run", "--preset", "demo", *TINY, *args, fragments=(fragment,))
+
+
+def test_names_are_checked_on_rename_and_tag_too(cli, copy):
+    refused(cli, copy, "rename", "mine", "a\nb", fragments=("control characters",))
+    refused(cli, copy, "rename", "mine", " mine", fragments=("space",))
+    refused(cli, copy, "tag", "mine", "x\ty", fragments=("control characters",))
+
+
+@pytest.mark.parametrize("setting, fragment", [
+    ("sigma_init=-1", "sigma_init must be > 0"),
+    ("sigma_init=0", "sigma_init must be > 0"),
+    ("sigma_decay=2", "sigma_decay must be in (0, 1]"),
+    ("sigma_decay=0", "sigma_decay must be in (0, 1]"),
+    ("sigma_limit=0.5", "sigma_limit must be in [0, sigma_init = 0.1]"),
+    ("sigma_limit=-0.01", "sigma_limit must be in [0"),
+    ("learning_rate=0", "learning_rate must be > 0"),
+    ("learning_rate_decay=1.5", "learning_rate_decay must be in (0, 1]"),
+    ("learning_rate_limit=1", "learning_rate_limit must be in [0, learning_rate = 0.1]"),
+    ("weight_decay=-1", "weight_decay must be >= 0"),
+    ("init_std=-0.1", "init_std must be >= 0"),
+    ("input_noise=-1", "input_noise must be >= 0"),
+])  # fmt: skip
+def test_every_es_setting_has_its_range(cli, copy, setting, fragment):
+    """Before: σ < 0, a decay of 2 or a negative noise trained happily. The ranges live in
+    RunConfig, so the Python API refuses the same values."""
+    from antmorph.presets import get_preset, parse_setting
+
+    refused(cli, copy, "run", "--preset", "demo", *TINY, "--set", setting,
+            fragments=(fragment,))  # fmt: skip
+    name, _, text = setting.partition("=")
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        get_preset("demo").replace(**{name: parse_setting(name, text)})
+
+
+def test_a_branch_refuses_merges_it_would_never_reach(cli, copy):
+    """The merge of run 1 is after generation 1: a branch from it starts there. Before, a
+    merge at or before the branch point was silently dropped."""
+    for merges, generations in (("1", "4"), ("4", "4"), ("2,5", "4")):
+        line = refused(cli, copy, "branch", "--from-merge", "1", "--generations", generations,
+                       "--merge-at", merges, "--executor", "serial", "--quiet")  # fmt: skip
+        assert "lie in 2 … 3" in line, line
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (("--seeds", "0"), "1 … 1,000 seeds"),
+    (("--seeds", "5000"), "1 … 1,000 seeds"),
+    (("--seeds", ""), "--seeds"),
+    (("--branches", "10"), "at most 4 branches"),
+    (("--merge-at", "30,40", "--branches", "2"), "at most 1 branch "),
+    (("--models", "static", "--branches", "1"), "no model of the study merges"),
+    (("--report-dir", "/dev/null/x"), "/dev/null is not a directory"),
+    (("--report-dir", ""), "--report-dir is empty"),
+    (("--protocol", ""), "a protocol name cannot be empty"),
+    (("--episodes", "99999999999999999999999"), "too large"),
+])  # fmt: skip
+def test_study_create_refuses_what_would_fail_later(cli, tmp_path, args, fragment):
+    """Before: zero seeds made a study whose report task fails forever, --branches 10 was
+    capped at 4 in silence, and an unwritable report directory failed at the very end."""
+    db = tmp_path / "study.db"
+    assert_one_error_line(cli("study", "create", "s", "--scale", "quick", *args, "--db", db),
+                          fragment)  # fmt: skip
+    assert not db.exists()
+
+
+@pytest.mark.parametrize("name, fragment", [
+    ("", "cannot be empty"), ("a\nb", "control characters"), (" s", "space"),
+    ("x" * 300, "at most 256 characters"),
+])  # fmt: skip
+def test_study_names_are_checked_as_run_names(cli, tmp_path, name, fragment):
+    db = tmp_path / "study.db"
+    assert_one_error_line(cli("study", "create", name, "--scale", "quick", "--db", db), fragment)
+    assert not db.exists()
+
+
+def test_the_branches_a_schedule_allows_are_accepted(cli, tmp_path):
+    """The default (the paper's four) gives way to a shorter schedule; as many as there are
+    is accepted."""
+    db = tmp_path / "study.db"
+    for name, extra in (("short", ()), ("exact", ("--branches", "1"))):
+        result = cli("study", "create", name, "--scale", "quick", "--merge-at", "30,40", *extra,
+                     "--seeds", "1", "--report-dir", tmp_path / name, "--db", db)  # fmt: skip
+        assert result.exit_code == 0, result.stderr
+        assert "1 branch," in result.stderr, result.stderr
+
+
+def test_long_values_are_cut_in_error_lines(cli, copy):
+    """Before: a 100,000-character tag came back in a 100 kB error line."""
+    long = "x" * 100_000
+    for args in (("tag", "mine", long), ("show", long), ("run", "--preset", long),
+                 ("run", "--set", f"{long}=1"), ("run", "--set", f"popsize={long}"),
+                 ("evaluate", "mine", "--morphologies", long)):  # fmt: skip
+        line = refused(cli, copy, *args, fragments=("100,000 characters",))
+        assert len(line) < 1000, (args, len(line))
+
+
+# -- item 2: messages that say what is wrong ---------------------------------------------------
+
+
+def test_an_empty_protocol_is_refused_not_read_as_the_paper(cli, copy):
+    """Before: `evaluate --protocol ""` described (and ran) the paper's protocol."""
+    for command in (("report",), ("compare", "demo", "demo-hml"), ("evaluate", "mine")):
+        refused(cli, copy, *command, "--protocol", "", fragments=("protocol name",))
+
+
+# -- item 3: hints keep the database -----------------------------------------------------------
+
+
+def hint(text: str, after: str) -> list[str]:
+    """The command a line suggests after ``after`` (up to ',' or ';' or the end), as argv."""
+    suggested = text.split(after, 1)[1]
+    return shlex.split(re.split(r"[,;]| then ", suggested)[0])
+
+
+def test_the_next_hint_of_run_names_the_database(cli, tmp_path, monkeypatch):
+    """Before: `run --db other.db` suggested `antmorph evaluate 1`, which acts on ./antmorph.db."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("ANTMORPH_DB", raising=False)
+    (tmp_path / "my dir").mkdir()
+    result = cli("run", "--preset", "demo", *TINY, "--db", "my dir/other.db")
+    assert result.exit_code == 0, result.stderr
+    suggested = hint(result.stderr, "next: ")
+    assert suggested == ["antmorph", "evaluate", "1", "--db", "my dir/other.db"], result.stderr
+    default = cli("run", "--preset", "demo", *TINY)
+    assert default.exit_code == 0, default.stderr
+    assert hint(default.stderr, "next: ") == ["antmorph", "evaluate", "1"], default.stderr
+    named = cli("run", "--preset", "demo", *TINY, env={"ANTMORPH_DB": str(tmp_path / "env.db")})
+    assert hint(named.stderr, "next: ")[-2:] == ["--db", str(tmp_path / "env.db")], named.stderr
+
+
+def test_the_hints_of_study_create_work_as_printed(cli, tmp_path, monkeypatch):
+    """Before: `study create … --db other.db` said `next: antmorph study plan NAME`, which then
+    failed on ./antmorph.db. The hint, typed as printed, plans the study it was printed for."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("ANTMORPH_DB", raising=False)
+    db = tmp_path / "my studies.db"
+    created = cli("study", "create", "q", "--scale", "quick", "--models", "static", "--seeds", "1",
+                  "--db", db)  # fmt: skip
+    assert created.exit_code == 0, created.stderr
+    plan = hint(created.stderr, "next: ")
+    assert plan == ["antmorph", "study", "plan", "q", "--db", str(db)], created.stderr
+    assert hint(created.stderr, ", then ")[:4] == ["antmorph", "study", "run", "q"]
+    planned = cli(*plan[1:], "--measure-seconds", "0.1", "--json")
+    assert planned.exit_code == 0, planned.stderr
+    assert not (tmp_path / "antmorph.db").exists()
+
+
+def test_a_hint_hides_the_password_of_a_url():
+    from antmorph.text import command, use_database
+
+    try:
+        use_database("postgresql://me:s3cret@db.example/runs")
+        line = command("evaluate", 3)
+    finally:
+        use_database(None)
+    assert line == "antmorph evaluate 3 --db 'postgresql://me:***@db.example/runs'"
+    assert "s3cret" not in line
+
+
+# -- item 4: the morphology example works; counts agree with their nouns -----------------------
+
+
+def test_the_morphology_example_of_the_error_is_accepted(cli, copy):
+    """Before: the error suggested '0.4,0.4,0.38,0.4', which --morphologies splits into four
+    bodies and refuses."""
+    line = refused(cli, copy, "evaluate", "mine", "--morphologies", "bogus")
+    example = re.findall(r"'([^']*)'", line)[-1]
+    result = cli("evaluate", "mine", "--morphologies", example, *TINY_EVALUATION, "--db", copy)
+    assert result.exit_code == 0, result.stderr
+    assert "1 body × 1 episode × 5 steps" in result.stdout, result.stdout  # not "1 bodies"
+
+
+def test_counts_agree_with_their_nouns():
+    from antmorph.text import plural
+
+    assert [plural(n, "body") for n in (0, 1, 2)] == ["0 bodies", "1 body", "2 bodies"]
+    assert plural(1, "branch") == "1 branch" and plural(1600, "generation") == "1,600 generations"
+
+
+# -- item 5: lookups say what exists ------------------------------------------------------------
+
+
+def test_an_unknown_run_suggests_the_close_names(cli, stored):
+    """Before: 'no run with name 'mien'' and nothing more."""
+    refused(cli, stored, "show", "mien", fragments=("did you mean 'mine'?",))
+    refused(cli, stored, "export", "othr", fragments=("did you mean 'other'?",))
+
+
+def test_an_empty_database_says_how_to_start(cli, copy):
+    """Before: `runs` printed an empty table and `compare static abcd` said there is no run
+    named 'static'."""
+    assert cli("rm", "mine", "other", "--yes", "--db", copy).exit_code == 0
+    listing = cli("runs", "--db", copy)
+    assert listing.exit_code == 0, listing.stderr
+    assert "no runs yet" in listing.stdout
+    assert f"antmorph run --preset demo --db {copy}" in listing.stdout, listing.stdout
+    line = refused(cli, copy, "compare", "static", "abcd", fragments=("has no runs yet",))
+    assert "no run with name" not in line
+    refused(cli, copy, "show", "1", fragments=("no runs yet", "antmorph run --preset demo"))
+
+
+def test_runs_that_match_no_filter_say_so(cli, stored):
+    result = cli("runs", "--tag", "nothing", "--db", stored)
+    assert result.exit_code == 0 and "no run matches these filters (2 runs" in result.stdout
+
+
+def test_compare_names_the_model_without_runs_and_the_candidates(cli, stored):
+    """Before: `compare demo demo-hml` printed tables of nothing and exited 0."""
+    shown = cli("show", "mine", "--db", stored)
+    mine = re.search(r"model (\w+) \(", shown.stdout)[1]
+    line = refused(cli, stored, "compare", "demo", "demo-hml", "--protocol", "tiny",
+                   fragments=("'demo-hml' is model", "0 runs that count under protocol tiny",
+                              "not evaluated under 'tiny'", f"{mine} (demo*, 1 run)"))  # fmt: skip
+    assert line.count("(demo*") == 1
+    refused(cli, stored, "compare", "demo", "rules-500", "--protocol", "tiny",
+            fragments=("preset rules-500 has no runs", mine))  # fmt: skip
+    refused(cli, stored, "compare", "demo", "zzz", "--protocol", "tiny",
+            fragments=("no run with name 'zzz'", mine))  # fmt: skip
