@@ -128,11 +128,12 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
         for message in warnings:
             reporter.warn(message)
         started = time.perf_counter()
+        ended = []  # the run as its last commit left it: its current name, had it been renamed
         run_id = experiment.start(
             store, config, seed, executor, name=extra.get("name") if name is None else name,
-            preset=preset, listener=listener,
+            preset=preset, listener=listener, close_executor=True, ended=ended.append,
         )  # fmt: skip
-        info = store.get_run(run_id)
+    info = ended[0]
     seconds = time.perf_counter() - started
     reporter.summary(
         f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: "
@@ -159,20 +160,29 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
     this host resumes at once; one still running is refused, naming its process.
     """
     from antmorph import experiment
+    from antmorph.store import RunFinishedError, RunStatus
 
     with open_store(db) as store:
         info = store.get_run(_ref(run_ref))
+        if info.status is RunStatus.FINISHED:  # before a progress display or a worker starts
+            raise RunFinishedError(experiment.finished_message(info))
         done = store.latest_checkpoint(info.id)
         start = 0 if done is None else done.generation + 1
         total = info.config["generations"]
+        ended = []  # the run as its last commit left it (its name now, had it been renamed)
         with (
             _progress(total, start, info.name, log_format, quiet) as (reporter, listener),
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):
             experiment.resume(
-                store, info.id, executor, listener=listener, force=force, warn=reporter.warn
-            )
-    reporter.summary(f"run {info.id} ({info.name}) finished", run_id=info.id, name=info.name)
+                store, info.id, executor, listener=listener, force=force, warn=reporter.warn,
+                close_executor=True, ended=ended.append,
+            )  # fmt: skip
+    info = ended[0]
+    reporter.summary(
+        f"run {info.id} ({info.name}) finished; next: {command('evaluate', info.id)}",
+        run_id=info.id, name=info.name,
+    )  # fmt: skip
 
 
 @click.command()
@@ -201,13 +211,16 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
                 reporter, listener),
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):  # fmt: skip
+            ended = []  # the run as its last commit left it (its name now)
             run_id = experiment.branch(
                 store, event_id, executor, generations=generations,
-                merge_at=merge_at or (), name=name, listener=listener,
+                merge_at=merge_at or (), name=name, listener=listener, close_executor=True,
+                ended=ended.append,
             )  # fmt: skip
     reporter.summary(
-        f"branch run {run_id} from merge event {event_id} finished",
-        run_id=run_id, merge_event=event_id,
+        f"branch run {run_id} ({ended[0].name}) from merge event {event_id} finished; next: "
+        f"{command('evaluate', run_id)}",
+        run_id=run_id, name=ended[0].name, merge_event=event_id,
     )  # fmt: skip
 
 
@@ -226,20 +239,26 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
     "[paper: standard and all 30 novel bodies].",
 )
 @click.option("--episode-steps", type=count(), help="Steps per episode [paper: 1000].")
+@click.option(
+    "--generation", type=count(0),
+    help="Score the ES mean of a kept checkpoint of this generation [default: the last; a run "
+    "still training needs it].",
+)  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @with_executor_options
 @with_progress_options
-def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, as_json, workers,
-             executor_kind, ray_address, log_format, quiet):  # fmt: skip
+def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, generation, as_json,
+             workers, executor_kind, ray_address, log_format, quiet):  # fmt: skip
     """Score each RUN's ES mean under an evaluation protocol; stored as it goes.
 
     The standard body is scored by the training reward, every other body by distance walked.
     Each chunk of episodes is committed when done: Ctrl-C (or a kill) keeps it, and running
     the same command again continues where it stopped. Episodes outside the paper's protocol
     (other bodies, fewer episodes, other lengths) are stored under their own protocol and
-    shown apart by `antmorph report`, never mixed into Table 1's columns.
+    shown apart by `antmorph report`, never mixed into Table 1's columns. A run still training
+    is refused (its last checkpoint moves on): `--generation G` scores one it keeps for good.
     """
-    from antmorph.evaluate import evaluate_run, resolve_protocol
+    from antmorph.evaluate import evaluate_run, is_training, resolve_protocol, scored_checkpoint
     from antmorph.report.scores import run_scores
     from antmorph.report.tables import evaluation_summary, run_json
 
@@ -250,10 +269,20 @@ def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, as_j
             store, protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps
         )
         infos = [store.get_run(_ref(ref)) for ref in run_refs]
+        for info in infos:  # every refusal (a run still training, no such checkpoint) first
+            scored_checkpoint(store, info, generation)
         for info in infos:
-            with _episode_progress(f"evaluate {info.name}", log_format, quiet) as progress:
-                result = evaluate_run(store, info.id, executor, chosen, progress=progress)
-            scores = run_scores(store, store.get_run(info.id), chosen)
+            with _episode_progress(f"evaluate {info.name}", log_format, quiet) as (
+                progress, reporter):  # fmt: skip
+                if is_training(info):
+                    reporter.warn(
+                        f"run {info.id} ({info.name}) is still training: scoring the ES mean "
+                        f"of generation {generation}, a checkpoint it keeps for good"
+                    )
+                result = evaluate_run(
+                    store, info.id, executor, chosen, progress=progress, generation=generation
+                )
+            scores = run_scores(store, store.get_run(info.id), chosen, result.checkpoint)
             summaries.append(run_json(scores) | {"protocol": chosen.name, "added": result.added})
             if not as_json:
                 Console(highlight=False).print(evaluation_summary(info.name, result, scores))
@@ -283,7 +312,7 @@ def _episode_progress(label: str, log_format: str, quiet: bool):
                 reporter.start = done
             reporter.update(done, total=total, rate=rate)
 
-        yield update
+        yield update, reporter
 
 
 _ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
