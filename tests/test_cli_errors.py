@@ -9,6 +9,7 @@ the connection errors.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import resource
 import shutil
@@ -375,3 +376,131 @@ def test_ctrl_c_between_the_update_and_its_commit_counts_what_is_stored(tmp_path
             experiment.start(store, config, 0, executor, name="stopped")
         assert raised.value.generation == 2
         assert store.latest_checkpoint(raised.value.run_id).generation == 1
+
+
+# -- a run still training, Ctrl-C anywhere, files written whole (issue 18) --------------------
+
+
+def _held_by_this_process(db: Path) -> None:
+    """Make the database's run RUNNING, held by this (live) process: a run still training."""
+    from antmorph.store.liveness import this_process
+
+    me = this_process()
+    connection = sqlite3.connect(db)
+    with connection:
+        connection.execute(
+            "UPDATE runs SET status = 'RUNNING', ended_at = NULL, holder_host = ?, "
+            "holder_pid = ?, holder_start = ?", (me.host, me.pid, me.start),
+        )  # fmt: skip
+    connection.close()  # the last connection: the -wal is folded into the file
+
+
+def test_a_run_still_training_is_evaluated_only_at_a_kept_generation(tmp_path, cli):
+    from conftest import assert_one_error_line as one_line
+
+    db = tmp_path / "runs.db"
+    assert cli("run", *QUICK, "--name", "busy", "--db", db).exit_code == 0  # merge after gen 0
+    _held_by_this_process(db)
+    tiny = ["--protocol", "tiny", "--morphologies", "standard", "--episodes", "2",
+            "--episode-steps", "10", "--executor", "serial", "--quiet", "--db", db]  # fmt: skip
+    before = digest(db)
+    one_line(cli("evaluate", "busy", *tiny), "run 1 (busy) is still training",
+             "the latest kept checkpoint is generation 0", "--generation 0")  # fmt: skip
+    one_line(cli("evaluate", "busy", *tiny, "--generation", "1"),
+             "kept no checkpoint of generation 1", "still training", "kept generations: 0")
+    assert digest(db) == before
+    scored = cli("evaluate", "busy", *tiny, "--generation", "0", "--json")
+    assert scored.exit_code == 0, scored.stderr
+    assert "run 1 (busy) is still training: scoring the ES mean of generation 0" in scored.stderr
+    [summary] = json.loads(scored.stdout)
+    assert summary["generation"] == 0 and summary["complete"], summary
+
+
+def test_ctrl_c_while_the_command_line_loads_is_one_line(tmp_path):
+    """SIGINT right after the spawn, once numpy is loaded (click, rich, numba still to come),
+    once MuJoCo's library is mapped (whose initialisation reports Ctrl-C as an ImportError)."""
+    from processes import finish, has_loaded, start, wait_until
+
+    db = tmp_path / "runs.db"
+    for moment in ("spawned", "_multiarray_umath", "libmujoco"):
+        process = start("runs", db=db)
+        if moment != "spawned":
+            wait_until(lambda p=process, m=moment: has_loaded(p.pid, m), process, moment)
+        process.send_signal(signal.SIGINT)
+        result = finish(process)
+        assert "Traceback" not in result.stderr and "Error" not in result.stderr, result.stderr
+        if moment == "spawned" and result.returncode == -signal.SIGINT:
+            assert result.stderr == ""  # ended by SIGINT before Python's own handler was set
+            continue
+        assert result.returncode == 130, (moment, result.stderr)
+        assert result.stderr.splitlines() == [
+            "interrupted during start-up: nothing was read or stored"
+        ], moment
+    assert not db.exists()
+
+
+def test_ctrl_c_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path, cli):
+    """A terminal's Ctrl-C (SIGINT to the whole process group: master, forkserver, workers)
+    after the first committed chunk of episodes."""
+    from processes import finish, query, start, wait_until
+
+    db = tmp_path / "runs.db"
+    assert cli("run", *QUICK, "--name", "one", "--db", db).exit_code == 0
+    command = ["evaluate", "one", "--protocol", "big", "--morphologies", "standard,FL-0.35",
+               "--episodes", "100", "--episode-steps", "30", "--workers", "2", "--quiet"]
+    process = start(*command, db=db, start_new_session=True)
+    wait_until(lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100, process,
+               "the first committed chunk")  # fmt: skip
+    os.killpg(process.pid, signal.SIGINT)
+    result = finish(process)
+    assert result.returncode == 130, result.stderr
+    [line] = result.stderr.splitlines()
+    assert line.startswith("interrupted: run 1 (one): ") and "of 200 episodes of protocol big " \
+        "stored; the same command continues: `antmorph evaluate one --protocol big" in line, line
+    stored = int(line.split(": ")[2].split(" of ")[0])
+    assert 100 <= stored < 200
+    again = antmorph(*command, "--json", "--db", str(db))
+    assert again.returncode == 0, again.stderr
+    [summary] = json.loads(again.stdout)
+    assert summary["complete"] and summary["added"] == 200 - stored
+
+
+def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
+    from processes import SLOW, finish, start, wait_until, workers
+
+    db = tmp_path / "runs.db"
+    process = start("run", *SLOW, "--generations", "3", "--workers", "2", "--name", "c",
+                    db=db, start_new_session=True)  # fmt: skip
+    wait_until(lambda: workers(process.pid), process, "a worker")  # still starting
+    os.killpg(process.pid, signal.SIGINT)
+    result = finish(process)
+    assert result.returncode == 130, result.stderr
+    assert result.stderr.splitlines() == [
+        f"interrupted: run 1 (c): 0 of 3 generations stored; continue with `antmorph resume 1 "
+        f"--db {db}`"
+    ]
+
+
+def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
+    """A file-size limit below the export's size (EFBIG, as a full disk gives ENOSPC): no new
+    file, no temporary file, and a file that was there before keeps its content."""
+    def small_files() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    assert len(antmorph("export", "one", "--db", str(stored)).stdout) > 4096
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.json").write_text("the previous export\n")
+    # The database's -wal and -shm exist already (this connection): opening it writes nothing.
+    with sqlite3.connect(stored) as keep:
+        keep.execute("SELECT count(*) FROM runs").fetchall()
+        for name in ("new.json", "old.json"):
+            result = antmorph("export", "one", "-o", str(out / name), "--db", str(stored),
+                              preexec_fn=small_files)  # fmt: skip
+            assert_one_error_line(result, str(out / name), "File too large")
+    assert sorted(p.name for p in out.iterdir()) == ["old.json"]
+    assert (out / "old.json").read_text() == "the previous export\n"
+    written = antmorph("export", "one", "-o", str(out / "new.json"), "--db", str(stored))
+    assert written.returncode == 0 and (out / "new.json").read_text() == antmorph(
+        "export", "one", "--db", str(stored)).stdout.rstrip("\n")

@@ -134,3 +134,80 @@ def test_a_problem_error_surfaces_and_the_executor_goes_on(name, pool, ray_execu
     with pytest.raises(ValueError, match="bad item 3"):
         executor.map(RaisesAt(3), None, range(10))
     assert executor.map(Echo(), None, range(10)) == list(range(10))
+
+
+# -- workers die with their master, at every moment (real `antmorph` processes) ---------------
+
+BOUND_S = 10.0
+"""How long the workers may outlive their master before the test calls it a failure: generous,
+so that this is no timing test; the times measured are printed (pytest -s)."""
+
+
+def _family(master: int) -> list[int]:
+    """The master's forkserver, its workers and multiprocessing's resource tracker."""
+    from processes import descendants
+
+    return descendants(master)
+
+
+def _finished_run(db, cli) -> None:
+    quick = ["--preset", "demo", "--generations", "1", "--popsize", "4", "--episode-steps",
+             "20", "--set", "n_rules=16", "--merge-at", "none", "--executor", "serial", "--quiet"]
+    assert cli("run", *quick, "--name", "done", "--db", db).exit_code == 0
+
+
+@pytest.mark.parametrize("moment", ["workers appear", "generation 0", "evaluate"])
+def test_workers_die_with_their_master_killed_at_any_moment(tmp_path, cli, moment):
+    import os
+    import signal
+
+    from processes import SLOW, committed, gone_within, has_loaded, query, start, wait_until
+    from processes import workers as pool_workers
+
+    db = tmp_path / "runs.db"
+    if moment == "evaluate":
+        _finished_run(db, cli)
+        master = start("evaluate", "done", "--protocol", "two-chunks", "--morphologies",
+                       "standard,FL-0.35", "--episodes", "100", "--episode-steps", "30",
+                       "--workers", "2", "--quiet", db=db)  # fmt: skip
+        wait_until(lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100, master,
+                   "the first committed chunk")  # fmt: skip
+    else:
+        master = start("run", *SLOW, "--generations", "3", "--workers", "2", db=db)
+        wait_until(lambda: pool_workers(master.pid), master, "a worker")
+        if moment == "generation 0":  # every worker has loaded MuJoCo: it is rolling out
+            wait_until(lambda: len(ws := pool_workers(master.pid)) == 2
+                       and all(has_loaded(w, "mujoco") for w in ws), master, "busy workers")
+            assert committed(db) == 0
+    family = _family(master.pid)
+    os.kill(master.pid, signal.SIGKILL)
+    master.wait(timeout=60)
+    took = gone_within(family, BOUND_S)
+    print(f"\n{moment}: master SIGKILLed; its {len(family)} processes (forkserver, workers, "
+          f"resource tracker) gone after {took if took is None else f'{took:.3f} s'}")
+    assert took is not None, f"{[p for p in family if os.path.exists(f'/proc/{p}')]} outlived it"
+    assert "Traceback" not in master.stderr.read()
+
+
+def test_a_worker_still_starting_dies_with_its_master(tmp_path):
+    """Frozen (SIGSTOP) halfway through its imports, before any code of its own runs, a worker
+    still dies when its master is killed: the kernel's parent-death signal was asked for at the
+    fork. (Asked for only once the worker had imported everything, it stayed, stopped, for ever.)"""
+    import os
+    import signal
+
+    from processes import SLOW, gone_within, has_loaded, running, start, stop, wait_until
+    from processes import workers as pool_workers
+
+    master = start("run", *SLOW, "--generations", "3", "--workers", "1", db=tmp_path / "r.db")
+    worker = wait_until(lambda: next(iter(pool_workers(master.pid)), None), master, "a worker")
+    wait_until(lambda: has_loaded(worker, "_multiarray_umath"), master, "numpy in the worker")
+    stop(worker)
+    try:
+        assert not has_loaded(worker, "libmujoco")  # still importing
+        os.kill(master.pid, signal.SIGKILL)
+        master.wait(timeout=60)
+        assert gone_within([worker], BOUND_S) is not None, "the stopped worker outlived its master"
+    finally:
+        if running(worker):
+            os.kill(worker, signal.SIGKILL)

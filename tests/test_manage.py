@@ -161,3 +161,122 @@ def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # n
                                                            (again, "again")]  # fmt: skip
     gone = cli("show", str(ids["busy"]), "--db", db)
     assert gone.exit_code == 1 and f"no run with id {ids['busy']}" in gone.stderr
+
+
+# -- a run held by a live process: real processes, driven by what the database shows ----------
+
+
+def _digest(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def test_resume_of_a_finished_run_is_refused_and_changes_nothing(tmp_path, cli):
+    from conftest import assert_one_error_line
+
+    db = tmp_path / "runs.db"
+    quick = ["--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps", "20",
+             "--set", "n_rules=16", "--merge-at", "none", "--executor", "serial", "--quiet"]
+    assert cli("run", *quick, "--name", "x", "--db", db).exit_code == 0
+    before = _digest(db)
+    for ref in ("x", "1"):
+        refused = cli("resume", ref, "--executor", "serial", "--db", db)
+        assert_one_error_line(refused, "run 1 (x) is FINISHED; nothing to resume (branch or "
+                              "evaluate it)")  # fmt: skip
+    assert _digest(db) == before
+
+
+def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_path, cli):
+    """rm is refused while a run's process holds it: before its first commit, just after a
+    resume, while its workers stop after the last generation; a rename meanwhile shows in the
+    command's last line."""
+    import signal
+
+    from conftest import assert_one_error_line
+    from processes import (
+        SLOW,
+        committed,
+        finish,
+        resume,
+        run_row,
+        running,
+        start,
+        stop,
+        wait_until,
+        workers,
+    )
+
+    db = tmp_path / "runs.db"
+    first = start("run", *SLOW, "--generations", "3", "--executor", "serial", "--name", "busy2",
+                  db=db)  # fmt: skip
+    wait_until(lambda: run_row(db), first, "the run's row")  # created with its holder
+    stop(first.pid)
+    try:
+        assert committed(db) == 0
+        assert_one_error_line(cli("rm", "busy2", "--yes", "--db", db), "is running",
+                              f"process {first.pid} on this host")  # fmt: skip
+    finally:
+        resume(first.pid)
+    wait_until(lambda: committed(db) >= 1, first, "a committed generation")
+    first.send_signal(signal.SIGINT)
+    assert finish(first).returncode == 130
+    assert run_row(db)[2] == "INTERRUPTED"
+
+    again = start("resume", "busy2", "--workers", "2", db=db)
+    wait_until(lambda: run_row(db)[2:] == ("RUNNING", again.pid), again, "its new holder")
+    stop(again.pid)
+    try:
+        stored = committed(db)
+        assert_one_error_line(cli("rm", "1", "--yes", "--db", db), "is running")
+        assert cli("rename", "busy2", "renamed", "--db", db).exit_code == 0
+    finally:
+        resume(again.pid)
+    assert stored == 1  # nothing committed yet by the resume
+
+    # The last generation committed: the run stays RUNNING, and so undeletable, until its
+    # workers have stopped (stopped here by SIGSTOP, they make the master wait for them).
+    wait_until(lambda: committed(db) == 3, again, "the last generation")
+    stop(again.pid)
+    pool = workers(again.pid)
+    for worker in pool:
+        stop(worker)
+    resume(again.pid)
+    try:
+        if run_row(db)[2] == "RUNNING":
+            assert_one_error_line(cli("rm", "renamed", "--yes", "--db", db), "is running")
+        state = wait_until(lambda: run_row(db)[2] != "RUNNING" and run_row(db)[2], again,
+                           "the end of the run")  # fmt: skip
+        assert state == "FINISHED" and not any(running(worker) for worker in pool)
+    finally:
+        for worker in pool:
+            if running(worker):
+                os.kill(worker, signal.SIGKILL)
+    result = finish(again)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith("run 1 (renamed) finished")
+
+
+def test_a_run_deleted_under_its_holder_stops_it_with_one_line(tmp_path):
+    """Only by hand (rm refuses): the row deleted behind the holder's back with raw SQL."""
+    import sqlite3
+
+    from conftest import assert_one_error_line
+    from processes import SLOW, committed, finish, resume, start, stop, wait_until
+
+    db = tmp_path / "runs.db"
+    process = start("run", *SLOW, "--generations", "4", "--executor", "serial", "--name",
+                    "busy2", db=db)  # fmt: skip
+    wait_until(lambda: committed(db) >= 1, process, "a committed generation")
+    stop(process.pid)
+    try:
+        stored = committed(db)
+        with sqlite3.connect(db) as connection:  # foreign keys off: the row alone goes
+            connection.execute("DELETE FROM runs WHERE name = 'busy2'")
+    finally:
+        resume(process.pid)
+    result = finish(process)
+    assert_one_error_line(
+        result, "run 1 (busy2) was deleted while it trained; nothing more is stored"
+    )
+    assert committed(db) == stored
