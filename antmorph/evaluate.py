@@ -98,7 +98,10 @@ class EvaluationProtocol:
         return {(b.ankles, task_for(b), e) for b in self.bodies for e in range(self.episodes)}
 
     def describe(self) -> str:
-        return f"{len(self.bodies)} bodies × {self.episodes} episodes × {self.max_steps} steps"
+        from antmorph.text import plural
+
+        return " × ".join(plural(n, noun) for n, noun in (
+            (len(self.bodies), "body"), (self.episodes, "episode"), (self.max_steps, "step")))
 
     def is_paper_shaped(self) -> bool:
         """The standard body and all 30 novel ones: Table 1's columns can be filled."""

@@ -39,6 +39,7 @@ from antmorph.store import (
     collect_provenance,
     version_differences,
 )
+from antmorph.text import plural
 from antmorph.training import get_protocol
 
 
@@ -69,7 +70,7 @@ class RunInterruptedError(Exception):
     def __init__(
         self, run_id: int, generation: int, *, name: str | None = None, total: int | None = None
     ) -> None:
-        super().__init__(f"run {run_id} interrupted; {generation} generations are stored")
+        super().__init__(f"run {run_id} interrupted; {plural(generation, 'generation')} stored")
         self.run_id = run_id
         self.generation = generation
         self.name = name  # the run's name when it stopped (it may have been renamed meanwhile)

@@ -16,7 +16,8 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import db_option, open_store
+from antmorph.cli.options import Integer, db_option, open_store, run_ref
+from antmorph.text import command, plural
 
 STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
 SORTS = {
@@ -29,9 +30,7 @@ SORTS = {
 }
 
 
-def _ref(text: str) -> int | str:
-    """A run as typed: digits are an id (names are never all digits), anything else a name."""
-    return int(text) if text.isdigit() else text
+_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
 
 
 def _when(timestamp: float | None) -> str:
@@ -65,7 +64,7 @@ def _summary_json(summary) -> dict:
     "--sort", type=click.Choice(sorted(SORTS)), default="id", show_default=True,
     help="Order of the listing (best and generations: highest first).",
 )  # fmt: skip
-@click.option("--limit", type=click.IntRange(min=1), help="At most this many runs.")
+@click.option("--limit", type=Integer(1, 2**63 - 1), help="At most this many runs.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
 def runs(db, states, presets, tags, name, sort, limit, as_json):
     """List runs: state (STALE = its process died; resumable), progress, best mean, tags.
@@ -78,11 +77,15 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
         summaries = store.find_runs(
             states=states, presets=presets, tags=tags, name=name, damaged=damaged
         )
+        stored = len(summaries) if summaries else len(store.list_runs(damaged=[])) + len(damaged)
     click.get_current_context().call_on_close(lambda: _refuse_damaged(damaged))
     summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
     summaries = summaries[:limit] if limit else summaries
     if as_json:
         click.echo(json.dumps([_summary_json(s) for s in summaries], indent=1))
+        return
+    if not summaries:
+        click.echo(_no_runs(store.location, stored))
         return
     table = Table(title=Text(f"runs in {store.location}"))
     for column in (
@@ -115,6 +118,14 @@ def _refuse_damaged(damaged: list[str]) -> None:
         click.echo(f"error: {line}", err=True)
     if damaged:
         raise SystemExit(1)
+
+
+def _no_runs(location: str, stored: int) -> str:
+    """What an empty listing means: a database with no runs yet (and how to start one), or
+    filters that match none of its runs."""
+    if not stored:
+        return f"no runs yet in {location}; start one with {command('run', '--preset', 'demo')}"
+    return f"no run matches these filters ({plural(stored, 'run')} in {location})"
 
 
 @click.command()
@@ -178,7 +189,7 @@ def show(run_ref, db):
     for batch in batches:
         steps = "length not recorded" if batch.max_steps is None else f"{batch.max_steps} steps"
         out.print(Text(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
-                       f"{len(batch.episodes)} episodes of {steps}, protocol "
+                       f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
                        f"{batch.protocol or '-'}"))  # fmt: skip
     for line in _provenance_lines(history):
         out.print(Text(line))
@@ -278,7 +289,7 @@ def check(db):
     for problem in problems:
         click.echo(problem)
     if problems:
-        click.echo(f"{len(problems)} problem(s) in {store.location}", err=True)
+        click.echo(f"{plural(len(problems), 'problem')} in {store.location}", err=True)
         raise SystemExit(1)
     click.echo(f"{store.location}: every blob matches its checksum; no problem found")
 

@@ -10,6 +10,7 @@ import click
 
 from antmorph.cli.inspect import _ref
 from antmorph.cli.options import db_option, open_store
+from antmorph.text import plural
 
 
 @click.command()
@@ -38,7 +39,7 @@ def rm(run_refs, db, yes):
         if branches and not yes:
             listed = ", ".join(f"{b.id} {b.name!r}" for b in branches.values())
             if not _confirm(
-                f"{len(branches)} branch(es) of these runs will be deleted too: {listed}. "
+                f"{plural(len(branches), 'branch')} of these runs will be deleted too: {listed}. "
                 "Delete?"
             ):
                 raise click.ClickException("nothing deleted (not confirmed; --yes does not ask)")

@@ -9,8 +9,11 @@ import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from antmorph.cli.options import db_option, open_store, parse_bodies
-from antmorph.text import plural
+from antmorph.cli.options import Integer, count, db_option, open_store, parse_bodies, run_ref
+from antmorph.text import plural, shown
+
+MAX_TILE = 8192
+"""Widest or tallest tile --size takes (an 8K frame per body)."""
 
 console = Console(stderr=True)
 
@@ -21,11 +24,11 @@ _policy_options = [
         "or lengths 0.4/0.4/0.38/0.4.",
     ),
     click.option(
-        "--generation", type=click.IntRange(min=0),
+        "--generation", type=Integer(0, 2**63 - 1),
         help="A kept checkpoint's generation [default: the last, as evaluate uses].",
     ),
     click.option(
-        "--episode", "--seed", "episode", type=click.IntRange(min=0), default=0,
+        "--episode", "--seed", "episode", type=Integer(0, 2**63 - 1), default=0,
         show_default=True,
         help="Evaluation episode index: the episode evaluate scores as this index on each "
         "body (its seed comes from the run's seed, the body and the index).",
@@ -36,7 +39,7 @@ _policy_options = [
         "1,000 steps), so that the score is the one `evaluate --protocol` stores.",
     ),
     click.option(
-        "--steps", type=click.IntRange(min=1),
+        "--steps", type=count(),
         help="Episode length, like evaluate --episode-steps [default: the protocol's].",
     ),
 ]  # fmt: skip
@@ -48,14 +51,15 @@ def _with_policy_options(command):
     return command
 
 
-def _ref(text: str) -> int | str:
-    return int(text) if text.isdigit() else text
+_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
 
 
 def _size(_ctx, _param, value: str) -> tuple[int, int]:
-    match = re.fullmatch(r"\s*(\d+)\s*[x×]\s*(\d+)\s*", value)
-    if match is None:
-        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 640x480, got {value!r}")
+    match = re.fullmatch(r"\s*([0-9]+)\s*[x×]\s*([0-9]+)\s*", value)  # ASCII digits, not \d
+    if match is None or not all(1 <= int(side) <= MAX_TILE for side in match.groups()):
+        raise click.BadParameter(
+            f"expected WIDTHxHEIGHT such as 640x480, each 1 … {MAX_TILE:,}, got {shown(value)}"
+        )
     return int(match[1]), int(match[2])
 
 
@@ -74,12 +78,12 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
 )
 @click.option(
     "--every",
-    type=click.IntRange(min=1),
+    type=count(),
     default=2,
     show_default=True,
     help="Draw every N-th control step (2: ~30 frames per simulated second).",
 )
-@click.option("--fps", type=click.IntRange(min=1), help="[default: real time, 1 / (0.0165 s x N)]")
+@click.option("--fps", type=Integer(1, 1000), help="[default: real time, 1 / (0.0165 s x N)]")
 @click.option(
     "--camera",
     type=click.Choice(["track", "fixed"]),

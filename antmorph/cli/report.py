@@ -10,11 +10,12 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from antmorph.cli.options import db_option, open_store
+from antmorph.cli import options
+from antmorph.cli.options import count, db_option, open_store, run_ref
+from antmorph.text import command, plural, shown
 
-protocol_option = click.option(
-    "--protocol", default="paper", show_default=True,
-    help="Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
+protocol_option = options.protocol_option(
+    "paper", "Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
     "episodes × 1,000 steps; quick: × 10; or any protocol `antmorph evaluate` stored).",
 )  # fmt: skip
 unfinished_option = click.option(
@@ -34,7 +35,7 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print the nu
               help="Write the figures into this directory.")  # fmt: skip
 @click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"]), default="png",
               show_default=True, help="Figure file format (PNG at 200 dpi).")  # fmt: skip
-@click.option("--strip-steps", type=click.IntRange(min=1),
+@click.option("--strip-steps", type=count(),
               help="Episode length of the rule strip plots [default: the run's].")  # fmt: skip
 @json_option
 def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, strip_steps, as_json):
@@ -121,8 +122,14 @@ def compare(refs, db, protocol, include_unfinished, as_json):
         from antmorph.report.scores import build_rows
 
         everything = [s.run for s in store.list_runs()]
+        if not everything:
+            raise ValueError(f"{store.location} has no runs yet: nothing to compare; start one "
+                             f"with `{command('run', '--preset', 'demo')}`")  # fmt: skip
         every_row = build_rows(store, everything, chosen, include_unfinished=include_unfinished)
         rows = [_model(store, ref, every_row, chosen, include_unfinished) for ref in refs]
+    for ref, row in zip(refs, rows):
+        if not row.used:  # a comparison of nothing: say why, and what could be compared
+            raise ValueError(_no_runs_under(ref, row, every_row, chosen))
     comparisons, bodies = [], []
     for a, b in combinations(rows, 2):
         for metric in METRICS:
@@ -195,8 +202,40 @@ def _model(store, ref: str, rows, protocol, include_unfinished: bool):
             f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
             "name one of them"
         )
-    run = store.get_run(_ref(ref))  # raises the one-line unknown-run error
+    from antmorph.presets import PRESETS
+    from antmorph.store import UnknownRunError
+
+    try:
+        run = store.get_run(_ref(ref))
+    except UnknownRunError as error:
+        if ref in PRESETS:
+            raise ValueError(f"preset {ref} has no runs in {store.location}; "
+                             f"{_candidates(rows, protocol)}") from None  # fmt: skip
+        raise UnknownRunError(f"{error} (nor a model or preset of that name); "
+                              f"{_candidates(rows, protocol)}") from None  # fmt: skip
     return build_rows(store, [run], protocol, include_unfinished=include_unfinished)[0]
+
+
+def _no_runs_under(ref: str, row, rows, protocol) -> str:
+    """A model with no run that counts under the protocol, why, and the models that have."""
+    reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out[:3])
+    reasons += "; …" if len(row.left_out) > 3 else ""
+    return (
+        f"{shown(ref)} is model {row.identity.short} ({row.label}), with 0 runs that count under "
+        f"protocol {protocol.name} ({reasons or 'no runs'}); {_candidates(rows, protocol)}"
+    )
+
+
+def _candidates(rows, protocol, limit: int = 8) -> str:
+    """The models one could compare instead: id (as `compare` takes it), label, runs."""
+    counted = [row for row in rows if row.used]
+    if not counted:
+        return (f"no model has runs evaluated under protocol {protocol.name} yet "
+                f"(`{command('evaluate', 'RUN', '--protocol', protocol.name)}`)")  # fmt: skip
+    listed = ", ".join(f"{row.identity.short} ({row.label}, {plural(len(row.used), 'run')})"
+                       for row in counted[:limit])  # fmt: skip
+    more = f" and {len(counted) - limit} more" if len(counted) > limit else ""
+    return f"models with runs under protocol {protocol.name}: {listed}{more}"
 
 
 def _preset_of(row) -> str | None:
@@ -331,5 +370,4 @@ def _rule_deltas(store, run, steps: int | None):
     return recorder.as_dict(), counts, outcome.steps, seed
 
 
-def _ref(text: str) -> int | str:
-    return int(text) if text.isdigit() else text
+_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name

@@ -27,6 +27,7 @@ from antmorph.store import (
     RunStatus,
     RunStore,
 )
+from antmorph.text import plural
 
 METRICS = {
     "original": "original score (standard body, training reward)",
@@ -194,7 +195,7 @@ def build_rows(
         elif not scores.complete:
             row.left_out.append((
                 scores, f"evaluation incomplete ({scores.episodes_stored:,} of "
-                f"{scores.episodes_needed:,} episodes)",
+                f"{plural(scores.episodes_needed, 'episode')})",
             ))  # fmt: skip
         else:
             row.used.append(scores)

@@ -26,6 +26,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
+from antmorph.text import plural
+
 MIN_RUNS = 3
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 9999
@@ -110,7 +112,7 @@ def compare_bodies(a: str, b: str, a_means: dict[str, float], b_means: dict[str,
     higher = int(np.sum(differences > 0))
     p = float(result.pvalue)
     sentence = (
-        f"on {higher} of {len(bodies)} bodies {a}'s mean is higher than {b}'s "
+        f"on {higher} of {plural(len(bodies), 'body')} {a}'s mean is higher than {b}'s "
         f"(Mann–Whitney over per-body means p = {_p(p)}; paired Wilcoxon p = "
         f"{'-' if wilcoxon_p is None else _p(wilcoxon_p)}); this describes these runs "
         "across bodies, not the models"
@@ -139,7 +141,7 @@ def _bootstrap_difference(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 
 def _sentence(what, a, b, x, y, difference, wins, pairs, p, delta) -> str:
     if not x.size or not y.size:
-        return f"no {what} to compare: {a} has {x.size} runs, {b} has {y.size}"
+        return f"no {what} to compare: {a} has {plural(x.size, 'run')}, {b} has {y.size}"
     if min(x.size, y.size) < MIN_RUNS:
         return (
             f"{a} ({x.size} run{'s' * (x.size != 1)}) vs {b} ({y.size} run"

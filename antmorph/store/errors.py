@@ -72,7 +72,7 @@ class RunTakenOverError(StoreError):
     """Another process resumed this run: this one must stop writing it."""
 
 
-class RunDeletedError(StoreError):
+class RunDeletedError(UnknownRunError):
     """The run this process writes was deleted under it (by hand: ``antmorph rm`` refuses a run
     whose holder is alive): it stops at its next commit, and nothing more is stored."""
 

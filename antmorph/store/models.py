@@ -101,7 +101,7 @@ class Run(Base):
         ``for_update`` locks the row until the transaction ends (PostgreSQL; SQLite's write
         transactions hold the whole database already).
         """
-        if isinstance(ref, str) and ref.isdigit():
+        if isinstance(ref, str) and ref.isascii() and ref.isdigit():  # int() takes "１" too
             ref = int(ref)
         column = cls.name if isinstance(ref, str) else cls.id
         query = sa.select(cls).where(column == ref)
@@ -115,9 +115,30 @@ class Run(Base):
     ) -> Run:
         run = cls.find(session, ref, for_update=for_update)
         if run is None:
-            what = f"id {ref}" if isinstance(ref, int) or ref.isdigit() else f"name {ref!r}"
-            raise UnknownRunError(f"no run with {what} in {location}")
+            raise UnknownRunError(cls._not_found(session, ref, location))
         return run
+
+    @classmethod
+    def _not_found(cls, session: Session, ref: int | str, location: str) -> str:
+        """'no run with name 'mien' in X; did you mean 'mine'?', or that there are no runs yet
+        and how to start one (antmorph.text.command names the database)."""
+        import difflib
+
+        from antmorph.text import command, shown
+
+        by_id = isinstance(ref, int) or (ref.isascii() and ref.isdigit())
+        message = f"no run with {f'id {ref}' if by_id else f'name {shown(ref)}'} in {location}"
+        names = list(session.scalars(sa.select(cls.name).order_by(cls.id)))
+        if not names:
+            start = command("run", "--preset", "demo")
+            return f"{message}: it has no runs yet; start one with `{start}`"
+        if by_id:
+            return message
+        close = [n for n in names if n.startswith(ref)][:3]
+        close += [n for n in difflib.get_close_matches(ref, names, n=3) if n not in close]
+        if not close:
+            return message
+        return f"{message}; did you mean {' or '.join(shown(n) for n in close[:3])}?"
 
     @classmethod
     def descendants(cls, session: Session, run_id: int) -> list[Run]:

@@ -897,12 +897,12 @@ class RunStore:
         """The run this process writes, locked, once it is sure it still holds it. A run deleted
         under it (``rm`` refuses a live holder: by hand, then) is :class:`RunDeletedError`, one
         taken over :class:`RunTakenOverError`; either way the holder stops, storing nothing."""
-        run = Run.find(session, run_id, for_update=True)
-        if run is None:
-            name = self._held.get(run_id)
+        if run_id not in self._held:  # not a run this store made or resumed: look it up
+            run = Run.find_or_raise(session, run_id, self.location, for_update=True)
+        elif (run := Run.find(session, run_id, for_update=True)) is None:
             raise RunDeletedError(
-                f"run {run_id}{'' if name is None else f' ({name})'} was deleted while it "
-                "trained; nothing more is stored"
+                f"run {run_id} ({self._held[run_id]}) was deleted while it trained; nothing "
+                "more is stored"
             )
         self._require_holder(run)
         self._held[run.id] = run.name  # renamed meanwhile: the holder's lines use the new name
@@ -1077,22 +1077,29 @@ def _holder_columns(holder: Holder) -> dict[str, Any]:
 
 
 def _check_name(name: str) -> None:
-    """Names are what people type: not empty, not all digits (those read as run ids)."""
-    if not name or not name.strip():
-        raise InvalidRunNameError("a run name cannot be empty")
+    """Names are what people type and read back: not empty, no surrounding spaces or control
+    characters (antmorph.text.name_problem), not all digits (those read as run ids)."""
+    from antmorph.text import name_problem, shown
+
+    if len(name) > 256:
+        raise InvalidRunNameError(f"a run name has at most 256 characters, got {len(name):,}")
+    problem = name_problem(name)
+    if problem is not None:
+        raise InvalidRunNameError(problem)
     if name.isdigit():
         raise InvalidRunNameError(
-            f"a run name cannot be all digits ({name!r} would read as a run id); "
-            f"try {'run-' + name!r}"
+            f"a run name cannot be all digits ({shown(name)} would read as a run id); "
+            f"try {shown('run-' + name)}"
         )
-    if len(name) > 256:
-        raise InvalidRunNameError(f"a run name has at most 256 characters, got {len(name)}")
 
 
 def _check_tag(tag: str) -> None:
-    if not tag or tag != tag.strip() or len(tag) > MAX_TAG_LENGTH:
+    from antmorph.text import name_problem, shown
+
+    if not tag or name_problem(tag, "a tag") is not None or len(tag) > MAX_TAG_LENGTH:
         raise InvalidRunNameError(
-            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces, got {tag!r}"
+            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces or control "
+            f"characters, got {shown(tag)}"
         )
 
 
@@ -1116,11 +1123,12 @@ def _evaluation_row(batch_id: int, episode: EvaluationEpisode) -> dict[str, Any]
 
 
 def _describe_protocol(definition: dict[str, Any]) -> str:
-    bodies = definition.get("bodies", ())
-    return (
-        f"{len(bodies)} bodies × {definition.get('episodes')} episodes × "
-        f"{definition.get('max_steps')} steps"
-    )
+    from antmorph.text import plural
+
+    counts = ((len(definition.get("bodies", ())), "body"),
+              (definition.get("episodes"), "episode"), (definition.get("max_steps"), "step"))
+    return " × ".join(plural(n, noun) if isinstance(n, int) else f"{n} {noun}s"
+                      for n, noun in counts)  # fmt: skip
 
 
 def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:

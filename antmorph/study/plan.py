@@ -17,8 +17,15 @@ from typing import Any
 from antmorph.evaluate import EvaluationProtocol
 from antmorph.presets import RunConfig, configure, get_preset
 from antmorph.study.scales import BRANCHED_MERGES, Scale
+from antmorph.text import name_problem, plural, shown
 
 REPORT_KEY = "report"
+
+MAX_SEEDS = 1000
+"""Most seeds a study may have (the paper has 5): more is a typo for a seed list."""
+
+MAX_SEED = 2**63 - 1
+"""Seeds are stored as 64-bit signed integers."""
 
 
 @dataclass(frozen=True)
@@ -55,17 +62,25 @@ def build_plan(
     protocol: EvaluationProtocol,
     overrides: dict[str, Any] | None = None,
     merge_at: tuple[int, ...] | None = None,
-    branches: int = BRANCHED_MERGES,
+    branches: int | None = None,
     report_dir: str | None = None,
     figures: bool = True,
 ) -> Plan:
-    """The plan; a ValueError names the first bad model, seed list or setting."""
-    _check_unique("seed", list(seeds))
+    """The plan; a ValueError names the first bad name, model, seed list or setting.
+
+    ``branches``: from how many of each merging run's first merges to branch; None: the paper's
+    four, or every merge but the last where there are fewer. More than there are is refused.
+    """
+    problem = name_problem(name, "a study name")
+    if problem is not None:
+        raise ValueError(problem)
+    _check_seeds(list(seeds))
     _check_unique("model", list(models))
     if not models:
         raise ValueError("a study needs at least one model")
     overrides = dict(overrides or {})
     configs = {model: _config(model, scale, overrides, merge_at) for model in models}
+    branches = _branch_count(configs, branches)
     order = sorted(models, key=lambda m: (not configs[m].merge_at, list(models).index(m)))
     runs, branched, evaluations = [], [], []
     for model in order:
@@ -74,6 +89,7 @@ def build_plan(
             runs.append(run)
             branched += _branch_tasks(run, configs[model], seed, branches)
     for task in [*runs, *branched]:
+        _check_run_name(name, task.spec["name"])
         evaluations.append(_evaluate_task(task, protocol))
     report = PlannedTask(
         REPORT_KEY, "report", {"protocol": protocol.name, "out": report_dir, "figures": figures}, 0,
@@ -86,6 +102,52 @@ def build_plan(
         "branches": branches, "report_dir": report_dir,
     }  # fmt: skip
     return Plan(name, settings, (*runs, *branched, *evaluations, report))
+
+
+def _check_seeds(seeds: list) -> None:
+    """At least one seed (a study of none has a report that can never be written), each a
+    stored seed, no more than MAX_SEEDS."""
+    if not seeds:
+        raise ValueError("a study needs at least one seed: a count such as 5, or a list 0,1,2")
+    if len(seeds) > MAX_SEEDS:
+        raise ValueError(f"a study has at most {MAX_SEEDS:,} seeds, got {len(seeds):,}")
+    bad = next((s for s in seeds if isinstance(s, bool) or not 0 <= s <= MAX_SEED), None)
+    if bad is not None:
+        raise ValueError(f"seeds are 0 … 2**63 - 1, got {shown(bad)}")
+    _check_unique("seed", seeds)
+
+
+def _branch_count(configs: dict[str, RunConfig], asked: int | None) -> int:
+    """The branches asked for, checked against the merges there are (never the last: its rule
+    set is the run's own end); None: BRANCHED_MERGES, fewer where the schedule is shorter
+    (stored as asked, so that a plan's hash stays that of the same command)."""
+    merging = {model: c.merge_at for model, c in configs.items() if c.merge_at}
+    available = max((len(m) - 1 for m in merging.values()), default=0)
+    if asked is None or asked <= available:
+        return BRANCHED_MERGES if asked is None else asked
+    if not merging:
+        raise ValueError(
+            f"--branches {asked}: no model of the study merges ({', '.join(configs)}), so "
+            "there is nothing to branch from"
+        )
+    longest = max(merging.values(), key=len)
+    raise ValueError(
+        f"--branches {asked}: the merging models merge {len(longest)} times (after "
+        f"{', '.join(map(str, longest))} generations), so at most "
+        f"{plural(available, 'branch')} (never from the last merge, whose rules are the run's "
+        "own end)"
+    )
+
+
+def _check_run_name(study: str, run_name: str) -> None:
+    """A run name the store would refuse (too long) is refused now, not by a task that fails
+    forever."""
+    from antmorph.store.repository import _check_name
+
+    try:
+        _check_name(run_name)
+    except ValueError as error:
+        raise ValueError(f"study {shown(study)}: its run {shown(run_name)}: {error}") from None
 
 
 def _check_unique(what: str, values: list) -> None:
