@@ -122,7 +122,7 @@ def start(
     """
     spec = config.policy_spec(seed)
     run_id = store.create_run(
-        name=name or _default_name(preset or config.model, seed),
+        name=_default_name(preset or config.model, seed) if name is None else name,
         config=config.to_dict(),
         seed=seed,
         initial_assignment=spec.assignment,
@@ -203,17 +203,23 @@ def branch(
     parent = store.get_run(point.event.run_id)
     parent_config = RunConfig.from_dict(parent.config)
     start_generation = point.event.generation + 1
-    config = parent_config.replace(
-        generations=generations or parent_config.generations,
-        merge_at=tuple(g for g in merge_at if g > start_generation),
-    )
-    if config.generations <= start_generation:
+    total = generations or parent_config.generations
+    if total <= start_generation:
         raise ValueError(
-            f"the branch starts after generation {start_generation}; "
-            f"--generations must be larger, got {config.generations}"
+            f"the branch starts at generation {start_generation} (the merge came after "
+            f"generation {start_generation - 1}); --generations, a count, must be larger than "
+            f"{start_generation}, got {total}"
         )
+    outside = [g for g in merge_at if not start_generation < g < total]
+    if outside:  # a merge the branch would never reach: refused, never silently dropped
+        raise ValueError(
+            f"--merge-at {','.join(map(str, outside))}: the branch runs generations "
+            f"{start_generation} … {total - 1}, so its merges (after that many generations) "
+            f"lie in {start_generation + 1} … {total - 1}"
+        )
+    config = parent_config.replace(generations=total, merge_at=tuple(merge_at))
     run_id = store.create_run(
-        name=name or f"{parent.name}-{point.event.rules_after}rules",
+        name=f"{parent.name}-{point.event.rules_after}rules" if name is None else name,
         config=config.to_dict(),
         seed=parent.seed,
         initial_assignment=point.checkpoint.assignment,
