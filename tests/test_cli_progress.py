@@ -21,8 +21,8 @@ TINY = [
     "n_rules=16", "--merge-at", "2", "--executor", "serial", "--name", LONG_NAME,
 ]  # fmt: skip
 LINE = re.compile(
-    r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d demo generation (\d)/3 mean \S+ max \S+ rules \d+ "
-    r"\d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
+    r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d demo generation (\d) done \((\d)/3\) mean \S+ max \S+ "
+    r"rules \d+ \d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
 )
 
 
@@ -38,10 +38,11 @@ def antmorph(*args: str, db: Path, **env: str) -> subprocess.CompletedProcess:
 def test_a_log_file_gets_one_line_per_generation_and_the_whole_last_line(tmp_path):
     stderr = antmorph(*TINY, db=tmp_path / "runs.db").stderr.splitlines()
     progress = [LINE.match(line) for line in stderr]
-    assert [int(m.group(1)) for m in progress if m] == [1, 2, 3], stderr
-    assert any(line.endswith("demo merge after generation 2: 16 → 8 rules") for line in stderr)
+    assert [(int(m[1]), int(m[2])) for m in progress if m] == [(0, 1), (1, 2), (2, 3)], stderr
+    # generations are numbered from 0 as stored: --merge-at 2 merges after generation 1
+    assert any(line.endswith("demo merge after generation 1: 16 → 8 rules") for line in stderr)
     assert stderr[-1].startswith(f"run 1 ({LONG_NAME}) finished in ")
-    assert stderr[-1].endswith("next: antmorph evaluate 1")
+    assert "next: antmorph evaluate 1" in stderr[-1]
     assert len(stderr) == 5
 
 
@@ -49,12 +50,14 @@ def test_json_lines_carry_the_same_fields(tmp_path):
     stderr = antmorph(*TINY, "--log-format", "json", db=tmp_path / "runs.db").stderr
     records = [json.loads(line) for line in stderr.splitlines()]
     progress = [r for r in records if r["event"] == "progress"]
-    assert [r["generation"] for r in progress] == [1, 2, 3]
+    assert [(r["generation"], r["done"]) for r in progress] == [(0, 1), (1, 2), (2, 3)]
     for record in progress:
         assert {"time", "label", "total", "mean", "max", "rules", "steps_per_s", "elapsed_s",
                 "eta_s"} <= set(record)  # fmt: skip
         assert record["total"] == 3 and isinstance(record["mean"], float)
-    assert [r["rules_after"] for r in records if r["event"] == "merge"] == [8]
+    assert [(r["generation"], r["rules_after"]) for r in records if r["event"] == "merge"] == [
+        (1, 8)
+    ]
     assert records[-1]["event"] == "finished" and records[-1]["name"] == LONG_NAME
 
 
@@ -69,6 +72,7 @@ def test_the_bar_fits_80_columns_and_the_last_line_is_whole(tmp_path):
     bar = [line for line in lines if "3/3" in line]
     assert bar and all(len(line) <= 80 for line in bar), lines
     assert "eta 0:00:00" in bar[-1] and "mean" in bar[-1] and "rules" in bar[-1]
+    assert "3/3  generation 2 " in bar[-1]  # the count, and the number other commands print
     assert lines[-1].startswith(f"run 1 ({LONG_NAME}) finished")
 
 

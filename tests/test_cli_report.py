@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import sqlite3
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_one_error_line
 from matplotlib import image
 
 RUN = [
@@ -210,3 +212,113 @@ def test_runs_with_nothing_stored_never_break_the_report(trained, tmp_path):
         shown = antmorph("report", *extra, "--plots", str(tmp_path / "plots"), db=db)
         assert "run 5 empty" in shown.stdout and "Traceback" not in shown.stderr
 
+
+
+NUMBERED = [
+    "--preset", "demo", "--generations", "4", "--popsize", "4", "--episode-steps", "20",
+    "--set", "n_rules=16", "--merge-at", "2", "--checkpoint-every", "3", "--executor", "serial",
+    "--log-format", "text",
+]  # fmt: skip
+SHORT = ["--protocol", "short", "--morphologies", "standard,FL-0.35", "--episodes", "1",
+         "--episode-steps", "20", "--executor", "serial", "--quiet"]  # fmt: skip
+
+
+def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_path):
+    """One numbering, from 0 as stored: what the progress log, `show`, `evaluate`, `render`,
+    `branch` and `export` print are the same numbers, and each is accepted where another
+    command takes a generation. (Before: the log counted 1…4, `show` said the merge came after
+    generation 2, `evaluate` and the export said generation 3 for the last, and
+    `render --generation 4` listed kept generations 1, 2, 3.)"""
+    db = tmp_path / "runs.db"
+    trained = cli("run", *NUMBERED, "--name", "num", "--db", db)
+    assert trained.exit_code == 0, trained.stderr
+    logged = [int(g) for g in re.findall(r" generation (\d+) done \(\d/4\)", trained.stderr)]
+    (merged_after,) = map(int, re.findall(r"merge after generation (\d+): 16 → 8", trained.stderr))
+    shown = cli("show", "num", "--db", db).stdout
+    assert "4 generations (0 to 3;" in shown
+    kept = [int(g) for g in re.search(r"--generation G\): generations ([\d, ]+)", shown)[1]
+            .split(", ")]  # fmt: skip
+    merge_row = re.search(r"│ (\d+)\s+│ (\d+)\s+│ 16 → 8 .*generation (\d+)", shown)
+    event_id, after, starts = merge_row.groups()
+    exported = json.loads(cli("export", "num", "--content-only", "--db", db).stdout)
+    csv_rows = cli("export", "num", "--format", "csv", "--db", db).stdout.splitlines()[1:]
+    assert logged == [g["generation"] for g in exported["generations"]] == [0, 1, 2, 3]
+    assert [int(row.split(",")[0]) for row in csv_rows if row] == logged
+    assert merged_after == int(after) == exported["merge_events"][0]["generation"] == 1
+    assert kept == [1, 2, 3] and merged_after in kept and logged[-1] in kept
+    for generation in (merged_after, logged[-1]):  # show's numbers work with --generation
+        scored = cli("evaluate", "num", "--generation", generation, *SHORT, "--json", "--db", db)
+        assert json.loads(scored.stdout)[0]["generation"] == generation
+        rendered = antmorph("render", "num", "--generation", str(generation), "--protocol",
+                            "short", "--size", "64x48", "-o", str(tmp_path / "g.gif"), db=db)
+        assert re.search(rf"\(generation {generation}, evaluation episode 0 of protocol short; "
+                         r"evaluate stored the same score\)", rendered.stdout), rendered.stdout
+    text = cli("evaluate", "num", "--protocol", "short", "--db", db).stdout
+    assert re.search(r"ES mean of generation\s*│\s*3 │", text), text
+    past = antmorph("render", "num", "--generation", "4", "--steps", "2", db=db, check=False)
+    assert_one_error_line(past, "kept generations: 1, 2, 3 (generations are numbered from 0: "
+                          "this run's last is 3)")  # fmt: skip
+    branched = cli("branch", "--from-merge", event_id, "--generations", "4", "--executor",
+                   "serial", "--log-format", "text", "--db", db)  # fmt: skip
+    assert branched.exit_code == 0, branched.stderr
+    first = re.findall(r" generation (\d+) done \((\d)/4\)", branched.stderr)
+    assert first[0] == (starts, str(int(starts) + 1)) == ("2", "3")
+    branch = json.loads(cli("export", "2", "--content-only", "--db", db).stdout)
+    assert [g["generation"] for g in branch["generations"]] == [2, 3]
+
+
+TAB10 = ["#1f77b4", "#ff7f0e", "#2ca02c"]
+"""matplotlib's first colours: a report gives its rows these, in order."""
+
+
+def svg_points(path: Path) -> dict[str, list[float]]:
+    """x of every filled marker or point of an SVG figure's axes, by fill colour (the legend,
+    drawn after them, is left out)."""
+    drawn = path.read_text().split('<g id="legend_1">')[0]
+    found: dict[str, list[float]] = {}
+    for x, colour in re.findall(r'<use [^>]*x="([\d.]+)" y="[\d.]+" style="fill: (#\w+)', drawn):
+        found.setdefault(colour, []).append(float(x))
+    return found
+
+
+def svg_texts(path: Path) -> list[tuple[str, str]]:
+    """(text, its style) of every text of an SVG figure (figures keep text as text)."""
+    return [(text, style) for style, text in
+            re.findall(r'<text style="([^"]*)"[^>]*>([^<]*)</text>', path.read_text())]
+
+
+def test_figures_keep_each_model_s_colour_and_say_what_they_show(trained, tmp_path):
+    """Before: the only evaluated model was blue in the box plot and orange in the training
+    curves, a model with no counted run got a filmstrip and rule strips, merge labels of two
+    models sat on top of each other, error bars at one reduction overlapped, and neither the
+    protocol nor the black bar was named."""
+    db = copy_of(trained, tmp_path)
+    antmorph("evaluate", "four", *TINY, db=db)  # the first row, "three", has no counted run
+    plots = tmp_path / "one"
+    antmorph("report", "--protocol", "tiny", "--plots", str(plots), "--format", "svg", db=db)
+    films = sorted(p.name for p in plots.iterdir() if p.name.startswith(("film", "rule")))
+    assert films == ["filmstrip_2_run4.png", "rule_strips_run4.svg"]  # none for "three"
+    assert set(svg_points(plots / "novel_score_boxes.svg")) == {TAB10[1]}
+    assert set(svg_points(plots / "rule_strips_run4.svg")) == {TAB10[1]}
+    strokes = set(re.findall(r"stroke: (#\w+)", (plots / "training_curves.svg").read_text()))
+    assert {TAB10[0], TAB10[1]} <= strokes
+    sheet = image.imread(plots / "filmstrip_2_run4.png")
+    assert sheet.shape[0] == 2 * 240 + 28  # a title band above the two rows of frames
+    assert np.median(sheet[:28, :, :3]) < 0.2 < sheet[:28, :600, :3].max()  # light text on dark
+
+    antmorph("evaluate", "three-1", "three-2", "three-3", *TINY, db=db)
+    plots = tmp_path / "all"
+    antmorph("report", "--protocol", "tiny", "--plots", str(plots), "--format", "svg", db=db)
+    points = svg_points(plots / "score_vs_reduction.svg")
+    assert set(points) == {TAB10[0], TAB10[1]}
+    assert len(points[TAB10[0]]) == len(points[TAB10[1]])
+    assert not set(points[TAB10[0]]) & set(points[TAB10[1]])  # dodged: side by side
+    for name in ("novel_score_boxes.svg", "score_vs_reduction.svg"):
+        assert any("protocol tiny (4 bodies × 2 episodes × 40 steps)" in t
+                   for t, _ in svg_texts(plots / name)), name  # fmt: skip
+    legend = [t for t, _ in svg_texts(plots / "novel_score_boxes.svg")]
+    assert "black bar: mean of the runs (fewer than 5)" in legend
+    labels = re.findall(r'<text style="[^"]*fill: (#\w+)" x="([\d.]+)" y="([\d.]+)"[^>]*>→[\d,]+<',
+                        (plots / "training_curves.svg").read_text())  # fmt: skip
+    assert len(labels) == 2 and labels[0][1] == labels[1][1]  # both models merge after gen. 1
+    assert labels[0][2] != labels[1][2] and labels[0][0] != labels[1][0]  # one under the other

@@ -133,7 +133,8 @@ def test_a_kept_generation_can_be_rendered_and_a_missing_one_is_one_line(db, tmp
     missing = antmorph("render", "tiny", "--generation", "7", "-o", str(tmp_path / "x.gif"), db=db)
     assert missing.returncode == 1
     assert missing.stderr.strip().splitlines() == [
-        "error: run 1 kept no checkpoint of generation 7; kept generations: 0, 1"
+        "error: run 1 kept no checkpoint of generation 7; kept generations: 0, 1 (generations "
+        "are numbered from 0: this run's last is 1)"
     ]
 
 

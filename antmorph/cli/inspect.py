@@ -144,6 +144,7 @@ def show(run_ref, db):
         events = store.merge_events(run.id)
         batches = store.evaluations(run.id)
         lineage = store.lineage(run.id)
+        kept = _kept_line(store, run.id)
         history = store.provenance_history(run.id)
         model = IdentityResolver(store)(run)
     out.print(f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
@@ -171,17 +172,21 @@ def show(run_ref, db):
     out.print_json(data=run.config)
     if curves.generation.size:
         last = curves.generation.size - 1
+        first_number, last_number = int(curves.generation[0]), int(curves.generation[last])
         out.print(
-            f"{curves.generation.size} generations; last: mean {curves.fitness_mean[last]:,.1f} "
+            f"{plural(curves.generation.size, 'generation')} ({first_number} to {last_number}; "
+            f"generations are numbered from 0); last: mean {curves.fitness_mean[last]:,.1f} "
             f"max {curves.fitness_max[last]:,.1f}  σ {curves.sigma[last]:.4f}  "
             f"rules {curves.rule_count[last]}  env steps {int(curves.env_steps.sum()):,}"
         )
+        out.print(kept)
     table = Table(title="merge events (branch with: antmorph branch --from-merge ID)")
-    for column in ("id", "after generation", "rules", "inertia"):
+    for column in ("id", "after generation", "rules", "inertia", "a branch starts at"):
         table.add_column(column)
-    for event in events:
+    for event in events:  # stored numbers, from 0: `render --generation` takes them as shown
         rules = f"{event.rules_before} → {event.rules_after}"
-        table.add_row(str(event.id), str(event.generation + 1), rules, f"{event.inertia:.4g}")
+        table.add_row(str(event.id), str(event.generation), rules, f"{event.inertia:.4g}",
+                      f"generation {event.generation + 1}")  # fmt: skip
     if events:
         out.print(table)
     if not curves.generation.size:
@@ -214,6 +219,15 @@ def _provenance_lines(history) -> list[str]:
             lines.append(head + ("changed: " + "; ".join(changed) if changed else "no change"))
         previous = record
     return lines
+
+
+def _kept_line(store, run_id: int) -> str:
+    """The generations whose ES mean is kept: what `render`/`view`/`evaluate --generation`
+    accept, numbered as this command prints every generation."""
+    from antmorph.render.recording import kept_generations
+
+    kept = ", ".join(map(str, kept_generations(store, run_id))) or "none"
+    return f"kept checkpoints (render/view/evaluate --generation G): generations {kept}"
 
 
 @click.command()

@@ -12,6 +12,11 @@ after each unit of work (a generation, a body's episodes), ``note()`` for events
 
 and ``--quiet`` keeps only warnings and the summary. The summary is printed whole, never cut
 to the terminal's width. Everything goes to stderr: stdout stays for a command's data.
+
+Generations are numbered from 0, as they are stored and as every command prints them
+(docs/training.md, "How generations are numbered"): a reporter of ``numbered`` units shows the
+count done *and* the number of the last one, ``generation 23 done (24/24)``, so that the
+number a log line names is the one ``show``, ``evaluate`` and ``render --generation`` use.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from antmorph.cli.options import is_terminal
 LOG_FORMATS = ("auto", "bar", "text", "json")
 MIN_BAR = 10  # the narrowest bar worth drawing
 MAX_BAR = 40
+LAST_KEEP = 10  # the last numbered unit's field outlasts every command's own fields
 
 
 @dataclass(frozen=True)
@@ -69,18 +75,23 @@ def progress_reporter(
     quiet: bool = False,
     stream: IO[str] | None = None,
     every_s: float = 0.0,
+    numbered: bool = False,
 ) -> Iterator[Reporter]:
     """A reporter for ``total`` units of which ``start`` are done, shown as ``log_format`` asks.
 
     ``every_s`` spaces text and JSON lines at least that far apart (for fast units such as
-    episodes); the last unit is always reported.
+    episodes); the last unit is always reported. ``numbered``: the units have numbers from 0
+    (generations), and lines name the last one done: text ``generation 23 done (24/24)``, JSON
+    ``"generation": 23, "done": 24, "total": 24``, and the bar ``generation 23`` beside 24/24.
     """
     stream = stream or sys.stderr
     if log_format not in LOG_FORMATS:
         raise ValueError(f"unknown log format {log_format!r}; choose from {', '.join(LOG_FORMATS)}")
     if log_format == "auto":
         log_format = "bar" if is_terminal(stream) else "text"
-    reporter = Reporter(total, start, label, fields, unit, log_format, quiet, stream, every_s)
+    reporter = Reporter(
+        total, start, label, fields, unit, log_format, quiet, stream, every_s, numbered=numbered
+    )
     with reporter._live():
         yield reporter
 
@@ -99,6 +110,8 @@ class Reporter:
         quiet: bool,
         stream: IO[str],
         every_s: float,
+        *,
+        numbered: bool = False,
     ) -> None:
         self.total, self.start, self.label = total, start, label
         self.fields, self.unit, self.log_format = tuple(fields), unit, log_format
@@ -111,6 +124,7 @@ class Reporter:
         self._remaining: float | None = None
         self._console = Console(file=stream, highlight=False)
         self._display: Live | None = None
+        self.numbered = numbered
 
     # -- what commands call --------------------------------------------------------------------
 
@@ -143,7 +157,7 @@ class Reporter:
             return
         self._last_line = self._updated
         if self.log_format == "json":
-            self._json("progress", **{self.unit: completed, "total": self.total}, **self._data())
+            self._json("progress", **self._count(), **self._data())
         else:
             self._text(self._progress_text())
 
@@ -188,10 +202,19 @@ class Reporter:
     def _progress_text(self) -> str:
         shown = [f.show(self.values.get(f.key)) for f in self.fields]
         elapsed, eta = self._times()
-        return " ".join(
-            [f"{self.unit} {self.completed}/{self.total}", *shown,
-             f"elapsed {_clock(elapsed)}", f"eta {_clock(eta)}"]
-        )  # fmt: skip
+        count = f"{self.unit} {self.completed}/{self.total}"
+        if self._last() is not None:
+            count = f"{self.unit} {self._last()} done ({self.completed}/{self.total})"
+        return " ".join([count, *shown, f"elapsed {_clock(elapsed)}", f"eta {_clock(eta)}"])
+
+    def _last(self) -> int | None:
+        """The number of the last unit done, for numbered units (from 0), once one is done."""
+        return self.completed - 1 if self.numbered and self.completed > 0 else None
+
+    def _count(self) -> dict[str, Any]:
+        if not self.numbered:
+            return {self.unit: self.completed, "total": self.total}
+        return {self.unit: self._last(), "done": self.completed, "total": self.total}
 
     def _data(self) -> dict[str, Any]:
         elapsed, eta = self._times()
@@ -235,6 +258,8 @@ class Reporter:
         parts = [
             (f.show(self.values.get(f.key)), f.keep) for f in self.fields
         ]  # fmt: skip
+        if self._last() is not None:  # kept longest after the count: the number others print
+            parts.insert(0, (f"{self.unit} {self._last()}", LAST_KEEP))
         return bar_line(
             self.label, self.completed, self.total, parts, _clock(elapsed), _clock(eta),
             width=self._console.width,

@@ -25,7 +25,8 @@ _policy_options = [
     ),
     click.option(
         "--generation", type=Integer(0, 2**63 - 1),
-        help="A kept checkpoint's generation [default: the last, as evaluate uses].",
+        help="A kept checkpoint's generation, numbered from 0 as every command prints it "
+        "(`antmorph show RUN` lists the kept ones) [default: the last, as evaluate uses].",
     ),
     click.option(
         "--episode", "--seed", "episode", type=Integer(0, 2**63 - 1), default=0,

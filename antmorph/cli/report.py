@@ -286,47 +286,57 @@ def _paper_comparisons(rows):
 
 
 def _figures(store, rows, protocol, directory: Path, fmt: str, strip_steps) -> list[Path]:
+    """Every figure of the report, one colour per model in all of them (built once from every
+    row). Filmstrips and rule strips show a model's first counted run: a model with no run
+    counted under the protocol gets neither (training curves show every trained run)."""
     from antmorph.report import figures
 
-    written = [figures.training_curves(store, rows, directory / f"training_curves.{fmt}")]
+    colour = figures.colours(rows)
+    written = [
+        figures.training_curves(store, rows, directory / f"training_curves.{fmt}", colour)
+    ]
+    under = f"{protocol.name} ({protocol.describe()})"
     if any(row.used for row in rows):
-        written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}"))
-        written.append(figures.score_vs_reduction(rows, directory / f"score_vs_reduction.{fmt}"))
-    written += _filmstrips(store, rows, directory, protocol.max_steps)
+        written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}", colour,
+                                           protocol=under))  # fmt: skip
+        written.append(figures.score_vs_reduction(
+            rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under))  # fmt: skip
+    written += _filmstrips(store, rows, directory, protocol)
     for row in rows:
-        members = [s.run for s in row.used] or row.trained
-        if not members:
+        if not row.used:
             continue
-        run = members[0]
+        run = row.used[0].run
         strips = _rule_deltas(store, run, strip_steps)
         if strips is not None:
             deltas, counts, steps, seed = strips
             path = directory / f"rule_strips_run{run.id}.{fmt}"
             title = (f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
                      f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
-            written.append(figures.rule_strips(deltas, counts, title, path))
+            written.append(figures.rule_strips(deltas, counts, title, path,
+                                               colour[row.identity.key]))  # fmt: skip
     return written
 
 
-def _filmstrips(store, rows, directory: Path, steps: int) -> list[Path]:
-    """Per model, 8 frames of its first run's ES mean on the standard body and on the model's
-    hardest body (the most reduced ankle of its worst leg), episode 0 as `evaluate` plays it.
-    Episodes last as long as the protocol's. Without an OpenGL back end the report goes on
-    without them and says why."""
+def _filmstrips(store, rows, directory: Path, protocol) -> list[Path]:
+    """Per model with a counted run, 8 frames of its first run's ES mean on the standard body
+    and on the model's hardest body (the most reduced ankle of its worst leg), episode 0 as
+    `evaluate` plays it under the protocol, titled with the model and the run. Without an
+    OpenGL back end the report goes on without them and says why."""
     from antmorph.render import filmstrip
     from antmorph.render.backend import BackendError
 
     written = []
     for index, row in enumerate(rows, start=1):
-        members = [s.run for s in row.used] or [
-            run for run in row.trained if store.latest_checkpoint(run.id) is not None
-        ]
-        if not members:  # nothing trained yet: no ES mean to film
+        if not row.used:  # no counted run: nothing the table shows to film
             continue
-        path = directory / f"filmstrip_{index}_run{members[0].id}.png"  # frames: PNG only
+        run = row.used[0].run
+        path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
         bodies = ["standard", _hardest_body(row)]
+        title = (f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
+                 f"{protocol.name}, {protocol.max_steps} steps")  # fmt: skip
         try:
-            written.append(filmstrip(store, members[0].id, bodies, path, steps=steps))
+            written.append(filmstrip(store, run.id, bodies, path, steps=protocol.max_steps,
+                                     title=title))  # fmt: skip
         except BackendError as error:
             Console(stderr=True).print(f"no filmstrips: {error}", markup=False)
             break

@@ -53,16 +53,17 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
     """A reporter (bar, log lines or JSON lines) and the listener that feeds it the run loop's
     GenerationReports."""
     with progress_reporter(
-        total, start, label, fields=RUN_FIELDS, log_format=log_format, quiet=quiet
-    ) as reporter:
+        total, start, label, fields=RUN_FIELDS, log_format=log_format, quiet=quiet,
+        numbered=True,
+    ) as reporter:  # fmt: skip
 
         def listener(report) -> None:
             done = report.generation + 1
-            if report.merged_to is not None:
+            if report.merged_to is not None:  # generations count from 0, as `show` lists them
                 reporter.note(
-                    f"merge after generation {done}: {report.rule_count} → {report.merged_to} "
-                    "rules", event="merge", generation=done, rules_before=report.rule_count,
-                    rules_after=report.merged_to,
+                    f"merge after generation {report.generation}: {report.rule_count} → "
+                    f"{report.merged_to} rules", event="merge", generation=report.generation,
+                    rules_before=report.rule_count, rules_after=report.merged_to,
                 )  # fmt: skip
             reporter.update(
                 done, mean=report.fitness_mean, max=report.fitness_max,
@@ -90,8 +91,9 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
 @click.option("--episode-steps", type=count(), help="Control steps per episode (at most 10^6).")
 @click.option(
     "--merge-at", type=MERGE_AT,
-    help="Generations after which rules are halved, increasing, e.g. 600,800; `none` for no "
-    "merges [default: the preset's, less those past --generations].",
+    help="Counts of generations after which rules are halved, increasing, e.g. 600,800 (600: "
+    "after generation 599; generations are numbered from 0); `none` for no merges [default: the "
+    "preset's, less those past --generations].",
 )  # fmt: skip
 @click.option("--checkpoint-every", type=count(), help="Keep a snapshot every N.")
 @name_option("Run name [default: preset, seed and time].")
@@ -191,7 +193,9 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
 @db_option
 @click.option("--generations", type=count(), help="Total [default: the parent's].")
 @click.option(
-    "--merge-at", type=MERGE_AT, help="Further merges, e.g. 1200,1400 [default: none]."
+    "--merge-at", type=MERGE_AT,
+    help="Further merges, counts of generations as for run --merge-at, e.g. 1200,1400 (after "
+    "generations 1199 and 1399) [default: none].",
 )  # fmt: skip
 @name_option("Run name [default: parent name and rule count].")
 @with_executor_options
@@ -241,7 +245,8 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
 @click.option("--episode-steps", type=count(), help="Steps per episode [paper: 1000].")
 @click.option(
     "--generation", type=count(0),
-    help="Score the ES mean of a kept checkpoint of this generation [default: the last; a run "
+    help="Score the ES mean of a kept checkpoint of this generation, numbered from 0 as every "
+    "command prints it (`antmorph show RUN` lists the kept ones) [default: the last; a run "
     "still training needs it].",
 )  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")

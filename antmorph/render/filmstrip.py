@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antmorph.atomic import replacing
 from antmorph.morphology import Morphology, by_name
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.recording import Recording, load_policy, record
@@ -21,6 +22,11 @@ from antmorph.store import RunStore
 
 FRAMES = 8
 TILE = (320, 240)
+TITLE_PX = 28
+"""Height of the title band above the frames."""
+TITLE_FONT_PX = 16
+TITLE_RGB = (235, 235, 235)
+TITLE_BACKGROUND_RGB = (40, 40, 40)
 
 
 def filmstrip(
@@ -31,18 +37,21 @@ def filmstrip(
     frames: int = FRAMES,
     size: tuple[int, int] = TILE,
     steps: int | None = None,
+    title: str | None = None,
 ) -> Path:
     """Write a PNG of the run's ES mean: one row per body, ``frames`` frames over its episode.
 
     The episode of each body is evaluation episode 0, as ``evaluate`` runs it (``steps``
-    overrides the run's episode length, like ``evaluate --episode-steps``). Bodies are
-    :class:`Morphology` objects or names ``morphology.by_name`` accepts.
+    long, by default the paper protocol's 1,000, like ``evaluate --episode-steps``). Bodies are
+    :class:`Morphology` objects or names ``morphology.by_name`` accepts. ``title`` is drawn in
+    a band above the frames.
     """
     policy = load_policy(store, run_id, steps=steps)
     bodies = [by_name(m) if isinstance(m, str) else m for m in morphologies]
     if not bodies:
         raise ValueError("a filmstrip needs at least one body")
-    return write_filmstrip([record(policy, body) for body in bodies], path, frames, size)
+    recordings = [record(policy, body) for body in bodies]
+    return write_filmstrip(recordings, path, frames, size, title=title)
 
 
 def write_filmstrip(
@@ -50,6 +59,8 @@ def write_filmstrip(
     path: str | Path,
     frames: int = FRAMES,
     size: tuple[int, int] = TILE,
+    *,
+    title: str | None = None,
 ) -> Path:
     """The filmstrip of recorded episodes (see :func:`filmstrip`)."""
     import imageio.v3 as iio
@@ -67,10 +78,24 @@ def write_filmstrip(
                 sheet[row * height : (row + 1) * height, column * width : (column + 1) * width] = (
                     tile
                 )
+    if title:
+        sheet = np.concatenate([title_band(title, sheet.shape[1]), sheet])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, sheet)
+    with replacing(path) as partial:  # whole or not at all (antmorph.atomic)
+        iio.imwrite(partial, sheet)
     return path
+
+
+def title_band(title: str, width: int) -> np.ndarray:
+    """A TITLE_PX-high band of ``width`` pixels with ``title`` on it, left-aligned."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    band = Image.new("RGB", (width, TITLE_PX), TITLE_BACKGROUND_RGB)
+    draw = ImageDraw.Draw(band)
+    font = ImageFont.load_default(size=TITLE_FONT_PX)
+    draw.text((8, (TITLE_PX - TITLE_FONT_PX) // 2), title, fill=TITLE_RGB, font=font)
+    return np.asarray(band)
 
 
 def strip_steps(steps: int, frames: int) -> np.ndarray:

@@ -98,19 +98,39 @@ def load_policy(
 
 
 def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
-    """The checkpoint kept after ``generation``: one of the run's own, or for a branch, the
-    post-merge checkpoint it started from."""
+    """The checkpoint kept after ``generation`` (numbered from 0, as stored and as every
+    command prints it): one of the run's own, or for a branch, the post-merge checkpoint it
+    started from."""
     kept = store.kept_checkpoints(run_id)
     if generation in kept:
         return kept[generation]
     start = store.latest_checkpoint(run_id)
     if start is not None and start.generation == generation and start.run_id != run_id:
         return start
-    available = sorted(kept) + ([start.generation] if start and start.run_id != run_id else [])
-    listed = ", ".join(str(g) for g in sorted(set(available))) or "none"
+    listed = ", ".join(map(str, kept_generations(store, run_id))) or "none"
     raise ValueError(
         f"run {run_id} kept no checkpoint of generation {generation}; kept generations: {listed}"
+        f"{_numbering_hint(store, run_id, generation)}"
     )
+
+
+def kept_generations(store: RunStore, run_id: int) -> list[int]:
+    """The generations whose checkpoint ``--generation`` can take: the run's kept ones and, for
+    a branch, the parent's post-merge checkpoint it started from."""
+    kept = set(store.kept_checkpoints(run_id))
+    start = store.latest_checkpoint(run_id)
+    if start is not None and start.run_id != run_id:
+        kept.add(start.generation)
+    return sorted(kept)
+
+
+def _numbering_hint(store: RunStore, run_id: int, generation: int) -> str:
+    """Where the number asked for is past the run's last generation, say how they count."""
+    curves = store.generations(run_id)
+    if not curves.generation.size or generation <= int(curves.generation[-1]):
+        return ""
+    return (f" (generations are numbered from 0: this run's last is "
+            f"{int(curves.generation[-1])})")  # fmt: skip
 
 
 def stored_score(

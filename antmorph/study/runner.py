@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from antmorph import experiment
+from antmorph.atomic import write_text
 from antmorph.evaluate import EvaluationProtocol, evaluate_run
 from antmorph.presets import RunConfig
 from antmorph.store import RunStatus, RunStore, UnknownRunError
@@ -249,7 +250,7 @@ def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listene
     )
     if merge is None:
         raise RuntimeError(f"run {parent.name} has no merge after generation "
-                           f"{spec['merge_generation']}")  # fmt: skip
+                           f"{spec['merge_generation'] - 1}")  # fmt: skip
     config = RunConfig.from_dict(spec["config"])
     experiment.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
                       name=spec["name"], listener=listener)  # fmt: skip
@@ -296,7 +297,7 @@ def write_report(store: RunStore, study: StudyInfo, out: str | None, *,
         (["--json"], "report.json"),
     ):  # fmt: skip
         text = _report_text(report_command, [*common, *extra])
-        (directory / filename).write_text(text)
+        write_text(directory / filename, text)  # whole or not at all (antmorph.atomic)
     return directory
 
 
