@@ -151,11 +151,11 @@ def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # n
         new_event = store.record_generation(again, GenerationRecord(0, np.ones(4), 0.1, 0.1, 4,
                                             10, 0.0), state(0), merge=merge)  # fmt: skip
         new_batch = store.record_evaluation(again, 0, [episode], max_steps=5)
+        assert again > max(ids.values())
+        assert new_event > event.id and new_batch > batch
         with store._engine.connect() as connection:
             sessions = connection.execute(sa.text("SELECT run_id FROM run_sessions")).scalars()
             assert sorted(sessions) == sorted([ids["other"], again])  # rm took its sessions
-    assert again > max(ids.values())
-    assert new_event > event.id and new_batch > batch
     listed = json.loads(cli("runs", "--json", "--db", db).stdout)
     assert [(run["id"], run["name"]) for run in listed] == [(ids["other"], "other"),
                                                            (again, "again")]  # fmt: skip

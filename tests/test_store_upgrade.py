@@ -14,7 +14,6 @@ import pytest
 from conftest import assert_one_error_line
 
 from antmorph.store import RunStatus, RunStore
-from antmorph.store.schema import NEVER_REUSED_TABLES
 
 SCHEMA4 = Path(__file__).parent / "data" / "schema4.sqlite"
 
@@ -63,6 +62,8 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
     assert schema_sql(path) == schema_sql(fresh)  # the upgraded schema is the current one
+    from antmorph.store.schema import NEVER_REUSED_TABLES
+
     with sqlite3.connect(path) as raw:
         sequences = dict(raw.execute("SELECT name, seq FROM sqlite_sequence"))
     largest = {model.__tablename__: max(row[0] for row in before[model.__tablename__])
