@@ -40,6 +40,7 @@ from antmorph.store import (
     RunStore,
     UnknownRunError,
 )
+from antmorph.text import shown
 
 PAPER_EPISODES = 100
 PAPER_STEPS = 1000
@@ -132,7 +133,7 @@ def resolve_protocol(
     if base is None and bodies is None and episodes is None and max_steps is None:
         names = ", ".join(sorted(known))
         raise ValueError(
-            f"unknown evaluation protocol {name!r}; known: {names} (or define one with "
+            f"unknown evaluation protocol {shown(name)}; known: {names} (or define one with "
             "--morphologies/--episodes/--episode-steps)"
         )
     template = base or PAPER

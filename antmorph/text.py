@@ -33,6 +33,17 @@ def shown(value: object) -> str:
     return f"{text[:ECHO_LIMIT]!r}… ({len(text):,} characters)"
 
 
+def cut_long_words(message: str, limit: int = 200) -> str:
+    """``message`` with every word longer than ``limit`` cut as :func:`shown` cuts a value: the
+    last guard of an error line against an echo that nothing upstream shortened (click's own
+    messages, a path in an OS error)."""
+    return re.sub(
+        rf"\S{{{limit + 1},}}",
+        lambda word: f"{word[0][:ECHO_LIMIT]}… ({len(word[0]):,} characters)",
+        message,
+    )
+
+
 def parse_int(text: str) -> int:
     """An integer in ASCII digits (an optional sign, no underscores); a ValueError otherwise."""
     stripped = text.strip()

@@ -222,9 +222,11 @@ def test_long_values_are_cut_in_error_lines(cli, copy):
     long = "x" * 100_000
     for args in (("tag", "mine", long), ("show", long), ("run", "--preset", long),
                  ("run", "--set", f"{long}=1"), ("run", "--set", f"popsize={long}"),
-                 ("evaluate", "mine", "--morphologies", long)):  # fmt: skip
-        line = refused(cli, copy, *args, fragments=("100,000 characters",))
-        assert len(line) < 1000, (args, len(line))
+                 ("evaluate", "mine", "--morphologies", long), ("evaluate", "mine", "--protocol",
+                 long), ("study", "show", long), ("runs", "--state", long),
+                 ("run", "--executor", long)):  # fmt: skip
+        line = refused(cli, copy, *args, fragments=("characters)",))
+        assert re.search(r"\(100,00[0-9] characters\)", line) and len(line) < 1000, line
 
 
 # -- item 2: messages that say what is wrong ---------------------------------------------------
@@ -275,6 +277,8 @@ def test_the_hints_of_study_create_work_as_printed(cli, tmp_path, monkeypatch):
     assert hint(created.stderr, ", then ")[:4] == ["antmorph", "study", "run", "q"]
     planned = cli(*plan[1:], "--measure-seconds", "0.1", "--json")
     assert planned.exit_code == 0, planned.stderr
+    line = assert_one_error_line(cli("study", "show", "qq", "--db", db), "did you mean 'q'?")
+    assert f"antmorph study create qq --db '{db}'" in line
     assert not (tmp_path / "antmorph.db").exists()
 
 

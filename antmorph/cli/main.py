@@ -65,7 +65,9 @@ class AntmorphGroup(click.Group):
             message = one_line_error(error)
             if message is None or os.environ.get(TRACEBACK_ENV):
                 raise
-            click.echo(f"error: {message}", err=True)
+            from antmorph.text import cut_long_words  # light: re and shlex
+
+            click.echo(f"error: {cut_long_words(message)}", err=True)  # no 100 kB echo
             sys.exit(1)
 
     def _interrupted(self, ctx: click.Context, error: Exception | None) -> str | None:

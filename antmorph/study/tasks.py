@@ -12,6 +12,7 @@ never taken.
 
 from __future__ import annotations
 
+import difflib
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,6 +29,7 @@ from antmorph.store.engine import database_url, describe
 from antmorph.store.models import MergeEvent, Run, Study, StudyTask, StudyTaskDependency
 from antmorph.store.schema import open_database
 from antmorph.study.plan import Plan
+from antmorph.text import command, shown
 
 PENDING, RUNNING, DONE, FAILED = "PENDING", "RUNNING", "DONE", "FAILED"
 
@@ -252,9 +254,13 @@ class StudyStore:
     def _find(self, session: Session, name: str) -> Study:
         study = session.scalars(sa.select(Study).where(Study.name == name)).first()
         if study is None:
-            known = ", ".join(session.scalars(sa.select(Study.name).order_by(Study.id))) or "none"
-            raise UnknownStudyError(f"no study named {name!r} in {self.location} (studies: "
-                                    f"{known}); create it with `antmorph study create {name}`")
+            names = list(session.scalars(sa.select(Study.name).order_by(Study.id)))
+            close = difflib.get_close_matches(name, names, n=1)
+            maybe = f"; did you mean {shown(close[0])}?" if close else ""
+            hint = command("study", "create", name)
+            create = f"; create it with `{hint}`" if len(name) <= 40 else ""
+            raise UnknownStudyError(f"no study named {shown(name)} in {self.location} (studies: "
+                                    f"{', '.join(names) or 'none'}){maybe}{create}")  # fmt: skip
         return study
 
     def _tasks(self, session: Session, study_id: int) -> list[StudyTask]:
