@@ -27,7 +27,7 @@ def rm(run_refs, db, yes):
     """
     with open_store(db) as store:
         with store.reading():
-            runs = [store.get_run(_ref(ref)) for ref in run_refs]
+            runs = [store.get_run(_ref(ref), readable=False) for ref in run_refs]  # damaged too
             named = {run.id for run in runs}
             branches = {
                 branch.id: branch
