@@ -511,3 +511,29 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
         checked = cli("db", "check", "--db", path)
         assert checked.exit_code == 1 and checked.stdout.count("\n") == 1, checked.stdout
         assert expected in checked.stdout, checked.stdout
+
+
+def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli):  # noqa: F811
+    """The shape checks read blobs through each backend's own length() and substr(): a sound
+    database of real runs (a merge, a branch) is sound on PostgreSQL too."""
+    from antmorph import experiment
+    from antmorph.exec import SerialExecutor
+    from antmorph.presets import RunConfig
+
+    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
+                       episode_steps=15, merge_at=(1,), checkpoint_every=2)  # fmt: skip
+    with RunStore(database_url) as store, SerialExecutor() as executor:
+        parent = experiment.start(store, config, 3, executor, name="heb")
+        [event] = store.merge_events(parent)
+        experiment.branch(store, event.id, executor, name="twig")
+    checked = cli("db", "check", "--db", database_url)
+    assert checked.exit_code == 0 and "no problem found" in checked.stdout, checked.stdout
+    with RunStore(database_url, create=False) as store, store._engine.begin() as connection:
+        connection.exec_driver_sql(  # a fitness vector one value short
+            "UPDATE generations SET fitness = substr(fitness, 1, 24) WHERE generation = 2 "
+            "AND run_id = (SELECT id FROM runs WHERE name = 'twig')"
+        )
+    checked = cli("db", "check", "--db", database_url)
+    assert checked.exit_code == 1
+    assert "generations.fitness of run 'twig' (id 2), generation 2, holds 3 fitness values, " \
+           "not the config's popsize 4" in checked.stdout  # fmt: skip
