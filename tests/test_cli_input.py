@@ -282,6 +282,20 @@ def test_the_hints_of_study_create_work_as_printed(cli, tmp_path, monkeypatch):
     assert not (tmp_path / "antmorph.db").exists()
 
 
+def test_study_plan_and_report_refuse_zero_cores_and_an_empty_directory(cli, tmp_path):
+    """Before: `study plan --cores 0` was a ZeroDivisionError traceback, and `study report
+    --out ""` took the working directory for the study's report directory."""
+    db = tmp_path / "study.db"
+    created = cli("study", "create", "q", "--scale", "quick", "--models", "static", "--seeds", "1",
+                  "--report-dir", tmp_path / "report", "--db", db)  # fmt: skip
+    assert created.exit_code == 0, created.stderr
+    sqlite3.connect(db).close()
+    for args, fragment in ((("plan", "q", "--cores", "0"), "at least 1"),
+                           (("plan", "q", "--cores", "2,３"), "digits 0-9"),
+                           (("report", "q", "--out", ""), "--out is empty")):  # fmt: skip
+        refused(cli, db, "study", *args, fragments=(fragment,))
+
+
 def test_a_hint_hides_the_password_of_a_url():
     from antmorph.text import command, use_database
 

@@ -169,7 +169,7 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     from antmorph.study.cost import estimate, other_machine
     from antmorph.study.tasks import StudyStore
 
-    counts = _int_list(cores, "--cores") if cores else [available_cores(), 64, 512]
+    counts = _int_list(cores, "--cores", low=1) if cores else [available_cores(), 64, 512]
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
         throughput = _measured(studies, info, measure_seconds, again=measure)
@@ -395,6 +395,8 @@ def report(name, db, out):
     from antmorph.study.runner import write_report
     from antmorph.study.tasks import StudyStore
 
+    if out is not None and not out.strip():  # Path("") is the working directory: not by accident
+        raise ValueError("--out is empty: give a directory, e.g. ./quick-report")
     with open_store(db) as store, StudyStore(store.url) as studies:
         if out is not None:
             studies.set_report_dir(name, str(Path(out).resolve()))
@@ -425,15 +427,16 @@ def _seeds(text: str | None, default: int) -> list[int]:
     return values
 
 
-def _int_list(text: str, option: str) -> list[int]:
-    """Integers in ASCII digits, comma-separated; none, or a negative one, is refused."""
+def _int_list(text: str, option: str, low: int = 0) -> list[int]:
+    """Integers in ASCII digits, comma-separated; none, or one below ``low``, is refused."""
     try:
         values = [parse_int(part) for part in text.split(",") if part.strip()]
     except ValueError:
         raise ValueError(f"{option} takes a count or a comma list of integers (digits 0-9), "
                          f"got {shown(text)}") from None  # fmt: skip
-    if not values or any(v < 0 for v in values):
-        raise ValueError(f"{option} takes non-negative integers, got {shown(text)}")
+    if not values or any(v < low for v in values):
+        words = "non-negative integers" if low == 0 else f"integers of at least {low}"
+        raise ValueError(f"{option} takes {words}, got {shown(text)}")
     return values
 
 
