@@ -16,9 +16,10 @@ last bits of a sum):
   εᵀz row by row with the pair weights ``z_k − z_{k+pop/2}``: the same formula, a fixed summation
   order without BLAS, hence the same bits whatever the thread count. Each row is drawn into one
   reused buffer (``standard_normal(out=...)``, the same draws): a fresh 491 kB row per pair
-  (61,440 parameters) sits at glibc's mmap threshold, and depending on what the process imported
-  before, every row became an mmap or a heap trim with fresh page faults, which made ``tell``
-  1.8 times slower (0.35 s against 0.20 s at pop 500; benchmarks/bench_es.py).
+  (61,440 parameters) sits at glibc's mmap threshold, and depending on what the process had
+  imported, every row became an mmap or a heap trim with fresh page faults (in
+  benchmarks/bench_es.py's process at pop 500: 52,688 page faults and 0.39 s of CPU per ``tell``,
+  against 808 and 0.21 s with the buffer).
 - Adam's ``m`` and ``v`` are float64 from the start. estool starts them as float32 zeros and they
   become float64 at the first update (g is float64), with identical values.
 - Non-finite fitness (NaN, +inf, −inf) ranks below every finite fitness, among themselves in index

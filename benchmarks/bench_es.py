@@ -6,9 +6,11 @@ measured by mapping a no-op problem with the same payload. Workers rebuild their
 seeds, so the master never forms the (pop × n) candidate matrix: ``ask`` costs it nothing.
 
 ``tell`` is timed inside a real `antmorph run` process (αABCD, 61,440 parameters, the same
-population, 2 pool workers, short episodes), not in this one: before the noise rows were drawn
-into one buffer its speed depended on the heap that the process's imports and work had left
-(0.2 s in one process, 0.35 s or more in another), so only the real master measures the master.
+population, 2 pool workers, short episodes), and in this one for comparison: before the noise
+rows were drawn into one buffer its speed depended on the heap that a process's imports had left
+(here 0.22 s of CPU and 119 page faults in an `antmorph run` process, 0.39 s and 52,688 in this
+script's), so only the real master measures the master. Wall time, the master thread's CPU time
+(which others' work on a shared machine inflates less) and its minor page faults are reported.
 
     python benchmarks/bench_es.py [--problem episode|toy] [--steps 200] [--popsize 500]
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -46,19 +49,23 @@ MASTER_GENERATIONS = 5  # of the run whose master's tell is timed; the median is
 MASTER_EPISODE_STEPS = 20  # its episodes: short, only the master's update is of interest
 
 MASTER_TELL = """
-import json, sys, time
+import json, resource, sys, time
 from antmorph.cli import main  # first, as the `antmorph` command; tell is wrapped before it runs
 from antmorph.es import OpenES
 
 times, tell = [], OpenES.tell
 
+def faults():
+    return resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+
 def timed_tell(self, state, fitness):
-    start, cpu = time.perf_counter(), time.thread_time()
+    start, cpu, faulted = time.perf_counter(), time.thread_time(), faults()
     told = tell(self, state, fitness)
-    times.append((time.perf_counter() - start, time.thread_time() - cpu))
+    times.append((time.perf_counter() - start, time.thread_time() - cpu, faults() - faulted))
     return told
 
 OpenES.tell = timed_tell
+
 try:
     main(sys.argv[1:], prog_name="antmorph")
 except SystemExit as end:
@@ -68,19 +75,23 @@ print(json.dumps(times), file=sys.stderr)
 """
 
 
-def master_tell_s(popsize: int, db: Path) -> tuple[float, float]:
-    """Median seconds of ``tell`` in a real `antmorph run` process (αABCD: 61,440 parameters),
-    on 2 pool workers: the master as it runs, imports, store and executor included. Wall time,
-    and the CPU time of the master's thread (page faults included), which others' work on a
-    shared machine inflates less."""
+def master_tell(popsize: int, db: Path) -> tuple[float, float, float]:
+    """Medians of ``tell`` in a real `antmorph run` process (αABCD: 61,440 parameters), on 2
+    pool workers: the master as it runs, imports, store and executor included. Wall seconds,
+    CPU seconds of the master's thread (page faults included; others' work on a shared machine
+    inflates it less) and its minor page faults."""
     command = [
         sys.executable, "-c", MASTER_TELL, "run", "--preset", "abcd", "--db", str(db),
         "--popsize", str(popsize), "--generations", str(MASTER_GENERATIONS),
         "--episode-steps", str(MASTER_EPISODE_STEPS), "--workers", "2", "--quiet",
     ]  # fmt: skip
-    result = subprocess.run(command, capture_output=True, text=True, check=True)
-    wall, cpu = zip(*json.loads(result.stderr.strip().splitlines()[-1]))
-    return statistics.median(wall), statistics.median(cpu)
+    # run in the scratch directory: a `-c` process puts its working directory first on sys.path
+    result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=db.parent)
+    return medians(json.loads(result.stderr.strip().splitlines()[-1]))
+
+
+def medians(times: list) -> tuple[float, float, float]:
+    return tuple(statistics.median(column) for column in zip(*times))
 
 
 def make_problem(name: str, steps: int):
@@ -92,6 +103,15 @@ def make_problem(name: str, steps: int):
     spec = PolicySpec.hebbian_per_connection()
     assert spec.num_params == N_PARAMS
     return EpisodeProblem(spec, max_steps=steps)
+
+
+def timed_tell(es: OpenES, state, fitness) -> tuple[float, float, int]:
+    """Wall and thread CPU seconds and minor page faults of one ``tell`` in this process."""
+    start, cpu = time.perf_counter(), time.thread_time()
+    faulted = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+    es.tell(state, fitness)
+    faults = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - faulted
+    return time.perf_counter() - start, time.thread_time() - cpu, faults
 
 
 def timed(fn, *args):
@@ -111,16 +131,17 @@ def main() -> None:
     es = OpenES(seed=0, popsize=args.popsize)
     state = es.init(N_PARAMS, init_std=0.1)
     fitness = np.random.default_rng(0).normal(size=es.popsize)
-    here = statistics.median(timed(es.tell, state, fitness)[0] for _ in range(3))
+    here, here_cpu, here_faults = medians([timed_tell(es, state, fitness) for _ in range(3)])
     with tempfile.TemporaryDirectory() as scratch:
-        tell, tell_cpu = master_tell_s(es.popsize, Path(scratch) / "master.db")
+        tell, tell_cpu, tell_faults = master_tell(es.popsize, Path(scratch) / "master.db")
     payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
     print(
         f"{args.problem} problem, {N_PARAMS} parameters, pop {es.popsize}, cap {args.steps} steps"
     )
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (others' work skews it)")
-    print(f"master: tell {tell:.3f} s ({tell_cpu:.3f} s CPU) in an `antmorph run` process "
-          f"({here:.3f} s in this one)")  # fmt: skip
+    print(f"master: tell {tell:.3f} s ({tell_cpu:.3f} s CPU, {tell_faults:.0f} page faults) in "
+          f"an `antmorph run` process; {here:.3f} s ({here_cpu:.3f} s CPU, {here_faults:.0f} "
+          "page faults) in this one")  # fmt: skip
 
     generation, shipping, outcomes = {}, {}, {}
     for workers in (1, 2):
@@ -153,7 +174,8 @@ def main() -> None:
         f"RESULT speedup_2_workers={speedup:.3f} master_share={share:.4f} "
         f"master_share_1000_steps={share_1000:.4f} master_share_1000_steps_16_workers="
         f"{share_1000_16:.4f} tell_s={tell:.3f} tell_cpu_s={tell_cpu:.3f} "
-        f"mean_steps={mean_steps:.0f}"
+        f"tell_faults={tell_faults:.0f} here_tell_cpu_s={here_cpu:.3f} "
+        f"here_tell_faults={here_faults:.0f} mean_steps={mean_steps:.0f}"
     )
 
 
