@@ -84,7 +84,8 @@ EVALUATE = ("evaluate", "mine", "--morphologies", "standard", *TINY_EVALUATION)
     ("runs", "--limit", "３"), (*EVALUATE, "--episodes", "２"), ("show", "１"),
     ("study", "create", "s", "--seeds", "３"), ("study", "create", "s", "--seeds", "0,１"),
     ("render", "mine", "--steps", "５"), ("render", "mine", "--size", "６４x48"),
-    (*EVALUATE, "--morphologies", "０.4/0.4/0.38/0.4"),
+    (*EVALUATE, "--morphologies", "０.4/0.4/0.38/0.4"), ("verify", "１", "--executor", "serial"),
+    ("verify", "mine", "--generations", "３", "--executor", "serial"),
 ])  # fmt: skip
 def test_numbers_are_read_in_ascii_digits_only(cli, copy, tmp_path, monkeypatch, args):
     """int('８') == 8 and float('０.4') == 0.4 in Python: such a value was stored as a number

@@ -16,9 +16,11 @@ from rich.console import Console
 from rich.text import Text
 
 from antmorph.cli.options import (
+    count,
     db_option,
     make_executor,
     open_store,
+    run_ref,
     with_executor_options,
     with_progress_options,
 )
@@ -32,19 +34,19 @@ DEFAULT_EPISODES = 5
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
 @click.option(
-    "--generations", "generation_count", type=click.IntRange(min=0),
+    "--generations", "generation_count", type=count(0),
     default=DEFAULT_GENERATIONS, show_default=True,
     help="Training generations to replay per run, spread over the run (each from the kept "
     "checkpoint before it; 0: none). Every merge is replayed.",
 )  # fmt: skip
 @click.option(
-    "--episodes", "episode_count", type=click.IntRange(min=0), default=DEFAULT_EPISODES,
+    "--episodes", "episode_count", type=count(0), default=DEFAULT_EPISODES,
     show_default=True,
     help="Stored evaluation episodes to replay per run, spread across bodies (0: none).",
 )  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the checks and verdict as JSON.")
 @click.option(
-    "--force-port-version", type=int, default=None, hidden=True,
+    "--force-port-version", type=count(), default=None, hidden=True,
     help="Replay on this port version instead of the run's (docs/reproducibility.md).",
 )  # fmt: skip
 @click.option(
@@ -206,5 +208,4 @@ def _json(results) -> dict:
     }
 
 
-def _ref(text: str) -> int | str:
-    return int(text) if text.isdigit() else text
+_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
