@@ -294,7 +294,9 @@ def upgrade(db):
 @db.command()
 @db_option
 def check(db):
-    """Check every stored blob against its checksum (and SQLite's own structure).
+    """Check every stored blob against its checksum, and what every reader relies on: JSON
+    that parses, configs that are RunConfigs, blob shapes that fit them (and SQLite's own
+    structure).
 
     Exit status 1 and one line per problem when anything is damaged.
     """
@@ -305,7 +307,9 @@ def check(db):
     if problems:
         click.echo(f"{plural(len(problems), 'problem')} in {store.location}", err=True)
         raise SystemExit(1)
-    click.echo(f"{store.location}: every blob matches its checksum; no problem found")
+    click.echo(
+        f"{store.location}: every blob matches its checksum and fits its run; no problem found"
+    )
 
 
 @db.command()
