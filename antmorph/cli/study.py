@@ -72,8 +72,8 @@ def study() -> None:
               "ant stands and starts to move; enough runs for the robustness tests, not the "
               "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
               "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
-              "3 episodes × 400 steps), about an hour on 2 cores (at most 52 min by `study "
-              "plan`): the whole pipeline and the "
+              "3 episodes × 400 steps), about an hour on 2 cores (69.9 min measured; `study "
+              "plan`: about 68 min): the whole pipeline and the "
               "first phase of learning (standing), not walking, so not the paper's "
               "findings.")  # fmt: skip
 @click.option("--seeds", default=None,
