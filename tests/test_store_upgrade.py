@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import assert_one_error_line
+from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
 from antmorph.store import RunStatus, RunStore
 
@@ -131,3 +132,30 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
 
 
 pytestmark = pytest.mark.timeout(600)
+
+
+def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url, cli):  # noqa: F811
+    """PostgreSQL's ids were never reused: its upgrade adds run_sessions only, one record per
+    run from its stored provenance. The schema 4 database is this schema less run_sessions."""
+    import sqlalchemy as sa
+
+    with RunStore(postgres_url) as store:
+        first = new_run(store, "first")
+        store.set_status(first, RunStatus.FINISHED)
+        second = store.create_run(name="second", config={}, seed=1, initial_assignment=None,
+                                  provenance={"versions": {"antmorph": "0.3.0"}})  # fmt: skip
+        store.set_status(second, RunStatus.FINISHED)
+        with store._engine.begin() as connection:
+            connection.execute(sa.text("DROP TABLE run_sessions"))
+            connection.execute(sa.text("UPDATE antmorph_meta SET schema_version = 4"))
+    assert_one_error_line(cli("runs", "--db", postgres_url), "has schema 4")
+    upgraded = cli("db", "upgrade", "--db", postgres_url)
+    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 5"
+    with RunStore(postgres_url, create=False) as store:
+        for run_id in (first, second):
+            [record] = store.provenance_history(run_id)
+            run = store.get_run(run_id)
+            assert (record.kind, record.generation, record.at) == ("start", 0, run.created_at)
+            assert record.provenance == run.provenance
+        assert new_run(store, "third") > second
+    assert cli("db", "check", "--db", postgres_url).exit_code == 0
