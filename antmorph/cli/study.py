@@ -242,6 +242,9 @@ def _measured(studies, info, seconds: float, *, again: bool = False, note=None) 
                  f"({elsewhere}): measuring this one")  # fmt: skip
         throughput = measure(info, seconds)
     elif missing(info, stored) and not elsewhere:
+        if note is not None:
+            note("the study's stored measurement lacks ES updates or merges this plan needs "
+                 "(made by an older antmorph): measuring them")  # fmt: skip
         throughput = measure(info, seconds, known=stored)
     else:
         return stored
