@@ -481,13 +481,15 @@ def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
     ]
 
 
-def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
-    """A file-size limit below the export's size (EFBIG, as a full disk gives ENOSPC): no new
-    file, no temporary file, and a file that was there before keeps its content."""
-    def small_files() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+def small_files() -> None:
+    """A 4 KiB file-size limit: a write beyond it fails (EFBIG, as a full disk gives ENOSPC)."""
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
 
+
+def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
+    """A file-size limit below the export's size: no new file, no temporary file, and a file
+    that was there before keeps its content."""
     assert len(antmorph("export", "one", "--db", str(stored)).stdout) > 4096
     out = tmp_path / "out"
     out.mkdir()
@@ -504,3 +506,13 @@ def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
     written = antmorph("export", "one", "-o", str(out / "new.json"), "--db", str(stored))
     assert written.returncode == 0 and (out / "new.json").read_text() == antmorph(
         "export", "one", "--db", str(stored)).stdout.rstrip("\n")
+
+
+def test_a_figure_on_a_full_file_system_is_one_line_naming_it_and_leaves_no_file(stored, tmp_path):
+    plots = tmp_path / "plots"
+    with sqlite3.connect(stored) as keep:  # its -wal and -shm exist: opening it writes nothing
+        keep.execute("SELECT count(*) FROM runs").fetchall()
+        result = antmorph("report", "--plots", str(plots), "--db", str(stored),
+                          preexec_fn=small_files)  # fmt: skip
+    assert_one_error_line(result, str(plots), "File too large")
+    assert [p for p in plots.rglob("*") if p.is_file()] == []
