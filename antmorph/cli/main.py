@@ -89,7 +89,7 @@ class AntmorphGroup(click.Group):
                 f"same command continues: `{self._again()}`"
             )
         if name in READ_ONLY:
-            return "interrupted: nothing was changed (a file being written is left out whole)"
+            return "interrupted: nothing was changed, and no file is left half-written"
         if name is None:
             return STARTING
         return (
