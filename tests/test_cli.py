@@ -211,7 +211,8 @@ def test_foreign_and_missing_databases_are_refused_untouched(tmp_path):
 
 def test_a_newer_schema_is_refused(tmp_path):
     db = tmp_path / "runs.db"
-    antmorph("run", *TINY, "--generations", "1", "--merge-at", "", "--executor", "serial", db=db)
+    antmorph("run", *TINY, "--generations", "1", "--merge-at", "none", "--executor", "serial",
+             db=db)
     connection = sqlite3.connect(db)
     with connection:
         connection.execute("UPDATE antmorph_meta SET schema_version = schema_version + 1")

@@ -297,6 +297,17 @@ def test_study_plan_and_report_refuse_zero_cores_and_an_empty_directory(cli, tmp
         refused(cli, db, "study", *args, fragments=(fragment,))
 
 
+def test_the_hints_of_error_lines_name_the_database_too(cli, copy):
+    """Before: a damaged record said `antmorph db check` lists it, which checks ./antmorph.db."""
+    with sqlite3.connect(copy) as connection:
+        connection.execute("UPDATE runs SET config = '{not json' WHERE name = 'other'")
+    sqlite3.connect(copy).close()
+    line = refused(cli, copy, "show", "other", fragments=("not valid JSON",))
+    checked = cli(*shlex.split(line.split("`")[1])[1:])  # the hint, typed as printed
+    assert checked.exit_code == 1 and "run 2 (other): stored config" in checked.stdout, checked
+    assert "1 problem in" in checked.stderr and str(copy) in checked.stderr, checked.stderr
+
+
 def test_a_hint_hides_the_password_of_a_url():
     from antmorph.text import command, use_database
 

@@ -43,7 +43,7 @@ def test_concurrent_first_runs_on_an_empty_database_all_succeed(postgres_url):  
     processes = [start(postgres_url, f"first-{i}", 3) for i in range(12)]
     # and two through the real command line, racing the others
     command = [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "1",
-               "--popsize", "2", "--episode-steps", "5", "--merge-at", "", "--executor",
+               "--popsize", "2", "--episode-steps", "5", "--merge-at", "none", "--executor",
                "serial", "--db", postgres_url]  # fmt: skip
     processes += [
         subprocess.Popen([*command, "--name", f"cli-{i}"], stderr=subprocess.PIPE, text=True,

@@ -106,8 +106,8 @@ def test_sigkill_then_immediate_resume_branch_evaluate_report(
 def test_a_live_run_is_refused_naming_its_process(database_url):  # noqa: F811
     db = database_url
     process = subprocess.Popen(
-        [sys.executable, "-m", "antmorph", "run", *TINY, "--generations", "5000", "--merge-at", "",
-         "--executor", "serial", "--name", "alive", "--db", db],
+        [sys.executable, "-m", "antmorph", "run", *TINY, "--generations", "5000", "--merge-at",
+         "none", "--executor", "serial", "--name", "alive", "--db", db],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
     try:
@@ -235,7 +235,7 @@ def test_read_commands_work_in_a_read_only_directory(tmp_path):
     directory = read_only_directory(tmp_path)
     writable = tmp_path / "data"
     try:
-        antmorph("run", *TINY, "--generations", "1", "--merge-at", "", "--executor", "serial",
+        antmorph("run", *TINY, "--generations", "1", "--merge-at", "none", "--executor", "serial",
                  "--name", "ro", db=str(writable / "runs.db"))  # fmt: skip
         if directory == writable:
             writable.chmod(0o555)

@@ -88,7 +88,8 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
         if evaluated:
             out.print(breakdown_table(evaluated, chosen))
         else:
-            out.print("no evaluations yet: run `antmorph evaluate RUN` for scores", markup=False)
+            out.print(f"no evaluations yet: run `{command('evaluate', 'RUN')}` for scores",
+                      markup=False)  # fmt: skip
         out.print(lineage_table(store, runs))
         for path in written:
             out.print(f"wrote {path}", markup=False)

@@ -196,8 +196,9 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     for line in _measurement_lines(throughput):
         out.print(line, markup=False)
     if elsewhere:
-        out.print(f"note: that is another machine ({elsewhere}); `antmorph study plan {name} "
-                  "--measure` measures this one (`study run` does so itself)", markup=False)
+        out.print(f"note: that is another machine ({elsewhere}); "
+                  f"`{command('study', 'plan', name, '--measure')}` measures this one (`study "
+                  "run` does so itself)", markup=False)  # fmt: skip
     out.print(f"core-hours: {result.core_hours:,.1f} (of which ES updates "
               f"{_hours(result.update_hours)}, merges {_hours(result.merge_hours)}); critical "
               "path (unlimited cores: one episode and one ES update per generation, and the "

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from antmorph.store import RunStore
+from antmorph.text import command
 
 
 def _number(value: float) -> float | str:
@@ -140,8 +141,8 @@ def _final_mean(store: RunStore, run, checkpoint) -> list:
     except (ValueError, struct.error) as error:
         raise DamagedRecordError(
             f"run {run.id} ({run.name}): the checkpoint of generation {checkpoint.generation} is "
-            f"not an ES state ({error}), in {store.location}; `antmorph db check` lists every "
-            "damaged record"
+            f"not an ES state ({error}), in {store.location}; `{command('db', 'check')}` lists "
+            "every damaged record"
         ) from error
 
 

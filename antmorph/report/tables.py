@@ -14,6 +14,7 @@ from antmorph.evaluate import EvaluationProtocol, EvaluationResult
 from antmorph.report.scores import METRICS, ModelRow, RunScores
 from antmorph.report.statistics import BodyComparison, Comparison
 from antmorph.store import RunInfo, RunStore
+from antmorph.text import command
 
 
 def mean_std(values: Sequence[float]) -> str:
@@ -55,7 +56,8 @@ def left_out_lines(rows: Sequence[ModelRow]) -> list[str]:
         for scores, reason in row.left_out
     ]
     if any("*" in row.label for row in rows):
-        lines.append("* settings differ from the preset's own: `antmorph show RUN` lists them")
+        lines.append(f"* settings differ from the preset's own: `{command('show', 'RUN')}` lists "
+                     "them")  # fmt: skip
     return lines
 
 

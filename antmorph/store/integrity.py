@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from antmorph.store.errors import DamagedRecordError
+from antmorph.text import command
 
 BLOBS: dict[str, tuple[str, ...]] = {
     "generations": ("fitness",),
@@ -60,7 +61,7 @@ class BlobProblem:
         what = "has no checksum" if self.missing else "does not match its checksum"
         blob = f"{self.table}.{self.column}"
         line = f"corrupt data in {location}: {blob} of {run}, {self.where}, {what}"
-        return f"{line}; `antmorph db check` lists every damaged blob" if hint else line
+        return f"{line}; `{command('db', 'check')}` lists every damaged blob" if hint else line
 
 
 def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[BlobProblem]:
@@ -97,8 +98,8 @@ class UnreadableJSON:
 
     def refuse(self, *_args: object, **_kwargs: object):
         raise DamagedRecordError(
-            f"a stored JSON value is not valid JSON ({self.reason}); `antmorph db check` names "
-            "its row"
+            f"a stored JSON value is not valid JSON ({self.reason}); `{command('db', 'check')}` "
+            "names its row"
         )
 
     __getitem__ = __iter__ = __len__ = __contains__ = refuse

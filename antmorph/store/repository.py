@@ -568,7 +568,7 @@ class RunStore:
                     f"run {run.id} ({run.name}): generations.fitness of generation "
                     f"{rows[odd].generation} holds {len(rows[odd].fitness) / 8:g} values where "
                     f"generation {rows[0].generation} holds {len(rows[0].fitness) / 8:g}, in "
-                    f"{self.location}; `antmorph db check` lists every damaged record"
+                    f"{self.location}; {_check_hint()}"
                 )
         columns = dict(zip(rows[0]._fields, zip(*rows))) if rows else {}
 
@@ -966,7 +966,7 @@ class RunStore:
             raise DamagedRecordError(
                 f"run {event.run_id} ({None if run is None else run.name}): the merge event of "
                 f"generation {event.generation} does not decode ({error}), in {self.location}; "
-                "`antmorph db check` lists every damaged record"
+                f"{_check_hint()}"
             ) from error
 
     @staticmethod
@@ -994,7 +994,7 @@ class RunStore:
     def _damaged(self, run: Run, what: str, value: integrity.UnreadableJSON) -> StoreError:
         return DamagedRecordError(
             f"run {run.id} ({run.name}): stored {what} is not valid JSON ({value.reason}), in "
-            f"{self.location}; `antmorph db check` lists every damaged record"
+            f"{self.location}; {_check_hint()}"
         )
 
     def _run_info(self, run: Run, now: float) -> RunInfo:
@@ -1074,6 +1074,13 @@ def _holder(run: Run) -> Holder | None:
 
 def _holder_columns(holder: Holder) -> dict[str, Any]:
     return {"holder_host": holder.host, "holder_pid": holder.pid, "holder_start": holder.start}
+
+
+def _check_hint() -> str:
+    """The hint of a damaged record, naming the database as the user did (antmorph.text)."""
+    from antmorph.text import command
+
+    return f"`{command('db', 'check')}` lists every damaged record"
 
 
 def _check_name(name: str) -> None:

@@ -51,6 +51,7 @@ from antmorph.store.models import (
     StudyTask,
     StudyTaskDependency,
 )
+from antmorph.text import command
 
 SCHEMA_VERSION = 5
 """The schema these models describe. Bump it with every change and add the migration below."""
@@ -275,7 +276,7 @@ def _require_foreign_keys(connection: sa.Connection, location: str) -> None:
     for table, rowid, parent, _ in connection.exec_driver_sql("PRAGMA foreign_key_check"):
         raise StoreError(
             f"cannot upgrade {location}: table {table} row {rowid} refers to a missing row of "
-            f"{parent}; it was left as it was (`antmorph db check` lists such rows)"
+            f"{parent}; it was left as it was (`{command('db', 'check')}` lists such rows)"
         )
 
 
