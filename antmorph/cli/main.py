@@ -7,6 +7,7 @@ import os
 import shlex
 import signal
 import sys
+import threading
 
 import click
 
@@ -39,8 +40,8 @@ class AntmorphGroup(click.Group):
         try:
             return super().main(args, *rest, **extra)
         finally:
-            if args is None:  # the command line's own process: its command is over, and Python
-                signal.signal(signal.SIGINT, signal.SIG_IGN)  # winding down is not interrupted
+            if args is None and _is_the_command_line():  # its command is over: Python winding
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # down is not interrupted
 
     def make_context(self, info_name, args, parent=None, **extra) -> click.Context:
         try:
@@ -125,6 +126,14 @@ def _stopped_work(error: Exception, again: str) -> str | None:
             f"command continues: `{again}`"
         )
     return None
+
+
+def _is_the_command_line() -> bool:
+    """Whether this process is `antmorph` itself (the console script or ``python -m antmorph``,
+    in its main thread), not a program that calls :func:`main`."""
+    script = os.path.basename(sys.argv[0]) if sys.argv else ""
+    main_thread = threading.current_thread() is threading.main_thread()
+    return main_thread and (script == "antmorph" or sys.argv[0].endswith("antmorph/__main__.py"))
 
 
 def _exit_interrupted(line: str):
