@@ -182,6 +182,19 @@ class EvaluationProblem:
     key: str
     port_version: int
 
+    @classmethod
+    def of(cls, spec: PolicySpec, max_steps: int, port_version: int) -> EvaluationProblem:
+        """The problem with its worker-cache key made from its content (network, rules, length,
+        port), so that no evaluator a worker built for another run, another database or a forced
+        setting can stand in for this one (a run id is only unique within one database)."""
+        digest = hashlib.sha256(
+            repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise, max_steps, port_version))
+            .encode()
+        )
+        if spec.assignment is not None:
+            digest.update(np.ascontiguousarray(spec.assignment).tobytes())
+        return cls(spec, max_steps, f"evaluate[{digest.hexdigest()[:16]}]", port_version)
+
     def build(self):
         episodes: dict[Morphology, Episode] = {}
 
@@ -332,12 +345,7 @@ def evaluate_run(
     stored = len(needed & done)
     if progress is not None:
         progress(stored, protocol.size)
-    problem = EvaluationProblem(
-        spec,
-        steps,
-        key=f"evaluate[{run.id}:{generation}:{steps}:{checkpoint.assignment_version}]",
-        port_version=config.port_version,
-    )
+    problem = EvaluationProblem.of(spec, steps, config.port_version)
     batch = None
     try:
         for start in range(0, len(todo), CHUNK_EPISODES):

@@ -692,10 +692,7 @@ def _replay_episodes(
     first = group[0]
     spec = spec_at(config, seed, first.checkpoint)
     mean = ESState.from_bytes(first.checkpoint.state).mean
-    problem = EvaluationProblem(
-        spec, first.max_steps, key=_evaluation_key(spec, first.max_steps, config.port_version),
-        port_version=config.port_version,
-    )  # fmt: skip
+    problem = EvaluationProblem.of(spec, first.max_steps, config.port_version)
     items = []
     for item in group:
         episode = item.episode
@@ -721,16 +718,6 @@ def _replay_episodes(
             generation=item.generation,
         ))  # fmt: skip
     return checks
-
-
-def _evaluation_key(spec: PolicySpec, max_steps: int, port_version: int) -> str:
-    """Worker-cache identity from the content (network, rules, length, port), so that no cached
-    evaluator of another run, database or forced setting can stand in for this one."""
-    digest = hashlib.sha256(repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise,
-                                  max_steps, port_version)).encode())  # fmt: skip
-    if spec.assignment is not None:
-        digest.update(np.ascontiguousarray(spec.assignment).tobytes())
-    return f"verify-evaluate[{digest.hexdigest()[:16]}]"
 
 
 # -- comparisons ----------------------------------------------------------------------------------

@@ -222,3 +222,30 @@ def _cli(*args, db, check=True):
     if check:
         assert result.returncode == 0, result.stderr
     return result
+
+
+def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path):
+    """Run 1 of one database and run 1 of another share an id, a generation and a length; a
+    worker (here the serial executor's own process) that kept the first one's evaluator must not
+    score the second with it. The key of an evaluation problem is its content, not the run id."""
+    from antmorph import experiment
+    from antmorph.evaluate import evaluate_run
+    from antmorph.exec import SerialExecutor, base
+    from antmorph.presets import RunConfig
+
+    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4,
+                       episode_steps=15)  # fmt: skip
+    tiny = EvaluationProtocol("tiny", (standard(), by_name("FL-0.35")), 1, 15)
+
+    def scores(path, seed, *, fresh):
+        if fresh:
+            base.built_problems().clear()  # as a new worker process starts
+        with RunStore(path) as db, SerialExecutor() as ex:
+            run = experiment.start(db, config, seed, ex, name=f"s{seed}")
+            evaluate_run(db, run, ex, tiny)
+            return [e.score for b in db.evaluations(run) for e in b.episodes]
+
+    scores(tmp_path / "a.db", 1, fresh=True)  # builds run 1's evaluator of database a
+    after_another = scores(tmp_path / "b.db", 2, fresh=False)
+    alone = scores(tmp_path / "c.db", 2, fresh=True)
+    assert after_another == alone

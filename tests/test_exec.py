@@ -211,3 +211,34 @@ def test_a_worker_still_starting_dies_with_its_master(tmp_path):
     finally:
         if running(worker):
             os.kill(worker, signal.SIGKILL)
+
+
+def test_two_runs_on_serial_executors_in_two_threads_share_no_built_episode(tmp_path):
+    """A study's concurrent slots with ``--executor serial`` train in threads of one process; two
+    runs of one network, body and length have problems with one key, and a built Episode is not
+    thread-safe: each thread builds its own, so each run equals itself trained alone."""
+    import threading
+
+    from antmorph import experiment
+    from antmorph.exec import SerialExecutor
+    from antmorph.presets import RunConfig
+    from antmorph.store import RunStore
+
+    config = RunConfig("static", hidden=(4, 4), generations=3, popsize=6, episode_steps=60)
+
+    def train(path, seed):
+        with RunStore(path) as db, SerialExecutor() as ex:
+            run = experiment.start(db, config, seed, ex, name=f"s{seed}")
+            return db.generations(run).fitness.tobytes()
+
+    alone = {seed: train(tmp_path / f"alone-{seed}.db", seed) for seed in (1, 2)}
+    together = {}
+    threads = [
+        threading.Thread(target=lambda s=s: together.update({s: train(tmp_path / f"t-{s}.db", s)}))
+        for s in (1, 2)
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert together == alone

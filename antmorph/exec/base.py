@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
@@ -20,7 +21,16 @@ from typing import Any, Protocol, TypeVar
 BuiltProblem = Callable[[Any, Any], Any]  # fn(payload, item) -> result
 MAX_DEATHS = 3  # worker deaths tolerated in one map call before it fails
 _CACHE_SIZE = 4  # built problems kept per worker (training, evaluation, a merge's old and new)
-_built: OrderedDict[str, BuiltProblem] = OrderedDict()  # this process's built problems
+_local = threading.local()  # each thread's built problems: a built Episode is not thread-safe
+
+
+def built_problems() -> OrderedDict[str, BuiltProblem]:
+    """The problems this thread has built, by key. Worker processes have one thread; in the
+    master, ``--executor serial`` with concurrent runs maps from several threads, and two runs
+    whose problems have one key (same network, body and length) must not share one Episode."""
+    if not hasattr(_local, "built"):
+        _local.built = OrderedDict()
+    return _local.built
 
 
 class Problem(Protocol):
@@ -59,13 +69,14 @@ class WorkerDeathError(RuntimeError):
 
 def run_chunk(problem: Problem, payload: Any, items: Sequence) -> list:
     """What a worker does with one chunk: build the problem unless this process has it, apply."""
-    if problem.key in _built:
-        _built.move_to_end(problem.key)
+    built = built_problems()
+    if problem.key in built:
+        built.move_to_end(problem.key)
     else:
-        _built[problem.key] = problem.build()
-        while len(_built) > _CACHE_SIZE:
-            _built.popitem(last=False)
-    fn = _built[problem.key]
+        built[problem.key] = problem.build()
+        while len(built) > _CACHE_SIZE:
+            built.popitem(last=False)
+    fn = built[problem.key]
     return [fn(payload, item) for item in items]
 
 
