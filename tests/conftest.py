@@ -30,7 +30,7 @@ _SERVER: dict[str, str] = {}
 
 
 def pytest_configure(config) -> None:
-    """Start a throwaway PostgreSQL server before any test module reads ``$ANTMORPH_TEST_PG_URL``."""
+    """Start a throwaway PostgreSQL server before a test module reads ``$ANTMORPH_TEST_PG_URL``."""
     if os.environ.get(PG_ENV) or not glob.glob("/usr/lib/postgresql/*/bin/initdb"):
         return
     if os.environ.get("PYTEST_XDIST_WORKER"):  # the controller started it and exported the URL
