@@ -40,7 +40,7 @@ from antmorph.store import (
     RunStore,
     UnknownRunError,
 )
-from antmorph.text import shown
+from antmorph.text import plural, shown
 
 PAPER_EPISODES = 100
 PAPER_STEPS = 1000
@@ -242,8 +242,8 @@ class EvaluationInterruptedError(Exception):
 
     def __init__(self, run: RunInfo, protocol: EvaluationProtocol, stored: int) -> None:
         super().__init__(
-            f"evaluation of run {run.id} interrupted; {stored:,} of {protocol.size:,} episodes "
-            f"of protocol {protocol.name} stored"
+            f"evaluation of run {run.id} interrupted; {stored:,} of "
+            f"{plural(protocol.size, 'episode')} of protocol {protocol.name} stored"
         )
         self.run, self.protocol, self.stored = run, protocol, stored
 
@@ -300,7 +300,8 @@ def _still_training(run: RunInfo, snapshots: Sequence[int]) -> str:
     if not snapshots:
         every = RunConfig.from_dict(run.config).checkpoint_every
         return (
-            f"{message} and keeps no checkpoint yet (one after every {every} generations); "
+            f"{message} and keeps no checkpoint yet (one after every "
+            f"{plural(every, 'generation')}); "
             f"evaluate it once it has finished, or then `--generation G` scores a kept checkpoint"
         )
     latest = snapshots[-1]

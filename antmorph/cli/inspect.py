@@ -192,7 +192,8 @@ def show(run_ref, db):
     if not curves.generation.size:
         out.print("no generation stored yet")
     for batch in batches:
-        steps = "length not recorded" if batch.max_steps is None else f"{batch.max_steps} steps"
+        steps = ("length not recorded" if batch.max_steps is None
+                 else plural(batch.max_steps, "step"))  # fmt: skip
         out.print(Text(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
                        f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
                        f"{batch.protocol or '-'}"))  # fmt: skip

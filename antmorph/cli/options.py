@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from antmorph.text import is_id, name_problem, parse_float, parse_int, shown, use_database
+from antmorph.text import is_id, name_problem, parse_float, parse_int, plural, shown, use_database
 
 MAX_SEED = 2**63 - 1
 """Seeds are stored as 64-bit signed integers (SQLite INTEGER, PostgreSQL BIGINT)."""
@@ -49,10 +49,16 @@ class Integer(click.ParamType):
             except ValueError as error:
                 self.fail(str(error), param, ctx)
         if number < self.low:
-            self.fail(f"{shown(number)} is too small: at least {self.low:,}", param, ctx)
+            self.fail(f"{shown(number)} is too small: at least {_readable(self.low)}", param, ctx)
         if number > self.high:
-            self.fail(f"{shown(number)} is too large: at most {self.high:,}{self.why}", param, ctx)
+            self.fail(f"{shown(number)} is too large: at most {_readable(self.high)}{self.why}",
+                      param, ctx)  # fmt: skip
         return number
+
+
+def _readable(number: int) -> str:
+    """1,000,000 with separators; a 19-digit bound as its digits, which a user can paste."""
+    return f"{number:,}" if abs(number) < 10**12 else str(number)
 
 
 class Number(click.ParamType):
@@ -269,13 +275,14 @@ def check_workers(workers: int | None, *, warn: Warn = _plain_warning) -> int | 
     limit = WORKERS_PER_CORE_LIMIT * cores
     if workers > limit:
         raise ValueError(
-            f"--workers {workers} on {cores} cores: at most {limit} ({WORKERS_PER_CORE_LIMIT} per "
-            "core); more only cost memory and time, and results do not depend on the count"
+            f"--workers {workers} on {plural(cores, 'core')}: at most {limit} "
+            f"({WORKERS_PER_CORE_LIMIT} per core); more only cost memory and time, and results do "
+            "not depend on the count"
         )
     if workers > cores:
         warn(
-            f"--workers {workers} on {cores} cores: the extra workers take turns and cost "
-            "memory; results do not depend on the count"
+            f"--workers {workers} on {plural(cores, 'core')}: the extra workers take turns and "
+            "cost memory; results do not depend on the count"
         )
     return workers
 

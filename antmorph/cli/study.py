@@ -206,7 +206,7 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
               f"{_hours(result.critical_path_hours)}",
               markup=False)  # fmt: skip
     for n, hours in result.wall_hours.items():
-        out.print(f"wall time on {n} cores: {_hours(hours)}", markup=False)
+        out.print(f"wall time on {plural(n, 'core')}: {_hours(hours)}", markup=False)
 
 
 def _plan_note(studies, info, note) -> None:
@@ -224,8 +224,9 @@ def _plan_note(studies, info, note) -> None:
     done = frozenset(t.key for t in info.tasks if t.state == "DONE")
     cores = available_cores()
     left = estimate(info, throughput, [cores], done)
-    note(f"study plan's estimate for the {len(info.tasks) - len(done)} tasks left: at most "
-         f"{_hours(left.wall_hours[cores])} on {cores} cores (its steps are upper bounds)",
+    note(f"study plan's estimate for the {plural(len(info.tasks) - len(done), 'task')} left: at "
+         f"most {_hours(left.wall_hours[cores])} on {plural(cores, 'core')} (its steps are upper "
+         "bounds)",
          event="estimate", hours=round(left.wall_hours[cores], 4))  # fmt: skip
 
 
@@ -380,8 +381,8 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
                          f"fix, then `{again}`")  # fmt: skip
     if final.done:
         out = final.settings.get("report_dir")
-        reporter.summary(f"study {name} done: {total} tasks in {seconds:.0f} s here; report in "
-                         f"{out}", study=name, seconds=round(seconds, 1))  # fmt: skip
+        reporter.summary(f"study {name} done: {plural(total, 'task')} in {seconds:.0f} s here; "
+                         f"report in {out}", study=name, seconds=round(seconds, 1))  # fmt: skip
     else:
         reporter.summary(f"study {name}: {counts['DONE']}/{total} tasks done; the rest are "
                          "held by other processes", study=name)  # fmt: skip

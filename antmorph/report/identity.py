@@ -17,6 +17,7 @@ from typing import Any
 
 from antmorph.presets import PRESETS, RunConfig
 from antmorph.store import RunInfo, RunStore
+from antmorph.text import plural
 
 NOT_RESULT_DECIDING = ("description", "checkpoint_every")
 """Config fields that change no stored result: left out of a model's identity."""
@@ -76,7 +77,7 @@ class IdentityResolver:
             if event is not None:
                 parent = self(self.store.get_run(event.run_id))
                 branch = (parent.key, event.generation, event.rules_after)
-                base = f"{event.rules_after:,} rules of {parent.label}"
+                base = f"{plural(event.rules_after, 'rule')} of {parent.label}"
                 default = None  # a branch's settings follow its parent's, shown by the base
             else:  # the parent is gone: the merge event id is all that is left of it
                 branch = ("", run.branched_from_merge_id, 0)
