@@ -135,6 +135,13 @@ def test_empty_names_and_control_characters_are_refused(cli, copy, args, fragmen
     refused(cli, copy, "run", "--preset", "demo", *TINY, *args, fragments=(fragment,))
 
 
+def test_a_config_file_name_is_checked_as_name_is(cli, copy, tmp_path):
+    settings = tmp_path / "run.toml"
+    for name in ('""', '" mine2"', '"a\\nb"'):  # TOML strings: the last holds a newline
+        settings.write_text(f"preset = \"demo\"\nname = {name}\n")
+        refused(cli, copy, "run", *TINY, "--config", settings, fragments=("run.toml: name",))
+
+
 def test_names_are_checked_on_rename_and_tag_too(cli, copy):
     refused(cli, copy, "rename", "mine", "a\nb", fragments=("control characters",))
     refused(cli, copy, "rename", "mine", " mine", fragments=("space",))
