@@ -365,3 +365,26 @@ def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
         commit(999 + 100 * step)
     truth = (1 - 0.01 - 0.18) / 0.001 * 10
     assert abs(reporter.remaining_s - truth) < 0.1 * truth, (reporter.remaining_s, truth)
+
+
+def test_study_report_before_the_end_shows_the_runs_there_and_before_any_says_so(cli, tmp_path):
+    """`study report` works done or not: before any run exists it is one line and changes
+    nothing (not even the report directory); once one run is there, it reports that run only."""
+    from conftest import assert_one_error_line
+
+    db = tmp_path / "s.db"
+    assert cli("study", "create", "s", "--db", db, "--scale", "quick", "--models", "static",
+               "--seeds", "0,1", "--set", "popsize=4", "--set", "generations=2",
+               "--set", "episode_steps=15", "--no-figures").exit_code == 0  # fmt: skip
+    before = digest(db)
+    refused = cli("study", "report", "s", "--db", db, "--out", tmp_path / "early")
+    assert_one_error_line(refused, "no run of study 's' has started yet")
+    assert digest(db) == before and not (tmp_path / "early").exists()
+    ran = cli("run", "--db", db, "--preset", "static", "--set", "popsize=4", "--set",
+              "generations=2", "--set", "episode_steps=15", "--seed", "0", "--name", "s-static-s0",
+              "--executor", "serial", "--quiet")  # fmt: skip
+    assert ran.exit_code == 0, ran.stderr
+    written = cli("study", "report", "s", "--db", db, "--out", tmp_path / "partial")
+    assert written.exit_code == 0, written.stderr
+    table = (tmp_path / "partial" / "table1.txt").read_text()
+    assert "s-static-s0" in table and "s-static-s1" not in table

@@ -403,12 +403,13 @@ def report(name, db, out):
     if out is not None and not out.strip():  # Path("") is the working directory: not by accident
         raise ValueError("--out is empty: give a directory, e.g. ./quick-report")
     with open_store(db) as store, StudyStore(store.url) as studies:
-        if out is not None:
-            studies.set_report_dir(name, str(Path(out).resolve()))
         info = studies.get(name)
         report_task = next(t for t in info.tasks if t.kind == "report")
-        directory = write_report(store, info, info.settings["report_dir"],
+        target = str(Path(out).resolve()) if out is not None else info.settings["report_dir"]
+        directory = write_report(store, info, target,
                                  figures=report_task.spec.get("figures", True))  # fmt: skip
+        if out is not None:  # only a report written moves the study's report directory
+            studies.set_report_dir(name, target)
     click.echo((directory / "table1.txt").read_text(), nl=False)
     click.echo(f"wrote {directory}", err=True)
 

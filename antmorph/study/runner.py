@@ -282,16 +282,34 @@ def study_runs(study: StudyInfo) -> list[str]:
     return [t.spec["name"] for t in study.tasks if t.kind in ("run", "branch")]
 
 
+def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:
+    """The study's runs that exist: a report before the end shows what is there."""
+    from antmorph.store import UnknownRunError
+
+    started = []
+    for name in study_runs(study):
+        try:
+            store.get_run(name)
+        except UnknownRunError:
+            continue
+        started.append(name)
+    return started
+
+
 def write_report(store: RunStore, study: StudyInfo, out: str | None, *,
                  figures: bool = True) -> Path:  # fmt: skip
     """Table 1 (text and JSON) and the `report --plots` figures of the study's runs into
     ``out`` (default ``./<study>-report``)."""
     from antmorph.cli.report import report as report_command
 
+    started = _started_runs(store, study)
+    if not started:  # `report` of no names would report every run in the database
+        raise ValueError(f"no run of study {study.name!r} has started yet: nothing to report "
+                         "(study show lists its tasks)")  # fmt: skip
     directory = Path(out or f"{study.name}-report")
     directory.mkdir(parents=True, exist_ok=True)
     db = store.url.render_as_string(hide_password=False)
-    common = [*study_runs(study), "--db", db, "--protocol", study.settings["protocol"]]
+    common = [*started, "--db", db, "--protocol", study.settings["protocol"]]
     for extra, filename in (  # wide tables: the file is read in an editor, not a terminal
         (["--plots", str(directory / "figures")] if figures else [], "table1.txt"),
         (["--json"], "report.json"),
