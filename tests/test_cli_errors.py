@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import assert_one_error_line
+from processes import descendants
 
 QUICK = [
     "--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps", "30",
@@ -36,16 +38,6 @@ def antmorph(*args: str, timeout: float = 600, **popen) -> subprocess.CompletedP
         [sys.executable, "-m", "antmorph", *args],
         capture_output=True, text=True, timeout=timeout, **popen,
     )  # fmt: skip
-
-
-def assert_one_error_line(result: subprocess.CompletedProcess, *fragments: str) -> str:
-    assert result.returncode == 1, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    assert "Traceback" not in result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 def digest(path: Path) -> str:
@@ -244,25 +236,6 @@ def test_postgresql_connection_errors_are_one_line(postgres):
 
 
 # -- processes ----------------------------------------------------------------------------------
-
-
-def descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (pool workers are the forkserver's children)."""
-    parents = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
-    found, frontier = [], [pid]
-    while frontier:
-        pid = frontier.pop()
-        children = [child for child, parent in parents.items() if parent == pid]
-        found += children
-        frontier += children
-    return found
 
 
 def running(pid: int) -> bool:
