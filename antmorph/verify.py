@@ -239,6 +239,11 @@ class Environment:
 def this_install() -> dict[str, Any]:
     """The provenance a run started here now records (numba's version and the CPU added should
     the store's record lack them)."""
+    # The BLAS libraries listed are those loaded in the process at that moment: a run's master
+    # has scipy's own OpenBLAS loaded by the time it records (scikit-learn, the statistics),
+    # this process may not have yet, and the two would read as a BLAS change that is none.
+    import scipy.linalg  # noqa: F401
+
     provenance = collect_provenance()
     versions = dict(provenance.get("versions") or {})
     if "numba" not in versions:

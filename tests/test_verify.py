@@ -391,3 +391,17 @@ def test_it_replays_on_postgresql_and_writes_nothing(cli, postgres_url):  # noqa
     assert result.exit_code == 0, result.stdout + result.stderr
     assert result.stdout.splitlines()[-1].startswith("verdict: ok: 9 checks of 1 run")
     assert postgres_content(postgres_url) == before
+
+
+def test_a_fresh_verify_process_names_no_blas_change_that_is_none(trained):
+    """The BLAS libraries a provenance lists are those loaded in its process at that moment; a
+    `verify` process that has not loaded scipy's own OpenBLAS yet (a static run needs no
+    K-Means) must not report the run's two libraries against its one as a change."""
+    result = subprocess.run(
+        [sys.executable, "-m", "antmorph", "verify", "static", *SERIAL, "--episodes", "1",
+         "--db", str(trained)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "BLAS" in "".join(lines(result, "provenance  this install"))
+    assert not [line for line in lines(result, "provenance  differs") if "BLAS" in line]
