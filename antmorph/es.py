@@ -1,7 +1,7 @@
 """OpenAI-ES with the arithmetic of estool's ``OpenES``, over explicit state and positional noise.
 
 Sources: Salimans et al. 2017 (arXiv:1703.03864); hardmaru/estool ``es.py`` (``OpenES``,
-``compute_centered_ranks``, ``Adam``), summarised in reference/algorithm.md §5. The layout follows
+``compute_centered_ranks``, ``Adam``). The layout follows
 evosax's ``open_es.py``: a frozen configuration, an immutable state passed in and returned, the
 seed in the signature.
 

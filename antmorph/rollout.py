@@ -1,6 +1,7 @@
 """One episode of a policy on a body: the unit of work of every ES worker and evaluation.
 
-The per-step order is the one of the code the paper built on (reference/algorithm.md §1.6):
+The per-step order is the one of the code the paper built on (enajx/HebbianMetaLearning,
+``fitness_functions.py``, the episode's inner loop):
 forward with the current weights → act → physics → reward → Hebbian update of every layer from
 this step's activations; the step that ends the episode gets no update. What ends a training
 episode, and what its fitness sums, is the run's training protocol (:mod:`antmorph.training`);

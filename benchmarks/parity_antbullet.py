@@ -1,7 +1,8 @@
 """Parity of the MuJoCo port against pybullet's AntBulletEnv-v0 (the tables in docs/port.md).
 
-Replays the reference action sequences of shared/reference/antbullet_reference_traj.json from
-the same initial joint angles, and runs the random-action episodes of antbullet.md §9.
+Replays the reference action sequences of benchmarks/data/antbullet_reference_traj.json
+(recorded from pybullet 3.2.7) from the same initial joint angles, and runs random-action
+episodes to compare with pybullet's measured returns (``PYBULLET_RANDOM``).
 
     python benchmarks/parity_antbullet.py [--reference PATH] [--port-version N]
 """
@@ -18,7 +19,7 @@ from antmorph.env import REWARD_TERMS, AntPhysics, FastLoop, Walk
 from antmorph.morphology import PORT_VERSION
 
 DEFAULT_REFERENCE = (
-    Path(__file__).resolve().parents[2] / "shared/reference/antbullet_reference_traj.json"
+    Path(__file__).resolve().parent / "data" / "antbullet_reference_traj.json"
 )
 PYBULLET_RANDOM = {"mean_return": 334.5, "std_return": 201.1, "mean_length": 679.0}
 

@@ -1,9 +1,10 @@
 """The AntBullet walking task as dm_control Tasks: observation, reward terms, termination.
 
 Everything follows pybullet's ``WalkerBaseBulletEnv.step`` and ``WalkerBase.calc_state``
-(see /shared/reference/antbullet.md §6–8 and docs/port.md). One pass over the physics per control
-step (``after_step``) computes the observation and every reward term; the dm_control methods
-only hand out what it computed, so ``Environment`` and the fast loop run identical code.
+(bulletphysics/bullet3, ``examples/pybullet/gym/pybullet_envs/``; docs/port.md). One pass over
+the physics per control step (``after_step``) computes the observation and every reward term;
+the dm_control methods only hand out what it computed, so ``Environment`` and the fast loop run
+identical code.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Connection index order (used by the static genome, the rule assignment and every
 layer by layer, and inside a layer **pre-major**, ``offset_l + i·n_out + j`` for pre-synaptic
 unit ``i`` and post-synaptic unit ``j``. That is the C order of a layer's ``(n_in, n_out)`` weight
 matrix, and the order HML's ``hebbian_update_ABCD_lr_D_in`` gives its rule rows
-(reference/algorithm.md §1.5, A18), so HML checkpoints map one to one.
+(enajx/HebbianMetaLearning, ``hebbian_weights_update.py``), so HML checkpoints map one to one.
 
 Activations sit in one flat vector as well: the observation, then each layer's output.
 """

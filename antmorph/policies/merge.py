@@ -1,6 +1,7 @@
 """Merging rules with K-Means: similar rules become one, connections follow their cluster.
 
-Settings (reference/algorithm.md A11, A14): raw, unscaled coefficient space; ``n_init=10`` as in
+Settings (the paper says only "K-Means"; scikit-learn's ``KMeans`` changed its ``n_init``
+default from 10 to ``'auto'`` in 1.4): raw, unscaled coefficient space; ``n_init=10`` as in
 scikit-learn before 1.4 (the paper is from 2021), k-means++ initialisation, Lloyd iterations, the
 default ``max_iter`` and ``tol``, and an explicit ``random_state``. Measured with ``merge``
 itself along the paper's schedule from 12,288 N(0, 0.1) rules, on one thread of a busy 2-core
