@@ -211,13 +211,19 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
     assert result.returncode == 1 and not missing.exists()
 
 
-def test_study_plan_estimates_and_stores_the_throughput_it_measured(tmp_path):
-    db = str(tmp_path / "study.db")
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory) -> tuple[str, dict]:
+    """The tiny study with its plan measured once: the database and `study plan --json`."""
+    db = str(tmp_path_factory.mktemp("planned") / "study.db")
     create(db, "mine")
     result = antmorph("study", "plan", "mine", "--db", db, "--measure-seconds", "0.3", "--json",
                       "--cores", "2,64")  # fmt: skip
     assert result.returncode == 0, result.stderr
-    estimate = json.loads(result.stdout)
+    return db, json.loads(result.stdout)
+
+
+def test_study_plan_estimates_and_stores_the_throughput_it_measured(planned):
+    db, estimate = planned
     assert estimate["total_steps"] == 4 * 5 * 8 * 30 + 2 * 3 * 8 * 30 + 6 * 4 * 30
     assert set(estimate["throughput"]["steps_per_s"]) == {"hebbian:8-8"}
     assert estimate["wall_hours"]["2"] >= estimate["wall_hours"]["64"] > 0
@@ -277,13 +283,8 @@ ONE_RUN = [
 ]  # fmt: skip
 
 
-def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_load(tmp_path):
-    db = str(tmp_path / "study.db")
-    create(db, "mine")
-    result = antmorph("study", "plan", "mine", "--db", db, "--measure-seconds", "0.3", "--json",
-                      "--cores", "2,64")  # fmt: skip
-    assert result.returncode == 0, result.stderr
-    estimate = json.loads(result.stdout)
+def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_load(planned):
+    db, estimate = planned
     measured = estimate["throughput"]
     # hidden 8, 8: 352 connections, one rule each; merges after 2 and 3 generations of 8
     assert set(measured["merge_s"]) == {"352x5", "176x5"}
