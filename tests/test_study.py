@@ -17,6 +17,7 @@ import socket
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -101,26 +102,43 @@ def test_an_uninterrupted_study_runs_every_task_after_its_dependencies(reference
     assert sorted(p.suffix for p in (report / "figures").iterdir())[0] == ".png"
 
 
+def progress(db: str) -> int:
+    """Rows the study has committed so far: generations and evaluation episodes."""
+    if not Path(db).exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30) as connection:
+            return sum(connection.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+                       for table in ("generations", "evaluations"))  # fmt: skip
+    except sqlite3.OperationalError:
+        return 0
+
+
 def test_sigkill_at_random_moments_then_restart_gives_the_uninterrupted_content(
     reference, tmp_path
 ):
-    _, expected, _ = reference
+    """Each kill lands at a random commit of the study (a generation or an evaluation row),
+    plus a random fraction of a second into the work after it: the kill points are events, so
+    a faster machine moves them in time but not in the study."""
+    reference_db, expected, _ = reference
+    total = progress(reference_db)
     db = str(tmp_path / "study.db")
     create(db, "ref", "--no-figures")
     rng = random.Random(12)
-    kills = 0
-    while True:
+    points = sorted(rng.sample(range(1, total), 5))
+    for point in points:
         process = start("study", "run", "ref", "--db", db, "--executor", "serial", "--quiet")
-        try:
-            process.wait(timeout=rng.uniform(2.5, 5.5) if kills < 5 else 600)
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGKILL)
-            process.wait()
-            kills += 1
-            continue
-        assert process.returncode == 0, process.stderr.read()
-        break
-    assert kills >= 2
+        deadline = time.time() + 300
+        while progress(db) < point and process.poll() is None:
+            assert time.time() < deadline, f"the study made no progress to commit {point}"
+            time.sleep(0.002)
+        assert process.poll() is None, process.communicate()  # the study ended too soon
+        time.sleep(rng.uniform(0.0, 0.3))
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    process = start("study", "run", "ref", "--db", db, "--executor", "serial", "--quiet")
+    _, stderr = process.communicate(timeout=600)
+    assert process.returncode == 0, stderr
     assert contents(db, "ref") == expected
     with StudyStore(db) as studies:
         info = studies.get("ref")
