@@ -10,11 +10,11 @@ the very code that produced the result, never a re-implementation of it:
   every individual's fitness, the generation's env-step total (the store keeps the total, not
   each individual's count), σ and lr, the rule count, and the ES state after it (its bytes) when
   that state is kept;
-- **merge**: the run loop's merge (:func:`antmorph.experiment._merge`, scikit-learn K-Means with
+- **merge**: the run loop's merge (:func:`antmorph.evolution.loop._merge`, scikit-learn K-Means with
   the merge's seed) on the stored rule table before it; compared: the new rule table, the new
   assignment, the cluster sizes and the inertia;
 - **evaluation**: a deterministic sample of stored evaluation episodes, spread across bodies,
-  replayed by :class:`antmorph.evaluate.EvaluationProblem` with each episode's own seed;
+  replayed by :class:`antmorph.evolution.evaluation.EvaluationProblem` with each episode's own seed;
   compared: score, steps and every reward term.
 
 "Bit for bit" means equal float64 values (a NaN matches a NaN); ES states are compared as their
@@ -34,16 +34,18 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from antmorph.es import ESState
-from antmorph.evaluate import EvaluationItem, EvaluationProblem, episode_seed
-from antmorph.exec import Executor, evaluate_generation
-from antmorph.experiment import _merge as run_loop_merge
-from antmorph.experiment import _rule_count as run_loop_rule_count
-from antmorph.experiment import es_of, spec_at
-from antmorph.morphology import Morphology, by_name
+from antmorph.env.morphology import Morphology, by_name
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import EpisodeProblem
+from antmorph.evolution.es import ESState
+from antmorph.evolution.evaluation import EvaluationItem, EvaluationProblem, episode_seed
+from antmorph.evolution.generation import evaluate_generation
+from antmorph.evolution.loop import _merge as run_loop_merge
+from antmorph.evolution.loop import _rule_count as run_loop_rule_count
+from antmorph.evolution.loop import es_of, spec_at
+from antmorph.evolution.protocols import get_protocol
+from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
-from antmorph.presets import RunConfig
-from antmorph.rollout import EpisodeProblem
 from antmorph.store import (
     Checkpoint,
     EvaluationEpisode,
@@ -53,7 +55,6 @@ from antmorph.store import (
     collect_provenance,
 )
 from antmorph.store.provenance import cpu_info
-from antmorph.training import get_protocol
 
 DEFAULT_GENERATIONS = 3
 """Training generations replayed per run unless ``--generations`` says otherwise: the first,
@@ -406,7 +407,7 @@ def _training_plan(
     for generation in spread(replayable, count):
         source, checkpoint = starts[generation]
         spec = spec_at(config, run.seed, checkpoint)
-        if checkpoint is None:  # what experiment.start begins from
+        if checkpoint is None:  # what loop.start begins from
             state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
         else:
             state = ESState.from_bytes(checkpoint.state)
@@ -587,7 +588,7 @@ def replay(
 
 
 def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) -> Check:
-    """One generation as ``experiment._evolve`` computes it, compared with the store."""
+    """One generation as ``loop._evolve`` computes it, compared with the store."""
     config, seed = plan.config, plan.run.seed
     es = es_of(config, seed)
     protocol = get_protocol(config.training_protocol)
@@ -642,7 +643,7 @@ class MergeProblem:
 
 
 def _redo_merge(_payload: None, job: MergeJob):
-    """``experiment._merge`` on the stored table: the state it merges is the ES mean after the
+    """``loop._merge`` on the stored table: the state it merges is the ES mean after the
     merge's generation (its rule table, and the generation counter the K-Means seed comes from)."""
     config = job.config
     mean = np.asarray(job.table, dtype=float).ravel()

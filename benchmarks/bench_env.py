@@ -15,8 +15,8 @@ import time
 import mujoco
 import numpy as np
 
-from antmorph import env, morphology
-from antmorph.env import N_SUBSTEPS, AntPhysics, FastLoop, Walk
+from antmorph import env
+from antmorph.env import N_SUBSTEPS, AntPhysics, FastLoop, Walk, morphology
 
 
 def raw_physics(actions: np.ndarray) -> float:

@@ -14,10 +14,10 @@ script's), so only the real master measures the master. Wall time, the master th
 
     python benchmarks/bench_es.py [--problem episode|toy] [--steps 200] [--popsize 500]
 
-``episode`` (default): ``antmorph.rollout.EpisodeProblem``, the Hebbian network with one rule per
-connection (12,288 rules, 61,440 parameters) on the standard body, episodes cut at ``--steps``
-(they may end earlier, when the ant falls). ``toy``: a problem of the same size doing ``--steps``
-rounds of network-sized numpy work per candidate.
+``episode`` (default): ``antmorph.evolution.episode.EpisodeProblem``, the Hebbian network with one
+rule per connection (12,288 rules, 61,440 parameters) on the standard body, episodes cut at
+``--steps`` (they may end earlier, when the ant falls). ``toy``: a problem of the same size doing
+``--steps`` rounds of network-sized numpy work per candidate.
 
 The share is then extrapolated to 1000-step episodes: the workers' time scaled by
 1000 / (mean steps measured), the master's part unchanged, on 2 workers and on 16 (the workers'
@@ -39,10 +39,12 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph.es import OpenES
-from antmorph.exec import PoolExecutor, evaluate_generation
-from antmorph.exec.generation import GenerationPayload, GenerationProblem
-from antmorph.exec.toy import Echo, NoisyQuadratic
+from antmorph.evolution.es import OpenES
+from antmorph.evolution.generation import GenerationPayload, GenerationProblem, evaluate_generation
+from antmorph.exec import PoolExecutor
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test toys
+from toy import Echo, NoisyQuadratic  # noqa: E402
 
 N_PARAMS = 12_288 * 5
 MASTER_GENERATIONS = 5  # of the run whose master's tell is timed; the median is reported
@@ -51,7 +53,7 @@ MASTER_EPISODE_STEPS = 20  # its episodes: short, only the master's update is of
 MASTER_TELL = """
 import json, resource, sys, time
 from antmorph.cli import main  # first, as the `antmorph` command; tell is wrapped before it runs
-from antmorph.es import OpenES
+from antmorph.evolution.es import OpenES
 
 times, tell = [], OpenES.tell
 
@@ -97,8 +99,8 @@ def medians(times: list) -> tuple[float, float, float]:
 def make_problem(name: str, steps: int):
     if name == "toy":
         return NoisyQuadratic(dim=N_PARAMS, steps=steps)
+    from antmorph.evolution.episode import EpisodeProblem
     from antmorph.policies import PolicySpec
-    from antmorph.rollout import EpisodeProblem
 
     spec = PolicySpec.hebbian_per_connection()
     assert spec.num_params == N_PARAMS

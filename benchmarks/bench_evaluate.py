@@ -2,9 +2,9 @@
 
 The unit of work is the one `antmorph evaluate` maps: an evaluation episode of a Hebbian network
 (one ABCD rule per connection, 61,440 parameters) on one body, in chunks of
-``antmorph.evaluate.CHUNK_EPISODES`` as the command commits them. The genome is N(0, 0.1) rule
-parameters, as at generation 0; some of its episodes end early when the ant falls, so the rate
-is given in environment steps as well as in episodes.
+``antmorph.evolution.evaluation.CHUNK_EPISODES`` as the command commits them. The genome is N(0,
+0.1) rule parameters, as at generation 0; some of its episodes end early when the ant falls, so the
+rate is given in environment steps as well as in episodes.
 
     python benchmarks/bench_evaluate.py [--bodies 4] [--episodes 25] [--steps 1000] [--rounds 2]
 
@@ -19,9 +19,14 @@ import time
 
 import numpy as np
 
-from antmorph.evaluate import CHUNK_EPISODES, EvaluationItem, EvaluationProblem, episode_seed
+from antmorph.env.morphology import novel, standard
+from antmorph.evolution.evaluation import (
+    CHUNK_EPISODES,
+    EvaluationItem,
+    EvaluationProblem,
+    episode_seed,
+)
 from antmorph.exec import PoolExecutor
-from antmorph.morphology import novel, standard
 from antmorph.policies import PolicySpec
 
 

@@ -27,7 +27,7 @@ import time
 import mujoco
 import numpy as np
 
-from antmorph import morphology
+from antmorph.env import morphology
 from antmorph.policies import PolicySpec
 
 EPISODE = 1000

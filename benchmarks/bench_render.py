@@ -29,7 +29,7 @@ def main() -> None:
     args = parser.parse_args()
     os.environ["MUJOCO_GL"] = args.backend  # before antmorph, whose default is "disable"
 
-    from antmorph.morphology import standard
+    from antmorph.env.morphology import standard
     from antmorph.policies import PolicySpec
     from antmorph.policies.spec import SMALL_HIDDEN
     from antmorph.render import StoredPolicy, record, render_video

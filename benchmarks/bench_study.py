@@ -87,10 +87,10 @@ def utilisation(workers: int, runs: int, generations: int, episode_s: float, mas
 
 def measured_episode_s() -> float:
     """One 1,000-step training episode of the 12,288-rule Hebbian network here (best of 3)."""
-    from antmorph.morphology import standard
-    from antmorph.presets import get_preset
-    from antmorph.rollout import EpisodeProblem
-    from antmorph.training import get_protocol
+    from antmorph.env.morphology import standard
+    from antmorph.evolution.config import get_preset
+    from antmorph.evolution.episode import EpisodeProblem
+    from antmorph.evolution.protocols import get_protocol
 
     config = get_preset("evolve-merge")
     spec = config.policy_spec(0)
@@ -110,7 +110,7 @@ def measured_episode_s() -> float:
 
 def measured_master_s() -> float:
     """The ES update at the paper's size and the commit of its generation (median of 3)."""
-    from antmorph.es import OpenES
+    from antmorph.evolution.es import OpenES
     from antmorph.store import GenerationRecord, RunStore
 
     es = OpenES(popsize=PAPER_POP, seed=0)

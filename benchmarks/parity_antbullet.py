@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from antmorph.env import REWARD_TERMS, AntPhysics, FastLoop, Walk
-from antmorph.morphology import PORT_VERSION
+from antmorph.env.morphology import PORT_VERSION
 
 DEFAULT_REFERENCE = (
     Path(__file__).resolve().parent / "data" / "antbullet_reference_traj.json"

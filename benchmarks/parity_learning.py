@@ -36,15 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph import seeding
 from antmorph.env import JOINTS, REWARD_TERMS
-from antmorph.es import candidate
-from antmorph.experiment import es_of
-from antmorph.morphology import PORT_VERSION, standard
+from antmorph.env.morphology import PORT_VERSION, standard
+from antmorph.evolution import seeding
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import Episode
+from antmorph.evolution.es import candidate
+from antmorph.evolution.loop import es_of
+from antmorph.evolution.seeding import Purpose
 from antmorph.policies import PolicySpec
-from antmorph.presets import RunConfig
-from antmorph.rollout import Episode
-from antmorph.seeding import Purpose
 
 ENGINES = ("port", "pybullet")
 MODELS = ("static", "hebbian")

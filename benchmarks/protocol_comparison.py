@@ -18,16 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph import experiment
 from antmorph.env import CONTROL_TIMESTEP
-from antmorph.es import ESState
-from antmorph.evaluate import episode_seed
+from antmorph.env.morphology import standard
+from antmorph.evolution import loop
+from antmorph.evolution.config import PAPER_MERGES, RunConfig, get_preset
+from antmorph.evolution.episode import Episode
+from antmorph.evolution.es import ESState
+from antmorph.evolution.evaluation import episode_seed
+from antmorph.evolution.protocols import PROTOCOLS, TrainingProtocol
 from antmorph.exec import PoolExecutor
-from antmorph.morphology import standard
-from antmorph.presets import PAPER_MERGES, RunConfig, get_preset
-from antmorph.rollout import Episode
 from antmorph.store import RunStatus, RunStore
-from antmorph.training import PROTOCOLS, TrainingProtocol
 
 PAPER_GENERATIONS = 1600
 PAPER_MERGES_KEPT = 2
@@ -64,15 +64,15 @@ def train(store: RunStore, name: str, config: RunConfig, seed: int, pool: PoolEx
     existing = {summary.run.name: summary.run for summary in store.list_runs()}
     listener = _progress(name)
     if name not in existing:
-        return experiment.start(store, config, seed, pool, name=name, listener=listener)
+        return loop.start(store, config, seed, pool, name=name, listener=listener)
     run = existing[name]
     if run.status != RunStatus.FINISHED:
-        experiment.resume(store, run.id, pool, listener=listener, force=True)
+        loop.resume(store, run.id, pool, listener=listener, force=True)
     return run.id
 
 
 def _progress(name: str):
-    def report(r: experiment.GenerationReport) -> None:
+    def report(r: loop.GenerationReport) -> None:
         merged = f"  merged to {r.merged_to}" if r.merged_to else ""
         print(
             f"{name:24s} {r.generation + 1:3d}/{r.total}  mean {r.fitness_mean:8.1f}  "
@@ -92,7 +92,7 @@ def measure(store: RunStore, run_id: int, episodes: int) -> dict:
     run = store.get_run(run_id)
     config = RunConfig.from_dict(run.config)
     checkpoint = store.latest_checkpoint(run_id)
-    spec = experiment.spec_at(config, run.seed, checkpoint)
+    spec = loop.spec_at(config, run.seed, checkpoint)
     mean = ESState.from_bytes(checkpoint.state).mean
     body = standard()
     never_falls = TrainingProtocol("falls-ignored", "distance", fall_grace_steps=EVALUATION_STEPS)

@@ -26,6 +26,12 @@ from click.testing import CliRunner
 
 PG_ENV = "ANTMORPH_TEST_PG_URL"  # read by tests/stores.py when a test module imports it
 ROOT = Path(__file__).resolve().parent.parent
+
+# The test toys (tests/toy.py) must unpickle in every process a test starts: pool workers take
+# this process's sys.path, but Ray's workers and CLI subprocesses read PYTHONPATH.
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    p for p in (str(ROOT / "tests"), os.environ.get("PYTHONPATH")) if p
+)
 _SERVER: dict[str, str] = {}
 
 

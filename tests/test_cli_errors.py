@@ -328,9 +328,9 @@ def _is_worker(pid: int) -> bool:
 def test_ctrl_c_between_the_update_and_its_commit_counts_what_is_stored(tmp_path, merging):
     """Ctrl-C lands after the ES update (and the merge) of generation 2, before its commit:
     2 generations are stored, not 3."""
-    from antmorph import experiment
+    from antmorph.evolution import loop
+    from antmorph.evolution.config import get_preset
     from antmorph.exec import SerialExecutor
-    from antmorph.presets import get_preset
     from antmorph.store import RunStore
 
     config = get_preset("demo").replace(
@@ -345,8 +345,8 @@ def test_ctrl_c_between_the_update_and_its_commit_counts_what_is_stored(tmp_path
             return record(run_id, generation, *args, **kwargs)
 
         store.record_generation = interrupted_at_the_third
-        with pytest.raises(experiment.RunInterruptedError) as raised:
-            experiment.start(store, config, 0, executor, name="stopped")
+        with pytest.raises(loop.RunInterruptedError) as raised:
+            loop.start(store, config, 0, executor, name="stopped")
         assert raised.value.generation == 2
         assert store.latest_checkpoint(raised.value.run_id).generation == 1
 

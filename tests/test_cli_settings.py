@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from antmorph.cli.options import read_config_file, run_config
-from antmorph.presets import RunConfig, get_preset, parse_setting, setting_names
+from antmorph.evolution.config import RunConfig, get_preset, parse_setting, setting_names
 
 SMALL = ["--popsize", "2", "--episode-steps", "20", "--executor", "serial", "--quiet"]
 

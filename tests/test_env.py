@@ -7,8 +7,8 @@ import pytest
 
 from antmorph import env
 from antmorph.env import AntPhysics, FastLoop, Walk
+from antmorph.env.morphology import novel
 from antmorph.env.tasks import ALIVE_HEIGHT, INITIAL_TORSO_HEIGHT
-from antmorph.morphology import novel
 
 
 def constructed_state(

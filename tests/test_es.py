@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from antmorph import seeding
-from antmorph.es import ESState, OpenES, candidate, centered_ranks, perturbation
-from antmorph.seeding import Purpose
+from antmorph.evolution import seeding
+from antmorph.evolution.es import ESState, OpenES, candidate, centered_ranks, perturbation
+from antmorph.evolution.seeding import Purpose
 
 
 def estool_centered_ranks(x: np.ndarray) -> np.ndarray:
@@ -201,8 +201,9 @@ def test_resize_keeps_schedule_and_restarts_adam():
 FAULTS_SCRIPT = """
 import resource
 import numpy as np
-from antmorph.es import OpenES
-from antmorph.exec import SerialExecutor, evaluate_generation
+from antmorph.evolution.es import OpenES
+from antmorph.evolution.generation import evaluate_generation
+from antmorph.exec import SerialExecutor
 
 class First:  # an evaluator problem whose episode costs nothing: only the rebuild is measured
     key = "first-parameter"

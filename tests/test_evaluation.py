@@ -15,16 +15,16 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from antmorph.es import OpenES
-from antmorph.evaluate import (
+from antmorph.env.morphology import by_name, novel, standard
+from antmorph.evolution.config import PRESETS
+from antmorph.evolution.es import OpenES
+from antmorph.evolution.evaluation import (
     PAPER,
     EvaluationProtocol,
     protocol_episodes,
     resolve_protocol,
     task_for,
 )
-from antmorph.morphology import by_name, novel, standard
-from antmorph.presets import PRESETS
 from antmorph.report.scores import build_rows
 from antmorph.report.statistics import MIN_RUNS, compare, compare_bodies
 from antmorph.store import EvaluationEpisode, GenerationRecord, RunStatus, RunStore
@@ -228,10 +228,10 @@ def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path)
     """Run 1 of one database and run 1 of another share an id, a generation and a length; a
     worker (here the serial executor's own process) that kept the first one's evaluator must not
     score the second with it. The key of an evaluation problem is its content, not the run id."""
-    from antmorph import experiment
-    from antmorph.evaluate import evaluate_run
+    from antmorph.evolution import loop
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.evaluation import evaluate_run
     from antmorph.exec import SerialExecutor, base
-    from antmorph.presets import RunConfig
 
     config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4,
                        episode_steps=15)  # fmt: skip
@@ -241,7 +241,7 @@ def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path)
         if fresh:
             base.built_problems().clear()  # as a new worker process starts
         with RunStore(path) as db, SerialExecutor() as ex:
-            run = experiment.start(db, config, seed, ex, name=f"s{seed}")
+            run = loop.start(db, config, seed, ex, name=f"s{seed}")
             evaluate_run(db, run, ex, tiny)
             return [e.score for b in db.evaluations(run) for e in b.episodes]
 

@@ -7,19 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from antmorph.es import OpenES
-from antmorph.exec import (
-    GenerationProblem,
-    PoolExecutor,
-    SerialExecutor,
-    WorkerDeathError,
-    run_generation,
-)
-from antmorph.exec.base import guided_chunks
-from antmorph.exec.generation import GenerationPayload
-from antmorph.exec.ray_executor import RayExecutor
-from antmorph.exec.toy import (
+from toy import (
     BlasThreads,
     Echo,
     KillsWorker,
@@ -28,6 +16,12 @@ from antmorph.exec.toy import (
     ToyOutcome,
     WorkerIdentity,
 )
+
+from antmorph.evolution.es import OpenES
+from antmorph.evolution.generation import GenerationPayload, GenerationProblem, run_generation
+from antmorph.exec import PoolExecutor, SerialExecutor, WorkerDeathError
+from antmorph.exec.base import guided_chunks
+from antmorph.exec.ray_executor import RayExecutor
 
 ES = OpenES(seed=7, popsize=24)
 TOY = NoisyQuadratic(dim=6, steps=2)
@@ -219,16 +213,16 @@ def test_two_runs_on_serial_executors_in_two_threads_share_no_built_episode(tmp_
     thread-safe: each thread builds its own, so each run equals itself trained alone."""
     import threading
 
-    from antmorph import experiment
+    from antmorph.evolution import loop
+    from antmorph.evolution.config import RunConfig
     from antmorph.exec import SerialExecutor
-    from antmorph.presets import RunConfig
     from antmorph.store import RunStore
 
     config = RunConfig("static", hidden=(4, 4), generations=3, popsize=6, episode_steps=60)
 
     def train(path, seed):
         with RunStore(path) as db, SerialExecutor() as ex:
-            run = experiment.start(db, config, seed, ex, name=f"s{seed}")
+            run = loop.start(db, config, seed, ex, name=f"s{seed}")
             return db.generations(run).fitness.tobytes()
 
     alone = {seed: train(tmp_path / f"alone-{seed}.db", seed) for seed in (1, 2)}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from stores import database_url  # noqa: F401  (the backend fixture)
 
-from antmorph.es import ESState
+from antmorph.evolution.es import ESState
 from antmorph.store import GenerationRecord, MergeRecord, RunStatus, RunStore
 
 

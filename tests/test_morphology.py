@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from antmorph import morphology as morph
+from antmorph.env import morphology as morph
 
 DENSITY = 1000.0
 RADIUS = 0.08

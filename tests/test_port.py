@@ -16,9 +16,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from antmorph import morphology
-from antmorph.env import JOINTS, AntPhysics
-from antmorph.morphology import PORT_VERSION, PORT_VERSIONS
+from antmorph.env import JOINTS, AntPhysics, morphology
+from antmorph.env.morphology import PORT_VERSION, PORT_VERSIONS
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "pybullet_saturated.json").read_text())
 FREE_STEPS = 4
@@ -147,7 +146,7 @@ def test_saturated_joint_response_in_the_air_is_pybullets(response):
 
 
 def test_a_config_stored_before_port_versions_replays_on_version_1():
-    from antmorph.presets import RunConfig, get_preset
+    from antmorph.evolution.config import RunConfig, get_preset
 
     stored = get_preset("demo").to_dict()
     assert stored["port_version"] == PORT_VERSION  # new runs store the version they use

@@ -18,17 +18,17 @@ import numpy as np
 import pytest
 from conftest import assert_one_error_line
 
-from antmorph.es import ESState
-from antmorph.evaluate import episode_seed, task_for
-from antmorph.experiment import spec_at
-from antmorph.morphology import by_name, standard
+from antmorph.env.morphology import by_name, standard
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import Episode
+from antmorph.evolution.es import ESState
+from antmorph.evolution.evaluation import episode_seed, task_for
+from antmorph.evolution.loop import spec_at
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import SMALL_HIDDEN
-from antmorph.presets import RunConfig
 from antmorph.render import StoredPolicy, record, render_video, write_filmstrip
 from antmorph.render.recording import frame_steps
 from antmorph.render.video import overlay
-from antmorph.rollout import Episode
 from antmorph.store import RunStore
 
 STEPS = 60
@@ -325,7 +325,8 @@ def test_view_without_a_display_says_so_in_one_line(db):
 
 def test_training_and_evaluation_import_nothing_of_rendering():
     code = (
-        "import sys, antmorph.experiment, antmorph.evaluate, antmorph.exec, antmorph.cli; "
+        "import sys, antmorph.evolution.loop, antmorph.evolution.evaluation, antmorph.exec, "
+        "antmorph.cli; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('OpenGL', 'imageio', "
         "'imageio_ffmpeg', 'glfw') or m.startswith('antmorph.render')))"
     )

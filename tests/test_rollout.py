@@ -2,8 +2,8 @@
 
 import numpy as np
 
+from antmorph.evolution.episode import Episode, EpisodeProblem, episode
 from antmorph.policies import PolicySpec
-from antmorph.rollout import Episode, EpisodeProblem, episode
 
 
 def test_a_shared_rule_table_and_its_per_connection_copy_give_identical_episodes():

@@ -132,7 +132,7 @@ WRITER = textwrap.dedent(
     import sys
     import time
     import numpy as np
-    from antmorph.es import ESState
+    from antmorph.evolution.es import ESState
     from antmorph.store import GenerationRecord, RunStore
 
     url, generations = sys.argv[1], int(sys.argv[2])
@@ -290,9 +290,9 @@ def test_zero_generation_runs_and_markup_names_show_and_export(tmp_path):
 def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(tmp_path, cli):
     """Before schema 5 a run kept the provenance of its start only: a resume under another
     setting (here OMP_NUM_THREADS) left no trace."""
-    from antmorph import experiment
+    from antmorph.evolution import loop
+    from antmorph.evolution.config import RunConfig
     from antmorph.exec import SerialExecutor
-    from antmorph.presets import RunConfig
 
     db = str(tmp_path / "runs.db")
     config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
@@ -302,8 +302,8 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
         raise KeyboardInterrupt
 
     with RunStore(db) as store, SerialExecutor() as executor:
-        with pytest.raises(experiment.RunInterruptedError):
-            experiment.start(store, config, 5, executor, name="twice",
+        with pytest.raises(loop.RunInterruptedError):
+            loop.start(store, config, 5, executor, name="twice",
                              listener=stop_after_the_first)  # fmt: skip
         first = store.provenance_history(store.get_run("twice").id)
     environment = {"OMP_NUM_THREADS": "1" if os.environ.get("OMP_NUM_THREADS") != "1" else "2"}
@@ -454,7 +454,7 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
     """A config that is not JSON made every command fail with a parser message naming no run,
     an empty fitness blob with its own CRC failed with numpy's reshape, and db check saw
     neither (nor any other blob of the wrong shape)."""
-    from antmorph.es import ESState
+    from antmorph.evolution.es import ESState
     from antmorph.store.arrays import encode_array
 
     assert cli("db", "check", "--db", sound_db).exit_code == 0  # real runs: no false alarm
@@ -516,16 +516,16 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
 def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli):  # noqa: F811
     """The shape checks read blobs through each backend's own length() and substr(): a sound
     database of real runs (a merge, a branch) is sound on PostgreSQL too."""
-    from antmorph import experiment
+    from antmorph.evolution import loop
+    from antmorph.evolution.config import RunConfig
     from antmorph.exec import SerialExecutor
-    from antmorph.presets import RunConfig
 
     config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
                        episode_steps=15, merge_at=(1,), checkpoint_every=2)  # fmt: skip
     with RunStore(database_url) as store, SerialExecutor() as executor:
-        parent = experiment.start(store, config, 3, executor, name="heb")
+        parent = loop.start(store, config, 3, executor, name="heb")
         [event] = store.merge_events(parent)
-        experiment.branch(store, event.id, executor, name="twig")
+        loop.branch(store, event.id, executor, name="twig")
     checked = cli("db", "check", "--db", database_url)
     assert checked.exit_code == 0 and "no problem found" in checked.stdout, checked.stdout
     with RunStore(database_url, create=False) as store, store._engine.begin() as connection:

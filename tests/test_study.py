@@ -349,7 +349,7 @@ def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
     10 s: half an hour later the ETA is that of the present rate, not of the average since the
     start (which stayed a quarter too long)."""
     from antmorph.cli.study import _events
-    from antmorph.experiment import GenerationReport
+    from antmorph.evolution.loop import GenerationReport
     from antmorph.study.tasks import TaskInfo
 
     class Reporter:

@@ -14,16 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from antmorph import experiment
 from antmorph.env import REWARD_TERMS
-from antmorph.es import ESState
+from antmorph.evolution import loop as training_loop
+from antmorph.evolution.config import PRESETS, RunConfig, get_preset
+from antmorph.evolution.episode import Episode, EpisodeProblem
+from antmorph.evolution.es import ESState
+from antmorph.evolution.loop import RunInterruptedError
+from antmorph.evolution.protocols import ANTBULLET, HML, PROTOCOLS, TrainingProtocol, get_protocol
 from antmorph.exec import PoolExecutor, SerialExecutor
-from antmorph.experiment import RunInterruptedError
 from antmorph.policies import PolicySpec
-from antmorph.presets import PRESETS, RunConfig, get_preset
-from antmorph.rollout import Episode, EpisodeProblem
 from antmorph.store import RunStore
-from antmorph.training import ANTBULLET, HML, PROTOCOLS, TrainingProtocol, get_protocol
 
 REFERENCE = Path(__file__).parent / "data" / "antbullet_reference.json"
 """Fingerprints of tiny runs: those on port version 1 recorded with the code before training
@@ -52,7 +52,7 @@ def _sha(values: np.ndarray) -> str:
 def reference_fingerprint(config: RunConfig, seed: int, db: Path) -> dict:
     """Every fitness, the steps per generation, the merged rule tables and the final ES mean."""
     with RunStore(db) as store:
-        run_id = experiment.start(store, config, seed, SerialExecutor(), name="reference")
+        run_id = training_loop.start(store, config, seed, SerialExecutor(), name="reference")
         curves = store.generations(run_id)
         return {
             "fitness": curves.fitness.tolist(),
@@ -274,7 +274,7 @@ def fingerprint(store: RunStore, run_id: int) -> dict:
 def hml_reference(tmp_path_factory):
     db = tmp_path_factory.mktemp("hml") / "runs.db"
     with RunStore(db) as store:
-        run_id = experiment.start(store, HML_RUN, 5, SerialExecutor(), name="straight")
+        run_id = training_loop.start(store, HML_RUN, 5, SerialExecutor(), name="straight")
         yield store, run_id, fingerprint(store, run_id)
 
 
@@ -288,7 +288,7 @@ def test_hml_runs_score_progress_and_stop_early(hml_reference):
 
 def test_hml_runs_do_not_depend_on_the_executor(hml_reference, tmp_path):
     with RunStore(tmp_path / "runs.db") as store, PoolExecutor(workers=2) as pool:
-        run_id = experiment.start(store, HML_RUN, 5, pool, name="pool")
+        run_id = training_loop.start(store, HML_RUN, 5, pool, name="pool")
         assert fingerprint(store, run_id) == hml_reference[2]
 
 
@@ -299,15 +299,15 @@ def test_an_interrupted_hml_run_resumes_bit_identically(hml_reference, tmp_path)
 
     with RunStore(tmp_path / "runs.db") as store:
         with pytest.raises(RunInterruptedError):
-            experiment.start(store, HML_RUN, 5, SerialExecutor(), name="stopped",
+            training_loop.start(store, HML_RUN, 5, SerialExecutor(), name="stopped",
                              listener=interrupt_after_generation_2)  # fmt: skip
-        experiment.resume(store, "stopped", SerialExecutor())
+        training_loop.resume(store, "stopped", SerialExecutor())
         assert fingerprint(store, 1) == hml_reference[2]
 
 
 def test_an_hml_branch_keeps_the_protocol_and_replays_the_parent(hml_reference):
     store, run_id, reference = hml_reference
     first_merge = store.merge_events(run_id)[0]
-    child = experiment.branch(store, first_merge.id, SerialExecutor(), merge_at=(4,))
+    child = training_loop.branch(store, first_merge.id, SerialExecutor(), merge_at=(4,))
     assert store.get_run(child).config["training_protocol"] == "hml"
     assert fingerprint(store, child)["fitness"] == reference["fitness"][2:]

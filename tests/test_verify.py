@@ -183,9 +183,9 @@ def test_episodes_are_sampled_across_bodies_then_round_after_round(cli, trained)
 KILLED_RUN = textwrap.dedent(
     """
     import sys
-    from antmorph import experiment
+    from antmorph.evolution import loop
     from antmorph.exec import SerialExecutor
-    from antmorph.presets import RunConfig
+    from antmorph.evolution.config import RunConfig
     from antmorph.store import RunStore
 
     config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=5, popsize=4,
@@ -197,7 +197,7 @@ KILLED_RUN = textwrap.dedent(
             sys.stdin.readline()  # killed here
 
     with RunStore(sys.argv[1]) as store:
-        experiment.start(store, config, 7, SerialExecutor(), name="killed",
+        loop.start(store, config, 7, SerialExecutor(), name="killed",
                          listener=wait_after_second)
     """
 )

@@ -1,7 +1,7 @@
-"""The ``antmorph`` command line (loaded under :func:`antmorph._startup.loading`: Ctrl-C while
+"""The ``antmorph`` command line (loaded under :func:`antmorph.cli.startup.loading`: Ctrl-C while
 it loads is one line and exit status 130, as at any later moment)."""
 
-from antmorph._startup import loading
+from antmorph.cli.startup import loading
 
 with loading():
     from antmorph.cli.main import main

@@ -133,8 +133,8 @@ def _no_runs(location: str, stored: int) -> str:
 @db_option
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
-    from antmorph.morphology import PORT_VERSIONS
-    from antmorph.presets import RunConfig
+    from antmorph.env.morphology import PORT_VERSIONS
+    from antmorph.evolution.config import RunConfig
     from antmorph.report.identity import IdentityResolver
 
     out = Console()
@@ -264,7 +264,7 @@ def export(run_ref, db, fmt, content_only, output):
 @click.command()
 def presets():
     """The named models of `antmorph run --preset`."""
-    from antmorph.presets import PRESETS
+    from antmorph.evolution.config import PRESETS
 
     table = Table(title="presets")
     for column in ("preset", "model", "training", "generations", "popsize", "merges",

@@ -108,9 +108,9 @@ def _stopped_work(error: Exception, again: str) -> str | None:
     neither, and a one-line error should not wait a second for MuJoCo to load.)"""
     from antmorph.text import command, plural
 
-    experiment = sys.modules.get("antmorph.experiment")
-    evaluate = sys.modules.get("antmorph.evaluate")
-    if experiment is not None and isinstance(error, experiment.RunInterruptedError):
+    loop = sys.modules.get("antmorph.evolution.loop")
+    evaluate = sys.modules.get("antmorph.evolution.evaluation")
+    if loop is not None and isinstance(error, loop.RunInterruptedError):
         who = f"run {error.run_id}" + ("" if error.name is None else f" ({error.name})")
         done = (
             f"{error.generation:,} of {plural(error.total, 'generation')}"

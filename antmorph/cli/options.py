@@ -84,7 +84,7 @@ class Number(click.ParamType):
 
 def count(low: int = 1, high: int | None = None) -> Integer:
     """A count option's type: ASCII digits, at least ``low``, at most a run's largest count."""
-    from antmorph.presets import MAX_COUNT
+    from antmorph.evolution.config import MAX_COUNT
 
     return Integer(low, MAX_COUNT if high is None else high)
 
@@ -306,7 +306,7 @@ class MergeAt(click.ParamType):
     name = "GENERATIONS"
 
     def convert(self, value, param, ctx):
-        from antmorph.presets import parse_setting
+        from antmorph.evolution.config import parse_setting
 
         if isinstance(value, tuple):
             return value
@@ -322,7 +322,7 @@ MERGE_AT = MergeAt()
 
 
 def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
-    from antmorph.presets import parse_setting
+    from antmorph.evolution.config import parse_setting
 
     settings: dict[str, Any] = {}
     for item in values:
@@ -371,7 +371,7 @@ FILE_KEYS = ("preset", "seed", "name")
 def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(settings, {preset, seed, name}) from a TOML file of top-level keys, every value checked
     as --set checks it."""
-    from antmorph.presets import coerce_setting, setting_names
+    from antmorph.evolution.config import coerce_setting, setting_names
 
     try:
         import tomllib
@@ -425,7 +425,7 @@ def run_config(
     An option and a --set of the same setting must agree; a preset cut short by --generations
     loses its later merges with a warning, while merges asked for outside the run are an error.
     """
-    from antmorph.presets import configure, get_preset
+    from antmorph.evolution.config import configure, get_preset
 
     from_file, extra = read_config_file(config_file) if config_file else ({}, {})
     for name, value in explicit.items():
@@ -471,7 +471,7 @@ def is_terminal(stream) -> bool:
 
 def parse_bodies(value: str, option: str):
     """Bodies from a comma list: 'standard', 'novel' (all 30), FL-0.35, or 0.4/0.4/0.38/0.4."""
-    from antmorph.morphology import by_name, novel
+    from antmorph.env.morphology import by_name, novel
 
     bodies = []
     for name in filter(None, (part.strip() for part in value.split(","))):

@@ -168,7 +168,7 @@ _METRIC_WORDS = {
 
 
 def _protocol(store, name: str):
-    from antmorph.evaluate import resolve_protocol
+    from antmorph.evolution.evaluation import resolve_protocol
 
     return resolve_protocol(store, name)
 
@@ -203,7 +203,7 @@ def _model(store, ref: str, rows, protocol, include_unfinished: bool):
             f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
             "name one of them"
         )
-    from antmorph.presets import PRESETS
+    from antmorph.evolution.config import PRESETS
     from antmorph.store import UnknownRunError
 
     try:
@@ -357,13 +357,13 @@ def _hardest_body(row) -> str:
 def _rule_deltas(store, run, steps: int | None):
     """Δw of the ten most-followed rules over evaluation episode 0 of the ES mean on the
     standard body (the episode `evaluate` scores first)."""
-    from antmorph.es import ESState
-    from antmorph.evaluate import episode_seed
-    from antmorph.experiment import spec_at
-    from antmorph.morphology import standard
+    from antmorph.env.morphology import standard
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.episode import Episode
+    from antmorph.evolution.es import ESState
+    from antmorph.evolution.evaluation import episode_seed
+    from antmorph.evolution.loop import spec_at
     from antmorph.policies import DeltaRecorder, rule_usage
-    from antmorph.presets import RunConfig
-    from antmorph.rollout import Episode
 
     checkpoint = store.latest_checkpoint(run.id)
     config = RunConfig.from_dict(run.config)

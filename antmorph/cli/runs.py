@@ -28,7 +28,7 @@ from antmorph.cli.options import (
     with_settings_options,
 )
 from antmorph.cli.progress import Field, progress_reporter
-from antmorph.presets import PRESETS
+from antmorph.evolution.config import PRESETS
 from antmorph.text import command
 
 console = Console(stderr=True)
@@ -108,7 +108,7 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
     (`antmorph run --preset evolve-merge --set sigma_init=0.05 --set n_rules=768`). Ctrl-C
     stops after storing what is done; `antmorph resume RUN` continues it exactly.
     """
-    from antmorph import experiment
+    from antmorph.evolution import loop
 
     explicit = {
         "generations": generations, "popsize": popsize, "episode_steps": episode_steps,
@@ -131,7 +131,7 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
             reporter.warn(message)
         started = time.perf_counter()
         ended = []  # the run as its last commit left it: its current name, had it been renamed
-        run_id = experiment.start(
+        run_id = loop.start(
             store, config, seed, executor, name=extra.get("name") if name is None else name,
             preset=preset, listener=listener, close_executor=True, ended=ended.append,
         )  # fmt: skip
@@ -161,13 +161,13 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
     runs`) resumes to exactly the result it would have had. A run whose process was killed on
     this host resumes at once; one still running is refused, naming its process.
     """
-    from antmorph import experiment
+    from antmorph.evolution import loop
     from antmorph.store import RunFinishedError, RunStatus
 
     with open_store(db) as store:
         info = store.get_run(_ref(run_ref))
         if info.status is RunStatus.FINISHED:  # before a progress display or a worker starts
-            raise RunFinishedError(experiment.finished_message(info))
+            raise RunFinishedError(loop.finished_message(info))
         done = store.latest_checkpoint(info.id)
         start = 0 if done is None else done.generation + 1
         total = info.config["generations"]
@@ -176,7 +176,7 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
             _progress(total, start, info.name, log_format, quiet) as (reporter, listener),
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):
-            experiment.resume(
+            loop.resume(
                 store, info.id, executor, listener=listener, force=force, warn=reporter.warn,
                 close_executor=True, ended=ended.append,
             )  # fmt: skip
@@ -203,7 +203,7 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
 def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ray_address,
            log_format, quiet):  # fmt: skip
     """Continue the rule set of a merge event as its own run (the paper's reduced models)."""
-    from antmorph import experiment
+    from antmorph.evolution import loop
 
     with open_store(db) as store:
         point = store.get_merge_event(event_id)
@@ -216,7 +216,7 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):  # fmt: skip
             ended = []  # the run as its last commit left it (its name now)
-            run_id = experiment.branch(
+            run_id = loop.branch(
                 store, event_id, executor, generations=generations,
                 merge_at=merge_at or (), name=name, listener=listener, close_executor=True,
                 ended=ended.append,
@@ -263,7 +263,12 @@ def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, gene
     shown apart by `antmorph report`, never mixed into Table 1's columns. A run still training
     is refused (its last checkpoint moves on): `--generation G` scores one it keeps for good.
     """
-    from antmorph.evaluate import evaluate_run, is_training, resolve_protocol, scored_checkpoint
+    from antmorph.evolution.evaluation import (
+        evaluate_run,
+        is_training,
+        resolve_protocol,
+        scored_checkpoint,
+    )
     from antmorph.report.scores import run_scores
     from antmorph.report.tables import evaluation_summary, run_json
 

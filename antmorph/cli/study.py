@@ -462,7 +462,7 @@ def _check_report_dir(directory: Path, what: str) -> None:
 
 
 def _models(text: str | None, default) -> list[str]:
-    from antmorph.presets import get_preset
+    from antmorph.evolution.config import get_preset
 
     models = list(default) if text is None else [m.strip() for m in text.split(",") if m.strip()]
     for model in models:
@@ -471,7 +471,7 @@ def _models(text: str | None, default) -> list[str]:
 
 
 def _overrides(settings) -> dict:
-    from antmorph.presets import parse_setting
+    from antmorph.evolution.config import parse_setting
 
     overrides = {}
     for item in settings:
@@ -509,7 +509,7 @@ def _maybe_store(db):
 
 
 def _protocol(store, scale, name, morphologies, episodes, steps):
-    from antmorph.evaluate import resolve_protocol
+    from antmorph.evolution.evaluation import resolve_protocol
     from antmorph.study import SCALES
 
     own = {s.protocol.name: s.protocol for s in SCALES.values()}

@@ -11,9 +11,9 @@ import numpy as np
 from dm_control.rl import control
 
 from antmorph.env.fast import FastLoop
+from antmorph.env.morphology import PORT_VERSION, Morphology
 from antmorph.env.physics import CONTROL_TIMESTEP, JOINTS, N_SUBSTEPS, AntPhysics
 from antmorph.env.tasks import MAX_STEPS, REWARD_TERMS, Distance, RewardTerms, Walk
-from antmorph.morphology import PORT_VERSION, Morphology
 
 TASKS = {"walk": Walk, "distance": Distance}
 """walk: the training task (AntBullet reward); distance: progress only (novel-body score)."""

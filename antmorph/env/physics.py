@@ -37,7 +37,7 @@ _import_dm_control_without_its_renderer()
 from dm_control import mujoco as dm_mujoco  # noqa: E402
 from dm_control.mujoco.wrapper import MjModel as DmMjModel  # noqa: E402
 
-from antmorph import morphology as morph  # noqa: E402
+from antmorph.env import morphology as morph  # noqa: E402
 from antmorph.env._kernels import advance_ratchet  # noqa: E402
 
 JOINTS = ("hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3", "hip_4", "ankle_4")

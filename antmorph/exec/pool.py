@@ -9,7 +9,7 @@ which is safe because results are deterministic by item.
 
 Workers die with their master: on Linux the kernel signals them when their parent (the
 forkserver, which itself exits when the master does) dies (``PR_SET_PDEATHSIG``), asked for right
-after the fork, before the worker imports anything (:mod:`antmorph._lifeline`, preloaded by the
+after the fork, before the worker imports anything (:mod:`antmorph.exec.lifeline`, preloaded by the
 forkserver); elsewhere a thread watches the parent pid. A worker whose master has gone exits
 quietly, mid-chunk, instead of finishing the chunk and printing a ``BrokenPipeError`` traceback.
 The forkserver starts with SIGINT blocked, and its workers inherit that: Ctrl-C in a terminal
@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from antmorph._lifeline import request_parent_death_signal
 from antmorph.exec.base import (
     MAX_DEATHS,
     Executor,
@@ -48,8 +47,9 @@ from antmorph.exec.base import (
     pin_blas_threads,
     run_chunk,
 )
+from antmorph.exec.lifeline import request_parent_death_signal
 
-LIFELINE = "antmorph._lifeline"
+LIFELINE = "antmorph.exec.lifeline"
 """The module the forkserver preloads so that its children die with it from their first step."""
 
 
@@ -120,7 +120,7 @@ class PoolExecutor(Executor):
 
 
 def _start_forkserver(context: mp.context.BaseContext) -> None:
-    """This process's forkserver, unless it runs already: with :mod:`antmorph._lifeline`
+    """This process's forkserver, unless it runs already: with :mod:`antmorph.exec.lifeline`
     preloaded, and started with SIGINT blocked (as multiprocessing starts its resource tracker),
     which the forkserver and every worker it forks inherit."""
     from multiprocessing import forkserver

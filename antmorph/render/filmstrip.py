@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from antmorph.atomic import replacing
-from antmorph.morphology import Morphology, by_name
+from antmorph.env.morphology import Morphology, by_name
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.recording import Recording, load_policy, record
 from antmorph.render.scene import tracking_camera, visual_model

@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from antmorph.env import CONTROL_TIMESTEP
-from antmorph.es import ESState
-from antmorph.evaluate import PAPER_STEPS, episode_seed, task_for
-from antmorph.experiment import spec_at
-from antmorph.morphology import PORT_VERSION, Morphology
+from antmorph.env.morphology import PORT_VERSION, Morphology
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import FITNESS_TERMS, Episode, Outcome
+from antmorph.evolution.es import ESState
+from antmorph.evolution.evaluation import PAPER_STEPS, episode_seed, task_for
+from antmorph.evolution.loop import spec_at
 from antmorph.policies import PolicySpec
-from antmorph.presets import RunConfig
-from antmorph.rollout import FITNESS_TERMS, Episode, Outcome
 from antmorph.store import Checkpoint, EvaluationBatch, RunStore
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from antmorph import morphology as morph
+from antmorph.env import morphology as morph
 
 GRID_CELL_M = 0.5
 """Floor squares are this wide, so that speed can be read off the grid (two squares a metre)."""

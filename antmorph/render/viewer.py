@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from antmorph.env import CONTROL_TIMESTEP
-from antmorph.morphology import Morphology
+from antmorph.env.morphology import Morphology
 from antmorph.render.backend import glfw_reason
 from antmorph.render.recording import Recording
 from antmorph.render.scene import TRACKING, visual_model

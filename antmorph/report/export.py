@@ -133,7 +133,7 @@ def _final_mean(store: RunStore, run, checkpoint) -> list:
     is one line naming the run (`antmorph db check` finds it too)."""
     import struct
 
-    from antmorph.es import ESState
+    from antmorph.evolution.es import ESState
     from antmorph.store import DamagedRecordError
 
     try:

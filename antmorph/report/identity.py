@@ -15,7 +15,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from antmorph.presets import PRESETS, RunConfig
+from antmorph.evolution.config import PRESETS, RunConfig
 from antmorph.store import RunInfo, RunStore
 from antmorph.text import plural
 

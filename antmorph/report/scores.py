@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from antmorph.es import ESState
-from antmorph.evaluate import EvaluationProtocol
-from antmorph.morphology import standard
+from antmorph.env.morphology import standard
+from antmorph.evolution.es import ESState
+from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.report.identity import IdentityResolver, ModelIdentity, labels
 from antmorph.store import (
     Checkpoint,

@@ -10,7 +10,7 @@ import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
-from antmorph.evaluate import EvaluationProtocol, EvaluationResult
+from antmorph.evolution.evaluation import EvaluationProtocol, EvaluationResult
 from antmorph.report.scores import METRICS, ModelRow, RunScores
 from antmorph.report.statistics import BodyComparison, Comparison
 from antmorph.store import RunInfo, RunStore

@@ -362,7 +362,8 @@ class MergeEvent(Base):
 class EvaluationProtocol(Base):
     """A named evaluation protocol: which bodies, how many episodes each, how long, which task.
 
-    ``definition`` is the protocol as JSON (see :mod:`antmorph.evaluate`); a name means one
+    ``definition`` is the protocol as JSON (see :mod:`antmorph.evolution.evaluation`); a name
+    means one
     definition for the life of the database, so Table 1 columns never change meaning.
     """
 

@@ -1,5 +1,5 @@
 """What every reader relies on beyond the checksums: JSON that parses, a run config that is a
-:class:`~antmorph.presets.RunConfig`, and blobs whose shapes fit it.
+:class:`~antmorph.evolution.config.RunConfig`, and blobs whose shapes fit it.
 
 A checksum says the bytes are those that were written; it cannot say they were right. A config
 edited by hand into invalid JSON, or an empty fitness blob written with its own CRC, passes it,
@@ -42,8 +42,8 @@ JSON_COLUMNS: dict[str, tuple[str, ...]] = {
 """Every JSON column, by table (each table's key is ``id``)."""
 
 ES_HEADER = struct.Struct("<4sHqqqdd")
-"""The head of an ES state (antmorph.es.ESState.to_bytes): magic, format, n, t, generation, σ,
-lr; then 3 × n float64 (mean, Adam's m and v)."""
+"""The head of an ES state (antmorph.evolution.es.ESState.to_bytes): magic, format, n, t,
+generation, σ, lr; then 3 × n float64 (mean, Adam's m and v)."""
 ES_MAGIC = b"AMES"
 
 RUN_COLUMNS = (
@@ -97,7 +97,7 @@ def run_problems(session: Session, location: str, run: sa.Row) -> Iterator[str]:
         return
     if "model" not in config:  # stored through the API with a config of its own
         return
-    from antmorph.presets import RunConfig
+    from antmorph.evolution.config import RunConfig
 
     try:
         spec = RunConfig.from_dict(config).policy_spec(run.seed)

@@ -104,7 +104,7 @@ class Segment:
 
 def segments(task: TaskInfo) -> list[Segment]:
     """A run's or branch's generations, split at its merges (a merge halves the rule count)."""
-    from antmorph.presets import RunConfig
+    from antmorph.evolution.config import RunConfig
 
     config = RunConfig.from_dict(task.spec["config"])
     spec = config.policy_spec(task.spec.get("seed", 0))
@@ -152,10 +152,10 @@ def measure(study: StudyInfo, seconds: float = MEASURE_S, known: dict | None = N
 
 def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, float]:
     """Control steps per second of one process, for each network of the study's runs."""
-    from antmorph.morphology import standard
-    from antmorph.presets import RunConfig
-    from antmorph.rollout import EpisodeProblem
-    from antmorph.training import get_protocol
+    from antmorph.env.morphology import standard
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.episode import EpisodeProblem
+    from antmorph.evolution.protocols import get_protocol
 
     configs = {}
     for task in _training(study):
@@ -182,7 +182,7 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
 
 def measure_tell(popsize: int, n_params: int) -> float:
     """Seconds of one ES update at this population and parameter count (median of TELLS)."""
-    from antmorph.es import OpenES
+    from antmorph.evolution.es import OpenES
 
     es = OpenES(seed=0, popsize=popsize)
     state = es.init(n_params, init_std=0.1)

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from antmorph.evaluate import EvaluationProtocol
-from antmorph.presets import RunConfig, configure, get_preset
+from antmorph.evolution.config import RunConfig, configure, get_preset
+from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.study.scales import BRANCHED_MERGES, Scale
 from antmorph.text import name_problem, plural, shown
 

@@ -26,10 +26,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from antmorph import experiment
 from antmorph.atomic import write_text
-from antmorph.evaluate import EvaluationProtocol, evaluate_run
-from antmorph.presets import RunConfig
+from antmorph.evolution import loop
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
 from antmorph.store import RunStatus, RunStore, UnknownRunError
 from antmorph.study.tasks import StudyInfo, StudyStore, TaskInfo
 
@@ -136,7 +136,7 @@ class StudyRunner:
         self.events("started", task)
         try:
             execute(task, store, self.executor_for(slot), study, self.events, self.stop)
-        except (KeyboardInterrupt, experiment.RunInterruptedError):
+        except (KeyboardInterrupt, loop.RunInterruptedError):
             studies.release(task)
             return
         except Exception as error:
@@ -227,11 +227,11 @@ def _run(spec: dict, store: RunStore, executor, listener) -> None:
     run = _existing(store, spec["name"])
     if run is None:
         config = RunConfig.from_dict(spec["config"])
-        experiment.start(store, config, spec["seed"], executor, name=spec["name"],
+        loop.start(store, config, spec["seed"], executor, name=spec["name"],
                          preset=spec["preset"], listener=listener)  # fmt: skip
     elif run.status is not RunStatus.FINISHED:
         _check_config(run, spec)
-        experiment.resume(store, run.id, executor, listener=listener)
+        loop.resume(store, run.id, executor, listener=listener)
 
 
 def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listener) -> None:
@@ -240,7 +240,7 @@ def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listene
     if run is not None:
         if run.status is not RunStatus.FINISHED:
             _check_config(run, spec)
-            experiment.resume(store, run.id, executor, listener=listener)
+            loop.resume(store, run.id, executor, listener=listener)
         return
     parent_spec = next(t.spec for t in study.tasks if t.key == spec["parent"])
     parent = store.get_run(parent_spec["name"])
@@ -252,7 +252,7 @@ def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listene
         raise RuntimeError(f"run {parent.name} has no merge after generation "
                            f"{spec['merge_generation'] - 1}")  # fmt: skip
     config = RunConfig.from_dict(spec["config"])
-    experiment.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
+    loop.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
                       name=spec["name"], listener=listener)  # fmt: skip
 
 

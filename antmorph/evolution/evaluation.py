@@ -22,15 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from antmorph import seeding
-from antmorph.es import ESState
+from antmorph.env.morphology import Morphology, novel, standard
+from antmorph.evolution import seeding
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import Episode
+from antmorph.evolution.es import ESState
+from antmorph.evolution.loop import spec_at
+from antmorph.evolution.seeding import Purpose
 from antmorph.exec import Executor
-from antmorph.experiment import spec_at
-from antmorph.morphology import Morphology, novel, standard
 from antmorph.policies import PolicySpec
-from antmorph.presets import RunConfig
-from antmorph.rollout import Episode
-from antmorph.seeding import Purpose
 from antmorph.store import (
     Checkpoint,
     EvaluationEpisode,

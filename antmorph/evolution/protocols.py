@@ -17,7 +17,8 @@ different things, so the choice is a named, stored part of a run's configuration
 
 Evaluation never uses these: the paper's scores (standard body with the AntBullet reward, novel
 bodies by distance) are the same for every model, whatever it was trained under, so that Table 1
-rows stay comparable (``antmorph.evaluate``). The time limit (``episode_steps``) counts every
+rows stay comparable (:mod:`antmorph.evolution.evaluation`). The time
+limit (``episode_steps``) counts every
 control step, burn-in included, as gym's TimeLimit does in that code, and always ends the
 episode: HML's grace period ignores it too, which only matters when the limit falls inside the
 grace period (never at the paper's 1,000 steps).

@@ -34,8 +34,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from antmorph import seeding
-from antmorph.seeding import Purpose
+from antmorph.evolution import seeding
+from antmorph.evolution.seeding import Purpose
 
 INIT_MEAN_KEY = 0  # the mean is stream (INIT, 0); other initial draws take other keys of INIT
 

@@ -19,10 +19,10 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from antmorph import seeding
-from antmorph.es import ESState, OpenES, candidate
+from antmorph.evolution import seeding
+from antmorph.evolution.es import ESState, OpenES, candidate
+from antmorph.evolution.seeding import Purpose
 from antmorph.exec.base import Executor
-from antmorph.seeding import Purpose
 
 
 class Outcome(Protocol):

@@ -18,14 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from antmorph import seeding
-from antmorph.es import ESState, OpenES
-from antmorph.exec import Executor, evaluate_generation
-from antmorph.morphology import by_name
+from antmorph.env.morphology import by_name
+from antmorph.evolution import seeding
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import EpisodeProblem
+from antmorph.evolution.es import ESState, OpenES
+from antmorph.evolution.generation import evaluate_generation
+from antmorph.evolution.protocols import get_protocol
+from antmorph.evolution.seeding import Purpose
+from antmorph.exec import Executor
 from antmorph.policies import PolicySpec, merge
-from antmorph.presets import RunConfig
-from antmorph.rollout import EpisodeProblem
-from antmorph.seeding import Purpose
 from antmorph.store import (
     Checkpoint,
     GenerationRecord,
@@ -40,7 +42,6 @@ from antmorph.store import (
     version_differences,
 )
 from antmorph.text import plural
-from antmorph.training import get_protocol
 
 
 @dataclass(frozen=True)

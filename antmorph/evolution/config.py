@@ -15,11 +15,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from antmorph.morphology import PORT_VERSION, by_name, check_port_version
+from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
+from antmorph.evolution.protocols import HML, get_protocol
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import ACT_DIM, OBS_DIM, PAPER_HIDDEN, SMALL_HIDDEN
 from antmorph.text import parse_float, parse_int, plural, shown
-from antmorph.training import HML, get_protocol
 
 PAPER_MERGES = (600, 800, 1000, 1200, 1400)
 """Evolve & Merge: merge after 600 generations, then every 200 (12,288 → … → 384 rules)."""
@@ -56,8 +56,8 @@ class RunConfig:
     init_std: float = 0.1  # the ES mean starts N(0, init_std²)
     fresh_es_at_merge: bool = False  # True: σ and lr back to their initial values at a merge
     checkpoint_every: int = 100  # keep an ES snapshot every this many generations
-    training_protocol: str = "antbullet"  # a name in antmorph.training.PROTOCOLS (docs/training.md)
-    port_version: int = PORT_VERSION  # the port's dynamics (antmorph.morphology.PORT_VERSIONS)
+    training_protocol: str = "antbullet"  # a name in protocols.PROTOCOLS (docs/training.md)
+    port_version: int = PORT_VERSION  # the port's dynamics (antmorph.env.morphology.PORT_VERSIONS)
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -88,7 +88,7 @@ class RunConfig:
 
     def policy_spec(self, seed: int) -> PolicySpec:
         """The network at generation 0 (the random assignment is drawn from the run's seed)."""
-        from antmorph import seeding
+        from antmorph.evolution import seeding
 
         if self.model == "static":
             return PolicySpec.static(self.hidden, self.input_noise)

@@ -4,8 +4,9 @@ The per-step order is the one of the code the paper built on (enajx/HebbianMetaL
 ``fitness_functions.py``, the episode's inner loop):
 forward with the current weights → act → physics → reward → Hebbian update of every layer from
 this step's activations; the step that ends the episode gets no update. What ends a training
-episode, and what its fitness sums, is the run's training protocol (:mod:`antmorph.training`);
-the default, ``antbullet``, is AntBulletEnv-v0's own episode, and evaluation always uses it.
+episode, and what its fitness sums, is the run's training protocol
+(:mod:`antmorph.evolution.protocols`); the default, ``antbullet``, is AntBulletEnv-v0's own
+episode, and evaluation always uses it.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
-from antmorph.morphology import PORT_VERSION, Morphology, standard
+from antmorph.env.morphology import PORT_VERSION, Morphology, standard
+from antmorph.evolution.protocols import ANTBULLET, PROGRESS, TrainingProtocol
 from antmorph.policies import PolicySpec
-from antmorph.training import ANTBULLET, PROGRESS, TrainingProtocol
 
 FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
 """Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
