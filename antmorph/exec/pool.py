@@ -48,6 +48,7 @@ from antmorph.exec.base import (
     run_chunk,
 )
 from antmorph.exec.lifeline import request_parent_death_signal
+from antmorph.processes import pid_exists
 
 LIFELINE = "antmorph.exec.lifeline"
 """The module the forkserver preloads so that its children die with it from their first step."""
@@ -239,7 +240,7 @@ def _die_with_parent(master_pid: int) -> None:
     parent = os.getppid()
     if not request_parent_death_signal():
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
-    if not _alive(master_pid) or os.getppid() != parent:
+    if not pid_exists(master_pid) or os.getppid() != parent:
         os._exit(0)
 
 
@@ -248,16 +249,6 @@ def _watch_parent(parent: int) -> None:
     while os.getppid() == parent:
         time.sleep(_PARENT_POLL_S)
     os._exit(0)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _picklable(exc: Exception) -> Exception:

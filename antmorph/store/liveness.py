@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from antmorph.processes import pid_exists
+
 
 class Liveness(str, enum.Enum):
     """What is known about a RUNNING run's process."""
@@ -54,7 +56,7 @@ def liveness(holder: Holder | None) -> Liveness:
         return Liveness.UNKNOWN
     if holder.start is None or me.start is None:
         # No start identity (not Linux): a missing pid is gone; an existing one may be recycled.
-        return Liveness.UNKNOWN if _pid_exists(holder.pid) else Liveness.GONE
+        return Liveness.UNKNOWN if pid_exists(holder.pid) else Liveness.GONE
     boot, namespace, _ = holder.start.split("/", 2)
     my_boot, my_namespace, _ = me.start.split("/", 2)
     if boot != my_boot:
@@ -93,13 +95,3 @@ def _start_identity(pid: int) -> str | None:
     if fields[0] in ("Z", "X"):  # a zombie has exited; only its exit status is left
         return None
     return f"{prefix}/{fields[19]}"
-
-
-def _pid_exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
