@@ -47,52 +47,23 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
     Evaluations outside the protocol (custom bodies, short checks) appear in the per-body
     breakdown only. Under the table: the paper's comparisons where the runs exist.
     """
-    from antmorph.report.scores import build_rows
-    from antmorph.report.tables import (
-        breakdown_table,
-        comparison_lines,
-        comparisons_table,
-        left_out_lines,
-        lineage_table,
-        rows_json,
-        runs_table,
-        table_one,
-    )
+    from antmorph.report.build import build_report, render_text, report_json, write_figures
 
     out = Console(highlight=False)
     with open_store(db) as store, store.reading():
         chosen = _protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
-        rows = build_rows(store, runs, chosen, include_unfinished=include_unfinished)
-        paper = _paper_comparisons(rows)
-        written = [] if plots is None else _figures(store, rows, chosen, plots, fmt, strip_steps)
+        built = build_report(store, runs, chosen, include_unfinished=include_unfinished)
+        written = [] if plots is None else write_figures(built, plots, fmt, strip_steps,
+                                                         warn=_stderr)  # fmt: skip
         if as_json:
-            click.echo(json.dumps({
-                "protocol": {"name": chosen.name, **chosen.definition},
-                "rows": rows_json(rows),
-                "comparisons": [c.to_json() for c in paper],
-                "figures": [str(p) for p in written],
-            }, indent=1))  # fmt: skip
+            click.echo(json.dumps(report_json(built, written), indent=1))
             return
-        out.print(table_one(rows, chosen))
-        for line in left_out_lines(rows):
-            out.print(line, markup=False)
-        if any(row.used for row in rows):
-            out.print(runs_table(rows))
-        if paper:
-            out.print(comparisons_table(paper, "The paper's comparisons (per-run scores)"))
-            for line in comparison_lines(paper):
-                out.print(line, markup=False)
-        scores = [s for row in rows for s in (*row.used, *(s for s, _ in row.left_out))]
-        evaluated = [s for s in scores if s.per_body or s.others]
-        if evaluated:
-            out.print(breakdown_table(evaluated, chosen))
-        else:
-            out.print(f"no evaluations yet: run `{command('evaluate', 'RUN')}` for scores",
-                      markup=False)  # fmt: skip
-        out.print(lineage_table(store, runs))
-        for path in written:
-            out.print(f"wrote {path}", markup=False)
+        render_text(built, out, written)
+
+
+def _stderr(message: str) -> None:
+    Console(stderr=True).print(message, markup=False)
 
 
 @click.command()
@@ -110,6 +81,7 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     the per-run scores and over the per-body means, and Cliff's delta. With fewer than 3 runs
     a side there is no test: it says so instead of printing a p-value that would mislead.
     """
+    from antmorph.report.build import METRIC_WORDS, body_means
     from antmorph.report.scores import METRICS
     from antmorph.report.statistics import compare as compare_metric
     from antmorph.report.statistics import compare_bodies
@@ -136,9 +108,9 @@ def compare(refs, db, protocol, include_unfinished, as_json):
         for metric in METRICS:
             comparisons.append(
                 compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
-                               what=_METRIC_WORDS[metric])  # fmt: skip
+                               what=METRIC_WORDS[metric])  # fmt: skip
             )
-        bodies.append(compare_bodies(a.label, b.label, _body_means(a), _body_means(b)))
+        bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
     if as_json:
         click.echo(json.dumps({
             "protocol": {"name": chosen.name, **chosen.definition},
@@ -158,13 +130,6 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     out.print(comparisons_table(comparisons, f"Comparisons under protocol {chosen.name}"))
     for line in comparison_lines(comparisons, bodies):
         out.print(line, markup=False)
-
-
-_METRIC_WORDS = {
-    "original": "original score",
-    "novel": "mean novel score",
-    "worst_novel": "worst-body score",
-}
 
 
 def _protocol(store, name: str):
@@ -245,140 +210,16 @@ def _preset_of(row) -> str | None:
     return presets.pop() if len(presets) == 1 and row.identity.branch is None else None
 
 
-def _body_means(row) -> dict[str, float]:
-    """Each body's mean score across the row's runs (novel bodies only)."""
-    import numpy as np
-
-    bodies: dict[str, list[float]] = {}
-    for scores in row.used:
-        for body, mean in scores.per_body.items():
-            if scores.reductions[body] > 0:
-                bodies.setdefault(body, []).append(mean)
-    return {body: float(np.mean(values)) for body, values in bodies.items()}
 
 
-def _paper_comparisons(rows):
-    """Every reduced rule set against αABCD, and αABCD against the static network, where
-    both rows exist: the comparisons the paper's conclusions rest on."""
-    from antmorph.report.statistics import compare as compare_metric
-
-    def kind(row) -> str | None:
-        config = row.identity.config
-        if config.get("model") == "static" and not config.get("input_noise"):
-            return "static"
-        if config.get("model") == "hebbian":
-            plain = config.get("n_rules") is None and not config.get("merge_at")
-            return "abcd" if plain and row.identity.branch is None else "rules"
-        return None
-
-    def first(name: str):
-        return next((r for r in rows if kind(r) == name and r.used), None)
-
-    abcd, static = first("abcd"), first("static")
-    pairs = [(r, abcd) for r in rows if abcd is not None and kind(r) == "rules" and r.used]
-    if abcd is not None and static is not None:
-        pairs.append((abcd, static))
-    return [
-        compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
-                       what=_METRIC_WORDS[metric])  # fmt: skip
-        for a, b in pairs
-        for metric in ("novel", "worst_novel")
-    ]
 
 
-def _figures(store, rows, protocol, directory: Path, fmt: str, strip_steps) -> list[Path]:
-    """Every figure of the report, one colour per model in all of them (built once from every
-    row). Filmstrips and rule strips show a model's first counted run: a model with no run
-    counted under the protocol gets neither (training curves show every trained run)."""
-    from antmorph.report import figures
-
-    colour = figures.colours(rows)
-    written = [
-        figures.training_curves(store, rows, directory / f"training_curves.{fmt}", colour)
-    ]
-    under = f"{protocol.name} ({protocol.describe()})"
-    if any(row.used for row in rows):
-        written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}", colour,
-                                           protocol=under))  # fmt: skip
-        written.append(figures.score_vs_reduction(
-            rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under))  # fmt: skip
-    written += _filmstrips(store, rows, directory, protocol)
-    for row in rows:
-        if not row.used:
-            continue
-        run = row.used[0].run
-        strips = _rule_deltas(store, run, strip_steps)
-        if strips is not None:
-            deltas, counts, steps, seed = strips
-            path = directory / f"rule_strips_run{run.id}.{fmt}"
-            title = (f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
-                     f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
-            written.append(figures.rule_strips(deltas, counts, title, path,
-                                               colour[row.identity.key]))  # fmt: skip
-    return written
 
 
-def _filmstrips(store, rows, directory: Path, protocol) -> list[Path]:
-    """Per model with a counted run, 8 frames of its first run's ES mean on the standard body
-    and on the model's hardest body (the most reduced ankle of its worst leg), episode 0 as
-    `evaluate` plays it under the protocol, titled with the model and the run. Without an
-    OpenGL back end the report goes on without them and says why."""
-    from antmorph.render import filmstrip
-    from antmorph.render.backend import BackendError
-
-    written = []
-    for index, row in enumerate(rows, start=1):
-        if not row.used:  # no counted run: nothing the table shows to film
-            continue
-        run = row.used[0].run
-        path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
-        bodies = ["standard", _hardest_body(row)]
-        title = (f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
-                 f"{protocol.name}, {protocol.max_steps} steps")  # fmt: skip
-        try:
-            written.append(filmstrip(store, run.id, bodies, path, steps=protocol.max_steps,
-                                     title=title))  # fmt: skip
-        except BackendError as error:
-            Console(stderr=True).print(f"no filmstrips: {error}", markup=False)
-            break
-    return written
 
 
-def _hardest_body(row) -> str:
-    """The most reduced body of the leg set whose most reduced body scores lowest."""
-    means = _body_means(row)
-    if not means:
-        return "FL-0.35"
-    scores = row.used[0]
-    deepest = max(scores.reductions[b] for b in means)
-    return min((b for b in means if scores.reductions[b] == deepest), key=means.get)
 
 
-def _rule_deltas(store, run, steps: int | None):
-    """Δw of the ten most-followed rules over evaluation episode 0 of the ES mean on the
-    standard body (the episode `evaluate` scores first)."""
-    from antmorph.env.morphology import standard
-    from antmorph.evolution.config import RunConfig
-    from antmorph.evolution.episode import Episode
-    from antmorph.evolution.es import ESState
-    from antmorph.evolution.evaluation import episode_seed
-    from antmorph.evolution.loop import spec_at
-    from antmorph.policies import DeltaRecorder, rule_usage
-
-    checkpoint = store.latest_checkpoint(run.id)
-    config = RunConfig.from_dict(run.config)
-    if checkpoint is None or config.model != "hebbian":
-        return None
-    steps = steps or config.episode_steps
-    spec = spec_at(config, run.seed, checkpoint)
-    episode = Episode(spec, max_steps=steps, port_version=config.port_version)
-    recorder = DeltaRecorder(spec, max_steps=steps)
-    episode.policy.recorder = recorder
-    seed = episode_seed(run.seed, standard(), 0)
-    outcome = episode.run(ESState.from_bytes(checkpoint.state).mean, seed=seed, training=False)
-    usage = rule_usage(spec.assignment, spec.n_rules)
-    counts = {int(rule): int(usage[rule]) for rule in recorder.rules}
-    return recorder.as_dict(), counts, outcome.steps, seed
 
 
 _ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name

@@ -48,16 +48,18 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
     return table
 
 
-def left_out_lines(rows: Sequence[ModelRow]) -> list[str]:
-    """Why each run that is not counted was left out, one line each; what a star means."""
+def left_out_lines(rows: Sequence[ModelRow], *, database: object = None) -> list[str]:
+    """Why each run that is not counted was left out, one line each; what a star means
+    (``database``: as :func:`antmorph.text.command` takes it; None: this process's)."""
+    hint = {} if database is None else {"database": database}
     lines = [
         f"left out of {row.label}: run {scores.run.id} {scores.run.name}: {reason}"
         for row in rows
         for scores, reason in row.left_out
     ]
     if any("*" in row.label for row in rows):
-        lines.append(f"* settings differ from the preset's own: `{command('show', 'RUN')}` lists "
-                     "them")  # fmt: skip
+        shown_command = command("show", "RUN", **hint)
+        lines.append(f"* settings differ from the preset's own: `{shown_command}` lists them")
     return lines
 
 

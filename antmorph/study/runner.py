@@ -1,6 +1,6 @@
 """`antmorph study run`: execute a study's ready tasks, K at a time, until none is left.
 
-Each of the K slots is a thread that claims a task (:mod:`antmorph.study.tasks`), runs it and
+Each of the K slots is a thread that claims a task (:mod:`antmorph.store.studies`), runs it and
 records how it ended. Every task is idempotent by construction: a run or branch has a
 deterministic name, so a task claimed again after its process died finds its run and resumes
 it (the run loop's own guarantee makes the result identical to an uninterrupted run); an
@@ -17,8 +17,6 @@ Ctrl-C stops at once (the runs then resume from their last commit, as after a ki
 from __future__ import annotations
 
 import contextlib
-import io
-import os
 import threading
 import time
 import traceback
@@ -26,19 +24,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from antmorph.atomic import write_text
 from antmorph.evolution import loop
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
 from antmorph.store import RunStatus, RunStore, UnknownRunError
-from antmorph.study.tasks import StudyInfo, StudyStore, TaskInfo
+from antmorph.store.studies import StudyInfo, StudyStore, TaskInfo
 
 POLL_S = 2.0
 """How often an idle slot looks for a task that another process's work has made ready."""
-
-REPORT_OPEN_TRIES = 5
-REPORT_COLUMNS = 160
-"""Width of the report's text tables."""
 
 HEARTBEAT_S = 30.0
 """How often the tasks this process holds beat (a holder on another host is judged by it)."""
@@ -211,7 +204,8 @@ def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events:
             raise RuntimeError(f"evaluation of {task.spec['run']} is incomplete")
     elif kind == "report":
         out = task.spec.get("out") or study.settings.get("report_dir")
-        write_report(store, study, out, figures=task.spec.get("figures", True))
+        write_report(store, study, out, figures=task.spec.get("figures", True),
+                     warn=lambda message: events("warn", message))  # fmt: skip
     else:
         raise ValueError(f"unknown task kind {kind!r}")
 
@@ -263,20 +257,6 @@ def _check_config(run, spec: dict) -> None:
                          "rename or remove it (antmorph rename / rm)")  # fmt: skip
 
 
-@contextlib.contextmanager
-def _columns(width: int):
-    """rich sizes tables from $COLUMNS when it writes to a file."""
-    old = os.environ.get("COLUMNS")
-    os.environ["COLUMNS"] = str(width)
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop("COLUMNS", None)
-        else:
-            os.environ["COLUMNS"] = old
-
-
 def study_runs(study: StudyInfo) -> list[str]:
     """The run names of a study's runs and branches, in plan order."""
     return [t.spec["name"] for t in study.tasks if t.kind in ("run", "branch")]
@@ -296,45 +276,23 @@ def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:
     return started
 
 
-def write_report(store: RunStore, study: StudyInfo, out: str | None, *,
-                 figures: bool = True) -> Path:  # fmt: skip
+def write_report(store: RunStore, study: StudyInfo, out: str | None, *, figures: bool = True,
+                 warn: Callable[[str], None] | None = None) -> Path:  # fmt: skip
     """Table 1 (text and JSON) and the `report --plots` figures of the study's runs into
-    ``out`` (default ``./<study>-report``)."""
-    from antmorph.cli.report import report as report_command
+    ``out`` (default ``./<study>-report``), from the open ``store`` (:mod:`antmorph.report`).
+    ``warn``: told why the figures lack filmstrips (no OpenGL back end)."""
+    from antmorph.report import build_report
+    from antmorph.report import write_report as write_files
 
     started = _started_runs(store, study)
-    if not started:  # `report` of no names would report every run in the database
+    if not started:  # a report of no runs has no table to show
         raise ValueError(f"no run of study {study.name!r} has started yet: nothing to report "
                          "(study show lists its tasks)")  # fmt: skip
     directory = Path(out or f"{study.name}-report")
-    directory.mkdir(parents=True, exist_ok=True)
-    db = store.url.render_as_string(hide_password=False)
-    common = [*started, "--db", db, "--protocol", study.settings["protocol"]]
-    for extra, filename in (  # wide tables: the file is read in an editor, not a terminal
-        (["--plots", str(directory / "figures")] if figures else [], "table1.txt"),
-        (["--json"], "report.json"),
-    ):  # fmt: skip
-        text = _report_text(report_command, [*common, *extra])
-        write_text(directory / filename, text)  # whole or not at all (antmorph.atomic)
-    return directory
-
-
-def _report_text(command, args: list[str]) -> str:
-    """What `antmorph report ARGS` prints. Opening the SQLite file again in this process has
-    failed, rarely, with a one-off "disk I/O error" (once at the end of a 70-minute quick study,
-    once with two processes on one file; the cause is not found, and the same open a moment
-    later succeeds): it is retried."""
-    from antmorph.store import NotAnAntmorphDatabaseError, StoreError
-
-    for attempt in range(REPORT_OPEN_TRIES):
-        text = io.StringIO()
-        try:
-            with contextlib.redirect_stdout(text), _columns(REPORT_COLUMNS):
-                command.main(args, standalone_mode=False, prog_name="antmorph report")
-            return text.getvalue()
-        except (NotAnAntmorphDatabaseError, StoreError) as error:
-            transient = isinstance(error, NotAnAntmorphDatabaseError) or "disk I/O" in str(error)
-            if not transient or attempt == REPORT_OPEN_TRIES - 1:
-                raise
-            time.sleep(0.5 * (attempt + 1))
-    raise AssertionError("unreachable")
+    with store.reading():
+        runs = [store.get_run(name) for name in started]
+        # Its hints name the database by the store's URL, as when this task ran the
+        # `antmorph report` command with --db URL: table1.txt is read later, elsewhere.
+        database = store.url.render_as_string(hide_password=False)
+        report = build_report(store, runs, study.settings["protocol"], database=database)
+        return write_files(report, directory, figures=figures, warn=warn)

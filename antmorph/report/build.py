@@ -1,0 +1,286 @@
+"""The report as a library call: :func:`build_report` reads Table 1, the paper's comparisons
+and the lineage from an open store; :func:`render_text`, :func:`report_json`,
+:func:`write_figures` and :func:`write_report` show or write it. `antmorph report` and a
+study's report task (:mod:`antmorph.study.runner`) both call these.
+
+A :class:`Report` holds the store it was built from: the figures read generations and
+checkpoints, and replay episodes, so it is written while that store is open.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+
+from antmorph.atomic import write_text
+from antmorph.text import command
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from antmorph.evolution.evaluation import EvaluationProtocol
+    from antmorph.report.scores import ModelRow
+    from antmorph.report.statistics import Comparison
+    from antmorph.store import RunInfo, RunStore
+
+TEXT_COLUMNS = 160
+"""Width of table1.txt's tables (the file is read in an editor, not a terminal)."""
+
+METRIC_WORDS = {
+    "original": "original score",
+    "novel": "mean novel score",
+    "worst_novel": "worst-body score",
+}
+
+Warn = Callable[[str], None]
+
+
+@dataclass
+class Report:
+    """Table 1 of ``runs`` under ``protocol``: a row per model, the paper's comparisons where
+    both sides exist, and the lineage of the runs (``store``: what it was read from;
+    ``database``: the database its hints name, ``antmorph show RUN --db …``; None: this
+    process's, :func:`antmorph.text.use_database`)."""
+
+    store: RunStore
+    runs: list[RunInfo]
+    protocol: EvaluationProtocol
+    rows: list[ModelRow]
+    comparisons: list[Comparison]
+    lineage: Table
+    database: str | None = None
+
+
+def build_report(store: RunStore, runs: Sequence[RunInfo], protocol: EvaluationProtocol | str,
+                 *, include_unfinished: bool = False,
+                 database: str | None = None) -> Report:  # fmt: skip
+    """The report of ``runs`` (as the store lists them) under ``protocol`` (or its name), read
+    in one snapshot of the store; ``database``: what its hints call the store (see
+    :class:`Report`)."""
+    from antmorph.evolution.evaluation import resolve_protocol
+    from antmorph.report.scores import build_rows
+    from antmorph.report.tables import lineage_table
+
+    with store.reading():
+        if isinstance(protocol, str):
+            protocol = resolve_protocol(store, protocol)
+        runs = list(runs)
+        rows = build_rows(store, runs, protocol, include_unfinished=include_unfinished)
+        return Report(store, runs, protocol, rows, paper_comparisons(rows),
+                      lineage_table(store, runs), database)  # fmt: skip
+
+
+def report_json(report: Report, figures: Sequence[Path] = ()) -> dict:
+    """What `antmorph report --json` prints (``figures``: the paths written, if any)."""
+    from antmorph.report.tables import rows_json
+
+    protocol = report.protocol
+    return {
+        "protocol": {"name": protocol.name, **protocol.definition},
+        "rows": rows_json(report.rows),
+        "comparisons": [c.to_json() for c in report.comparisons],
+        "figures": [str(p) for p in figures],
+    }
+
+
+def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> None:
+    """Table 1, the left-out runs, the runs, the comparisons, the per-body breakdown and the
+    lineage, then a line per figure written: `antmorph report`'s text."""
+    from antmorph.report.tables import (
+        breakdown_table,
+        comparison_lines,
+        comparisons_table,
+        left_out_lines,
+        runs_table,
+        table_one,
+    )
+
+    rows, protocol, paper = report.rows, report.protocol, report.comparisons
+    hint = {} if report.database is None else {"database": report.database}
+    out.print(table_one(rows, protocol))
+    for line in left_out_lines(rows, database=report.database):
+        out.print(line, markup=False)
+    if any(row.used for row in rows):
+        out.print(runs_table(rows))
+    if paper:
+        out.print(comparisons_table(paper, "The paper's comparisons (per-run scores)"))
+        for line in comparison_lines(paper):
+            out.print(line, markup=False)
+    scores = [s for row in rows for s in (*row.used, *(s for s, _ in row.left_out))]
+    evaluated = [s for s in scores if s.per_body or s.others]
+    if evaluated:
+        out.print(breakdown_table(evaluated, protocol))
+    else:
+        out.print(f"no evaluations yet: run `{command('evaluate', 'RUN', **hint)}` for scores",
+                  markup=False)  # fmt: skip
+    out.print(report.lineage)
+    for path in figures:
+        out.print(f"wrote {path}", markup=False)
+
+
+def write_report(report: Report, directory: Path | str, *, figures: bool = True,
+                 warn: Warn | None = None) -> Path:  # fmt: skip
+    """Into ``directory``: table1.txt (the report's text, TEXT_COLUMNS wide, ending with the
+    figures written), report.json (the report's JSON, as `report --json` prints it without
+    --plots: its figure list is empty) and, if ``figures``, figures/ (as `report --plots`).
+    Each file is written whole or not at all. ``warn``: told why filmstrips are missing."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written = write_figures(report, directory / "figures", warn=warn) if figures else []
+    text = io.StringIO()
+    render_text(report, Console(file=text, width=TEXT_COLUMNS, highlight=False), written)
+    write_text(directory / "table1.txt", text.getvalue())
+    write_text(directory / "report.json", json.dumps(report_json(report), indent=1) + "\n")
+    return directory
+
+
+# -- the comparisons ------------------------------------------------------------------------------
+
+
+def paper_comparisons(rows: Sequence[ModelRow]) -> list[Comparison]:
+    """Every reduced rule set against αABCD, and αABCD against the static network, where
+    both rows exist: the comparisons the paper's conclusions rest on."""
+    from antmorph.report.statistics import compare as compare_metric
+
+    def kind(row) -> str | None:
+        config = row.identity.config
+        if config.get("model") == "static" and not config.get("input_noise"):
+            return "static"
+        if config.get("model") == "hebbian":
+            plain = config.get("n_rules") is None and not config.get("merge_at")
+            return "abcd" if plain and row.identity.branch is None else "rules"
+        return None
+
+    def first(name: str):
+        return next((r for r in rows if kind(r) == name and r.used), None)
+
+    abcd, static = first("abcd"), first("static")
+    pairs = [(r, abcd) for r in rows if abcd is not None and kind(r) == "rules" and r.used]
+    if abcd is not None and static is not None:
+        pairs.append((abcd, static))
+    return [
+        compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
+                       what=METRIC_WORDS[metric])  # fmt: skip
+        for a, b in pairs
+        for metric in ("novel", "worst_novel")
+    ]
+
+
+def body_means(row: ModelRow) -> dict[str, float]:
+    """Each body's mean score across the row's runs (novel bodies only)."""
+    import numpy as np
+
+    bodies: dict[str, list[float]] = {}
+    for scores in row.used:
+        for body, mean in scores.per_body.items():
+            if scores.reductions[body] > 0:
+                bodies.setdefault(body, []).append(mean)
+    return {body: float(np.mean(values)) for body, values in bodies.items()}
+
+
+# -- the figures ----------------------------------------------------------------------------------
+
+
+def write_figures(report: Report, directory: Path, fmt: str = "png", strip_steps: int | None = None,
+                  *, warn: Warn | None = None) -> list[Path]:  # fmt: skip
+    """Every figure of the report, one colour per model in all of them (built once from every
+    row). Filmstrips and rule strips show a model's first counted run: a model with no run
+    counted under the protocol gets neither (training curves show every trained run)."""
+    from antmorph.report import figures
+
+    store, rows, protocol = report.store, report.rows, report.protocol
+    with store.reading():
+        colour = figures.colours(rows)
+        written = [
+            figures.training_curves(store, rows, directory / f"training_curves.{fmt}", colour)
+        ]
+        under = f"{protocol.name} ({protocol.describe()})"
+        if any(row.used for row in rows):
+            written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}",
+                                               colour, protocol=under))  # fmt: skip
+            written.append(figures.score_vs_reduction(
+                rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under))  # fmt: skip
+        written += _filmstrips(report, directory, warn)
+        for row in rows:
+            if not row.used:
+                continue
+            run = row.used[0].run
+            strips = _rule_deltas(store, run, strip_steps)
+            if strips is not None:
+                deltas, counts, steps, seed = strips
+                path = directory / f"rule_strips_run{run.id}.{fmt}"
+                title = (f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
+                         f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
+                written.append(figures.rule_strips(deltas, counts, title, path,
+                                                   colour[row.identity.key]))  # fmt: skip
+    return written
+
+
+def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path]:
+    """Per model with a counted run, 8 frames of its first run's ES mean on the standard body
+    and on the model's hardest body (the most reduced ankle of its worst leg), episode 0 as
+    `evaluate` plays it under the protocol, titled with the model and the run. Without an
+    OpenGL back end the report goes on without them and ``warn`` is told why."""
+    from antmorph.render import filmstrip
+    from antmorph.render.backend import BackendError
+
+    protocol, written = report.protocol, []
+    for index, row in enumerate(report.rows, start=1):
+        if not row.used:  # no counted run: nothing the table shows to film
+            continue
+        run = row.used[0].run
+        path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
+        bodies = ["standard", hardest_body(row)]
+        title = (f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
+                 f"{protocol.name}, {protocol.max_steps} steps")  # fmt: skip
+        try:
+            written.append(filmstrip(report.store, run.id, bodies, path,
+                                     steps=protocol.max_steps, title=title))  # fmt: skip
+        except BackendError as error:
+            if warn is not None:
+                warn(f"no filmstrips: {error}")
+            break
+    return written
+
+
+def hardest_body(row: ModelRow) -> str:
+    """The most reduced body of the leg set whose most reduced body scores lowest."""
+    means = body_means(row)
+    if not means:
+        return "FL-0.35"
+    scores = row.used[0]
+    deepest = max(scores.reductions[b] for b in means)
+    return min((b for b in means if scores.reductions[b] == deepest), key=means.get)
+
+
+def _rule_deltas(store: RunStore, run, steps: int | None):
+    """Δw of the ten most-followed rules over evaluation episode 0 of the ES mean on the
+    standard body (the episode `evaluate` scores first)."""
+    from antmorph.env.morphology import standard
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.episode import Episode
+    from antmorph.evolution.es import ESState
+    from antmorph.evolution.evaluation import episode_seed
+    from antmorph.evolution.loop import spec_at
+    from antmorph.policies import DeltaRecorder, rule_usage
+
+    checkpoint = store.latest_checkpoint(run.id)
+    config = RunConfig.from_dict(run.config)
+    if checkpoint is None or config.model != "hebbian":
+        return None
+    steps = steps or config.episode_steps
+    spec = spec_at(config, run.seed, checkpoint)
+    episode = Episode(spec, max_steps=steps, port_version=config.port_version)
+    recorder = DeltaRecorder(spec, max_steps=steps)
+    episode.policy.recorder = recorder
+    seed = episode_seed(run.seed, standard(), 0)
+    outcome = episode.run(ESState.from_bytes(checkpoint.state).mean, seed=seed, training=False)
+    usage = rule_usage(spec.assignment, spec.n_rules)
+    counts = {int(rule): int(usage[rule]) for rule in recorder.rules}
+    return recorder.as_dict(), counts, outcome.steps, seed
