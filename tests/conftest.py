@@ -4,6 +4,9 @@ PostgreSQL server the second store runs on.
 - ``cli(*args)`` runs ``antmorph ARGS`` in this process through click's ``CliRunner`` (no
   interpreter start-up, no import of the package again: milliseconds instead of seconds). Use
   a real subprocess only where a test needs a signal, a kill, a second process or a terminal.
+- ``trained_db``: one small trained and evaluated database per session, for tests that read;
+  ``trained_copy``: a copy of it for a test that writes (a file copy, not a second training).
+- A real process: ``antmorph(...)`` and ``start(...)`` of tests/processes.py.
 - ``assert_one_error_line(result, *fragments)`` takes a ``CliRunner`` result or a
   ``subprocess.CompletedProcess`` alike.
 - PostgreSQL: with ``$ANTMORPH_TEST_PG_URL`` unset and PostgreSQL's binaries installed
@@ -17,6 +20,8 @@ from __future__ import annotations
 
 import glob
 import os
+import shutil
+import sqlite3
 import subprocess
 import tempfile
 from pathlib import Path
@@ -61,18 +66,57 @@ def pytest_unconfigure(config) -> None:
         )  # fmt: skip
 
 
-@pytest.fixture
-def cli():
-    """``cli(*args, input=None, env=None)`` → click's ``Result`` (``exit_code``, ``stdout``,
-    ``stderr``) of ``antmorph ARGS`` run in this process."""
+def invoke(*args: object, input: str | None = None, env: dict[str, str] | None = None,
+           check: bool = False):
+    """``antmorph ARGS`` in this process → click's ``Result`` (``exit_code``, ``stdout``,
+    ``stderr``); ``check``: fail unless it exits 0. For module and session fixtures, which
+    cannot take the function-scoped ``cli``."""
     from antmorph.cli import main
 
-    def invoke(*args: str, input: str | None = None, env: dict[str, str] | None = None):
-        runner = CliRunner()
-        return runner.invoke(main, [str(a) for a in args], input=input, env=env,
-                             catch_exceptions=False)  # fmt: skip
+    result = CliRunner().invoke(main, [str(a) for a in args], input=input, env=env,
+                                catch_exceptions=False)  # fmt: skip
+    if check and result.exit_code != 0:
+        raise AssertionError(f"antmorph {' '.join(map(str, args))} failed:\n{result.stderr}")
+    return result
 
+
+@pytest.fixture
+def cli():
+    """``cli(*args, input=None, env=None, check=False)`` → click's ``Result`` (``exit_code``,
+    ``stdout``, ``stderr``) of ``antmorph ARGS`` run in this process."""
     return invoke
+
+
+TRAINED_RUN = [
+    "--generations", "2", "--popsize", "4", "--episode-steps", "50", "--set", "n_rules=16",
+    "--set", "hidden=4,4", "--merge-at", "1", "--executor", "serial", "--quiet",
+]  # fmt: skip
+TRAINED_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial",
+                      "--quiet"]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def trained_db(tmp_path_factory) -> Path:
+    """The test run's one trained database, made once per session (per xdist worker), for the
+    tests that only read it: run 1 'mine' (demo, 2 generations, a merge after generation 0)
+    evaluated under protocol 'tiny' (bodies standard and FL-0.35, one 5-step episode each), and
+    run 2 'other' (demo-hml) never evaluated; folded into one file, so that its bytes are the
+    database. A test that writes takes ``trained_copy`` instead."""
+    db = tmp_path_factory.mktemp("trained") / "runs.db"
+    for preset, name in (("demo", "mine"), ("demo-hml", "other")):
+        invoke("run", "--preset", preset, *TRAINED_RUN, "--name", name, "--db", db, check=True)
+    invoke("evaluate", "mine", "--protocol", "tiny", "--morphologies", "standard,FL-0.35",
+           *TRAINED_EVALUATION, "--db", db, check=True)  # fmt: skip
+    sqlite3.connect(db).close()
+    return db
+
+
+@pytest.fixture
+def trained_copy(trained_db, tmp_path) -> Path:
+    """A copy of ``trained_db``, alone in a directory of this test's, that the test may change."""
+    target = tmp_path / "runs.db"
+    shutil.copyfile(trained_db, target)
+    return target
 
 
 def exit_status(result) -> int:

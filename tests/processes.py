@@ -25,6 +25,37 @@ SLOW = [
 """A run whose generation takes a good fraction of a second: time to act between its commits."""
 
 
+def antmorph(
+    *args: object,
+    db: object = None,
+    check: bool = False,
+    input: str | None = None,
+    env: dict[str, str] | None = None,
+    columns: int | None = None,
+    timeout: float = 600,
+    **popen,
+) -> subprocess.CompletedProcess:
+    """``python -m antmorph ARGS [--db DB]`` in a fresh interpreter, output captured: the one
+    CLI-subprocess helper of the tests. Only for what needs a real process (a signal, a kill, a
+    second process, a terminal, a fresh interpreter's imports, a resource limit); everything
+    else takes the in-process ``cli`` fixture of tests/conftest.py.
+
+    ``check``: fail unless the exit status is 0. ``env``: the whole environment (default: this
+    process's). ``columns``: the terminal width rich assumes (``$COLUMNS``).
+    """
+    command = [sys.executable, "-m", "antmorph", *map(str, args)]
+    if db is not None:
+        command += ["--db", str(db)]
+    environment = dict(os.environ if env is None else env)
+    if columns is not None:
+        environment["COLUMNS"] = str(columns)
+    result = subprocess.run(command, capture_output=True, text=True, input=input,
+                            timeout=timeout, env=environment, **popen)  # fmt: skip
+    if check and result.returncode != 0:
+        raise AssertionError(f"antmorph {' '.join(command[3:])} failed:\n{result.stderr}")
+    return result
+
+
 def start(*args: str, db: Path, **popen) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "antmorph", *args, "--db", str(db)],

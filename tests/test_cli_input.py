@@ -16,7 +16,6 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 from conftest import assert_one_error_line
 
 TINY = [
@@ -26,30 +25,16 @@ TINY = [
 TINY_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
 
 
-def invoke(*args: str, env: dict[str, str] | None = None):
-    from antmorph.cli import main
-
-    return CliRunner().invoke(main, [str(a) for a in args], env=env, catch_exceptions=False)
-
-
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.fixture(scope="module")
-def stored(tmp_path_factory) -> Path:
+@pytest.fixture
+def stored(trained_db) -> Path:
     """Run 1 'mine' (demo, a merge after generation 1) evaluated under protocol 'tiny' (two
-    bodies, one 5-step episode each), and run 2 'other' (demo-hml) never evaluated; folded into
-    one file, so that its bytes are the database."""
-    db = tmp_path_factory.mktemp("stored") / "runs.db"
-    for preset, name in (("demo", "mine"), ("demo-hml", "other")):
-        result = invoke("run", "--preset", preset, *TINY, "--name", name, "--db", db)
-        assert result.exit_code == 0, result.stderr
-    result = invoke("evaluate", "mine", "--protocol", "tiny", "--morphologies",
-                    "standard,FL-0.35", *TINY_EVALUATION, "--db", db)  # fmt: skip
-    assert result.exit_code == 0, result.stderr
-    sqlite3.connect(db).close()
-    return db
+    bodies, one 5-step episode each), and run 2 'other' (demo-hml) never evaluated: the
+    session's ``trained_db`` (tests/conftest.py), trained with these TINY settings."""
+    return trained_db
 
 
 @pytest.fixture

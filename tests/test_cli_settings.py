@@ -6,11 +6,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import sqlite3
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import assert_one_error_line, invoke
 
 from antmorph.cli.options import read_config_file, run_config
 from antmorph.evolution.config import RunConfig, get_preset, parse_setting, setting_names
@@ -18,10 +17,9 @@ from antmorph.evolution.config import RunConfig, get_preset, parse_setting, sett
 SMALL = ["--popsize", "2", "--episode-steps", "20", "--executor", "serial", "--quiet"]
 
 
-def antmorph(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "antmorph", *args], capture_output=True, text=True, timeout=600
-    )
+def antmorph(*args: str):
+    """``antmorph ARGS`` in this process (tests/conftest.py's ``invoke``)."""
+    return invoke(*args)
 
 
 def stored_run(db: Path) -> tuple[dict, int, str, str]:
@@ -32,11 +30,8 @@ def stored_run(db: Path) -> tuple[dict, int, str, str]:
     return json.loads(config), seed, name, preset
 
 
-def one_error_line(result: subprocess.CompletedProcess) -> str:
-    assert result.returncode == 1, result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    return lines[0]
+def one_error_line(result) -> str:
+    return assert_one_error_line(result)
 
 
 def test_preset_then_config_file_then_options_and_set(tmp_path):
@@ -52,7 +47,7 @@ def test_preset_then_config_file_then_options_and_set(tmp_path):
         "--set", "fresh_es_at_merge=true", "--set", "init_std=0.05", "--episode-steps", "20",
         "--executor", "serial", "--quiet", "--db", str(db),
     )  # fmt: skip
-    assert result.returncode == 0, result.stderr
+    assert result.exit_code == 0, result.stderr
     config, seed, name, preset = stored_run(db)
     assert (seed, name, preset) == (7, "from-file", "demo")
     expected = get_preset("demo").replace(
@@ -69,7 +64,7 @@ def test_a_preset_cut_short_drops_its_later_merges_with_a_warning(tmp_path):
     db = tmp_path / "runs.db"
     result = antmorph("run", "--preset", "evolve-merge", "--generations", "2", *SMALL,
                       "--db", str(db))  # fmt: skip
-    assert result.returncode == 0, result.stderr
+    assert result.exit_code == 0, result.stderr
     warning = [line for line in result.stderr.splitlines() if "warning: " in line]
     assert len(warning) == 1 and "600, 800, 1000, 1200, 1400" in warning[0], result.stderr
     config, *_ = stored_run(db)
