@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import threading
 import time
@@ -42,9 +41,6 @@ STUDY_FIELDS = (
 TICK_S = 30.0
 """`study run` logs a progress line at least this often, even while no generation ends (a
 merge's K-Means once left 104 s between lines)."""
-
-ETA_WINDOW_S = 600.0
-"""Time constant of the rate behind `study run`'s ETA (:class:`_WorkRate`)."""
 
 
 @click.group()
@@ -398,6 +394,7 @@ def report(name, db, out):
     """Write study NAME's report now (Table 1 and the `report --plots` figures), done or not:
     a model appears once its runs are finished and evaluated."""
     from antmorph.study.runner import write_report
+    from antmorph.study.specs import task_spec
     from antmorph.study.tasks import StudyStore
 
     if out is not None and not out.strip():  # Path("") is the working directory: not by accident
@@ -407,7 +404,7 @@ def report(name, db, out):
         report_task = next(t for t in info.tasks if t.kind == "report")
         target = str(Path(out).resolve()) if out is not None else info.settings["report_dir"]
         directory = write_report(store, info, target,
-                                 figures=report_task.spec.get("figures", True))  # fmt: skip
+                                 figures=task_spec(report_task).figures)  # fmt: skip
         if out is not None:  # only a report written moves the study's report directory
             studies.set_report_dir(name, target)
     click.echo((directory / "table1.txt").read_text(), nl=False)
@@ -521,14 +518,18 @@ def _protocol(store, scale, name, morphologies, episodes, steps):
 
 
 def _task_json(task, runs) -> dict:
-    run_name = task.spec.get("name") or task.spec.get("run")
+    from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, RunTaskSpec, task_spec
+
+    spec = task_spec(task)
+    trains = isinstance(spec, RunTaskSpec | BranchTaskSpec)
+    run_name = spec.name if trains else spec.run if isinstance(spec, EvaluateTaskSpec) else None
     summary = runs.get(run_name)
     progress = "-"
-    if task.kind in ("run", "branch") and summary is not None:
+    if trains and summary is not None:
         done = (summary.last_generation + 1) if summary.last_generation is not None else 0
-        progress = f"{done}/{task.spec['config']['generations']} generations"
-    elif task.kind in ("run", "branch"):
-        progress = f"0/{task.spec['config']['generations']} generations"
+        progress = f"{done}/{spec.generations} generations"
+    elif trains:
+        progress = f"0/{spec.generations} generations"
     return {
         "key": task.key, "kind": task.kind, "state": task.state, "stale": task.stale,
         "run": run_name if summary is not None else None, "progress": progress,
@@ -546,28 +547,17 @@ def _hours(hours: float) -> str:
 def _events(reporter, info, clock=time.monotonic):
     """The runner's events as progress: a line per task started and ended, a line at each task's
     first generation here, and a progress update (tasks done, tasks running, where the running
-    task is, steps/s over the last minute) after each generation or chunk of episodes; ``tick``
-    (every second) updates once TICK_S pass without one, so a log never goes quiet for long.
-
-    Tasks differ a thousandfold in cost, so the ETA weighs each by its planned env steps: the
-    work done is the planned steps of the finished tasks plus each running task's fraction
-    (generations or episodes) of its own. Its rate is this process's, exponentially weighted
-    (:class:`_WorkRate`). Returns the events and ``tick``."""
+    task is, steps/s over the last minute, the ETA of :class:`antmorph.study.progress.
+    StudyProgress`) after each generation or chunk of episodes; ``tick`` (every second) updates
+    once TICK_S pass without one, so a log never goes quiet for long. Returns the events and
+    ``tick``."""
+    from antmorph.study.progress import StudyProgress
     from antmorph.study.runner import Events
+    from antmorph.study.specs import task_spec
 
-    cost = {t.key: t.cost_steps for t in info.tasks}
-    state = {"done": reporter.completed, "running": 0, "steps": [], "fraction": {},
-             "work": sum(t.cost_steps for t in info.tasks if t.state == "DONE"),
-             "where": {}, "began": {}, "updated": clock()}  # fmt: skip
-    total_work = sum(cost.values())
-    rate = _WorkRate(clock())
-
-    def advance(task, fraction: float, first_step: float) -> None:
-        """The task has reached ``fraction`` of its work (``first_step``: one unit's share)."""
-        before = state["fraction"].get(task.key, max(0.0, fraction - first_step))
-        state["fraction"][task.key] = fraction
-        if fraction > before:
-            rate.credit(cost[task.key] * (fraction - before), clock())
+    state = {"done": reporter.completed, "running": 0, "where": {}, "began": {},
+             "updated": clock()}  # fmt: skip
+    progress = StudyProgress(info.tasks, clock())
 
     def started(task):
         state["running"] += 1
@@ -577,32 +567,29 @@ def _events(reporter, info, clock=time.monotonic):
         _update()
 
     def ended(task) -> None:
-        state["fraction"].pop(task.key, None)
         state["where"].pop(task.key, None)
         state["began"].pop(task.key, None)
         state["running"] -= 1
 
     def finished(task, seconds):
-        advance(task, 1.0, 1.0)
+        progress.finished(task.key, clock())
         ended(task)
-        state["work"] += cost[task.key]
         state["done"] += 1
         reporter.note(f"done {task.key} in {seconds:.0f} s", event="task_done", task=task.key,
                       seconds=round(seconds, 1))  # fmt: skip
         _update()
 
     def failed(task, message):
+        progress.stopped(task.key)
         ended(task)
         reporter.warn(f"task {task.key} failed: {message}")
         _update()
 
     def generation(task, report):
-        start = task.spec.get("merge_generation", 0)
-        length = max(1, report.total - start)
-        advance(task, (report.generation + 1 - start) / length, 1 / length)
         now = clock()
-        state["steps"] = [(t, s) for t, s in state["steps"] if now - t < 60] + [
-            (now, report.env_steps)]  # fmt: skip
+        start = task_spec(task).start_generation if task.kind == "branch" else 0  # a run: 0
+        progress.generation(task.key, start, report.generation,
+                            report.total, report.env_steps, now)  # fmt: skip
         where = f"{task.key} {report.generation + 1}/{report.total} generations"
         if state["where"].get(task.key, "").endswith(" started"):
             seconds = now - state["began"].get(task.key, now)
@@ -613,22 +600,17 @@ def _events(reporter, info, clock=time.monotonic):
         _update()
 
     def episodes(task, done, total):
-        advance(task, done / max(1, total), 1 / max(1, total))
+        progress.episodes(task.key, done, total, clock())
         state["where"][task.key] = f"{task.key} {done}/{total} episodes"
         _update()
 
     def _update():
-        window = state["steps"]
-        steps_per_s = None
-        if len(window) > 1 and window[-1][0] > window[0][0]:
-            steps_per_s = sum(s for _, s in window[1:]) / (window[-1][0] - window[0][0])
-        work = state["work"] + sum(cost[k] * f for k, f in state["fraction"].items())
-        remaining = None if rate.per_s is None else (total_work - work) / rate.per_s
         where = list(state["where"].values())
         here = None if not where else where[0] + (f" (+{len(where) - 1} more)" if where[1:] else "")
         state["updated"] = clock()
         reporter.update(state["done"], running=state["running"], current=here,
-                        steps_per_s=steps_per_s, remaining_s=remaining)  # fmt: skip
+                        steps_per_s=progress.steps_per_s,
+                        remaining_s=progress.remaining_s)  # fmt: skip
 
     def tick():
         if clock() - state["updated"] >= TICK_S:
@@ -637,28 +619,6 @@ def _events(reporter, info, clock=time.monotonic):
     events = Events(started=started, finished=finished, failed=failed, generation=generation,
                     episodes=episodes, warn=reporter.warn)  # fmt: skip
     return events, tick
-
-
-class _WorkRate:
-    """Planned steps credited per second, exponentially weighted with time constant
-    ETA_WINDOW_S: each credit adds its work and the seconds since the last one, and everything
-    before it fades by exp(−seconds / ETA_WINDOW_S). Recent work counts most, so a slow stretch
-    (a merge's K-Means, numba's first compile, a wait for another process's task) fades within
-    minutes; the average since the start kept it for the whole study. While less than a window
-    has passed it is that average."""
-
-    def __init__(self, began: float, window_s: float = ETA_WINDOW_S) -> None:
-        self.work, self.seconds, self.last, self.window_s = 0.0, 0.0, began, window_s
-
-    def credit(self, work: float, now: float) -> None:
-        fade = math.exp(-(now - self.last) / self.window_s)
-        self.work = self.work * fade + work
-        self.seconds = self.seconds * fade + (now - self.last)
-        self.last = now
-
-    @property
-    def per_s(self) -> float | None:
-        return self.work / self.seconds if self.work > 0 and self.seconds > 0 else None
 
 
 @contextlib.contextmanager

@@ -29,6 +29,7 @@ from antmorph.evolution.config import RunConfig
 from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
 from antmorph.store import RunStatus, RunStore, UnknownRunError
 from antmorph.store.studies import StudyInfo, StudyStore, TaskInfo
+from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, RunTaskSpec, task_spec
 
 POLL_S = 2.0
 """How often an idle slot looks for a task that another process's work has made ready."""
@@ -190,24 +191,22 @@ def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events:
         if stop.is_set() and done < total:
             raise StudyStopped
 
-    kind = task.kind
-    if kind == "run":
-        _run(task.spec, store, executor, listener)
-    elif kind == "branch":
-        _branch(task, store, executor, study, listener)
-    elif kind == "evaluate":
+    spec = task_spec(task)  # ValueError: a kind or spec this version does not know
+    if isinstance(spec, RunTaskSpec):
+        _run(spec, store, executor, listener)
+    elif isinstance(spec, BranchTaskSpec):
+        _branch(spec, store, executor, study, listener)
+    elif isinstance(spec, EvaluateTaskSpec):
         protocol = EvaluationProtocol.from_definition(
             study.settings["protocol"], study.settings["protocol_definition"]
         )
-        result = evaluate_run(store, task.spec["run"], executor, protocol, progress=progress)
+        result = evaluate_run(store, spec.run, executor, protocol, progress=progress)
         if not result.complete:
-            raise RuntimeError(f"evaluation of {task.spec['run']} is incomplete")
-    elif kind == "report":
-        out = task.spec.get("out") or study.settings.get("report_dir")
-        write_report(store, study, out, figures=task.spec.get("figures", True),
-                     warn=lambda message: events("warn", message))  # fmt: skip
+            raise RuntimeError(f"evaluation of {spec.run} is incomplete")
     else:
-        raise ValueError(f"unknown task kind {kind!r}")
+        out = spec.out or study.settings.get("report_dir")
+        write_report(store, study, out, figures=spec.figures,
+                     warn=lambda message: events("warn", message))  # fmt: skip
 
 
 def _existing(store: RunStore, name: str):
@@ -217,49 +216,49 @@ def _existing(store: RunStore, name: str):
         return None
 
 
-def _run(spec: dict, store: RunStore, executor, listener) -> None:
-    run = _existing(store, spec["name"])
+def _run(spec: RunTaskSpec, store: RunStore, executor, listener) -> None:
+    run = _existing(store, spec.name)
     if run is None:
-        config = RunConfig.from_dict(spec["config"])
-        loop.start(store, config, spec["seed"], executor, name=spec["name"],
-                         preset=spec["preset"], listener=listener)  # fmt: skip
+        config = RunConfig.from_dict(spec.config)
+        loop.start(store, config, spec.seed, executor, name=spec.name,
+                         preset=spec.preset, listener=listener)  # fmt: skip
     elif run.status is not RunStatus.FINISHED:
         _check_config(run, spec)
         loop.resume(store, run.id, executor, listener=listener)
 
 
-def _branch(task: TaskInfo, store: RunStore, executor, study: StudyInfo, listener) -> None:
-    spec = task.spec
-    run = _existing(store, spec["name"])
+def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo,
+            listener) -> None:  # fmt: skip
+    run = _existing(store, spec.name)
     if run is not None:
         if run.status is not RunStatus.FINISHED:
             _check_config(run, spec)
             loop.resume(store, run.id, executor, listener=listener)
         return
-    parent_spec = next(t.spec for t in study.tasks if t.key == spec["parent"])
-    parent = store.get_run(parent_spec["name"])
+    parent_spec = next(task_spec(t) for t in study.tasks if t.key == spec.parent)
+    parent = store.get_run(parent_spec.name)
     merge = next(
-        (m for m in store.merge_events(parent.id) if m.generation == spec["merge_generation"] - 1),
+        (m for m in store.merge_events(parent.id) if m.generation == spec.merge_generation - 1),
         None,
     )
     if merge is None:
         raise RuntimeError(f"run {parent.name} has no merge after generation "
-                           f"{spec['merge_generation'] - 1}")  # fmt: skip
-    config = RunConfig.from_dict(spec["config"])
+                           f"{spec.merge_generation - 1}")  # fmt: skip
+    config = RunConfig.from_dict(spec.config)
     loop.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
-                      name=spec["name"], listener=listener)  # fmt: skip
+                      name=spec.name, listener=listener)  # fmt: skip
 
 
-def _check_config(run, spec: dict) -> None:
+def _check_config(run, spec: RunTaskSpec | BranchTaskSpec) -> None:
     """A run found under a task's name must be the task's run, not one made by hand."""
-    if RunConfig.from_dict(run.config) != RunConfig.from_dict(spec["config"]):
+    if RunConfig.from_dict(run.config) != RunConfig.from_dict(spec.config):
         raise ValueError(f"run {run.name!r} exists with another config than the study plans; "
                          "rename or remove it (antmorph rename / rm)")  # fmt: skip
 
 
 def study_runs(study: StudyInfo) -> list[str]:
     """The run names of a study's runs and branches, in plan order."""
-    return [t.spec["name"] for t in study.tasks if t.kind in ("run", "branch")]
+    return [task_spec(t).name for t in study.tasks if t.kind in ("run", "branch")]
 
 
 def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:

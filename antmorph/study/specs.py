@@ -1,0 +1,120 @@
+"""A study task's spec as a typed value: what :mod:`antmorph.study.plan` stores in
+``study_tasks.spec`` for each kind of task, and what the runner, `study show` and the ETA read.
+
+``from_json`` takes the stored JSON object; ``to_json`` gives it back key for key, in the same
+order, so ``json.dumps(spec.to_json())`` is the stored text. A spec with a key missing or one
+this version does not know is refused (ValueError): it was written by another antmorph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+
+class _Spec:
+    kind: ClassVar[str]
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]):
+        names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+        if sorted(data) != sorted(names):
+            missing = sorted(set(names) - set(data))
+            unknown = sorted(set(data) - set(names))
+            raise ValueError(f"a {cls.kind} task's spec has keys {sorted(data)}: "
+                             f"missing {missing}, unknown {unknown}")  # fmt: skip
+        return cls(**data)
+
+    def to_json(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class RunTaskSpec(_Spec):
+    """A run: its preset, seed, deterministic name and exact config (``RunConfig.to_dict``)."""
+
+    kind: ClassVar[str] = "run"
+    preset: str
+    seed: int
+    name: str
+    config: dict[str, Any]
+
+    @property
+    def start_generation(self) -> int:
+        """The generation its first generation here is numbered from."""
+        return 0
+
+    @property
+    def generations(self) -> int:
+        return self.config["generations"]
+
+
+@dataclass(frozen=True)
+class BranchTaskSpec(_Spec):
+    """A branch of the ``parent`` task's run from its merge before ``merge_generation``, which
+    left ``rules`` rules."""
+
+    kind: ClassVar[str] = "branch"
+    preset: str
+    seed: int
+    parent: str
+    merge_generation: int
+    rules: int
+    name: str
+    config: dict[str, Any]
+
+    @property
+    def start_generation(self) -> int:
+        return self.merge_generation
+
+    @property
+    def generations(self) -> int:
+        return self.config["generations"]
+
+
+@dataclass(frozen=True)
+class EvaluateTaskSpec(_Spec):
+    """The evaluation of the ``target`` task's run (named ``run``) under ``protocol``."""
+
+    kind: ClassVar[str] = "evaluate"
+    target: str
+    run: str
+    protocol: str
+
+
+@dataclass(frozen=True)
+class ReportTaskSpec(_Spec):
+    """The report under ``protocol`` into ``out`` (None: the study's report directory), with
+    the figures or without."""
+
+    kind: ClassVar[str] = "report"
+    protocol: str
+    out: str | None = None
+    figures: bool = True
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ReportTaskSpec:
+        """An older study's spec may lack ``out`` and ``figures`` (None and True then; its
+        ``to_json`` then has them)."""
+        return super().from_json({"out": None, "figures": True, **data})
+
+
+TaskSpec = RunTaskSpec | BranchTaskSpec | EvaluateTaskSpec | ReportTaskSpec
+
+SPECS: dict[str, type] = {
+    spec.kind: spec for spec in (RunTaskSpec, BranchTaskSpec, EvaluateTaskSpec, ReportTaskSpec)
+}
+
+
+def parse_spec(kind: str, data: dict[str, Any]) -> TaskSpec:
+    """The spec of a task of ``kind`` from its stored JSON."""
+    try:
+        cls = SPECS[kind]
+    except KeyError:
+        raise ValueError(f"unknown task kind {kind!r}") from None
+    return cls.from_json(data)
+
+
+def task_spec(task) -> TaskSpec:
+    """A stored or planned task's spec (``task``: with ``kind`` and ``spec``)."""
+    return parse_spec(task.kind, task.spec)
