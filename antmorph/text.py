@@ -24,6 +24,11 @@ _IRREGULAR = {"body": "bodies", "branch": "branches", "process": "processes"}
 _database: str | None = None
 
 
+MAX_COUNT = 1_000_000
+"""Most generations, population, episode steps or checkpoint interval a run may ask for: 625 ×
+the paper's generations, 2,000 × its population, 1,000 × its episodes. A larger count is a typo
+(or a run that could never end), refused before anything starts."""
+
 def shown(value: object) -> str:
     """``repr(value)``, cut to its first :data:`ECHO_LIMIT` characters (and its length) when
     longer: a 100,000-character tag must not become a 100 kB error line."""
@@ -94,21 +99,14 @@ def use_database(text: str | None) -> None:
     _database = text
 
 
-_THIS_PROCESS = object()
-"""``command``'s default database: the one :func:`use_database` was told."""
-
-
-def command(*arguments: object, database: object = _THIS_PROCESS) -> str:
+def command(*arguments: object) -> str:
     """``antmorph ARGUMENTS…`` as a shell would take it (``command("study", "plan", name)``),
     with ``--db …`` when the database is not the default, so that a hint acts on the database
     it was printed for, not on ./antmorph.db. A URL's password shows as ``***``: the hint is
-    printed into logs, and whoever types it knows the password. ``database``: the database the
-    hint is for (None: the default one) where it is not this process's (:func:`use_database`)."""
+    printed into logs, and whoever types it knows the password."""
     words = ["antmorph", *(shlex.quote(str(a)) for a in arguments)]
-    if database is _THIS_PROCESS:
-        database = _database
-    if database is not None:
-        words += ["--db", shlex.quote(_without_password(str(database)))]
+    if _database is not None:
+        words += ["--db", shlex.quote(_without_password(_database))]
     return " ".join(words)
 
 

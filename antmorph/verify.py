@@ -648,7 +648,7 @@ def _redo_merge(_payload: None, job: MergeJob):
     config = job.config
     mean = np.asarray(job.table, dtype=float).ravel()
     zeros = np.zeros_like(mean)
-    state = ESState(mean, zeros, zeros.copy(), 0, config.sigma_init, config.learning_rate,
+    state = ESState(mean, zeros, zeros.copy(), 0, config.es.sigma_init, config.es.learning_rate,
                     job.generation + 1)  # fmt: skip
     _, _, record = run_loop_merge(es_of(config, job.seed), config, job.seed, job.spec, state)
     return record

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph.evolution.es import OpenES
+from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.generation import GenerationPayload, GenerationProblem, evaluate_generation
 from antmorph.exec import PoolExecutor
 
@@ -130,7 +130,7 @@ def main() -> None:
     args = parser.parse_args()
 
     problem = make_problem(args.problem, args.steps)
-    es = OpenES(seed=0, popsize=args.popsize)
+    es = OpenES(seed=0, settings=ESSettings(popsize=args.popsize))
     state = es.init(N_PARAMS, init_std=0.1)
     fitness = np.random.default_rng(0).normal(size=es.popsize)
     here, here_cpu, here_faults = medians([timed_tell(es, state, fitness) for _ in range(3)])

@@ -110,10 +110,10 @@ def measured_episode_s() -> float:
 
 def measured_master_s() -> float:
     """The ES update at the paper's size and the commit of its generation (median of 3)."""
-    from antmorph.evolution.es import OpenES
+    from antmorph.evolution.es import ESSettings, OpenES
     from antmorph.store import GenerationRecord, RunStore
 
-    es = OpenES(popsize=PAPER_POP, seed=0)
+    es = OpenES(seed=0, settings=ESSettings(popsize=PAPER_POP))
     state = es.init(61_440, init_std=0.1)
     times = []
     with tempfile.TemporaryDirectory() as directory, RunStore(Path(directory) / "b.db") as db:

@@ -179,7 +179,7 @@ def evolve_cached(pool, engine: str, model: str, config: RunConfig, seed: int, c
     """``evolve``, kept in ``cache`` for pybullet (whose runs no port version changes)."""
     if engine != "pybullet" or cache is None:
         return evolve(pool, engine, model, config, seed)
-    path = Path(cache) / (f"pybullet-{model}-seed{seed}-pop{config.popsize}-"
+    path = Path(cache) / (f"pybullet-{model}-seed{seed}-pop{config.es.popsize}-"
                           f"gen{config.generations}-steps{config.episode_steps}.npz")  # fmt: skip
     if path.exists():
         data = np.load(path)
@@ -223,7 +223,7 @@ def main() -> None:
     generations = {"static": args.generations,
                    "hebbian": args.hebbian_generations or args.generations}
     configs = {
-        model: RunConfig(model, generations=generations[model], popsize=args.popsize,
+        model: RunConfig.of(model, generations=generations[model], popsize=args.popsize,
                          episode_steps=args.steps, port_version=args.port_version)
         for model in MODELS
     }  # fmt: skip

@@ -143,7 +143,7 @@ def table(results: dict[tuple[str, str], dict], episodes: int) -> str:
     config = next(iter(results.values()))["config"]
     lines += [
         "",
-        f"Population {config.popsize}, {config.generations} generations, "
+        f"Population {config.es.popsize}, {config.generations} generations, "
         f"{config.episode_steps}-step training episodes, seed 0; distances: {episodes} "
         f"episodes of {EVALUATION_STEPS} steps of the final ES mean on the standard body "
         f"(evaluation seeds, no input noise), mean ± std; torso height: median after step 100 "

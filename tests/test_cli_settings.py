@@ -3,7 +3,6 @@ presets cut short; precedence preset < config file < options and --set."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sqlite3
 from pathlib import Path
@@ -12,7 +11,8 @@ import pytest
 from conftest import assert_one_error_line, invoke
 
 from antmorph.cli.options import read_config_file, run_config
-from antmorph.evolution.config import RunConfig, get_preset, parse_setting, setting_names
+from antmorph.cli.settings import parse_setting, setting_names
+from antmorph.evolution.config import RunConfig, get_preset
 
 SMALL = ["--popsize", "2", "--episode-steps", "20", "--executor", "serial", "--quiet"]
 
@@ -116,17 +116,18 @@ def test_each_bad_setting_names_the_fix(text, message):
 
 
 def test_every_field_is_settable_from_text_so_new_fields_work_unchanged():
-    """Whatever fields RunConfig has (others add some), their values round-trip as text."""
+    """Whatever fields RunConfig and its ES settings have (others add some), their values
+    round-trip as text, by the flat names the stored config uses."""
     config = get_preset("evolve-merge").replace(n_rules=768, description="d")
-    for field in dataclasses.fields(RunConfig):
-        value = getattr(config, field.name)
+    for name in setting_names():
+        value = config.setting(name)
         if isinstance(value, tuple):
             text = ",".join(map(str, value)) or "none"
         elif isinstance(value, bool):
             text = str(value).lower()
         else:
             text = "none" if value is None else str(value)
-        assert parse_setting(field.name, text) == value, field.name
+        assert parse_setting(name, text) == value, name
     assert parse_setting("n_rules", "none") is None
     assert parse_setting("merge_at", "none") == ()
     with pytest.raises(ValueError, match="is empty"):  # `none` says no merges; "" says nothing
@@ -170,7 +171,33 @@ def test_stored_configs_and_their_hashes_do_not_change():
     from antmorph.store import config_hash
 
     preset = get_preset("demo")
-    via_set, _, _ = run_config("demo", None, {}, {"popsize": preset.popsize})
+    via_set, _, _ = run_config("demo", None, {}, {"popsize": preset.es.popsize})
     assert via_set == preset
     assert config_hash(via_set.to_dict()) == config_hash(preset.to_dict())
     assert RunConfig.from_dict(json.loads(json.dumps(preset.to_dict()))) == preset
+
+
+@pytest.mark.parametrize("name", ["schema1", "schema3", "schema4"])
+def test_the_canonical_form_is_the_stored_form_of_every_release(name):
+    """A config keeps its ES settings as one value (``config.es``) but stores them flat, in the
+    order older releases wrote: every config those releases stored (tests/data) reads back and
+    writes out as the same JSON text, so its stored hash is its hash."""
+    import sqlite3
+
+    from antmorph.store import config_hash
+
+    path = Path(__file__).parent / "data" / f"{name}.sqlite"
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as connection:
+        rows = connection.execute("SELECT config, config_hash FROM runs").fetchall()
+    assert rows
+    for text, stored_hash in rows:
+        stored = json.loads(text)
+        config = RunConfig.from_dict(stored)
+        written = config.to_dict()
+        # settings newer than the file read as what that release did: port version 1, the
+        # AntBullet training protocol
+        for setting, implied in (("port_version", 1), ("training_protocol", "antbullet")):
+            if setting not in stored:
+                assert written.pop(setting) == implied
+        assert json.dumps(written) == text
+        assert config_hash(written) == stored_hash

@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from antmorph.evolution import seeding
-from antmorph.evolution.es import ESState, OpenES, candidate, centered_ranks, perturbation
+from antmorph.evolution.es import (
+    ESSettings,
+    ESState,
+    OpenES,
+    candidate,
+    centered_ranks,
+    perturbation,
+)
 from antmorph.evolution.seeding import Purpose
 
 
@@ -29,7 +36,7 @@ class EstoolReference:
 
     def __init__(self, es: OpenES, mu: np.ndarray) -> None:
         self.es, self.mu = es, mu.copy()
-        self.sigma, self.learning_rate = es.sigma_init, es.learning_rate
+        self.sigma, self.learning_rate = es.settings.sigma_init, es.settings.learning_rate
         self.m = np.zeros(mu.size, dtype=np.float32)
         self.v = np.zeros(mu.size, dtype=np.float32)
         self.t = 0
@@ -45,8 +52,8 @@ class EstoolReference:
     def tell(self, fitness: np.ndarray) -> None:
         es = self.es
         reward = estool_centered_ranks(np.array(fitness))
-        if es.weight_decay > 0:
-            reward += -es.weight_decay * np.mean(self.solutions * self.solutions, axis=1)
+        if es.settings.weight_decay > 0:
+            reward += -es.settings.weight_decay * np.mean(self.solutions * self.solutions, axis=1)
         normalized = (reward - np.mean(reward)) / np.std(reward)
         change_mu = 1.0 / (es.popsize * self.sigma) * np.dot(self.epsilon.T, normalized)
         globalg = -change_mu
@@ -55,10 +62,10 @@ class EstoolReference:
         self.m = es.beta1 * self.m + (1 - es.beta1) * globalg
         self.v = es.beta2 * self.v + (1 - es.beta2) * (globalg * globalg)
         self.mu = self.mu + -a * self.m / (np.sqrt(self.v) + es.epsilon)
-        if self.sigma > es.sigma_limit:
-            self.sigma *= es.sigma_decay
-        if self.learning_rate > es.learning_rate_limit:
-            self.learning_rate *= es.learning_rate_decay
+        if self.sigma > es.settings.sigma_limit:
+            self.sigma *= es.settings.sigma_decay
+        if self.learning_rate > es.settings.learning_rate_limit:
+            self.learning_rate *= es.settings.learning_rate_decay
 
 
 def sphere(x: np.ndarray) -> np.ndarray:
@@ -71,9 +78,10 @@ FAST_DECAYS = dict(sigma_decay=0.5, sigma_limit=0.02, learning_rate_decay=0.5)
 
 @pytest.mark.parametrize("weight_decay", [0.0, 0.01])
 def test_tell_matches_estool_formulas(weight_decay):
-    es = OpenES(
-        seed=11, popsize=16, learning_rate_limit=0.03, weight_decay=weight_decay, **FAST_DECAYS
+    settings = ESSettings(
+        popsize=16, learning_rate_limit=0.03, weight_decay=weight_decay, **FAST_DECAYS
     )
+    es = OpenES(seed=11, settings=settings)
     state = es.init(7, init_std=0.1)
     reference = EstoolReference(es, state.mean)
     fitness_rng = np.random.default_rng(0)
@@ -106,13 +114,13 @@ def test_nonfinite_fitness_ranks_last_in_index_order_and_is_counted():
     assert nonfinite == 3
     np.testing.assert_array_equal(ranks * 5 + 0.5 * 5, [0, 4, 1, 3, 2, 5])
 
-    es = OpenES(seed=2, popsize=6)
+    es = OpenES(seed=2, settings=ESSettings(popsize=6))
     state, counted = es.tell(es.init(3), fitness)
     assert counted == 3 and np.all(np.isfinite(state.mean))
 
 
 def test_candidates_rebuild_alone_and_mirror():
-    es = OpenES(seed=5, popsize=10)
+    es = OpenES(seed=5, settings=ESSettings(popsize=10))
     state = es.tell(es.init(4, init_std=0.1), np.arange(10.0)).state
     solutions = es.ask(state)
     for i in range(es.popsize):
@@ -132,11 +140,13 @@ def test_initial_means():
     with pytest.raises(ValueError):
         es.init(3, mean=[1, 2])
     with pytest.raises(ValueError):
-        OpenES(seed=0, popsize=7)
+        OpenES(seed=0, settings=ESSettings(popsize=7))
 
 
 def test_converges_on_sphere():
-    es = OpenES(seed=1, popsize=40, learning_rate=0.05, learning_rate_decay=0.99, sigma_decay=0.99)
+    decays = dict(learning_rate_decay=0.99, sigma_decay=0.99)
+    settings = ESSettings(popsize=40, learning_rate=0.05, **decays)
+    es = OpenES(seed=1, settings=settings)
     state = es.init(10)
     for _ in range(300):
         state = es.tell(state, sphere(es.ask(state))).state
@@ -148,7 +158,8 @@ def test_converges_on_rastrigin_from_a_distant_start():
         return -(10 * x.shape[-1] + np.sum(x**2 - 10 * np.cos(2 * np.pi * x), axis=-1))
 
     # A wide σ smooths the local optima away; its decay then settles into the global basin.
-    es = OpenES(seed=3, popsize=100, sigma_init=1.5, sigma_decay=0.99, learning_rate_decay=0.995)
+    settings = ESSettings(popsize=100, sigma_init=1.5, sigma_decay=0.99, learning_rate_decay=0.995)
+    es = OpenES(seed=3, settings=settings)
     state = es.init(mean=np.full(4, 2.5))
     for _ in range(400):
         state = es.tell(state, rastrigin(es.ask(state))).state
@@ -164,7 +175,7 @@ def evolve(es: OpenES, state: ESState, generations: int) -> ESState:
 
 
 def test_resume_from_bytes_is_bit_identical():
-    es = OpenES(seed=4, popsize=12, **FAST_DECAYS)
+    es = OpenES(seed=4, settings=ESSettings(popsize=12, **FAST_DECAYS))
     straight = evolve(es, es.init(6, init_std=0.1), 6)
     halfway = evolve(es, es.init(6, init_std=0.1), 3)
     resumed = evolve(es, ESState.from_bytes(halfway.to_bytes()), 3)
@@ -180,7 +191,7 @@ def test_state_bytes_reject_other_data():
 
 
 def test_resize_keeps_schedule_and_restarts_adam():
-    es = OpenES(seed=6, popsize=10, **FAST_DECAYS)
+    es = OpenES(seed=6, settings=ESSettings(popsize=10, **FAST_DECAYS))
     state = evolve(es, es.init(8), 3)
     new_mean = np.arange(3.0)
 
@@ -194,14 +205,14 @@ def test_resize_keeps_schedule_and_restarts_adam():
     np.testing.assert_allclose(np.abs(after.mean - new_mean), state.learning_rate, rtol=1e-4)
 
     fresh = es.resize(state, new_mean, fresh=True)
-    assert (fresh.sigma, fresh.learning_rate) == (es.sigma_init, es.learning_rate)
+    assert (fresh.sigma, fresh.learning_rate) == (es.settings.sigma_init, es.settings.learning_rate)
     assert fresh.generation == state.generation and fresh.t == 0
 
 
 FAULTS_SCRIPT = """
 import resource
 import numpy as np
-from antmorph.evolution.es import OpenES
+from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.generation import evaluate_generation
 from antmorph.exec import SerialExecutor
 
@@ -215,7 +226,7 @@ class First:  # an evaluator problem whose episode costs nothing: only the rebui
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
-es = OpenES(seed=0, popsize=200)
+es = OpenES(seed=0, settings=ESSettings(popsize=200))
 state = es.init(32768, init_std=0.1)
 fitness = np.random.default_rng(0).normal(size=es.popsize)
 executor = SerialExecutor()
@@ -247,7 +258,7 @@ def test_tell_ask_and_the_workers_draw_rows_into_one_buffer_not_a_fresh_array_ea
 
 
 def test_rows_drawn_into_a_buffer_are_the_rows_drawn_alone():
-    es = OpenES(seed=7, popsize=8)
+    es = OpenES(seed=7, settings=ESSettings(popsize=8))
     state = es.tell(es.init(5, init_std=0.1), np.arange(8.0)).state
     buffer = np.full(5, np.nan)
     for i in range(es.popsize):

@@ -233,7 +233,7 @@ def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path)
     from antmorph.evolution.evaluation import evaluate_run
     from antmorph.exec import SerialExecutor, base
 
-    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4,
+    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4,
                        episode_steps=15)  # fmt: skip
     tiny = EvaluationProtocol("tiny", (standard(), by_name("FL-0.35")), 1, 15)
 

@@ -17,13 +17,13 @@ from toy import (
     WorkerIdentity,
 )
 
-from antmorph.evolution.es import OpenES
+from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.generation import GenerationPayload, GenerationProblem, run_generation
 from antmorph.exec import PoolExecutor, SerialExecutor, WorkerDeathError
 from antmorph.exec.base import guided_chunks
 from antmorph.exec.ray_executor import RayExecutor
 
-ES = OpenES(seed=7, popsize=24)
+ES = OpenES(seed=7, settings=ESSettings(popsize=24))
 TOY = NoisyQuadratic(dim=6, steps=2)
 
 
@@ -218,7 +218,7 @@ def test_two_runs_on_serial_executors_in_two_threads_share_no_built_episode(tmp_
     from antmorph.exec import SerialExecutor
     from antmorph.store import RunStore
 
-    config = RunConfig("static", hidden=(4, 4), generations=3, popsize=6, episode_steps=60)
+    config = RunConfig.of("static", hidden=(4, 4), generations=3, popsize=6, episode_steps=60)
 
     def train(path, seed):
         with RunStore(path) as db, SerialExecutor() as ex:

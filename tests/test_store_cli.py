@@ -295,7 +295,7 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
     from antmorph.exec import SerialExecutor
 
     db = str(tmp_path / "runs.db")
-    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
+    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
                        episode_steps=15, merge_at=(1,))  # fmt: skip
 
     def stop_after_the_first(report) -> None:  # Ctrl-C once generation 0 is committed
@@ -520,7 +520,7 @@ def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli)
     from antmorph.evolution.config import RunConfig
     from antmorph.exec import SerialExecutor
 
-    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
+    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
                        episode_steps=15, merge_at=(1,), checkpoint_every=2)  # fmt: skip
     with RunStore(database_url) as store, SerialExecutor() as executor:
         parent = loop.start(store, config, 3, executor, name="heb")

@@ -31,7 +31,7 @@ protocols (and port versions) existed, those on port version 2 with antmorph 0.3
 introduced it. Old runs must replay on their own port exactly as they were trained."""
 
 _DEMO_MERGE = get_preset("demo").replace(generations=3, popsize=8, episode_steps=40, merge_at=(2,))
-_SMALL_STATIC_NOISY = RunConfig(
+_SMALL_STATIC_NOISY = RunConfig.of(
     "static", hidden=(32, 16), input_noise=0.05, generations=2, popsize=8, episode_steps=250
 )
 REFERENCE_RUNS = {

@@ -188,7 +188,7 @@ KILLED_RUN = textwrap.dedent(
     from antmorph.evolution.config import RunConfig
     from antmorph.store import RunStore
 
-    config = RunConfig("hebbian", hidden=(4, 4), n_rules=16, generations=5, popsize=4,
+    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=5, popsize=4,
                        episode_steps=20, merge_at=(3,), checkpoint_every=2)
 
     def wait_after_second(report):  # called once the generation is committed

@@ -272,7 +272,7 @@ def presets():
         table.add_column(column)
     for name, config in PRESETS.items():
         table.add_row(name, config.model, config.training_protocol, str(config.generations),
-                      str(config.popsize), ",".join(map(str, config.merge_at)) or "-",
+                      str(config.es.popsize), ",".join(map(str, config.merge_at)) or "-",
                       config.description)  # fmt: skip
     Console().print(table)
 

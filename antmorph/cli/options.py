@@ -84,7 +84,7 @@ class Number(click.ParamType):
 
 def count(low: int = 1, high: int | None = None) -> Integer:
     """A count option's type: ASCII digits, at least ``low``, at most a run's largest count."""
-    from antmorph.evolution.config import MAX_COUNT
+    from antmorph.text import MAX_COUNT
 
     return Integer(low, MAX_COUNT if high is None else high)
 
@@ -306,7 +306,7 @@ class MergeAt(click.ParamType):
     name = "GENERATIONS"
 
     def convert(self, value, param, ctx):
-        from antmorph.evolution.config import parse_setting
+        from antmorph.cli.settings import parse_setting
 
         if isinstance(value, tuple):
             return value
@@ -322,7 +322,7 @@ MERGE_AT = MergeAt()
 
 
 def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
-    from antmorph.evolution.config import parse_setting
+    from antmorph.cli.settings import parse_setting
 
     settings: dict[str, Any] = {}
     for item in values:
@@ -371,7 +371,7 @@ FILE_KEYS = ("preset", "seed", "name")
 def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(settings, {preset, seed, name}) from a TOML file of top-level keys, every value checked
     as --set checks it."""
-    from antmorph.evolution.config import coerce_setting, setting_names
+    from antmorph.cli.settings import coerce_setting, setting_names
 
     try:
         import tomllib

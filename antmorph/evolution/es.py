@@ -28,6 +28,7 @@ last bits of a sum):
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -36,6 +37,7 @@ import numpy as np
 
 from antmorph.evolution import seeding
 from antmorph.evolution.seeding import Purpose
+from antmorph.text import MAX_COUNT, shown
 
 INIT_MEAN_KEY = 0  # the mean is stream (INIT, 0); other initial draws take other keys of INIT
 
@@ -128,10 +130,16 @@ class Told(NamedTuple):
 
 
 @dataclass(frozen=True)
-class OpenES:
-    """Static configuration; paper settings (Pedersen & Risi 2021) as defaults."""
+class ESSettings:
+    """What a run chooses of OpenAI-ES: the population and the schedules of σ and the learning
+    rate, with the paper's values (Pedersen & Risi 2021) as defaults. One value, kept inside a
+    run's ``RunConfig`` (:mod:`antmorph.evolution.config`), which stores these fields flat.
 
-    seed: int
+    Validated here, once: a step size and a learning rate above 0, decays that shrink them (a
+    factor in (0, 1]) to a limit between 0 and the start, no negative weight decay, and an even
+    population (mirrored pairs).
+    """
+
     popsize: int = 500
     sigma_init: float = 0.1
     sigma_decay: float = 0.999
@@ -140,13 +148,55 @@ class OpenES:
     learning_rate_decay: float = 0.9999
     learning_rate_limit: float = 0.001
     weight_decay: float = 0.0
+
+    def __post_init__(self) -> None:
+        for ok, message in self.checks():
+            if not ok:
+                raise ValueError(message)
+
+    def checks(self) -> list[tuple[bool, str]]:
+        """(whether it holds, what to say if not) for every rule, in the order they are told."""
+
+        def finite(value) -> bool:
+            return isinstance(value, (int, float)) and math.isfinite(value)
+
+        def check(name: str, ok: bool, words: str) -> tuple[bool, str]:
+            value = getattr(self, name)
+            return finite(value) and ok, f"{name} must be {words}, got {shown(value)}"
+
+        popsize = self.popsize
+        in_range = isinstance(popsize, int) and 2 <= popsize <= MAX_COUNT
+        return [
+            (in_range, f"popsize must be 2 … {MAX_COUNT:,}, got {shown(popsize)}"
+             + (" (too large)" if in_range is False and isinstance(popsize, int)
+                and popsize > MAX_COUNT else "")),
+            (not in_range or popsize % 2 == 0,
+             f"popsize must be even (mirrored pairs), got {shown(popsize)}"),
+            check("sigma_init", self.sigma_init > 0, "> 0"),
+            check("sigma_decay", 0 < self.sigma_decay <= 1, "in (0, 1]"),
+            check("sigma_limit", 0 <= self.sigma_limit <= self.sigma_init,
+                  f"in [0, sigma_init = {self.sigma_init:g}]"),
+            check("learning_rate", self.learning_rate > 0, "> 0"),
+            check("learning_rate_decay", 0 < self.learning_rate_decay <= 1, "in (0, 1]"),
+            check("learning_rate_limit", 0 <= self.learning_rate_limit <= self.learning_rate,
+                  f"in [0, learning_rate = {self.learning_rate:g}]"),
+            check("weight_decay", self.weight_decay >= 0, ">= 0"),
+        ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class OpenES:
+    """The algorithm: a seed and a run's settings; estool's Adam constants fixed."""
+
+    seed: int
+    settings: ESSettings = ESSettings()
     beta1: float = 0.99  # estool's Adam, not the usual 0.9
     beta2: float = 0.999
     epsilon: float = 1e-8
 
-    def __post_init__(self) -> None:
-        if self.popsize < 2 or self.popsize % 2:
-            raise ValueError(f"mirrored sampling needs an even population >= 2, got {self.popsize}")
+    @property
+    def popsize(self) -> int:
+        return self.settings.popsize
 
     def init(
         self, n_params: int | None = None, *, init_std: float = 0.0, mean: np.ndarray | None = None
@@ -161,7 +211,8 @@ class OpenES:
             raise ValueError(f"mean of size {np.size(mean)} given for {n_params} parameters")
         mean = np.array(mean, dtype=float).ravel()
         zeros = np.zeros_like(mean)
-        return ESState(mean, zeros, zeros.copy(), 0, self.sigma_init, self.learning_rate, 0)
+        settings = self.settings
+        return ESState(mean, zeros, zeros.copy(), 0, settings.sigma_init, settings.learning_rate, 0)
 
     def ask(self, state: ESState) -> np.ndarray:
         """All candidates of the generation, (popsize × n); workers use :func:`candidate`."""
@@ -177,8 +228,8 @@ class OpenES:
         if fitness.shape != (self.popsize,):
             raise ValueError(f"expected {self.popsize} fitness values, got shape {fitness.shape}")
         reward, nonfinite = centered_ranks(fitness)
-        if self.weight_decay > 0:
-            reward += -self.weight_decay * self._mean_squares(state)
+        if self.settings.weight_decay > 0:
+            reward += -self.settings.weight_decay * self._mean_squares(state)
         z = (reward - np.mean(reward)) / np.std(reward)  # float32, as in estool
         half = self.popsize // 2
         gradient = np.zeros_like(state.mean)  # εᵀz, pair k contributing ε_k·(z_k − z_{k+half})
@@ -196,8 +247,9 @@ class OpenES:
         v = self.beta2 * state.v + (1 - self.beta2) * (g * g)
         step = -a * m / (np.sqrt(v) + self.epsilon)
         sigma, lr = state.sigma, state.learning_rate
-        sigma = sigma * self.sigma_decay if sigma > self.sigma_limit else sigma
-        lr = lr * self.learning_rate_decay if lr > self.learning_rate_limit else lr
+        s = self.settings
+        sigma = sigma * s.sigma_decay if sigma > s.sigma_limit else sigma
+        lr = lr * s.learning_rate_decay if lr > s.learning_rate_limit else lr
         return Told(ESState(state.mean + step, m, v, t, sigma, lr, state.generation + 1), nonfinite)
 
     def resize(self, state: ESState, mean: np.ndarray, *, fresh: bool = False) -> ESState:

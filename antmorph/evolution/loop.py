@@ -9,7 +9,6 @@ run is identical to one that never stopped.
 
 from __future__ import annotations
 
-import dataclasses
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -84,13 +83,8 @@ def finished_message(run: RunInfo) -> str:
 
 
 def es_of(config: RunConfig, seed: int) -> OpenES:
-    """The ES of a run: every OpenES setting the config names (the rest keep estool's values)."""
-    settings = {
-        f.name: getattr(config, f.name)
-        for f in dataclasses.fields(OpenES)
-        if f.name != "seed" and hasattr(config, f.name)
-    }
-    return OpenES(seed=seed, **settings)
+    """The ES of a run: its seed and its config's ES settings."""
+    return OpenES(seed=seed, settings=config.es)
 
 
 def spec_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> PolicySpec:

@@ -113,10 +113,11 @@ def segments(task: TaskInfo) -> list[Segment]:
     rules = task.spec.get("rules", spec.n_rules)
     parts, generation = [], start
     for merge_at in [g for g in config.merge_at if g > start] if width else []:
-        parts.append(Segment(merge_at - generation, config.popsize, rules * width, (rules, width)))
+        segment = Segment(merge_at - generation, config.es.popsize, rules * width, (rules, width))
+        parts.append(segment)
         generation, rules = merge_at, max(1, rules // 2)
     n_params = rules * width if width else spec.num_params
-    parts.append(Segment(config.generations - generation, config.popsize, n_params, None))
+    parts.append(Segment(config.generations - generation, config.es.popsize, n_params, None))
     return parts
 
 
@@ -173,7 +174,7 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
         evaluate(mean, 0)  # warm-up: numba's compile or cache load is not throughput
         steps, episodes, start = 0, 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
-            params = mean + config.sigma_init * rng.standard_normal(mean.size)
+            params = mean + config.es.sigma_init * rng.standard_normal(mean.size)
             steps += evaluate(params, episodes + 1).steps
             episodes += 1
         rates[network] = steps / (time.perf_counter() - start)
@@ -182,9 +183,9 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
 
 def measure_tell(popsize: int, n_params: int) -> float:
     """Seconds of one ES update at this population and parameter count (median of TELLS)."""
-    from antmorph.evolution.es import OpenES
+    from antmorph.evolution.es import ESSettings, OpenES
 
-    es = OpenES(seed=0, popsize=popsize)
+    es = OpenES(seed=0, settings=ESSettings(popsize=popsize))
     state = es.init(n_params, init_std=0.1)
     fitness = np.random.default_rng(0).normal(size=popsize)
     es.tell(state, fitness)
