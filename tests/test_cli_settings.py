@@ -187,7 +187,7 @@ def test_the_canonical_form_is_the_stored_form_of_every_release(name):
     from antmorph.store import config_hash
 
     path = Path(__file__).parent / "data" / f"{name}.sqlite"
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as connection:
+    with sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True) as connection:
         rows = connection.execute("SELECT config, config_hash FROM runs").fetchall()
     assert rows
     for text, stored_hash in rows:
