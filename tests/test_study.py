@@ -25,7 +25,7 @@ from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
 from antmorph.report.export import export_run
 from antmorph.store import RunStore
-from antmorph.study.tasks import StudyStore
+from antmorph.store.studies import StudyStore
 
 TINY = [
     "--scale", "quick", "--seeds", "0,1", "--models", "abcd,evolve-merge", "--protocol", "tiny",
@@ -350,7 +350,7 @@ def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
     start (which stayed a quarter too long)."""
     from antmorph.cli.study import _events
     from antmorph.evolution.loop import GenerationReport
-    from antmorph.study.tasks import TaskInfo
+    from antmorph.store.studies import TaskInfo
 
     class Reporter:
         completed = 0

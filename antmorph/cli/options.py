@@ -100,7 +100,7 @@ def run_ref(text: str) -> int | str:
 def _run_name(_ctx, _param, value: str | None) -> str | None:
     """``--name`` checked as the store checks it, before any database is opened or created:
     an empty name is refused, never taken to mean the default one."""
-    from antmorph.store.repository import _check_name  # the store's rule, one place
+    from antmorph.store.runs import _check_name  # the store's rule, one place
 
     if value is not None:
         try:
@@ -392,7 +392,7 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     if "seed" in extra and not 0 <= extra["seed"] <= MAX_SEED:
         raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {shown(extra['seed'])}")
     if "name" in extra:
-        from antmorph.store.repository import _check_name
+        from antmorph.store.runs import _check_name
 
         try:
             _check_name(extra["name"])

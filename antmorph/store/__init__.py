@@ -1,8 +1,17 @@
 """The run database: every run, generation, checkpoint, merge, assignment and evaluation.
 
 Open it with :class:`RunStore` (a path, a SQLAlchemy URL, or ``$ANTMORPH_DB`` /
-``./antmorph.db``); bring an older database forward with :func:`upgrade`. The schema and how to
-query it without antmorph are in ``docs/database.md``.
+``./antmorph.db``), its studies with :class:`StudyStore`; bring an older database forward with
+:func:`upgrade`. The schema and how to query it without antmorph are in ``docs/database.md``.
+
+The files: ``database.py`` (:class:`Database`: the engine, sessions and the one transaction
+policy), the repositories over it (``runs.py``: runs, generations, checkpoints, merges, sessions
+and holders; ``evaluations.py``: protocols and evaluations; ``admin.py``: rm, rename, tag,
+note, find, check, backup; ``studies.py``: studies and their tasks), ``repository.py``
+(:class:`RunStore`, the first three mixed into one class), ``models.py`` (the tables, as
+``...Row`` classes), ``records.py`` (what the store returns), ``schema.py`` (opening, checking and
+upgrading the schema), ``engine.py`` (URLs and connection settings), and the helpers ``arrays``,
+``integrity``, ``validity``, ``liveness``, ``provenance`` and ``errors``.
 """
 
 from __future__ import annotations
@@ -12,6 +21,7 @@ import os
 from sqlalchemy.engine import URL
 
 from antmorph.store.arrays import decode_array, decode_float64, encode_array, encode_float64
+from antmorph.store.database import Database
 from antmorph.store.engine import DATABASE_ENV, DEFAULT_DATABASE, database_url
 from antmorph.store.errors import (
     CorruptBlobError,
@@ -51,6 +61,14 @@ from antmorph.store.records import (
 )
 from antmorph.store.repository import DEFAULT_STALE_AFTER_S, RunStore
 from antmorph.store.schema import SCHEMA_VERSION, upgrade_database
+from antmorph.store.studies import (
+    StudyInfo,
+    StudyStore,
+    TaskInfo,
+    TaskLostError,
+    TaskState,
+    UnknownStudyError,
+)
 
 
 def upgrade(target: str | os.PathLike[str] | URL | None = None) -> tuple[int, int]:
@@ -68,6 +86,7 @@ __all__ = [
     "Checkpoint",
     "CorruptBlobError",
     "DamagedRecordError",
+    "Database",
     "DuplicateRunNameError",
     "EvaluationBatch",
     "EvaluationEpisode",
@@ -93,8 +112,14 @@ __all__ = [
     "SchemaTooOldError",
     "StoreError",
     "StoredProtocol",
+    "StudyInfo",
+    "StudyStore",
+    "TaskInfo",
+    "TaskLostError",
+    "TaskState",
     "UnknownMergeEventError",
     "UnknownRunError",
+    "UnknownStudyError",
     "collect_provenance",
     "config_hash",
     "database_url",

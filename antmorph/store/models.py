@@ -40,7 +40,7 @@ class Base(DeclarativeBase):
     }
 
 
-class Meta(Base):
+class MetaRow(Base):
     """One row: the schema version of the file and the antmorph that last wrote the schema.
 
     Its layout never changes, so any antmorph can tell an old database from a new one.
@@ -54,7 +54,7 @@ class Meta(Base):
     library_version: Mapped[str] = mapped_column(sa.String(32))
 
 
-class Run(Base):
+class RunRow(Base):
     """One evolution run, with where it came from (parent run, merge event) and how it ran."""
 
     __tablename__ = "runs"
@@ -86,16 +86,16 @@ class Run(Base):
     holder_start: Mapped[str | None] = mapped_column(sa.String(128))
     note: Mapped[str | None] = mapped_column(sa.Text)
 
-    tags: Mapped[list[RunTag]] = relationship(
-        lazy="selectin", order_by="RunTag.tag", cascade="all, delete-orphan"
+    tags: Mapped[list[RunTagRow]] = relationship(
+        lazy="selectin", order_by="RunTagRow.tag", cascade="all, delete-orphan"
     )
 
     @classmethod
-    def find_by_name(cls, session: Session, name: str) -> Run | None:
+    def find_by_name(cls, session: Session, name: str) -> RunRow | None:
         return session.scalars(sa.select(cls).where(cls.name == name)).one_or_none()
 
     @classmethod
-    def find(cls, session: Session, ref: int | str, *, for_update: bool = False) -> Run | None:
+    def find(cls, session: Session, ref: int | str, *, for_update: bool = False) -> RunRow | None:
         """By id (an int, or a str of digits: names are never all digits) or by name.
 
         ``for_update`` locks the row until the transaction ends (PostgreSQL; SQLite's write
@@ -112,7 +112,7 @@ class Run(Base):
     @classmethod
     def find_or_raise(
         cls, session: Session, ref: int | str, location: str, *, for_update: bool = False
-    ) -> Run:
+    ) -> RunRow:
         run = cls.find(session, ref, for_update=for_update)
         if run is None:
             raise UnknownRunError(cls._not_found(session, ref, location))
@@ -141,7 +141,7 @@ class Run(Base):
         return f"{message}; did you mean {' or '.join(shown(n) for n in close[:3])}?"
 
     @classmethod
-    def descendants(cls, session: Session, run_id: int) -> list[Run]:
+    def descendants(cls, session: Session, run_id: int) -> list[RunRow]:
         """Every run branched from this one, from its branches, and so on: one recursive query."""
         tree = sa.select(cls.id).where(cls.parent_run_id == run_id).cte("tree", recursive=True)
         child = aliased(cls)
@@ -154,19 +154,19 @@ class Run(Base):
         """Runs with their last generation and best mean fitness: one statement, two index
         seeks per run (the primary key and ``ix_generations_run_mean``), never a table scan."""
         last_generation = (
-            sa.select(sa.func.max(Generation.generation))
-            .where(Generation.run_id == cls.id)
+            sa.select(sa.func.max(GenerationRow.generation))
+            .where(GenerationRow.run_id == cls.id)
             .scalar_subquery()
         )
         best_mean = (
-            sa.select(sa.func.max(Generation.fitness_mean))
-            .where(Generation.run_id == cls.id)
+            sa.select(sa.func.max(GenerationRow.fitness_mean))
+            .where(GenerationRow.run_id == cls.id)
             .scalar_subquery()
         )
         return sa.select(cls, last_generation, best_mean).order_by(cls.id)
 
     @classmethod
-    def ancestors(cls, session: Session, run_id: int) -> list[Run]:
+    def ancestors(cls, session: Session, run_id: int) -> list[RunRow]:
         """The parent chain, parent first: one recursive query."""
         chain = (
             sa.select(cls.parent_run_id.label("id"), sa.literal(1).label("depth"))
@@ -181,11 +181,11 @@ class Run(Base):
         return list(session.scalars(query))
 
     @classmethod
-    def children(cls, session: Session, run_id: int) -> list[Run]:
+    def children(cls, session: Session, run_id: int) -> list[RunRow]:
         return list(session.scalars(sa.select(cls).where(cls.parent_run_id == run_id)))
 
 
-class RunTag(Base):
+class RunTagRow(Base):
     """A label on a run (``antmorph tag``); ``antmorph runs --tag`` selects by it."""
 
     __tablename__ = "run_tags"
@@ -194,7 +194,7 @@ class RunTag(Base):
     tag: Mapped[str] = mapped_column(sa.String(64), primary_key=True, index=True)
 
 
-class RunSession(Base):
+class RunSessionRow(Base):
     """One process's stint on a run (schema 5): how it began (``start``, ``resume``, ``branch``),
     when, the first generation it computed and the provenance it ran with. A run made before
     schema 5 has one row from its stored provenance; its earlier resumes were not recorded.
@@ -214,12 +214,12 @@ class RunSession(Base):
     provenance: Mapped[dict[str, Any]]
 
     @classmethod
-    def of_run(cls, session: Session, run_id: int) -> list[RunSession]:
+    def of_run(cls, session: Session, run_id: int) -> list[RunSessionRow]:
         query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.id)
         return list(session.scalars(query))
 
 
-class Generation(Base):
+class GenerationRow(Base):
     """One generation of a run: every individual's fitness and the summary of the curves.
 
     The summaries are over the finite fitnesses (NULL when there is none); ``nonfinite_count``
@@ -258,7 +258,7 @@ class Generation(Base):
         session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
 
 
-class RuleAssignment(Base):
+class RuleAssignmentRow(Base):
     """Which rule each connection uses: version 0 at run start, one more per merge."""
 
     __tablename__ = "rule_assignments"
@@ -272,7 +272,7 @@ class RuleAssignment(Base):
     rule_index_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
-    def latest(cls, session: Session, run_id: int) -> RuleAssignment | None:
+    def latest(cls, session: Session, run_id: int) -> RuleAssignmentRow | None:
         query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.version.desc()).limit(1)
         return session.scalars(query).first()
 
@@ -281,7 +281,7 @@ class RuleAssignment(Base):
         session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
 
 
-class Checkpoint(Base):
+class CheckpointRow(Base):
     """The ES state after a generation (merge included), enough to resume exactly.
 
     Each run keeps a rolling latest (``kept`` NULL, replaced every generation) and the snapshots
@@ -303,10 +303,10 @@ class Checkpoint(Base):
     state: Mapped[bytes]
     state_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
-    rule_assignment: Mapped[RuleAssignment | None] = relationship(lazy="joined")
+    rule_assignment: Mapped[RuleAssignmentRow | None] = relationship(lazy="joined")
 
     @classmethod
-    def latest(cls, session: Session, run_id: int) -> Checkpoint | None:
+    def latest(cls, session: Session, run_id: int) -> CheckpointRow | None:
         query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.generation.desc()).limit(1)
         return session.scalars(query).first()
 
@@ -320,7 +320,7 @@ class Checkpoint(Base):
         session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
 
 
-class MergeEvent(Base):
+class MergeEventRow(Base):
     """A K-Means merge of the rule table; its post-merge checkpoint is a point to branch from."""
 
     __tablename__ = "merge_events"
@@ -343,14 +343,14 @@ class MergeEvent(Base):
     rule_table_after_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
-    def find_or_raise(cls, session: Session, event_id: int, location: str) -> MergeEvent:
+    def find_or_raise(cls, session: Session, event_id: int, location: str) -> MergeEventRow:
         event = session.get(cls, event_id)
         if event is None:
             raise UnknownMergeEventError(f"no merge event with id {event_id} in {location}")
         return event
 
     @classmethod
-    def of_run(cls, session: Session, run_id: int) -> list[MergeEvent]:
+    def of_run(cls, session: Session, run_id: int) -> list[MergeEventRow]:
         query = sa.select(cls).where(cls.run_id == run_id).order_by(cls.generation)
         return list(session.scalars(query))
 
@@ -359,7 +359,7 @@ class MergeEvent(Base):
         session.execute(sa.delete(cls).where(cls.run_id == run_id, cls.generation > generation))
 
 
-class EvaluationProtocol(Base):
+class EvaluationProtocolRow(Base):
     """A named evaluation protocol: which bodies, how many episodes each, how long, which task.
 
     ``definition`` is the protocol as JSON (see :mod:`antmorph.evolution.evaluation`); a name
@@ -376,11 +376,11 @@ class EvaluationProtocol(Base):
     created_at: Mapped[float]
 
     @classmethod
-    def find_by_name(cls, session: Session, name: str) -> EvaluationProtocol | None:
+    def find_by_name(cls, session: Session, name: str) -> EvaluationProtocolRow | None:
         return session.scalars(sa.select(cls).where(cls.name == name)).one_or_none()
 
 
-class EvaluationBatch(Base):
+class EvaluationBatchRow(Base):
     """One `antmorph evaluate` of a run's ES mean (of one generation): the protocol it asked
     for and the episode length. Episodes are keyed by (run, generation, episode length, body,
     task, episode index), whatever batch stored them: a rerun adds only what is missing.
@@ -400,7 +400,7 @@ class EvaluationBatch(Base):
     max_steps: Mapped[int | None]
 
 
-class Evaluation(Base):
+class EvaluationRow(Base):
     """One evaluation episode: its score, the summed reward terms and its length.
 
     The float columns are nullable only because SQLite stores NaN as NULL; they read back as NaN.
@@ -431,8 +431,8 @@ class Evaluation(Base):
         """Every episode of every batch of a run, in the order they were recorded: one query."""
         query = (
             sa.select(*cls.__table__.columns)
-            .join(EvaluationBatch, EvaluationBatch.id == cls.batch_id)
-            .where(EvaluationBatch.run_id == run_id)
+            .join(EvaluationBatchRow, EvaluationBatchRow.id == cls.batch_id)
+            .where(EvaluationBatchRow.run_id == run_id)
             .order_by(cls.id)
         )
         return list(session.execute(query))
@@ -444,11 +444,11 @@ class Evaluation(Base):
         """(ankles, task, episode) of every episode stored for this ES mean and episode length."""
         query = (
             sa.select(cls.ankle_fl, cls.ankle_fr, cls.ankle_bl, cls.ankle_br, cls.task, cls.episode)
-            .join(EvaluationBatch, EvaluationBatch.id == cls.batch_id)
+            .join(EvaluationBatchRow, EvaluationBatchRow.id == cls.batch_id)
             .where(
-                EvaluationBatch.run_id == run_id,
-                EvaluationBatch.generation == generation,
-                EvaluationBatch.max_steps == max_steps,
+                EvaluationBatchRow.run_id == run_id,
+                EvaluationBatchRow.generation == generation,
+                EvaluationBatchRow.max_steps == max_steps,
             )
         )
         return {(tuple(row[:4]), row[4], row[5]) for row in session.execute(query)}
@@ -460,7 +460,7 @@ STUDY_TASK_KINDS = ("run", "branch", "evaluate", "report")
 STUDY_TASK_STATES = ("PENDING", "RUNNING", "DONE", "FAILED")
 
 
-class Study(Base):
+class StudyRow(Base):
     """A named plan (``antmorph study create``): its settings as given, the hash of the task
     list they produced (a second create of the name must produce the same list), and this
     machine's measured throughput once `study plan` has measured it."""
@@ -475,12 +475,12 @@ class Study(Base):
     created_at: Mapped[float]
     throughput: Mapped[dict[str, Any] | None]
 
-    tasks: Mapped[list[StudyTask]] = relationship(
-        lazy="raise", order_by="StudyTask.position", cascade="all, delete-orphan"
+    tasks: Mapped[list[StudyTaskRow]] = relationship(
+        lazy="raise", order_by="StudyTaskRow.position", cascade="all, delete-orphan"
     )
 
 
-class StudyTask(Base):
+class StudyTaskRow(Base):
     """One task of a study: a run, a branch, an evaluation or the report, with its exact spec.
 
     ``claim`` counts claims: a process takes a task with ``UPDATE … WHERE claim = <seen>``, so of
@@ -516,7 +516,7 @@ class StudyTask(Base):
     error: Mapped[str | None] = mapped_column(sa.Text)
 
 
-class StudyTaskDependency(Base):
+class StudyTaskDependencyRow(Base):
     """``task_id`` waits for ``depends_on_id`` to be DONE, or, with ``merge_generation``, only
     for that task's run to have committed its merge after that generation (a branch starts from
     the merge, not from the end of its parent)."""

@@ -40,16 +40,16 @@ from antmorph.store.errors import (
 )
 from antmorph.store.models import (
     Base,
-    EvaluationBatch,
-    EvaluationProtocol,
-    MergeEvent,
-    Meta,
-    Run,
-    RunSession,
-    RunTag,
-    Study,
-    StudyTask,
-    StudyTaskDependency,
+    EvaluationBatchRow,
+    EvaluationProtocolRow,
+    MergeEventRow,
+    MetaRow,
+    RunRow,
+    RunSessionRow,
+    RunTagRow,
+    StudyRow,
+    StudyTaskDependencyRow,
+    StudyTaskRow,
 )
 from antmorph.text import command
 
@@ -62,7 +62,7 @@ def _add_evaluation_protocols(connection: sa.Connection) -> None:
     length, each episode its task. Old batches did not record their episode length, so they
     keep NULL there (shown apart, never counted in a protocol); the task of an old episode
     follows from its body, as antmorph 0.1 chose it."""
-    EvaluationProtocol.__table__.create(connection)
+    EvaluationProtocolRow.__table__.create(connection)
     for statement in (
         "ALTER TABLE evaluation_batches ADD COLUMN protocol_id INTEGER "
         "REFERENCES evaluation_protocols (id)",
@@ -77,7 +77,7 @@ def _add_evaluation_protocols(connection: sa.Connection) -> None:
 def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
     """Schema 2 → 3: each run's holder (host, pid, process start) and note, run tags, and a
     CRC-32 beside every blob, computed here for every blob already stored."""
-    RunTag.__table__.create(connection)
+    RunTagRow.__table__.create(connection)
     for column in (
         "holder_host VARCHAR(255)", "holder_pid INTEGER", "holder_start VARCHAR(128)",
         "note TEXT",
@@ -101,11 +101,18 @@ def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
 def _add_studies(connection: sa.Connection) -> None:
     """Schema 3 → 4: studies, their tasks and the tasks' dependencies (antmorph study); new
     tables only, nothing already stored changes."""
-    for model in (Study, StudyTask, StudyTaskDependency):
+    for model in (StudyRow, StudyTaskRow, StudyTaskDependencyRow):
         model.__table__.create(connection)
 
 
-NEVER_REUSED_TABLES = (Run, MergeEvent, EvaluationProtocol, EvaluationBatch, Study, StudyTask)
+NEVER_REUSED_TABLES = (
+    RunRow,
+    MergeEventRow,
+    EvaluationProtocolRow,
+    EvaluationBatchRow,
+    StudyRow,
+    StudyTaskRow,
+)
 """The tables whose ids users see or type, rebuilt with ``AUTOINCREMENT`` by the schema 5
 upgrade of a SQLite file (:mod:`antmorph.store.models`)."""
 
@@ -123,7 +130,7 @@ def _keep_ids_and_sessions(connection: sa.Connection) -> None:
     if connection.dialect.name == "sqlite":
         for model in NEVER_REUSED_TABLES:
             _rebuild_sqlite_table(connection, model.__table__)
-    RunSession.__table__.create(connection)
+    RunSessionRow.__table__.create(connection)
     connection.exec_driver_sql(
         "INSERT INTO run_sessions (run_id, kind, generation, recorded_at, provenance) "
         "SELECT r.id, CASE WHEN r.branched_from_merge_id IS NULL THEN 'start' ELSE 'branch' END, "
@@ -165,7 +172,7 @@ MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
 
-_META_QUERY = f"SELECT schema_version, library_version FROM {Meta.__tablename__} WHERE id = 1"
+_META_QUERY = f"SELECT schema_version, library_version FROM {MetaRow.__tablename__} WHERE id = 1"
 
 
 @dataclass(frozen=True)
@@ -231,8 +238,8 @@ def upgrade_database(url: URL) -> tuple[int, int]:
                     raise StoreError(f"no upgrade from schema {version} of {location}")
                 MIGRATIONS[version](connection)
             connection.execute(
-                sa.update(Meta)
-                .where(Meta.id == 1)
+                sa.update(MetaRow)
+                .where(MetaRow.id == 1)
                 .values(schema_version=SCHEMA_VERSION, library_version=__version__)
             )
             _require_foreign_keys(connection, location)
@@ -347,12 +354,12 @@ def _state_from(
     tables = {name for name in tables if not name.startswith("sqlite_")}
     if not tables:
         return SchemaState(None)
-    meta = read_meta() if Meta.__tablename__ in tables else None
+    meta = read_meta() if MetaRow.__tablename__ in tables else None
     if meta is None:
         shown = ", ".join(sorted(tables)[:5])
         raise NotAnAntmorphDatabaseError(
             f"{location} is not an antmorph database (it has tables {shown} and no "
-            f"{Meta.__tablename__}); it was left untouched"
+            f"{MetaRow.__tablename__}); it was left untouched"
         )
     return SchemaState(int(meta[0]), str(meta[1]))
 
@@ -367,7 +374,7 @@ def _initialize(engine: Engine, location: str) -> SchemaState:
         if state.schema_version is None:
             Base.metadata.create_all(connection)
             connection.execute(
-                sa.insert(Meta).values(
+                sa.insert(MetaRow).values(
                     id=1, schema_version=SCHEMA_VERSION, library_version=__version__
                 )
             )

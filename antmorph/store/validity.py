@@ -30,7 +30,13 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
 from antmorph.store import arrays
-from antmorph.store.models import Checkpoint, Generation, MergeEvent, RuleAssignment, Run
+from antmorph.store.models import (
+    CheckpointRow,
+    GenerationRow,
+    MergeEventRow,
+    RuleAssignmentRow,
+    RunRow,
+)
 
 JSON_COLUMNS: dict[str, tuple[str, ...]] = {
     "runs": ("config", "provenance"),
@@ -47,8 +53,8 @@ generation, σ, lr; then 3 × n float64 (mean, Adam's m and v)."""
 ES_MAGIC = b"AMES"
 
 RUN_COLUMNS = (
-    Run.id, Run.name, Run.seed, sa.type_coerce(Run.config, sa.Text).label("config"),
-    Run.branched_from_merge_id,
+    RunRow.id, RunRow.name, RunRow.seed, sa.type_coerce(RunRow.config, sa.Text).label("config"),
+    RunRow.branched_from_merge_id,
 )  # fmt: skip
 """What :func:`run_problems` reads of each run: the config as stored, parsed here."""
 
@@ -118,13 +124,15 @@ class _Shapes:
     def __init__(self, session: Session, location: str, run: sa.Row, spec) -> None:
         self.session, self.location, self.run, self.spec = session, location, run, spec
         self.events = session.execute(
-            sa.select(MergeEvent.generation, MergeEvent.rules_before, MergeEvent.rules_after)
-            .where(MergeEvent.run_id == run.id)
-            .order_by(MergeEvent.generation)
+            sa.select(
+                MergeEventRow.generation, MergeEventRow.rules_before, MergeEventRow.rules_after
+            )
+            .where(MergeEventRow.run_id == run.id)
+            .order_by(MergeEventRow.generation)
         ).all()
         self.start_rules = spec.n_rules
         if run.branched_from_merge_id is not None:
-            parent = session.get(MergeEvent, run.branched_from_merge_id)
+            parent = session.get(MergeEventRow, run.branched_from_merge_id)
             self.start_rules = None if parent is None else parent.rules_after
 
     def problem(self, table: str, column: str, where: str, what: str) -> str:
@@ -149,9 +157,9 @@ class _Shapes:
 
     def fitness(self, popsize: int) -> Iterator[str]:
         query = (
-            sa.select(Generation.generation, sa.func.length(Generation.fitness))
-            .where(Generation.run_id == self.run.id)
-            .order_by(Generation.generation)
+            sa.select(GenerationRow.generation, sa.func.length(GenerationRow.fitness))
+            .where(GenerationRow.run_id == self.run.id)
+            .order_by(GenerationRow.generation)
         )
         for generation, size in self.session.execute(query):
             if size != 8 * popsize:
@@ -163,12 +171,12 @@ class _Shapes:
     def checkpoints(self) -> Iterator[str]:
         query = (
             sa.select(
-                Checkpoint.generation,
-                sa.func.length(Checkpoint.state),
-                sa.func.substr(Checkpoint.state, 1, ES_HEADER.size),
+                CheckpointRow.generation,
+                sa.func.length(CheckpointRow.state),
+                sa.func.substr(CheckpointRow.state, 1, ES_HEADER.size),
             )
-            .where(Checkpoint.run_id == self.run.id)
-            .order_by(Checkpoint.generation)
+            .where(CheckpointRow.run_id == self.run.id)
+            .order_by(CheckpointRow.generation)
         )
         for generation, size, head in self.session.execute(query):
             what = self._state_problem(generation, size, bytes(head or b""))
@@ -190,13 +198,13 @@ class _Shapes:
     def assignments(self) -> Iterator[str]:
         made_by = {event.generation: event.rules_after for event in self.events}
         keys = self.session.execute(
-            sa.select(RuleAssignment.id, RuleAssignment.version, RuleAssignment.generation)
-            .where(RuleAssignment.run_id == self.run.id)
-            .order_by(RuleAssignment.version)
+            sa.select(RuleAssignmentRow.id, RuleAssignmentRow.version, RuleAssignmentRow.generation)
+            .where(RuleAssignmentRow.run_id == self.run.id)
+            .order_by(RuleAssignmentRow.version)
         ).all()
         for key, version, generation in keys:
             blob = self.session.scalar(
-                sa.select(RuleAssignment.rule_index).where(RuleAssignment.id == key)
+                sa.select(RuleAssignmentRow.rule_index).where(RuleAssignmentRow.id == key)
             )
             rules = self.start_rules if generation is None else made_by.get(generation)
             where = f"assignment version {version} " + (
@@ -210,10 +218,10 @@ class _Shapes:
         width = self.spec.rule_width
         for event in self.events:
             row = self.session.execute(
-                sa.select(MergeEvent.cluster_sizes, MergeEvent.rule_table_before,
-                          MergeEvent.rule_table_after)
-                .where(MergeEvent.run_id == self.run.id,
-                       MergeEvent.generation == event.generation)
+                sa.select(MergeEventRow.cluster_sizes, MergeEventRow.rule_table_before,
+                          MergeEventRow.rule_table_after)
+                .where(MergeEventRow.run_id == self.run.id,
+                       MergeEventRow.generation == event.generation)
             ).one()  # fmt: skip
             expected = {
                 "rule_table_before": (event.rules_before, width),
@@ -268,4 +276,3 @@ def fitness_problem(sizes: list[int]) -> int | None:
         if size % 8 or size != sizes[0]:
             return index
     return None
-

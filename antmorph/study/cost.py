@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from antmorph.study.tasks import StudyInfo, TaskInfo
+from antmorph.store.studies import StudyInfo, TaskInfo
 
 MEASURE_S = 3.0
 """Seconds of episodes per network when `study plan` measures (after a short warm-up)."""

@@ -1,4 +1,18 @@
-"""The stored side of a study: create it from a plan, claim ready tasks, record how they end.
+"""The study repository: create a study from a plan, claim ready tasks, record how they end.
+
+:class:`StudyStore` (one per database, path or URL, or over a :class:`RunStore`'s or any
+:class:`~antmorph.store.database.Database`) offers:
+
+- :meth:`~StudyStore.create` (store a plan; the same plan again changes nothing),
+  :meth:`~StudyStore.get` (a :class:`StudyInfo` with every :class:`TaskInfo`),
+  :meth:`~StudyStore.names`, :meth:`~StudyStore.set_throughput`,
+  :meth:`~StudyStore.set_report_dir`, :meth:`~StudyStore.retry_failed`;
+- :meth:`~StudyStore.claim` (take the first free task whose dependencies are met),
+  :meth:`~StudyStore.heartbeat`, and how a claimed task ends: :meth:`~StudyStore.finish`
+  (DONE), :meth:`~StudyStore.release` (back to PENDING), :meth:`~StudyStore.fail` (FAILED);
+  a task taken over meanwhile is :class:`TaskLostError`.
+
+A task is in one :class:`TaskState`, stored as its string (PENDING, RUNNING, DONE, FAILED).
 
 Claiming is safe with any number of `study run` processes on any number of machines sharing one
 database: a process reads the study's tasks, picks the first free one whose dependencies are met,
@@ -13,25 +27,49 @@ never taken.
 from __future__ import annotations
 
 import difflib
+import enum
+import os
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
-from sqlalchemy.exc import SQLAlchemyError
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.engine import URL
+from sqlalchemy.orm import Session
 
-from antmorph.store import DEFAULT_STALE_AFTER_S, StoreError
 from antmorph.store import liveness as live
-from antmorph.store.engine import database_url, describe
-from antmorph.store.models import MergeEvent, Run, Study, StudyTask, StudyTaskDependency
-from antmorph.store.schema import open_database
-from antmorph.study.plan import Plan
-from antmorph.text import command, shown
+from antmorph.store.database import Database
+from antmorph.store.errors import StoreError
+from antmorph.store.models import (
+    MergeEventRow,
+    RunRow,
+    StudyRow,
+    StudyTaskDependencyRow,
+    StudyTaskRow,
+)
+from antmorph.store.runs import DEFAULT_STALE_AFTER_S, RunRepository
 
-PENDING, RUNNING, DONE, FAILED = "PENDING", "RUNNING", "DONE", "FAILED"
+if TYPE_CHECKING:
+    from antmorph.study.plan import Plan
+
+
+class TaskState(str, enum.Enum):
+    """Where a study task is; the value is what ``study_tasks.state`` stores. A member equals its
+    string (``TaskState.DONE == "DONE"``) and prints as it."""
+
+    PENDING = "PENDING"
+    RUNNING = "RUNNING"
+    DONE = "DONE"
+    FAILED = "FAILED"
+
+    def __str__(self) -> str:
+        return self.value
+
+    def __format__(self, spec: str) -> str:
+        return format(self.value, spec)
+
+
+PENDING, RUNNING, DONE, FAILED = TaskState
 
 
 class UnknownStudyError(StoreError):
@@ -49,7 +87,7 @@ class TaskInfo:
     kind: str
     spec: dict[str, Any]
     cost_steps: int
-    state: str
+    state: TaskState
     claim: int
     holder: str | None
     attempts: int
@@ -71,8 +109,7 @@ class StudyInfo:
     tasks: tuple[TaskInfo, ...]
 
     def counts(self) -> dict[str, int]:
-        states = [PENDING, RUNNING, DONE, FAILED]
-        return {state: sum(task.state == state for task in self.tasks) for state in states}
+        return {state.value: sum(task.state == state for task in self.tasks) for state in TaskState}
 
     @property
     def done(self) -> bool:
@@ -80,17 +117,30 @@ class StudyInfo:
 
 
 class StudyStore:
-    """The studies of one database (path or URL), opened as :class:`RunStore` opens it."""
+    """The studies of one database, opened as :class:`RunStore` opens it (never created).
 
-    def __init__(self, target, *, stale_after_s: float = DEFAULT_STALE_AFTER_S) -> None:
-        self.url = database_url(target)
-        self.location = describe(self.url)
+    ``target`` is a path or URL (its own :class:`~antmorph.store.database.Database`, closed
+    with the StudyStore), or a :class:`~antmorph.store.database.Database` or a store over one
+    (a :class:`RunStore`), whose database it shares and leaves open.
+    """
+
+    def __init__(
+        self,
+        target: str | os.PathLike[str] | URL | Database | RunRepository | None,
+        *,
+        stale_after_s: float = DEFAULT_STALE_AFTER_S,
+    ) -> None:
+        if isinstance(target, RunRepository):
+            target = target.db
+        self._owns_db = not isinstance(target, Database)
+        self.db = Database(target, create=False) if self._owns_db else target
+        self.url = self.db.url
+        self.location = self.db.location
         self.stale_after_s = stale_after_s
-        self._engine = open_database(self.url, create=False)
-        self._sessions = sessionmaker(self._engine, expire_on_commit=False)
 
     def close(self) -> None:
-        self._engine.dispose()
+        if self._owns_db:
+            self.db.close()
 
     def __enter__(self) -> StudyStore:
         return self
@@ -98,29 +148,15 @@ class StudyStore:
     def __exit__(self, *_exc: object) -> None:
         self.close()
 
-    @contextmanager
-    def _transaction(self) -> Iterator[Session]:
-        session = self._sessions()
-        try:
-            yield session
-            session.commit()
-        except SQLAlchemyError as error:
-            session.rollback()
-            reason = str(getattr(error, "orig", None) or error).strip().splitlines()
-            raise StoreError(f"database error in {self.location}: {reason[0]}") from error
-        except BaseException:
-            session.rollback()
-            raise
-        finally:
-            session.close()
-
     # -- the plan -------------------------------------------------------------------------------
 
     def create(self, plan: Plan) -> tuple[int, bool]:
         """Store the plan; (study id, whether it was new). The same plan again changes nothing;
         another plan under an existing name is a ValueError, with nothing written."""
-        with self._transaction() as session:
-            existing = session.scalars(sa.select(Study).where(Study.name == plan.name)).first()
+        with self.db.transaction() as session:
+            existing = session.scalars(
+                sa.select(StudyRow).where(StudyRow.name == plan.name)
+            ).first()
             if existing is not None:
                 if existing.plan_hash != plan.hash:
                     raise ValueError(
@@ -129,15 +165,15 @@ class StudyStore:
                         "name, or run the existing one"
                     )
                 return existing.id, False
-            study = Study(name=plan.name, settings=plan.settings, plan_hash=plan.hash,
+            study = StudyRow(name=plan.name, settings=plan.settings, plan_hash=plan.hash,
                           created_at=time.time(), throughput=None)  # fmt: skip
             session.add(study)
             session.flush()
             ids = {}
             for position, task in enumerate(plan.tasks):
-                row = StudyTask(
+                row = StudyTaskRow(
                     study_id=study.id, key=task.key, kind=task.kind, position=position,
-                    spec=task.spec, cost_steps=task.cost_steps, state=PENDING, claim=0,
+                    spec=task.spec, cost_steps=task.cost_steps, state=PENDING.value, claim=0,
                     attempts=0,
                 )  # fmt: skip
                 session.add(row)
@@ -145,28 +181,28 @@ class StudyStore:
                 ids[task.key] = row.id
             for task in plan.tasks:
                 for key, merge_generation in task.depends:
-                    session.add(StudyTaskDependency(
+                    session.add(StudyTaskDependencyRow(
                         task_id=ids[task.key], depends_on_id=ids[key],
                         merge_generation=merge_generation,
                     ))  # fmt: skip
             return study.id, True
 
     def get(self, name: str) -> StudyInfo:
-        with self._transaction() as session:
+        with self.db.transaction(write=False) as session:
             study = self._find(session, name)
             return self._info(session, study, time.time())
 
     def names(self) -> list[str]:
-        with self._transaction() as session:
-            return list(session.scalars(sa.select(Study.name).order_by(Study.id)))
+        with self.db.transaction(write=False) as session:
+            return list(session.scalars(sa.select(StudyRow.name).order_by(StudyRow.id)))
 
     def set_throughput(self, name: str, throughput: dict[str, Any]) -> None:
-        with self._transaction() as session:
+        with self.db.transaction() as session:
             self._find(session, name).throughput = throughput
 
     def set_report_dir(self, name: str, out: str) -> None:
         """Where the report task writes (a setting outside the plan's hash)."""
-        with self._transaction() as session:
+        with self.db.transaction() as session:
             study = self._find(session, name)
             study.settings = {**study.settings, "report_dir": out}
             for task in self._tasks(session, study.id):
@@ -174,11 +210,11 @@ class StudyStore:
                     task.spec = {**task.spec, "out": out}
 
     def retry_failed(self, name: str) -> int:
-        with self._transaction() as session:
+        with self.db.transaction() as session:
             study = self._find(session, name)
             failed = [t for t in self._tasks(session, study.id) if t.state == FAILED]
             for task in failed:
-                task.state, task.error = PENDING, None
+                task.state, task.error = PENDING.value, None
             return len(failed)
 
     # -- claiming and finishing -----------------------------------------------------------------
@@ -187,7 +223,7 @@ class StudyStore:
         """Take the first free task whose dependencies are met; None if there is none now."""
         holder = live.this_process()
         while True:
-            with self._transaction() as session:
+            with self.db.transaction() as session:
                 now = time.time()
                 tasks = self._tasks(session, study_id)
                 depends = self._depends(session, study_id)
@@ -200,27 +236,34 @@ class StudyStore:
                     return None
                 seen = chosen.claim
                 changed = session.execute(
-                    sa.update(StudyTask)
-                    .where(StudyTask.id == chosen.id, StudyTask.claim == seen)
-                    .values(state=RUNNING, claim=seen + 1, attempts=StudyTask.attempts + 1,
-                            holder_host=holder.host, holder_pid=holder.pid,
-                            holder_start=holder.start, heartbeat_at=now, started_at=now,
-                            error=None)  # fmt: skip
+                    sa.update(StudyTaskRow)
+                    .where(StudyTaskRow.id == chosen.id, StudyTaskRow.claim == seen)
+                    .values(
+                        state=RUNNING.value,
+                        claim=seen + 1,
+                        attempts=StudyTaskRow.attempts + 1,
+                        holder_host=holder.host,
+                        holder_pid=holder.pid,
+                        holder_start=holder.start,
+                        heartbeat_at=now,
+                        started_at=now,
+                        error=None,
+                    )  # fmt: skip
                     .execution_options(synchronize_session=False)
                 ).rowcount
                 if changed == 1:
-                    row = session.get(StudyTask, chosen.id, populate_existing=True)
+                    row = session.get(StudyTaskRow, chosen.id, populate_existing=True)
                     return self._task_info(row, depends, now)
             # another process took it between our read and our write: look again
 
     def heartbeat(self, tasks: list[TaskInfo]) -> None:
         if not tasks:
             return
-        with self._transaction() as session:
+        with self.db.transaction() as session:
             for task in tasks:
                 session.execute(
-                    sa.update(StudyTask)
-                    .where(StudyTask.id == task.id, StudyTask.claim == task.claim)
+                    sa.update(StudyTaskRow)
+                    .where(StudyTaskRow.id == task.id, StudyTaskRow.claim == task.claim)
                     .values(heartbeat_at=time.time())
                     .execution_options(synchronize_session=False)
                 )
@@ -235,12 +278,12 @@ class StudyStore:
     def fail(self, task: TaskInfo, error: str) -> None:
         self._end(task, FAILED, error)
 
-    def _end(self, task: TaskInfo, state: str, error: str | None = None) -> None:
-        with self._transaction() as session:
+    def _end(self, task: TaskInfo, state: TaskState, error: str | None = None) -> None:
+        with self.db.transaction() as session:
             changed = session.execute(
-                sa.update(StudyTask)
-                .where(StudyTask.id == task.id, StudyTask.claim == task.claim)
-                .values(state=state, error=error, holder_host=None, holder_pid=None,
+                sa.update(StudyTaskRow)
+                .where(StudyTaskRow.id == task.id, StudyTaskRow.claim == task.claim)
+                .values(state=state.value, error=error, holder_host=None, holder_pid=None,
                         holder_start=None, finished_at=time.time() if state == DONE else None)
                 .execution_options(synchronize_session=False)
             ).rowcount  # fmt: skip
@@ -251,10 +294,12 @@ class StudyStore:
 
     # -- helpers --------------------------------------------------------------------------------
 
-    def _find(self, session: Session, name: str) -> Study:
-        study = session.scalars(sa.select(Study).where(Study.name == name)).first()
+    def _find(self, session: Session, name: str) -> StudyRow:
+        from antmorph.text import command, shown
+
+        study = session.scalars(sa.select(StudyRow).where(StudyRow.name == name)).first()
         if study is None:
-            names = list(session.scalars(sa.select(Study.name).order_by(Study.id)))
+            names = list(session.scalars(sa.select(StudyRow.name).order_by(StudyRow.id)))
             close = difflib.get_close_matches(name, names, n=1)
             maybe = f"; did you mean {shown(close[0])}?" if close else ""
             hint = command("study", "create", name)
@@ -263,32 +308,32 @@ class StudyStore:
                                     f"{', '.join(names) or 'none'}){maybe}{create}")  # fmt: skip
         return study
 
-    def _tasks(self, session: Session, study_id: int) -> list[StudyTask]:
-        query = sa.select(StudyTask).where(StudyTask.study_id == study_id)
-        return list(session.scalars(query.order_by(StudyTask.position)))
+    def _tasks(self, session: Session, study_id: int) -> list[StudyTaskRow]:
+        query = sa.select(StudyTaskRow).where(StudyTaskRow.study_id == study_id)
+        return list(session.scalars(query.order_by(StudyTaskRow.position)))
 
     def _depends(self, session: Session, study_id: int) -> dict[int, list[tuple[int, int | None]]]:
         query = (
-            sa.select(StudyTaskDependency)
-            .join(StudyTask, StudyTask.id == StudyTaskDependency.task_id)
-            .where(StudyTask.study_id == study_id)
+            sa.select(StudyTaskDependencyRow)
+            .join(StudyTaskRow, StudyTaskRow.id == StudyTaskDependencyRow.task_id)
+            .where(StudyTaskRow.study_id == study_id)
         )
         depends: dict[int, list[tuple[int, int | None]]] = {}
         for row in session.scalars(query):
             depends.setdefault(row.task_id, []).append((row.depends_on_id, row.merge_generation))
         return depends
 
-    def _free(self, task: StudyTask, now: float) -> bool:
+    def _free(self, task: StudyTaskRow, now: float) -> bool:
         return task.state == PENDING or (task.state == RUNNING and self._dead(task, now))
 
-    def _dead(self, task: StudyTask, now: float) -> bool:
+    def _dead(self, task: StudyTaskRow, now: float) -> bool:
         holder = _holder(task)
         state = live.liveness(holder)
         if state is not live.Liveness.UNKNOWN:
             return state is live.Liveness.GONE
         return now - (task.heartbeat_at or 0.0) > self.stale_after_s
 
-    def _ready(self, session, task: StudyTask, tasks, depends) -> bool:
+    def _ready(self, session, task: StudyTaskRow, tasks, depends) -> bool:
         by_id = {t.id: t for t in tasks}
         for depends_on, merge_generation in depends.get(task.id, []):
             other = by_id[depends_on]
@@ -298,17 +343,17 @@ class StudyStore:
                 return False
         return True
 
-    def _info(self, session: Session, study: Study, now: float) -> StudyInfo:
+    def _info(self, session: Session, study: StudyRow, now: float) -> StudyInfo:
         depends, rows = self._depends(session, study.id), self._tasks(session, study.id)
         tasks = tuple(self._task_info(t, depends, now, rows) for t in rows)
         return StudyInfo(study.id, study.name, study.settings, study.plan_hash,
                          study.created_at, study.throughput, tasks)  # fmt: skip
 
-    def _task_info(self, row: StudyTask, depends, now: float, tasks=None) -> TaskInfo:
+    def _task_info(self, row: StudyTaskRow, depends, now: float, tasks=None) -> TaskInfo:
         keys = {t.id: t.key for t in tasks} if tasks is not None else {}
         holder = _holder(row)
         return TaskInfo(
-            row.id, row.key, row.kind, row.spec, row.cost_steps, row.state, row.claim,
+            row.id, row.key, row.kind, row.spec, row.cost_steps, TaskState(row.state), row.claim,
             None if holder is None else f"{holder.pid}@{holder.host}", row.attempts,
             row.started_at, row.finished_at, row.error,
             tuple(keys.get(d, str(d)) for d, _ in depends.get(row.id, [])),
@@ -316,18 +361,18 @@ class StudyStore:
         )  # fmt: skip
 
 
-def _merged(session: Session, task: StudyTask, merge_generation: int) -> bool:
+def _merged(session: Session, task: StudyTaskRow, merge_generation: int) -> bool:
     """Whether the run of ``task`` has committed its merge after ``merge_generation``
     generations (stored at generation index ``merge_generation - 1``)."""
     query = (
-        sa.select(MergeEvent.id)
-        .join(Run, Run.id == MergeEvent.run_id)
-        .where(Run.name == task.spec["name"], MergeEvent.generation == merge_generation - 1)
+        sa.select(MergeEventRow.id)
+        .join(RunRow, RunRow.id == MergeEventRow.run_id)
+        .where(RunRow.name == task.spec["name"], MergeEventRow.generation == merge_generation - 1)
     )
     return session.execute(query).first() is not None
 
 
-def _holder(task: StudyTask) -> live.Holder | None:
+def _holder(task: StudyTaskRow) -> live.Holder | None:
     if task.holder_pid is None or task.holder_host is None:
         return None
     return live.Holder(task.holder_host, task.holder_pid, task.holder_start)

@@ -1,0 +1,261 @@
+"""The admin repository: what ``antmorph rm``, ``rename``, ``tag``, ``note``, ``runs`` and
+``db check`` / ``db backup`` do to a database.
+
+:class:`AdminRepository` adds to :class:`~antmorph.store.runs.RunRepository`:
+
+- :meth:`~AdminRepository.delete_runs` (runs with their branches and everything stored for
+  them, in one transaction; a running run is refused and nothing is deleted);
+- :meth:`~AdminRepository.rename_run`, :meth:`~AdminRepository.tag_run`,
+  :meth:`~AdminRepository.note_run`;
+- :meth:`~AdminRepository.find_runs` (:meth:`~antmorph.store.runs.RunRepository.list_runs`
+  narrowed by state, preset, tags and a name pattern);
+- :meth:`~AdminRepository.check` (every problem in the database, one line each) and
+  :meth:`~AdminRepository.backup` (a consistent single-file copy of a SQLite database while
+  runs write).
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+import sqlite3
+import time
+from collections.abc import Collection, Sequence
+
+import sqlalchemy as sa
+
+from antmorph.store import integrity, validity
+from antmorph.store.engine import BUSY_TIMEOUT_S, open_sqlite_read_only, sqlite_file
+from antmorph.store.errors import InvalidRunNameError, RunInProgressError, StoreError
+from antmorph.store.models import (
+    CheckpointRow,
+    EvaluationBatchRow,
+    EvaluationRow,
+    GenerationRow,
+    MergeEventRow,
+    RuleAssignmentRow,
+    RunRow,
+    RunTagRow,
+)
+from antmorph.store.records import RunInfo, RunStatus, RunSummary
+from antmorph.store.runs import RunRepository, _check_name
+
+MAX_TAG_LENGTH = 64
+
+
+class AdminRepository(RunRepository):
+    """Deleting, renaming, labelling, finding, checking and backing up runs (module docstring)."""
+
+    def delete_runs(
+        self, refs: Sequence[int | str], *, confirmed: Collection[int] | None = None
+    ) -> list[RunInfo]:
+        """Delete runs, their branches (whose history starts in them) and everything stored for
+        them, in one transaction; returns what was deleted. A running run is refused (its
+        holder is alive on this host, or on another its heartbeat is fresh), and nothing is
+        deleted then. Other runs are not touched. ``confirmed``: the ids the user agreed to
+        delete; a branch started since is refused, not deleted unasked."""
+        now = time.time()
+        with self.db.transaction() as session:
+            doomed: dict[int, RunRow] = {}
+            for ref in refs:
+                run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
+                for member in (run, *RunRow.descendants(session, run.id)):
+                    doomed[member.id] = member
+            unasked = sorted(set(doomed) - set(confirmed)) if confirmed is not None else []
+            if unasked:
+                listed = ", ".join(f"{i} {doomed[i].name!r}" for i in unasked)
+                raise RunInProgressError(
+                    f"branched since you were asked: {listed}; nothing deleted (run the "
+                    "command again to be asked about every branch)"
+                )
+            for run in doomed.values():
+                if run.status == RunStatus.RUNNING.value:
+                    self._refuse_if_held(run, now, force=False, verb="delete")
+            deleted = [self._run_info(run, now) for run in sorted(doomed.values(), key=_id)]
+            ids = list(doomed)
+            batches = sa.select(EvaluationBatchRow.id).where(EvaluationBatchRow.run_id.in_(ids))
+            session.execute(sa.delete(EvaluationRow).where(EvaluationRow.batch_id.in_(batches)))
+            session.execute(
+                sa.update(RunRow)
+                .where(RunRow.id.in_(ids))
+                .values(parent_run_id=None, branched_from_merge_id=None)
+            )
+            for model in (EvaluationBatchRow, MergeEventRow, CheckpointRow, RuleAssignmentRow,
+                          GenerationRow, RunTagRow):  # fmt: skip
+                session.execute(sa.delete(model).where(model.run_id.in_(ids)))
+            session.execute(sa.delete(RunRow).where(RunRow.id.in_(ids)))
+            session.expunge_all()
+            return deleted
+
+    def rename_run(self, ref: int | str, name: str) -> RunInfo:
+        """Give a run a new (unique, not all-digit) name."""
+        _check_name(name)
+        with self.db.transaction() as session:
+            run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
+            if run.name != name:
+                self._require_free_name(session, name)
+                run.name = name
+            return self._run_info(run, time.time())
+
+    def tag_run(
+        self, ref: int | str, add: Sequence[str] = (), remove: Sequence[str] = ()
+    ) -> RunInfo:
+        """Add and remove labels on a run; returns it with its tags."""
+        for tag in add:
+            _check_tag(tag)
+        with self.db.transaction() as session:
+            run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
+            have = {tag.tag: tag for tag in run.tags}
+            for tag in remove:
+                if tag in have:
+                    run.tags.remove(have.pop(tag))
+            for tag in add:
+                if tag not in have:
+                    have[tag] = RunTagRow(tag=tag)
+                    run.tags.append(have[tag])
+            session.flush()
+            return self._run_info(run, time.time())
+
+    def note_run(self, ref: int | str, note: str | None) -> RunInfo:
+        """Set (or with ``None`` or "" clear) a run's free-text note."""
+        with self.db.transaction() as session:
+            run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
+            run.note = note or None
+            return self._run_info(run, time.time())
+
+    def find_runs(
+        self,
+        *,
+        states: Sequence[str] = (),
+        presets: Sequence[str] = (),
+        tags: Sequence[str] = (),
+        name: str | None = None,
+        damaged: list[str] | None = None,
+    ) -> list[RunSummary]:
+        """:meth:`list_runs` narrowed: any of ``states`` (STALE included) and ``presets``, every
+        one of ``tags``, and names matching the shell pattern ``name`` (``*``, ``?``, ``[…]``).
+        ``damaged`` as for :meth:`list_runs`."""
+        wanted = {state.upper() for state in states}
+        return [
+            summary
+            for summary in self.list_runs(damaged=damaged)
+            if (not wanted or summary.run.state in wanted)
+            and (not presets or summary.run.preset in presets)
+            and set(tags) <= set(summary.run.tags)
+            and (name is None or fnmatch.fnmatchcase(summary.run.name, name))
+        ]
+
+    # -- database maintenance -------------------------------------------------------------------
+
+    def check(self) -> list[str]:
+        """Every problem in the database, one line each; empty when it is sound.
+
+        Each blob against its checksum (one blob in memory at a time); what readers rely on
+        beyond that (:mod:`antmorph.store.validity`: JSON that parses, a config that is a
+        RunConfig, blob shapes that fit it); and on SQLite the file's own structure (``PRAGMA
+        integrity_check``) and its foreign keys.
+        """
+        problems: list[str] = []
+        with self.db.reading(), self.db.transaction(write=False) as session:
+            names = dict(session.execute(sa.select(RunRow.id, RunRow.name)).all())
+            problems.extend(validity.json_problems(session, self.location, names))
+            for run in session.execute(sa.select(*validity.RUN_COLUMNS).order_by(RunRow.id)):
+                problems.extend(validity.run_problems(session, self.location, run))
+            tables = {model.__tablename__: model for model in
+                      (GenerationRow, CheckpointRow, RuleAssignmentRow, MergeEventRow)}  # fmt: skip
+            for table, columns in integrity.BLOBS.items():
+                model = tables[table]
+                keys = list(model.__table__.primary_key.columns)
+                position = [c for c in ("generation", "version") if c in model.__table__.c]
+                for key in session.execute(sa.select(*keys).order_by(*keys)).all():
+                    blobs = [model.__table__.c[name] for name in columns] + [
+                        model.__table__.c[integrity.checksum_column(name)] for name in columns
+                    ]
+                    query = sa.select(
+                        model.__table__.c.run_id,
+                        *(model.__table__.c[name] for name in position),
+                        *blobs,
+                    ).where(*(column == value for column, value in zip(keys, key)))
+                    rows = session.execute(query).all()
+                    for problem in integrity.scan_rows(rows, table, names):
+                        problems.append(problem.message(self.location, hint=False))
+            if self.db.engine.dialect.name == "sqlite":
+                connection = session.connection()
+                for (result,) in connection.exec_driver_sql("PRAGMA integrity_check"):
+                    if result != "ok":
+                        problems.append(f"{self.location}: SQLite integrity check: {result}")
+                for row in connection.exec_driver_sql("PRAGMA foreign_key_check"):
+                    problems.append(
+                        f"{self.location}: table {row[0]} row {row[1]} refers to a missing "
+                        f"row of {row[2]}"
+                    )
+        return problems
+
+    def backup(self, destination: str | os.PathLike[str]) -> int:
+        """A consistent single-file copy of a SQLite database, while runs write; returns its
+        size in bytes. SQLite's online backup copies one snapshot; the copy is then switched out
+        of WAL mode, so it is one self-contained file, and checked before it is kept.
+
+        The source is opened as any reader is (:func:`_backup_source`), never ``immutable``: a
+        writer that starts during the copy would otherwise fold its WAL into pages being copied.
+        The copy is one backup step, inside one read transaction: the writers' checkpoints
+        cannot move past it, and their new commits are simply not in the copy."""
+        path = sqlite_file(self.url)
+        if path is None:
+            raise StoreError(
+                f"antmorph db backup copies SQLite files; back up {self.location} with the "
+                "server's tools (pg_dump)"
+            )
+        target = os.path.abspath(os.fspath(destination))
+        if os.path.exists(target):
+            raise StoreError(f"{target} exists; antmorph db backup never overwrites a file")
+        partial = f"{target}.partial"
+        source = self._backup_source(path)
+        try:
+            copy = sqlite3.connect(partial)
+            try:
+                source.backup(copy, pages=-1)  # one step: one snapshot, never restarted
+                copy.execute("PRAGMA journal_mode=DELETE")
+                verdict = copy.execute("PRAGMA integrity_check").fetchone()[0]
+                orphans = copy.execute("PRAGMA foreign_key_check").fetchall()
+            finally:
+                copy.close()
+            if verdict != "ok":
+                raise StoreError(f"the copy of {self.location} failed its check: {verdict}")
+            if orphans:
+                raise StoreError(
+                    f"the copy of {self.location} failed its check: table {orphans[0][0]} row "
+                    f"{orphans[0][1]} refers to a missing row of {orphans[0][2]}"
+                )
+            os.replace(partial, target)
+        except sqlite3.Error as error:
+            raise StoreError(f"cannot back up {self.location} to {target}: {error}") from error
+        finally:
+            source.close()
+            for leftover in (partial, f"{partial}-journal"):
+                if os.path.exists(leftover):
+                    os.remove(leftover)
+        return os.path.getsize(target)
+
+    def _backup_source(self, path) -> sqlite3.Connection:
+        """A connection that reads the file as every reader does, with WAL locks: it sees one
+        committed state however writers commit and checkpoint meanwhile. In a directory this
+        process cannot write, no ``-shm`` (the locks) can be made: it is the read-only
+        connection every read there uses, which is a snapshot only while nobody writes."""
+        if self.read_only:
+            return open_sqlite_read_only(path)
+        return sqlite3.connect(path, timeout=BUSY_TIMEOUT_S)
+
+
+def _id(run: RunRow) -> int:
+    return run.id
+
+
+def _check_tag(tag: str) -> None:
+    from antmorph.text import name_problem, shown
+
+    if not tag or name_problem(tag, "a tag") is not None or len(tag) > MAX_TAG_LENGTH:
+        raise InvalidRunNameError(
+            f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces or control "
+            f"characters, got {shown(tag)}"
+        )
