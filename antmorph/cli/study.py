@@ -105,8 +105,8 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
     Creating the same study again changes nothing; another plan under an existing name is
     refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
     """
+    from antmorph.store.studies import StudyStore
     from antmorph.study import build_plan, get_scale
-    from antmorph.study.tasks import StudyStore
 
     if report_dir is not None and not report_dir.strip():
         raise ValueError("--report-dir is empty: give a directory, e.g. ./quick-report")
@@ -162,8 +162,8 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     and its load then; steps are upper bounds (episodes that end early cost less).
     """
     from antmorph.exec.base import available_cores
+    from antmorph.store.studies import StudyStore
     from antmorph.study.cost import estimate, other_machine
-    from antmorph.study.tasks import StudyStore
 
     counts = _int_list(cores, "--cores", low=1) if cores else [available_cores(), 64, 512]
     with open_store(db) as store, StudyStore(store.url) as studies:
@@ -278,7 +278,7 @@ def _seconds(seconds: float) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print every task as JSON.")
 def show(name, db, as_json):
     """Every task of study NAME: state, run progress, holder, what it waits for."""
-    from antmorph.study.tasks import StudyStore
+    from antmorph.store.studies import StudyStore
 
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
@@ -307,7 +307,7 @@ def show(name, db, as_json):
 @db_option
 def list_command(db):
     """Every study in the database, with its progress."""
-    from antmorph.study.tasks import StudyStore
+    from antmorph.store.studies import StudyStore
 
     with open_store(db) as store, StudyStore(store.url) as studies:
         infos = [studies.get(name) for name in studies.names()]
@@ -341,8 +341,8 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
     uninterrupted study. Several `study run` processes share the work; none takes a task
     another live process holds. Ctrl-C stops after the current generations.
     """
+    from antmorph.store.studies import StudyStore
     from antmorph.study.runner import StudyRunner
-    from antmorph.study.tasks import StudyStore
 
     if executor_kind == "pool":
         check_workers(workers, warn=lambda message: None)
@@ -393,9 +393,9 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
 def report(name, db, out):
     """Write study NAME's report now (Table 1 and the `report --plots` figures), done or not:
     a model appears once its runs are finished and evaluated."""
+    from antmorph.store.studies import StudyStore
     from antmorph.study.runner import write_report
     from antmorph.study.specs import task_spec
-    from antmorph.study.tasks import StudyStore
 
     if out is not None and not out.strip():  # Path("") is the working directory: not by accident
         raise ValueError("--out is empty: give a directory, e.g. ./quick-report")
