@@ -66,7 +66,7 @@ class BlobProblem:
 
 def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[BlobProblem]:
     """Problems among rows of ``table`` carrying ``run_id``, a position and each blob with its
-    checksum (as :func:`antmorph.store.repository.RunStore.check` selects them)."""
+    checksum (as :meth:`antmorph.store.admin.AdminRepository.check` selects them)."""
     for row in rows:
         for column in BLOBS[table]:
             blob, stored = getattr(row, column), getattr(row, checksum_column(column))

@@ -1,5 +1,10 @@
 """The tables of the run store, each with the queries that read or change it.
 
+Each table is one ``…Row`` class (``RunRow`` for ``runs``, ``CheckpointRow`` for
+``checkpoints``, …): what a query returns inside a transaction. The repositories turn rows into
+the plain records of :mod:`antmorph.store.records` (``Checkpoint``, ``MergeEvent``, …), which is
+all that leaves the store.
+
 Times are Unix seconds (float, UTC); arrays are blobs encoded by :mod:`antmorph.store.arrays`.
 SQLite stores a NaN REAL as NULL, so nullable float columns read NULL as NaN where noted. Every
 blob column ``x`` has an ``x_crc32`` beside it, written in the same transaction and checked on
