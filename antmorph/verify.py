@@ -35,6 +35,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.evolution.checkpoints import network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState
@@ -42,7 +43,7 @@ from antmorph.evolution.evaluation import EvaluationItem, EvaluationProblem, epi
 from antmorph.evolution.generation import evaluate_generation
 from antmorph.evolution.loop import _merge as run_loop_merge
 from antmorph.evolution.loop import _rule_count as run_loop_rule_count
-from antmorph.evolution.loop import es_of, spec_at
+from antmorph.evolution.loop import es_of
 from antmorph.evolution.protocols import get_protocol
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
@@ -406,7 +407,7 @@ def _training_plan(
     plans = []
     for generation in spread(replayable, count):
         source, checkpoint = starts[generation]
-        spec = spec_at(config, run.seed, checkpoint)
+        spec = network_at(config, run.seed, checkpoint)
         if checkpoint is None:  # what loop.start begins from
             state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
         else:
@@ -696,7 +697,7 @@ def _replay_episodes(
     """Stored evaluation episodes of one ES mean replayed as ``evaluate_run`` ran them."""
     config, seed = plan.config, plan.run.seed
     first = group[0]
-    spec = spec_at(config, seed, first.checkpoint)
+    spec = network_at(config, seed, first.checkpoint)
     mean = ESState.from_bytes(first.checkpoint.state).mean
     problem = EvaluationProblem.of(spec, first.max_steps, config.port_version)
     items = []

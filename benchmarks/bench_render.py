@@ -30,9 +30,10 @@ def main() -> None:
     os.environ["MUJOCO_GL"] = args.backend  # before antmorph, whose default is "disable"
 
     from antmorph.env.morphology import standard
+    from antmorph.evolution.checkpoints import StoredPolicy
     from antmorph.policies import PolicySpec
     from antmorph.policies.spec import SMALL_HIDDEN
-    from antmorph.render import StoredPolicy, record, render_video
+    from antmorph.render import record, render_video
     from antmorph.render.offscreen import Offscreen
     from antmorph.render.scene import tracking_camera, visual_model
 

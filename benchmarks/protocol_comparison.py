@@ -21,6 +21,7 @@ import numpy as np
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.env.morphology import standard
 from antmorph.evolution import loop
+from antmorph.evolution.checkpoints import network_at
 from antmorph.evolution.config import PAPER_MERGES, RunConfig, get_preset
 from antmorph.evolution.episode import Episode
 from antmorph.evolution.es import ESState
@@ -92,7 +93,7 @@ def measure(store: RunStore, run_id: int, episodes: int) -> dict:
     run = store.get_run(run_id)
     config = RunConfig.from_dict(run.config)
     checkpoint = store.latest_checkpoint(run_id)
-    spec = loop.spec_at(config, run.seed, checkpoint)
+    spec = network_at(config, run.seed, checkpoint)
     mean = ESState.from_bytes(checkpoint.state).mean
     body = standard()
     never_falls = TrainingProtocol("falls-ignored", "distance", fall_grace_steps=EVALUATION_STEPS)

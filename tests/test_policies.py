@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from antmorph.policies import Layout, PolicySpec
+from antmorph.policies import Layout, PolicySpec, build_policy
 from antmorph.policies.spec import SMALL_HIDDEN
 
 TINY = (5, 4)
@@ -50,7 +50,7 @@ def naive_update(spec: PolicySpec, table: np.ndarray, weights: np.ndarray, acts)
 
 def run(spec: PolicySpec, genome: np.ndarray, seed: int, steps: int = 50, training=True):
     """Actions and final weights of ``steps`` act/learn steps on random observations."""
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(genome)
     rng = np.random.default_rng(seed)
     policy.reset(rng, training=training)
@@ -74,7 +74,7 @@ def run(spec: PolicySpec, genome: np.ndarray, seed: int, steps: int = 50, traini
 def test_kernels_equal_plain_loops(spec: PolicySpec) -> None:
     rng = np.random.default_rng(0)
     table = rng.normal(0, 0.5, (spec.n_rules, spec.rule_width))
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(table.ravel())
     policy.reset(rng, training=False)
     for _ in range(5):
@@ -96,7 +96,7 @@ def test_full_size_update_equals_plain_loop() -> None:
     spec = PolicySpec.hebbian_random_rules(500, seed=1)
     rng = np.random.default_rng(2)
     table = rng.normal(0, 0.1, (500, 5))
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(table)
     policy.reset(rng, training=True)
     weights = policy.weights.copy()
@@ -140,16 +140,16 @@ def first_actions(policy, seed: int, steps: int = 3) -> np.ndarray:
 def test_reused_policy_starts_each_episode_afresh() -> None:
     spec = PolicySpec.hebbian_random_rules(500, seed=0)
     genome = np.random.default_rng(1).normal(0, 0.1, spec.num_params)
-    reused = spec.build()
+    reused = build_policy(spec)
     reused.set_params(genome)
     first_actions(reused, seed=9)
-    fresh = spec.build()
+    fresh = build_policy(spec)
     fresh.set_params(genome)
     np.testing.assert_array_equal(first_actions(reused, seed=3), first_actions(fresh, seed=3))
 
 
 def test_initial_weights_uniform_within_bound() -> None:
-    policy = PolicySpec.hebbian_per_connection().build()
+    policy = build_policy(PolicySpec.hebbian_per_connection())
     policy.set_params(np.zeros(61_440))
     policy.reset(np.random.default_rng(0), training=False)
     weights = policy.weights
@@ -180,7 +180,7 @@ def test_parameter_counts_match_table_1(spec: PolicySpec, expected: int) -> None
 def test_static_genome_is_the_weights_in_connection_order() -> None:
     spec = PolicySpec.static(hidden=TINY)
     genome = np.random.default_rng(0).normal(0, 1, spec.num_params)
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(genome)
     policy.reset(np.random.default_rng(1), training=True)
     obs = np.linspace(-1, 1, 28)
@@ -196,7 +196,7 @@ def test_input_noise_only_in_training_episodes() -> None:
     noisy = PolicySpec.static(hidden=TINY, input_noise=sigma)
     genome = np.random.default_rng(0).normal(0, 1, noisy.num_params)
     obs = np.random.default_rng(1).normal(0, 1, 28)
-    policy = noisy.build()
+    policy = build_policy(noisy)
     policy.set_params(genome)
 
     policy.reset(np.random.default_rng(2), training=False)
@@ -210,7 +210,7 @@ def test_input_noise_only_in_training_episodes() -> None:
     np.testing.assert_allclose(policy.activations[0], obs + expected_noise, rtol=1e-15)
     assert not np.allclose(policy.activations[-1], clean_action)
 
-    clean = PolicySpec.static(hidden=TINY).build()
+    clean = build_policy(PolicySpec.static(hidden=TINY))
     clean.set_params(genome)
     clean.reset(np.random.default_rng(2), training=True)
     np.testing.assert_allclose(clean.act(obs), clean_action, rtol=RTOL)
@@ -255,7 +255,7 @@ def test_invalid_specs_raise(make) -> None:
 
 
 def test_misuse_raises_clearly() -> None:
-    policy = PolicySpec.hebbian_random_rules(10, seed=0).build()
+    policy = build_policy(PolicySpec.hebbian_random_rules(10, seed=0))
     with pytest.raises(RuntimeError, match="set_params"):
         policy.reset(np.random.default_rng(0), training=True)
     with pytest.raises(ValueError, match="10 rules x 5"):

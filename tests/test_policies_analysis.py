@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from antmorph.policies import DeltaRecorder, PolicySpec, rule_usage, top_rules
+from antmorph.policies import DeltaRecorder, PolicySpec, build_policy, rule_usage, top_rules
 
 
 def test_usage_and_top_rules() -> None:
@@ -16,7 +16,7 @@ def test_usage_and_top_rules() -> None:
 
 def test_recorded_deltas_are_the_applied_updates() -> None:
     spec = PolicySpec.hebbian_random_rules(40, seed=0)
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(np.random.default_rng(1).normal(0, 0.1, spec.num_params))
     recorder = DeltaRecorder(spec, per_rule=16, max_steps=4, every=2, seed=0)
     policy.recorder = recorder

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from stores import postgres_url  # noqa: F401  (the fixture)
 
+from antmorph.evolution.checkpoints import initial_network
 from antmorph.store import SCHEMA_VERSION, GenerationRecord, RunStore
 
 FIRST_RUN = textwrap.dedent(
@@ -62,7 +63,7 @@ def test_concurrent_first_runs_on_an_empty_database_all_succeed(postgres_url):  
         with db._engine.connect() as connection:
             meta = connection.exec_driver_sql("SELECT schema_version FROM antmorph_meta").all()
         assert meta == [(SCHEMA_VERSION,)]
-        assert db.check() == []
+        assert db.check(network_of=initial_network) == []
 
 
 def test_several_writers_with_readers_lose_nothing(postgres_url):  # noqa: F811

@@ -19,14 +19,14 @@ import pytest
 from conftest import assert_one_error_line
 
 from antmorph.env.morphology import by_name, standard
+from antmorph.evolution.checkpoints import StoredPolicy, network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
 from antmorph.evolution.es import ESState
 from antmorph.evolution.evaluation import episode_seed, task_for
-from antmorph.evolution.loop import spec_at
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import SMALL_HIDDEN
-from antmorph.render import StoredPolicy, record, render_video, write_filmstrip
+from antmorph.render import record, render_video, write_filmstrip
 from antmorph.render.recording import frame_steps
 from antmorph.render.video import overlay
 from antmorph.store import RunStore
@@ -111,7 +111,7 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
     with RunStore(db, create=False) as store:
         run = store.get_run("tiny")
         checkpoint = store.latest_checkpoint(run.id)
-    spec = spec_at(RunConfig.from_dict(run.config), run.seed, checkpoint)
+    spec = network_at(RunConfig.from_dict(run.config), run.seed, checkpoint)
     mean = ESState.from_bytes(checkpoint.state).mean
     for name in ("standard", "FL-0.35"):
         body = by_name(name)

@@ -19,6 +19,7 @@ import sqlalchemy as sa
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph import store
+from antmorph.evolution.checkpoints import initial_network
 from antmorph.store import (
     EvaluationEpisode,
     GenerationRecord,
@@ -466,7 +467,7 @@ def test_a_schema1_database_upgrades_with_nothing_lost_and_checksums_filled(tmp_
     RunStore(fresh).close()
     assert table_layout(path) == table_layout(fresh)  # the upgraded schema is the current one
     with RunStore(path, create=False) as db, db.reading():
-        assert db.check() == []
+        assert db.check(network_of=initial_network) == []
         runs = {summary.run.name: summary for summary in db.list_runs()}
         assert set(runs) == {"heb-s3", "static-s1", "heb-s3-8rules"}
         assert sum(len(db.generations(s.run.id).generation) for s in runs.values()) == len(fitness)
@@ -503,7 +504,7 @@ def test_a_flipped_bit_in_any_blob_is_one_line_naming_run_generation_and_blob(sq
     for index in range(3):
         db.record_generation(run_id, generation(index), bytes(range(256)) * 4,
                              merge=merge() if index == 1 else None)  # fmt: skip
-    assert db.check() == []
+    assert db.check(network_of=initial_network) == []
     [event] = db.merge_events(run_id)
     cases = [
         ("checkpoints", "state", "generation = 1", lambda: db.get_merge_event(event.id)),
@@ -520,10 +521,10 @@ def test_a_flipped_bit_in_any_blob_is_one_line_naming_run_generation_and_blob(sq
         message = str(caught.value)
         assert f"{table}.{column} of run 'damaged' (id {run_id})" in message, message
         assert "generation" in message and "\n" not in message
-        [found] = db.check()
+        [found] = db.check(network_of=initial_network)
         assert f"{table}.{column}" in found and where.split(" = ")[1] in found
         flip_a_bit(db, table, column, where)  # the same bit again: repaired
-        assert db.check() == []
+        assert db.check(network_of=initial_network) == []
 
 
 def test_runs_in_every_state_read_back(db):
@@ -609,7 +610,7 @@ def test_delete_takes_branches_and_nothing_else(db):
     assert [r.name for r in deleted] == ["parent", "child"]
     assert [s.run.name for s in db.list_runs()] == ["other", "busy"]
     assert export_all(db, other) == before
-    assert db.check() == []
+    assert db.check(network_of=initial_network) == []
     for table in ("generations", "checkpoints", "merge_events", "rule_assignments",
                   "evaluation_batches"):  # fmt: skip
         runs_left = {row[0] for row in sql(db, f"SELECT DISTINCT run_id FROM {table}")}
@@ -660,7 +661,7 @@ def test_a_database_in_a_read_only_directory_can_be_read(read_only_dir):
         assert db.read_only
         with db.reading():
             assert db.generations(run_id).generation.tolist() == [0]
-            assert db.check() == []
+            assert db.check(network_of=initial_network) == []
         with pytest.raises(store.ReadOnlyDatabaseError, match="read-only here"):
             db.rename_run(run_id, "other")
     assert sorted(p.name for p in directory.iterdir()) == ["antmorph.db"]
@@ -684,4 +685,4 @@ def test_backup_is_one_consistent_file_while_a_run_writes(tmp_path):
         assert raw.execute("PRAGMA journal_mode").fetchone() == ("delete",)
     with RunStore(tmp_path / "copy.db", create=False) as copy:
         assert copy.generations(run_id).generation.tolist() == [0, 1, 2, 3, 4]
-        assert copy.check() == []
+        assert copy.check(network_of=initial_network) == []

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
+from antmorph.evolution.checkpoints import initial_network
 from antmorph.report.export import export_run
 from antmorph.store import RunStore
 from antmorph.store.studies import StudyStore
@@ -283,7 +284,7 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
         assert raw.execute("SELECT count(*) FROM studies").fetchone() == (0,)
     assert after == before
     with RunStore(path, create=False) as db:
-        assert db.check() == []
+        assert db.check(network_of=initial_network) == []
         assert db.get_run("heb-s3").tags == ("paper", "seed-3")
         assert db.get_run("static-s1").note == "a static baseline"
     later = antmorph("study", "create", "later", "--db", str(path), "--scale", "quick",

@@ -225,7 +225,7 @@ def _provenance_lines(history) -> list[str]:
 def _kept_line(store, run_id: int) -> str:
     """The generations whose ES mean is kept: what `render`/`view`/`evaluate --generation`
     accept, numbered as this command prints every generation."""
-    from antmorph.render.recording import kept_generations
+    from antmorph.evolution.checkpoints import kept_generations
 
     kept = ", ".join(map(str, kept_generations(store, run_id))) or "none"
     return f"kept checkpoints (render/view/evaluate --generation G): generations {kept}"
@@ -301,8 +301,10 @@ def check(db):
 
     Exit status 1 and one line per problem when anything is damaged.
     """
+    from antmorph.evolution.checkpoints import initial_network
+
     with open_store(db) as store:
-        problems = store.check()
+        problems = store.check(network_of=initial_network)
     for problem in problems:
         click.echo(problem)
     if problems:

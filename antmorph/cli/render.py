@@ -132,8 +132,8 @@ def render(run_ref, db, morphologies, generation, episode, protocol, steps, outp
 def _policy(store, run_ref: str, generation, protocol: str, steps):
     """The stored policy, playing the protocol's episode length unless ``--steps`` says
     otherwise; and the protocol named in the score line (none for another length)."""
+    from antmorph.evolution.checkpoints import load_policy
     from antmorph.evolution.evaluation import BUILTIN_PROTOCOLS, resolve_protocol, stored_protocols
-    from antmorph.render import load_policy
 
     known = sorted({*BUILTIN_PROTOCOLS, *(p.name for p in stored_protocols(store))})
     if protocol not in known:

@@ -16,7 +16,7 @@ from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import HML, get_protocol
 from antmorph.policies import PolicySpec
-from antmorph.policies.spec import ACT_DIM, OBS_DIM, PAPER_HIDDEN, SMALL_HIDDEN
+from antmorph.policies.spec import ACT_DIM, KINDS, OBS_DIM, PAPER_HIDDEN, SMALL_HIDDEN
 from antmorph.text import MAX_COUNT, plural, shown
 
 PAPER_MERGES = (600, 800, 1000, 1200, 1400)
@@ -30,7 +30,7 @@ MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
 class RunConfig:
     """A model and its ES settings (paper values as defaults)."""
 
-    model: str  # "static", "hebbian" or "abc"
+    model: str  # one of antmorph.policies.spec.KINDS: "static", "hebbian" or "abc"
     hidden: tuple[int, ...] = PAPER_HIDDEN
     n_rules: int | None = None  # None: one rule per connection; K: K rules, random assignment
     input_noise: float = 0.0  # σ of the observation noise in training episodes
@@ -50,7 +50,7 @@ class RunConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
         object.__setattr__(self, "merge_at", tuple(sorted(int(g) for g in self.merge_at)))
         checks = [
-            (self.model in ("static", "hebbian", "abc"), f"unknown model {shown(self.model)}"),
+            (self.model in KINDS, f"unknown model {shown(self.model)}"),
             *_count_checks(self),
             (not (self.model == "static" and self.merge_at), "a static network has no rules"),
             (all(0 < g < self.generations for g in self.merge_at),

@@ -20,7 +20,7 @@ import numpy as np
 from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
 from antmorph.env.morphology import PORT_VERSION, Morphology, standard
 from antmorph.evolution.protocols import ANTBULLET, PROGRESS, TrainingProtocol
-from antmorph.policies import PolicySpec
+from antmorph.policies import PolicySpec, build_policy
 
 FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
 """Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
@@ -69,7 +69,7 @@ class Episode:
             make_task(self.task),
             self.max_steps,
         )
-        self.policy = self.policy_spec.build()
+        self.policy = build_policy(self.policy_spec)
         self._fitness_terms = FITNESS_TERMS[self.task]
         self._observation = np.zeros(self.loop.task.observation.shape)
         self._still = np.zeros(self.loop.task.action_spec(self.loop.physics).shape)

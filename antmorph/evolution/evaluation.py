@@ -24,10 +24,9 @@ import numpy as np
 
 from antmorph.env.morphology import Morphology, novel, standard
 from antmorph.evolution import seeding
+from antmorph.evolution.checkpoints import decode
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
-from antmorph.evolution.es import ESState
-from antmorph.evolution.loop import spec_at
 from antmorph.evolution.seeding import Purpose
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
@@ -331,8 +330,7 @@ def evaluate_run(
     run = store.get_run(run_ref)
     checkpoint = scored_checkpoint(store, run, generation)
     config = RunConfig.from_dict(run.config)
-    spec = spec_at(config, run.seed, checkpoint)
-    mean = ESState.from_bytes(checkpoint.state).mean
+    spec, mean = decode(config, run.seed, checkpoint)
     generation, steps = checkpoint.generation, protocol.max_steps
     store.define_protocol(protocol.name, protocol.definition)
     done = store.evaluated(run.id, generation, steps)

@@ -19,6 +19,7 @@ import numpy as np
 
 from antmorph.env.morphology import by_name
 from antmorph.evolution import seeding
+from antmorph.evolution.checkpoints import network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState, OpenES
@@ -28,7 +29,6 @@ from antmorph.evolution.seeding import Purpose
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec, merge
 from antmorph.store import (
-    Checkpoint,
     GenerationRecord,
     MergeRecord,
     RunDeletedError,
@@ -85,16 +85,6 @@ def finished_message(run: RunInfo) -> str:
 def es_of(config: RunConfig, seed: int) -> OpenES:
     """The ES of a run: its seed and its config's ES settings."""
     return OpenES(seed=seed, settings=config.es)
-
-
-def spec_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> PolicySpec:
-    """The network in force at a checkpoint: the initial one with the stored rule assignment."""
-    spec = config.policy_spec(seed)
-    if checkpoint is None or checkpoint.assignment is None or spec.kind == "static":
-        return spec
-    assignment = checkpoint.assignment
-    state = ESState.from_bytes(checkpoint.state)
-    return spec.with_rules(state.mean.size // spec.rule_width, assignment)
 
 
 def start(
@@ -167,7 +157,7 @@ def resume(
             warn(
                 f"took over run {run.name!r} from process {run.holder} on another host ({reason})"
             )
-        spec = spec_at(config, run.seed, checkpoint)
+        spec = network_at(config, run.seed, checkpoint)
         if checkpoint is None:
             state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
         else:
@@ -222,7 +212,7 @@ def branch(
         branched_from_merge_id=merge_event_id,
     )
     with _holding(store, run_id, executor, close_executor, ended):
-        spec = spec_at(config, parent.seed, point.checkpoint)
+        spec = network_at(config, parent.seed, point.checkpoint)
         state = ESState.from_bytes(point.checkpoint.state)
         _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
     return run_id

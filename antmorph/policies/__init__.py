@@ -1,13 +1,13 @@
 """Networks the ES evolves: static MLPs and Hebbian networks with shared rules, and K-Means merges.
 
-``PolicySpec`` describes a network (small, picklable); ``spec.build()`` gives the ``Policy`` a
+``PolicySpec`` describes a network (small, picklable); ``build_policy(spec)`` gives the ``Policy`` a
 rollout drives; ``merge`` reduces a rule table; ``analysis`` tells which rules matter.
 """
 
 from antmorph.policies.analysis import DeltaRecorder, rule_usage, top_rules
 from antmorph.policies.layout import Layout
 from antmorph.policies.merge import KMEANS_SETTINGS, MergeResult, merge
-from antmorph.policies.network import HebbianPolicy, Policy, StaticPolicy
+from antmorph.policies.network import HebbianPolicy, Policy, StaticPolicy, build_policy
 from antmorph.policies.rules import ABC_COLUMNS, ABCD_COLUMNS
 from antmorph.policies.spec import PolicySpec
 
@@ -22,6 +22,7 @@ __all__ = [
     "Policy",
     "PolicySpec",
     "StaticPolicy",
+    "build_policy",
     "merge",
     "rule_usage",
     "top_rules",

@@ -1,6 +1,6 @@
 """The networks a rollout drives: static and Hebbian, 28→…→8, no biases, tanh on every layer.
 
-Life cycle (one policy per worker, reused across episodes; ``spec.build()`` makes it)::
+Life cycle (one policy per worker, reused across episodes; ``build_policy(spec)`` makes it)::
 
     policy.set_params(genome)                # per genome: weights, or rules gathered per connection
     policy.reset(rng, training=True)         # per episode: initial weights, input noise on/off
@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from antmorph.policies import kernels, rules
+from antmorph.policies.spec import PolicySpec
 
 if TYPE_CHECKING:
     from antmorph.policies.analysis import DeltaRecorder
-    from antmorph.policies.spec import PolicySpec
 
 INIT_WEIGHT_BOUND = 0.1
 """Hebbian weights start U(−0.1, 0.1) at every episode (HML ``weights_init``)."""
@@ -158,3 +158,8 @@ class HebbianPolicy(Policy):
     def coefficients(self) -> np.ndarray:
         """``(5, n_connections)``: rows A, B, C, D, η of each connection's rule (read-only)."""
         return _read_only(self._coeffs[:])
+
+
+def build_policy(spec: PolicySpec) -> Policy:
+    """A policy for ``spec`` with every buffer allocated, to be reused across episodes."""
+    return StaticPolicy(spec) if spec.kind == "static" else HebbianPolicy(spec)

@@ -14,15 +14,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from antmorph.policies import rules
 from antmorph.policies.layout import Layout
-
-if TYPE_CHECKING:
-    from antmorph.policies.network import Policy
 
 KINDS = ("static", "hebbian", "abc")
 PAPER_HIDDEN = (128, 64)
@@ -141,12 +137,6 @@ class PolicySpec:
         if self.kind == "static":
             return self.n_connections
         return self.n_rules * self.rule_width
-
-    def build(self) -> Policy:
-        """A policy with every buffer allocated, to be reused across episodes."""
-        from antmorph.policies.network import HebbianPolicy, StaticPolicy
-
-        return StaticPolicy(self) if self.kind == "static" else HebbianPolicy(self)
 
     # -- value semantics (the assignment is an array) -----------------------------------------
 

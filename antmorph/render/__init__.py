@@ -1,6 +1,6 @@
 """See the ant walk: videos, GIFs, PNG frames and filmstrips of a run's policy, and a live viewer.
 
->>> policy = load_policy(store, "mine")                     # the ES mean evaluate scores
+>>> policy = load_policy(store, "mine")   # antmorph.evolution.checkpoints: what evaluate scores
 >>> recordings = [record(policy, by_name(b)) for b in ("standard", "FL-0.35")]
 >>> render_video(recordings, "walk.mp4")                     # side by side, ~30 fps
 >>> filmstrip(store, "mine", ["standard", "FL-0.35"], "mine.png")
@@ -11,16 +11,14 @@ display needed) is chosen on the first frame, not on import (``antmorph.render.b
 
 from antmorph.render.backend import BackendError
 from antmorph.render.filmstrip import filmstrip, write_filmstrip
-from antmorph.render.recording import Recording, StoredPolicy, load_policy, record
+from antmorph.render.recording import Recording, record
 from antmorph.render.video import default_fps, render_video
 
 __all__ = [
     "BackendError",
     "Recording",
-    "StoredPolicy",
     "default_fps",
     "filmstrip",
-    "load_policy",
     "record",
     "render_video",
     "write_filmstrip",

@@ -14,8 +14,9 @@ import numpy as np
 
 from antmorph.atomic import replacing
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.evolution.checkpoints import load_policy
 from antmorph.render.offscreen import Offscreen
-from antmorph.render.recording import Recording, load_policy, record
+from antmorph.render.recording import Recording, record
 from antmorph.render.scene import tracking_camera, visual_model
 from antmorph.render.video import _check_size, overlay
 from antmorph.store import RunStore

@@ -15,27 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from antmorph.env import CONTROL_TIMESTEP
-from antmorph.env.morphology import PORT_VERSION, Morphology
-from antmorph.evolution.config import RunConfig
+from antmorph.env.morphology import Morphology
+from antmorph.evolution.checkpoints import StoredPolicy
 from antmorph.evolution.episode import FITNESS_TERMS, Episode, Outcome
-from antmorph.evolution.es import ESState
-from antmorph.evolution.evaluation import PAPER_STEPS, episode_seed, task_for
-from antmorph.evolution.loop import spec_at
-from antmorph.policies import PolicySpec
-from antmorph.store import Checkpoint, EvaluationBatch, RunStore
-
-
-@dataclass(frozen=True, eq=False)
-class StoredPolicy:
-    """A run's ES mean at one checkpoint, with what ``evaluate`` runs it with."""
-
-    run_name: str
-    run_seed: int
-    generation: int
-    spec: PolicySpec
-    params: np.ndarray
-    max_steps: int
-    port_version: int = PORT_VERSION
+from antmorph.evolution.evaluation import episode_seed, task_for
+from antmorph.store import EvaluationBatch
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,71 +50,6 @@ class Recording:
     def distance(self) -> np.ndarray:
         """Metres walked towards +x after each step (progress x control step)."""
         return self.totals[:, 1] * CONTROL_TIMESTEP
-
-
-def load_policy(
-    store: RunStore, run_ref: int | str, generation: int | None = None, steps: int | None = None
-) -> StoredPolicy:
-    """The ES mean ``evaluate`` would score: last checkpoint, or a kept one of ``generation``.
-
-    Episodes last ``steps`` control steps, by default the paper protocol's 1,000, as
-    ``evaluate`` plays them (not the run's training length: a score is comparable with a
-    stored one only for the same length)."""
-    run = store.get_run(run_ref)
-    if generation is None:
-        checkpoint = store.latest_checkpoint(run.id)
-        if checkpoint is None:
-            raise ValueError(f"run {run.name!r} has no finished generation to render")
-    else:
-        checkpoint = checkpoint_at(store, run.id, generation)
-    config = RunConfig.from_dict(run.config)
-    if steps is not None and steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {steps}")
-    return StoredPolicy(
-        run_name=run.name,
-        run_seed=run.seed,
-        generation=checkpoint.generation,
-        spec=spec_at(config, run.seed, checkpoint),
-        params=ESState.from_bytes(checkpoint.state).mean,
-        max_steps=steps or PAPER_STEPS,
-        port_version=config.port_version,
-    )
-
-
-def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
-    """The checkpoint kept after ``generation`` (numbered from 0, as stored and as every
-    command prints it): one of the run's own, or for a branch, the post-merge checkpoint it
-    started from."""
-    kept = store.kept_checkpoints(run_id)
-    if generation in kept:
-        return kept[generation]
-    start = store.latest_checkpoint(run_id)
-    if start is not None and start.generation == generation and start.run_id != run_id:
-        return start
-    listed = ", ".join(map(str, kept_generations(store, run_id))) or "none"
-    raise ValueError(
-        f"run {run_id} kept no checkpoint of generation {generation}; kept generations: {listed}"
-        f"{_numbering_hint(store, run_id, generation)}"
-    )
-
-
-def kept_generations(store: RunStore, run_id: int) -> list[int]:
-    """The generations whose checkpoint ``--generation`` can take: the run's kept ones and, for
-    a branch, the parent's post-merge checkpoint it started from."""
-    kept = set(store.kept_checkpoints(run_id))
-    start = store.latest_checkpoint(run_id)
-    if start is not None and start.run_id != run_id:
-        kept.add(start.generation)
-    return sorted(kept)
-
-
-def _numbering_hint(store: RunStore, run_id: int, generation: int) -> str:
-    """Where the number asked for is past the run's last generation, say how they count."""
-    curves = store.generations(run_id)
-    if not curves.generation.size or generation <= int(curves.generation[-1]):
-        return ""
-    return (f" (generations are numbered from 0: this run's last is "
-            f"{int(curves.generation[-1])})")  # fmt: skip
 
 
 def stored_score(

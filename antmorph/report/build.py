@@ -263,11 +263,10 @@ def _rule_deltas(store: RunStore, run, steps: int | None):
     """Δw of the ten most-followed rules over evaluation episode 0 of the ES mean on the
     standard body (the episode `evaluate` scores first)."""
     from antmorph.env.morphology import standard
+    from antmorph.evolution.checkpoints import decode
     from antmorph.evolution.config import RunConfig
     from antmorph.evolution.episode import Episode
-    from antmorph.evolution.es import ESState
     from antmorph.evolution.evaluation import episode_seed
-    from antmorph.evolution.loop import spec_at
     from antmorph.policies import DeltaRecorder, rule_usage
 
     checkpoint = store.latest_checkpoint(run.id)
@@ -275,12 +274,12 @@ def _rule_deltas(store: RunStore, run, steps: int | None):
     if checkpoint is None or config.model != "hebbian":
         return None
     steps = steps or config.episode_steps
-    spec = spec_at(config, run.seed, checkpoint)
+    spec, params = decode(config, run.seed, checkpoint)
     episode = Episode(spec, max_steps=steps, port_version=config.port_version)
     recorder = DeltaRecorder(spec, max_steps=steps)
     episode.policy.recorder = recorder
     seed = episode_seed(run.seed, standard(), 0)
-    outcome = episode.run(ESState.from_bytes(checkpoint.state).mean, seed=seed, training=False)
+    outcome = episode.run(params, seed=seed, training=False)
     usage = rule_usage(spec.assignment, spec.n_rules)
     counts = {int(rule): int(usage[rule]) for rule in recorder.rules}
     return recorder.as_dict(), counts, outcome.steps, seed

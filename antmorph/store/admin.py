@@ -147,8 +147,12 @@ class AdminRepository(RunRepository):
 
     # -- database maintenance -------------------------------------------------------------------
 
-    def check(self) -> list[str]:
+    def check(self, network_of: validity.NetworkOf | None = None) -> list[str]:
         """Every problem in the database, one line each; empty when it is sound.
+
+        ``network_of(config, seed)`` reads a run's config into its network (``antmorph db
+        check`` passes :func:`antmorph.evolution.checkpoints.initial_network`); without it
+        configs and blob shapes are not checked, only the JSON and the checksums.
 
         Each blob against its checksum (one blob in memory at a time); what readers rely on
         beyond that (:mod:`antmorph.store.validity`: JSON that parses, a config that is a
@@ -160,7 +164,7 @@ class AdminRepository(RunRepository):
             names = dict(session.execute(sa.select(RunRow.id, RunRow.name)).all())
             problems.extend(validity.json_problems(session, self.location, names))
             for run in session.execute(sa.select(*validity.RUN_COLUMNS).order_by(RunRow.id)):
-                problems.extend(validity.run_problems(session, self.location, run))
+                problems.extend(validity.run_problems(session, self.location, run, network_of))
             tables = {model.__tablename__: model for model in
                       (GenerationRow, CheckpointRow, RuleAssignmentRow, MergeEventRow)}  # fmt: skip
             for table, columns in integrity.BLOBS.items():

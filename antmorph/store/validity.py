@@ -1,5 +1,10 @@
-"""What every reader relies on beyond the checksums: JSON that parses, a run config that is a
-:class:`~antmorph.evolution.config.RunConfig`, and blobs whose shapes fit it.
+"""What every reader relies on beyond the checksums: JSON that parses, a run config that
+describes a network, and blobs whose shapes fit it.
+
+The store sits below the pipeline and does not know what a config means: the caller passes
+``network_of(config, seed)``, the network a run's config and seed give (``antmorph db check``
+passes :func:`antmorph.evolution.checkpoints.initial_network`). Without it the JSON is checked,
+not the configs or the shapes.
 
 A checksum says the bytes are those that were written; it cannot say they were right. A config
 edited by hand into invalid JSON, or an empty fitness blob written with its own CRC, passes it,
@@ -22,7 +27,7 @@ from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -91,7 +96,14 @@ def json_reason(value: Any) -> str | None:
     return None
 
 
-def run_problems(session: Session, location: str, run: sa.Row) -> Iterator[str]:
+NetworkOf = Callable[[dict, int], Any]
+"""``network_of(config, seed)``: the network (a PolicySpec) of a stored config and seed; raises
+ValueError or TypeError for a config that is not a valid one."""
+
+
+def run_problems(
+    session: Session, location: str, run: sa.Row, network_of: NetworkOf | None = None
+) -> Iterator[str]:
     """Everything about one run's config and blob shapes that readers would trip on."""
     config = run.config
     if isinstance(config, (str, bytes)):  # SQLite's text; PostgreSQL's driver parses json
@@ -101,12 +113,10 @@ def run_problems(session: Session, location: str, run: sa.Row) -> Iterator[str]:
     if not isinstance(config, dict):
         yield f"{location}: run {run.id} ({run.name}): stored config is not a JSON object"
         return
-    if "model" not in config:  # stored through the API with a config of its own
+    if "model" not in config or network_of is None:  # a config of its own, or no reader
         return
-    from antmorph.evolution.config import RunConfig
-
     try:
-        spec = RunConfig.from_dict(config).policy_spec(run.seed)
+        spec = network_of(config, run.seed)
     except (TypeError, ValueError) as error:
         yield f"{location}: run {run.id} ({run.name}): stored config is not a valid RunConfig " \
               f"({error})"  # fmt: skip
