@@ -99,14 +99,21 @@ def use_database(text: str | None) -> None:
     _database = text
 
 
-def command(*arguments: object) -> str:
+_THIS_PROCESS = object()
+"""``command``'s default database: the one :func:`use_database` was told."""
+
+
+def command(*arguments: object, database: object = _THIS_PROCESS) -> str:
     """``antmorph ARGUMENTS…`` as a shell would take it (``command("study", "plan", name)``),
     with ``--db …`` when the database is not the default, so that a hint acts on the database
     it was printed for, not on ./antmorph.db. A URL's password shows as ``***``: the hint is
-    printed into logs, and whoever types it knows the password."""
+    printed into logs, and whoever types it knows the password. ``database``: the database the
+    hint is for (None: the default one) where it is not this process's (:func:`use_database`)."""
     words = ["antmorph", *(shlex.quote(str(a)) for a in arguments)]
-    if _database is not None:
-        words += ["--db", shlex.quote(_without_password(_database))]
+    if database is _THIS_PROCESS:
+        database = _database
+    if database is not None:
+        words += ["--db", shlex.quote(_without_password(str(database)))]
     return " ".join(words)
 
 
