@@ -6,7 +6,9 @@ PostgreSQL server the second store runs on.
   a real subprocess only where a test needs a signal, a kill, a second process or a terminal.
 - ``trained_db``: one small trained and evaluated database per session, for tests that read;
   ``trained_copy``: a copy of it for a test that writes (a file copy, not a second training).
-- A real process: ``antmorph(...)`` and ``start(...)`` of tests/processes.py.
+- ``antmorph_here(...)``: the same command in this process, as a ``CompletedProcess``; a real
+  process: ``antmorph(...)`` and ``start(...)`` of tests/processes.py, only where a test needs
+  one.
 - ``assert_one_error_line(result, *fragments)`` takes a ``CliRunner`` result or a
   ``subprocess.CompletedProcess`` alike.
 - PostgreSQL: with ``$ANTMORPH_TEST_PG_URL`` unset and PostgreSQL's binaries installed
@@ -78,6 +80,24 @@ def invoke(*args: object, input: str | None = None, env: dict[str, str] | None =
     if check and result.exit_code != 0:
         raise AssertionError(f"antmorph {' '.join(map(str, args))} failed:\n{result.stderr}")
     return result
+
+
+def antmorph_here(*args: object, db: object = None, check: bool = False,
+                  input: str | None = None, columns: int | None = None,
+                  env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """``antmorph ARGS [--db DB]`` in this process, as a ``CompletedProcess`` (``returncode``,
+    ``stdout``, ``stderr``): a drop-in for tests/processes.py's ``antmorph`` wherever a test
+    needs no real process. ``columns`` is the width tables are drawn to (``$COLUMNS``);
+    ``env`` adds variables for the command's duration."""
+    command = [*args] if db is None else [*args, "--db", db]
+    variables = dict(env or {})
+    if columns is not None:
+        variables["COLUMNS"] = str(columns)
+    result = invoke(*command, input=input, env=variables or None)
+    if check and result.exit_code != 0:
+        raise AssertionError(f"antmorph {' '.join(map(str, command))} failed:\n{result.stderr}")
+    return subprocess.CompletedProcess([str(a) for a in command], result.exit_code,
+                                       result.stdout, result.stderr)  # fmt: skip
 
 
 @pytest.fixture

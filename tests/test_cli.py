@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import antmorph_here
 from matplotlib import image
 
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
@@ -24,13 +25,8 @@ TINY = [
 
 
 def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    if check and result.returncode != 0:
-        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
-    return result
+    """In this process (tests/conftest.py); the runs stopped by a signal are real processes."""
+    return antmorph_here(*args, db=db, check=check)
 
 
 def start(*args: str, db: Path) -> subprocess.Popen:
@@ -223,12 +219,8 @@ def test_a_newer_schema_is_refused(tmp_path):
     assert digest(db) == before
 
 
-def test_help_lists_presets_and_version():
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", "run", "--help"], capture_output=True, text=True
-    )
+def test_help_lists_presets_and_version(cli):
+    result = cli("run", "--help")
     assert "evolve-merge" in result.stdout and "demo" in result.stdout
-    version = subprocess.run(
-        [sys.executable, "-m", "antmorph", "--version"], capture_output=True, text=True
-    )
+    version = cli("--version")
     assert "antmorph, version" in version.stdout

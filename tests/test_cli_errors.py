@@ -22,8 +22,9 @@ import threading
 import time
 from pathlib import Path
 
+import processes
 import pytest
-from conftest import assert_one_error_line
+from conftest import antmorph_here, assert_one_error_line
 from processes import descendants
 
 QUICK = [
@@ -33,31 +34,27 @@ QUICK = [
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
 
 
-def antmorph(*args: str, timeout: float = 600, **popen) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "antmorph", *args],
-        capture_output=True, text=True, timeout=timeout, **popen,
-    )  # fmt: skip
+def antmorph(*args: str, **popen) -> subprocess.CompletedProcess:
+    """In this process (tests/conftest.py), unless the test needs a real one (``popen``: a
+    resource limit, another environment): then a fresh interpreter (tests/processes.py)."""
+    return processes.antmorph(*args, **popen) if popen else antmorph_here(*args)
 
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.fixture(scope="module")
-def stored(tmp_path_factory) -> Path:
-    """A database with one finished run (with a merge), folded into one file (no -wal)."""
-    db = tmp_path_factory.mktemp("stored") / "runs.db"
-    result = antmorph("run", *QUICK, "--name", "one", "--db", str(db))
-    assert result.returncode == 0, result.stderr
-    sqlite3.connect(db).close()
-    return db
+@pytest.fixture
+def stored(trained_copy) -> Path:
+    """A database with finished runs (run 1 'mine' with a merge), alone in its directory and
+    folded into one file (no -wal): a copy of the session's ``trained_db``."""
+    return trained_copy
 
 
 # -- the database named by --db -------------------------------------------------------------------
 
 
-def test_a_directory_an_empty_name_and_unknown_urls_are_one_line(stored):
+def test_a_directory_an_empty_name_and_unknown_urls_are_one_line(stored, monkeypatch):
     before = digest(stored)
     cases = [
         (("runs", "--db", str(stored.parent)), "is a directory"),
@@ -67,8 +64,9 @@ def test_a_directory_an_empty_name_and_unknown_urls_are_one_line(stored):
         (("runs", "--db", "://nothing"), "is not a file path or a database URL"),
         (("runs", "--db", "postgresql+psycopg2://me@localhost/x"), "psycopg2"),
     ]
+    monkeypatch.chdir(stored.parent)
     for args, fragment in cases:
-        assert_one_error_line(antmorph(*args, cwd=stored.parent), fragment)
+        assert_one_error_line(antmorph(*args), fragment)
     assert digest(stored) == before
     assert sorted(p.name for p in stored.parent.iterdir()) == ["runs.db"]
 
@@ -113,7 +111,7 @@ def test_disk_full_while_the_schema_is_created(tmp_path):
 def test_writing_to_a_full_device_or_an_impossible_directory(stored):
     before = digest(stored)
     assert_one_error_line(
-        antmorph("export", "one", "-o", "/dev/full", "--db", str(stored)), "No space left"
+        antmorph("export", "mine", "-o", "/dev/full", "--db", str(stored)), "No space left"
     )
     report = antmorph("report", "--plots", "/dev/null/x", "--db", str(stored))
     assert_one_error_line(report, "/dev/null/x", "Not a directory")
@@ -463,7 +461,7 @@ def small_files() -> None:
 def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
     """A file-size limit below the export's size: no new file, no temporary file, and a file
     that was there before keeps its content."""
-    assert len(antmorph("export", "one", "--db", str(stored)).stdout) > 4096
+    assert len(antmorph("export", "mine", "--db", str(stored)).stdout) > 4096
     out = tmp_path / "out"
     out.mkdir()
     (out / "old.json").write_text("the previous export\n")
@@ -471,14 +469,14 @@ def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
     with sqlite3.connect(stored) as keep:
         keep.execute("SELECT count(*) FROM runs").fetchall()
         for name in ("new.json", "old.json"):
-            result = antmorph("export", "one", "-o", str(out / name), "--db", str(stored),
+            result = antmorph("export", "mine", "-o", str(out / name), "--db", str(stored),
                               preexec_fn=small_files)  # fmt: skip
             assert_one_error_line(result, str(out / name), "File too large")
     assert sorted(p.name for p in out.iterdir()) == ["old.json"]
     assert (out / "old.json").read_text() == "the previous export\n"
-    written = antmorph("export", "one", "-o", str(out / "new.json"), "--db", str(stored))
+    written = antmorph("export", "mine", "-o", str(out / "new.json"), "--db", str(stored))
     assert written.returncode == 0 and (out / "new.json").read_text() == antmorph(
-        "export", "one", "--db", str(stored)).stdout.rstrip("\n")
+        "export", "mine", "--db", str(stored)).stdout.rstrip("\n")
 
 
 def test_a_figure_on_a_full_file_system_is_one_line_naming_it_and_leaves_no_file(stored, tmp_path):

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import antmorph_here
 
 from antmorph.cli.progress import Field, bar_line, progress_reporter
 
@@ -27,12 +26,8 @@ LINE = re.compile(
 
 
 def antmorph(*args: str, db: Path, **env: str) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=600, env={**os.environ, **env},
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr
-    return result
+    """In this process (tests/conftest.py); stderr is not a terminal there either."""
+    return antmorph_here(*args, db=db, env=env, check=True)
 
 
 def test_a_log_file_gets_one_line_per_generation_and_the_whole_last_line(tmp_path):

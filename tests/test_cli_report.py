@@ -4,7 +4,6 @@ protocol columns that partial checks never touch, figures a paper would print.""
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import signal
@@ -16,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_error_line
+from conftest import antmorph_here, assert_one_error_line
 from matplotlib import image
 
 RUN = [
@@ -31,13 +30,9 @@ DATA = Path(__file__).parent / "data"
 
 
 def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=600, env={**os.environ, "COLUMNS": "160"},
-    )  # fmt: skip
-    if check and result.returncode != 0:
-        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
-    return result
+    """In this process (tests/conftest.py), tables 160 columns wide; the evaluation killed
+    halfway is the one real process."""
+    return antmorph_here(*args, db=db, check=check, columns=160)
 
 
 def stored_episodes(db: Path) -> list[tuple]:

@@ -7,12 +7,10 @@ answer is known; tests/test_cli_report.py drives the same through real runs and 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import antmorph_here
 from scipy import stats
 
 from antmorph.env.morphology import by_name, novel, standard
@@ -215,13 +213,8 @@ def test_compare_command_on_constructed_models(tmp_path):
 
 
 def _cli(*args, db, check=True):
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=300, env={**os.environ, "COLUMNS": "160"},
-    )  # fmt: skip
-    if check:
-        assert result.returncode == 0, result.stderr
-    return result
+    """In this process (tests/conftest.py), tables 160 columns wide."""
+    return antmorph_here(*args, db=db, check=check, columns=160)
 
 
 def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path):

@@ -33,6 +33,19 @@ def ray_executor():
         yield executor
 
 
+@pytest.fixture
+def executor(request, name):
+    """The executor that the test's ``name`` parameter names; Ray starts only for the ray
+    cases (marked ``ray``), so ``-m "not ray"`` starts no Ray at all."""
+    if name == "serial":
+        return SerialExecutor()
+    return request.getfixturevalue({"pool": "pool", "ray": "ray_executor"}[name])
+
+
+RAY = pytest.param("ray", marks=[pytest.mark.ray, pytest.mark.xdist_group("ray_executor")])
+"""The ray case of a test, on the module's one Ray executor (one worker builds it)."""
+
+
 @pytest.fixture(scope="module")
 def pool():
     with PoolExecutor(workers=2) as executor:
@@ -77,6 +90,8 @@ def test_guided_chunks_cover_the_items_in_order_and_shrink():
     assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
 
 
+@pytest.mark.ray
+@pytest.mark.xdist_group("ray_executor")
 def test_every_executor_gives_the_serial_results(pool, ray_executor):
     expected_fitness, expected_state = evolve(SerialExecutor())
     with PoolExecutor(workers=1) as single:
@@ -86,27 +101,24 @@ def test_every_executor_gives_the_serial_results(pool, ray_executor):
         assert state == expected_state, name
 
 
-@pytest.mark.parametrize("name", ["pool", "ray"])
-def test_workers_build_once_and_run_one_blas_thread(name, pool, ray_executor):
-    executor = {"pool": pool, "ray": ray_executor}[name]
+@pytest.mark.parametrize("name", ["pool", RAY])
+def test_workers_build_once_and_run_one_blas_thread(name, executor):
     first = executor.map(WorkerIdentity(), None, range(20))
     second = executor.map(WorkerIdentity(), None, range(20))
     assert {builds for _, builds in first + second} == {1}
     assert set(executor.map(BlasThreads(), None, range(8))) == {1}
 
 
-@pytest.mark.parametrize("name", ["pool", "ray"])
-def test_a_killed_worker_is_replaced_and_its_chunk_rerun(name, pool, ray_executor, tmp_path):
-    executor = {"pool": pool, "ray": ray_executor}[name]
+@pytest.mark.parametrize("name", ["pool", RAY])
+def test_a_killed_worker_is_replaced_and_its_chunk_rerun(name, executor, tmp_path):
     payload, expected = payload_and_expected()
     once = KillsWorker(GenerationProblem(TOY), item=13, marker=str(tmp_path / "killed"))
     assert executor.map(once, payload, range(ES.popsize)) == expected
     assert (tmp_path / "killed").exists()
 
 
-@pytest.mark.parametrize("name", ["pool", "ray"])
-def test_a_problem_that_always_kills_fails_clearly(name, pool, ray_executor):
-    executor = {"pool": pool, "ray": ray_executor}[name]
+@pytest.mark.parametrize("name", ["pool", RAY])
+def test_a_problem_that_always_kills_fails_clearly(name, executor):
     payload, expected = payload_and_expected()
     always = KillsWorker(GenerationProblem(TOY), item=13)
     with pytest.raises(WorkerDeathError, match="3 .* died running problem 'kills-worker"):
@@ -122,9 +134,8 @@ def test_pool_names_the_signal():
         executor.map(KillsWorker(Echo(), item=0), None, [0])
 
 
-@pytest.mark.parametrize("name", ["serial", "pool", "ray"])
-def test_a_problem_error_surfaces_and_the_executor_goes_on(name, pool, ray_executor):
-    executor = {"serial": SerialExecutor(), "pool": pool, "ray": ray_executor}[name]
+@pytest.mark.parametrize("name", ["serial", "pool", RAY])
+def test_a_problem_error_surfaces_and_the_executor_goes_on(name, executor):
     with pytest.raises(ValueError, match="bad item 3"):
         executor.map(RaisesAt(3), None, range(10))
     assert executor.map(Echo(), None, range(10)) == list(range(10))

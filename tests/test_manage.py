@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import antmorph_here
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.evolution.es import ESState
@@ -16,13 +15,9 @@ from antmorph.store import GenerationRecord, MergeRecord, RunStatus, RunStore
 
 
 def antmorph(*args: str, db: str, check: bool = True, stdin: str | None = None):
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", db], capture_output=True, text=True,
-        timeout=600, input=stdin, env=dict(os.environ, COLUMNS="200"),
-    )  # fmt: skip
-    if check and result.returncode != 0:
-        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
-    return result
+    """In this process (tests/conftest.py), listings 200 columns wide; the live runs below are
+    real processes."""
+    return antmorph_here(*args, db=db, check=check, input=stdin, columns=200)
 
 
 def state(generation: int, size: int = 20) -> bytes:

@@ -155,15 +155,13 @@ def test_a_config_stored_before_port_versions_replays_on_version_1():
 
 
 def test_runs_on_two_port_versions_are_two_models_and_show_says_which(tmp_path):
-    import subprocess
-    import sys
+    from conftest import antmorph_here
 
     from antmorph.report.identity import IdentityResolver
     from antmorph.store import RunStore
 
     def antmorph(*args):
-        return subprocess.run([sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-                              capture_output=True, text=True, timeout=300)  # fmt: skip
+        return antmorph_here(*args, db=db)
 
     db = tmp_path / "runs.db"
     tiny = ["--generations", "1", "--popsize", "2", "--episode-steps", "20", "--executor",

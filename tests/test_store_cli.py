@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_error_line
+from conftest import antmorph_here, assert_one_error_line
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.report.export import export_run
@@ -30,14 +30,9 @@ SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
 
 
 def antmorph(*args: str, db: str, check: bool = True, stdin: str | None = None):
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=600, input=stdin,
-        env=dict(os.environ, COLUMNS="200"),  # listings are not cut to a narrow terminal
-    )  # fmt: skip
-    if check and result.returncode != 0:
-        raise AssertionError(f"antmorph {' '.join(args)} failed:\n{result.stderr}")
-    return result
+    """In this process (tests/conftest.py), listings 200 columns wide (not cut to a narrow
+    terminal); the runs that are killed or must be alive are real processes."""
+    return antmorph_here(*args, db=db, check=check, input=stdin, columns=200)
 
 
 def one_line_error(result: subprocess.CompletedProcess) -> str:

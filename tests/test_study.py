@@ -196,6 +196,8 @@ def digest(path: Path) -> str:
 
 
 def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
+    from conftest import antmorph_here
+
     db = tmp_path / "study.db"
     create(str(db), "mine", "--no-figures")
     sqlite3.connect(db).close()  # fold the WAL into the file: the digest covers everything
@@ -215,18 +217,18 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
         (["run", "nothing"], "no study named 'nothing'"),
     ]
     for args, fragment in cases:
-        result = antmorph("study", args[0], *args[1:], "--db", str(db))
+        result = antmorph_here("study", args[0], *args[1:], "--db", str(db))
         assert result.returncode != 0, (args, result.stderr)
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
         assert fragment in lines[0], (args, lines[0])
         assert digest(db) == before, args
-    again = antmorph("study", "create", "mine", "--db", str(db), *TINY, "--no-figures",
+    again = antmorph_here("study", "create", "mine", "--db", str(db), *TINY, "--no-figures",
                      "--report-dir", str(tmp_path / "mine-report"))  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert digest(db) == before  # the same plan again: nothing to write
     missing = tmp_path / "missing.db"
-    result = antmorph("study", "create", "x", "--db", str(missing), "--models", "nonsense")
+    result = antmorph_here("study", "create", "x", "--db", str(missing), "--models", "nonsense")
     assert result.returncode == 1 and not missing.exists()
 
 
