@@ -130,8 +130,12 @@ def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(postgres
     restart = Path(__file__).resolve().parents[1] / ".ci" / "postgres"
     subprocess.run([str(restart), "restart", str(socket_dir)], check=True, timeout=120)
     after_restart = generations_of(postgres_url, "restarted")
-    time.sleep(3)
-    if writer.poll() is None:  # it reconnected (pool_pre_ping): it must be committing again
+    # The event, not a guessed time: it commits again (reconnected) or it exits (failed).
+    deadline = time.monotonic() + 120
+    while writer.poll() is None and generations_of(postgres_url, "restarted") <= after_restart:
+        assert time.monotonic() < deadline, "alive but no generation since the restart"
+        time.sleep(0.05)
+    if writer.poll() is None:  # it reconnected (pool_pre_ping): it is committing again
         assert generations_of(postgres_url, "restarted") > after_restart
         assert RunStore(postgres_url, create=False).get_run("restarted").state == "RUNNING"
     writer.kill()  # then it dies, as a process may at any time

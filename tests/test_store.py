@@ -10,7 +10,6 @@ import socket
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -283,14 +282,16 @@ def test_a_recycled_pid_is_not_the_holder(db):
 
 
 def test_a_holder_on_another_host_falls_back_to_the_heartbeat(database_url):  # noqa: F811
-    with RunStore(database_url, stale_after_s=0.5) as db:
+    # The heartbeat ages by an UPDATE, not by waiting: a loaded machine cannot make a fresh
+    # heartbeat look stale (a 0.5 s grace period and a 0.6 s sleep could, either way round).
+    with RunStore(database_url, stale_after_s=60) as db:
         run_id = new_run(db, "elsewhere")
         sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
             id=run_id)  # fmt: skip
         assert db.get_run(run_id).state == "RUNNING"
         with pytest.raises(store.RunInProgressError, match="process 4242 on node-17.*heartbeat"):
             db.resume_run(run_id)
-        time.sleep(0.6)
+        sql(db, "UPDATE runs SET heartbeat_at = heartbeat_at - 61 WHERE id = :id", id=run_id)
         assert db.get_run(run_id).state == store.STALE
         db.resume_run(run_id)
         other = new_run(db, "forced")
