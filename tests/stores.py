@@ -24,7 +24,7 @@ NO_PG = f"no PostgreSQL server: install postgresql or set {PG_ENV} (see tests/st
 needs_postgres = pytest.mark.skipif(PG_URL is None, reason=NO_PG)
 BACKENDS = [
     pytest.param("sqlite", id="sqlite"),
-    pytest.param("postgresql", id="postgresql", marks=needs_postgres),
+    pytest.param("postgresql", id="postgresql", marks=[needs_postgres, pytest.mark.postgres]),
 ]
 
 

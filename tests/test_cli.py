@@ -16,6 +16,8 @@ import pytest
 from conftest import antmorph_here
 from matplotlib import image
 
+pytestmark = pytest.mark.xdist_group("test_cli")  # the reference run, built once
+
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
 # (so a signal can land mid-run) and both merges happen.
 TINY = [
@@ -84,6 +86,8 @@ def test_results_do_not_depend_on_the_number_of_workers(reference, tmp_path):
     assert content(db, "pool") == reference
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["sigkill", "ctrl-c"])
 def test_a_stopped_run_resumes_to_exactly_the_uninterrupted_result(reference, tmp_path, how):
     db = tmp_path / "runs.db"
@@ -106,6 +110,7 @@ def test_a_stopped_run_resumes_to_exactly_the_uninterrupted_result(reference, tm
     assert content(db, "stopped") == reference
 
 
+@pytest.mark.slow
 def test_branch_from_every_merge_event_and_lineage(tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--executor", "serial", "--name", "parent", db=db)
@@ -138,6 +143,8 @@ def test_a_branch_replays_the_parent_until_it_would_merge(tmp_path):
     assert child == parent[6:]  # after the last merge nothing differs
 
 
+@pytest.mark.slow
+@pytest.mark.render
 def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--executor", "serial", "--name", "scored", db=db)

@@ -82,6 +82,7 @@ def test_a_missing_directory_is_never_created(tmp_path):
     assert "/dev/null" in not_a_directory
 
 
+@pytest.mark.e2e
 def test_a_missing_postgresql_driver_names_the_extra(tmp_path):
     """psycopg absent (shadowed by a module that fails to import, as an uninstalled one does)."""
     fake = tmp_path / "no-psycopg" / "psycopg"
@@ -92,6 +93,7 @@ def test_a_missing_postgresql_driver_names_the_extra(tmp_path):
         assert_one_error_line(antmorph("runs", "--db", url, env=env), "antmorph[postgres]")
 
 
+@pytest.mark.e2e
 def test_disk_full_while_the_schema_is_created(tmp_path):
     """A file-size limit (EFBIG, as a full disk gives ENOSPC) while the first run creates the
     schema; the file left behind holds no schema, so the same command works once there is room."""
@@ -217,6 +219,7 @@ def postgres():
         shutil.rmtree(directory, ignore_errors=True)
 
 
+@pytest.mark.postgres
 def test_postgresql_connection_errors_are_one_line(postgres):
     directory, password = postgres
     right = f"postgresql://antmorph:{password}@/runs?host={directory}"
@@ -252,6 +255,7 @@ def committed_generations(db: Path) -> int:
         return 0
 
 
+@pytest.mark.e2e
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_workers_die_with_their_master_quietly(tmp_path):
     db = tmp_path / "runs.db"
@@ -279,6 +283,7 @@ def test_workers_die_with_their_master_quietly(tmp_path):
     assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
 
 
+@pytest.mark.e2e
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_three_worker_deaths_in_one_generation_are_one_line(tmp_path):
     db = tmp_path / "runs.db"
@@ -387,6 +392,7 @@ def test_a_run_still_training_is_evaluated_only_at_a_kept_generation(tmp_path, c
     assert summary["generation"] == 0 and summary["complete"], summary
 
 
+@pytest.mark.e2e
 def test_ctrl_c_while_the_command_line_loads_is_one_line(tmp_path):
     """SIGINT right after the spawn, once numpy is loaded (click, rich, numba still to come),
     once MuJoCo's library is mapped (whose initialisation reports Ctrl-C as an ImportError)."""
@@ -410,6 +416,7 @@ def test_ctrl_c_while_the_command_line_loads_is_one_line(tmp_path):
     assert not db.exists()
 
 
+@pytest.mark.e2e
 def test_ctrl_c_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path, cli):
     """A terminal's Ctrl-C (SIGINT to the whole process group: master, forkserver, workers)
     after the first committed chunk of episodes."""
@@ -436,6 +443,7 @@ def test_ctrl_c_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path,
     assert summary["complete"] and summary["added"] == 200 - stored
 
 
+@pytest.mark.e2e
 def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
     from processes import SLOW, finish, start, wait_until, workers
 
@@ -458,6 +466,7 @@ def small_files() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
 
 
+@pytest.mark.e2e
 def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
     """A file-size limit below the export's size: no new file, no temporary file, and a file
     that was there before keeps its content."""
@@ -479,6 +488,7 @@ def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
         "export", "mine", "--db", str(stored)).stdout.rstrip("\n")
 
 
+@pytest.mark.e2e
 def test_a_figure_on_a_full_file_system_is_one_line_naming_it_and_leaves_no_file(stored, tmp_path):
     plots = tmp_path / "plots"
     with sqlite3.connect(stored) as keep:  # its -wal and -shm exist: opening it writes nothing

@@ -18,6 +18,8 @@ import pytest
 from conftest import antmorph_here, assert_one_error_line
 from matplotlib import image
 
+pytestmark = pytest.mark.xdist_group("test_cli_report")  # `trained`, built once
+
 RUN = [
     "--preset", "demo", "--generations", "3", "--popsize", "6", "--episode-steps", "40",
     "--merge-at", "2", "--executor", "serial",
@@ -71,6 +73,8 @@ def copy_of(db: Path, directory: Path) -> Path:
     return target
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tmp_path):
     straight = copy_of(trained, tmp_path / "straight")
     killed = copy_of(trained, tmp_path / "killed")
@@ -105,6 +109,7 @@ def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tm
     assert "(0 computed now)" in again.stdout and count_episodes(killed) == 300
 
 
+@pytest.mark.slow
 def test_partial_checks_never_change_the_protocol_columns(trained, tmp_path):
     db = copy_of(trained, tmp_path)
     antmorph("evaluate", "three-1", "three-2", "three-3", "four", *TINY, db=db)
@@ -137,6 +142,8 @@ def test_partial_checks_never_change_the_protocol_columns(trained, tmp_path):
     }
 
 
+@pytest.mark.slow
+@pytest.mark.render
 def test_report_figures_are_real_pictures(trained, tmp_path):
     db = copy_of(trained, tmp_path)
     antmorph("evaluate", "three-1", "three-2", "three-3", "four", *TINY, db=db)
@@ -218,6 +225,7 @@ SHORT = ["--protocol", "short", "--morphologies", "standard,FL-0.35", "--episode
          "--episode-steps", "20", "--executor", "serial", "--quiet"]  # fmt: skip
 
 
+@pytest.mark.render
 def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_path):
     """One numbering, from 0 as stored: what the progress log, `show`, `evaluate`, `render`,
     `branch` and `export` print are the same numbers, and each is accepted where another
@@ -282,6 +290,8 @@ def svg_texts(path: Path) -> list[tuple[str, str]]:
             re.findall(r'<text style="([^"]*)"[^>]*>([^<]*)</text>', path.read_text())]
 
 
+@pytest.mark.slow
+@pytest.mark.render
 def test_figures_keep_each_model_s_colour_and_say_what_they_show(trained, tmp_path):
     """Before: the only evaluated model was blue in the box plot and orange in the training
     curves, a model with no counted run got a filmstrip and rule strips, merge labels of two

@@ -241,6 +241,7 @@ print(*counts)
 """
 
 
+@pytest.mark.e2e
 def test_tell_ask_and_the_workers_draw_rows_into_one_buffer_not_a_fresh_array_each():
     """A fresh row per pair (or per candidate) is an mmap and fresh page faults whenever rows sit
     above glibc's mmap threshold, which made the master's ``tell`` 1.8 times slower. Here every

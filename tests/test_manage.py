@@ -182,6 +182,7 @@ def test_resume_of_a_finished_run_is_refused_and_changes_nothing(tmp_path, cli):
     assert _digest(db) == before
 
 
+@pytest.mark.e2e
 def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_path, cli):
     """rm is refused while a run's process holds it: before its first commit, just after a
     resume, while its workers stop after the last generation; a rename meanwhile shows in the
@@ -252,6 +253,7 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     assert result.stderr.strip().splitlines()[-1].startswith("run 1 (renamed) finished")
 
 
+@pytest.mark.e2e
 def test_a_run_deleted_under_its_holder_stops_it_with_one_line(tmp_path):
     """Only by hand (rm refuses): the row deleted behind the holder's back with raw SQL."""
     import sqlite3

@@ -111,7 +111,7 @@ def test_the_server_url_without_a_driver_uses_psycopg(postgres_url):  # noqa: F8
         assert db.list_runs() == []
 
 
-pytestmark = pytest.mark.timeout(900)
+pytestmark = [pytest.mark.timeout(900), pytest.mark.postgres, pytest.mark.e2e]
 
 
 def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(postgres_url):  # noqa: F811

@@ -31,6 +31,8 @@ from antmorph.render.recording import frame_steps
 from antmorph.render.video import overlay
 from antmorph.store import RunStore
 
+pytestmark = [pytest.mark.render, pytest.mark.e2e, pytest.mark.xdist_group("test_render")]
+
 STEPS = 60
 TINY = [
     "--preset", "small-static", "--generations", "2", "--popsize", "4",

@@ -253,6 +253,7 @@ def create_run_in_another_process(url: str, name: str) -> None:
     subprocess.run([sys.executable, "-c", code, url, name], check=True, timeout=120)
 
 
+@pytest.mark.e2e
 def test_a_run_whose_holder_is_gone_is_stale_at_once_and_resumes_without_force(db):
     create_run_in_another_process(str(db.url.render_as_string(False)), "dead")
     alive, done = new_run(db, "alive"), new_run(db, "done")

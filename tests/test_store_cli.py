@@ -63,6 +63,9 @@ def reference(tmp_path_factory) -> dict:
     return content(db, "straight")
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
+@pytest.mark.render
 def test_sigkill_then_immediate_resume_branch_evaluate_report(
     reference, database_url, tmp_path  # noqa: F811
 ):
@@ -98,6 +101,7 @@ def test_sigkill_then_immediate_resume_branch_evaluate_report(
     assert (tmp_path / "plots" / "training_curves.png").exists()
 
 
+@pytest.mark.e2e
 def test_a_live_run_is_refused_naming_its_process(database_url):  # noqa: F811
     db = database_url
     process = subprocess.Popen(
@@ -147,6 +151,7 @@ WRITER = textwrap.dedent(
 )
 
 
+@pytest.mark.e2e
 def test_export_during_writes_never_sees_a_torn_snapshot(database_url):  # noqa: F811
     """Each export's final mean comes from the checkpoint of its last generation."""
     RunStore(database_url).close()
@@ -359,6 +364,7 @@ def backup_state(generation: int) -> bytes:
     return np.random.default_rng(generation).bytes(BACKUP_STATE_BYTES)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("attempt", range(3))
 def test_a_backup_while_a_writer_starts_is_one_commit_point_of_the_source(tmp_path, attempt):
     """The source has no -wal when the backup opens it (every connection closed), and a writer

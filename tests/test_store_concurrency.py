@@ -17,8 +17,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from antmorph.store import SCHEMA_VERSION, GenerationRecord, RunStore
+
+pytestmark = pytest.mark.e2e
 
 POPULATION = 50
 

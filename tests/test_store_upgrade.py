@@ -134,6 +134,7 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
 pytestmark = pytest.mark.timeout(600)
 
 
+@pytest.mark.postgres
 def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url, cli):  # noqa: F811
     """PostgreSQL's ids were never reused: its upgrade adds run_sessions only, one record per
     run from its stored provenance. The schema 4 database is this schema less run_sessions."""

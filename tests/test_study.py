@@ -28,6 +28,8 @@ from antmorph.report.export import export_run
 from antmorph.store import RunStore
 from antmorph.store.studies import StudyStore
 
+pytestmark = pytest.mark.xdist_group("test_study")  # `reference` and `planned`, built once
+
 TINY = [
     "--scale", "quick", "--seeds", "0,1", "--models", "abcd,evolve-merge", "--protocol", "tiny",
     "--morphologies", "standard,FL-0.35", "--episodes", "2", "--episode-steps", "30",
@@ -77,6 +79,8 @@ def reference(tmp_path_factory):
     return db, contents(db, "ref"), directory / "report"
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 def test_an_uninterrupted_study_runs_every_task_after_its_dependencies(reference):
     db, runs, report = reference
     with StudyStore(db) as studies, RunStore(db, create=False) as store:
@@ -115,6 +119,8 @@ def progress(db: str) -> int:
         return 0
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 def test_sigkill_at_random_moments_then_restart_gives_the_uninterrupted_content(
     reference, tmp_path
 ):
@@ -147,6 +153,8 @@ def test_sigkill_at_random_moments_then_restart_gives_the_uninterrupted_content(
         assert max(t.attempts for t in info.tasks) > 1  # some task was taken over after a kill
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, tmp_path):
     _, expected, _ = reference
@@ -171,6 +179,9 @@ def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, 
             drop_postgres_database(db)
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
+@pytest.mark.ray
 def test_a_study_on_a_two_node_ray_cluster_equals_the_process_pool(reference, tmp_path):
     ray_cluster_utils = pytest.importorskip("ray.cluster_utils")
     _, expected, _ = reference

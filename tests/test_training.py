@@ -25,6 +25,8 @@ from antmorph.exec import PoolExecutor, SerialExecutor
 from antmorph.policies import PolicySpec
 from antmorph.store import RunStore
 
+pytestmark = pytest.mark.xdist_group("test_training")  # `hml_reference`, built once
+
 REFERENCE = Path(__file__).parent / "data" / "antbullet_reference.json"
 """Fingerprints of tiny runs: those on port version 1 recorded with the code before training
 protocols (and port versions) existed, those on port version 2 with antmorph 0.3.0, which

@@ -26,6 +26,8 @@ from antmorph.store import RunStore, encode_float64
 from antmorph.store.integrity import checksum
 from antmorph.verify import spread, spread_across
 
+pytestmark = pytest.mark.xdist_group("test_verify")  # `trained`, built once
+
 DATA = Path(__file__).parent / "data"
 TINY = [
     "--popsize", "4", "--episode-steps", "20", "--set", "hidden=4,4", "--checkpoint-every", "1",
@@ -88,7 +90,10 @@ EXECUTORS = {
 }
 
 
-@pytest.mark.parametrize("executor", EXECUTORS.values(), ids=EXECUTORS.keys())
+@pytest.mark.parametrize("executor", [
+    pytest.param(args, id=name, marks=[pytest.mark.ray, pytest.mark.slow] if name == "ray" else [])
+    for name, args in EXECUTORS.items()
+])  # fmt: skip
 def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained, executor):
     before, listing = digest(trained), files(trained.parent)
     result = cli("verify", "heb", "static", "--db", trained, *executor, "--quiet")
@@ -215,6 +220,7 @@ def as_if_made_by_an_older_antmorph(db: Path, run: str) -> None:
     sqlite3.connect(db).close()
 
 
+@pytest.mark.e2e
 def test_a_run_killed_after_a_commit_and_resumed_replays(cli, tmp_path):
     db = tmp_path / "runs.db"
     process = subprocess.Popen(
@@ -382,6 +388,7 @@ def postgres_content(url: str) -> dict[str, tuple[int, str]]:
         }
 
 
+@pytest.mark.postgres
 def test_it_replays_on_postgresql_and_writes_nothing(cli, postgres_url):  # noqa: F811
     antmorph("run", *HEBBIAN, *TINY, "--name", "heb", "--db", postgres_url)
     antmorph("evaluate", "heb", *BODIES, *SERIAL, "--db", postgres_url)
@@ -393,6 +400,7 @@ def test_it_replays_on_postgresql_and_writes_nothing(cli, postgres_url):  # noqa
     assert postgres_content(postgres_url) == before
 
 
+@pytest.mark.e2e
 def test_a_fresh_verify_process_names_no_blas_change_that_is_none(trained):
     """The BLAS libraries a provenance lists are those loaded in its process at that moment; a
     `verify` process that has not loaded scipy's own OpenBLAS yet (a static run needs no
