@@ -35,7 +35,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from antmorph.env.morphology import Morphology, by_name
-from antmorph.evolution.checkpoints import network_at
+from antmorph.evolution.checkpoints import decode, network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState
@@ -697,8 +697,7 @@ def _replay_episodes(
     """Stored evaluation episodes of one ES mean replayed as ``evaluate_run`` ran them."""
     config, seed = plan.config, plan.run.seed
     first = group[0]
-    spec = network_at(config, seed, first.checkpoint)
-    mean = ESState.from_bytes(first.checkpoint.state).mean
+    spec, mean = decode(config, seed, first.checkpoint)
     problem = EvaluationProblem.of(spec, first.max_steps, config.port_version)
     items = []
     for item in group:
