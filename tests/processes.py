@@ -25,6 +25,11 @@ SLOW = [
 """A run whose generation takes a good fraction of a second: time to act between its commits."""
 
 
+def command_of(*args: object) -> list[str]:
+    """``python -m antmorph ARGS``: this interpreter, whatever PATH holds."""
+    return [sys.executable, "-m", "antmorph", *map(str, args)]
+
+
 def antmorph(
     *args: object,
     db: object = None,
@@ -43,9 +48,7 @@ def antmorph(
     ``check``: fail unless the exit status is 0. ``env``: the whole environment (default: this
     process's). ``columns``: the terminal width rich assumes (``$COLUMNS``).
     """
-    command = [sys.executable, "-m", "antmorph", *map(str, args)]
-    if db is not None:
-        command += ["--db", str(db)]
+    command = [*command_of(*args)] if db is None else [*command_of(*args, "--db", db)]
     environment = dict(os.environ if env is None else env)
     if columns is not None:
         environment["COLUMNS"] = str(columns)
@@ -58,7 +61,7 @@ def antmorph(
 
 def start(*args: str, db: Path, **popen) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
+        command_of(*args, "--db", db),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen,
     )  # fmt: skip
 

@@ -7,11 +7,11 @@ import json
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import processes
 import pytest
 from conftest import antmorph_here
 from matplotlib import image
@@ -32,10 +32,7 @@ def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedPr
 
 
 def start(*args: str, db: Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    return processes.start(*args, db=db)
 
 
 def committed_generations(db: Path) -> int:
@@ -80,6 +77,7 @@ def test_an_uninterrupted_run_stores_every_generation_and_both_merges(reference)
     assert len(reference["run"]["final_mean"]) == 384 * 5
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_number_of_workers(reference, tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--workers", "2", "--name", "pool", db=db)

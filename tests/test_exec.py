@@ -161,6 +161,7 @@ def _finished_run(db, cli) -> None:
     assert cli("run", *quick, "--name", "done", "--db", db).exit_code == 0
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("moment", ["workers appear", "generation 0", "evaluate"])
 def test_workers_die_with_their_master_killed_at_any_moment(tmp_path, cli, moment):
     import os
@@ -194,6 +195,7 @@ def test_workers_die_with_their_master_killed_at_any_moment(tmp_path, cli, momen
     assert "Traceback" not in master.stderr.read()
 
 
+@pytest.mark.e2e
 def test_a_worker_still_starting_dies_with_its_master(tmp_path):
     """Frozen (SIGSTOP) halfway through its imports, before any code of its own runs, a worker
     still dies when its master is killed: the kernel's parent-death signal was asked for at the

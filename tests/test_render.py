@@ -15,6 +15,7 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
+import processes
 import pytest
 from conftest import assert_one_error_line
 
@@ -42,10 +43,9 @@ SMALL = ["--size", "160x120"]
 
 
 def antmorph(*args: str, db: Path, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "antmorph", *args, "--db", str(db)],
-        capture_output=True, text=True, timeout=600, env=env,
-    )  # fmt: skip
+    """A real process (tests/processes.py): each picks its GL back end from its own
+    environment, once, at start-up."""
+    return processes.antmorph(*args, db=db, env=env)
 
 
 def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:

@@ -16,10 +16,10 @@ import signal
 import socket
 import sqlite3
 import subprocess
-import sys
 import time
 from pathlib import Path
 
+import processes
 import pytest
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
@@ -41,12 +41,12 @@ SCHEMA3 = Path(__file__).parent / "data" / "schema3.sqlite"
 
 
 def antmorph(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "antmorph", *args], capture_output=True,
-                          text=True, timeout=timeout)  # fmt: skip
+    return processes.antmorph(*args, timeout=timeout)
 
 
 def start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "antmorph", *args], stdout=subprocess.PIPE,
+    """A real study process (tests/processes.py), for the kills and the concurrent runs."""
+    return subprocess.Popen(processes.command_of(*args), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
 
 

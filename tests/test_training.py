@@ -64,6 +64,7 @@ def reference_fingerprint(config: RunConfig, seed: int, db: Path) -> dict:
         }
 
 
+@pytest.mark.slow
 def test_antbullet_runs_are_those_recorded_on_their_port_version(tmp_path):
     expected = json.loads(REFERENCE.read_text())
     for name, (config, seed) in REFERENCE_RUNS.items():
@@ -288,6 +289,7 @@ def test_hml_runs_score_progress_and_stop_early(hml_reference):
     assert np.all(np.array(reference["fitness"]) < 150)  # progress only: alive alone gives ~300
 
 
+@pytest.mark.slow
 def test_hml_runs_do_not_depend_on_the_executor(hml_reference, tmp_path):
     with RunStore(tmp_path / "runs.db") as store, PoolExecutor(workers=2) as pool:
         run_id = training_loop.start(store, HML_RUN, 5, pool, name="pool")

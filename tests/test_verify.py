@@ -17,6 +17,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import processes
 import pytest
 from click.testing import CliRunner
 from conftest import assert_one_error_line
@@ -91,7 +92,8 @@ EXECUTORS = {
 
 
 @pytest.mark.parametrize("executor", [
-    pytest.param(args, id=name, marks=[pytest.mark.ray, pytest.mark.slow] if name == "ray" else [])
+    pytest.param(args, id=name, marks=[] if name == "serial" else [pytest.mark.slow]
+                 + ([pytest.mark.ray] if name == "ray" else []))
     for name, args in EXECUTORS.items()
 ])  # fmt: skip
 def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained, executor):
@@ -405,11 +407,8 @@ def test_a_fresh_verify_process_names_no_blas_change_that_is_none(trained):
     """The BLAS libraries a provenance lists are those loaded in its process at that moment; a
     `verify` process that has not loaded scipy's own OpenBLAS yet (a static run needs no
     K-Means) must not report the run's two libraries against its one as a change."""
-    result = subprocess.run(
-        [sys.executable, "-m", "antmorph", "verify", "static", *SERIAL, "--episodes", "1",
-         "--db", str(trained)],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    result = processes.antmorph("verify", "static", *SERIAL, "--episodes", "1", db=trained,
+                                timeout=300)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "BLAS" in "".join(lines(result, "provenance  this install"))
     assert not [line for line in lines(result, "provenance  differs") if "BLAS" in line]
