@@ -468,7 +468,7 @@ def _models(text: str | None, default) -> list[str]:
 
 
 def _overrides(settings) -> dict:
-    from antmorph.evolution.config import parse_setting
+    from antmorph.cli.settings import parse_setting
 
     overrides = {}
     for item in settings:

@@ -200,4 +200,4 @@ def _evaluate_task(target: PlannedTask, protocol: EvaluationProtocol) -> Planned
 
 
 def _steps(config: RunConfig, generations: int) -> int:
-    return generations * config.popsize * config.episode_steps
+    return generations * config.es.popsize * config.episode_steps
