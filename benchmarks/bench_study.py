@@ -88,8 +88,8 @@ def utilisation(workers: int, runs: int, generations: int, episode_s: float, mas
 def measured_episode_s() -> float:
     """One 1,000-step training episode of the 12,288-rule Hebbian network here (best of 3)."""
     from antmorph.env.morphology import standard
-    from antmorph.evolution.config import get_preset
     from antmorph.evolution.episode import EpisodeProblem
+    from antmorph.evolution.presets import get_preset
     from antmorph.evolution.protocols import get_protocol
 
     config = get_preset("evolve-merge")

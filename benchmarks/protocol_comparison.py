@@ -22,10 +22,11 @@ from antmorph.env import CONTROL_TIMESTEP
 from antmorph.env.morphology import standard
 from antmorph.evolution import loop
 from antmorph.evolution.checkpoints import network_at
-from antmorph.evolution.config import PAPER_MERGES, RunConfig, get_preset
+from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
 from antmorph.evolution.es import ESState
 from antmorph.evolution.evaluation import episode_seed
+from antmorph.evolution.presets import PAPER_MERGES, get_preset
 from antmorph.evolution.protocols import PROTOCOLS, TrainingProtocol
 from antmorph.exec import PoolExecutor
 from antmorph.store import RunStatus, RunStore

@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from test_training import REFERENCE_RUNS, reference_fingerprint  # noqa: E402
 
-from antmorph.evolution.config import get_preset  # noqa: E402
+from antmorph.evolution.presets import get_preset  # noqa: E402
 
 SHORT_TRAINING = (
     get_preset("demo").replace(generations=12, popsize=16, episode_steps=200, merge_at=(4, 8)),

@@ -332,7 +332,7 @@ def test_ctrl_c_between_the_update_and_its_commit_counts_what_is_stored(tmp_path
     """Ctrl-C lands after the ES update (and the merge) of generation 2, before its commit:
     2 generations are stored, not 3."""
     from antmorph.evolution import loop
-    from antmorph.evolution.config import get_preset
+    from antmorph.evolution.presets import get_preset
     from antmorph.exec import SerialExecutor
     from antmorph.store import RunStore
 

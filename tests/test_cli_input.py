@@ -151,7 +151,7 @@ def test_every_es_setting_has_its_range(cli, copy, setting, fragment):
     """Before: σ < 0, a decay of 2 or a negative noise trained happily. The ranges live in
     RunConfig, so the Python API refuses the same values."""
     from antmorph.cli.settings import parse_setting
-    from antmorph.evolution.config import get_preset
+    from antmorph.evolution.presets import get_preset
 
     refused(cli, copy, "run", "--preset", "demo", *TINY, "--set", setting,
             fragments=(fragment,))  # fmt: skip

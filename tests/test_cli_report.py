@@ -202,7 +202,7 @@ def test_evaluate_user_errors_are_one_line(trained, tmp_path):
 
 
 def test_runs_with_nothing_stored_never_break_the_report(trained, tmp_path):
-    from antmorph.evolution.config import PRESETS
+    from antmorph.evolution.presets import PRESETS
     from antmorph.store import RunStatus, RunStore
 
     db = copy_of(trained, tmp_path)

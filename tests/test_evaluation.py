@@ -14,7 +14,6 @@ from conftest import antmorph_here
 from scipy import stats
 
 from antmorph.env.morphology import by_name, novel, standard
-from antmorph.evolution.config import PRESETS
 from antmorph.evolution.es import OpenES
 from antmorph.evolution.evaluation import (
     PAPER,
@@ -23,6 +22,7 @@ from antmorph.evolution.evaluation import (
     resolve_protocol,
     task_for,
 )
+from antmorph.evolution.presets import PRESETS
 from antmorph.report.scores import build_rows
 from antmorph.report.statistics import MIN_RUNS, compare, compare_bodies
 from antmorph.store import EvaluationEpisode, GenerationRecord, RunStatus, RunStore

@@ -146,7 +146,8 @@ def test_saturated_joint_response_in_the_air_is_pybullets(response):
 
 
 def test_a_config_stored_before_port_versions_replays_on_version_1():
-    from antmorph.evolution.config import RunConfig, get_preset
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.presets import get_preset
 
     stored = get_preset("demo").to_dict()
     assert stored["port_version"] == PORT_VERSION  # new runs store the version they use

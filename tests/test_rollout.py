@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from antmorph.evolution.episode import Episode, EpisodeProblem, episode
+from antmorph.evolution.episode import Episode, EpisodeProblem
 from antmorph.policies import PolicySpec
 
 
@@ -11,8 +11,8 @@ def test_a_shared_rule_table_and_its_per_connection_copy_give_identical_episodes
     table = np.random.default_rng(0).normal(0.0, 0.1, (50, 5))
     per_connection = PolicySpec.hebbian_per_connection()
     expanded = table[shared.assignment]
-    a = episode(shared, table.ravel(), seed=9, max_steps=150)
-    b = episode(per_connection, expanded.ravel(), seed=9, max_steps=150)
+    a = Episode(shared, max_steps=150).run(table.ravel(), seed=9)
+    b = Episode(per_connection, max_steps=150).run(expanded.ravel(), seed=9)
     assert a == b and a.steps > 20
 
 
@@ -37,8 +37,8 @@ def test_input_noise_only_in_training_episodes():
 def test_fitness_is_the_summed_reward_or_progress_only():
     spec = PolicySpec.static(hidden=(32, 16))
     params = np.random.default_rng(3).normal(0.0, 0.3, spec.num_params)
-    walk = episode(spec, params, seed=1, task="walk", max_steps=60)
-    distance = episode(spec, params, seed=1, task="distance", max_steps=60)
+    walk = Episode(spec, task="walk", max_steps=60).run(params, seed=1)
+    distance = Episode(spec, task="distance", max_steps=60).run(params, seed=1)
     assert walk.terms == distance.terms
     assert walk.fitness == sum(walk.terms)
     assert distance.fitness == walk.terms[1]

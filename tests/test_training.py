@@ -16,10 +16,11 @@ import pytest
 
 from antmorph.env import REWARD_TERMS
 from antmorph.evolution import loop as training_loop
-from antmorph.evolution.config import PRESETS, RunConfig, get_preset
+from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode, EpisodeProblem
 from antmorph.evolution.es import ESState
 from antmorph.evolution.loop import RunInterruptedError
+from antmorph.evolution.presets import PRESETS, get_preset
 from antmorph.evolution.protocols import ANTBULLET, HML, PROTOCOLS, TrainingProtocol, get_protocol
 from antmorph.exec import PoolExecutor, SerialExecutor
 from antmorph.policies import PolicySpec

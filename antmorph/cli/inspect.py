@@ -264,7 +264,7 @@ def export(run_ref, db, fmt, content_only, output):
 @click.command()
 def presets():
     """The named models of `antmorph run --preset`."""
-    from antmorph.evolution.config import PRESETS
+    from antmorph.evolution.presets import PRESETS
 
     table = Table(title="presets")
     for column in ("preset", "model", "training", "generations", "popsize", "merges",

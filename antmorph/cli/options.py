@@ -425,7 +425,8 @@ def run_config(
     An option and a --set of the same setting must agree; a preset cut short by --generations
     loses its later merges with a warning, while merges asked for outside the run are an error.
     """
-    from antmorph.evolution.config import configure, get_preset
+    from antmorph.evolution.config import configure
+    from antmorph.evolution.presets import get_preset
 
     from_file, extra = read_config_file(config_file) if config_file else ({}, {})
     for name, value in explicit.items():

@@ -168,7 +168,7 @@ def _model(store, ref: str, rows, protocol, include_unfinished: bool):
             f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
             "name one of them"
         )
-    from antmorph.evolution.config import PRESETS
+    from antmorph.evolution.presets import PRESETS
     from antmorph.store import UnknownRunError
 
     try:

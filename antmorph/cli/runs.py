@@ -28,7 +28,7 @@ from antmorph.cli.options import (
     with_settings_options,
 )
 from antmorph.cli.progress import Field, progress_reporter
-from antmorph.evolution.config import PRESETS
+from antmorph.evolution.presets import PRESETS
 from antmorph.text import command
 
 console = Console(stderr=True)

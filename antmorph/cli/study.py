@@ -459,7 +459,7 @@ def _check_report_dir(directory: Path, what: str) -> None:
 
 
 def _models(text: str | None, default) -> list[str]:
-    from antmorph.evolution.config import get_preset
+    from antmorph.evolution.presets import get_preset
 
     models = list(default) if text is None else [m.strip() for m in text.split(",") if m.strip()]
     for model in models:

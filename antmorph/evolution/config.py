@@ -1,7 +1,8 @@
-"""The paper's models as named run configurations, and a demo that finishes in minutes.
+"""``RunConfig``: everything that decides a run's results apart from its seed, validated.
 
-A ``RunConfig`` is everything that decides a run's results apart from its seed; it is stored
-with the run (as JSON) and hashed. Options of ``antmorph run`` override single fields.
+It is stored with the run (as JSON, :meth:`RunConfig.to_dict`) and hashed; the named configs
+are :mod:`antmorph.evolution.presets`, and options of ``antmorph run`` override single fields
+(:func:`configure`).
 """
 
 from __future__ import annotations
@@ -14,13 +15,10 @@ from typing import Any
 
 from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
 from antmorph.evolution.es import ESSettings
-from antmorph.evolution.protocols import HML, get_protocol
+from antmorph.evolution.protocols import get_protocol
 from antmorph.policies import PolicySpec
-from antmorph.policies.spec import ACT_DIM, KINDS, OBS_DIM, PAPER_HIDDEN, SMALL_HIDDEN
+from antmorph.policies.spec import ACT_DIM, KINDS, OBS_DIM, PAPER_HIDDEN
 from antmorph.text import MAX_COUNT, plural, shown
-
-PAPER_MERGES = (600, 800, 1000, 1200, 1400)
-"""Evolve & Merge: merge after 600 generations, then every 200 (12,288 → … → 384 rules)."""
 
 MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
 """The widest hidden layer and the most hidden layers (the paper's network is 128, 64)."""
@@ -172,63 +170,6 @@ def _start_checks(config: RunConfig) -> list[tuple[bool, str]]:
         return ok, f"{name} must be >= 0, got {shown(value)}"
 
     return [check("init_std"), check("input_noise")]
-
-
-PRESETS: dict[str, RunConfig] = {
-    "static": RunConfig("static", description="plain static network 28-128-64-8 (12,288)"),
-    "small-static": RunConfig(
-        "static", hidden=SMALL_HIDDEN, description="small static network 28-32-16-8 (1,536)"
-    ),
-    "noisy-0.05": RunConfig(
-        "static", input_noise=0.05, description="static, input noise N(0, 0.05) in training"
-    ),
-    "noisy-0.1": RunConfig(
-        "static", input_noise=0.1, description="static, input noise N(0, 0.1) in training"
-    ),
-    "rules-500": RunConfig(
-        "hebbian", n_rules=500, description="500 ABCD rules from the start, random assignment"
-    ),
-    "abc": RunConfig("abc", description="ABC rule (no D, no η) per connection (36,864)"),
-    "abcd": RunConfig("hebbian", description="αABCD: one ABCD rule per connection (61,440)"),
-    "evolve-merge": RunConfig(
-        "hebbian",
-        merge_at=PAPER_MERGES,
-        description="Evolve & Merge: 12,288 rules halved at 600/800/1,000/1,200/1,400",
-    ),
-    "demo": RunConfig(
-        "hebbian",
-        n_rules=1536,
-        generations=30,
-        es=ESSettings(popsize=40),
-        episode_steps=300,
-        merge_at=(10, 20),
-        checkpoint_every=10,
-        description="Evolve & Merge in miniature (1,536 → 768 → 384 rules), minutes on 2 cores",
-    ),
-}
-"""The paper's models (Table 1; the 6,144 … 384-rule models are branches of evolve-merge's
-merge events, `antmorph branch --from-merge`), and the demo."""
-
-PRESETS.update(
-    {
-        f"{name}-{HML.name}": config.replace(
-            training_protocol=HML.name,
-            description=f"{config.description}; trained under the {HML.name} protocol",
-        )
-        for name, config in list(PRESETS.items())
-    }
-)
-"""Every model also trained under HebbianMetaLearning's protocol (``static-hml`` …
-``demo-hml``), so that a study can compare the two (docs/training.md). The protocol is the
-run's ``training_protocol`` setting; these are the same configs with that one field changed."""
-
-
-def get_preset(name: str) -> RunConfig:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        known = ", ".join(PRESETS)
-        raise ValueError(f"unknown preset {shown(name)}; choose from {known}") from None
 
 
 def configure(

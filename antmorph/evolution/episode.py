@@ -192,20 +192,3 @@ class EpisodeProblem:
             return episode.run(params, seed, training=True)
 
         return evaluate
-
-
-def episode(
-    policy_spec: PolicySpec,
-    params: np.ndarray,
-    morphology: Morphology | None = None,
-    seed: int = 0,
-    task: str = "walk",
-    max_steps: int = MAX_STEPS,
-    training: bool = True,
-    port_version: int = PORT_VERSION,
-) -> Outcome:
-    """Run one episode from scratch (builds the body and network; for one-off use)."""
-    runner = Episode(
-        policy_spec, morphology or standard(), task, max_steps, port_version=port_version
-    )
-    return runner.run(params, seed, training=training)

@@ -1,7 +1,7 @@
 """One ES generation on any executor: workers rebuild their candidates from seeds.
 
 An episode problem plugs in by convention: a :class:`~antmorph.exec.base.Problem` whose
-``build()`` returns ``evaluate(params, seed) -> Outcome`` (``Outcome`` has ``.fitness`` and
+``build()`` returns ``evaluate(params, seed) -> Scored`` (``Scored`` has ``.fitness`` and
 ``.steps``). :class:`GenerationProblem` turns it into a problem over candidate indices: for index
 ``i`` a worker rebuilds the candidate from (mean, σ, root seed, generation, i) and runs the
 episode with seed ``derive_seed(root, EPISODE, generation, i)``. Only the mean and four numbers
@@ -25,12 +25,15 @@ from antmorph.evolution.seeding import Purpose
 from antmorph.exec.base import Executor
 
 
-class Outcome(Protocol):
+class Scored(Protocol):
+    """What an evaluator returns: an episode's :class:`~antmorph.evolution.episode.Outcome`,
+    or anything else with these two fields (the test toys)."""
+
     fitness: float
     steps: int  # environment steps taken
 
 
-Evaluate = Callable[[np.ndarray, int], Outcome]  # evaluate(params, episode_seed); params reused
+Evaluate = Callable[[np.ndarray, int], Scored]  # evaluate(params, episode_seed); params reused
 
 
 class EvaluatorProblem(Protocol):

@@ -15,7 +15,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from antmorph.evolution.config import PRESETS, RunConfig
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.presets import PRESETS
 from antmorph.store import RunInfo, RunStore
 from antmorph.text import plural
 

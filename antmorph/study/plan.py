@@ -14,8 +14,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from antmorph.evolution.config import RunConfig, configure, get_preset
+from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
+from antmorph.evolution.presets import get_preset
 from antmorph.study.scales import BRANCHED_MERGES, Scale
 from antmorph.text import name_problem, plural, shown
 

@@ -61,7 +61,9 @@ class Events:
 
 
 @dataclass
-class Outcome:
+class Tally:
+    """What one `study run` did: tasks done, tasks failed, whether it was interrupted."""
+
     done: int = 0
     failed: list[str] = field(default_factory=list)
     interrupted: bool = False
@@ -76,11 +78,11 @@ class StudyRunner:
         self.target, self.name, self.executor_for = target, name, executor_for
         self.concurrent, self.events, self.poll_s = concurrent, events or Events(), poll_s
         self.stop = threading.Event()
-        self.outcome = Outcome()
+        self.outcome = Tally()
         self._held: dict[int, TaskInfo] = {}
         self._lock = threading.Lock()
 
-    def run(self) -> Outcome:
+    def run(self) -> Tally:
         with StudyStore(self.target) as studies:
             study = studies.get(self.name)
         slots = [threading.Thread(target=self._slot, args=(i, study), daemon=True,

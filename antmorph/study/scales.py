@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from antmorph.evolution.config import PAPER_MERGES
 from antmorph.evolution.evaluation import PAPER, QUICK, EvaluationProtocol, default_morphologies
+from antmorph.evolution.presets import PAPER_MERGES
 
 PAPER_GENERATIONS = 1600
 TABLE_ONE_PRESETS = (
