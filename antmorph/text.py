@@ -70,6 +70,14 @@ def is_id(text: str) -> bool:
     return text.isascii() and text.isdigit()
 
 
+def run_ref(text: str) -> int | str:
+    """A run as typed: ASCII digits are an id (names are never all digits), anything else a
+    name. Digits of another script (``１``) would be read as an id by int(): refused."""
+    if text.isdigit() and not is_id(text):
+        raise ValueError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
+    return int(text) if is_id(text) else text
+
+
 def name_problem(name: str, what: str = "a run name") -> str | None:
     """Why ``name`` cannot name something people type and read back, or None: it is empty,
     starts or ends with a space, or holds a newline, tab or another control character."""

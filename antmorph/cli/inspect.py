@@ -16,8 +16,8 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import Integer, db_option, open_store, run_ref
-from antmorph.text import command, plural
+from antmorph.cli.options import Integer, db_option, open_store
+from antmorph.text import command, plural, run_ref
 
 STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
 SORTS = {

@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from antmorph.text import is_id, name_problem, parse_float, parse_int, plural, shown, use_database
+from antmorph.text import name_problem, parse_float, parse_int, plural, shown, use_database
 
 MAX_SEED = 2**63 - 1
 """Seeds are stored as 64-bit signed integers (SQLite INTEGER, PostgreSQL BIGINT)."""
@@ -87,14 +87,6 @@ def count(low: int = 1, high: int | None = None) -> Integer:
     from antmorph.text import MAX_COUNT
 
     return Integer(low, MAX_COUNT if high is None else high)
-
-
-def run_ref(text: str) -> int | str:
-    """A run as typed: ASCII digits are an id (names are never all digits), anything else a
-    name. Digits of another script (``１``) would be read as an id by int(): refused."""
-    if text.isdigit() and not is_id(text):
-        raise ValueError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
-    return int(text) if is_id(text) else text
 
 
 def _run_name(_ctx, _param, value: str | None) -> str | None:

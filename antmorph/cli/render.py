@@ -9,8 +9,8 @@ import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from antmorph.cli.options import Integer, count, db_option, open_store, parse_bodies, run_ref
-from antmorph.text import plural, shown
+from antmorph.cli.options import Integer, count, db_option, open_store, parse_bodies
+from antmorph.text import plural, run_ref, shown
 
 MAX_TILE = 8192
 """Widest or tallest tile --size takes (an 8K frame per body)."""

@@ -4,15 +4,15 @@ more robust than model B, and how sure are we)."""
 from __future__ import annotations
 
 import json
-from itertools import combinations
 from pathlib import Path
 
 import click
 from rich.console import Console
 
 from antmorph.cli import options
-from antmorph.cli.options import count, db_option, open_store, run_ref
-from antmorph.text import command, plural, shown
+from antmorph.cli.options import count, db_option, open_store
+from antmorph.evolution.evaluation import resolve_protocol
+from antmorph.text import run_ref
 
 protocol_option = options.protocol_option(
     "paper", "Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
@@ -51,7 +51,7 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
 
     out = Console(highlight=False)
     with open_store(db) as store, store.reading():
-        chosen = _protocol(store, protocol)
+        chosen = resolve_protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
         built = build_report(store, runs, chosen, include_unfinished=include_unfinished)
         written = [] if plots is None else write_figures(built, plots, fmt, strip_steps,
@@ -81,61 +81,25 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     the per-run scores and over the per-body means, and Cliff's delta. With fewer than 3 runs
     a side there is no test: it says so instead of printing a p-value that would mislead.
     """
-    from antmorph.report.build import METRIC_WORDS, body_means
-    from antmorph.report.scores import METRICS
-    from antmorph.report.statistics import compare as compare_metric
-    from antmorph.report.statistics import compare_bodies
-    from antmorph.report.tables import comparison_lines, comparisons_table, rows_json
+    from antmorph.report.compare import build_comparison, comparison_json
+    from antmorph.report.tables import comparison_lines, comparisons_table, runs_table, table_one
 
-    if len(refs) < 2:
-        raise ValueError("compare needs at least two models, runs or presets")
-    out = Console(highlight=False)
     with open_store(db) as store, store.reading():
-        chosen = _protocol(store, protocol)
-        from antmorph.report.scores import build_rows
-
-        everything = [s.run for s in store.list_runs()]
-        if not everything:
-            raise ValueError(f"{store.location} has no runs yet: nothing to compare; start one "
-                             f"with `{command('run', '--preset', 'demo')}`")  # fmt: skip
-        every_row = build_rows(store, everything, chosen, include_unfinished=include_unfinished)
-        rows = [_model(store, ref, every_row, chosen, include_unfinished) for ref in refs]
-    for ref, row in zip(refs, rows):
-        if not row.used:  # a comparison of nothing: say why, and what could be compared
-            raise ValueError(_no_runs_under(ref, row, every_row, chosen))
-    comparisons, bodies = [], []
-    for a, b in combinations(rows, 2):
-        for metric in METRICS:
-            comparisons.append(
-                compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
-                               what=METRIC_WORDS[metric])  # fmt: skip
-            )
-        bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
+        chosen = resolve_protocol(store, protocol)
+        found = build_comparison(store, refs, chosen, include_unfinished=include_unfinished)
     if as_json:
-        click.echo(json.dumps({
-            "protocol": {"name": chosen.name, **chosen.definition},
-            "models": rows_json(rows),
-            "comparisons": [c.to_json() for c in comparisons],
-            "per_body": [b.to_json() for b in bodies if b is not None],
-        }, indent=1))  # fmt: skip
+        click.echo(json.dumps(comparison_json(found), indent=1))
         return
-    from antmorph.report.tables import runs_table, table_one
-
-    out.print(table_one(rows, chosen))
-    out.print(runs_table(rows))
-    for row in rows:
+    out = Console(highlight=False)
+    out.print(table_one(found.rows, chosen))
+    out.print(runs_table(found.rows))
+    for row in found.rows:
         if not row.used:
             reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out) or "no runs"
             out.print(f"{row.label}: no run counts ({reasons})", markup=False)
-    out.print(comparisons_table(comparisons, f"Comparisons under protocol {chosen.name}"))
-    for line in comparison_lines(comparisons, bodies):
+    out.print(comparisons_table(found.comparisons, f"Comparisons under protocol {chosen.name}"))
+    for line in comparison_lines(found.comparisons, found.per_body):
         out.print(line, markup=False)
-
-
-def _protocol(store, name: str):
-    from antmorph.evolution.evaluation import resolve_protocol
-
-    return resolve_protocol(store, name)
 
 
 def _select_runs(store, run_refs, presets):
@@ -147,79 +111,6 @@ def _select_runs(store, run_refs, presets):
     if not runs:
         raise ValueError(f"no runs to report in {store.location}")
     return runs
-
-
-def _model(store, ref: str, rows, protocol, include_unfinished: bool):
-    """A model row from a row label, a model id prefix, a preset or a run (``rows``: every
-    model of the database, built once for all the arguments)."""
-    from antmorph.report.scores import build_rows
-
-    for row in rows:
-        if ref in (row.label, row.identity.label) or (
-            len(ref) >= 6 and row.identity.key.startswith(ref)
-        ):
-            return row
-    of_preset = [row for row in rows if _preset_of(row) == ref]
-    if len(of_preset) == 1:
-        return of_preset[0]
-    if len(of_preset) > 1:
-        labels = "; ".join(row.label for row in of_preset)
-        raise ValueError(
-            f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
-            "name one of them"
-        )
-    from antmorph.evolution.presets import PRESETS
-    from antmorph.store import UnknownRunError
-
-    try:
-        run = store.get_run(_ref(ref))
-    except UnknownRunError as error:
-        if ref in PRESETS:
-            raise ValueError(f"preset {ref} has no runs in {store.location}; "
-                             f"{_candidates(rows, protocol)}") from None  # fmt: skip
-        raise UnknownRunError(f"{error} (nor a model or preset of that name); "
-                              f"{_candidates(rows, protocol)}") from None  # fmt: skip
-    return build_rows(store, [run], protocol, include_unfinished=include_unfinished)[0]
-
-
-def _no_runs_under(ref: str, row, rows, protocol) -> str:
-    """A model with no run that counts under the protocol, why, and the models that have."""
-    reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out[:3])
-    reasons += "; …" if len(row.left_out) > 3 else ""
-    return (
-        f"{shown(ref)} is model {row.identity.short} ({row.label}), with 0 runs that count under "
-        f"protocol {protocol.name} ({reasons or 'no runs'}); {_candidates(rows, protocol)}"
-    )
-
-
-def _candidates(rows, protocol, limit: int = 8) -> str:
-    """The models one could compare instead: id (as `compare` takes it), label, runs."""
-    counted = [row for row in rows if row.used]
-    if not counted:
-        return (f"no model has runs evaluated under protocol {protocol.name} yet "
-                f"(`{command('evaluate', 'RUN', '--protocol', protocol.name)}`)")  # fmt: skip
-    listed = ", ".join(f"{row.identity.short} ({row.label}, {plural(len(row.used), 'run')})"
-                       for row in counted[:limit])  # fmt: skip
-    more = f" and {len(counted) - limit} more" if len(counted) > limit else ""
-    return f"models with runs under protocol {protocol.name}: {listed}{more}"
-
-
-def _preset_of(row) -> str | None:
-    members = row.trained or [s.run for s in row.used] or [s.run for s, _ in row.left_out]
-    presets = {run.preset for run in members}
-    return presets.pop() if len(presets) == 1 and row.identity.branch is None else None
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 _ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name

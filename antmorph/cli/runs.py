@@ -21,7 +21,6 @@ from antmorph.cli.options import (
     parse_bodies,
     protocol_option,
     run_config,
-    run_ref,
     seed_option,
     with_executor_options,
     with_progress_options,
@@ -29,7 +28,7 @@ from antmorph.cli.options import (
 )
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.evolution.presets import PRESETS
-from antmorph.text import command
+from antmorph.text import command, run_ref
 
 console = Console(stderr=True)
 

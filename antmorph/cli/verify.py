@@ -20,11 +20,11 @@ from antmorph.cli.options import (
     db_option,
     make_executor,
     open_store,
-    run_ref,
     with_executor_options,
     with_progress_options,
 )
 from antmorph.cli.progress import progress_reporter
+from antmorph.text import run_ref
 
 DEFAULT_GENERATIONS = 3  # antmorph.verify's defaults, here so that --help needs no heavy import
 DEFAULT_EPISODES = 5
