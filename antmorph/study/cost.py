@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from antmorph.store.studies import StudyInfo, TaskInfo
+from antmorph.study.specs import BranchTaskSpec, task_spec
 
 MEASURE_S = 3.0
 """Seconds of episodes per network when `study plan` measures (after a short warm-up)."""
@@ -106,17 +107,18 @@ def segments(task: TaskInfo) -> list[Segment]:
     """A run's or branch's generations, split at its merges (a merge halves the rule count)."""
     from antmorph.evolution.config import RunConfig
 
-    config = RunConfig.from_dict(task.spec["config"])
-    spec = config.policy_spec(task.spec.get("seed", 0))
-    width = spec.rule_width
-    start = task.spec.get("merge_generation", 0)
-    rules = task.spec.get("rules", spec.n_rules)
+    spec = task_spec(task)
+    config = RunConfig.from_dict(spec.config)
+    network = config.policy_spec(spec.seed)
+    width = network.rule_width
+    start = spec.start_generation
+    rules = spec.rules if isinstance(spec, BranchTaskSpec) else network.n_rules
     parts, generation = [], start
     for merge_at in [g for g in config.merge_at if g > start] if width else []:
         segment = Segment(merge_at - generation, config.es.popsize, rules * width, (rules, width))
         parts.append(segment)
         generation, rules = merge_at, max(1, rules // 2)
-    n_params = rules * width if width else spec.num_params
+    n_params = rules * width if width else network.num_params
     parts.append(Segment(config.generations - generation, config.es.popsize, n_params, None))
     return parts
 
@@ -160,7 +162,8 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
 
     configs = {}
     for task in _training(study):
-        configs.setdefault(network_of(task.spec["config"]), task.spec["config"])
+        config = task_spec(task).config
+        configs.setdefault(network_of(config), config)
     rates = {}
     for network, data in configs.items():
         config = RunConfig.from_dict(data)
@@ -255,9 +258,9 @@ class _Costs:
 
     def rate(self, task: TaskInfo) -> float:
         if task.kind == "evaluate":
-            task = self.by_key[task.spec["target"]]
+            task = self.by_key[task_spec(task).target]
         if task.kind in ("run", "branch"):
-            return self.rates.get(network_of(task.spec["config"]), self.slowest)
+            return self.rates.get(network_of(task_spec(task).config), self.slowest)
         return self.slowest
 
     def tell(self, part: Segment) -> float:
@@ -268,12 +271,12 @@ class _Costs:
 
     def generation(self, task: TaskInfo, part: Segment) -> float:
         """One generation with unlimited cores: one episode, then the master's update."""
-        return task.spec["config"]["episode_steps"] / self.rate(task) + self.tell(part)
+        return task_spec(task).config["episode_steps"] / self.rate(task) + self.tell(part)
 
     def until(self, task: TaskInfo, generation: int | None = None) -> float:
         """A run's or branch's seconds with unlimited cores, to the merge after ``generation``
         generations (committed with that generation), or to its end."""
-        seconds, at = 0.0, task.spec.get("merge_generation", 0)
+        seconds, at = 0.0, task_spec(task).start_generation
         for part in segments(task):
             if generation is not None and at >= generation:
                 break
@@ -315,7 +318,7 @@ def _critical_path_s(study: StudyInfo, costs: _Costs, done: frozenset[str]) -> f
             other = costs.by_key[key]
             if task.kind == "branch":  # from the merge, part of the parent's way
                 at = starts[key] + (0.0 if key in done else
-                                    costs.until(other, task.spec["merge_generation"]))
+                                    costs.until(other, task_spec(task).start_generation))
                 start = max(start, at)
             else:
                 start = max(start, ends[key])

@@ -18,6 +18,13 @@ from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
 from antmorph.study.scales import BRANCHED_MERGES, Scale
+from antmorph.study.specs import (
+    BranchTaskSpec,
+    EvaluateTaskSpec,
+    ReportTaskSpec,
+    RunTaskSpec,
+    task_spec,
+)
 from antmorph.text import name_problem, plural, shown
 
 REPORT_KEY = "report"
@@ -90,10 +97,10 @@ def build_plan(
             runs.append(run)
             branched += _branch_tasks(run, configs[model], seed, branches)
     for task in [*runs, *branched]:
-        _check_run_name(name, task.spec["name"])
+        _check_run_name(name, task_spec(task).name)
         evaluations.append(_evaluate_task(task, protocol))
     report = PlannedTask(
-        REPORT_KEY, "report", {"protocol": protocol.name, "out": report_dir, "figures": figures}, 0,
+        REPORT_KEY, "report", ReportTaskSpec(protocol.name, report_dir, figures).to_json(), 0,
         tuple((task.key, None) for task in evaluations),
     )  # fmt: skip
     settings = {
@@ -171,9 +178,10 @@ def _config(model: str, scale: Scale, overrides: dict[str, Any], merge_at) -> Ru
 
 
 def _run_task(study: str, model: str, seed: int, config: RunConfig) -> PlannedTask:
-    spec = {"preset": model, "seed": seed, "name": f"{study}-{model}-s{seed}",
-            "config": config.to_dict()}  # fmt: skip
-    return PlannedTask(f"run/{model}/s{seed}", "run", spec, _steps(config, config.generations))
+    spec = RunTaskSpec(model, seed, f"{study}-{model}-s{seed}", config.to_dict())
+    return PlannedTask(
+        f"run/{model}/s{seed}", "run", spec.to_json(), _steps(config, config.generations)
+    )
 
 
 def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) -> list[PlannedTask]:
@@ -182,22 +190,24 @@ def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) ->
     branch_config = config.replace(merge_at=())
     for generation in config.merge_at[:-1][:limit]:
         rules = max(1, rules // 2)
-        spec = {
-            "preset": run.spec["preset"], "seed": seed, "parent": run.key,
-            "merge_generation": generation, "rules": rules,
-            "name": f"{run.spec['name']}-{rules}rules", "config": branch_config.to_dict(),
-        }  # fmt: skip
+        parent = task_spec(run)
+        spec = BranchTaskSpec(
+            parent.preset, seed, run.key, generation, rules, f"{parent.name}-{rules}rules",
+            branch_config.to_dict(),
+        )
         tasks.append(PlannedTask(
-            f"branch/{run.spec['preset']}/s{seed}/{rules}rules", "branch", spec,
+            f"branch/{parent.preset}/s{seed}/{rules}rules", "branch", spec.to_json(),
             _steps(config, config.generations - generation), ((run.key, generation),),
         ))  # fmt: skip
     return tasks
 
 
 def _evaluate_task(target: PlannedTask, protocol: EvaluationProtocol) -> PlannedTask:
-    spec = {"target": target.key, "run": target.spec["name"], "protocol": protocol.name}
+    spec = EvaluateTaskSpec(target.key, task_spec(target).name, protocol.name)
     cost = protocol.size * protocol.max_steps
-    return PlannedTask(f"evaluate/{target.key}", "evaluate", spec, cost, ((target.key, None),))
+    return PlannedTask(
+        f"evaluate/{target.key}", "evaluate", spec.to_json(), cost, ((target.key, None),)
+    )
 
 
 def _steps(config: RunConfig, generations: int) -> int:
