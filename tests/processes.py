@@ -59,7 +59,17 @@ def antmorph(
     return result
 
 
+def default_sigint() -> None:
+    """In the child before it runs antmorph: SIGINT as a terminal's process gets it (default
+    disposition, not blocked), whatever the test process has inherited or set; a signal
+    disposition of SIG_IGN or a blocked mask would pass to the child and make Ctrl-C do nothing
+    (seen once on an xdist worker, root cause not found)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def start(*args: str, db: Path, **popen) -> subprocess.Popen:
+    popen.setdefault("preexec_fn", default_sigint)
     return subprocess.Popen(
         command_of(*args, "--db", db),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen,
