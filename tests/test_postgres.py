@@ -114,33 +114,50 @@ def test_the_server_url_without_a_driver_uses_psycopg(postgres_url):  # noqa: F8
 pytestmark = [pytest.mark.timeout(900), pytest.mark.postgres, pytest.mark.e2e]
 
 
-def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(postgres_url):  # noqa: F811
+@pytest.fixture
+def own_server():
+    """(URL, socket directory) of a PostgreSQL server of this test's own (.ci/postgres): the
+    restart below must not cut the connections of tests on the shared server (other xdist
+    workers run them meanwhile)."""
+    import glob
+    import tempfile
+
+    if not glob.glob("/usr/lib/postgresql/*/bin/initdb"):
+        pytest.skip("no PostgreSQL server binaries: cannot start a server to restart")
+    script = Path(__file__).resolve().parents[1] / ".ci" / "postgres"
+    directory = tempfile.mkdtemp(prefix="antmorph-pg-restart.")
+    try:
+        started = subprocess.run(["bash", str(script), "start", directory], capture_output=True,
+                                 text=True, timeout=120, check=True)  # fmt: skip
+        yield started.stdout.strip(), Path(directory)
+    finally:
+        subprocess.run(["bash", str(script), "stop", directory], capture_output=True,
+                       timeout=120)  # fmt: skip
+
+
+def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(own_server):
     """The writer either reconnects and goes on, or fails and exits; either way its run ends
     up resumable at once (its holder is checked), and no committed generation is lost."""
-    from urllib.parse import parse_qs, urlparse
-
-    socket_dir = Path(parse_qs(urlparse(postgres_url).query).get("host", [""])[0])
-    if not (socket_dir / "data").is_dir():
-        pytest.skip("the test server was not started by .ci/postgres: cannot restart it")
-    writer = start(postgres_url, "restarted", 100_000)
+    url, socket_dir = own_server
+    writer = start(url, "restarted", 100_000)
     deadline = time.monotonic() + 120
-    while not generations_of(postgres_url, "restarted"):
+    while not generations_of(url, "restarted"):
         assert writer.poll() is None and time.monotonic() < deadline, writer.stderr.read()
         time.sleep(0.1)
     restart = Path(__file__).resolve().parents[1] / ".ci" / "postgres"
     subprocess.run([str(restart), "restart", str(socket_dir)], check=True, timeout=120)
-    after_restart = generations_of(postgres_url, "restarted")
+    after_restart = generations_of(url, "restarted")
     # The event, not a guessed time: it commits again (reconnected) or it exits (failed).
     deadline = time.monotonic() + 120
-    while writer.poll() is None and generations_of(postgres_url, "restarted") <= after_restart:
+    while writer.poll() is None and generations_of(url, "restarted") <= after_restart:
         assert time.monotonic() < deadline, "alive but no generation since the restart"
         time.sleep(0.05)
     if writer.poll() is None:  # it reconnected (pool_pre_ping): it is committing again
-        assert generations_of(postgres_url, "restarted") > after_restart
-        assert RunStore(postgres_url, create=False).get_run("restarted").state == "RUNNING"
+        assert generations_of(url, "restarted") > after_restart
+        assert RunStore(url, create=False).get_run("restarted").state == "RUNNING"
     writer.kill()  # then it dies, as a process may at any time
     writer.wait(timeout=60)
-    with RunStore(postgres_url, create=False) as db:
+    with RunStore(url, create=False) as db:
         run = db.get_run("restarted")
         assert run.state in ("STALE", "FAILED"), run.state  # never RUNNING with no process
         done = db.generations(run.id).generation.tolist()
