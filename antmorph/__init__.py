@@ -10,9 +10,24 @@ _os.environ.setdefault("MUJOCO_GL", "disable")
 # command with a traceback; keep the value for `antmorph render` to name in one line instead.
 UNKNOWN_MUJOCO_GL = None
 if _os.environ["MUJOCO_GL"].strip().lower() not in (
-    "", "disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true", "1",
-    "glfw", "glx", "egl", "osmesa", "wgl", "cgl",
-):  # fmt: skip
+    "",
+    "disable",
+    "disabled",
+    "off",
+    "false",
+    "0",
+    "enable",
+    "enabled",
+    "on",
+    "true",
+    "1",
+    "glfw",
+    "glx",
+    "egl",
+    "osmesa",
+    "wgl",
+    "cgl",
+):
     UNKNOWN_MUJOCO_GL, _os.environ["MUJOCO_GL"] = _os.environ["MUJOCO_GL"], "disable"
 
 __version__ = "0.4.0"

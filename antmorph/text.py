@@ -29,6 +29,7 @@ MAX_COUNT = 1_000_000
 the paper's generations, 2,000 × its population, 1,000 × its episodes. A larger count is a typo
 (or a run that could never end), refused before anything starts."""
 
+
 def shown(value: object) -> str:
     """``repr(value)``, cut to its first :data:`ECHO_LIMIT` characters (and its length) when
     longer: a 100,000-character tag must not become a 100 kB error line."""

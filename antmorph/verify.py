@@ -100,9 +100,13 @@ class Difference:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "what": self.what, "index": self.index, "stored": _json_value(self.stored),
-            "replayed": _json_value(self.replayed), "count": self.count, "size": self.size,
-        }  # fmt: skip
+            "what": self.what,
+            "index": self.index,
+            "stored": _json_value(self.stored),
+            "replayed": _json_value(self.replayed),
+            "count": self.count,
+            "size": self.size,
+        }
 
 
 @dataclass(frozen=True)
@@ -140,11 +144,15 @@ class Check:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "kind": self.kind, "label": self.label, "generation": self.generation,
-            "status": self.status.lower(), "compared": list(self.compared),
-            "differences": [d.to_json() for d in self.differences], "note": self.note or None,
+            "kind": self.kind,
+            "label": self.label,
+            "generation": self.generation,
+            "status": self.status.lower(),
+            "compared": list(self.compared),
+            "differences": [d.to_json() for d in self.differences],
+            "note": self.note or None,
             "skipped": self.skipped,
-        }  # fmt: skip
+        }
 
 
 # -- provenance: what the run recorded against this install --------------------------------------
@@ -186,10 +194,11 @@ class Environment:
 
     def describe(self) -> str:
         versions = ", ".join(
-            f"{name} {self.versions[name] or 'missing'}" if name in self.versions
+            f"{name} {self.versions[name] or 'missing'}"
+            if name in self.versions
             else f"{name} not recorded"
             for name in COMPARED_PACKAGES
-        )  # fmt: skip
+        )
         blas = "not recorded" if self.blas is None else ", ".join(self.blas) or "none"
         cpu = self.cpu_model or "not recorded"
         flags = "" if self.cpu_flags is None else f", {len(self.cpu_flags)} flags"
@@ -207,10 +216,13 @@ class Environment:
     def to_json(self) -> dict[str, Any]:
         return {
             "versions": {name: self.versions.get(name) for name in COMPARED_PACKAGES},
-            "blas": None if self.blas is None else list(self.blas), "cpu_model": self.cpu_model,
+            "blas": None if self.blas is None else list(self.blas),
+            "cpu_model": self.cpu_model,
             "cpu_flags": None if self.cpu_flags is None else len(self.cpu_flags),
-            "machine": self.machine, "source": self.source, "unrecorded": self.unrecorded(),
-        }  # fmt: skip
+            "machine": self.machine,
+            "source": self.source,
+            "unrecorded": self.unrecorded(),
+        }
 
     def differences(self, here: Environment) -> list[tuple[str, str, str]]:
         """(what, recorded, here) for everything recorded that this install has otherwise."""
@@ -233,8 +245,13 @@ class Environment:
             missing = sorted(set(self.cpu_flags) - set(here.cpu_flags))
             extra = sorted(set(here.cpu_flags) - set(self.cpu_flags))
             if missing or extra:
-                found.append(("CPU flags", _flag_list("missing here", missing),
-                              _flag_list("new here", extra)))  # fmt: skip
+                found.append(
+                    (
+                        "CPU flags",
+                        _flag_list("missing here", missing),
+                        _flag_list("new here", extra),
+                    )
+                )
         return found
 
 
@@ -360,9 +377,16 @@ def plan_run(
         sampled, skipped = _episode_plan(store, run, kept, start, episodes)
         sessions = sessions_of(store, run)
     return RunPlan(
-        run, config, tuple(overrides.describe(stored_config)), tuple(training), tuple(merges),
-        tuple(sampled), tuple(skipped), tuple(sessions), this_install(),
-    )  # fmt: skip
+        run,
+        config,
+        tuple(overrides.describe(stored_config)),
+        tuple(training),
+        tuple(merges),
+        tuple(sampled),
+        tuple(skipped),
+        tuple(sessions),
+        this_install(),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -401,8 +425,9 @@ def _training_plan(
     row = {int(g): i for i, g in enumerate(curves.generation)}
     starts = {start.generation: (start.source, start.checkpoint)}
     for generation, checkpoint in sorted(kept.items()):
-        starts.setdefault(generation + 1, (f"from the checkpoint after generation {generation}",
-                                           checkpoint))  # fmt: skip
+        starts.setdefault(
+            generation + 1, (f"from the checkpoint after generation {generation}", checkpoint)
+        )
     replayable = sorted(g for g in starts if g in row)
     plans = []
     for generation in spread(replayable, count):
@@ -413,11 +438,20 @@ def _training_plan(
         else:
             state = ESState.from_bytes(checkpoint.state)
         i = row[generation]
-        plans.append(TrainingReplay(
-            generation, source, spec, state, curves.fitness[i].copy(),
-            int(curves.env_steps[i]), float(curves.sigma[i]), float(curves.learning_rate[i]),
-            int(curves.rule_count[i]), kept.get(generation),
-        ))  # fmt: skip
+        plans.append(
+            TrainingReplay(
+                generation,
+                source,
+                spec,
+                state,
+                curves.fitness[i].copy(),
+                int(curves.env_steps[i]),
+                float(curves.sigma[i]),
+                float(curves.learning_rate[i]),
+                int(curves.rule_count[i]),
+                kept.get(generation),
+            )
+        )
     return plans
 
 
@@ -455,8 +489,13 @@ def _episode_plan(
     unknown_length, not_kept = 0, set()
     for batch in store.evaluations(run.id):
         for episode in batch.episodes:
-            key = (batch.generation, batch.max_steps, tuple(episode.ankles), episode.task,
-                   episode.episode)  # fmt: skip
+            key = (
+                batch.generation,
+                batch.max_steps,
+                tuple(episode.ankles),
+                episode.task,
+                episode.episode,
+            )
             if key in seen:
                 continue
             seen.add(key)
@@ -466,23 +505,32 @@ def _episode_plan(
                 not_kept.add(batch.generation)
             else:
                 group = groups.setdefault(key[:4], [])
-                group.append(EpisodeReplay(
-                    episode, batch.generation, batch.max_steps, checkpoints[batch.generation]
-                ))  # fmt: skip
+                group.append(
+                    EpisodeReplay(
+                        episode, batch.generation, batch.max_steps, checkpoints[batch.generation]
+                    )
+                )
     for group in groups.values():
         group.sort(key=lambda replay: replay.episode.episode)
     skipped = []
     if unknown_length and count:
-        skipped.append(Check(
-            "evaluation", f"{unknown_length} episodes",
-            skipped="stored before schema 2, which did not record their episode length",
-        ))  # fmt: skip
+        skipped.append(
+            Check(
+                "evaluation",
+                f"{unknown_length} episodes",
+                skipped="stored before schema 2, which did not record their episode length",
+            )
+        )
     for generation in sorted(not_kept) if count else ():
-        skipped.append(Check(
-            "evaluation", f"generation {generation}", generation=generation,
-            skipped=f"the ES mean of generation {generation} is no longer kept (the run went on "
-            "after it was evaluated)",
-        ))  # fmt: skip
+        skipped.append(
+            Check(
+                "evaluation",
+                f"generation {generation}",
+                generation=generation,
+                skipped=f"the ES mean of generation {generation} is no longer kept (the run "
+                "went on after it was evaluated)",
+            )
+        )
     return spread_across(list(groups.values()), count), skipped
 
 
@@ -542,21 +590,27 @@ class RunVerification:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "id": self.run.id, "name": self.run.name,
+            "id": self.run.id,
+            "name": self.run.name,
             "verdict": "differs" if self.differs else "ok",
             "forced": list(self.forced),
             "checks": [check.to_json() for check in self.checks],
             "provenance": {
                 "sessions": [
-                    {"kind": s.kind, "at": s.at, "generation": s.generation,
-                     "environment": Environment.of(s.provenance).to_json(),
-                     "differences_here": [dict(zip(("what", "recorded", "here"), d))
-                                          for d in found]}
+                    {
+                        "kind": s.kind,
+                        "at": s.at,
+                        "generation": s.generation,
+                        "environment": Environment.of(s.provenance).to_json(),
+                        "differences_here": [
+                            dict(zip(("what", "recorded", "here"), d)) for d in found
+                        ],
+                    }
                     for s, found in self.session_differences()
                 ],
                 "this_install": self.here.to_json(),
             },
-        }  # fmt: skip
+        }
 
 
 def replay(
@@ -594,9 +648,12 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
     es = es_of(config, seed)
     protocol = get_protocol(config.training_protocol)
     problem = EpisodeProblem.of_protocol(
-        protocol, item.spec, by_name(config.morphology), config.episode_steps,
+        protocol,
+        item.spec,
+        by_name(config.morphology),
+        config.episode_steps,
         config.port_version,
-    )  # fmt: skip
+    )
     evaluated = evaluate_generation(executor, es, item.state, problem)
     state, spec, merge_record = es.tell(item.state, evaluated.fitness).state, item.spec, None
     if item.generation + 1 in config.merge_at:
@@ -617,9 +674,13 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
             compared.append("assignment")
     note = item.source if item.after is not None else f"{item.source}; the state after is not kept"
     return Check(
-        "training", f"generation {item.generation}", tuple(compared), tuple(differences),
-        note=note, generation=item.generation,
-    )  # fmt: skip
+        "training",
+        f"generation {item.generation}",
+        tuple(compared),
+        tuple(differences),
+        note=note,
+        generation=item.generation,
+    )
 
 
 @dataclass(frozen=True)
@@ -649,8 +710,15 @@ def _redo_merge(_payload: None, job: MergeJob):
     config = job.config
     mean = np.asarray(job.table, dtype=float).ravel()
     zeros = np.zeros_like(mean)
-    state = ESState(mean, zeros, zeros.copy(), 0, config.es.sigma_init, config.es.learning_rate,
-                    job.generation + 1)  # fmt: skip
+    state = ESState(
+        mean,
+        zeros,
+        zeros.copy(),
+        0,
+        config.es.sigma_init,
+        config.es.learning_rate,
+        job.generation + 1,
+    )
     _, _, record = run_loop_merge(es_of(config, job.seed), config, job.seed, job.spec, state)
     return record
 
@@ -659,10 +727,15 @@ def _replay_merges(plan: RunPlan, executor: Executor) -> list[Check]:
     config, seed = plan.config, plan.run.seed
     initial = config.policy_spec(seed)
     jobs = [
-        MergeJob(config, seed, initial.with_rules(item.event.rules_before, item.before),
-                 item.event.rule_table_before, item.event.generation)
+        MergeJob(
+            config,
+            seed,
+            initial.with_rules(item.event.rules_before, item.before),
+            item.event.rule_table_before,
+            item.event.generation,
+        )
         for item in plan.merges
-    ]  # fmt: skip
+    ]
     records = executor.map(MergeProblem(), None, jobs)
     checks = []
     for item, record in zip(plan.merges, records):
@@ -674,12 +747,21 @@ def _replay_merges(plan: RunPlan, executor: Executor) -> list[Check]:
             *_array_difference("cluster sizes", event.cluster_sizes, record.cluster_sizes),
             *_scalar_difference("inertia", event.inertia, record.inertia),
         ]
-        checks.append(Check(
-            "merge", f"generation {event.generation}",
-            (f"{event.rules_before} → {event.rules_after} rules", "rule table", "assignment",
-             "cluster sizes", "inertia"),
-            tuple(differences), generation=event.generation,
-        ))  # fmt: skip
+        checks.append(
+            Check(
+                "merge",
+                f"generation {event.generation}",
+                (
+                    f"{event.rules_before} → {event.rules_after} rules",
+                    "rule table",
+                    "assignment",
+                    "cluster sizes",
+                    "inertia",
+                ),
+                tuple(differences),
+                generation=event.generation,
+            )
+        )
     return checks
 
 
@@ -712,17 +794,24 @@ def _replay_episodes(
         differences = [
             *_scalar_difference("score", stored.score, result.score),
             *_scalar_difference("steps", stored.steps, result.steps),
-            *(d for term in REWARD_TERMS
-              for d in _scalar_difference(term, getattr(stored, term), getattr(result, term))),
-        ]  # fmt: skip
+            *(
+                d
+                for term in REWARD_TERMS
+                for d in _scalar_difference(term, getattr(stored, term), getattr(result, term))
+            ),
+        ]
         if stored.task is not None:
             differences += _scalar_difference("task", stored.task, result.task)
-        checks.append(Check(
-            "evaluation", f"{stored.morphology} #{stored.episode}",
-            ("score", "steps", "reward terms"), tuple(differences),
-            note=f"ES mean of generation {item.generation}, {item.max_steps} steps",
-            generation=item.generation,
-        ))  # fmt: skip
+        checks.append(
+            Check(
+                "evaluation",
+                f"{stored.morphology} #{stored.episode}",
+                ("score", "steps", "reward terms"),
+                tuple(differences),
+                note=f"ES mean of generation {item.generation}, {item.max_steps} steps",
+                generation=item.generation,
+            )
+        )
     return checks
 
 
@@ -750,8 +839,16 @@ def _vector_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> l
     if where.size == 0:
         return []
     first = int(where[0])
-    return [Difference(what, float(stored[first]), float(replayed[first]), first,
-                       int(where.size), int(stored.size))]  # fmt: skip
+    return [
+        Difference(
+            what,
+            float(stored[first]),
+            float(replayed[first]),
+            first,
+            int(where.size),
+            int(stored.size),
+        )
+    ]
 
 
 def _array_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> list[Difference]:
@@ -763,10 +860,20 @@ def _array_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> li
         found = _vector_difference(what, flat_stored, flat_replayed)
     else:
         (where,) = np.nonzero(flat_stored != flat_replayed)
-        found = [] if where.size == 0 else [Difference(
-            what, int(flat_stored[where[0]]), int(flat_replayed[where[0]]), int(where[0]),
-            int(where.size), int(flat_stored.size),
-        )]  # fmt: skip
+        found = (
+            []
+            if where.size == 0
+            else [
+                Difference(
+                    what,
+                    int(flat_stored[where[0]]),
+                    int(flat_replayed[where[0]]),
+                    int(where[0]),
+                    int(where.size),
+                    int(flat_stored.size),
+                )
+            ]
+        )
     return found
 
 
@@ -838,4 +945,3 @@ def _package_version(name: str) -> str | None:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
         return None
-

@@ -83,10 +83,24 @@ def master_tell(popsize: int, db: Path) -> tuple[float, float, float]:
     CPU seconds of the master's thread (page faults included; others' work on a shared machine
     inflates it less) and its minor page faults."""
     command = [
-        sys.executable, "-c", MASTER_TELL, "run", "--preset", "abcd", "--db", str(db),
-        "--popsize", str(popsize), "--generations", str(MASTER_GENERATIONS),
-        "--episode-steps", str(MASTER_EPISODE_STEPS), "--workers", "2", "--quiet",
-    ]  # fmt: skip
+        sys.executable,
+        "-c",
+        MASTER_TELL,
+        "run",
+        "--preset",
+        "abcd",
+        "--db",
+        str(db),
+        "--popsize",
+        str(popsize),
+        "--generations",
+        str(MASTER_GENERATIONS),
+        "--episode-steps",
+        str(MASTER_EPISODE_STEPS),
+        "--workers",
+        "2",
+        "--quiet",
+    ]
     # run in the scratch directory: a `-c` process puts its working directory first on sys.path
     result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=db.parent)
     return medians(json.loads(result.stderr.strip().splitlines()[-1]))
@@ -141,9 +155,11 @@ def main() -> None:
         f"{args.problem} problem, {N_PARAMS} parameters, pop {es.popsize}, cap {args.steps} steps"
     )
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (others' work skews it)")
-    print(f"master: tell {tell:.3f} s ({tell_cpu:.3f} s CPU, {tell_faults:.0f} page faults) in "
-          f"an `antmorph run` process; {here:.3f} s ({here_cpu:.3f} s CPU, {here_faults:.0f} "
-          "page faults) in this one")  # fmt: skip
+    print(
+        f"master: tell {tell:.3f} s ({tell_cpu:.3f} s CPU, {tell_faults:.0f} page faults) in "
+        f"an `antmorph run` process; {here:.3f} s ({here_cpu:.3f} s CPU, {here_faults:.0f} "
+        "page faults) in this one"
+    )
 
     generation, shipping, outcomes = {}, {}, {}
     for workers in (1, 2):

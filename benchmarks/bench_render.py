@@ -69,8 +69,10 @@ def main() -> None:
         size_kb = path.stat().st_size / 1024
     frames = len(range(0, recording.steps, 2)) + (recording.steps % 2 == 0)
     print(f"back end {args.backend}: {fps:.1f} frames/s at 640x480 (median of {args.rounds})")
-    print(f"{recording.steps}-step episode to mp4: {total:.1f} s ({frames} frames, "
-          f"simulation {simulated:.1f} s, {size_kb:.0f} kB)")  # fmt: skip
+    print(
+        f"{recording.steps}-step episode to mp4: {total:.1f} s ({frames} frames, "
+        f"simulation {simulated:.1f} s, {size_kb:.0f} kB)"
+    )
     print(
         f"RESULT backend={args.backend} render_fps_640x480={fps:.1f} "
         f"render_{recording.steps}_steps_s={total:.1f} simulate_share={simulated / total:.3f}"

@@ -135,11 +135,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=4, help="concurrent runs of the study")
     args = parser.parse_args()
     episode_s, master_s = measured_episode_s(), measured_master_s()
-    print(f"measured: episode {episode_s:.3f} s (1,000 steps), master {master_s:.3f} s "
-          f"(update + commit at pop 500 × 61,440)")  # fmt: skip
+    print(
+        f"measured: episode {episode_s:.3f} s (1,000 steps), master {master_s:.3f} s "
+        f"(update + commit at pop 500 × 61,440)"
+    )
     share = master_s / (master_s + math.ceil(PAPER_POP / 64) * episode_s)
-    results = {"episode_s": round(episode_s, 3), "master_s": round(master_s, 3),
-               "master_share_64": round(share, 3)}  # fmt: skip
+    results = {
+        "episode_s": round(episode_s, 3),
+        "master_s": round(master_s, 3),
+        "master_share_64": round(share, 3),
+    }
     scaled_episode, scaled_master = episode_s * args.time_scale, master_s * args.time_scale
     for workers in (16, 64):
         for runs in (1, args.runs):

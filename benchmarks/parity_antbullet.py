@@ -18,9 +18,7 @@ import numpy as np
 from antmorph.env import REWARD_TERMS, AntPhysics, FastLoop, Walk
 from antmorph.env.morphology import PORT_VERSION
 
-DEFAULT_REFERENCE = (
-    Path(__file__).resolve().parent / "data" / "antbullet_reference_traj.json"
-)
+DEFAULT_REFERENCE = Path(__file__).resolve().parent / "data" / "antbullet_reference_traj.json"
 PYBULLET_RANDOM = {"mean_return": 334.5, "std_return": 201.1, "mean_length": 679.0}
 
 

@@ -108,7 +108,6 @@ class Port:
         return self.physics.joint_angles().copy(), self.physics.joint_velocities().copy()
 
 
-
 def apply_link_drag(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     """Bullet's per-link drag as external forces at each body's COM (world frame)."""
     velocity = np.zeros(6)
@@ -201,8 +200,14 @@ def gait(engine: str, steps: int, variant: str = "port", seed: int = 0) -> dict[
             _, qd = zip(*[j.current_position() for j in bullet.robot.ordered_joints])
             speeds.append(np.abs(qd))
             terms.append(np.array(bullet.u.rewards[:4]))
-            beyond.append(np.abs(np.array([j.current_relative_position()[0]
-                                           for j in bullet.robot.ordered_joints])) > 1)
+            beyond.append(
+                np.abs(
+                    np.array(
+                        [j.current_relative_position()[0] for j in bullet.robot.ordered_joints]
+                    )
+                )
+                > 1
+            )
             falls += bool(done and t < steps - 1)
     else:
         port = Port(variant)
@@ -225,8 +230,12 @@ def gait(engine: str, steps: int, variant: str = "port", seed: int = 0) -> dict[
             terms.append(np.array(step_terms[:4]))
             beyond.append(np.abs(port.physics.joint_positions_relative()) > 1)
             falls += alive < 0
-    return {"speed": np.mean(speeds, axis=0), "terms": np.sum(terms, axis=0),
-            "beyond": np.mean(beyond, axis=0), "falls": falls}  # fmt: skip
+    return {
+        "speed": np.mean(speeds, axis=0),
+        "terms": np.sum(terms, axis=0),
+        "beyond": np.mean(beyond, axis=0),
+        "falls": falls,
+    }
 
 
 REFERENCE_STEPS = 10
@@ -259,8 +268,10 @@ def write_reference(path: str) -> None:
         "torso_height": 3.0,
         "gravity": 0.0,
         "responses": responses,
-        "links": [{"link": name, "mass": mass, "inertia": inertia.tolist()}
-                  for name, mass, inertia in bullet.inertias()],  # fmt: skip
+        "links": [
+            {"link": name, "mass": mass, "inertia": inertia.tolist()}
+            for name, mass, inertia in bullet.inertias()
+        ],
     }
     with open(path, "w") as f:
         json.dump(record, f, indent=1)
@@ -286,12 +297,16 @@ def main() -> None:
         print(f"  {name:12s} m {mass:7.3f}  bullet {np.round(inertia, 4)}")
     for body in range(1, port_m.nbody):
         name = mujoco.mj_id2name(port_m, mujoco.mjtObj.mjOBJ_BODY, body)
-        print(f"  {name:18s} port {np.round(port_m.body_inertia[body], 4)}  "
-              f"box {np.round(box_m.body_inertia[body], 4)}")  # fmt: skip
+        print(
+            f"  {name:18s} port {np.round(port_m.body_inertia[body], 4)}  "
+            f"box {np.round(box_m.body_inertia[body], 4)}"
+        )
     ratios: dict[str, list[float]] = {v: [] for v in ports}
     for air in (True, False):
-        print(f"\n{'in the air' if air else 'on the floor'}: mean |q̇| over {args.steps} steps "
-              "(rad/s), driven joint alone")  # fmt: skip
+        print(
+            f"\n{'in the air' if air else 'on the floor'}: mean |q̇| over {args.steps} steps "
+            "(rad/s), driven joint alone"
+        )
         print(f"  {'joint':8s} {'a':>3s} {'pybullet':>9s} " + " ".join(f"{v:>9s}" for v in ports))
         for joint, name in enumerate(JOINTS):
             for sign in (1.0, -1.0):
@@ -303,8 +318,10 @@ def main() -> None:
                     ratios[variant].append(speed / ref if ref > 1e-9 else math.nan)
                 print(f"  {name:8s} {sign:+3.0f} {ref:9.3f} " + " ".join(cells))
     print("\nlimits, in the air: +1 into the upper limit for 20 steps, then −1")
-    print(f"  {'joint':8s} {'engine':9s} {'overshoot':>9s} {'|q̇| 5 steps after':>18s} "
-          f"{'back in range after':>20s}")  # fmt: skip
+    print(
+        f"  {'joint':8s} {'engine':9s} {'overshoot':>9s} {'|q̇| 5 steps after':>18s} "
+        f"{'back in range after':>20s}"
+    )
     for joint in (0, 1):
         for name, engine in (("pybullet", bullet), *ports.items()):
             over, speed, back = limit_hit(engine, joint)
@@ -316,18 +333,22 @@ def main() -> None:
     reference = [gait("pybullet", args.gait_steps, seed=s) for s in range(args.seeds)]
     ref_speed = np.mean([r["speed"] for r in reference], axis=0)
     ref_terms = np.mean([r["terms"] for r in reference], axis=0)
-    print(f"  {'pybullet':9s} |q̇| {np.round(ref_speed, 2)}  Σ alive/progress/electricity/limits "
-          f"{np.round(ref_terms, 1)}  beyond range {np.mean([r['beyond'] for r in reference]):.2f}"
-          f"  steps fallen {sum(r['falls'] for r in reference)}")  # fmt: skip
+    print(
+        f"  {'pybullet':9s} |q̇| {np.round(ref_speed, 2)}  Σ alive/progress/electricity/limits "
+        f"{np.round(ref_terms, 1)}  beyond range {np.mean([r['beyond'] for r in reference]):.2f}"
+        f"  steps fallen {sum(r['falls'] for r in reference)}"
+    )
     for variant in ports:
         runs = [gait("port", args.gait_steps, variant, seed=s) for s in range(args.seeds)]
         speed = np.mean([r["speed"] for r in runs], axis=0)
         terms = np.mean([r["terms"] for r in runs], axis=0)
         ratio = speed / ref_speed
-        print(f"  {variant:9s} |q̇| {np.round(speed, 2)}  Σ {np.round(terms, 1)}  beyond range "
-              f"{np.mean([r['beyond'] for r in runs]):.2f}  steps fallen "
-              f"{sum(r['falls'] for r in runs)}  speed ratio {np.round(ratio, 2)} "
-              f"electricity ratio {terms[2] / ref_terms[2]:.2f}")  # fmt: skip
+        print(
+            f"  {variant:9s} |q̇| {np.round(speed, 2)}  Σ {np.round(terms, 1)}  beyond range "
+            f"{np.mean([r['beyond'] for r in runs]):.2f}  steps fallen "
+            f"{sum(r['falls'] for r in runs)}  speed ratio {np.round(ratio, 2)} "
+            f"electricity ratio {terms[2] / ref_terms[2]:.2f}"
+        )
         key = variant.replace("+", "_")
         summary += f" gait_speed_ratio_{key}={np.max(ratio):.3f}"
         summary += f" gait_electricity_ratio_{key}={terms[2] / ref_terms[2]:.3f}"

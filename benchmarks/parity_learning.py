@@ -98,8 +98,9 @@ class BulletEpisode:
             if done or steps >= self.max_steps:
                 break
             policy.learn()
-        return Stats(float(totals.sum()), steps, bool(done), totals, speeds / steps,
-                     saturation / steps)  # fmt: skip
+        return Stats(
+            float(totals.sum()), steps, bool(done), totals, speeds / steps, saturation / steps
+        )
 
 
 class PortEpisode:
@@ -118,8 +119,14 @@ class PortEpisode:
 
         outcome = episode.run(params, seed, training=True, on_step=observe)
         fell = outcome.steps < episode.max_steps
-        return Stats(outcome.fitness, outcome.steps, fell, np.array(outcome.terms),
-                     speeds / outcome.steps, saturation[0] / outcome.steps)  # fmt: skip
+        return Stats(
+            outcome.fitness,
+            outcome.steps,
+            fell,
+            np.array(outcome.terms),
+            speeds / outcome.steps,
+            saturation[0] / outcome.steps,
+        )
 
 
 # -- workers (forked: each builds its episodes once) -------------------------------------------
@@ -164,8 +171,10 @@ def evolve(pool, engine: str, model: str, config: RunConfig, seed: int):
     for generation in range(config.generations):
         if generation % EVERY == 0:
             means[generation] = state.mean.copy()
-        jobs = [(engine, model, state.mean, state.sigma, es.seed, generation, i, es.popsize)
-                for i in range(es.popsize)]  # fmt: skip
+        jobs = [
+            (engine, model, state.mean, state.sigma, es.seed, generation, i, es.popsize)
+            for i in range(es.popsize)
+        ]
         stats = pool.map(_candidate, jobs, chunksize=4)
         fitness = np.array([s.fitness for s in stats])
         curve.append(float(fitness.mean()))
@@ -179,8 +188,10 @@ def evolve_cached(pool, engine: str, model: str, config: RunConfig, seed: int, c
     """``evolve``, kept in ``cache`` for pybullet (whose runs no port version changes)."""
     if engine != "pybullet" or cache is None:
         return evolve(pool, engine, model, config, seed)
-    path = Path(cache) / (f"pybullet-{model}-seed{seed}-pop{config.es.popsize}-"
-                          f"gen{config.generations}-steps{config.episode_steps}.npz")  # fmt: skip
+    path = Path(cache) / (
+        f"pybullet-{model}-seed{seed}-pop{config.es.popsize}-"
+        f"gen{config.generations}-steps{config.episode_steps}.npz"
+    )
     if path.exists():
         data = np.load(path)
         means = {int(k[5:]): data[k] for k in data.files if k.startswith("mean_")}
@@ -209,8 +220,12 @@ def worst(ratios) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--generations", type=int, default=100)
-    parser.add_argument("--hebbian-generations", type=int, default=None,
-                        help="generations of the Hebbian side-by-side [default: --generations]")
+    parser.add_argument(
+        "--hebbian-generations",
+        type=int,
+        default=None,
+        help="generations of the Hebbian side-by-side [default: --generations]",
+    )
     parser.add_argument("--popsize", type=int, default=32)
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
@@ -220,21 +235,30 @@ def main() -> None:
     parser.add_argument("--cross-episodes", type=int, default=10)
     parser.add_argument("--cache", metavar="DIR", help="keep pybullet's evolutions here")
     args = parser.parse_args()
-    generations = {"static": args.generations,
-                   "hebbian": args.hebbian_generations or args.generations}
+    generations = {
+        "static": args.generations,
+        "hebbian": args.hebbian_generations or args.generations,
+    }
     configs = {
-        model: RunConfig.of(model, generations=generations[model], popsize=args.popsize,
-                         episode_steps=args.steps, port_version=args.port_version)
+        model: RunConfig.of(
+            model,
+            generations=generations[model],
+            popsize=args.popsize,
+            episode_steps=args.steps,
+            port_version=args.port_version,
+        )
         for model in MODELS
-    }  # fmt: skip
+    }
     _SETUP.update(
         specs={m: c.policy_spec(args.seed) for m, c in configs.items()},
         steps=args.steps,
         port_version=args.port_version,
     )
     started = time.perf_counter()
-    print(f"port version {args.port_version} vs pybullet; seed {args.seed}, population "
-          f"{args.popsize}, {generations} generations, {args.steps}-step episodes")
+    print(
+        f"port version {args.port_version} vs pybullet; seed {args.seed}, population "
+        f"{args.popsize}, {generations} generations, {args.steps}-step episodes"
+    )
     results: dict = {}
     with mp.get_context("fork").Pool(args.workers) as pool:
         for model in MODELS:
@@ -242,19 +266,26 @@ def main() -> None:
                 results[model, engine] = evolve_cached(
                     pool, engine, model, configs[model], args.seed, args.cache
                 )
-                print(f"  evolved {model} on {engine} ({time.perf_counter() - started:.0f} s)",
-                      flush=True)  # fmt: skip
+                print(
+                    f"  evolved {model} on {engine} ({time.perf_counter() - started:.0f} s)",
+                    flush=True,
+                )
         replays = {
-            model: replay(pool, model, [m for e in ENGINES for m in results[model, e][2].values()],
-                          args.replay_seeds)
+            model: replay(
+                pool,
+                model,
+                [m for e in ENGINES for m in results[model, e][2].values()],
+                args.replay_seeds,
+            )
             for model in MODELS
-        }  # fmt: skip
+        }
         cross = {
-            (model, trained): replay(pool, model, [results[model, trained][2][generations[model]]],
-                                     args.cross_episodes)
+            (model, trained): replay(
+                pool, model, [results[model, trained][2][generations[model]]], args.cross_episodes
+            )
             for model in MODELS
             for trained in ENGINES
-        }  # fmt: skip
+        }
 
     print(f"\n(c) population-mean fitness every {EVERY} generations (falls in brackets)")
     gaps = []
@@ -264,8 +295,10 @@ def main() -> None:
         )
         every = range(0, generations[model], EVERY)
         print(f"  {model}:  gen " + " ".join(f"{g:>7d}" for g in every))
-        for name, curve, falls in (("port", port_curve, port_falls),
-                                   ("pybullet", bullet_curve, bullet_falls)):  # fmt: skip
+        for name, curve, falls in (
+            ("port", port_curve, port_falls),
+            ("pybullet", bullet_curve, bullet_falls),
+        ):
             points = " ".join(f"{curve[g]:7.1f}" for g in every)
             print(f"    {name:9s}{points}   [{falls.sum()} falls]")
         points = np.arange(EVERY, generations[model], EVERY)
@@ -275,8 +308,12 @@ def main() -> None:
     hebbian_falls = [results["hebbian", e][1][1:].sum() for e in ENGINES]
 
     print("\n(a) evolved means replayed on both engines: mean |q̇| per joint, terms, falls")
-    print(f"  {'':18s}" + " ".join(f"{j:>8s}" for j in JOINTS) + "   |a|  falls  " +
-          " ".join(f"{t[:8]:>8s}" for t in REWARD_TERMS))  # fmt: skip
+    print(
+        f"  {'':18s}"
+        + " ".join(f"{j:>8s}" for j in JOINTS)
+        + "   |a|  falls  "
+        + " ".join(f"{t[:8]:>8s}" for t in REWARD_TERMS)
+    )
     speed_ratios, electricity_ratios = [], []
     for model in MODELS:
         per_engine = {}
@@ -286,17 +323,27 @@ def main() -> None:
             terms = np.mean([s.terms for s in stats], axis=0)
             per_engine[engine] = speed, terms
             saturation, falls = np.mean([s.saturation for s in stats]), sum(s.fell for s in stats)
-            print(f"  {model + ' ' + engine:18s}" + " ".join(f"{v:8.3f}" for v in speed)
-                  + f" {saturation:5.2f} {falls:5d}  " + " ".join(f"{v:8.1f}" for v in terms))
+            print(
+                f"  {model + ' ' + engine:18s}"
+                + " ".join(f"{v:8.3f}" for v in speed)
+                + f" {saturation:5.2f} {falls:5d}  "
+                + " ".join(f"{v:8.1f}" for v in terms)
+            )
         ratio = per_engine["port"][0] / per_engine["pybullet"][0]
         term_ratio = per_engine["port"][1] / per_engine["pybullet"][1]
-        print(f"  {model + ' ratio':18s}" + " ".join(f"{v:8.2f}" for v in ratio) + "             "
-              + " ".join(f"{v:8.2f}" for v in term_ratio))  # fmt: skip
+        print(
+            f"  {model + ' ratio':18s}"
+            + " ".join(f"{v:8.2f}" for v in ratio)
+            + "             "
+            + " ".join(f"{v:8.2f}" for v in term_ratio)
+        )
         speed_ratios.extend(ratio)
         electricity_ratios.append(float(term_ratio[ELECTRICITY]))
 
-    print(f"\n(b) final means (generation {generations}) on both engines, "
-          f"{args.cross_episodes} episodes: mean return (progress)")  # fmt: skip
+    print(
+        f"\n(b) final means (generation {generations}) on both engines, "
+        f"{args.cross_episodes} episodes: mean return (progress)"
+    )
     print(f"  {'trained on':18s}" + "".join(f"{'on ' + e:>20s}" for e in ENGINES))
     for (model, trained), by_engine in cross.items():
         cells = "".join(

@@ -168,8 +168,13 @@ def plot(results: dict[tuple[str, str], dict], path: Path) -> None:
                 continue
             curves = r["curves"]
             (line,) = axis.plot(curves.generation + 1, curves.fitness_mean, label=f"{model} mean")
-            axis.plot(curves.generation + 1, curves.fitness_max, ls=":", color=line.get_color(),
-                      label=f"{model} max")  # fmt: skip
+            axis.plot(
+                curves.generation + 1,
+                curves.fitness_max,
+                ls=":",
+                color=line.get_color(),
+                label=f"{model} max",
+            )
             for generation in r["merges"]:
                 axis.axvline(generation + 1, color=line.get_color(), lw=0.6, ls="--")
         unit = "AntBullet reward" if PROTOCOLS[protocol].task == "walk" else "progress"
@@ -196,8 +201,9 @@ def main() -> None:
         for model, config in models(args.popsize, args.generations, args.episode_steps).items():
             for protocol in PROTOCOLS:
                 name = f"{model}-{protocol}"
-                run_id = train(store, name, config.replace(training_protocol=protocol),
-                               args.seed, pool)  # fmt: skip
+                run_id = train(
+                    store, name, config.replace(training_protocol=protocol), args.seed, pool
+                )
                 results[(model, protocol)] = measure(store, run_id, args.episodes)
     args.out.mkdir(parents=True, exist_ok=True)
     text = table(results, args.episodes)

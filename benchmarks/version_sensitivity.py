@@ -103,8 +103,10 @@ def main() -> None:
     kinds = ("identical", "last-ulp", "different")
     counts = {v: sum(1 for x in verdicts.values() if x == v) for v in kinds}
     print(
-        "RESULT changed=" + (",".join(f"{k}:{v}" for k, v in changed.items()) or "none")
-        + " " + " ".join(f"{k.replace('-', '_')}={v}" for k, v in counts.items())
+        "RESULT changed="
+        + (",".join(f"{k}:{v}" for k, v in changed.items()) or "none")
+        + " "
+        + " ".join(f"{k.replace('-', '_')}={v}" for k, v in counts.items())
     )
 
 

@@ -51,8 +51,10 @@ def pytest_configure(config) -> None:
     directory = tempfile.mkdtemp(prefix="antmorph-pg.")
     started = subprocess.run(
         ["bash", str(ROOT / ".ci" / "postgres"), "start", directory],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     if started.returncode != 0:
         subprocess.run(["bash", str(ROOT / ".ci" / "postgres"), "stop", directory])
         return  # the PostgreSQL cases skip, naming the variable
@@ -64,27 +66,35 @@ def pytest_unconfigure(config) -> None:
     if "dir" in _SERVER:
         subprocess.run(
             ["bash", str(ROOT / ".ci" / "postgres"), "stop", _SERVER.pop("dir")],
-            capture_output=True, timeout=120,
-        )  # fmt: skip
+            capture_output=True,
+            timeout=120,
+        )
 
 
-def invoke(*args: object, input: str | None = None, env: dict[str, str] | None = None,
-           check: bool = False):
+def invoke(
+    *args: object, input: str | None = None, env: dict[str, str] | None = None, check: bool = False
+):
     """``antmorph ARGS`` in this process → click's ``Result`` (``exit_code``, ``stdout``,
     ``stderr``); ``check``: fail unless it exits 0. For module and session fixtures, which
     cannot take the function-scoped ``cli``."""
     from antmorph.cli import main
 
-    result = CliRunner().invoke(main, [str(a) for a in args], input=input, env=env,
-                                catch_exceptions=False)  # fmt: skip
+    result = CliRunner().invoke(
+        main, [str(a) for a in args], input=input, env=env, catch_exceptions=False
+    )
     if check and result.exit_code != 0:
         raise AssertionError(f"antmorph {' '.join(map(str, args))} failed:\n{result.stderr}")
     return result
 
 
-def antmorph_here(*args: object, db: object = None, check: bool = False,
-                  input: str | None = None, columns: int | None = None,
-                  env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+def antmorph_here(
+    *args: object,
+    db: object = None,
+    check: bool = False,
+    input: str | None = None,
+    columns: int | None = None,
+    env: dict[str, str] | None = None,
+) -> subprocess.CompletedProcess:
     """``antmorph ARGS [--db DB]`` in this process, as a ``CompletedProcess`` (``returncode``,
     ``stdout``, ``stderr``): a drop-in for tests/processes.py's ``antmorph`` wherever a test
     needs no real process. ``columns`` is the width tables are drawn to (``$COLUMNS``);
@@ -96,8 +106,9 @@ def antmorph_here(*args: object, db: object = None, check: bool = False,
     result = invoke(*command, input=input, env=variables or None)
     if check and result.exit_code != 0:
         raise AssertionError(f"antmorph {' '.join(map(str, command))} failed:\n{result.stderr}")
-    return subprocess.CompletedProcess([str(a) for a in command], result.exit_code,
-                                       result.stdout, result.stderr)  # fmt: skip
+    return subprocess.CompletedProcess(
+        [str(a) for a in command], result.exit_code, result.stdout, result.stderr
+    )
 
 
 @pytest.fixture
@@ -108,11 +119,23 @@ def cli():
 
 
 TRAINED_RUN = [
-    "--generations", "2", "--popsize", "4", "--episode-steps", "50", "--set", "n_rules=16",
-    "--set", "hidden=4,4", "--merge-at", "1", "--executor", "serial", "--quiet",
-]  # fmt: skip
-TRAINED_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial",
-                      "--quiet"]  # fmt: skip
+    "--generations",
+    "2",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "50",
+    "--set",
+    "n_rules=16",
+    "--set",
+    "hidden=4,4",
+    "--merge-at",
+    "1",
+    "--executor",
+    "serial",
+    "--quiet",
+]
+TRAINED_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
 
 
 @pytest.fixture(scope="session")
@@ -125,8 +148,18 @@ def trained_db(tmp_path_factory) -> Path:
     db = tmp_path_factory.mktemp("trained") / "runs.db"
     for preset, name in (("demo", "mine"), ("demo-hml", "other")):
         invoke("run", "--preset", preset, *TRAINED_RUN, "--name", name, "--db", db, check=True)
-    invoke("evaluate", "mine", "--protocol", "tiny", "--morphologies", "standard,FL-0.35",
-           *TRAINED_EVALUATION, "--db", db, check=True)  # fmt: skip
+    invoke(
+        "evaluate",
+        "mine",
+        "--protocol",
+        "tiny",
+        "--morphologies",
+        "standard,FL-0.35",
+        *TRAINED_EVALUATION,
+        "--db",
+        db,
+        check=True,
+    )
     sqlite3.connect(db).close()
     return db
 

@@ -19,9 +19,18 @@ DEADLINE_S = 300.0
 """How long any event may take before the test fails (a stalled process, not a slow machine)."""
 
 SLOW = [
-    "--preset", "demo", "--popsize", "4", "--episode-steps", "400", "--set", "n_rules=16",
-    "--merge-at", "none", "--quiet",
-]  # fmt: skip
+    "--preset",
+    "demo",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "400",
+    "--set",
+    "n_rules=16",
+    "--merge-at",
+    "none",
+    "--quiet",
+]
 """A run whose generation takes a good fraction of a second: time to act between its commits."""
 
 
@@ -52,8 +61,15 @@ def antmorph(
     environment = dict(os.environ if env is None else env)
     if columns is not None:
         environment["COLUMNS"] = str(columns)
-    result = subprocess.run(command, capture_output=True, text=True, input=input,
-                            timeout=timeout, env=environment, **popen)  # fmt: skip
+    result = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        input=input,
+        timeout=timeout,
+        env=environment,
+        **popen,
+    )
     if check and result.returncode != 0:
         raise AssertionError(f"antmorph {' '.join(command[3:])} failed:\n{result.stderr}")
     return result
@@ -72,8 +88,11 @@ def start(*args: str, db: Path, **popen) -> subprocess.Popen:
     popen.setdefault("preexec_fn", default_sigint)
     return subprocess.Popen(
         command_of(*args, "--db", db),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
 
 
 def finish(process: subprocess.Popen) -> subprocess.CompletedProcess:
@@ -123,8 +142,9 @@ def parent_of(pid: int) -> int | None:
 
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` (pool workers are the forkserver's children)."""
-    parents = {int(p.name): parent_of(int(p.name)) for p in Path("/proc").iterdir()
-               if p.name.isdigit()}  # fmt: skip
+    parents = {
+        int(p.name): parent_of(int(p.name)) for p in Path("/proc").iterdir() if p.name.isdigit()
+    }
     found, frontier = [], [pid]
     while frontier:
         above = frontier.pop()

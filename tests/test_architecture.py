@@ -105,10 +105,11 @@ def test_no_module_imports_itself_round_a_circle():
     graph = {}
     for module in MODULES:
         graph[module] = {
-            target for target in imports(module)
-            if target in MODULES and not (module.startswith(target + ".")
-                                          and MODULES[target].name == "__init__.py")
-        }  # fmt: skip
+            target
+            for target in imports(module)
+            if target in MODULES
+            and not (module.startswith(target + ".") and MODULES[target].name == "__init__.py")
+        }
     try:
         graphlib.TopologicalSorter(graph).prepare()
     except graphlib.CycleError as error:

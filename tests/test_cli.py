@@ -21,9 +21,19 @@ pytestmark = pytest.mark.xdist_group("test_cli")  # the reference run, built onc
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
 # (so a signal can land mid-run) and both merges happen.
 TINY = [
-    "--preset", "demo", "--generations", "8", "--popsize", "8", "--episode-steps", "120",
-    "--merge-at", "3,6", "--seed", "5",
-]  # fmt: skip
+    "--preset",
+    "demo",
+    "--generations",
+    "8",
+    "--popsize",
+    "8",
+    "--episode-steps",
+    "120",
+    "--merge-at",
+    "3,6",
+    "--seed",
+    "5",
+]
 
 
 def antmorph(*args: str, db: Path, check: bool = True) -> subprocess.CompletedProcess:
@@ -147,9 +157,18 @@ def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--executor", "serial", "--name", "scored", db=db)
     evaluated = antmorph(
-        "evaluate", "scored", "--protocol", "check", "--episodes", "2", "--episode-steps", "60",
-        "--morphologies", "standard,FL-0.35,FL+BR-0.37,0.4/0.38/0.4/0.4", db=db,
-    )  # fmt: skip
+        "evaluate",
+        "scored",
+        "--protocol",
+        "check",
+        "--episodes",
+        "2",
+        "--episode-steps",
+        "60",
+        "--morphologies",
+        "standard,FL-0.35,FL+BR-0.37,0.4/0.38/0.4/0.4",
+        db=db,
+    )
     assert "8 of 8" in evaluated.stdout and "novel mean" in evaluated.stdout
     with sqlite3.connect(db) as connection:
         assert connection.execute("SELECT count(*) FROM evaluations").fetchone()[0] == 8
@@ -161,9 +180,12 @@ def test_evaluate_and_report_make_the_table_and_real_figures(tmp_path):
     assert "Per-body mean scores" in reported.stdout and "FL+BR-0.37" in reported.stdout
     names = sorted(p.name for p in plots.glob("*.png"))
     assert names == [
-        "filmstrip_1_run1.png", "novel_score_boxes.png", "rule_strips_run1.png",
-        "score_vs_reduction.png", "training_curves.png",
-    ]  # fmt: skip
+        "filmstrip_1_run1.png",
+        "novel_score_boxes.png",
+        "rule_strips_run1.png",
+        "score_vs_reduction.png",
+        "training_curves.png",
+    ]
     for path in plots.glob("*.png"):
         pixels = image.imread(path)
         assert pixels.shape[0] > 100 and pixels.shape[1] > 100
@@ -212,8 +234,9 @@ def test_foreign_and_missing_databases_are_refused_untouched(tmp_path):
 
 def test_a_newer_schema_is_refused(tmp_path):
     db = tmp_path / "runs.db"
-    antmorph("run", *TINY, "--generations", "1", "--merge-at", "none", "--executor", "serial",
-             db=db)
+    antmorph(
+        "run", *TINY, "--generations", "1", "--merge-at", "none", "--executor", "serial", db=db
+    )
     connection = sqlite3.connect(db)
     with connection:
         connection.execute("UPDATE antmorph_meta SET schema_version = schema_version + 1")

@@ -28,9 +28,22 @@ from conftest import antmorph_here, assert_one_error_line
 from processes import descendants
 
 QUICK = [
-    "--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps", "30",
-    "--set", "n_rules=16", "--merge-at", "1", "--executor", "serial", "--quiet",
-]  # fmt: skip
+    "--preset",
+    "demo",
+    "--generations",
+    "2",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "30",
+    "--set",
+    "n_rules=16",
+    "--merge-at",
+    "1",
+    "--executor",
+    "serial",
+    "--quiet",
+]
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
 
 
@@ -130,9 +143,17 @@ def test_seeds_are_bounded_by_what_the_store_holds(stored, tmp_path):
     assert digest(stored) == before
     db = tmp_path / "largest.db"
     largest = antmorph(
-        "run", *QUICK, "--generations", "1", "--merge-at", "none", "--seed", str(2**63 - 1),
-        "--db", str(db),
-    )  # fmt: skip
+        "run",
+        *QUICK,
+        "--generations",
+        "1",
+        "--merge-at",
+        "none",
+        "--seed",
+        str(2**63 - 1),
+        "--db",
+        str(db),
+    )
     assert largest.returncode == 0, largest.stderr
     with sqlite3.connect(db) as connection:
         assert connection.execute("SELECT seed FROM runs").fetchone()[0] == 2**63 - 1
@@ -198,19 +219,48 @@ def postgres():
     as_postgres = ["runuser", "-u", "postgres", "--"]
 
     def pg(tool: str, *args: str) -> None:
-        subprocess.run([*as_postgres, str(PG_BIN / tool), *args], check=True,
-                       capture_output=True, timeout=120)  # fmt: skip
+        subprocess.run(
+            [*as_postgres, str(PG_BIN / tool), *args], check=True, capture_output=True, timeout=120
+        )
 
     try:
-        pg("initdb", "-D", f"{directory}/data", "-U", "antmorph", "-A", "scram-sha-256",
-           f"--pwfile={directory}/pw", "--no-sync")  # fmt: skip
-        pg("pg_ctl", "-D", f"{directory}/data", "-l", f"{directory}/log", "-w", "-o",
-           f"-k {directory} -c listen_addresses='' -p 5432 -c fsync=off", "start")  # fmt: skip
+        pg(
+            "initdb",
+            "-D",
+            f"{directory}/data",
+            "-U",
+            "antmorph",
+            "-A",
+            "scram-sha-256",
+            f"--pwfile={directory}/pw",
+            "--no-sync",
+        )
+        pg(
+            "pg_ctl",
+            "-D",
+            f"{directory}/data",
+            "-l",
+            f"{directory}/log",
+            "-w",
+            "-o",
+            f"-k {directory} -c listen_addresses='' -p 5432 -c fsync=off",
+            "start",
+        )
         subprocess.run(
-            [*as_postgres, str(PG_BIN / "createdb"), "-h", str(directory), "-U", "antmorph",
-             "runs"], check=True, capture_output=True, timeout=60,
+            [
+                *as_postgres,
+                str(PG_BIN / "createdb"),
+                "-h",
+                str(directory),
+                "-U",
+                "antmorph",
+                "runs",
+            ],
+            check=True,
+            capture_output=True,
+            timeout=60,
             env={**os.environ, "PGPASSWORD": password},
-        )  # fmt: skip
+        )
         yield directory, password
     finally:
         if (directory / "data" / "postmaster.pid").exists():
@@ -260,11 +310,30 @@ def committed_generations(db: Path) -> int:
 def test_workers_die_with_their_master_quietly(tmp_path):
     db = tmp_path / "runs.db"
     process = subprocess.Popen(
-        [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "20",
-         "--popsize", "8", "--episode-steps", "400", "--merge-at", "none", "--workers", "2",
-         "--db", str(db)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "antmorph",
+            "run",
+            "--preset",
+            "demo",
+            "--generations",
+            "20",
+            "--popsize",
+            "8",
+            "--episode-steps",
+            "400",
+            "--merge-at",
+            "none",
+            "--workers",
+            "2",
+            "--db",
+            str(db),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 300
     while committed_generations(db) < 1:
         assert process.poll() is None, process.communicate()[1]
@@ -288,11 +357,31 @@ def test_workers_die_with_their_master_quietly(tmp_path):
 def test_three_worker_deaths_in_one_generation_are_one_line(tmp_path):
     db = tmp_path / "runs.db"
     process = subprocess.Popen(
-        [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "3",
-         "--popsize", "8", "--episode-steps", "300", "--merge-at", "none", "--workers", "1",
-         "--quiet", "--db", str(db)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "antmorph",
+            "run",
+            "--preset",
+            "demo",
+            "--generations",
+            "3",
+            "--popsize",
+            "8",
+            "--episode-steps",
+            "300",
+            "--merge-at",
+            "none",
+            "--workers",
+            "1",
+            "--quiet",
+            "--db",
+            str(db),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     killed: set[int] = set()
 
     def kill_workers() -> None:  # the forkserver's children, as soon as they appear
@@ -366,8 +455,9 @@ def _held_by_this_process(db: Path) -> None:
     with connection:
         connection.execute(
             "UPDATE runs SET status = 'RUNNING', ended_at = NULL, holder_host = ?, "
-            "holder_pid = ?, holder_start = ?", (me.host, me.pid, me.start),
-        )  # fmt: skip
+            "holder_pid = ?, holder_start = ?",
+            (me.host, me.pid, me.start),
+        )
     connection.close()  # the last connection: the -wal is folded into the file
 
 
@@ -377,13 +467,34 @@ def test_a_run_still_training_is_evaluated_only_at_a_kept_generation(tmp_path, c
     db = tmp_path / "runs.db"
     assert cli("run", *QUICK, "--name", "busy", "--db", db).exit_code == 0  # merge after gen 0
     _held_by_this_process(db)
-    tiny = ["--protocol", "tiny", "--morphologies", "standard", "--episodes", "2",
-            "--episode-steps", "10", "--executor", "serial", "--quiet", "--db", db]  # fmt: skip
+    tiny = [
+        "--protocol",
+        "tiny",
+        "--morphologies",
+        "standard",
+        "--episodes",
+        "2",
+        "--episode-steps",
+        "10",
+        "--executor",
+        "serial",
+        "--quiet",
+        "--db",
+        db,
+    ]
     before = digest(db)
-    one_line(cli("evaluate", "busy", *tiny), "run 1 (busy) is still training",
-             "the latest kept checkpoint is generation 0", "--generation 0")  # fmt: skip
-    one_line(cli("evaluate", "busy", *tiny, "--generation", "1"),
-             "kept no checkpoint of generation 1", "still training", "kept generations: 0")
+    one_line(
+        cli("evaluate", "busy", *tiny),
+        "run 1 (busy) is still training",
+        "the latest kept checkpoint is generation 0",
+        "--generation 0",
+    )
+    one_line(
+        cli("evaluate", "busy", *tiny, "--generation", "1"),
+        "kept no checkpoint of generation 1",
+        "still training",
+        "kept generations: 0",
+    )
     assert digest(db) == before
     scored = cli("evaluate", "busy", *tiny, "--generation", "0", "--json")
     assert scored.exit_code == 0, scored.stderr
@@ -424,17 +535,37 @@ def test_ctrl_c_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path,
 
     db = tmp_path / "runs.db"
     assert cli("run", *QUICK, "--name", "one", "--db", db).exit_code == 0
-    command = ["evaluate", "one", "--protocol", "big", "--morphologies", "standard,FL-0.35",
-               "--episodes", "100", "--episode-steps", "30", "--workers", "2", "--quiet"]
+    command = [
+        "evaluate",
+        "one",
+        "--protocol",
+        "big",
+        "--morphologies",
+        "standard,FL-0.35",
+        "--episodes",
+        "100",
+        "--episode-steps",
+        "30",
+        "--workers",
+        "2",
+        "--quiet",
+    ]
     process = start(*command, db=db, start_new_session=True)
-    wait_until(lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100, process,
-               "the first committed chunk")  # fmt: skip
+    wait_until(
+        lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100,
+        process,
+        "the first committed chunk",
+    )
     os.killpg(process.pid, signal.SIGINT)
     result = finish(process)
     assert result.returncode == 130, result.stderr
     [line] = result.stderr.splitlines()
-    assert line.startswith("interrupted: run 1 (one): ") and "of 200 episodes of protocol big " \
-        "stored; the same command continues: `antmorph evaluate one --protocol big" in line, line
+    assert (
+        line.startswith("interrupted: run 1 (one): ")
+        and "of 200 episodes of protocol big "
+        "stored; the same command continues: `antmorph evaluate one --protocol big"
+        in line
+    ), line
     stored = int(line.split(": ")[2].split(" of ")[0])
     assert 100 <= stored < 200
     again = antmorph(*command, "--json", "--db", str(db))
@@ -448,8 +579,18 @@ def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
     from processes import SLOW, finish, start, wait_until, workers
 
     db = tmp_path / "runs.db"
-    process = start("run", *SLOW, "--generations", "3", "--workers", "2", "--name", "c",
-                    db=db, start_new_session=True)  # fmt: skip
+    process = start(
+        "run",
+        *SLOW,
+        "--generations",
+        "3",
+        "--workers",
+        "2",
+        "--name",
+        "c",
+        db=db,
+        start_new_session=True,
+    )
     wait_until(lambda: workers(process.pid), process, "a worker")  # still starting
     os.killpg(process.pid, signal.SIGINT)
     result = finish(process)
@@ -478,14 +619,16 @@ def test_export_to_a_full_file_system_leaves_no_file(stored, tmp_path):
     with sqlite3.connect(stored) as keep:
         keep.execute("SELECT count(*) FROM runs").fetchall()
         for name in ("new.json", "old.json"):
-            result = antmorph("export", "mine", "-o", str(out / name), "--db", str(stored),
-                              preexec_fn=small_files)  # fmt: skip
+            result = antmorph(
+                "export", "mine", "-o", str(out / name), "--db", str(stored), preexec_fn=small_files
+            )
             assert_one_error_line(result, str(out / name), "File too large")
     assert sorted(p.name for p in out.iterdir()) == ["old.json"]
     assert (out / "old.json").read_text() == "the previous export\n"
     written = antmorph("export", "mine", "-o", str(out / "new.json"), "--db", str(stored))
     assert written.returncode == 0 and (out / "new.json").read_text() == antmorph(
-        "export", "mine", "--db", str(stored)).stdout.rstrip("\n")
+        "export", "mine", "--db", str(stored)
+    ).stdout.rstrip("\n")
 
 
 @pytest.mark.e2e
@@ -493,7 +636,8 @@ def test_a_figure_on_a_full_file_system_is_one_line_naming_it_and_leaves_no_file
     plots = tmp_path / "plots"
     with sqlite3.connect(stored) as keep:  # its -wal and -shm exist: opening it writes nothing
         keep.execute("SELECT count(*) FROM runs").fetchall()
-        result = antmorph("report", "--plots", str(plots), "--db", str(stored),
-                          preexec_fn=small_files)  # fmt: skip
+        result = antmorph(
+            "report", "--plots", str(plots), "--db", str(stored), preexec_fn=small_files
+        )
     assert_one_error_line(result, str(plots), "File too large")
     assert [p for p in plots.rglob("*") if p.is_file()] == []

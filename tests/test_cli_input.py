@@ -19,9 +19,22 @@ import pytest
 from conftest import assert_one_error_line
 
 TINY = [
-    "--generations", "2", "--popsize", "4", "--episode-steps", "50", "--set", "n_rules=16",
-    "--set", "hidden=4,4", "--merge-at", "1", "--executor", "serial", "--quiet",
-]  # fmt: skip
+    "--generations",
+    "2",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "50",
+    "--set",
+    "n_rules=16",
+    "--set",
+    "hidden=4,4",
+    "--merge-at",
+    "1",
+    "--executor",
+    "serial",
+    "--quiet",
+]
 TINY_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
 
 
@@ -60,18 +73,31 @@ RUN = ("run", "--preset", "demo", *TINY)
 EVALUATE = ("evaluate", "mine", "--morphologies", "standard", *TINY_EVALUATION)
 
 
-@pytest.mark.parametrize("args", [
-    (*RUN, "--popsize", "８"), (*RUN, "--generations", "２"), (*RUN, "--seed", "７"),
-    (*RUN, "--set", "checkpoint_every=８"), (*RUN, "--set", "hidden=６４,32"),
-    (*RUN, "--set", "sigma_init=０.1"), (*RUN, "--merge-at", "１"),
-    (*RUN, "--episode-steps", "1_000"), (*RUN, "--executor", "pool", "--workers", "２"),
-    ("branch", "--from-merge", "１", "--executor", "serial", "--quiet"),
-    ("runs", "--limit", "３"), (*EVALUATE, "--episodes", "２"), ("show", "１"),
-    ("study", "create", "s", "--seeds", "３"), ("study", "create", "s", "--seeds", "0,１"),
-    ("render", "mine", "--steps", "５"), ("render", "mine", "--size", "６４x48"),
-    (*EVALUATE, "--morphologies", "０.4/0.4/0.38/0.4"), ("verify", "１", "--executor", "serial"),
-    ("verify", "mine", "--generations", "３", "--executor", "serial"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args",
+    [
+        (*RUN, "--popsize", "８"),
+        (*RUN, "--generations", "２"),
+        (*RUN, "--seed", "７"),
+        (*RUN, "--set", "checkpoint_every=８"),
+        (*RUN, "--set", "hidden=６４,32"),
+        (*RUN, "--set", "sigma_init=０.1"),
+        (*RUN, "--merge-at", "１"),
+        (*RUN, "--episode-steps", "1_000"),
+        (*RUN, "--executor", "pool", "--workers", "２"),
+        ("branch", "--from-merge", "１", "--executor", "serial", "--quiet"),
+        ("runs", "--limit", "３"),
+        (*EVALUATE, "--episodes", "２"),
+        ("show", "１"),
+        ("study", "create", "s", "--seeds", "３"),
+        ("study", "create", "s", "--seeds", "0,１"),
+        ("render", "mine", "--steps", "５"),
+        ("render", "mine", "--size", "６４x48"),
+        (*EVALUATE, "--morphologies", "０.4/0.4/0.38/0.4"),
+        ("verify", "１", "--executor", "serial"),
+        ("verify", "mine", "--generations", "３", "--executor", "serial"),
+    ],
+)
 def test_numbers_are_read_in_ascii_digits_only(cli, copy, tmp_path, monkeypatch, args):
     """int('８') == 8 and float('０.4') == 0.4 in Python: such a value was stored as a number
     nobody typed. Before: `--popsize ８` trained a population of 8, `show １` showed run 1."""
@@ -80,21 +106,25 @@ def test_numbers_are_read_in_ascii_digits_only(cli, copy, tmp_path, monkeypatch,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.db"]
 
 
-@pytest.mark.parametrize("args, fragments", [
-    (("--generations", "99999999999999999999999"), ("too large", "1,000,000")),
-    (("--popsize", "99999999999999999999999"), ("too large", "1,000,000")),
-    (("--set", "generations=10000000"), ("generations must be 1 … 1,000,000", "too large")),
-    (("--set", "popsize=99999999999999999999999"), ("too large",)),
-    (("--set", "hidden=100000"), ("4,096 units",)),
-    (("--set", "n_rules=0"), ("n_rules must be 1 …",)),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (("--generations", "99999999999999999999999"), ("too large", "1,000,000")),
+        (("--popsize", "99999999999999999999999"), ("too large", "1,000,000")),
+        (("--set", "generations=10000000"), ("generations must be 1 … 1,000,000", "too large")),
+        (("--set", "popsize=99999999999999999999999"), ("too large",)),
+        (("--set", "hidden=100000"), ("4,096 units",)),
+        (("--set", "n_rules=0"), ("n_rules must be 1 …",)),
+    ],
+)
 def test_counts_have_upper_bounds_that_say_so(cli, tmp_path, args, fragments):
     """Before: `--generations 99999999999999999999999` started training, and a huge popsize was
     refused as 'must be even and >= 2'."""
     db = tmp_path / "runs.db"
     small = ("--set", "hidden=4,4", "--episode-steps", "50", "--executor", "serial", "--quiet")
-    line = assert_one_error_line(cli("run", "--preset", "demo", *small, *args, "--db", db),
-                                 *fragments)  # fmt: skip
+    line = assert_one_error_line(
+        cli("run", "--preset", "demo", *small, *args, "--db", db), *fragments
+    )
     assert "even" not in line
     assert not db.exists()
 
@@ -102,18 +132,21 @@ def test_counts_have_upper_bounds_that_say_so(cli, tmp_path, args, fragments):
 # -- item 1: empty and odd values are refused, never taken for the default --------------------
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("--merge-at", ""), "--merge-at"),
-    (("--set", "merge_at="), "merge_at= is empty"),
-    (("--name", ""), "cannot be empty"),
-    (("--name", " "), "cannot be empty"),
-    (("--name", " mine2"), "start or end with a space"),
-    (("--name", "mine2 "), "start or end with a space"),
-    (("--name", "a\nb"), "control characters"),
-    (("--name", "a\tb"), "control characters"),
-    (("--name", "a\x1b[31mb"), "control characters"),
-    (("--preset", ""), "unknown preset ''"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("--merge-at", ""), "--merge-at"),
+        (("--set", "merge_at="), "merge_at= is empty"),
+        (("--name", ""), "cannot be empty"),
+        (("--name", " "), "cannot be empty"),
+        (("--name", " mine2"), "start or end with a space"),
+        (("--name", "mine2 "), "start or end with a space"),
+        (("--name", "a\nb"), "control characters"),
+        (("--name", "a\tb"), "control characters"),
+        (("--name", "a\x1b[31mb"), "control characters"),
+        (("--preset", ""), "unknown preset ''"),
+    ],
+)
 def test_empty_names_and_control_characters_are_refused(cli, copy, args, fragment):
     """Before: `--merge-at ""` meant no merges and `--name ""` the default name, while `" "`
     was refused; a newline in a name broke every listing."""
@@ -123,7 +156,7 @@ def test_empty_names_and_control_characters_are_refused(cli, copy, args, fragmen
 def test_a_config_file_name_is_checked_as_name_is(cli, copy, tmp_path):
     settings = tmp_path / "run.toml"
     for name in ('""', '" mine2"', '"a\\nb"'):  # TOML strings: the last holds a newline
-        settings.write_text(f"preset = \"demo\"\nname = {name}\n")
+        settings.write_text(f'preset = "demo"\nname = {name}\n')
         refused(cli, copy, "run", *TINY, "--config", settings, fragments=("run.toml: name",))
 
 
@@ -133,28 +166,30 @@ def test_names_are_checked_on_rename_and_tag_too(cli, copy):
     refused(cli, copy, "tag", "mine", "x\ty", fragments=("control characters",))
 
 
-@pytest.mark.parametrize("setting, fragment", [
-    ("sigma_init=-1", "sigma_init must be > 0"),
-    ("sigma_init=0", "sigma_init must be > 0"),
-    ("sigma_decay=2", "sigma_decay must be in (0, 1]"),
-    ("sigma_decay=0", "sigma_decay must be in (0, 1]"),
-    ("sigma_limit=0.5", "sigma_limit must be in [0, sigma_init = 0.1]"),
-    ("sigma_limit=-0.01", "sigma_limit must be in [0"),
-    ("learning_rate=0", "learning_rate must be > 0"),
-    ("learning_rate_decay=1.5", "learning_rate_decay must be in (0, 1]"),
-    ("learning_rate_limit=1", "learning_rate_limit must be in [0, learning_rate = 0.1]"),
-    ("weight_decay=-1", "weight_decay must be >= 0"),
-    ("init_std=-0.1", "init_std must be >= 0"),
-    ("input_noise=-1", "input_noise must be >= 0"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "setting, fragment",
+    [
+        ("sigma_init=-1", "sigma_init must be > 0"),
+        ("sigma_init=0", "sigma_init must be > 0"),
+        ("sigma_decay=2", "sigma_decay must be in (0, 1]"),
+        ("sigma_decay=0", "sigma_decay must be in (0, 1]"),
+        ("sigma_limit=0.5", "sigma_limit must be in [0, sigma_init = 0.1]"),
+        ("sigma_limit=-0.01", "sigma_limit must be in [0"),
+        ("learning_rate=0", "learning_rate must be > 0"),
+        ("learning_rate_decay=1.5", "learning_rate_decay must be in (0, 1]"),
+        ("learning_rate_limit=1", "learning_rate_limit must be in [0, learning_rate = 0.1]"),
+        ("weight_decay=-1", "weight_decay must be >= 0"),
+        ("init_std=-0.1", "init_std must be >= 0"),
+        ("input_noise=-1", "input_noise must be >= 0"),
+    ],
+)
 def test_every_es_setting_has_its_range(cli, copy, setting, fragment):
     """Before: σ < 0, a decay of 2 or a negative noise trained happily. The ranges live in
     RunConfig, so the Python API refuses the same values."""
     from antmorph.cli.settings import parse_setting
     from antmorph.evolution.presets import get_preset
 
-    refused(cli, copy, "run", "--preset", "demo", *TINY, "--set", setting,
-            fragments=(fragment,))  # fmt: skip
+    refused(cli, copy, "run", "--preset", "demo", *TINY, "--set", setting, fragments=(fragment,))
     name, _, text = setting.partition("=")
     with pytest.raises(ValueError, match=re.escape(fragment)):
         get_preset("demo").replace(**{name: parse_setting(name, text)})
@@ -164,36 +199,57 @@ def test_a_branch_refuses_merges_it_would_never_reach(cli, copy):
     """The merge of run 1 is after generation 1: a branch from it starts there. Before, a
     merge at or before the branch point was silently dropped."""
     for merges, generations in (("1", "4"), ("4", "4"), ("2,5", "4")):
-        line = refused(cli, copy, "branch", "--from-merge", "1", "--generations", generations,
-                       "--merge-at", merges, "--executor", "serial", "--quiet")  # fmt: skip
+        line = refused(
+            cli,
+            copy,
+            "branch",
+            "--from-merge",
+            "1",
+            "--generations",
+            generations,
+            "--merge-at",
+            merges,
+            "--executor",
+            "serial",
+            "--quiet",
+        )
         assert "lie in 2 … 3" in line, line
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("--seeds", "0"), "1 … 1,000 seeds"),
-    (("--seeds", "5000"), "1 … 1,000 seeds"),
-    (("--seeds", ""), "--seeds"),
-    (("--branches", "10"), "at most 4 branches"),
-    (("--merge-at", "30,40", "--branches", "2"), "at most 1 branch "),
-    (("--models", "static", "--branches", "1"), "no model of the study merges"),
-    (("--report-dir", "/dev/null/x"), "/dev/null is not a directory"),
-    (("--report-dir", ""), "--report-dir is empty"),
-    (("--protocol", ""), "a protocol name cannot be empty"),
-    (("--episodes", "99999999999999999999999"), "too large"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("--seeds", "0"), "1 … 1,000 seeds"),
+        (("--seeds", "5000"), "1 … 1,000 seeds"),
+        (("--seeds", ""), "--seeds"),
+        (("--branches", "10"), "at most 4 branches"),
+        (("--merge-at", "30,40", "--branches", "2"), "at most 1 branch "),
+        (("--models", "static", "--branches", "1"), "no model of the study merges"),
+        (("--report-dir", "/dev/null/x"), "/dev/null is not a directory"),
+        (("--report-dir", ""), "--report-dir is empty"),
+        (("--protocol", ""), "a protocol name cannot be empty"),
+        (("--episodes", "99999999999999999999999"), "too large"),
+    ],
+)
 def test_study_create_refuses_what_would_fail_later(cli, tmp_path, args, fragment):
     """Before: zero seeds made a study whose report task fails forever, --branches 10 was
     capped at 4 in silence, and an unwritable report directory failed at the very end."""
     db = tmp_path / "study.db"
-    assert_one_error_line(cli("study", "create", "s", "--scale", "quick", *args, "--db", db),
-                          fragment)  # fmt: skip
+    assert_one_error_line(
+        cli("study", "create", "s", "--scale", "quick", *args, "--db", db), fragment
+    )
     assert not db.exists()
 
 
-@pytest.mark.parametrize("name, fragment", [
-    ("", "cannot be empty"), ("a\nb", "control characters"), (" s", "space"),
-    ("x" * 300, "at most 256 characters"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, fragment",
+    [
+        ("", "cannot be empty"),
+        ("a\nb", "control characters"),
+        (" s", "space"),
+        ("x" * 300, "at most 256 characters"),
+    ],
+)
 def test_study_names_are_checked_as_run_names(cli, tmp_path, name, fragment):
     db = tmp_path / "study.db"
     assert_one_error_line(cli("study", "create", name, "--scale", "quick", "--db", db), fragment)
@@ -205,8 +261,22 @@ def test_the_branches_a_schedule_allows_are_accepted(cli, tmp_path):
     is accepted."""
     db = tmp_path / "study.db"
     for name, extra in (("short", ()), ("exact", ("--branches", "1"))):
-        result = cli("study", "create", name, "--scale", "quick", "--merge-at", "30,40", *extra,
-                     "--seeds", "1", "--report-dir", tmp_path / name, "--db", db)  # fmt: skip
+        result = cli(
+            "study",
+            "create",
+            name,
+            "--scale",
+            "quick",
+            "--merge-at",
+            "30,40",
+            *extra,
+            "--seeds",
+            "1",
+            "--report-dir",
+            tmp_path / name,
+            "--db",
+            db,
+        )
         assert result.exit_code == 0, result.stderr
         assert "1 branch," in result.stderr, result.stderr
 
@@ -214,11 +284,18 @@ def test_the_branches_a_schedule_allows_are_accepted(cli, tmp_path):
 def test_long_values_are_cut_in_error_lines(cli, copy):
     """Before: a 100,000-character tag came back in a 100 kB error line."""
     long = "x" * 100_000
-    for args in (("tag", "mine", long), ("show", long), ("run", "--preset", long),
-                 ("run", "--set", f"{long}=1"), ("run", "--set", f"popsize={long}"),
-                 ("evaluate", "mine", "--morphologies", long), ("evaluate", "mine", "--protocol",
-                 long), ("study", "show", long), ("runs", "--state", long),
-                 ("run", "--executor", long)):  # fmt: skip
+    for args in (
+        ("tag", "mine", long),
+        ("show", long),
+        ("run", "--preset", long),
+        ("run", "--set", f"{long}=1"),
+        ("run", "--set", f"popsize={long}"),
+        ("evaluate", "mine", "--morphologies", long),
+        ("evaluate", "mine", "--protocol", long),
+        ("study", "show", long),
+        ("runs", "--state", long),
+        ("run", "--executor", long),
+    ):
         line = refused(cli, copy, *args, fragments=("characters)",))
         assert re.search(r"\(100,00[0-9] characters\)", line) and len(line) < 1000, line
 
@@ -263,8 +340,9 @@ def test_the_hints_of_study_create_work_as_printed(cli, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("ANTMORPH_DB", raising=False)
     db = tmp_path / "my studies.db"
-    created = cli("study", "create", "q", "--scale", "quick", "--models", "static", "--seeds", "1",
-                  "--db", db)  # fmt: skip
+    created = cli(
+        "study", "create", "q", "--scale", "quick", "--models", "static", "--seeds", "1", "--db", db
+    )
     assert created.exit_code == 0, created.stderr
     plan = hint(created.stderr, "next: ")
     assert plan == ["antmorph", "study", "plan", "q", "--db", str(db)], created.stderr
@@ -280,13 +358,28 @@ def test_study_plan_and_report_refuse_zero_cores_and_an_empty_directory(cli, tmp
     """Before: `study plan --cores 0` was a ZeroDivisionError traceback, and `study report
     --out ""` took the working directory for the study's report directory."""
     db = tmp_path / "study.db"
-    created = cli("study", "create", "q", "--scale", "quick", "--models", "static", "--seeds", "1",
-                  "--report-dir", tmp_path / "report", "--db", db)  # fmt: skip
+    created = cli(
+        "study",
+        "create",
+        "q",
+        "--scale",
+        "quick",
+        "--models",
+        "static",
+        "--seeds",
+        "1",
+        "--report-dir",
+        tmp_path / "report",
+        "--db",
+        db,
+    )
     assert created.exit_code == 0, created.stderr
     sqlite3.connect(db).close()
-    for args, fragment in ((("plan", "q", "--cores", "0"), "at least 1"),
-                           (("plan", "q", "--cores", "2,３"), "digits 0-9"),
-                           (("report", "q", "--out", ""), "--out is empty")):  # fmt: skip
+    for args, fragment in (
+        (("plan", "q", "--cores", "0"), "at least 1"),
+        (("plan", "q", "--cores", "2,３"), "digits 0-9"),
+        (("report", "q", "--out", ""), "--out is empty"),
+    ):
         refused(cli, db, "study", *args, fragments=(fragment,))
 
 
@@ -364,11 +457,39 @@ def test_compare_names_the_model_without_runs_and_the_candidates(cli, stored):
     """Before: `compare demo demo-hml` printed tables of nothing and exited 0."""
     shown = cli("show", "mine", "--db", stored)
     mine = re.search(r"model (\w+) \(", shown.stdout)[1]
-    line = refused(cli, stored, "compare", "demo", "demo-hml", "--protocol", "tiny",
-                   fragments=("'demo-hml' is model", "0 runs that count under protocol tiny",
-                              "not evaluated under 'tiny'", f"{mine} (demo*, 1 run)"))  # fmt: skip
+    line = refused(
+        cli,
+        stored,
+        "compare",
+        "demo",
+        "demo-hml",
+        "--protocol",
+        "tiny",
+        fragments=(
+            "'demo-hml' is model",
+            "0 runs that count under protocol tiny",
+            "not evaluated under 'tiny'",
+            f"{mine} (demo*, 1 run)",
+        ),
+    )
     assert line.count("(demo*") == 1
-    refused(cli, stored, "compare", "demo", "rules-500", "--protocol", "tiny",
-            fragments=("preset rules-500 has no runs", mine))  # fmt: skip
-    refused(cli, stored, "compare", "demo", "zzz", "--protocol", "tiny",
-            fragments=("no run with name 'zzz'", mine))  # fmt: skip
+    refused(
+        cli,
+        stored,
+        "compare",
+        "demo",
+        "rules-500",
+        "--protocol",
+        "tiny",
+        fragments=("preset rules-500 has no runs", mine),
+    )
+    refused(
+        cli,
+        stored,
+        "compare",
+        "demo",
+        "zzz",
+        "--protocol",
+        "tiny",
+        fragments=("no run with name 'zzz'", mine),
+    )

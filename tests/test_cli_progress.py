@@ -16,9 +16,22 @@ from antmorph.cli.progress import Field, bar_line, progress_reporter
 
 LONG_NAME = "a-run-name-long-enough-that-an-eighty-column-line-could-never-hold-it-whole"
 TINY = [
-    "run", "--generations", "3", "--popsize", "2", "--episode-steps", "20", "--set",
-    "n_rules=16", "--merge-at", "2", "--executor", "serial", "--name", LONG_NAME,
-]  # fmt: skip
+    "run",
+    "--generations",
+    "3",
+    "--popsize",
+    "2",
+    "--episode-steps",
+    "20",
+    "--set",
+    "n_rules=16",
+    "--merge-at",
+    "2",
+    "--executor",
+    "serial",
+    "--name",
+    LONG_NAME,
+]
 LINE = re.compile(
     r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d demo generation (\d) done \((\d)/3\) mean \S+ max \S+ "
     r"rules \d+ \d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
@@ -47,8 +60,17 @@ def test_json_lines_carry_the_same_fields(tmp_path):
     progress = [r for r in records if r["event"] == "progress"]
     assert [(r["generation"], r["done"]) for r in progress] == [(0, 1), (1, 2), (2, 3)]
     for record in progress:
-        assert {"time", "label", "total", "mean", "max", "rules", "steps_per_s", "elapsed_s",
-                "eta_s"} <= set(record)  # fmt: skip
+        assert {
+            "time",
+            "label",
+            "total",
+            "mean",
+            "max",
+            "rules",
+            "steps_per_s",
+            "elapsed_s",
+            "eta_s",
+        } <= set(record)
         assert record["total"] == 3 and isinstance(record["mean"], float)
     assert [(r["generation"], r["rules_after"]) for r in records if r["event"] == "merge"] == [
         (1, 8)

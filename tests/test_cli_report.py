@@ -21,13 +21,41 @@ from matplotlib import image
 pytestmark = pytest.mark.xdist_group("test_cli_report")  # `trained`, built once
 
 RUN = [
-    "--preset", "demo", "--generations", "3", "--popsize", "6", "--episode-steps", "40",
-    "--merge-at", "2", "--executor", "serial",
-]  # fmt: skip
-TINY = ["--protocol", "tiny", "--morphologies", "standard,FL-0.35,BR-0.39,FL+BR-0.37",
-        "--episodes", "2", "--episode-steps", "40"]  # fmt: skip
-LONG = ["--protocol", "long", "--morphologies", "standard,FL-0.35,BR-0.39", "--episodes", "100",
-        "--episode-steps", "60", "--executor", "serial"]  # fmt: skip
+    "--preset",
+    "demo",
+    "--generations",
+    "3",
+    "--popsize",
+    "6",
+    "--episode-steps",
+    "40",
+    "--merge-at",
+    "2",
+    "--executor",
+    "serial",
+]
+TINY = [
+    "--protocol",
+    "tiny",
+    "--morphologies",
+    "standard,FL-0.35,BR-0.39,FL+BR-0.37",
+    "--episodes",
+    "2",
+    "--episode-steps",
+    "40",
+]
+LONG = [
+    "--protocol",
+    "long",
+    "--morphologies",
+    "standard,FL-0.35,BR-0.39",
+    "--episodes",
+    "100",
+    "--episode-steps",
+    "60",
+    "--executor",
+    "serial",
+]
 DATA = Path(__file__).parent / "data"
 
 
@@ -81,8 +109,9 @@ def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tm
     antmorph("evaluate", "three-1", *LONG, db=straight)
     process = subprocess.Popen(
         [sys.executable, "-m", "antmorph", "evaluate", "three-1", *LONG, "--db", str(killed)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.time() + 300
     while count_episodes(killed) < 100:  # the first chunk is committed
         assert process.poll() is None and time.time() < deadline
@@ -90,15 +119,18 @@ def test_evaluation_killed_halfway_continues_to_what_one_pass_stores(trained, tm
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert 100 <= count_episodes(killed) < 300, "the kill missed the middle of the evaluation"
-    half = json.loads(antmorph("report", "three-1", "--protocol", "long", "--json", db=killed)
-                      .stdout)  # fmt: skip
+    half = json.loads(
+        antmorph("report", "three-1", "--protocol", "long", "--json", db=killed).stdout
+    )
     assert half["rows"][0]["runs"] == []
     assert "evaluation incomplete" in half["rows"][0]["left_out"][0]["reason"]
     resumed = antmorph("evaluate", "three-1", *LONG, db=killed)
     assert "300 of 300" in resumed.stdout
     assert stored_episodes(killed) == stored_episodes(straight)
-    exports = [json.loads(antmorph("export", "three-1", "--content-only", db=db).stdout)
-               for db in (straight, killed)]  # fmt: skip
+    exports = [
+        json.loads(antmorph("export", "three-1", "--content-only", db=db).stdout)
+        for db in (straight, killed)
+    ]
     assert exports[0] == exports[1]  # two `evaluate` calls export as one
     tables = [
         json.loads(antmorph("report", "--protocol", "long", "--json", db=db).stdout)["rows"]
@@ -115,12 +147,22 @@ def test_partial_checks_never_change_the_protocol_columns(trained, tmp_path):
     antmorph("evaluate", "three-1", "three-2", "three-3", "four", *TINY, db=db)
     before = json.loads(antmorph("report", "--protocol", "tiny", "--json", db=db).stdout)
     antmorph("evaluate", "three-1", "--morphologies", "0.4/0.4/0.38/0.4", "--episodes", "2", db=db)
-    antmorph("evaluate", "three-2", "--protocol", "tiny-short", "--morphologies", "standard",
-             "--episodes", "1", "--episode-steps", "10", db=db)  # fmt: skip
+    antmorph(
+        "evaluate",
+        "three-2",
+        "--protocol",
+        "tiny-short",
+        "--morphologies",
+        "standard",
+        "--episodes",
+        "1",
+        "--episode-steps",
+        "10",
+        db=db,
+    )
     after = json.loads(antmorph("report", "--protocol", "tiny", "--json", db=db).stdout)
     strip = [{k: v for k, v in row.items() if k not in ("runs",)} for row in after["rows"]]
-    assert strip == [{k: v for k, v in row.items() if k not in ("runs",)} for row in
-                     before["rows"]]  # fmt: skip
+    assert strip == [{k: v for k, v in row.items() if k not in ("runs",)} for row in before["rows"]]
     for old, new in zip(before["rows"], after["rows"]):
         assert [r["per_body"] for r in old["runs"]] == [r["per_body"] for r in new["runs"]]
     labels = [row["label"] for row in after["rows"]]
@@ -132,8 +174,9 @@ def test_partial_checks_never_change_the_protocol_columns(trained, tmp_path):
     # steps are the paper's own, so they count towards it, and the run is marked incomplete.
     paper = json.loads(antmorph("report", "--json", db=db).stdout)
     assert all(not row["runs"] for row in paper["rows"])
-    reasons = {item["run"]["name"]: item["reason"] for row in paper["rows"]
-               for item in row["left_out"]}  # fmt: skip
+    reasons = {
+        item["run"]["name"]: item["reason"] for row in paper["rows"] for item in row["left_out"]
+    }
     assert reasons == {
         "three-1": "evaluation incomplete (2 of 3,100 episodes)",
         "three-2": "not evaluated under 'paper'",
@@ -178,8 +221,10 @@ def test_a_schema_1_evaluation_is_kept_and_shown_apart(tmp_path):
     old = runs["heb-s3"]["run"]["other_evaluations"]
     assert set(old) == {"before schema 2 · steps not recorded · gen 3"}
     assert set(old["before schema 2 · steps not recorded · gen 3"]) == {
-        "standard", "FL-0.35", "FL0.4-FR0.4-BL0.38-BR0.4",
-    }  # fmt: skip
+        "standard",
+        "FL-0.35",
+        "FL0.4-FR0.4-BL0.38-BR0.4",
+    }
 
 
 def test_evaluate_user_errors_are_one_line(trained, tmp_path):
@@ -207,22 +252,52 @@ def test_runs_with_nothing_stored_never_break_the_report(trained, tmp_path):
 
     db = copy_of(trained, tmp_path)
     with RunStore(db) as store:
-        empty = store.create_run(name="empty", config=PRESETS["demo"].to_dict(), seed=9,
-                                 initial_assignment=None, preset="demo")  # fmt: skip
+        empty = store.create_run(
+            name="empty",
+            config=PRESETS["demo"].to_dict(),
+            seed=9,
+            initial_assignment=None,
+            preset="demo",
+        )
         store.set_status(empty, RunStatus.INTERRUPTED)
     for extra in ((), ("--include-unfinished",)):
         shown = antmorph("report", *extra, "--plots", str(tmp_path / "plots"), db=db)
         assert "run 5 empty" in shown.stdout and "Traceback" not in shown.stderr
 
 
-
 NUMBERED = [
-    "--preset", "demo", "--generations", "4", "--popsize", "4", "--episode-steps", "20",
-    "--set", "n_rules=16", "--merge-at", "2", "--checkpoint-every", "3", "--executor", "serial",
-    "--log-format", "text",
-]  # fmt: skip
-SHORT = ["--protocol", "short", "--morphologies", "standard,FL-0.35", "--episodes", "1",
-         "--episode-steps", "20", "--executor", "serial", "--quiet"]  # fmt: skip
+    "--preset",
+    "demo",
+    "--generations",
+    "4",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "20",
+    "--set",
+    "n_rules=16",
+    "--merge-at",
+    "2",
+    "--checkpoint-every",
+    "3",
+    "--executor",
+    "serial",
+    "--log-format",
+    "text",
+]
+SHORT = [
+    "--protocol",
+    "short",
+    "--morphologies",
+    "standard,FL-0.35",
+    "--episodes",
+    "1",
+    "--episode-steps",
+    "20",
+    "--executor",
+    "serial",
+    "--quiet",
+]
 
 
 @pytest.mark.render
@@ -239,8 +314,9 @@ def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_
     (merged_after,) = map(int, re.findall(r"merge after generation (\d+): 16 → 8", trained.stderr))
     shown = cli("show", "num", "--db", db).stdout
     assert "4 generations (0 to 3;" in shown
-    kept = [int(g) for g in re.search(r"--generation G\): generations ([\d, ]+)", shown)[1]
-            .split(", ")]  # fmt: skip
+    kept = [
+        int(g) for g in re.search(r"--generation G\): generations ([\d, ]+)", shown)[1].split(", ")
+    ]
     merge_row = re.search(r"│ (\d+)\s+│ (\d+)\s+│ 16 → 8 .*generation (\d+)", shown)
     event_id, after, starts = merge_row.groups()
     exported = json.loads(cli("export", "num", "--content-only", "--db", db).stdout)
@@ -252,17 +328,43 @@ def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_
     for generation in (merged_after, logged[-1]):  # show's numbers work with --generation
         scored = cli("evaluate", "num", "--generation", generation, *SHORT, "--json", "--db", db)
         assert json.loads(scored.stdout)[0]["generation"] == generation
-        rendered = antmorph("render", "num", "--generation", str(generation), "--protocol",
-                            "short", "--size", "64x48", "-o", str(tmp_path / "g.gif"), db=db)
-        assert re.search(rf"\(generation {generation}, evaluation episode 0 of protocol short; "
-                         r"evaluate stored the same score\)", rendered.stdout), rendered.stdout
+        rendered = antmorph(
+            "render",
+            "num",
+            "--generation",
+            str(generation),
+            "--protocol",
+            "short",
+            "--size",
+            "64x48",
+            "-o",
+            str(tmp_path / "g.gif"),
+            db=db,
+        )
+        assert re.search(
+            rf"\(generation {generation}, evaluation episode 0 of protocol short; "
+            r"evaluate stored the same score\)",
+            rendered.stdout,
+        ), rendered.stdout
     text = cli("evaluate", "num", "--protocol", "short", "--db", db).stdout
     assert re.search(r"ES mean of generation\s*│\s*3 │", text), text
     past = antmorph("render", "num", "--generation", "4", "--steps", "2", db=db, check=False)
-    assert_one_error_line(past, "kept generations: 1, 2, 3 (generations are numbered from 0: "
-                          "this run's last is 3)")  # fmt: skip
-    branched = cli("branch", "--from-merge", event_id, "--generations", "4", "--executor",
-                   "serial", "--log-format", "text", "--db", db)  # fmt: skip
+    assert_one_error_line(
+        past, "kept generations: 1, 2, 3 (generations are numbered from 0: this run's last is 3)"
+    )
+    branched = cli(
+        "branch",
+        "--from-merge",
+        event_id,
+        "--generations",
+        "4",
+        "--executor",
+        "serial",
+        "--log-format",
+        "text",
+        "--db",
+        db,
+    )
     assert branched.exit_code == 0, branched.stderr
     first = re.findall(r" generation (\d+) done \((\d)/4\)", branched.stderr)
     assert first[0] == (starts, str(int(starts) + 1)) == ("2", "3")
@@ -286,8 +388,12 @@ def svg_points(path: Path) -> dict[str, list[float]]:
 
 def svg_texts(path: Path) -> list[tuple[str, str]]:
     """(text, its style) of every text of an SVG figure (figures keep text as text)."""
-    return [(text, style) for style, text in
-            re.findall(r'<text style="([^"]*)"[^>]*>([^<]*)</text>', path.read_text())]
+    return [
+        (text, style)
+        for style, text in re.findall(
+            r'<text style="([^"]*)"[^>]*>([^<]*)</text>', path.read_text()
+        )
+    ]
 
 
 @pytest.mark.slow
@@ -319,11 +425,15 @@ def test_figures_keep_each_model_s_colour_and_say_what_they_show(trained, tmp_pa
     assert len(points[TAB10[0]]) == len(points[TAB10[1]])
     assert not set(points[TAB10[0]]) & set(points[TAB10[1]])  # dodged: side by side
     for name in ("novel_score_boxes.svg", "score_vs_reduction.svg"):
-        assert any("protocol tiny (4 bodies × 2 episodes × 40 steps)" in t
-                   for t, _ in svg_texts(plots / name)), name  # fmt: skip
+        assert any(
+            "protocol tiny (4 bodies × 2 episodes × 40 steps)" in t
+            for t, _ in svg_texts(plots / name)
+        ), name
     legend = [t for t, _ in svg_texts(plots / "novel_score_boxes.svg")]
     assert "black bar: mean of the runs (fewer than 5)" in legend
-    labels = re.findall(r'<text style="[^"]*fill: (#\w+)" x="([\d.]+)" y="([\d.]+)"[^>]*>→[\d,]+<',
-                        (plots / "training_curves.svg").read_text())  # fmt: skip
+    labels = re.findall(
+        r'<text style="[^"]*fill: (#\w+)" x="([\d.]+)" y="([\d.]+)"[^>]*>→[\d,]+<',
+        (plots / "training_curves.svg").read_text(),
+    )
     assert len(labels) == 2 and labels[0][1] == labels[1][1]  # both models merge after gen. 1
     assert labels[0][2] != labels[1][2] and labels[0][0] != labels[1][0]  # one under the other

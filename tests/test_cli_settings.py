@@ -44,17 +44,39 @@ def test_preset_then_config_file_then_options_and_set(tmp_path):
     )
     db = tmp_path / "runs.db"
     result = antmorph(
-        "run", "--config", str(settings), "--set", "sigma_init=0.05", "--popsize", "2",
-        "--set", "fresh_es_at_merge=true", "--set", "init_std=0.05", "--episode-steps", "20",
-        "--executor", "serial", "--quiet", "--db", str(db),
-    )  # fmt: skip
+        "run",
+        "--config",
+        str(settings),
+        "--set",
+        "sigma_init=0.05",
+        "--popsize",
+        "2",
+        "--set",
+        "fresh_es_at_merge=true",
+        "--set",
+        "init_std=0.05",
+        "--episode-steps",
+        "20",
+        "--executor",
+        "serial",
+        "--quiet",
+        "--db",
+        str(db),
+    )
     assert result.exit_code == 0, result.stderr
     config, seed, name, preset = stored_run(db)
     assert (seed, name, preset) == (7, "from-file", "demo")
     expected = get_preset("demo").replace(
-        generations=3, popsize=2, episode_steps=20, n_rules=32, sigma_init=0.05,
-        hidden=(16, 8), merge_at=(2,), fresh_es_at_merge=True, init_std=0.05,
-    )  # fmt: skip
+        generations=3,
+        popsize=2,
+        episode_steps=20,
+        n_rules=32,
+        sigma_init=0.05,
+        hidden=(16, 8),
+        merge_at=(2,),
+        fresh_es_at_merge=True,
+        init_std=0.05,
+    )
     assert config == expected.to_dict()
     with sqlite3.connect(db) as connection:
         rules = [r for (r,) in connection.execute("SELECT rule_count FROM generations")]
@@ -63,8 +85,9 @@ def test_preset_then_config_file_then_options_and_set(tmp_path):
 
 def test_a_preset_cut_short_drops_its_later_merges_with_a_warning(tmp_path):
     db = tmp_path / "runs.db"
-    result = antmorph("run", "--preset", "evolve-merge", "--generations", "2", *SMALL,
-                      "--db", str(db))  # fmt: skip
+    result = antmorph(
+        "run", "--preset", "evolve-merge", "--generations", "2", *SMALL, "--db", str(db)
+    )
     assert result.exit_code == 0, result.stderr
     warning = [line for line in result.stderr.splitlines() if "warning: " in line]
     assert len(warning) == 1 and "600, 800, 1000, 1200, 1400" in warning[0], result.stderr

@@ -249,8 +249,9 @@ def test_tell_ask_and_the_workers_draw_rows_into_one_buffer_not_a_fresh_array_ea
     were allocated: a few arrays' worth, not two rows per pair (100 here) or three per candidate
     (200)."""
     env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "65536"}
-    result = subprocess.run([sys.executable, "-c", FAULTS_SCRIPT], capture_output=True,
-                            text=True, env=env, check=True)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-c", FAULTS_SCRIPT], capture_output=True, text=True, env=env, check=True
+    )
     told, asked, workers = map(int, result.stdout.split())
     row = 32768 * 8 // resource.getpagesize()  # pages of one row
     assert told < 30 * row, told  # the gradient, its buffer, Adam's arrays

@@ -37,8 +37,18 @@ def store(tmp_path):
         yield opened
 
 
-def constructed_run(store, name, preset, seed, score_of, *, protocol=TINY, status="FINISHED",
-                    episodes=None, config=None):  # fmt: skip
+def constructed_run(
+    store,
+    name,
+    preset,
+    seed,
+    score_of,
+    *,
+    protocol=TINY,
+    status="FINISHED",
+    episodes=None,
+    config=None,
+):
     """A run with one generation and evaluation scores ``score_of(body, episode)``."""
     config = config or PRESETS[preset]
     run_id = store.create_run(
@@ -51,11 +61,17 @@ def constructed_run(store, name, preset, seed, score_of, *, protocol=TINY, statu
     store.define_protocol(protocol.name, protocol.definition)
     items = [(b, e) for b in protocol.bodies for e in range(protocol.episodes)]
     store.record_evaluation(
-        run_id, 0,
-        [EvaluationEpisode(b.name, b.ankles, e, float(score_of(b, e)), 0, 0, 0, 0, 0, 30,
-                           task=task_for(b)) for b, e in items[:episodes]],
-        max_steps=protocol.max_steps, protocol=protocol.name,
-    )  # fmt: skip
+        run_id,
+        0,
+        [
+            EvaluationEpisode(
+                b.name, b.ankles, e, float(score_of(b, e)), 0, 0, 0, 0, 0, 30, task=task_for(b)
+            )
+            for b, e in items[:episodes]
+        ],
+        max_steps=protocol.max_steps,
+        protocol=protocol.name,
+    )
     return run_id
 
 
@@ -108,18 +124,28 @@ def test_rows_count_only_finished_runs_with_complete_evaluations(store):
 
 
 def test_other_evaluations_never_change_the_protocol_columns(store):
-    run_id = constructed_run(store, "r", "static", 1, lambda b, e: 5.0 if b.ankles != standard()
-                             .ankles else 50.0)  # fmt: skip
+    run_id = constructed_run(
+        store, "r", "static", 1, lambda b, e: 5.0 if b.ankles != standard().ankles else 50.0
+    )
     (before,) = build_rows(store, [store.get_run(run_id)], TINY)
     custom = by_name("0.4,0.4,0.38,0.4")
     for name, bodies, steps in (("custom-x", (custom,), 30), ("longer", BODIES, 60)):
         store.define_protocol(name, EvaluationProtocol(name, bodies, 1, steps).definition)
     store.record_evaluation(
-        run_id, 0, [EvaluationEpisode(custom.name, custom.ankles, 0, -1000.0, 0, 0, 0, 0, 0, 30,
-                                      task="distance")], max_steps=30, protocol="custom-x",
-    )  # fmt: skip
-    longer = [EvaluationEpisode(b.name, b.ankles, 0, -500.0, 0, 0, 0, 0, 0, 60, task=task_for(b))
-              for b in BODIES]  # fmt: skip
+        run_id,
+        0,
+        [
+            EvaluationEpisode(
+                custom.name, custom.ankles, 0, -1000.0, 0, 0, 0, 0, 0, 30, task="distance"
+            )
+        ],
+        max_steps=30,
+        protocol="custom-x",
+    )
+    longer = [
+        EvaluationEpisode(b.name, b.ankles, 0, -500.0, 0, 0, 0, 0, 0, 60, task=task_for(b))
+        for b in BODIES
+    ]
     store.record_evaluation(run_id, 0, longer, max_steps=60, protocol="longer")
     (after,) = build_rows(store, [store.get_run(run_id)], TINY)
     (scores,) = after.used
@@ -132,8 +158,10 @@ def test_other_evaluations_never_change_the_protocol_columns(store):
 
 def test_a_rerun_stores_nothing_twice(store):
     run_id = constructed_run(store, "r", "static", 1, lambda b, e: 1.0)
-    again = [EvaluationEpisode(b.name, b.ankles, 0, 7.0, 0, 0, 0, 0, 0, 30, task=task_for(b))
-             for b in BODIES]  # fmt: skip
+    again = [
+        EvaluationEpisode(b.name, b.ankles, 0, 7.0, 0, 0, 0, 0, 0, 30, task=task_for(b))
+        for b in BODIES
+    ]
     store.record_evaluation(run_id, 0, again, max_steps=30, protocol="tiny")
     episodes = protocol_episodes(store, run_id, 0, TINY)
     assert len(episodes) == TINY.size and {e.score for e in episodes} == {1.0}
@@ -143,8 +171,14 @@ def test_two_configs_under_one_preset_are_two_rows_labelled_apart(store):
     demo = PRESETS["demo"]
     constructed_run(store, "a", "demo", 1, lambda b, e: 1.0, config=demo.replace(generations=25))
     constructed_run(store, "b", "demo", 2, lambda b, e: 1.0, config=demo.replace(generations=50))
-    constructed_run(store, "c", "demo", 3, lambda b, e: 1.0,
-                    config=demo.replace(generations=50, checkpoint_every=7))  # fmt: skip
+    constructed_run(
+        store,
+        "c",
+        "demo",
+        3,
+        lambda b, e: 1.0,
+        config=demo.replace(generations=50, checkpoint_every=7),
+    )
     rows = build_rows(store, [s.run for s in store.list_runs()], TINY)
     assert sorted(r.label for r in rows) == ["demo* · 25 gen", "demo* · 50 gen"]
     assert sorted(len(r.used) for r in rows) == [1, 2]  # snapshot spacing decides nothing
@@ -190,10 +224,12 @@ def test_compare_command_on_constructed_models(tmp_path):
     db = tmp_path / "runs.db"
     with RunStore(db) as store:
         for seed in range(5):
-            constructed_run(store, f"plastic-{seed}", "abcd", seed,
-                            lambda b, e, s=seed: 100.0 + 10 * s + e)  # fmt: skip
-            constructed_run(store, f"static-{seed}", "static", 10 + seed,
-                            lambda b, e, s=seed: 10.0 + s)  # fmt: skip
+            constructed_run(
+                store, f"plastic-{seed}", "abcd", seed, lambda b, e, s=seed: 100.0 + 10 * s + e
+            )
+            constructed_run(
+                store, f"static-{seed}", "static", 10 + seed, lambda b, e, s=seed: 10.0 + s
+            )
         constructed_run(store, "lonely", "noisy-0.1", 99, lambda b, e: 1.0)
     out = _cli("compare", "abcd", "static", "--protocol", "tiny", "--json", db=db)
     data = json.loads(out.stdout)
@@ -226,8 +262,9 @@ def test_an_evaluator_built_for_another_database_never_scores_this_one(tmp_path)
     from antmorph.evolution.evaluation import evaluate_run
     from antmorph.exec import SerialExecutor, base
 
-    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4,
-                       episode_steps=15)  # fmt: skip
+    config = RunConfig.of(
+        "hebbian", hidden=(4, 4), n_rules=16, generations=1, popsize=4, episode_steps=15
+    )
     tiny = EvaluationProtocol("tiny", (standard(), by_name("FL-0.35")), 1, 15)
 
     def scores(path, seed, *, fresh):

@@ -156,8 +156,23 @@ def _family(master: int) -> list[int]:
 
 
 def _finished_run(db, cli) -> None:
-    quick = ["--preset", "demo", "--generations", "1", "--popsize", "4", "--episode-steps",
-             "20", "--set", "n_rules=16", "--merge-at", "none", "--executor", "serial", "--quiet"]
+    quick = [
+        "--preset",
+        "demo",
+        "--generations",
+        "1",
+        "--popsize",
+        "4",
+        "--episode-steps",
+        "20",
+        "--set",
+        "n_rules=16",
+        "--merge-at",
+        "none",
+        "--executor",
+        "serial",
+        "--quiet",
+    ]
     assert cli("run", *quick, "--name", "done", "--db", db).exit_code == 0
 
 
@@ -173,24 +188,48 @@ def test_workers_die_with_their_master_killed_at_any_moment(tmp_path, cli, momen
     db = tmp_path / "runs.db"
     if moment == "evaluate":
         _finished_run(db, cli)
-        master = start("evaluate", "done", "--protocol", "two-chunks", "--morphologies",
-                       "standard,FL-0.35", "--episodes", "100", "--episode-steps", "30",
-                       "--workers", "2", "--quiet", db=db)  # fmt: skip
-        wait_until(lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100, master,
-                   "the first committed chunk")  # fmt: skip
+        master = start(
+            "evaluate",
+            "done",
+            "--protocol",
+            "two-chunks",
+            "--morphologies",
+            "standard,FL-0.35",
+            "--episodes",
+            "100",
+            "--episode-steps",
+            "30",
+            "--workers",
+            "2",
+            "--quiet",
+            db=db,
+        )
+        wait_until(
+            lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100,
+            master,
+            "the first committed chunk",
+        )
     else:
         master = start("run", *SLOW, "--generations", "3", "--workers", "2", db=db)
         wait_until(lambda: pool_workers(master.pid), master, "a worker")
         if moment == "generation 0":  # every worker has loaded MuJoCo: it is rolling out
-            wait_until(lambda: len(ws := pool_workers(master.pid)) == 2
-                       and all(has_loaded(w, "mujoco") for w in ws), master, "busy workers")
+            wait_until(
+                lambda: (
+                    len(ws := pool_workers(master.pid)) == 2
+                    and all(has_loaded(w, "mujoco") for w in ws)
+                ),
+                master,
+                "busy workers",
+            )
             assert committed(db) == 0
     family = _family(master.pid)
     os.kill(master.pid, signal.SIGKILL)
     master.wait(timeout=60)
     took = gone_within(family, BOUND_S)
-    print(f"\n{moment}: master SIGKILLed; its {len(family)} processes (forkserver, workers, "
-          f"resource tracker) gone after {took if took is None else f'{took:.3f} s'}")
+    print(
+        f"\n{moment}: master SIGKILLed; its {len(family)} processes (forkserver, workers, "
+        f"resource tracker) gone after {took if took is None else f'{took:.3f} s'}"
+    )
     assert took is not None, f"{[p for p in family if os.path.exists(f'/proc/{p}')]} outlived it"
     assert "Traceback" not in master.stderr.read()
 

@@ -22,8 +22,9 @@ def antmorph(*args: str, db: str, check: bool = True, stdin: str | None = None):
 
 def state(generation: int, size: int = 20) -> bytes:
     mean = np.full(size, float(generation))
-    return ESState(mean, np.zeros(size), np.zeros(size), generation, 0.1, 0.1, generation + 1)\
-        .to_bytes()
+    return ESState(
+        mean, np.zeros(size), np.zeros(size), generation, 0.1, 0.1, generation + 1
+    ).to_bytes()
 
 
 def make_runs(db_url: str) -> dict[str, int]:
@@ -33,29 +34,57 @@ def make_runs(db_url: str) -> dict[str, int]:
     with RunStore(db_url) as db:
         ids = {}
         ids["parent"] = db.create_run(
-            name="parent", config={"generations": 3}, seed=1, initial_assignment=np.arange(8) % 4,
+            name="parent",
+            config={"generations": 3},
+            seed=1,
+            initial_assignment=np.arange(8) % 4,
             preset="demo",
-        )  # fmt: skip
+        )
         for g in range(3):
-            merge = None if g != 1 else MergeRecord(
-                rng.normal(size=(4, 5)), rng.normal(size=(2, 5)), np.arange(8) % 2, 0.5,
-                np.array([2, 2]),
-            )  # fmt: skip
-            db.record_generation(ids["parent"], GenerationRecord(g, rng.normal(size=4), 0.1, 0.1,
-                                 4, 10, 0.0), state(g), merge=merge)  # fmt: skip
+            merge = (
+                None
+                if g != 1
+                else MergeRecord(
+                    rng.normal(size=(4, 5)),
+                    rng.normal(size=(2, 5)),
+                    np.arange(8) % 2,
+                    0.5,
+                    np.array([2, 2]),
+                )
+            )
+            db.record_generation(
+                ids["parent"],
+                GenerationRecord(g, rng.normal(size=4), 0.1, 0.1, 4, 10, 0.0),
+                state(g),
+                merge=merge,
+            )
         db.set_status(ids["parent"], RunStatus.FINISHED)
         [event] = db.merge_events(ids["parent"])
-        ids["child"] = db.create_run(name="child", config={"generations": 3}, seed=1,
-                                     initial_assignment=np.arange(8) % 2, preset="demo",
-                                     branched_from_merge_id=event.id)  # fmt: skip
-        db.record_generation(ids["child"], GenerationRecord(2, rng.normal(size=4), 0.1, 0.1, 2,
-                             10, 0.0), state(2))  # fmt: skip
+        ids["child"] = db.create_run(
+            name="child",
+            config={"generations": 3},
+            seed=1,
+            initial_assignment=np.arange(8) % 2,
+            preset="demo",
+            branched_from_merge_id=event.id,
+        )
+        db.record_generation(
+            ids["child"], GenerationRecord(2, rng.normal(size=4), 0.1, 0.1, 2, 10, 0.0), state(2)
+        )
         db.set_status(ids["child"], RunStatus.FINISHED)
-        ids["other"] = db.create_run(name="other", config={"generations": 2}, seed=2,
-                                     initial_assignment=None, preset="static")  # fmt: skip
+        ids["other"] = db.create_run(
+            name="other",
+            config={"generations": 2},
+            seed=2,
+            initial_assignment=None,
+            preset="static",
+        )
         for g in range(2):
-            db.record_generation(ids["other"], GenerationRecord(g, rng.normal(size=4) + 5, 0.1,
-                                 0.1, 0, 10, 0.0), state(g))  # fmt: skip
+            db.record_generation(
+                ids["other"],
+                GenerationRecord(g, rng.normal(size=4) + 5, 0.1, 0.1, 0, 10, 0.0),
+                state(g),
+            )
         db.set_status(ids["other"], RunStatus.INTERRUPTED)
         ids["busy"] = db.create_run(name="busy", config={}, seed=3, initial_assignment=None)
     return ids
@@ -75,7 +104,8 @@ def test_rm_refuses_running_asks_for_branches_and_leaves_others_bit_identical(
     assert names == ["parent", "child", "other", "busy"]
     deleted = antmorph("rm", "parent", db=db, stdin="y\n")
     assert deleted.stdout.splitlines() == [
-        f"deleted run {ids['parent']} (parent)", f"deleted run {ids['child']} (child)"
+        f"deleted run {ids['parent']} (parent)",
+        f"deleted run {ids['child']} (child)",
     ]
     names = [run["name"] for run in json.loads(antmorph("runs", "--json", db=db).stdout)]
     assert names == ["other", "busy"]
@@ -139,12 +169,15 @@ def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # n
     for name in ("busy", "parent"):  # the newest run, then a run with a merge and a branch
         assert cli("rm", name, "--yes", "--db", db).exit_code == 0
     with RunStore(db) as store:
-        again = store.create_run(name="again", config={"generations": 3}, seed=1,
-                                 initial_assignment=np.arange(8) % 4)  # fmt: skip
-        merge = MergeRecord(np.ones((4, 5)), np.ones((2, 5)), np.arange(8) % 2, 0.5,
-                            np.array([2, 2]))  # fmt: skip
-        new_event = store.record_generation(again, GenerationRecord(0, np.ones(4), 0.1, 0.1, 4,
-                                            10, 0.0), state(0), merge=merge)  # fmt: skip
+        again = store.create_run(
+            name="again", config={"generations": 3}, seed=1, initial_assignment=np.arange(8) % 4
+        )
+        merge = MergeRecord(
+            np.ones((4, 5)), np.ones((2, 5)), np.arange(8) % 2, 0.5, np.array([2, 2])
+        )
+        new_event = store.record_generation(
+            again, GenerationRecord(0, np.ones(4), 0.1, 0.1, 4, 10, 0.0), state(0), merge=merge
+        )
         new_batch = store.record_evaluation(again, 0, [episode], max_steps=5)
         assert again > max(ids.values())
         assert new_event > event.id and new_batch > batch
@@ -152,8 +185,10 @@ def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # n
             sessions = connection.execute(sa.text("SELECT run_id FROM run_sessions")).scalars()
             assert sorted(sessions) == sorted([ids["other"], again])  # rm took its sessions
     listed = json.loads(cli("runs", "--json", "--db", db).stdout)
-    assert [(run["id"], run["name"]) for run in listed] == [(ids["other"], "other"),
-                                                           (again, "again")]  # fmt: skip
+    assert [(run["id"], run["name"]) for run in listed] == [
+        (ids["other"], "other"),
+        (again, "again"),
+    ]
     gone = cli("show", str(ids["busy"]), "--db", db)
     assert gone.exit_code == 1 and f"no run with id {ids['busy']}" in gone.stderr
 
@@ -171,14 +206,30 @@ def test_resume_of_a_finished_run_is_refused_and_changes_nothing(tmp_path, cli):
     from conftest import assert_one_error_line
 
     db = tmp_path / "runs.db"
-    quick = ["--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps", "20",
-             "--set", "n_rules=16", "--merge-at", "none", "--executor", "serial", "--quiet"]
+    quick = [
+        "--preset",
+        "demo",
+        "--generations",
+        "2",
+        "--popsize",
+        "4",
+        "--episode-steps",
+        "20",
+        "--set",
+        "n_rules=16",
+        "--merge-at",
+        "none",
+        "--executor",
+        "serial",
+        "--quiet",
+    ]
     assert cli("run", *quick, "--name", "x", "--db", db).exit_code == 0
     before = _digest(db)
     for ref in ("x", "1"):
         refused = cli("resume", ref, "--executor", "serial", "--db", db)
-        assert_one_error_line(refused, "run 1 (x) is FINISHED; nothing to resume (branch or "
-                              "evaluate it)")  # fmt: skip
+        assert_one_error_line(
+            refused, "run 1 (x) is FINISHED; nothing to resume (branch or evaluate it)"
+        )
     assert _digest(db) == before
 
 
@@ -204,14 +255,18 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     )
 
     db = tmp_path / "runs.db"
-    first = start("run", *SLOW, "--generations", "3", "--executor", "serial", "--name", "busy2",
-                  db=db)  # fmt: skip
+    first = start(
+        "run", *SLOW, "--generations", "3", "--executor", "serial", "--name", "busy2", db=db
+    )
     wait_until(lambda: run_row(db), first, "the run's row")  # created with its holder
     stop(first.pid)
     try:
         assert committed(db) == 0
-        assert_one_error_line(cli("rm", "busy2", "--yes", "--db", db), "is running",
-                              f"process {first.pid} on this host")  # fmt: skip
+        assert_one_error_line(
+            cli("rm", "busy2", "--yes", "--db", db),
+            "is running",
+            f"process {first.pid} on this host",
+        )
     finally:
         resume(first.pid)
     wait_until(lambda: committed(db) >= 1, first, "a committed generation")
@@ -241,8 +296,9 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     try:
         if run_row(db)[2] == "RUNNING":
             assert_one_error_line(cli("rm", "renamed", "--yes", "--db", db), "is running")
-        state = wait_until(lambda: run_row(db)[2] != "RUNNING" and run_row(db)[2], again,
-                           "the end of the run")  # fmt: skip
+        state = wait_until(
+            lambda: run_row(db)[2] != "RUNNING" and run_row(db)[2], again, "the end of the run"
+        )
         assert state == "FINISHED" and not any(running(worker) for worker in pool)
     finally:
         for worker in pool:
@@ -262,8 +318,9 @@ def test_a_run_deleted_under_its_holder_stops_it_with_one_line(tmp_path):
     from processes import SLOW, committed, finish, resume, start, stop, wait_until
 
     db = tmp_path / "runs.db"
-    process = start("run", *SLOW, "--generations", "4", "--executor", "serial", "--name",
-                    "busy2", db=db)  # fmt: skip
+    process = start(
+        "run", *SLOW, "--generations", "4", "--executor", "serial", "--name", "busy2", db=db
+    )
     wait_until(lambda: committed(db) >= 1, process, "a committed generation")
     stop(process.pid)
     try:

@@ -63,8 +63,12 @@ def replay(port_version: int, trajectory: dict) -> dict:
         step1 = observation.copy() if t == 0 else step1
         first_done = t if done and first_done is None else first_done
         terms.append(np.array(step_terms))
-    return {"reset": reset, "step1": step1, "first_done": first_done,
-            "terms": np.sum(terms, axis=0)}  # fmt: skip
+    return {
+        "reset": reset,
+        "step1": step1,
+        "first_done": first_done,
+        "terms": np.sum(terms, axis=0),
+    }
 
 
 @pytest.mark.parametrize("port_version", sorted(PORT_VERSIONS))
@@ -114,8 +118,10 @@ def test_version_1_keeps_the_capsules_exact_inertias():
 def test_short_ankles_change_the_box_inertia_of_their_link_only():
     body = morphology.Morphology.from_lengths((0.35, 0.4, 0.4, 0.4))
     short, standard = morphology.build(body), morphology.build()
-    feet = [mujoco.mj_name2id(standard, mujoco.mjtObj.mjOBJ_BODY, f"{side}_foot")
-            for side in ("front_left", "front_right")]  # fmt: skip
+    feet = [
+        mujoco.mj_name2id(standard, mujoco.mjtObj.mjOBJ_BODY, f"{side}_foot")
+        for side in ("front_left", "front_right")
+    ]
     assert np.all(short.body_inertia[feet[0]] < standard.body_inertia[feet[0]])
     np.testing.assert_array_equal(short.body_inertia[feet[1]], standard.body_inertia[feet[1]])
 
@@ -165,11 +171,21 @@ def test_runs_on_two_port_versions_are_two_models_and_show_says_which(tmp_path):
         return antmorph_here(*args, db=db)
 
     db = tmp_path / "runs.db"
-    tiny = ["--generations", "1", "--popsize", "2", "--episode-steps", "20", "--executor",
-            "serial", "--quiet"]  # fmt: skip
+    tiny = [
+        "--generations",
+        "1",
+        "--popsize",
+        "2",
+        "--episode-steps",
+        "20",
+        "--executor",
+        "serial",
+        "--quiet",
+    ]
     for name, version in (("new", 2), ("old", 1)):
-        made = antmorph("run", "--preset", "demo", "--name", name,
-                        "--set", f"port_version={version}", *tiny)  # fmt: skip
+        made = antmorph(
+            "run", "--preset", "demo", "--name", name, "--set", f"port_version={version}", *tiny
+        )
         assert made.returncode == 0, made.stderr
     shown = antmorph("show", "old").stdout
     assert f"port version 1: {PORT_VERSIONS[1]}" in " ".join(shown.split())

@@ -36,19 +36,41 @@ FIRST_RUN = textwrap.dedent(
 def start(url: str, name: str, generations: int) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-c", FIRST_RUN, url, name, str(generations)],
-        stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_concurrent_first_runs_on_an_empty_database_all_succeed(postgres_url):  # noqa: F811
     processes = [start(postgres_url, f"first-{i}", 3) for i in range(12)]
     # and two through the real command line, racing the others
-    command = [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--generations", "1",
-               "--popsize", "2", "--episode-steps", "5", "--merge-at", "none", "--executor",
-               "serial", "--db", postgres_url]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "antmorph",
+        "run",
+        "--preset",
+        "demo",
+        "--generations",
+        "1",
+        "--popsize",
+        "2",
+        "--episode-steps",
+        "5",
+        "--merge-at",
+        "none",
+        "--executor",
+        "serial",
+        "--db",
+        postgres_url,
+    ]
     processes += [
-        subprocess.Popen([*command, "--name", f"cli-{i}"], stderr=subprocess.PIPE, text=True,
-                         stdout=subprocess.DEVNULL)  # fmt: skip
+        subprocess.Popen(
+            [*command, "--name", f"cli-{i}"],
+            stderr=subprocess.PIPE,
+            text=True,
+            stdout=subprocess.DEVNULL,
+        )
         for i in range(2)
     ]
     failures = []
@@ -127,12 +149,16 @@ def own_server():
     script = Path(__file__).resolve().parents[1] / ".ci" / "postgres"
     directory = tempfile.mkdtemp(prefix="antmorph-pg-restart.")
     try:
-        started = subprocess.run(["bash", str(script), "start", directory], capture_output=True,
-                                 text=True, timeout=120, check=True)  # fmt: skip
+        started = subprocess.run(
+            ["bash", str(script), "start", directory],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=True,
+        )
         yield started.stdout.strip(), Path(directory)
     finally:
-        subprocess.run(["bash", str(script), "stop", directory], capture_output=True,
-                       timeout=120)  # fmt: skip
+        subprocess.run(["bash", str(script), "stop", directory], capture_output=True, timeout=120)
 
 
 def test_a_server_restart_mid_run_never_leaves_the_run_running_for_ever(own_server):

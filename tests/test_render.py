@@ -36,9 +36,19 @@ pytestmark = [pytest.mark.render, pytest.mark.e2e, pytest.mark.xdist_group("test
 
 STEPS = 60
 TINY = [
-    "--preset", "small-static", "--generations", "2", "--popsize", "4",
-    "--episode-steps", str(STEPS), "--checkpoint-every", "1", "--seed", "2",
-]  # fmt: skip
+    "--preset",
+    "small-static",
+    "--generations",
+    "2",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    str(STEPS),
+    "--checkpoint-every",
+    "1",
+    "--seed",
+    "2",
+]
 SMALL = ["--size", "160x120"]
 
 
@@ -94,8 +104,11 @@ def frame_count(output: str) -> int:
 
 def test_render_writes_a_gif_and_an_mp4_of_the_episode(db, tmp_path):
     for name in ("walk.gif", "walk.mp4"):
-        result = ok(antmorph("render", "tiny", *SMALL, "--steps", str(STEPS),
-                             "-o", str(tmp_path / name), db=db))  # fmt: skip
+        result = ok(
+            antmorph(
+                "render", "tiny", *SMALL, "--steps", str(STEPS), "-o", str(tmp_path / name), db=db
+            )
+        )
         frames, count = decode(tmp_path / name), frame_count(result.stdout)
         assert count > 5
         assert frames.shape == (count, 120, 160, 3), name
@@ -105,10 +118,22 @@ def test_render_writes_a_gif_and_an_mp4_of_the_episode(db, tmp_path):
 
 def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
     """Same body, same evaluation episode, same code path: the same number."""
-    result = ok(antmorph(
-        "render", "tiny", "--morphology", "standard,FL-0.35", "--episode", "3", *SMALL,
-        "--steps", str(STEPS), "-o", str(tmp_path / "frames"), db=db,
-    ))  # fmt: skip
+    result = ok(
+        antmorph(
+            "render",
+            "tiny",
+            "--morphology",
+            "standard,FL-0.35",
+            "--episode",
+            "3",
+            *SMALL,
+            "--steps",
+            str(STEPS),
+            "-o",
+            str(tmp_path / "frames"),
+            db=db,
+        )
+    )
     printed = dict(re.findall(r"^(\S+): score (\S+) ", result.stdout, re.MULTILINE))
     with RunStore(db, create=False) as store:
         run = store.get_run("tiny")
@@ -129,8 +154,20 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
 
 
 def test_a_kept_generation_can_be_rendered_and_a_missing_one_is_one_line(db, tmp_path):
-    result = ok(antmorph("render", "tiny", "--generation", "0", "--steps", "4", *SMALL,
-                         "-o", str(tmp_path / "g0.gif"), db=db))  # fmt: skip
+    result = ok(
+        antmorph(
+            "render",
+            "tiny",
+            "--generation",
+            "0",
+            "--steps",
+            "4",
+            *SMALL,
+            "-o",
+            str(tmp_path / "g0.gif"),
+            db=db,
+        )
+    )
     assert "generation 0," in result.stdout
     missing = antmorph("render", "tiny", "--generation", "7", "-o", str(tmp_path / "x.gif"), db=db)
     assert missing.returncode == 1
@@ -171,8 +208,9 @@ def test_the_ant_moves_in_the_image_the_way_it_walks(tmp_path):
             policy.params, episode_seed(0, standard(), 0), training=False
         )
         assert recording.distance[-1] == pytest.approx(outcome.terms[1] * 0.0165, abs=1e-9)
-        path = render_video([recording], tmp_path / f"{direction}", size=(320, 240),
-                            every=WALK_FROM, camera="fixed")  # fmt: skip
+        path = render_video(
+            [recording], tmp_path / f"{direction}", size=(320, 240), every=WALK_FROM, camera="fixed"
+        )
         frames = sorted(path.glob("*.png"))
         landed, last = (iio.imread(p)[..., :3].astype(int) for p in (frames[1], frames[-1]))
         shift = _ant_x(last) - _ant_x(landed)
@@ -205,26 +243,59 @@ PROTOCOL = ["--morphologies", "standard,FL-0.35", "--episodes", "2", "--episode-
 def test_render_plays_the_episode_evaluate_stored_under_the_protocol(db, tmp_path, cli):
     """The score printed is the stored one, to the last bit, for the protocol's episode length
     (not the run's 60 training steps); by default the protocol is evaluate's, paper (1,000)."""
-    evaluated = cli("evaluate", "tiny", "--db", db, "--protocol", "short", *PROTOCOL,
-                    "--executor", "serial", "--quiet")  # fmt: skip
+    evaluated = cli(
+        "evaluate",
+        "tiny",
+        "--db",
+        db,
+        "--protocol",
+        "short",
+        *PROTOCOL,
+        "--executor",
+        "serial",
+        "--quiet",
+    )
     assert evaluated.exit_code == 0, evaluated.stderr
     with RunStore(db, create=False) as store:
         (batch,) = [b for b in store.evaluations(store.get_run("tiny").id) if b.protocol == "short"]
     stored = {(e.morphology, e.episode): e.score for e in batch.episodes}
-    result = ok(antmorph(
-        "render", "tiny", "--protocol", "short", "--morphology", "FL-0.35,standard",
-        "--episode", "1", *SMALL, "-o", str(tmp_path / "frames"), db=db,
-    ))  # fmt: skip
-    printed = dict(re.findall(r"^(\S+): score (\S+) .* of 40 steps \(generation 1, evaluation "
-                              r"episode 1 of protocol short; evaluate stored the same score\)$",
-                              result.stdout, re.MULTILINE))  # fmt: skip
+    result = ok(
+        antmorph(
+            "render",
+            "tiny",
+            "--protocol",
+            "short",
+            "--morphology",
+            "FL-0.35,standard",
+            "--episode",
+            "1",
+            *SMALL,
+            "-o",
+            str(tmp_path / "frames"),
+            db=db,
+        )
+    )
+    printed = dict(
+        re.findall(
+            r"^(\S+): score (\S+) .* of 40 steps \(generation 1, evaluation "
+            r"episode 1 of protocol short; evaluate stored the same score\)$",
+            result.stdout,
+            re.MULTILINE,
+        )
+    )
     assert set(printed) == {"FL-0.35", "standard"}, result.stdout
     for body, score in printed.items():
         assert float(score) == stored[(body, 1)]
-    default = ok(antmorph("render", "tiny", "--every", "1000", *SMALL,
-                          "-o", str(tmp_path / "paper.gif"), db=db))  # fmt: skip
-    paper = re.compile(r"^standard: score \S+ .*, \d+ of 1000 steps \(generation 1, "
-                       r"evaluation episode 0 of protocol paper\)$", re.MULTILINE)  # fmt: skip
+    default = ok(
+        antmorph(
+            "render", "tiny", "--every", "1000", *SMALL, "-o", str(tmp_path / "paper.gif"), db=db
+        )
+    )
+    paper = re.compile(
+        r"^standard: score \S+ .*, \d+ of 1000 steps \(generation 1, "
+        r"evaluation episode 0 of protocol paper\)$",
+        re.MULTILINE,
+    )
     assert paper.search(default.stdout), default.stdout
 
 
@@ -252,19 +323,44 @@ def shadowed(tmp_path: Path, *libraries: str) -> str:
 @pytest.mark.parametrize(
     "chosen, libraries, fragments",
     [
-        ("osmesa", ("OSMesa",),
-         ("error: MUJOCO_GL=osmesa cannot render offscreen (", "OSMesaCreateContextExt",
-          "); install libosmesa6")),
-        ("egl", ("EGL",), ("error: MUJOCO_GL=egl cannot render offscreen (", "EGL",
-                           "); install libegl1 libegl-mesa0")),
-        (None, ("OSMesa", "EGL"),
-         ("error: no OpenGL back end for offscreen rendering (egl: ImportError", "; osmesa: "
-          "NullFunctionError: Attempt to call an undefined function OSMesaCreateContextExt",
-          "install libosmesa6")),
-        ("nonsense", (), ("error: MUJOCO_GL='nonsense' is not a back end antmorph can render "
-                          "with; use one of egl, osmesa, glfw",)),
+        (
+            "osmesa",
+            ("OSMesa",),
+            (
+                "error: MUJOCO_GL=osmesa cannot render offscreen (",
+                "OSMesaCreateContextExt",
+                "); install libosmesa6",
+            ),
+        ),
+        (
+            "egl",
+            ("EGL",),
+            (
+                "error: MUJOCO_GL=egl cannot render offscreen (",
+                "EGL",
+                "); install libegl1 libegl-mesa0",
+            ),
+        ),
+        (
+            None,
+            ("OSMesa", "EGL"),
+            (
+                "error: no OpenGL back end for offscreen rendering (egl: ImportError",
+                "; osmesa: "
+                "NullFunctionError: Attempt to call an undefined function OSMesaCreateContextExt",
+                "install libosmesa6",
+            ),
+        ),
+        (
+            "nonsense",
+            (),
+            (
+                "error: MUJOCO_GL='nonsense' is not a back end antmorph can render "
+                "with; use one of egl, osmesa, glfw",
+            ),
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_missing_gl_library_is_one_line(db, tmp_path, chosen, libraries, fragments):
     """No 'Exception ignored in GLContext.__del__' under the line, no import traceback (an EGL
     that dm_control could not bind failed every command at import), and the cause named."""
@@ -272,8 +368,9 @@ def test_a_missing_gl_library_is_one_line(db, tmp_path, chosen, libraries, fragm
     env["LD_LIBRARY_PATH"] = shadowed(tmp_path, *libraries)
     if chosen is not None:
         env["MUJOCO_GL"] = chosen
-    result = antmorph("render", "tiny", "--steps", "2", "-o", str(tmp_path / "x.gif"), db=db,
-                      env=env)  # fmt: skip
+    result = antmorph(
+        "render", "tiny", "--steps", "2", "-o", str(tmp_path / "x.gif"), db=db, env=env
+    )
     line = assert_one_error_line(result, *fragments)
     assert "AttributeError" not in line
     assert not (tmp_path / "x.gif").exists()
@@ -288,8 +385,9 @@ def test_a_gl_back_end_that_cannot_start_is_one_line(db, tmp_path, display):
     if display:
         env["DISPLAY"] = display
     result = antmorph("render", "tiny", "-o", str(tmp_path / "x.gif"), db=db, env=env)
-    line = assert_one_error_line(result, "error: MUJOCO_GL=glfw cannot render offscreen (",
-                                 "apt-get install libosmesa6")  # fmt: skip
+    line = assert_one_error_line(
+        result, "error: MUJOCO_GL=glfw cannot render offscreen (", "apt-get install libosmesa6"
+    )
     if display:
         assert "(X11: Failed to open display :9999);" in line
     assert not (tmp_path / "x.gif").exists()
@@ -299,9 +397,10 @@ def test_view_on_a_display_that_cannot_be_opened_is_one_line(db):
     env = {**without("WAYLAND_DISPLAY"), "DISPLAY": ":9999"}
     result = antmorph("view", "tiny", "--steps", "2", db=db, env=env)
     assert_one_error_line(
-        result, "error: antmorph view cannot open a window on display :9999 (X11: Failed to open "
-        "display :9999); use `antmorph render RUN -o walk.mp4` instead"
-    )  # fmt: skip
+        result,
+        "error: antmorph view cannot open a window on display :9999 (X11: Failed to open "
+        "display :9999); use `antmorph render RUN -o walk.mp4` instead",
+    )
 
 
 def test_user_errors_are_one_line(db, tmp_path):

@@ -29,14 +29,15 @@ def test_write_report_writes_table_json_and_figures_that_match_the_cli(trained_d
     assert (figures / "training_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for line in table.splitlines():  # every figure the text names was written, and only those
         if line.startswith("wrote "):
-            assert Path(line[len("wrote "):]).parent == figures
+            assert Path(line[len("wrote ") :]).parent == figures
     named = {Path(line[6:]).name for line in table.splitlines() if line.startswith("wrote ")}
     assert named == {p.name for p in figures.iterdir()}
     assert all(w.startswith("no filmstrips: ") for w in warnings)
 
     written = json.loads((directory / "report.json").read_text())
-    printed = json.loads(invoke("report", "--db", trained_db, "--protocol", "tiny", "--json",
-                                check=True).stdout)  # fmt: skip
+    printed = json.loads(
+        invoke("report", "--db", trained_db, "--protocol", "tiny", "--json", check=True).stdout
+    )
     assert written == printed  # rows, comparisons, protocol; figures [] as without --plots
     assert [row["label"] for row in written["rows"]] == [row.label for row in report.rows]
     assert written == report_json(report)
@@ -62,7 +63,8 @@ def _imports(package: str) -> set[tuple[str, str]]:
 
 
 def test_the_report_and_study_layers_never_import_the_cli():
-    report = {(f, m) for f, m in _imports("report") if m.startswith(("antmorph.cli",
-                                                                       "antmorph.study"))}
+    report = {
+        (f, m) for f, m in _imports("report") if m.startswith(("antmorph.cli", "antmorph.study"))
+    }
     study = {(f, m) for f, m in _imports("study") if m.startswith("antmorph.cli")}
     assert not report and not study, (report, study)

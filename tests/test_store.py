@@ -287,8 +287,11 @@ def test_a_holder_on_another_host_falls_back_to_the_heartbeat(database_url):  # 
     # heartbeat look stale (a 0.5 s grace period and a 0.6 s sleep could, either way round).
     with RunStore(database_url, stale_after_s=60) as db:
         run_id = new_run(db, "elsewhere")
-        sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
-            id=run_id)  # fmt: skip
+        sql(
+            db,
+            "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
+            id=run_id,
+        )
         assert db.get_run(run_id).state == "RUNNING"
         with pytest.raises(store.RunInProgressError, match="process 4242 on node-17.*heartbeat"):
             db.resume_run(run_id)
@@ -304,8 +307,7 @@ def test_a_process_that_lost_its_run_stops_writing_it(db):
     run_id = new_run(db)
     db.record_generation(run_id, generation(0), b"zero")
     # Another machine resumed it with --force while this process was still alive.
-    sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id",
-        id=run_id)  # fmt: skip
+    sql(db, "UPDATE runs SET holder_host = 'node-17', holder_pid = 4242 WHERE id = :id", id=run_id)
     for write in (
         lambda: db.record_generation(run_id, generation(1), b"one"),
         lambda: db.heartbeat(run_id),
@@ -441,9 +443,12 @@ SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
 
 def table_layout(path) -> dict[str, list[tuple]]:
     connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    tables = [row[0] for row in connection.execute(
-        "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
-    )]  # fmt: skip
+    tables = [
+        row[0]
+        for row in connection.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
+        )
+    ]
     layout = {
         table: sorted(row[1:4] for row in connection.execute(f"PRAGMA table_info({table})"))
         for table in tables
@@ -480,8 +485,9 @@ def test_a_schema1_database_upgrades_with_nothing_lost_and_checksums_filled(tmp_
         assert point.checkpoint.assignment is not None
         branch = runs["heb-s3-8rules"].run
         assert db.lineage(branch.id).ancestors[0].name == "heb-s3"
-        assert sum(len(b.episodes) for s in runs.values() for b in db.evaluations(s.run.id)) == (
-            counts["evaluations"]
+        assert (
+            sum(len(b.episodes) for s in runs.values() for b in db.evaluations(s.run.id))
+            == (counts["evaluations"])
         )
         assert all(s.run.holder is None and s.run.tags == () for s in runs.values())
     with sqlite3.connect(path) as raw:
@@ -491,21 +497,29 @@ def test_a_schema1_database_upgrades_with_nothing_lost_and_checksums_filled(tmp_
 
 def flip_a_bit(db: RunStore, table: str, column: str, where: str) -> None:
     """Corrupt one stored blob in place, as a failing disk would: one bit, same length."""
-    [(key, blob)] = sql(db, f"SELECT {'rowid' if table == 'generations' else 'id'}, {column} "
-                            f"FROM {table} WHERE {where}")  # fmt: skip
+    [(key, blob)] = sql(
+        db,
+        f"SELECT {'rowid' if table == 'generations' else 'id'}, {column} "
+        f"FROM {table} WHERE {where}",
+    )
     damaged = bytearray(blob)
     damaged[len(damaged) // 2] ^= 0x04
     key_column = "rowid" if table == "generations" else "id"
-    sql(db, f"UPDATE {table} SET {column} = :blob WHERE {key_column} = :key",
-        blob=bytes(damaged), key=key)  # fmt: skip
+    sql(
+        db,
+        f"UPDATE {table} SET {column} = :blob WHERE {key_column} = :key",
+        blob=bytes(damaged),
+        key=key,
+    )
 
 
 def test_a_flipped_bit_in_any_blob_is_one_line_naming_run_generation_and_blob(sqlite_db):
     db = sqlite_db
     run_id = new_run(db, "damaged")
     for index in range(3):
-        db.record_generation(run_id, generation(index), bytes(range(256)) * 4,
-                             merge=merge() if index == 1 else None)  # fmt: skip
+        db.record_generation(
+            run_id, generation(index), bytes(range(256)) * 4, merge=merge() if index == 1 else None
+        )
     assert db.check(network_of=initial_network) == []
     [event] = db.merge_events(run_id)
     cases = [
@@ -589,20 +603,29 @@ def test_rename_tag_and_note(db):
 def test_delete_takes_branches_and_nothing_else(db):
     parent = new_run(db, "parent")
     for index in range(3):
-        db.record_generation(parent, generation(index), bytes([index]),
-                             merge=merge() if index == 1 else None)  # fmt: skip
+        db.record_generation(
+            parent, generation(index), bytes([index]), merge=merge() if index == 1 else None
+        )
     db.set_status(parent, RunStatus.FINISHED)
     [event] = db.merge_events(parent)
-    child = db.create_run(name="child", config={}, seed=42, initial_assignment=np.arange(48) % 6,
-                          branched_from_merge_id=event.id)  # fmt: skip
+    child = db.create_run(
+        name="child",
+        config={},
+        seed=42,
+        initial_assignment=np.arange(48) % 6,
+        branched_from_merge_id=event.id,
+    )
     db.record_generation(child, generation(2), b"c")
     db.set_status(child, RunStatus.FINISHED)
     other = new_run(db, "other")
     db.record_generation(other, generation(0), b"o")
     db.tag_run(other, add=["keep"])
     db.set_status(other, RunStatus.FINISHED)
-    db.record_evaluation(child, 2, [EvaluationEpisode("standard", (0.4,) * 4, 0, 1.0, 1.0, 2.0,
-                                                      -0.5, -0.1, 0.0, 10, "walk")])  # fmt: skip
+    db.record_evaluation(
+        child,
+        2,
+        [EvaluationEpisode("standard", (0.4,) * 4, 0, 1.0, 1.0, 2.0, -0.5, -0.1, 0.0, 10, "walk")],
+    )
     before = export_all(db, other)
     busy = new_run(db, "busy")
     with pytest.raises(store.RunInProgressError):
@@ -613,8 +636,13 @@ def test_delete_takes_branches_and_nothing_else(db):
     assert [s.run.name for s in db.list_runs()] == ["other", "busy"]
     assert export_all(db, other) == before
     assert db.check(network_of=initial_network) == []
-    for table in ("generations", "checkpoints", "merge_events", "rule_assignments",
-                  "evaluation_batches"):  # fmt: skip
+    for table in (
+        "generations",
+        "checkpoints",
+        "merge_events",
+        "rule_assignments",
+        "evaluation_batches",
+    ):
         runs_left = {row[0] for row in sql(db, f"SELECT DISTINCT run_id FROM {table}")}
         assert runs_left <= {other, busy}, table
 

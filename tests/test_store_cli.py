@@ -23,9 +23,19 @@ from antmorph.report.export import export_run
 from antmorph.store import GenerationRecord, RunStatus, RunStore
 
 TINY = [
-    "--preset", "demo", "--generations", "6", "--popsize", "6", "--episode-steps", "60",
-    "--merge-at", "2,4", "--seed", "11",
-]  # fmt: skip
+    "--preset",
+    "demo",
+    "--generations",
+    "6",
+    "--popsize",
+    "6",
+    "--episode-steps",
+    "60",
+    "--merge-at",
+    "2,4",
+    "--seed",
+    "11",
+]
 SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
 
 
@@ -49,8 +59,9 @@ def content(db: str, run: str) -> dict:
 def generations_stored(db: str) -> int:
     try:
         with RunStore(db, create=False) as store:
-            return sum(0 if s.last_generation is None else s.last_generation + 1
-                       for s in store.list_runs())  # fmt: skip
+            return sum(
+                0 if s.last_generation is None else s.last_generation + 1 for s in store.list_runs()
+            )
     except Exception:  # not created yet
         return 0
 
@@ -67,13 +78,28 @@ def reference(tmp_path_factory) -> dict:
 @pytest.mark.slow
 @pytest.mark.render
 def test_sigkill_then_immediate_resume_branch_evaluate_report(
-    reference, database_url, tmp_path  # noqa: F811
+    reference,
+    database_url,  # noqa: F811
+    tmp_path,
 ):
     db = database_url
     process = subprocess.Popen(
-        [sys.executable, "-m", "antmorph", "run", *TINY, "--executor", "serial", "--name",
-         "killed", "--db", db], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "antmorph",
+            "run",
+            *TINY,
+            "--executor",
+            "serial",
+            "--name",
+            "killed",
+            "--db",
+            db,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.monotonic() + 300
     while generations_stored(db) < 2:
         assert process.poll() is None, process.stderr.read()
@@ -89,14 +115,34 @@ def test_sigkill_then_immediate_resume_branch_evaluate_report(
     assert content(db, "killed") == reference  # same content as SQLite's uninterrupted run
     with RunStore(db, create=False) as store:
         first_merge = store.merge_events(store.get_run("killed").id)[0]
-    antmorph("branch", "--from-merge", str(first_merge.id), "--executor", "serial",
-             "--name", "branch", db=db)  # fmt: skip
+    antmorph(
+        "branch",
+        "--from-merge",
+        str(first_merge.id),
+        "--executor",
+        "serial",
+        "--name",
+        "branch",
+        db=db,
+    )
     branch = content(db, "branch")
     assert [g["generation"] for g in branch["generations"]] == list(range(2, 6))  # after merge 1
-    antmorph("evaluate", "branch", "--episodes", "1", "--episode-steps", "20",
-             "--morphologies", "standard,FL-0.35", "--executor", "serial", db=db)  # fmt: skip
-    reported = antmorph("report", "--plots", str(tmp_path / "plots"), "--strip-steps", "20",
-                        db=db).stdout  # fmt: skip
+    antmorph(
+        "evaluate",
+        "branch",
+        "--episodes",
+        "1",
+        "--episode-steps",
+        "20",
+        "--morphologies",
+        "standard,FL-0.35",
+        "--executor",
+        "serial",
+        db=db,
+    )
+    reported = antmorph(
+        "report", "--plots", str(tmp_path / "plots"), "--strip-steps", "20", db=db
+    ).stdout
     assert "branch" in reported
     assert (tmp_path / "plots" / "training_curves.png").exists()
 
@@ -105,10 +151,26 @@ def test_sigkill_then_immediate_resume_branch_evaluate_report(
 def test_a_live_run_is_refused_naming_its_process(database_url):  # noqa: F811
     db = database_url
     process = subprocess.Popen(
-        [sys.executable, "-m", "antmorph", "run", *TINY, "--generations", "5000", "--merge-at",
-         "none", "--executor", "serial", "--name", "alive", "--db", db],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "antmorph",
+            "run",
+            *TINY,
+            "--generations",
+            "5000",
+            "--merge-at",
+            "none",
+            "--executor",
+            "serial",
+            "--name",
+            "alive",
+            "--db",
+            db,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         deadline = time.monotonic() + 300
         while generations_stored(db) < 1:
@@ -195,8 +257,19 @@ def flip_a_bit_in_the_first_merge_checkpoint(path: str) -> None:
 
 def test_a_flipped_bit_stops_branch_and_db_check_lists_it(tmp_path):
     db = str(tmp_path / "runs.db")
-    antmorph("run", *TINY, "--generations", "3", "--merge-at", "2", "--executor", "serial",
-             "--name", "hit", db=db)  # fmt: skip
+    antmorph(
+        "run",
+        *TINY,
+        "--generations",
+        "3",
+        "--merge-at",
+        "2",
+        "--executor",
+        "serial",
+        "--name",
+        "hit",
+        db=db,
+    )
     assert antmorph("db", "check", db=db).returncode == 0
     flip_a_bit_in_the_first_merge_checkpoint(db)
     with sqlite3.connect(db) as raw:  # SQLite's own check cannot see it
@@ -235,8 +308,19 @@ def test_read_commands_work_in_a_read_only_directory(tmp_path):
     directory = read_only_directory(tmp_path)
     writable = tmp_path / "data"
     try:
-        antmorph("run", *TINY, "--generations", "1", "--merge-at", "none", "--executor", "serial",
-                 "--name", "ro", db=str(writable / "runs.db"))  # fmt: skip
+        antmorph(
+            "run",
+            *TINY,
+            "--generations",
+            "1",
+            "--merge-at",
+            "none",
+            "--executor",
+            "serial",
+            "--name",
+            "ro",
+            db=str(writable / "runs.db"),
+        )
         if directory == writable:
             writable.chmod(0o555)
         db = str(directory / "runs.db")
@@ -255,8 +339,19 @@ def test_read_commands_work_in_a_read_only_directory(tmp_path):
 
 def test_backup_of_a_live_database_is_one_file_that_opens(tmp_path):
     db = str(tmp_path / "runs.db")
-    antmorph("run", *TINY, "--generations", "2", "--merge-at", "1", "--executor", "serial",
-             "--name", "kept", db=db)  # fmt: skip
+    antmorph(
+        "run",
+        *TINY,
+        "--generations",
+        "2",
+        "--merge-at",
+        "1",
+        "--executor",
+        "serial",
+        "--name",
+        "kept",
+        db=db,
+    )
     copy = tmp_path / "backup.db"
     antmorph("db", "backup", str(copy), db=db)
     assert not Path(f"{copy}-wal").exists()
@@ -265,8 +360,13 @@ def test_backup_of_a_live_database_is_one_file_that_opens(tmp_path):
     assert "never overwrites" in again
     if os.environ.get("ANTMORPH_TEST_PG_URL"):
         refused = one_line_error(
-            antmorph("db", "backup", str(tmp_path / "pg.db"), db=os.environ["ANTMORPH_TEST_PG_URL"],
-                     check=False)  # fmt: skip
+            antmorph(
+                "db",
+                "backup",
+                str(tmp_path / "pg.db"),
+                db=os.environ["ANTMORPH_TEST_PG_URL"],
+                check=False,
+            )
         )
         assert "pg_dump" in refused
 
@@ -274,8 +374,9 @@ def test_backup_of_a_live_database_is_one_file_that_opens(tmp_path):
 def test_zero_generation_runs_and_markup_names_show_and_export(tmp_path):
     db = str(tmp_path / "runs.db")
     with RunStore(db) as store:
-        empty = store.create_run(name="[/]", config={"generations": 5}, seed=1,
-                                 initial_assignment=np.arange(4))  # fmt: skip
+        empty = store.create_run(
+            name="[/]", config={"generations": 5}, seed=1, initial_assignment=np.arange(4)
+        )
         failed = store.create_run(name="[bold red]x", config={}, seed=2, initial_assignment=None)
         store.set_status(failed, "FAILED")
     listed = antmorph("runs", db=db).stdout
@@ -295,20 +396,25 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
     from antmorph.exec import SerialExecutor
 
     db = str(tmp_path / "runs.db")
-    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
-                       episode_steps=15, merge_at=(1,))  # fmt: skip
+    config = RunConfig.of(
+        "hebbian",
+        hidden=(4, 4),
+        n_rules=16,
+        generations=3,
+        popsize=4,
+        episode_steps=15,
+        merge_at=(1,),
+    )
 
     def stop_after_the_first(report) -> None:  # Ctrl-C once generation 0 is committed
         raise KeyboardInterrupt
 
     with RunStore(db) as store, SerialExecutor() as executor:
         with pytest.raises(loop.RunInterruptedError):
-            loop.start(store, config, 5, executor, name="twice",
-                             listener=stop_after_the_first)  # fmt: skip
+            loop.start(store, config, 5, executor, name="twice", listener=stop_after_the_first)
         first = store.provenance_history(store.get_run("twice").id)
     environment = {"OMP_NUM_THREADS": "1" if os.environ.get("OMP_NUM_THREADS") != "1" else "2"}
-    resumed = cli("resume", "twice", "--executor", "serial", "--quiet", "--db", db,
-                  env=environment)  # fmt: skip
+    resumed = cli("resume", "twice", "--executor", "serial", "--quiet", "--db", db, env=environment)
     assert resumed.exit_code == 0, resumed.stderr
     with RunStore(db, create=False) as store:
         run = store.get_run("twice")
@@ -318,8 +424,18 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
     assert history[0] == first[0] and history[0].provenance == run.provenance
     assert history[1].provenance["thread_env"]["OMP_NUM_THREADS"] == environment["OMP_NUM_THREADS"]
     assert history[1].at > history[0].at
-    branched = cli("branch", "--from-merge", event.id, "--name", "twig", "--executor", "serial",
-                   "--quiet", "--db", db)  # fmt: skip
+    branched = cli(
+        "branch",
+        "--from-merge",
+        event.id,
+        "--name",
+        "twig",
+        "--executor",
+        "serial",
+        "--quiet",
+        "--db",
+        db,
+    )
     assert branched.exit_code == 0, branched.stderr
     with RunStore(db, create=False) as store:
         [twig] = store.provenance_history(store.get_run("twig").id)
@@ -373,25 +489,38 @@ def test_a_backup_while_a_writer_starts_is_one_commit_point_of_the_source(tmp_pa
     copied while those checkpoints rewrote its pages: torn copies that were called checked."""
     db, copy = tmp_path / "runs.db", tmp_path / "copy.db"
     with RunStore(db) as store:
-        run_id = store.create_run(name="live", config={"generations": 10**6}, seed=0,
-                                  initial_assignment=None)  # fmt: skip
+        run_id = store.create_run(
+            name="live", config={"generations": 10**6}, seed=0, initial_assignment=None
+        )
         for generation in range(BACKUP_PREFILL):
-            record = GenerationRecord(generation, np.full(4, float(generation)), 0.1, 0.1, 0,
-                                      10, 0.0)  # fmt: skip
+            record = GenerationRecord(
+                generation, np.full(4, float(generation)), 0.1, 0.1, 0, 10, 0.0
+            )
             store.record_generation(run_id, record, backup_state(generation), keep_every=1)
         store.set_status(run_id, RunStatus.INTERRUPTED)  # for the writer to resume
     assert not Path(f"{db}-wal").exists()  # the last connection folded it in
     writer = subprocess.Popen(
-        [sys.executable, "-c", BACKUP_WRITER, str(db), str(run_id), str(BACKUP_PREFILL),
-         str(BACKUP_STATE_BYTES)],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            BACKUP_WRITER,
+            str(db),
+            str(run_id),
+            str(BACKUP_PREFILL),
+            str(BACKUP_STATE_BYTES),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert writer.stdout.readline().strip() == "ready"
         backup = subprocess.Popen(
             [sys.executable, "-m", "antmorph", "db", "backup", str(copy), "--db", str(db)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         while backup.poll() is None and not Path(f"{copy}.partial").exists():
             time.sleep(0.001)  # the event: the copy has begun
         writer.stdin.write("go\n")
@@ -460,15 +589,19 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
 
     assert cli("db", "check", "--db", sound_db).exit_code == 0  # real runs: no false alarm
 
-    path = damage(sound_db, tmp_path, "UPDATE runs SET config = substr(config, 1, 20) "
-                  "WHERE name = 'static-s1'")  # fmt: skip
+    path = damage(
+        sound_db,
+        tmp_path,
+        "UPDATE runs SET config = substr(config, 1, 20) WHERE name = 'static-s1'",
+    )
     before = digest(path)
     listed = cli("runs", "--json", "--db", path)
     assert [run["name"] for run in json.loads(listed.stdout)] == ["heb-s3", "heb-s3-8rules"]
     assert_one_error_line(listed, "run 2 (static-s1): stored config is not valid JSON")
     for command in (("show", "static-s1"), ("export", "2")):
-        assert_one_error_line(cli(*command, "--db", path),
-                              "run 2 (static-s1): stored config is not valid JSON")  # fmt: skip
+        assert_one_error_line(
+            cli(*command, "--db", path), "run 2 (static-s1): stored config is not valid JSON"
+        )
     assert "heb-s3" in cli("show", "heb-s3", "--db", path).stdout  # the others still read
     checked = cli("db", "check", "--db", path)
     assert checked.exit_code == 1
@@ -477,35 +610,59 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
     assert cli("rm", "static-s1", "--db", path).exit_code == 0  # a damaged run can be deleted
     assert cli("runs", "--db", path).exit_code == 0
 
-    path = damage(sound_db, tmp_path, "UPDATE generations SET fitness = ?, fitness_crc32 = ? "
-                  "WHERE run_id = 1 AND generation = 1", b"", "?crc")  # fmt: skip
+    path = damage(
+        sound_db,
+        tmp_path,
+        "UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE run_id = 1 AND generation = 1",
+        b"",
+        "?crc",
+    )
     for command in ("show", "export"):
-        line = assert_one_error_line(cli(command, "heb-s3", "--db", path), "run 1 (heb-s3)",
-                                     "generation 1 holds 0 values")  # fmt: skip
+        line = assert_one_error_line(
+            cli(command, "heb-s3", "--db", path), "run 1 (heb-s3)", "generation 1 holds 0 values"
+        )
         assert "reshape" not in line
 
     es_state = ESState(np.zeros(7), np.zeros(7), np.zeros(7), 1, 0.1, 0.1, 2).to_bytes()
     table = encode_array(np.zeros((3, 5)))
     cases = [
-        ("UPDATE runs SET config = json_set(config, '$.popsize', 3) WHERE id = 2", (),
-         "run 2 (static-s1): stored config is not a valid RunConfig (popsize must be even"),
-        ("UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE run_id = 1 AND "
-         "generation = 1", (b"", "?crc"),
-         "generations.fitness of run 'heb-s3' (id 1), generation 1, holds 0 fitness values, "
-         "not the config's popsize 4"),
-        ("UPDATE checkpoints SET state = ?, state_crc32 = ? WHERE run_id = 2", (es_state, "?crc"),
-         "checkpoints.state of run 'static-s1' (id 2), generation 1, holds 7 parameters; the "
-         "network then had"),
-        ("UPDATE merge_events SET rule_table_after = ?, rule_table_after_crc32 = ? WHERE "
-         "run_id = 1", (table, "?crc"),
-         "merge_events.rule_table_after of run 'heb-s3' (id 1), generation 1, has shape (3, 5), "
-         "not (8, 5)"),
-        ("UPDATE rule_assignments SET rule_index = ?, rule_index_crc32 = ? WHERE run_id = 1 AND "
-         "version = 1", (encode_array(np.full(160, 8, dtype=np.uint8)), "?crc"),
-         "rule_assignments.rule_index of run 'heb-s3' (id 1), assignment version 1 (generation "
-         "1), names rule 8; the run then had 8 rules"),
-        ("UPDATE run_sessions SET provenance = '{' WHERE run_id = 3", (),
-         "table run_sessions row 3: stored provenance is not valid JSON"),
+        (
+            "UPDATE runs SET config = json_set(config, '$.popsize', 3) WHERE id = 2",
+            (),
+            "run 2 (static-s1): stored config is not a valid RunConfig (popsize must be even",
+        ),
+        (
+            "UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE run_id = 1 AND "
+            "generation = 1",
+            (b"", "?crc"),
+            "generations.fitness of run 'heb-s3' (id 1), generation 1, holds 0 fitness values, "
+            "not the config's popsize 4",
+        ),
+        (
+            "UPDATE checkpoints SET state = ?, state_crc32 = ? WHERE run_id = 2",
+            (es_state, "?crc"),
+            "checkpoints.state of run 'static-s1' (id 2), generation 1, holds 7 parameters; the "
+            "network then had",
+        ),
+        (
+            "UPDATE merge_events SET rule_table_after = ?, rule_table_after_crc32 = ? WHERE "
+            "run_id = 1",
+            (table, "?crc"),
+            "merge_events.rule_table_after of run 'heb-s3' (id 1), generation 1, has shape (3, 5), "
+            "not (8, 5)",
+        ),
+        (
+            "UPDATE rule_assignments SET rule_index = ?, rule_index_crc32 = ? WHERE run_id = 1 AND "
+            "version = 1",
+            (encode_array(np.full(160, 8, dtype=np.uint8)), "?crc"),
+            "rule_assignments.rule_index of run 'heb-s3' (id 1), assignment version 1 (generation "
+            "1), names rule 8; the run then had 8 rules",
+        ),
+        (
+            "UPDATE run_sessions SET provenance = '{' WHERE run_id = 3",
+            (),
+            "table run_sessions row 3: stored provenance is not valid JSON",
+        ),
     ]
     for statement, parameters, expected in cases:
         path = damage(sound_db, tmp_path, statement, *parameters)
@@ -521,8 +678,16 @@ def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli)
     from antmorph.evolution.config import RunConfig
     from antmorph.exec import SerialExecutor
 
-    config = RunConfig.of("hebbian", hidden=(4, 4), n_rules=16, generations=3, popsize=4,
-                       episode_steps=15, merge_at=(1,), checkpoint_every=2)  # fmt: skip
+    config = RunConfig.of(
+        "hebbian",
+        hidden=(4, 4),
+        n_rules=16,
+        generations=3,
+        popsize=4,
+        episode_steps=15,
+        merge_at=(1,),
+        checkpoint_every=2,
+    )
     with RunStore(database_url) as store, SerialExecutor() as executor:
         parent = loop.start(store, config, 3, executor, name="heb")
         [event] = store.merge_events(parent)
@@ -536,5 +701,7 @@ def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli)
         )
     checked = cli("db", "check", "--db", database_url)
     assert checked.exit_code == 1
-    assert "generations.fitness of run 'twig' (id 2), generation 2, holds 3 fitness values, " \
-           "not the config's popsize 4" in checked.stdout  # fmt: skip
+    assert (
+        "generations.fitness of run 'twig' (id 2), generation 2, holds 3 fitness values, "
+        "not the config's popsize 4" in checked.stdout
+    )

@@ -64,8 +64,9 @@ def test_opening_while_another_process_opens_and_closes_never_fails(tmp_path):
     path = str(tmp_path / "antmorph.db")
     RunStore(path).close()
     context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=open_and_write_for, args=(path, name, 4.0))
-               for name in ("a", "b")]  # fmt: skip
+    workers = [
+        context.Process(target=open_and_write_for, args=(path, name, 4.0)) for name in ("a", "b")
+    ]
     for worker in workers:
         worker.start()
     for worker in workers:

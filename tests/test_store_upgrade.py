@@ -26,9 +26,12 @@ def digest(path: Path) -> str:
 def rows(path: Path) -> dict[str, list[tuple]]:
     """Every row of every table, in rowid order (ids are rowids: a rebuild keeps them)."""
     with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
-        tables = [name for (name,) in raw.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
-        )]  # fmt: skip
+        tables = [
+            name
+            for (name,) in raw.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
+            )
+        ]
         return {t: raw.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in tables}
 
 
@@ -40,8 +43,9 @@ def schema_sql(path: Path) -> dict[tuple[str, str], str]:
 
 
 def new_run(store: RunStore, name: str) -> int:
-    return store.create_run(name=name, config={"generations": 1}, seed=0,
-                            initial_assignment=np.arange(8) % 2)  # fmt: skip
+    return store.create_run(
+        name=name, config={"generations": 1}, seed=0, initial_assignment=np.arange(8) % 2
+    )
 
 
 def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(tmp_path, cli):
@@ -67,8 +71,10 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
 
     with sqlite3.connect(path) as raw:
         sequences = dict(raw.execute("SELECT name, seq FROM sqlite_sequence"))
-    largest = {model.__tablename__: max(row[0] for row in before[model.__tablename__])
-               for model in NEVER_REUSED_TABLES}  # fmt: skip
+    largest = {
+        model.__tablename__: max(row[0] for row in before[model.__tablename__])
+        for model in NEVER_REUSED_TABLES
+    }
     assert sequences == {**largest, "run_sessions": 3}
     assert cli("db", "check", "--db", path).exit_code == 0
 
@@ -76,8 +82,11 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
         runs = {summary.run.name: summary.run for summary in store.list_runs()}
         assert list(runs) == ["heb-s3", "static-s1", "heb-s3-8rules"]
         [event] = store.merge_events(runs["heb-s3"].id)
-        for name, kind, generation in (("heb-s3", "start", 0), ("static-s1", "start", 0),
-                                       ("heb-s3-8rules", "branch", event.generation + 1)):
+        for name, kind, generation in (
+            ("heb-s3", "start", 0),
+            ("static-s1", "start", 0),
+            ("heb-s3-8rules", "branch", event.generation + 1),
+        ):
             [record] = store.provenance_history(runs[name].id)
             assert (record.kind, record.generation) == (kind, generation)
             assert record.provenance == runs[name].provenance
@@ -143,8 +152,13 @@ def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url,
     with RunStore(postgres_url) as store:
         first = new_run(store, "first")
         store.set_status(first, RunStatus.FINISHED)
-        second = store.create_run(name="second", config={}, seed=1, initial_assignment=None,
-                                  provenance={"versions": {"antmorph": "0.3.0"}})  # fmt: skip
+        second = store.create_run(
+            name="second",
+            config={},
+            seed=1,
+            initial_assignment=None,
+            provenance={"versions": {"antmorph": "0.3.0"}},
+        )
         store.set_status(second, RunStatus.FINISHED)
         with store._engine.begin() as connection:
             connection.execute(sa.text("DROP TABLE run_sessions"))

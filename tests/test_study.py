@@ -31,11 +31,31 @@ from antmorph.store.studies import StudyStore
 pytestmark = pytest.mark.xdist_group("test_study")  # `reference` and `planned`, built once
 
 TINY = [
-    "--scale", "quick", "--seeds", "0,1", "--models", "abcd,evolve-merge", "--protocol", "tiny",
-    "--morphologies", "standard,FL-0.35", "--episodes", "2", "--episode-steps", "30",
-    "--set", "popsize=8", "--set", "episode_steps=30", "--set", "generations=5",
-    "--set", "hidden=8,8", "--merge-at", "2,3",
-]  # fmt: skip
+    "--scale",
+    "quick",
+    "--seeds",
+    "0,1",
+    "--models",
+    "abcd,evolve-merge",
+    "--protocol",
+    "tiny",
+    "--morphologies",
+    "standard,FL-0.35",
+    "--episodes",
+    "2",
+    "--episode-steps",
+    "30",
+    "--set",
+    "popsize=8",
+    "--set",
+    "episode_steps=30",
+    "--set",
+    "generations=5",
+    "--set",
+    "hidden=8,8",
+    "--merge-at",
+    "2,3",
+]
 TASKS = 13  # 4 runs, 2 branches, 6 evaluations, 1 report
 SCHEMA3 = Path(__file__).parent / "data" / "schema3.sqlite"
 
@@ -46,16 +66,18 @@ def antmorph(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
 
 def start(*args: str) -> subprocess.Popen:
     """A real study process (tests/processes.py), for the kills and the concurrent runs."""
-    return subprocess.Popen(processes.command_of(*args), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    return subprocess.Popen(
+        processes.command_of(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def create(db: str, name: str, *extra: str, report: Path | None = None) -> None:
     """The tiny study; its report goes next to a SQLite file (or to ``report``), never into
     the directory the tests run in."""
     where = report or Path(db).parent / f"{name}-report"
-    result = antmorph("study", "create", name, "--db", db, *TINY, "--report-dir", str(where),
-                      *extra)  # fmt: skip
+    result = antmorph(
+        "study", "create", name, "--db", db, *TINY, "--report-dir", str(where), *extra
+    )
     assert result.returncode == 0, result.stderr
 
 
@@ -65,7 +87,7 @@ def contents(db: str, name: str) -> dict[str, dict]:
     with RunStore(db, create=False) as store, StudyStore(db) as studies:
         info = studies.get(name)
         names = [t.spec["name"] for t in info.tasks if t.kind in ("run", "branch")]
-        return {n[len(name):]: export_run(store, n, content_only=True) for n in names}
+        return {n[len(name) :]: export_run(store, n, content_only=True) for n in names}
 
 
 @pytest.fixture(scope="module")
@@ -93,14 +115,18 @@ def test_an_uninterrupted_study_runs_every_task_after_its_dependencies(reference
                 other = by_key[key]
                 if task.kind == "branch":  # from the merge, not the end of its parent
                     parent = store.get_run(other.spec["name"])
-                    merged = next(m for m in store.merge_events(parent.id)
-                                  if m.generation == task.spec["merge_generation"] - 1)
+                    merged = next(
+                        m
+                        for m in store.merge_events(parent.id)
+                        if m.generation == task.spec["merge_generation"] - 1
+                    )
                     assert task.started_at >= merged.recorded_at
                 else:
                     assert task.started_at >= other.finished_at, (task.key, key)
     assert len(runs) == 6 and all(r["generations"] for r in runs.values())
-    assert all(runs[f"-evolve-merge-s{s}-176rules"]["run"]["config"]["merge_at"] == []
-               for s in (0, 1))  # fmt: skip
+    assert all(
+        runs[f"-evolve-merge-s{s}-176rules"]["run"]["config"]["merge_at"] == [] for s in (0, 1)
+    )
     table = (report / "table1.txt").read_text()
     assert "Table 1" in table and "176 rules" in table
     assert json.loads((report / "report.json").read_text())["rows"]
@@ -113,8 +139,10 @@ def progress(db: str) -> int:
         return 0
     try:
         with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30) as connection:
-            return sum(connection.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
-                       for table in ("generations", "evaluations"))  # fmt: skip
+            return sum(
+                connection.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+                for table in ("generations", "evaluations")
+            )
     except sqlite3.OperationalError:
         return 0
 
@@ -161,8 +189,10 @@ def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, 
     db = str(tmp_path / "study.db") if backend == "sqlite" else empty_postgres_database()
     try:
         create(db, "ref", "--no-figures", report=tmp_path / "report")
-        processes = [start("study", "run", "ref", "--db", db, "--executor", "serial",
-                           "--log-format", "json") for _ in range(2)]  # fmt: skip
+        processes = [
+            start("study", "run", "ref", "--db", db, "--executor", "serial", "--log-format", "json")
+            for _ in range(2)
+        ]
         taken = []
         for process in processes:
             _, stderr = process.communicate(timeout=600)
@@ -193,9 +223,20 @@ def test_a_study_on_a_two_node_ray_cluster_equals_the_process_pool(reference, tm
     try:
         cluster.add_node(num_cpus=1)
         cluster.wait_for_nodes()
-        result = antmorph("study", "run", "ref", "--db", db, "--executor", "ray",
-                          "--ray-address", cluster.address, "--concurrent-runs", "2",
-                          "--quiet")  # fmt: skip
+        result = antmorph(
+            "study",
+            "run",
+            "ref",
+            "--db",
+            db,
+            "--executor",
+            "ray",
+            "--ray-address",
+            cluster.address,
+            "--concurrent-runs",
+            "2",
+            "--quiet",
+        )
         assert result.returncode == 0, result.stderr
     finally:
         cluster.shutdown()
@@ -214,14 +255,23 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
     sqlite3.connect(db).close()  # fold the WAL into the file: the digest covers everything
     before = digest(db)
     cases = [
-        (["create", "x", *TINY, "--protocol", "nonsense", "--morphologies", "", ],
-         "names no body"),
+        (
+            [
+                "create",
+                "x",
+                *TINY,
+                "--protocol",
+                "nonsense",
+                "--morphologies",
+                "",
+            ],
+            "names no body",
+        ),
         (["create", "x", "--protocol", "nonsense"], "unknown evaluation protocol 'nonsense'"),
         (["create", "x", "--models", "abcd,nonsense"], "unknown preset 'nonsense'"),
         (["create", "x", "--seeds", "0,1,0"], "repeats 0"),
         (["create", "x", "--models", "abcd,abcd"], "repeats abcd"),
-        (["create", "mine", *TINY, "--seeds", "0,1,2", "--report-dir", str(tmp_path)],
-         "exists"),
+        (["create", "mine", *TINY, "--seeds", "0,1,2", "--report-dir", str(tmp_path)], "exists"),
         (["create", "x", "--scale", "huge"], "huge"),
         (["create", "x", "--set", "popsize=3"], "popsize must be even"),
         (["show", "nothing"], "no study named 'nothing'"),
@@ -234,8 +284,17 @@ def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.stderr)
         assert fragment in lines[0], (args, lines[0])
         assert digest(db) == before, args
-    again = antmorph_here("study", "create", "mine", "--db", str(db), *TINY, "--no-figures",
-                     "--report-dir", str(tmp_path / "mine-report"))  # fmt: skip
+    again = antmorph_here(
+        "study",
+        "create",
+        "mine",
+        "--db",
+        str(db),
+        *TINY,
+        "--no-figures",
+        "--report-dir",
+        str(tmp_path / "mine-report"),
+    )
     assert again.returncode == 0, again.stderr
     assert digest(db) == before  # the same plan again: nothing to write
     missing = tmp_path / "missing.db"
@@ -248,8 +307,9 @@ def planned(tmp_path_factory) -> tuple[str, dict]:
     """The tiny study with its plan measured once: the database and `study plan --json`."""
     db = str(tmp_path_factory.mktemp("planned") / "study.db")
     create(db, "mine")
-    result = antmorph("study", "plan", "mine", "--db", db, "--measure-seconds", "0.3", "--json",
-                      "--cores", "2,64")  # fmt: skip
+    result = antmorph(
+        "study", "plan", "mine", "--db", db, "--measure-seconds", "0.3", "--json", "--cores", "2,64"
+    )
     assert result.returncode == 0, result.stderr
     return db, json.loads(result.stdout)
 
@@ -270,7 +330,11 @@ def test_the_scales_keep_the_paper_and_scale_its_merges():
 
     paper, quick = get_scale("paper"), get_scale("quick")
     assert (paper.popsize, paper.generations, paper.episode_steps, paper.seeds) == (
-        500, 1600, 1000, 5)  # fmt: skip
+        500,
+        1600,
+        1000,
+        5,
+    )
     assert paper.merge_at == (600, 800, 1000, 1200, 1400) and paper.protocol.name == "paper"
     assert quick.merge_at == (30, 40, 50, 60, 70) and quick.seeds == 3
 
@@ -282,8 +346,11 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
     shutil.copyfile(SCHEMA3, path)
     with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
         tables = [r[0] for r in raw.execute("SELECT name FROM sqlite_master WHERE type='table'")]
-        before = {t: raw.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall() for t in tables
-                  if t != "antmorph_meta"}  # fmt: skip
+        before = {
+            t: raw.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall()
+            for t in tables
+            if t != "antmorph_meta"
+        }
     with pytest.raises(store.SchemaTooOldError, match="antmorph db upgrade"):
         RunStore(path, create=False)
     assert store.upgrade(path) == (3, store.SCHEMA_VERSION)
@@ -300,19 +367,47 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
         assert db.check(network_of=initial_network) == []
         assert db.get_run("heb-s3").tags == ("paper", "seed-3")
         assert db.get_run("static-s1").note == "a static baseline"
-    later = antmorph("study", "create", "later", "--db", str(path), "--scale", "quick",
-                     "--report-dir", str(tmp_path / "later-report"))  # fmt: skip
+    later = antmorph(
+        "study",
+        "create",
+        "later",
+        "--db",
+        str(path),
+        "--scale",
+        "quick",
+        "--report-dir",
+        str(tmp_path / "later-report"),
+    )
     assert later.returncode == 0, later.stderr  # an upgraded database takes studies
 
 
 # -- estimates and progress ------------------------------------------------------------------------
 
 ONE_RUN = [
-    "--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one",
-    "--morphologies", "standard", "--episodes", "1", "--episode-steps", "15",
-    "--set", "popsize=4", "--set", "episode_steps=15", "--set", "generations=2",
-    "--set", "hidden=4,4", "--no-figures",
-]  # fmt: skip
+    "--scale",
+    "quick",
+    "--seeds",
+    "1",
+    "--models",
+    "abcd",
+    "--protocol",
+    "one",
+    "--morphologies",
+    "standard",
+    "--episodes",
+    "1",
+    "--episode-steps",
+    "15",
+    "--set",
+    "popsize=4",
+    "--set",
+    "episode_steps=15",
+    "--set",
+    "generations=2",
+    "--set",
+    "hidden=4,4",
+    "--no-figures",
+]
 
 
 def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_load(planned):
@@ -323,8 +418,12 @@ def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_l
     assert set(measured["tell_s"]) == {"8x1760", "8x880", "8x440"}
     assert all(s > 0 for s in [*measured["merge_s"].values(), *measured["tell_s"].values()])
     assert estimate["merge_hours"] > 0 and estimate["update_hours"] > 0
-    one_run = (sum(measured["merge_s"].values()) + 2 * measured["tell_s"]["8x1760"]
-               + measured["tell_s"]["8x880"] + 2 * measured["tell_s"]["8x440"])  # fmt: skip
+    one_run = (
+        sum(measured["merge_s"].values())
+        + 2 * measured["tell_s"]["8x1760"]
+        + measured["tell_s"]["8x880"]
+        + 2 * measured["tell_s"]["8x440"]
+    )
     assert estimate["critical_path_hours"] * 3600 > one_run  # a run's merges lie on its path
     assert estimate["wall_hours"]["64"] == estimate["critical_path_hours"]
     assert measured["cpus"] == os.cpu_count() and len(measured["load"]) == 3
@@ -350,8 +449,10 @@ def test_study_run_logs_each_tasks_generations_and_remeasures_on_another_machine
     lines = result.stderr.splitlines()
     assert any("run/abcd/s0 1/2 generations (its first generation here" in line for line in lines)
     assert any("task 0/3 running 1 task run/abcd/s0 started" in line for line in lines)
-    assert any(f"on another machine (host elsewhere (here {socket.gethostname()}))" in line
-               for line in lines), result.stderr  # fmt: skip
+    assert any(
+        f"on another machine (host elsewhere (here {socket.gethostname()}))" in line
+        for line in lines
+    ), result.stderr
     assert any("estimate for the 3 tasks left" in line for line in lines), result.stderr
     with StudyStore(db) as studies:
         again = studies.get("one").throughput
@@ -378,8 +479,21 @@ def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
         warn = note
 
     generations = 100_000
-    task = TaskInfo(1, "run/abcd/s0", "run", {"config": {"generations": generations}}, 10**6,
-                    "RUNNING", 1, None, 1, None, None, None, ())  # fmt: skip
+    task = TaskInfo(
+        1,
+        "run/abcd/s0",
+        "run",
+        {"config": {"generations": generations}},
+        10**6,
+        "RUNNING",
+        1,
+        None,
+        1,
+        None,
+        None,
+        None,
+        (),
+    )
     info = type("Info", (), {"tasks": (task,)})()
     now = [0.0]
     reporter = Reporter()
@@ -387,8 +501,11 @@ def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():
     events("started", task)
 
     def commit(generation):
-        events("generation", task, GenerationReport(1, generation, generations, 0.0, 0.0, 0,
-                                                    100, 1.0, 0, None))  # fmt: skip
+        events(
+            "generation",
+            task,
+            GenerationReport(1, generation, generations, 0.0, 0.0, 0, 100, 1.0, 0, None),
+        )
 
     now[0] = 600.0
     commit(0)
@@ -406,16 +523,53 @@ def test_study_report_before_the_end_shows_the_runs_there_and_before_any_says_so
     from conftest import assert_one_error_line
 
     db = tmp_path / "s.db"
-    assert cli("study", "create", "s", "--db", db, "--scale", "quick", "--models", "static",
-               "--seeds", "0,1", "--set", "popsize=4", "--set", "generations=2",
-               "--set", "episode_steps=15", "--no-figures").exit_code == 0  # fmt: skip
+    assert (
+        cli(
+            "study",
+            "create",
+            "s",
+            "--db",
+            db,
+            "--scale",
+            "quick",
+            "--models",
+            "static",
+            "--seeds",
+            "0,1",
+            "--set",
+            "popsize=4",
+            "--set",
+            "generations=2",
+            "--set",
+            "episode_steps=15",
+            "--no-figures",
+        ).exit_code
+        == 0
+    )
     before = digest(db)
     refused = cli("study", "report", "s", "--db", db, "--out", tmp_path / "early")
     assert_one_error_line(refused, "no run of study 's' has started yet")
     assert digest(db) == before and not (tmp_path / "early").exists()
-    ran = cli("run", "--db", db, "--preset", "static", "--set", "popsize=4", "--set",
-              "generations=2", "--set", "episode_steps=15", "--seed", "0", "--name", "s-static-s0",
-              "--executor", "serial", "--quiet")  # fmt: skip
+    ran = cli(
+        "run",
+        "--db",
+        db,
+        "--preset",
+        "static",
+        "--set",
+        "popsize=4",
+        "--set",
+        "generations=2",
+        "--set",
+        "episode_steps=15",
+        "--seed",
+        "0",
+        "--name",
+        "s-static-s0",
+        "--executor",
+        "serial",
+        "--quiet",
+    )
     assert ran.exit_code == 0, ran.stderr
     written = cli("study", "report", "s", "--db", db, "--out", tmp_path / "partial")
     assert written.exit_code == 0, written.stderr

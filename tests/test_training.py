@@ -118,9 +118,11 @@ class RecordingPolicy:
 
 def scripted(protocol: TrainingProtocol, loop: ScriptedLoop, task: str | None = None) -> Episode:
     episode = Episode(
-        PolicySpec.static(hidden=(4,)), task=task or protocol.task, max_steps=loop.max_steps,
+        PolicySpec.static(hidden=(4,)),
+        task=task or protocol.task,
+        max_steps=loop.max_steps,
         protocol=protocol,
-    )  # fmt: skip
+    )
     episode.loop, episode.policy = loop, RecordingPolicy()
     return episode
 
@@ -157,8 +159,9 @@ def test_a_fall_in_the_grace_period_does_not_end_the_episode():
     assert default.run(np.zeros(0), seed=0).steps == 5
     graced = scripted(rules(fall_grace_steps=8), ScriptedLoop(np.ones(20), fallen, max_steps=20))
     assert graced.run(np.zeros(0), seed=0).steps == 9  # step 9 is the first one checked
-    counted = scripted(rules(burn_in_steps=2, fall_grace_steps=8),
-                       ScriptedLoop(np.ones(20), fallen, max_steps=20))  # fmt: skip
+    counted = scripted(
+        rules(burn_in_steps=2, fall_grace_steps=8), ScriptedLoop(np.ones(20), fallen, max_steps=20)
+    )
     assert counted.run(np.zeros(0), seed=0).steps == 2 + 9  # grace counts policy steps
 
 
@@ -209,8 +212,9 @@ def test_a_still_network_after_burn_in_is_the_still_episode_minus_its_first_step
     plain = Episode(spec, task="distance", max_steps=120, protocol=rules(fall_grace_steps=120))
     plain.run(np.zeros(spec.num_params), 7, on_step=lambda loop, t: progress.append(t[1]))
     assert len(progress) == 120
-    burnt = Episode(spec, task="distance", max_steps=120,
-                    protocol=rules(burn_in_steps=40, fall_grace_steps=120))  # fmt: skip
+    burnt = Episode(
+        spec, task="distance", max_steps=120, protocol=rules(burn_in_steps=40, fall_grace_steps=120)
+    )
     outcome = burnt.run(np.zeros(spec.num_params), 7)
     assert outcome.steps == 120
     assert outcome.fitness == pytest.approx(progress[-1] - progress[39], rel=1e-9, abs=1e-9)
@@ -304,8 +308,14 @@ def test_an_interrupted_hml_run_resumes_bit_identically(hml_reference, tmp_path)
 
     with RunStore(tmp_path / "runs.db") as store:
         with pytest.raises(RunInterruptedError):
-            training_loop.start(store, HML_RUN, 5, SerialExecutor(), name="stopped",
-                             listener=interrupt_after_generation_2)  # fmt: skip
+            training_loop.start(
+                store,
+                HML_RUN,
+                5,
+                SerialExecutor(),
+                name="stopped",
+                listener=interrupt_after_generation_2,
+            )
         training_loop.resume(store, "stopped", SerialExecutor())
         assert fingerprint(store, 1) == hml_reference[2]
 

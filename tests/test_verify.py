@@ -31,9 +31,18 @@ pytestmark = pytest.mark.xdist_group("test_verify")  # `trained`, built once
 
 DATA = Path(__file__).parent / "data"
 TINY = [
-    "--popsize", "4", "--episode-steps", "20", "--set", "hidden=4,4", "--checkpoint-every", "1",
-    "--executor", "serial", "--quiet",
-]  # fmt: skip
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "20",
+    "--set",
+    "hidden=4,4",
+    "--checkpoint-every",
+    "1",
+    "--executor",
+    "serial",
+    "--quiet",
+]
 HEBBIAN = ["--preset", "demo", "--generations", "3", "--set", "n_rules=16", "--merge-at", "1"]
 STATIC = ["--preset", "small-static", "--generations", "3", "--seed", "2"]
 BODIES = ["--morphologies", "standard,FL-0.35,BR-0.36", "--episodes", "2", "--episode-steps", "20"]
@@ -91,11 +100,19 @@ EXECUTORS = {
 }
 
 
-@pytest.mark.parametrize("executor", [
-    pytest.param(args, id=name, marks=[] if name == "serial" else [pytest.mark.slow]
-                 + ([pytest.mark.ray] if name == "ray" else []))
-    for name, args in EXECUTORS.items()
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "executor",
+    [
+        pytest.param(
+            args,
+            id=name,
+            marks=[]
+            if name == "serial"
+            else [pytest.mark.slow] + ([pytest.mark.ray] if name == "ray" else []),
+        )
+        for name, args in EXECUTORS.items()
+    ],
+)
 def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained, executor):
     before, listing = digest(trained), files(trained.parent)
     result = cli("verify", "heb", "static", "--db", trained, *executor, "--quiet")
@@ -119,8 +136,7 @@ def test_a_backup_copy_not_in_wal_mode_is_read_read_only(cli, trained, tmp_path)
     backup = tmp_path / "backup.db"
     cli("db", "backup", str(backup), "--db", trained)
     before = digest(backup)
-    result = cli("verify", "heb", "--db", backup, "--generations", "1", "--episodes", "1",
-                 *SERIAL)  # fmt: skip
+    result = cli("verify", "heb", "--db", backup, "--generations", "1", "--episodes", "1", *SERIAL)
     assert result.exit_code == 0, result.stdout + result.stderr
     assert digest(backup) == before and files(tmp_path) == ["backup.db"]
 
@@ -151,23 +167,38 @@ def test_what_the_run_recorded_otherwise_is_named(cli, copy):
             ((text,),) = connection.execute(
                 f"SELECT provenance FROM {table} WHERE {column} = "
                 "(SELECT id FROM runs WHERE name = 'heb')"
-            ).fetchall()  # fmt: skip
+            ).fetchall()
             provenance = json.loads(text)
             provenance["versions"]["numpy"] = "1.0.0"
-            provenance["cpu"] = {"model": "Other CPU",
-                                 "flags": [*provenance["cpu"]["flags"], "fakeflag"]}
+            provenance["cpu"] = {
+                "model": "Other CPU",
+                "flags": [*provenance["cpu"]["flags"], "fakeflag"],
+            }
             for pool in provenance["threadpools"]:
                 pool["architecture"] = "SkylakeX"
             connection.execute(
                 f"UPDATE {table} SET provenance = ? WHERE {column} = "
-                "(SELECT id FROM runs WHERE name = 'heb')", (json.dumps(provenance),),
-            )  # fmt: skip
+                "(SELECT id FROM runs WHERE name = 'heb')",
+                (json.dumps(provenance),),
+            )
     sqlite3.connect(copy).close()
     result = cli("verify", "heb", "--db", copy, "--generations", "1", "--episodes", "1", *SERIAL)
     assert result.exit_code == 0  # the numbers still replay: only what the run recorded changed
     (line,) = [line for line in lines(result, "provenance") if "differs from start" in line]
-    report = json.loads(cli("verify", "heb", "--db", copy, "--json", "--generations", "0",
-                            "--episodes", "0", *SERIAL).stdout)  # fmt: skip
+    report = json.loads(
+        cli(
+            "verify",
+            "heb",
+            "--db",
+            copy,
+            "--json",
+            "--generations",
+            "0",
+            "--episodes",
+            "0",
+            *SERIAL,
+        ).stdout
+    )
     here = report["runs"][0]["provenance"]["this_install"]
     assert f"numpy 1.0.0 → {here['versions']['numpy']}" in line
     assert "(SkylakeX) → " in line and "CPU model Other CPU → " in line
@@ -175,14 +206,21 @@ def test_what_the_run_recorded_otherwise_is_named(cli, copy):
 
 
 def test_episodes_are_sampled_across_bodies_then_round_after_round(cli, trained):
-    three = lines(cli("verify", "heb", "--db", trained, "--generations", "0", "--episodes", "3",
-                      *SERIAL), "evaluation")  # fmt: skip
+    three = lines(
+        cli("verify", "heb", "--db", trained, "--generations", "0", "--episodes", "3", *SERIAL),
+        "evaluation",
+    )
     assert [line.split()[1] for line in three] == ["standard", "FL-0.35", "BR-0.36"]
-    four = lines(cli("verify", "heb", "--db", trained, "--generations", "0", "--episodes", "4",
-                     *SERIAL), "evaluation")  # fmt: skip
+    four = lines(
+        cli("verify", "heb", "--db", trained, "--generations", "0", "--episodes", "4", *SERIAL),
+        "evaluation",
+    )
     assert [" ".join(line.split()[1:3]) for line in four] == [
-        "standard #0", "FL-0.35 #0", "BR-0.36 #0", "standard #1",
-    ]  # fmt: skip
+        "standard #0",
+        "FL-0.35 #0",
+        "BR-0.36 #0",
+        "standard #1",
+    ]
     assert spread(list(range(10)), 3) == [0, 4, 9]  # first, middle (round half to even), last
     assert spread_across([["a0", "a1"], ["b0"], ["c0"], ["d0"]], 2) == ["a0", "c0"]
 
@@ -226,9 +264,12 @@ def as_if_made_by_an_older_antmorph(db: Path, run: str) -> None:
 def test_a_run_killed_after_a_commit_and_resumed_replays(cli, tmp_path):
     db = tmp_path / "runs.db"
     process = subprocess.Popen(
-        [sys.executable, "-c", KILLED_RUN, str(db)], stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [sys.executable, "-c", KILLED_RUN, str(db)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert process.stdout.readline().split() == ["committed", "1"], process.stderr.read()
     process.send_signal(signal.SIGKILL)
     process.communicate(timeout=60)
@@ -279,8 +320,9 @@ def alter_fitness(db: Path, run: str, generation: int, index: int) -> float:
     with sqlite3.connect(db) as connection:
         (blob,) = connection.execute(
             "SELECT fitness FROM generations JOIN runs ON runs.id = run_id "
-            "WHERE runs.name = ? AND generation = ?", (run, generation),
-        ).fetchone()  # fmt: skip
+            "WHERE runs.name = ? AND generation = ?",
+            (run, generation),
+        ).fetchone()
         fitness = np.frombuffer(blob, "<f8").copy()
         fitness[index] = np.nextafter(fitness[index], np.inf)
         altered = encode_float64(fitness)
@@ -288,7 +330,7 @@ def alter_fitness(db: Path, run: str, generation: int, index: int) -> float:
             "UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE generation = ? AND "
             "run_id = (SELECT id FROM runs WHERE name = ?)",
             (altered, checksum(altered), generation, run),
-        )  # fmt: skip
+        )
     sqlite3.connect(db).close()
     return float(fitness[index])
 
@@ -340,9 +382,24 @@ def test_a_forced_port_version_or_training_protocol_differs(cli, trained, tmp_pa
     assert port.stdout.splitlines()[-1].startswith("verdict: DIFFERS")
     assert digest(trained) == before
     db = tmp_path / "hml.db"  # the HML protocol needs more steps than its 40-step burn-in
-    antmorph("run", "--preset", "small-static", "--generations", "1", "--popsize", "4",
-             "--episode-steps", "45", "--set", "hidden=4,4", *SERIAL, "--name", "long",
-             "--db", db)  # fmt: skip
+    antmorph(
+        "run",
+        "--preset",
+        "small-static",
+        "--generations",
+        "1",
+        "--popsize",
+        "4",
+        "--episode-steps",
+        "45",
+        "--set",
+        "hidden=4,4",
+        *SERIAL,
+        "--name",
+        "long",
+        "--db",
+        db,
+    )
     protocol = cli("verify", "long", "--db", db, "--force-training-protocol", "hml", *SERIAL)
     assert protocol.exit_code == 1
     assert "training protocol hml forced (the run's: antbullet)" in protocol.stdout
@@ -380,9 +437,12 @@ def postgres_content(url: str) -> dict[str, tuple[int, str]]:
 
     plain = make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
     with psycopg.connect(plain) as connection:
-        tables = [row[0] for row in connection.execute(
-            "SELECT tablename FROM pg_tables WHERE schemaname = 'public' ORDER BY tablename"
-        )]  # fmt: skip
+        tables = [
+            row[0]
+            for row in connection.execute(
+                "SELECT tablename FROM pg_tables WHERE schemaname = 'public' ORDER BY tablename"
+            )
+        ]
         rows = "md5(coalesce(string_agg(t::text, ',' ORDER BY t::text), ''))"
         return {
             table: connection.execute(f'SELECT count(*), {rows} FROM "{table}" t').fetchone()
@@ -407,8 +467,9 @@ def test_a_fresh_verify_process_names_no_blas_change_that_is_none(trained):
     """The BLAS libraries a provenance lists are those loaded in its process at that moment; a
     `verify` process that has not loaded scipy's own OpenBLAS yet (a static run needs no
     K-Means) must not report the run's two libraries against its one as a change."""
-    result = processes.antmorph("verify", "static", *SERIAL, "--episodes", "1", db=trained,
-                                timeout=300)  # fmt: skip
+    result = processes.antmorph(
+        "verify", "static", *SERIAL, "--episodes", "1", db=trained, timeout=300
+    )
     assert result.returncode == 0, result.stderr
     assert "BLAS" in "".join(lines(result, "provenance  this install"))
     assert not [line for line in lines(result, "provenance  differs") if "BLAS" in line]

@@ -40,30 +40,47 @@ def _when(timestamp: float | None) -> str:
 def _summary_json(summary) -> dict:
     run = summary.run
     return {
-        "id": run.id, "name": run.name, "preset": run.preset, "state": run.state,
-        "status": run.status.value, "seed": run.seed, "config_hash": run.config_hash,
+        "id": run.id,
+        "name": run.name,
+        "preset": run.preset,
+        "state": run.state,
+        "status": run.status.value,
+        "seed": run.seed,
+        "config_hash": run.config_hash,
         "generations_done": 0 if summary.last_generation is None else summary.last_generation + 1,
-        "generations": run.config.get("generations"), "best_mean": summary.best_mean_fitness,
-        "created_at": run.created_at, "started_at": run.started_at, "ended_at": run.ended_at,
-        "heartbeat_at": run.heartbeat_at, "holder": run.holder, "parent_run_id": run.parent_run_id,
-        "branched_from_merge_id": run.branched_from_merge_id, "tags": list(run.tags),
+        "generations": run.config.get("generations"),
+        "best_mean": summary.best_mean_fitness,
+        "created_at": run.created_at,
+        "started_at": run.started_at,
+        "ended_at": run.ended_at,
+        "heartbeat_at": run.heartbeat_at,
+        "holder": run.holder,
+        "parent_run_id": run.parent_run_id,
+        "branched_from_merge_id": run.branched_from_merge_id,
+        "tags": list(run.tags),
         "note": run.note,
-    }  # fmt: skip
+    }
 
 
 @click.command()
 @db_option
 @click.option(
-    "--state", "states", multiple=True, type=click.Choice(STATES, case_sensitive=False),
+    "--state",
+    "states",
+    multiple=True,
+    type=click.Choice(STATES, case_sensitive=False),
     help="Only runs in this state (repeatable). STALE: its process died; resume it.",
-)  # fmt: skip
+)
 @click.option("--preset", "presets", multiple=True, help="Only runs of this preset (repeatable).")
 @click.option("--tag", "tags", multiple=True, help="Only runs with this tag (repeatable: all).")
 @click.option("--name", "name", metavar="GLOB", help="Only names matching, e.g. 'paper-*'.")
 @click.option(
-    "--sort", type=click.Choice(sorted(SORTS)), default="id", show_default=True,
+    "--sort",
+    type=click.Choice(sorted(SORTS)),
+    default="id",
+    show_default=True,
     help="Order of the listing (best and generations: highest first).",
-)  # fmt: skip
+)
 @click.option("--limit", type=Integer(1, 2**63 - 1), help="At most this many runs.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
 def runs(db, states, presets, tags, name, sort, limit, as_json):
@@ -104,11 +121,22 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
         run = summary.run
         done = 0 if summary.last_generation is None else summary.last_generation + 1
         best = "-" if summary.best_mean_fitness is None else f"{summary.best_mean_fitness:,.1f}"
-        table.add_row(*(Text(cell) for cell in (
-            str(run.id), run.name, run.preset or "-", run.state,
-            f"{done}/{run.config.get('generations', '?')}", best, _when(run.started_at),
-            str(run.parent_run_id or "-"), ", ".join(run.tags) or "-",
-        )))  # fmt: skip
+        table.add_row(
+            *(
+                Text(cell)
+                for cell in (
+                    str(run.id),
+                    run.name,
+                    run.preset or "-",
+                    run.state,
+                    f"{done}/{run.config.get('generations', '?')}",
+                    best,
+                    _when(run.started_at),
+                    str(run.parent_run_id or "-"),
+                    ", ".join(run.tags) or "-",
+                )
+            )
+        )
     Console().print(table)
 
 
@@ -147,10 +175,16 @@ def show(run_ref, db):
         kept = _kept_line(store, run.id)
         history = store.provenance_history(run.id)
         model = IdentityResolver(store)(run)
-    out.print(f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
-              f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}")  # fmt: skip
-    out.print(Text(f"model {model.short} ({model.label}): the Table 1 row of every run with the "
-                   "same result-deciding settings"))  # fmt: skip
+    out.print(
+        f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
+        f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}"
+    )
+    out.print(
+        Text(
+            f"model {model.short} ({model.label}): the Table 1 row of every run with the "
+            "same result-deciding settings"
+        )
+    )
     try:
         port = RunConfig.from_dict(run.config).port_version
         out.print(Text(f"port version {port}: {PORT_VERSIONS[port]}"))
@@ -185,18 +219,28 @@ def show(run_ref, db):
         table.add_column(column)
     for event in events:  # stored numbers, from 0: `render --generation` takes them as shown
         rules = f"{event.rules_before} → {event.rules_after}"
-        table.add_row(str(event.id), str(event.generation), rules, f"{event.inertia:.4g}",
-                      f"generation {event.generation + 1}")  # fmt: skip
+        table.add_row(
+            str(event.id),
+            str(event.generation),
+            rules,
+            f"{event.inertia:.4g}",
+            f"generation {event.generation + 1}",
+        )
     if events:
         out.print(table)
     if not curves.generation.size:
         out.print("no generation stored yet")
     for batch in batches:
-        steps = ("length not recorded" if batch.max_steps is None
-                 else plural(batch.max_steps, "step"))  # fmt: skip
-        out.print(Text(f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
-                       f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
-                       f"{batch.protocol or '-'}"))  # fmt: skip
+        steps = (
+            "length not recorded" if batch.max_steps is None else plural(batch.max_steps, "step")
+        )
+        out.print(
+            Text(
+                f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
+                f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
+                f"{batch.protocol or '-'}"
+            )
+        )
     for line in _provenance_lines(history):
         out.print(Text(line))
 
@@ -213,8 +257,10 @@ def _provenance_lines(history) -> list[str]:
         if previous is None:
             p = record.provenance
             versions = ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items())
-            lines.append(head + f"{versions}; host {p.get('hostname')} ({p.get('platform')}), "
-                         f"{p.get('cpu_count')} CPUs, source {source_commit(p)}")  # fmt: skip
+            lines.append(
+                head + f"{versions}; host {p.get('hostname')} ({p.get('platform')}), "
+                f"{p.get('cpu_count')} CPUs, source {source_commit(p)}"
+            )
         else:
             changed = provenance_differences(previous.provenance, record.provenance)
             lines.append(head + ("changed: " + "; ".join(changed) if changed else "no change"))
@@ -235,9 +281,13 @@ def _kept_line(store, run_id: int) -> str:
 @click.argument("run_ref", metavar="RUN")
 @db_option
 @click.option(
-    "--format", "fmt", type=click.Choice(["json", "csv"]), default="json", show_default=True,
+    "--format",
+    "fmt",
+    type=click.Choice(["json", "csv"]),
+    default="json",
+    show_default=True,
     help="json: everything; csv: the per-generation table.",
-)  # fmt: skip
+)
 @click.option(
     "--content-only",
     is_flag=True,
@@ -267,13 +317,26 @@ def presets():
     from antmorph.evolution.presets import PRESETS
 
     table = Table(title="presets")
-    for column in ("preset", "model", "training", "generations", "popsize", "merges",
-                   "description"):  # fmt: skip
+    for column in (
+        "preset",
+        "model",
+        "training",
+        "generations",
+        "popsize",
+        "merges",
+        "description",
+    ):
         table.add_column(column)
     for name, config in PRESETS.items():
-        table.add_row(name, config.model, config.training_protocol, str(config.generations),
-                      str(config.es.popsize), ",".join(map(str, config.merge_at)) or "-",
-                      config.description)  # fmt: skip
+        table.add_row(
+            name,
+            config.model,
+            config.training_protocol,
+            str(config.generations),
+            str(config.es.popsize),
+            ",".join(map(str, config.merge_at)) or "-",
+            config.description,
+        )
     Console().print(table)
 
 

@@ -22,8 +22,9 @@ SIGINT ended."""
 
 STARTING = "interrupted during start-up: nothing was read or stored"
 
-READ_ONLY = frozenset({"runs", "show", "export", "presets", "report", "compare", "render", "view",
-                       "verify"})  # fmt: skip
+READ_ONLY = frozenset(
+    {"runs", "show", "export", "presets", "report", "compare", "render", "view", "verify"}
+)
 """Commands that never change the database (export, report and render write files: atomically)."""
 
 
@@ -114,8 +115,9 @@ def _stopped_work(error: Exception, again: str) -> str | None:
         who = f"run {error.run_id}" + ("" if error.name is None else f" ({error.name})")
         done = (
             f"{error.generation:,} of {plural(error.total, 'generation')}"
-            if error.total else plural(error.generation, "generation")
-        )  # fmt: skip
+            if error.total
+            else plural(error.generation, "generation")
+        )
         again = command("resume", error.run_id)
         return f"interrupted: {who}: {done} stored; continue with `{again}`"
     if evaluate is not None and isinstance(error, evaluate.EvaluationInterruptedError):
@@ -201,11 +203,26 @@ def _register() -> None:
     from antmorph.cli import inspect, manage, render, report, runs, study, verify
 
     for command in (
-        runs.run, runs.resume, runs.branch, runs.evaluate, report.report, report.compare,
-        inspect.runs, inspect.show, inspect.export, inspect.db, inspect.presets,
-        render.render, render.view,
-        manage.rm, manage.rename, manage.tag, manage.note, study.study, verify.verify,
-    ):  # fmt: skip
+        runs.run,
+        runs.resume,
+        runs.branch,
+        runs.evaluate,
+        report.report,
+        report.compare,
+        inspect.runs,
+        inspect.show,
+        inspect.export,
+        inspect.db,
+        inspect.presets,
+        render.render,
+        render.view,
+        manage.rm,
+        manage.rename,
+        manage.tag,
+        manage.note,
+        study.study,
+        verify.verify,
+    ):
         main.add_command(command)
 
 

@@ -81,8 +81,10 @@ def rename(run_ref, new_name, db):
 def tag(run_ref, tags, db, untag):
     """Label RUN with TAGs (or remove them with --untag); `antmorph runs --tag T` selects."""
     with open_store(db) as store:
-        run = store.tag_run(_ref(run_ref), remove=tags) if untag else store.tag_run(
-            _ref(run_ref), add=tags
+        run = (
+            store.tag_run(_ref(run_ref), remove=tags)
+            if untag
+            else store.tag_run(_ref(run_ref), add=tags)
         )
     click.echo(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}")
 

@@ -51,8 +51,11 @@ class Integer(click.ParamType):
         if number < self.low:
             self.fail(f"{shown(number)} is too small: at least {_readable(self.low)}", param, ctx)
         if number > self.high:
-            self.fail(f"{shown(number)} is too large: at most {_readable(self.high)}{self.why}",
-                      param, ctx)  # fmt: skip
+            self.fail(
+                f"{shown(number)} is too large: at most {_readable(self.high)}{self.why}",
+                param,
+                ctx,
+            )
         return number
 
 
@@ -117,12 +120,16 @@ def _protocol_name(_ctx, _param, value: str | None) -> str | None:
 
 def protocol_option(default: str | None, help: str):
     return click.option(
-        "--protocol", default=default, show_default=default is not None,
-        callback=_protocol_name, help=help,
-    )  # fmt: skip
+        "--protocol",
+        default=default,
+        show_default=default is not None,
+        callback=_protocol_name,
+        help=help,
+    )
 
 
 # -- the database ---------------------------------------------------------------------------------
+
 
 def _remember_database(_ctx, _param, value: str | None) -> str | None:
     """Hints name the database they were printed for (antmorph.text.command)."""

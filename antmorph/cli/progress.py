@@ -241,9 +241,13 @@ class Reporter:
             yield
             return
         with Live(
-            get_renderable=self._bar, console=self._console, refresh_per_second=2,
-            transient=False, redirect_stdout=False, redirect_stderr=False,
-        ) as display:  # fmt: skip
+            get_renderable=self._bar,
+            console=self._console,
+            refresh_per_second=2,
+            transient=False,
+            redirect_stdout=False,
+            redirect_stderr=False,
+        ) as display:
             self._display = display
             try:
                 yield
@@ -255,15 +259,18 @@ class Reporter:
 
     def _bar(self) -> Text:
         elapsed, eta = self._times()
-        parts = [
-            (f.show(self.values.get(f.key)), f.keep) for f in self.fields
-        ]  # fmt: skip
+        parts = [(f.show(self.values.get(f.key)), f.keep) for f in self.fields]
         if self._last() is not None:  # kept longest after the count: the number others print
             parts.insert(0, (f"{self.unit} {self._last()}", LAST_KEEP))
         return bar_line(
-            self.label, self.completed, self.total, parts, _clock(elapsed), _clock(eta),
+            self.label,
+            self.completed,
+            self.total,
+            parts,
+            _clock(elapsed),
+            _clock(eta),
             width=self._console.width,
-        )  # fmt: skip
+        )
 
 
 def bar_line(

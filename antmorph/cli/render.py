@@ -19,31 +19,42 @@ console = Console(stderr=True)
 
 _policy_options = [
     click.option(
-        "--morphology", "morphologies", default="standard", show_default=True,
+        "--morphology",
+        "morphologies",
+        default="standard",
+        show_default=True,
         help="Comma list of bodies, shown side by side: standard, novel (all 30), FL-0.35, "
         "or lengths 0.4/0.4/0.38/0.4.",
     ),
     click.option(
-        "--generation", type=Integer(0, 2**63 - 1),
+        "--generation",
+        type=Integer(0, 2**63 - 1),
         help="A kept checkpoint's generation, numbered from 0 as every command prints it "
         "(`antmorph show RUN` lists the kept ones) [default: the last, as evaluate uses].",
     ),
     click.option(
-        "--episode", "--seed", "episode", type=Integer(0, 2**63 - 1), default=0,
+        "--episode",
+        "--seed",
+        "episode",
+        type=Integer(0, 2**63 - 1),
+        default=0,
         show_default=True,
         help="Evaluation episode index: the episode evaluate scores as this index on each "
         "body (its seed comes from the run's seed, the body and the index).",
     ),
     click.option(
-        "--protocol", default="paper", show_default=True,
+        "--protocol",
+        default="paper",
+        show_default=True,
         help="Evaluation protocol whose episode is played (its length; paper and quick: "
         "1,000 steps), so that the score is the one `evaluate --protocol` stores.",
     ),
     click.option(
-        "--steps", type=count(),
+        "--steps",
+        type=count(),
         help="Episode length, like evaluate --episode-steps [default: the protocol's].",
     ),
-]  # fmt: skip
+]
 
 
 def _with_policy_options(command):
@@ -93,8 +104,21 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
     help="track: follow the ant from the side; fixed: a still camera on the whole path.",
 )
 @click.option("--shadows", is_flag=True, help="Draw shadows (about 6x slower in software GL).")
-def render(run_ref, db, morphologies, generation, episode, protocol, steps, output, size, every,
-           fps, camera, shadows):  # fmt: skip
+def render(
+    run_ref,
+    db,
+    morphologies,
+    generation,
+    episode,
+    protocol,
+    steps,
+    output,
+    size,
+    every,
+    fps,
+    camera,
+    shadows,
+):
     """Film one episode of RUN's ES mean, offscreen (no display or GPU needed).
 
     The episode is the one `antmorph evaluate --protocol` scores for that body and episode
@@ -121,9 +145,15 @@ def render(run_ref, db, morphologies, generation, episode, protocol, steps, outp
     with Progress(*columns, console=console, transient=True) as progress:
         task = progress.add_task("frames", total=None)
         written = render_video(
-            recordings, path, size=size, every=every, fps=fps, camera=camera, shadows=shadows,
+            recordings,
+            path,
+            size=size,
+            every=every,
+            fps=fps,
+            camera=camera,
+            shadows=shadows,
             progress=lambda done, total: progress.update(task, completed=done, total=total),
-        )  # fmt: skip
+        )
     for r in recordings:
         click.echo(_score_line(r, policy, protocol_name, stored_score(batches, policy, r)))
     click.echo(f"wrote {written} in {time.perf_counter() - started:.1f} s")
@@ -137,8 +167,10 @@ def _policy(store, run_ref: str, generation, protocol: str, steps):
 
     known = sorted({*BUILTIN_PROTOCOLS, *(p.name for p in stored_protocols(store))})
     if protocol not in known:
-        raise ValueError(f"unknown evaluation protocol {protocol!r}; known: {', '.join(known)} "
-                         "(--steps N plays an episode of another length)")  # fmt: skip
+        raise ValueError(
+            f"unknown evaluation protocol {protocol!r}; known: {', '.join(known)} "
+            "(--steps N plays an episode of another length)"
+        )
     chosen = resolve_protocol(store, protocol)
     policy = load_policy(store, _ref(run_ref), generation, steps or chosen.max_steps)
     return policy, chosen.name if policy.max_steps == chosen.max_steps else None

@@ -15,13 +15,15 @@ from antmorph.evolution.evaluation import resolve_protocol
 from antmorph.text import run_ref
 
 protocol_option = options.protocol_option(
-    "paper", "Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
+    "paper",
+    "Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
     "episodes × 1,000 steps; quick: × 10; or any protocol `antmorph evaluate` stored).",
-)  # fmt: skip
+)
 unfinished_option = click.option(
-    "--include-unfinished", is_flag=True,
+    "--include-unfinished",
+    is_flag=True,
     help="Count runs that are not FINISHED (scored at their last checkpoint).",
-)  # fmt: skip
+)
 json_option = click.option("--json", "as_json", is_flag=True, help="Print the numbers as JSON.")
 
 
@@ -31,12 +33,24 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print the nu
 @click.option("--preset", "presets", multiple=True, help="Include every run of this preset.")
 @protocol_option
 @unfinished_option
-@click.option("--plots", type=click.Path(file_okay=False, path_type=Path),
-              help="Write the figures into this directory.")  # fmt: skip
-@click.option("--format", "fmt", type=click.Choice(["png", "pdf", "svg"]), default="png",
-              show_default=True, help="Figure file format (PNG at 200 dpi).")  # fmt: skip
-@click.option("--strip-steps", type=count(),
-              help="Episode length of the rule strip plots [default: the run's].")  # fmt: skip
+@click.option(
+    "--plots",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Write the figures into this directory.",
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["png", "pdf", "svg"]),
+    default="png",
+    show_default=True,
+    help="Figure file format (PNG at 200 dpi).",
+)
+@click.option(
+    "--strip-steps",
+    type=count(),
+    help="Episode length of the rule strip plots [default: the run's].",
+)
 @json_option
 def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, strip_steps, as_json):
     """Table 1 for RUNs (ids or names; default: every run), per-body scores, lineage, plots.
@@ -54,8 +68,9 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
         chosen = resolve_protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
         built = build_report(store, runs, chosen, include_unfinished=include_unfinished)
-        written = [] if plots is None else write_figures(built, plots, fmt, strip_steps,
-                                                         warn=_stderr)  # fmt: skip
+        written = (
+            [] if plots is None else write_figures(built, plots, fmt, strip_steps, warn=_stderr)
+        )
         if as_json:
             click.echo(json.dumps(report_json(built, written), indent=1))
             return

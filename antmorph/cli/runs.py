@@ -52,55 +52,82 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
     """A reporter (bar, log lines or JSON lines) and the listener that feeds it the run loop's
     GenerationReports."""
     with progress_reporter(
-        total, start, label, fields=RUN_FIELDS, log_format=log_format, quiet=quiet,
+        total,
+        start,
+        label,
+        fields=RUN_FIELDS,
+        log_format=log_format,
+        quiet=quiet,
         numbered=True,
-    ) as reporter:  # fmt: skip
+    ) as reporter:
 
         def listener(report) -> None:
             done = report.generation + 1
             if report.merged_to is not None:  # generations count from 0, as `show` lists them
                 reporter.note(
                     f"merge after generation {report.generation}: {report.rule_count} → "
-                    f"{report.merged_to} rules", event="merge", generation=report.generation,
-                    rules_before=report.rule_count, rules_after=report.merged_to,
-                )  # fmt: skip
+                    f"{report.merged_to} rules",
+                    event="merge",
+                    generation=report.generation,
+                    rules_before=report.rule_count,
+                    rules_after=report.merged_to,
+                )
             reporter.update(
-                done, mean=report.fitness_mean, max=report.fitness_max,
+                done,
+                mean=report.fitness_mean,
+                max=report.fitness_max,
                 rules=report.merged_to or report.rule_count or None,
                 steps_per_s=report.env_steps / max(report.wall_time_s, 1e-9),
-            )  # fmt: skip
+            )
             if report.nonfinite:
                 reporter.note(
                     f"generation {report.generation}: {report.nonfinite} non-finite fitness "
-                    "values, ranked last", event="nonfinite", generation=report.generation,
+                    "values, ranked last",
+                    event="nonfinite",
+                    generation=report.generation,
                     count=report.nonfinite,
-                )  # fmt: skip
+                )
 
         yield reporter, listener
 
 
 @click.command()
-@click.option(
-    "--preset", default=None, help=f"Model to run [default: demo]. {_preset_help()}"
-)  # fmt: skip
+@click.option("--preset", default=None, help=f"Model to run [default: demo]. {_preset_help()}")
 @db_option
 @seed_option
 @click.option("--generations", type=count(), help="Override the preset's count (at most 10^6).")
 @click.option("--popsize", type=count(2), help="Population size (even, at most 10^6).")
 @click.option("--episode-steps", type=count(), help="Control steps per episode (at most 10^6).")
 @click.option(
-    "--merge-at", type=MERGE_AT,
+    "--merge-at",
+    type=MERGE_AT,
     help="Counts of generations after which rules are halved, increasing, e.g. 600,800 (600: "
     "after generation 599; generations are numbered from 0); `none` for no merges [default: the "
     "preset's, less those past --generations].",
-)  # fmt: skip
+)
 @click.option("--checkpoint-every", type=count(), help="Keep a snapshot every N.")
 @name_option("Run name [default: preset, seed and time].")
 @with_settings_options
 @with_executor_options
 @with_progress_options
-def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpoint_every, name,
-        settings, config_file, workers, executor_kind, ray_address, log_format, quiet):  # fmt: skip
+def run(
+    preset,
+    db,
+    seed,
+    generations,
+    popsize,
+    episode_steps,
+    merge_at,
+    checkpoint_every,
+    name,
+    settings,
+    config_file,
+    workers,
+    executor_kind,
+    ray_address,
+    log_format,
+    quiet,
+):
     """Evolve a model from a preset (options, --set and --config override its settings).
 
     Settings come from the preset, then the --config file, then the options and --set
@@ -110,9 +137,12 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
     from antmorph.evolution import loop
 
     explicit = {
-        "generations": generations, "popsize": popsize, "episode_steps": episode_steps,
-        "merge_at": merge_at, "checkpoint_every": checkpoint_every,
-    }  # fmt: skip
+        "generations": generations,
+        "popsize": popsize,
+        "episode_steps": episode_steps,
+        "merge_at": merge_at,
+        "checkpoint_every": checkpoint_every,
+    }
     explicit = {k: v for k, v in explicit.items() if v is not None}
     warnings: list[str] = []
     config, preset, extra = run_config(
@@ -131,26 +161,36 @@ def run(preset, db, seed, generations, popsize, episode_steps, merge_at, checkpo
         started = time.perf_counter()
         ended = []  # the run as its last commit left it: its current name, had it been renamed
         run_id = loop.start(
-            store, config, seed, executor, name=extra.get("name") if name is None else name,
-            preset=preset, listener=listener, close_executor=True, ended=ended.append,
-        )  # fmt: skip
+            store,
+            config,
+            seed,
+            executor,
+            name=extra.get("name") if name is None else name,
+            preset=preset,
+            listener=listener,
+            close_executor=True,
+            ended=ended.append,
+        )
     info = ended[0]
     seconds = time.perf_counter() - started
     reporter.summary(
         f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: "
         f"{command('evaluate', run_id)}",
-        run_id=run_id, name=info.name, seconds=round(seconds, 1),
-    )  # fmt: skip
+        run_id=run_id,
+        name=info.name,
+        seconds=round(seconds, 1),
+    )
 
 
 @click.command()
 @click.argument("run_ref", metavar="RUN")
 @db_option
 @click.option(
-    "--force", is_flag=True,
+    "--force",
+    is_flag=True,
     help="Resume a run held by a process on another host that you know is dead, before its "
     "heartbeat goes stale (a process on this host is checked, and never overridden).",
-)  # fmt: skip
+)
 @with_executor_options
 @with_progress_options
 def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, quiet):
@@ -176,31 +216,54 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):
             loop.resume(
-                store, info.id, executor, listener=listener, force=force, warn=reporter.warn,
-                close_executor=True, ended=ended.append,
-            )  # fmt: skip
+                store,
+                info.id,
+                executor,
+                listener=listener,
+                force=force,
+                warn=reporter.warn,
+                close_executor=True,
+                ended=ended.append,
+            )
     info = ended[0]
     reporter.summary(
         f"run {info.id} ({info.name}) finished; next: {command('evaluate', info.id)}",
-        run_id=info.id, name=info.name,
-    )  # fmt: skip
+        run_id=info.id,
+        name=info.name,
+    )
 
 
 @click.command()
-@click.option("--from-merge", "event_id", type=Integer(1, 2**63 - 1), required=True,
-              help="Merge event id (antmorph show RUN lists them).")  # fmt: skip
+@click.option(
+    "--from-merge",
+    "event_id",
+    type=Integer(1, 2**63 - 1),
+    required=True,
+    help="Merge event id (antmorph show RUN lists them).",
+)
 @db_option
 @click.option("--generations", type=count(), help="Total [default: the parent's].")
 @click.option(
-    "--merge-at", type=MERGE_AT,
+    "--merge-at",
+    type=MERGE_AT,
     help="Further merges, counts of generations as for run --merge-at, e.g. 1200,1400 (after "
     "generations 1199 and 1399) [default: none].",
-)  # fmt: skip
+)
 @name_option("Run name [default: parent name and rule count].")
 @with_executor_options
 @with_progress_options
-def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ray_address,
-           log_format, quiet):  # fmt: skip
+def branch(
+    event_id,
+    db,
+    generations,
+    merge_at,
+    name,
+    workers,
+    executor_kind,
+    ray_address,
+    log_format,
+    quiet,
+):
     """Continue the rule set of a merge event as its own run (the paper's reduced models)."""
     from antmorph.evolution import loop
 
@@ -211,30 +274,41 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
         label = f"branch {point.event.rules_after} rules"
         with (
             _progress(total, point.event.generation + 1, label, log_format, quiet) as (
-                reporter, listener),
+                reporter,
+                listener,
+            ),
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
-        ):  # fmt: skip
+        ):
             ended = []  # the run as its last commit left it (its name now)
             run_id = loop.branch(
-                store, event_id, executor, generations=generations,
-                merge_at=merge_at or (), name=name, listener=listener, close_executor=True,
+                store,
+                event_id,
+                executor,
+                generations=generations,
+                merge_at=merge_at or (),
+                name=name,
+                listener=listener,
+                close_executor=True,
                 ended=ended.append,
-            )  # fmt: skip
+            )
     reporter.summary(
         f"branch run {run_id} ({ended[0].name}) from merge event {event_id} finished; next: "
         f"{command('evaluate', run_id)}",
-        run_id=run_id, name=ended[0].name, merge_event=event_id,
-    )  # fmt: skip
+        run_id=run_id,
+        name=ended[0].name,
+        merge_event=event_id,
+    )
 
 
 @click.command()
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
 @protocol_option(
-    None, "Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
+    None,
+    "Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
     "1,000 steps), quick (× 10 episodes), one stored before, or a NEW name for the protocol "
     "that --morphologies/--episodes/--episode-steps define.",
-)  # fmt: skip
+)
 @click.option("--episodes", type=count(), help="Episodes per body [paper: 100].")
 @click.option(
     "--morphologies",
@@ -243,16 +317,30 @@ def branch(event_id, db, generations, merge_at, name, workers, executor_kind, ra
 )
 @click.option("--episode-steps", type=count(), help="Steps per episode [paper: 1000].")
 @click.option(
-    "--generation", type=count(0),
+    "--generation",
+    type=count(0),
     help="Score the ES mean of a kept checkpoint of this generation, numbered from 0 as every "
     "command prints it (`antmorph show RUN` lists the kept ones) [default: the last; a run "
     "still training needs it].",
-)  # fmt: skip
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @with_executor_options
 @with_progress_options
-def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, generation, as_json,
-             workers, executor_kind, ray_address, log_format, quiet):  # fmt: skip
+def evaluate(
+    run_refs,
+    db,
+    protocol,
+    episodes,
+    morphologies,
+    episode_steps,
+    generation,
+    as_json,
+    workers,
+    executor_kind,
+    ray_address,
+    log_format,
+    quiet,
+):
     """Score each RUN's ES mean under an evaluation protocol; stored as it goes.
 
     The standard body is scored by the training reward, every other body by distance walked.
@@ -282,7 +370,9 @@ def evaluate(run_refs, db, protocol, episodes, morphologies, episode_steps, gene
             scored_checkpoint(store, info, generation)
         for info in infos:
             with _episode_progress(f"evaluate {info.name}", log_format, quiet) as (
-                progress, reporter):  # fmt: skip
+                progress,
+                reporter,
+            ):
                 if is_training(info):
                     reporter.warn(
                         f"run {info.id} ({info.name}) is still training: scoring the ES mean "
@@ -307,9 +397,15 @@ def _episode_progress(label: str, log_format: str, quiet: bool):
     """Episodes stored / needed, episodes/s and ETA after every commit: a bar on a terminal,
     a line at most every 10 s in a log (the last always), or JSON lines."""
     with progress_reporter(
-        0, 0, label, fields=EVALUATE_FIELDS, unit="episode", log_format=log_format,
-        quiet=quiet, every_s=10.0,
-    ) as reporter:  # fmt: skip
+        0,
+        0,
+        label,
+        fields=EVALUATE_FIELDS,
+        unit="episode",
+        log_format=log_format,
+        quiet=quiet,
+        every_s=10.0,
+    ) as reporter:
         first: list[tuple[float, int]] = []
 
         def update(done: int, total: int) -> None:

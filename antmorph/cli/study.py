@@ -59,47 +59,95 @@ def study() -> None:
 @study.command()
 @click.argument("name")
 @db_option
-@click.option("--scale", "scale_name", default="paper", show_default=True,
-              type=click.Choice(["paper", "medium", "quick"]),
-              help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
-              "seeds, protocol paper (at most 1,800 core-hours here). medium: 320 generations of "
-              "64 × 500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores, "
-              "at most 14 h by `study plan`): the "
-              "ant stands and starts to move; enough runs for the robustness tests, not the "
-              "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
-              "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
-              "3 episodes × 400 steps), about an hour on 2 cores (69.9 min measured; `study "
-              "plan`: about 68 min): the whole pipeline and the "
-              "first phase of learning (standing), not walking, so not the paper's "
-              "findings.")  # fmt: skip
-@click.option("--seeds", default=None,
-              help="A count (5: seeds 0-4) or a comma list (0,1,2) [default: the scale's].")
-@click.option("--models", default=None,
-              help="Comma list of presets [paper, medium: Table 1's eight; quick: static,abcd,"
-              "evolve-merge]; a model that merges also gets branches from its first merges.")
-@protocol_option(None, "Evaluation protocol [default: the scale's]: paper, quick, study-quick, "
-                 "one stored before, or a NEW name for what --morphologies/--episodes/"
-                 "--episode-steps define.")  # fmt: skip
+@click.option(
+    "--scale",
+    "scale_name",
+    default="paper",
+    show_default=True,
+    type=click.Choice(["paper", "medium", "quick"]),
+    help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
+    "seeds, protocol paper (at most 1,800 core-hours here). medium: 320 generations of "
+    "64 × 500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores, "
+    "at most 14 h by `study plan`): the "
+    "ant stands and starts to move; enough runs for the robustness tests, not the "
+    "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
+    "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
+    "3 episodes × 400 steps), about an hour on 2 cores (69.9 min measured; `study "
+    "plan`: about 68 min): the whole pipeline and the "
+    "first phase of learning (standing), not walking, so not the paper's "
+    "findings.",
+)
+@click.option(
+    "--seeds",
+    default=None,
+    help="A count (5: seeds 0-4) or a comma list (0,1,2) [default: the scale's].",
+)
+@click.option(
+    "--models",
+    default=None,
+    help="Comma list of presets [paper, medium: Table 1's eight; quick: static,abcd,"
+    "evolve-merge]; a model that merges also gets branches from its first merges.",
+)
+@protocol_option(
+    None,
+    "Evaluation protocol [default: the scale's]: paper, quick, study-quick, "
+    "one stored before, or a NEW name for what --morphologies/--episodes/"
+    "--episode-steps define.",
+)
 @click.option("--morphologies", help="Bodies of a new protocol (as `antmorph evaluate`).")
 @click.option("--episodes", type=count(), help="Episodes per body of a new protocol.")
-@click.option("--episode-steps", "eval_steps", type=count(),
-              help="Steps per episode of a new protocol.")  # fmt: skip
-@click.option("--set", "settings", multiple=True, metavar="NAME=VALUE",
-              help="A setting of every run, over the scale's (repeatable): --set popsize=8.")
-@click.option("--merge-at", type=MERGE_AT,
-              help="Merge schedule of the models that merge [default: the paper's, scaled].")
-@click.option("--branches", type=Integer(0, 1000), default=None,
-              help="Branch from this many of a merging run's first merges (never its last; more "
-              "than there are is refused) [default: 4, or all but the last merge where there "
-              "are fewer].")  # fmt: skip
-@click.option("--report-dir", type=click.Path(file_okay=False),
-              help="Where the final report task writes Table 1 and the figures [default: "
-              "./NAME-report, made absolute now].")  # fmt: skip
-@click.option("--figures/--no-figures", default=True, show_default=True,
-              help="Whether the report task draws the `report --plots` figures (they render "
-              "episodes offscreen: a machine without EGL or OSMesa needs --no-figures).")
-def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes, eval_steps,
-           settings, merge_at, branches, report_dir, figures):  # fmt: skip
+@click.option(
+    "--episode-steps", "eval_steps", type=count(), help="Steps per episode of a new protocol."
+)
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="A setting of every run, over the scale's (repeatable): --set popsize=8.",
+)
+@click.option(
+    "--merge-at",
+    type=MERGE_AT,
+    help="Merge schedule of the models that merge [default: the paper's, scaled].",
+)
+@click.option(
+    "--branches",
+    type=Integer(0, 1000),
+    default=None,
+    help="Branch from this many of a merging run's first merges (never its last; more "
+    "than there are is refused) [default: 4, or all but the last merge where there "
+    "are fewer].",
+)
+@click.option(
+    "--report-dir",
+    type=click.Path(file_okay=False),
+    help="Where the final report task writes Table 1 and the figures [default: "
+    "./NAME-report, made absolute now].",
+)
+@click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Whether the report task draws the `report --plots` figures (they render "
+    "episodes offscreen: a machine without EGL or OSMesa needs --no-figures).",
+)
+def create(
+    name,
+    db,
+    scale_name,
+    seeds,
+    models,
+    protocol,
+    morphologies,
+    episodes,
+    eval_steps,
+    settings,
+    merge_at,
+    branches,
+    report_dir,
+    figures,
+):
     """Store study NAME: every run, branch, evaluation and the report, with dependencies.
 
     Creating the same study again changes nothing; another plan under an existing name is
@@ -117,11 +165,21 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
     with _maybe_store(db) as store:
         chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
     out = str(Path(f"{name}-report" if report_dir is None else report_dir).resolve())
-    plan = build_plan(name, scale, seeds=seed_list, models=model_list, protocol=chosen,
-                      overrides=overrides, merge_at=merge_at, branches=branches,
-                      report_dir=out, figures=figures)  # fmt: skip
-    _check_report_dir(Path(out), "--report-dir" if report_dir is not None else
-                      "the report directory")  # fmt: skip
+    plan = build_plan(
+        name,
+        scale,
+        seeds=seed_list,
+        models=model_list,
+        protocol=chosen,
+        overrides=overrides,
+        merge_at=merge_at,
+        branches=branches,
+        report_dir=out,
+        figures=figures,
+    )
+    _check_report_dir(
+        Path(out), "--report-dir" if report_dir is not None else "the report directory"
+    )
     with open_store(db, create=True) as store, StudyStore(store.url) as studies:
         if name in studies.names() and studies.get(name).plan_hash == plan.hash:
             created = False
@@ -137,21 +195,32 @@ def create(name, db, scale_name, seeds, models, protocol, morphologies, episodes
         f"study {name} {verb} {plural(len(plan.tasks), 'task')} ({plural(runs, 'run')}, "
         f"{plural(branched, 'branch')}, {plural(runs + branched, 'evaluation')} under protocol "
         f"{chosen.name}, 1 report into {out}); next: {command('study', 'plan', name)}, then "
-        f"{command('study', 'run', name)}", err=True,
-    )  # fmt: skip
+        f"{command('study', 'run', name)}",
+        err=True,
+    )
 
 
 @study.command(name="plan")
 @click.argument("name")
 @db_option
-@click.option("--cores", default=None,
-              help="Comma list of core counts to give wall times for [default: this machine's, "
-              "64, 512].")  # fmt: skip
-@click.option("--measure", is_flag=True,
-              help="Measure this machine's throughput again (otherwise the stored measurement, "
-              "made the first time).")  # fmt: skip
-@click.option("--measure-seconds", type=Number(0.1, 3600.0), default=3.0,
-              show_default=True, help="Seconds of episodes per network when measuring.")
+@click.option(
+    "--cores",
+    default=None,
+    help="Comma list of core counts to give wall times for [default: this machine's, 64, 512].",
+)
+@click.option(
+    "--measure",
+    is_flag=True,
+    help="Measure this machine's throughput again (otherwise the stored measurement, "
+    "made the first time).",
+)
+@click.option(
+    "--measure-seconds",
+    type=Number(0.1, 3600.0),
+    default=3.0,
+    show_default=True,
+    help="Seconds of episodes per network when measuring.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the estimate as JSON.")
 def plan_command(name, db, cores, measure, measure_seconds, as_json):
     """Estimate study NAME's cost: env steps, core-hours, wall time on N cores.
@@ -172,13 +241,23 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     elsewhere = other_machine(throughput)
     result = estimate(info, throughput, counts)
     if as_json:
-        click.echo(json.dumps({
-            "study": name, "steps": result.steps, "total_steps": result.total_steps,
-            "core_hours": result.core_hours, "update_hours": result.update_hours,
-            "merge_hours": result.merge_hours, "critical_path_hours": result.critical_path_hours,
-            "wall_hours": {str(n): h for n, h in result.wall_hours.items()},
-            "throughput": throughput, "measured_elsewhere": elsewhere,
-        }, indent=1))  # fmt: skip
+        click.echo(
+            json.dumps(
+                {
+                    "study": name,
+                    "steps": result.steps,
+                    "total_steps": result.total_steps,
+                    "core_hours": result.core_hours,
+                    "update_hours": result.update_hours,
+                    "merge_hours": result.merge_hours,
+                    "critical_path_hours": result.critical_path_hours,
+                    "wall_hours": {str(n): h for n, h in result.wall_hours.items()},
+                    "throughput": throughput,
+                    "measured_elsewhere": elsewhere,
+                },
+                indent=1,
+            )
+        )
         return
     out = Console(highlight=False)
     table = Table(title=f"study {name}: cost at most (episodes that end early cost less)")
@@ -192,15 +271,20 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     for line in _measurement_lines(throughput):
         out.print(line, markup=False)
     if elsewhere:
-        out.print(f"note: that is another machine ({elsewhere}); "
-                  f"`{command('study', 'plan', name, '--measure')}` measures this one (`study "
-                  "run` does so itself)", markup=False)  # fmt: skip
-    out.print(f"core-hours: {result.core_hours:,.1f} (of which ES updates "
-              f"{_hours(result.update_hours)}, merges {_hours(result.merge_hours)}); critical "
-              "path (unlimited cores: one episode and one ES update per generation, and the "
-              f"merges; the store's commits and the report's figures left out): "
-              f"{_hours(result.critical_path_hours)}",
-              markup=False)  # fmt: skip
+        out.print(
+            f"note: that is another machine ({elsewhere}); "
+            f"`{command('study', 'plan', name, '--measure')}` measures this one (`study "
+            "run` does so itself)",
+            markup=False,
+        )
+    out.print(
+        f"core-hours: {result.core_hours:,.1f} (of which ES updates "
+        f"{_hours(result.update_hours)}, merges {_hours(result.merge_hours)}); critical "
+        "path (unlimited cores: one episode and one ES update per generation, and the "
+        f"merges; the store's commits and the report's figures left out): "
+        f"{_hours(result.critical_path_hours)}",
+        markup=False,
+    )
     for n, hours in result.wall_hours.items():
         out.print(f"wall time on {plural(n, 'core')}: {_hours(hours)}", markup=False)
 
@@ -220,10 +304,13 @@ def _plan_note(studies, info, note) -> None:
     done = frozenset(t.key for t in info.tasks if t.state == "DONE")
     cores = available_cores()
     left = estimate(info, throughput, [cores], done)
-    note(f"study plan's estimate for the {plural(len(info.tasks) - len(done), 'task')} left: at "
-         f"most {_hours(left.wall_hours[cores])} on {plural(cores, 'core')} (its steps are upper "
-         "bounds)",
-         event="estimate", hours=round(left.wall_hours[cores], 4))  # fmt: skip
+    note(
+        f"study plan's estimate for the {plural(len(info.tasks) - len(done), 'task')} left: at "
+        f"most {_hours(left.wall_hours[cores])} on {plural(cores, 'core')} (its steps are upper "
+        "bounds)",
+        event="estimate",
+        hours=round(left.wall_hours[cores], 4),
+    )
 
 
 def _measured(studies, info, seconds: float, *, again: bool = False, note=None) -> dict:
@@ -236,13 +323,17 @@ def _measured(studies, info, seconds: float, *, again: bool = False, note=None) 
     elsewhere = None if stored is None else other_machine(stored)
     if stored is None or again or (note is not None and elsewhere):
         if stored is not None and not again:
-            note(f"the study's throughput was {provenance(stored)}, on another machine "
-                 f"({elsewhere}): measuring this one")  # fmt: skip
+            note(
+                f"the study's throughput was {provenance(stored)}, on another machine "
+                f"({elsewhere}): measuring this one"
+            )
         throughput = measure(info, seconds)
     elif missing(info, stored) and not elsewhere:
         if note is not None:
-            note("the study's stored measurement lacks ES updates or merges this plan needs "
-                 "(made by an older antmorph): measuring them")  # fmt: skip
+            note(
+                "the study's stored measurement lacks ES updates or merges this plan needs "
+                "(made by an older antmorph): measuring them"
+            )
         throughput = measure(info, seconds, known=stored)
     else:
         return stored
@@ -258,11 +349,17 @@ def _measurement_lines(throughput: dict) -> list[str]:
     tells = [(k.split("x"), v) for k, v in throughput.get("tell_s", {}).items()]
     merges = [(k.split("x"), v) for k, v in throughput.get("merge_s", {}).items()]
     if tells:
-        lines.append("ES update per generation (the master): " + ", ".join(
-            f"pop {int(p)} x {int(n):,} parameters {_seconds(v)}" for (p, n), v in tells))
+        lines.append(
+            "ES update per generation (the master): "
+            + ", ".join(
+                f"pop {int(p)} x {int(n):,} parameters {_seconds(v)}" for (p, n), v in tells
+            )
+        )
     if merges:
-        lines.append("K-Means per merge (one thread): " + ", ".join(
-            f"{int(r):,} rules {_seconds(v)}" for (r, _), v in merges))
+        lines.append(
+            "K-Means per merge (one thread): "
+            + ", ".join(f"{int(r):,} rules {_seconds(v)}" for (r, _), v in merges)
+        )
     return lines
 
 
@@ -285,18 +382,25 @@ def show(name, db, as_json):
         runs = {s.run.name: s for s in store.list_runs()}
     tasks = [_task_json(task, runs) for task in info.tasks]
     if as_json:
-        click.echo(json.dumps({"study": name, "settings": info.settings, "counts": info.counts(),
-                               "tasks": tasks}, indent=1))  # fmt: skip
+        click.echo(
+            json.dumps(
+                {"study": name, "settings": info.settings, "counts": info.counts(), "tasks": tasks},
+                indent=1,
+            )
+        )
         return
-    table = Table(title=f"study {name} ({info.settings['scale']} scale, protocol "
-                  f"{info.settings['protocol']}): " + ", ".join(
-                      f"{n} {s}" for s, n in info.counts().items() if n))  # fmt: skip
+    table = Table(
+        title=f"study {name} ({info.settings['scale']} scale, protocol "
+        f"{info.settings['protocol']}): "
+        + ", ".join(f"{n} {s}" for s, n in info.counts().items() if n)
+    )
     for column in ("task", "state", "progress", "run", "holder"):
         table.add_column(column)
     for task in tasks:
         state = task["state"] + (" (stale)" if task["stale"] else "")
-        table.add_row(task["key"], state, task["progress"], task["run"] or "-",
-                      task["holder"] or "-")  # fmt: skip
+        table.add_row(
+            task["key"], state, task["progress"], task["run"] or "-", task["holder"] or "-"
+        )
     Console(highlight=False).print(table)
     for task in info.tasks:
         if task.error:
@@ -316,24 +420,36 @@ def list_command(db):
         table.add_column(column)
     for info in infos:
         counts, s = info.counts(), info.settings
-        table.add_row(info.name, s["scale"], ",".join(map(str, s["seeds"])), ",".join(s["models"]),
-                      s["protocol"], f"{counts['DONE']}/{len(info.tasks)}")  # fmt: skip
+        table.add_row(
+            info.name,
+            s["scale"],
+            ",".join(map(str, s["seeds"])),
+            ",".join(s["models"]),
+            s["protocol"],
+            f"{counts['DONE']}/{len(info.tasks)}",
+        )
     Console(highlight=False).print(table)
 
 
 @study.command(name="run")
 @click.argument("name")
 @db_option
-@click.option("--concurrent-runs", "concurrent", type=Integer(1, 1000), default=1,
-              show_default=True,
-              help="Tasks at once in this process. On Ray they share the cluster's actors, so "
-              "one run's ES update overlaps the others' rollouts (4 or more on a cluster); on "
-              "the pool each gets its own --workers processes.")  # fmt: skip
+@click.option(
+    "--concurrent-runs",
+    "concurrent",
+    type=Integer(1, 1000),
+    default=1,
+    show_default=True,
+    help="Tasks at once in this process. On Ray they share the cluster's actors, so "
+    "one run's ES update overlaps the others' rollouts (4 or more on a cluster); on "
+    "the pool each gets its own --workers processes.",
+)
 @click.option("--retry-failed", is_flag=True, help="Run FAILED tasks again.")
 @with_executor_options
 @with_progress_options
-def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_address,
-                log_format, quiet):  # fmt: skip
+def run_command(
+    name, db, concurrent, retry_failed, workers, executor_kind, ray_address, log_format, quiet
+):
     """Execute study NAME's ready tasks until it is done, then write its report.
 
     Idempotent and resumable: SIGKILL it at any moment and run it again (here or on another
@@ -354,42 +470,66 @@ def run_command(name, db, concurrent, retry_failed, workers, executor_kind, ray_
             studies.retry_failed(name)
         url, total = store.url, len(info.tasks)
         started = time.perf_counter()
-        with progress_reporter(total, info.counts()["DONE"], f"study {name}",
-                               fields=STUDY_FIELDS, unit="task", log_format=log_format,
-                               quiet=quiet, every_s=10.0) as reporter:  # fmt: skip
+        with progress_reporter(
+            total,
+            info.counts()["DONE"],
+            f"study {name}",
+            fields=STUDY_FIELDS,
+            unit="task",
+            log_format=log_format,
+            quiet=quiet,
+            every_s=10.0,
+        ) as reporter:
             _plan_note(studies, info, reporter.note)
             events, tick = _events(reporter, info)
-            with (_Executors(executor_kind, workers, ray_address, concurrent, reporter.warn)
-                  as pick, _ticking(events, tick)):  # fmt: skip
+            with (
+                _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick,
+                _ticking(events, tick),
+            ):
                 runner = StudyRunner(url, name, pick, concurrent=concurrent, events=events)
                 outcome = runner.run()
             final = studies.get(name)
     seconds = time.perf_counter() - started
     counts = final.counts()
     if outcome.interrupted:
-        reporter.summary(f"interrupted: {counts['DONE']}/{total} tasks done; continue with "
-                         f"`{command('study', 'run', name)}`", event="interrupted")  # fmt: skip
+        reporter.summary(
+            f"interrupted: {counts['DONE']}/{total} tasks done; continue with "
+            f"`{command('study', 'run', name)}`",
+            event="interrupted",
+        )
         raise SystemExit(130)
     if counts["FAILED"]:
         first = outcome.failed[0] if outcome.failed else f"see {command('study', 'show', name)}"
         again = command("study", "run", name, "--retry-failed")
-        raise ValueError(f"study {name}: {plural(counts['FAILED'], 'task')} failed ({first}); "
-                         f"fix, then `{again}`")  # fmt: skip
+        raise ValueError(
+            f"study {name}: {plural(counts['FAILED'], 'task')} failed ({first}); "
+            f"fix, then `{again}`"
+        )
     if final.done:
         out = final.settings.get("report_dir")
-        reporter.summary(f"study {name} done: {plural(total, 'task')} in {seconds:.0f} s here; "
-                         f"report in {out}", study=name, seconds=round(seconds, 1))  # fmt: skip
+        reporter.summary(
+            f"study {name} done: {plural(total, 'task')} in {seconds:.0f} s here; report in {out}",
+            study=name,
+            seconds=round(seconds, 1),
+        )
     else:
-        reporter.summary(f"study {name}: {counts['DONE']}/{total} tasks done; the rest are "
-                         "held by other processes", study=name)  # fmt: skip
+        reporter.summary(
+            f"study {name}: {counts['DONE']}/{total} tasks done; the rest are "
+            "held by other processes",
+            study=name,
+        )
 
 
 @study.command()
 @click.argument("name")
 @db_option
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Directory for Table 1 (table1.txt, report.json) and figures/ [default: the "
-              "study's report directory]; also becomes the study's report directory.")  # fmt: skip
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Directory for Table 1 (table1.txt, report.json) and figures/ [default: the "
+    "study's report directory]; also becomes the study's report directory.",
+)
 def report(name, db, out):
     """Write study NAME's report now (Table 1 and the `report --plots` figures), done or not:
     a model appears once its runs are finished and evaluated."""
@@ -403,8 +543,7 @@ def report(name, db, out):
         info = studies.get(name)
         report_task = next(t for t in info.tasks if t.kind == "report")
         target = str(Path(out).resolve()) if out is not None else info.settings["report_dir"]
-        directory = write_report(store, info, target,
-                                 figures=task_spec(report_task).figures)  # fmt: skip
+        directory = write_report(store, info, target, figures=task_spec(report_task).figures)
         if out is not None:  # only a report written moves the study's report directory
             studies.set_report_dir(name, target)
     click.echo((directory / "table1.txt").read_text(), nl=False)
@@ -424,8 +563,10 @@ def _seeds(text: str | None, default: int) -> list[int]:
     values = _int_list(text, "--seeds")
     if len(values) == 1 and "," not in text:
         if not 1 <= values[0] <= MAX_SEEDS:
-            raise ValueError(f"--seeds {shown(text)}: a study has 1 … {MAX_SEEDS:,} seeds (a "
-                             "count such as 5, or a list such as 0,1,2)")  # fmt: skip
+            raise ValueError(
+                f"--seeds {shown(text)}: a study has 1 … {MAX_SEEDS:,} seeds (a "
+                "count such as 5, or a list such as 0,1,2)"
+            )
         return list(range(values[0]))
     return values
 
@@ -435,8 +576,9 @@ def _int_list(text: str, option: str, low: int = 0) -> list[int]:
     try:
         values = [parse_int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise ValueError(f"{option} takes a count or a comma list of integers (digits 0-9), "
-                         f"got {shown(text)}") from None  # fmt: skip
+        raise ValueError(
+            f"{option} takes a count or a comma list of integers (digits 0-9), got {shown(text)}"
+        ) from None
     if not values or any(v < low for v in values):
         words = "non-negative integers" if low == 0 else f"integers of at least {low}"
         raise ValueError(f"{option} takes {words}, got {shown(text)}")
@@ -450,12 +592,10 @@ def _check_report_dir(directory: Path, what: str) -> None:
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a "
-                         "directory")  # fmt: skip
+        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
         verb = "written" if existing == directory else "created"
-        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable "
-                         "here")  # fmt: skip
+        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
 
 
 def _models(text: str | None, default) -> list[str]:
@@ -531,11 +671,18 @@ def _task_json(task, runs) -> dict:
     elif trains:
         progress = f"0/{spec.generations} generations"
     return {
-        "key": task.key, "kind": task.kind, "state": task.state, "stale": task.stale,
-        "run": run_name if summary is not None else None, "progress": progress,
-        "holder": task.holder, "attempts": task.attempts, "depends": list(task.depends),
-        "cost_steps": task.cost_steps, "error": task.error,
-    }  # fmt: skip
+        "key": task.key,
+        "kind": task.kind,
+        "state": task.state,
+        "stale": task.stale,
+        "run": run_name if summary is not None else None,
+        "progress": progress,
+        "holder": task.holder,
+        "attempts": task.attempts,
+        "depends": list(task.depends),
+        "cost_steps": task.cost_steps,
+        "error": task.error,
+    }
 
 
 def _hours(hours: float) -> str:
@@ -555,8 +702,7 @@ def _events(reporter, info, clock=time.monotonic):
     from antmorph.study.runner import Events
     from antmorph.study.specs import task_spec
 
-    state = {"done": reporter.completed, "running": 0, "where": {}, "began": {},
-             "updated": clock()}  # fmt: skip
+    state = {"done": reporter.completed, "running": 0, "where": {}, "began": {}, "updated": clock()}
     progress = StudyProgress(info.tasks, clock())
 
     def started(task):
@@ -575,8 +721,12 @@ def _events(reporter, info, clock=time.monotonic):
         progress.finished(task.key, clock())
         ended(task)
         state["done"] += 1
-        reporter.note(f"done {task.key} in {seconds:.0f} s", event="task_done", task=task.key,
-                      seconds=round(seconds, 1))  # fmt: skip
+        reporter.note(
+            f"done {task.key} in {seconds:.0f} s",
+            event="task_done",
+            task=task.key,
+            seconds=round(seconds, 1),
+        )
         _update()
 
     def failed(task, message):
@@ -588,14 +738,17 @@ def _events(reporter, info, clock=time.monotonic):
     def generation(task, report):
         now = clock()
         start = task_spec(task).start_generation if task.kind == "branch" else 0  # a run: 0
-        progress.generation(task.key, start, report.generation,
-                            report.total, report.env_steps, now)  # fmt: skip
+        progress.generation(task.key, start, report.generation, report.total, report.env_steps, now)
         where = f"{task.key} {report.generation + 1}/{report.total} generations"
         if state["where"].get(task.key, "").endswith(" started"):
             seconds = now - state["began"].get(task.key, now)
-            reporter.note(f"{where} (its first generation here, {seconds:.0f} s after it started)",
-                          event="task_progress", task=task.key, done=report.generation + 1,
-                          total=report.total)  # fmt: skip
+            reporter.note(
+                f"{where} (its first generation here, {seconds:.0f} s after it started)",
+                event="task_progress",
+                task=task.key,
+                done=report.generation + 1,
+                total=report.total,
+            )
         state["where"][task.key] = where
         _update()
 
@@ -608,16 +761,26 @@ def _events(reporter, info, clock=time.monotonic):
         where = list(state["where"].values())
         here = None if not where else where[0] + (f" (+{len(where) - 1} more)" if where[1:] else "")
         state["updated"] = clock()
-        reporter.update(state["done"], running=state["running"], current=here,
-                        steps_per_s=progress.steps_per_s,
-                        remaining_s=progress.remaining_s)  # fmt: skip
+        reporter.update(
+            state["done"],
+            running=state["running"],
+            current=here,
+            steps_per_s=progress.steps_per_s,
+            remaining_s=progress.remaining_s,
+        )
 
     def tick():
         if clock() - state["updated"] >= TICK_S:
             _update()
 
-    events = Events(started=started, finished=finished, failed=failed, generation=generation,
-                    episodes=episodes, warn=reporter.warn)  # fmt: skip
+    events = Events(
+        started=started,
+        finished=finished,
+        failed=failed,
+        generation=generation,
+        episodes=episodes,
+        warn=reporter.warn,
+    )
     return events, tick
 
 
@@ -657,8 +820,9 @@ class _Executors:
         key = 0 if self.kind == "ray" else slot
         with self._lock:
             if key not in self.made:
-                self.made[key] = make_executor(self.kind, self.workers, self.address,
-                                               warn=self.warn)  # fmt: skip
+                self.made[key] = make_executor(
+                    self.kind, self.workers, self.address, warn=self.warn
+                )
             return self.made[key]
 
     def __exit__(self, *exc) -> None:

@@ -34,31 +34,54 @@ DEFAULT_EPISODES = 5
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
 @click.option(
-    "--generations", "generation_count", type=count(0),
-    default=DEFAULT_GENERATIONS, show_default=True,
+    "--generations",
+    "generation_count",
+    type=count(0),
+    default=DEFAULT_GENERATIONS,
+    show_default=True,
     help="Training generations to replay per run, spread over the run (each from the kept "
     "checkpoint before it; 0: none). Every merge is replayed.",
-)  # fmt: skip
+)
 @click.option(
-    "--episodes", "episode_count", type=count(0), default=DEFAULT_EPISODES,
+    "--episodes",
+    "episode_count",
+    type=count(0),
+    default=DEFAULT_EPISODES,
     show_default=True,
     help="Stored evaluation episodes to replay per run, spread across bodies (0: none).",
-)  # fmt: skip
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the checks and verdict as JSON.")
 @click.option(
-    "--force-port-version", type=count(), default=None, hidden=True,
+    "--force-port-version",
+    type=count(),
+    default=None,
+    hidden=True,
     help="Replay on this port version instead of the run's (docs/reproducibility.md).",
-)  # fmt: skip
+)
 @click.option(
-    "--force-training-protocol", default=None, hidden=True,
+    "--force-training-protocol",
+    default=None,
+    hidden=True,
     help="Replay training under this protocol instead of the run's (docs/reproducibility.md).",
-)  # fmt: skip
+)
 @with_executor_options
 @with_progress_options
 @click.pass_context
-def verify(ctx, run_refs, db, generation_count, episode_count, as_json, force_port_version,
-           force_training_protocol, workers, executor_kind, ray_address, log_format,
-           quiet):  # fmt: skip
+def verify(
+    ctx,
+    run_refs,
+    db,
+    generation_count,
+    episode_count,
+    as_json,
+    force_port_version,
+    force_training_protocol,
+    workers,
+    executor_kind,
+    ray_address,
+    log_format,
+    quiet,
+):
     """Replay what RUN... stored on this install and compare it bit for bit.
 
     Training generations (from the kept checkpoint before each: every fitness, the env-step
@@ -73,10 +96,15 @@ def verify(ctx, run_refs, db, generation_count, episode_count, as_json, force_po
     with open_store(_read_only(db)) as store, store.reading():
         ids = list(dict.fromkeys(store.get_run(_ref(ref)).id for ref in run_refs))
         plans = [
-            plan_run(store, run_id, generations=generation_count, episodes=episode_count,
-                     overrides=overrides)
+            plan_run(
+                store,
+                run_id,
+                generations=generation_count,
+                episodes=episode_count,
+                overrides=overrides,
+            )
             for run_id in ids
-        ]  # fmt: skip
+        ]
     results = []
     with make_executor(executor_kind, workers, ray_address) as executor:
         for plan in plans:
@@ -156,10 +184,15 @@ def _provenance_lines(result) -> list[str]:
     lines.append(_row("provenance", "this install", result.here.describe()))
     found = [(session, diffs) for session, diffs in result.session_differences() if diffs]
     if not found:
-        unrecorded = sorted(
-            set.intersection(*(set(Environment.of(s.provenance).unrecorded())
-                               for s in result.sessions))
-        ) if result.sessions else []  # fmt: skip
+        unrecorded = (
+            sorted(
+                set.intersection(
+                    *(set(Environment.of(s.provenance).unrecorded()) for s in result.sessions)
+                )
+            )
+            if result.sessions
+            else []
+        )
         tail = f" (not recorded, so not compared: {', '.join(unrecorded)})" if unrecorded else ""
         lines.append(_row("provenance", "", f"this install has what every session recorded{tail}"))
     for session, diffs in found:

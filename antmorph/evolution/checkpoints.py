@@ -123,5 +123,4 @@ def _numbering_hint(store: RunStore, run_id: int, generation: int) -> str:
     curves = store.generations(run_id)
     if not curves.generation.size or generation <= int(curves.generation[-1]):
         return ""
-    return (f" (generations are numbered from 0: this run's last is "
-            f"{int(curves.generation[-1])})")  # fmt: skip
+    return f" (generations are numbered from 0: this run's last is {int(curves.generation[-1])})"

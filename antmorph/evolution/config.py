@@ -51,12 +51,14 @@ class RunConfig:
             (self.model in KINDS, f"unknown model {shown(self.model)}"),
             *_count_checks(self),
             (not (self.model == "static" and self.merge_at), "a static network has no rules"),
-            (all(0 < g < self.generations for g in self.merge_at),
-             f"merges must fall inside the run's {plural(self.generations, 'generation')}"),
+            (
+                all(0 < g < self.generations for g in self.merge_at),
+                f"merges must fall inside the run's {plural(self.generations, 'generation')}",
+            ),
             (len(set(self.merge_at)) == len(self.merge_at), "merge generations repeat"),
             *_network_checks(self),
             *_start_checks(self),
-        ]  # fmt: skip
+        ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
@@ -123,11 +125,29 @@ ES_SETTINGS = tuple(f.name for f in dataclasses.fields(ESSettings))
 """The ES's settings, which a config keeps as one value (``config.es``) and stores flat."""
 
 STORED_ORDER = (
-    "model", "hidden", "n_rules", "input_noise", "generations", "popsize", "episode_steps",
-    "merge_at", "morphology", "sigma_init", "sigma_decay", "sigma_limit", "learning_rate",
-    "learning_rate_decay", "learning_rate_limit", "weight_decay", "init_std", "fresh_es_at_merge",
-    "checkpoint_every", "training_protocol", "port_version", "description",
-)  # fmt: skip
+    "model",
+    "hidden",
+    "n_rules",
+    "input_noise",
+    "generations",
+    "popsize",
+    "episode_steps",
+    "merge_at",
+    "morphology",
+    "sigma_init",
+    "sigma_decay",
+    "sigma_limit",
+    "learning_rate",
+    "learning_rate_decay",
+    "learning_rate_limit",
+    "weight_decay",
+    "init_std",
+    "fresh_es_at_merge",
+    "checkpoint_every",
+    "training_protocol",
+    "port_version",
+    "description",
+)
 """Every setting by its flat name, in the order of the stored JSON (the order the fields had
 when each was a field of RunConfig): what ``--set`` and ``--config`` accept."""
 
@@ -137,11 +157,14 @@ def _count_checks(config: RunConfig) -> list[tuple[bool, str]]:
     is checked by ESSettings)."""
     counts = (("generations", 1), ("episode_steps", 1), ("checkpoint_every", 1))  # popsize: es
     return [
-        (low <= value <= MAX_COUNT, f"{name.replace('_', '-')} must be {low} … {MAX_COUNT:,}, "
-         f"got {shown(value)}" + (" (too large)" if value > MAX_COUNT else ""))
+        (
+            low <= value <= MAX_COUNT,
+            f"{name.replace('_', '-')} must be {low} … {MAX_COUNT:,}, "
+            f"got {shown(value)}" + (" (too large)" if value > MAX_COUNT else ""),
+        )
         for name, low in counts
         for value in [getattr(config, name)]
-    ]  # fmt: skip
+    ]
 
 
 def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
@@ -151,13 +174,17 @@ def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
     connections = sum(a * b for a, b in zip(layers, layers[1:]))
     n_rules = config.n_rules
     return [
-        (len(hidden) <= MAX_HIDDEN_LAYERS and all(1 <= h <= MAX_HIDDEN_UNITS for h in hidden),
-         f"hidden takes at most {MAX_HIDDEN_LAYERS} layers of 1 … {MAX_HIDDEN_UNITS:,} units, "
-         f"got {shown(','.join(map(str, hidden)))}"),
-        (n_rules is None or 1 <= n_rules <= connections,
-         f"n_rules must be 1 … {connections:,} (the network's connections) or none, got "
-         f"{shown(n_rules)}"),
-    ]  # fmt: skip
+        (
+            len(hidden) <= MAX_HIDDEN_LAYERS and all(1 <= h <= MAX_HIDDEN_UNITS for h in hidden),
+            f"hidden takes at most {MAX_HIDDEN_LAYERS} layers of 1 … {MAX_HIDDEN_UNITS:,} units, "
+            f"got {shown(','.join(map(str, hidden)))}",
+        ),
+        (
+            n_rules is None or 1 <= n_rules <= connections,
+            f"n_rules must be 1 … {connections:,} (the network's connections) or none, got "
+            f"{shown(n_rules)}",
+        ),
+    ]
 
 
 def _start_checks(config: RunConfig) -> list[tuple[bool, str]]:

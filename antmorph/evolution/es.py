@@ -108,9 +108,14 @@ class ESState:
     def to_bytes(self) -> bytes:
         """A compact, deterministic encoding (header + three little-endian float64 buffers)."""
         header = self._HEADER.pack(
-            self._MAGIC, self._VERSION, self.mean.size, self.t, self.generation,
-            self.sigma, self.learning_rate,
-        )  # fmt: skip
+            self._MAGIC,
+            self._VERSION,
+            self.mean.size,
+            self.t,
+            self.generation,
+            self.sigma,
+            self.learning_rate,
+        )
         return header + b"".join(a.astype("<f8").tobytes() for a in (self.mean, self.m, self.v))
 
     @classmethod
@@ -167,21 +172,35 @@ class ESSettings:
         popsize = self.popsize
         in_range = isinstance(popsize, int) and 2 <= popsize <= MAX_COUNT
         return [
-            (in_range, f"popsize must be 2 … {MAX_COUNT:,}, got {shown(popsize)}"
-             + (" (too large)" if in_range is False and isinstance(popsize, int)
-                and popsize > MAX_COUNT else "")),
-            (not in_range or popsize % 2 == 0,
-             f"popsize must be even (mirrored pairs), got {shown(popsize)}"),
+            (
+                in_range,
+                f"popsize must be 2 … {MAX_COUNT:,}, got {shown(popsize)}"
+                + (
+                    " (too large)"
+                    if in_range is False and isinstance(popsize, int) and popsize > MAX_COUNT
+                    else ""
+                ),
+            ),
+            (
+                not in_range or popsize % 2 == 0,
+                f"popsize must be even (mirrored pairs), got {shown(popsize)}",
+            ),
             check("sigma_init", self.sigma_init > 0, "> 0"),
             check("sigma_decay", 0 < self.sigma_decay <= 1, "in (0, 1]"),
-            check("sigma_limit", 0 <= self.sigma_limit <= self.sigma_init,
-                  f"in [0, sigma_init = {self.sigma_init:g}]"),
+            check(
+                "sigma_limit",
+                0 <= self.sigma_limit <= self.sigma_init,
+                f"in [0, sigma_init = {self.sigma_init:g}]",
+            ),
             check("learning_rate", self.learning_rate > 0, "> 0"),
             check("learning_rate_decay", 0 < self.learning_rate_decay <= 1, "in (0, 1]"),
-            check("learning_rate_limit", 0 <= self.learning_rate_limit <= self.learning_rate,
-                  f"in [0, learning_rate = {self.learning_rate:g}]"),
+            check(
+                "learning_rate_limit",
+                0 <= self.learning_rate_limit <= self.learning_rate,
+                f"in [0, learning_rate = {self.learning_rate:g}]",
+            ),
             check("weight_decay", self.weight_decay >= 0, ">= 0"),
-        ]  # fmt: skip
+        ]
 
 
 @dataclass(frozen=True)

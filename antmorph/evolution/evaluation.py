@@ -100,8 +100,14 @@ class EvaluationProtocol:
     def describe(self) -> str:
         from antmorph.text import plural
 
-        return " × ".join(plural(n, noun) for n, noun in (
-            (len(self.bodies), "body"), (self.episodes, "episode"), (self.max_steps, "step")))
+        return " × ".join(
+            plural(n, noun)
+            for n, noun in (
+                (len(self.bodies), "body"),
+                (self.episodes, "episode"),
+                (self.max_steps, "step"),
+            )
+        )
 
     def is_paper_shaped(self) -> bool:
         """The standard body and all 30 novel ones: Table 1's columns can be filled."""
@@ -150,9 +156,11 @@ def resolve_protocol(
                 return candidate
         digest = hashlib.sha256(json.dumps(protocol.definition, sort_keys=True).encode())
         return EvaluationProtocol(
-            f"custom-{digest.hexdigest()[:6]}", protocol.bodies, protocol.episodes,
+            f"custom-{digest.hexdigest()[:6]}",
+            protocol.bodies,
+            protocol.episodes,
             protocol.max_steps,
-        )  # fmt: skip
+        )
     if base is not None:
         raise ValueError(
             f"evaluation protocol {name!r} is {base.describe()}; to evaluate otherwise, "
@@ -187,8 +195,9 @@ class EvaluationProblem:
         port), so that no evaluator a worker built for another run, another database or a forced
         setting can stand in for this one (a run id is only unique within one database)."""
         digest = hashlib.sha256(
-            repr((spec.kind, spec.hidden, spec.n_rules, spec.input_noise, max_steps, port_version))
-            .encode()
+            repr(
+                (spec.kind, spec.hidden, spec.n_rules, spec.input_noise, max_steps, port_version)
+            ).encode()
         )
         if spec.assignment is not None:
             digest.update(np.ascontiguousarray(spec.assignment).tobytes())
@@ -209,9 +218,14 @@ class EvaluationProblem:
                 )
             outcome = episodes[body].run(params, item.seed, training=False)
             return EvaluationEpisode(
-                body.name, body.ankles, item.episode, outcome.fitness, *outcome.terms,
-                steps=outcome.steps, task=task_for(body),
-            )  # fmt: skip
+                body.name,
+                body.ankles,
+                item.episode,
+                outcome.fitness,
+                *outcome.terms,
+                steps=outcome.steps,
+                task=task_for(body),
+            )
 
         return evaluate
 
@@ -258,8 +272,10 @@ def _stays(run: RunInfo, checkpoint: Checkpoint) -> bool:
     merge). The run's rolling latest is not: its next commit replaces it."""
     config = RunConfig.from_dict(run.config)
     done = checkpoint.generation + 1
-    return checkpoint.run_id != run.id or done % config.checkpoint_every == 0 or (
-        done in config.merge_at
+    return (
+        checkpoint.run_id != run.id
+        or done % config.checkpoint_every == 0
+        or (done in config.merge_at)
     )
 
 
@@ -351,9 +367,13 @@ def evaluate_run(
             chunk = todo[start : start + CHUNK_EPISODES]
             results = executor.map(problem, mean, chunk)
             batch = store.record_evaluation(
-                run.id, generation, results, max_steps=steps, protocol=protocol.name,
+                run.id,
+                generation,
+                results,
+                max_steps=steps,
+                protocol=protocol.name,
                 batch_id=batch,
-            )  # fmt: skip
+            )
             stored += len(chunk)
             if progress is not None:
                 progress(stored, protocol.size)
@@ -365,9 +385,13 @@ def evaluate_run(
             f"run {run.id} ({run.name}) was deleted while it was evaluated; nothing more is stored"
         ) from None
     return EvaluationResult(
-        run.id, generation, protocol, len(todo),
-        tuple(protocol_episodes(store, run.id, generation, protocol)), checkpoint,
-    )  # fmt: skip
+        run.id,
+        generation,
+        protocol,
+        len(todo),
+        tuple(protocol_episodes(store, run.id, generation, protocol)),
+        checkpoint,
+    )
 
 
 def protocol_episodes(

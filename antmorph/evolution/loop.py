@@ -147,16 +147,16 @@ def resume(
     checkpoint = store.resume_run(run.id, force=force)
     with _holding(store, run.id, executor, close_executor, ended):
         store.record_resume(run.id)  # `antmorph show` lists what each resume ran under
-        if run.status is RunStatus.RUNNING and run.holder and not run.holder.endswith(
-            f"@{socket.gethostname()}"
+        if (
+            run.status is RunStatus.RUNNING
+            and run.holder
+            and not run.holder.endswith(f"@{socket.gethostname()}")
         ):  # another host's process could not be checked: say what the takeover rested on
             age = time.time() - run.heartbeat_at
             reason = (
                 "--force" if force and not run.is_stale else f"its heartbeat was {age:.0f} s old"
             )
-            warn(
-                f"took over run {run.name!r} from process {run.holder} on another host ({reason})"
-            )
+            warn(f"took over run {run.name!r} from process {run.holder} on another host ({reason})")
         spec = network_at(config, run.seed, checkpoint)
         if checkpoint is None:
             state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
@@ -255,9 +255,12 @@ def _evolve(
             wall_time_s=time.perf_counter() - started,
         )
         store.record_generation(
-            run_id, record, state.to_bytes(), merge=merge_record,
+            run_id,
+            record,
+            state.to_bytes(),
+            merge=merge_record,
             keep_every=config.checkpoint_every,
-        )  # fmt: skip
+        )
         if listener is not None:
             listener(_report(run_id, config, record, told.nonfinite, merge_record))
 

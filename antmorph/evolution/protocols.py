@@ -57,9 +57,11 @@ class TrainingProtocol:
             (self.task in TASKS, f"unknown task {self.task!r}; choose from {', '.join(TASKS)}"),
             (self.burn_in_steps >= 0, "burn_in_steps must be at least 0"),
             (self.fall_grace_steps >= 0, "fall_grace_steps must be at least 0"),
-            (self.negative_progress_limit is None or self.negative_progress_limit >= 0,
-             "negative_progress_limit must be at least 0 or None"),
-        ]  # fmt: skip
+            (
+                self.negative_progress_limit is None or self.negative_progress_limit >= 0,
+                "negative_progress_limit must be at least 0 or None",
+            ),
+        ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)

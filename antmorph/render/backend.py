@@ -77,8 +77,10 @@ def context_class(name: str):
     elif name == "glfw":
         from mujoco.glfw import GLContext
     else:
-        raise BackendError(f"MUJOCO_GL={name!r} is not a back end antmorph can render with; "
-                           f"use one of {', '.join(PACKAGES)}")  # fmt: skip
+        raise BackendError(
+            f"MUJOCO_GL={name!r} is not a back end antmorph can render with; "
+            f"use one of {', '.join(PACKAGES)}"
+        )
     return GLContext
 
 
@@ -155,9 +157,10 @@ def _disarm(context) -> None:
 def unusable(name: str, reason: object) -> BackendError:
     """The one line for a back end that cannot render here, and what would fix it."""
     fix = (
-        f"install {PACKAGES[name]}" if name in ("egl", "osmesa") else
-        f"unset MUJOCO_GL, or set it to osmesa (apt-get install {PACKAGES['osmesa']}) or egl"
-    )  # fmt: skip
+        f"install {PACKAGES[name]}"
+        if name in ("egl", "osmesa")
+        else f"unset MUJOCO_GL, or set it to osmesa (apt-get install {PACKAGES['osmesa']}) or egl"
+    )
     return BackendError(f"MUJOCO_GL={name} cannot render offscreen ({_first_line(reason)}); {fix}")
 
 
@@ -174,8 +177,11 @@ def _probe(name: str) -> str | None:
     try:
         result = subprocess.run(
             [sys.executable, "-c", _PROBE, name],
-            env=env, capture_output=True, text=True, timeout=PROBE_TIMEOUT_S,
-        )  # fmt: skip
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=PROBE_TIMEOUT_S,
+        )
     except subprocess.TimeoutExpired:
         return f"no context after {PROBE_TIMEOUT_S:.0f} s"
     if result.returncode == 0:

@@ -35,8 +35,11 @@ class Offscreen:
         self.data = mujoco.MjData(model)
         self._gl = backend.gl_context(width, height)
         try:
-            font = mujoco.mjtFontScale.mjFONTSCALE_100 if height < 400 else (
-                mujoco.mjtFontScale.mjFONTSCALE_150)  # fmt: skip
+            font = (
+                mujoco.mjtFontScale.mjFONTSCALE_100
+                if height < 400
+                else (mujoco.mjtFontScale.mjFONTSCALE_150)
+            )
             self._context = mujoco.MjrContext(model, font)
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         except mujoco.FatalError as error:  # a context that exists but cannot draw
@@ -64,15 +67,24 @@ class Offscreen:
         mujoco.mj_forward(self.model, self.data)
         self._gl.make_current()
         mujoco.mjv_updateScene(
-            self.model, self.data, self._option, None, camera,
-            mujoco.mjtCatBit.mjCAT_ALL, self._scene,
-        )  # fmt: skip
+            self.model,
+            self.data,
+            self._option,
+            None,
+            camera,
+            mujoco.mjtCatBit.mjCAT_ALL,
+            self._scene,
+        )
         mujoco.mjr_render(self._viewport, self._scene, self._context)
         if text is not None:
             mujoco.mjr_overlay(
-                mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT,
-                self._viewport, text[0], text[1], self._context,
-            )  # fmt: skip
+                mujoco.mjtFont.mjFONT_NORMAL,
+                mujoco.mjtGridPos.mjGRID_TOPLEFT,
+                self._viewport,
+                text[0],
+                text[1],
+                self._context,
+            )
         mujoco.mjr_readPixels(self._pixels, None, self._viewport, self._context)
         return np.flipud(self._pixels).copy()
 

@@ -87,9 +87,15 @@ def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Re
 
     outcome = runner.run(policy.params, seed, training=False, on_step=observe)
     return Recording(
-        morphology, task, episode, seed, policy.max_steps,
-        np.array(qpos), np.array(totals), outcome,
-    )  # fmt: skip
+        morphology,
+        task,
+        episode,
+        seed,
+        policy.max_steps,
+        np.array(qpos),
+        np.array(totals),
+        outcome,
+    )
 
 
 def frame_steps(steps: int, every: int) -> np.ndarray:

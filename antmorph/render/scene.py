@@ -48,16 +48,25 @@ def visual_model(morphology: morph.Morphology | None = None) -> mujoco.MjModel:
     morphology = morphology or morph.standard()
     spec = morph.spec(morphology)
     spec.add_texture(
-        name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
-        rgb1=FLOOR_RGB[0], rgb2=FLOOR_RGB[1], mark=mujoco.mjtMark.mjMARK_EDGE,
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=512,
+        height=512,
+        rgb1=FLOOR_RGB[0],
+        rgb2=FLOOR_RGB[1],
+        mark=mujoco.mjtMark.mjMARK_EDGE,
         markrgb=GRID_LINE_RGB,
-    )  # fmt: skip
+    )
     spec.add_texture(
-        name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
-        rgb1=SKY_RGB[0], rgb2=SKY_RGB[1],
-    )  # fmt: skip
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        width=256,
+        height=256,
+        rgb1=SKY_RGB[0],
+        rgb2=SKY_RGB[1],
+    )
     grid = spec.add_material(name="grid", texuniform=True)
     # The checker texture holds 2 x 2 squares; one texture per 2 cells' width.
     grid.texrepeat = (1.0 / (2 * GRID_CELL_M), 1.0 / (2 * GRID_CELL_M))

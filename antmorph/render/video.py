@@ -68,13 +68,15 @@ def render_video(
     renderers: list[Offscreen] = []
     try:
         for recording in recordings:
-            renderers.append(Offscreen(visual_model(recording.morphology), width, height,
-                                       shadows=shadows))  # fmt: skip
+            renderers.append(
+                Offscreen(visual_model(recording.morphology), width, height, shadows=shadows)
+            )
         cameras = [
-            tracking_camera(r.model) if camera == "track"
+            tracking_camera(r.model)
+            if camera == "track"
             else fixed_camera(rec.qpos[:, :2], width / height)
             for r, rec in zip(renderers, recordings)
-        ]  # fmt: skip
+        ]
         canvas = np.zeros((rows * height, columns * width, 3), dtype=np.uint8)
         for frame in range(n_frames):
             for k, (renderer, recording, schedule) in enumerate(
@@ -160,9 +162,13 @@ class _VideoWriter(_Writer):
 
         # macro_block_size=1: keep the exact size (even sizes suffice for yuv420p).
         self._writer = imageio.get_writer(
-            path, fps=fps, codec="libx264", quality=MP4_QUALITY, macro_block_size=1,
+            path,
+            fps=fps,
+            codec="libx264",
+            quality=MP4_QUALITY,
+            macro_block_size=1,
             pixelformat="yuv420p",
-        )  # fmt: skip
+        )
 
     def append(self, frame: np.ndarray) -> None:
         self._writer.append_data(frame)
@@ -186,8 +192,13 @@ class _GifWriter(_Writer):
 
         if self._frames:
             # GIF delays are whole centiseconds; loop=0 repeats for ever.
-            iio.imwrite(self.path, np.stack(self._frames), plugin="pillow",
-                        duration=1000.0 / self.fps, loop=0)  # fmt: skip
+            iio.imwrite(
+                self.path,
+                np.stack(self._frames),
+                plugin="pillow",
+                duration=1000.0 / self.fps,
+                loop=0,
+            )
             self._frames = []
 
     def abort(self) -> None:

@@ -108,8 +108,10 @@ def view(bodies: Sequence[Morphology], record: Callable[[Morphology], Recording]
     try:
         handle = mujoco.viewer.launch_passive(model, data, key_callback=controls.on_key)
     except RuntimeError as error:  # macOS outside mjpython, or GLFW without a usable display
-        raise NoDisplayError(f"antmorph view cannot open a window ({error}); use "
-                             "`antmorph render RUN -o walk.mp4` instead") from None  # fmt: skip
+        raise NoDisplayError(
+            f"antmorph view cannot open a window ({error}); use "
+            "`antmorph render RUN -o walk.mp4` instead"
+        ) from None
     with handle:
         handle.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         handle.cam.trackbodyid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
@@ -134,10 +136,12 @@ def view(bodies: Sequence[Morphology], record: Callable[[Morphology], Recording]
                 data.qpos[:] = recording.qpos[step]
                 mujoco.mj_forward(model, data)
                 labels, values = overlay(recording, step)
-                handle.set_texts([
-                    (None, mujoco.mjtGridPos.mjGRID_TOPLEFT, labels, values),
-                    (None, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, KEYS_HELP, ""),
-                ])  # fmt: skip
+                handle.set_texts(
+                    [
+                        (None, mujoco.mjtGridPos.mjGRID_TOPLEFT, labels, values),
+                        (None, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, KEYS_HELP, ""),
+                    ]
+                )
             handle.sync()
             next_tick += CONTROL_TIMESTEP
             if not paused:

@@ -20,8 +20,7 @@ if TYPE_CHECKING:
         write_report,
     )
 
-__all__ = ["Report", "build_report", "render_text", "report_json", "write_figures",
-           "write_report"]  # fmt: skip
+__all__ = ["Report", "build_report", "render_text", "report_json", "write_figures", "write_report"]
 
 
 def __getattr__(name: str):

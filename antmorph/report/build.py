@@ -57,9 +57,14 @@ class Report:
     database: str | None = None
 
 
-def build_report(store: RunStore, runs: Sequence[RunInfo], protocol: EvaluationProtocol | str,
-                 *, include_unfinished: bool = False,
-                 database: str | None = None) -> Report:  # fmt: skip
+def build_report(
+    store: RunStore,
+    runs: Sequence[RunInfo],
+    protocol: EvaluationProtocol | str,
+    *,
+    include_unfinished: bool = False,
+    database: str | None = None,
+) -> Report:
     """The report of ``runs`` (as the store lists them) under ``protocol`` (or its name), read
     in one snapshot of the store; ``database``: what its hints call the store (see
     :class:`Report`)."""
@@ -72,8 +77,15 @@ def build_report(store: RunStore, runs: Sequence[RunInfo], protocol: EvaluationP
             protocol = resolve_protocol(store, protocol)
         runs = list(runs)
         rows = build_rows(store, runs, protocol, include_unfinished=include_unfinished)
-        return Report(store, runs, protocol, rows, paper_comparisons(rows),
-                      lineage_table(store, runs), database)  # fmt: skip
+        return Report(
+            store,
+            runs,
+            protocol,
+            rows,
+            paper_comparisons(rows),
+            lineage_table(store, runs),
+            database,
+        )
 
 
 def report_json(report: Report, figures: Sequence[Path] = ()) -> dict:
@@ -117,15 +129,18 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
     if evaluated:
         out.print(breakdown_table(evaluated, protocol))
     else:
-        out.print(f"no evaluations yet: run `{command('evaluate', 'RUN', **hint)}` for scores",
-                  markup=False)  # fmt: skip
+        out.print(
+            f"no evaluations yet: run `{command('evaluate', 'RUN', **hint)}` for scores",
+            markup=False,
+        )
     out.print(report.lineage)
     for path in figures:
         out.print(f"wrote {path}", markup=False)
 
 
-def write_report(report: Report, directory: Path | str, *, figures: bool = True,
-                 warn: Warn | None = None) -> Path:  # fmt: skip
+def write_report(
+    report: Report, directory: Path | str, *, figures: bool = True, warn: Warn | None = None
+) -> Path:
     """Into ``directory``: table1.txt (the report's text, TEXT_COLUMNS wide, ending with the
     figures written), report.json (the report's JSON, as `report --json` prints it without
     --plots: its figure list is empty) and, if ``figures``, figures/ (as `report --plots`).
@@ -165,8 +180,9 @@ def paper_comparisons(rows: Sequence[ModelRow]) -> list[Comparison]:
     if abcd is not None and static is not None:
         pairs.append((abcd, static))
     return [
-        compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
-                       what=METRIC_WORDS[metric])  # fmt: skip
+        compare_metric(
+            metric, a.label, b.label, a.values(metric), b.values(metric), what=METRIC_WORDS[metric]
+        )
         for a, b in pairs
         for metric in ("novel", "worst_novel")
     ]
@@ -187,8 +203,14 @@ def body_means(row: ModelRow) -> dict[str, float]:
 # -- the figures ----------------------------------------------------------------------------------
 
 
-def write_figures(report: Report, directory: Path, fmt: str = "png", strip_steps: int | None = None,
-                  *, warn: Warn | None = None) -> list[Path]:  # fmt: skip
+def write_figures(
+    report: Report,
+    directory: Path,
+    fmt: str = "png",
+    strip_steps: int | None = None,
+    *,
+    warn: Warn | None = None,
+) -> list[Path]:
     """Every figure of the report, one colour per model in all of them (built once from every
     row). Filmstrips and rule strips show a model's first counted run: a model with no run
     counted under the protocol gets neither (training curves show every trained run)."""
@@ -202,10 +224,16 @@ def write_figures(report: Report, directory: Path, fmt: str = "png", strip_steps
         ]
         under = f"{protocol.name} ({protocol.describe()})"
         if any(row.used for row in rows):
-            written.append(figures.score_boxes(rows, directory / f"novel_score_boxes.{fmt}",
-                                               colour, protocol=under))  # fmt: skip
-            written.append(figures.score_vs_reduction(
-                rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under))  # fmt: skip
+            written.append(
+                figures.score_boxes(
+                    rows, directory / f"novel_score_boxes.{fmt}", colour, protocol=under
+                )
+            )
+            written.append(
+                figures.score_vs_reduction(
+                    rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under
+                )
+            )
         written += _filmstrips(report, directory, warn)
         for row in rows:
             if not row.used:
@@ -215,10 +243,13 @@ def write_figures(report: Report, directory: Path, fmt: str = "png", strip_steps
             if strips is not None:
                 deltas, counts, steps, seed = strips
                 path = directory / f"rule_strips_run{run.id}.{fmt}"
-                title = (f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
-                         f"standard body, episode seed {seed}, {steps} steps")  # fmt: skip
-                written.append(figures.rule_strips(deltas, counts, title, path,
-                                                   colour[row.identity.key]))  # fmt: skip
+                title = (
+                    f"Top-10 rules of {run.name} ({row.label})\nΔw over one episode: "
+                    f"standard body, episode seed {seed}, {steps} steps"
+                )
+                written.append(
+                    figures.rule_strips(deltas, counts, title, path, colour[row.identity.key])
+                )
     return written
 
 
@@ -237,11 +268,14 @@ def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path
         run = row.used[0].run
         path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
         bodies = ["standard", hardest_body(row)]
-        title = (f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
-                 f"{protocol.name}, {protocol.max_steps} steps")  # fmt: skip
+        title = (
+            f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
+            f"{protocol.name}, {protocol.max_steps} steps"
+        )
         try:
-            written.append(filmstrip(report.store, run.id, bodies, path,
-                                     steps=protocol.max_steps, title=title))  # fmt: skip
+            written.append(
+                filmstrip(report.store, run.id, bodies, path, steps=protocol.max_steps, title=title)
+            )
         except BackendError as error:
             if warn is not None:
                 warn(f"no filmstrips: {error}")

@@ -39,8 +39,10 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
     with store.reading():
         everything = [s.run for s in store.list_runs()]
         if not everything:
-            raise ValueError(f"{store.location} has no runs yet: nothing to compare; start one "
-                             f"with `{command('run', '--preset', 'demo')}`")  # fmt: skip
+            raise ValueError(
+                f"{store.location} has no runs yet: nothing to compare; start one "
+                f"with `{command('run', '--preset', 'demo')}`"
+            )
         every_row = build_rows(store, everything, protocol, include_unfinished=include_unfinished)
         rows = [find_model(store, ref, every_row, protocol, include_unfinished) for ref in refs]
     for ref, row in zip(refs, rows):
@@ -50,8 +52,14 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
     for a, b in combinations(rows, 2):
         for metric in METRICS:
             comparisons.append(
-                compare_metric(metric, a.label, b.label, a.values(metric), b.values(metric),
-                               what=METRIC_WORDS[metric])  # fmt: skip
+                compare_metric(
+                    metric,
+                    a.label,
+                    b.label,
+                    a.values(metric),
+                    b.values(metric),
+                    what=METRIC_WORDS[metric],
+                )
             )
         bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
     return Comparison(protocol, rows, comparisons, bodies)
@@ -88,10 +96,12 @@ def find_model(store, ref: str, rows, protocol, include_unfinished: bool):
         run = store.get_run(run_ref(ref))
     except UnknownRunError as error:
         if ref in PRESETS:
-            raise ValueError(f"preset {ref} has no runs in {store.location}; "
-                             f"{_candidates(rows, protocol)}") from None  # fmt: skip
-        raise UnknownRunError(f"{error} (nor a model or preset of that name); "
-                              f"{_candidates(rows, protocol)}") from None  # fmt: skip
+            raise ValueError(
+                f"preset {ref} has no runs in {store.location}; {_candidates(rows, protocol)}"
+            ) from None
+        raise UnknownRunError(
+            f"{error} (nor a model or preset of that name); {_candidates(rows, protocol)}"
+        ) from None
     return build_rows(store, [run], protocol, include_unfinished=include_unfinished)[0]
 
 
@@ -109,10 +119,14 @@ def _candidates(rows, protocol, limit: int = 8) -> str:
     """The models one could compare instead: id (as `compare` takes it), label, runs."""
     counted = [row for row in rows if row.used]
     if not counted:
-        return (f"no model has runs evaluated under protocol {protocol.name} yet "
-                f"(`{command('evaluate', 'RUN', '--protocol', protocol.name)}`)")  # fmt: skip
-    listed = ", ".join(f"{row.identity.short} ({row.label}, {plural(len(row.used), 'run')})"
-                       for row in counted[:limit])  # fmt: skip
+        return (
+            f"no model has runs evaluated under protocol {protocol.name} yet "
+            f"(`{command('evaluate', 'RUN', '--protocol', protocol.name)}`)"
+        )
+    listed = ", ".join(
+        f"{row.identity.short} ({row.label}, {plural(len(row.used), 'run')})"
+        for row in counted[:limit]
+    )
     more = f" and {len(counted) - limit} more" if len(counted) > limit else ""
     return f"models with runs under protocol {protocol.name}: {listed}{more}"
 

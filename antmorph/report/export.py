@@ -88,15 +88,27 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
     }
     if not content_only:
         data["evaluation_batches"] = [
-            {"id": b.id, "generation": b.generation, "max_steps": b.max_steps,
-             "protocol": b.protocol, "recorded_at": b.recorded_at, "episodes": len(b.episodes)}
+            {
+                "id": b.id,
+                "generation": b.generation,
+                "max_steps": b.max_steps,
+                "protocol": b.protocol,
+                "recorded_at": b.recorded_at,
+                "episodes": len(b.episodes),
+            }
             for b in batches
-        ]  # fmt: skip
+        ]
         data["run"].update(
-            id=run.id, name=run.name, created_at=run.created_at, ended_at=run.ended_at,
-            parent_run_id=run.parent_run_id, branched_from_merge_id=run.branched_from_merge_id,
-            provenance=run.provenance, tags=list(run.tags), note=run.note,
-        )  # fmt: skip
+            id=run.id,
+            name=run.name,
+            created_at=run.created_at,
+            ended_at=run.ended_at,
+            parent_run_id=run.parent_run_id,
+            branched_from_merge_id=run.branched_from_merge_id,
+            provenance=run.provenance,
+            tags=list(run.tags),
+            note=run.note,
+        )
     return data
 
 
@@ -115,12 +127,18 @@ def _evaluations(batches) -> list[dict]:
             "max_steps": max_steps,
             "episodes": [
                 {
-                    "morphology": e.morphology, "ankles": list(e.ankles), "task": e.task,
-                    "episode": e.episode, "score": _number(e.score), "alive": _number(e.alive),
-                    "progress": _number(e.progress), "electricity": _number(e.electricity),
+                    "morphology": e.morphology,
+                    "ankles": list(e.ankles),
+                    "task": e.task,
+                    "episode": e.episode,
+                    "score": _number(e.score),
+                    "alive": _number(e.alive),
+                    "progress": _number(e.progress),
+                    "electricity": _number(e.electricity),
                     "joints_at_limit": _number(e.joints_at_limit),
-                    "feet_collision": _number(e.feet_collision), "steps": e.steps,
-                }  # fmt: skip
+                    "feet_collision": _number(e.feet_collision),
+                    "steps": e.steps,
+                }
                 for _, e in sorted(groups[(generation, max_steps)].items())
             ],
         }

@@ -73,11 +73,13 @@ def training_curves(
             warnings.simplefilter("ignore", RuntimeWarning)  # a generation no run reached
             mean = np.nanmean(table, axis=0)
             std = np.nanstd(table, axis=0, ddof=1) if len(curves) > 1 else None
-        ax.plot(x, mean, color=colour[row.identity.key], lw=1.4,
-                label=f"{row.label} (n={len(curves)})")  # fmt: skip
+        ax.plot(
+            x, mean, color=colour[row.identity.key], lw=1.4, label=f"{row.label} (n={len(curves)})"
+        )
         if std is not None:
-            ax.fill_between(x, mean - std, mean + std, color=colour[row.identity.key], alpha=0.2,
-                            lw=0)  # fmt: skip
+            ax.fill_between(
+                x, mean - std, mean + std, color=colour[row.identity.key], alpha=0.2, lw=0
+            )
         for event in store.merge_events(row.trained[0].id):
             merges.append((event.generation + 0.5, event.rules_after, row.identity.key))
     _merge_marks(ax, merges, colour)
@@ -103,9 +105,15 @@ def _merge_marks(ax, merges: list[tuple[float, int, str]], colour: Palette) -> N
         taken = {level for x, level in placed if abs(x - at) < near}
         level = min(set(range(len(taken) + 1)) - taken)
         placed.append((at, level))
-        ax.annotate(f"→{rules:,}", (at, 1.0), xycoords=("data", "axes fraction"),
-                    xytext=(2, -10 - LABEL_STEP_PT * level), textcoords="offset points",
-                    fontsize=7, color=colour[key])  # fmt: skip
+        ax.annotate(
+            f"→{rules:,}",
+            (at, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(2, -10 - LABEL_STEP_PT * level),
+            textcoords="offset points",
+            fontsize=7,
+            color=colour[key],
+        )
 
 
 def score_boxes(
@@ -125,16 +133,29 @@ def score_boxes(
         for position, row in enumerate(rows, start=1):
             values = row.values(metric)
             if values.size >= MIN_BOX:
-                ax.boxplot([values], positions=[position], widths=0.5, showfliers=False,
-                           medianprops={"color": "black"})  # fmt: skip
+                ax.boxplot(
+                    [values],
+                    positions=[position],
+                    widths=0.5,
+                    showfliers=False,
+                    medianprops={"color": "black"},
+                )
             else:
                 ax.hlines(values.mean(), position - 0.25, position + 0.25, color="black", lw=1.5)
             jitter = rng.uniform(-0.12, 0.12, values.size)
-            ax.scatter(position + jitter, values, s=22, color=colour[row.identity.key], zorder=3,
-                       edgecolor="black", lw=0.4)  # fmt: skip
+            ax.scatter(
+                position + jitter,
+                values,
+                s=22,
+                color=colour[row.identity.key],
+                zorder=3,
+                edgecolor="black",
+                lw=0.4,
+            )
         ax.set_xticks(range(1, len(rows) + 1))
-        ax.set_xticklabels([f"{_wrap(row.label)}\nn={len(row.used)}" for row in rows],
-                           fontsize="small")  # fmt: skip
+        ax.set_xticklabels(
+            [f"{_wrap(row.label)}\nn={len(row.used)}" for row in rows], fontsize="small"
+        )
         ax.set_title(title)
     axes[0].set_ylabel("score (distance walked, progress units)")
     if protocol:
@@ -148,14 +169,32 @@ def score_boxes(
 
 def _box_legend(rows: Sequence[ModelRow]) -> list:
     """What the marks of :func:`score_boxes` are, for the kinds drawn."""
-    handles = [Line2D([], [], ls="", marker="o", mfc="white", mec="black", mew=0.4,
-                      label="one run (colour: model)")]  # fmt: skip
+    handles = [
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker="o",
+            mfc="white",
+            mec="black",
+            mew=0.4,
+            label="one run (colour: model)",
+        )
+    ]
     if any(len(row.used) < MIN_BOX for row in rows):
-        handles.append(Line2D([], [], color="black", lw=1.5,
-                              label=f"black bar: mean of the runs (fewer than {MIN_BOX})"))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="black",
+                lw=1.5,
+                label=f"black bar: mean of the runs (fewer than {MIN_BOX})",
+            )
+        )
     if any(len(row.used) >= MIN_BOX for row in rows):
-        handles.append(Line2D([], [], color="black", lw=1,
-                              label="box: quartiles, median; whiskers 1.5 IQR"))
+        handles.append(
+            Line2D([], [], color="black", lw=1, label="box: quartiles, median; whiskers 1.5 IQR")
+        )
     return handles
 
 
@@ -181,9 +220,15 @@ def score_vs_reduction(
         values = [[run[x] for run in per_run if x in run] for x in xs]
         means = [np.mean(v) for v in values]
         stds = [np.std(v, ddof=1) if len(v) > 1 else 0.0 for v in values]
-        ax.errorbar(np.asarray(xs) + shift(k), means, yerr=stds, marker="o", capsize=3,
-                    color=colour[row.identity.key],
-                    label=f"{row.label} (n={len(row.used)})")  # fmt: skip
+        ax.errorbar(
+            np.asarray(xs) + shift(k),
+            means,
+            yerr=stds,
+            marker="o",
+            capsize=3,
+            color=colour[row.identity.key],
+            label=f"{row.label} (n={len(row.used)})",
+        )
     ticks = _reductions(used)
     if ticks:
         ax.set_xticks(ticks)
@@ -198,8 +243,15 @@ def score_vs_reduction(
 
 def _reductions(rows: Sequence[ModelRow]) -> list[float]:
     """Every ankle reduction of the novel bodies the rows' runs were scored on."""
-    return sorted({s.reductions[b] for row in rows for s in row.used for b in s.per_body
-                   if s.reductions[b] > 0})  # fmt: skip
+    return sorted(
+        {
+            s.reductions[b]
+            for row in rows
+            for s in row.used
+            for b in s.per_body
+            if s.reductions[b] > 0
+        }
+    )
 
 
 def _dodge(rows: Sequence[ModelRow]):

@@ -111,8 +111,14 @@ def labels(identities: list[ModelIdentity]) -> dict[str, str]:
         if len(members) == 1:
             named[members[0].key] = label
             continue
-        fields = sorted({k for m in members for k in m.config
-                         if len({_show(n.config.get(k)) for n in members}) > 1})  # fmt: skip
+        fields = sorted(
+            {
+                k
+                for m in members
+                for k in m.config
+                if len({_show(n.config.get(k)) for n in members}) > 1
+            }
+        )
         for m in members:
             parts = [_setting(k, m.config.get(k)) for k in fields]
             if m.branch is not None and not parts:
@@ -122,8 +128,7 @@ def labels(identities: list[ModelIdentity]) -> dict[str, str]:
     for label in named.values():
         counts[label] = counts.get(label, 0) + 1
     return {
-        key: label if counts[label] == 1 else f"{label} #{key[:8]}"
-        for key, label in named.items()
+        key: label if counts[label] == 1 else f"{label} #{key[:8]}" for key, label in named.items()
     }
 
 

@@ -193,10 +193,13 @@ def build_rows(
         if scores.episodes_stored == 0:
             row.left_out.append((scores, f"not evaluated under {protocol.name!r}"))
         elif not scores.complete:
-            row.left_out.append((
-                scores, f"evaluation incomplete ({scores.episodes_stored:,} of "
-                f"{plural(scores.episodes_needed, 'episode')})",
-            ))  # fmt: skip
+            row.left_out.append(
+                (
+                    scores,
+                    f"evaluation incomplete ({scores.episodes_stored:,} of "
+                    f"{plural(scores.episodes_needed, 'episode')})",
+                )
+            )
         else:
             row.used.append(scores)
     shown = labels([row.identity for row in rows.values()])

@@ -91,10 +91,22 @@ def compare(metric: str, a: str, b: str, a_values, b_values, what: str | None = 
         delta = 2.0 * u / pairs - 1.0
         ci = _bootstrap_difference(x, y)
     return Comparison(
-        metric, a, b, tuple(x.tolist()), tuple(y.tolist()), difference,
-        None if ci is None else ci[0], None if ci is None else ci[1], u, p, delta, wins, pairs,
-        enough, _sentence(what, a, b, x, y, difference, wins, pairs, p, delta),
-    )  # fmt: skip
+        metric,
+        a,
+        b,
+        tuple(x.tolist()),
+        tuple(y.tolist()),
+        difference,
+        None if ci is None else ci[0],
+        None if ci is None else ci[1],
+        u,
+        p,
+        delta,
+        wins,
+        pairs,
+        enough,
+        _sentence(what, a, b, x, y, difference, wins, pairs, p, delta),
+    )
 
 
 def compare_bodies(a: str, b: str, a_means: dict[str, float], b_means: dict[str, float]):
@@ -106,9 +118,7 @@ def compare_bodies(a: str, b: str, a_means: dict[str, float], b_means: dict[str,
     y = np.array([b_means[k] for k in bodies])
     result = stats.mannwhitneyu(x, y, alternative="two-sided")
     differences = x - y
-    wilcoxon_p = (
-        float(stats.wilcoxon(differences).pvalue) if np.any(differences != 0) else None
-    )
+    wilcoxon_p = float(stats.wilcoxon(differences).pvalue) if np.any(differences != 0) else None
     higher = int(np.sum(differences > 0))
     p = float(result.pvalue)
     sentence = (
@@ -117,8 +127,9 @@ def compare_bodies(a: str, b: str, a_means: dict[str, float], b_means: dict[str,
         f"{'-' if wilcoxon_p is None else _p(wilcoxon_p)}); this describes these runs "
         "across bodies, not the models"
     )
-    return BodyComparison(a, b, len(bodies), higher, float(result.statistic), p, wilcoxon_p,
-                          sentence)  # fmt: skip
+    return BodyComparison(
+        a, b, len(bodies), higher, float(result.statistic), p, wilcoxon_p, sentence
+    )
 
 
 def _bootstrap_difference(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -148,9 +159,7 @@ def _sentence(what, a, b, x, y, difference, wins, pairs, p, delta) -> str:
             f"{'s' * (y.size != 1)}): too few runs to support a claim (a test needs at least "
             f"{MIN_RUNS} a side); the difference of means is {difference:+,.1f}"
         )
-    reading = (
-        "a difference at the 5% level" if p < ALPHA else "no difference shown at the 5% level"
-    )
+    reading = "a difference at the 5% level" if p < ALPHA else "no difference shown at the 5% level"
     floor = 2.0 / math.comb(x.size + y.size, x.size)  # every a above every b, exactly
     if p >= ALPHA and p <= floor * (1 + 1e-9):
         reading += f" (the smallest p that {x.size} vs {y.size} runs can give: more runs needed)"

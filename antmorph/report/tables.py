@@ -35,16 +35,26 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
         "mean ± std across runs",
         title_justify="left",
     )
-    for column in ("model", "id", "runs", "left out", "parameters", "orig. score",
-                   "novel score", "worst novel"):  # fmt: skip
+    for column in (
+        "model",
+        "id",
+        "runs",
+        "left out",
+        "parameters",
+        "orig. score",
+        "novel score",
+        "worst novel",
+    ):
         table.add_column(column, justify="left" if column in ("model", "id") else "right")
     for row in rows:
         table.add_row(
-            escape(row.label), row.identity.short, str(len(row.used)),
+            escape(row.label),
+            row.identity.short,
+            str(len(row.used)),
             str(len(row.left_out)) if row.left_out else "-",
             f"{row.parameters:,}" if row.parameters else "-",
             *(mean_std(row.values(metric).tolist()) for metric in METRICS),
-        )  # fmt: skip
+        )
     return table
 
 
@@ -66,16 +76,29 @@ def left_out_lines(rows: Sequence[ModelRow], *, database: object = None) -> list
 def runs_table(rows: Sequence[ModelRow]) -> Table:
     """Every run that counts, with its own scores: what the row's mean ± std is made of."""
     table = Table(title="Runs in Table 1", title_justify="left")
-    for column in ("model", "run", "seed", "generation", "orig.", "novel", "worst novel",
-                   "worst body", "best body"):  # fmt: skip
+    for column in (
+        "model",
+        "run",
+        "seed",
+        "generation",
+        "orig.",
+        "novel",
+        "worst novel",
+        "worst body",
+        "best body",
+    ):
         table.add_column(column, justify="left" if column in ("model", "run") else "right")
     for row in rows:
         for s in row.used:
             table.add_row(
-                escape(row.label), escape(f"{s.run.id} {s.run.name}"), str(s.run.seed),
-                str(s.generation), *(_number(s.metric(m), _digits(s.metric(m))) for m in METRICS),
-                s.worst_body or "-", s.best_body or "-",
-            )  # fmt: skip
+                escape(row.label),
+                escape(f"{s.run.id} {s.run.name}"),
+                str(s.run.seed),
+                str(s.generation),
+                *(_number(s.metric(m), _digits(s.metric(m))) for m in METRICS),
+                s.worst_body or "-",
+                s.best_body or "-",
+            )
     return table
 
 
@@ -109,11 +132,15 @@ def comparisons_table(comparisons: Sequence[Comparison], title: str) -> Table:
         d = _digits(c.difference)
         ci = "-" if c.ci_low is None else f"[{c.ci_low:+,.{d}f}, {c.ci_high:+,.{d}f}]"
         table.add_row(
-            escape(c.a), escape(c.b), c.metric, f"{len(c.a_values)} vs {len(c.b_values)}",
-            _number(c.difference, _digits(c.difference), signed=True), ci,
+            escape(c.a),
+            escape(c.b),
+            c.metric,
+            f"{len(c.a_values)} vs {len(c.b_values)}",
+            _number(c.difference, _digits(c.difference), signed=True),
+            ci,
             "-" if c.p_value is None else f"{c.p_value:.3g}",
             "-" if c.cliffs_delta is None else f"{c.cliffs_delta:+.2f}",
-        )  # fmt: skip
+        )
     return table
 
 
@@ -133,8 +160,10 @@ def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -
     table.add_column(justify="right")
     table.add_row("protocol", f"{escape(protocol.name)}: {protocol.describe()}")
     table.add_row("ES mean of generation", str(result.generation))
-    table.add_row("episodes stored", f"{len(result.episodes):,} of {protocol.size:,} "
-                  f"({result.added:,} computed now)")  # fmt: skip
+    table.add_row(
+        "episodes stored",
+        f"{len(result.episodes):,} of {protocol.size:,} ({result.added:,} computed now)",
+    )
     by_body = scores.per_body
     if scores.complete:
         if scores.original is not None:
@@ -160,10 +189,12 @@ def lineage_table(store: RunStore, runs: Sequence[RunInfo]) -> Table:
         lineage = store.lineage(run.id)
         parent = lineage.ancestors[0].name if lineage.ancestors else "-"
         table.add_row(
-            escape(f"{run.id} {run.name}"), run.state, escape(parent),
+            escape(f"{run.id} {run.name}"),
+            run.state,
+            escape(parent),
             str(run.branched_from_merge_id or "-"),
             ", ".join(str(child.id) for child in lineage.children) or "-",
-        )  # fmt: skip
+        )
     return table
 
 
@@ -186,14 +217,20 @@ def _finite(value: float | None) -> float | None:
 
 def run_json(s: RunScores) -> dict:
     return {
-        "id": s.run.id, "name": s.run.name, "seed": s.run.seed, "state": s.run.state,
-        "generation": s.generation, "complete": s.complete,
-        "episodes_stored": s.episodes_stored, "episodes_needed": s.episodes_needed,
+        "id": s.run.id,
+        "name": s.run.name,
+        "seed": s.run.seed,
+        "state": s.run.state,
+        "generation": s.generation,
+        "complete": s.complete,
+        "episodes_stored": s.episodes_stored,
+        "episodes_needed": s.episodes_needed,
         **{metric: _finite(s.metric(metric)) for metric in METRICS},
-        "worst_body": s.worst_body, "best_body": s.best_body,
+        "worst_body": s.worst_body,
+        "best_body": s.best_body,
         "per_body": {body: _finite(mean) for body, mean in s.per_body.items()},
         "other_evaluations": {o.label: o.per_body for o in s.others},
-    }  # fmt: skip
+    }
 
 
 def rows_json(rows: Sequence[ModelRow]) -> list[dict]:
@@ -207,11 +244,16 @@ def rows_json(rows: Sequence[ModelRow]) -> list[dict]:
                 "std": _finite(float(values.std(ddof=1))) if values.size > 1 else None,
                 "n": int(values.size),
             }
-        out.append({
-            "label": row.label, "model_id": row.identity.key, "parameters": row.parameters,
-            "config": row.identity.config, "branch": row.identity.branch,
-            **summary,
-            "runs": [run_json(s) for s in row.used],
-            "left_out": [{"run": run_json(s), "reason": reason} for s, reason in row.left_out],
-        })  # fmt: skip
+        out.append(
+            {
+                "label": row.label,
+                "model_id": row.identity.key,
+                "parameters": row.parameters,
+                "config": row.identity.config,
+                "branch": row.identity.branch,
+                **summary,
+                "runs": [run_json(s) for s in row.used],
+                "left_out": [{"run": run_json(s), "reason": reason} for s, reason in row.left_out],
+            }
+        )
     return out

@@ -80,8 +80,14 @@ class AdminRepository(RunRepository):
                 .where(RunRow.id.in_(ids))
                 .values(parent_run_id=None, branched_from_merge_id=None)
             )
-            for model in (EvaluationBatchRow, MergeEventRow, CheckpointRow, RuleAssignmentRow,
-                          GenerationRow, RunTagRow):  # fmt: skip
+            for model in (
+                EvaluationBatchRow,
+                MergeEventRow,
+                CheckpointRow,
+                RuleAssignmentRow,
+                GenerationRow,
+                RunTagRow,
+            ):
                 session.execute(sa.delete(model).where(model.run_id.in_(ids)))
             session.execute(sa.delete(RunRow).where(RunRow.id.in_(ids)))
             session.expunge_all()
@@ -165,8 +171,10 @@ class AdminRepository(RunRepository):
             problems.extend(validity.json_problems(session, self.location, names))
             for run in session.execute(sa.select(*validity.RUN_COLUMNS).order_by(RunRow.id)):
                 problems.extend(validity.run_problems(session, self.location, run, network_of))
-            tables = {model.__tablename__: model for model in
-                      (GenerationRow, CheckpointRow, RuleAssignmentRow, MergeEventRow)}  # fmt: skip
+            tables = {
+                model.__tablename__: model
+                for model in (GenerationRow, CheckpointRow, RuleAssignmentRow, MergeEventRow)
+            }
             for table, columns in integrity.BLOBS.items():
                 model = tables[table]
                 keys = list(model.__table__.primary_key.columns)

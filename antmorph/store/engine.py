@@ -90,9 +90,11 @@ def create_engine(url: URL) -> Engine:
         engine = sa.create_engine(url, pool_pre_ping=True)
     elif read_only:
         engine = sa.create_engine(
-            "sqlite://", creator=lambda: _connect_read_only(path), poolclass=sa.pool.NullPool,
+            "sqlite://",
+            creator=lambda: _connect_read_only(path),
+            poolclass=sa.pool.NullPool,
             json_deserializer=read_json,
-        )  # fmt: skip
+        )
         event.listen(engine, "begin", _begin_sqlite_transaction)
         _read_only_engines.add(engine)
     else:

@@ -143,7 +143,7 @@ class EvaluationRepository(RunRepository):
                 tuple(episodes[batch.id]),
                 protocol=protocol,
                 max_steps=batch.max_steps,
-            )  # fmt: skip
+            )
             for batch, protocol in batches
         ]
 
@@ -175,8 +175,9 @@ def _describe_protocol(definition: dict[str, Any]) -> str:
         (definition.get("episodes"), "episode"),
         (definition.get("max_steps"), "step"),
     )
-    return " × ".join(plural(n, noun) if isinstance(n, int) else f"{n} {noun}s"
-                      for n, noun in counts)  # fmt: skip
+    return " × ".join(
+        plural(n, noun) if isinstance(n, int) else f"{n} {noun}s" for n, noun in counts
+    )
 
 
 def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:

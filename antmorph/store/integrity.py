@@ -72,9 +72,13 @@ def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[Blo
             blob, stored = getattr(row, column), getattr(row, checksum_column(column))
             if not matches(blob, stored):
                 yield BlobProblem(
-                    table, column, row.run_id, names.get(row.run_id), position(table, row),
+                    table,
+                    column,
+                    row.run_id,
+                    names.get(row.run_id),
+                    position(table, row),
                     missing=stored is None,
-                )  # fmt: skip
+                )
 
 
 def position(table: str, row) -> str:

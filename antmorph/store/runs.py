@@ -542,9 +542,13 @@ class RunRepository:
         run_id = row.run_id if run_id is None else run_id
         run = session.get(RunRow, run_id)
         problem = integrity.BlobProblem(
-            table, column, run_id, None if run is None else run.name,
-            integrity.position(table, row), missing=stored is None,
-        )  # fmt: skip
+            table,
+            column,
+            run_id,
+            None if run is None else run.name,
+            integrity.position(table, row),
+            missing=stored is None,
+        )
         raise CorruptBlobError(problem.message(self.location))
 
     def _checkpoint(self, session: Session, row: CheckpointRow) -> Checkpoint:
@@ -650,10 +654,15 @@ def _add_session(
     provenance: dict[str, Any],
     now: float,
 ) -> None:
-    session.add(RunSessionRow(
-        run_id=run_id, kind=kind, generation=int(generation), recorded_at=now,
-        provenance=provenance,
-    ))  # fmt: skip
+    session.add(
+        RunSessionRow(
+            run_id=run_id,
+            kind=kind,
+            generation=int(generation),
+            recorded_at=now,
+            provenance=provenance,
+        )
+    )
 
 
 def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:

@@ -79,9 +79,11 @@ def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
     CRC-32 beside every blob, computed here for every blob already stored."""
     RunTagRow.__table__.create(connection)
     for column in (
-        "holder_host VARCHAR(255)", "holder_pid INTEGER", "holder_start VARCHAR(128)",
+        "holder_host VARCHAR(255)",
+        "holder_pid INTEGER",
+        "holder_start VARCHAR(128)",
         "note TEXT",
-    ):  # fmt: skip
+    ):
         connection.exec_driver_sql(f"ALTER TABLE runs ADD COLUMN {column}")
     for table, columns in integrity.BLOBS.items():
         keys = ("run_id", "generation") if table == "generations" else ("id",)

@@ -165,26 +165,40 @@ class StudyStore:
                         "name, or run the existing one"
                     )
                 return existing.id, False
-            study = StudyRow(name=plan.name, settings=plan.settings, plan_hash=plan.hash,
-                          created_at=time.time(), throughput=None)  # fmt: skip
+            study = StudyRow(
+                name=plan.name,
+                settings=plan.settings,
+                plan_hash=plan.hash,
+                created_at=time.time(),
+                throughput=None,
+            )
             session.add(study)
             session.flush()
             ids = {}
             for position, task in enumerate(plan.tasks):
                 row = StudyTaskRow(
-                    study_id=study.id, key=task.key, kind=task.kind, position=position,
-                    spec=task.spec, cost_steps=task.cost_steps, state=PENDING.value, claim=0,
+                    study_id=study.id,
+                    key=task.key,
+                    kind=task.kind,
+                    position=position,
+                    spec=task.spec,
+                    cost_steps=task.cost_steps,
+                    state=PENDING.value,
+                    claim=0,
                     attempts=0,
-                )  # fmt: skip
+                )
                 session.add(row)
                 session.flush()
                 ids[task.key] = row.id
             for task in plan.tasks:
                 for key, merge_generation in task.depends:
-                    session.add(StudyTaskDependencyRow(
-                        task_id=ids[task.key], depends_on_id=ids[key],
-                        merge_generation=merge_generation,
-                    ))  # fmt: skip
+                    session.add(
+                        StudyTaskDependencyRow(
+                            task_id=ids[task.key],
+                            depends_on_id=ids[key],
+                            merge_generation=merge_generation,
+                        )
+                    )
             return study.id, True
 
     def get(self, name: str) -> StudyInfo:
@@ -228,10 +242,13 @@ class StudyStore:
                 tasks = self._tasks(session, study_id)
                 depends = self._depends(session, study_id)
                 chosen = next(
-                    (t for t in tasks if self._free(t, now) and self._ready(session, t, tasks,
-                                                                             depends)),
+                    (
+                        t
+                        for t in tasks
+                        if self._free(t, now) and self._ready(session, t, tasks, depends)
+                    ),
                     None,
-                )  # fmt: skip
+                )
                 if chosen is None:
                     return None
                 seen = chosen.claim
@@ -248,7 +265,7 @@ class StudyStore:
                         heartbeat_at=now,
                         started_at=now,
                         error=None,
-                    )  # fmt: skip
+                    )
                     .execution_options(synchronize_session=False)
                 ).rowcount
                 if changed == 1:
@@ -283,10 +300,16 @@ class StudyStore:
             changed = session.execute(
                 sa.update(StudyTaskRow)
                 .where(StudyTaskRow.id == task.id, StudyTaskRow.claim == task.claim)
-                .values(state=state.value, error=error, holder_host=None, holder_pid=None,
-                        holder_start=None, finished_at=time.time() if state == DONE else None)
+                .values(
+                    state=state.value,
+                    error=error,
+                    holder_host=None,
+                    holder_pid=None,
+                    holder_start=None,
+                    finished_at=time.time() if state == DONE else None,
+                )
                 .execution_options(synchronize_session=False)
-            ).rowcount  # fmt: skip
+            ).rowcount
             if changed != 1:
                 raise TaskLostError(
                     f"task {task.key} was taken over by another process; this one stopped"
@@ -304,8 +327,10 @@ class StudyStore:
             maybe = f"; did you mean {shown(close[0])}?" if close else ""
             hint = command("study", "create", name)
             create = f"; create it with `{hint}`" if len(name) <= 40 else ""
-            raise UnknownStudyError(f"no study named {shown(name)} in {self.location} (studies: "
-                                    f"{', '.join(names) or 'none'}){maybe}{create}")  # fmt: skip
+            raise UnknownStudyError(
+                f"no study named {shown(name)} in {self.location} (studies: "
+                f"{', '.join(names) or 'none'}){maybe}{create}"
+            )
         return study
 
     def _tasks(self, session: Session, study_id: int) -> list[StudyTaskRow]:
@@ -346,19 +371,35 @@ class StudyStore:
     def _info(self, session: Session, study: StudyRow, now: float) -> StudyInfo:
         depends, rows = self._depends(session, study.id), self._tasks(session, study.id)
         tasks = tuple(self._task_info(t, depends, now, rows) for t in rows)
-        return StudyInfo(study.id, study.name, study.settings, study.plan_hash,
-                         study.created_at, study.throughput, tasks)  # fmt: skip
+        return StudyInfo(
+            study.id,
+            study.name,
+            study.settings,
+            study.plan_hash,
+            study.created_at,
+            study.throughput,
+            tasks,
+        )
 
     def _task_info(self, row: StudyTaskRow, depends, now: float, tasks=None) -> TaskInfo:
         keys = {t.id: t.key for t in tasks} if tasks is not None else {}
         holder = _holder(row)
         return TaskInfo(
-            row.id, row.key, row.kind, row.spec, row.cost_steps, TaskState(row.state), row.claim,
-            None if holder is None else f"{holder.pid}@{holder.host}", row.attempts,
-            row.started_at, row.finished_at, row.error,
+            row.id,
+            row.key,
+            row.kind,
+            row.spec,
+            row.cost_steps,
+            TaskState(row.state),
+            row.claim,
+            None if holder is None else f"{holder.pid}@{holder.host}",
+            row.attempts,
+            row.started_at,
+            row.finished_at,
+            row.error,
             tuple(keys.get(d, str(d)) for d, _ in depends.get(row.id, [])),
             stale=row.state == RUNNING and self._dead(row, now),
-        )  # fmt: skip
+        )
 
 
 def _merged(session: Session, task: StudyTaskRow, merge_generation: int) -> bool:

@@ -58,9 +58,12 @@ generation, σ, lr; then 3 × n float64 (mean, Adam's m and v)."""
 ES_MAGIC = b"AMES"
 
 RUN_COLUMNS = (
-    RunRow.id, RunRow.name, RunRow.seed, sa.type_coerce(RunRow.config, sa.Text).label("config"),
+    RunRow.id,
+    RunRow.name,
+    RunRow.seed,
+    sa.type_coerce(RunRow.config, sa.Text).label("config"),
     RunRow.branched_from_merge_id,
-)  # fmt: skip
+)
 """What :func:`run_problems` reads of each run: the config as stored, parsed here."""
 
 
@@ -79,9 +82,10 @@ def json_problems(session: Session, location: str, names: dict[int, str]) -> Ite
                 if reason is None:
                     continue
                 where = (
-                    f"run {row[0]} ({names.get(row[0])})" if table == "runs"
+                    f"run {row[0]} ({names.get(row[0])})"
+                    if table == "runs"
                     else f"table {table} row {row[0]}"
-                )  # fmt: skip
+                )
                 yield f"{location}: {where}: stored {column} is not valid JSON ({reason})"
 
 
@@ -118,8 +122,10 @@ def run_problems(
     try:
         spec = network_of(config, run.seed)
     except (TypeError, ValueError) as error:
-        yield f"{location}: run {run.id} ({run.name}): stored config is not a valid RunConfig " \
-              f"({error})"  # fmt: skip
+        yield (
+            f"{location}: run {run.id} ({run.name}): stored config is not a valid RunConfig "
+            f"({error})"
+        )
         return
     shapes = _Shapes(session, location, run, spec)
     yield from shapes.fitness(int(config["popsize"]))
@@ -174,9 +180,11 @@ class _Shapes:
         for generation, size in self.session.execute(query):
             if size != 8 * popsize:
                 yield self.problem(
-                    "generations", "fitness", f"generation {generation}",
+                    "generations",
+                    "fitness",
+                    f"generation {generation}",
                     f"holds {size / 8:g} fitness values, not the config's popsize {popsize}",
-                )  # fmt: skip
+                )
 
     def checkpoints(self) -> Iterator[str]:
         query = (
@@ -198,8 +206,10 @@ class _Shapes:
             return f"is not an ES state ({size} bytes)"
         n = ES_HEADER.unpack(head)[2]
         if size != ES_HEADER.size + 3 * 8 * n:
-            return f"is an ES state of {size} bytes, where {n} parameters take " \
-                   f"{ES_HEADER.size + 24 * n}"  # fmt: skip
+            return (
+                f"is an ES state of {size} bytes, where {n} parameters take "
+                f"{ES_HEADER.size + 24 * n}"
+            )
         expected = self.parameters_at(generation)
         if expected is not None and n != expected:
             return f"holds {n} parameters; the network then had {expected}"
@@ -228,11 +238,15 @@ class _Shapes:
         width = self.spec.rule_width
         for event in self.events:
             row = self.session.execute(
-                sa.select(MergeEventRow.cluster_sizes, MergeEventRow.rule_table_before,
-                          MergeEventRow.rule_table_after)
-                .where(MergeEventRow.run_id == self.run.id,
-                       MergeEventRow.generation == event.generation)
-            ).one()  # fmt: skip
+                sa.select(
+                    MergeEventRow.cluster_sizes,
+                    MergeEventRow.rule_table_before,
+                    MergeEventRow.rule_table_after,
+                ).where(
+                    MergeEventRow.run_id == self.run.id,
+                    MergeEventRow.generation == event.generation,
+                )
+            ).one()
             expected = {
                 "rule_table_before": (event.rules_before, width),
                 "rule_table_after": (event.rules_after, width),

@@ -73,8 +73,11 @@ def other_machine(throughput: dict) -> str | None:
     """How the machine a measurement was made on differs from this one; None if it does not
     (fields an older measurement lacks are not compared)."""
     here = this_machine()
-    differ = [f"{key} {throughput[key]} (here {here[key]})" for key in MACHINE_KEYS
-              if key in throughput and throughput[key] != here[key]]  # fmt: skip
+    differ = [
+        f"{key} {throughput[key]} (here {here[key]})"
+        for key in MACHINE_KEYS
+        if key in throughput and throughput[key] != here[key]
+    ]
     return ", ".join(differ) or None
 
 
@@ -85,8 +88,12 @@ def provenance(throughput: dict) -> str:
     if "cpus" in throughput:
         machine += f" ({throughput['cpus']} CPUs, {throughput['cpu_model']})"
     load = throughput.get("load")
-    under = (f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1, 5, 15 min; others' "
-             "work lowers the throughput)" if load else "load not recorded")  # fmt: skip
+    under = (
+        f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1, 5, 15 min; others' "
+        "work lowers the throughput)"
+        if load
+        else "load not recorded"
+    )
     return f"measured on {machine} at {when}, {under}"
 
 
@@ -138,8 +145,13 @@ def measure(study: StudyInfo, seconds: float = MEASURE_S, known: dict | None = N
     merges it lacks are measured; an older measurement has none)."""
     if known is None:
         load = os.getloadavg()
-        result = {**this_machine(), "measured_at": time.time(), "load": list(load),
-                  "seconds": seconds, "steps_per_s": measure_steps(study, seconds)}  # fmt: skip
+        result = {
+            **this_machine(),
+            "measured_at": time.time(),
+            "load": list(load),
+            "seconds": seconds,
+            "steps_per_s": measure_steps(study, seconds),
+        }
     else:
         result = dict(known)
     tells, merges = dict(result.get("tell_s", {})), dict(result.get("merge_s", {}))
@@ -225,8 +237,9 @@ def missing(study: StudyInfo, throughput: dict) -> bool:
     return any(
         tell_key(p.popsize, p.n_params) not in tells
         or (p.merge is not None and merge_key(*p.merge) not in merges)
-        for task in _training(study) for p in segments(task)
-    )  # fmt: skip
+        for task in _training(study)
+        for p in segments(task)
+    )
 
 
 # -- the estimate ----------------------------------------------------------------------------------
@@ -285,8 +298,9 @@ class _Costs:
         return seconds
 
 
-def estimate(study: StudyInfo, throughput: dict, cores: list[int],
-             done: frozenset[str] = frozenset()) -> Estimate:  # fmt: skip
+def estimate(
+    study: StudyInfo, throughput: dict, cores: list[int], done: frozenset[str] = frozenset()
+) -> Estimate:
     """The study's cost; tasks in ``done`` cost nothing (what is left of a study under way)."""
     costs = _Costs(study, throughput)
     steps: dict[str, int] = {}
@@ -317,14 +331,16 @@ def _critical_path_s(study: StudyInfo, costs: _Costs, done: frozenset[str]) -> f
         for key in task.depends:
             other = costs.by_key[key]
             if task.kind == "branch":  # from the merge, part of the parent's way
-                at = starts[key] + (0.0 if key in done else
-                                    costs.until(other, task_spec(task).start_generation))
+                at = starts[key] + (
+                    0.0 if key in done else costs.until(other, task_spec(task).start_generation)
+                )
                 start = max(start, at)
             else:
                 start = max(start, ends[key])
         starts[task.key] = start
-        ends[task.key] = start + (0.0 if task.key in done else
-                                  _shortest_s(task, costs, episode_steps))  # fmt: skip
+        ends[task.key] = start + (
+            0.0 if task.key in done else _shortest_s(task, costs, episode_steps)
+        )
     return max(ends.values(), default=0.0)
 
 

@@ -100,15 +100,23 @@ def build_plan(
         _check_run_name(name, task_spec(task).name)
         evaluations.append(_evaluate_task(task, protocol))
     report = PlannedTask(
-        REPORT_KEY, "report", ReportTaskSpec(protocol.name, report_dir, figures).to_json(), 0,
+        REPORT_KEY,
+        "report",
+        ReportTaskSpec(protocol.name, report_dir, figures).to_json(),
+        0,
         tuple((task.key, None) for task in evaluations),
-    )  # fmt: skip
+    )
     settings = {
-        "scale": scale.name, "seeds": list(seeds), "models": list(models),
-        "protocol": protocol.name, "protocol_definition": protocol.definition,
-        "overrides": overrides, "merge_at": None if merge_at is None else list(merge_at),
-        "branches": branches, "report_dir": report_dir,
-    }  # fmt: skip
+        "scale": scale.name,
+        "seeds": list(seeds),
+        "models": list(models),
+        "protocol": protocol.name,
+        "protocol_definition": protocol.definition,
+        "overrides": overrides,
+        "merge_at": None if merge_at is None else list(merge_at),
+        "branches": branches,
+        "report_dir": report_dir,
+    }
     return Plan(name, settings, (*runs, *branched, *evaluations, report))
 
 
@@ -192,13 +200,23 @@ def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) ->
         rules = max(1, rules // 2)
         parent = task_spec(run)
         spec = BranchTaskSpec(
-            parent.preset, seed, run.key, generation, rules, f"{parent.name}-{rules}rules",
+            parent.preset,
+            seed,
+            run.key,
+            generation,
+            rules,
+            f"{parent.name}-{rules}rules",
             branch_config.to_dict(),
         )
-        tasks.append(PlannedTask(
-            f"branch/{parent.preset}/s{seed}/{rules}rules", "branch", spec.to_json(),
-            _steps(config, config.generations - generation), ((run.key, generation),),
-        ))  # fmt: skip
+        tasks.append(
+            PlannedTask(
+                f"branch/{parent.preset}/s{seed}/{rules}rules",
+                "branch",
+                spec.to_json(),
+                _steps(config, config.generations - generation),
+                ((run.key, generation),),
+            )
+        )
     return tasks
 
 

@@ -62,8 +62,15 @@ class StudyProgress:
         if fraction > before:
             self.rate.credit(self.cost[key] * (fraction - before), now)
 
-    def generation(self, key: str, merge_generation: int, generation: int, total: int,
-                   env_steps: int, now: float) -> None:  # fmt: skip
+    def generation(
+        self,
+        key: str,
+        merge_generation: int,
+        generation: int,
+        total: int,
+        env_steps: int,
+        now: float,
+    ) -> None:
         """A run or branch (from ``merge_generation``; a run: 0) ended ``generation`` of
         ``total`` after ``env_steps`` env steps."""
         length = max(1, total - merge_generation)

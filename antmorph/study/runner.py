@@ -73,8 +73,16 @@ class StudyRunner:
     """Runs one study's tasks in ``concurrent`` slots; ``executor_for(slot)`` gives each slot's
     executor (the same object for every slot when it is shared)."""
 
-    def __init__(self, target, name: str, executor_for, *, concurrent: int = 1,
-                 events: Events | None = None, poll_s: float = POLL_S) -> None:  # fmt: skip
+    def __init__(
+        self,
+        target,
+        name: str,
+        executor_for,
+        *,
+        concurrent: int = 1,
+        events: Events | None = None,
+        poll_s: float = POLL_S,
+    ) -> None:
         self.target, self.name, self.executor_for = target, name, executor_for
         self.concurrent, self.events, self.poll_s = concurrent, events or Events(), poll_s
         self.stop = threading.Event()
@@ -85,8 +93,12 @@ class StudyRunner:
     def run(self) -> Tally:
         with StudyStore(self.target) as studies:
             study = studies.get(self.name)
-        slots = [threading.Thread(target=self._slot, args=(i, study), daemon=True,
-                                  name=f"study-slot-{i}") for i in range(self.concurrent)]
+        slots = [
+            threading.Thread(
+                target=self._slot, args=(i, study), daemon=True, name=f"study-slot-{i}"
+            )
+            for i in range(self.concurrent)
+        ]
         beat = threading.Thread(target=self._beat, daemon=True, name="study-heartbeat")
         for thread in (*slots, beat):
             thread.start()
@@ -97,8 +109,11 @@ class StudyRunner:
         except KeyboardInterrupt:
             self.outcome.interrupted = True
             self.stop.set()
-            self.events("warn", "stopping: every task stops after its current generation or "
-                                "chunk of episodes (Ctrl-C again to stop now)")  # fmt: skip
+            self.events(
+                "warn",
+                "stopping: every task stops after its current generation or "
+                "chunk of episodes (Ctrl-C again to stop now)",
+            )
             for thread in slots:
                 while thread.is_alive():
                     thread.join(timeout=0.5)
@@ -180,9 +195,16 @@ def _blocked(info: StudyInfo) -> set[str]:
 # -- what each kind of task does ----------------------------------------------------------------
 
 
-def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events: Events,
-            stop: threading.Event) -> None:  # fmt: skip
+def execute(
+    task: TaskInfo,
+    store: RunStore,
+    executor,
+    study: StudyInfo,
+    events: Events,
+    stop: threading.Event,
+) -> None:
     """Do the task, or what is left of it (it may have been started by a process now dead)."""
+
     def listener(report) -> None:
         events("generation", task, report)
         if stop.is_set():
@@ -207,8 +229,9 @@ def execute(task: TaskInfo, store: RunStore, executor, study: StudyInfo, events:
             raise RuntimeError(f"evaluation of {spec.run} is incomplete")
     else:
         out = spec.out or study.settings.get("report_dir")
-        write_report(store, study, out, figures=spec.figures,
-                     warn=lambda message: events("warn", message))  # fmt: skip
+        write_report(
+            store, study, out, figures=spec.figures, warn=lambda message: events("warn", message)
+        )
 
 
 def _existing(store: RunStore, name: str):
@@ -222,15 +245,21 @@ def _run(spec: RunTaskSpec, store: RunStore, executor, listener) -> None:
     run = _existing(store, spec.name)
     if run is None:
         config = RunConfig.from_dict(spec.config)
-        loop.start(store, config, spec.seed, executor, name=spec.name,
-                         preset=spec.preset, listener=listener)  # fmt: skip
+        loop.start(
+            store,
+            config,
+            spec.seed,
+            executor,
+            name=spec.name,
+            preset=spec.preset,
+            listener=listener,
+        )
     elif run.status is not RunStatus.FINISHED:
         _check_config(run, spec)
         loop.resume(store, run.id, executor, listener=listener)
 
 
-def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo,
-            listener) -> None:  # fmt: skip
+def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo, listener) -> None:
     run = _existing(store, spec.name)
     if run is not None:
         if run.status is not RunStatus.FINISHED:
@@ -244,18 +273,28 @@ def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo,
         None,
     )
     if merge is None:
-        raise RuntimeError(f"run {parent.name} has no merge after generation "
-                           f"{spec.merge_generation - 1}")  # fmt: skip
+        raise RuntimeError(
+            f"run {parent.name} has no merge after generation {spec.merge_generation - 1}"
+        )
     config = RunConfig.from_dict(spec.config)
-    loop.branch(store, merge.id, executor, generations=config.generations, merge_at=(),
-                      name=spec.name, listener=listener)  # fmt: skip
+    loop.branch(
+        store,
+        merge.id,
+        executor,
+        generations=config.generations,
+        merge_at=(),
+        name=spec.name,
+        listener=listener,
+    )
 
 
 def _check_config(run, spec: RunTaskSpec | BranchTaskSpec) -> None:
     """A run found under a task's name must be the task's run, not one made by hand."""
     if RunConfig.from_dict(run.config) != RunConfig.from_dict(spec.config):
-        raise ValueError(f"run {run.name!r} exists with another config than the study plans; "
-                         "rename or remove it (antmorph rename / rm)")  # fmt: skip
+        raise ValueError(
+            f"run {run.name!r} exists with another config than the study plans; "
+            "rename or remove it (antmorph rename / rm)"
+        )
 
 
 def study_runs(study: StudyInfo) -> list[str]:
@@ -277,8 +316,14 @@ def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:
     return started
 
 
-def write_report(store: RunStore, study: StudyInfo, out: str | None, *, figures: bool = True,
-                 warn: Callable[[str], None] | None = None) -> Path:  # fmt: skip
+def write_report(
+    store: RunStore,
+    study: StudyInfo,
+    out: str | None,
+    *,
+    figures: bool = True,
+    warn: Callable[[str], None] | None = None,
+) -> Path:
     """Table 1 (text and JSON) and the `report --plots` figures of the study's runs into
     ``out`` (default ``./<study>-report``), from the open ``store`` (:mod:`antmorph.report`).
     ``warn``: told why the figures lack filmstrips (no OpenGL back end)."""
@@ -287,8 +332,10 @@ def write_report(store: RunStore, study: StudyInfo, out: str | None, *, figures:
 
     started = _started_runs(store, study)
     if not started:  # a report of no runs has no table to show
-        raise ValueError(f"no run of study {study.name!r} has started yet: nothing to report "
-                         "(study show lists its tasks)")  # fmt: skip
+        raise ValueError(
+            f"no run of study {study.name!r} has started yet: nothing to report "
+            "(study show lists its tasks)"
+        )
     directory = Path(out or f"{study.name}-report")
     with store.reading():
         runs = [store.get_run(name) for name in started]

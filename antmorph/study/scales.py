@@ -18,9 +18,15 @@ from antmorph.evolution.presets import PAPER_MERGES
 
 PAPER_GENERATIONS = 1600
 TABLE_ONE_PRESETS = (
-    "static", "small-static", "noisy-0.05", "noisy-0.1", "rules-500", "abc", "abcd",
+    "static",
+    "small-static",
+    "noisy-0.05",
+    "noisy-0.1",
+    "rules-500",
+    "abc",
+    "abcd",
     "evolve-merge",
-)  # fmt: skip
+)
 """Table 1's eight trained models; its four other rows are branches of evolve-merge."""
 
 BRANCHED_MERGES = 4
@@ -60,26 +66,44 @@ class Scale:
 
 
 PAPER_SCALE = Scale(
-    "paper", 500, PAPER_GENERATIONS, 1000, 5, TABLE_ONE_PRESETS, PAPER,
+    "paper",
+    500,
+    PAPER_GENERATIONS,
+    1000,
+    5,
+    TABLE_ONE_PRESETS,
+    PAPER,
     "the paper's Table 1 and figures as published: 12 models × 5 seeds, 1,600 generations of "
     "500, 1,000-step episodes, 100 evaluation episodes per body; at most 1,800 core-hours here, a "
     "cluster's job",
-)  # fmt: skip
+)
 MEDIUM_SCALE = Scale(
-    "medium", 64, 320, 500, 5, TABLE_ONE_PRESETS, QUICK,
+    "medium",
+    64,
+    320,
+    500,
+    5,
+    TABLE_ONE_PRESETS,
+    QUICK,
     "all 12 models × 5 seeds at a fifth of the generations, an eighth of the population and "
     "half-length episodes (merges at 120/160/200/240/280), evaluated with 10 episodes per body: "
     "enough for the ant to stand and start to move, and for the robustness comparisons to have "
     "5 runs a side; not the paper's gaits or absolute scores; about a day on 2 cores",
-)  # fmt: skip
+)
 QUICK_SCALE = Scale(
-    "quick", 64, 80, 400, 3, ("static", "abcd", "evolve-merge"), STUDY_QUICK,
+    "quick",
+    64,
+    80,
+    400,
+    3,
+    ("static", "abcd", "evolve-merge"),
+    STUDY_QUICK,
     "static, αABCD and Evolve & Merge with its four branches (7 Table 1 rows) × 3 seeds, 80 "
     "generations of 64, 400-step episodes, merges at 30/40/50/60/70, 3 evaluation episodes per "
     "body: the whole pipeline end to end and the first phase of learning (standing up, the "
     "alive bonus); the ant does not walk yet, so novel scores (distance) stay near 0 and the "
     "paper's robustness findings cannot show; about an hour on 2 cores",
-)  # fmt: skip
+)
 SCALES = {scale.name: scale for scale in (PAPER_SCALE, MEDIUM_SCALE, QUICK_SCALE)}
 
 

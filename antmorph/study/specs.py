@@ -21,8 +21,10 @@ class _Spec:
         if sorted(data) != sorted(names):
             missing = sorted(set(names) - set(data))
             unknown = sorted(set(data) - set(names))
-            raise ValueError(f"a {cls.kind} task's spec has keys {sorted(data)}: "
-                             f"missing {missing}, unknown {unknown}")  # fmt: skip
+            raise ValueError(
+                f"a {cls.kind} task's spec has keys {sorted(data)}: "
+                f"missing {missing}, unknown {unknown}"
+            )
         return cls(**data)
 
     def to_json(self) -> dict[str, Any]:
