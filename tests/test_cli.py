@@ -16,8 +16,6 @@ import pytest
 from conftest import antmorph_here
 from matplotlib import image
 
-pytestmark = pytest.mark.xdist_group("test_cli")  # the reference run, built once
-
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
 # (so a signal can land mid-run) and both merges happen.
 TINY = [
@@ -77,6 +75,7 @@ def reference(tmp_path_factory) -> dict:
     return content(db, "straight")
 
 
+@pytest.mark.xdist_group("cli_reference")  # shares the module's `reference`
 def test_an_uninterrupted_run_stores_every_generation_and_both_merges(reference):
     assert [g["generation"] for g in reference["generations"]] == list(range(8))
     assert [(m["rules_before"], m["rules_after"]) for m in reference["merge_events"]] == [
@@ -88,6 +87,7 @@ def test_an_uninterrupted_run_stores_every_generation_and_both_merges(reference)
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("cli_reference")  # shares the module's `reference`
 def test_results_do_not_depend_on_the_number_of_workers(reference, tmp_path):
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--workers", "2", "--name", "pool", db=db)
@@ -97,6 +97,7 @@ def test_results_do_not_depend_on_the_number_of_workers(reference, tmp_path):
 @pytest.mark.e2e
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["sigkill", "ctrl-c"])
+@pytest.mark.xdist_group("cli_reference")  # shares the module's `reference`
 def test_a_stopped_run_resumes_to_exactly_the_uninterrupted_result(reference, tmp_path, how):
     db = tmp_path / "runs.db"
     process = start("run", *TINY, "--executor", "serial", "--name", "stopped", db=db)

@@ -28,8 +28,6 @@ from antmorph.report.export import export_run
 from antmorph.store import RunStore
 from antmorph.store.studies import StudyStore
 
-pytestmark = pytest.mark.xdist_group("test_study")  # `reference` and `planned`, built once
-
 TINY = [
     "--scale",
     "quick",
@@ -103,6 +101,7 @@ def reference(tmp_path_factory):
 
 @pytest.mark.e2e
 @pytest.mark.slow
+@pytest.mark.xdist_group("study_reference")  # shares the module's `reference`
 def test_an_uninterrupted_study_runs_every_task_after_its_dependencies(reference):
     db, runs, report = reference
     with StudyStore(db) as studies, RunStore(db, create=False) as store:
@@ -149,6 +148,7 @@ def progress(db: str) -> int:
 
 @pytest.mark.e2e
 @pytest.mark.slow
+@pytest.mark.xdist_group("study_reference")  # shares the module's `reference`
 def test_sigkill_at_random_moments_then_restart_gives_the_uninterrupted_content(
     reference, tmp_path
 ):
@@ -184,6 +184,7 @@ def test_sigkill_at_random_moments_then_restart_gives_the_uninterrupted_content(
 @pytest.mark.e2e
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.xdist_group("study_reference")  # shares the module's `reference`
 def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, tmp_path):
     _, expected, _ = reference
     db = str(tmp_path / "study.db") if backend == "sqlite" else empty_postgres_database()
@@ -212,6 +213,7 @@ def test_two_concurrent_study_runs_never_take_the_same_task(backend, reference, 
 @pytest.mark.e2e
 @pytest.mark.slow
 @pytest.mark.ray
+@pytest.mark.xdist_group("study_reference")  # shares the module's `reference`
 def test_a_study_on_a_two_node_ray_cluster_equals_the_process_pool(reference, tmp_path):
     ray_cluster_utils = pytest.importorskip("ray.cluster_utils")
     _, expected, _ = reference
@@ -314,6 +316,7 @@ def planned(tmp_path_factory) -> tuple[str, dict]:
     return db, json.loads(result.stdout)
 
 
+@pytest.mark.xdist_group("study_planned")  # shares the module's `planned`
 def test_study_plan_estimates_and_stores_the_throughput_it_measured(planned):
     db, estimate = planned
     assert estimate["total_steps"] == 4 * 5 * 8 * 30 + 2 * 3 * 8 * 30 + 6 * 4 * 30
@@ -410,6 +413,7 @@ ONE_RUN = [
 ]
 
 
+@pytest.mark.xdist_group("study_planned")  # shares the module's `planned`
 def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_load(planned):
     db, estimate = planned
     measured = estimate["throughput"]
