@@ -135,7 +135,37 @@ TRAINED_RUN = [
     "serial",
     "--quiet",
 ]
+"""The run settings of ``trained_db`` (and of the tests that read it)."""
 TRAINED_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
+
+TINY_STUDY = [
+    "--scale",
+    "quick",
+    "--seeds",
+    "0,1",
+    "--models",
+    "abcd,evolve-merge",
+    "--protocol",
+    "tiny",
+    "--morphologies",
+    "standard,FL-0.35",
+    "--episodes",
+    "2",
+    "--episode-steps",
+    "30",
+    "--set",
+    "popsize=8",
+    "--set",
+    "episode_steps=30",
+    "--set",
+    "generations=5",
+    "--set",
+    "hidden=8,8",
+    "--merge-at",
+    "2,3",
+]
+"""The tiny study of tests/test_study.py and tests/test_study_specs.py: 2 models × 2 seeds, 5
+generations of 8, two merges, 2 bodies × 2 episodes of 30 steps."""
 
 
 @pytest.fixture(scope="session")

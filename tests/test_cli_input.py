@@ -16,26 +16,9 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+from conftest import TRAINED_EVALUATION as TINY_EVALUATION
+from conftest import TRAINED_RUN as TINY
 from conftest import assert_one_error_line
-
-TINY = [
-    "--generations",
-    "2",
-    "--popsize",
-    "4",
-    "--episode-steps",
-    "50",
-    "--set",
-    "n_rules=16",
-    "--set",
-    "hidden=4,4",
-    "--merge-at",
-    "1",
-    "--executor",
-    "serial",
-    "--quiet",
-]
-TINY_EVALUATION = ["--episodes", "1", "--episode-steps", "5", "--executor", "serial", "--quiet"]
 
 
 def digest(path: Path) -> str:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import processes
 import pytest
+from conftest import TINY_STUDY as TINY
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
 from antmorph.evolution.checkpoints import initial_network
@@ -28,32 +29,6 @@ from antmorph.report.export import export_run
 from antmorph.store import RunStore
 from antmorph.store.studies import StudyStore
 
-TINY = [
-    "--scale",
-    "quick",
-    "--seeds",
-    "0,1",
-    "--models",
-    "abcd,evolve-merge",
-    "--protocol",
-    "tiny",
-    "--morphologies",
-    "standard,FL-0.35",
-    "--episodes",
-    "2",
-    "--episode-steps",
-    "30",
-    "--set",
-    "popsize=8",
-    "--set",
-    "episode_steps=30",
-    "--set",
-    "generations=5",
-    "--set",
-    "hidden=8,8",
-    "--merge-at",
-    "2,3",
-]
 TASKS = 13  # 4 runs, 2 branches, 6 evaluations, 1 report
 SCHEMA3 = Path(__file__).parent / "data" / "schema3.sqlite"
 

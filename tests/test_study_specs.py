@@ -8,6 +8,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+from conftest import TINY_STUDY as TINY
 from conftest import invoke
 
 from antmorph.study.specs import (
@@ -19,32 +20,6 @@ from antmorph.study.specs import (
 )
 
 DATA = Path(__file__).parent / "data"
-TINY = [
-    "--scale",
-    "quick",
-    "--seeds",
-    "0,1",
-    "--models",
-    "abcd,evolve-merge",
-    "--protocol",
-    "tiny",
-    "--morphologies",
-    "standard,FL-0.35",
-    "--episodes",
-    "2",
-    "--episode-steps",
-    "30",
-    "--set",
-    "popsize=8",
-    "--set",
-    "episode_steps=30",
-    "--set",
-    "generations=5",
-    "--set",
-    "hidden=8,8",
-    "--merge-at",
-    "2,3",
-]
 KINDS = {
     "run": RunTaskSpec,
     "branch": BranchTaskSpec,
