@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from antmorph.env import morphology
-from antmorph.policies import PolicySpec
+from antmorph.policies import PolicySpec, build_policy
 
 EPISODE = 1000
 """Policies restart from fresh weights every this many steps, as in an episode."""
@@ -63,7 +63,7 @@ def observations(steps: int) -> np.ndarray:
 
 
 def policy_runner(spec: PolicySpec, steps: int):
-    policy = spec.build()
+    policy = build_policy(spec)
     policy.set_params(np.random.default_rng(1).normal(0, 0.1, spec.num_params))
     obs = observations(steps)
     rng = np.random.default_rng(2)
@@ -113,7 +113,7 @@ def numpy_runner(spec: PolicySpec, steps: int):
             dw *= eta
             W += dw
 
-    reference = spec.build()
+    reference = build_policy(spec)
     reference.set_params(table)
     reference.reset(np.random.default_rng(3), training=False)
     flat[:] = reference.weights
@@ -139,10 +139,10 @@ def numpy_runner(spec: PolicySpec, steps: int):
 FIRST_BUILD = """
 import time
 tic = time.perf_counter()
-from antmorph.policies import PolicySpec
+from antmorph.policies import PolicySpec, build_policy
 imported = time.perf_counter()
-PolicySpec.hebbian_random_rules(384, seed=0).build()
-PolicySpec.static().build()
+build_policy(PolicySpec.hebbian_random_rules(384, seed=0))
+build_policy(PolicySpec.static())
 print(imported - tic, time.perf_counter() - imported)
 """
 

@@ -44,7 +44,7 @@ from antmorph.evolution.episode import Episode
 from antmorph.evolution.es import candidate
 from antmorph.evolution.loop import es_of
 from antmorph.evolution.seeding import Purpose
-from antmorph.policies import PolicySpec
+from antmorph.policies import PolicySpec, build_policy
 
 ENGINES = ("port", "pybullet")
 MODELS = ("static", "hebbian")
@@ -76,7 +76,7 @@ class BulletEpisode:
         import pybullet_envs  # noqa: F401  (registers AntBulletEnv-v0)
 
         self.env = gym.make("AntBulletEnv-v0").unwrapped
-        self.policy = spec.build()
+        self.policy = build_policy(spec)
         self.max_steps = max_steps
 
     def run(self, params: np.ndarray, seed: int) -> Stats:

@@ -91,7 +91,7 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """The canonical stored form: flat, in :data:`STORED_ORDER` (the ES settings between
         the other fields, where they stood before they became one value). Stored JSON and config
-        hashes depend on it: tests/test_training.py checks it against stored configs."""
+        hashes depend on it: tests/test_cli_settings.py checks it against stored configs."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "es"}
         values |= dataclasses.asdict(self.es)
         values["hidden"] = list(self.hidden)
