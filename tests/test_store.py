@@ -716,3 +716,26 @@ def test_backup_is_one_consistent_file_while_a_run_writes(tmp_path):
     with RunStore(tmp_path / "copy.db", create=False) as copy:
         assert copy.generations(run_id).generation.tolist() == [0, 1, 2, 3, 4]
         assert copy.check(network_of=initial_network) == []
+
+
+def test_ctrl_c_inside_a_commit_reaches_the_caller_as_ctrl_c(db):
+    """A KeyboardInterrupt that lands inside ``commit()`` after the database committed (here:
+    in SQLAlchemy's after-commit step) leaves a session that refuses a rollback. The interrupt
+    must still reach the caller, so that the command prints `interrupted:` and exits 130, not
+    "database error: This session is in 'committed' state" and 1 (seen once in a full run of
+    tests/test_manage.py's live-run test); what was committed stays committed."""
+    from sqlalchemy import event
+    from sqlalchemy.orm import Session
+
+    def interrupt(session) -> None:
+        event.remove(Session, "after_commit", interrupt)  # once
+        raise KeyboardInterrupt
+
+    event.listen(Session, "after_commit", interrupt)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            new_run(db, "interrupted-in-commit")
+    finally:
+        if event.contains(Session, "after_commit", interrupt):
+            event.remove(Session, "after_commit", interrupt)
+    assert db.get_run("interrupted-in-commit").name == "interrupted-in-commit"

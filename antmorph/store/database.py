@@ -25,7 +25,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 
 from sqlalchemy.engine import URL, Engine
 from sqlalchemy.exc import SQLAlchemyError
@@ -98,10 +98,10 @@ class Database:
             yield session
             session.commit()
         except SQLAlchemyError as error:
-            session.rollback()
+            _roll_back(session)
             raise self.error(error) from error
         except BaseException:
-            session.rollback()
+            _roll_back(session)
             raise
         finally:
             session.close()
@@ -110,3 +110,12 @@ class Database:
         """A database error as one line naming the database."""
         reason = str(getattr(error, "orig", None) or error).strip().splitlines()
         return StoreError(f"database error in {self.location}: {reason[0] if reason else error}")
+
+
+def _roll_back(session: Session) -> None:
+    """Roll back on the way out of a failed block, never hiding why it failed. A Ctrl-C that
+    lands inside ``commit()`` after the database committed (in SQLAlchemy's after-commit step)
+    leaves a session that refuses a rollback ("This session is in 'committed' state"); the
+    transaction has ended either way, and the interrupt is what the user must see, not that."""
+    with suppress(SQLAlchemyError):
+        session.rollback()
