@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 
@@ -291,7 +292,10 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     stop(again.pid)
     pool = workers(again.pid)
     for worker in pool:
-        stop(worker)
+        # a worker may have ended already: the master can be stopping its pool when SIGSTOP
+        # lands, and a worker that is gone holds nothing up
+        with contextlib.suppress(ProcessLookupError):
+            stop(worker)
     resume(again.pid)
     try:
         if run_row(db)[2] == "RUNNING":
