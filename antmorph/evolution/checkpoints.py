@@ -17,7 +17,7 @@ from antmorph.env import MAX_STEPS
 from antmorph.env.morphology import PORT_VERSION
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESState
-from antmorph.policies import Policy, PolicySpec, build_policy
+from antmorph.policies import PolicySpec
 from antmorph.store import Checkpoint, RunStore
 
 
@@ -32,13 +32,6 @@ class StoredPolicy:
     params: np.ndarray
     max_steps: int
     port_version: int = PORT_VERSION
-
-    def build(self) -> Policy:
-        """The network with its genome loaded; ``reset(rng, training=False)`` it before each
-        episode, then ``act(observation)`` (antmorph.policies.network)."""
-        policy = build_policy(self.spec)
-        policy.set_params(self.params)
-        return policy
 
 
 def initial_network(config: dict, seed: int) -> PolicySpec:
