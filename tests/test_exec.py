@@ -259,6 +259,38 @@ def test_a_worker_still_starting_dies_with_its_master(tmp_path):
             os.kill(worker, signal.SIGKILL)
 
 
+ABANDONED_START = """
+import os, sys
+from multiprocessing import forkserver, get_context
+from multiprocessing.connection import wait
+
+from antmorph.exec.pool import _start_forkserver
+
+_start_forkserver(get_context("forkserver"))
+reader, writer = forkserver._forkserver.connect_to_new_process([])
+child = forkserver.read_signed(reader)
+os.close(writer)  # what a master does when Ctrl-C lands as it starts a worker: nothing sent
+print(child, forkserver.read_signed(reader))  # the child's pid, then its exit code
+"""
+
+
+def test_a_worker_abandoned_before_it_got_its_process_exits_without_a_traceback():
+    """Ctrl-C reaching a master while it starts a worker (the master closes the pipe before
+    sending the process to run) leaves the master's one line alone on stderr: the forkserver's
+    child used to print an ``EOFError: Ran out of input`` traceback (seen in CI, in
+    test_cli_errors.py's Ctrl-C test). Driven here at exactly that moment, by hand."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", ABANDONED_START], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    child, code = map(int, done.stdout.split())
+    assert child > 0 and code != 0  # it ran, found nothing to run, and exited
+    assert done.stderr == ""
+
+
 def test_two_runs_on_serial_executors_in_two_threads_share_no_built_episode(tmp_path):
     """A study's concurrent slots with ``--executor serial`` train in threads of one process; two
     runs of one network, body and length have problems with one key, and a built Episode is not

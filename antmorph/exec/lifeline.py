@@ -13,6 +13,9 @@ names it in the forkserver's preload list), and two things follow.
   holds a copy of the pipe whose end tells it that its clients are gone; the workers' own
   checks (the master's pipe, the master's pid) come only once they have started, or finished
   the chunk in hand.
+- A child whose master closes the pipe before sending it the process to run (Ctrl-C reached the
+  master while it was starting a worker) exits without a word. multiprocessing's forkserver child
+  would print an ``EOFError: Ran out of input`` traceback under the master's one-line message.
 
 It lives outside ``antmorph.exec``, whose import is heavy, and does nothing in any other
 process: in the master the request would reach every subprocess started with a ``preexec_fn``.
@@ -60,6 +63,16 @@ def _follow_parent() -> None:
     """In each child of the forkserver, right after the fork."""
     if request_parent_death_signal() and os.getppid() != _parent:
         os._exit(0)  # the forkserver (so the master) died before the request: nobody to serve
+    sys.excepthook = _quiet_when_abandoned
+
+
+def _quiet_when_abandoned(kind, value, traceback) -> None:
+    """The forkserver's child hands to ``sys.excepthook`` only what escapes before the process
+    runs (the process object's own errors are printed by multiprocessing's bootstrap). An
+    ``EOFError`` there means that the master closed the pipe without sending anything: it
+    abandoned this start, and there is nothing to report. Anything else is printed as before."""
+    if not issubclass(kind, EOFError):
+        sys.__excepthook__(kind, value, traceback)
 
 
 def _imported_by_a_forkserver() -> bool:
