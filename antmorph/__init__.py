@@ -1,33 +1,58 @@
-"""antmorph: evolve and merge Hebbian learning rules on a MuJoCo port of the AntBullet ant."""
+"""antmorph: evolve and merge Hebbian learning rules on a MuJoCo port of the AntBullet ant.
 
-import os as _os
+The library face (docs/api.md)::
 
-# dm_control picks a rendering backend at import; antmorph never renders, and on a machine
-# without a display the default (GLFW) only prints warnings. Users may still choose one.
-_os.environ.setdefault("MUJOCO_GL", "disable")
+    import antmorph
+    db = antmorph.open("antmorph.db")          # read-only unless write=True
+    db.runs()                                  # a pandas DataFrame, one row per run
+    policy = db.policy("paper-abcd-s0")        # reset(seed), act(observation)
+    antmorph.evaluate_policy(my_policy, protocol="quick", db="antmorph.db", name="mine")
 
-# mujoco refuses a MUJOCO_GL it does not know when it is imported, which would fail every
-# command with a traceback; keep the value for `antmorph render` to name in one line instead.
-UNKNOWN_MUJOCO_GL = None
-if _os.environ["MUJOCO_GL"].strip().lower() not in (
-    "",
-    "disable",
-    "disabled",
-    "off",
-    "false",
-    "0",
-    "enable",
-    "enabled",
-    "on",
-    "true",
-    "1",
-    "glfw",
-    "glx",
-    "egl",
-    "osmesa",
-    "wgl",
-    "cgl",
-):
-    UNKNOWN_MUJOCO_GL, _os.environ["MUJOCO_GL"] = _os.environ["MUJOCO_GL"], "disable"
+``import antmorph`` stays light: the names below load their modules on first use, and the
+Gymnasium environment ``antmorph/AntBullet-v0`` is registered without importing Gymnasium
+before the user does (:mod:`antmorph.registration`).
+"""
 
-__version__ = "0.4.0"
+from antmorph import mujoco_gl as _mujoco_gl  # noqa: F401  (first: before anything imports mujoco)
+from antmorph import registration as _registration
+from antmorph.version import __version__
+
+__all__ = [
+    "ENV_ID",
+    "Client",
+    "ExternalScore",
+    "TrainedPolicy",
+    "__version__",
+    "evaluate_policy",
+    "load_policy",
+    "open",
+]
+
+ENV_ID = _registration.ENV_ID
+
+_LAZY = {
+    "open": "antmorph.api",
+    "Client": "antmorph.api",
+    "evaluate_policy": "antmorph.api",
+    "ExternalScore": "antmorph.api",
+    "TrainedPolicy": "antmorph.evolution.trained",
+    "load_policy": "antmorph.evolution.trained",
+}
+
+
+def __getattr__(name: str):
+    """The public names, imported on first use (PEP 562) so that ``import antmorph`` stays fast."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'antmorph' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+_registration.register_on_gymnasium_import()

@@ -13,19 +13,28 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "antmorph"
 
 LAYERS = [
-    ["antmorph.__main__"],  # `python -m antmorph`
+    # `python -m antmorph`; the package's own names (`antmorph.open`, ...), loaded on first use
+    ["antmorph.__main__", "antmorph"],
     ["antmorph.cli"],  # the command line: it may import everything below
-    ["antmorph.study"],  # the whole experiment as a stored plan
+    ["antmorph.study", "antmorph.api"],  # the whole experiment as a stored plan; the library face
     ["antmorph.report"],  # Table 1, statistics, figures
     ["antmorph.render", "antmorph.verify"],  # videos and filmstrips; replaying a stored run
     ["antmorph.evolution"],  # the core pipeline: config, ES, episodes, the training loop
     # the parts the pipeline is built from, independent of each other
     ["antmorph.env", "antmorph.policies", "antmorph.store", "antmorph.exec"],
-    # the ground: text, files, processes, the version (nothing above imports ...)
-    ["antmorph.text", "antmorph.atomic", "antmorph.processes", "antmorph"],
+    # the ground: text, files, processes, the version, the GL choice, the Gymnasium id
+    [
+        "antmorph.text",
+        "antmorph.atomic",
+        "antmorph.processes",
+        "antmorph.version",
+        "antmorph.mujoco_gl",
+        "antmorph.registration",
+    ],
 ]
 """Top to bottom. A module may import its own room, any room of a lower floor, and, on its own
-floor, no other room (the rooms of a floor are independent)."""
+floor, no other room (the rooms of a floor are independent). ``antmorph`` names the package's
+``__init__`` only, not everything under it."""
 
 
 def module_name(path: Path) -> str:
@@ -41,9 +50,8 @@ def room(module: str) -> tuple[int, str]:
     best = None
     for floor, rooms in enumerate(LAYERS):
         for name in rooms:
-            if (module == name or module.startswith(name + ".")) and (
-                best is None or len(name) > len(best[1])
-            ):
+            inside = module == name or (name != "antmorph" and module.startswith(name + "."))
+            if inside and (best is None or len(name) > len(best[1])):
                 best = (floor, name)
     assert best is not None, f"{module} is on no floor: add it to LAYERS"
     return best

@@ -11,7 +11,7 @@ import threading
 
 import click
 
-from antmorph import __version__
+from antmorph.version import __version__
 
 TRACEBACK_ENV = "ANTMORPH_TRACEBACK"
 """Set to 1 to see the traceback behind an `error:` line (for bug reports)."""

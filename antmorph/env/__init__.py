@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from dm_control.rl import control
 
-from antmorph.env.fast import FastLoop
+from antmorph.env.fast import FastLoop, episode_streams
 from antmorph.env.morphology import PORT_VERSION, Morphology
 from antmorph.env.physics import CONTROL_TIMESTEP, JOINTS, N_SUBSTEPS, AntPhysics
 from antmorph.env.tasks import MAX_STEPS, REWARD_TERMS, Distance, RewardTerms, Walk
@@ -30,6 +30,7 @@ __all__ = [
     "FastLoop",
     "RewardTerms",
     "Walk",
+    "episode_streams",
     "load",
     "make_task",
 ]

@@ -14,6 +14,15 @@ from antmorph.env.physics import N_SUBSTEPS, AntPhysics
 from antmorph.env.tasks import MAX_STEPS, Walk
 
 
+def episode_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The two independent random streams of an episode seed: (the body's initial joint angles,
+    the network's initial weights and input noise). Every antmorph episode splits its seed so;
+    the Gymnasium environment's ``reset(seed=s)`` takes the first and a trained policy's
+    ``reset(s)`` the second, so the two together replay antmorph's episode ``s``."""
+    body, network = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(body), np.random.default_rng(network)
+
+
 class FastLoop:
     """Reset and step one physics/task pair with no per-step allocation beyond the terms."""
 

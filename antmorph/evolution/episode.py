@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, make_task
+from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, episode_streams, make_task
 from antmorph.env.morphology import PORT_VERSION, Morphology, standard
 from antmorph.evolution.protocols import ANTBULLET, PROGRESS, TrainingProtocol
 from antmorph.policies import PolicySpec, build_policy
@@ -89,12 +89,12 @@ class Episode:
         summed so far (burn-in excluded); it must not change anything, so an observed episode is
         the same episode.
         """
-        body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
+        body_stream, network_stream = episode_streams(seed)
         policy, loop, observation = self.policy, self.loop, self._observation
         protocol = self.protocol
         policy.set_params(params)
-        policy.reset(np.random.default_rng(network_stream), training=training)
-        np.copyto(observation, loop.reset(np.random.default_rng(body_stream)))
+        policy.reset(network_stream, training=training)
+        np.copyto(observation, loop.reset(body_stream))
         totals = np.zeros(len(REWARD_TERMS))
         self._burn_in(on_step, totals)
         policy_steps, negative_run = 0, 0

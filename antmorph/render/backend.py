@@ -87,7 +87,7 @@ def context_class(name: str):
 @functools.cache
 def backend() -> str:
     """The back end of this process: the user's ``MUJOCO_GL``, else the first that works."""
-    from antmorph import UNKNOWN_MUJOCO_GL
+    from antmorph.mujoco_gl import UNKNOWN_MUJOCO_GL
 
     chosen = (UNKNOWN_MUJOCO_GL or os.environ.get("MUJOCO_GL", "")).strip().lower()
     platform = os.environ.get("PYOPENGL_PLATFORM", "").strip().lower()

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import sqlalchemy as sa
 from sqlalchemy.engine import URL, Engine
 
-from antmorph import __version__
 from antmorph.store import integrity
 from antmorph.store.engine import (
     READER,
@@ -52,6 +51,7 @@ from antmorph.store.models import (
     StudyTaskRow,
 )
 from antmorph.text import command
+from antmorph.version import __version__
 
 SCHEMA_VERSION = 5
 """The schema these models describe. Bump it with every change and add the migration below."""
