@@ -23,7 +23,7 @@ SIGINT ended."""
 STARTING = "interrupted during start-up: nothing was read or stored"
 
 READ_ONLY = frozenset(
-    {"runs", "show", "export", "presets", "report", "compare", "render", "view", "verify"}
+    {"runs", "show", "diff", "export", "presets", "report", "compare", "render", "view", "verify"}
 )
 """Commands that never change the database (export, report and render write files: atomically)."""
 
@@ -200,7 +200,7 @@ def main() -> None:
 
 
 def _register() -> None:
-    from antmorph.cli import inspect, manage, render, report, runs, study, verify
+    from antmorph.cli import diff, inspect, manage, render, report, runs, study, verify
 
     for command in (
         runs.run,
@@ -211,6 +211,7 @@ def _register() -> None:
         report.compare,
         inspect.runs,
         inspect.show,
+        diff.diff,
         inspect.export,
         inspect.db,
         inspect.presets,
