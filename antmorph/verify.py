@@ -35,6 +35,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.evolution import external
 from antmorph.evolution.checkpoints import decode, network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
@@ -368,6 +369,7 @@ def plan_run(
     """What to replay for a run, read in one snapshot of ``store``; nothing is written."""
     with store.reading():
         run = store.get_run(run_ref)
+        external.refuse(run, "verify")
         stored_config = RunConfig.from_dict(run.config)
         config = overrides.apply(stored_config)
         kept = store.kept_checkpoints(run.id)

@@ -16,7 +16,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import Integer, db_option, open_store
+from antmorph.cli.options import Integer, count, db_option, open_store
 from antmorph.text import command, plural, run_ref
 
 STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
@@ -35,31 +35,6 @@ _ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
 
 def _when(timestamp: float | None) -> str:
     return "-" if timestamp is None else time.strftime("%Y-%m-%d %H:%M", time.localtime(timestamp))
-
-
-def _summary_json(summary) -> dict:
-    run = summary.run
-    return {
-        "id": run.id,
-        "name": run.name,
-        "preset": run.preset,
-        "state": run.state,
-        "status": run.status.value,
-        "seed": run.seed,
-        "config_hash": run.config_hash,
-        "generations_done": 0 if summary.last_generation is None else summary.last_generation + 1,
-        "generations": run.config.get("generations"),
-        "best_mean": summary.best_mean_fitness,
-        "created_at": run.created_at,
-        "started_at": run.started_at,
-        "ended_at": run.ended_at,
-        "heartbeat_at": run.heartbeat_at,
-        "holder": run.holder,
-        "parent_run_id": run.parent_run_id,
-        "branched_from_merge_id": run.branched_from_merge_id,
-        "tags": list(run.tags),
-        "note": run.note,
-    }
 
 
 @click.command()
@@ -89,6 +64,8 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     A run whose stored record is damaged is left out of the listing and named on stderr after
     it, one `error:` line each (exit status 1).
     """
+    from antmorph.report.export import run_summary_json
+
     damaged: list[str] = []
     with open_store(db) as store, store.reading():
         summaries = store.find_runs(
@@ -99,7 +76,7 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
     summaries = summaries[:limit] if limit else summaries
     if as_json:
-        click.echo(json.dumps([_summary_json(s) for s in summaries], indent=1))
+        click.echo(json.dumps([run_summary_json(s) for s in summaries], indent=1))
         return
     if not summaries:
         click.echo(_no_runs(store.location, stored))
@@ -129,7 +106,7 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
                     run.name,
                     run.preset or "-",
                     run.state,
-                    f"{done}/{run.config.get('generations', '?')}",
+                    _progress(run, done),
                     best,
                     _when(run.started_at),
                     str(run.parent_run_id or "-"),
@@ -138,6 +115,13 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
             )
         )
     Console().print(table)
+
+
+def _progress(run, done: int) -> str:
+    """Generations done of the run's total; a policy from elsewhere has no training."""
+    from antmorph.evolution.external import is_external
+
+    return "external" if is_external(run.config) else f"{done}/{run.config.get('generations', '?')}"
 
 
 def _refuse_damaged(damaged: list[str]) -> None:
@@ -294,14 +278,43 @@ def _kept_line(store, run_id: int) -> str:
     help="Leave out ids, names, times and provenance (compare two runs' content).",
 )
 @click.option("--output", "-o", type=click.Path(dir_okay=False), help="File [default: stdout].")
-def export(run_ref, db, fmt, content_only, output):
+@click.option(
+    "--policy",
+    "policy_file",
+    metavar="FILE.npz",
+    type=click.Path(dir_okay=False),
+    help="Instead: write RUN's policy (the ES mean `evaluate` scores) as a self-contained file "
+    "that antmorph.load_policy and `evaluate --policy` read without the database.",
+)
+@click.option(
+    "--generation",
+    type=count(0),
+    help="With --policy: the kept checkpoint of this generation [default: the last].",
+)
+def export(run_ref, db, fmt, content_only, output, policy_file, generation):
     """Everything stored for RUN, stably ordered, as JSON (or CSV for pandas).
 
     -o FILE is written whole or not at all: a full disk or Ctrl-C halfway leaves FILE as it was.
+    `--policy FILE.npz` writes the run's policy instead (parameters, network, rules, versions).
     """
-    from antmorph.atomic import write_text
+    from antmorph.atomic import replacing, write_text
     from antmorph.report.export import export_run, generations_csv
 
+    if policy_file is not None:
+        from antmorph.api.client import Client
+
+        if not policy_file.endswith(".npz"):
+            raise click.BadParameter(
+                "the policy file's name must end in .npz", param_hint="--policy"
+            )
+        with open_store(db) as store:
+            policy = Client(store).policy(_ref(run_ref), generation)
+        with replacing(policy_file) as partial, open(partial, "wb") as file:
+            policy.save(file)
+        click.echo(f"{policy!r} → {policy_file}")
+        return
+    if generation is not None:
+        raise click.UsageError("--generation picks the checkpoint of --policy")
     with open_store(db) as store:
         data = export_run(store, _ref(run_ref), content_only=content_only)
     text = json.dumps(data, indent=1, sort_keys=True) if fmt == "json" else generations_csv(data)

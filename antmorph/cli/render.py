@@ -162,7 +162,7 @@ def render(
 def _policy(store, run_ref: str, generation, protocol: str, steps):
     """The stored policy, playing the protocol's episode length unless ``--steps`` says
     otherwise; and the protocol named in the score line (none for another length)."""
-    from antmorph.evolution.checkpoints import load_policy
+    from antmorph.evolution.checkpoints import stored_policy
     from antmorph.evolution.evaluation import BUILTIN_PROTOCOLS, resolve_protocol, stored_protocols
 
     known = sorted({*BUILTIN_PROTOCOLS, *(p.name for p in stored_protocols(store))})
@@ -172,7 +172,7 @@ def _policy(store, run_ref: str, generation, protocol: str, steps):
             "(--steps N plays an episode of another length)"
         )
     chosen = resolve_protocol(store, protocol)
-    policy = load_policy(store, _ref(run_ref), generation, steps or chosen.max_steps)
+    policy = stored_policy(store, _ref(run_ref), generation, steps or chosen.max_steps)
     return policy, chosen.name if policy.max_steps == chosen.max_steps else None
 
 

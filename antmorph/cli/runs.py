@@ -301,7 +301,7 @@ def branch(
 
 
 @click.command()
-@click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
+@click.argument("run_refs", metavar="RUN...", nargs=-1)
 @db_option
 @protocol_option(
     None,
@@ -323,6 +323,28 @@ def branch(
     "command prints it (`antmorph show RUN` lists the kept ones) [default: the last; a run "
     "still training needs it].",
 )
+@click.option(
+    "--policy",
+    metavar="FILE.npz|MODULE:FUNCTION",
+    help="Score a policy from elsewhere instead of a RUN: a policy file (`antmorph export RUN "
+    "--policy FILE.npz`) or a Python function observation -> action (MODULE importable from "
+    "here). Stored as an external model, its own row in `antmorph report`.",
+)
+@click.option(
+    "--name",
+    "policy_name",
+    metavar="NAME",
+    help="With --policy: the external model's name [default: the file's stem or the function's "
+    "name]; its run is NAME-sSEED.",
+)
+@click.option(
+    "--seed",
+    "policy_seed",
+    type=count(0),
+    default=0,
+    show_default=True,
+    help="With --policy: play the episodes a run of this seed gets (one row pools the seeds).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @with_executor_options
 @with_progress_options
@@ -334,6 +356,9 @@ def evaluate(
     morphologies,
     episode_steps,
     generation,
+    policy,
+    policy_name,
+    policy_seed,
     as_json,
     workers,
     executor_kind,
@@ -349,6 +374,10 @@ def evaluate(
     (other bodies, fewer episodes, other lengths) are stored under their own protocol and
     shown apart by `antmorph report`, never mixed into Table 1's columns. A run still training
     is refused (its last checkpoint moves on): `--generation G` scores one it keeps for good.
+
+    With --policy instead of RUN, a policy trained elsewhere plays the same episodes (bodies,
+    episode seeds, lengths) in this process and is stored as an external model:
+    `antmorph evaluate --policy ppo.npz --protocol quick`, or `--policy mymodule:act`.
     """
     from antmorph.evolution.evaluation import (
         evaluate_run,
@@ -360,6 +389,21 @@ def evaluate(
     from antmorph.report.tables import evaluation_summary, run_json
 
     bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
+    if policy is not None:
+        if run_refs or generation is not None:
+            raise click.UsageError("--policy scores a policy from elsewhere: give no RUN")
+        with open_store(db, create=True) as store:
+            chosen = resolve_protocol(
+                store, protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps
+            )
+            _evaluate_external(
+                store, policy, policy_name, policy_seed, chosen, as_json, log_format, quiet
+            )
+        return
+    if not run_refs:
+        raise click.UsageError("give a RUN to score (or --policy for a policy from elsewhere)")
+    if policy_name is not None:
+        raise click.UsageError("--name names a --policy's model; a RUN has its name")
     summaries = []
     with open_store(db) as store, make_executor(executor_kind, workers, ray_address) as executor:
         chosen = resolve_protocol(
@@ -387,6 +431,23 @@ def evaluate(
                 Console(highlight=False).print(evaluation_summary(info.name, result, scores))
     if as_json:
         click.echo(json.dumps(summaries, indent=1))
+
+
+def _evaluate_external(store, policy, name, seed, protocol, as_json, log_format, quiet) -> None:
+    """`evaluate --policy`: score a policy from elsewhere into the store, print its summary."""
+    from antmorph.api.scoring import evaluate_policy
+    from antmorph.report.scores import run_scores
+    from antmorph.report.tables import evaluation_summary, run_json
+
+    with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, _):
+        score = evaluate_policy(policy, protocol, db=store, name=name, seed=seed, progress=progress)
+    info = store.get_run(score.run_id)
+    scores = run_scores(store, info, protocol)
+    if as_json:
+        summary = run_json(scores) | {"protocol": protocol.name, "added": score.added}
+        click.echo(json.dumps([summary | {"external": True}], indent=1))
+    else:
+        Console(highlight=False).print(evaluation_summary(info.name, score.result, scores))
 
 
 EVALUATE_FIELDS = (Field("rate", "episodes/s", "{:.1f}", suffix=True),)

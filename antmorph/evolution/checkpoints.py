@@ -15,6 +15,7 @@ import numpy as np
 
 from antmorph.env import MAX_STEPS
 from antmorph.env.morphology import PORT_VERSION
+from antmorph.evolution import external
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESState
 from antmorph.policies import PolicySpec
@@ -54,7 +55,7 @@ def decode(config: RunConfig, seed: int, checkpoint: Checkpoint) -> tuple[Policy
     return network_at(config, seed, checkpoint), ESState.from_bytes(checkpoint.state).mean
 
 
-def load_policy(
+def stored_policy(
     store: RunStore, run_ref: int | str, generation: int | None = None, steps: int | None = None
 ) -> StoredPolicy:
     """The ES mean ``evaluate`` would score: last checkpoint, or a kept one of ``generation``.
@@ -63,6 +64,7 @@ def load_policy(
     length ``evaluate`` plays under the paper protocol (not the run's training length: a score
     is comparable with a stored one only for the same length)."""
     run = store.get_run(run_ref)
+    external.refuse(run, "render or load")
     if generation is None:
         checkpoint = store.latest_checkpoint(run.id)
         if checkpoint is None:

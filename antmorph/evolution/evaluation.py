@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from antmorph.env.morphology import Morphology, novel, standard
-from antmorph.evolution import seeding
+from antmorph.evolution import external, seeding
 from antmorph.evolution.checkpoints import decode
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
@@ -43,6 +43,8 @@ from antmorph.text import plural, shown
 
 PAPER_EPISODES = 100
 PAPER_STEPS = 1000
+EXTERNAL_GENERATION = 0
+"""The generation an external policy's episodes are stored under (it has no training)."""
 CHUNK_EPISODES = 100
 """Episodes per commit: about 5 s of work on 2 cores at 1,000 steps; little lost to a kill."""
 
@@ -284,6 +286,7 @@ def scored_checkpoint(store: RunStore, run: RunInfo, generation: int | None) -> 
     ``generation``. A run still training is refused without ``generation`` (its last checkpoint
     is a moving target: episodes of one generation, then a summary of the next), and is scored
     only at a checkpoint kept for good with it."""
+    external.refuse(run, "evaluate")
     training = is_training(run)
     if generation is None and not training:
         checkpoint = store.latest_checkpoint(run.id)
@@ -391,6 +394,114 @@ def evaluate_run(
         len(todo),
         tuple(protocol_episodes(store, run.id, generation, protocol)),
         checkpoint,
+    )
+
+
+def score_external(
+    store: RunStore,
+    policy: object,
+    name: str,
+    protocol: EvaluationProtocol = PAPER,
+    *,
+    seed: int = 0,
+    identity: str | None = None,
+    source: str = "",
+    port_version: int | None = None,
+    progress: Progress | None = None,
+) -> EvaluationResult:
+    """Score a policy from elsewhere (:mod:`antmorph.evolution.external`) under ``protocol``,
+    as `evaluate` scores a run of seed ``seed``: the same bodies, episode seeds and lengths.
+
+    Its scores are stored as run ``NAME-sSEED`` (created on first use, FINISHED, no training),
+    or added to the run that holds this policy's (``identity``: its content hash) episodes of
+    this seed under any name; a second call adds only the episodes not stored yet, so
+    re-scoring stores nothing twice. A name taken by another policy is refused.
+    Episodes run in this process, one after another (a policy from elsewhere need not pickle).
+    """
+    from antmorph.env.morphology import PORT_VERSION
+
+    config = external.external_config(name, identity, source)
+    run = _external_run(store, config, name, seed)
+    generation, steps = EXTERNAL_GENERATION, protocol.max_steps
+    store.define_protocol(protocol.name, protocol.definition)
+    done = store.evaluated(run.id, generation, steps)
+    todo = [
+        EvaluationItem(body, e, episode_seed(seed, body, e))
+        for body in protocol.bodies
+        for e in range(protocol.episodes)
+        if (body.ankles, task_for(body), e) not in done
+    ]
+    stored = len(protocol.keys() & done)
+    if progress is not None:
+        progress(stored, protocol.size)
+    episodes: dict[Morphology, Episode] = {}
+    network = external.ExternalNetwork(policy)
+    batch = None
+    try:
+        for start in range(0, len(todo), CHUNK_EPISODES):
+            results = []
+            for item in todo[start : start + CHUNK_EPISODES]:
+                body = item.morphology
+                if body not in episodes:
+                    episodes[body] = Episode(
+                        external.PLACEHOLDER_SPEC,
+                        body,
+                        task_for(body),
+                        steps,
+                        port_version=port_version or PORT_VERSION,
+                    )
+                    episodes[body].policy = network
+                outcome = episodes[body].run(None, item.seed, training=False)
+                results.append(
+                    EvaluationEpisode(
+                        body.name,
+                        body.ankles,
+                        item.episode,
+                        outcome.fitness,
+                        *outcome.terms,
+                        steps=outcome.steps,
+                        task=task_for(body),
+                    )
+                )
+            batch = store.record_evaluation(
+                run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
+            )
+            stored += len(results)
+            if progress is not None:
+                progress(stored, protocol.size)
+    except KeyboardInterrupt:
+        stored = len(protocol.keys() & store.evaluated(run.id, generation, steps))
+        raise EvaluationInterruptedError(run, protocol, stored) from None
+    return EvaluationResult(
+        run.id,
+        generation,
+        protocol,
+        len(todo),
+        tuple(protocol_episodes(store, run.id, 0, protocol)),
+    )
+
+
+def _external_run(store: RunStore, config: dict, name: str, seed: int) -> RunInfo:
+    """The run of this external policy and seed: found by identity, else created."""
+    from antmorph.store import RunStatus
+
+    for summary in store.list_runs():
+        run = summary.run
+        if (
+            external.is_external(run.config)
+            and run.config[external.EXTERNAL] == config[external.EXTERNAL]
+            and run.seed == seed
+        ):
+            return run
+    run_name = f"{name}-s{seed}"
+    try:
+        taken = store.get_run(run_name)
+    except UnknownRunError:
+        run_id = store.create_run(name=run_name, config=config, seed=seed, initial_assignment=None)
+        return store.set_status(run_id, RunStatus.FINISHED)
+    what = "an antmorph run" if not external.is_external(taken.config) else "another policy"
+    raise ValueError(
+        f"run {taken.id} ({run_name}) holds the scores of {what}: give this policy a new name"
     )
 
 

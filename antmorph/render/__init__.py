@@ -1,6 +1,6 @@
 """See the ant walk: videos, GIFs, PNG frames and filmstrips of a run's policy, and a live viewer.
 
->>> policy = load_policy(store, "mine")   # antmorph.evolution.checkpoints: what evaluate scores
+>>> policy = stored_policy(store, "mine")   # antmorph.evolution.checkpoints: what evaluate scores
 >>> recordings = [record(policy, by_name(b)) for b in ("standard", "FL-0.35")]
 >>> render_video(recordings, "walk.mp4")                     # side by side, ~30 fps
 >>> filmstrip(store, "mine", ["standard", "FL-0.35"], "mine.png")

@@ -14,7 +14,7 @@ import numpy as np
 
 from antmorph.atomic import replacing
 from antmorph.env.morphology import Morphology, by_name
-from antmorph.evolution.checkpoints import load_policy
+from antmorph.evolution.checkpoints import stored_policy
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.recording import Recording, record
 from antmorph.render.scene import tracking_camera, visual_model
@@ -47,7 +47,7 @@ def filmstrip(
     :class:`Morphology` objects or names ``morphology.by_name`` accepts. ``title`` is drawn in
     a band above the frames.
     """
-    policy = load_policy(store, run_id, steps=steps)
+    policy = stored_policy(store, run_id, steps=steps)
     bodies = [by_name(m) if isinstance(m, str) else m for m in morphologies]
     if not bodies:
         raise ValueError("a filmstrip needs at least one body")

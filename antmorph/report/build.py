@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 
 from antmorph.atomic import write_text
+from antmorph.evolution.external import is_external
 from antmorph.text import command
 
 if TYPE_CHECKING:
@@ -213,7 +214,8 @@ def write_figures(
 ) -> list[Path]:
     """Every figure of the report, one colour per model in all of them (built once from every
     row). Filmstrips and rule strips show a model's first counted run: a model with no run
-    counted under the protocol gets neither (training curves show every trained run)."""
+    counted under the protocol gets neither (training curves show every trained run), nor does a
+    policy from elsewhere (antmorph keeps its scores, not its network)."""
     from antmorph.report import figures
 
     store, rows, protocol = report.store, report.rows, report.protocol
@@ -236,8 +238,8 @@ def write_figures(
             )
         written += _filmstrips(report, directory, warn)
         for row in rows:
-            if not row.used:
-                continue
+            if not row.used or is_external(row.used[0].run.config):
+                continue  # nothing counted; or a policy from elsewhere, whose network is not kept
             run = row.used[0].run
             strips = _rule_deltas(store, run, strip_steps)
             if strips is not None:
@@ -263,8 +265,9 @@ def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path
 
     protocol, written = report.protocol, []
     for index, row in enumerate(report.rows, start=1):
-        if not row.used:  # no counted run: nothing the table shows to film
-            continue
+        if not row.used or is_external(row.used[0].run.config):
+            continue  # no counted run: nothing to film; a policy from elsewhere: nothing kept
+
         run = row.used[0].run
         path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
         bodies = ["standard", hardest_body(row)]

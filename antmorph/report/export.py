@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from antmorph.store import RunStore
+from antmorph.store import RunStore, RunSummary
 from antmorph.text import command
 
 
@@ -29,6 +29,32 @@ def _number(value: float) -> float | str:
 
 def _floats(array: np.ndarray) -> list:
     return [_number(v) for v in np.asarray(array, dtype=float).ravel()]
+
+
+def run_summary_json(summary: RunSummary) -> dict:
+    """A run as `antmorph runs --json` lists it (and ``antmorph.open(...).runs()`` frames it)."""
+    run = summary.run
+    return {
+        "id": run.id,
+        "name": run.name,
+        "preset": run.preset,
+        "state": run.state,
+        "status": run.status.value,
+        "seed": run.seed,
+        "config_hash": run.config_hash,
+        "generations_done": 0 if summary.last_generation is None else summary.last_generation + 1,
+        "generations": run.config.get("generations"),
+        "best_mean": summary.best_mean_fitness,
+        "created_at": run.created_at,
+        "started_at": run.started_at,
+        "ended_at": run.ended_at,
+        "heartbeat_at": run.heartbeat_at,
+        "holder": run.holder,
+        "parent_run_id": run.parent_run_id,
+        "branched_from_merge_id": run.branched_from_merge_id,
+        "tags": list(run.tags),
+        "note": run.note,
+    }
 
 
 def export_run(store: RunStore, run_ref: int | str, *, content_only: bool = False) -> dict:

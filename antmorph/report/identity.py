@@ -5,7 +5,8 @@ The identity of a run is its stored config, normalised through :class:`RunConfig
 written before a field existed equals one with that field's default), without the settings that
 decide nothing: its description and how often snapshots are kept. The seed is not part of it: the
 runs of a model differ by seed. A branch is its parent's identity, the merge it starts from
-(generation and rule count) and its own settings. The preset name is only a label.
+(generation and rule count) and its own settings. The preset name is only a label. A policy from
+elsewhere is its stored config: its name and content hash (:mod:`antmorph.evolution.external`).
 """
 
 from __future__ import annotations
@@ -15,12 +16,13 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from antmorph.evolution import external
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.presets import PRESETS
 from antmorph.store import RunInfo, RunStore
 from antmorph.text import plural
 
-NOT_RESULT_DECIDING = ("description", "checkpoint_every")
+NOT_RESULT_DECIDING = ("description", "checkpoint_every", *external.NOT_DECIDING)
 """Config fields that change no stored result: left out of a model's identity."""
 
 
@@ -72,6 +74,8 @@ class IdentityResolver:
         preset = PRESETS.get(run.preset) if run.preset else None
         default = None if preset is None else deciding_config(preset.to_dict())
         base = run.preset if preset is not None else f"{config.get('model', '?')} (no preset)"
+        if external.is_external(run.config):
+            base = f"{external.external_name(run.config)} (external)"
         branch = None
         if run.branched_from_merge_id is not None:
             event = self._merge_event(run)

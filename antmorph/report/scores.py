@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from antmorph.env.morphology import standard
+from antmorph.evolution import external
 from antmorph.evolution.es import ESState
-from antmorph.evolution.evaluation import EvaluationProtocol
+from antmorph.evolution.evaluation import EXTERNAL_GENERATION, EvaluationProtocol
 from antmorph.report.identity import IdentityResolver, ModelIdentity, labels
 from antmorph.store import (
     Checkpoint,
@@ -103,6 +104,8 @@ def run_scores(
     checkpoint = store.latest_checkpoint(run.id) if checkpoint is None else checkpoint
     parameters = 0 if checkpoint is None else ESState.from_bytes(checkpoint.state).mean.size
     generation = None if checkpoint is None else checkpoint.generation
+    if external.is_external(run.config):
+        generation = EXTERNAL_GENERATION  # no training: its episodes are stored as generation 0
     batches = store.evaluations(run.id)
     counted, others = _split(batches, generation, protocol)
     names = {body.ankles: body.name for body in protocol.bodies}

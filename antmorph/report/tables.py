@@ -10,6 +10,7 @@ import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
+from antmorph.evolution import external
 from antmorph.evolution.evaluation import EvaluationProtocol, EvaluationResult
 from antmorph.report.scores import METRICS, ModelRow, RunScores
 from antmorph.report.statistics import BodyComparison, Comparison
@@ -159,7 +160,10 @@ def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -
     table.add_column(style="bold")
     table.add_column(justify="right")
     table.add_row("protocol", f"{escape(protocol.name)}: {protocol.describe()}")
-    table.add_row("ES mean of generation", str(result.generation))
+    if external.is_external(scores.run.config):
+        table.add_row("policy", f"external: {escape(scores.run.config.get('description') or '-')}")
+    else:
+        table.add_row("ES mean of generation", str(result.generation))
     table.add_row(
         "episodes stored",
         f"{len(result.episodes):,} of {protocol.size:,} ({result.added:,} computed now)",

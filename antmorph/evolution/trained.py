@@ -1,0 +1,218 @@
+"""A trained policy ready to act, in any loop that gives it the 28 observations, and its file.
+
+``TrainedPolicy`` is what ``db.policy(run)`` and ``antmorph.load_policy(path)`` return: a
+network (:class:`~antmorph.policies.PolicySpec`), its genome (the ES mean of a checkpoint) and
+where it came from. It plays one episode at a time::
+
+    policy.reset(seed)              # Hebbian weights drawn afresh; no input noise
+    action = policy.act(observation)
+    ...
+
+``act`` does what antmorph's own episode does between two physics steps (see
+:mod:`antmorph.evolution.episode`): the Hebbian update from the previous step's activations,
+then the forward pass. So the last action of an episode gets no update, as in the paper's code.
+``reset(s)`` draws the network's stream of episode seed ``s``
+(:func:`antmorph.env.episode_streams`); with the Gymnasium environment reset with the same seed,
+that is antmorph's episode ``s``.
+
+The file (``antmorph export RUN --policy FILE.npz``) is a NumPy ``.npz`` archive: the genome,
+the network spec (kind, hidden sizes, rule count and assignment, input noise), the port version
+and episode length it was trained or scored with, the run it came from and the antmorph version
+that wrote it. ``load_policy`` reads it back with no database, exactly (float64 and int32 arrays
+round-trip bit for bit). Its ``content_hash`` covers what decides the policy's actions (genome
+and spec), not the zip's timestamps, so two exports of one checkpoint have the same hash.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from antmorph.env import MAX_STEPS, episode_streams
+from antmorph.env.morphology import PORT_VERSION
+from antmorph.evolution.checkpoints import StoredPolicy
+from antmorph.policies import PolicySpec, build_policy, rules
+from antmorph.version import __version__
+
+FILE_FORMAT = "antmorph-policy"
+FILE_VERSION = 1
+"""Bump with any change to the file's keys; ``load_policy`` reads every version it knows."""
+
+
+@dataclass(eq=False)
+class TrainedPolicy:
+    """A network, its genome and its origin; ``reset`` and ``act`` play it (module docstring)."""
+
+    spec: PolicySpec
+    params: np.ndarray
+    port_version: int = PORT_VERSION
+    max_steps: int = MAX_STEPS
+    origin: dict[str, Any] = field(default_factory=dict)
+    """run name, run id, seed, generation, model id, the antmorph version that trained it."""
+
+    def __post_init__(self) -> None:
+        params = np.array(self.params, dtype=np.float64)
+        if params.shape != (self.spec.num_params,):
+            raise ValueError(
+                f"a {self.spec.kind} network of this size takes {self.spec.num_params} "
+                f"parameters, got shape {params.shape}"
+            )
+        params.flags.writeable = False
+        self.params = params
+        self._network = None
+        self._acted = False
+
+    @classmethod
+    def of(cls, stored: StoredPolicy, **origin: Any) -> TrainedPolicy:
+        """The policy of a stored checkpoint (``checkpoints.stored_policy``) and its origin."""
+        return cls(
+            stored.spec,
+            stored.params,
+            stored.port_version,
+            stored.max_steps,
+            {
+                "run": stored.run_name,
+                "seed": stored.run_seed,
+                "generation": stored.generation,
+                **origin,
+            },
+        )
+
+    # -- playing ------------------------------------------------------------------------------
+
+    def reset(self, seed: int | np.random.Generator = 0, *, training: bool = False) -> None:
+        """Start an episode. An int is an episode seed (its network stream is used); a Generator
+        is used as it is. ``training`` adds the spec's input noise, as in training episodes."""
+        if self._network is None:
+            self._network = build_policy(self.spec)
+            self._network.set_params(self.params)
+        rng = episode_streams(seed)[1] if isinstance(seed, (int, np.integer)) else seed
+        self._network.reset(rng, training=training)
+        self._acted = False
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        """The action (8 floats in [-1, 1], a new array) for this step's observation."""
+        if self._network is None:
+            raise RuntimeError("call reset(seed) before act(): it starts an episode")
+        if self._acted:
+            self._network.learn()  # from the previous step's activations, as the episode does
+        action = self._network.act(np.asarray(observation, dtype=np.float64))
+        self._acted = True
+        return action.copy()
+
+    __call__ = act
+
+    # -- what it is ---------------------------------------------------------------------------
+
+    @property
+    def kind(self) -> str:
+        return self.spec.kind
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The network's current weights, flat in connection order (a copy): the genome for a
+        static network; for a Hebbian one, where this episode's learning has taken them."""
+        if self.spec.kind == "static":
+            return self.params.copy()
+        if self._network is None:
+            raise RuntimeError("a Hebbian network's weights exist once an episode has started")
+        return self._network.weights.copy()
+
+    @property
+    def rule_assignment(self) -> np.ndarray | None:
+        """Which rule each connection follows (None for a static network)."""
+        return None if self.spec.assignment is None else self.spec.assignment.copy()
+
+    @property
+    def rule_table(self) -> np.ndarray | None:
+        """``(n_rules, width)``: the rules' coefficients, columns as in
+        :mod:`antmorph.policies.rules` (None for a static network)."""
+        if self.spec.kind == "static":
+            return None
+        return rules.rule_table(self.params, self.spec.n_rules, self.spec.rule_width).copy()
+
+    @property
+    def content_hash(self) -> str:
+        """sha256 of what decides the actions: the spec and the genome."""
+        digest = hashlib.sha256(json.dumps(_spec_fields(self.spec), sort_keys=True).encode())
+        digest.update(np.ascontiguousarray(self.params).tobytes())
+        if self.spec.assignment is not None:
+            digest.update(np.ascontiguousarray(self.spec.assignment).tobytes())
+        return digest.hexdigest()
+
+    def __repr__(self) -> str:
+        where = ", ".join(
+            f"{k}={v!r}" for k, v in self.origin.items() if k in ("run", "generation")
+        )
+        return (
+            f"TrainedPolicy({self.spec.kind}, hidden={self.spec.hidden}, "
+            f"{self.spec.num_params:,} parameters{', ' + where if where else ''})"
+        )
+
+    # -- the file -----------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the policy as a self-contained ``.npz`` file (module docstring)."""
+        spec = self.spec
+        meta = {
+            "format": FILE_FORMAT,
+            "format_version": FILE_VERSION,
+            "antmorph_version": __version__,
+            "port_version": self.port_version,
+            "max_steps": self.max_steps,
+            "spec": _spec_fields(spec),
+            "origin": self.origin,
+        }
+        arrays = {"params": self.params, "meta": np.array(json.dumps(meta, sort_keys=True))}
+        if spec.assignment is not None:
+            arrays["assignment"] = spec.assignment
+        np.savez(path, **arrays)
+
+
+def load_policy(path: str | os.PathLike[str]) -> TrainedPolicy:
+    """A policy file written by ``TrainedPolicy.save`` (``antmorph export --policy``), read
+    without any database; a ValueError in one line for anything else."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            meta = json.loads(str(archive["meta"]))
+            params = archive["params"]
+            assignment = archive["assignment"] if "assignment" in archive.files else None
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as error:
+        raise ValueError(f"{os.fspath(path)} is not an antmorph policy file ({error})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FILE_FORMAT:
+        raise ValueError(f"{os.fspath(path)} is not an antmorph policy file")
+    if meta.get("format_version") != FILE_VERSION:
+        raise ValueError(
+            f"{os.fspath(path)} is a policy file of format {meta.get('format_version')}; "
+            f"antmorph {__version__} reads format {FILE_VERSION}"
+        )
+    fields = meta["spec"]
+    spec = PolicySpec(
+        fields["kind"],
+        hidden=tuple(fields["hidden"]),
+        n_rules=fields["n_rules"],
+        assignment=assignment,
+        input_noise=fields["input_noise"],
+        obs_dim=fields["obs_dim"],
+        act_dim=fields["act_dim"],
+    )
+    origin = {**meta.get("origin", {}), "file_antmorph_version": meta["antmorph_version"]}
+    return TrainedPolicy(spec, params, meta["port_version"], meta["max_steps"], origin)
+
+
+def _spec_fields(spec: PolicySpec) -> dict[str, Any]:
+    """The spec's fields, the assignment aside (an array of its own in the file)."""
+    return {
+        "kind": spec.kind,
+        "hidden": list(spec.hidden),
+        "n_rules": spec.n_rules,
+        "input_noise": spec.input_noise,
+        "obs_dim": spec.obs_dim,
+        "act_dim": spec.act_dim,
+    }
