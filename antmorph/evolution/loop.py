@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from antmorph.env.morphology import by_name
-from antmorph.evolution import seeding
+from antmorph.evolution import external, seeding
 from antmorph.evolution.checkpoints import network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
@@ -78,7 +78,13 @@ class RunInterruptedError(Exception):
 
 
 def finished_message(run: RunInfo) -> str:
-    """Why a FINISHED run is not resumed: its generations are all done."""
+    """Why a FINISHED run is not resumed: its generations are all done (or it has none: the
+    scores of a policy from elsewhere)."""
+    if external.is_external(run.config):
+        return (
+            f"run {run.id} ({run.name}) holds the scores of an external policy "
+            f"({external.external_name(run.config)}): it has no training to resume"
+        )
     return f"run {run.id} ({run.name}) is FINISHED; nothing to resume (branch or evaluate it)"
 
 
