@@ -320,6 +320,14 @@ class Client:
             rows.append(flat)
         return pd.DataFrame(rows)
 
+    def diff(self, a: int | str, b: int | str):
+        """What differs between two runs or presets, the settings that decide results first:
+        ``antmorph diff A B`` (a :class:`~antmorph.report.diff.ConfigDiff`; ``.to_json()``)."""
+        from antmorph.report.diff import diff_configs
+
+        with self.store.reading():
+            return diff_configs(self.store, str(a), str(b))
+
     # -- policies ---------------------------------------------------------------------------
 
     def policy(
