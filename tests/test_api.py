@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import assert_one_error_line
+from stores import postgres_url  # noqa: F401  (the fixture)
 
 import antmorph
 
@@ -356,3 +357,25 @@ def test_the_command_line_scores_a_file_and_a_function_and_refuses_what_has_no_t
         assert "Traceback" not in result.stderr
     assert trained_copy.read_bytes() == before
     assert cli("db", "check", "--db", trained_copy).exit_code == 0
+
+
+@pytest.mark.postgres
+def test_the_library_reads_and_scores_on_postgresql(postgres_url, cli):  # noqa: F811
+    from conftest import TRAINED_RUN
+
+    from antmorph.env.morphology import by_name, standard
+    from antmorph.evolution.evaluation import EvaluationProtocol
+
+    tiny = EvaluationProtocol("pg-tiny", (standard(), by_name("FL-0.35")), 2, 50)
+    result = cli("run", "--preset", "demo", *TRAINED_RUN, "--name", "pg", "--db", postgres_url)
+    assert result.exit_code == 0, result.stderr
+    score = antmorph.evaluate_policy(linear, tiny, db=postgres_url, name="linear")
+    assert score.complete and score.episodes == 4
+    with antmorph.open(postgres_url) as db:
+        assert db.runs()["name"].tolist() == ["pg", "linear-s0"]
+        assert db.generations("pg")["generation"].tolist() == [0, 1]
+        assert db.policy("pg").kind == "hebbian"
+        table = db.table1("pg-tiny").set_index("label")
+        assert table.loc["linear (external)", "novel_mean"] == score.novel
+        with pytest.raises(ValueError, match="write=True"):
+            antmorph.evaluate_policy(linear, tiny, db=db, name="again")
