@@ -23,7 +23,9 @@ class DeltaRecorder:
     """Collects the Δw that a few rules produce, step by step, with bounded memory.
 
     Attach it as ``policy.recorder``; ``HebbianPolicy.learn`` then hands it the activations and
-    coefficients of each step, and it recomputes Δw for a fixed sample of at most ``per_rule``
+    coefficients of each step (a reward-modulated network its modulation too; a recurrent one's
+    activations include ``h_{t−1}``, ``layout.Layout``), and it recomputes Δw for a fixed sample
+    of at most ``per_rule``
     connections of each tracked rule (with the kernel's operation order, so the values equal
     the applied updates), on every ``every``-th step, up to ``max_steps`` rows. Memory is
     ``max_steps × len(rules) × per_rule`` floats (5 MB with the defaults).
@@ -39,7 +41,7 @@ class DeltaRecorder:
         seed: int | np.random.Generator = 0,
     ) -> None:
         if spec.assignment is None:
-            raise ValueError("only plastic networks (hebbian, abc) have rules to record")
+            raise ValueError("only plastic networks (every kind but static) have rules to record")
         if per_rule < 1 or max_steps < 1 or every < 1:
             raise ValueError("per_rule, max_steps and every must be >= 1")
         self.rules = top_rules(spec.assignment) if rules is None else np.asarray(rules)
@@ -64,8 +66,9 @@ class DeltaRecorder:
         self.steps_seen = 0
         self.rows = 0
 
-    def record(self, acts: np.ndarray, coeffs: np.ndarray) -> None:
-        """Store this step's Δw of the sampled connections (called by ``learn``)."""
+    def record(self, acts: np.ndarray, coeffs: np.ndarray, modulation: float | None = None) -> None:
+        """Store this step's Δw of the sampled connections (called by ``learn``); ``modulation``:
+        a reward-modulated network's ``m`` of the step (``(m·η)·(…)``, the kernel's order)."""
         take = self.steps_seen % self._every == 0 and self.rows < self._deltas.shape[0]
         self.steps_seen += 1
         if not take:
@@ -73,7 +76,8 @@ class DeltaRecorder:
         A, B, C, D, eta = coeffs[:, self.connections]
         x = acts[self._pre]
         y = acts[self._post]
-        self._deltas[self.rows] = eta * (A * x * y + B * x + C * y + D)
+        scale = eta if modulation is None else modulation * eta
+        self._deltas[self.rows] = scale * (A * x * y + B * x + C * y + D)
         self.rows += 1
 
     def deltas(self, rule: int) -> np.ndarray:

@@ -8,6 +8,10 @@ Life cycle (one policy per worker, reused across episodes; ``build_policy(spec)`
            ... physics step ...
            policy.learn()                    # Hebbian update from this step's activations
 
+A policy whose ``takes_reward`` is True (the reward-modulated kind) learns with
+``policy.learn(reward)`` instead: the walk reward of the physics step just taken; every other
+policy is called exactly as above.
+
 Random draws, all from the ``rng`` given to ``reset``: the initial weights (Hebbian, in
 ``reset``), then the input noise (``act``, training only, ``obs_dim`` normals per step).
 
@@ -34,6 +38,10 @@ if TYPE_CHECKING:
 INIT_WEIGHT_BOUND = 0.1
 """Hebbian weights start U(−0.1, 0.1) at every episode (HML ``weights_init``)."""
 
+REWARD_BASELINE_RATE = 0.1
+"""α of the reward-modulated kind's running mean: ``r̄ ← r̄ + α·(r − r̄)``, a time constant of
+about 10 control steps (0.165 s); our choice, not tuned (docs/models.md)."""
+
 
 def _read_only(view: np.ndarray) -> np.ndarray:
     view.flags.writeable = False
@@ -42,6 +50,9 @@ def _read_only(view: np.ndarray) -> np.ndarray:
 
 class Policy(ABC):
     """What is common to all networks: buffers, the forward pass, input noise."""
+
+    takes_reward = False
+    """True: ``learn(reward)`` takes the step's walk reward; False: ``learn()``."""
 
     def __init__(self, spec: PolicySpec) -> None:
         self.spec = spec
@@ -52,7 +63,7 @@ class Policy(ABC):
         self._noise = np.zeros(spec.obs_dim)
         self._noise_rng: np.random.Generator | None = None
         self._has_params = False
-        starts = layout.unit_offsets
+        starts = layout.unit_offsets[: len(layout.sizes) + 1]  # a recurrent state block aside
         self._layer_acts = tuple(
             _read_only(self._acts[a:b]) for a, b in zip(starts[:-1], starts[1:])
         )
@@ -160,6 +171,105 @@ class HebbianPolicy(Policy):
         return _read_only(self._coeffs[:])
 
 
+class ModulatedPolicy(HebbianPolicy):
+    """ABCD rules whose every update is scaled by a reward modulation (docs/models.md)::
+
+        m(t) = r(t) − r̄(t−1),   r̄(t) = r̄(t−1) + α·m(t),   r̄(0) = 0,   α = REWARD_BASELINE_RATE
+        Δw = m(t)·η·(A·o_i·o_j + B·o_i + C·o_j + D)
+
+    ``r(t)`` is the walk reward of the physics step that followed the last ``act`` (every
+    reward term summed, whatever the episode's fitness sums), handed to ``learn(reward)``; so
+    a step that went better than the recent ones applies the rules as they are, one that went
+    worse applies them reversed, and one as good as expected changes nothing. The baseline
+    starts at zero in every episode (``reset``).
+    """
+
+    takes_reward = True
+
+    def __init__(self, spec: PolicySpec) -> None:
+        self._baseline = 0.0
+        self._modulation = 0.0
+        super().__init__(spec)
+        kernels.modulated_update(self._weights, self._coeffs, self._sizes, self._acts, 0.0)
+
+    def reset(self, rng: np.random.Generator, training: bool) -> None:
+        """As ``HebbianPolicy.reset``; the reward baseline back to zero."""
+        super().reset(rng, training)
+        self._baseline = 0.0
+        self._modulation = 0.0
+
+    def learn(self, reward: float) -> None:
+        """``m = reward − r̄``, then ``r̄ += α·m`` and ``Δw = m·η·(A·o_i·o_j + B·o_i + C·o_j +
+        D)`` on every layer, from the last ``act``."""
+        modulation = float(reward) - self._baseline
+        self._baseline += REWARD_BASELINE_RATE * modulation
+        self._modulation = modulation
+        if self.recorder is not None:
+            self.recorder.record(self._acts, self._coeffs, modulation)
+        kernels.modulated_update(self._weights, self._coeffs, self._sizes, self._acts, modulation)
+
+    @property
+    def modulation(self) -> float:
+        """``m`` of the last ``learn`` (0 before the first)."""
+        return self._modulation
+
+    @property
+    def baseline(self) -> float:
+        """``r̄``: the running mean of this episode's rewards so far."""
+        return self._baseline
+
+
+class RecurrentPolicy(HebbianPolicy):
+    """ABCD rules on a network whose first hidden layer is recurrent::
+
+        h_t = tanh(W_in·o_t + W_rec·h_{t−1}),   h_0 = 0 (every ``reset``)
+
+    and the later layers as in the feed-forward network. Every weight, ``W_rec``'s too, follows
+    its connection's rule with that connection's activities in the last ``act``: for ``W_rec``,
+    pre = ``h_{t−1}`` (what it carried into the step), post = ``h_t``.
+    """
+
+    def __init__(self, spec: PolicySpec) -> None:
+        n_hidden = spec.hidden[0]
+        super().__init__(spec)
+        self._previous = _read_only(self._acts[self._acts.size - n_hidden :])
+        kernels.recurrent_update(self._weights, self._coeffs, self._sizes, self._acts)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """As ``Policy.act``, the first hidden layer also taking its previous activation."""
+        if self._noise_rng is None:
+            kernels.recurrent_forward(obs, self._noise, 0.0, self._weights, self._sizes, self._acts)
+        else:
+            self._noise_rng.standard_normal(out=self._noise)
+            kernels.recurrent_forward(
+                obs, self._noise, self.spec.input_noise, self._weights, self._sizes, self._acts
+            )
+        return self._action
+
+    def learn(self) -> None:
+        """``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)`` on every feed-forward layer and on
+        ``W_rec``, from the last ``act``."""
+        if self.recorder is not None:
+            self.recorder.record(self._acts, self._coeffs)
+        kernels.recurrent_update(self._weights, self._coeffs, self._sizes, self._acts)
+
+    @property
+    def previous_hidden(self) -> np.ndarray:
+        """``h_{t−1}``: the first hidden layer's activation before the last ``act`` (read-only;
+        zero after ``reset``)."""
+        return self._previous
+
+
+_POLICIES = {
+    "static": StaticPolicy,
+    "hebbian": HebbianPolicy,
+    "abc": HebbianPolicy,
+    "modulated": ModulatedPolicy,
+    "recurrent": RecurrentPolicy,
+}
+"""The network of each kind (``spec.KINDS``)."""
+
+
 def build_policy(spec: PolicySpec) -> Policy:
     """A policy for ``spec`` with every buffer allocated, to be reused across episodes."""
-    return StaticPolicy(spec) if spec.kind == "static" else HebbianPolicy(spec)
+    return _POLICIES[spec.kind](spec)

@@ -6,6 +6,11 @@ included, which is the table flattened row by row):
 - ABCD rule, width 5: ``[A, B, C, D, η]`` for ``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)``.
   (HML stores ``[A, B, C, η, D]`` and PALM ``[η, A, B, C, D]``; swap columns to load theirs.)
 - ABC rule, width 3: ``[A, B, C]`` for ``Δw = A·o_i·o_j + B·o_i + C·o_j``.
+- Reward-modulated ABCD rule, width 5: the ABCD columns, for
+  ``Δw = m(t)·η·(A·o_i·o_j + B·o_i + C·o_j + D)``; the modulation ``m(t)`` is the network's,
+  from the step's reward, not a rule's (``network.ModulatedPolicy``, docs/models.md).
+- Recurrent network: ABCD rules, width 5, on its recurrent connections as on the feed-forward
+  ones (``layout.Layout`` with ``recurrent=True``).
 
 An assignment is an int32 array with one rule index per connection, in the connection order of
 ``layout.Layout``.
@@ -17,7 +22,14 @@ import numpy as np
 
 ABCD_COLUMNS = ("A", "B", "C", "D", "eta")
 ABC_COLUMNS = ("A", "B", "C")
-RULE_WIDTH = {"hebbian": len(ABCD_COLUMNS), "abc": len(ABC_COLUMNS)}
+MODULATED_COLUMNS = ABCD_COLUMNS
+"""The reward-modulated rule is ABCD with η; the modulation is the network's, not evolved."""
+RULE_WIDTH = {
+    "hebbian": len(ABCD_COLUMNS),
+    "abc": len(ABC_COLUMNS),
+    "modulated": len(MODULATED_COLUMNS),
+    "recurrent": len(ABCD_COLUMNS),
+}
 """Parameters per rule, by policy kind."""
 
 ASSIGNMENT_DTYPE = np.int32

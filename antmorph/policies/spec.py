@@ -7,6 +7,11 @@ evolves:
 - ``static``: the weights, flat in connection order (``layout.Layout``).
 - ``hebbian``: the rule table ``(n_rules, 5)``, columns ``[A, B, C, D, η]``, flattened row by row.
 - ``abc``: the rule table ``(n_rules, 3)``, columns ``[A, B, C]``, flattened row by row.
+- ``modulated``: as ``hebbian``; every update is scaled by the network's reward modulation
+  ``m(t)`` (``network.ModulatedPolicy``).
+- ``recurrent``: as ``hebbian``, over a network whose first hidden layer also takes its own
+  previous activation; its recurrent connections follow rules of the same table
+  (``layout.Layout``, ``recurrent=True``).
 """
 
 from __future__ import annotations
@@ -20,7 +25,9 @@ import numpy as np
 from antmorph.policies import rules
 from antmorph.policies.layout import Layout
 
-KINDS = ("static", "hebbian", "abc")
+KINDS = ("static", "hebbian", "abc", "modulated", "recurrent")
+REWARDED_KINDS = ("modulated",)
+"""The kinds whose ``learn`` takes the step's reward (``network.Policy.takes_reward``)."""
 PAPER_HIDDEN = (128, 64)
 SMALL_HIDDEN = (32, 16)
 OBS_DIM = 28
@@ -50,7 +57,7 @@ class PolicySpec:
         if not (np.isfinite(self.input_noise) and self.input_noise >= 0):
             raise ValueError(f"input_noise must be a finite σ >= 0, got {self.input_noise}")
         object.__setattr__(self, "input_noise", float(self.input_noise))
-        n_connections = self.layout.n_connections
+        n_connections = self.n_connections
         if self.kind == "static":
             if self.n_rules is not None or self.assignment is not None:
                 raise ValueError("a static network has no rules: leave n_rules and assignment out")
@@ -110,6 +117,49 @@ class PolicySpec:
             assignment=rules.one_rule_per_connection(n_connections),
         )
 
+    @classmethod
+    def modulated(
+        cls,
+        hidden: tuple[int, ...] = PAPER_HIDDEN,
+        n_rules: int | None = None,
+        seed: int | np.random.Generator | None = None,
+    ) -> PolicySpec:
+        """Reward-modulated ABCD rules: one per connection, or ``n_rules`` assigned at random
+        from ``seed`` (docs/models.md)."""
+        return cls._with_rule_table("modulated", hidden, n_rules, seed)
+
+    @classmethod
+    def recurrent(
+        cls,
+        hidden: tuple[int, ...] = PAPER_HIDDEN,
+        n_rules: int | None = None,
+        seed: int | np.random.Generator | None = None,
+    ) -> PolicySpec:
+        """ABCD rules on a network whose first hidden layer is recurrent: one per connection
+        (recurrent ones included), or ``n_rules`` assigned at random from ``seed``."""
+        return cls._with_rule_table("recurrent", hidden, n_rules, seed)
+
+    @classmethod
+    def _with_rule_table(
+        cls,
+        kind: str,
+        hidden: tuple[int, ...],
+        n_rules: int | None,
+        seed: int | np.random.Generator | None,
+    ) -> PolicySpec:
+        n_connections = Layout.of(OBS_DIM, hidden, ACT_DIM, kind == "recurrent").n_connections
+        if n_rules is None:
+            return cls(
+                kind,
+                hidden=hidden,
+                n_rules=n_connections,
+                assignment=rules.one_rule_per_connection(n_connections),
+            )
+        if seed is None:
+            raise ValueError("a random rule assignment needs a seed")
+        assignment = rules.random_assignment(n_connections, n_rules, seed)
+        return cls(kind, hidden=hidden, n_rules=n_rules, assignment=assignment)
+
     def with_rules(self, n_rules: int, assignment: np.ndarray) -> PolicySpec:
         """The same network with another rule set, e.g. after a merge."""
         if self.kind == "static":
@@ -120,20 +170,27 @@ class PolicySpec:
 
     @cached_property
     def layout(self) -> Layout:
-        return Layout.of(self.obs_dim, self.hidden, self.act_dim)
+        return Layout.of(self.obs_dim, self.hidden, self.act_dim, self.kind == "recurrent")
 
     @property
     def n_connections(self) -> int:
+        """Every connection, a recurrent network's recurrent ones included."""
         return self.layout.n_connections
 
     @property
     def rule_width(self) -> int | None:
-        """Parameters per rule (5 for ABCD, 3 for ABC); None for a static network."""
+        """Parameters per rule (5 for ABCD and the kinds built on it, 3 for ABC); None for a
+        static network."""
         return rules.RULE_WIDTH.get(self.kind)
 
     @property
+    def takes_reward(self) -> bool:
+        """Whether the network learns from each step's reward (``learn(reward)``)."""
+        return self.kind in REWARDED_KINDS
+
+    @property
     def num_params(self) -> int:
-        """Genome length: the weights (static) or the rule table (hebbian, abc)."""
+        """Genome length: the weights (static) or the rule table (every other kind)."""
         if self.kind == "static":
             return self.n_connections
         return self.n_rules * self.rule_width
