@@ -326,8 +326,9 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
 
 @click.command()
 def presets():
-    """The named models of `antmorph run --preset`."""
-    from antmorph.evolution.presets import PRESETS
+    """The named models of `antmorph run --preset`; parameters: the genome's length at the
+    start and, where merges reduce it, after the last merge."""
+    from antmorph.evolution.presets import PRESETS, parameter_counts
 
     table = Table(title="presets")
     for column in (
@@ -337,10 +338,12 @@ def presets():
         "generations",
         "popsize",
         "merges",
+        "parameters",
         "description",
     ):
         table.add_column(column)
     for name, config in PRESETS.items():
+        start, end = parameter_counts(config)
         table.add_row(
             name,
             config.model,
@@ -348,6 +351,7 @@ def presets():
             str(config.generations),
             str(config.es.popsize),
             ",".join(map(str, config.merge_at)) or "-",
+            f"{start:,}" if start == end else f"{start:,} → {end:,}",
             config.description,
         )
     Console().print(table)

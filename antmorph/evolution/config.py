@@ -28,7 +28,8 @@ MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
 class RunConfig:
     """A model and its ES settings (paper values as defaults)."""
 
-    model: str  # one of antmorph.policies.spec.KINDS: "static", "hebbian" or "abc"
+    model: str  # one of antmorph.policies.spec.KINDS: "static", "hebbian", "abc", "modulated"
+    #   (reward-modulated ABCD rules) or "recurrent" (ABCD rules, recurrent first hidden layer)
     hidden: tuple[int, ...] = PAPER_HIDDEN
     n_rules: int | None = None  # None: one rule per connection; K: K rules, random assignment
     input_noise: float = 0.0  # σ of the observation noise in training episodes
@@ -79,6 +80,11 @@ class RunConfig:
             return PolicySpec.static(self.hidden, self.input_noise)
         if self.model == "abc":
             return PolicySpec.abc(self.hidden)
+        if self.model in ("modulated", "recurrent"):  # docs/models.md
+            factory = PolicySpec.modulated if self.model == "modulated" else PolicySpec.recurrent
+            if self.n_rules is None:
+                return factory(self.hidden)
+            return factory(self.hidden, self.n_rules, seeding.rng(seed, seeding.Purpose.INIT, 1))
         if self.n_rules is None:
             return PolicySpec.hebbian_per_connection(self.hidden)
         assignment_rng = seeding.rng(seed, seeding.Purpose.INIT, 1)
@@ -172,6 +178,9 @@ def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
     hidden = config.hidden
     layers = (OBS_DIM, *hidden, ACT_DIM)
     connections = sum(a * b for a, b in zip(layers, layers[1:]))
+    recurrent = config.model == "recurrent"
+    if recurrent and hidden:
+        connections += hidden[0] ** 2  # W_rec of the first hidden layer
     n_rules = config.n_rules
     return [
         (
@@ -179,6 +188,7 @@ def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
             f"hidden takes at most {MAX_HIDDEN_LAYERS} layers of 1 … {MAX_HIDDEN_UNITS:,} units, "
             f"got {shown(','.join(map(str, hidden)))}",
         ),
+        (not (recurrent and not hidden), "a recurrent network needs a hidden layer"),
         (
             n_rules is None or 1 <= n_rules <= connections,
             f"n_rules must be 1 … {connections:,} (the network's connections) or none, got "

@@ -3,7 +3,12 @@
 The per-step order is the one of the code the paper built on (enajx/HebbianMetaLearning,
 ``fitness_functions.py``, the episode's inner loop):
 forward with the current weights → act → physics → reward → Hebbian update of every layer from
-this step's activations; the step that ends the episode gets no update. What ends a training
+this step's activations; the step that ends the episode gets no update. A network that learns
+from reward (``policy.takes_reward``: the reward-modulated kind) is handed the step's walk reward
+in that update, ``learn(r)`` with ``r`` every AntBullet term of the step summed, in training and
+evaluation alike and whatever the episode's fitness sums (progress only, on the novel bodies and
+under ``hml``): the reward is what the ant feels, the fitness what we score. Every other network
+is called ``learn()``, as before. What ends a training
 episode, and what its fitness sums, is the run's training protocol
 (:mod:`antmorph.evolution.protocols`); the default, ``antbullet``, is AntBulletEnv-v0's own
 episode, and evaluation always uses it.
@@ -98,6 +103,7 @@ class Episode:
         totals = np.zeros(len(REWARD_TERMS))
         self._burn_in(on_step, totals)
         policy_steps, negative_run = 0, 0
+        rewarded = _takes_reward(policy)
         while True:
             action = policy.act(observation)
             next_observation, terms, done = loop.step(action)
@@ -112,7 +118,10 @@ class Episode:
                 negative_run = negative_run + 1 if terms[PROGRESS] < 0.0 else 0
                 if negative_run > protocol.negative_progress_limit:
                     break
-            policy.learn()
+            if rewarded:
+                policy.learn(float(terms.sum()))  # the walk reward of this step
+            else:
+                policy.learn()
             np.copyto(observation, next_observation)
         return Outcome(
             fitness=float(totals[self._fitness_terms].sum()),
@@ -126,19 +135,29 @@ class Episode:
         Without learning the network does not run, so its first action sees the observation
         of the reset, as in HML, which discards the burn-in's observations
         (``__ = env.step(action)``); with learning it acts (its action unused) and learns from
-        every burn-in observation, the last of which it then acts on.
+        every burn-in observation, the last of which it then acts on (a network that learns from
+        reward with each burn-in step's walk reward, though the fitness ignores it).
         """
         policy, loop, observation = self.policy, self.loop, self._observation
         learn = self.protocol.learn_during_burn_in
         for _ in range(self.protocol.burn_in_steps):
             if learn:
                 policy.act(observation)
-            next_observation, _, _ = loop.step(self._still)
+            next_observation, terms, _ = loop.step(self._still)
             if on_step is not None:
                 on_step(loop, totals)
             if learn:
-                policy.learn()
+                if _takes_reward(policy):
+                    policy.learn(float(terms.sum()))
+                else:
+                    policy.learn()
                 np.copyto(observation, next_observation)
+
+
+def _takes_reward(policy) -> bool:
+    """Whether ``policy.learn`` takes the step's reward; a stand-in network that does not say
+    (the tests' scripted ones) learns with ``learn()``, as every network did before."""
+    return getattr(policy, "takes_reward", False)
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,7 +16,9 @@ stored once.
 
 A policy is anything with ``act(observation) -> action`` or a plain callable
 ``policy(observation) -> action``, optionally with ``reset(rng)``, called at the start of every
-episode with that episode's network stream (:func:`antmorph.env.episode_streams`); a
+episode with that episode's network stream (:func:`antmorph.env.episode_streams`), and with
+``takes_reward = True`` where it learns from reward: its ``act(observation, reward)`` then gets
+the walk reward of the step that led to ``observation`` (None at an episode's first step); a
 :class:`~antmorph.evolution.trained.TrainedPolicy` is one, and scores exactly as its run does.
 Episodes play through :class:`~antmorph.evolution.episode.Episode`, the loop every antmorph
 episode uses.
@@ -79,18 +81,25 @@ class ExternalNetwork:
             raise TypeError(
                 f"a policy needs act(observation) or to be callable; got {type(policy).__name__}"
             )
-        self._act: Callable[[np.ndarray], Any] = act if act is not None else policy
+        self._act: Callable[..., Any] = act if act is not None else policy
         self._reset = getattr(policy, "reset", None)
+        self.takes_reward = bool(getattr(policy, "takes_reward", False))
+        self._reward: float | None = None
 
     def set_params(self, params: Any) -> None:
         """Nothing: an external policy carries its own parameters."""
 
     def reset(self, rng: np.random.Generator, training: bool) -> None:
+        self._reward = None
         if self._reset is not None:
             self._reset(rng)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        action = np.asarray(self._act(observation.copy()), dtype=np.float64)
+        if self.takes_reward:
+            raw = self._act(observation.copy(), self._reward)
+        else:
+            raw = self._act(observation.copy())
+        action = np.asarray(raw, dtype=np.float64)
         if action.shape != (ACT_DIM,):
             raise ValueError(
                 f"the policy returned an action of shape {action.shape}; expected (8,)"
@@ -99,5 +108,7 @@ class ExternalNetwork:
             raise ValueError(f"the policy returned a non-finite action: {action}")
         return action
 
-    def learn(self) -> None:
-        """Nothing: a policy that learns does so inside its own ``act``."""
+    def learn(self, reward: float | None = None) -> None:
+        """Nothing: a policy that learns does so inside its own ``act`` (one that takes reward
+        gets this step's there)."""
+        self._reward = reward

@@ -52,6 +52,36 @@ merge events, `antmorph branch --from-merge`), and the demo."""
 
 PRESETS.update(
     {
+        "modulated": RunConfig(
+            "modulated",
+            merge_at=PAPER_MERGES,
+            description="reward-modulated ABCD rules (m = r − r̄), Evolve & Merge: 12,288 rules "
+            "halved at 600/800/1,000/1,200/1,400",
+        ),
+        "recurrent": RunConfig(
+            "recurrent",
+            merge_at=PAPER_MERGES,
+            description="ABCD rules on a recurrent first hidden layer (28,672 connections), "
+            "Evolve & Merge: halved at 600/800/1,000/1,200/1,400",
+        ),
+        **{
+            f"{model}-demo": PRESETS["demo"].replace(
+                model=model,
+                description=f"{what} in miniature: the demo's settings (1,536 → 768 → 384 rules)",
+            )
+            for model, what in (
+                ("modulated", "reward-modulated Evolve & Merge"),
+                ("recurrent", "recurrent Evolve & Merge"),
+            )
+        },
+    }
+)
+"""Models from the paper's future directions (docs/models.md): the same Evolve & Merge schedule
+with reward-modulated rules and with a recurrent first hidden layer, and each at the demo's
+scale. Their model names make them models of their own, never pooled with Table 1's rows."""
+
+PRESETS.update(
+    {
         f"{name}-{HML.name}": config.replace(
             training_protocol=HML.name,
             description=f"{config.description}; trained under the {HML.name} protocol",
@@ -62,6 +92,18 @@ PRESETS.update(
 """Every model also trained under HebbianMetaLearning's protocol (``static-hml`` …
 ``demo-hml``), so that a study can compare the two (docs/training.md). The protocol is the
 run's ``training_protocol`` setting; these are the same configs with that one field changed."""
+
+
+def parameter_counts(config: RunConfig) -> tuple[int, int]:
+    """The genome's length at the start of a run of ``config`` and after its last merge (each
+    merge halves the rule count, as ``loop`` does); equal for a network without merges."""
+    spec = config.policy_spec(seed=0)  # the counts do not depend on the seed
+    if spec.rule_width is None:
+        return spec.num_params, spec.num_params
+    n_rules = spec.n_rules
+    for _ in config.merge_at:
+        n_rules = max(1, n_rules // 2)
+    return spec.num_params, n_rules * spec.rule_width
 
 
 def get_preset(name: str) -> RunConfig:

@@ -11,6 +11,9 @@ where it came from. It plays one episode at a time::
 ``act`` does what antmorph's own episode does between two physics steps (see
 :mod:`antmorph.evolution.episode`): the Hebbian update from the previous step's activations,
 then the forward pass. So the last action of an episode gets no update, as in the paper's code.
+A reward-modulated network (``takes_reward``) learns from reward: give it
+``act(observation, reward)`` with the walk reward of the step that led to ``observation``
+(through Gymnasium, ``info["terms"].sum()``, which is the reward itself under the walk task).
 ``reset(s)`` draws the network's stream of episode seed ``s``
 (:func:`antmorph.env.episode_streams`); with the Gymnasium environment reset with the same seed,
 that is antmorph's episode ``s``.
@@ -96,12 +99,24 @@ class TrainedPolicy:
         self._network.reset(rng, training=training)
         self._acted = False
 
-    def act(self, observation: np.ndarray) -> np.ndarray:
-        """The action (8 floats in [-1, 1], a new array) for this step's observation."""
+    def act(self, observation: np.ndarray, reward: float | None = None) -> np.ndarray:
+        """The action (8 floats in [-1, 1], a new array) for this step's observation.
+
+        ``reward``: the walk reward of the step that led to ``observation``, which a network
+        that ``takes_reward`` needs from the second step of an episode on (others ignore it).
+        """
         if self._network is None:
             raise RuntimeError("call reset(seed) before act(): it starts an episode")
-        if self._acted:
-            self._network.learn()  # from the previous step's activations, as the episode does
+        if self._acted:  # learn from the previous step's activations, as the episode does
+            if not self._network.takes_reward:
+                self._network.learn()
+            elif reward is None:
+                raise ValueError(
+                    f"a {self.spec.kind} network learns from each step's reward: "
+                    "act(observation, reward) with the walk reward of the step just taken"
+                )
+            else:
+                self._network.learn(float(reward))
         action = self._network.act(np.asarray(observation, dtype=np.float64))
         self._acted = True
         return action.copy()
@@ -113,6 +128,11 @@ class TrainedPolicy:
     @property
     def kind(self) -> str:
         return self.spec.kind
+
+    @property
+    def takes_reward(self) -> bool:
+        """Whether ``act`` needs the previous step's reward (the reward-modulated kind)."""
+        return self.spec.takes_reward
 
     @property
     def weights(self) -> np.ndarray:
