@@ -6,13 +6,17 @@ each figure is the best round, since noise only ever adds time. The control step
 contacts per step): the cheapest of the nonzero controls tried (±0.8 and uniform random cost
 1.4-1.9x more), so the ratios err on the high side. Policies: the 12,288-rule Hebbian network
 (where Evolve & Merge starts), the 384-rule one (where it ends) and the static network; plus the
-best plain numpy version of the Hebbian step, which shows why the kernels use numba. Also
-reported: numba's one-off compile cost in a fresh process with an empty cache, and its cache
-load after that.
+best plain numpy version of the Hebbian step, which shows why the kernels use numba. The kinds of
+docs/models.md at the paper's size, one rule per connection, against the 12,288-rule ABCD
+network: the reward-modulated one (12,288 rules, ``learn(reward)`` with a reward that never
+equals its baseline, so every step updates) and the recurrent one (28,672 rules: 16,384 more
+connections, W_rec of the 128-unit layer). Also reported: numba's one-off compile cost in a fresh
+process with an empty cache, and its cache load after that.
 
     python benchmarks/bench_policy.py [--steps 2000] [--rounds 7]
 
-Last line: ``RESULT hebbian_vs_physics=… static_vs_physics=… …``.
+Last line: ``RESULT hebbian_vs_physics=… static_vs_physics=… … modulated_vs_hebbian=…
+recurrent_vs_hebbian=… …``.
 """
 
 from __future__ import annotations
@@ -67,15 +71,22 @@ def policy_runner(spec: PolicySpec, steps: int):
     policy.set_params(np.random.default_rng(1).normal(0, 0.1, spec.num_params))
     obs = observations(steps)
     rng = np.random.default_rng(2)
+    rewards = np.random.default_rng(4).normal(1.0, 0.5, steps)  # a walk reward's scale
 
     def run() -> float:
         elapsed = 0.0
         for start in range(0, steps, EPISODE):
             policy.reset(rng, training=True)
-            tic = time.perf_counter()
-            for o in obs[start : start + EPISODE]:
-                policy.act(o)
-                policy.learn()
+            if policy.takes_reward:  # as the episode calls it
+                tic = time.perf_counter()
+                for o, r in zip(obs[start : start + EPISODE], rewards[start : start + EPISODE]):
+                    policy.act(o)
+                    policy.learn(r)
+            else:
+                tic = time.perf_counter()
+                for o in obs[start : start + EPISODE]:
+                    policy.act(o)
+                    policy.learn()
             elapsed += time.perf_counter() - tic
         return elapsed / steps
 
@@ -184,6 +195,8 @@ def main() -> None:
         ),
         "static": policy_runner(PolicySpec.static(), args.steps),
         "numpy_hebbian_12288": numpy_runner(per_connection, args.steps),
+        "modulated_12288": policy_runner(PolicySpec.modulated(), args.steps),
+        "recurrent_28672": policy_runner(PolicySpec.recurrent(), args.steps),
     }
     samples: dict[str, list[float]] = {name: [] for name in runners}
     for _ in range(args.rounds):
@@ -200,7 +213,13 @@ def main() -> None:
         f"static_vs_physics={ratios['static']:.3f} "
         f"hebbian384_vs_physics={ratios['hebbian_384']:.3f} "
         f"numpy_hebbian_vs_physics={ratios['numpy_hebbian_12288']:.3f} "
-        f"physics_us={physics:.2f} compile_s={cold_s:.2f} cache_load_s={warm_s:.3f}"
+        f"physics_us={physics:.2f} compile_s={cold_s:.2f} cache_load_s={warm_s:.3f} "
+        f"modulated_vs_physics={ratios['modulated_12288']:.3f} "
+        f"recurrent_vs_physics={ratios['recurrent_28672']:.3f} "
+        f"modulated_vs_hebbian={us['modulated_12288'] / us['hebbian_12288']:.3f} "
+        f"recurrent_vs_hebbian={us['recurrent_28672'] / us['hebbian_12288']:.3f} "
+        f"hebbian_us={us['hebbian_12288']:.2f} modulated_us={us['modulated_12288']:.2f} "
+        f"recurrent_us={us['recurrent_28672']:.2f}"
     )
 
 
