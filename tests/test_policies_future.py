@@ -17,6 +17,7 @@ from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
 from antmorph.evolution.external import PLACEHOLDER_SPEC, ExternalNetwork
 from antmorph.evolution.presets import PRESETS, parameter_counts
+from antmorph.evolution.protocols import TrainingProtocol
 from antmorph.evolution.trained import TrainedPolicy
 from antmorph.policies import DeltaRecorder, Layout, PolicySpec, build_policy
 from antmorph.policies.spec import KINDS
@@ -231,6 +232,16 @@ def test_the_modulated_network_learns_from_each_steps_walk_reward_and_only_it(ta
     plain = spied(hebbian)
     steps = hebbian.run(params, seed=3, training=False).steps
     assert plain == [()] * (steps - 1)
+
+
+def test_a_protocol_that_learns_during_burn_in_hands_over_the_burn_in_rewards_too():
+    protocol = TrainingProtocol("test", task="walk", burn_in_steps=5, learn_during_burn_in=True)
+    spec = PolicySpec.modulated(SMALL)
+    episode = Episode(spec, task="walk", max_steps=15, protocol=protocol)
+    calls, rewards = spied(episode), []
+    params = np.random.default_rng(8).normal(0, 0.1, spec.num_params)
+    episode.run(params, 4, False, on_step=lambda loop, _: rewards.append(loop.task.terms.sum()))
+    assert len(rewards) == 15 and calls == [(float(r),) for r in rewards[:-1]]
 
 
 def test_a_trained_modulated_policy_plays_its_episode_through_gymnasium_and_as_external():
