@@ -256,8 +256,11 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     )
 
     db = tmp_path / "runs.db"
+    # 8 generations: the resume has 7 to run, so the moment just after it takes the run (before
+    # its first commit) lasts long enough to be caught even on a machine so loaded that a
+    # generation takes seconds (with 3, a resume once finished both before the poll saw it)
     first = start(
-        "run", *SLOW, "--generations", "3", "--executor", "serial", "--name", "busy2", db=db
+        "run", *SLOW, "--generations", "8", "--executor", "serial", "--name", "busy2", db=db
     )
     wait_until(lambda: run_row(db), first, "the run's row")  # created with its holder
     stop(first.pid)
@@ -274,6 +277,7 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     first.send_signal(signal.SIGINT)
     assert finish(first).returncode == 130
     assert run_row(db)[2] == "INTERRUPTED"
+    before = committed(db)
 
     again = start("resume", "busy2", "--workers", "2", db=db)
     wait_until(lambda: run_row(db)[2:] == ("RUNNING", again.pid), again, "its new holder")
@@ -284,11 +288,11 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
         assert cli("rename", "busy2", "renamed", "--db", db).exit_code == 0
     finally:
         resume(again.pid)
-    assert stored == 1  # nothing committed yet by the resume
+    assert stored == before  # nothing committed yet by the resume
 
     # The last generation committed: the run stays RUNNING, and so undeletable, until its
     # workers have stopped (stopped here by SIGSTOP, they make the master wait for them).
-    wait_until(lambda: committed(db) == 3, again, "the last generation")
+    wait_until(lambda: committed(db) == 8, again, "the last generation")
     stop(again.pid)
     pool = workers(again.pid)
     for worker in pool:
