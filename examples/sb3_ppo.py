@@ -12,7 +12,9 @@ as the external model NAME (one Table 1 row; each ``--seed`` is one run of it). 
 PPO at about 3,100 on AntBullet after far more steps than the default here.
 
 Not run by the test suite (it needs PyTorch); tests/test_api.py checks the same mechanism with a
-fixed linear map.
+fixed linear map. Run by hand on 2026-12-17 with torch 2.13.0 (CPU) and stable-baselines3, for
+2,048 timesteps on a 3-body protocol: it trained, stored `ppo-sb3-s0` and `antmorph report`
+showed the row `ppo-sb3 (external)` (original score 9.8: that little PPO does not walk yet).
 """
 
 from __future__ import annotations
