@@ -18,7 +18,7 @@ from antmorph.evolution.episode import Episode
 from antmorph.evolution.external import PLACEHOLDER_SPEC, ExternalNetwork
 from antmorph.evolution.presets import PRESETS, parameter_counts
 from antmorph.evolution.protocols import TrainingProtocol
-from antmorph.evolution.trained import TrainedPolicy
+from antmorph.evolution.trained import TrainedPolicy, load_policy
 from antmorph.policies import DeltaRecorder, Layout, PolicySpec, build_policy
 from antmorph.policies.spec import KINDS
 from antmorph.store import RunStore
@@ -271,6 +271,16 @@ def test_a_trained_modulated_policy_plays_its_episode_through_gymnasium_and_as_e
     trained.act(observation)
     with pytest.raises(ValueError, match="learns from each step's reward"):
         trained.act(observation)
+
+
+@pytest.mark.parametrize("kind", ["modulated", "recurrent"])
+def test_a_policy_file_of_either_kind_loads_as_the_same_network(tmp_path, kind):
+    spec = getattr(PolicySpec, kind)(SMALL, 20, 9)
+    policy = TrainedPolicy(spec, np.random.default_rng(9).normal(0, 0.1, spec.num_params))
+    policy.save(tmp_path / "policy.npz")
+    loaded = load_policy(tmp_path / "policy.npz")
+    assert loaded.spec == spec and loaded.content_hash == policy.content_hash
+    assert loaded.takes_reward is (kind == "modulated")
 
 
 # -- configs, presets and runs -------------------------------------------------------------------
