@@ -22,6 +22,17 @@ rule per connection (12,288 rules, 61,440 parameters) on the standard body, epis
 The share is then extrapolated to 1000-step episodes: the workers' time scaled by
 1000 / (mean steps measured), the master's part unchanged, on 2 workers and on 16 (the workers'
 time divided by 8, as if it scaled perfectly; the master's part does not shrink).
+
+    python benchmarks/bench_es.py --optimizers [--popsize 500]
+
+instead measures the master's update of each optimizer in this process: OpenES's ``tell`` (its
+``ask`` is the workers', spread over them; the whole matrix is timed too, for scale) against
+one CMA-ES ``ask`` + ``tell`` (cma_es.py: pycma on one BLAS thread, the state copied out and
+back), at 1,920 parameters (384 ABCD rules, the demo's and Evolve & Merge's last rule set) and
+61,440 (12,288 rules, αABCD's), with full covariance where it fits (1,920, and 3,840, the next
+rule count up, for the threshold) and diagonal; random fitness, so no episode runs. Each CMA-ES
+figure is the median of generations 1-2 (generation 0 has no eigendecomposition yet), with the
+size of the state a checkpoint stores. ``RESULT`` lines, one per size.
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antmorph.evolution.cma_es import CMAES, CMASettings
 from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.generation import GenerationPayload, GenerationProblem, evaluate_generation
 from antmorph.exec import PoolExecutor
@@ -136,12 +148,57 @@ def timed(fn, *args):
     return time.perf_counter() - start, result
 
 
+OPTIMIZER_SIZES = {1_920: ("full", "diagonal"), 3_840: ("full",), 61_440: ("diagonal",)}
+"""Parameters → the CMA-ES variants measured (full C at 61,440 would be 2 × 30 GB)."""
+
+
+def cma_costs(n: int, popsize: int, variant: str) -> tuple[float, float]:
+    """Median seconds of one CMA-ES ask + tell over generations 1-2, and the state's MB."""
+    limit = n if variant == "full" else n - 1
+    es = CMAES(seed=0, settings=CMASettings(popsize, 0.1, full_covariance_limit=limit))
+    state, fitness, times = es.init(n, init_std=0.1), np.random.default_rng(0), []
+    for _ in range(3):
+        start = time.perf_counter()
+        es.ask(state)
+        state = es.tell(state, fitness.normal(size=popsize)).state
+        times.append(time.perf_counter() - start)
+    return statistics.median(times[1:]), len(state.to_bytes()) / 1e6
+
+
+def optimizer_costs(popsize: int) -> None:
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (others' work skews it)")
+    for n, variants in OPTIMIZER_SIZES.items():
+        es = OpenES(seed=0, settings=ESSettings(popsize=popsize))
+        state = es.init(n, init_std=0.1)
+        fitness = np.random.default_rng(0).normal(size=popsize)
+        tell = statistics.median(timed(es.tell, state, fitness)[0] for _ in range(3))
+        ask = timed(es.ask, state)[0]
+        line = f"RESULT optimizers params={n} popsize={popsize} openes_tell_s={tell:.3f} "
+        line += f"openes_ask_s={ask:.3f}"
+        for variant in variants:
+            seconds, megabytes = cma_costs(n, popsize, variant)
+            print(
+                f"{n:,} parameters: CMA-ES {variant} ask + tell {seconds:.3f} s, state "
+                f"{megabytes:.1f} MB; OpenES tell {tell:.3f} s (ask {ask:.3f} s)",
+                flush=True,
+            )
+            key = "cma_full" if variant == "full" else "cma_diag"
+            line += f" {key}_ask_tell_s={seconds:.3f} {key}_state_mb={megabytes:.1f}"
+        print(line, flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problem", choices=("episode", "toy"), default="episode")
     parser.add_argument("--steps", type=int, default=200, help="episode length cap")
     parser.add_argument("--popsize", type=int, default=500)
+    parser.add_argument(
+        "--optimizers", action="store_true", help="instead: OpenES against CMA-ES, per update"
+    )
     args = parser.parse_args()
+    if args.optimizers:
+        optimizer_costs(args.popsize)
+        return
 
     problem = make_problem(args.problem, args.steps)
     es = OpenES(seed=0, settings=ESSettings(popsize=args.popsize))

@@ -21,10 +21,9 @@ import numpy as np
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.env.morphology import standard
 from antmorph.evolution import loop
-from antmorph.evolution.checkpoints import network_at
+from antmorph.evolution.checkpoints import genome, network_at
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import Episode
-from antmorph.evolution.es import ESState
 from antmorph.evolution.evaluation import episode_seed
 from antmorph.evolution.presets import PAPER_MERGES, get_preset
 from antmorph.evolution.protocols import PROTOCOLS, TrainingProtocol
@@ -95,7 +94,7 @@ def measure(store: RunStore, run_id: int, episodes: int) -> dict:
     config = RunConfig.from_dict(run.config)
     checkpoint = store.latest_checkpoint(run_id)
     spec = network_at(config, run.seed, checkpoint)
-    mean = ESState.from_bytes(checkpoint.state).mean
+    mean = genome(checkpoint.state)
     body = standard()
     never_falls = TrainingProtocol("falls-ignored", "distance", fall_grace_steps=EVALUATION_STEPS)
     readings: dict[str, list] = {key: [] for key in ("eval_m", "eval_steps", "free_m", "free_z")}

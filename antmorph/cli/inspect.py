@@ -146,7 +146,7 @@ def _no_runs(location: str, stored: int) -> str:
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
     from antmorph.env.morphology import PORT_VERSIONS
-    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.config import OPTIMIZERS, RunConfig
     from antmorph.report.identity import IdentityResolver
 
     out = Console()
@@ -170,8 +170,9 @@ def show(run_ref, db):
         )
     )
     try:
-        port = RunConfig.from_dict(run.config).port_version
-        out.print(Text(f"port version {port}: {PORT_VERSIONS[port]}"))
+        config = RunConfig.from_dict(run.config)
+        out.print(Text(f"port version {config.port_version}: {PORT_VERSIONS[config.port_version]}"))
+        out.print(Text(f"optimizer {config.optimizer}: {OPTIMIZERS[config.optimizer]}"))
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
     holder = f"  holder {escape(run.holder)}" if run.holder else ""
@@ -337,6 +338,7 @@ def presets():
         "training",
         "generations",
         "popsize",
+        "optimizer",
         "merges",
         "parameters",
         "description",
@@ -350,6 +352,7 @@ def presets():
             config.training_protocol,
             str(config.generations),
             str(config.es.popsize),
+            config.optimizer,
             ",".join(map(str, config.merge_at)) or "-",
             f"{start:,}" if start == end else f"{start:,} → {end:,}",
             config.description,

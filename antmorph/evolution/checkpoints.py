@@ -1,7 +1,9 @@
 """A stored run and generation in, a ready policy out: the one place a checkpoint is decoded.
 
-A checkpoint holds the ES state (:class:`~antmorph.evolution.es.ESState`, whose mean is the
-policy's genome) and, after a merge, the rule assignment. The network it belongs to is the
+A checkpoint holds the optimizer's state (:class:`~antmorph.evolution.es.ESState` for OpenES,
+:class:`~antmorph.evolution.cma_es.CMAState` for CMA-ES, told apart by their first bytes: see
+:func:`decode_state`; either's mean is the policy's genome) and, after a merge, the rule
+assignment. The network it belongs to is the
 run's initial one (drawn from the config and the seed) with that assignment: :func:`network_at`.
 ``evaluate``, ``render``, the report and the training loop all read checkpoints through here,
 so they all mean the same policy by "run R after generation G".
@@ -16,6 +18,7 @@ import numpy as np
 from antmorph.env import MAX_STEPS
 from antmorph.env.morphology import PORT_VERSION
 from antmorph.evolution import external
+from antmorph.evolution.cma_es import CMAState
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESState
 from antmorph.policies import PolicySpec
@@ -35,6 +38,31 @@ class StoredPolicy:
     port_version: int = PORT_VERSION
 
 
+OptimizerState = ESState | CMAState
+"""What a checkpoint's state decodes to, by the optimizer that wrote it."""
+
+
+def decode_state(data: bytes) -> OptimizerState:
+    """A checkpoint's state, whichever optimizer wrote it; ValueError or struct.error for bytes
+    that are neither (``antmorph db check`` names such rows)."""
+    if data[:4] == CMAState.MAGIC:
+        return CMAState.from_bytes(data)
+    return ESState.from_bytes(data)
+
+
+def genome(data: bytes) -> np.ndarray:
+    """A checkpoint state's mean, the policy's parameters, without decoding the rest of a
+    CMA-ES state (its covariance matrix: 59 MB at 1,920 parameters)."""
+    if data[:4] == CMAState.MAGIC:
+        return CMAState.mean_of(data)
+    return ESState.from_bytes(data).mean
+
+
+def state_optimizer(state: OptimizerState) -> str:
+    """The optimizer (a name in ``config.OPTIMIZERS``) a state belongs to."""
+    return "cma" if isinstance(state, CMAState) else "openes"
+
+
 def initial_network(config: dict, seed: int) -> PolicySpec:
     """The network a stored config and seed begin with (what ``antmorph db check`` measures a
     run's blobs against); ValueError or TypeError for a config that is not a valid RunConfig."""
@@ -46,13 +74,13 @@ def network_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> P
     spec = config.policy_spec(seed)
     if checkpoint is None or checkpoint.assignment is None or spec.kind == "static":
         return spec
-    state = ESState.from_bytes(checkpoint.state)
-    return spec.with_rules(state.mean.size // spec.rule_width, checkpoint.assignment)
+    rules = genome(checkpoint.state).size // spec.rule_width
+    return spec.with_rules(rules, checkpoint.assignment)
 
 
 def decode(config: RunConfig, seed: int, checkpoint: Checkpoint) -> tuple[PolicySpec, np.ndarray]:
-    """(the network, its genome: the ES mean) of a checkpoint."""
-    return network_at(config, seed, checkpoint), ESState.from_bytes(checkpoint.state).mean
+    """(the network, its genome: the optimizer's mean) of a checkpoint."""
+    return network_at(config, seed, checkpoint), genome(checkpoint.state)
 
 
 def stored_policy(

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
+from antmorph.evolution.cma_es import FULL_COVARIANCE_LIMIT
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import get_protocol
 from antmorph.policies import PolicySpec
@@ -43,6 +44,7 @@ class RunConfig:
     checkpoint_every: int = 100  # keep an ES snapshot every this many generations
     training_protocol: str = "antbullet"  # a name in protocols.PROTOCOLS (docs/training.md)
     port_version: int = PORT_VERSION  # the port's dynamics (antmorph.env.morphology.PORT_VERSIONS)
+    optimizer: str = "openes"  # one of OPTIMIZERS: "openes" (es.py) or "cma" (cma_es.py)
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -59,6 +61,7 @@ class RunConfig:
             (len(set(self.merge_at)) == len(self.merge_at), "merge generations repeat"),
             *_network_checks(self),
             *_start_checks(self),
+            *_optimizer_checks(self),
         ]
         for ok, message in checks:
             if not ok:
@@ -102,7 +105,11 @@ class RunConfig:
         values |= dataclasses.asdict(self.es)
         values["hidden"] = list(self.hidden)
         values["merge_at"] = list(self.merge_at)
-        return {name: values[name] for name in STORED_ORDER}
+        return {
+            name: values[name]
+            for name in STORED_ORDER
+            if name not in STORED_UNLESS_DEFAULT or values[name] != STORED_UNLESS_DEFAULT[name]
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
@@ -152,10 +159,23 @@ STORED_ORDER = (
     "checkpoint_every",
     "training_protocol",
     "port_version",
+    "optimizer",
     "description",
 )
 """Every setting by its flat name, in the order of the stored JSON (the order the fields had
 when each was a field of RunConfig): what ``--set`` and ``--config`` accept."""
+
+STORED_UNLESS_DEFAULT = {"optimizer": "openes"}
+"""Settings stored only when they differ from their default: every config stored before they
+existed (and every run that leaves them alone) keeps its JSON, its hash and its model id."""
+
+OPTIMIZERS = {
+    "openes": "OpenAI-ES (estool's arithmetic; evolution/es.py)",
+    "cma": f"CMA-ES through pycma, full covariance up to {FULL_COVARIANCE_LIMIT:,} parameters, "
+    "diagonal above (evolution/cma_es.py); uses popsize and sigma_init, not the σ and "
+    "learning-rate schedules",
+}
+"""The optimizers by name, with what `antmorph show` and `presets` say of them."""
 
 
 def _count_checks(config: RunConfig) -> list[tuple[bool, str]]:
@@ -207,6 +227,22 @@ def _start_checks(config: RunConfig) -> list[tuple[bool, str]]:
         return ok, f"{name} must be >= 0, got {shown(value)}"
 
     return [check("init_std"), check("input_noise")]
+
+
+def _optimizer_checks(config: RunConfig) -> list[tuple[bool, str]]:
+    """A known optimizer, and no OpenES-only setting CMA-ES would silently ignore (the σ and
+    learning-rate schedules, which every config has, it ignores: docs/models.md)."""
+    return [
+        (
+            config.optimizer in OPTIMIZERS,
+            f"unknown optimizer {shown(config.optimizer)}; optimizers: {', '.join(OPTIMIZERS)}",
+        ),
+        (
+            config.optimizer != "cma" or config.es.weight_decay == 0,
+            f"weight_decay (OpenES's L2 penalty on the ranks) must be 0 with optimizer=cma, got "
+            f"{shown(config.es.weight_decay)}",
+        ),
+    ]
 
 
 def configure(

@@ -9,6 +9,11 @@ travel, once per chunk; the (pop × n) candidate matrix never exists. Each worke
 candidates into one buffer (a fresh 491 kB array per candidate would be an mmap or a heap trim
 with fresh page faults, as it was in the ES update), so ``evaluate`` must copy what it keeps of
 ``params``: the next candidate overwrites them.
+
+CMA-ES's candidates cannot be rebuilt from a seed alone (they depend on its covariance matrix):
+the master samples them (:meth:`~antmorph.evolution.cma_es.CMAES.ask`) and
+:class:`CandidatesProblem` ships each row once, with the chunk it is in, to the worker that
+evaluates it; the episode seeds are the same, ``derive_seed(root, EPISODE, generation, i)``.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from antmorph.evolution import seeding
+from antmorph.evolution.cma_es import CMAES, CMAState
 from antmorph.evolution.es import ESState, OpenES, candidate
 from antmorph.evolution.seeding import Purpose
 from antmorph.exec.base import Executor
@@ -87,30 +93,67 @@ class _CandidateEvaluator:
         return float(outcome.fitness), int(outcome.steps)
 
 
+@dataclass(frozen=True)
+class CandidatesProblem:
+    """(index, parameters) → (fitness, steps), for an evaluator problem; the payload is (root
+    seed, generation)."""
+
+    evaluator: EvaluatorProblem
+
+    @property
+    def key(self) -> str:
+        return f"candidates[{self.evaluator.key}]"
+
+    def build(self) -> Callable[[tuple[int, int], tuple[int, np.ndarray]], tuple[float, int]]:
+        return _GivenEvaluator(self.evaluator.build())
+
+
+class _GivenEvaluator:
+    """A worker's evaluator over candidates that arrive whole."""
+
+    def __init__(self, evaluate: Evaluate) -> None:
+        self.evaluate = evaluate
+
+    def __call__(self, payload: tuple[int, int], item: tuple[int, np.ndarray]) -> tuple[float, int]:
+        (seed, generation), (index, params) = payload, item
+        episode_seed = seeding.derive_seed(seed, Purpose.EPISODE, generation, index)
+        outcome = self.evaluate(params, episode_seed)
+        return float(outcome.fitness), int(outcome.steps)
+
+
+Optimizer = OpenES | CMAES
+State = ESState | CMAState
+
+
 class Evaluated(NamedTuple):
     fitness: np.ndarray  # (popsize,) float64, by candidate index
     steps: np.ndarray  # (popsize,) int64
 
 
 class Generation(NamedTuple):
-    state: ESState  # after the update
+    state: State  # after the update
     fitness: np.ndarray
     steps: np.ndarray
     nonfinite: int  # candidates whose fitness was NaN or ±inf (ranked last)
 
 
 def evaluate_generation(
-    executor: Executor, es: OpenES, state: ESState, evaluator: EvaluatorProblem
+    executor: Executor, es: Optimizer, state: State, evaluator: EvaluatorProblem
 ) -> Evaluated:
     """Fitness and steps of every candidate of ``state``'s generation, in index order."""
-    payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
-    results = executor.map(GenerationProblem(evaluator), payload, range(es.popsize))
+    if isinstance(es, OpenES):
+        payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
+        results = executor.map(GenerationProblem(evaluator), payload, range(es.popsize))
+    else:
+        items = list(enumerate(es.ask(state)))
+        payload = (es.seed, state.generation)
+        results = executor.map(CandidatesProblem(evaluator), payload, items)
     fitness, steps = zip(*results)
     return Evaluated(np.array(fitness, dtype=float), np.array(steps, dtype=np.int64))
 
 
 def run_generation(
-    executor: Executor, es: OpenES, state: ESState, evaluator: EvaluatorProblem
+    executor: Executor, es: Optimizer, state: State, evaluator: EvaluatorProblem
 ) -> Generation:
     """Evaluate the generation, then update the ES."""
     fitness, steps = evaluate_generation(executor, es, state, evaluator)

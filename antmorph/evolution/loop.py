@@ -5,25 +5,30 @@ if the schedule says so) → one database transaction with the generation, the E
 and the merge event. A run killed at any moment therefore resumes from its last committed
 generation, and because every random stream is keyed by (seed, generation, index), the resumed
 run is identical to one that never stopped.
+
+The optimizer is the config's (``optimizer``: OpenES, es.py, or CMA-ES, cma_es.py); both are
+``init``/``ask``/``tell``/``resize`` over a state value whose bytes are the checkpoint.
 """
 
 from __future__ import annotations
 
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from antmorph.env.morphology import by_name
 from antmorph.evolution import external, seeding
-from antmorph.evolution.checkpoints import network_at
+from antmorph.evolution.checkpoints import decode_state, network_at, state_optimizer
+from antmorph.evolution.cma_es import CMAES, CMASettings
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
-from antmorph.evolution.es import ESState, OpenES
-from antmorph.evolution.generation import evaluate_generation
+from antmorph.evolution.es import OpenES
+from antmorph.evolution.generation import Optimizer, State, evaluate_generation
 from antmorph.evolution.protocols import get_protocol
 from antmorph.evolution.seeding import Purpose
 from antmorph.exec import Executor
@@ -93,6 +98,37 @@ def es_of(config: RunConfig, seed: int) -> OpenES:
     return OpenES(seed=seed, settings=config.es)
 
 
+def optimizer_of(config: RunConfig, seed: int) -> Optimizer:
+    """The optimizer a run's config names, with its seed: OpenES, or CMA-ES with the config's
+    population and initial σ."""
+    if config.optimizer == "cma":
+        return CMAES(seed, CMASettings(config.es.popsize, config.es.sigma_init))
+    return es_of(config, seed)
+
+
+BRANCH_KEEPS = ("model", "hidden", "n_rules", "generations", "merge_at")
+"""Settings a branch cannot ``--set``: the parent's network, which its merged rule set belongs
+to, and its length and merges, which ``--generations`` and ``--merge-at`` give."""
+
+
+def continued_state(config: RunConfig, seed: int, data: bytes, *, switch: bool = False) -> State:
+    """A stored state for the config's optimizer. ``switch`` (a branch that ``--set`` another
+    optimizer): a state of the other one starts the config's anew at its mean (OpenES: σ and lr
+    at their initial values, Adam at zero; CMA-ES: σ = ``sigma_init``, C = I), the generation
+    counter going on; otherwise a state of another optimizer is refused."""
+    state = decode_state(data)
+    written = state_optimizer(state)
+    if written == config.optimizer:
+        return state
+    if not switch:
+        raise ValueError(
+            f"the checkpoint holds a state of optimizer {written}, the run's config names "
+            f"{config.optimizer}"
+        )
+    fresh = optimizer_of(config, seed).init(mean=state.mean)
+    return replace(fresh, generation=state.generation)
+
+
 def start(
     store: RunStore,
     config: RunConfig,
@@ -120,7 +156,7 @@ def start(
         preset=preset,
     )
     with _holding(store, run_id, executor, close_executor, ended):
-        state = es_of(config, seed).init(spec.num_params, init_std=config.init_std)
+        state = optimizer_of(config, seed).init(spec.num_params, init_std=config.init_std)
         _evolve(store, run_id, config, seed, spec, state, executor, listener)
     return run_id
 
@@ -165,9 +201,9 @@ def resume(
             warn(f"took over run {run.name!r} from process {run.holder} on another host ({reason})")
         spec = network_at(config, run.seed, checkpoint)
         if checkpoint is None:
-            state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
+            state = optimizer_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
         else:
-            state = ESState.from_bytes(checkpoint.state)
+            state = continued_state(config, run.seed, checkpoint.state)
         _evolve(store, run.id, config, run.seed, spec, state, executor, listener)
     return run.id
 
@@ -179,6 +215,7 @@ def branch(
     *,
     generations: int | None = None,
     merge_at: tuple[int, ...] = (),
+    settings: Mapping[str, Any] | None = None,
     name: str | None = None,
     listener: Listener | None = None,
     close_executor: bool = False,
@@ -187,9 +224,19 @@ def branch(
     """A child run from a merge's post-merge state, to the parent's total by default.
 
     It keeps the parent's seed, so its noise streams are those the parent would have used; it
-    differs from the parent only in the merges it does (none unless ``merge_at`` asks).
-    ``close_executor`` and ``ended`` as for :func:`start`.
+    differs from the parent only in the merges it does (none unless ``merge_at`` asks) and in
+    ``settings`` (flat names, as ``--set``; not :data:`BRANCH_KEEPS`), e.g. ``optimizer="cma"``
+    to continue a merged rule set with CMA-ES, which starts there at the merged rule table
+    (:func:`continued_state`). ``close_executor`` and ``ended`` as for :func:`start`.
     """
+    settings = dict(settings or {})
+    kept = [name for name in BRANCH_KEEPS if name in settings]
+    if kept:
+        raise ValueError(
+            f"a branch cannot --set {', '.join(kept)}: it continues its parent's network "
+            "(model, hidden, n_rules) from the merge; --generations and --merge-at give its "
+            "length and merges"
+        )
     point = store.get_merge_event(merge_event_id)
     parent = store.get_run(point.event.run_id)
     parent_config = RunConfig.from_dict(parent.config)
@@ -208,7 +255,7 @@ def branch(
             f"{start_generation} … {total - 1}, so its merges (after that many generations) "
             f"lie in {start_generation + 1} … {total - 1}"
         )
-    config = parent_config.replace(generations=total, merge_at=tuple(merge_at))
+    config = parent_config.replace(generations=total, merge_at=tuple(merge_at), **settings)
     run_id = store.create_run(
         name=f"{parent.name}-{point.event.rules_after}rules" if name is None else name,
         config=config.to_dict(),
@@ -219,7 +266,7 @@ def branch(
     )
     with _holding(store, run_id, executor, close_executor, ended):
         spec = network_at(config, parent.seed, point.checkpoint)
-        state = ESState.from_bytes(point.checkpoint.state)
+        state = continued_state(config, parent.seed, point.checkpoint.state, switch=True)
         _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
     return run_id
 
@@ -230,11 +277,11 @@ def _evolve(
     config: RunConfig,
     seed: int,
     spec: PolicySpec,
-    state: ESState,
+    state: State,
     executor: Executor,
     listener: Listener | None,
 ) -> None:
-    es = es_of(config, seed)
+    es = optimizer_of(config, seed)
     body = by_name(config.morphology)
     protocol = get_protocol(config.training_protocol)
     problem = EpisodeProblem.of_protocol(
@@ -305,9 +352,10 @@ def _committed(store: RunStore, run_id: int) -> int:
 
 
 def _merge(
-    es: OpenES, config: RunConfig, seed: int, spec: PolicySpec, state: ESState
-) -> tuple[PolicySpec, ESState, MergeRecord]:
-    """Halve the rule count with K-Means on the ES mean's rule table."""
+    es: Optimizer, config: RunConfig, seed: int, spec: PolicySpec, state: State
+) -> tuple[PolicySpec, State, MergeRecord]:
+    """Halve the rule count with K-Means on the optimizer mean's rule table; the optimizer goes
+    on from the centres (OpenES: Adam restarts; CMA-ES: a fresh pycma, :meth:`CMAES.resize`)."""
     width = spec.rule_width
     table = state.mean.reshape(spec.n_rules, width)
     target = max(1, spec.n_rules // 2)

@@ -21,6 +21,7 @@ class Purpose(IntEnum):
     MERGE = 3  # (merge index,): K-Means at a merge
     EVALUATION = 4  # (morphology index, episode): evaluation episodes
     INIT = 5  # (): the ES mean at generation 0, the random rule assignment
+    CMA_SAMPLES = 6  # (generation,): pycma's normal draws of one CMA-ES generation, in call order
 
 
 def seed_sequence(root: int, purpose: Purpose, *key: int) -> np.random.SeedSequence:

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from antmorph.evolution.config import STORED_ORDER, RunConfig
+from antmorph.evolution.config import STORED_ORDER, STORED_UNLESS_DEFAULT, RunConfig
 from antmorph.evolution.presets import PRESETS
 from antmorph.report.identity import NOT_RESULT_DECIDING, IdentityResolver, ModelIdentity
 from antmorph.store import (
@@ -325,10 +325,17 @@ def _in_stored_order(names) -> list[str]:
 
 
 def _changed(names, a: dict[str, Any], b: dict[str, Any]) -> list[Difference]:
+    """Settings whose values differ; one stored only away from its default (``optimizer``) is its
+    default where absent."""
+
+    def value(config: dict[str, Any], name: str) -> Any:
+        return config.get(name, STORED_UNLESS_DEFAULT.get(name))
+
     return [
-        Difference(name, a.get(name), b.get(name))
+        Difference(name, value(a, name), value(b, name))
         for name in _in_stored_order(names)
-        if a.get(name) != b.get(name) or (name in a) != (name in b)
+        if value(a, name) != value(b, name)
+        or ((name in a) != (name in b) and name not in STORED_UNLESS_DEFAULT)
     ]
 
 

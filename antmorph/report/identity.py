@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from antmorph.evolution import external
-from antmorph.evolution.config import RunConfig
+from antmorph.evolution.config import STORED_UNLESS_DEFAULT, RunConfig
 from antmorph.evolution.presets import PRESETS
 from antmorph.store import RunInfo, RunStore
 from antmorph.text import plural
@@ -120,11 +120,11 @@ def labels(identities: list[ModelIdentity]) -> dict[str, str]:
                 k
                 for m in members
                 for k in m.config
-                if len({_show(n.config.get(k)) for n in members}) > 1
+                if len({_show(_value(n.config, k)) for n in members}) > 1
             }
         )
         for m in members:
-            parts = [_setting(k, m.config.get(k)) for k in fields]
+            parts = [_setting(k, _value(m.config, k)) for k in fields]
             if m.branch is not None and not parts:
                 parts = [f"merge at {m.branch[1] + 1}"]
             named[m.key] = " · ".join([label, *parts])
@@ -134,6 +134,12 @@ def labels(identities: list[ModelIdentity]) -> dict[str, str]:
     return {
         key: label if counts[label] == 1 else f"{label} #{key[:8]}" for key, label in named.items()
     }
+
+
+def _value(config: dict[str, Any], key: str) -> Any:
+    """A setting of a deciding config; one stored only away from its default (``optimizer``)
+    is its default where absent."""
+    return config.get(key, STORED_UNLESS_DEFAULT.get(key))
 
 
 def _setting(key: str, value: Any) -> str:

@@ -17,7 +17,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-PACKAGES = ("numpy", "mujoco", "numba", "scikit-learn", "sqlalchemy", "antmorph")
+PACKAGES = ("numpy", "mujoco", "numba", "scikit-learn", "sqlalchemy", "cma", "antmorph")
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 MACHINE_KEYS = ("hostname", "platform", "machine", "cpu_count", "executable")
 """What :func:`provenance_differences` compares besides versions, threads and the commit."""

@@ -14,13 +14,13 @@ readers raise :class:`~antmorph.store.errors.DamagedRecordError` naming the run 
 such data.
 
 The shapes, from the run's config and its merges: every fitness vector holds ``popsize``
-values; every checkpoint is an ES state of as many parameters as the network had then (the
-weights of a static network; rules in force × rule width otherwise); every rule assignment has
-one rule index per connection, each below the rules of its version; every merge's tables are
-(rules before × width) and (rules after × width), its cluster sizes one per new rule, summing
-to the rules before. A run whose config is not antmorph's (no ``model``: stored through the
-store's API) has its JSON checked, not its shapes. Fitness and checkpoint blobs are measured in
-the database (``length``, a header prefix), never loaded whole.
+values; every checkpoint is an optimizer state (OpenES's or CMA-ES's) of as many parameters as
+the network had then (the weights of a static network; rules in force × rule width otherwise);
+every rule assignment has one rule index per connection, each below the rules of its version;
+every merge's tables are (rules before × width) and (rules after × width), its cluster sizes one
+per new rule, summing to the rules before. A run whose config is not antmorph's (no ``model``:
+stored through the store's API) has its JSON checked, not its shapes. Fitness and checkpoint
+blobs are measured in the database (``length``, a header prefix), never loaded whole.
 """
 
 from __future__ import annotations
@@ -56,6 +56,12 @@ ES_HEADER = struct.Struct("<4sHqqqdd")
 """The head of an ES state (antmorph.evolution.es.ESState.to_bytes): magic, format, n, t,
 generation, σ, lr; then 3 × n float64 (mean, Adam's m and v)."""
 ES_MAGIC = b"AMES"
+
+CMA_HEADER = struct.Struct("<4sHqqdqq")
+"""The head of a CMA-ES state (antmorph.evolution.cma_es.CMAState.to_bytes): magic, format, n,
+generation, σ, bytes of its JSON index, float64 values after it; then n float64 (the mean), the
+index, the values."""
+CMA_MAGIC = b"AMCM"
 
 RUN_COLUMNS = (
     RunRow.id,
@@ -191,7 +197,7 @@ class _Shapes:
             sa.select(
                 CheckpointRow.generation,
                 sa.func.length(CheckpointRow.state),
-                sa.func.substr(CheckpointRow.state, 1, ES_HEADER.size),
+                sa.func.substr(CheckpointRow.state, 1, max(ES_HEADER.size, CMA_HEADER.size)),
             )
             .where(CheckpointRow.run_id == self.run.id)
             .order_by(CheckpointRow.generation)
@@ -202,14 +208,20 @@ class _Shapes:
                 yield self.problem("checkpoints", "state", f"generation {generation}", what)
 
     def _state_problem(self, generation: int, size: int, head: bytes) -> str | None:
-        if len(head) < ES_HEADER.size or head[:4] != ES_MAGIC:
+        if len(head) >= CMA_HEADER.size and head[:4] == CMA_MAGIC:
+            _, _, n, _, _, text, values = CMA_HEADER.unpack_from(head)
+            expected_size = CMA_HEADER.size + 8 * n + text + 8 * values
+            if size != expected_size:
+                return f"is a CMA-ES state of {size} bytes, where its header says {expected_size}"
+        elif len(head) < ES_HEADER.size or head[:4] != ES_MAGIC:
             return f"is not an ES state ({size} bytes)"
-        n = ES_HEADER.unpack(head)[2]
-        if size != ES_HEADER.size + 3 * 8 * n:
-            return (
-                f"is an ES state of {size} bytes, where {n} parameters take "
-                f"{ES_HEADER.size + 24 * n}"
-            )
+        else:
+            n = ES_HEADER.unpack_from(head)[2]
+            if size != ES_HEADER.size + 3 * 8 * n:
+                return (
+                    f"is an ES state of {size} bytes, where {n} parameters take "
+                    f"{ES_HEADER.size + 24 * n}"
+                )
         expected = self.parameters_at(generation)
         if expected is not None and n != expected:
             return f"holds {n} parameters; the network then had {expected}"
