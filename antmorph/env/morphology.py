@@ -1,9 +1,18 @@
-"""Leg morphologies of the ant: the standard body, the paper's 30 novel variants, MjSpec edits.
+"""Leg morphologies of the ant: the standard body, the paper's 30 novel variants, harsher bodies
+beyond them, MjSpec edits.
 
-A morphology is four ankle lengths, one per leg. The "ankle" is the lower-leg capsule
-(``*_ankle_geom``, ``fromto 0 0 0 ±L ±L 0`` in its body frame); ``L`` is 0.4 on the standard body.
-Changing ``L`` moves the capsule's far end along the same diagonal, so the segment is ``L·√2``
-long, and the body's mass and inertia follow the new geometry (density 1000).
+A morphology is four ankle lengths, one per leg, and, for bodies beyond the paper's, per leg a
+thigh length, a mass factor and a gear factor (every one at its standard value unless a body
+changes it). The "ankle" is the lower-leg capsule (``*_ankle_geom``, ``fromto 0 0 0 ±L ±L 0`` in
+its body frame); ``L`` is 0.4 on the standard body. Changing ``L`` moves the capsule's far end
+along the same diagonal, so the segment is ``L·√2`` long, and the body's mass and inertia follow
+the new geometry (density 1000). The thigh (``*_leg_geom``, ``L`` = 0.2) is edited the same way,
+and the lower leg, which hangs at the thigh's far end, moves with it. A mass factor scales the
+density of the leg's three capsules (so mass and inertia scale together); a gear factor scales
+the leg's two motors; a leg whose gear factor is 0 is *lame*: present, passive, torqueless.
+
+Parameters at their standard values change nothing in the model: every body the paper names
+builds exactly the model it built before these parameters existed (tests/test_morphology.py).
 
 The port is versioned (``PORT_VERSIONS``): a change to how the body moves is a change to results,
 so every run stores the port version it was trained on and is replayed on that version.
@@ -11,8 +20,9 @@ so every run stores the port version it was trained on and is replayed on that v
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib import resources
 
@@ -39,6 +49,49 @@ NOVEL_LEG_SETS = (("FL",), ("FR",), ("BL",), ("BR",), ("FL", "FR"), ("FL", "BR")
 MAX_ANKLE = 2.0
 """Longest ankle accepted: five times the standard; beyond it the body is no longer an ant."""
 
+THIGH_GEOMS = ("left_leg_geom", "right_leg_geom", "back_leg_geom", "rightback_leg_geom")
+"""The upper-leg capsule of each leg (between hip and ankle joint), in the order of ``LEGS``."""
+
+FOOT_BODIES = ("front_left_foot", "front_right_foot", "left_back_foot", "right_back_foot")
+"""The body of each lower leg: it sits at its thigh's far end, so a thigh edit moves it."""
+
+LEG_GEOMS = (
+    ("aux_1_geom", "left_leg_geom", "left_ankle_geom"),
+    ("aux_2_geom", "right_leg_geom", "right_ankle_geom"),
+    ("aux_3_geom", "back_leg_geom", "third_ankle_geom"),
+    ("aux_4_geom", "rightback_leg_geom", "fourth_ankle_geom"),
+)
+"""Every capsule of each leg (hip stub, thigh, lower leg): what a mass factor makes heavier."""
+
+LEG_MOTORS = (
+    ("hip_1", "ankle_1"),
+    ("hip_2", "ankle_2"),
+    ("hip_3", "ankle_3"),
+    ("hip_4", "ankle_4"),
+)
+"""Each leg's two motors: what a gear factor scales."""
+
+STANDARD_THIGH = 0.2
+"""Thigh length of the standard body (the fromto extent in x and in y, as for the ankle)."""
+
+MAX_THIGH = 1.0
+"""Longest thigh accepted: five times the standard, as for the ankle."""
+
+STANDARD_FACTOR = 1.0
+"""The mass and gear factor of a leg the body leaves as it is."""
+
+MASS_FACTORS = (0.1, 5.0)
+"""Lightest and heaviest leg accepted, as a factor of its standard mass: a massless leg would not
+compile (MuJoCo needs mass behind every joint) and a much heavier one is no longer a leg."""
+
+MAX_GEAR = 5.0
+"""Strongest motors accepted, as a factor of the standard gear (250, and 250/√2 at the ankles);
+0 is a lame leg."""
+
+PARAMETERS = ("thighs", "masses", "gears")
+"""The parameters beyond the ankles, in the order names and stored definitions list them; a
+body keeps one only where it differs from the standard body (:attr:`Morphology.changes`)."""
+
 _ASSET = "ant.xml"
 
 PORT_VERSIONS = {
@@ -55,27 +108,90 @@ BULLET_MARGIN = 0.04
 inertia of a link without <inertial>) includes."""
 
 
+_STANDARD_LEGS = {
+    "thighs": (STANDARD_THIGH,) * len(LEGS),
+    "masses": (STANDARD_FACTOR,) * len(LEGS),
+    "gears": (STANDARD_FACTOR,) * len(LEGS),
+}
+
+_WHAT = {
+    "ankles": ("ankle length", "ankle lengths"),
+    "thighs": ("thigh length", "thigh lengths"),
+    "masses": ("mass factor", "mass factors"),
+    "gears": ("gear factor", "gear factors"),
+}
+"""How an error message calls one value and four values of each parameter."""
+
+_RANGES = {
+    "ankles": (0.0, MAX_ANKLE, False),
+    "thighs": (0.0, MAX_THIGH, False),
+    "masses": (*MASS_FACTORS, True),
+    "gears": (0.0, MAX_GEAR, True),
+}
+"""(low, high, whether low itself is allowed) of each parameter; high always is."""
+
+
+def _checked(parameter: str, values) -> tuple[float, ...]:
+    """Four finite numbers within the parameter's range, as floats; a one-line ValueError that
+    names the leg and the range otherwise."""
+    one, four = _WHAT[parameter]
+    values = tuple(values)
+    if len(values) != len(LEGS):
+        raise ValueError(
+            f"a morphology needs {len(LEGS)} {four} (FL, FR, BL, BR), got {len(values)}"
+        )
+    low, high, closed = _RANGES[parameter]
+    for leg, value in zip(LEGS, values):
+        if not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ValueError(f"{one} of {leg} must be a number, got {shown(value)}")
+        above = value >= low if closed else value > low
+        if not math.isfinite(value) or not above or value > high:
+            interval = f"{'[' if closed else '('}{low:g}, {high}]"
+            raise ValueError(f"{one} of {leg} must be in {interval}, got {shown(value)}")
+    return tuple(float(x) + 0.0 for x in values)  # + 0.0: a gear of -0.0 is the lame leg's 0.0
+
+
 @dataclass(frozen=True)
 class Morphology:
-    """Four ankle lengths (FL, FR, BL, BR) and a stable name."""
+    """Four ankle lengths (FL, FR, BL, BR) and a stable name; per leg, optionally, a thigh
+    length, a mass factor and a gear factor (0: a lame leg), each standard by default."""
 
     ankles: tuple[float, float, float, float]
     name: str
+    thighs: tuple[float, float, float, float] = _STANDARD_LEGS["thighs"]
+    masses: tuple[float, float, float, float] = _STANDARD_LEGS["masses"]
+    gears: tuple[float, float, float, float] = _STANDARD_LEGS["gears"]
 
     def __post_init__(self) -> None:
-        ankles = tuple(self.ankles)
-        if len(ankles) != len(LEGS):
-            raise ValueError(
-                f"a morphology needs {len(LEGS)} ankle lengths (FL, FR, BL, BR), got {len(ankles)}"
-            )
-        for leg, length in zip(LEGS, ankles):
-            if not isinstance(length, (int, float, np.floating, np.integer)):
-                raise ValueError(f"ankle length of {leg} must be a number, got {shown(length)}")
-            if not math.isfinite(length) or length <= 0 or length > MAX_ANKLE:
-                raise ValueError(
-                    f"ankle length of {leg} must be in (0, {MAX_ANKLE}], got {shown(length)}"
-                )
-        object.__setattr__(self, "ankles", tuple(float(x) for x in ankles))
+        for parameter in ("ankles", *PARAMETERS):
+            object.__setattr__(self, parameter, _checked(parameter, getattr(self, parameter)))
+
+    @property
+    def changes(self) -> dict[str, tuple[float, ...]]:
+        """The parameters beyond the ankles that differ from the standard body's, in
+        ``PARAMETERS`` order: empty for the standard body and for the paper's 30."""
+        return {p: getattr(self, p) for p in PARAMETERS if getattr(self, p) != _STANDARD_LEGS[p]}
+
+    @property
+    def parameters_text(self) -> str | None:
+        """:attr:`changes` as compact JSON (what the store keeps beside the ankles), or None."""
+        changes = self.changes
+        if not changes:
+            return None
+        return json.dumps({p: list(v) for p, v in changes.items()}, separators=(",", ":"))
+
+    @property
+    def key(self) -> tuple:
+        """What identifies the body: its ankles, then, for a body beyond the paper's, the text of
+        its other parameters. For every ankles-only body it is ``ankles`` itself, so that the
+        seeds and stored episodes of those bodies are what they always were."""
+        text = self.parameters_text
+        return self.ankles if text is None else (*self.ankles, text)
+
+    @property
+    def lame(self) -> tuple[str, ...]:
+        """The legs whose motors are off (gear factor 0)."""
+        return tuple(leg for leg, gear in zip(LEGS, self.gears) if gear == 0)
 
     @classmethod
     def from_lengths(cls, ankles, name: str | None = None) -> Morphology:
@@ -86,6 +202,24 @@ class Morphology:
             label = "-".join(f"{leg}{length:g}" for leg, length in zip(LEGS, morphology.ankles))
             morphology = cls(morphology.ankles, label)
         return morphology
+
+    @classmethod
+    def from_stored(
+        cls, ankles, name: str, parameters: dict | str | None = None, what: str = "body"
+    ) -> Morphology:
+        """A body as the store keeps it: ankles, name, and the parameters beyond the ankles
+        (a dict, or :attr:`parameters_text`; None for an ankles-only body). A parameter this
+        antmorph does not know is refused, never dropped: it would be another body."""
+        if isinstance(parameters, str):
+            parameters = json.loads(parameters)
+        parameters = dict(parameters or {})
+        unknown = sorted(set(parameters) - set(PARAMETERS))
+        if unknown:
+            raise ValueError(
+                f"{what} {shown(name)} has parameters this antmorph does not know: "
+                f"{', '.join(unknown)} (it knows {', '.join(PARAMETERS)})"
+            )
+        return cls(tuple(ankles), name, **{p: tuple(v) for p, v in parameters.items()})
 
     @property
     def reduction(self) -> float:
@@ -115,25 +249,139 @@ def novel() -> list[Morphology]:
     return variants
 
 
+HARSH_BODIES = (
+    "FL-0.30",
+    "FL-0.20",
+    "FL+BR-0.30",
+    "FL+BR-0.20",
+    "FL+FR+BL+BR-0.20",
+    "thigh-FL-0.10",
+    "thigh-FL-0.30",
+    "thigh-FL+FR+BL+BR-0.30",
+    "mass-FL-2",
+    "mass-FL+BR-2",
+    "gear-FL-0.5",
+    "gear-FL+BR-0.5",
+    "lame-FL",
+    "lame-BR",
+)
+"""The harsher bodies beyond the paper's 30 (docs/bodies.md), in a stable order: ankles cut
+further (to 0.30 and 0.20, on one leg, a diagonal pair and all four), a thigh halved or made
+half as long again (one leg; all four), legs twice as heavy, motors at half strength, and a
+lame leg in front and at the back. Protocol ``harsh`` is defined by this tuple: never edit it;
+a new set of bodies is a new tuple under a new protocol name."""
+
+
+def harsh() -> list[Morphology]:
+    """The bodies of :data:`HARSH_BODIES`, each named as it is written there."""
+    return [by_name(name) for name in HARSH_BODIES]
+
+
 LENGTHS_EXAMPLE = "0.4/0.4/0.38/0.4"
 """Four ankle lengths as every command takes them (FL/FR/BL/BR): slashes, because the options
 that take bodies (--morphologies, --morphology) are comma lists of bodies."""
 
+CHANGE_KINDS = {"thigh": "thighs", "mass": "masses", "gear": "gears"}
+"""The word before the legs in a change's name (``thigh-FL-0.30``), and the parameter it sets;
+a change without one (``FL-0.35``) sets ankle lengths, as the paper's names do."""
+
+LAME = "lame"
+"""``lame-FL``: the leg's motors at gear 0 (the same body as ``gear-FL-0``, named so)."""
+
+CHANGE_SEPARATOR = "_"
+"""Joins the changes of a body that makes several (``FL-0.30_lame-BR``)."""
+
+_DEFAULTS = {"ankles": STANDARD_ANKLE, "thighs": STANDARD_THIGH}
+
 
 def by_name(name: str) -> Morphology:
-    """``standard``, a novel variant's name (``FR-0.36``), or four lengths ``0.4/0.4/0.38/0.4``
-    (or ``0.4,0.4,0.38,0.4``), in ASCII digits."""
+    """``standard``, a novel variant's name (``FR-0.36``), changes to the standard body
+    (``FL-0.25``, ``thigh-FL-0.30``, ``mass-FL-2``, ``gear-FL+BR-0.5``, ``lame-FL``; several
+    joined by ``_``), or four lengths ``0.4/0.4/0.38/0.4`` (or ``0.4,0.4,0.38,0.4``), in ASCII
+    digits. A body made of changes is named as :func:`label` names it."""
     known = {m.name: m for m in [standard(), *novel()]}
     if name in known:
         return known[name]
     try:
         lengths = [parse_float(part) for part in name.replace("/", ",").split(",")]
     except ValueError:
+        pass
+    else:
+        return Morphology.from_lengths(lengths)
+    changes = [_parse_change(name, part) for part in name.split(CHANGE_SEPARATOR)]
+    if not all(changes):
         raise ValueError(
             f"unknown morphology {shown(name)}: use 'standard', a novel name such as 'FL-0.35', "
-            f"or four ankle lengths (FL/FR/BL/BR) such as '{LENGTHS_EXAMPLE}'"
-        ) from None
-    return Morphology.from_lengths(lengths)
+            "changes such as 'thigh-FL-0.30', 'mass-FL-2', 'gear-FL+BR-0.5' or 'lame-FL' "
+            f"(several joined by '{CHANGE_SEPARATOR}'), or four ankle lengths (FL/FR/BL/BR) "
+            f"such as '{LENGTHS_EXAMPLE}'"
+        )
+    values = {p: list(_STANDARD_LEGS.get(p, standard().ankles)) for p in ("ankles", *PARAMETERS)}
+    given: set[tuple[str, str]] = set()
+    for parameter, legs, value in changes:
+        for leg in legs:
+            if (parameter, leg) in given:
+                raise ValueError(
+                    f"morphology {shown(name)} sets the {_WHAT[parameter][0]} of {leg} twice"
+                )
+            given.add((parameter, leg))
+            values[parameter][LEGS.index(leg)] = value
+    try:
+        body = Morphology(name="custom", **values)
+    except ValueError as error:
+        raise ValueError(f"morphology {shown(name)}: {error}") from None
+    return standard() if body.key == standard().key else replace(body, name=label(body))
+
+
+def _parse_change(name: str, text: str) -> tuple[str, tuple[str, ...], float] | None:
+    """(parameter, legs, value) of one change (``thigh-FL+BR-0.30``), or None when ``text``
+    does not read as one."""
+    parts = text.split("-")
+    if len(parts) == 2 and parts[0] == LAME:
+        parameter, legs, value = "gears", parts[1], "0"
+    elif len(parts) == 3 and parts[0] in CHANGE_KINDS:
+        parameter, legs, value = CHANGE_KINDS[parts[0]], parts[1], parts[2]
+    elif len(parts) == 2:
+        parameter, legs, value = "ankles", parts[0], parts[1]
+    else:
+        return None
+    legs = tuple(legs.split("+"))
+    if not all(leg in LEGS for leg in legs):
+        return None
+    if len(set(legs)) != len(legs):
+        raise ValueError(f"morphology {shown(name)} names a leg twice in {shown(text)}")
+    try:
+        return parameter, legs, parse_float(value)
+    except ValueError:
+        return None
+
+
+def label(morphology: Morphology) -> str:
+    """The name of a body as its changes to the standard body, which :func:`by_name` reads back
+    to the same body: ``standard``, ``FL+BR-0.35`` (the paper's names), ``thigh-FL-0.30``,
+    ``mass-FL-2``, ``gear-FL-0.5``, ``lame-FL``, ``FL-0.30_lame-BR``. Legs with the same value
+    share a change; lengths show two decimals, factors as few as they need, and any value
+    more digits where it has them."""
+    changes = []
+    for parameter, prefix in (("ankles", ""), *((p, f"{k}-") for k, p in CHANGE_KINDS.items())):
+        values = getattr(morphology, parameter)
+        standard_value = _DEFAULTS.get(parameter, STANDARD_FACTOR)
+        for value in dict.fromkeys(v for v in values if v != standard_value):
+            legs = "+".join(leg for leg, v in zip(LEGS, values) if v == value)
+            if parameter == "gears" and value == 0:
+                changes.append(f"{LAME}-{legs}")
+            elif parameter in _DEFAULTS:
+                changes.append(f"{prefix}{legs}-{_decimals(value, 2)}")
+            else:
+                changes.append(f"{prefix}{legs}-{_decimals(value, 0)}")
+    return CHANGE_SEPARATOR.join(changes) or "standard"
+
+
+def _decimals(value: float, least: int) -> str:
+    """``value`` with at least ``least`` decimals (none: as ``g`` writes it), and every digit
+    it needs to read back exactly."""
+    text = f"{value:.{least}f}" if least else f"{value:g}"
+    return text if float(text) == value else repr(value)
 
 
 @lru_cache(maxsize=1)
@@ -142,16 +390,39 @@ def _base_xml() -> str:
 
 
 def spec(morphology: Morphology | None = None) -> mujoco.MjSpec:
-    """The editable MjSpec of a body, its ankle capsules set to the morphology's lengths."""
+    """The editable MjSpec of a body, its ankle capsules set to the morphology's lengths, and
+    its thighs, leg densities and motor gears edited where the morphology changes them (a
+    standard value edits nothing: the file's own numbers stay, bit for bit)."""
     morphology = morphology or standard()
     model_spec = mujoco.MjSpec.from_string(_base_xml())
     for geom_name, length in zip(ANKLE_GEOMS, morphology.ankles):
-        geom = model_spec.geom(geom_name)
-        far_end = np.asarray(geom.fromto[3:6], dtype=float)
-        # Keep the capsule's direction (the leg's diagonal), scale its extent to the new length.
-        direction = far_end / np.abs(far_end).max()
-        geom.fromto = np.concatenate([geom.fromto[:3], direction * length])
+        _set_length(model_spec.geom(geom_name), length)
+    for leg, length in enumerate(morphology.thighs):
+        if length != STANDARD_THIGH:
+            # The lower leg hangs at the thigh's far end: it moves with it, unchanged.
+            model_spec.body(FOOT_BODIES[leg]).pos = _set_length(
+                model_spec.geom(THIGH_GEOMS[leg]), length
+            )
+    for leg, factor in enumerate(morphology.masses):
+        if factor != STANDARD_FACTOR:
+            for geom_name in LEG_GEOMS[leg]:
+                geom = model_spec.geom(geom_name)
+                geom.density = geom.density * factor  # MuJoCo derives mass and inertia from it
+    for leg, factor in enumerate(morphology.gears):
+        if factor != STANDARD_FACTOR:
+            for motor in LEG_MOTORS[leg]:
+                actuator = model_spec.actuator(motor)
+                actuator.gear = [actuator.gear[0] * factor, *actuator.gear[1:]]
     return model_spec
+
+
+def _set_length(geom: mujoco.MjsGeom, length: float) -> np.ndarray:
+    """Move a leg capsule's far end to ``length`` along its diagonal (the capsule keeps its
+    direction and start); the new far end."""
+    far_end = np.asarray(geom.fromto[3:6], dtype=float)
+    direction = far_end / np.abs(far_end).max()
+    geom.fromto = np.concatenate([geom.fromto[:3], direction * length])
+    return direction * length
 
 
 ANKLE_JOINTS = ("ankle_1", "ankle_2", "ankle_3", "ankle_4")
