@@ -57,13 +57,17 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
     assert digest(path) == untouched
 
     upgraded = cli("db", "upgrade", "--db", path)
-    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 5"
-    assert cli("db", "upgrade", "--db", path).stdout.strip() == "already at schema 5"
+    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 6"
+    assert cli("db", "upgrade", "--db", path).stdout.strip() == "already at schema 6"
     after = rows(path)
+    # Schema 6 gives every evaluation episode one more column, the parameters of its body
+    # beyond the ankles: NULL for every episode stored before (tests/test_morphology_harsh.py).
+    assert {row[-1] for row in after["evaluations"]} == {None}
+    after["evaluations"] = [row[:-1] for row in after["evaluations"]]
     assert {table: after[table] for table in before if table != "antmorph_meta"} == {
         table: before[table] for table in before if table != "antmorph_meta"
     }
-    assert after["antmorph_meta"] == [(1, 5, "0.4.0")]
+    assert after["antmorph_meta"] == [(1, 6, "0.4.0")]
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
     assert schema_sql(path) == schema_sql(fresh)  # the upgraded schema is the current one
@@ -129,7 +133,7 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
         assert_one_error_line(refused, f"{old} is read-only here", "it can be read, not changed")
         assert digest(old) == untouched
         already = cli("db", "upgrade", "--db", directory / "current.db")
-        assert already.exit_code == 0 and already.stdout.strip() == "already at schema 5"
+        assert already.exit_code == 0 and already.stdout.strip() == "already at schema 6"
         assert sorted(p.name for p in directory.iterdir()) == ["current.db", "old.db"]
     finally:
         if directory != writable:
@@ -146,7 +150,8 @@ pytestmark = pytest.mark.timeout(600)
 @pytest.mark.postgres
 def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url, cli):  # noqa: F811
     """PostgreSQL's ids were never reused: its upgrade adds run_sessions only, one record per
-    run from its stored provenance. The schema 4 database is this schema less run_sessions."""
+    run from its stored provenance. The schema 4 database is this schema less run_sessions and
+    less schema 6's column of evaluations, which the upgrade then adds too."""
     import sqlalchemy as sa
 
     with RunStore(postgres_url) as store:
@@ -162,10 +167,11 @@ def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url,
         store.set_status(second, RunStatus.FINISHED)
         with store._engine.begin() as connection:
             connection.execute(sa.text("DROP TABLE run_sessions"))
+            connection.execute(sa.text("ALTER TABLE evaluations DROP COLUMN body_parameters"))
             connection.execute(sa.text("UPDATE antmorph_meta SET schema_version = 4"))
     assert_one_error_line(cli("runs", "--db", postgres_url), "has schema 4")
     upgraded = cli("db", "upgrade", "--db", postgres_url)
-    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 5"
+    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 6"
     with RunStore(postgres_url, create=False) as store:
         for run_id in (first, second):
             [record] = store.provenance_history(run_id)

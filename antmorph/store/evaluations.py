@@ -63,8 +63,9 @@ class EvaluationRepository(RunRepository):
 
     def evaluated(
         self, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple[float, ...], str, int]]:
-        """(ankles, task, episode) already stored for this ES mean and episode length."""
+    ) -> set[tuple[tuple, str, int]]:
+        """(body, task, episode) already stored for this ES mean and episode length
+        (``EvaluationEpisode.key``)."""
         with self.db.transaction(write=False) as session:
             return EvaluationRow.keys_of(session, run_id, int(generation), int(max_steps))
 
@@ -105,14 +106,10 @@ class EvaluationRepository(RunRepository):
                 session.add(batch)
                 session.flush()
                 batch_id = batch.id
-            done: set[tuple[tuple[float, ...], str, int]] = set()
+            done: set[tuple[tuple, str, int]] = set()
             if max_steps is not None:
                 done = EvaluationRow.keys_of(session, run_id, int(generation), int(max_steps))
-            rows = [
-                _evaluation_row(batch_id, episode)
-                for episode in episodes
-                if (tuple(episode.ankles), episode.task, episode.episode) not in done
-            ]
+            rows = [_evaluation_row(batch_id, e) for e in episodes if e.key not in done]
             if rows:
                 session.execute(sa.insert(EvaluationRow), rows)
             return batch_id
@@ -164,6 +161,7 @@ def _evaluation_row(batch_id: int, episode: EvaluationEpisode) -> dict[str, Any]
         **{term: float(getattr(episode, term)) for term in _REWARD_TERMS},
         "steps": int(episode.steps),
         "task": episode.task,
+        "body_parameters": episode.body_parameters,
     }
 
 
@@ -191,4 +189,5 @@ def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:
         },
         steps=row.steps,
         task=row.task,
+        body_parameters=row.body_parameters,
     )

@@ -430,6 +430,8 @@ class EvaluationRow(Base):
     feet_collision: Mapped[float | None]
     steps: Mapped[int]
     task: Mapped[str | None] = mapped_column(sa.String(16))  # walk or distance
+    # The body's parameters beyond its ankles (JSON text); NULL for an ankles-only body (schema 6)
+    body_parameters: Mapped[str | None] = mapped_column(sa.Text)
 
     @classmethod
     def of_run(cls, session: Session, run_id: int) -> list[sa.Row]:
@@ -445,10 +447,20 @@ class EvaluationRow(Base):
     @classmethod
     def keys_of(
         cls, session: Session, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple[float, ...], str, int]]:
-        """(ankles, task, episode) of every episode stored for this ES mean and episode length."""
+    ) -> set[tuple[tuple, str, int]]:
+        """(body, task, episode) of every episode stored for this ES mean and episode length;
+        the body is its ankles, then its other parameters' text if it has any
+        (``EvaluationEpisode.key``)."""
         query = (
-            sa.select(cls.ankle_fl, cls.ankle_fr, cls.ankle_bl, cls.ankle_br, cls.task, cls.episode)
+            sa.select(
+                cls.ankle_fl,
+                cls.ankle_fr,
+                cls.ankle_bl,
+                cls.ankle_br,
+                cls.task,
+                cls.episode,
+                cls.body_parameters,
+            )
             .join(EvaluationBatchRow, EvaluationBatchRow.id == cls.batch_id)
             .where(
                 EvaluationBatchRow.run_id == run_id,
@@ -456,7 +468,10 @@ class EvaluationRow(Base):
                 EvaluationBatchRow.max_steps == max_steps,
             )
         )
-        return {(tuple(row[:4]), row[4], row[5]) for row in session.execute(query)}
+        return {
+            (tuple(row[:4]) if row[6] is None else (*row[:4], row[6]), row[4], row[5])
+            for row in session.execute(query)
+        }
 
 
 # -- studies (schema 4): a stored plan of tasks, claimed by `antmorph study run` processes ------

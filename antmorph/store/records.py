@@ -68,6 +68,23 @@ class EvaluationEpisode:
     feet_collision: float
     steps: int
     task: str | None = None  # walk (training reward) or distance; None only before schema 2
+    body_parameters: str | None = None
+    """The body's parameters beyond its ankles as JSON text (thighs, masses, gears: only those
+    that differ from the standard body); None for a body given by its ankles alone, as every
+    body was before schema 6."""
+
+    @property
+    def body_key(self) -> tuple:
+        """What identifies the body: its ankles, then its other parameters' text if it has any
+        (``Morphology.key`` of the body it ran on)."""
+        ankles = tuple(self.ankles)
+        return ankles if self.body_parameters is None else (*ankles, self.body_parameters)
+
+    @property
+    def key(self) -> tuple[tuple, str | None, int]:
+        """(body, task, episode index): what an episode is stored once per, for one ES mean and
+        episode length."""
+        return self.body_key, self.task, self.episode
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from antmorph.store.models import (
     Base,
     EvaluationBatchRow,
     EvaluationProtocolRow,
+    EvaluationRow,
     MergeEventRow,
     MetaRow,
     RunRow,
@@ -53,7 +54,7 @@ from antmorph.store.models import (
 from antmorph.text import command
 from antmorph.version import __version__
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """The schema these models describe. Bump it with every change and add the migration below."""
 
 
@@ -141,18 +142,34 @@ def _keep_ids_and_sessions(connection: sa.Connection) -> None:
     )
 
 
-def _rebuild_sqlite_table(connection: sa.Connection, table: sa.Table) -> None:
+def _add_body_parameters(connection: sa.Connection) -> None:
+    """Schema 5 → 6: each evaluation episode keeps the parameters of its body beyond the ankles
+    (thighs, masses, gears; antmorph.env.morphology), so that bodies with the same ankles (the
+    standard body and a lame one) are told apart. Every episode stored before ran on a body
+    given by its ankles alone: NULL. SQLite rebuilds the table, so that the upgraded file's
+    schema is the one a new file gets (ALTER TABLE would put the column after the table's
+    constraints)."""
+    if connection.dialect.name == "sqlite":
+        _rebuild_sqlite_table(connection, EvaluationRow.__table__, added=("body_parameters",))
+    else:
+        connection.exec_driver_sql("ALTER TABLE evaluations ADD COLUMN body_parameters TEXT")
+
+
+def _rebuild_sqlite_table(
+    connection: sa.Connection, table: sa.Table, added: tuple[str, ...] = ()
+) -> None:
     """Recreate ``table`` as the models define it, rows and ids kept (SQLite's ALTER TABLE
     cannot change a primary key). The rows wait in a temporary table; the file's foreign keys
     are off for the upgrade and checked before it commits (:func:`upgrade_database`), the
     procedure SQLite's documentation gives for schema changes. Inserting the old ids into an
-    ``AUTOINCREMENT`` table sets its ``sqlite_sequence`` row to the largest of them."""
+    ``AUTOINCREMENT`` table sets its ``sqlite_sequence`` row to the largest of them. Columns
+    in ``added`` are new: the old rows get NULL there."""
     name, held = table.name, f"antmorph_upgrade_{table.name}"
     stored = {row[1] for row in connection.exec_driver_sql(f"PRAGMA table_info({name})")}
-    columns = [column.name for column in table.columns]
+    columns = [column.name for column in table.columns if column.name not in added]
     if stored != set(columns):
         raise StoreError(
-            f"table {name} has columns {', '.join(sorted(stored))}; schema 4 has "
+            f"table {name} has columns {', '.join(sorted(stored))}; the schema before has "
             f"{', '.join(sorted(columns))}: it was changed by hand, and is left as it was"
         )
     listed = ", ".join(columns)
@@ -170,6 +187,7 @@ MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
     2: _add_holders_checksums_and_labels,
     3: _add_studies,
     4: _keep_ids_and_sessions,
+    5: _add_body_parameters,
 }
 """``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
 transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
