@@ -5,11 +5,11 @@ the very code that produced the result, never a re-implementation of it:
 
 - **training**: generation ``g`` again from the ES state kept before it (the checkpoint after
   generation ``g - 1``, the run's initial state for generation 0, or the merge a branch started
-  from), evaluated on the executor by :func:`antmorph.exec.evaluate_generation`, updated by
-  :meth:`OpenES.tell` and merged by the run loop's own merge when the schedule says so; compared:
-  every individual's fitness, the generation's env-step total (the store keeps the total, not
-  each individual's count), σ and lr, the rule count, and the ES state after it (its bytes) when
-  that state is kept;
+  from), evaluated on the executor by :func:`antmorph.exec.evaluate_generation`, updated by the
+  run's optimizer (``OpenES.tell`` or ``CMAES.tell``) and merged by the run loop's own merge when
+  the schedule says so; compared: every individual's fitness, the generation's env-step total
+  (the store keeps the total, not each individual's count), σ and lr, the rule count, and the
+  optimizer's state after it (its bytes) when that state is kept;
 - **merge**: the run loop's merge (:func:`antmorph.evolution.loop._merge`, scikit-learn K-Means with
   the merge's seed) on the stored rule table before it; compared: the new rule table, the new
   assignment, the cluster sizes and the inertia;
@@ -36,7 +36,8 @@ import numpy as np
 
 from antmorph.env.morphology import Morphology, by_name
 from antmorph.evolution import external
-from antmorph.evolution.checkpoints import decode, network_at
+from antmorph.evolution.checkpoints import OptimizerState, decode, decode_state, network_at
+from antmorph.evolution.cma_es import CMAState
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState
@@ -44,7 +45,7 @@ from antmorph.evolution.evaluation import EvaluationItem, EvaluationProblem, epi
 from antmorph.evolution.generation import evaluate_generation
 from antmorph.evolution.loop import _merge as run_loop_merge
 from antmorph.evolution.loop import _rule_count as run_loop_rule_count
-from antmorph.evolution.loop import es_of
+from antmorph.evolution.loop import continued_state, es_of, optimizer_of
 from antmorph.evolution.protocols import get_protocol
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
@@ -314,7 +315,7 @@ class TrainingReplay:
     generation: int
     source: str
     spec: PolicySpec
-    state: ESState
+    state: OptimizerState
     fitness: np.ndarray
     env_steps: int
     sigma: float
@@ -436,9 +437,10 @@ def _training_plan(
         source, checkpoint = starts[generation]
         spec = network_at(config, run.seed, checkpoint)
         if checkpoint is None:  # what loop.start begins from
-            state = es_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
-        else:
-            state = ESState.from_bytes(checkpoint.state)
+            state = optimizer_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
+        else:  # a branch's first generation: what loop.branch begins from
+            switch = checkpoint.run_id != run.id
+            state = continued_state(config, run.seed, checkpoint.state, switch=switch)
         i = row[generation]
         plans.append(
             TrainingReplay(
@@ -494,7 +496,7 @@ def _episode_plan(
             key = (
                 batch.generation,
                 batch.max_steps,
-                tuple(episode.ankles),
+                episode.body_key,
                 episode.task,
                 episode.episode,
             )
@@ -647,7 +649,7 @@ def replay(
 def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) -> Check:
     """One generation as ``loop._evolve`` computes it, compared with the store."""
     config, seed = plan.config, plan.run.seed
-    es = es_of(config, seed)
+    es = optimizer_of(config, seed)
     protocol = get_protocol(config.training_protocol)
     problem = EpisodeProblem.of_protocol(
         protocol,
@@ -669,8 +671,8 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
     ]
     compared = [f"{item.fitness.size} fitnesses", "env steps", "σ and lr", "rule count"]
     if item.after is not None:
-        differences += _state_difference(ESState.from_bytes(item.after.state), state)
-        compared.append("ES state")
+        differences += _state_difference(decode_state(item.after.state), state)
+        compared.append("ES state" if isinstance(state, ESState) else "CMA-ES state")
         if item.after.assignment is not None and spec.assignment is not None:
             differences += _array_difference("assignment", item.after.assignment, spec.assignment)
             compared.append("assignment")
@@ -786,7 +788,7 @@ def _replay_episodes(
     items = []
     for item in group:
         episode = item.episode
-        body = Morphology(tuple(episode.ankles), episode.morphology)
+        body = Morphology.from_stored(episode.ankles, episode.morphology, episode.body_parameters)
         seed_of = episode_seed(seed, body, episode.episode)
         items.append(EvaluationItem(body, episode.episode, seed_of))
     results = executor.map(problem, mean, items)
@@ -879,19 +881,38 @@ def _array_difference(what: str, stored: np.ndarray, replayed: np.ndarray) -> li
     return found
 
 
-def _state_difference(stored: ESState, replayed: ESState) -> list[Difference]:
-    """The ES state's bytes; when they differ, the first part that does, and both hashes."""
+def _state_difference(stored: OptimizerState, replayed: OptimizerState) -> list[Difference]:
+    """The optimizer state's bytes; when they differ, the first part that does, and both
+    hashes."""
     if stored.to_bytes() == replayed.to_bytes():
         return []
-    for part in ("generation", "t", "sigma", "learning_rate", "mean", "m", "v"):
-        compare = _vector_difference if part in ("mean", "m", "v") else _scalar_difference
-        found = compare(f"ES state {part}", getattr(stored, part), getattr(replayed, part))
+    label = "ES state" if isinstance(stored, ESState) else "CMA-ES state"
+    stored_parts, replayed_parts = _state_parts(stored), _state_parts(replayed)
+    for part in stored_parts:
+        a, b = stored_parts[part], replayed_parts.get(part)
+        if b is None or np.shape(a) != np.shape(b):
+            return [Difference(f"{label} {part}", np.shape(a), np.shape(b))]
+        what = f"{label} {part}"
+        if np.ndim(a):
+            found = _vector_difference(what, np.ravel(a), np.ravel(b))
+        else:
+            found = _scalar_difference(what, a, b)
         if found:
             return found
-    return [Difference("ES state sha256", _sha(stored), _sha(replayed))]
+    return [Difference(f"{label} sha256", _sha(stored), _sha(replayed))]
 
 
-def _sha(state: ESState) -> str:
+def _state_parts(state: OptimizerState) -> dict[str, Any]:
+    """A state's parts in the order a difference is reported: counters and step sizes, then
+    the mean, then the rest (Adam's moments; pycma's variables by name)."""
+    if isinstance(state, CMAState):
+        head = {"generation": state.generation, "sigma": state.sigma, "mean": state.mean}
+        return head | {name: state.variables[name] for name in sorted(state.variables)}
+    parts = ("generation", "t", "sigma", "learning_rate", "mean", "m", "v")
+    return {part: getattr(state, part) for part in parts}
+
+
+def _sha(state: OptimizerState) -> str:
     return hashlib.sha256(state.to_bytes()).hexdigest()[:16]
 
 

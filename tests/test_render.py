@@ -407,7 +407,8 @@ def test_user_errors_are_one_line(db, tmp_path):
     for args, message in (
         (["--size", "161x120"], "even numbers"),
         (["-o", str(tmp_path / "walk.avi")], "name a .mp4 or .gif file"),
-        (["--morphology", "FL-9"], "unknown morphology"),
+        (["--morphology", "FL-9"], "ankle length of FL must be in (0, 2.0], got 9.0"),
+        (["--morphology", "FL-9x"], "unknown morphology"),
     ):
         result = antmorph("render", "tiny", "--steps", "2", *args, db=db)
         assert result.returncode == 1, args

@@ -357,6 +357,17 @@ settings_options = [
 ]
 
 
+branch_settings_option = click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="NAME=VALUE",
+    callback=_settings,
+    help="A setting the branch changes (repeatable), e.g. --set optimizer=cma to continue the "
+    "merged rule set with CMA-ES; not the network's (model, hidden, n_rules).",
+)
+
+
 def with_settings_options(command):
     for option in reversed(settings_options):
         command = option(command)
@@ -470,12 +481,14 @@ def is_terminal(stream) -> bool:
 
 
 def parse_bodies(value: str, option: str):
-    """Bodies from a comma list: 'standard', 'novel' (all 30), FL-0.35, or 0.4/0.4/0.38/0.4."""
-    from antmorph.env.morphology import by_name, novel
+    """Bodies from a comma list: 'standard', 'novel' (all 30), 'harsh' (the 14 harsher ones),
+    FL-0.35, thigh-FL-0.30, lame-FL, ... (``morphology.by_name``), or 0.4/0.4/0.38/0.4."""
+    from antmorph.env.morphology import by_name, harsh, novel
 
+    groups = {"novel": novel, "harsh": harsh}
     bodies = []
     for name in filter(None, (part.strip() for part in value.split(","))):
-        bodies.extend(novel() if name == "novel" else [by_name(name)])
+        bodies.extend(groups[name]() if name in groups else [by_name(name)])
     if not bodies:
         raise ValueError(f"{option} names no body")
     return bodies

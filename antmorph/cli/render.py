@@ -23,8 +23,8 @@ _policy_options = [
         "morphologies",
         default="standard",
         show_default=True,
-        help="Comma list of bodies, shown side by side: standard, novel (all 30), FL-0.35, "
-        "or lengths 0.4/0.4/0.38/0.4.",
+        help="Comma list of bodies, shown side by side: standard, novel (all 30), harsh (the "
+        "14 harsher bodies), FL-0.35, thigh-FL-0.30, lame-FL, ..., or lengths 0.4/0.4/0.38/0.4.",
     ),
     click.option(
         "--generation",
@@ -46,8 +46,9 @@ _policy_options = [
         "--protocol",
         default="paper",
         show_default=True,
-        help="Evaluation protocol whose episode is played (its length; paper and quick: "
-        "1,000 steps), so that the score is the one `evaluate --protocol` stores.",
+        help="Evaluation protocol whose episode is played (its length; paper, quick, harsh "
+        "and harsh-quick: 1,000 steps), so that the score is the one `evaluate --protocol` "
+        "stores.",
     ),
     click.option(
         "--steps",

@@ -17,7 +17,9 @@ from antmorph.text import run_ref
 protocol_option = options.protocol_option(
     "paper",
     "Evaluation protocol whose episodes fill the score columns (paper: 31 bodies × 100 "
-    "episodes × 1,000 steps; quick: × 10; or any protocol `antmorph evaluate` stored).",
+    "episodes × 1,000 steps; quick: × 10; harsh: 15 bodies × 100 × 1,000, its novel columns "
+    "over its 14 harsher bodies; harsh-quick: × 10; or any protocol `antmorph evaluate` "
+    "stored).",
 )
 unfinished_option = click.option(
     "--include-unfinished",

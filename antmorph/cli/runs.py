@@ -12,6 +12,7 @@ from rich.console import Console
 from antmorph.cli.options import (
     MERGE_AT,
     Integer,
+    branch_settings_option,
     check_workers,
     count,
     db_option,
@@ -249,6 +250,7 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
     help="Further merges, counts of generations as for run --merge-at, e.g. 1200,1400 (after "
     "generations 1199 and 1399) [default: none].",
 )
+@branch_settings_option
 @name_option("Run name [default: parent name and rule count].")
 @with_executor_options
 @with_progress_options
@@ -257,6 +259,7 @@ def branch(
     db,
     generations,
     merge_at,
+    settings,
     name,
     workers,
     executor_kind,
@@ -264,7 +267,8 @@ def branch(
     log_format,
     quiet,
 ):
-    """Continue the rule set of a merge event as its own run (the paper's reduced models)."""
+    """Continue the rule set of a merge event as its own run (the paper's reduced models), with
+    the parent's settings but those --set changes (--set optimizer=cma: CMA-ES from here)."""
     from antmorph.evolution import loop
 
     with open_store(db) as store:
@@ -286,6 +290,7 @@ def branch(
                 executor,
                 generations=generations,
                 merge_at=merge_at or (),
+                settings=settings,
                 name=name,
                 listener=listener,
                 close_executor=True,
@@ -306,13 +311,15 @@ def branch(
 @protocol_option(
     None,
     "Evaluation protocol: paper (the default: standard + 30 novel bodies × 100 episodes × "
-    "1,000 steps), quick (× 10 episodes), one stored before, or a NEW name for the protocol "
-    "that --morphologies/--episodes/--episode-steps define.",
+    "1,000 steps), quick (× 10 episodes), harsh (standard + 14 harsher bodies × 100 episodes "
+    "× 1,000 steps; docs/bodies.md), harsh-quick (× 10), one stored before, or a NEW name for "
+    "the protocol that --morphologies/--episodes/--episode-steps define.",
 )
 @click.option("--episodes", type=count(), help="Episodes per body [paper: 100].")
 @click.option(
     "--morphologies",
-    help="Comma list: standard, novel (all 30), FL-0.35, or lengths 0.4/0.4/0.38/0.4 "
+    help="Comma list: standard, novel (all 30), harsh (the 14 harsher bodies), FL-0.35, "
+    "FL-0.20, thigh-FL-0.30, mass-FL-2, gear-FL-0.5, lame-FL, or lengths 0.4/0.4/0.38/0.4 "
     "[paper: standard and all 30 novel bodies].",
 )
 @click.option("--episode-steps", type=count(), help="Steps per episode [paper: 1000].")

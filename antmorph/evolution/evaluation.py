@@ -4,12 +4,14 @@ A protocol is which bodies, how many episodes each and how long they last; the t
 the body. On the standard body the score is the training reward (the paper's "original score");
 on any other body it is progress only (distance walked in +x), so that staying alive earns
 nothing. ``paper`` is the paper's protocol: the standard body and the 30 novel ones, 100
-episodes each, 1,000 steps.
+episodes each, 1,000 steps; ``harsh`` goes beyond it: the standard body and 14 harsher ones
+(shorter ankles still, other thighs, heavier legs, weaker motors, a lame leg; docs/bodies.md).
 
-Episode ``e`` on body ``m`` draws from ``(run seed, EVALUATION, crc32(m.ankles), e)``: the same
-episodes whatever protocol asks for them, whatever subset of bodies and however many workers run
-them. Episodes are stored chunk by chunk, keyed by (ES mean, episode length, body, task, index),
-so an evaluation stopped halfway continues where it stopped and equals one done at once.
+Episode ``e`` on body ``m`` draws from ``(run seed, EVALUATION, crc32(m.key), e)`` (the key is
+the ankles, and for a body beyond the paper's its other parameters too): the same episodes
+whatever protocol asks for them, whatever subset of bodies and however many workers run them.
+Episodes are stored chunk by chunk, keyed by (ES mean, episode length, body, task, index), so an
+evaluation stopped halfway continues where it stopped and equals one done at once.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from antmorph.env.morphology import Morphology, novel, standard
+from antmorph.env.morphology import Morphology, harsh, novel, standard
 from antmorph.evolution import external, seeding
 from antmorph.evolution.checkpoints import decode
 from antmorph.evolution.config import RunConfig
@@ -54,8 +56,25 @@ def default_morphologies() -> list[Morphology]:
     return [standard(), *novel()]
 
 
+_BODY_FIELDS = ("name", "ankles", "task")
+"""What a stored protocol keeps of every body; any other field is a parameter beyond the ankles."""
+
+
 def task_for(morphology: Morphology) -> str:
-    return "walk" if morphology.ankles == standard().ankles else "distance"
+    """The training reward on the standard body, progress only on any other."""
+    return "walk" if morphology.key == standard().key else "distance"
+
+
+def is_novel(morphology: Morphology) -> bool:
+    """Whether a body counts in Table 1's novel columns: an ankle shorter than the standard's
+    (the paper's 30 bodies, and any custom body so reduced), or any parameter beyond the ankles
+    changed (the harsher bodies). A body whose only change is a longer ankle never counted."""
+    return morphology.reduction > 0 or bool(morphology.changes)
+
+
+def harsh_morphologies() -> list[Morphology]:
+    """The standard body first, then the 14 harsher ones (``morphology.HARSH_BODIES``)."""
+    return [standard(), *harsh()]
 
 
 @dataclass(frozen=True)
@@ -72,15 +91,23 @@ class EvaluationProtocol:
             raise ValueError(f"evaluation protocol {self.name!r} names no body")
         if self.episodes < 1 or self.max_steps < 1:
             raise ValueError("an evaluation protocol needs at least one episode of one step")
-        if len({body.ankles for body in self.bodies}) != len(self.bodies):
+        if len({body.key for body in self.bodies}) != len(self.bodies):
             raise ValueError(f"evaluation protocol {self.name!r} names a body twice")
 
     @property
     def definition(self) -> dict:
-        """What the database keeps (and compares) under the protocol's name."""
+        """What the database keeps (and compares) under the protocol's name: per body its name,
+        ankles and task, and a parameter beyond the ankles only where the body changes it, so
+        that the definitions stored before those parameters existed read back unchanged."""
         return {
             "bodies": [
-                {"name": b.name, "ankles": list(b.ankles), "task": task_for(b)} for b in self.bodies
+                {
+                    "name": b.name,
+                    "ankles": list(b.ankles),
+                    **{parameter: list(values) for parameter, values in b.changes.items()},
+                    "task": task_for(b),
+                }
+                for b in self.bodies
             ],
             "episodes": self.episodes,
             "max_steps": self.max_steps,
@@ -88,16 +115,24 @@ class EvaluationProtocol:
 
     @classmethod
     def from_definition(cls, name: str, definition: dict) -> EvaluationProtocol:
-        bodies = tuple(Morphology(tuple(b["ankles"]), b["name"]) for b in definition["bodies"])
+        bodies = tuple(
+            Morphology.from_stored(
+                b["ankles"],
+                b["name"],
+                {key: value for key, value in b.items() if key not in _BODY_FIELDS},
+                what=f"body of protocol {name!r}",
+            )
+            for b in definition["bodies"]
+        )
         return cls(name, bodies, int(definition["episodes"]), int(definition["max_steps"]))
 
     @property
     def size(self) -> int:
         return len(self.bodies) * self.episodes
 
-    def keys(self) -> set[tuple[tuple[float, ...], str, int]]:
-        """(ankles, task, episode) of every episode the protocol needs."""
-        return {(b.ankles, task_for(b), e) for b in self.bodies for e in range(self.episodes)}
+    def keys(self) -> set[tuple[tuple, str, int]]:
+        """(body key, task, episode) of every episode the protocol needs."""
+        return {(b.key, task_for(b), e) for b in self.bodies for e in range(self.episodes)}
 
     def describe(self) -> str:
         from antmorph.text import plural
@@ -112,14 +147,24 @@ class EvaluationProtocol:
         )
 
     def is_paper_shaped(self) -> bool:
-        """The standard body and all 30 novel ones: Table 1's columns can be filled."""
-        return {b.ankles for b in self.bodies} == {b.ankles for b in default_morphologies()}
+        """The standard body and all 30 novel ones: Table 1's columns are the paper's."""
+        return {b.key for b in self.bodies} == {b.key for b in default_morphologies()}
+
+    def novel_bodies(self) -> tuple[Morphology, ...]:
+        """The bodies Table 1's novel columns average over (:func:`is_novel`): for a protocol
+        of the paper's shape its 30 novel bodies, for ``harsh`` its 14 harsher ones."""
+        return tuple(body for body in self.bodies if is_novel(body))
 
 
 PAPER = EvaluationProtocol("paper", tuple(default_morphologies()), PAPER_EPISODES, PAPER_STEPS)
 QUICK = EvaluationProtocol("quick", tuple(default_morphologies()), 10, PAPER_STEPS)
-BUILTIN_PROTOCOLS = {protocol.name: protocol for protocol in (PAPER, QUICK)}
-"""paper: the paper's protocol (3,100 episodes). quick: the same bodies, 10 episodes each."""
+HARSH = EvaluationProtocol("harsh", tuple(harsh_morphologies()), PAPER_EPISODES, PAPER_STEPS)
+HARSH_QUICK = EvaluationProtocol("harsh-quick", tuple(harsh_morphologies()), 10, PAPER_STEPS)
+BUILTIN_PROTOCOLS = {protocol.name: protocol for protocol in (PAPER, QUICK, HARSH, HARSH_QUICK)}
+"""paper: the paper's protocol (3,100 episodes). quick: the same bodies, 10 episodes each.
+harsh: the standard body and the 14 harsher bodies, 100 episodes each (1,500 episodes).
+harsh-quick: the same bodies, 10 episodes each. Each name keeps its meaning for good: the
+database refuses a name stored with another definition."""
 
 
 def resolve_protocol(
@@ -227,6 +272,7 @@ class EvaluationProblem:
                 *outcome.terms,
                 steps=outcome.steps,
                 task=task_for(body),
+                body_parameters=body.parameters_text,
             )
 
         return evaluate
@@ -358,7 +404,7 @@ def evaluate_run(
         EvaluationItem(body, e, episode_seed(run.seed, body, e))
         for body in protocol.bodies
         for e in range(protocol.episodes)
-        if (body.ankles, task_for(body), e) not in done
+        if (body.key, task_for(body), e) not in done
     ]
     stored = len(needed & done)
     if progress is not None:
@@ -429,7 +475,7 @@ def score_external(
         EvaluationItem(body, e, episode_seed(seed, body, e))
         for body in protocol.bodies
         for e in range(protocol.episodes)
-        if (body.ankles, task_for(body), e) not in done
+        if (body.key, task_for(body), e) not in done
     ]
     stored = len(protocol.keys() & done)
     if progress is not None:
@@ -461,6 +507,7 @@ def score_external(
                         *outcome.terms,
                         steps=outcome.steps,
                         task=task_for(body),
+                        body_parameters=body.parameters_text,
                     )
                 )
             batch = store.record_evaluation(
@@ -511,16 +558,15 @@ def protocol_episodes(
     """The stored episodes of ``protocol`` for the ES mean of ``generation``, by body and index,
     whichever `evaluate` calls stored them."""
     needed = protocol.keys()
-    found: dict[tuple[tuple[float, ...], str, int], EvaluationEpisode] = {}
+    found: dict[tuple[tuple, str, int], EvaluationEpisode] = {}
     for batch in store.evaluations(run_id):
         if batch.generation != generation or batch.max_steps != protocol.max_steps:
             continue
         for episode in batch.episodes:
-            key = (tuple(episode.ankles), episode.task, episode.episode)
-            if key in needed:
-                found.setdefault(key, episode)
-    order = {body.ankles: i for i, body in enumerate(protocol.bodies)}
-    return sorted(found.values(), key=lambda e: (order[tuple(e.ankles)], e.episode))
+            if episode.key in needed:
+                found.setdefault(episode.key, episode)
+    order = {body.key: i for i, body in enumerate(protocol.bodies)}
+    return sorted(found.values(), key=lambda e: (order[e.body_key], e.episode))
 
 
 def episode_seed(run_seed: int, morphology: Morphology, episode: int) -> int:
@@ -529,4 +575,6 @@ def episode_seed(run_seed: int, morphology: Morphology, episode: int) -> int:
 
 
 def _key(morphology: Morphology) -> int:
-    return zlib.crc32(repr(morphology.ankles).encode())
+    """``repr(morphology.key)``: for every ankles-only body ``repr(morphology.ankles)``, as the
+    seeds of evaluation episodes always were."""
+    return zlib.crc32(repr(morphology.key).encode())

@@ -62,7 +62,7 @@ def stored_score(
             continue
         for episode in batch.episodes:
             if (
-                tuple(episode.ankles) == recording.morphology.ankles
+                episode.body_key == recording.morphology.key
                 and episode.task == recording.task
                 and episode.episode == recording.episode
             ):

@@ -2,9 +2,9 @@
 
 The simulated model is never touched. Rendering uses a second model compiled from the same
 MjSpec, with what only the eye needs added (a floor grid, a sky, a colour for shortened
-ankles); the recorded joint positions are copied into it before each frame. Materials and
-textures have no effect on dynamics, but keeping them out of the simulated model makes that
-true by construction rather than by argument.
+ankles and for every other leg a body changes); the recorded joint positions are copied into it
+before each frame. Materials and textures have no effect on dynamics, but keeping them out of
+the simulated model makes that true by construction rather than by argument.
 """
 
 from __future__ import annotations
@@ -27,6 +27,22 @@ SKY_RGB = ((0.55, 0.68, 0.85), (0.95, 0.96, 0.98))
 SHORT_ANKLE_RGBA = (0.85, 0.20, 0.15, 1.0)
 """Ankles shorter than the standard body's are drawn red: the legs a novel body changed."""
 
+THIGH_RGBA = (0.95, 0.75, 0.10, 1.0)
+"""A thigh longer or shorter than the standard's is drawn yellow."""
+
+HEAVY_RGBA = (0.35, 0.20, 0.10, 1.0)
+"""A leg heavier than the standard's (mass factor above 1) is drawn dark brown, a lighter one
+pale (LIGHT_RGBA)."""
+
+LIGHT_RGBA = (0.95, 0.90, 0.80, 1.0)
+
+WEAK_RGBA = (0.55, 0.35, 0.80, 1.0)
+"""A leg whose motors are weaker or stronger than the standard's (gear factor ≠ 1) is drawn
+purple."""
+
+LAME_RGBA = (0.55, 0.55, 0.55, 1.0)
+"""A lame leg (gear 0: its motors give no torque) is drawn grey."""
+
 TRACKING = {"distance": 3.2, "azimuth": 90.0, "elevation": -18.0}
 """Side view from −y looking at +y (walking, +x, goes to the right), a little from above."""
 
@@ -44,7 +60,7 @@ MAX_GEOMS = 200
 
 
 def visual_model(morphology: morph.Morphology | None = None) -> mujoco.MjModel:
-    """A body's model with the floor grid, the sky and shortened ankles coloured; same qpos."""
+    """A body's model with the floor grid, the sky and its changed legs coloured; same qpos."""
     morphology = morphology or morph.standard()
     spec = morph.spec(morphology)
     spec.add_texture(
@@ -73,6 +89,14 @@ def visual_model(morphology: morph.Morphology | None = None) -> mujoco.MjModel:
     grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     spec.geom("floor").material = "grid"
     spec.geom("floor").rgba = (1.0, 1.0, 1.0, 1.0)
+    for leg, geom_names in enumerate(morph.LEG_GEOMS):
+        colour = leg_rgba(morphology, leg)
+        if colour is not None:
+            for geom_name in geom_names:
+                spec.geom(geom_name).rgba = colour
+    for geom_name, length in zip(morph.THIGH_GEOMS, morphology.thighs):
+        if length != morph.STANDARD_THIGH:
+            spec.geom(geom_name).rgba = THIGH_RGBA
     for geom_name, length in zip(morph.ANKLE_GEOMS, morphology.ankles):
         if length < morph.STANDARD_ANKLE:
             spec.geom(geom_name).rgba = SHORT_ANKLE_RGBA
@@ -80,6 +104,19 @@ def visual_model(morphology: morph.Morphology | None = None) -> mujoco.MjModel:
     spec.visual.headlight.diffuse = (0.5, 0.5, 0.5)
     spec.visual.map.zfar = 60.0
     return spec.compile()
+
+
+def leg_rgba(morphology: morph.Morphology, leg: int) -> tuple[float, ...] | None:
+    """The colour of a whole leg a body changed beyond its geometry (None: the ant's own): grey
+    when lame, purple for other motors, brown or pale for another mass. Geometry colours (a
+    changed thigh, a shorter ankle) are drawn over it, capsule by capsule."""
+    if morphology.gears[leg] == 0:
+        return LAME_RGBA
+    if morphology.gears[leg] != morph.STANDARD_FACTOR:
+        return WEAK_RGBA
+    if morphology.masses[leg] != morph.STANDARD_FACTOR:
+        return HEAVY_RGBA if morphology.masses[leg] > morph.STANDARD_FACTOR else LIGHT_RGBA
+    return None
 
 
 def tracking_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:

@@ -110,6 +110,7 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
         comparison_lines,
         comparisons_table,
         left_out_lines,
+        novel_note,
         runs_table,
         table_one,
     )
@@ -117,6 +118,9 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
     rows, protocol, paper = report.rows, report.protocol, report.comparisons
     hint = {} if report.database is None else {"database": report.database}
     out.print(table_one(rows, protocol))
+    note = novel_note(protocol)
+    if note is not None:
+        out.print(note, markup=False)
     for line in left_out_lines(rows, database=report.database):
         out.print(line, markup=False)
     if any(row.used for row in rows):
@@ -196,7 +200,7 @@ def body_means(row: ModelRow) -> dict[str, float]:
     bodies: dict[str, list[float]] = {}
     for scores in row.used:
         for body, mean in scores.per_body.items():
-            if scores.reductions[body] > 0:
+            if body in scores.novel_bodies:
                 bodies.setdefault(body, []).append(mean)
     return {body: float(np.mean(values)) for body, values in bodies.items()}
 
@@ -270,7 +274,8 @@ def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path
 
         run = row.used[0].run
         path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
-        bodies = ["standard", hardest_body(row)]
+        named = {body.name: body for body in protocol.bodies}  # the body itself, not its name
+        bodies = ["standard", named.get(hardest_body(row), hardest_body(row))]
         title = (
             f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
             f"{protocol.name}, {protocol.max_steps} steps"

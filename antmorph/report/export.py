@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from typing import Any
 
@@ -155,6 +156,8 @@ def _evaluations(batches) -> list[dict]:
                 {
                     "morphology": e.morphology,
                     "ankles": list(e.ankles),
+                    # a body beyond the paper's: the parameters it changes (thighs, masses, gears)
+                    **({} if e.body_parameters is None else json.loads(e.body_parameters)),
                     "task": e.task,
                     "episode": e.episode,
                     "score": _number(e.score),
@@ -173,15 +176,15 @@ def _evaluations(batches) -> list[dict]:
 
 
 def _final_mean(store: RunStore, run, checkpoint) -> list:
-    """The ES mean of the last checkpoint; a state that passes its checksum yet does not decode
-    is one line naming the run (`antmorph db check` finds it too)."""
+    """The optimizer's mean of the last checkpoint; a state that passes its checksum yet does not
+    decode is one line naming the run (`antmorph db check` finds it too)."""
     import struct
 
-    from antmorph.evolution.es import ESState
+    from antmorph.evolution.checkpoints import genome
     from antmorph.store import DamagedRecordError
 
     try:
-        return _floats(ESState.from_bytes(checkpoint.state).mean)
+        return _floats(genome(checkpoint.state))
     except (ValueError, struct.error) as error:
         raise DamagedRecordError(
             f"run {run.id} ({run.name}): the checkpoint of generation {checkpoint.generation} is "

@@ -17,7 +17,7 @@ import numpy as np
 
 from antmorph.env.morphology import standard
 from antmorph.evolution import external
-from antmorph.evolution.es import ESState
+from antmorph.evolution.checkpoints import genome
 from antmorph.evolution.evaluation import EXTERNAL_GENERATION, EvaluationProtocol
 from antmorph.report.identity import IdentityResolver, ModelIdentity, labels
 from antmorph.store import (
@@ -57,6 +57,9 @@ class RunScores:
     per_body: dict[str, float]  # protocol body name -> mean score (bodies evaluated so far)
     reductions: dict[str, float]  # protocol body name -> ankle reduction
     others: tuple[OtherEvaluation, ...] = ()
+    novel_bodies: frozenset[str] = frozenset()
+    """The protocol's bodies the novel columns average over (``evaluation.is_novel``): those
+    with a reduced ankle, as the paper's 30, and those changed beyond the ankles."""
 
     @property
     def complete(self) -> bool:
@@ -67,7 +70,7 @@ class RunScores:
         return self.per_body.get(standard().name) if self.complete else None
 
     def _novel_means(self) -> dict[str, float]:
-        return {b: m for b, m in self.per_body.items() if self.reductions[b] > 0}
+        return {b: m for b, m in self.per_body.items() if b in self.novel_bodies}
 
     @property
     def novel(self) -> float | None:
@@ -102,16 +105,16 @@ def run_scores(
     """A run's scores for the ES mean of ``checkpoint`` (`evaluate` passes the one it scored:
     a run still training has moved on since); by default its last, as Table 1 counts."""
     checkpoint = store.latest_checkpoint(run.id) if checkpoint is None else checkpoint
-    parameters = 0 if checkpoint is None else ESState.from_bytes(checkpoint.state).mean.size
+    parameters = 0 if checkpoint is None else genome(checkpoint.state).size
     generation = None if checkpoint is None else checkpoint.generation
     if external.is_external(run.config):
         generation = EXTERNAL_GENERATION  # no training: its episodes are stored as generation 0
     batches = store.evaluations(run.id)
     counted, others = _split(batches, generation, protocol)
-    names = {body.ankles: body.name for body in protocol.bodies}
+    names = {body.key: body.name for body in protocol.bodies}
     by_body: dict[str, list[float]] = defaultdict(list)
     for episode in counted:
-        by_body[names[tuple(episode.ankles)]].append(episode.score)
+        by_body[names[episode.body_key]].append(episode.score)
     return RunScores(
         run=run,
         parameters=parameters,
@@ -125,6 +128,7 @@ def run_scores(
         },
         reductions={body.name: body.reduction for body in protocol.bodies},
         others=others,
+        novel_bodies=frozenset(body.name for body in protocol.novel_bodies()),
     )
 
 
@@ -138,9 +142,8 @@ def _split(
     for batch in batches:
         same_mean = batch.generation == generation and batch.max_steps == protocol.max_steps
         for episode in batch.episodes:
-            key = (tuple(episode.ankles), episode.task, episode.episode)
-            if same_mean and key in needed:
-                counted.setdefault(key, episode)
+            if same_mean and episode.key in needed:
+                counted.setdefault(episode.key, episode)
             else:
                 other[_other_label(batch)][episode.morphology].append(episode.score)
     others = tuple(

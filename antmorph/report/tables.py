@@ -15,7 +15,7 @@ from antmorph.evolution.evaluation import EvaluationProtocol, EvaluationResult
 from antmorph.report.scores import METRICS, ModelRow, RunScores
 from antmorph.report.statistics import BodyComparison, Comparison
 from antmorph.store import RunInfo, RunStore
-from antmorph.text import command
+from antmorph.text import command, plural
 
 
 def mean_std(values: Sequence[float]) -> str:
@@ -57,6 +57,21 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
             *(mean_std(row.values(metric).tolist()) for metric in METRICS),
         )
     return table
+
+
+def novel_note(protocol: EvaluationProtocol) -> str | None:
+    """What the novel columns average under a protocol that is not the paper's (None under
+    ``paper``, ``quick`` or any protocol of their bodies): its novel bodies, by name."""
+    if protocol.is_paper_shaped():
+        return None
+    novel = [body.name for body in protocol.novel_bodies()]
+    if not novel:
+        return f"novel columns: protocol {protocol.name} has no novel body (none is changed)"
+    return (
+        f"novel columns: protocol {protocol.name}'s {plural(len(novel), 'novel body')} "
+        f"(every body with a shorter ankle or another change), not the paper's 30: "
+        + ", ".join(novel)
+    )
 
 
 def left_out_lines(rows: Sequence[ModelRow], *, database: object = None) -> list[str]:
