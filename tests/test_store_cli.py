@@ -291,7 +291,7 @@ def test_a_schema1_database_says_upgrade_then_reads_everything(tmp_path):
     message = one_line_error(antmorph("runs", db=db, check=False))
     assert f"antmorph db upgrade --db {db}" in message
     upgraded = antmorph("db", "upgrade", db=db)
-    assert "schema 1 → 5" in upgraded.stdout
+    assert "schema 1 → 6" in upgraded.stdout
     assert antmorph("db", "check", db=db).returncode == 0
     listed = json.loads(antmorph("runs", "--json", db=db).stdout)
     assert [run["name"] for run in listed] == ["heb-s3", "static-s1", "heb-s3-8rules"]

@@ -340,6 +340,9 @@ def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
     with sqlite3.connect(path) as raw:
         after = {t: raw.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall() for t in before}
         assert raw.execute("SELECT count(*) FROM studies").fetchone() == (0,)
+    # schema 6's column of evaluations (the parameters of a body beyond its ankles): NULL before
+    assert {row[-1] for row in after["evaluations"]} == {None}
+    after["evaluations"] = [row[:-1] for row in after["evaluations"]]
     assert after == before
     with RunStore(path, create=False) as db:
         assert db.check(network_of=initial_network) == []
