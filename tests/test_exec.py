@@ -260,7 +260,7 @@ def test_a_worker_still_starting_dies_with_its_master(tmp_path):
 
 
 ABANDONED_START = """
-import os, sys
+import os, signal, sys, time
 from multiprocessing import forkserver, get_context
 from multiprocessing.connection import wait
 
@@ -269,26 +269,85 @@ from antmorph.exec.pool import _start_forkserver
 _start_forkserver(get_context("forkserver"))
 reader, writer = forkserver._forkserver.connect_to_new_process([])
 child = forkserver.read_signed(reader)
+if "--ctrl-c" in sys.argv:  # Ctrl-C reaches the child (the whole process group) as it starts
+    os.kill(child, signal.SIGINT)
+    time.sleep(0.2)
 os.close(writer)  # what a master does when Ctrl-C lands as it starts a worker: nothing sent
 print(child, forkserver.read_signed(reader))  # the child's pid, then its exit code
 """
 
 
-def test_a_worker_abandoned_before_it_got_its_process_exits_without_a_traceback():
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["abandoned", "ctrl-c and abandoned"])
+def test_a_worker_abandoned_before_it_got_its_process_exits_without_a_traceback(ctrl_c):
     """Ctrl-C reaching a master while it starts a worker (the master closes the pipe before
-    sending the process to run) leaves the master's one line alone on stderr: the forkserver's
-    child used to print an ``EOFError: Ran out of input`` traceback (seen in CI, in
-    test_cli_errors.py's Ctrl-C test). Driven here at exactly that moment, by hand."""
+    sending the process to run, and the worker gets the SIGINT too) leaves the master's one line
+    alone on stderr: the forkserver's child used to print an ``EOFError: Ran out of input``
+    traceback (seen in CI) and, under the SIGINT, a ``KeyboardInterrupt`` one (seen under load;
+    both in test_cli_errors.py's Ctrl-C test). Driven here at exactly that moment, by hand."""
     import subprocess
     import sys
 
+    from processes import default_sigint
+
     done = subprocess.run(
-        [sys.executable, "-c", ABANDONED_START], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", ABANDONED_START, *(["--ctrl-c"] if ctrl_c else [])],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=default_sigint,  # Ctrl-C as a terminal's program has it
     )
     assert done.returncode == 0, done.stderr
     child, code = map(int, done.stdout.split())
     assert child > 0 and code != 0  # it ran, found nothing to run, and exited
     assert done.stderr == ""
+
+
+IGNORES_CTRL_C = """
+import os, signal, time
+from multiprocessing import forkserver, get_context
+from pathlib import Path
+
+from antmorph.exec.pool import _start_forkserver
+
+
+def ignored(pid):
+    status = Path(f"/proc/{pid}/status").read_text()
+    line = next(row for row in status.splitlines() if row.startswith("SigIgn"))
+    return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+
+
+assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+_start_forkserver(get_context("forkserver"))
+print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)  # the master's, back
+reader, writer = forkserver._forkserver.connect_to_new_process([])
+child = forkserver.read_signed(reader)
+time.sleep(0.3)  # the child has restored the forkserver's dispositions and waits for its work
+print(ignored(forkserver._forkserver._forkserver_pid), ignored(child))
+os.close(writer)
+forkserver.read_signed(reader)
+"""
+
+
+def test_the_forkserver_and_its_workers_ignore_ctrl_c_from_their_first_step():
+    """SIGINT is ignored in the forkserver and in a child it has just forked, before that child
+    has received anything (their /proc status), and the master's own Ctrl-C handling is back
+    once the forkserver runs; in a process that starts with Ctrl-C as a terminal's program has
+    it. (A child used to restore Python's KeyboardInterrupt handler: a Ctrl-C while a worker
+    was still starting printed a traceback under the master's one line.)"""
+    import subprocess
+    import sys
+
+    from processes import default_sigint
+
+    done = subprocess.run(
+        [sys.executable, "-c", IGNORES_CTRL_C],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=default_sigint,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True", "True"]
 
 
 def test_two_runs_on_serial_executors_in_two_threads_share_no_built_episode(tmp_path):

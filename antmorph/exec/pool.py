@@ -12,9 +12,10 @@ forkserver, which itself exits when the master does) dies (``PR_SET_PDEATHSIG``)
 after the fork, before the worker imports anything (:mod:`antmorph.exec.lifeline`, preloaded by the
 forkserver); elsewhere a thread watches the parent pid. A worker whose master has gone exits
 quietly, mid-chunk, instead of finishing the chunk and printing a ``BrokenPipeError`` traceback.
-The forkserver starts with SIGINT blocked, and its workers inherit that: Ctrl-C in a terminal
-reaches the whole process group, and it is the master's to handle (it stops the workers), never
-a ``KeyboardInterrupt`` traceback from a worker that is still starting.
+The forkserver starts with SIGINT ignored, and every process it forks restores that before it
+runs anything: Ctrl-C in a terminal reaches the whole process group, and it is the master's to
+handle (it stops the workers), never a ``KeyboardInterrupt`` traceback from a worker that is
+still starting.
 
 As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
 ``if __name__ == "__main__":`` guard: workers import the main module.
@@ -122,16 +123,32 @@ class PoolExecutor(Executor):
 
 def _start_forkserver(context: mp.context.BaseContext) -> None:
     """This process's forkserver, unless it runs already: with :mod:`antmorph.exec.lifeline`
-    preloaded, and started with SIGINT blocked (as multiprocessing starts its resource tracker),
-    which the forkserver and every worker it forks inherit."""
+    preloaded, and started with SIGINT ignored.
+
+    An ignored signal stays ignored through fork and exec, and Python, finding SIGINT ignored at
+    start-up, installs no ``KeyboardInterrupt`` handler; the forkserver records that disposition
+    and every child it forks restores it first thing, before it unpickles or imports anything.
+    Blocking SIGINT instead (as multiprocessing starts its resource tracker) does not reach the
+    forkserver: the child of ``_posixsubprocess.fork_exec`` unblocks every signal (SigBlk 0 in
+    its /proc status), and a worker still importing raised ``KeyboardInterrupt`` under a Ctrl-C
+    (seen in one of five full test runs under load). A Ctrl-C in the few milliseconds of the
+    spawn is ignored by the master too; off the main thread, where handlers cannot be set, the
+    old mask is all there is."""
     from multiprocessing import forkserver
 
     context.set_forkserver_preload(["__main__", LIFELINE])  # "__main__" is multiprocessing's own
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    if threading.current_thread() is not threading.main_thread():
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            forkserver.ensure_running()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         forkserver.ensure_running()
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        signal.signal(signal.SIGINT, previous)
 
 
 @dataclass(frozen=True)
