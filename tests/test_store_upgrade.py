@@ -67,7 +67,7 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
     assert {table: after[table] for table in before if table != "antmorph_meta"} == {
         table: before[table] for table in before if table != "antmorph_meta"
     }
-    assert after["antmorph_meta"] == [(1, 6, "0.4.0")]
+    assert after["antmorph_meta"] == [(1, 6, "0.5.0")]
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
     assert schema_sql(path) == schema_sql(fresh)  # the upgraded schema is the current one
