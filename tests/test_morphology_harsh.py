@@ -83,6 +83,11 @@ DEFINITIONS_BEFORE = {  # sha256 of json.dumps(definition, sort_keys=True) at co
     "quick": "e829f4bd9a929ab0d6ff74774ad2914c86b713c75267893f179664dc5ff594c4",
 }
 
+HARSH_DEFINITIONS = {  # as first named (62fea90): a name never changes meaning
+    "harsh": "ec3f5465156c47e01ab83b565078e49216538968c52042296ee1a9d702120d50",
+    "harsh-quick": "b3f414a0ebc36a5553670c11935abb408220e165cb7d69090ed3703d1699fcee",
+}
+
 
 def model_digest(model: mujoco.MjModel) -> str:
     """sha256 over every array of a compiled model, by attribute name."""
@@ -360,6 +365,9 @@ def test_the_harsh_protocols_are_the_standard_body_and_the_harsher_ones():
     assert stored["lame-BR"]["gears"] == [1.0, 1.0, 1.0, 0.0] and "thighs" not in stored["lame-BR"]
     assert stored["thigh-FL-0.30"]["thighs"] == [0.3, 0.2, 0.2, 0.2]
     assert EvaluationProtocol.from_definition("harsh", HARSH.definition) == HARSH
+    for protocol in (HARSH, HARSH_QUICK):
+        text = json.dumps(protocol.definition, sort_keys=True).encode()
+        assert hashlib.sha256(text).hexdigest() == HARSH_DEFINITIONS[protocol.name]
     # bodies with the standard ankles are still told apart: keys and seeds differ
     assert len({b.key for b in HARSH.bodies}) == 15
     assert len({episode_seed(0, b, 0) for b in HARSH.bodies}) == 15
