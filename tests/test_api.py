@@ -44,18 +44,7 @@ def evaluated(tmp_path_factory, trained_db) -> Path:
 
     db = tmp_path_factory.mktemp("api") / "runs.db"
     shutil.copyfile(trained_db, db)
-    result = invoke(
-        "evaluate",
-        "mine",
-        "--protocol",
-        "walk150",
-        "--morphologies",
-        "standard,FL-0.35",
-        *LONGER,
-        "--db",
-        db,
-    )
-    assert result.exit_code == 0, result.stderr
+    _evaluate(invoke, db, "mine")
     return db
 
 

@@ -250,7 +250,10 @@ class EvaluationProblem:
             digest.update(np.ascontiguousarray(spec.assignment).tobytes())
         return cls(spec, max_steps, f"evaluate[{digest.hexdigest()[:16]}]", port_version)
 
-    def build(self):
+    def build(self, network: object | None = None):
+        """The worker-side evaluator ``evaluate(params, item) -> EvaluationEpisode``; with
+        ``network`` (an :class:`~antmorph.evolution.external.ExternalNetwork`), its episodes
+        play that network instead of the spec's (``params`` is then ignored)."""
         episodes: dict[Morphology, Episode] = {}
 
         def evaluate(params: np.ndarray, item: EvaluationItem) -> EvaluationEpisode:
@@ -263,6 +266,8 @@ class EvaluationProblem:
                     self.max_steps,
                     port_version=self.port_version,
                 )
+                if network is not None:
+                    episodes[body].policy = network
             outcome = episodes[body].run(params, item.seed, training=False)
             return EvaluationEpisode(
                 body.name,
@@ -480,36 +485,12 @@ def score_external(
     stored = len(protocol.keys() & done)
     if progress is not None:
         progress(stored, protocol.size)
-    episodes: dict[Morphology, Episode] = {}
-    network = external.ExternalNetwork(policy)
+    problem = EvaluationProblem.of(external.PLACEHOLDER_SPEC, steps, port_version or PORT_VERSION)
+    evaluate = problem.build(external.ExternalNetwork(policy))
     batch = None
     try:
         for start in range(0, len(todo), CHUNK_EPISODES):
-            results = []
-            for item in todo[start : start + CHUNK_EPISODES]:
-                body = item.morphology
-                if body not in episodes:
-                    episodes[body] = Episode(
-                        external.PLACEHOLDER_SPEC,
-                        body,
-                        task_for(body),
-                        steps,
-                        port_version=port_version or PORT_VERSION,
-                    )
-                    episodes[body].policy = network
-                outcome = episodes[body].run(None, item.seed, training=False)
-                results.append(
-                    EvaluationEpisode(
-                        body.name,
-                        body.ankles,
-                        item.episode,
-                        outcome.fitness,
-                        *outcome.terms,
-                        steps=outcome.steps,
-                        task=task_for(body),
-                        body_parameters=body.parameters_text,
-                    )
-                )
+            results = [evaluate(None, item) for item in todo[start : start + CHUNK_EPISODES]]
             batch = store.record_evaluation(
                 run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
             )
@@ -524,7 +505,7 @@ def score_external(
         generation,
         protocol,
         len(todo),
-        tuple(protocol_episodes(store, run.id, 0, protocol)),
+        tuple(protocol_episodes(store, run.id, generation, protocol)),
     )
 
 
