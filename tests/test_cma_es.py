@@ -285,7 +285,17 @@ def test_a_stopped_cma_run_resumes_to_exactly_the_uninterrupted_result(
     db = tmp_path / "runs.db"
     command = [sys.executable, "-c", SIGNAL_AFTER, how, str(after), "run", *CMA]
     command += ["--executor", "serial", "--name", "stopped", "--db", str(db)]
-    process = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    from processes import default_sigint  # Ctrl-C as a terminal's program has it, whatever
+    # this process inherited (a job started in the background ignores SIGINT)
+
+    process = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=600,
+        preexec_fn=default_sigint,
+    )
     expected = -signal.SIGKILL if how == "SIGKILL" else 130
     assert process.returncode == expected, process.stderr
     with sqlite3.connect(db) as connection:
