@@ -350,3 +350,87 @@ def test_a_tiny_run_merges_branches_evaluates_verifies_and_is_its_own_report_row
     assert rows[f"{preset}*"]["parameters"] == rules // 2 * 5
     assert [r["name"] for r in rows[f"{preset}*"]["runs"]] == ["new"]
     assert rows[f"{preset}*"]["model_id"] != rows["evolve-merge*"]["model_id"]
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("preset", ["modulated-demo", "recurrent-demo"])
+def test_a_killed_run_of_a_new_kind_resumes_to_exactly_the_uninterrupted_result(preset, tmp_path):
+    """SIGKILL right after the first commit (a real signal, in a real process), then `antmorph
+    resume`: the run's content equals that of the run that never stopped."""
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import antmorph_here
+    from processes import default_sigint
+    from test_cma_es import SIGNAL_AFTER
+
+    small = ["--preset", preset, "--generations", "3", "--popsize", "4", "--episode-steps", "30"]
+    small += ["--set", "hidden=4,4", "--set", "n_rules=16", "--merge-at", "2"]
+    small += ["--executor", "serial", "--quiet"]
+
+    def content(db):
+        result = antmorph_here("export", "r", "--content-only", db=db)
+        return json.loads(result.stdout)
+
+    straight = tmp_path / "straight.db"
+    antmorph_here("run", *small, "--name", "r", db=straight)
+    stopped = tmp_path / "stopped.db"
+    command = [sys.executable, "-c", SIGNAL_AFTER, "SIGKILL", "1", "run", *small]
+    command += ["--name", "r", "--db", str(stopped)]
+    killed = subprocess.run(
+        command, capture_output=True, text=True, timeout=600, preexec_fn=default_sigint
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    antmorph_here("resume", "r", "--executor", "serial", "--quiet", db=stopped)
+    assert content(stopped) == content(straight)
+
+
+@pytest.mark.e2e
+def test_a_study_runs_the_new_kinds_to_their_own_rows(tmp_path, cli):
+    db = tmp_path / "study.db"
+    created = cli(
+        "study",
+        "create",
+        "fut",
+        "--scale",
+        "quick",
+        "--models",
+        "modulated-demo,recurrent-demo",
+        "--seeds",
+        "1",
+        "--set",
+        "generations=3",
+        "--set",
+        "popsize=4",
+        "--set",
+        "episode_steps=30",
+        "--set",
+        "hidden=4,4",
+        "--set",
+        "n_rules=16",
+        "--merge-at",
+        "2",
+        "--protocol",
+        "t",
+        "--morphologies",
+        "standard,FL-0.35",
+        "--episodes",
+        "1",
+        "--episode-steps",
+        "30",
+        "--no-figures",
+        "--report-dir",
+        tmp_path / "report",
+        "--db",
+        db,
+    )
+    assert created.exit_code == 0, created.stderr
+    ran = cli("study", "run", "fut", "--executor", "serial", "--quiet", "--db", db)
+    assert ran.exit_code == 0, ran.stderr
+    report = json.loads(cli("report", "--protocol", "t", "--json", "--db", db).stdout)
+    assert sorted(row["label"].rstrip("*") for row in report["rows"]) == [
+        "modulated-demo",
+        "recurrent-demo",
+    ]
+    assert all(row["novel"]["n"] == 1 for row in report["rows"])
