@@ -144,6 +144,12 @@ def main() -> None:
             compared = antmorph(db, "compare", *labels, "--protocol", protocol, "--json")
             (out / f"compare-{protocol}-{a}-vs-{b}.json").write_text(compared.stdout)
     print(f"done in {(time.time() - started) / 60:.1f} min", flush=True)
+    for path in sorted(out.glob("compare-*.json")):
+        pair = path.stem.removeprefix("compare-")
+        for c in json.loads(path.read_text())["comparisons"]:
+            if c["metric"] == "novel":
+                p = "nan" if c["p_value"] is None else f"{c['p_value']:.3g}"
+                print(f"RESULT {pair} novel_difference={c['difference']:.2f} p={p}")
 
 
 def _labels(report: dict, runs_a: list[str], runs_b: list[str]) -> list[str] | None:

@@ -140,6 +140,7 @@ class Episode:
         """
         policy, loop, observation = self.policy, self.loop, self._observation
         learn = self.protocol.learn_during_burn_in
+        rewarded = _takes_reward(policy)
         for _ in range(self.protocol.burn_in_steps):
             if learn:
                 policy.act(observation)
@@ -147,7 +148,7 @@ class Episode:
             if on_step is not None:
                 on_step(loop, totals)
             if learn:
-                if _takes_reward(policy):
+                if rewarded:
                     policy.learn(float(terms.sum()))
                 else:
                     policy.learn()
