@@ -431,6 +431,18 @@ def test_an_empty_database_says_how_to_start(cli, copy):
     refused(cli, copy, "show", "1", fragments=("no runs yet", "antmorph run --preset demo"))
 
 
+@pytest.mark.parametrize("args", [("runs",), ("show", "1"), ("compare", "static", "abcd")])
+def test_a_database_that_is_not_there_says_how_to_make_one_and_makes_nothing(cli, tmp_path, args):
+    """Before: 'no antmorph database at PATH' and nothing more, on a user's first command."""
+    missing = tmp_path / "typo.db"
+    line = assert_one_error_line(
+        cli(*args, "--db", missing),
+        f"no antmorph database at {missing}",
+        f"`antmorph run --preset demo --db {missing}` makes one",
+    )
+    assert "Traceback" not in line and not missing.exists()
+
+
 def test_runs_that_match_no_filter_say_so(cli, stored):
     result = cli("runs", "--tag", "nothing", "--db", stored)
     assert result.exit_code == 0 and "no run matches these filters (2 runs" in result.stdout

@@ -148,8 +148,12 @@ def one_line_error(error: BaseException) -> str | None:
     from sqlalchemy.exc import SQLAlchemyError
 
     from antmorph.exec import WorkerDeathError
-    from antmorph.store import StoreError
+    from antmorph.store import MissingDatabaseError, StoreError
 
+    if isinstance(error, MissingDatabaseError):  # a first command, or a mistyped path
+        from antmorph.text import command
+
+        return f"{error}; `{command('run', '--preset', 'demo')}` makes one, or name yours with --db"
     if isinstance(error, click.UsageError):
         return _usage(error)
     if isinstance(error, click.ClickException):
