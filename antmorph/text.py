@@ -9,6 +9,7 @@ every number antmorph reads from text goes through :func:`parse_int` or :func:`p
 from __future__ import annotations
 
 import math
+import numbers
 import re
 import shlex
 import unicodedata
@@ -71,9 +72,14 @@ def is_id(text: str) -> bool:
     return text.isascii() and text.isdigit()
 
 
-def run_ref(text: str) -> int | str:
+def run_ref(text: str | int) -> int | str:
     """A run as typed: ASCII digits are an id (names are never all digits), anything else a
-    name. Digits of another script (``１``) would be read as an id by int(): refused."""
+    name. Digits of another script (``１``) would be read as an id by int(): refused. From
+    Python an integer is an id too (numpy's, as a DataFrame's ``id`` column holds them)."""
+    if not isinstance(text, str):
+        if isinstance(text, bool) or not isinstance(text, numbers.Integral):
+            raise TypeError(f"a run is an id or a name, not {type(text).__name__} {text!r}")
+        return int(text)
     if text.isdigit() and not is_id(text):
         raise ValueError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
     return int(text) if is_id(text) else text

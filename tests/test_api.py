@@ -156,6 +156,29 @@ def test_run_details_and_read_only(evaluated):
         antmorph.open(evaluated.parent / "missing.db")
 
 
+def test_a_run_is_taken_by_its_id_as_an_int_numpy_int_or_digits_as_by_its_name(evaluated):
+    """Before: db.generations(1) raised AttributeError ('int' object has no attribute
+    'isdigit'), and so did every method given an id from db.runs()['id']."""
+    import pandas as pd
+
+    db = antmorph.open(evaluated)
+    mine = db.runs(name="mine")["id"].iloc[0]  # numpy.int64, as a DataFrame holds it
+    for ref in (mine, int(mine), str(mine)):
+        pd.testing.assert_frame_equal(db.generations(ref), db.generations("mine"))
+        pd.testing.assert_frame_equal(db.merges(ref), db.merges("mine"))
+        pd.testing.assert_frame_equal(
+            db.evaluations(ref, protocol="walk150"), db.evaluations("mine", protocol="walk150")
+        )
+        assert db.run(ref).name == "mine"
+        assert db.policy(ref).content_hash == db.policy("mine").content_hash
+        assert db.export(ref) == db.export("mine")
+        by_id, by_name = db.diff(ref, "other"), db.diff("mine", "other")
+        assert by_id.a.run == by_name.a.run and by_id.groups() == by_name.groups()
+    for wrong in (True, 1.0, None):
+        with pytest.raises(TypeError, match="a run is an id or a name"):
+            db.run(wrong)
+
+
 # -- a loaded policy ------------------------------------------------------------------------------
 
 
