@@ -417,6 +417,23 @@ def test_study_plan_counts_merges_and_es_updates_and_says_where_and_under_what_l
     assert "ES update per generation" in text.stdout and "of which ES updates" in text.stdout
 
 
+def test_study_plan_measures_a_cma_es_study_by_cma_es_updates_not_openes_ones(cli, tmp_path):
+    """Before: a study of `--set optimizer=cma` runs was planned with OpenES's tell (0.015 s at
+    1,920 parameters and population 500, where CMA-ES's ask + tell takes about 4 s)."""
+    db = tmp_path / "study.db"
+    cma = [*ONE_RUN, "--models", "evolve-merge", "--merge-at", "1"]
+    cma += ["--set", "optimizer=cma", "--report-dir", tmp_path / "r"]
+    assert cli("study", "create", "cma", "--db", db, *cma).exit_code == 0
+    result = cli("study", "plan", "cma", "--db", db, "--measure-seconds", "0.2", "--json")
+    assert result.exit_code == 0, result.stderr
+    estimate = json.loads(result.stdout)
+    # hidden 4, 4: 160 connections, one ABCD rule (5 parameters) each, halved by the merge
+    assert set(estimate["throughput"]["tell_s"]) == {"cma:4x800", "cma:4x400"}
+    assert estimate["update_hours"] > 0
+    text = cli("study", "plan", "cma", "--db", db)
+    assert "CMA-ES pop 4 x 800 parameters" in text.stdout, text.stdout
+
+
 def test_study_run_logs_each_tasks_generations_and_remeasures_on_another_machine(cli, tmp_path):
     db = tmp_path / "study.db"
     made = cli("study", "create", "one", "--db", db, *ONE_RUN, "--report-dir", tmp_path / "r")

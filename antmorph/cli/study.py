@@ -346,13 +346,15 @@ def _measurement_lines(throughput: dict) -> list[str]:
 
     rates = ", ".join(f"{k} {v:,.0f}" for k, v in throughput["steps_per_s"].items())
     lines = [f"throughput {provenance(throughput)}; one process, control steps/s: {rates}"]
-    tells = [(k.split("x"), v) for k, v in throughput.get("tell_s", {}).items()]
+    tells = [(k.rpartition(":"), v) for k, v in throughput.get("tell_s", {}).items()]
     merges = [(k.split("x"), v) for k, v in throughput.get("merge_s", {}).items()]
-    if tells:
+    if tells:  # keys 500x61440 (OpenES) and cma:500x1920 (CMA-ES: its ask as well)
         lines.append(
             "ES update per generation (the master): "
             + ", ".join(
-                f"pop {int(p)} x {int(n):,} parameters {_seconds(v)}" for (p, n), v in tells
+                f"{'CMA-ES ' if optimizer == 'cma' else ''}pop {int(size.split('x')[0])} x "
+                f"{int(size.split('x')[1]):,} parameters {_seconds(v)}"
+                for (optimizer, _, size), v in tells
             )
         )
     if merges:

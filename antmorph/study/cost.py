@@ -6,8 +6,10 @@ Core-seconds come from this machine's measurements, stored with the study (:func
 - control steps per second of one process running training episodes of each network in the
   study (the policy's act + Hebbian update included, which for the 128-64 Hebbian network costs
   about as much as the physics);
-- the ES master's update (``tell``) per generation, at each population × parameter count the
-  study's runs pass through (a merge halves the parameters);
+- the ES master's update per generation, at each population × parameter count the study's runs
+  pass through (a merge halves the parameters), for the run's optimizer: OpenES's ``tell``, or
+  CMA-ES's ``ask`` + ``tell`` (an eigendecomposition of C every generation: 4 s at 1,920
+  parameters and population 500 against OpenES's 0.015 s, docs/models.md);
 - each merge's K-Means, per rule count: a merge from 12,288 rules took 130 s under load while a
   tiny study's whole plan said 11 s, so merges are measured, not assumed negligible.
 
@@ -46,8 +48,11 @@ def network_of(config: dict) -> str:
     return f"{config['model']}:{'-'.join(map(str, config['hidden']))}"
 
 
-def tell_key(popsize: int, n_params: int) -> str:
-    return f"{popsize}x{n_params}"
+def tell_key(popsize: int, n_params: int, optimizer: str = "openes") -> str:
+    """``500x61440`` for OpenES (as measurements stored before CMA-ES existed name it),
+    ``cma:500x1920`` for CMA-ES."""
+    size = f"{popsize}x{n_params}"
+    return size if optimizer == "openes" else f"{optimizer}:{size}"
 
 
 def merge_key(rules: int, width: int) -> str:
@@ -108,6 +113,12 @@ class Segment:
     popsize: int
     n_params: int
     merge: tuple[int, int] | None  # (rules before, rule width) of the merge after them
+    optimizer: str = "openes"
+
+    @property
+    def update(self) -> str:
+        """The key of this segment's ES update in a measurement."""
+        return tell_key(self.popsize, self.n_params, self.optimizer)
 
 
 def segments(task: TaskInfo) -> list[Segment]:
@@ -121,12 +132,13 @@ def segments(task: TaskInfo) -> list[Segment]:
     start = spec.start_generation
     rules = spec.rules if isinstance(spec, BranchTaskSpec) else network.n_rules
     parts, generation = [], start
+    popsize, optimizer = config.es.popsize, config.optimizer
     for merge_at in [g for g in config.merge_at if g > start] if width else []:
-        segment = Segment(merge_at - generation, config.es.popsize, rules * width, (rules, width))
-        parts.append(segment)
+        merge = (rules, width)
+        parts.append(Segment(merge_at - generation, popsize, rules * width, merge, optimizer))
         generation, rules = merge_at, max(1, rules // 2)
     n_params = rules * width if width else network.num_params
-    parts.append(Segment(config.generations - generation, config.es.popsize, n_params, None))
+    parts.append(Segment(config.generations - generation, popsize, n_params, None, optimizer))
     return parts
 
 
@@ -157,9 +169,8 @@ def measure(study: StudyInfo, seconds: float = MEASURE_S, known: dict | None = N
     tells, merges = dict(result.get("tell_s", {})), dict(result.get("merge_s", {}))
     for task in _training(study):
         for part in segments(task):
-            key = tell_key(part.popsize, part.n_params)
-            if key not in tells:
-                tells[key] = measure_tell(part.popsize, part.n_params)
+            if part.update not in tells:
+                tells[part.update] = measure_tell(part.popsize, part.n_params, part.optimizer)
             if part.merge is not None and merge_key(*part.merge) not in merges:
                 merges[merge_key(*part.merge)] = measure_merge(*part.merge)
     return {**result, "tell_s": tells, "merge_s": merges}
@@ -196,18 +207,34 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
     return rates
 
 
-def measure_tell(popsize: int, n_params: int) -> float:
-    """Seconds of one ES update at this population and parameter count (median of TELLS)."""
-    from antmorph.evolution.es import ESSettings, OpenES
-
-    es = OpenES(seed=0, settings=ESSettings(popsize=popsize))
-    state = es.init(n_params, init_std=0.1)
+def measure_tell(popsize: int, n_params: int, optimizer: str = "openes") -> float:
+    """Seconds of one ES update at this population and parameter count (median of TELLS, after
+    one untimed): OpenES's ``tell`` (its ``ask`` is the workers'), or CMA-ES's ``ask`` +
+    ``tell``, both the master's (full covariance or diagonal as a run of that size has it)."""
     fitness = np.random.default_rng(0).normal(size=popsize)
-    es.tell(state, fitness)
+    if optimizer == "cma":
+        from antmorph.evolution.cma_es import CMAES, CMASettings
+
+        cma = CMAES(seed=0, settings=CMASettings(popsize))
+        box = [cma.init(n_params, init_std=0.1)]
+
+        def update() -> None:
+            cma.ask(box[0])
+            box[0] = cma.tell(box[0], fitness).state
+    else:
+        from antmorph.evolution.es import ESSettings, OpenES
+
+        es = OpenES(seed=0, settings=ESSettings(popsize=popsize))
+        state = es.init(n_params, init_std=0.1)
+
+        def update() -> None:
+            es.tell(state, fitness)
+
+    update()
     times = []
     for _ in range(TELLS):
         start = time.perf_counter()
-        es.tell(state, fitness)
+        update()
         times.append(time.perf_counter() - start)
     return float(np.median(times))
 
@@ -235,8 +262,7 @@ def missing(study: StudyInfo, throughput: dict) -> bool:
     """Whether a stored measurement lacks an ES update or a merge the study needs."""
     tells, merges = throughput.get("tell_s", {}), throughput.get("merge_s", {})
     return any(
-        tell_key(p.popsize, p.n_params) not in tells
-        or (p.merge is not None and merge_key(*p.merge) not in merges)
+        p.update not in tells or (p.merge is not None and merge_key(*p.merge) not in merges)
         for task in _training(study)
         for p in segments(task)
     )
@@ -277,7 +303,7 @@ class _Costs:
         return self.slowest
 
     def tell(self, part: Segment) -> float:
-        return self.tells.get(tell_key(part.popsize, part.n_params), 0.0)
+        return self.tells.get(part.update, 0.0)
 
     def merge(self, part: Segment) -> float:
         return 0.0 if part.merge is None else self.merges.get(merge_key(*part.merge), 0.0)
