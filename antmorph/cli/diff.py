@@ -15,8 +15,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import db_option, open_store
-from antmorph.cli.verify import _read_only  # a file opened so that its bytes stay
+from antmorph.cli.options import db_option, open_store, read_only  # its bytes stay
 from antmorph.text import is_id
 
 
@@ -63,7 +62,7 @@ def _open(db: str | None, refs: tuple[str, str]):
     from antmorph.store import MissingDatabaseError
 
     try:
-        return open_store(_read_only(db))
+        return open_store(read_only(db))
     except MissingDatabaseError:
         if all(not is_id(ref) and ref in PRESETS for ref in refs):
             return None

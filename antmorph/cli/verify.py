@@ -20,6 +20,7 @@ from antmorph.cli.options import (
     db_option,
     make_executor,
     open_store,
+    read_only,
     with_executor_options,
     with_progress_options,
 )
@@ -93,7 +94,7 @@ def verify(
     from antmorph.verify import Overrides, plan_run
 
     overrides = Overrides(force_port_version, force_training_protocol)
-    with open_store(_read_only(db)) as store, store.reading():
+    with open_store(read_only(db)) as store, store.reading():
         ids = list(dict.fromkeys(store.get_run(_ref(ref)).id for ref in run_refs))
         plans = [
             plan_run(
@@ -118,29 +119,6 @@ def verify(
         _console().print(Text(_verdict(results)))
     if differs:
         ctx.exit(1)
-
-
-def _read_only(db: str | None) -> str | None:
-    """``--db`` as verify opens it: a SQLite file that is not in WAL mode (a ``db backup`` copy)
-    read-only, since a read-write connection would switch it to WAL and change its bytes; a WAL
-    file as every reader opens it (its bytes stay, and a concurrent writer is locked out
-    properly); anything else as given, for ``open_store`` to check."""
-    from antmorph.store.engine import database_url, sqlite_file
-
-    try:
-        url = database_url(db)
-        path = sqlite_file(url)
-        with path.open("rb") as file:
-            header = file.read(SQLITE_HEADER_SIZE)
-    except Exception:  # not a file path, no such file, unreadable: open_store says which
-        return db
-    if len(header) == SQLITE_HEADER_SIZE and header[WAL_MODE_BYTE] == WAL_MODE:
-        return db
-    return url.update_query_dict({"mode": "ro"}).render_as_string(hide_password=False)
-
-
-SQLITE_HEADER_SIZE, WAL_MODE_BYTE, WAL_MODE = 100, 18, 2
-"""The file header's "write version" byte is 2 in WAL mode (sqlite.org/fileformat.html)."""
 
 
 def _replay(plan, executor, log_format: str, quiet: bool):
