@@ -347,6 +347,11 @@ def test_a_tiny_run_merges_branches_evaluates_verifies_and_is_its_own_report_row
     report = json.loads(cli("report", "--protocol", "tiny", "--json", "--db", db).stdout)
     rows = {row["label"]: row for row in report["rows"]}
     assert set(rows) == {f"{preset}*", "evolve-merge*", f"{rules // 2} rules of {preset}*"}
+    plots = tmp_path / "plots"  # before: rule strips were drawn for the ABCD network alone
+    cli("report", "--protocol", "tiny", "--plots", plots, "--db", db, check=True)
+    ids = {run["name"]: run["id"] for row in report["rows"] for run in row["runs"]}
+    for name in ("new", "twig", "abcd"):
+        assert (plots / f"rule_strips_run{ids[name]}.png").exists(), name
     assert rows[f"{preset}*"]["parameters"] == rules // 2 * 5
     assert [r["name"] for r in rows[f"{preset}*"]["runs"]] == ["new"]
     assert rows[f"{preset}*"]["model_id"] != rows["evolve-merge*"]["model_id"]

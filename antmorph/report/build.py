@@ -313,10 +313,12 @@ def _rule_deltas(store: RunStore, run, steps: int | None):
 
     checkpoint = store.latest_checkpoint(run.id)
     config = RunConfig.from_dict(run.config)
-    if checkpoint is None or config.model != "hebbian":
+    if checkpoint is None:
+        return None
+    spec, params = decode(config, run.seed, checkpoint)
+    if spec.assignment is None:  # a static network: no rules
         return None
     steps = steps or config.episode_steps
-    spec, params = decode(config, run.seed, checkpoint)
     episode = Episode(spec, max_steps=steps, port_version=config.port_version)
     recorder = DeltaRecorder(spec, max_steps=steps)
     episode.policy.recorder = recorder
