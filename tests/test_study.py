@@ -22,11 +22,12 @@ from pathlib import Path
 import processes
 import pytest
 from conftest import TINY_STUDY as TINY
+from conftest import TRAINED_RUN, assert_one_error_line
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
 from antmorph.evolution.checkpoints import initial_network
 from antmorph.report.export import export_run
-from antmorph.store import RunStore
+from antmorph.store import RunOfAStudyError, RunStore
 from antmorph.store.studies import StudyStore
 
 TASKS = 13  # 4 runs, 2 branches, 6 evaluations, 1 report
@@ -456,6 +457,26 @@ def test_study_run_logs_each_tasks_generations_and_remeasures_on_another_machine
     with StudyStore(db) as studies:
         again = studies.get("one").throughput
     assert again["host"] == socket.gethostname() and again["measured_at"] > 0
+
+
+def test_a_run_of_a_study_keeps_its_name_and_others_can_be_renamed(cli, tmp_path):
+    """Before: `rename` of a study's run succeeded; `study run` then trained a new run under the
+    planned name, and `study report` no longer found the first one."""
+    db = tmp_path / "study.db"
+    made = cli("study", "create", "one", "--db", db, *ONE_RUN, "--report-dir", tmp_path / "r")
+    assert made.exit_code == 0, made.stderr
+    ran = cli("study", "run", "one", "--db", db, "--executor", "serial", "--quiet")
+    assert ran.exit_code == 0, ran.stderr
+    assert cli("runs", "--db", db).exit_code == 0  # a reader folds the study's WAL in first
+    before = digest(db)
+    line = assert_one_error_line(
+        cli("rename", "one-abcd-s0", "mine", "--db", db), "is task run/abcd/s0 of study 'one'"
+    )
+    assert "tag or note it instead" in line and digest(db) == before
+    with pytest.raises(RunOfAStudyError), RunStore(db) as store:
+        store.rename_run("one-abcd-s0", "mine")
+    cli("run", "--preset", "demo", *TRAINED_RUN, "--name", "loose", "--db", db, check=True)
+    assert cli("rename", "loose", "free", "--db", db).exit_code == 0
 
 
 def test_the_study_eta_follows_the_recent_rate_after_a_slow_start():

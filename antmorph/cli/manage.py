@@ -66,7 +66,8 @@ def _confirm(question: str) -> bool:
 @db_option
 def rename(run_ref, new_name, db):
     """Give RUN a new name (unique; not all digits, which would read as an id). A running run
-    can be renamed: its process names it by id, and its last line gives the new name."""
+    can be renamed: its process names it by id, and its last line gives the new name. A run of
+    a study keeps the name the study's plan gives it (the study finds it by that name)."""
     with open_store(db) as store:
         old = store.get_run(_ref(run_ref))
         run = store.rename_run(old.id, new_name)

@@ -26,7 +26,12 @@ import sqlalchemy as sa
 
 from antmorph.store import integrity, validity
 from antmorph.store.engine import BUSY_TIMEOUT_S, open_sqlite_read_only, sqlite_file
-from antmorph.store.errors import InvalidRunNameError, RunInProgressError, StoreError
+from antmorph.store.errors import (
+    InvalidRunNameError,
+    RunInProgressError,
+    RunOfAStudyError,
+    StoreError,
+)
 from antmorph.store.models import (
     CheckpointRow,
     EvaluationBatchRow,
@@ -36,6 +41,8 @@ from antmorph.store.models import (
     RuleAssignmentRow,
     RunRow,
     RunTagRow,
+    StudyRow,
+    StudyTaskRow,
 )
 from antmorph.store.records import RunInfo, RunStatus, RunSummary
 from antmorph.store.runs import RunRepository, _check_name
@@ -99,6 +106,13 @@ class AdminRepository(RunRepository):
         with self.db.transaction() as session:
             run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
             if run.name != name:
+                planned = _planned_by(session, run.name)
+                if planned is not None:
+                    raise RunOfAStudyError(
+                        f"run {run.id} ({run.name}) is {planned}, which finds it by this name "
+                        "(renamed, `study run` would train it again and `study report` miss "
+                        "it); tag or note it instead"
+                    )
                 self._require_free_name(session, name)
                 run.name = name
             return self._run_info(run, time.time())
@@ -271,3 +285,17 @@ def _check_tag(tag: str) -> None:
             f"a tag is 1 to {MAX_TAG_LENGTH} characters without surrounding spaces or control "
             f"characters, got {shown(tag)}"
         )
+
+
+def _planned_by(session, name: str) -> str | None:
+    """Which study task's run or branch ``name`` is ("task run/abcd/s0 of study 'medium'"), or
+    None: a study finds its runs by the names its plan gives them."""
+    tasks = session.execute(
+        sa.select(StudyRow.name, StudyTaskRow.key, StudyTaskRow.spec)
+        .join(StudyRow, StudyRow.id == StudyTaskRow.study_id)
+        .where(StudyTaskRow.kind.in_(("run", "branch")))
+    )
+    for study, key, spec in tasks:
+        if spec.get("name") == name:
+            return f"task {key} of study {study!r}"
+    return None

@@ -47,6 +47,10 @@ class InvalidRunNameError(StoreError, ValueError):
     """Run names are not empty and not all digits (those read as run ids)."""
 
 
+class RunOfAStudyError(StoreError):
+    """A study finds its runs by the names its plan gives them: such a run keeps its name."""
+
+
 class ReadOnlyDatabaseError(StoreError):
     """The database can be read here but not written (a read-only directory or file system)."""
 
