@@ -21,6 +21,7 @@ PostgreSQL server the second store runs on.
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import shutil
 import sqlite3
@@ -204,6 +205,11 @@ def trained_copy(trained_db, tmp_path) -> Path:
 
 def exit_status(result) -> int:
     return result.returncode if hasattr(result, "returncode") else result.exit_code
+
+
+def digest(path: Path) -> str:
+    """The file's bytes as a hash: a refused command leaves a database byte-identical."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def assert_one_error_line(result, *fragments: str) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import signal
 import sqlite3
@@ -13,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import processes
 import pytest
-from conftest import antmorph_here
+from conftest import antmorph_here, digest
 from matplotlib import image
 
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
@@ -61,10 +60,6 @@ def wait_for_generations(db: Path, count: int, process: subprocess.Popen) -> Non
 
 def content(db: Path, run: str) -> dict:
     return json.loads(antmorph("export", run, "--content-only", db=db).stdout)
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture(scope="module")

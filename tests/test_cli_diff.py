@@ -8,14 +8,13 @@ the database works on a copy.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import sqlite3
 from pathlib import Path
 
 import pytest
-from conftest import assert_one_error_line, invoke
+from conftest import assert_one_error_line, digest, invoke
 
 pytestmark = pytest.mark.xdist_group("test_cli_diff")  # `stored`, built once
 
@@ -59,10 +58,6 @@ def stored(tmp_path_factory) -> Path:
             invoke("run", *TINY, *settings, "--name", name, "--db", db, check=True)
     sqlite3.connect(db).close()
     return db
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def diff_json(*refs: str, db: Path) -> dict:

@@ -8,7 +8,6 @@ the connection errors.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import resource
@@ -24,7 +23,7 @@ from pathlib import Path
 
 import processes
 import pytest
-from conftest import antmorph_here, assert_one_error_line
+from conftest import antmorph_here, assert_one_error_line, digest
 from processes import descendants
 
 QUICK = [
@@ -51,10 +50,6 @@ def antmorph(*args: str, **popen) -> subprocess.CompletedProcess:
     """In this process (tests/conftest.py), unless the test needs a real one (``popen``: a
     resource limit, another environment): then a fresh interpreter (tests/processes.py)."""
     return processes.antmorph(*args, **popen) if popen else antmorph_here(*args)
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture

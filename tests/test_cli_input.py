@@ -8,7 +8,6 @@ tiny (popsize 4, hidden 4,4, 50 steps) and in-process (the `cli` fixture of test
 
 from __future__ import annotations
 
-import hashlib
 import re
 import shlex
 import shutil
@@ -18,11 +17,7 @@ from pathlib import Path
 import pytest
 from conftest import TRAINED_EVALUATION as TINY_EVALUATION
 from conftest import TRAINED_RUN as TINY
-from conftest import assert_one_error_line
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+from conftest import assert_one_error_line, digest
 
 
 @pytest.fixture

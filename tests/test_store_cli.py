@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import antmorph_here, assert_one_error_line
+from conftest import antmorph_here, assert_one_error_line, digest
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.report.export import export_run
@@ -572,12 +572,6 @@ def damage(sound: Path, tmp_path: Path, statement: str, *parameters) -> Path:
         raw.execute(statement, [zlib.crc32(blob) if p == "?crc" else p for p in parameters])
     raw.close()  # the last connection folds the change into the one file
     return path
-
-
-def digest(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tmp_path, cli):

@@ -4,23 +4,18 @@ again, one provenance record per run; and the upgrade of a file on a read-only m
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_one_error_line
+from conftest import assert_one_error_line, digest
 from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
 from antmorph.store import RunStatus, RunStore
 
 SCHEMA4 = Path(__file__).parent / "data" / "schema4.sqlite"
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def rows(path: Path) -> dict[str, list[tuple]]:

@@ -7,7 +7,6 @@ the same content, run by run, as the uninterrupted study. Real processes, real d
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import random
@@ -22,7 +21,7 @@ from pathlib import Path
 import processes
 import pytest
 from conftest import TINY_STUDY as TINY
-from conftest import TRAINED_RUN, assert_one_error_line
+from conftest import TRAINED_RUN, assert_one_error_line, digest
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
 from antmorph.evolution.checkpoints import initial_network
@@ -219,10 +218,6 @@ def test_a_study_on_a_two_node_ray_cluster_equals_the_process_pool(reference, tm
     finally:
         cluster.shutdown()
     assert contents(db, "ref") == expected
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_bad_studies_are_one_line_and_leave_the_database_as_it_was(tmp_path):

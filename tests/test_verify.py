@@ -7,7 +7,6 @@ PostgreSQL server; a real run process SIGKILLed right after its second committed
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import signal
@@ -20,7 +19,7 @@ from pathlib import Path
 import processes
 import pytest
 from click.testing import CliRunner
-from conftest import assert_one_error_line
+from conftest import assert_one_error_line, digest
 from stores import postgres_url  # noqa: F401  (the fixture)
 
 from antmorph.store import RunStore, encode_float64
@@ -56,10 +55,6 @@ def antmorph(*args: str):
     result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
     assert result.exit_code == 0, (args, result.stdout, result.stderr)
     return result
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def files(directory: Path) -> list[str]:
