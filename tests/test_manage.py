@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import antmorph_here
+from conftest import antmorph_here, digest
 from stores import database_url  # noqa: F401  (the backend fixture)
 
 from antmorph.evolution.es import ESState
@@ -197,12 +197,6 @@ def test_ids_a_user_saw_never_name_another_run_after_rm(database_url, cli):  # n
 # -- a run held by a live process: real processes, driven by what the database shows ----------
 
 
-def _digest(path) -> str:
-    import hashlib
-
-    return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
 def test_resume_of_a_finished_run_is_refused_and_changes_nothing(tmp_path, cli):
     from conftest import assert_one_error_line
 
@@ -225,13 +219,13 @@ def test_resume_of_a_finished_run_is_refused_and_changes_nothing(tmp_path, cli):
         "--quiet",
     ]
     assert cli("run", *quick, "--name", "x", "--db", db).exit_code == 0
-    before = _digest(db)
+    before = digest(db)
     for ref in ("x", "1"):
         refused = cli("resume", ref, "--executor", "serial", "--db", db)
         assert_one_error_line(
             refused, "run 1 (x) is FINISHED; nothing to resume (branch or evaluate it)"
         )
-    assert _digest(db) == before
+    assert digest(db) == before
 
 
 @pytest.mark.e2e
