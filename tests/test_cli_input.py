@@ -483,3 +483,19 @@ def test_compare_names_the_model_without_runs_and_the_candidates(cli, stored):
         "tiny",
         fragments=("no run with name 'zzz'", mine),
     )
+
+
+def test_names_are_never_cut_short_in_a_narrow_terminal(cli, copy):
+    """Before: at 80 columns `runs` showed 'medium…' for every run of a study and `presets`
+    'small-s…', 'noisy-0…': not names anyone can type."""
+    from antmorph.evolution.presets import PRESETS
+
+    long = "a-rather-long-run-name-of-a-study-s4"
+    assert cli("rename", "other", long, "--db", copy).exit_code == 0
+    listing = cli("runs", "--db", copy, env={"COLUMNS": "80"})
+    assert listing.exit_code == 0 and long in listing.stdout, listing.stdout
+    assert "tags" not in listing.stdout and "parent" not in listing.stdout  # no run has one
+    assert cli("tag", "mine", "best", "--db", copy).exit_code == 0
+    assert "tags" in cli("runs", "--db", copy, env={"COLUMNS": "200"}).stdout
+    shown = cli("presets", env={"COLUMNS": "80"}).stdout
+    assert all(name in shown for name in PRESETS), shown

@@ -17,6 +17,7 @@ from rich.table import Table
 from rich.text import Text
 
 from antmorph.cli.options import Integer, count, db_option, open_store
+from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, plural, run_ref
 
 STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
@@ -81,39 +82,34 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     if not summaries:
         click.echo(_no_runs(store.location, stored))
         return
-    table = Table(title=Text(f"runs in {store.location}"))
-    for column in (
-        "id",
-        "name",
-        "preset",
-        "state",
-        "generations",
-        "best mean",
-        "started",
-        "parent",
-        "tags",
-    ):
-        table.add_column(column)
+    columns = ("id", "name", "preset", "state", "generations", "best mean", "started")
+    columns += ("parent", "tags")
+    rows = []
     for summary in summaries:
         run = summary.run
         done = 0 if summary.last_generation is None else summary.last_generation + 1
         best = "-" if summary.best_mean_fitness is None else f"{summary.best_mean_fitness:,.1f}"
-        table.add_row(
-            *(
-                Text(cell)
-                for cell in (
-                    str(run.id),
-                    run.name,
-                    run.preset or "-",
-                    run.state,
-                    _progress(run, done),
-                    best,
-                    _when(run.started_at),
-                    str(run.parent_run_id or "-"),
-                    ", ".join(run.tags) or "-",
-                )
+        rows.append(
+            (
+                str(run.id),
+                run.name,
+                run.preset or "-",
+                run.state,
+                _progress(run, done),
+                best,
+                _when(run.started_at),
+                str(run.parent_run_id or "-"),
+                ", ".join(run.tags) or "-",
             )
         )
+    # parent and tags only where some run has one: the table fits narrower terminals
+    optional = {columns.index("parent"), columns.index("tags")}
+    shown = [i for i in range(len(columns)) if i not in optional or any(r[i] != "-" for r in rows)]
+    table = Table(title=Text(f"runs in {store.location}"))
+    for i in shown:  # a name is what users type next: folded onto lines if need be, never cut
+        table.add_column(columns[i], **IDENTIFIER if columns[i] in ("name", "preset") else {})
+    for row in rows:
+        table.add_row(*(Text(row[i]) for i in shown))
     Console().print(table)
 
 
@@ -343,7 +339,7 @@ def presets():
         "parameters",
         "description",
     ):
-        table.add_column(column)
+        table.add_column(column, **IDENTIFIER if column == "preset" else {})
     for name, config in PRESETS.items():
         start, end = parameter_counts(config)
         table.add_row(

@@ -31,6 +31,7 @@ from antmorph.cli.options import (
     with_progress_options,
 )
 from antmorph.cli.progress import Field, progress_reporter
+from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, parse_int, plural, shown
 
 STUDY_FIELDS = (
@@ -397,7 +398,7 @@ def show(name, db, as_json):
         + ", ".join(f"{n} {s}" for s, n in info.counts().items() if n)
     )
     for column in ("task", "state", "progress", "run", "holder"):
-        table.add_column(column)
+        table.add_column(column, **IDENTIFIER if column in ("task", "run") else {})
     for task in tasks:
         state = task["state"] + (" (stale)" if task["stale"] else "")
         table.add_row(
@@ -419,7 +420,7 @@ def list_command(db):
         infos = [studies.get(name) for name in studies.names()]
     table = Table(title="studies")
     for column in ("study", "scale", "seeds", "models", "protocol", "tasks done"):
-        table.add_column(column)
+        table.add_column(column, **IDENTIFIER if column == "study" else {})
     for info in infos:
         counts, s = info.counts(), info.settings
         table.add_row(

@@ -29,6 +29,11 @@ def mean_std(values: Sequence[float]) -> str:
     return f"{np.mean(values):,.{digits}f} ± {np.std(values, ddof=1):,.{digits}f}"
 
 
+IDENTIFIER = {"no_wrap": True, "overflow": "fold"}
+"""A column of names users type next (runs, presets, models, tasks): in a narrow terminal rich
+wraps the other columns first and folds these onto more lines rather than cut them to "medi…"."""
+
+
 def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
     """Parameters and scores per model, mean ± std across the runs that count."""
     table = Table(
@@ -46,7 +51,8 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
         "novel score",
         "worst novel",
     ):
-        table.add_column(column, justify="left" if column in ("model", "id") else "right")
+        identifier = IDENTIFIER if column in ("model", "id") else {}
+        table.add_column(column, justify="left" if identifier else "right", **identifier)
     for row in rows:
         table.add_row(
             escape(row.label),
@@ -103,7 +109,8 @@ def runs_table(rows: Sequence[ModelRow]) -> Table:
         "worst body",
         "best body",
     ):
-        table.add_column(column, justify="left" if column in ("model", "run") else "right")
+        identifier = IDENTIFIER if column in ("model", "run") else {}
+        table.add_column(column, justify="left" if identifier else "right", **identifier)
     for row in rows:
         for s in row.used:
             table.add_row(
