@@ -95,6 +95,17 @@ def test_a_preset_cut_short_drops_its_later_merges_with_a_warning(tmp_path):
     assert config["merge_at"] == [] and config["generations"] == 2
 
 
+def test_no_preset_description_names_a_schedule_that_options_change():
+    """Before: a medium-scale Evolve & Merge run, merging after generations 119 … 279, was
+    described by `show` as '12,288 rules halved at 600/800/1,000/1,200/1,400'."""
+    from antmorph.evolution.presets import PRESETS
+
+    for name, config in PRESETS.items():
+        for generation in (*config.merge_at, config.generations):
+            for written in (str(generation), f"{generation:,}"):
+                assert written not in config.description.split("(")[0], (name, written)
+
+
 def test_an_explicit_merge_outside_the_run_stays_an_error():
     for explicit, settings in (({"merge_at": (5,)}, {}), ({}, {"merge_at": (600,)})):
         with pytest.raises(ValueError, match="inside the run"):

@@ -34,7 +34,7 @@ PRESETS: dict[str, RunConfig] = {
     "evolve-merge": RunConfig(
         "hebbian",
         merge_at=PAPER_MERGES,
-        description="Evolve & Merge: 12,288 rules halved at 600/800/1,000/1,200/1,400",
+        description="Evolve & Merge: 12,288 ABCD rules, halved by K-Means at each merge",
     ),
     "demo": RunConfig(
         "hebbian",
@@ -48,21 +48,22 @@ PRESETS: dict[str, RunConfig] = {
     ),
 }
 """The paper's models (Table 1; the 6,144 … 384-rule models are branches of evolve-merge's
-merge events, `antmorph branch --from-merge`), and the demo."""
+merge events, `antmorph branch --from-merge`), and the demo. A description names no schedule
+that an option can change (`--merge-at`, a study's scale): `show` would contradict it."""
 
 PRESETS.update(
     {
         "modulated": RunConfig(
             "modulated",
             merge_at=PAPER_MERGES,
-            description="reward-modulated ABCD rules (m = r − r̄), Evolve & Merge: 12,288 rules "
-            "halved at 600/800/1,000/1,200/1,400",
+            description="reward-modulated ABCD rules (m = r − r̄), halved by K-Means at each "
+            "merge as in Evolve & Merge",
         ),
         "recurrent": RunConfig(
             "recurrent",
             merge_at=PAPER_MERGES,
             description="ABCD rules on a recurrent first hidden layer (28,672 connections), "
-            "Evolve & Merge: halved at 600/800/1,000/1,200/1,400",
+            "halved by K-Means at each merge as in Evolve & Merge",
         ),
         **{
             f"{model}-demo": PRESETS["demo"].replace(
