@@ -493,9 +493,19 @@ def test_names_are_never_cut_short_in_a_narrow_terminal(cli, copy):
     long = "a-rather-long-run-name-of-a-study-s4"
     assert cli("rename", "other", long, "--db", copy).exit_code == 0
     listing = cli("runs", "--db", copy, env={"COLUMNS": "80"})
-    assert listing.exit_code == 0 and long in listing.stdout, listing.stdout
+    assert listing.exit_code == 0, listing.stderr
+    assert long in column(listing.stdout, "name"), listing.stdout  # folded, whole
     assert "tags" not in listing.stdout and "parent" not in listing.stdout  # no run has one
     assert cli("tag", "mine", "best", "--db", copy).exit_code == 0
     assert "tags" in cli("runs", "--db", copy, env={"COLUMNS": "200"}).stdout
-    shown = cli("presets", env={"COLUMNS": "80"}).stdout
-    assert all(name in shown for name in PRESETS), shown
+    presets = column(cli("presets", env={"COLUMNS": "80"}).stdout, "preset")
+    assert all(name in presets for name in PRESETS), presets
+
+
+def column(table: str, header: str) -> str:
+    """The cells of a rich table's column, read top to bottom and joined: a folded name reads
+    whole again, a cut one ends in '…'."""
+    lines = table.splitlines()
+    heads = next(line for line in lines if "┃" in line and header in line).split("┃")
+    at = next(i for i, cell in enumerate(heads) if cell.strip() == header)
+    return "".join(line.split("│")[at].strip() for line in lines if line.count("│") > at)

@@ -106,7 +106,7 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     optional = {columns.index("parent"), columns.index("tags")}
     shown = [i for i in range(len(columns)) if i not in optional or any(r[i] != "-" for r in rows)]
     table = Table(title=Text(f"runs in {store.location}"))
-    for i in shown:  # a name is what users type next: folded onto lines if need be, never cut
+    for i in shown:  # a name is what users type next: folded if need be, never cut short
         table.add_column(columns[i], **IDENTIFIER if columns[i] in ("name", "preset") else {})
     for row in rows:
         table.add_row(*(Text(row[i]) for i in shown))

@@ -29,9 +29,9 @@ def mean_std(values: Sequence[float]) -> str:
     return f"{np.mean(values):,.{digits}f} ± {np.std(values, ddof=1):,.{digits}f}"
 
 
-IDENTIFIER = {"no_wrap": True, "overflow": "fold"}
-"""A column of names users type next (runs, presets, models, tasks): in a narrow terminal rich
-wraps the other columns first and folds these onto more lines rather than cut them to "medi…"."""
+IDENTIFIER = {"overflow": "fold"}
+"""A column of names users type next (runs, presets, models, tasks): in a narrow terminal such a
+name is folded onto more lines, never cut to "medi…" (the other columns keep their share)."""
 
 
 def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
