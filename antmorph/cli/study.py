@@ -347,16 +347,12 @@ def _measurement_lines(throughput: dict) -> list[str]:
 
     rates = ", ".join(f"{k} {v:,.0f}" for k, v in throughput["steps_per_s"].items())
     lines = [f"throughput {provenance(throughput)}; one process, control steps/s: {rates}"]
-    tells = [(k.rpartition(":"), v) for k, v in throughput.get("tell_s", {}).items()]
+    tells = throughput.get("tell_s", {})
     merges = [(k.split("x"), v) for k, v in throughput.get("merge_s", {}).items()]
-    if tells:  # keys 500x61440 (OpenES) and cma:500x1920 (CMA-ES: its ask as well)
+    if tells:
         lines.append(
             "ES update per generation (the master): "
-            + ", ".join(
-                f"{'CMA-ES ' if optimizer == 'cma' else ''}pop {int(size.split('x')[0])} x "
-                f"{int(size.split('x')[1]):,} parameters {_seconds(v)}"
-                for (optimizer, _, size), v in tells
-            )
+            + ", ".join(f"{_update(key)} {_seconds(v)}" for key, v in tells.items())
         )
     if merges:
         lines.append(
@@ -364,6 +360,14 @@ def _measurement_lines(throughput: dict) -> list[str]:
             + ", ".join(f"{int(r):,} rules {_seconds(v)}" for (r, _), v in merges)
         )
     return lines
+
+
+def _update(key: str) -> str:
+    """A measured ES update by its key: ``500x61440`` (OpenES's tell) as 'pop 500 x 61,440
+    parameters', ``cma:500x1920`` (CMA-ES's ask + tell) as 'CMA-ES pop 500 x 1,920 …'."""
+    optimizer, _, size = key.rpartition(":")
+    popsize, n_params = (int(n) for n in size.split("x"))
+    return f"{'CMA-ES ' if optimizer == 'cma' else ''}pop {popsize} x {n_params:,} parameters"
 
 
 def _seconds(seconds: float) -> str:
