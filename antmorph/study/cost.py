@@ -216,11 +216,12 @@ def measure_tell(popsize: int, n_params: int, optimizer: str = "openes") -> floa
         from antmorph.evolution.cma_es import CMAES, CMASettings
 
         cma = CMAES(seed=0, settings=CMASettings(popsize))
-        box = [cma.init(n_params, init_std=0.1)]
+        cma_state = cma.init(n_params, init_std=0.1)
 
         def update() -> None:
-            cma.ask(box[0])
-            box[0] = cma.tell(box[0], fitness).state
+            nonlocal cma_state
+            cma.ask(cma_state)
+            cma_state = cma.tell(cma_state, fitness).state
     else:
         from antmorph.evolution.es import ESSettings, OpenES
 
