@@ -32,14 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import subprocess
-import sys
 import time
 from collections import defaultdict
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+from future_directions import antmorph  # one `antmorph` command in its own process
 
 GAP_S = 120.0
 """Two log lines further apart than this: the study was stopped in between (it writes a line
@@ -61,14 +60,6 @@ PAPER = {
     "384": (1920, (2516, 44), (2267, 186)),
 }
 """The paper's rows, keyed as :func:`row_key` names the study's."""
-
-
-def antmorph(db: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "antmorph", *args, "--db", str(db)]
-    done = subprocess.run(command, capture_output=True, text=True)
-    if check and done.returncode != 0:
-        raise SystemExit(f"{' '.join(args)} failed ({done.returncode}): {done.stderr.strip()}")
-    return done
 
 
 def row_key(row: dict, client) -> str:
