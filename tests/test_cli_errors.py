@@ -167,8 +167,9 @@ def test_too_many_workers_are_refused_before_anything_starts(stored, tmp_path):
 
 
 def test_more_workers_than_cores_warn_and_a_sane_count_is_silent():
-    from antmorph.cli.options import WORKERS_PER_CORE_LIMIT, check_workers
+    from antmorph.cli.options import check_workers
     from antmorph.exec.base import available_cores
+    from antmorph.exec.factory import WORKERS_PER_CORE_LIMIT
 
     cores = available_cores()
     said: list[str] = []

@@ -164,8 +164,8 @@ def test_names_are_checked_on_rename_and_tag_too(cli, copy):
 def test_every_es_setting_has_its_range(cli, copy, setting, fragment):
     """Before: σ < 0, a decay of 2 or a negative noise trained happily. The ranges live in
     RunConfig, so the Python API refuses the same values."""
-    from antmorph.cli.settings import parse_setting
     from antmorph.evolution.presets import get_preset
+    from antmorph.evolution.settings import parse_setting
 
     refused(cli, copy, "run", "--preset", "demo", *TINY, "--set", setting, fragments=(fragment,))
     name, _, text = setting.partition("=")

@@ -11,9 +11,9 @@ import pytest
 from conftest import assert_one_error_line, invoke
 
 from antmorph.cli.options import read_config_file, run_config
-from antmorph.cli.settings import parse_setting, setting_names
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.presets import get_preset
+from antmorph.evolution.settings import parse_setting, setting_names
 
 SMALL = ["--popsize", "2", "--episode-steps", "20", "--executor", "serial", "--quiet"]
 

@@ -1,4 +1,5 @@
-"""The library face of antmorph: open a database, load a policy, score a policy from elsewhere.
+"""The library face of antmorph: open a database, load a policy, score a policy from elsewhere,
+train, branch and evaluate runs (``antmorph.open(..., write=True)``).
 
 ``antmorph.open`` (:mod:`antmorph.api.client`) and ``antmorph.evaluate_policy``
 (:mod:`antmorph.api.scoring`) are re-exported by the package itself; docs/api.md walks through

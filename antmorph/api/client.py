@@ -6,13 +6,18 @@ columns of ``antmorph export --format csv``, ``table1()`` the rows of ``antmorph
 call reads one snapshot of the store (a run writing meanwhile never shows half a generation).
 
 Read-only by default: a SQLite file is opened ``mode=ro`` (its bytes stay as they are, even if it
-is not in WAL mode) and every write is refused; ``write=True`` is for
-:func:`antmorph.evaluate_policy`, which stores the scores of a policy trained elsewhere.
+is not in WAL mode) and every write is refused. ``write=True`` opens it for what the computing
+and managing commands do (``train``, ``resume``, ``branch``, ``evaluate``, ``rename``, ``tag``,
+``note``, ``rm``) and for :func:`antmorph.evaluate_policy`, which stores the scores of a policy
+trained elsewhere; ``create=True`` makes a new database where there is none.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +26,11 @@ import numpy as np
 from antmorph.evolution import external
 from antmorph.evolution.checkpoints import stored_policy
 from antmorph.evolution.config import RunConfig
+from antmorph.evolution.loop import Listener
+from antmorph.evolution.seeding import MAX_SEED
 from antmorph.evolution.trained import TrainedPolicy
+from antmorph.exec import Executor
+from antmorph.exec.factory import make_executor
 from antmorph.report.export import export_run, run_summary_json
 from antmorph.report.identity import IdentityResolver
 from antmorph.store import Lineage, ProvenanceRecord, RunInfo, RunStore, StoreError
@@ -64,17 +73,20 @@ EPISODE_COLUMNS = (
 
 
 def open(  # noqa: A001 — antmorph.open, as sqlite3.connect or h5py.File: the entry point
-    target: str | os.PathLike[str] | None = None, *, write: bool = False
+    target: str | os.PathLike[str] | None = None, *, write: bool = False, create: bool = False
 ) -> Client:
     """A database by path or SQLAlchemy URL (``None``: ``$ANTMORPH_DB`` or ``./antmorph.db``),
-    read-only unless ``write``. A missing file is an error, never a new empty database."""
+    read-only unless ``write``. A missing file is an error, never a new empty database, unless
+    ``create`` (which needs ``write``) asks for one."""
+    if create and not write:
+        raise ValueError("create=True makes a database to write: pass write=True too")
     url = database_url(target)
     path = sqlite_file(url)
-    if path is not None and not path.exists():
+    if path is not None and not path.exists() and not create:
         raise StoreError(f"no database at {path}")
     if path is not None and not write:
         url = url.update_query_dict({"mode": "ro"})
-    return Client(RunStore(url, create=False), writable=write)
+    return Client(RunStore(url, create=create), writable=write)
 
 
 @dataclass(frozen=True)
@@ -342,11 +354,245 @@ class Client:
             model = IdentityResolver(self.store)(info).key
         return TrainedPolicy.of(stored, run_id=info.id, model_id=model, preset=info.preset)
 
+    # -- training, scoring and managing runs (write=True) --------------------------------------
+    # What `antmorph run`, `resume`, `branch`, `evaluate`, `rename`, `tag`, `note` and `rm` do,
+    # through the same library calls, so that a run trained here and one trained by the command
+    # with the same settings and seed store the same results, and refuse the same things.
+
+    def train(
+        self,
+        preset: str = "demo",
+        *,
+        seed: int = 0,
+        name: str | None = None,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        on_generation: Listener | None = None,
+        **settings: Any,
+    ) -> RunDetails:
+        """Evolve a run from ``preset`` to its end: ``antmorph run --preset PRESET --seed SEED``.
+
+        ``settings`` change the preset's by their flat names, as ``--set`` does, with typed
+        values (``popsize=8``, ``merge_at=(20, 35)``, ``hidden=(64, 32)``, ``sigma_init=0.05``);
+        ``antmorph.evolution.settings.setting_names()`` lists them. ``executor``: ``"pool"``
+        (worker processes, ``workers`` of them, one per core by default), ``"serial"``,
+        ``"ray"``, or an executor of your own, which stays open. ``on_generation`` is called
+        with each stored generation's :class:`~antmorph.evolution.loop.GenerationReport`.
+
+        KeyboardInterrupt stores the run INTERRUPTED and raises
+        :class:`~antmorph.evolution.loop.RunInterruptedError`, which names it: :meth:`resume`
+        continues it to the result it would have had.
+        """
+        from antmorph.evolution import loop
+        from antmorph.evolution.config import configure
+        from antmorph.evolution.presets import get_preset
+
+        store = self._writing("train")
+        config = configure(get_preset(preset), _typed(settings), warn=_warn)
+        with self._executor(executor, workers, ray_address) as (chosen, owned):
+            run_id = loop.start(
+                store,
+                config,
+                _seed(seed),
+                chosen,
+                name=name,
+                preset=preset,
+                listener=on_generation,
+                close_executor=owned,
+            )
+        return self.run(run_id)
+
+    def resume(
+        self,
+        run: int | str,
+        *,
+        force: bool = False,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        on_generation: Listener | None = None,
+    ) -> RunDetails:
+        """Continue a stopped run (INTERRUPTED, FAILED or STALE) from its last committed
+        generation to its end: ``antmorph resume RUN``. ``force``, the executor and
+        ``on_generation`` as for ``antmorph resume --force`` and :meth:`train`."""
+        from antmorph.evolution import loop
+
+        store = self._writing("resume")
+        with self._executor(executor, workers, ray_address) as (chosen, owned):
+            run_id = loop.resume(
+                store,
+                run_ref(run),
+                chosen,
+                listener=on_generation,
+                warn=_warn,
+                force=force,
+                close_executor=owned,
+            )
+        return self.run(run_id)
+
+    def branch(
+        self,
+        merge: int,
+        *,
+        generations: int | None = None,
+        merge_at: tuple[int, ...] = (),
+        name: str | None = None,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        on_generation: Listener | None = None,
+        **settings: Any,
+    ) -> RunDetails:
+        """Continue the rule set of merge event ``merge`` (a ``merge_id`` of :meth:`merges`) as
+        its own run: ``antmorph branch --from-merge MERGE``, to the parent's generation count
+        unless ``generations`` says otherwise, with no further merges unless ``merge_at`` asks,
+        and ``settings`` as for :meth:`train` (``optimizer="cma"``: CMA-ES from the merge)."""
+        from antmorph.evolution import loop
+
+        store = self._writing("branch")
+        with self._executor(executor, workers, ray_address) as (chosen, owned):
+            run_id = loop.branch(
+                store,
+                _count(merge, "merge"),
+                chosen,
+                generations=None if generations is None else _count(generations, "generations"),
+                merge_at=tuple(_typed({"merge_at": merge_at})["merge_at"]),
+                settings=_typed(settings),
+                name=name,
+                listener=on_generation,
+                close_executor=owned,
+            )
+        return self.run(run_id)
+
+    def evaluate(
+        self,
+        run: int | str,
+        protocol: str = "paper",
+        *,
+        generation: int | None = None,
+        morphologies: list[str] | None = None,
+        episodes: int | None = None,
+        episode_steps: int | None = None,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> dict[str, Any]:
+        """Score the run's ES mean under ``protocol`` and store the episodes: ``antmorph
+        evaluate RUN --protocol PROTOCOL``; returns what ``--json`` prints for it (orig.,
+        novel and worst-body scores, per-body means, episodes stored and added).
+
+        Only missing episodes are played, one commit per chunk: after a KeyboardInterrupt the
+        same call continues. ``morphologies`` (names as ``--morphologies`` takes them,
+        ``"novel"`` and ``"harsh"`` included), ``episodes`` and ``episode_steps`` make another
+        protocol, as the options do; ``generation`` scores a checkpoint kept after it (a run
+        still training is scored only so). ``progress(done, total)`` after every commit."""
+        from antmorph.env.morphology import bodies
+        from antmorph.evolution.evaluation import evaluate_run, resolve_protocol, scored_checkpoint
+        from antmorph.report.scores import run_scores
+        from antmorph.report.tables import run_json
+
+        store = self._writing("evaluate")
+        chosen_protocol = resolve_protocol(
+            store,
+            protocol,
+            bodies=None if morphologies is None else bodies(_listed(morphologies)),
+            episodes=None if episodes is None else _count(episodes, "episodes"),
+            max_steps=None if episode_steps is None else _count(episode_steps, "episode_steps"),
+        )
+        info = store.get_run(run_ref(run))
+        scored_checkpoint(store, info, generation)  # a refusal before any worker starts
+        with self._executor(executor, workers, ray_address) as (chosen, _):
+            result = evaluate_run(
+                store, info.id, chosen, chosen_protocol, progress=progress, generation=generation
+            )
+        scores = run_scores(store, store.get_run(info.id), chosen_protocol, result.checkpoint)
+        return run_json(scores) | {"protocol": chosen_protocol.name, "added": result.added}
+
+    def rename(self, run: int | str, new_name: str) -> RunDetails:
+        """``antmorph rename RUN NEW_NAME`` (a study's run keeps its planned name)."""
+        store = self._writing("rename")
+        return self.run(store.rename_run(store.get_run(run_ref(run)).id, new_name).id)
+
+    def tag(self, run: int | str, *tags: str, remove: bool = False) -> RunDetails:
+        """Add ``tags`` to the run, or ``remove`` them: ``antmorph tag [--untag]``."""
+        store = self._writing("tag")
+        changed = (
+            store.tag_run(run_ref(run), remove=tags)
+            if remove
+            else store.tag_run(run_ref(run), add=tags)
+        )
+        return self.run(changed.id)
+
+    def note(self, run: int | str, text: str | None) -> RunDetails:
+        """Attach a free-text note to the run (``None`` clears it): ``antmorph note``."""
+        store = self._writing("note")
+        return self.run(store.note_run(run_ref(run), text).id)
+
+    def rm(self, *runs: int | str, branches: bool = False) -> list[RunInfo]:
+        """Delete runs and everything stored for them: ``antmorph rm``. A run with branches
+        (whose history starts in it) is deleted only with ``branches=True``, which deletes
+        them too; a running run is refused, and then nothing is deleted. Returns what went."""
+        store = self._writing("rm")
+        with store.reading():
+            named = [store.get_run(run_ref(r), readable=False) for r in runs]
+            ids = {r.id for r in named}
+            unnamed = [b for r in named for b in store.branches(r.id) if b.id not in ids]
+        if unnamed and not branches:
+            listed = ", ".join(f"{b.id} {b.name!r}" for b in unnamed)
+            raise ValueError(f"these runs have branches: {listed}; branches=True deletes them too")
+        return store.delete_runs(sorted(ids), confirmed=ids | {b.id for b in unnamed})
+
+    def _writing(self, verb: str) -> RunStore:
+        if not self.writable:
+            raise ValueError(
+                f"{verb} writes to the database: open it with antmorph.open(..., write=True)"
+            )
+        return self.store
+
+    @contextmanager
+    def _executor(
+        self, executor: str | Executor, workers: int | None, ray_address: str | None
+    ) -> Iterator[tuple[Executor, bool]]:
+        """(the executor, whether this call made it and closes it)."""
+        if not isinstance(executor, str):
+            yield executor, False
+            return
+        with make_executor(executor, workers, ray_address, warn=_warn, option="workers=") as made:
+            yield made, True
+
 
 def _listed(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
     if value is None:
         return ()
     return (value,) if isinstance(value, str) else tuple(value)
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, stacklevel=4)
+
+
+def _typed(settings: dict[str, Any]) -> dict[str, Any]:
+    """Keyword settings checked as a ``--config`` file's typed values are (one clear
+    ValueError for an unknown name or a value of the wrong type)."""
+    from antmorph.evolution.settings import coerce_setting
+
+    return {name: coerce_setting(name, value) for name, value in settings.items()}
+
+
+def _count(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _seed(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"seed must be an integer, got {value!r}")
+    if not 0 <= value <= MAX_SEED:
+        raise ValueError(f"seed must be 0 … 2**63 - 1, got {value}")
+    return int(value)
 
 
 def _config(run: RunInfo) -> dict[str, Any]:

@@ -10,15 +10,9 @@ from typing import Any
 
 import click
 
-from antmorph.text import name_problem, parse_float, parse_int, plural, shown, use_database
-
-MAX_SEED = 2**63 - 1
-"""Seeds are stored as 64-bit signed integers (SQLite INTEGER, PostgreSQL BIGINT)."""
-
-WORKERS_PER_CORE_LIMIT = 4
-"""More pool workers than this per core is refused: each is a process with its own MuJoCo and
-numba state (about 70 MB), and past one per core they only take turns (issue 10 measured
---workers 1000 on 2 cores: 3.8 GB and 14× slower). Results never depend on the count."""
+from antmorph.evolution.seeding import MAX_SEED
+from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
+from antmorph.text import name_problem, parse_float, parse_int, shown, use_database
 
 Warn = Callable[[str], None]
 
@@ -248,7 +242,7 @@ executor_options = [
     click.option(
         "--executor",
         "executor_kind",
-        type=click.Choice(["pool", "serial", "ray"]),
+        type=click.Choice(EXECUTORS),
         default="pool",
         show_default=True,
         help="Where rollouts run: worker processes, this process, or Ray.",
@@ -271,43 +265,18 @@ def with_executor_options(command):
 def make_executor(
     kind: str, workers: int | None, ray_address: str | None, *, warn: Warn = _plain_warning
 ):
-    """The executor the options ask for (results do not depend on the choice)."""
-    if kind == "serial":
-        from antmorph.exec import SerialExecutor
+    """The executor the options ask for (:func:`antmorph.exec.factory.make_executor`), its
+    warnings the command's (results do not depend on the choice)."""
+    from antmorph.exec import factory
 
-        return SerialExecutor()
-    if kind == "ray":
-        try:
-            from antmorph.exec.ray_executor import RayExecutor
-        except ImportError:
-            raise ValueError("--executor ray needs Ray: pip install 'antmorph[ray]'") from None
-        return RayExecutor(workers=workers, address=ray_address)
-    from antmorph.exec import PoolExecutor
-
-    return PoolExecutor(check_workers(workers, warn=warn))
+    return factory.make_executor(kind, workers, ray_address, warn=warn)
 
 
 def check_workers(workers: int | None, *, warn: Warn = _plain_warning) -> int | None:
-    """Pool workers beyond the cores here cost memory and time for nothing (a Ray cluster has
-    its own cores, so this is for the pool only)."""
-    from antmorph.exec.base import available_cores
+    """``--workers`` checked before anything starts (``exec.factory.check_workers``)."""
+    from antmorph.exec import factory
 
-    if workers is None:
-        return None
-    cores = available_cores()
-    limit = WORKERS_PER_CORE_LIMIT * cores
-    if workers > limit:
-        raise ValueError(
-            f"--workers {workers} on {plural(cores, 'core')}: at most {limit} "
-            f"({WORKERS_PER_CORE_LIMIT} per core); more only cost memory and time, and results do "
-            "not depend on the count"
-        )
-    if workers > cores:
-        warn(
-            f"--workers {workers} on {plural(cores, 'core')}: the extra workers take turns and "
-            "cost memory; results do not depend on the count"
-        )
-    return workers
+    return factory.check_workers(workers, warn=warn)
 
 
 # -- run settings ---------------------------------------------------------------------------------
@@ -329,7 +298,7 @@ class MergeAt(click.ParamType):
     name = "GENERATIONS"
 
     def convert(self, value, param, ctx):
-        from antmorph.cli.settings import parse_setting
+        from antmorph.evolution.settings import parse_setting
 
         if isinstance(value, tuple):
             return value
@@ -345,7 +314,7 @@ MERGE_AT = MergeAt()
 
 
 def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
-    from antmorph.cli.settings import parse_setting
+    from antmorph.evolution.settings import parse_setting
 
     settings: dict[str, Any] = {}
     for item in values:
@@ -405,7 +374,7 @@ FILE_KEYS = ("preset", "seed", "name")
 def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(settings, {preset, seed, name}) from a TOML file of top-level keys, every value checked
     as --set checks it."""
-    from antmorph.cli.settings import coerce_setting, setting_names
+    from antmorph.evolution.settings import coerce_setting, setting_names
 
     try:
         import tomllib
@@ -506,13 +475,10 @@ def is_terminal(stream) -> bool:
 
 def parse_bodies(value: str, option: str):
     """Bodies from a comma list: 'standard', 'novel' (all 30), 'harsh' (the 14 harsher ones),
-    FL-0.35, thigh-FL-0.30, lame-FL, ... (``morphology.by_name``), or 0.4/0.4/0.38/0.4."""
-    from antmorph.env.morphology import by_name, harsh, novel
+    FL-0.35, thigh-FL-0.30, lame-FL, ... (``morphology.bodies``), or 0.4/0.4/0.38/0.4."""
+    from antmorph.env.morphology import bodies
 
-    groups = {"novel": novel, "harsh": harsh}
-    bodies = []
-    for name in filter(None, (part.strip() for part in value.split(","))):
-        bodies.extend(groups[name]() if name in groups else [by_name(name)])
-    if not bodies:
+    chosen = bodies(filter(None, (part.strip() for part in value.split(","))))
+    if not chosen:
         raise ValueError(f"{option} names no body")
-    return bodies
+    return chosen

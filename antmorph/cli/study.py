@@ -615,7 +615,7 @@ def _models(text: str | None, default) -> list[str]:
 
 
 def _overrides(settings) -> dict:
-    from antmorph.cli.settings import parse_setting
+    from antmorph.evolution.settings import parse_setting
 
     overrides = {}
     for item in settings:

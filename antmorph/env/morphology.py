@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib import resources
@@ -292,6 +293,16 @@ CHANGE_SEPARATOR = "_"
 """Joins the changes of a body that makes several (``FL-0.30_lame-BR``)."""
 
 _DEFAULTS = {"ankles": STANDARD_ANKLE, "thighs": STANDARD_THIGH}
+
+
+def bodies(names: Iterable[str]) -> list[Morphology]:
+    """Bodies by name, in order: ``standard``, ``novel`` (all 30), ``harsh`` (the 14 harsher
+    ones) or any name :func:`by_name` takes; what ``--morphologies`` and ``morphologies=`` list."""
+    groups = {"novel": novel, "harsh": harsh}
+    chosen: list[Morphology] = []
+    for name in names:
+        chosen.extend(groups[name]() if name in groups else [by_name(name)])
+    return chosen
 
 
 def by_name(name: str) -> Morphology:

@@ -12,6 +12,10 @@ from enum import IntEnum
 
 import numpy as np
 
+MAX_SEED = 2**63 - 1
+"""The largest root seed: seeds are stored as 64-bit signed integers (SQLite INTEGER,
+PostgreSQL BIGINT)."""
+
 
 class Purpose(IntEnum):
     """One independent family of streams per use; adding draws to one never shifts another."""

@@ -17,6 +17,7 @@ from typing import Any
 from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
+from antmorph.evolution.seeding import MAX_SEED
 from antmorph.study.scales import BRANCHED_MERGES, Scale
 from antmorph.study.specs import (
     BranchTaskSpec,
@@ -31,9 +32,6 @@ REPORT_KEY = "report"
 
 MAX_SEEDS = 1000
 """Most seeds a study may have (the paper has 5): more is a typo for a seed list."""
-
-MAX_SEED = 2**63 - 1
-"""Seeds are stored as 64-bit signed integers."""
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
-"""Run settings from text: `antmorph run --set NAME=VALUE`, `--config FILE.toml`, a study's
-`--set`. Generic over the fields and type hints of ``RunConfig`` and its ``ESSettings``, so a
-setting added there can be set without touching this code. The settings themselves, and what
-values they allow, are :mod:`antmorph.evolution.config`'s.
+"""Run settings by their flat names, from text (`antmorph run --set NAME=VALUE`, a study's
+`--set`) or typed (`--config FILE.toml`, ``Client.train(popsize=8)``). Generic over the fields
+and type hints of ``RunConfig`` and its ``ESSettings``, so a setting added there can be set
+without touching this code. The settings themselves, and what values they allow, are
+:mod:`antmorph.evolution.config`'s.
 """
 
 from __future__ import annotations

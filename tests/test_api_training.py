@@ -1,0 +1,239 @@
+"""The library face that computes: ``Client.train``, ``resume``, ``branch``, ``evaluate`` and the
+managing calls store what the commands store, refuse what they refuse, and a KeyboardInterrupt
+leaves a run that resumes to the result it would have had."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from conftest import digest
+from stores import postgres_url  # noqa: F401  (the fixture)
+
+import antmorph
+from antmorph.evolution.loop import RunInterruptedError
+from antmorph.store import RunFinishedError
+
+SETTINGS = {
+    "generations": 3,
+    "popsize": 4,
+    "episode_steps": 20,
+    "n_rules": 16,
+    "merge_at": (1,),
+}
+"""A run with a merge after generation 0, in seconds; the same as OPTIONS on the command line."""
+
+OPTIONS = [
+    "--generations",
+    "3",
+    "--popsize",
+    "4",
+    "--episode-steps",
+    "20",
+    "--set",
+    "n_rules=16",
+    "--merge-at",
+    "1",
+    "--executor",
+    "serial",
+    "--quiet",
+]
+
+EVALUATION = {"morphologies": ["standard", "FL-0.35"], "episodes": 2, "episode_steps": 20}
+
+
+def _content(db: antmorph.Client, run: str, *, evaluations: bool = True) -> dict:
+    """What a run stored that decides results: its export without ids, names and times."""
+    content = db.export(run, content_only=True)
+    return content if evaluations else {k: v for k, v in content.items() if k != "evaluations"}
+
+
+def _trained_by_the_command(cli, path: Path) -> None:
+    """run 1 'cli' (seed 3), its merge's branch, and run 1 scored under 'tiny'."""
+    ran = cli("run", "--preset", "demo", "--seed", "3", *OPTIONS, "--name", "cli", "--db", path)
+    assert ran.exit_code == 0, ran.stderr
+    with antmorph.open(path) as db:
+        merge = int(db.merges("cli")["merge_id"].iloc[0])
+    branched = cli("branch", "--from-merge", str(merge), "--executor", "serial", "--db", path)
+    assert branched.exit_code == 0, branched.stderr
+    scored = cli(
+        "evaluate",
+        "cli",
+        "--protocol",
+        "tiny",
+        "--morphologies",
+        ",".join(EVALUATION["morphologies"]),
+        "--episodes",
+        "2",
+        "--episode-steps",
+        "20",
+        "--executor",
+        "serial",
+        "--quiet",
+        "--db",
+        path,
+    )
+    assert scored.exit_code == 0, scored.stderr
+
+
+@pytest.fixture(scope="module")
+def by_command(tmp_path_factory) -> Path:
+    from conftest import invoke
+
+    path = tmp_path_factory.mktemp("cli") / "runs.db"
+    _trained_by_the_command(invoke, path)
+    return path
+
+
+def test_train_branch_and_evaluate_from_python_store_what_the_commands_store(by_command, tmp_path):
+    with antmorph.open(tmp_path / "py.db", write=True, create=True) as db:
+        reports = []
+        run = db.train(
+            "demo", seed=3, name="py", executor="serial", on_generation=reports.append, **SETTINGS
+        )
+        assert (run.name, run.state, run.preset, run.seed) == ("py", "FINISHED", "demo", 3)
+        assert [r.generation for r in reports] == [0, 1, 2]
+        assert [r.merged_to for r in reports] == [8, None, None]
+        merge = int(db.merges("py")["merge_id"].iloc[0])
+        child = db.branch(merge, executor="serial")
+        assert child.parent.name == "py" and child.config.merge_at == ()
+        scores = db.evaluate("py", "tiny", executor="serial", **EVALUATION)
+        assert scores["complete"] and scores["added"] == 4 and scores["protocol"] == "tiny"
+        with antmorph.open(by_command) as theirs:
+            assert _content(db, "py") == _content(theirs, "cli")
+            assert _content(db, child.name) == _content(theirs, "cli-8rules")
+            ours, their = db.table1("tiny"), theirs.table1("tiny")
+            assert ours.drop(columns="runs").equals(their.drop(columns="runs"))
+        again = db.evaluate("py", "tiny", executor="serial", **EVALUATION)
+        assert again["added"] == 0 and again["novel"] == scores["novel"]
+
+
+def test_a_keyboard_interrupt_in_train_leaves_a_run_that_resume_finishes_exactly(
+    by_command, tmp_path
+):
+    def stop_after_generation_1(report) -> None:
+        if report.generation == 1:
+            raise KeyboardInterrupt
+
+    with antmorph.open(tmp_path / "py.db", write=True, create=True) as db:
+        with pytest.raises(RunInterruptedError) as stopped:
+            db.train(
+                "demo",
+                seed=3,
+                name="py",
+                executor="serial",
+                on_generation=stop_after_generation_1,
+                **SETTINGS,
+            )
+        assert stopped.value.generation == 2 and db.run("py").state == "INTERRUPTED"
+        resumed = db.resume("py", executor="pool", workers=2)  # another executor: same result
+        assert resumed.state == "FINISHED"
+        assert [p.kind for p in resumed.provenance] == ["start", "resume"]
+        with antmorph.open(by_command) as theirs:
+            assert _content(db, "py", evaluations=False) == _content(
+                theirs, "cli", evaluations=False
+            )
+        with pytest.raises(RunFinishedError, match="FINISHED; nothing to resume"):
+            db.resume("py", executor="serial")
+
+
+def test_every_write_of_a_read_only_client_is_refused_and_changes_no_byte(by_command):
+    before = digest(by_command)
+    with antmorph.open(by_command) as db:
+        merge = int(db.merges("cli")["merge_id"].iloc[0])
+        writes = [
+            lambda: db.train("demo", executor="serial", **SETTINGS),
+            lambda: db.resume("cli", executor="serial"),
+            lambda: db.branch(merge, executor="serial"),
+            lambda: db.evaluate("cli", "tiny", executor="serial"),
+            lambda: db.rename("cli", "other"),
+            lambda: db.tag("cli", "x"),
+            lambda: db.note("cli", "x"),
+            lambda: db.rm("cli", branches=True),
+        ]
+        for write in writes:
+            with pytest.raises(
+                ValueError, match=r"open it with antmorph.open\(\.\.\., write=True\)"
+            ):
+                write()
+    assert digest(by_command) == before
+    with pytest.raises(ValueError, match="write=True"):
+        antmorph.open(by_command.parent / "new.db", create=True)
+    assert not (by_command.parent / "new.db").exists()
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"popsize": 3}, "popsize must be even"),
+        ({"popsize": "eight"}, "popsize takes an integer"),
+        ({"popsize": 4.0}, "popsize takes an integer"),
+        ({"hidden": 64}, "hidden takes integers"),
+        ({"merge_at": (2, 1)}, "merge generations must increase"),
+        ({"n_rule": 16}, "did you mean n_rules"),
+        ({"protocol": "walk"}, "unknown setting 'protocol'"),
+    ],
+)
+def test_bad_settings_from_python_are_one_clear_error_and_store_nothing(
+    by_command, tmp_path, settings, message
+):
+    import shutil
+
+    path = tmp_path / "runs.db"
+    shutil.copyfile(by_command, path)
+    before = digest(path)
+    with antmorph.open(path, write=True) as db, pytest.raises(ValueError, match=message):
+        db.train("demo", executor="serial", **(SETTINGS | settings))
+    assert digest(path) == before
+
+
+def test_bad_arguments_from_python_are_refused_before_anything_is_stored(by_command, tmp_path):
+    import shutil
+
+    path = tmp_path / "runs.db"
+    shutil.copyfile(by_command, path)
+    before = digest(path)
+    with antmorph.open(path, write=True) as db:
+        merge = int(db.merges("cli")["merge_id"].iloc[0])
+        refusals = [
+            (lambda: db.train("no-such-preset"), ValueError, "unknown preset"),
+            (lambda: db.train("demo", seed=-1), ValueError, "seed must be 0"),
+            (lambda: db.train("demo", seed=1.5), TypeError, "seed must be an integer"),
+            (lambda: db.train("demo", executor="threads"), ValueError, "unknown executor"),
+            (lambda: db.train("demo", workers=10_000, **SETTINGS), ValueError, "workers=10000"),
+            (lambda: db.branch(merge, n_rules=4), ValueError, "cannot --set n_rules"),
+            (lambda: db.branch(merge, generations=0), ValueError, "positive integer"),
+            (lambda: db.evaluate("cli", "tiny", episodes=0), ValueError, "positive integer"),
+            (lambda: db.evaluate("cli", morphologies=["FL-9"]), ValueError, "ankle length"),
+        ]
+        for refused, kind, message in refusals:
+            with pytest.raises(kind, match=message):
+                refused()
+    assert digest(path) == before
+
+
+def test_managing_runs_from_python_as_the_commands_do(by_command, tmp_path):
+    import shutil
+
+    path = tmp_path / "runs.db"
+    shutil.copyfile(by_command, path)
+    with antmorph.open(path, write=True) as db:
+        assert db.rename("cli", "walker").name == "walker"
+        assert db.tag("walker", "paper", "seed3").tags == ("paper", "seed3")
+        assert db.tag("walker", "seed3", remove=True).tags == ("paper",)
+        assert db.note(1, "the first try").note == "the first try"
+        assert db.note(1, None).note is None
+        with pytest.raises(ValueError, match="branches=True deletes them too"):
+            db.rm("walker")
+        assert db.runs()["name"].tolist() == ["walker", "cli-8rules"]
+        gone = db.rm("walker", branches=True)
+        assert [run.name for run in gone] == ["walker", "cli-8rules"] and db.runs().empty
+
+
+@pytest.mark.postgres
+def test_train_and_evaluate_from_python_on_postgresql(postgres_url, by_command):  # noqa: F811
+    with antmorph.open(postgres_url, write=True, create=True) as db:
+        db.train("demo", seed=3, name="py", executor="serial", **SETTINGS)
+        db.evaluate("py", "tiny", executor="serial", **EVALUATION)
+        with antmorph.open(by_command) as theirs:
+            assert _content(db, "py") == _content(theirs, "cli")
