@@ -230,6 +230,40 @@ def test_managing_runs_from_python_as_the_commands_do(by_command, tmp_path):
         assert [run.name for run in gone] == ["walker", "cli-8rules"] and db.runs().empty
 
 
+def test_compare_figures_and_verify_from_python_are_the_commands(by_command, tmp_path, cli):
+    import json
+    import shutil
+
+    path = tmp_path / "runs.db"
+    shutil.copyfile(by_command, path)
+    with antmorph.open(path, write=True) as db:
+        db.evaluate("cli-8rules", "tiny", executor="serial", **EVALUATION)
+        frame = db.compare("cli", "cli-8rules", protocol="tiny")
+        printed = cli("compare", "cli", "cli-8rules", "--protocol", "tiny", "--json", "--db", path)
+        assert printed.exit_code == 0, printed.stderr
+        theirs = json.loads(printed.stdout)["comparisons"]
+        assert frame["metric"].tolist() == ["original", "novel", "worst_novel"]
+        assert frame["metric"].tolist() == [c["metric"] for c in theirs]
+        assert frame["difference"].tolist() == [c["difference"] for c in theirs]
+        assert frame["sentence"].tolist() == [c["sentence"] for c in theirs]
+        assert not frame["enough_runs"].any()  # 1 run a side: no test, and it says so
+
+        written = db.figures(tmp_path / "py-figures", "tiny", strip_steps=20)
+        assert all(p.stat().st_size > 0 for p in written)
+        plots = tmp_path / "cli-figures"
+        report = ("report", "--protocol", "tiny", "--plots", plots, "--strip-steps", "20")
+        assert cli(*report, "--db", path).exit_code == 0
+        assert sorted(p.name for p in written) == sorted(p.name for p in plots.iterdir())
+
+        checked = db.verify("cli", generations=2, episodes=2, executor="serial")
+        assert not checked.differs and checked.replayed == 2 + 1 + 2  # generations, merge, episodes
+        assert checked.to_json()["verdict"] == "ok"
+    with antmorph.open(path) as reader:  # verify reads only: a read-only client does it
+        assert not reader.verify("cli-8rules", generations=1, episodes=0, executor="serial").differs
+        with pytest.raises(ValueError, match="generations must be a count"):
+            reader.verify("cli", generations=-1)
+
+
 @pytest.mark.postgres
 def test_train_and_evaluate_from_python_on_postgresql(postgres_url, by_command):  # noqa: F811
     with antmorph.open(postgres_url, write=True, create=True) as db:

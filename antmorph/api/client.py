@@ -2,7 +2,9 @@
 
 The same reads as the command line, through the same library functions, so a frame and the
 command's output cannot disagree: ``runs()`` is ``antmorph runs --json``, ``generations()`` the
-columns of ``antmorph export --format csv``, ``table1()`` the rows of ``antmorph report``. Each
+columns of ``antmorph export --format csv``, ``table1()`` the rows of ``antmorph report``,
+``compare()`` ``antmorph compare``'s statistics, ``figures()`` ``report --plots`` and
+``verify()`` ``antmorph verify``. Each
 call reads one snapshot of the store (a run writing meanwhile never shows half a generation).
 
 Read-only by default: a SQLite file is opened ``mode=ro`` (its bytes stay as they are, even if it
@@ -19,6 +21,7 @@ import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -39,6 +42,8 @@ from antmorph.text import run_ref
 
 if TYPE_CHECKING:
     import pandas as pd
+
+    from antmorph.verify import RunVerification
 
 GENERATION_COLUMNS = (
     "generation",
@@ -310,12 +315,7 @@ class Client:
         from antmorph.report.tables import rows_json
 
         with self.store.reading():
-            chosen = (
-                [s.run for s in self.store.list_runs()]
-                if runs is None
-                else [self.store.get_run(run_ref(r)) for r in runs]
-            )
-            report = build_report(self.store, chosen, protocol)
+            report = build_report(self.store, self._selected(runs), protocol)
         rows = []
         for row in rows_json(report.rows):
             flat = {
@@ -331,6 +331,52 @@ class Client:
             flat["left_out"] = len(row["left_out"])
             rows.append(flat)
         return pd.DataFrame(rows)
+
+    def compare(
+        self, *models: int | str, protocol: str = "paper", include_unfinished: bool = False
+    ) -> pd.DataFrame:
+        """``antmorph compare A B [C]...``: one row per pair of models and score (``original``,
+        ``novel``, ``worst_novel``) with the difference of means, its 95% bootstrap interval
+        (``ci_low``, ``ci_high``), the two-sided Mann–Whitney U test over per-run scores
+        (``u_statistic``, ``p_value``), Cliff's δ and the sentence the command prints. A model is
+        a Table 1 label, a model id (prefix), a preset or a run; with fewer than 3 runs a side
+        the test columns are empty (``enough_runs`` False)."""
+        import pandas as pd
+
+        from antmorph.evolution.evaluation import resolve_protocol
+        from antmorph.report.compare import build_comparison
+
+        refs = [str(model) for model in models]
+        with self.store.reading():
+            chosen = resolve_protocol(self.store, protocol)
+            found = build_comparison(
+                self.store, refs, chosen, include_unfinished=include_unfinished
+            )
+        return pd.DataFrame([c.to_json() for c in found.comparisons])
+
+    def figures(
+        self,
+        directory: str | os.PathLike[str],
+        protocol: str = "paper",
+        *,
+        runs: list[int | str] | None = None,
+        fmt: str = "png",
+        strip_steps: int | None = None,
+    ) -> list[Path]:
+        """``antmorph report --plots DIRECTORY``: training curves, score boxes, score vs
+        reduction, filmstrips and rule strips of the runs (default: every run), written into
+        ``directory`` (made if missing); returns the files written."""
+        from antmorph.evolution.evaluation import resolve_protocol
+        from antmorph.report.build import build_report, write_figures
+
+        if fmt not in ("png", "pdf", "svg"):
+            raise ValueError(f"fmt must be png, pdf or svg, got {fmt!r}")
+        target = Path(directory)
+        target.mkdir(parents=True, exist_ok=True)
+        with self.store.reading():
+            chosen = resolve_protocol(self.store, protocol)
+            built = build_report(self.store, self._selected(runs), chosen)
+            return write_figures(built, target, fmt, strip_steps, warn=_warn)
 
     def diff(self, a: int | str, b: int | str):
         """What differs between two runs or presets, the settings that decide results first:
@@ -353,6 +399,34 @@ class Client:
             stored = stored_policy(self.store, info.id, generation, steps)
             model = IdentityResolver(self.store)(info).key
         return TrainedPolicy.of(stored, run_id=info.id, model_id=model, preset=info.preset)
+
+    def verify(
+        self,
+        run: int | str,
+        *,
+        generations: int = 3,
+        episodes: int = 5,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        progress: Callable[[int, int, str], None] | None = None,
+    ) -> RunVerification:
+        """``antmorph verify RUN``: replay ``generations`` training generations (spread over
+        the run, each from the kept checkpoint before it), every merge and ``episodes`` stored
+        evaluation episodes on this install, and compare bit for bit. The result's ``differs``
+        says whether anything did, ``checks`` what, ``to_json()`` what ``--json`` prints (with
+        the versions of each session beside this install's). Reads only."""
+        from antmorph.verify import plan_run, replay
+
+        if isinstance(generations, bool) or not isinstance(generations, int) or generations < 0:
+            raise ValueError(f"generations must be a count (0 or more), got {generations!r}")
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 0:
+            raise ValueError(f"episodes must be a count (0 or more), got {episodes!r}")
+        with self.store.reading():
+            info = self.store.get_run(run_ref(run))
+            plan = plan_run(self.store, info.id, generations=generations, episodes=episodes)
+        with self._executor(executor, workers, ray_address) as (chosen, _):
+            return replay(plan, chosen, progress=progress)
 
     # -- training, scoring and managing runs (write=True) --------------------------------------
     # What `antmorph run`, `resume`, `branch`, `evaluate`, `rename`, `tag`, `note` and `rm` do,
@@ -543,6 +617,12 @@ class Client:
             listed = ", ".join(f"{b.id} {b.name!r}" for b in unnamed)
             raise ValueError(f"these runs have branches: {listed}; branches=True deletes them too")
         return store.delete_runs(sorted(ids), confirmed=ids | {b.id for b in unnamed})
+
+    def _selected(self, runs: list[int | str] | None) -> list[RunInfo]:
+        """The runs named (ids or names), or every run; inside a reading."""
+        if runs is None:
+            return [summary.run for summary in self.store.list_runs()]
+        return [self.store.get_run(run_ref(r)) for r in runs]
 
     def _writing(self, verb: str) -> RunStore:
         if not self.writable:
