@@ -230,7 +230,9 @@ def test_managing_runs_from_python_as_the_commands_do(by_command, tmp_path):
         assert [run.name for run in gone] == ["walker", "cli-8rules"] and db.runs().empty
 
 
-def test_compare_figures_and_verify_from_python_are_the_commands(by_command, tmp_path, cli):
+def test_compare_figures_verify_check_and_backup_from_python_are_the_commands(
+    by_command, tmp_path, cli
+):
     import json
     import shutil
 
@@ -258,7 +260,14 @@ def test_compare_figures_and_verify_from_python_are_the_commands(by_command, tmp
         checked = db.verify("cli", generations=2, episodes=2, executor="serial")
         assert not checked.differs and checked.replayed == 2 + 1 + 2  # generations, merge, episodes
         assert checked.to_json()["verdict"] == "ok"
-    with antmorph.open(path) as reader:  # verify reads only: a read-only client does it
+    with antmorph.open(path) as reader:  # these read only: a read-only client does them
+        assert reader.check() == []
+        size = reader.backup(tmp_path / "copy.db")
+        assert size == (tmp_path / "copy.db").stat().st_size
+        with antmorph.open(tmp_path / "copy.db") as copy:
+            assert _content(copy, "cli") == _content(reader, "cli")
+        with pytest.raises(Exception, match="never overwrites"):
+            reader.backup(tmp_path / "copy.db")
         assert not reader.verify("cli-8rules", generations=1, episodes=0, executor="serial").differs
         with pytest.raises(ValueError, match="generations must be a count"):
             reader.verify("cli", generations=-1)

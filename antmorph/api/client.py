@@ -428,6 +428,22 @@ class Client:
         with self._executor(executor, workers, ray_address) as (chosen, _):
             return replay(plan, chosen, progress=progress)
 
+    # -- the database ---------------------------------------------------------------------
+
+    def check(self) -> list[str]:
+        """``antmorph db check``: every problem in the database, one line each (a blob that
+        fails its checksum, JSON or a config that does not parse, a blob whose shape does not
+        fit its run, SQLite's own structure); empty when it is sound. Reads only."""
+        from antmorph.evolution.checkpoints import initial_network
+
+        return self.store.check(network_of=initial_network)
+
+    def backup(self, destination: str | os.PathLike[str]) -> int:
+        """``antmorph db backup DEST``: one consistent, checked single-file copy of a SQLite
+        database while runs write into it (never over an existing file); returns its size in
+        bytes. Reads only."""
+        return self.store.backup(destination)
+
     # -- training, scoring and managing runs (write=True) --------------------------------------
     # What `antmorph run`, `resume`, `branch`, `evaluate`, `rename`, `tag`, `note` and `rm` do,
     # through the same library calls, so that a run trained here and one trained by the command
