@@ -137,6 +137,55 @@ def test_a_keyboard_interrupt_in_train_leaves_a_run_that_resume_finishes_exactly
             db.resume("py", executor="serial")
 
 
+TRAIN_IN_A_SCRIPT = """
+import sys
+
+import antmorph
+from antmorph.evolution.loop import RunInterruptedError
+
+with antmorph.open(sys.argv[1], write=True, create=True) as db:
+    try:
+        db.train("demo", seed=3, name="py", generations=8, popsize=4, episode_steps=400,
+                 n_rules=16, merge_at=(), workers=2)
+    except RunInterruptedError as stopped:
+        print("interrupted", stopped.run_id, stopped.generation, db.run("py").state)
+"""
+
+
+@pytest.mark.e2e
+def test_ctrl_c_in_a_python_script_training_on_workers_stores_an_interrupted_run(tmp_path):
+    """A real SIGINT, as a terminal sends it, to a script whose ``train`` runs on two worker
+    processes: the script gets RunInterruptedError with the run stored INTERRUPTED, its workers
+    go, and ``resume`` finishes the run."""
+    import signal
+    import subprocess
+    import sys
+
+    from processes import committed, default_sigint, descendants, finish, gone_within, wait_until
+
+    db = tmp_path / "runs.db"
+    script = subprocess.Popen(
+        [sys.executable, "-c", TRAIN_IN_A_SCRIPT, str(db)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
+    wait_until(lambda: committed(db) >= 2, script, "two committed generations")
+    family = descendants(script.pid)
+    script.send_signal(signal.SIGINT)
+    done = finish(script)
+    assert done.returncode == 0, done.stderr
+    word, run_id, generations, state = done.stdout.split()
+    assert (word, run_id, state) == ("interrupted", "1", "INTERRUPTED")
+    assert int(generations) == committed(db) >= 2
+    assert "Traceback" not in done.stderr, done.stderr
+    assert gone_within(family) is not None, "a worker outlived the interrupted train"
+    with antmorph.open(db, write=True) as resumed:
+        assert resumed.resume("py", executor="serial").state == "FINISHED"
+        assert resumed.generations("py")["generation"].tolist() == list(range(8))
+
+
 def test_every_write_of_a_read_only_client_is_refused_and_changes_no_byte(by_command):
     before = digest(by_command)
     with antmorph.open(by_command) as db:
