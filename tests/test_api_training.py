@@ -274,7 +274,7 @@ def test_managing_runs_from_python_as_the_commands_do(by_command, tmp_path):
         assert db.note(1, None).note is None
         with pytest.raises(ValueError, match="branches=True deletes them too"):
             db.rm("walker")
-        assert db.runs()["name"].tolist() == ["walker", "cli-8rules"]
+        assert db.runs()["name"].tolist() == ["walker", "cli-8rules"] and db.studies().empty
         gone = db.rm("walker", branches=True)
         assert [run.name for run in gone] == ["walker", "cli-8rules"] and db.runs().empty
 

@@ -16,7 +16,8 @@ LAYERS = [
     # `python -m antmorph`; the package's own names (`antmorph.open`, ...), loaded on first use
     ["antmorph.__main__", "antmorph"],
     ["antmorph.cli"],  # the command line: it may import everything below
-    ["antmorph.study", "antmorph.api"],  # the whole experiment as a stored plan; the library face
+    ["antmorph.api"],  # the library face: what the commands do, from Python
+    ["antmorph.study"],  # the whole experiment as a stored plan
     ["antmorph.report"],  # Table 1, statistics, figures
     ["antmorph.render", "antmorph.verify"],  # videos and filmstrips; replaying a stored run
     ["antmorph.evolution"],  # the core pipeline: config, ES, episodes, the training loop

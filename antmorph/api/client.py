@@ -10,8 +10,9 @@ call reads one snapshot of the store (a run writing meanwhile never shows half a
 Read-only by default: a SQLite file is opened ``mode=ro`` (its bytes stay as they are, even if it
 is not in WAL mode) and every write is refused. ``write=True`` opens it for what the computing
 and managing commands do (``train``, ``resume``, ``branch``, ``evaluate``, ``rename``, ``tag``,
-``note``, ``rm``) and for :func:`antmorph.evaluate_policy`, which stores the scores of a policy
-trained elsewhere; ``create=True`` makes a new database where there is none.
+``note``, ``rm``, ``create_study``, ``run_study``) and for :func:`antmorph.evaluate_policy`,
+which stores the scores of a policy trained elsewhere; ``create=True`` makes a new database
+where there is none.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from antmorph.evolution.loop import Listener
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.evolution.trained import TrainedPolicy
 from antmorph.exec import Executor
-from antmorph.exec.factory import make_executor
+from antmorph.exec.factory import check_workers, make_executor
 from antmorph.report.export import export_run, run_summary_json
 from antmorph.report.identity import IdentityResolver
 from antmorph.store import Lineage, ProvenanceRecord, RunInfo, RunStore, StoreError
@@ -427,6 +428,170 @@ class Client:
             plan = plan_run(self.store, info.id, generations=generations, episodes=episodes)
         with self._executor(executor, workers, ray_address) as (chosen, _):
             return replay(plan, chosen, progress=progress)
+
+    # -- studies --------------------------------------------------------------------------
+
+    def studies(self) -> pd.DataFrame:
+        """``antmorph study list``: one row per study (scale, seeds, models, protocol, tasks and
+        how many are in each state), indexed by name."""
+        import pandas as pd
+
+        from antmorph.store.studies import StudyStore
+
+        with self.store.reading():
+            studies = StudyStore(self.store)
+            infos = [studies.get(name) for name in studies.names()]
+        rows = []
+        for info in infos:
+            settings = info.settings
+            rows.append(
+                {
+                    "study": info.name,
+                    "scale": settings["scale"],
+                    "seeds": tuple(settings["seeds"]),
+                    "models": tuple(settings["models"]),
+                    "protocol": settings["protocol"],
+                    "tasks": len(info.tasks),
+                    **{state.lower(): n for state, n in info.counts().items()},
+                }
+            )
+        columns = ["study", "scale", "seeds", "models", "protocol", "tasks"]
+        frame = pd.DataFrame(rows, columns=None if rows else columns)
+        return frame.set_index("study", drop=False).rename_axis(None)
+
+    def study(self, name: str) -> pd.DataFrame:
+        """``antmorph study show NAME --json``'s tasks: one row per task (kind, state, the run it
+        trains or scores, its progress, holder, attempts, dependencies, planned env steps,
+        error), indexed by task key, in the plan's order."""
+        import pandas as pd
+
+        from antmorph.store.studies import StudyStore
+        from antmorph.study.specs import task_json
+
+        with self.store.reading():
+            info = StudyStore(self.store).get(name)
+            runs = {summary.run.name: summary for summary in self.store.list_runs()}
+        rows = [task_json(task, runs) for task in info.tasks]
+        for row in rows:  # the state as the text `study show --json` prints, not the enum
+            row["state"] = getattr(row["state"], "value", row["state"])
+        frame = pd.DataFrame(rows)
+        return frame.set_index("key", drop=False).rename_axis(None)
+
+    def create_study(
+        self,
+        name: str,
+        scale: str = "paper",
+        *,
+        seeds: int | list[int] | None = None,
+        models: list[str] | None = None,
+        protocol: str | None = None,
+        morphologies: list[str] | None = None,
+        episodes: int | None = None,
+        episode_steps: int | None = None,
+        settings: dict[str, Any] | None = None,
+        merge_at: tuple[int, ...] | None = None,
+        branches: int | None = None,
+        report_dir: str | os.PathLike[str] | None = None,
+        figures: bool = True,
+    ) -> pd.DataFrame:
+        """``antmorph study create NAME --scale SCALE``: store every run, branch, evaluation
+        and the report of a study, with their dependencies; returns its tasks (:meth:`study`).
+        Nothing runs yet (:meth:`run_study` does; ``antmorph study plan`` estimates the cost).
+
+        ``seeds``: a count (5: seeds 0-4) or a list; ``models``: presets; ``settings``: typed
+        settings of every run over the scale's (as :meth:`train`'s); ``protocol``,
+        ``morphologies``, ``episodes``, ``episode_steps``, ``merge_at``, ``branches``,
+        ``report_dir`` (default ``./NAME-report``) and ``figures`` as the command's options.
+        The same study again changes nothing; another plan under an existing name is refused.
+        """
+        from antmorph.env.morphology import bodies
+        from antmorph.study import build_plan, get_scale
+        from antmorph.study.plan import check_report_dir, store_plan, study_protocol
+
+        store = self._writing("create_study")
+        chosen_scale = get_scale(scale)
+        if seeds is None:
+            seed_list = list(range(chosen_scale.seeds))
+        elif isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+            seed_list = list(range(_count(seeds, "seeds")))
+        else:
+            seed_list = [_seed(seed) for seed in seeds]
+        overrides = _typed(dict(settings or {}))
+        if "merge_at" in overrides:
+            raise ValueError(
+                "settings: give merge_at= instead (it applies to the models that merge)"
+            )
+        chosen = study_protocol(
+            store,
+            chosen_scale,
+            protocol,
+            bodies=None if morphologies is None else bodies(_listed(morphologies)),
+            episodes=None if episodes is None else _count(episodes, "episodes"),
+            steps=None if episode_steps is None else _count(episode_steps, "episode_steps"),
+        )
+        out = Path(f"{name}-report" if report_dir is None else report_dir).resolve()
+        plan = build_plan(
+            name,
+            chosen_scale,
+            seeds=seed_list,
+            models=list(chosen_scale.models if models is None else _listed(models)),
+            protocol=chosen,
+            overrides=overrides,
+            merge_at=None if merge_at is None else _typed({"merge_at": merge_at})["merge_at"],
+            branches=branches,
+            report_dir=str(out),
+            figures=figures,
+        )
+        check_report_dir(out, "report_dir" if report_dir is not None else "the report directory")
+        store_plan(store, plan, chosen)
+        return self.study(name)
+
+    def run_study(
+        self,
+        name: str,
+        *,
+        executor: str = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        concurrent: int = 1,
+        retry_failed: bool = False,
+    ) -> pd.DataFrame:
+        """``antmorph study run NAME``: execute the study's ready tasks, ``concurrent`` at a
+        time, until it is done (its report written); returns its tasks (:meth:`study`). Other
+        processes may share the work; none takes a task another live process holds.
+
+        KeyboardInterrupt stops every task after its current generation or chunk of episodes
+        and is raised again: the same call continues, with results identical to a study that
+        never stopped. A task that failed is a RuntimeError naming it (``retry_failed=True``
+        runs failed tasks again)."""
+        from antmorph.store.studies import StudyStore
+        from antmorph.study.runner import Events, SlotExecutors, StudyRunner
+
+        store = self._writing("run_study")
+        if isinstance(concurrent, bool) or not isinstance(concurrent, int) or concurrent < 1:
+            raise ValueError(f"concurrent must be a positive integer, got {concurrent!r}")
+        with StudyStore(store) as studies:
+            total = len(studies.get(name).tasks)
+            if retry_failed:
+                studies.retry_failed(name)
+        if executor == "pool":  # refused before any task is claimed
+            check_workers(workers, warn=_warn, option="workers=")
+        with SlotExecutors(executor, workers, ray_address, _warn, option="workers=") as pick:
+            runner = StudyRunner(store.url, name, pick, concurrent=concurrent, events=Events())
+            outcome = runner.run()
+        tasks = self.study(name)
+        done = int((tasks["state"] == "DONE").sum())
+        if outcome.interrupted:
+            raise KeyboardInterrupt(
+                f"study {name}: {done}/{total} tasks done; run_study({name!r}) continues"
+            )
+        if outcome.failed or (tasks["state"] == "FAILED").any():
+            first = outcome.failed[0] if outcome.failed else "see .study(name)"
+            raise RuntimeError(
+                f"study {name}: a task failed ({first}); fix, then run_study({name!r}, "
+                "retry_failed=True)"
+            )
+        return tasks
 
     # -- the database ---------------------------------------------------------------------
 

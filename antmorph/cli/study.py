@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import threading
 import time
 from pathlib import Path
@@ -23,7 +22,6 @@ from antmorph.cli.options import (
     check_workers,
     count,
     db_option,
-    make_executor,
     open_store,
     parse_bodies,
     protocol_option,
@@ -154,8 +152,8 @@ def create(
     Creating the same study again changes nothing; another plan under an existing name is
     refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
     """
-    from antmorph.store.studies import StudyStore
     from antmorph.study import build_plan, get_scale
+    from antmorph.study.plan import check_report_dir, store_plan
 
     if report_dir is not None and not report_dir.strip():
         raise ValueError("--report-dir is empty: give a directory, e.g. ./quick-report")
@@ -178,17 +176,11 @@ def create(
         report_dir=out,
         figures=figures,
     )
-    _check_report_dir(
+    check_report_dir(
         Path(out), "--report-dir" if report_dir is not None else "the report directory"
     )
-    with open_store(db, create=True) as store, StudyStore(store.url) as studies:
-        if name in studies.names() and studies.get(name).plan_hash == plan.hash:
-            created = False
-        else:
-            if name in studies.names():
-                studies.create(plan)  # raises: another plan under this name
-            store.define_protocol(chosen.name, chosen.definition)
-            _, created = studies.create(plan)
+    with open_store(db, create=True) as store:
+        created = store_plan(store, plan, chosen)
     runs = sum(t.kind == "run" for t in plan.tasks)
     branched = sum(t.kind == "branch" for t in plan.tasks)
     verb = "created" if created else "exists, unchanged:"
@@ -383,11 +375,12 @@ def _seconds(seconds: float) -> str:
 def show(name, db, as_json):
     """Every task of study NAME: state, run progress, holder, what it waits for."""
     from antmorph.store.studies import StudyStore
+    from antmorph.study.specs import task_json
 
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
         runs = {s.run.name: s for s in store.list_runs()}
-    tasks = [_task_json(task, runs) for task in info.tasks]
+    tasks = [task_json(task, runs) for task in info.tasks]
     if as_json:
         click.echo(
             json.dumps(
@@ -465,7 +458,7 @@ def run_command(
     another live process holds. Ctrl-C stops after the current generations.
     """
     from antmorph.store.studies import StudyStore
-    from antmorph.study.runner import StudyRunner
+    from antmorph.study.runner import SlotExecutors, StudyRunner
 
     if executor_kind == "pool":
         check_workers(workers, warn=lambda message: None)
@@ -490,7 +483,7 @@ def run_command(
             _plan_note(studies, info, reporter.note)
             events, tick = _events(reporter, info)
             with (
-                _Executors(executor_kind, workers, ray_address, concurrent, reporter.warn) as pick,
+                SlotExecutors(executor_kind, workers, ray_address, reporter.warn) as pick,
                 _ticking(events, tick),
             ):
                 runner = StudyRunner(url, name, pick, concurrent=concurrent, events=events)
@@ -592,19 +585,6 @@ def _int_list(text: str, option: str, low: int = 0) -> list[int]:
     return values
 
 
-def _check_report_dir(directory: Path, what: str) -> None:
-    """The report directory must be creatable and writable now, not when the report task
-    fails at the end of a study: its nearest existing ancestor is a writable directory."""
-    existing = directory
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a directory")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        verb = "written" if existing == directory else "created"
-        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
-
-
 def _models(text: str | None, default) -> list[str]:
     from antmorph.evolution.presets import get_preset
 
@@ -653,43 +633,10 @@ def _maybe_store(db):
 
 
 def _protocol(store, scale, name, morphologies, episodes, steps):
-    from antmorph.evolution.evaluation import resolve_protocol
-    from antmorph.study import SCALES
+    from antmorph.study.plan import study_protocol
 
-    own = {s.protocol.name: s.protocol for s in SCALES.values()}
-    options = (morphologies, episodes, steps)
-    if all(o is None for o in options) and (name is None or name in own):
-        return own[name] if name else scale.protocol
     bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
-    return resolve_protocol(store, name, bodies=bodies, episodes=episodes, max_steps=steps)
-
-
-def _task_json(task, runs) -> dict:
-    from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, RunTaskSpec, task_spec
-
-    spec = task_spec(task)
-    trains = isinstance(spec, RunTaskSpec | BranchTaskSpec)
-    run_name = spec.name if trains else spec.run if isinstance(spec, EvaluateTaskSpec) else None
-    summary = runs.get(run_name)
-    progress = "-"
-    if trains and summary is not None:
-        done = (summary.last_generation + 1) if summary.last_generation is not None else 0
-        progress = f"{done}/{spec.generations} generations"
-    elif trains:
-        progress = f"0/{spec.generations} generations"
-    return {
-        "key": task.key,
-        "kind": task.kind,
-        "state": task.state,
-        "stale": task.stale,
-        "run": run_name if summary is not None else None,
-        "progress": progress,
-        "holder": task.holder,
-        "attempts": task.attempts,
-        "depends": list(task.depends),
-        "cost_steps": task.cost_steps,
-        "error": task.error,
-    }
+    return study_protocol(store, scale, name, bodies=bodies, episodes=episodes, steps=steps)
 
 
 def _hours(hours: float) -> str:
@@ -808,30 +755,3 @@ def _ticking(events, tick):
     finally:
         stop.set()
         thread.join()
-
-
-class _Executors:
-    """One executor per slot on the pool and serial executors; one shared by all on Ray."""
-
-    def __init__(self, kind, workers, address, slots, warn) -> None:
-        self.kind, self.workers, self.address, self.warn = kind, workers, address, warn
-        self.made: dict[int, object] = {}
-        import threading
-
-        self._lock = threading.Lock()
-
-    def __enter__(self):
-        return self.pick
-
-    def pick(self, slot: int):
-        key = 0 if self.kind == "ray" else slot
-        with self._lock:
-            if key not in self.made:
-                self.made[key] = make_executor(
-                    self.kind, self.workers, self.address, warn=self.warn
-                )
-            return self.made[key]
-
-    def __exit__(self, *exc) -> None:
-        for executor in self.made.values():
-            executor.close()

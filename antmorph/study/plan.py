@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from antmorph.evolution.config import RunConfig, configure
@@ -228,3 +230,52 @@ def _evaluate_task(target: PlannedTask, protocol: EvaluationProtocol) -> Planned
 
 def _steps(config: RunConfig, generations: int) -> int:
     return generations * config.es.popsize * config.episode_steps
+
+
+def study_protocol(
+    store,
+    scale: Scale,
+    name: str | None,
+    *,
+    bodies: Sequence | None = None,
+    episodes: int | None = None,
+    steps: int | None = None,
+) -> EvaluationProtocol:
+    """The protocol a study scores under: the scale's own without a name or options, a scale's
+    protocol by name, or what :func:`~antmorph.evolution.evaluation.resolve_protocol` makes of
+    a stored name or of options (``store``: where stored protocols are looked up)."""
+    from antmorph.evolution.evaluation import resolve_protocol
+    from antmorph.study.scales import SCALES
+
+    own = {s.protocol.name: s.protocol for s in SCALES.values()}
+    if bodies is None and episodes is None and steps is None and (name is None or name in own):
+        return own[name] if name else scale.protocol
+    return resolve_protocol(store, name, bodies=bodies, episodes=episodes, max_steps=steps)
+
+
+def check_report_dir(directory: Path, what: str) -> None:
+    """The report directory must be creatable and writable now, not when the report task
+    fails at the end of a study: its nearest existing ancestor is a writable directory."""
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        verb = "written" if existing == directory else "created"
+        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
+
+
+def store_plan(store, plan: Plan, protocol: EvaluationProtocol) -> bool:
+    """Store ``plan`` and its protocol in ``store`` (a RunStore); whether it was created. The same
+    plan again changes nothing; another plan under an existing name is refused (ValueError)."""
+    from antmorph.store.studies import StudyStore
+
+    with StudyStore(store) as studies:
+        if plan.name in studies.names() and studies.get(plan.name).plan_hash == plan.hash:
+            return False
+        if plan.name in studies.names():
+            studies.create(plan)  # raises: another plan under this name
+        store.define_protocol(protocol.name, protocol.definition)
+        _, created = studies.create(plan)
+    return created

@@ -17,6 +17,7 @@ Ctrl-C stops at once (the runs then resume from their last commit, as after a ki
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import threading
 import time
 import traceback
@@ -27,6 +28,7 @@ from pathlib import Path
 from antmorph.evolution import loop
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
+from antmorph.exec.factory import EXECUTORS, make_executor
 from antmorph.store import RunStatus, RunStore, UnknownRunError
 from antmorph.store.studies import StudyInfo, StudyStore, TaskInfo
 from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, RunTaskSpec, task_spec
@@ -344,3 +346,43 @@ def write_report(
         database = store.url.render_as_string(hide_password=False)
         report = build_report(store, runs, study.settings["protocol"], database=database)
         return write_files(report, directory, figures=figures, warn=warn)
+
+
+class SlotExecutors:
+    """The executors of a study's slots, made on first use: one per slot on the pool and serial
+    executors (each slot its own ``workers`` processes), one shared by every slot on Ray (its
+    actors queue every run's chunks). Closed together; a callable for :class:`StudyRunner`."""
+
+    def __init__(
+        self,
+        kind: str,
+        workers: int | None,
+        address: str | None,
+        warn: Callable[[str], None],
+        *,
+        option: str = "--workers",
+    ) -> None:
+        if kind not in EXECUTORS:  # here, not in a slot, where it would fail a task
+            raise ValueError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
+        if kind == "ray" and importlib.util.find_spec("ray") is None:
+            raise ValueError("the ray executor needs Ray: pip install 'antmorph[ray]'")
+        self.kind, self.workers, self.address, self.warn = kind, workers, address, warn
+        self.option = option
+        self.made: dict[int, object] = {}
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> SlotExecutors:
+        return self
+
+    def __call__(self, slot: int):
+        key = 0 if self.kind == "ray" else slot
+        with self._lock:
+            if key not in self.made:
+                self.made[key] = make_executor(
+                    self.kind, self.workers, self.address, warn=self.warn, option=self.option
+                )
+            return self.made[key]
+
+    def __exit__(self, *exc) -> None:
+        for executor in self.made.values():
+            executor.close()

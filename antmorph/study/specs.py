@@ -120,3 +120,33 @@ def parse_spec(kind: str, data: dict[str, Any]) -> TaskSpec:
 def task_spec(task) -> TaskSpec:
     """A stored or planned task's spec (``task``: with ``kind`` and ``spec``)."""
     return parse_spec(task.kind, task.spec)
+
+
+def task_json(task, runs: dict) -> dict:
+    """A stored task as `study show --json` lists it: its key, kind, state (and whether its
+    holder is stale), the run it trains or scores (once that run exists), the run's progress in
+    generations, its holder, attempts, dependencies, planned env steps and error. ``runs``: the
+    database's run summaries by name."""
+    spec = task_spec(task)
+    trains = isinstance(spec, RunTaskSpec | BranchTaskSpec)
+    run_name = spec.name if trains else spec.run if isinstance(spec, EvaluateTaskSpec) else None
+    summary = runs.get(run_name)
+    progress = "-"
+    if trains and summary is not None:
+        done = (summary.last_generation + 1) if summary.last_generation is not None else 0
+        progress = f"{done}/{spec.generations} generations"
+    elif trains:
+        progress = f"0/{spec.generations} generations"
+    return {
+        "key": task.key,
+        "kind": task.kind,
+        "state": task.state,
+        "stale": task.stale,
+        "run": run_name if summary is not None else None,
+        "progress": progress,
+        "holder": task.holder,
+        "attempts": task.attempts,
+        "depends": list(task.depends),
+        "cost_steps": task.cost_steps,
+        "error": task.error,
+    }
