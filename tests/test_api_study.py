@@ -109,3 +109,30 @@ def test_study_calls_refuse_bad_input_and_change_no_byte(by_command, tmp_path):
     with antmorph.open(path) as reader, pytest.raises(ValueError, match="write=True"):
         reader.run_study("tiny")
     assert digest(path) == before
+
+
+def test_study_run_without_ray_is_one_line_before_any_task_fails(by_command, tmp_path, cli):
+    """Before: `study run --executor ray` where Ray is not installed claimed a task and failed it
+    (the executor was made inside the task's slot); now one line, and the study is untouched."""
+    import importlib.util
+    import shutil
+
+    from conftest import assert_one_error_line
+
+    path = tmp_path / "runs.db"
+    shutil.copyfile(by_command, path)
+    with antmorph.open(path, write=True) as db:
+        db.create_study("other", "quick", seeds=1, models=["static"], settings=SETTINGS)
+    before = digest(path)
+    found = importlib.util.find_spec
+
+    def without_ray(name, *args):
+        return None if name == "ray" else found(name, *args)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(importlib.util, "find_spec", without_ray)
+        refused = cli("study", "run", "other", "--executor", "ray", "--db", path)
+        assert_one_error_line(refused, "the ray executor needs Ray: pip install 'antmorph[ray]'")
+        with antmorph.open(path, write=True) as db, pytest.raises(ValueError, match="needs Ray"):
+            db.run_study("other", executor="ray")
+    assert digest(path) == before
