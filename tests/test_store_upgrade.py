@@ -14,6 +14,7 @@ from conftest import assert_one_error_line, digest
 from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
 from antmorph.store import RunStatus, RunStore
+from antmorph.version import __version__ as antmorph_version
 
 SCHEMA4 = Path(__file__).parent / "data" / "schema4.sqlite"
 
@@ -62,7 +63,7 @@ def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(
     assert {table: after[table] for table in before if table != "antmorph_meta"} == {
         table: before[table] for table in before if table != "antmorph_meta"
     }
-    assert after["antmorph_meta"] == [(1, 6, "0.5.0")]
+    assert after["antmorph_meta"] == [(1, 6, antmorph_version)]
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
     assert schema_sql(path) == schema_sql(fresh)  # the upgraded schema is the current one
