@@ -7,6 +7,8 @@ The library face (docs/api.md)::
     db.runs()                                  # a pandas DataFrame, one row per run
     policy = db.policy("paper-abcd-s0")        # reset(seed), act(observation)
     antmorph.evaluate_policy(my_policy, protocol="quick", db="antmorph.db", name="mine")
+    lab = antmorph.open("antmorph.db", write=True)
+    lab.train("demo", seed=1, workers=2)       # `antmorph run`; RunInterruptedError on Ctrl-C
 
 ``import antmorph`` stays light: the names below load their modules on first use, and the
 Gymnasium environment ``antmorph/AntBullet-v0`` is registered without importing Gymnasium
@@ -21,6 +23,7 @@ __all__ = [
     "ENV_ID",
     "Client",
     "ExternalScore",
+    "RunInterruptedError",
     "TrainedPolicy",
     "__version__",
     "evaluate_policy",
@@ -35,6 +38,7 @@ _LAZY = {
     "Client": "antmorph.api",
     "evaluate_policy": "antmorph.api",
     "ExternalScore": "antmorph.api",
+    "RunInterruptedError": "antmorph.evolution.loop",
     "TrainedPolicy": "antmorph.evolution.trained",
     "load_policy": "antmorph.evolution.trained",
 }

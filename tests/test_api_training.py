@@ -11,7 +11,7 @@ from conftest import digest
 from stores import postgres_url  # noqa: F401  (the fixture)
 
 import antmorph
-from antmorph.evolution.loop import RunInterruptedError
+from antmorph import RunInterruptedError
 from antmorph.store import RunFinishedError
 
 SETTINGS = {
@@ -141,7 +141,7 @@ TRAIN_IN_A_SCRIPT = """
 import sys
 
 import antmorph
-from antmorph.evolution.loop import RunInterruptedError
+from antmorph import RunInterruptedError
 
 with antmorph.open(sys.argv[1], write=True, create=True) as db:
     try:
