@@ -132,7 +132,12 @@ def _cell(values: list[float] | dict, digits: int = 1) -> str:
     return f"{mean:,.{digits}f} ± {std:,.{digits}f}" + ("" if n == 5 else f" (n={n})")
 
 
-def summary(report: dict, keys: list[str], comparisons: dict, walked: dict, times: dict) -> str:
+def summary(
+    report: dict, keys: list[str], comparisons: dict, walked: dict, times: dict, cores: int
+) -> str:
+    """The tables of docs/medium.md. Core-hours are the cores the study held (``cores``: its
+    ``--workers`` × ``--concurrent-runs``) × wall time, an upper bound on what it used: the
+    workers idle while the master updates the ES or merges."""
     lines = [
         "| model | parameters | medium: orig. | medium: novel | medium: worst novel body "
         "| paper: orig. | paper: novel | distance on the standard body (m / 1,000 steps) |",
@@ -160,11 +165,11 @@ def summary(report: dict, keys: list[str], comparisons: dict, walked: dict, time
                 f"| {pair} | {c['metric']} | {c['difference']:+.1f} [{c['ci_low']:+.1f}, "
                 f"{c['ci_high']:+.1f}] | {p} | {c['cliffs_delta']:+.2f} |"
             )
-    lines += ["", "| task kind | wall time (h) |", "|---|---|"]
+    lines += ["", "| task kind | wall time (h) | core-hours held |", "|---|---|---|"]
     for kind, spent in sorted(times["kinds"].items()):
-        lines.append(f"| {kind} | {spent / 3600:.2f} |")
+        lines.append(f"| {kind} | {spent / 3600:.2f} | {spent * cores / 3600:.2f} |")
     total = sum(times["kinds"].values())
-    lines.append(f"| all | {total / 3600:.2f} |")
+    lines.append(f"| all | {total / 3600:.2f} | {total * cores / 3600:.2f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -174,7 +179,13 @@ def main() -> None:
     parser.add_argument("--log", type=Path, required=True, help="the study's text log")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--protocol", default="quick", help="the study's evaluation protocol")
-    parser.add_argument("--workers", default="2")
+    parser.add_argument("--workers", default="2", help="for verify")
+    parser.add_argument(
+        "--cores",
+        type=int,
+        default=2,
+        help="cores the study held (its --workers × --concurrent-runs)",
+    )
     args = parser.parse_args()
     db, out, protocol = args.db.resolve(), args.out.resolve(), args.protocol
     out.mkdir(parents=True, exist_ok=True)
@@ -215,7 +226,7 @@ def main() -> None:
     sample = ["verify", *seed0, "--episodes", "3", "--workers", args.workers, "--json", "-q"]
     verified = antmorph(db, *sample, check=False)
     (out / "verify.json").write_text(verified.stdout)
-    (out / "summary.md").write_text(summary(report, keys, comparisons, walked, times))
+    (out / "summary.md").write_text(summary(report, keys, comparisons, walked, times, args.cores))
 
     for pair, compared in comparisons.items():
         for c in compared["comparisons"]:
@@ -224,7 +235,8 @@ def main() -> None:
             print(f"RESULT {name}-{c['metric']} difference={c['difference']:.2f} p={p}")
     for key, per_run in walked.items():
         print(f"RESULT walk-{key} metres_per_episode={np.mean(per_run):.2f}")
-    print(f"RESULT wall_hours={sum(times['kinds'].values()) / 3600:.2f}")
+    wall_hours = sum(times["kinds"].values()) / 3600
+    print(f"RESULT wall_hours={wall_hours:.2f} core_hours_held={wall_hours * args.cores:.2f}")
     print(f"RESULT db_check_rc={checked.returncode} verify_rc={verified.returncode}")
     print(f"done in {(time.time() - started) / 60:.1f} min", flush=True)
 
