@@ -193,6 +193,23 @@ def test_click_usage_errors_are_one_line_too(stored):
     before = digest(stored)
     for args in (("run", "--bogus"), ("no-such-command",), ("run", "--popsize", "x")):
         assert_one_error_line(antmorph(*args, "--db", str(stored)), "--help")
+    # before any command, where click itself would print three lines and exit 2
+    for args in (("--bogus", "runs"), ("-x",), ("--versio",)):
+        assert_one_error_line(antmorph(*args), "(see `")
+    assert digest(stored) == before
+
+
+def test_a_command_option_before_the_command_says_where_it_goes(stored):
+    """`antmorph --db X runs` (as `git -C X status` would be) is refused with the line that
+    works, which then does; an option no command takes gets click's own message."""
+    before = digest(stored)
+    line = assert_one_error_line(antmorph("--db", str(stored), "runs", "--json"))
+    fixed = line.split("`")[1]
+    assert fixed == f"antmorph runs --db {stored} --json"
+    assert json.loads(antmorph(*fixed.split()[1:]).stdout)[0]["name"] == "mine"
+    study = assert_one_error_line(antmorph("--db", str(stored), "study", "list"))
+    assert study.endswith(f"`antmorph study list --db {stored}`")
+    assert_one_error_line(antmorph("--json"), "--json is an option of a command")
     assert digest(stored) == before
 
 

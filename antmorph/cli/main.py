@@ -8,6 +8,7 @@ import shlex
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 
 import click
 
@@ -49,6 +50,40 @@ class AntmorphGroup(click.Group):
             return super().make_context(info_name, args, parent=parent, **extra)
         except KeyboardInterrupt:
             _exit_interrupted(STARTING)
+        except click.exceptions.NoArgsIsHelpError:
+            raise  # bare `antmorph`: the help, as click shows it
+        except click.UsageError as error:  # before any command (`antmorph --db x runs`)
+            if os.environ.get(TRACEBACK_ENV):
+                raise
+            from antmorph.text import cut_long_words
+
+            message = self._misplaced(error) or _usage(error)
+            click.echo(f"error: {cut_long_words(message)}", err=True)
+            sys.exit(1)
+
+    def _misplaced(self, error: click.UsageError) -> str | None:
+        """For an option a command takes given before the command (``antmorph --db X runs``,
+        as ``git -C`` would be): the line that says so and the command line that works."""
+        option = getattr(error, "option_name", None)
+        ctx = click.Context(self)
+        taken = {
+            name for command in _commands(self, ctx) for p in command.params for name in p.opts
+        }
+        if option is None or option not in taken:
+            return None
+        args, group, at = self.argv, self, None
+        for i, arg in enumerate(args):
+            if at is None and arg in group.list_commands(ctx):
+                at = i
+            if at is not None:
+                command = group.get_command(ctx, arg) if isinstance(group, click.Group) else None
+                if command is None:
+                    break
+                group, end = command, i + 1
+        if at is None or isinstance(group, click.Group):  # no command named, or only its group
+            return f"{option} is an option of a command: it goes after the command's name"
+        fixed = shlex.join(["antmorph", *args[at:end], *args[:at], *args[end:]])
+        return f"{option} is an option of the command, not of antmorph: `{fixed}`"
 
     def invoke(self, ctx: click.Context):
         try:
@@ -128,6 +163,16 @@ def _stopped_work(error: Exception, again: str) -> str | None:
             f"command continues: `{again}`"
         )
     return None
+
+
+def _commands(group: click.Group, ctx: click.Context) -> Iterator[click.Command]:
+    """Every command under ``group``, those of its subgroups (``study create``) included."""
+    for name in group.list_commands(ctx):
+        command = group.get_command(ctx, name)
+        if isinstance(command, click.Group):
+            yield from _commands(command, ctx)
+        elif command is not None:
+            yield command
 
 
 def _is_the_command_line() -> bool:
