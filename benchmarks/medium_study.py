@@ -159,12 +159,11 @@ def summary(
         "|---|---|---|---|---|",
     ]
     for pair, compared in comparisons.items():
-        for c in compared["comparisons"]:
+        for c in compared["comparisons"]:  # fewer than 3 runs a side: no interval, no test
+            ci = "" if c["ci_low"] is None else f" [{c['ci_low']:+.1f}, {c['ci_high']:+.1f}]"
             p = "-" if c["p_value"] is None else f"{c['p_value']:.3g}"
-            lines.append(
-                f"| {pair} | {c['metric']} | {c['difference']:+.1f} [{c['ci_low']:+.1f}, "
-                f"{c['ci_high']:+.1f}] | {p} | {c['cliffs_delta']:+.2f} |"
-            )
+            delta = "-" if c["cliffs_delta"] is None else f"{c['cliffs_delta']:+.2f}"
+            lines.append(f"| {pair} | {c['metric']} | {c['difference']:+.1f}{ci} | {p} | {delta} |")
     lines += ["", "| task kind | wall time (h) | core-hours held |", "|---|---|---|"]
     for kind, spent in sorted(times["kinds"].items()):
         lines.append(f"| {kind} | {spent / 3600:.2f} | {spent * cores / 3600:.2f} |")
