@@ -50,7 +50,7 @@ def study() -> None:
     `study plan NAME` estimates the cost; `study run NAME` (any number of processes, on any
     machines sharing the database) executes what is ready until the study is done; kill it
     at any moment and run it again: it continues, with results identical to an uninterrupted
-    study. Scales: paper (the paper exactly), medium (about a day on 2 cores), quick (about an
+    study. Scales: paper (the paper exactly), medium (about 7 to 14 h on 2 cores), quick (about an
     hour on 2 cores); `antmorph study create --help` says what each can and cannot show.
     """
 
@@ -66,8 +66,8 @@ def study() -> None:
     type=click.Choice(["paper", "medium", "quick"]),
     help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
     "seeds, protocol paper (at most 1,800 core-hours here). medium: 320 generations of "
-    "64 × 500 steps, all 12 models × 5 seeds, protocol quick (about a day on 2 cores, "
-    "at most 14 h by `study plan`): the "
+    "64 × 500 steps, all 12 models × 5 seeds, protocol quick (`study plan`: at most "
+    "6.4 to 14 h on 2 cores, by the machine): the "
     "ant stands and starts to move; enough runs for the robustness tests, not the "
     "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
     "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "

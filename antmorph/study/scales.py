@@ -1,4 +1,4 @@
-"""The three sizes of a study: ``paper`` (the paper exactly), ``medium`` (about a day on 2 cores)
+"""The three sizes of a study: ``paper`` (the paper exactly), ``medium`` (7 to 14 h on 2 cores)
 and ``quick`` (about an hour on 2 cores).
 
 A scale fixes the ES budget (population, generations, episode length), the merge schedule of
@@ -88,7 +88,7 @@ MEDIUM_SCALE = Scale(
     "all 12 models × 5 seeds at a fifth of the generations, an eighth of the population and "
     "half-length episodes (merges at 120/160/200/240/280), evaluated with 10 episodes per body: "
     "enough for the ant to stand and start to move, and for the robustness comparisons to have "
-    "5 runs a side; not the paper's gaits or absolute scores; about a day on 2 cores",
+    "5 runs a side; not the paper's gaits or absolute scores; 7 to 14 h on 2 cores",
 )
 QUICK_SCALE = Scale(
     "quick",
