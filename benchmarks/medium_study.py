@@ -22,7 +22,8 @@ its own process, as a user would type it, and writes into ``--out``:
   ``GAP_S`` between two of its lines is a stop and counts for nothing);
 - ``verify.json``: `antmorph verify` of every seed-0 run and branch (3 generations each, every
   merge, 3 episodes);
-- ``summary.md``: the tables docs/medium.md is written from, with the paper's Table 1 beside.
+- ``summary.md``: the tables docs/medium.md is written from, with the quick study's Table 1
+  (``--quick``, docs/reproduction/report.json) and the paper's beside.
 
 Every figure it prints is also a ``RESULT`` line.
 """
@@ -133,25 +134,37 @@ def _cell(values: list[float] | dict, digits: int = 1) -> str:
 
 
 def summary(
-    report: dict, keys: list[str], comparisons: dict, walked: dict, times: dict, cores: int
+    report: dict,
+    keys: list[str],
+    comparisons: dict,
+    walked: dict,
+    times: dict,
+    cores: int,
+    quick: dict | None = None,
 ) -> str:
-    """The tables of docs/medium.md. Core-hours are the cores the study held (``cores``: its
-    ``--workers`` × ``--concurrent-runs``) × wall time, an upper bound on what it used: the
-    workers idle while the master updates the ES or merges."""
+    """The tables of docs/medium.md. ``quick`` is the quick study's report (``report --json``,
+    committed as docs/reproduction/report.json): its rows sit beside those of the same label.
+    Core-hours are the cores the study held (``cores``: its ``--workers`` ×
+    ``--concurrent-runs``) × wall time, an upper bound on what it used: the workers idle while
+    the master updates the ES or merges."""
+    quick_rows = {row["label"]: row for row in (quick or {"rows": []})["rows"]}
     lines = [
         "| model | parameters | medium: orig. | medium: novel | medium: worst novel body "
-        "| paper: orig. | paper: novel | distance on the standard body (m / 1,000 steps) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| quick: orig. | quick: novel | paper: orig. | paper: novel "
+        "| distance on the standard body (m / 1,000 steps) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row, key in zip(report["rows"], keys, strict=True):
         paper = ("-", "-")
         if key in PAPER:  # a study at another scale has other rule counts
             _, original, novel = PAPER[key]
             paper = (f"{original[0]:,} ± {original[1]}", f"{novel[0]:,} ± {novel[1]}")
+        small = quick_rows.get(row["label"])
+        beside = ("-", "-") if small is None else (_cell(small["original"]), _cell(small["novel"]))
         lines.append(
             f"| {row['label']} | {row['parameters']:,} | {_cell(row['original'])} | "
-            f"{_cell(row['novel'])} | {_cell(row['worst_novel'])} | {paper[0]} | {paper[1]} | "
-            f"{_cell(walked[key], 2)} |"
+            f"{_cell(row['novel'])} | {_cell(row['worst_novel'])} | {beside[0]} | {beside[1]} | "
+            f"{paper[0]} | {paper[1]} | {_cell(walked[key], 2)} |"
         )
     lines += [
         "",
@@ -178,6 +191,12 @@ def main() -> None:
     parser.add_argument("--log", type=Path, required=True, help="the study's text log")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--protocol", default="quick", help="the study's evaluation protocol")
+    parser.add_argument(
+        "--quick",
+        type=Path,
+        default=Path(__file__).parent.parent / "docs" / "reproduction" / "report.json",
+        help="the quick study's report --json, whose rows go beside",
+    )
     parser.add_argument("--workers", default="2", help="for verify")
     parser.add_argument(
         "--cores",
@@ -216,6 +235,7 @@ def main() -> None:
         comparisons[f"{a} vs {b}"] = compared
         (out / f"compare-{a}-vs-{b}.json").write_text(json.dumps(compared, indent=1) + "\n")
 
+    quick = json.loads(args.quick.read_text()) if args.quick.exists() else None
     walked = walking(client, report, protocol)
     (out / "walking.json").write_text(json.dumps(walked, indent=1) + "\n")
     times = task_times(args.log)
@@ -225,7 +245,9 @@ def main() -> None:
     sample = ["verify", *seed0, "--episodes", "3", "--workers", args.workers, "--json", "-q"]
     verified = antmorph(db, *sample, check=False)
     (out / "verify.json").write_text(verified.stdout)
-    (out / "summary.md").write_text(summary(report, keys, comparisons, walked, times, args.cores))
+    (out / "summary.md").write_text(
+        summary(report, keys, comparisons, walked, times, args.cores, quick)
+    )
 
     for pair, compared in comparisons.items():
         for c in compared["comparisons"]:
