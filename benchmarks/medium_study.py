@@ -147,7 +147,7 @@ def summary(
     Core-hours are the cores the study held (``cores``: its ``--workers`` ×
     ``--concurrent-runs``) × wall time, an upper bound on what it used: the workers idle while
     the master updates the ES or merges."""
-    quick_rows = {row["label"]: row for row in (quick or {"rows": []})["rows"]}
+    quick_rows = {row["label"]: row for row in quick["rows"]} if quick else {}
     lines = [
         "| model | parameters | medium: orig. | medium: novel | medium: worst novel body "
         "| quick: orig. | quick: novel | paper: orig. | paper: novel "

@@ -571,7 +571,7 @@ class Client:
         if isinstance(concurrent, bool) or not isinstance(concurrent, int) or concurrent < 1:
             raise ValueError(f"concurrent must be a positive integer, got {concurrent!r}")
         with StudyStore(store) as studies:
-            total = len(studies.get(name).tasks)
+            studies.get(name)  # an unknown study is refused before any worker starts
             if retry_failed:
                 studies.retry_failed(name)
         if executor == "pool":  # refused before any task is claimed
@@ -583,7 +583,7 @@ class Client:
         done = int((tasks["state"] == "DONE").sum())
         if outcome.interrupted:
             raise KeyboardInterrupt(
-                f"study {name}: {done}/{total} tasks done; run_study({name!r}) continues"
+                f"study {name}: {done}/{len(tasks)} tasks done; run_study({name!r}) continues"
             )
         if outcome.failed or (tasks["state"] == "FAILED").any():
             first = outcome.failed[0] if outcome.failed else "see .study(name)"

@@ -65,22 +65,24 @@ class AntmorphGroup(click.Group):
         """For an option a command takes given before the command (``antmorph --db X runs``,
         as ``git -C`` would be): the line that says so and the command line that works."""
         option = getattr(error, "option_name", None)
+        if option is None:
+            return None
         ctx = click.Context(self)
         taken = {
             name for command in _commands(self, ctx) for p in command.params for name in p.opts
         }
-        if option is None or option not in taken:
+        if option not in taken:
             return None
-        args, group, at = self.argv, self, None
-        for i, arg in enumerate(args):
-            if at is None and arg in group.list_commands(ctx):
-                at = i
-            if at is not None:
-                command = group.get_command(ctx, arg) if isinstance(group, click.Group) else None
-                if command is None:
-                    break
-                group, end = command, i + 1
-        if at is None or isinstance(group, click.Group):  # no command named, or only its group
+        args = self.argv
+        named = self.list_commands(ctx)
+        at = next((i for i, arg in enumerate(args) if arg in named), None)
+        command, end = self, at
+        while at is not None and isinstance(command, click.Group) and end < len(args):
+            sub = command.get_command(ctx, args[end])  # `study` then `list`: the whole path
+            if sub is None:
+                break
+            command, end = sub, end + 1
+        if at is None or isinstance(command, click.Group):  # no command named, or only its group
             return f"{option} is an option of a command: it goes after the command's name"
         fixed = shlex.join(["antmorph", *args[at:end], *args[:at], *args[end:]])
         return f"{option} is an option of the command, not of antmorph: `{fixed}`"
