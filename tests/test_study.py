@@ -313,6 +313,23 @@ def test_the_scales_keep_the_paper_and_scale_its_merges():
     assert quick.merge_at == (30, 40, 50, 60, 70) and quick.seeds == 3
 
 
+def test_study_create_help_states_each_scales_budget_as_the_scale_sets_it(cli):
+    """The help's figures come from the Scale itself, so a scale whose budget changes cannot
+    keep a help text that describes the old one."""
+    from antmorph.study import SCALES
+
+    text = " ".join(cli("study", "create", "--help").stdout.split())
+    ends = [f". {name}: " for name in list(SCALES)[1:]] + [" --seeds "]
+    for scale, end in zip(SCALES.values(), ends, strict=True):
+        start = text.index(f" {scale.name}: ", text.index("--scale"))
+        said = text[start : text.index(end, start)]
+        budget = f"{scale.generations:,} generations of {scale.popsize} × {scale.episode_steps:,}"
+        assert f"{budget} steps" in said and f"protocol {scale.protocol.name}" in said, said
+        assert f"× {scale.seeds} seeds" in said
+    merges = "/".join(str(g) for g in SCALES["medium"].merge_at)
+    assert f"merges at {merges}" in text
+
+
 def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
     from antmorph import store
 

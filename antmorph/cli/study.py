@@ -30,6 +30,7 @@ from antmorph.cli.options import (
 )
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.report.tables import IDENTIFIER
+from antmorph.study.scales import SCALES
 from antmorph.text import command, parse_int, plural, shown
 
 STUDY_FIELDS = (
@@ -50,8 +51,9 @@ def study() -> None:
     `study plan NAME` estimates the cost; `study run NAME` (any number of processes, on any
     machines sharing the database) executes what is ready until the study is done; kill it
     at any moment and run it again: it continues, with results identical to an uninterrupted
-    study. Scales: paper (the paper exactly), medium (about 7 to 14 h on 2 cores), quick (about an
-    hour on 2 cores); `antmorph study create --help` says what each can and cannot show.
+    study. Scales: paper (the paper exactly), medium (all 12 models at a fraction of the budget),
+    quick (the pipeline end to end); `antmorph study create --help` says what each costs and can
+    and cannot show.
     """
 
 
@@ -63,18 +65,8 @@ def study() -> None:
     "scale_name",
     default="paper",
     show_default=True,
-    type=click.Choice(["paper", "medium", "quick"]),
-    help="paper: the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 "
-    "seeds, protocol paper (at most 1,800 core-hours here). medium: 320 generations of "
-    "64 × 500 steps, all 12 models × 5 seeds, protocol quick (`study plan`: at most "
-    "6.4 to 14 h on 2 cores, by the machine): the "
-    "ant stands and starts to move; enough runs for the robustness tests, not the "
-    "paper's gaits. quick: 80 generations of 64 × 400 steps, static, αABCD and "
-    "Evolve & Merge with its 4 branches × 3 seeds, protocol study-quick (31 bodies × "
-    "3 episodes × 400 steps), about an hour on 2 cores (69.9 min measured; `study "
-    "plan`: about 68 min): the whole pipeline and the "
-    "first phase of learning (standing), not walking, so not the paper's "
-    "findings.",
+    type=click.Choice(list(SCALES)),
+    help=" ".join(f"{scale.name}: {scale.shows}." for scale in SCALES.values()),
 )
 @click.option(
     "--seeds",

@@ -1,5 +1,5 @@
-"""The three sizes of a study: ``paper`` (the paper exactly), ``medium`` (7 to 14 h on 2 cores)
-and ``quick`` (about an hour on 2 cores).
+"""The three sizes of a study: ``paper`` (the paper exactly), ``medium`` (all 12 of Table 1's
+models at a fraction of the budget) and ``quick`` (the pipeline end to end, 7 rows).
 
 A scale fixes the ES budget (population, generations, episode length), the merge schedule of
 Evolve & Merge (the paper's 600/800/1,000/1,200/1,400 of 1,600, scaled to the same fractions of
@@ -50,6 +50,7 @@ class Scale:
     models: tuple[str, ...]
     protocol: EvaluationProtocol
     shows: str
+    """What the scale runs, costs and can show: ``study create --help`` prints it."""
 
     @property
     def merge_at(self) -> tuple[int, ...]:
@@ -73,9 +74,8 @@ PAPER_SCALE = Scale(
     5,
     TABLE_ONE_PRESETS,
     PAPER,
-    "the paper's Table 1 and figures as published: 12 models × 5 seeds, 1,600 generations of "
-    "500, 1,000-step episodes, 100 evaluation episodes per body; at most 1,800 core-hours here, a "
-    "cluster's job",
+    "the paper's 1,600 generations of 500 × 1,000 steps, 12 models × 5 seeds, protocol paper "
+    "(at most 1,800 core-hours here, a cluster's job): Table 1 and the figures as published",
 )
 MEDIUM_SCALE = Scale(
     "medium",
@@ -85,10 +85,10 @@ MEDIUM_SCALE = Scale(
     5,
     TABLE_ONE_PRESETS,
     QUICK,
-    "all 12 models × 5 seeds at a fifth of the generations, an eighth of the population and "
-    "half-length episodes (merges at 120/160/200/240/280), evaluated with 10 episodes per body: "
-    "enough for the ant to stand and start to move, and for the robustness comparisons to have "
-    "5 runs a side; not the paper's gaits or absolute scores; 7 to 14 h on 2 cores",
+    "320 generations of 64 × 500 steps, all 12 models × 5 seeds, merges at "
+    "120/160/200/240/280, protocol quick (`study plan`: at most 6.4 to 14 h on 2 cores, by the "
+    "machine): the ant stands and starts to move; enough runs for the robustness tests, not the "
+    "paper's gaits",
 )
 QUICK_SCALE = Scale(
     "quick",
@@ -98,11 +98,10 @@ QUICK_SCALE = Scale(
     3,
     ("static", "abcd", "evolve-merge"),
     STUDY_QUICK,
-    "static, αABCD and Evolve & Merge with its four branches (7 Table 1 rows) × 3 seeds, 80 "
-    "generations of 64, 400-step episodes, merges at 30/40/50/60/70, 3 evaluation episodes per "
-    "body: the whole pipeline end to end and the first phase of learning (standing up, the "
-    "alive bonus); the ant does not walk yet, so novel scores (distance) stay near 0 and the "
-    "paper's robustness findings cannot show; about an hour on 2 cores",
+    "80 generations of 64 × 400 steps, static, αABCD and Evolve & Merge with its 4 branches × 3 "
+    "seeds, protocol study-quick (31 bodies × 3 episodes × 400 steps), about an hour on 2 cores "
+    "(69.9 min measured; `study plan`: about 68 min): the whole pipeline and the first phase of "
+    "learning (standing), not walking, so not the paper's findings",
 )
 SCALES = {scale.name: scale for scale in (PAPER_SCALE, MEDIUM_SCALE, QUICK_SCALE)}
 
