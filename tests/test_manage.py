@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -268,8 +269,14 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
     finally:
         resume(first.pid)
     wait_until(lambda: committed(db) >= 1, first, "a committed generation")
+    stop(first.pid)  # so that the count below is the one the Ctrl-C lands on
+    at = committed(db)
     first.send_signal(signal.SIGINT)
-    assert finish(first).returncode == 130
+    resume(first.pid)
+    interrupted = finish(first)
+    # under heavy load this run once finished with exit 0 (Ctrl-C late or lost; not reproduced in
+    # 40 runs of the same steps outside pytest): the message says where the Ctrl-C landed
+    assert interrupted.returncode == 130, f"Ctrl-C at {at} of 8 generations: {interrupted.stderr}"
     assert run_row(db)[2] == "INTERRUPTED"
     before = committed(db)
 
@@ -284,8 +291,11 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
         resume(again.pid)
     assert stored == before  # nothing committed yet by the resume
 
-    # The last generation committed: the run stays RUNNING, and so undeletable, until its
-    # workers have stopped (stopped here by SIGSTOP, they make the master wait for them).
+    # The last generation committed: the run stays RUNNING, and so undeletable, while any of
+    # its workers is alive. Stopped here by SIGSTOP, they make the master wait (a second each,
+    # then it kills them); the master is let into that wait, then stopped again for the check,
+    # so that the run cannot finish between the look at its row and the rm (under load that
+    # second once ran out there, and rm rightly deleted a FINISHED run).
     wait_until(lambda: committed(db) == 8, again, "the last generation")
     stop(again.pid)
     pool = workers(again.pid)
@@ -295,14 +305,19 @@ def test_a_live_run_is_never_deleted_and_its_last_line_has_its_current_name(tmp_
         with contextlib.suppress(ProcessLookupError):
             stop(worker)
     resume(again.pid)
+    time.sleep(0.3)  # under the second the master gives a stopped worker
+    stop(again.pid)
     try:
-        if run_row(db)[2] == "RUNNING":
+        if any(running(worker) for worker in pool):
+            assert run_row(db)[2] == "RUNNING"
             assert_one_error_line(cli("rm", "renamed", "--yes", "--db", db), "is running")
+        resume(again.pid)
         state = wait_until(
             lambda: run_row(db)[2] != "RUNNING" and run_row(db)[2], again, "the end of the run"
         )
         assert state == "FINISHED" and not any(running(worker) for worker in pool)
     finally:
+        resume(again.pid)
         for worker in pool:
             if running(worker):
                 os.kill(worker, signal.SIGKILL)
