@@ -314,8 +314,8 @@ def test_the_scales_keep_the_paper_and_scale_its_merges():
 
 
 def test_study_create_help_states_each_scales_budget_as_the_scale_sets_it(cli):
-    """The help's figures come from the Scale itself, so a scale whose budget changes cannot
-    keep a help text that describes the old one."""
+    """The help is each Scale's ``shows``, written by hand: its figures must be the scale's own
+    fields, so a scale whose budget changes cannot keep a help text that describes the old one."""
     from antmorph.study import SCALES
 
     text = " ".join(cli("study", "create", "--help").stdout.split())
