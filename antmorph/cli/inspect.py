@@ -16,7 +16,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import Integer, count, db_option, open_store
+from antmorph.cli.options import Integer, count, db_option, open_store, read_only
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, plural, run_ref
 
@@ -304,7 +304,7 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
             raise click.BadParameter(
                 "the policy file's name must end in .npz", param_hint="--policy"
             )
-        with open_store(db) as store:
+        with open_store(read_only(db)) as store:
             policy = Client(store).policy(_ref(run_ref), generation)
         with replacing(policy_file) as partial, open(partial, "wb") as file:
             policy.save(file)
@@ -312,7 +312,7 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
         return
     if generation is not None:
         raise click.UsageError("--generation picks the checkpoint of --policy")
-    with open_store(db) as store:
+    with open_store(read_only(db)) as store:
         data = export_run(store, _ref(run_ref), content_only=content_only)
     text = json.dumps(data, indent=1, sort_keys=True) if fmt == "json" else generations_csv(data)
     if output:

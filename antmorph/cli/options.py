@@ -142,27 +142,22 @@ db_option = click.option(
 
 
 def read_only(db: str | None) -> str | None:
-    """``--db`` as verify and diff open it, for :func:`open_store`, so that its bytes stay: a
-    SQLite file that is not in WAL mode (a ``db backup`` copy) read-only, since a read-write
-    connection would switch it to WAL; a WAL file as every reader opens it (its bytes stay, and
-    a concurrent writer is locked out properly); anything else as given, for ``open_store`` to
-    check."""
+    """``--db`` as the commands that only read it open it (verify, diff, export), for
+    :func:`open_store`, so that its bytes stay: an existing SQLite file ``mode=ro``. A read-write
+    connection would switch a file that is not in WAL mode (a ``db backup`` copy) to WAL, and the
+    last one to close folds a pending ``-wal`` (a killed run's) into the file; a ``mode=ro`` one
+    does neither, and takes SQLite's read locks, so a writer in another process works on beside
+    it as beside any reader. Anything else as given, for ``open_store`` to check."""
     from antmorph.store.engine import database_url, sqlite_file
 
     try:
         url = database_url(db)
         path = sqlite_file(url)
-        with path.open("rb") as file:
-            header = file.read(SQLITE_HEADER_SIZE)
-    except Exception:  # not a file path, no such file, unreadable: open_store says which
+    except Exception:  # not a file path or URL: open_store says which
         return db
-    if len(header) == SQLITE_HEADER_SIZE and header[WAL_MODE_BYTE] == WAL_MODE:
+    if path is None or not path.is_file():
         return db
     return url.update_query_dict({"mode": "ro"}).render_as_string(hide_password=False)
-
-
-SQLITE_HEADER_SIZE, WAL_MODE_BYTE, WAL_MODE = 100, 18, 2
-"""The file header's "write version" byte is 2 in WAL mode (sqlite.org/fileformat.html)."""
 
 
 def open_store(db: str | None, *, create: bool = False):

@@ -14,6 +14,12 @@ one :meth:`Database.transaction`:
   (:class:`~sqlalchemy.exc.SQLAlchemyError`) becomes one :class:`~antmorph.store.errors.StoreError`
   line: ``database error in <location>: <first line of the driver's message>``.
 
+A process has one engine per database however many ``Database`` objects it opens on it (a
+study's slots, its heartbeat, a notebook's read and write clients): they share it, and the last
+one to close disposes of it. On SQLite that is what keeps the process's file locks where SQLite
+expects them (:func:`~antmorph.store.engine.read_header` says why locks are fragile); everywhere
+it saves a pool of connections per opener.
+
 Under :meth:`Database.reading` every transaction of this thread shares one read transaction,
 so a command that reads several things sees them as of one moment; a write there is a
 ``RuntimeError``. The snapshot is per thread (:class:`threading.local`): threads sharing a
@@ -26,12 +32,20 @@ import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
+from dataclasses import dataclass
 
 from sqlalchemy.engine import URL, Engine
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
-from antmorph.store.engine import database_url, describe, is_read_only, reader_options
+from antmorph.store.engine import (
+    asks_read_only,
+    database_url,
+    describe,
+    is_read_only,
+    reader_options,
+    sqlite_file,
+)
 from antmorph.store.errors import ReadOnlyDatabaseError, StoreError
 from antmorph.store.schema import open_database
 
@@ -50,7 +64,8 @@ class Database:
         self.url = database_url(target)
         self.location = describe(self.url)
         """How messages name the database (the path, or the URL without its password)."""
-        self.engine: Engine = open_database(self.url, create=create)
+        self._shared = _acquire(self.url, create=create)
+        self.engine: Engine = self._shared.engine
         self.read_only = is_read_only(self.engine)
         self._writes = sessionmaker(self.engine, expire_on_commit=False)
         self._reads = sessionmaker(
@@ -59,7 +74,10 @@ class Database:
         self._local = threading.local()  # the snapshot session of reading(), per thread
 
     def close(self) -> None:
-        self.engine.dispose()
+        """Let go of the shared engine (disposed when its last user closes). Idempotent."""
+        shared, self._shared = self._shared, None
+        if shared is not None:
+            _release(shared)
 
     @contextmanager
     def reading(self) -> Iterator[None]:
@@ -110,6 +128,60 @@ class Database:
         """A database error as one line naming the database."""
         reason = str(getattr(error, "orig", None) or error).strip().splitlines()
         return StoreError(f"database error in {self.location}: {reason[0] if reason else error}")
+
+
+@dataclass
+class _SharedEngine:
+    """The one engine of a database in this process, and how many ``Database`` objects use it."""
+
+    key: object
+    engine: Engine
+    users: int = 0
+
+
+_shared: dict[object, _SharedEngine] = {}
+_shared_lock = threading.Lock()
+
+
+def _engine_key(url: URL) -> object | None:
+    """What makes two URLs one database: a SQLite file's inode (whatever path reaches it) and
+    whether it is opened read-only; any other URL as written. ``None``: no such file yet."""
+    path = sqlite_file(url)
+    if path is None:
+        return url.render_as_string(hide_password=False)
+    try:
+        info = os.stat(path)
+    except OSError:
+        return None
+    return (info.st_dev, info.st_ino, asks_read_only(url))
+
+
+def _acquire(url: URL, *, create: bool) -> _SharedEngine:
+    """The shared engine of ``url``, opened (its schema checked) by the first user. A file
+    replaced since (another inode at the path) gets an engine of its own."""
+    with _shared_lock:
+        key = _engine_key(url)
+        shared = _shared.get(key) if key is not None else None
+        if shared is None:
+            engine = open_database(url, create=create)
+            key = _engine_key(url)
+            shared = _shared.get(key)
+            if shared is None:
+                shared = _shared[key] = _SharedEngine(key, engine)
+            else:  # a path that did not exist a moment ago, made by this very open
+                engine.dispose()
+        shared.users += 1
+        return shared
+
+
+def _release(shared: _SharedEngine) -> None:
+    with _shared_lock:
+        shared.users -= 1
+        if shared.users > 0:
+            return
+        if _shared.get(shared.key) is shared:
+            del _shared[shared.key]
+    shared.engine.dispose()
 
 
 def _roll_back(session: Session) -> None:

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import os
 import sqlite3
+import stat
+import threading
 import weakref
 from pathlib import Path
 
@@ -89,10 +91,12 @@ def create_engine(url: URL) -> Engine:
     if url.get_backend_name() != "sqlite":
         engine = sa.create_engine(url, pool_pre_ping=True)
     elif read_only:
-        engine = sa.create_engine(
+        engine = sa.create_engine(  # one kept connection: its locks stay as long as it does
             "sqlite://",
             creator=lambda: _connect_read_only(path),
-            poolclass=sa.pool.NullPool,
+            poolclass=sa.pool.QueuePool,
+            pool_size=1,
+            max_overflow=READ_ONLY_OVERFLOW,
             json_deserializer=read_json,
         )
         event.listen(engine, "begin", _begin_sqlite_transaction)
@@ -132,16 +136,28 @@ def _connect_read_only(path: Path) -> sqlite3.Connection:
     return connection
 
 
-def open_sqlite_read_only(path: Path) -> sqlite3.Connection | None:
+READ_ONLY_OVERFLOW = 7
+"""Connections a read-only engine opens beside its kept one while threads read at once."""
+
+
+def open_sqlite_read_only(path: Path, *, glance: bool = False) -> sqlite3.Connection | None:
     """A connection that cannot change the file, or ``None`` when it is not a SQLite file.
 
-    A WAL-mode file opened with ``mode=ro`` still gets ``-wal``/``-shm`` files created beside it;
-    when there is no ``-wal`` there is nothing to replay, and ``immutable=1`` creates nothing. A
-    ``-wal`` with committed data in a directory this process cannot write cannot be read safely
-    (SQLite needs its ``-shm`` index): that is one :class:`ReadOnlyDatabaseError` line.
+    It is a ``mode=ro`` connection, which takes SQLite's locks as every reader does, so a writer
+    in another process can neither checkpoint past what it reads nor delete the ``-wal`` under
+    it. On a WAL-mode file SQLite creates an empty ``-wal`` and a ``-shm`` beside it if there are
+    none (the database file's bytes stay as they were). Only where no ``-shm`` exists and none
+    can be made (a directory this process cannot write) is it ``immutable=1``, which takes no
+    locks: a snapshot only while nobody writes, and there nobody but the file's owner can. A
+    ``-wal`` with committed data in such a directory cannot be read safely at all (SQLite needs
+    its ``-shm`` index): that is one :class:`ReadOnlyDatabaseError` line.
+
+    ``glance``: one short look that must leave no file behind (the schema check of a file that
+    may not be antmorph's): ``immutable=1`` wherever there is no ``-wal`` to replay, since then
+    the file holds every commit; a writer starting during the look can make it fail, and the
+    caller looks again (:func:`antmorph.store.schema._inspect_sqlite_file`).
     """
-    with path.open("rb") as file:
-        header = file.read(100)
+    header = read_header(path)
     if header and not header.startswith(_SQLITE_HEADER):  # an empty file is an empty database
         return None
     wal_mode = len(header) > 19 and header[18] == 2
@@ -156,8 +172,60 @@ def open_sqlite_read_only(path: Path) -> sqlite3.Connection | None:
             f"cannot read {path}: its {wal.name} holds committed data and {path.parent} is not "
             "writable; copy the database with its -wal file to a writable directory"
         )
-    mode = "mode=ro" if not wal_mode or replay_wal else "immutable=1"
+    immutable = wal_mode and (not shm_ready or (glance and not replay_wal))
+    mode = "immutable=1" if immutable else "mode=ro"
     return sqlite3.connect(f"{path.as_uri()}?{mode}", uri=True, timeout=BUSY_TIMEOUT_S)
+
+
+HEADER_SIZE = 100
+"""The SQLite file header (sqlite.org/fileformat.html): the magic string, then the page size,
+the write and read versions (2 in WAL mode, byte 18) and the rest."""
+
+_kept_descriptors: dict[tuple[int, int], int] = {}
+_also_kept: list[int] = []
+_kept_lock = threading.Lock()
+
+
+def read_header(path: str | os.PathLike[str], size: int = HEADER_SIZE) -> bytes:
+    """The first ``size`` bytes of a database file, read through a descriptor this process keeps
+    open for as long as it lives (``os.pread``), never one it closes.
+
+    Why: POSIX advisory locks belong to a process and an inode, and closing *any* descriptor of
+    a file drops *all* the process's locks on it ("How To Corrupt An SQLite Database File",
+    §2.2, on sqlite.org). A WAL connection's SHARED lock on the database file is what tells
+    another process's closing connection that it is not the last one; without it that process
+    checkpoints and deletes ``-wal`` and ``-shm`` while this one still writes into them. So no
+    plain ``open()``/``close()`` of a database path may ever run in a process that may hold
+    SQLite connections to it: every plain read of one goes through here
+    (tests/test_architecture.py walks the package for others). One descriptor per inode; one of
+    a file that has since been unlinked (no path reaches it, so no lock on it can matter to a
+    process that opens the path anew) is closed when the next file is first read. Anything but
+    a regular file (a directory, a FIFO that would block) is refused with ``OSError``.
+    """
+    with _kept_lock:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            kind = IsADirectoryError if stat.S_ISDIR(info.st_mode) else OSError
+            raise kind(f"{os.fspath(path)} is not a regular file")
+        key = (info.st_dev, info.st_ino)
+        descriptor = _kept_descriptors.get(key)
+        if descriptor is None:
+            _close_unlinked()
+            descriptor = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NONBLOCK)
+            opened = os.fstat(descriptor)
+            key = (opened.st_dev, opened.st_ino)  # the file may have been replaced since stat
+            if key in _kept_descriptors:  # another path (a link) to a file already kept: this
+                _also_kept.append(descriptor)  # one is kept too, since closing it drops locks
+            else:
+                _kept_descriptors[key] = descriptor
+        return os.pread(descriptor, size, 0)
+
+
+def _close_unlinked() -> None:
+    for key, descriptor in list(_kept_descriptors.items()):
+        if os.fstat(descriptor).st_nlink == 0:
+            os.close(descriptor)
+            del _kept_descriptors[key]
 
 
 def _configure_sqlite_connection(dbapi_connection: sqlite3.Connection, _record: object) -> None:

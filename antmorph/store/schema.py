@@ -351,7 +351,7 @@ def _inspect_sqlite_file(url: URL) -> SchemaState | None:
 def _read_sqlite_state(path, location: str) -> SchemaState:
     if not path.exists():
         return SchemaState(None)
-    connection = open_sqlite_read_only(path)
+    connection = open_sqlite_read_only(path, glance=True)
     if connection is None:
         raise NotAnAntmorphDatabaseError(
             f"{location} is not an antmorph database (not a SQLite file); it was left untouched"
