@@ -29,7 +29,7 @@ from pathlib import Path
 
 import processes
 import pytest
-from conftest import TINY_STUDY
+from conftest import TINY_STUDY, digest
 
 SHARED_FIRST, SHARED_SIZE = 0x40000000 + 2, 510
 """SQLite's shared-lock byte range on the database file (os_unix.c: PENDING_BYTE + 2, 510)."""
@@ -51,6 +51,18 @@ def holds_shared_lock(path: Path) -> bool:
         return False
     finally:
         os.close(descriptor)
+
+
+def others_see_a_shared_lock(path: Path) -> bool:
+    """:func:`holds_shared_lock` asked from a fresh process, for a holder that is this one (a
+    process never conflicts with its own locks, and its probe's close would drop them)."""
+    probe = (
+        "import fcntl, os, sys\n"
+        f"fd = os.open({str(path)!r}, os.O_RDWR)\n"
+        f"try: fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, {SHARED_SIZE}, {SHARED_FIRST})\n"
+        "except OSError: sys.exit(3)\n"
+    )
+    return subprocess.run([sys.executable, "-c", probe]).returncode == 3
 
 
 def python(script: str) -> subprocess.Popen:
@@ -137,6 +149,13 @@ def study_tasks(db: Path) -> dict[str, str]:
         sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
     ) as connection:
         return dict(connection.execute("SELECT key, state FROM study_tasks"))
+
+
+def generations_stored(db: Path) -> int:
+    """Generation rows in the file, through a connection closed at once (one left open would
+    hold a lock of this process's and hide what the tests look for)."""
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)) as c:
+        return c.execute("SELECT count(*) FROM generations").fetchone()[0]
 
 
 def run_ids(db: Path) -> dict[str, int]:
@@ -402,3 +421,69 @@ def test_no_function_opens_and_closes_a_database_file_but_read_header():
         f"or list the function in NOT_A_DATABASE with why its file is never one: {unexplained}"
     )
     assert set(NOT_A_DATABASE) <= file_openings(), "NOT_A_DATABASE lists a function that is gone"
+
+
+@pytest.mark.e2e
+def test_a_read_only_client_reads_whole_snapshots_while_a_writer_starts(database, tmp_path):
+    """``antmorph.open(path)`` on an idle WAL file (no ``-wal``: the last writer folded it in),
+    then a writer starts in another process: every read and backup of the read-only client
+    while it writes is whole (the client takes SQLite's read locks; it never reads the file
+    ``immutable``, which let the writer's checkpoints tear its pages)."""
+    import antmorph
+
+    assert not Path(f"{database}-wal").exists()
+    view = antmorph.open(database)
+    with view.store.reading():
+        assert list(view.runs()["name"]) == ["older"]
+        assert others_see_a_shared_lock(database)  # a reader as SQLite knows them
+    writer = processes.start(
+        "run", *processes.SLOW, "--generations", "40", "--name", "w", db=database
+    )
+    try:
+        before = generations_stored(database)
+        processes.wait_until(lambda: generations_stored(database) >= before + 3, writer, "3")
+        seen = 0
+        for i in range(6):
+            with view.store.reading():
+                runs = view.runs()
+                assert set(runs["name"]) == {"older", "w"}
+                curve = view.generations("w")
+            assert len(curve) >= seen  # a snapshot is never older than the one before
+            seen = len(curve)
+            copy = tmp_path / f"copy-{i}.db"
+            view.backup(copy)
+            with contextlib.closing(sqlite3.connect(copy)) as connection:
+                assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+            processes.wait_until(
+                lambda n=seen: generations_stored(database) > before + n, writer, "a commit"
+            )
+    finally:
+        writer.kill()
+        writer.wait()
+        view.close()
+
+
+@pytest.mark.e2e
+def test_read_commands_leave_a_killed_runs_pending_log_as_it_is(database, tmp_path):
+    """After a SIGKILL the run's last commits are in ``-wal`` only; ``verify``, ``diff`` and
+    ``export`` read them there and leave the database file and its log byte for byte as they
+    were (a read-write connection closing last would fold the log into the file)."""
+    writer = processes.start(
+        "run", *processes.SLOW, "--generations", "40", "--name", "k", db=database
+    )
+    before = generations_stored(database)
+    processes.wait_until(lambda: generations_stored(database) >= before + 2, writer, "2")
+    writer.kill()
+    writer.wait()
+    files = [database, Path(f"{database}-wal")]
+    before = [digest(path) for path in files]
+    assert Path(f"{database}-wal").stat().st_size > 0
+    for command in (
+        ("verify", "k", "--generations", "1", "--episodes", "1"),
+        ("diff", "older", "k"),
+        ("export", "k", "--content-only"),
+    ):
+        result = processes.antmorph(*command, db=database)
+        assert result.returncode in (0, 1), result.stderr  # verify: 1 is a verdict, not a crash
+        assert "Traceback" not in result.stderr
+        assert [digest(path) for path in files] == before, command
