@@ -720,6 +720,49 @@ class Client:
             )
         return self.run(run_id)
 
+    def branch_from_generation(
+        self,
+        run: int | str,
+        generation: int,
+        *,
+        generations: int | None = None,
+        merge_at: tuple[int, ...] | None = None,
+        name: str | None = None,
+        executor: str | Executor = "pool",
+        workers: int | None = None,
+        ray_address: str | None = None,
+        on_generation: Listener | None = None,
+        **settings: Any,
+    ) -> RunDetails:
+        """Continue ``run`` from the checkpoint it kept after ``generation`` (numbered from 0;
+        before its first merge) as its own run: ``antmorph branch RUN --from-generation G``,
+        with the parent's seed and config but ``generations``, ``merge_at`` (default: the
+        parent's merges; ``()`` for none) and ``settings`` as for :meth:`train`. αABCD's
+        checkpoint after generation 599 with ``merge_at=PAPER_MERGES`` is Evolve & Merge, 600
+        generations sooner, the same model in every report (docs/training.md)."""
+        from antmorph.evolution import loop
+
+        if isinstance(generation, bool) or not isinstance(generation, (int, np.integer)):
+            raise ValueError(f"generation must be an integer from 0, got {generation!r}")
+        merges = None if merge_at is None else tuple(_typed({"merge_at": merge_at})["merge_at"])
+        store = self._writing("branch")
+        plan = loop.continuation(
+            store,
+            run_ref(run),
+            int(generation),
+            generations=None if generations is None else _count(generations, "generations"),
+            merge_at=merges,
+            settings=_typed(settings),
+            name=name,
+        )
+        for message in plan.warnings:
+            _warn(message)
+        with self._executor(executor, workers, ray_address) as (chosen, owned):
+            run_id = loop.branch_from_generation(
+                store, plan, chosen, listener=on_generation, close_executor=owned
+            )
+        return self.run(run_id)
+
     def evaluate(
         self,
         run: int | str,

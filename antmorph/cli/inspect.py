@@ -177,11 +177,16 @@ def show(run_ref, db):
         out.print(Text("tags: " + ", ".join(run.tags)))
     if run.note:
         out.print(Text(f"note: {run.note}"))
+    origin = (
+        f"merge event {run.branched_from_merge_id}"
+        if run.branched_from_merge_id is not None
+        else f"generation {lineage.branched_after}"  # branch --from-generation
+    )
     if lineage.ancestors:
         chain = " ← ".join(f"{r.id} {r.name}" for r in lineage.ancestors)
-        out.print(Text(f"branched from merge event {run.branched_from_merge_id} of: {chain}"))
+        out.print(Text(f"branched from {origin} of: {chain}"))
     elif run.branched_from_merge_id is not None or run.parent_run_id is not None:
-        out.print(f"branched from merge event {run.branched_from_merge_id} of a deleted run")
+        out.print(f"branched from {origin} of a deleted run")
     if lineage.children:
         out.print(Text("branches: " + ", ".join(f"{r.id} {r.name}" for r in lineage.children)))
     out.print_json(data=run.config)

@@ -235,12 +235,20 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
 
 
 @click.command()
+@click.argument("run_ref", metavar="[RUN]", required=False)
 @click.option(
     "--from-merge",
     "event_id",
     type=Integer(1, 2**63 - 1),
-    required=True,
-    help="Merge event id (antmorph show RUN lists them).",
+    help="Merge event id (antmorph show RUN lists them); give no RUN.",
+)
+@click.option(
+    "--from-generation",
+    "generation",
+    type=count(0),
+    help="Continue RUN from the checkpoint it kept after this generation, numbered from 0 "
+    "(`antmorph show RUN` lists the kept ones; after 600 generations is 599), before its "
+    "first merge.",
 )
 @db_option
 @click.option("--generations", type=count(), help="Total [default: the parent's].")
@@ -248,14 +256,17 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
     "--merge-at",
     type=MERGE_AT,
     help="Further merges, counts of generations as for run --merge-at, e.g. 1200,1400 (after "
-    "generations 1199 and 1399) [default: none].",
+    "generations 1199 and 1399); `none` for none [default: none from a merge, the parent's "
+    "from a generation].",
 )
 @branch_settings_option
-@name_option("Run name [default: parent name and rule count].")
+@name_option("Run name [default: parent name and rule count, or parent name-afterG].")
 @with_executor_options
 @with_progress_options
 def branch(
+    run_ref,
     event_id,
+    generation,
     db,
     generations,
     merge_at,
@@ -267,10 +278,35 @@ def branch(
     log_format,
     quiet,
 ):
-    """Continue the rule set of a merge event as its own run (the paper's reduced models), with
-    the parent's settings but those --set changes (--set optimizer=cma: CMA-ES from here)."""
+    """Continue a run as its own run, with the parent's seed and settings but those --set
+    changes: from a merge event's rule set (the paper's reduced models; --set optimizer=cma:
+    CMA-ES from there), or RUN from a generation before its first merge (`antmorph branch abcd-s0
+    --from-generation 599 --merge-at 600,800,1000,1200,1400` is Evolve & Merge, 600 generations
+    sooner: docs/training.md)."""
     from antmorph.evolution import loop
 
+    if (event_id is None) == (generation is None):
+        raise click.UsageError("give --from-merge ID, or RUN and --from-generation G")
+    if event_id is not None and run_ref is not None:
+        raise click.UsageError("--from-merge names its run: give no RUN")
+    if generation is not None and run_ref is None:
+        raise click.UsageError("--from-generation G continues a RUN: give it")
+    if generation is not None:
+        _branch_from_generation(
+            run_ref,
+            generation,
+            db,
+            generations,
+            merge_at,
+            settings,
+            name,
+            workers,
+            executor_kind,
+            ray_address,
+            log_format,
+            quiet,
+        )
+        return
     with open_store(db) as store:
         point = store.get_merge_event(event_id)
         parent = store.get_run(point.event.run_id)
@@ -302,6 +338,58 @@ def branch(
         run_id=run_id,
         name=ended[0].name,
         merge_event=event_id,
+    )
+
+
+def _branch_from_generation(
+    run_ref,
+    generation,
+    db,
+    generations,
+    merge_at,
+    settings,
+    name,
+    workers,
+    executor_kind,
+    ray_address,
+    log_format,
+    quiet,
+):
+    """`branch RUN --from-generation G`: every refusal before a worker starts or a row is
+    written (loop.continuation), then the branch."""
+    from antmorph.evolution import loop
+
+    with open_store(db) as store:
+        plan = loop.continuation(
+            store,
+            _ref(run_ref),
+            generation,
+            generations=generations,
+            merge_at=merge_at,
+            settings=settings,
+            name=name,
+        )
+        label = f"branch of {plan.parent.name} after {generation}"
+        with (
+            _progress(plan.config.generations, plan.start, label, log_format, quiet) as (
+                reporter,
+                listener,
+            ),
+            make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
+        ):
+            for message in plan.warnings:
+                reporter.warn(message)
+            ended = []  # the run as its last commit left it (its name now)
+            run_id = loop.branch_from_generation(
+                store, plan, executor, listener=listener, close_executor=True, ended=ended.append
+            )
+    reporter.summary(
+        f"branch run {run_id} ({ended[0].name}) from generation {generation} of run "
+        f"{plan.parent.id} ({plan.parent.name}) finished; next: {command('evaluate', run_id)}",
+        run_id=run_id,
+        name=ended[0].name,
+        parent_run_id=plan.parent.id,
+        generation=generation,
     )
 
 

@@ -29,11 +29,14 @@ from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import OpenES
 from antmorph.evolution.generation import Optimizer, State, evaluate_generation
+from antmorph.evolution.presets import PRESETS, preset_of
 from antmorph.evolution.protocols import get_protocol
 from antmorph.evolution.seeding import Purpose
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec, merge
 from antmorph.store import (
+    BranchStart,
+    Checkpoint,
     GenerationRecord,
     MergeRecord,
     RunDeletedError,
@@ -229,14 +232,7 @@ def branch(
     to continue a merged rule set with CMA-ES, which starts there at the merged rule table
     (:func:`continued_state`). ``close_executor`` and ``ended`` as for :func:`start`.
     """
-    settings = dict(settings or {})
-    kept = [name for name in BRANCH_KEEPS if name in settings]
-    if kept:
-        raise ValueError(
-            f"a branch cannot --set {', '.join(kept)}: it continues its parent's network "
-            "(model, hidden, n_rules) from the merge; --generations and --merge-at give its "
-            "length and merges"
-        )
+    settings = _branch_settings(settings, "the merge")
     point = store.get_merge_event(merge_event_id)
     parent = store.get_run(point.event.run_id)
     parent_config = RunConfig.from_dict(parent.config)
@@ -269,6 +265,230 @@ def branch(
         state = continued_state(config, parent.seed, point.checkpoint.state, switch=True)
         _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
     return run_id
+
+
+@dataclass(frozen=True, eq=False)
+class Continuation:
+    """A branch from a generation, checked and not yet stored (:func:`continuation`): ``parent``
+    continued from the checkpoint it kept after ``generation``, under ``config`` (the parent's
+    but for what was asked), labelled ``preset``; ``warnings``: what to tell the user."""
+
+    parent: RunInfo
+    generation: int
+    checkpoint: Checkpoint
+    config: RunConfig
+    preset: str | None
+    name: str
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def start(self) -> int:
+        """The first generation the branch computes."""
+        return self.generation + 1
+
+
+def continuation(
+    store: RunStore,
+    run_ref: int | str,
+    generation: int,
+    *,
+    generations: int | None = None,
+    merge_at: tuple[int, ...] | None = None,
+    settings: Mapping[str, Any] | None = None,
+    name: str | None = None,
+) -> Continuation:
+    """The branch that continues a run from the checkpoint it kept after ``generation``, every
+    refusal made before anything is stored or started.
+
+    It keeps the parent's seed, so its noise streams are those the parent would have used, and
+    the parent's config but for ``generations``, ``merge_at`` (by default the parent's merges
+    that fall inside; ``()`` for none; a merge after ``generation`` itself is done first) and
+    ``settings`` (flat names, as ``--set``; not :data:`BRANCH_KEEPS`). Where those change no
+    setting that decides generations 0 … ``generation`` (:func:`same_until`), it stores from
+    there on exactly what a run of its config from scratch stores: αABCD's checkpoint after
+    generation 599 with ``merge_at=PAPER_MERGES`` is Evolve & Merge, 600 generations sooner.
+    A generation is taken before the run's first merge only (its network is then the one its
+    seed draws); a merged rule set is continued by :func:`branch` from the merge.
+    """
+    parent = store.get_run(run_ref)
+    external.refuse(parent, "branch")
+    checkpoint = _continued_checkpoint(store, parent, generation)
+    config, preset, warnings = continued_config(
+        RunConfig.from_dict(parent.config),
+        parent.preset,
+        generation,
+        generations=generations,
+        merge_at=merge_at,
+        settings=settings,
+    )
+    return Continuation(
+        parent,
+        generation,
+        checkpoint,
+        config,
+        preset,
+        f"{parent.name}-after{generation}" if name is None else name,
+        warnings,
+    )
+
+
+def continued_config(
+    parent: RunConfig,
+    preset: str | None,
+    generation: int,
+    *,
+    generations: int | None = None,
+    merge_at: tuple[int, ...] | None = None,
+    settings: Mapping[str, Any] | None = None,
+) -> tuple[RunConfig, str | None, tuple[str, ...]]:
+    """(config, preset, warnings) of a branch of a run of ``parent`` (labelled ``preset``) from
+    generation ``generation``: as :func:`continuation` describes. Its preset is the one its
+    config is (:func:`~antmorph.evolution.presets.preset_of`), the parent's where that is
+    still one, with that preset's description; else the parent's label."""
+    settings = _branch_settings(settings, "its generation")
+    start = generation + 1
+    total = generations or parent.generations
+    if total <= start:
+        raise ValueError(
+            f"the branch continues after generation {generation}, so it starts at generation "
+            f"{start}; --generations, a count, must be larger than {start}, got {total}"
+        )
+    warnings = []
+    if merge_at is None:  # the parent's schedule, as far as the branch runs
+        merge_at = tuple(g for g in parent.merge_at if g < total)
+        dropped = [g for g in parent.merge_at if g >= total]
+        if dropped:
+            warnings.append(
+                f"the parent's merges after {', '.join(map(str, dropped))} generations fall "
+                f"outside the branch's {plural(total, 'generation')}: dropped (--merge-at sets "
+                "its merges)"
+            )
+    outside = [g for g in merge_at if not start <= g < total]
+    if outside:  # a merge the branch would never reach: refused, never silently dropped
+        raise ValueError(
+            f"--merge-at {','.join(map(str, outside))}: the branch continues after generation "
+            f"{generation} and runs generations {start} … {total - 1}, so its merges (after "
+            f"that many generations) lie in {start} … {total - 1}"
+        )
+    config = parent.replace(generations=total, merge_at=tuple(merge_at), **settings)
+    named = preset_of(config, prefer=preset)
+    if named is None:
+        return config, preset, tuple(warnings)
+    if named != preset:  # e.g. αABCD given Evolve & Merge's merges: that model
+        config = config.replace(description=PRESETS[named].description)
+    return config, named, tuple(warnings)
+
+
+def branch_from_generation(
+    store: RunStore,
+    plan: Continuation,
+    executor: Executor,
+    *,
+    listener: Listener | None = None,
+    close_executor: bool = False,
+    ended: Ended | None = None,
+) -> int:
+    """Store and evolve the branch of a :func:`continuation` to its end; returns its id.
+
+    Its first checkpoint, after ``plan.generation``, is written with the run: the parent's
+    state, or where the schedule merges after that generation, the merged one with its merge
+    event (the parent did not merge there), exactly as a run of its config from scratch stores
+    them. ``close_executor`` and ``ended`` as for :func:`start`.
+    """
+    config, seed = plan.config, plan.parent.seed
+    spec = network_at(config, seed, plan.checkpoint)
+    initial_assignment = spec.assignment
+    state = continued_state(config, seed, plan.checkpoint.state, switch=True)
+    merge_record = None
+    if plan.start in config.merge_at:
+        spec, state, merge_record = _merge(optimizer_of(config, seed), config, seed, spec, state)
+    run_id = store.create_run(
+        name=plan.name,
+        config=config.to_dict(),
+        seed=seed,
+        initial_assignment=initial_assignment,
+        preset=plan.preset,
+        continues=BranchStart(
+            plan.parent.id, plan.generation, state.to_bytes(), merge_record, config.checkpoint_every
+        ),
+    )
+    with _holding(store, run_id, executor, close_executor, ended):
+        _evolve(store, run_id, config, seed, spec, state, executor, listener)
+    return run_id
+
+
+def same_until(first: RunConfig, second: RunConfig, generation: int) -> bool:
+    """Whether runs of the two configs, with one seed, store the same generations 0 …
+    ``generation`` and the same optimizer state after it (before a merge due then): what
+    tells them apart is only their length, their merges after ``generation`` and what decides
+    nothing (the description, ``checkpoint_every``). A branch from a generation whose config
+    is its parent's in this sense is the model of its own config."""
+
+    def head(config: RunConfig) -> RunConfig:
+        return config.replace(
+            generations=generation + 2,  # every merge kept below lies inside
+            merge_at=tuple(g for g in config.merge_at if g <= generation),
+            checkpoint_every=1,
+        )
+
+    return head(first) == head(second)
+
+
+def _branch_settings(settings: Mapping[str, Any] | None, point: str) -> dict[str, Any]:
+    """A branch's ``--set`` changes, refusing the settings it keeps (:data:`BRANCH_KEEPS`)."""
+    settings = dict(settings or {})
+    kept = [name for name in BRANCH_KEEPS if name in settings]
+    if kept:
+        raise ValueError(
+            f"a branch cannot --set {', '.join(kept)}: it continues its parent's network "
+            f"(model, hidden, n_rules) from {point}; --generations and --merge-at give its "
+            "length and merges"
+        )
+    return settings
+
+
+def _continued_checkpoint(store: RunStore, run: RunInfo, generation: int) -> Checkpoint:
+    """The run's own checkpoint after ``generation``, before any merge of its rules; refused
+    naming the nearest kept ones, or the merge to branch from instead."""
+    kept = store.kept_checkpoints(run.id)
+    if generation not in kept:
+        raise ValueError(
+            f"run {run.id} ({run.name}) kept no checkpoint of generation {generation}; "
+            f"{_nearest(sorted(kept), generation)}"
+        )
+    if run.branched_from_merge_id is not None:
+        raise ValueError(
+            f"run {run.id} ({run.name}) is a branch of merge event {run.branched_from_merge_id}: "
+            "its network is that merge's, not the one its seed draws; a branch from a generation "
+            "continues a run before its first merge (`antmorph branch --from-merge` continues a "
+            "merged rule set)"
+        )
+    earlier = [e for e in store.merge_events(run.id) if e.generation <= generation]
+    if earlier:
+        event = earlier[-1]
+        raise ValueError(
+            f"run {run.id} ({run.name}) merged its rules after generation {event.generation} "
+            f"(merge event {event.id}); a branch from a generation continues a run before its "
+            f"first merge: `antmorph branch --from-merge {event.id}` continues that rule set"
+        )
+    return kept[generation]
+
+
+def _nearest(kept: list[int], generation: int) -> str:
+    """The kept generations either side of ``generation``, and how generations are counted
+    where the number asked for looks like a count (600 for the checkpoint after generation 599)."""
+    if not kept:
+        return "it keeps none yet"
+    below = [g for g in kept if g < generation][-1:]
+    above = [g for g in kept if g > generation][:1]
+    nearest = " and ".join(map(str, below + above))
+    hint = ""
+    if generation - 1 in kept:
+        hint = (
+            f" (generations are numbered from 0: the checkpoint after {generation} generations "
+            f"is generation {generation - 1}'s)"
+        )
+    return f"the nearest kept: {nearest}{hint}"
 
 
 def _evolve(

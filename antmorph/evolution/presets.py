@@ -107,6 +107,19 @@ def parameter_counts(config: RunConfig) -> tuple[int, int]:
     return spec.num_params, n_rules * spec.rule_width
 
 
+def preset_of(config: RunConfig, prefer: str | None = None) -> str | None:
+    """The preset ``config`` is, setting for setting (its description and how often it keeps
+    snapshots decide nothing): ``prefer`` where that is one, else the first; ``None`` for a
+    config that is no preset's. A branch from a generation whose changes make it another
+    preset's model (αABCD with Evolve & Merge's merges) is labelled so."""
+    same = [
+        name
+        for name, preset in PRESETS.items()
+        if config.replace(checkpoint_every=preset.checkpoint_every) == preset
+    ]
+    return prefer if prefer in same else next(iter(same), None)
+
+
 def get_preset(name: str) -> RunConfig:
     try:
         return PRESETS[name]

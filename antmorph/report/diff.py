@@ -77,6 +77,10 @@ class Side:
         what = [f"preset {run.preset or '-'}", f"seed {run.seed}", run.state]
         if run.branched_from_merge_id is not None:
             what.append(f"branch of {self.parent} at merge event {run.branched_from_merge_id}")
+        elif run.parent_run_id is not None:  # branch --from-generation: its branch session says
+            first = next((r.generation for r in self.history if r.kind == "branch"), None)
+            after = "" if first is None else f" after generation {first - 1}"
+            what.append(f"branch of {self.parent}{after}")
         if self.also_a_preset:
             what.append("the run, not the preset of that name")
         return f"run {run.id} {shown(run.name)} ({', '.join(what)}): {model}"

@@ -58,16 +58,16 @@ def training_curves(
     drawn = False
     merges: list[tuple[float, int, str]] = []
     for row in rows:
-        curves = [store.generations(run.id) for run in row.trained]
-        curves = [c for c in curves if c.generation.size]
+        curves = [run_curve(store, run.id, row.identity.branch is None) for run in row.trained]
+        curves = [c for c in curves if c[0].size]
         if not curves:
             continue
         drawn = True
-        start = min(int(c.generation[0]) for c in curves)
-        end = max(int(c.generation[-1]) for c in curves) + 1
+        start = min(int(generation[0]) for generation, _ in curves)
+        end = max(int(generation[-1]) for generation, _ in curves) + 1
         table = np.full((len(curves), end - start), np.nan)
-        for i, c in enumerate(curves):
-            table[i, c.generation - start] = c.fitness_mean
+        for i, (generation, fitness_mean) in enumerate(curves):
+            table[i, generation - start] = fitness_mean
         x = np.arange(start, end)
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a generation no run reached
@@ -92,6 +92,23 @@ def training_curves(
     else:
         ax.text(0.5, 0.5, "no generations stored yet", ha="center", transform=ax.transAxes)
     return save(fig, path)
+
+
+def run_curve(store: RunStore, run_id: int, whole: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A run's generations and population mean fitness. ``whole`` (its row is the model of its
+    own config): a branch from a generation that row counts goes on from its parent's
+    generations up to that one, which are what a run of its config stores there
+    (``loop.same_until``), so its curve starts at generation 0 as the others of its row do; a
+    branch of another row, as one from a merge, is drawn from the generations it computed."""
+    curves = store.generations(run_id)
+    generation, fitness_mean = curves.generation, curves.fitness_mean
+    lineage = store.lineage(run_id) if whole else None
+    if lineage is None or lineage.run.branched_from_merge_id is not None or not lineage.ancestors:
+        return generation, fitness_mean
+    before, before_mean = run_curve(store, lineage.ancestors[0].id, whole)
+    prefix = before <= lineage.branched_after
+    generation = np.concatenate([before[prefix], generation])
+    return generation, np.concatenate([before_mean[prefix], fitness_mean])
 
 
 def _merge_marks(ax, merges: list[tuple[float, int, str]], colour: Palette) -> None:

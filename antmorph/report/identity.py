@@ -5,8 +5,12 @@ The identity of a run is its stored config, normalised through :class:`RunConfig
 written before a field existed equals one with that field's default), without the settings that
 decide nothing: its description and how often snapshots are kept. The seed is not part of it: the
 runs of a model differ by seed. A branch is its parent's identity, the merge it starts from
-(generation and rule count) and its own settings. The preset name is only a label. A policy from
-elsewhere is its stored config: its name and content hash (:mod:`antmorph.evolution.external`).
+(generation and rule count) and its own settings. A branch from a generation whose settings decide
+that generation's state as its parent's do (``loop.same_until``: it changed only its length and
+later merges) stores what a run of its config from scratch stores, and is that model; any other is
+its parent's identity, the generation and rule count it starts from, and its settings. The preset
+name is only a label. A policy from elsewhere is its stored config: its name and content hash
+(:mod:`antmorph.evolution.external`).
 """
 
 from __future__ import annotations
@@ -87,9 +91,38 @@ class IdentityResolver:
             else:  # the parent is gone: the merge event id is all that is left of it
                 branch = ("", run.branched_from_merge_id, 0)
                 base = f"branch of merge {run.branched_from_merge_id} · {base}"
+        elif run.parent_run_id is not None:  # a branch from a generation
+            continued = self._continued(run)
+            if continued is not None:
+                branch, parent_label = continued
+                base = f"{parent_label} continued after generation {branch[1]}"
+                default = None  # a branch's settings follow its parent's, shown by the base
         payload = json.dumps({"config": config, "branch": branch}, sort_keys=True)
         key = hashlib.sha256(payload.encode()).hexdigest()
         return ModelIdentity(key, base, config, default, branch)
+
+    def _continued(self, run: RunInfo) -> tuple[tuple[str, int, int], str] | None:
+        """For a branch from a generation that is not the model of its own config, its branch
+        (its parent's key, the generation and the rules in force there) and its parent's label;
+        ``None`` for one that is: its parent is a model of its own config, and every setting
+        that decides that generation is its parent's."""
+        from antmorph.evolution.loop import same_until
+
+        lineage = self.store.lineage(run.id)
+        generation = lineage.branched_after
+        if not lineage.ancestors or generation is None:  # only a hand edit gets here
+            return ("", -1, 0), f"run {run.parent_run_id}"
+        parent = lineage.ancestors[0]
+        identity = self(parent)
+        try:
+            parent_config = RunConfig.from_dict(parent.config)
+            exact = identity.branch is None and same_until(
+                parent_config, RunConfig.from_dict(run.config), generation
+            )
+            rules = parent_config.policy_spec(parent.seed).n_rules or 0
+        except (TypeError, ValueError):  # a config this antmorph cannot read
+            exact, rules = False, 0
+        return None if exact else ((identity.key, generation, rules), identity.label)
 
     def _merge_event(self, run: RunInfo):
         parent_id = run.parent_run_id

@@ -46,6 +46,7 @@ from antmorph.store.provenance import collect_provenance, config_hash, version_d
 from antmorph.store.records import (
     STALE,
     BranchPoint,
+    BranchStart,
     Checkpoint,
     EvaluationBatch,
     EvaluationEpisode,
@@ -84,6 +85,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "STALE",
     "BranchPoint",
+    "BranchStart",
     "Checkpoint",
     "CorruptBlobError",
     "DamagedRecordError",

@@ -196,6 +196,22 @@ class BranchPoint:
     checkpoint: Checkpoint
 
 
+@dataclass(frozen=True, eq=False)
+class BranchStart:
+    """Where a branch from a generation begins (``create_run(continues=...)``): the parent run
+    and its generation, and the branch's own first checkpoint there, the optimizer state it
+    goes on from (the parent's, or with ``merge``, the one the merge its schedule does after
+    that generation left). It is kept as :meth:`record_generation` keeps a checkpoint
+    (``keep_every``), so the branch stores from that generation on what a run of its config
+    from scratch stores."""
+
+    run_id: int
+    generation: int
+    state: bytes
+    merge: MergeRecord | None = None
+    keep_every: int | None = None
+
+
 @dataclass(frozen=True)
 class EvaluationBatch:
     """One `antmorph evaluate` call: the protocol it asked for, the episode length (``None``
@@ -221,8 +237,11 @@ class StoredProtocol:
 
 @dataclass(frozen=True)
 class Lineage:
-    """Where a run came from (parent first) and the runs branched from it."""
+    """Where a run came from (parent first) and the runs branched from it; ``branched_after``:
+    the generation of its parent it continues after (a merge's, or the one ``branch
+    --from-generation`` named), ``None`` for a run that is no branch."""
 
     run: RunInfo
     ancestors: tuple[RunInfo, ...]
     children: tuple[RunInfo, ...]
+    branched_after: int | None = None

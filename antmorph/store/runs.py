@@ -63,6 +63,7 @@ from antmorph.store.models import (
 from antmorph.store.provenance import collect_provenance, config_hash
 from antmorph.store.records import (
     BranchPoint,
+    BranchStart,
     Checkpoint,
     GenerationCurves,
     GenerationRecord,
@@ -108,13 +109,19 @@ class RunRepository:
         preset: str | None = None,
         provenance: dict[str, Any] | None = None,
         branched_from_merge_id: int | None = None,
+        continues: BranchStart | None = None,
     ) -> int:
         """A new RUNNING run; returns its id.
 
         ``initial_assignment`` is version 0 of the rule assignment (``None`` for a static
-        network). A branch names its merge event; its parent is that event's run. Its first
+        network). A branch names its merge event; its parent is that event's run. A branch from
+        a generation (``continues``) names its parent run, and its first checkpoint (with the
+        merge due then, if any) is written with it: the run resumes from its own rows from the
+        start, and its ``branch`` session's first generation says where it took over. Its first
         provenance record (``start``, or ``branch``) is written with it.
         """
+        if branched_from_merge_id is not None and continues is not None:
+            raise ValueError("a branch starts from a merge event or from a generation, not both")
         now = time.time()
         _check_name(name)
         holder = liveness.this_process()
@@ -125,6 +132,9 @@ class RunRepository:
             if branched_from_merge_id is not None:
                 event = MergeEventRow.find_or_raise(session, branched_from_merge_id, self.location)
                 parent_run_id, first_generation = event.run_id, event.generation + 1
+            elif continues is not None:  # the parent, read in this transaction: not deleted since
+                parent = RunRow.find_or_raise(session, continues.run_id, self.location)
+                parent_run_id, first_generation = parent.id, continues.generation + 1
             run = RunRow(
                 name=name,
                 preset=preset,
@@ -142,7 +152,7 @@ class RunRepository:
             )
             session.add(run)
             session.flush()
-            kind = "start" if branched_from_merge_id is None else "branch"
+            kind = "start" if parent_run_id is None else "branch"
             _add_session(session, run.id, kind, first_generation, provenance, now)
             if initial_assignment is not None:
                 rule_index = arrays.encode_indices(initial_assignment)
@@ -153,6 +163,16 @@ class RunRepository:
                         rule_index=rule_index,
                         rule_index_crc32=integrity.checksum(rule_index),
                     )
+                )
+            if continues is not None:
+                _add_checkpoint(
+                    session,
+                    run.id,
+                    continues.generation,
+                    continues.state,
+                    continues.merge,
+                    continues.keep_every,
+                    now,
                 )
             self._held[run.id] = name
             return run.id
@@ -177,17 +197,6 @@ class RunRepository:
         fitness = arrays.encode_float64(generation.fitness)
         with self.db.transaction() as session:
             run = self._held_run(session, run_id)
-            assignment = RuleAssignmentRow.latest(session, run_id)
-            if merge is not None:
-                rule_index = arrays.encode_indices(merge.assignment)
-                assignment = RuleAssignmentRow(
-                    run_id=run_id,
-                    version=assignment.version + 1 if assignment else 0,
-                    generation=index,
-                    rule_index=rule_index,
-                    rule_index_crc32=integrity.checksum(rule_index),
-                )
-                session.add(assignment)
             session.add(
                 GenerationRow(
                     run_id=run_id,
@@ -204,42 +213,8 @@ class RunRepository:
                 )
             )
             CheckpointRow.drop_rolling(session, run_id)
-            periodic = keep_every is not None and (index + 1) % keep_every == 0
-            kept = "merge" if merge is not None else "periodic" if periodic else None
-            saved = CheckpointRow(
-                run_id=run_id,
-                generation=index,
-                rule_assignment=assignment,
-                kept=kept,
-                recorded_at=now,
-                state=checkpoint,
-                state_crc32=integrity.checksum(checkpoint),
-            )
-            session.add(saved)
             run.heartbeat_at = now
-            if merge is None:
-                return None
-            session.flush()
-            blobs = {
-                "cluster_sizes": arrays.encode_indices(merge.cluster_sizes),
-                "rule_table_before": arrays.encode_array(merge.rule_table_before),
-                "rule_table_after": arrays.encode_array(merge.rule_table_after),
-            }
-            event = MergeEventRow(
-                run_id=run_id,
-                generation=index,
-                rules_before=len(merge.rule_table_before),
-                rules_after=len(merge.rule_table_after),
-                inertia=float(merge.inertia),
-                checkpoint_id=saved.id,
-                assignment_id=assignment.id,
-                recorded_at=now,
-                **blobs,
-                **{integrity.checksum_column(k): integrity.checksum(v) for k, v in blobs.items()},
-            )
-            session.add(event)
-            session.flush()
-            return event.id
+            return _add_checkpoint(session, run_id, index, checkpoint, merge, keep_every, now)
 
     def latest_checkpoint(self, run_id: int) -> Checkpoint | None:
         """Where the run would resume: its last checkpoint, or for a branch that has none yet,
@@ -453,6 +428,7 @@ class RunRepository:
                 self._run_info(run, now),
                 tuple(self._run_info(r, now) for r in RunRow.ancestors(session, run.id)),
                 tuple(self._run_info(r, now) for r in RunRow.children(session, run.id)),
+                _branched_after(session, run),
             )
 
     def branches(self, ref: int | str) -> list[RunInfo]:
@@ -646,6 +622,67 @@ class RunRepository:
         return self._checkpoint(session, session.get(CheckpointRow, event.checkpoint_id))
 
 
+def _add_checkpoint(
+    session: Session,
+    run_id: int,
+    index: int,
+    state: bytes,
+    merge: MergeRecord | None,
+    keep_every: int | None,
+    now: float,
+) -> int | None:
+    """The checkpoint after generation ``index`` (after its merge), with the merge's rule
+    assignment and event: kept for good at a merge and after every ``keep_every``-th generation,
+    else the run's rolling latest. Returns the merge event's id."""
+    index = int(index)
+    assignment = RuleAssignmentRow.latest(session, run_id)
+    if merge is not None:
+        rule_index = arrays.encode_indices(merge.assignment)
+        assignment = RuleAssignmentRow(
+            run_id=run_id,
+            version=assignment.version + 1 if assignment else 0,
+            generation=index,
+            rule_index=rule_index,
+            rule_index_crc32=integrity.checksum(rule_index),
+        )
+        session.add(assignment)
+    periodic = keep_every is not None and (index + 1) % keep_every == 0
+    kept = "merge" if merge is not None else "periodic" if periodic else None
+    saved = CheckpointRow(
+        run_id=run_id,
+        generation=index,
+        rule_assignment=assignment,
+        kept=kept,
+        recorded_at=now,
+        state=state,
+        state_crc32=integrity.checksum(state),
+    )
+    session.add(saved)
+    if merge is None:
+        return None
+    session.flush()
+    blobs = {
+        "cluster_sizes": arrays.encode_indices(merge.cluster_sizes),
+        "rule_table_before": arrays.encode_array(merge.rule_table_before),
+        "rule_table_after": arrays.encode_array(merge.rule_table_after),
+    }
+    event = MergeEventRow(
+        run_id=run_id,
+        generation=index,
+        rules_before=len(merge.rule_table_before),
+        rules_after=len(merge.rule_table_after),
+        inertia=float(merge.inertia),
+        checkpoint_id=saved.id,
+        assignment_id=assignment.id,
+        recorded_at=now,
+        **blobs,
+        **{integrity.checksum_column(k): integrity.checksum(v) for k, v in blobs.items()},
+    )
+    session.add(event)
+    session.flush()
+    return event.id
+
+
 def _add_session(
     session: Session,
     run_id: int,
@@ -663,6 +700,18 @@ def _add_session(
             provenance=provenance,
         )
     )
+
+
+def _branched_after(session: Session, run: RunRow) -> int | None:
+    """The parent's generation a branch continues after: its merge event's, or, for a branch
+    from a generation, the one before the first its ``branch`` session computed."""
+    if run.branched_from_merge_id is not None:
+        event = session.get(MergeEventRow, run.branched_from_merge_id)
+        return None if event is None else event.generation
+    if run.parent_run_id is None:
+        return None
+    first = next((s for s in RunSessionRow.of_run(session, run.id) if s.kind == "branch"), None)
+    return None if first is None else first.generation - 1
 
 
 def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:
