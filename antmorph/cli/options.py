@@ -143,21 +143,33 @@ db_option = click.option(
 
 def read_only(db: str | None) -> str | None:
     """``--db`` as the commands that only read it open it (verify, diff, export), for
-    :func:`open_store`, so that its bytes stay: an existing SQLite file ``mode=ro``. A read-write
-    connection would switch a file that is not in WAL mode (a ``db backup`` copy) to WAL, and the
-    last one to close folds a pending ``-wal`` (a killed run's) into the file; a ``mode=ro`` one
-    does neither, and takes SQLite's read locks, so a writer in another process works on beside
-    it as beside any reader. Anything else as given, for ``open_store`` to check."""
-    from antmorph.store.engine import database_url, sqlite_file
+    :func:`open_store`, so that its bytes stay. A SQLite file that is not in WAL mode (a ``db
+    backup`` copy) or whose ``-wal`` holds commits (a killed run's) is opened ``mode=ro``: a
+    read-write connection would switch the first to WAL, and the last one to close folds the
+    log of the second into the file. An idle WAL file is opened as every reader opens it: its
+    bytes stay, and the last connection to close removes the ``-wal`` and ``-shm`` it made,
+    which a ``mode=ro`` one would leave behind. Either way SQLite's read locks are taken, so a
+    writer in another process works on beside it. Anything else as given, for ``open_store``."""
+    from antmorph.store.engine import HEADER_SIZE, database_url, read_header, sqlite_file
 
     try:
         url = database_url(db)
         path = sqlite_file(url)
-    except Exception:  # not a file path or URL: open_store says which
+        header = read_header(path)  # never open()/close(): see read_header
+    except Exception:  # not a file path, no such file, unreadable: open_store says which
         return db
-    if path is None or not path.is_file():
+    wal_mode = len(header) == HEADER_SIZE and header[WAL_MODE_BYTE] == WAL_MODE
+    try:
+        pending = os.path.getsize(f"{path}-wal") > 0
+    except OSError:
+        pending = False
+    if wal_mode and not pending:
         return db
     return url.update_query_dict({"mode": "ro"}).render_as_string(hide_password=False)
+
+
+WAL_MODE_BYTE, WAL_MODE = 18, 2
+"""The file header's "write version" byte is 2 in WAL mode (sqlite.org/fileformat.html)."""
 
 
 def open_store(db: str | None, *, create: bool = False):
