@@ -1,15 +1,24 @@
 """Replay what a database stores on this install and compare it bit for bit (``antmorph verify``).
 
 A stored result is only as good as the claim that it replays. Three kinds of check, each through
-the very code that produced the result, never a re-implementation of it:
+the very code that produced the result, never a re-implementation of it, and one of what the
+store derives:
 
+- **summaries**: every stored generation's summary columns (mean, max, min, std and non-finite
+  count of its fitness) against its fitness vector
+  (:func:`antmorph.store.admin.summary_differences`): they carry no checksum, the listings and
+  curves are drawn from them, and a fitness edited in a generation no replay samples changes
+  what they should be;
 - **training**: generation ``g`` again from the ES state kept before it (the checkpoint after
   generation ``g - 1``, the run's initial state for generation 0, or the merge a branch started
   from), evaluated on the executor by :func:`antmorph.exec.evaluate_generation`, updated by the
   run's optimizer (``OpenES.tell`` or ``CMAES.tell``) and merged by the run loop's own merge when
   the schedule says so; compared: every individual's fitness, the generation's env-step total
   (the store keeps the total, not each individual's count), σ and lr, the rule count, and the
-  optimizer's state after it (its bytes) when that state is kept;
+  optimizer's state after it (its bytes) when that state is kept. The run's last generation is
+  always replayed: when the state before it is not kept (it usually is not: the rolling
+  checkpoint is the state after it), the replay goes on from the last kept state before it,
+  generation by generation, each compared on the way, and ends at the stored latest state;
 - **merge**: the run loop's merge (:func:`antmorph.evolution.loop._merge`, scikit-learn K-Means with
   the merge's seed) on the stored rule table before it; compared: the new rule table, the new
   assignment, the cluster sizes and the inertia;
@@ -52,16 +61,19 @@ from antmorph.policies import PolicySpec
 from antmorph.store import (
     Checkpoint,
     EvaluationEpisode,
+    GenerationCurves,
     MergeEvent,
     RunInfo,
     RunStore,
     collect_provenance,
 )
+from antmorph.store.admin import SUMMARY_COLUMNS, summary_differences
 from antmorph.store.provenance import cpu_info
 
 DEFAULT_GENERATIONS = 3
-"""Training generations replayed per run unless ``--generations`` says otherwise: the first,
-the last replayable one and one between (each a whole population of episodes)."""
+"""Training generations replayed per run unless ``--generations`` says otherwise, spread over
+those replayable from a kept state: the first, the last such and one between (each a whole
+population of episodes). The run's last generation is replayed besides (:func:`_to_the_last`)."""
 
 DEFAULT_EPISODES = 5
 """Stored evaluation episodes replayed per run unless ``--episodes`` says otherwise."""
@@ -310,12 +322,14 @@ class Overrides:
 
 @dataclass(frozen=True, eq=False)
 class TrainingReplay:
-    """Generation ``generation`` from the state before it, and what the store has for it."""
+    """Generation ``generation`` from the state before it, and what the store has for it.
+    ``spec`` and ``state`` are ``None`` where no state before it is kept: the replay then goes
+    on from its replay of the generation before (the plan's previous item)."""
 
     generation: int
     source: str
-    spec: PolicySpec
-    state: OptimizerState
+    spec: PolicySpec | None
+    state: OptimizerState | None
     fitness: np.ndarray
     env_steps: int
     sigma: float
@@ -346,6 +360,7 @@ class RunPlan:
     run: RunInfo
     config: RunConfig  # the run's, with the overrides applied
     forced: tuple[str, ...]
+    summaries: Check | None  # the stored generations' summary columns, checked from the snapshot
     training: tuple[TrainingReplay, ...]
     merges: tuple[MergeReplay, ...]
     episodes: tuple[EpisodeReplay, ...]
@@ -375,7 +390,10 @@ def plan_run(
         config = overrides.apply(stored_config)
         kept = store.kept_checkpoints(run.id)
         start = _starting_point(store, run)
-        training = _training_plan(store, run, stored_config, kept, start, generations)
+        curves = store.generations(run.id)
+        training, unreplayable = _training_plan(
+            run, stored_config, curves, kept, start, generations
+        )
         merges = _merge_plan(store, run, stored_config)
         sampled, skipped = _episode_plan(store, run, kept, start, episodes)
         sessions = sessions_of(store, run)
@@ -383,10 +401,11 @@ def plan_run(
         run,
         config,
         tuple(overrides.describe(stored_config)),
+        _summaries(curves),
         tuple(training),
         tuple(merges),
         tuple(sampled),
-        tuple(skipped),
+        (*unreplayable, *skipped),
         tuple(sessions),
         this_install(),
     )
@@ -412,19 +431,41 @@ def _starting_point(store: RunStore, run: RunInfo) -> _Start:
     )
 
 
+def _summaries(curves: GenerationCurves) -> Check | None:
+    """Every stored generation's summary columns against its fitness vector; ``None`` for a
+    run with no generation."""
+    if not curves.generation.size:
+        return None
+    differences = []
+    for i, generation in enumerate(curves.generation):
+        stored = {column: getattr(curves, column)[i].item() for column in SUMMARY_COLUMNS}
+        for column, value, derived in summary_differences(curves.fitness[i], stored):
+            differences.append(Difference(f"generation {generation} {column}", value, derived))
+    first, last = int(curves.generation[0]), int(curves.generation[-1])
+    differing = [int(d.what.split()[1]) for d in differences]
+    return Check(
+        "summaries",
+        f"generation {first}" if first == last else f"generations {first}–{last}",
+        (f"mean, max, min, std and non-finite count of {curves.generation.size} fitness vectors",),
+        tuple(differences),
+        note="each recomputed from its stored fitness vector",
+        generation=differing[0] if differing else None,
+    )
+
+
 def _training_plan(
-    store: RunStore,
     run: RunInfo,
     config: RunConfig,
+    curves: GenerationCurves,
     kept: dict[int, Checkpoint],
     start: _Start,
     count: int,
-) -> list[TrainingReplay]:
-    """``count`` generations spread over those that can be replayed: each one after a kept
-    checkpoint (or the run's start) and stored itself."""
+) -> tuple[list[TrainingReplay], list[Check]]:
+    """``count`` generations spread over those that can be replayed (each one after a kept
+    checkpoint, or the run's start, and stored itself), and the run's last generation
+    (:func:`_to_the_last`); a skipped check if the last cannot be reached."""
     if count == 0:
-        return []
-    curves = store.generations(run.id)
+        return [], []
     row = {int(g): i for i, g in enumerate(curves.generation)}
     starts = {start.generation: (start.source, start.checkpoint)}
     for generation, checkpoint in sorted(kept.items()):
@@ -432,16 +473,35 @@ def _training_plan(
             generation + 1, (f"from the checkpoint after generation {generation}", checkpoint)
         )
     replayable = sorted(g for g in starts if g in row)
+    chain = _to_the_last(replayable, row)
+    skipped = []
+    if row and not chain:
+        last = max(row)
+        skipped.append(
+            Check(
+                "training",
+                f"generation {last}",
+                generation=last,
+                skipped=f"no kept state before generation {last} from which every generation "
+                "up to it is stored",
+            )
+        )
     plans = []
-    for generation in spread(replayable, count):
-        source, checkpoint = starts[generation]
-        spec = network_at(config, run.seed, checkpoint)
-        if checkpoint is None:  # what loop.start begins from
-            state = optimizer_of(config, run.seed).init(spec.num_params, init_std=config.init_std)
-        else:  # a branch's first generation: what loop.branch begins from
-            switch = checkpoint.run_id != run.id
-            state = continued_state(config, run.seed, checkpoint.state, switch=switch)
+    for generation in sorted(set(spread(replayable, count)) | set(chain)):
         i = row[generation]
+        if generation in starts:
+            source, checkpoint = starts[generation]
+            spec = network_at(config, run.seed, checkpoint)
+            if checkpoint is None:  # what loop.start begins from
+                state = optimizer_of(config, run.seed).init(
+                    spec.num_params, init_std=config.init_std
+                )
+            else:  # a branch's first generation: what loop.branch begins from
+                switch = checkpoint.run_id != run.id
+                state = continued_state(config, run.seed, checkpoint.state, switch=switch)
+        else:  # in the chain to the last: from the replay of the generation before
+            source = f"continued from the replay of generation {generation - 1}"
+            spec, state = None, None
         plans.append(
             TrainingReplay(
                 generation,
@@ -456,7 +516,23 @@ def _training_plan(
                 kept.get(generation),
             )
         )
-    return plans
+    return plans, skipped
+
+
+def _to_the_last(replayable: Sequence[int], row: dict[int, int]) -> list[int]:
+    """The generations from the last replayable one up to the run's last generation: replayed
+    one after the other, each from the replay before it, they end in the run's latest state.
+    Usually just the last, or the last two (the rolling checkpoint is the state after the last
+    generation, the one before it is kept only every ``checkpoint_every`` generations and at a
+    merge); empty where a missing generation row breaks every such chain."""
+    if not row:
+        return []
+    last = max(row)
+    for first in reversed(replayable):
+        chain = list(range(first, last + 1))
+        if all(g in row for g in chain):
+            return chain
+    return []
 
 
 def _merge_plan(store: RunStore, run: RunInfo, config: RunConfig) -> list[MergeReplay]:
@@ -630,10 +706,12 @@ def replay(
         if progress is not None:
             progress(done, plan.size, upcoming)
 
-    checks: list[Check] = []
+    checks: list[Check] = [] if plan.summaries is None else [plan.summaries]
     advance(0, "training")
+    carried = None  # the spec and state after the previous replay, for the next to go on from
     for item in plan.training:
-        checks.append(_replay_training(plan, item, executor))
+        check, carried = _replay_training(plan, item, executor, carried)
+        checks.append(check)
         advance(1, "training")
     if plan.merges:
         checks.extend(_replay_merges(plan, executor))
@@ -646,27 +724,35 @@ def replay(
     return RunVerification(plan.run, tuple(checks), plan.sessions, here, plan.forced)
 
 
-def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) -> Check:
-    """One generation as ``loop._evolve`` computes it, compared with the store."""
+def _replay_training(
+    plan: RunPlan,
+    item: TrainingReplay,
+    executor: Executor,
+    carried: tuple[PolicySpec, OptimizerState] | None,
+) -> tuple[Check, tuple[PolicySpec, OptimizerState]]:
+    """One generation as ``loop._evolve`` computes it, compared with the store; from the state
+    kept before it, or from ``carried`` (the previous replay's spec and state) where none is.
+    Returns the check and the spec and state after the generation."""
     config, seed = plan.config, plan.run.seed
     es = optimizer_of(config, seed)
     protocol = get_protocol(config.training_protocol)
+    spec, before = (item.spec, item.state) if item.state is not None else carried
     problem = EpisodeProblem.of_protocol(
         protocol,
-        item.spec,
+        spec,
         by_name(config.morphology),
         config.episode_steps,
         config.port_version,
     )
-    evaluated = evaluate_generation(executor, es, item.state, problem)
-    state, spec, merge_record = es.tell(item.state, evaluated.fitness).state, item.spec, None
+    evaluated = evaluate_generation(executor, es, before, problem)
+    state, merge_record = es.tell(before, evaluated.fitness).state, None
     if item.generation + 1 in config.merge_at:
         spec, state, merge_record = run_loop_merge(es, config, seed, spec, state)
     differences = [
         *_vector_difference("fitness", item.fitness, evaluated.fitness),
         *_scalar_difference("env steps", item.env_steps, int(evaluated.steps.sum())),
-        *_scalar_difference("σ", item.sigma, item.state.sigma),
-        *_scalar_difference("lr", item.learning_rate, item.state.learning_rate),
+        *_scalar_difference("σ", item.sigma, before.sigma),
+        *_scalar_difference("lr", item.learning_rate, before.learning_rate),
         *_scalar_difference("rules", item.rule_count, run_loop_rule_count(spec, merge_record)),
     ]
     compared = [f"{item.fitness.size} fitnesses", "env steps", "σ and lr", "rule count"]
@@ -677,7 +763,7 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
             differences += _array_difference("assignment", item.after.assignment, spec.assignment)
             compared.append("assignment")
     note = item.source if item.after is not None else f"{item.source}; the state after is not kept"
-    return Check(
+    check = Check(
         "training",
         f"generation {item.generation}",
         tuple(compared),
@@ -685,6 +771,7 @@ def _replay_training(plan: RunPlan, item: TrainingReplay, executor: Executor) ->
         note=note,
         generation=item.generation,
     )
+    return check, (spec, state)
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,11 @@ def test_a_study_created_and_run_from_python_is_the_commands_study(by_command, t
 def test_study_calls_refuse_bad_input_and_change_no_byte(by_command, tmp_path):
     import shutil
 
+    from antmorph.exec.base import available_cores
+    from antmorph.exec.factory import WORKERS_PER_CORE_LIMIT
+
+    too_many = WORKERS_PER_CORE_LIMIT * available_cores() + 1  # past the limit on any machine
+
     path = tmp_path / "runs.db"
     shutil.copyfile(by_command, path)
     before = digest(path)
@@ -99,7 +104,7 @@ def test_study_calls_refuse_bad_input_and_change_no_byte(by_command, tmp_path):
             (lambda: db.create_study("x", "quick", settings={"merge_at": (2,)}), "merge_at="),
             (lambda: db.create_study("x", "quick", report_dir=path / "x"), "not a directory"),
             (lambda: db.run_study("tiny", executor="threads"), "unknown executor"),
-            (lambda: db.run_study("tiny", workers=10_000), "workers=10000"),
+            (lambda: db.run_study("tiny", workers=too_many), f"workers={too_many}"),
             (lambda: db.run_study("tiny", concurrent=0), "positive integer"),
         ]
         for refused, message in refusals:

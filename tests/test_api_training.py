@@ -239,6 +239,11 @@ def test_bad_settings_from_python_are_one_clear_error_and_store_nothing(
 def test_bad_arguments_from_python_are_refused_before_anything_is_stored(by_command, tmp_path):
     import shutil
 
+    from antmorph.exec.base import available_cores
+    from antmorph.exec.factory import WORKERS_PER_CORE_LIMIT
+
+    too_many = WORKERS_PER_CORE_LIMIT * available_cores() + 1  # past the limit on any machine
+
     path = tmp_path / "runs.db"
     shutil.copyfile(by_command, path)
     before = digest(path)
@@ -249,7 +254,11 @@ def test_bad_arguments_from_python_are_refused_before_anything_is_stored(by_comm
             (lambda: db.train("demo", seed=-1), ValueError, "seed must be 0"),
             (lambda: db.train("demo", seed=1.5), TypeError, "seed must be an integer"),
             (lambda: db.train("demo", executor="threads"), ValueError, "unknown executor"),
-            (lambda: db.train("demo", workers=10_000, **SETTINGS), ValueError, "workers=10000"),
+            (
+                lambda: db.train("demo", workers=too_many, **SETTINGS),
+                ValueError,
+                f"workers={too_many}",
+            ),
             (lambda: db.branch(merge, n_rules=4), ValueError, "cannot --set n_rules"),
             (lambda: db.branch(merge, generations=0), ValueError, "positive integer"),
             (lambda: db.evaluate("cli", "tiny", episodes=0), ValueError, "positive integer"),
@@ -307,7 +316,10 @@ def test_compare_figures_verify_check_and_backup_from_python_are_the_commands(
         assert sorted(p.name for p in written) == sorted(p.name for p in plots.iterdir())
 
         checked = db.verify("cli", generations=2, episodes=2, executor="serial")
-        assert not checked.differs and checked.replayed == 2 + 1 + 2  # generations, merge, episodes
+        kinds = [check.kind for check in checked.checks]
+        assert not checked.differs and checked.replayed == len(kinds)
+        # the summaries, 2 generations and the last, the merge, 2 episodes
+        assert kinds == ["summaries", *["training"] * 3, "merge", *["evaluation"] * 2], kinds
         assert checked.to_json()["verdict"] == "ok"
     with antmorph.open(path) as reader:  # these read only: a read-only client does them
         assert reader.check() == []

@@ -155,12 +155,16 @@ def test_seeds_are_bounded_by_what_the_store_holds(stored, tmp_path):
 
 
 def test_too_many_workers_are_refused_before_anything_starts(stored, tmp_path):
+    from antmorph.exec.base import available_cores
+    from antmorph.exec.factory import WORKERS_PER_CORE_LIMIT
+
+    too_many = str(WORKERS_PER_CORE_LIMIT * available_cores() + 1)  # 1000 ran on 250 cores
     before = digest(stored)
     db = tmp_path / "new.db"
     for target in (stored, db):
         assert_one_error_line(
-            antmorph("run", *QUICK[:-3], "--workers", "1000", "--db", str(target)),
-            "--workers 1000",
+            antmorph("run", *QUICK[:-3], "--workers", too_many, "--db", str(target)),
+            f"--workers {too_many}",
             "per core",
         )
     assert digest(stored) == before and not db.exists()

@@ -133,6 +133,55 @@ def test_default_provenance_names_the_versions(db):
     ]
 
 
+def test_provenance_names_the_install_not_where_it_lies_nor_its_load_order():
+    """Issue 31: the interpreter's and every BLAS library's absolute path (a home directory and
+    a user's name) were in every run, and the thread pools in the order the libraries happened
+    to load, so that `run` and `resume` of one install recorded it differently."""
+    import scipy.linalg  # noqa: F401  (a second BLAS, as a run's master has after a merge)
+    from threadpoolctl import threadpool_info
+
+    from antmorph.store.provenance import collect_provenance, thread_pools
+
+    recorded = collect_provenance()
+    paths = [recorded["executable"], *(pool["filepath"] for pool in recorded["threadpools"])]
+    under = [
+        path for path in paths if os.path.isabs(path) and Path(path).is_relative_to(sys.prefix)
+    ]
+    assert under == []  # what lies under the environment's prefix is recorded relative to it
+    if Path(sys.executable).is_relative_to(sys.prefix):
+        assert recorded["executable"] == Path(sys.executable).relative_to(sys.prefix).as_posix()
+    loaded = threadpool_info()
+    assert recorded["threadpools"] == thread_pools(loaded) == thread_pools(loaded[::-1])
+
+
+def test_provenance_recorded_before_reads_as_this_install_where_it_is_this_install():
+    """A record with absolute paths in load order (every run before issue 31) of this very
+    install is no change from one made now; one from another environment differs by its
+    interpreter, named as recorded."""
+    import scipy.linalg  # noqa: F401
+
+    from antmorph.store.provenance import collect_provenance, provenance_differences
+    from antmorph.verify import Environment
+
+    here = collect_provenance()
+
+    def absolute(path: str) -> str:
+        return path if os.path.isabs(path) else os.path.join(sys.prefix, path)
+
+    before = here | {
+        "executable": absolute(here["executable"]),
+        "threadpools": [
+            pool | {"filepath": absolute(pool["filepath"])} for pool in here["threadpools"][::-1]
+        ],
+    }
+    assert before != here and provenance_differences(before, here) == []
+    assert Environment.of(before).differences(Environment.of(here)) == []
+    elsewhere = before | {"executable": "/home/someone/venv/bin/python3"}
+    assert provenance_differences(elsewhere, here) == [
+        f"executable /home/someone/venv/bin/python3 -> {here['executable']}"
+    ]
+
+
 def test_generation_curves_keep_every_fitness_bit_exact(db):
     run_id = new_run(db)
     fitnesses = [np.random.default_rng(g).normal(size=7) for g in range(3)] + [SPECIAL]

@@ -12,9 +12,11 @@ import subprocess
 import sys
 import textwrap
 import time
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
+import processes
 import pytest
 from conftest import antmorph_here, assert_one_error_line, digest
 from stores import database_url  # noqa: F401  (the backend fixture)
@@ -453,6 +455,27 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
     assert f"OMP_NUM_THREADS {before} -> {environment['OMP_NUM_THREADS']}" in resume
 
 
+@pytest.mark.e2e
+def test_run_and_resume_of_one_install_record_one_provenance(tmp_path):
+    """Issue 31: the thread pools were stored in the order their libraries loaded, which a
+    `run` and a `resume` process of the same install do not share, and with absolute paths."""
+    db = tmp_path / "runs.db"
+    serial = ("--executor", "serial", "--name", "twice")
+    process = processes.start("run", *processes.SLOW, "--generations", "3", *serial, db=db)
+    processes.wait_until(lambda: processes.committed(db) >= 1, process, "a committed generation")
+    process.send_signal(signal.SIGINT)
+    assert processes.finish(process).returncode == 130
+    resumed = processes.antmorph("resume", "twice", "--executor", "serial", "--quiet", db=db)
+    assert resumed.returncode == 0, resumed.stderr
+    with RunStore(db, create=False) as store:
+        start, resume = store.provenance_history(store.get_run("twice").id)
+    assert (start.kind, resume.kind) == ("start", "resume")
+    for key in ("threadpools", "executable", "versions", "cpu"):
+        assert start.provenance[key] == resume.provenance[key], key
+    recorded = json.dumps([start.provenance, resume.provenance])
+    assert f'"{sys.prefix}' not in recorded  # paths under the environment are relative to it
+
+
 BACKUP_STATE_BYTES = 2 << 20  # 2 MiB checkpoints: each commit makes the writer checkpoint its WAL
 BACKUP_PREFILL = 50  # generations before the backup: a copy long enough for the writer to start
 
@@ -620,9 +643,9 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
     es_state = ESState(np.zeros(7), np.zeros(7), np.zeros(7), 1, 0.1, 0.1, 2).to_bytes()
     table = encode_array(np.zeros((3, 5)))
     cases = [
-        (
-            "UPDATE runs SET config = json_set(config, '$.popsize', 3) WHERE id = 2",
-            (),
+        (  # with its hash made to match: else that mismatch is a second line
+            "UPDATE runs SET config = ?, config_hash = ? WHERE id = 2",
+            edited_config(sound_db, 2, popsize=3),
             "run 2 (static-s1): stored config is not a valid RunConfig (popsize must be even",
         ),
         (
@@ -663,6 +686,126 @@ def test_damaged_records_are_named_by_readers_and_found_by_db_check(sound_db, tm
         checked = cli("db", "check", "--db", path)
         assert checked.exit_code == 1 and checked.stdout.count("\n") == 1, checked.stdout
         assert expected in checked.stdout, checked.stdout
+
+
+def edited_config(sound: Path, run_id: int, **changes) -> tuple[str, str]:
+    """The run's stored config with ``changes``, and the config_hash that matches it."""
+    from antmorph.store import config_hash
+
+    with closing(sqlite3.connect(sound)) as raw:
+        (text,) = raw.execute("SELECT config FROM runs WHERE id = ?", (run_id,)).fetchone()
+    config = json.loads(text) | changes
+    return json.dumps(config), config_hash(config)
+
+
+def nan_state(sound: Path, run_id: int, generation: int) -> bytes:
+    """The run's stored ES state of ``generation`` with a NaN in its mean, as a resume after a
+    diverged update, or a hand edit, would leave it."""
+    from antmorph.evolution.es import ESState
+
+    with closing(sqlite3.connect(sound)) as raw:
+        (blob,) = raw.execute(
+            "SELECT state FROM checkpoints WHERE run_id = ? AND generation = ?",
+            (run_id, generation),
+        ).fetchone()
+    state = ESState.from_bytes(bytes(blob))
+    state.mean[0] = np.nan
+    return state.to_bytes()
+
+
+def test_db_check_names_the_history_states_hashes_and_summaries_a_hand_edit_broke(
+    sound_db, tmp_path, cli
+):
+    """Issue 31: a generation row deleted in the middle, the last checkpoint deleted (the run's
+    latest state: a resume goes back to the one before and deletes what follows), NaN in an ES
+    state (a resume continues from it), a config that no longer matches its config_hash, and
+    the summary columns edited alone (no checksum covers them: `runs` showed a best mean of
+    106.06 where the fitness said 8.58) all passed db check."""
+    cases = [
+        (
+            "DELETE FROM generations WHERE run_id = 1 AND generation = 2",
+            (),
+            "generations of run 'heb-s3' (id 1): generation 2 is missing between generation 0 "
+            "and generation 3",
+        ),
+        (
+            "DELETE FROM checkpoints WHERE run_id = 1 AND generation = 3",
+            (),
+            "checkpoints of run 'heb-s3' (id 1): the last generation, 3, has no checkpoint: the "
+            "run's latest state is gone (a resume would go back to generation 1's and delete the "
+            "generations after it)",
+        ),
+        (
+            "UPDATE checkpoints SET state = ?, state_crc32 = ? WHERE run_id = 1 AND generation = 3",
+            (nan_state(sound_db, 1, 3), "?crc"),
+            "checkpoints.state of run 'heb-s3' (id 1), generation 3, holds NaN or ±inf in its "
+            "mean: a resume would continue from it",
+        ),
+        (
+            "UPDATE runs SET config = json_set(config, '$.description', 'edited') WHERE id = 2",
+            (),
+            "runs.config of run 'static-s1' (id 2) does not match its config_hash",
+        ),
+        (
+            "UPDATE generations SET fitness_mean = 106.06 WHERE run_id = 1 AND generation = 3",
+            (),
+            "generations.fitness_mean of run 'heb-s3' (id 1), generation 3, is 106.06 where its "
+            "fitness vector gives 8.58117476309365",
+        ),
+        (
+            "UPDATE generations SET fitness_max = fitness_max + 1e-9 WHERE run_id = 3 AND "
+            "generation = 2",
+            (),
+            "generations.fitness_max of run 'heb-s3-8rules' (id 3), generation 2, is ",
+        ),
+        (
+            "UPDATE generations SET env_steps = 3 WHERE run_id = 2 AND generation = 0",
+            (),
+            "generations.env_steps of run 'static-s1' (id 2), generation 0, is 3, fewer than one "
+            "step for each of 4 episodes",
+        ),
+    ]
+    for statement, parameters, expected in cases:
+        path = damage(sound_db, tmp_path, statement, *parameters)
+        before = digest(path)
+        checked = cli("db", "check", "--db", path)
+        assert checked.exit_code == 1 and checked.stdout.count("\n") == 1, checked.stdout
+        assert expected in checked.stdout, checked.stdout
+        assert "1 problem in " in checked.stderr and digest(path) == before
+
+
+@pytest.mark.parametrize(
+    "stored, kind", [("[]", "an array"), ("null", "null"), ('"x"', "a string")]
+)
+def test_a_config_that_is_json_but_no_object_is_named_and_the_other_runs_listed(
+    sound_db, tmp_path, cli, stored, kind
+):
+    """Issue 31: a config of `[]`, `null` or `"x"` made `antmorph runs` fail with
+    AttributeError, listing no run at all, and show, report, verify and resume fail with
+    tracebacks naming no run."""
+    path = damage(
+        sound_db,
+        tmp_path,
+        "UPDATE runs SET config = ?, status = 'INTERRUPTED' WHERE name = 'static-s1'",
+        stored,
+    )
+    before = digest(path)
+    named = f"run 2 (static-s1): stored config is not a JSON object (it holds {kind})"
+    listed = processes.antmorph("runs", db=path, columns=200)  # as the user meets it
+    assert "heb-s3" in listed.stdout and "heb-s3-8rules" in listed.stdout, listed.stderr
+    assert_one_error_line(listed, named)
+    for command in (
+        ("show", "static-s1"),
+        ("export", "2"),
+        ("report",),
+        ("verify", "static-s1", "--executor", "serial"),
+        ("resume", "static-s1", "--executor", "serial"),
+    ):
+        assert_one_error_line(cli(*command, "--db", path), named)
+    checked = cli("db", "check", "--db", path)
+    assert checked.exit_code == 1 and named in checked.stdout, checked.stdout
+    assert digest(path) == before
+    assert cli("rm", "static-s1", "--db", path).exit_code == 0  # a damaged run can be deleted
 
 
 def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli):  # noqa: F811

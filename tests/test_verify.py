@@ -14,6 +14,7 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+from contextlib import closing
 from pathlib import Path
 
 import processes
@@ -122,7 +123,10 @@ def test_a_fresh_run_replays_bit_for_bit_and_the_file_is_untouched(cli, trained,
     assert "generation 0" in merge and " ok " in merge and "16 → 8 rules" in merge
     evaluation = lines(result, "evaluation")
     assert len(evaluation) == 10 and all(" ok " in line for line in evaluation)
-    assert result.stdout.splitlines()[-1].startswith("verdict: ok: 17 checks of 2 runs")
+    assert lines(result, "summaries") == [
+        line for line in result.stdout.splitlines() if "generations 0–2" in line and " ok " in line
+    ]  # every generation's mean, max, min and std against its fitness, one line per run
+    assert result.stdout.splitlines()[-1].startswith("verdict: ok: 19 checks of 2 runs")
     assert digest(trained) == before and files(trained.parent) == listing
 
 
@@ -143,14 +147,25 @@ def test_the_json_keeps_every_check_and_the_provenance(cli, trained):
     assert report["verdict"] == "ok"
     (run,) = report["runs"]
     kinds = [(check["kind"], check["status"]) for check in run["checks"]]
-    assert kinds == [("training", "ok")] * 3 + [("merge", "ok")] + [("evaluation", "ok")] * 5
-    assert run["checks"][0]["generation"] == 0 and run["checks"][0]["differences"] == []
+    assert (
+        kinds
+        == [("summaries", "ok")]
+        + [("training", "ok")] * 3
+        + [("merge", "ok")]
+        + [("evaluation", "ok")] * 5
+    )
+    assert run["checks"][1]["generation"] == 0 and run["checks"][1]["differences"] == []
     session = run["provenance"]["sessions"][0]
     assert session["kind"] == "start"
     assert session["environment"]["versions"]["antmorph"] is not None
     assert session["environment"]["unrecorded"] == []  # numba and the CPU are recorded too
     here = run["provenance"]["this_install"]
     assert here["versions"]["numba"] is not None and here["unrecorded"] == []
+
+
+NO_SUCH_CORE = "NoSuchCore"
+"""An OpenBLAS core type no machine has: a faked record must differ from every install, or the
+test's verdict depends on the machine (SkylakeX, the fake once used, is what many CPUs get)."""
 
 
 def test_what_the_run_recorded_otherwise_is_named(cli, copy):
@@ -170,7 +185,7 @@ def test_what_the_run_recorded_otherwise_is_named(cli, copy):
                 "flags": [*provenance["cpu"]["flags"], "fakeflag"],
             }
             for pool in provenance["threadpools"]:
-                pool["architecture"] = "SkylakeX"
+                pool["architecture"] = NO_SUCH_CORE
             connection.execute(
                 f"UPDATE {table} SET provenance = ? WHERE {column} = "
                 "(SELECT id FROM runs WHERE name = 'heb')",
@@ -196,7 +211,7 @@ def test_what_the_run_recorded_otherwise_is_named(cli, copy):
     )
     here = report["runs"][0]["provenance"]["this_install"]
     assert f"numpy 1.0.0 → {here['versions']['numpy']}" in line
-    assert "(SkylakeX) → " in line and "CPU model Other CPU → " in line
+    assert f"({NO_SUCH_CORE}) → " in line and "CPU model Other CPU → " in line
     assert "CPU flags 1 missing here: fakeflag → none new here" in line
 
 
@@ -271,8 +286,11 @@ def test_a_run_killed_after_a_commit_and_resumed_replays(cli, tmp_path):
     assert process.returncode == -signal.SIGKILL
     stale = cli("verify", "killed", "--db", db, "--generations", "9", *SERIAL)
     assert stale.exit_code == 0, stale.stdout + stale.stderr
-    # generation 0 from the initial state; generation 1's checkpoint before it was not kept
-    assert [line.split()[2] for line in lines(stale, "training")] == ["0"]
+    # generation 0 from the initial state; generation 1, the last, whose checkpoint before it
+    # was not kept, from the replay of generation 0 (ending in the stored latest state)
+    training = lines(stale, "training")
+    assert [line.split()[2] for line in training] == ["0", "1"]
+    assert "continued from the replay of generation 0" in training[1] and "ES state" in training[1]
     as_if_made_by_an_older_antmorph(db, "killed")
     resumed = cli("resume", "killed", *SERIAL, "--db", db)
     assert resumed.exit_code == 0 and "numba" not in resumed.stderr  # not recorded: not a change
@@ -297,7 +315,9 @@ def test_the_schema_1_database_replays_after_an_upgrade(cli, tmp_path):
     before = digest(db)
     result = cli("verify", "heb-s3", "static-s1", "heb-s3-8rules", "--db", db, *SERIAL)
     assert result.exit_code == 0, result.stdout + result.stderr
-    assert len(lines(result, "training")) == 4 and len(lines(result, "merge")) == 1
+    # heb-s3: 0, 2 (after the merge) and its last, 3, on from 2; static-s1 and the branch
+    # heb-s3-8rules: their first generation and their last on from it
+    assert len(lines(result, "training")) == 7 and len(lines(result, "merge")) == 1
     assert "from merge event 1 it branched from" in result.stdout
     # schema 1 did not keep an evaluation's episode length: said, not guessed
     assert "stored before schema 2" in result.stdout
@@ -308,44 +328,140 @@ def test_the_schema_1_database_replays_after_an_upgrade(cli, tmp_path):
 # -- it finds what differs ------------------------------------------------------------------------
 
 
-def alter_fitness(db: Path, run: str, generation: int, index: int) -> float:
-    """Change one stored fitness by one unit in the last place, with a matching checksum."""
+def alter_fitness(
+    db: Path, run: str, generation: int, index: int, by: float | None = None, *, summaries=False
+) -> float:
+    """Change one stored fitness by ``by`` (default: one unit in the last place) with a
+    matching checksum, as an attacker would; ``summaries``: and the generation's summary
+    columns to match (computed as the store computes them), so that only a replay can tell."""
     import numpy as np
 
-    with sqlite3.connect(db) as connection:
+    from antmorph.store.runs import _fitness_summary
+
+    with closing(sqlite3.connect(db)) as connection, connection:
         (blob,) = connection.execute(
             "SELECT fitness FROM generations JOIN runs ON runs.id = run_id "
             "WHERE runs.name = ? AND generation = ?",
             (run, generation),
         ).fetchone()
         fitness = np.frombuffer(blob, "<f8").copy()
-        fitness[index] = np.nextafter(fitness[index], np.inf)
+        fitness[index] = np.nextafter(fitness[index], np.inf) if by is None else fitness[index] + by
         altered = encode_float64(fitness)
+        derived = _fitness_summary(fitness) if summaries else {}
+        assignments = "".join(f", {column} = :{column}" for column in derived)
         connection.execute(
-            "UPDATE generations SET fitness = ?, fitness_crc32 = ? WHERE generation = ? AND "
-            "run_id = (SELECT id FROM runs WHERE name = ?)",
-            (altered, checksum(altered), generation, run),
+            f"UPDATE generations SET fitness = :fitness, fitness_crc32 = :crc{assignments} "
+            "WHERE generation = :generation AND run_id = (SELECT id FROM runs WHERE name = :run)",
+            {"fitness": altered, "crc": checksum(altered), "generation": generation, "run": run}
+            | derived,
         )
-    sqlite3.connect(db).close()
     return float(fitness[index])
 
 
 def test_an_altered_fitness_fails_naming_the_generation_and_the_value(cli, copy):
-    altered = alter_fitness(copy, "heb", 1, 2)
-    assert cli("db", "check", "--db", copy).exit_code == 0  # the checksum matches: only a replay
+    altered = alter_fitness(copy, "heb", 1, 2, summaries=True)
+    assert cli("db", "check", "--db", copy).exit_code == 0  # checksum, summaries: only a replay
     before = digest(copy)
     result = cli("verify", "heb", "--db", copy, *SERIAL)
     assert result.exit_code == 1, result.stderr
     (line,) = [line for line in lines(result, "training") if "DIFFERS" in line]
     assert line.split()[:3] == ["training", "generation", "1"]
     assert f"fitness[2]: stored {altered!r} replayed " in line
-    assert result.stdout.splitlines()[-1].startswith("verdict: DIFFERS: 1 of 9 checks")
+    assert result.stdout.splitlines()[-1].startswith("verdict: DIFFERS: 1 of 10 checks")
     assert "training generation 1 (fitness)" in result.stdout.splitlines()[-1]
     report = json.loads(cli("verify", "heb", "--db", copy, "--json", *SERIAL).stdout)
     assert report["verdict"] == "differs"
     (bad,) = [check for check in report["runs"][0]["checks"] if check["status"] == "differs"]
     assert (bad["generation"], bad["differences"][0]["index"]) == (1, 2)
     assert bad["differences"][0]["stored"] == altered
+    assert digest(copy) == before
+
+
+def test_an_altered_fitness_in_the_last_generation_fails_whatever_is_sampled(cli, copy):
+    """Issue 31: `--generations 1` replayed generation 1 of 0–2 only, so a fitness changed in
+    the last generation (checksum recomputed) gave verdict ok."""
+    altered = alter_fitness(copy, "heb", 2, 1, summaries=True)
+    before = digest(copy)
+    result = cli("verify", "heb", "--db", copy, "--generations", "1", "--episodes", "0", *SERIAL)
+    assert result.exit_code == 1, result.stdout + result.stderr
+    training = lines(result, "training")
+    assert [line.split()[2] for line in training] == ["1", "2"]  # the sample, and the last
+    (line,) = [line for line in training if "DIFFERS" in line]
+    assert line.split()[:3] == ["training", "generation", "2"]
+    assert f"fitness[1]: stored {altered!r} replayed " in line
+    assert digest(copy) == before
+
+
+def test_the_last_generation_is_replayed_on_from_the_last_state_kept_before_it(cli, tmp_path):
+    """A snapshot every 3 generations of 5 keeps the states after generations 2 and 4: the
+    state before generation 4 is gone, so generation 4 was never replayed. It is replayed on
+    from generation 3's replay, and ends in the stored latest state."""
+    db = tmp_path / "runs.db"
+    antmorph(
+        "run", *STATIC[:2], "--generations", "5", *TINY, "--checkpoint-every", "3",
+        "--name", "five", "--db", db,
+    )  # fmt: skip
+    result = cli("verify", "five", "--db", db, "--generations", "1", *SERIAL)
+    assert result.exit_code == 0, result.stdout + result.stderr
+    training = lines(result, "training")
+    assert [line.split()[2] for line in training] == ["3", "4"]
+    assert "from the checkpoint after generation 2" in training[0]
+    assert "continued from the replay of generation 3" in training[1]
+    assert "ES state" in training[1] and " ok " in training[1]  # the stored latest state
+    alter_fitness(db, "five", 4, 0, by=1e-9, summaries=True)
+    before = digest(db)
+    altered = cli("verify", "five", "--db", db, "--generations", "1", *SERIAL)
+    assert altered.exit_code == 1
+    (line,) = [line for line in lines(altered, "training") if "DIFFERS" in line]
+    assert line.split()[:3] == ["training", "generation", "4"] and "fitness[0]" in line
+    assert digest(db) == before
+
+
+def test_a_fitness_changed_where_no_replay_samples_it_is_named_by_its_summaries(cli, copy):
+    """Issue 31: a fitness changed by 1e-9 (checksum recomputed) in a generation verify does
+    not replay passed verify and db check, while the generation's mean no longer fits it."""
+    alter_fitness(copy, "heb", 0, 1, by=1e-9)
+    before = digest(copy)
+    result = cli("verify", "heb", "--db", copy, "--generations", "1", "--episodes", "0", *SERIAL)
+    assert result.exit_code == 1, result.stdout
+    assert "0" not in [line.split()[2] for line in lines(result, "training")]  # not replayed
+    (line,) = lines(result, "summaries")
+    assert line.split()[:4] == ["summaries", "generations", "0–2", "DIFFERS"]
+    assert "generation 0 fitness_mean: stored " in line
+    assert "summaries generations 0–2 (generation 0 fitness_mean)" in result.stdout
+    checked = cli("db", "check", "--db", copy)
+    assert checked.exit_code == 1
+    # the mean and std move; the max or min too if the changed one is either
+    assert "generations.fitness_mean, " in checked.stdout or "fitness_mean and " in checked.stdout
+    assert " of run 'heb' (id 1), generation 0, are " in checked.stdout
+    assert digest(copy) == before
+
+
+@pytest.mark.parametrize("column", ["fitness_mean", "fitness_max"])
+def test_a_summary_column_edited_alone_is_named_by_verify_and_db_check(cli, copy, column):
+    """Issue 31: the summary columns have no checksum; `runs`' best mean and the report's
+    curves are drawn from them, and an edit of one alone passed both checks."""
+    with closing(sqlite3.connect(copy)) as connection, connection:
+        (stored,) = connection.execute(
+            f"SELECT {column} FROM generations WHERE run_id = 1 AND generation = 1"
+        ).fetchone()
+        connection.execute(
+            f"UPDATE generations SET {column} = 106.06 WHERE run_id = 1 AND generation = 1"
+        )
+    before = digest(copy)
+    result = cli("verify", "heb", "--db", copy, "--generations", "0", "--episodes", "0", *SERIAL)
+    assert result.exit_code == 1
+    (line,) = lines(result, "summaries")
+    assert f"generation 1 {column}: stored 106.06 replayed {stored!r}" in line
+    report = json.loads(cli("verify", "heb", "--db", copy, "--json", *SERIAL).stdout)
+    (bad,) = [check for check in report["runs"][0]["checks"] if check["status"] == "differs"]
+    assert (bad["kind"], bad["generation"]) == ("summaries", 1)
+    checked = cli("db", "check", "--db", copy)
+    assert checked.exit_code == 1 and checked.stdout.count("\n") == 1, checked.stdout
+    assert (
+        f"generations.{column} of run 'heb' (id 1), generation 1, is 106.06 where its fitness "
+        f"vector gives {stored!r}" in checked.stdout
+    )
     assert digest(copy) == before
 
 
@@ -453,7 +569,7 @@ def test_it_replays_on_postgresql_and_writes_nothing(cli, postgres_url):  # noqa
     assert before["generations"][0] == 3
     result = cli("verify", "heb", "--db", postgres_url, *SERIAL)
     assert result.exit_code == 0, result.stdout + result.stderr
-    assert result.stdout.splitlines()[-1].startswith("verdict: ok: 9 checks of 1 run")
+    assert result.stdout.splitlines()[-1].startswith("verdict: ok: 10 checks of 1 run")
     assert postgres_content(postgres_url) == before
 
 

@@ -41,7 +41,8 @@ DEFAULT_EPISODES = 5
     default=DEFAULT_GENERATIONS,
     show_default=True,
     help="Training generations to replay per run, spread over the run (each from the kept "
-    "checkpoint before it; 0: none). Every merge is replayed.",
+    "checkpoint before it), and the last generation besides, from the last state kept before "
+    "it (0: none). Every merge is replayed.",
 )
 @click.option(
     "--episodes",
@@ -86,8 +87,9 @@ def verify(
     """Replay what RUN... stored on this install and compare it bit for bit.
 
     Training generations (from the kept checkpoint before each: every fitness, the env-step
-    total, σ and lr, the ES state after it when kept), every merge (K-Means on the stored rule
-    table) and a sample of stored evaluation episodes (score, steps, reward terms). Then the
+    total, σ and lr, the ES state after it when kept), the last generation always, every merge
+    (K-Means on the stored rule table) and a sample of stored evaluation episodes (score, steps,
+    reward terms); every generation's stored mean, max, min and std against its fitness. Then the
     versions each session of the run (start, resumes) recorded against this install's: what
     differs is the likely cause of a DIFFERS. Exit status 1 when anything differs. Reads only.
     """

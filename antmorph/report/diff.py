@@ -32,7 +32,12 @@ from antmorph.store import (
     UnknownRunError,
     config_hash,
 )
-from antmorph.store.provenance import MACHINE_KEYS, provenance_differences, source_commit
+from antmorph.store.provenance import (
+    MACHINE_KEYS,
+    comparable,
+    provenance_differences,
+    source_commit,
+)
 from antmorph.text import command, is_id, run_ref, shown
 
 
@@ -385,10 +390,11 @@ def _seed_difference(a: Side, b: Side) -> list[Difference]:
 
 
 def _first(side: Side) -> dict[str, Any]:
-    """The provenance of the run's first session (its start or branch)."""
+    """The provenance of the run's first session (its start or branch), its paths as this
+    install records them (:func:`~antmorph.store.provenance.comparable`)."""
     if side.history:
-        return dict(side.history[0].provenance or {})
-    return dict(side.run.provenance or {})  # a store that keeps no history: the run's own
+        return comparable(dict(side.history[0].provenance or {}))
+    return comparable(dict(side.run.provenance or {}))  # no history kept: the run's own
 
 
 def _provenance_differences(a: Side, b: Side) -> list[Difference]:

@@ -12,19 +12,28 @@
 - :meth:`~AdminRepository.check` (every problem in the database, one line each) and
   :meth:`~AdminRepository.backup` (a consistent single-file copy of a SQLite database while
   runs write).
+
+:func:`summary_differences` is what a generation's summary columns (``fitness_mean``, ``…_max``,
+``…_min``, ``…_std``, ``nonfinite_count``) hold that its fitness vector does not give: they carry
+no checksum, and ``runs``' best mean and the report's curves are drawn from them. ``db check``
+compares every generation's; ``antmorph verify`` those of the runs it replays.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import math
 import os
 import sqlite3
 import time
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
+from typing import Any
 
+import numpy as np
 import sqlalchemy as sa
+from sqlalchemy.orm import Session
 
-from antmorph.store import integrity, validity
+from antmorph.store import arrays, integrity, validity
 from antmorph.store.engine import BUSY_TIMEOUT_S, open_sqlite_read_only, sqlite_file
 from antmorph.store.errors import (
     InvalidRunNameError,
@@ -45,9 +54,12 @@ from antmorph.store.models import (
     StudyTaskRow,
 )
 from antmorph.store.records import RunInfo, RunStatus, RunSummary
-from antmorph.store.runs import RunRepository, _check_name
+from antmorph.store.runs import RunRepository, _check_name, _fitness_summary
 
 MAX_TAG_LENGTH = 64
+
+SUMMARY_COLUMNS = ("fitness_mean", "fitness_max", "fitness_min", "fitness_std", "nonfinite_count")
+"""A generation's columns derived from its fitness vector, as ``record_generation`` writes them."""
 
 
 class AdminRepository(RunRepository):
@@ -174,10 +186,12 @@ class AdminRepository(RunRepository):
         check`` passes :func:`antmorph.evolution.checkpoints.initial_network`); without it
         configs and blob shapes are not checked, only the JSON and the checksums.
 
-        Each blob against its checksum (one blob in memory at a time); what readers rely on
-        beyond that (:mod:`antmorph.store.validity`: JSON that parses, a config that is a
-        RunConfig, blob shapes that fit it); and on SQLite the file's own structure (``PRAGMA
-        integrity_check``) and its foreign keys.
+        Each blob against its checksum (one blob in memory at a time); each generation's
+        summary columns against its fitness vector (:func:`summary_differences`); what readers
+        rely on beyond that (:mod:`antmorph.store.validity`: JSON objects that parse, a config
+        that is a RunConfig and matches its hash, every generation from the first to the last
+        with the latest checkpoint, blob shapes that fit the config, states without NaN); and
+        on SQLite the file's own structure (``PRAGMA integrity_check``) and its foreign keys.
         """
         problems: list[str] = []
         with self.db.reading(), self.db.transaction(write=False) as session:
@@ -205,6 +219,7 @@ class AdminRepository(RunRepository):
                     rows = session.execute(query).all()
                     for problem in integrity.scan_rows(rows, table, names):
                         problems.append(problem.message(self.location, hint=False))
+            problems.extend(_summary_problems(session, self.location, names))
             if self.db.engine.dialect.name == "sqlite":
                 connection = session.connection()
                 for (result,) in connection.exec_driver_sql("PRAGMA integrity_check"):
@@ -271,6 +286,70 @@ class AdminRepository(RunRepository):
         if self.read_only:
             return open_sqlite_read_only(path)
         return sqlite3.connect(path, timeout=BUSY_TIMEOUT_S)
+
+
+def summary_differences(
+    fitness: np.ndarray, stored: Mapping[str, Any]
+) -> list[tuple[str, Any, Any]]:
+    """``(column, stored, derived)`` for each of :data:`SUMMARY_COLUMNS` whose stored value is
+    not what ``fitness`` gives, computed as ``record_generation`` computes it (so equal means
+    the same float64; NULL, read as NaN or ``None``, matches a summary of no finite value)."""
+    derived = _fitness_summary(fitness)
+    return [
+        (column, stored[column], derived[column])
+        for column in SUMMARY_COLUMNS
+        if not _same_summary(stored[column], derived[column])
+    ]
+
+
+def _same_summary(stored: Any, derived: Any) -> bool:
+    def missing(value: Any) -> bool:
+        return value is None or (isinstance(value, float) and math.isnan(value))
+
+    if missing(stored) or missing(derived):
+        return missing(stored) and missing(derived)
+    return stored == derived
+
+
+def _summary_problems(session: Session, location: str, names: dict[int, str]) -> Iterator[str]:
+    """One line for each generation whose summary columns are not what its fitness vector
+    gives; a vector that fails its checksum, or holds no whole float64 value, is named
+    elsewhere already (its summaries would only repeat that)."""
+    columns = [GenerationRow.__table__.c[name] for name in SUMMARY_COLUMNS]
+    keys = session.execute(
+        sa.select(GenerationRow.run_id, GenerationRow.generation).order_by(
+            GenerationRow.run_id, GenerationRow.generation
+        )
+    ).all()
+    for run_id, generation in keys:
+        row = session.execute(
+            sa.select(GenerationRow.fitness, GenerationRow.fitness_crc32, *columns).where(
+                GenerationRow.run_id == run_id, GenerationRow.generation == generation
+            )
+        ).one()
+        size = len(row.fitness or b"")
+        if not integrity.matches(row.fitness, row.fitness_crc32) or size == 0 or size % 8:
+            continue
+        found = summary_differences(arrays.decode_float64(row.fitness), row._mapping)
+        if not found:
+            continue
+        what, stored, derived = zip(*found)
+        yield (
+            f"damaged data in {location}: generations.{_and(what)} of run "
+            f"{names.get(run_id)!r} (id {run_id}), generation {generation}, "
+            f"{'is' if len(found) == 1 else 'are'} {_and(map(_shown, stored))} where its "
+            f"fitness vector gives {_and(map(_shown, derived))}"
+        )
+
+
+def _and(words) -> str:
+    """'a', 'a and b', 'a, b and c'."""
+    words = list(words)
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} and {words[-1]}"
+
+
+def _shown(value: Any) -> str:
+    return "NULL" if value is None else repr(value)
 
 
 def _id(run: RunRow) -> int:

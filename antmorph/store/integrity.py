@@ -90,19 +90,22 @@ def position(table: str, row) -> str:
 
 
 class UnreadableJSON:
-    """What a JSON column reads as when its stored text does not parse (a hand edit, a tool
-    that wrote half of it): the row still loads, so a listing can show the other runs, and the
-    reader that needs the value names the run (:class:`DamagedRecordError`). Anything else that
-    touches it gets that error too, one line, never a traceback from deep inside a report."""
+    """What a JSON column reads as when its stored value is not what antmorph wrote there: text
+    that does not parse (a hand edit, a tool that wrote half of it), or, in a column that holds
+    an object (a run's config, a provenance record), another JSON value (``[]``, ``null``,
+    ``"x"``: :func:`object_or_unreadable`). The row still loads, so a listing can show the
+    other runs, and the reader that needs the value names the run (:class:`DamagedRecordError`).
+    Anything else that touches it gets that error too, one line, never a traceback from deep
+    inside a report."""
 
-    __slots__ = ("reason", "text")
+    __slots__ = ("reason", "text", "what")
 
-    def __init__(self, text: str | bytes, reason: str) -> None:
-        self.text, self.reason = text, reason
+    def __init__(self, text: str | bytes, reason: str, what: str = "not valid JSON") -> None:
+        self.text, self.reason, self.what = text, reason, what
 
     def refuse(self, *_args: object, **_kwargs: object):
         raise DamagedRecordError(
-            f"a stored JSON value is not valid JSON ({self.reason}); `{command('db', 'check')}` "
+            f"a stored JSON value is {self.what} ({self.reason}); `{command('db', 'check')}` "
             "names its row"
         )
 
@@ -114,7 +117,7 @@ class UnreadableJSON:
         self.refuse()
 
     def __repr__(self) -> str:
-        return f"UnreadableJSON({self.reason!r})"
+        return f"UnreadableJSON({self.what!r}, {self.reason!r})"
 
 
 def read_json(text: str | bytes) -> Any:
@@ -124,3 +127,23 @@ def read_json(text: str | bytes) -> Any:
         return json.loads(text)
     except ValueError as error:
         return UnreadableJSON(text, str(error))
+
+
+def object_problem(value: Any) -> str | None:
+    """Why a value read from a column that holds a JSON object is not one ("it holds an
+    array"); ``None`` for an object (or JSON that does not parse: :func:`read_json` says why)."""
+    if isinstance(value, (dict, UnreadableJSON)):
+        return None
+    kinds = ((bool, "a boolean"), (str, "a string"), ((int, float), "a number"), (list, "an array"))
+    kind = next((name for types, name in kinds if isinstance(value, types)), "null")
+    return f"it holds {kind}"
+
+
+def object_or_unreadable(value: Any) -> Any:
+    """A JSON object column's value as readers get it: the object, or :class:`UnreadableJSON`
+    saying what it holds instead (``[]``, ``null``, ``"x"`` would otherwise fail far from the
+    row, ``'list' object has no attribute 'get'``, naming no run)."""
+    reason = object_problem(value)
+    if reason is None:
+        return value
+    return UnreadableJSON(json.dumps(value), reason, "not a JSON object")

@@ -25,6 +25,7 @@ import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, aliased, mapped_column, relationship
 
 from antmorph.store.errors import UnknownMergeEventError, UnknownRunError
+from antmorph.store.integrity import object_or_unreadable
 
 RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "INTERRUPTED")
 KEEP_REASONS = ("merge", "periodic")
@@ -37,9 +38,28 @@ def _in(column: str, values: tuple[str, ...]) -> str:
     return f"{column} IN ({', '.join(repr(value) for value in values)})"
 
 
+class JSONObject(sa.TypeDecorator):
+    """A JSON column that holds an object (a config, a provenance record, a study's settings):
+    any other JSON value in it reads as :class:`~antmorph.store.integrity.UnreadableJSON`, as
+    text that does not parse does, so that the reader names the row. ``optional``: SQL NULL
+    (Python ``None``) is a value of the column, not damage. The column itself is plain JSON."""
+
+    impl = sa.JSON
+    cache_ok = True
+
+    def __init__(self, optional: bool = False) -> None:
+        super().__init__()
+        self.optional = optional
+
+    def process_result_value(self, value: Any, dialect: sa.Dialect) -> Any:
+        if value is None and self.optional:
+            return None
+        return object_or_unreadable(value)
+
+
 class Base(DeclarativeBase):
     type_annotation_map = {
-        dict[str, Any]: sa.JSON,
+        dict[str, Any]: JSONObject(),
         bytes: sa.LargeBinary,
         float: sa.Double,
     }
@@ -493,7 +513,7 @@ class StudyRow(Base):
     settings: Mapped[dict[str, Any]]
     plan_hash: Mapped[str] = mapped_column(sa.String(64))
     created_at: Mapped[float]
-    throughput: Mapped[dict[str, Any] | None]
+    throughput: Mapped[dict[str, Any] | None] = mapped_column(JSONObject(optional=True))
 
     tasks: Mapped[list[StudyTaskRow]] = relationship(
         lazy="raise", order_by="StudyTaskRow.position", cascade="all, delete-orphan"

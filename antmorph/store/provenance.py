@@ -2,6 +2,14 @@
 
 Resuming or branching under other versions may change results; :func:`version_differences`
 names what changed so the run loop can warn.
+
+A record says what was installed, not where or for whom: the interpreter and each thread pool's
+library are recorded relative to the environment's prefix (``sys.prefix``) where they lie under
+it (``bin/python``, not ``/home/ada/proj/.venv/bin/python``), and the thread pools in one fixed
+order rather than the order the libraries happened to load in, so that identical installs record
+identical provenance (a run started by ``run`` and resumed by ``resume`` among them). Records
+made before kept absolute paths in load order; :func:`comparable` reads either kind as this
+install records it, so comparisons name real changes only.
 """
 
 from __future__ import annotations
@@ -45,12 +53,62 @@ def collect_provenance() -> dict[str, Any]:
         "machine": platform.machine(),
         "hostname": socket.gethostname(),
         "cpu_count": os.cpu_count(),
-        "executable": sys.executable,
+        "executable": installed_path(sys.executable),
         "thread_env": {name: os.environ.get(name) for name in THREAD_ENV},
-        "threadpools": threadpool_info(),
+        "threadpools": thread_pools(threadpool_info()),
         "cpu": cpu_info(),
         "git": _git_state(),
     }
+
+
+def installed_path(path: Any) -> Any:
+    """``path`` relative to this environment's prefix when it lies under it (``bin/python``),
+    else as it is: what the install is, without the directory (and user name) it sits in."""
+    if not isinstance(path, str) or not os.path.isabs(path):
+        return path
+    prefix = Path(sys.prefix)
+    try:
+        return Path(path).relative_to(prefix).as_posix()
+    except ValueError:
+        return path
+
+
+def thread_pools(pools: Any) -> Any:
+    """threadpoolctl's pools with their libraries' paths as :func:`installed_path` gives them,
+    sorted by API, library and path: not in the order the libraries loaded, which differs
+    between processes of one install."""
+    if not isinstance(pools, list):
+        return pools
+    shown = [
+        {**pool, "filepath": installed_path(pool.get("filepath"))}
+        if isinstance(pool, dict) and "filepath" in pool
+        else pool
+        for pool in pools
+    ]
+
+    def key(pool: Any) -> tuple[str, ...]:
+        if not isinstance(pool, dict):
+            return ("~", json.dumps(pool, sort_keys=True, default=str))
+        fields = ("user_api", "internal_api", "filepath", "prefix", "version")
+        return tuple(str(pool.get(field) or "") for field in fields)
+
+    return sorted(shown, key=key)
+
+
+def comparable(provenance: dict[str, Any]) -> dict[str, Any]:
+    """A stored provenance record as this install records one: the interpreter's and the thread
+    pools' paths relative to this environment's prefix where they lie under it, the pools in
+    :func:`thread_pools`' order. An older record (absolute paths, load order) of this very
+    install then equals a new one; one made in another environment keeps its absolute paths,
+    and differs, as it should."""
+    if not isinstance(provenance, dict):
+        return provenance
+    found = dict(provenance)
+    if "executable" in found:
+        found["executable"] = installed_path(found["executable"])
+    if "threadpools" in found:
+        found["threadpools"] = thread_pools(found["threadpools"])
+    return found
 
 
 def cpu_info() -> dict[str, Any]:
@@ -85,7 +143,9 @@ def version_differences(recorded: dict[str, Any], current: dict[str, Any]) -> li
 def provenance_differences(recorded: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """What changed from one provenance record to the next: package versions
     (:func:`version_differences`), then the host, platform, interpreter, thread settings and
-    source commit, one short line each (``hostname vm -> lab2``)."""
+    source commit, one short line each (``hostname vm -> lab2``); paths as :func:`comparable`
+    reads them, so that a record with absolute paths is not a change from this install."""
+    recorded, current = comparable(recorded), comparable(current)
     lines = version_differences(recorded, current)
     for key in MACHINE_KEYS:
         if recorded.get(key) != current.get(key):

@@ -573,7 +573,8 @@ class RunRepository:
         )
 
     def _require_readable(self, run: RunRow) -> None:
-        """Refuse, naming the run, a run whose stored config or provenance does not parse."""
+        """Refuse, naming the run, a run whose stored config or provenance does not parse or is
+        not a JSON object (:class:`~antmorph.store.integrity.UnreadableJSON` either way)."""
         for column in ("config", "provenance"):
             value = getattr(run, column)
             if isinstance(value, integrity.UnreadableJSON):
@@ -581,7 +582,7 @@ class RunRepository:
 
     def _damaged(self, run: RunRow, what: str, value: integrity.UnreadableJSON) -> StoreError:
         return DamagedRecordError(
-            f"run {run.id} ({run.name}): stored {what} is not valid JSON ({value.reason}), in "
+            f"run {run.id} ({run.name}): stored {what} is {value.what} ({value.reason}), in "
             f"{self.location}; {_check_hint()}"
         )
 

@@ -34,14 +34,16 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from antmorph.store import arrays
+from antmorph.store import arrays, integrity
 from antmorph.store.models import (
     CheckpointRow,
     GenerationRow,
     MergeEventRow,
     RuleAssignmentRow,
     RunRow,
+    RunSessionRow,
 )
+from antmorph.store.provenance import config_hash
 
 JSON_COLUMNS: dict[str, tuple[str, ...]] = {
     "runs": ("config", "provenance"),
@@ -50,7 +52,10 @@ JSON_COLUMNS: dict[str, tuple[str, ...]] = {
     "studies": ("settings", "throughput"),
     "study_tasks": ("spec",),
 }
-"""Every JSON column, by table (each table's key is ``id``)."""
+"""Every JSON column, by table (each table's key is ``id``). Each holds a JSON object
+(:class:`antmorph.store.models.JSONObject`); ``studies.throughput`` may be NULL too."""
+
+OPTIONAL_JSON = {("studies", "throughput")}
 
 ES_HEADER = struct.Struct("<4sHqqqdd")
 """The head of an ES state (antmorph.evolution.es.ESState.to_bytes): magic, format, n, t,
@@ -67,16 +72,21 @@ RUN_COLUMNS = (
     RunRow.id,
     RunRow.name,
     RunRow.seed,
+    RunRow.status,
     sa.type_coerce(RunRow.config, sa.Text).label("config"),
+    RunRow.config_hash,
+    RunRow.parent_run_id,
     RunRow.branched_from_merge_id,
 )
 """What :func:`run_problems` reads of each run: the config as stored, parsed here."""
 
 
 def json_problems(session: Session, location: str, names: dict[int, str]) -> Iterator[str]:
-    """Every stored JSON value that does not parse, one line each. The text is read as stored
-    (SQLite keeps JSON as text; a PostgreSQL json column cannot hold anything else)."""
+    """Every stored JSON value that does not parse, or is not the object its column holds, one
+    line each. The text is read as stored (SQLite keeps JSON as text; a PostgreSQL json column
+    cannot hold anything but JSON, which its driver parses)."""
     connection = session.connection()
+    parsed = connection.dialect.name != "sqlite"
     tables = set(sa.inspect(connection).get_table_names())
     for table, columns in JSON_COLUMNS.items():
         if table not in tables:
@@ -84,7 +94,13 @@ def json_problems(session: Session, location: str, names: dict[int, str]) -> Ite
         listed = ", ".join(columns)
         for row in connection.exec_driver_sql(f"SELECT id, {listed} FROM {table} ORDER BY id"):
             for column, value in zip(columns, row[1:]):
-                reason = json_reason(value)
+                reason = None if parsed else json_reason(value)
+                what = "not valid JSON"
+                if reason is None:
+                    value = value if parsed or value is None else json.loads(value)
+                    optional = (table, column) in OPTIONAL_JSON and value is None
+                    reason = None if optional else integrity.object_problem(value)
+                    what = "not a JSON object"
                 if reason is None:
                     continue
                 where = (
@@ -92,7 +108,7 @@ def json_problems(session: Session, location: str, names: dict[int, str]) -> Ite
                     if table == "runs"
                     else f"table {table} row {row[0]}"
                 )
-                yield f"{location}: {where}: stored {column} is not valid JSON ({reason})"
+                yield f"{location}: {where}: stored {column} is {what} ({reason})"
 
 
 def json_reason(value: Any) -> str | None:
@@ -114,15 +130,20 @@ ValueError or TypeError for a config that is not a valid one."""
 def run_problems(
     session: Session, location: str, run: sa.Row, network_of: NetworkOf | None = None
 ) -> Iterator[str]:
-    """Everything about one run's config and blob shapes that readers would trip on."""
+    """Everything about one run's config, history and blobs that readers would trip on."""
     config = run.config
     if isinstance(config, (str, bytes)):  # SQLite's text; PostgreSQL's driver parses json
         if json_reason(config) is not None:
             return  # json_problems has said why
         config = json.loads(config)
     if not isinstance(config, dict):
-        yield f"{location}: run {run.id} ({run.name}): stored config is not a JSON object"
-        return
+        return  # json_problems has said what it holds
+    if config_hash(config) != run.config_hash:
+        yield (
+            f"damaged data in {location}: runs.config of run {run.name!r} (id {run.id}) does "
+            f"not match its config_hash {run.config_hash[:12]}…: the config was changed after "
+            "the run was made (its hash is what runs with the same config are found by)"
+        )
     if "model" not in config or network_of is None:  # a config of its own, or no reader
         return
     try:
@@ -134,7 +155,8 @@ def run_problems(
         )
         return
     shapes = _Shapes(session, location, run, spec)
-    yield from shapes.fitness(int(config["popsize"]))
+    yield from shapes.history(int(config["generations"]))
+    yield from shapes.fitness(int(config["popsize"]), config.get("episode_steps"))
     yield from shapes.checkpoints()
     yield from shapes.assignments()
     yield from shapes.merges()
@@ -177,13 +199,88 @@ class _Shapes:
         rules = self.rules_at(generation)
         return None if rules is None else rules * self.spec.rule_width
 
-    def fitness(self, popsize: int) -> Iterator[str]:
+    def first_generation(self) -> int:
+        """The first generation the run computed: its first session's (a branch begins after
+        its parent's generation), or for a store that keeps no sessions its branch point's."""
+        first = self.session.scalars(
+            sa.select(RunSessionRow.generation)
+            .where(RunSessionRow.run_id == self.run.id)
+            .order_by(RunSessionRow.id)
+            .limit(1)
+        ).first()
+        if first is not None:
+            return int(first)
+        if self.run.branched_from_merge_id is not None:
+            parent = self.session.get(MergeEventRow, self.run.branched_from_merge_id)
+            return 0 if parent is None else parent.generation + 1
+        return 0
+
+    def history(self, generations: int) -> Iterator[str]:
+        """One generation row for each generation from the run's first to its last, and its
+        latest state (the last checkpoint) that of its last generation: a row deleted in the
+        middle leaves every curve with a hole; a deleted last checkpoint sends a resume back to
+        the one before, deleting the generations after it; a FINISHED run has them all."""
+        stored = self.session.scalars(
+            sa.select(GenerationRow.generation)
+            .where(GenerationRow.run_id == self.run.id)
+            .order_by(GenerationRow.generation)
+        ).all()
+        kept = self.session.scalars(
+            sa.select(CheckpointRow.generation)
+            .where(CheckpointRow.run_id == self.run.id)
+            .order_by(CheckpointRow.generation)
+        ).all()
+        first, rows = self.first_generation(), set(stored)
+        where = f"generations of run {self.run.name!r} (id {self.run.id})"
+        if stored:
+            last = stored[-1]
+            missing = [g for g in range(first, last + 1) if g not in rows]
+            if missing:
+                yield (
+                    f"damaged data in {self.location}: {where}: {_generations(missing)} "
+                    f"{'is' if len(missing) == 1 else 'are'} missing between generation {first} "
+                    f"and generation {last}"
+                )
+            latest = kept[-1] if kept else None
+            if latest is None or latest < last:
+                back = (
+                    "none is kept, so a resume would start the run again"
+                    if latest is None
+                    else f"a resume would go back to generation {latest}'s"
+                )
+                yield (
+                    f"damaged data in {self.location}: checkpoints of run {self.run.name!r} "
+                    f"(id {self.run.id}): the last generation, {last}, has no checkpoint: the "
+                    f"run's latest state is gone ({back} and delete the generations after it)"
+                )
+        orphans = [g for g in kept if g not in rows and g != first - 1]  # a branch's start
+        if orphans:
+            yield (
+                f"damaged data in {self.location}: checkpoints of run {self.run.name!r} (id "
+                f"{self.run.id}): the checkpoint of {_generations(orphans)} has no generation row"
+            )
+        if self.run.status == "FINISHED" and (not stored or stored[-1] != generations - 1):
+            done = "none is stored" if not stored else f"the last stored is {stored[-1]}"
+            yield (
+                f"damaged data in {self.location}: {where}: the run is FINISHED, but {done}, "
+                f"not the last of its config's {generations} generations ({generations - 1})"
+            )
+
+    def fitness(self, popsize: int, episode_steps: int | None) -> Iterator[str]:
+        """Each fitness vector holds ``popsize`` values, and the generation's env steps are
+        what ``popsize`` episodes can take: one step each at least, ``episode_steps`` at most
+        (the store keeps the total, not each episode's)."""
         query = (
-            sa.select(GenerationRow.generation, sa.func.length(GenerationRow.fitness))
+            sa.select(
+                GenerationRow.generation,
+                sa.func.length(GenerationRow.fitness),
+                GenerationRow.env_steps,
+            )
             .where(GenerationRow.run_id == self.run.id)
             .order_by(GenerationRow.generation)
         )
-        for generation, size in self.session.execute(query):
+        most = None if episode_steps is None else popsize * int(episode_steps)
+        for generation, size, steps in self.session.execute(query):
             if size != 8 * popsize:
                 yield self.problem(
                     "generations",
@@ -191,19 +288,29 @@ class _Shapes:
                     f"generation {generation}",
                     f"holds {size / 8:g} fitness values, not the config's popsize {popsize}",
                 )
+            if steps < popsize or (most is not None and steps > most):
+                bound = (
+                    f"fewer than one step for each of {popsize} episodes"
+                    if steps < popsize
+                    else f"more than {popsize} episodes of at most {episode_steps} steps take"
+                )
+                yield self.problem(
+                    "generations", "env_steps", f"generation {generation}", f"is {steps}, {bound}"
+                )
 
     def checkpoints(self) -> Iterator[str]:
-        query = (
-            sa.select(
-                CheckpointRow.generation,
-                sa.func.length(CheckpointRow.state),
-                sa.func.substr(CheckpointRow.state, 1, max(ES_HEADER.size, CMA_HEADER.size)),
-            )
+        """Each checkpoint is an optimizer state of the network's size then, with no NaN or
+        ±inf where a resume would continue from it. One state in memory at a time."""
+        keys = self.session.execute(
+            sa.select(CheckpointRow.id, CheckpointRow.generation)
             .where(CheckpointRow.run_id == self.run.id)
             .order_by(CheckpointRow.generation)
-        )
-        for generation, size, head in self.session.execute(query):
-            what = self._state_problem(generation, size, bytes(head or b""))
+        ).all()
+        for key, generation in keys:
+            blob = sa.select(CheckpointRow.state).where(CheckpointRow.id == key)
+            state = bytes(self.session.scalar(blob) or b"")
+            head = state[: max(ES_HEADER.size, CMA_HEADER.size)]
+            what = self._state_problem(generation, len(state), head) or _nonfinite_state(state)
             if what is not None:
                 yield self.problem("checkpoints", "state", f"generation {generation}", what)
 
@@ -274,6 +381,38 @@ class _Shapes:
                     yield self.problem(
                         "merge_events", column, f"generation {event.generation}", what
                     )
+
+
+def _nonfinite_state(state: bytes) -> str | None:
+    """Where an optimizer state (of a size that fits its header) holds NaN or ±inf in what a
+    resume continues from: OpenES's σ, lr, mean and Adam's moments; CMA-ES's σ and mean."""
+    if state[:4] == CMA_MAGIC:
+        _, _, n, _, sigma, _, _ = CMA_HEADER.unpack_from(state)
+        parts = {"σ": sigma, "mean": np.frombuffer(state, "<f8", n, CMA_HEADER.size)}
+    else:
+        _, _, n, _, _, sigma, learning_rate = ES_HEADER.unpack_from(state)
+        values = np.frombuffer(state, "<f8", 3 * n, ES_HEADER.size)
+        parts = {
+            "σ": sigma,
+            "lr": learning_rate,
+            "mean": values[:n],
+            "Adam's m": values[n : 2 * n],
+            "Adam's v": values[2 * n :],
+        }
+    bad = [name for name, value in parts.items() if not np.isfinite(value).all()]
+    if not bad:
+        return None
+    return f"holds NaN or ±inf in its {', '.join(bad)}: a resume would continue from it"
+
+
+def _generations(generations: list[int]) -> str:
+    """'generation 3', 'generations 3, 4 and 7', 'generations 3, 4, … and 12 more'."""
+    if len(generations) == 1:
+        return f"generation {generations[0]}"
+    if len(generations) > 10:
+        shown = ", ".join(str(g) for g in generations[:8])
+        return f"generations {shown}, … and {len(generations) - 8} more"
+    return f"generations {', '.join(str(g) for g in generations[:-1])} and {generations[-1]}"
 
 
 def _decoded(blob: bytes) -> np.ndarray | str:
