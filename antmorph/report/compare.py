@@ -1,8 +1,10 @@
 """`antmorph compare` as a library call: is model A more robust than model B, and how sure are
 we? ``build_comparison(store, refs, protocol)`` finds the models (a row label of the report, a
 model id, a preset with runs of one model, or one run), and compares every pair on every metric
-(difference of means with a bootstrap interval, Mann–Whitney U over per-run scores and per-body
-means, Cliff's delta; :mod:`antmorph.report.statistics`). The command prints what it returns.
+(seed by seed where their runs share a lineage, :mod:`antmorph.report.pairing`; Welch's and the
+Hodges–Lehmann intervals, exact rank tests, Cliff's delta, the per-body test; every comparison
+of one call is one family, Holm- and BH-adjusted: :mod:`antmorph.report.statistics`). The
+command prints what it returns.
 """
 
 from __future__ import annotations
@@ -12,9 +14,9 @@ from itertools import combinations
 
 from antmorph.evolution.presets import PRESETS
 from antmorph.report.build import METRIC_WORDS, body_means
+from antmorph.report.pairing import LineageKeys, compare_rows
 from antmorph.report.scores import METRICS, build_rows
-from antmorph.report.statistics import compare as compare_metric
-from antmorph.report.statistics import compare_bodies
+from antmorph.report.statistics import adjust, compare_bodies
 from antmorph.report.tables import rows_json
 from antmorph.store import UnknownRunError
 from antmorph.text import command, plural, run_ref, shown
@@ -45,24 +47,16 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
             )
         every_row = build_rows(store, everything, protocol, include_unfinished=include_unfinished)
         rows = [find_model(store, ref, every_row, protocol, include_unfinished) for ref in refs]
-    for ref, row in zip(refs, rows):
-        if not row.used:  # a comparison of nothing: say why, and what could be compared
-            raise ValueError(_no_runs_under(ref, row, every_row, protocol))
-    comparisons, bodies = [], []
-    for a, b in combinations(rows, 2):
-        for metric in METRICS:
-            comparisons.append(
-                compare_metric(
-                    metric,
-                    a.label,
-                    b.label,
-                    a.values(metric),
-                    b.values(metric),
-                    what=METRIC_WORDS[metric],
-                )
-            )
-        bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
-    return Comparison(protocol, rows, comparisons, bodies)
+        for ref, row in zip(refs, rows):
+            if not row.used:  # a comparison of nothing: say why, and what could be compared
+                raise ValueError(_no_runs_under(ref, row, every_row, protocol))
+        keys = LineageKeys(store)
+        comparisons, bodies = [], []
+        for a, b in combinations(rows, 2):
+            for metric in METRICS:
+                comparisons.append(compare_rows(a, b, metric, keys, what=METRIC_WORDS[metric]))
+            bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
+    return Comparison(protocol, rows, adjust(comparisons, "compare"), bodies)
 
 
 def comparison_json(found: Comparison) -> dict:

@@ -1,0 +1,224 @@
+"""The statistics a report rests on (issue 32): each against scipy or a hand-computed case, and
+the intervals' coverage measured by simulation at the sample sizes studies have (3, 5, 10 runs a
+side), on normal data and on two-cluster data like a row of 2–3 walkers and 2–3 standers.
+
+The simulations use fixed seeds and count how often an interval holds the truth; the verdict
+(within 2.5 points of the level the interval claims) depends on no machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from antmorph.report import statistics
+
+SIZES = (3, 5, 10)
+REPLICATES = 3000
+TOLERANCE = 0.025
+
+
+def normal(rng, n):
+    return rng.normal(0.0, 1.0, n)
+
+
+def two_clusters(rng, n):
+    """Half the runs near 0 (standers), half near 10 (walkers), as in the medium study's rows."""
+    return np.where(rng.random(n) < 0.5, rng.normal(0.0, 1.0, n), rng.normal(10.0, 1.0, n))
+
+
+DATA = {"normal": normal, "two clusters": two_clusters}
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("data", DATA)
+def test_welchs_interval_covers_the_difference_of_means_at_its_level(data, n):
+    rng = np.random.default_rng(2026 + n)
+    held = 0
+    for _ in range(REPLICATES):
+        x, y = DATA[data](rng, n), DATA[data](rng, n) + 3.0  # true difference of means: −3
+        interval = statistics.welch_interval(x, y)
+        held += interval.low <= -3.0 <= interval.high
+    assert abs(held / REPLICATES - 0.95) <= TOLERANCE, held / REPLICATES
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("data", DATA)
+def test_the_hodges_lehmann_interval_covers_a_shift_at_the_level_it_claims(data, n):
+    rng = np.random.default_rng(7 + n)
+    held, claimed = 0, set()
+    for _ in range(REPLICATES):
+        x, y = DATA[data](rng, n) + 2.0, DATA[data](rng, n)  # x is y's distribution shifted by 2
+        interval = statistics.hodges_lehmann(x, y)
+        held += interval.low <= 2.0 <= interval.high
+        claimed.add(round(interval.confidence, 12))
+    (level,) = claimed  # fixed by the sizes: 0.9 at 3 vs 3, 0.968 at 5 vs 5, 0.957 at 10 vs 10
+    assert level >= (0.9 if n == 3 else 0.95)
+    assert abs(held / REPLICATES - level) <= TOLERANCE, (held / REPLICATES, level)
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("data", DATA)
+def test_the_paired_intervals_cover_the_centre_of_per_seed_differences(data, n):
+    """Per-seed differences symmetric about 1.5 (the signed-rank interval's model); the paired
+    t interval on normal differences, the exact interval on both."""
+    rng = np.random.default_rng(11 + n)
+    held_t = held_rank = 0
+    levels = set()
+    for _ in range(REPLICATES):
+        raw = DATA[data](rng, n)
+        d = 1.5 + (raw - (5.0 if data == "two clusters" else 0.0)) * rng.choice([-1, 1], n)
+        t, rank = statistics.paired_t_interval(d), statistics.walsh_hodges_lehmann(d)
+        held_t += t.low <= 1.5 <= t.high
+        held_rank += rank.low <= 1.5 <= rank.high
+        levels.add(round(rank.confidence, 12))
+    (level,) = levels  # 0.75 with 3 pairs, 0.9375 with 5, 0.951 with 10: what n allows
+    assert abs(held_rank / REPLICATES - level) <= TOLERANCE, (held_rank / REPLICATES, level)
+    if data == "normal":
+        assert abs(held_t / REPLICATES - 0.95) <= TOLERANCE, held_t / REPLICATES
+
+
+def test_the_percentile_bootstrap_it_replaces_undercovers_at_five_seeds():
+    """Why the bootstrap went: at 5 vs 5 its 95 % interval of a difference of means holds the
+    truth about 89 % of the time (Welch's, above, holds 95 %)."""
+    rng = np.random.default_rng(5)
+    held = 0
+    replicates = 400
+    for _ in range(replicates):
+        x, y = rng.normal(0, 1, 5), rng.normal(0, 1, 5)
+        interval = stats.bootstrap(
+            (x, y),
+            lambda a, b, axis: a.mean(axis=axis) - b.mean(axis=axis),
+            method="percentile",
+            n_resamples=999,
+            rng=rng,
+        ).confidence_interval
+        held += interval.low <= 0.0 <= interval.high
+    assert held / replicates < 0.93
+
+
+def test_the_exact_null_distributions_are_scipys():
+    for m, n in ((3, 3), (5, 5), (4, 7)):
+        null = statistics.mann_whitney_null(m, n)
+        for u in range(min(n, m * n // 2)):
+            p = stats.mannwhitneyu(*_arrangement(m, n, u), method="exact", alternative="less")
+            assert p.pvalue == pytest.approx(null[: u + 1].sum()), (m, n, u)
+    for n in (3, 5, 8):
+        null = statistics.signed_rank_null(n)
+        assert null.size == n * (n + 1) // 2 + 1 and null.sum() == pytest.approx(1.0)
+        d = -np.arange(1.0, n + 1)  # every difference negative: T+ = 0
+        assert stats.wilcoxon(d, method="exact").pvalue == pytest.approx(2 * null[0])
+
+
+def _arrangement(m: int, n: int, u: int):
+    """x and y with exactly U = u pairs x > y: x's first value above u of y's, the rest below."""
+    y = np.arange(n, dtype=float)
+    x = np.full(m, -1.0)
+    x[0] = u - 0.5 if u else -1.0
+    return x, y
+
+
+def test_the_hodges_lehmann_interval_is_the_mann_whitney_tests_inversion():
+    """Every shift inside the interval is one the exact test does not reject at the interval's
+    level, and shifts just outside it are rejected."""
+    x = np.array([12.1, 9.8, 15.2, 11.0, 13.4])
+    y = np.array([8.9, 10.5, 7.2, 9.9, 6.4])
+    interval = statistics.hodges_lehmann(x, y)
+    alpha = 1 - interval.confidence
+    assert interval.estimate == pytest.approx(np.median((x[:, None] - y[None, :]).ravel()))
+
+    def p(shift):
+        return stats.mannwhitneyu(x - shift, y, method="exact").pvalue
+
+    inside = np.linspace(interval.low + 1e-6, interval.high - 1e-6, 50)
+    assert all(p(s) > alpha - 1e-9 for s in inside)
+    assert p(interval.low - 1e-6) <= alpha + 1e-9 and p(interval.high + 1e-6) <= alpha + 1e-9
+
+
+def test_paired_comparisons_use_scipys_exact_signed_rank_and_sign_tests():
+    a = [10.0, 12.5, 9.0, 14.0, 11.0]
+    b = [8.0, 12.0, 9.5, 11.0, 7.5]
+    c = statistics.compare_paired("novel", "A", "B", a, b, "same seeds")
+    d = np.subtract(a, b)
+    assert c.paired and c.pairs == 5 and c.difference == pytest.approx(d.mean())
+    assert c.p_value == pytest.approx(stats.wilcoxon(d, method="exact").pvalue)
+    assert c.sign_test_p == pytest.approx(stats.binomtest(4, 5).pvalue)
+    low, high = stats.ttest_1samp(d, 0).confidence_interval()
+    assert (c.ci_low, c.ci_high) == pytest.approx((low, high))
+    assert "signed-rank" in c.test_method and "paired" in c.sentence
+
+
+def test_unpaired_comparisons_carry_welchs_interval_and_the_exact_mann_whitney_p():
+    a, b = [5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 3.0, 4.0, 4.5]
+    c = statistics.compare("novel", "A", "B", a, b)
+    low, high = stats.ttest_ind(a, b, equal_var=False).confidence_interval()
+    assert (c.ci_low, c.ci_high) == pytest.approx((low, high))
+    assert c.p_value == pytest.approx(2 / 252) and not c.paired
+    assert c.shift.confidence == pytest.approx(1 - 2 * 4 / 252)  # k = 3 of 25 differences
+    sorted_differences = np.sort((np.array(a)[:, None] - np.array(b)[None, :]).ravel())
+    assert (c.shift.low, c.shift.high) == (sorted_differences[2], sorted_differences[-3])
+
+
+def test_holm_and_benjamini_hochberg_by_hand():
+    p = [0.01, 0.04, 0.03, 0.005]
+    # Holm: sorted 0.005·4 = 0.02, 0.01·3 = 0.03, 0.03·2 = 0.06, 0.04·1 → kept at 0.06
+    assert statistics.holm(p) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    # BH: sorted p·m/rank: 0.005·4/1 = 0.02, 0.01·4/2 = 0.02, 0.03·4/3 = 0.04, 0.04·4/4 = 0.04
+    assert statistics.benjamini_hochberg(p) == pytest.approx([0.02, 0.04, 0.04, 0.02])
+
+
+def test_a_family_adjusts_only_its_tested_comparisons_and_says_so():
+    tested = statistics.compare("novel", "A", "B", [5.0, 6, 7, 8, 9], [1.0, 2, 3, 4, 4.5])
+    untested = statistics.compare("novel", "A", "C", [5.0, 6], [1.0, 2])
+    other = statistics.compare("novel", "B", "C", [1.0, 2, 3], [1.5, 2.5, 3.5])
+    adjusted = statistics.adjust([tested, untested, other], "primary")
+    assert adjusted[1] == untested
+    assert adjusted[0].family == "primary" and adjusted[0].family_size == 2
+    assert adjusted[0].p_holm == pytest.approx(min(1, 2 * tested.p_value))
+    assert "Holm p" in adjusted[0].sentence and "BH q" in adjusted[2].sentence
+
+
+@pytest.fixture(scope="module")
+def lineages(tmp_path_factory):
+    """Three seeds of a tiny Evolve & Merge (one merge), a branch from each one's merge, and
+    three seeds of a static network, all scored under a tiny protocol."""
+    from conftest import TRAINED_EVALUATION, TRAINED_RUN, invoke
+
+    db = tmp_path_factory.mktemp("lineages") / "runs.db"
+    for seed in (1, 2, 3):
+        invoke("run", "--preset", "demo", *TRAINED_RUN, "--seed", seed, "--name", f"em-{seed}",
+               "--generations", "3", "--db", db, check=True)  # fmt: skip
+        invoke("branch", "--from-merge", seed, "--name", f"br-{seed}", "--executor", "serial",
+               "--quiet", "--db", db, check=True)  # fmt: skip
+        invoke("run", "--preset", "small-static", *TRAINED_RUN[:6], "--set", "hidden=4,4",
+               "--executor", "serial", "--quiet", "--seed", seed, "--name", f"st-{seed}",
+               "--db", db, check=True)  # fmt: skip
+    for run in [f"{kind}-{seed}" for kind in ("em", "br", "st") for seed in (1, 2, 3)]:
+        invoke("evaluate", run, "--protocol", "tiny", "--morphologies", "standard,FL-0.35",
+               *TRAINED_EVALUATION, "--db", db, check=True)  # fmt: skip
+    return db
+
+
+def test_compare_pairs_a_branch_with_its_parent_by_seed_and_not_independent_models(lineages):
+    import json
+
+    from conftest import invoke
+
+    report = invoke("report", "--protocol", "tiny", "--json", "--db", lineages, check=True)
+    labels = [row["label"] for row in json.loads(report.stdout)["rows"]]
+    assert len(labels) == 3, labels  # the merging model, its branches, the static network
+    result = invoke("compare", *labels, "--protocol", "tiny", "--json", "--db", lineages,
+                    check=True)  # fmt: skip
+    comparisons = json.loads(result.stdout)["comparisons"]
+    by_pair = {(c["a"], c["b"], c["metric"]): c for c in comparisons}
+    branch_vs_parent = [c for c in comparisons if "static" not in c["a"] + c["b"]]
+    assert branch_vs_parent and all(c["paired"] and c["pairs"] == 3 for c in branch_vs_parent)
+    assert all("descend from one run" in c["pairing"] for c in branch_vs_parent)
+    against_static = [c for k, c in by_pair.items() if "static" in k[0] + k[1]]
+    assert against_static and not any(c["paired"] for c in against_static)
+    family = [c for c in comparisons if c["p_value"] is not None]
+    assert {c["family_size"] for c in family} == {len(family)}
+    assert all(c["p_holm"] >= c["p_value"] and c["q_bh"] >= c["p_value"] for c in family)
+    assert {c["test_method"] for c in branch_vs_parent} == {statistics.SIGNED_RANK}
+    assert {c["interval_method"] for c in against_static} == {statistics.WELCH}
