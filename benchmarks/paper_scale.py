@@ -1,0 +1,134 @@
+"""Issue 33's paper-scale runs, as they stand: progress, curves, and scores of kept checkpoints.
+
+    python benchmarks/paper_scale.py --db /root/antmorph-paper/paper.db --out docs/paper-scale \
+        [--log /root/antmorph-paper/abcd-s0.log ...] [--score]
+
+Reads the database read-only (``antmorph.open``) while the runs train and writes into ``--out``:
+
+- ``progress.json``: per run, generations stored of its total, the last and best population
+  mean and the last max, env steps, and the hours from its start to its last commit (stops
+  between sessions included);
+- ``training_curves.png``: population mean and max against generation (and against env steps
+  on a second x axis), the merges marked with their rule counts;
+- with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
+  (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
+  stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
+  metres walked per 1,000 steps on the standard body (when it first stands, first walks).
+
+Prints ``RESULT`` lines (generations per run, population means) for the closing notes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+import antmorph  # noqa: E402
+
+SCORE_EVERY = 200
+PROTOCOL = "quick"
+
+
+def progress(db, runs) -> dict:
+    out = {}
+    for _, row in runs.iterrows():
+        curve = db.generations(row["name"])
+        end = row["ended_at"] if pd.notna(row["ended_at"]) else row["heartbeat_at"]
+        out[row["name"]] = {
+            "id": int(row["id"]),
+            "state": row["state"],
+            "preset": row["preset"],
+            "generations_done": int(len(curve)),
+            "generations": int(row["generations"]),
+            "last_population_mean": _float(curve["fitness_mean"].iloc[-1]) if len(curve) else None,
+            "best_population_mean": _float(curve["fitness_mean"].max()) if len(curve) else None,
+            "last_population_max": _float(curve["fitness_max"].iloc[-1]) if len(curve) else None,
+            "env_steps": int(curve["env_steps"].sum()) if len(curve) else 0,
+            "hours_since_start": round((end - row["started_at"]) / 3600.0, 2),
+        }
+    return out
+
+
+def _float(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def curves(db, runs, out: Path) -> Path:
+    """Population mean and max per generation, one line style per run, merges dotted."""
+    fig, ax = plt.subplots(figsize=(10, 5), constrained_layout=True)
+    for i, name in enumerate(runs["name"]):
+        curve = db.generations(name)
+        if not len(curve):
+            continue
+        style = ("-", "--", ":")[i % 3]
+        (line,) = ax.plot(curve["generation"], curve["fitness_mean"], style, label=f"{name}: mean")
+        ax.plot(curve["generation"], curve["fitness_max"], style, alpha=0.35,
+                color=line.get_color(), label=f"{name}: max")  # fmt: skip
+        for _, merge in db.merges(name).iterrows():
+            ax.axvline(merge["generation"] + 0.5, color=line.get_color(), lw=0.8, ls=":")
+            ax.annotate(f"{merge['rules_after']:,} rules", (merge["generation"], 0.02),
+                        xycoords=("data", "axes fraction"), rotation=90, fontsize=7)  # fmt: skip
+    ax.set_xlabel("generation (population 500, 1,000-step training episodes)")
+    ax.set_ylabel("training fitness (1,000-step episodes)")
+    ax.set_title("Paper-scale runs, seed 0: population fitness as stored")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    ax.grid(alpha=0.3)
+    path = out / "training_curves.png"
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def score_checkpoints(db_path: str, db, runs) -> dict:
+    scored = {}
+    for name in runs["name"]:
+        done = len(db.generations(name))
+        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
+            command = [
+                sys.executable, "-m", "antmorph", "evaluate", name, "--generation", str(generation),
+                "--protocol", PROTOCOL, "--workers", "2", "--json", "--db", db_path,
+            ]  # fmt: skip
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode != 0:
+                print(f"evaluate {name} {generation}: {result.stderr.strip()}", file=sys.stderr)
+                continue
+            scored.setdefault(name, {})[str(generation)] = json.loads(result.stdout)
+    return scored
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--db", required=True)
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--score", action="store_true")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    db = antmorph.open(args.db)
+    runs = db.runs()
+    state = progress(db, runs)
+    (args.out / "progress.json").write_text(json.dumps(state, indent=1) + "\n")
+    curves(db, runs, args.out)
+    if args.score:
+        scored = score_checkpoints(args.db, db, runs)
+        (args.out / "checkpoints.json").write_text(json.dumps(scored, indent=1) + "\n")
+    for name, run in state.items():
+        print(
+            f"RESULT {name} generations={run['generations_done']}/{run['generations']} "
+            f"population_mean={run['last_population_mean']} best={run['best_population_mean']} "
+            f"hours_since_start={run['hours_since_start']}"
+        )
+
+
+if __name__ == "__main__":
+    main()
