@@ -1,5 +1,6 @@
-"""What people type and read: numbers in ASCII digits, names without control characters, counts
-with the right noun, long values cut short in messages, and the command to type next.
+"""What people type and read: numbers in ASCII digits, names without control or format
+characters, counts with the right noun, long values cut short in messages, what users typed shown
+without its escape sequences, and the command to type next.
 
 Python's ``int()`` and ``float()`` take any Unicode digit (``int("８") == 8``) and underscores
 (``int("1_0") == 10``); a setting typed that way would be stored as a number nobody typed, so
@@ -19,7 +20,10 @@ ECHO_LIMIT = 40
 
 _INTEGER = re.compile(r"[+-]?[0-9]+")
 _DECIMAL = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
-_CONTROL = ("Cc", "Zl", "Zp")  # C0/C1 controls (newline, tab, escape …) and line separators
+_CONTROL = ("Cc", "Cf", "Zl", "Zp")
+"""Unicode categories no name may hold and no printed user text shows as they are: C0/C1 controls
+(newline, tab, escape …), format characters (a right-to-left override, a zero-width space: text
+that reads otherwise than it is) and line and paragraph separators."""
 _IRREGULAR = {"body": "bodies", "branch": "branches", "process": "processes"}
 
 _database: str | None = None
@@ -87,15 +91,38 @@ def run_ref(text: str | int) -> int | str:
 
 def name_problem(name: str, what: str = "a run name") -> str | None:
     """Why ``name`` cannot name something people type and read back, or None: it is empty,
-    starts or ends with a space, or holds a newline, tab or another control character."""
+    starts or ends with a space, or holds a newline, tab or another control character, or a
+    format character (``\\u202e`` would show ``evil`` as ``live``)."""
     if not name or not name.strip():
         return f"{what} cannot be empty"
     if name != name.strip():
         return f"{what} cannot start or end with a space: {shown(name)}; try {shown(name.strip())}"
-    control = next((c for c in name if unicodedata.category(c) in _CONTROL), None)
+    control = next((c for c in name if _is_control(c)), None)
     if control is not None:
-        return f"{what} cannot hold control characters ({control!r}): {shown(name)}"
+        kind = "format" if unicodedata.category(control) == "Cf" else "control"
+        return f"{what} cannot hold {kind} characters ({control!r}): {shown(name)}"
     return None
+
+
+def printable(text: object) -> str:
+    """``text`` as a terminal may be sent it: every control and format character (an escape
+    sequence's ESC, a bell, a right-to-left override, a newline) written as its escape
+    (``\\x1b``, ``\\u202e``, ``\\n``), so that a note, tag or name shows what it holds and never
+    clears the screen, retitles the window or reorders a line. Everything antmorph prints of what
+    users typed goes through it (``show``, ``runs``, tables, ``error:`` lines)."""
+    text = str(text)
+    if not any(_is_control(c) for c in text):  # the common case: no copy
+        return text
+    return "".join(_escaped(c) if _is_control(c) else c for c in text)
+
+
+def _is_control(character: str) -> bool:
+    return unicodedata.category(character) in _CONTROL
+
+
+def _escaped(character: str) -> str:
+    """``\\x1b``, ``\\n``, ``\\u202e``: as Python writes the character in a string literal."""
+    return repr(character)[1:-1]
 
 
 def plural(count: int, noun: str) -> str:
@@ -128,17 +155,24 @@ def command(*arguments: object, database: object = _THIS_PROCESS) -> str:
     if database is _THIS_PROCESS:
         database = _database
     if database is not None:
-        words += ["--db", shlex.quote(_without_password(str(database)))]
+        words += ["--db", shlex.quote(without_password(str(database)))]
     return " ".join(words)
 
 
-def _without_password(text: str) -> str:
+_USERINFO = re.compile(r"(://[^:/@]*:)(.*)@")
+"""``scheme://user:PASSWORD@``: the password up to the last ``@`` (a password holding one,
+unescaped, is masked whole; a later ``@`` in the path masks more than the password, never less)."""
+
+
+def without_password(text: str) -> str:
+    """A database as messages may show it: a URL's password as ``***``, whether or not the URL
+    parses (``postgresql://bob:pw@[::1/db`` does not, and an error about it must not print it)."""
     if "://" not in text:
         return text
     try:
         from sqlalchemy.engine import make_url
 
         url = make_url(text)
-    except Exception:  # not a URL after all: shown as typed
-        return text
+    except Exception:  # a URL that does not parse: its password found by its shape
+        return _USERINFO.sub(r"\1***@", text, count=1)
     return url.render_as_string(hide_password=True) if url.password else text

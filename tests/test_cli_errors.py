@@ -618,6 +618,112 @@ def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
     ]
 
 
+# -- SIGTERM is Ctrl-C (issue 31): what `kill`, `systemctl stop` and a scheduler send ---------
+
+
+def _one_interrupted_line(result, *fragments: str) -> str:
+    """Exit status 143 (128 + SIGTERM), one `interrupted:` line, no traceback."""
+    assert result.returncode == 143, result.stderr
+    [line] = result.stderr.splitlines()
+    assert line.startswith("interrupted: ") and "Traceback" not in result.stderr, line
+    for fragment in fragments:
+        assert fragment in line, line
+    return line
+
+
+@pytest.mark.e2e
+def test_sigterm_stops_run_and_resume_as_ctrl_c_does(tmp_path):
+    """Before: the master died at once, without a line, and left the run RUNNING under a dead
+    holder (STALE)."""
+    from processes import SLOW, committed, finish, run_row, start, wait_until
+
+    db = tmp_path / "runs.db"
+    again = f"continue with `antmorph resume 1 --db {db}`"
+    serial = ("--generations", "40", "--executor", "serial", "--name", "t")
+    process = start("run", *SLOW, *serial, db=db)
+    wait_until(lambda: committed(db) >= 2, process, "the second committed generation")
+    process.send_signal(signal.SIGTERM)
+    _one_interrupted_line(finish(process), "interrupted: run 1 (t): ", "of 40 generations", again)
+    stored = committed(db)
+    assert 2 <= stored < 40 and run_row(db)[2] == "INTERRUPTED"
+    process = start("resume", "t", "--executor", "serial", "--quiet", db=db)
+    wait_until(lambda: committed(db) > stored, process, "a generation of the resumed run")
+    process.send_signal(signal.SIGTERM)
+    _one_interrupted_line(finish(process), f"{committed(db)} of 40 generations stored", again)
+    assert run_row(db)[2] == "INTERRUPTED"
+
+
+@pytest.mark.e2e
+def test_sigterm_to_a_run_and_its_workers_is_one_line_and_leaves_no_process(tmp_path):
+    """`systemctl stop` and a scheduler signal the whole process group: the forkserver and the
+    workers ignore SIGTERM as they ignore Ctrl-C, and the master stops them."""
+    from processes import SLOW, committed, finish, gone_within, run_row, start, wait_until
+
+    db = tmp_path / "runs.db"
+    process = start(
+        "run", *SLOW, "--generations", "40", "--workers", "2", db=db, start_new_session=True
+    )
+    wait_until(lambda: committed(db) >= 1, process, "the first committed generation")
+    children = descendants(process.pid)
+    os.killpg(process.pid, signal.SIGTERM)
+    _one_interrupted_line(finish(process), "of 40 generations stored; continue with")
+    assert run_row(db)[2] == "INTERRUPTED"
+    assert gone_within(children) is not None, children
+
+
+@pytest.mark.e2e
+def test_sigterm_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path, cli):
+    from processes import finish, query, start, wait_until
+
+    db = tmp_path / "runs.db"
+    assert cli("run", *QUICK, "--name", "one", "--db", db).exit_code == 0
+    command = ["evaluate", "one", "--protocol", "big", "--morphologies", "standard,FL-0.35"]
+    command += ["--episodes", "100", "--episode-steps", "30", "--executor", "serial", "--quiet"]
+    process = start(*command, db=db)
+    wait_until(
+        lambda: query(db, "SELECT count(*) FROM evaluations")[0][0] >= 100,
+        process,
+        "the first committed chunk",
+    )
+    process.send_signal(signal.SIGTERM)
+    line = _one_interrupted_line(
+        finish(process),
+        "interrupted: run 1 (one): ",
+        "of 200 episodes of protocol big stored; the same command continues: `antmorph evaluate",
+    )
+    stored = int(line.split(": ")[2].split(" of ")[0])
+    assert 100 <= stored < 200
+
+
+@pytest.mark.e2e
+def test_sigterm_in_study_run_stops_its_tasks_as_ctrl_c_does(tmp_path, cli):
+    from processes import committed, finish, run_row, start, wait_until
+
+    db = tmp_path / "study.db"
+    slow = ["--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one"]
+    slow += ["--morphologies", "standard", "--episodes", "1", "--episode-steps", "15"]
+    slow += ["--set", "popsize=4", "--set", "episode_steps=400", "--set", "generations=40"]
+    slow += ["--set", "hidden=4,4", "--no-figures", "--report-dir", str(tmp_path / "report")]
+    assert cli("study", "create", "s", *slow, "--db", db).exit_code == 0
+    process = start("study", "run", "s", "--executor", "serial", "--quiet", db=db)
+    wait_until(lambda: committed(db) >= 1, process, "the study's first committed generation")
+    process.send_signal(signal.SIGTERM)
+    result = finish(process)
+    assert "Traceback" not in result.stderr, result.stderr
+    last = result.stderr.splitlines()[-1]
+    assert last == f"interrupted: 0/3 tasks done; continue with `antmorph study run s --db {db}`"
+    state = run_row(db)[2]
+    if result.returncode == -signal.SIGSEGV or state == "RUNNING":  # after Ctrl-C as well
+        pytest.xfail(
+            "study run ends before its slot after Ctrl-C or SIGTERM: the KeyboardInterrupt lands "
+            "in StudyRunner.run's Thread.join, which CPython 3.11 then takes for the slot's end; "
+            "the slot, still stepping MuJoCo, dies with the interpreter (a crash at exit, or its "
+            "run left RUNNING, not INTERRUPTED)"
+        )
+    assert result.returncode == 143, result.stderr
+    assert state == "INTERRUPTED"
+
+
 def small_files() -> None:
     """A 4 KiB file-size limit: a write beyond it fails (EFBIG, as a full disk gives ENOSPC)."""
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process

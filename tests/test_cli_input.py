@@ -8,6 +8,7 @@ tiny (popsize 4, hidden 4,4, 50 steps) and in-process (the `cli` fixture of test
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import shutil
@@ -204,6 +205,10 @@ def test_a_branch_refuses_merges_it_would_never_reach(cli, copy):
         (("--merge-at", "30,40", "--branches", "2"), "at most 1 branch "),
         (("--models", "static", "--branches", "1"), "no model of the study merges"),
         (("--report-dir", "/dev/null/x"), "/dev/null is not a directory"),
+        (("--report-dir", "/proc/x"), "--report-dir /proc/x cannot be created: /proc: "),
+        (("--seeds", "1,"), "got '1,'"),
+        (("--seeds", ",3"), "got ',3'"),
+        (("--seeds", "0,,1"), "got '0,,1'"),
         (("--report-dir", ""), "--report-dir is empty"),
         (("--protocol", ""), "a protocol name cannot be empty"),
         (("--episodes", "99999999999999999999999"), "too large"),
@@ -509,3 +514,102 @@ def column(table: str, header: str) -> str:
     heads = next(line for line in lines if "┃" in line and header in line).split("┃")
     at = next(i for i, cell in enumerate(heads) if cell.strip() == header)
     return "".join(line.split("│")[at].strip() for line in lines if line.count("│") > at)
+
+
+# -- issue 31: format characters, URLs that do not parse, pipes, what is printed ---------------
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("rename", "mine", "\u202eevil"), "format characters ('\\u202e')"),
+        (("rename", "mine", "a\u200bb"), "format characters"),
+        (("tag", "mine", "\u2066x"), "a tag is 1 to 64 characters"),
+        (("run", "--preset", "demo", *TINY, "--name", "r\u202el"), "format characters"),
+        (("study", "create", "s\u202e", "--scale", "quick"), "format characters"),
+        (("evaluate", "mine", "--protocol", "p\u202e", "--episodes", "1"), "format characters"),
+    ],
+)
+def test_format_characters_are_refused_wherever_names_are_checked(cli, copy, args, fragment):
+    """A right-to-left override shows `\\u202eevil` as `live`. Before: control characters were
+    refused, format characters (Unicode category Cf) were not."""
+    refused(cli, copy, *args, fragments=(fragment,))
+
+
+@pytest.mark.parametrize(
+    "url", ["postgresql://bob:s3cretPW@[::1/db", "postgresql://bob:s3cretPW@host:notaport/db"]
+)
+def test_a_url_that_does_not_parse_shows_no_password(cli, tmp_path, url):
+    """Before: `error: --db 'postgresql://bob:s3cretPW@[::1/db' is not a file path…`."""
+    from antmorph.text import command, use_database
+
+    for args in (("runs",), ("run", "--preset", "demo", *TINY), ("evaluate", "mine")):
+        result = cli(*args, "--db", url)
+        assert_one_error_line(result, "bob:***@", "is not a file path or a database URL")
+        assert "s3cretPW" not in result.stderr + result.stdout
+    try:
+        use_database(url)
+        assert "s3cretPW" not in command("runs") and "bob:***@" in command("runs")
+    finally:
+        use_database(None)
+
+
+@pytest.mark.e2e
+def test_a_pipe_or_a_device_is_no_database(tmp_path):
+    """Before: `--db FIFO` waited for a writer forever (SQLite opens the pipe for reading), in
+    every command and in antmorph.open."""
+    import subprocess
+    import sys
+
+    from processes import antmorph
+
+    fifo = tmp_path / "fifo.db"
+    os.mkfifo(fifo)
+    for db, args in (
+        (fifo, ("runs",)),
+        (fifo, ("run", "--preset", "demo", *TINY)),
+        (fifo, ("evaluate", "mine", "--protocol", "quick")),
+        ("/dev/null", ("show", "1")),
+    ):
+        result = antmorph(*args, "--db", db, timeout=60)
+        assert_one_error_line(result, f"{db} is not a regular file")
+    opened = subprocess.run(
+        [sys.executable, "-c", f"import antmorph; antmorph.open({str(fifo)!r})"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert opened.returncode == 1 and "is not a regular file" in opened.stderr, opened.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo.db"]
+
+
+def test_user_text_reaches_the_terminal_with_its_escape_sequences_escaped(cli, copy, tmp_path):
+    """A note, a name or a path holding terminal escape sequences (clear the screen, set the
+    window title) or a direction override is printed as its escapes. Before: `show` sent a
+    note's sequences to the terminal as they were."""
+    note = "\x1b[2J\x1b]0;pwned\x07cleared\nsecond line \u202eevil"
+    assert cli("note", "mine", note, "--db", copy).exit_code == 0
+    connection = sqlite3.connect(copy)  # a name stored before names were checked
+    with connection:
+        connection.execute("UPDATE runs SET name = 'old\x1b[31mred\u202e' WHERE id = 2")
+    connection.close()
+    raw = ("\x1b", "\x07", "\u202e")
+    for args in (
+        ("show", "mine"),
+        ("show", "2"),
+        ("note", "mine"),
+        ("runs",),
+        ("report", "--protocol", "tiny"),
+        ("diff", "1", "2"),
+        ("rename", "2", "new-name"),
+    ):
+        result = cli(*args, "--db", copy, env={"COLUMNS": "250"})  # names whole on a line
+        assert result.exit_code == 0, (args, result.stderr)
+        out = result.stdout + result.stderr
+        assert not any(c in out for c in raw), (args, out)
+        shown = "\\x1b[2J" if args[0] in ("show", "note") and "mine" in args else "\\x1b[31m"
+        assert shown in out, (args, out)
+    assert "second line" in cli("note", "mine", "--db", copy).stdout.splitlines()[1]
+    missing = tmp_path / "a\x1b[2Jb.db"
+    line = assert_one_error_line(cli("runs", "--db", missing), "a\\x1b[2Jb.db")
+    assert "\x1b" not in line

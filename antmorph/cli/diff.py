@@ -16,7 +16,7 @@ from rich.table import Table
 from rich.text import Text
 
 from antmorph.cli.options import db_option, open_store, read_only  # its bytes stay
-from antmorph.text import is_id
+from antmorph.text import is_id, printable
 
 
 @click.command()
@@ -73,8 +73,8 @@ def _print(found) -> None:
     from antmorph.report.diff import shown_value
 
     out = Console(highlight=False)
-    out.print(Text(f"A: {found.a.describe()}"), soft_wrap=True)
-    out.print(Text(f"B: {found.b.describe()}"), soft_wrap=True)
+    out.print(Text(printable(f"A: {found.a.describe()}")), soft_wrap=True)
+    out.print(Text(printable(f"B: {found.b.describe()}")), soft_wrap=True)
     for title, rows in found.groups():
         out.print(Text(title, style="italic"), soft_wrap=True)  # a title would wrap to the table
         table = Table()
@@ -82,10 +82,13 @@ def _print(found) -> None:
             table.add_column(column)
         for row in rows:
             table.add_row(
-                *(Text(cell) for cell in (row.setting, *map(shown_value, (row.a, row.b))))
+                *(
+                    Text(printable(cell))
+                    for cell in (row.setting, *map(shown_value, (row.a, row.b)))
+                )
             )
         out.print(table)
     for resumed in found.resumed:
         side = found.a if resumed.side == "a" else found.b
-        out.print(Text(resumed.describe(side)), soft_wrap=True)
-    out.print(Text(found.verdict()), soft_wrap=True)
+        out.print(Text(printable(resumed.describe(side))), soft_wrap=True)
+    out.print(Text(printable(found.verdict())), soft_wrap=True)

@@ -1,7 +1,8 @@
 """Commands that read: runs, show, export, presets, db upgrade/check/backup.
 
 Each read command reads one snapshot (``RunStore.reading``), and everything a user typed (run
-names, tags, notes, presets) is printed as text, never parsed as rich markup.
+names, tags, notes, presets) is printed as text, never parsed as rich markup, and through
+``text.printable``: a note's escape sequences show as what they are, never reach the terminal.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from rich.text import Text
 
 from antmorph.cli.options import Integer, count, db_option, open_store, read_only
 from antmorph.report.tables import IDENTIFIER
-from antmorph.text import command, plural, run_ref
+from antmorph.text import command, plural, printable, run_ref
 
 STATES = ("RUNNING", "STALE", "FINISHED", "FAILED", "INTERRUPTED")
 SORTS = {
@@ -105,11 +106,11 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     # parent and tags only where some run has one: the table fits narrower terminals
     optional = {columns.index("parent"), columns.index("tags")}
     shown = [i for i in range(len(columns)) if i not in optional or any(r[i] != "-" for r in rows)]
-    table = Table(title=Text(f"runs in {store.location}"))
+    table = Table(title=Text(printable(f"runs in {store.location}")))
     for i in shown:  # a name is what users type next: folded if need be, never cut short
         table.add_column(columns[i], **IDENTIFIER if columns[i] in ("name", "preset") else {})
     for row in rows:
-        table.add_row(*(Text(row[i]) for i in shown))
+        table.add_row(*(Text(printable(row[i])) for i in shown))
     Console().print(table)
 
 
@@ -123,7 +124,7 @@ def _progress(run, done: int) -> str:
 def _refuse_damaged(damaged: list[str]) -> None:
     """Once the readable runs are listed: one `error:` line per damaged run, exit status 1."""
     for line in damaged:
-        click.echo(f"error: {line}", err=True)
+        click.echo(f"error: {printable(line)}", err=True)
     if damaged:
         raise SystemExit(1)
 
@@ -156,13 +157,14 @@ def show(run_ref, db):
         history = store.provenance_history(run.id)
         model = IdentityResolver(store)(run)
     out.print(
-        f"[bold]run {run.id}[/] {escape(run.name)}  preset={escape(str(run.preset))}  "
+        f"[bold]run {run.id}[/] {escape(printable(run.name))}  "
+        f"preset={escape(printable(run.preset))}  "
         f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}"
     )
     out.print(
         Text(
-            f"model {model.short} ({model.label}): the Table 1 row of every run with the "
-            "same result-deciding settings"
+            f"model {model.short} ({printable(model.label)}): the Table 1 row of every run with "
+            "the same result-deciding settings"
         )
     )
     try:
@@ -171,25 +173,26 @@ def show(run_ref, db):
         out.print(Text(f"optimizer {config.optimizer}: {OPTIMIZERS[config.optimizer]}"))
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
-    holder = f"  holder {escape(run.holder)}" if run.holder else ""
+    holder = f"  holder {escape(printable(run.holder))}" if run.holder else ""
     out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
     if run.tags:
-        out.print(Text("tags: " + ", ".join(run.tags)))
-    if run.note:
-        out.print(Text(f"note: {run.note}"))
+        out.print(Text("tags: " + printable(", ".join(run.tags))))
+    for i, line in enumerate(run.note.split("\n") if run.note else ()):  # its lines as lines
+        out.print(Text(("note: " if i == 0 else "      ") + printable(line)))
     origin = (
         f"merge event {run.branched_from_merge_id}"
         if run.branched_from_merge_id is not None
         else f"generation {lineage.branched_after}"  # branch --from-generation
     )
     if lineage.ancestors:
-        chain = " ← ".join(f"{r.id} {r.name}" for r in lineage.ancestors)
+        chain = " ← ".join(f"{r.id} {printable(r.name)}" for r in lineage.ancestors)
         out.print(Text(f"branched from {origin} of: {chain}"))
     elif run.branched_from_merge_id is not None or run.parent_run_id is not None:
         out.print(f"branched from {origin} of a deleted run")
     if lineage.children:
-        out.print(Text("branches: " + ", ".join(f"{r.id} {r.name}" for r in lineage.children)))
-    out.print_json(data=run.config)
+        names = ", ".join(f"{r.id} {printable(r.name)}" for r in lineage.children)
+        out.print(Text(f"branches: {names}"))
+    out.print_json(data=_printable_json(run.config))
     if curves.generation.size:
         last = curves.generation.size - 1
         first_number, last_number = int(curves.generation[0]), int(curves.generation[last])
@@ -224,11 +227,23 @@ def show(run_ref, db):
             Text(
                 f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
                 f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
-                f"{batch.protocol or '-'}"
+                f"{printable(batch.protocol or '-')}"
             )
         )
     for line in _provenance_lines(history):
-        out.print(Text(line))
+        out.print(Text(printable(line)))
+
+
+def _printable_json(value):
+    """A stored config's every string through ``printable``: JSON escapes C0 controls itself,
+    not a C1 control or a format character (an external policy's name is what a user typed)."""
+    if isinstance(value, str):
+        return printable(value)
+    if isinstance(value, dict):
+        return {printable(k): _printable_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_printable_json(v) for v in value]
+    return value
 
 
 def _provenance_lines(history) -> list[str]:

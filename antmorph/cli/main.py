@@ -1,5 +1,5 @@
 """Entry point: the click group every command hangs off, the one-line error policy, and the
-one-line Ctrl-C policy."""
+one-line Ctrl-C policy, which SIGTERM follows too."""
 
 from __future__ import annotations
 
@@ -12,14 +12,11 @@ from collections.abc import Iterator
 
 import click
 
+from antmorph.cli import signals
 from antmorph.version import __version__
 
 TRACEBACK_ENV = "ANTMORPH_TRACEBACK"
 """Set to 1 to see the traceback behind an `error:` line (for bug reports)."""
-
-INTERRUPTED = 130
-"""Exit status after Ctrl-C, every command alike: 128 + SIGINT, as a shell reports a process that
-SIGINT ended."""
 
 STARTING = "interrupted during start-up: nothing was read or stored"
 
@@ -35,15 +32,21 @@ class AntmorphGroup(click.Group):
     The line says what failed and where; the traceback is for ``ANTMORPH_TRACEBACK=1``.
 
     Ctrl-C, at any moment and in any command, is one ``interrupted: …`` line saying what is
-    stored and how to continue, and exit status 130 (click's own would be ``Aborted!`` and 1)."""
+    stored and how to continue, and exit status 130 (click's own would be ``Aborted!`` and 1).
+    SIGTERM to the command line is Ctrl-C too (the chunk or generation in flight finished or
+    dropped, a run INTERRUPTED and resumable), with exit status 143."""
 
     def main(self, args=None, *rest, **extra):
         self.argv = list(sys.argv[1:] if args is None else args)  # "the same command", to retype
+        command_line = args is None and _is_the_command_line()
+        if command_line:  # a program that calls main() keeps its own SIGTERM
+            signal.signal(signal.SIGTERM, signals.terminated)
         try:
             return super().main(args, *rest, **extra)
         finally:
-            if args is None and _is_the_command_line():  # its command is over: Python winding
-                signal.signal(signal.SIGINT, signal.SIG_IGN)  # down is not interrupted
+            if command_line:  # its command is over: Python winding down is not interrupted
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
     def make_context(self, info_name, args, parent=None, **extra) -> click.Context:
         try:
@@ -55,10 +58,10 @@ class AntmorphGroup(click.Group):
         except click.UsageError as error:  # before any command (`antmorph --db x runs`)
             if os.environ.get(TRACEBACK_ENV):
                 raise
-            from antmorph.text import cut_long_words
+            from antmorph.text import cut_long_words, printable
 
             message = self._misplaced(error) or _usage(error)
-            click.echo(f"error: {cut_long_words(message)}", err=True)
+            click.echo(f"error: {cut_long_words(printable(message))}", err=True)
             sys.exit(1)
 
     def _misplaced(self, error: click.UsageError) -> str | None:
@@ -104,9 +107,10 @@ class AntmorphGroup(click.Group):
             message = one_line_error(error)
             if message is None or os.environ.get(TRACEBACK_ENV):
                 raise
-            from antmorph.text import cut_long_words  # light: re and shlex
+            from antmorph.text import cut_long_words, printable  # light: re and shlex
 
-            click.echo(f"error: {cut_long_words(message)}", err=True)  # no 100 kB echo
+            # no 100 kB echo, and no escape sequence of a name or a path sent to the terminal
+            click.echo(f"error: {cut_long_words(printable(message))}", err=True)
             sys.exit(1)
 
     def _interrupted(self, ctx: click.Context, error: Exception | None) -> str | None:
@@ -186,8 +190,10 @@ def _is_the_command_line() -> bool:
 
 
 def _exit_interrupted(line: str):
-    click.echo(line, err=True)
-    sys.exit(INTERRUPTED)
+    from antmorph.text import printable
+
+    click.echo(printable(line), err=True)
+    sys.exit(signals.interrupted_status())
 
 
 def one_line_error(error: BaseException) -> str | None:

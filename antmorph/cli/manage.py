@@ -10,7 +10,7 @@ import click
 
 from antmorph.cli.inspect import _ref
 from antmorph.cli.options import db_option, open_store
-from antmorph.text import plural
+from antmorph.text import plural, printable
 
 
 @click.command()
@@ -37,7 +37,7 @@ def rm(run_refs, db, yes):
             }
         confirmed = None
         if branches and not yes:
-            listed = ", ".join(f"{b.id} {b.name!r}" for b in branches.values())
+            listed = ", ".join(f"{b.id} {b.name!r}" for b in branches.values())  # repr: escaped
             if not _confirm(
                 f"{plural(len(branches), 'branch')} of these runs will be deleted too: {listed}. "
                 "Delete?"
@@ -46,7 +46,7 @@ def rm(run_refs, db, yes):
             confirmed = named | set(branches)
         deleted = store.delete_runs([run.id for run in runs], confirmed=confirmed)
     for run in deleted:
-        click.echo(f"deleted run {run.id} ({run.name})")
+        click.echo(f"deleted run {run.id} ({printable(run.name)})")
 
 
 def _confirm(question: str) -> bool:
@@ -71,7 +71,7 @@ def rename(run_ref, new_name, db):
     with open_store(db) as store:
         old = store.get_run(_ref(run_ref))
         run = store.rename_run(old.id, new_name)
-    click.echo(f"run {run.id}: {old.name} → {run.name}")
+    click.echo(f"run {run.id}: {printable(old.name)} → {printable(run.name)}")
 
 
 @click.command()
@@ -87,7 +87,7 @@ def tag(run_ref, tags, db, untag):
             if untag
             else store.tag_run(_ref(run_ref), add=tags)
         )
-    click.echo(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}")
+    click.echo(printable(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}"))
 
 
 @click.command()
@@ -100,7 +100,8 @@ def note(run_ref, text, db, clear):
     with open_store(db) as store:
         if text is None and not clear:
             run = store.get_run(_ref(run_ref))
-            click.echo(run.note or "")
+            click.echo("\n".join(map(printable, (run.note or "").split("\n"))))
             return
         run = store.note_run(_ref(run_ref), None if clear else text)
-    click.echo(f"run {run.id} ({run.name}): " + ("note cleared" if run.note is None else "noted"))
+    done = "note cleared" if run.note is None else "noted"
+    click.echo(f"run {run.id} ({printable(run.name)}): {done}")

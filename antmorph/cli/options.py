@@ -12,13 +12,13 @@ import click
 
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
-from antmorph.text import name_problem, parse_float, parse_int, shown, use_database
+from antmorph.text import name_problem, parse_float, parse_int, printable, shown, use_database
 
 Warn = Callable[[str], None]
 
 
 def _plain_warning(message: str) -> None:
-    click.echo(f"warning: {message}", err=True)
+    click.echo(f"warning: {printable(message)}", err=True)
 
 
 # -- numbers and names as typed -------------------------------------------------------------------
@@ -173,20 +173,16 @@ WAL_MODE_BYTE, WAL_MODE = 18, 2
 
 
 def open_store(db: str | None, *, create: bool = False):
-    """The store ``--db`` names, or a one-line StoreError: an empty name, a directory, a missing
-    directory (never created behind the user's back), an unknown kind of URL, a missing driver,
-    a server that refuses the connection, a disk that fills while the schema is written."""
-    from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
+    """The store ``--db`` names, or a one-line StoreError: an empty name, a directory, a pipe or
+    a device, a missing directory (never created behind the user's back), an unknown kind of
+    URL, a missing driver, a server that refuses the connection, a disk that fills while the
+    schema is written."""
+    from sqlalchemy.exc import DBAPIError, NoSuchModuleError
 
     from antmorph.store import RunStore, StoreError
-    from antmorph.store.engine import database_url, describe, sqlite_file
+    from antmorph.store.engine import describe, sqlite_file
 
-    if db is not None and not db.strip():
-        raise StoreError("--db is empty: give a database file or a SQLAlchemy URL")
-    try:
-        url = database_url(db)
-    except (ArgumentError, ValueError) as error:
-        raise StoreError(f"--db {db!r} is not a file path or a database URL ({error})") from None
+    url = _url(db)
     path = sqlite_file(url)
     if path is not None:
         _check_database_file(path, create=create)
@@ -206,12 +202,51 @@ def open_store(db: str | None, *, create: bool = False):
         raise StoreError(f"cannot open {describe(url)}: {reason}") from None
 
 
+def missing_database(db: str | None) -> bool:
+    """Whether ``--db`` names a SQLite file that does not exist yet, in a directory that does
+    (anything else it could be wrong with is the one-line StoreError of :func:`open_store`): a
+    command that may end with nothing to store (``evaluate --policy``) creates it only once it
+    has something to."""
+    from antmorph.store.engine import sqlite_file
+
+    path = sqlite_file(_url(db))
+    if path is None:
+        return False
+    _check_database_file(path, create=True)
+    return not path.exists()
+
+
+def _url(db: str | None):
+    """``--db`` as a SQLAlchemy URL, or a one-line StoreError that shows no password, even of a
+    URL that does not parse (``postgresql://bob:pw@[::1/db``)."""
+    from sqlalchemy.exc import ArgumentError
+
+    from antmorph.store import StoreError
+    from antmorph.store.engine import database_url
+    from antmorph.text import without_password
+
+    if db is not None and not db.strip():
+        raise StoreError("--db is empty: give a database file or a SQLAlchemy URL")
+    try:
+        return database_url(db)
+    except (ArgumentError, ValueError) as error:
+        masked = without_password(db)
+        reason = str(error)
+        if masked != db:  # a reason that quotes the URL quotes it masked
+            reason = reason.replace(db, masked)
+        raise StoreError(
+            f"--db {masked!r} is not a file path or a database URL ({reason})"
+        ) from None
+
+
 def _check_database_file(path: Path, *, create: bool) -> None:
     from antmorph.store import StoreError
+    from antmorph.store.repository import check_database_file
 
     if path.is_dir():
         example = path / "antmorph.db"
         raise StoreError(f"{path} is a directory; give a database file, e.g. {example}")
+    check_database_file(path)
     if create and not path.exists():
         parent = path.parent
         if not parent.exists():

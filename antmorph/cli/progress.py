@@ -36,6 +36,7 @@ from rich.live import Live
 from rich.text import Text
 
 from antmorph.cli.options import is_terminal
+from antmorph.text import printable
 
 LOG_FORMATS = ("auto", "bar", "text", "json")
 MIN_BAR = 10  # the narrowest bar worth drawing
@@ -113,7 +114,7 @@ class Reporter:
         *,
         numbered: bool = False,
     ) -> None:
-        self.total, self.start, self.label = total, start, label
+        self.total, self.start, self.label = total, start, printable(label)  # a run's name
         self.fields, self.unit, self.log_format = tuple(fields), unit, log_format
         self.quiet, self.stream, self.every_s = quiet, stream, every_s
         self.completed = start
@@ -182,7 +183,9 @@ class Reporter:
     def _event(self, message: str, event: str, data: dict[str, Any], whole: bool = False):
         if self.log_format == "json":
             self._json(event, message=message, **data)
-        elif self.log_format == "text" and not whole:
+            return
+        message = printable(message)  # names in it as they read, no escape sequence
+        if self.log_format == "text" and not whole:
             self._text(message)
         elif self._display is not None:
             self._display.console.print(Text(message), soft_wrap=True)

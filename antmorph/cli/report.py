@@ -12,7 +12,7 @@ from rich.console import Console
 from antmorph.cli import options
 from antmorph.cli.options import count, db_option, open_store
 from antmorph.evolution.evaluation import resolve_protocol
-from antmorph.text import run_ref
+from antmorph.text import printable, run_ref
 
 protocol_option = options.protocol_option(
     "paper",
@@ -113,7 +113,7 @@ def compare(refs, db, protocol, include_unfinished, as_json):
     for row in found.rows:
         if not row.used:
             reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out) or "no runs"
-            out.print(f"{row.label}: no run counts ({reasons})", markup=False)
+            out.print(printable(f"{row.label}: no run counts ({reasons})"), markup=False)
     out.print(comparisons_table(found.comparisons, f"Comparisons under protocol {chosen.name}"))
     for line in comparison_lines(found.comparisons, found.per_body):
         out.print(line, markup=False)

@@ -17,6 +17,7 @@ from antmorph.cli.options import (
     count,
     db_option,
     make_executor,
+    missing_database,
     name_option,
     open_store,
     parse_bodies,
@@ -487,13 +488,8 @@ def evaluate(
     if policy is not None:
         if run_refs or generation is not None:
             raise click.UsageError("--policy scores a policy from elsewhere: give no RUN")
-        with open_store(db, create=True) as store:
-            chosen = resolve_protocol(
-                store, protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps
-            )
-            _evaluate_external(
-                store, policy, policy_name, policy_seed, chosen, as_json, log_format, quiet
-            )
+        asked = dict(name=protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps)
+        _evaluate_external(db, policy, policy_name, policy_seed, asked, as_json, log_format, quiet)
         return
     if not run_refs:
         raise click.UsageError("give a RUN to score (or --policy for a policy from elsewhere)")
@@ -528,21 +524,32 @@ def evaluate(
         click.echo(json.dumps(summaries, indent=1))
 
 
-def _evaluate_external(store, policy, name, seed, protocol, as_json, log_format, quiet) -> None:
-    """`evaluate --policy`: score a policy from elsewhere into the store, print its summary."""
-    from antmorph.api.scoring import evaluate_policy
-    from antmorph.report.scores import run_scores
+def _evaluate_external(db, policy, name, seed, protocol, as_json, log_format, quiet) -> None:
+    """`evaluate --policy`: score a policy from elsewhere into the store, print its summary.
+
+    The policy is loaded before any database is opened, and a database that does not exist yet
+    is created only once the first chunk of episodes has played: a damaged file, a module that
+    does not import, a policy that raises or returns NaN at once leave no file behind (and an
+    existing database byte-identical)."""
+    from antmorph.api.scoring import resolve_policy, score_policy
+    from antmorph.evolution.evaluation import resolve_protocol
     from antmorph.report.tables import evaluation_summary, run_json
 
-    with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, _):
-        score = evaluate_policy(policy, protocol, db=store, name=name, seed=seed, progress=progress)
-    info = store.get_run(score.run_id)
-    scores = run_scores(store, info, protocol)
+    resolved = resolve_policy(policy, name)
+    with contextlib.ExitStack() as opened:
+        if missing_database(db):
+            existing, store = None, lambda: opened.enter_context(open_store(db, create=True))
+        else:
+            existing = store = opened.enter_context(open_store(db, create=True))
+        chosen = resolve_protocol(existing, **protocol)
+        with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, _):
+            score = score_policy(store, resolved, chosen, seed=seed, progress=progress)
     if as_json:
-        summary = run_json(scores) | {"protocol": protocol.name, "added": score.added}
+        summary = run_json(score.scores) | {"protocol": chosen.name, "added": score.added}
         click.echo(json.dumps([summary | {"external": True}], indent=1))
     else:
-        Console(highlight=False).print(evaluation_summary(info.name, score.result, scores))
+        summary = evaluation_summary(score.run_name, score.result, score.scores)
+        Console(highlight=False).print(summary)
 
 
 EVALUATE_FIELDS = (Field("rate", "episodes/s", "{:.1f}", suffix=True),)

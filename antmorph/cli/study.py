@@ -14,7 +14,9 @@ from pathlib import Path
 import click
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
+from antmorph.cli import signals
 from antmorph.cli.options import (
     MERGE_AT,
     Integer,
@@ -31,7 +33,7 @@ from antmorph.cli.options import (
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.report.tables import IDENTIFIER
 from antmorph.study.scales import SCALES
-from antmorph.text import command, parse_int, plural, shown
+from antmorph.text import command, parse_int, plural, printable, shown
 
 STUDY_FIELDS = (
     Field("running", "running", keep=2),
@@ -381,22 +383,25 @@ def show(name, db, as_json):
             )
         )
         return
+    counts = ", ".join(f"{n} {s}" for s, n in info.counts().items() if n)
     table = Table(
-        title=f"study {name} ({info.settings['scale']} scale, protocol "
-        f"{info.settings['protocol']}): "
-        + ", ".join(f"{n} {s}" for s, n in info.counts().items() if n)
+        title=Text(
+            printable(
+                f"study {name} ({info.settings['scale']} scale, protocol "
+                f"{info.settings['protocol']}): {counts}"
+            )
+        )
     )
     for column in ("task", "state", "progress", "run", "holder"):
         table.add_column(column, **IDENTIFIER if column in ("task", "run") else {})
     for task in tasks:
         state = task["state"] + (" (stale)" if task["stale"] else "")
-        table.add_row(
-            task["key"], state, task["progress"], task["run"] or "-", task["holder"] or "-"
-        )
+        cells = (task["key"], state, task["progress"], task["run"] or "-", task["holder"] or "-")
+        table.add_row(*(Text(printable(cell)) for cell in cells))
     Console(highlight=False).print(table)
     for task in info.tasks:
         if task.error:
-            click.echo(f"{task.key} failed: {task.error.splitlines()[0]}")
+            click.echo(printable(f"{task.key} failed: {task.error.splitlines()[0]}"))
 
 
 @study.command(name="list")
@@ -412,7 +417,7 @@ def list_command(db):
         table.add_column(column, **IDENTIFIER if column == "study" else {})
     for info in infos:
         counts, s = info.counts(), info.settings
-        table.add_row(
+        cells = (
             info.name,
             s["scale"],
             ",".join(map(str, s["seeds"])),
@@ -420,6 +425,7 @@ def list_command(db):
             s["protocol"],
             f"{counts['DONE']}/{len(info.tasks)}",
         )
+        table.add_row(*(Text(printable(cell)) for cell in cells))  # text, never markup
     Console(highlight=False).print(table)
 
 
@@ -489,7 +495,7 @@ def run_command(
             f"`{command('study', 'run', name)}`",
             event="interrupted",
         )
-        raise SystemExit(130)
+        raise SystemExit(signals.interrupted_status())  # 130 after Ctrl-C, 143 after SIGTERM
     if counts["FAILED"]:
         first = outcome.failed[0] if outcome.failed else f"see {command('study', 'show', name)}"
         again = command("study", "run", name, "--retry-failed")
@@ -564,9 +570,10 @@ def _seeds(text: str | None, default: int) -> list[int]:
 
 
 def _int_list(text: str, option: str, low: int = 0) -> list[int]:
-    """Integers in ASCII digits, comma-separated; none, or one below ``low``, is refused."""
+    """Integers in ASCII digits, comma-separated; none, an empty item (``1,``: a list cut short
+    or a count mistyped), or one below ``low`` is refused."""
     try:
-        values = [parse_int(part) for part in text.split(",") if part.strip()]
+        values = [parse_int(part) for part in text.split(",")]
     except ValueError:
         raise ValueError(
             f"{option} takes a count or a comma list of integers (digits 0-9), got {shown(text)}"

@@ -168,7 +168,7 @@ database refuses a name stored with another definition."""
 
 
 def resolve_protocol(
-    store: RunStore,
+    store: RunStore | None,
     name: str | None = None,
     *,
     bodies: Sequence[Morphology] | None = None,
@@ -179,8 +179,10 @@ def resolve_protocol(
 
     Options that change a known protocol need a new name; options without a name make a
     protocol named by its content (``custom-1a2b3c``), kept apart from the paper's columns.
+    ``store`` None: a database that does not exist yet, which knows only the built-in ones.
     """
-    known = {**{p.name: p for p in stored_protocols(store)}, **BUILTIN_PROTOCOLS}
+    stored = [] if store is None else stored_protocols(store)
+    known = {**{p.name: p for p in stored}, **BUILTIN_PROTOCOLS}
     base = known.get(name or "paper")
     if base is None and bodies is None and episodes is None and max_steps is None:
         names = ", ".join(sorted(known))
@@ -449,7 +451,7 @@ def evaluate_run(
 
 
 def score_external(
-    store: RunStore,
+    store: RunStore | Callable[[], RunStore],
     policy: object,
     name: str,
     protocol: EvaluationProtocol = PAPER,
@@ -461,75 +463,124 @@ def score_external(
     progress: Progress | None = None,
 ) -> EvaluationResult:
     """Score a policy from elsewhere (:mod:`antmorph.evolution.external`) under ``protocol``,
-    as `evaluate` scores a run of seed ``seed``: the same bodies, episode seeds and lengths.
+    as `evaluate` scores a run of seed ``seed``, on port ``port_version`` (the latest by
+    default): the same bodies, episode seeds and lengths.
 
     Its scores are stored as run ``NAME-sSEED`` (created on first use, FINISHED, no training),
-    or added to the run that holds this policy's (``identity``: its content hash) episodes of
-    this seed under any name; a second call adds only the episodes not stored yet, so
-    re-scoring stores nothing twice. A name taken by another policy is refused.
-    Episodes run in this process, one after another (a policy from elsewhere need not pickle).
-    """
-    from antmorph.env.morphology import PORT_VERSION
+    or added to the run that holds this policy's (``identity``: ``sha256:…``, ``function:…``;
+    ``name:NAME`` by default) episodes of this seed and port under any name; a second call adds
+    only the episodes not stored yet, so re-scoring stores nothing twice. A name taken by
+    another policy, or by this one on another port, is refused. Episodes run in this process,
+    one after another (a policy from elsewhere need not pickle).
 
-    config = external.external_config(name, identity, source)
-    run = _external_run(store, config, name, seed)
+    Nothing is written before the first chunk of episodes has played: a policy that fails at
+    once (it raises, or returns NaN or the wrong shape: a :class:`external.PolicyError`) leaves
+    the database as it was; ``store`` given as the function that creates it (a database that
+    does not exist yet) is called only then, so that no file is left either. A failure later
+    keeps the chunks committed before it, as Ctrl-C does, and its message says so.
+    """
+    from antmorph.env.morphology import PORT_VERSION, check_port_version
+    from antmorph.store.runs import _check_name  # the store's rule for names, one place
+
+    port = PORT_VERSION if port_version is None else port_version
+    check_port_version(port)
+    _check_name(f"{name}-s{seed}")  # the run's name, refused before anything plays
+    config = external.external_config(name, identity or f"name:{name}", source, port)
+    target = store if isinstance(store, RunStore) else None
+    run = None if target is None else _external_run(target, config, name, seed)
     generation, steps = EXTERNAL_GENERATION, protocol.max_steps
-    store.define_protocol(protocol.name, protocol.definition)
-    done = store.evaluated(run.id, generation, steps)
+    done = set() if run is None else target.evaluated(run.id, generation, steps)
     todo = [
         EvaluationItem(body, e, episode_seed(seed, body, e))
         for body in protocol.bodies
         for e in range(protocol.episodes)
         if (body.key, task_for(body), e) not in done
     ]
-    stored = len(protocol.keys() & done)
+    stored = written = len(protocol.keys() & done)
     if progress is not None:
         progress(stored, protocol.size)
-    problem = EvaluationProblem.of(external.PLACEHOLDER_SPEC, steps, port_version or PORT_VERSION)
+    problem = EvaluationProblem.of(external.PLACEHOLDER_SPEC, steps, port)
     evaluate = problem.build(external.ExternalNetwork(policy))
     batch = None
     try:
         for start in range(0, len(todo), CHUNK_EPISODES):
             results = [evaluate(None, item) for item in todo[start : start + CHUNK_EPISODES]]
-            batch = store.record_evaluation(
+            if batch is None:  # the first chunk has played: now there is something to store
+                target = target if target is not None else store()
+                target.define_protocol(protocol.name, protocol.definition)
+                run = run or _external_run(target, config, name, seed, create=True)
+            batch = target.record_evaluation(
                 run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
             )
             stored += len(results)
             if progress is not None:
                 progress(stored, protocol.size)
     except KeyboardInterrupt:
-        stored = len(protocol.keys() & store.evaluated(run.id, generation, steps))
+        if batch is None:  # nothing of this call is stored: Ctrl-C as anywhere
+            raise
+        stored = len(protocol.keys() & target.evaluated(run.id, generation, steps))
         raise EvaluationInterruptedError(run, protocol, stored) from None
+    except external.PolicyError as error:
+        kept = (
+            "nothing was stored"
+            if stored == written
+            else f"{stored:,} of {plural(protocol.size, 'episode')} are stored; scoring it again "
+            "continues from there"
+        )
+        raise external.PolicyError(f"the policy {name} ({source}): {error}; {kept}") from (
+            error.__cause__ or error
+        )
     return EvaluationResult(
         run.id,
         generation,
         protocol,
         len(todo),
-        tuple(protocol_episodes(store, run.id, generation, protocol)),
+        tuple(protocol_episodes(target, run.id, generation, protocol)),
     )
 
 
-def _external_run(store: RunStore, config: dict, name: str, seed: int) -> RunInfo:
-    """The run of this external policy and seed: found by identity, else created."""
+def _external_run(
+    store: RunStore, config: dict, name: str, seed: int, *, create: bool = False
+) -> RunInfo | None:
+    """The run of this external policy, port and seed: found by identity (whatever its name),
+    else created (``create``), else None. A name that another policy's rows use, or this
+    policy's on another port, is refused (ValueError) before anything is stored."""
     from antmorph.store import RunStatus
 
-    for summary in store.list_runs():
-        run = summary.run
-        if (
-            external.is_external(run.config)
-            and run.config[external.EXTERNAL] == config[external.EXTERNAL]
-            and run.seed == seed
-        ):
+    model, run_name = external.identity(config), f"{name}-s{seed}"
+    runs = [summary.run for summary in store.list_runs()]
+    outside = [run for run in runs if external.is_external(run.config)]
+    for run in outside:
+        if external.identity(run.config) == model and run.seed == seed:
             return run
-    run_name = f"{name}-s{seed}"
-    try:
-        taken = store.get_run(run_name)
-    except UnknownRunError:
-        run_id = store.create_run(name=run_name, config=config, seed=seed, initial_assignment=None)
-        return store.set_status(run_id, RunStatus.FINISHED)
-    what = "an antmorph run" if not external.is_external(taken.config) else "another policy"
-    raise ValueError(
-        f"run {taken.id} ({run_name}) holds the scores of {what}: give this policy a new name"
+    for run in runs:
+        named = external.is_external(run.config) and run.config.get("name") == name
+        if run.name == run_name or (named and external.identity(run.config) != model):
+            raise ValueError(_taken(run, config))
+    if not create:
+        return None
+    run_id = store.create_run(name=run_name, config=config, seed=seed, initial_assignment=None)
+    return store.set_status(run_id, RunStatus.FINISHED)
+
+
+def _taken(run: RunInfo, config: dict) -> str:
+    """Why the name of ``config``'s rows is not this policy's to use."""
+    if not external.is_external(run.config):
+        return (
+            f"run {run.id} ({run.name}) holds the scores of an antmorph run: give this policy a "
+            "new name"
+        )
+    policy = external.identity(config)[external.EXTERNAL]
+    if external.identity(run.config)[external.EXTERNAL] == policy:
+        return (
+            f"run {run.id} ({run.name}) holds this policy's scores on port "
+            f"{external.port_of(run.config)}: give this policy a new name for port "
+            f"{external.port_of(config)}"
+        )
+    source = run.config.get("description") or run.config[external.EXTERNAL]
+    return (
+        f"run {run.id} ({run.name}) holds the scores of another policy ({source}): give this "
+        "policy a new name"
     )
 
 

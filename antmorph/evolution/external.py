@@ -4,15 +4,24 @@ antmorph's evaluation protocols on the same bodies with the same episode seeds a
 Such a policy is stored as a run of its own with no training: no generations, no checkpoints,
 only evaluation episodes (of "generation 0"). Its config is not a :class:`RunConfig` but
 
-    {"external": IDENTITY, "name": NAME, "description": SOURCE}
+    {"external": IDENTITY, "name": NAME, "description": SOURCE[, "port_version": PORT]}
 
-``IDENTITY`` is the policy's content hash where antmorph can compute one (a policy file, a
-``TrainedPolicy``: ``sha256:…``) and ``name:NAME`` otherwise (a Python callable). It is the
-model's identity: the scores of one external policy under several seeds pool into one Table 1
-row, labelled ``NAME (external)``, and never into a row of antmorph's models (whose configs
-always name a ``model``). The name and the source (a file path, ``module:function``) label it
-and decide nothing: one policy file scored under two names is one model, and one seed of it is
-stored once.
+``IDENTITY`` says which policy it is: its content hash where antmorph can compute one (a policy
+file, a ``TrainedPolicy``: ``sha256:…``), where it is imported from for a function named on the
+command line (``function:MODULE:FUNCTION``), and ``name:NAME`` otherwise (a Python object: the
+name is the user's word that it is the same policy). ``PORT`` is the port version its episodes
+were played on, stored only when it is not 2 (:data:`UNRECORDED_PORT`). Identity and port
+together are the model (:func:`identity`): the scores of one external policy under several seeds
+pool into one Table 1 row, labelled ``NAME (external)``, and never into a row of antmorph's
+models (whose configs always name a ``model``); one genome played on port 1 and on port 2 is two
+models, as two runs of those ports are. The name and the source (a file path,
+``module:function``) label it and decide nothing: one policy file scored under two names is one
+model, and one seed of it is stored once.
+
+antmorph 0.5 and 0.6 stored neither the port nor a function's module: a row they stored reads as
+port 2 (where they played every function, and every file of a port-2 run), and a row of theirs
+named ``name:NAME`` whose source is ``MODULE:FUNCTION`` is that function's (:func:`identity`), so
+scoring the same policy again finds it.
 
 A policy is anything with ``act(observation) -> action`` or a plain callable
 ``policy(observation) -> action``, optionally with ``reset(rng)``, called at the start of every
@@ -21,11 +30,13 @@ episode with that episode's network stream (:func:`antmorph.env.episode_streams`
 the walk reward of the step that led to ``observation`` (None at an episode's first step); a
 :class:`~antmorph.evolution.trained.TrainedPolicy` is one, and scores exactly as its run does.
 Episodes play through :class:`~antmorph.evolution.episode.Episode`, the loop every antmorph
-episode uses.
+episode uses. Whatever the policy raises, or an action that is not 8 finite numbers, is a
+:class:`PolicyError`: one line, the policy's own exception chained to it.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -33,19 +44,72 @@ import numpy as np
 
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import ACT_DIM
+from antmorph.text import shown
 
 EXTERNAL = "external"
 """The config key that marks a policy from elsewhere."""
 
+PORT = "port_version"
+"""The config key of the port version its episodes were played on, where it is not 2."""
+
+UNRECORDED_PORT = 2
+"""The port of an external row that stores none: every row of antmorph 0.5 and 0.6 (which played
+every function, and every file of a port-2 run, there) and every later one of port 2, whose
+config, hash and model id stay what 0.6 stored."""
 
 NOT_DECIDING = ("name",)
 """The key of an external config that labels and decides nothing (``description`` is the other)."""
 
+_FUNCTION = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
+"""``module:function`` as ``evaluate --policy`` takes it (and as 0.5 and 0.6 kept it as the
+source of a function's row)."""
 
-def external_config(name: str, content: str | None = None, source: str = "") -> dict[str, Any]:
-    """The stored config of an external policy (module docstring); ``content``: its hash."""
-    identity = f"sha256:{content}" if content else f"name:{name}"
-    return {EXTERNAL: identity, "name": name, "description": source}
+
+class PolicyError(ValueError):
+    """An external policy failed while it played: it raised (its exception is the cause), or
+    returned something that is not 8 finite numbers. A ValueError: the user's to fix, one line."""
+
+
+def function_identity(source: str) -> str:
+    """The identity of the function ``module:function`` (``evaluate --policy mypolicies:walk``)."""
+    return f"function:{source}"
+
+
+def external_config(
+    name: str, identity: str, source: str = "", port_version: int = UNRECORDED_PORT
+) -> dict[str, Any]:
+    """The stored config of an external policy (module docstring): ``identity`` as
+    :func:`identity` reads it back (``sha256:…``, ``function:…``, ``name:…``)."""
+    config = {EXTERNAL: identity, "name": name, "description": source}
+    if port_version != UNRECORDED_PORT:
+        config[PORT] = port_version
+    return config
+
+
+def identity(config: dict[str, Any]) -> dict[str, Any]:
+    """What decides an external row's results, as one value: the policy and the port, stored or
+    as antmorph 0.5 and 0.6 left them (module docstring). Two rows are one model exactly when
+    these are equal; for every row but 0.6's function rows, they are the config less its labels,
+    as the model id always read it."""
+    policy, source = config[EXTERNAL], config.get("description")
+    if _named_function(policy, source):  # 0.6 named a function's row by its name alone
+        policy = function_identity(source)
+    deciding = {EXTERNAL: policy}
+    if config.get(PORT, UNRECORDED_PORT) != UNRECORDED_PORT:
+        deciding[PORT] = config[PORT]
+    return deciding
+
+
+def _named_function(policy: Any, source: Any) -> bool:
+    """Whether a row is 0.5's or 0.6's of a function: ``name:NAME`` from ``module:function``
+    (a Python object's source is ``python:TYPE``)."""
+    named = isinstance(policy, str) and policy.startswith("name:") and isinstance(source, str)
+    return named and bool(_FUNCTION.fullmatch(source)) and not source.startswith("python:")
+
+
+def port_of(config: dict[str, Any]) -> int:
+    """The port version an external row's episodes were played on."""
+    return config.get(PORT, UNRECORDED_PORT)
 
 
 def is_external(config: Any) -> bool:
@@ -92,23 +156,38 @@ class ExternalNetwork:
     def reset(self, rng: np.random.Generator, training: bool) -> None:
         self._reward = None
         if self._reset is not None:
-            self._reset(rng)
+            try:
+                self._reset(rng)
+            except Exception as error:
+                raise PolicyError(f"its reset(rng) raised {_raised(error)}") from error
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        if self.takes_reward:
-            raw = self._act(observation.copy(), self._reward)
-        else:
-            raw = self._act(observation.copy())
-        action = np.asarray(raw, dtype=np.float64)
+        try:
+            if self.takes_reward:
+                raw = self._act(observation.copy(), self._reward)
+            else:
+                raw = self._act(observation.copy())
+        except Exception as error:
+            raise PolicyError(f"it raised {_raised(error)}") from error
+        try:
+            action = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PolicyError(
+                f"it returned {type(raw).__name__} {shown(raw)}, not 8 numbers"
+            ) from None
         if action.shape != (ACT_DIM,):
-            raise ValueError(
-                f"the policy returned an action of shape {action.shape}; expected (8,)"
-            )
+            raise PolicyError(f"it returned an action of shape {action.shape}; expected (8,)")
         if not np.all(np.isfinite(action)):
-            raise ValueError(f"the policy returned a non-finite action: {action}")
+            raise PolicyError(f"it returned a non-finite action: {action}")
         return action
 
     def learn(self, reward: float | None = None) -> None:
         """Nothing: a policy that learns does so inside its own ``act`` (one that takes reward
         gets this step's there)."""
         self._reward = reward
+
+
+def _raised(error: Exception) -> str:
+    """``ZeroDivisionError: division by zero``: the exception in one line."""
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0]}" if text else type(error).__name__

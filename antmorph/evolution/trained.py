@@ -31,16 +31,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from antmorph.env import MAX_STEPS, episode_streams
-from antmorph.env.morphology import PORT_VERSION
+from antmorph.env.morphology import PORT_VERSION, check_port_version
 from antmorph.evolution.checkpoints import StoredPolicy
 from antmorph.policies import PolicySpec, build_policy, rules
+from antmorph.policies.spec import ACT_DIM, OBS_DIM
+from antmorph.text import MAX_COUNT, shown
 from antmorph.version import __version__
 
 FILE_FORMAT = "antmorph-policy"
@@ -197,33 +198,97 @@ class TrainedPolicy:
 
 def load_policy(path: str | os.PathLike[str]) -> TrainedPolicy:
     """A policy file written by ``TrainedPolicy.save`` (``antmorph export --policy``), read
-    without any database; a ValueError in one line for anything else."""
+    without any database; a ValueError in one line for anything else: a file that is not an
+    ``.npz`` archive (empty, cut short, a ``.npy`` renamed), a key missing, a value of the wrong
+    type, parameters that are not finite, a port version this antmorph does not know. A file is
+    what a user hands over: every field is checked here, so that nothing it holds reaches the
+    network, the physics or the store unchecked."""
+    where = os.fspath(path)
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        archive = np.load(path, allow_pickle=False)
+    except OSError as error:  # no such file, a directory, unreadable
+        raise ValueError(f"{where}: {error.strerror or error}") from None
+    except EOFError:
+        raise ValueError(f"{where} is not an antmorph policy file (it is empty)") from None
+    except Exception:  # noqa: BLE001 — whatever bytes that are no NumPy file raise
+        raise ValueError(f"{where} is not an antmorph policy file (not an .npz archive)") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise ValueError(f"{where} is not an antmorph policy file (one array (.npy), no .npz)")
+    try:
+        with archive:
             meta = json.loads(str(archive["meta"]))
             params = archive["params"]
             assignment = archive["assignment"] if "assignment" in archive.files else None
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as error:
-        raise ValueError(f"{os.fspath(path)} is not an antmorph policy file ({error})") from None
+    except Exception as error:  # noqa: BLE001 — a damaged archive: a member missing, cut short
+        reason = str(error).splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ValueError(f"{where} is not an antmorph policy file ({reason})") from None
     if not isinstance(meta, dict) or meta.get("format") != FILE_FORMAT:
-        raise ValueError(f"{os.fspath(path)} is not an antmorph policy file")
-    if meta.get("format_version") != FILE_VERSION:
+        raise ValueError(f"{where} is not an antmorph policy file")
+    if meta.get("format_version") != FILE_VERSION or isinstance(meta["format_version"], bool):
         raise ValueError(
-            f"{os.fspath(path)} is a policy file of format {meta.get('format_version')}; "
+            f"{where} is a policy file of format {shown(meta.get('format_version'))}; "
             f"antmorph {__version__} reads format {FILE_VERSION}"
         )
-    fields = meta["spec"]
+    try:
+        return _policy_of(meta, params, assignment)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where} is a damaged policy file: {error}") from None
+
+
+def _policy_of(meta: dict, params: np.ndarray, assignment: np.ndarray | None) -> TrainedPolicy:
+    """The policy a file's fields describe, each checked; a ValueError naming the first that is
+    missing or wrong."""
+    spec = _field(meta, "spec", dict)
+    hidden = _field(spec, "hidden", list)
+    if not all(_is_int(n) and 1 <= n <= MAX_COUNT for n in hidden):
+        raise ValueError(f"spec.hidden must be layer sizes 1 … {MAX_COUNT:,}, got {shown(hidden)}")
+    for key, size in (("obs_dim", OBS_DIM), ("act_dim", ACT_DIM)):
+        if _field(spec, key, int) != size:
+            raise ValueError(f"spec.{key} must be {size} (the ant's), got {shown(spec[key])}")
+    n_rules = spec.get("n_rules")
+    if n_rules is not None and not _is_int(n_rules):
+        raise ValueError(f"spec.n_rules must be an integer or null, got {shown(n_rules)}")
+    if params.ndim != 1 or params.dtype.kind != "f":
+        raise ValueError(f"params must be a 1-D float array, got {params.dtype} {params.shape}")
+    if not np.all(np.isfinite(params)):
+        raise ValueError(f"{np.count_nonzero(~np.isfinite(params)):,} params are not finite")
+    if assignment is not None and (assignment.ndim != 1 or assignment.dtype.kind not in "iu"):
+        raise ValueError(
+            f"assignment must be a 1-D integer array, got {assignment.dtype} {assignment.shape}"
+        )
+    port_version = _field(meta, "port_version", int)
+    check_port_version(port_version)
+    max_steps = _field(meta, "max_steps", int)
+    if not 1 <= max_steps <= MAX_COUNT:
+        raise ValueError(f"max_steps must be 1 … {MAX_COUNT:,}, got {max_steps:,}")
+    origin = meta.get("origin", {})
+    if not isinstance(origin, dict):
+        raise ValueError(f"origin must be an object, got {shown(origin)}")
     spec = PolicySpec(
-        fields["kind"],
-        hidden=tuple(fields["hidden"]),
-        n_rules=fields["n_rules"],
+        _field(spec, "kind", str),
+        hidden=tuple(hidden),
+        n_rules=n_rules,
         assignment=assignment,
-        input_noise=fields["input_noise"],
-        obs_dim=fields["obs_dim"],
-        act_dim=fields["act_dim"],
+        input_noise=_field(spec, "input_noise", (int, float)),
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
     )
-    origin = {**meta.get("origin", {}), "file_antmorph_version": meta["antmorph_version"]}
-    return TrainedPolicy(spec, params, meta["port_version"], meta["max_steps"], origin)
+    origin = {**origin, "file_antmorph_version": _field(meta, "antmorph_version", str)}
+    return TrainedPolicy(spec, params, port_version, max_steps, origin)
+
+
+def _field(fields: dict, key: str, kind: type | tuple[type, ...]) -> Any:
+    """``fields[key]``, which must be of ``kind`` (a bool is no number, as JSON's true is not)."""
+    if key not in fields:
+        raise ValueError(f"{key} is missing")
+    value = fields[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise ValueError(f"{key} has the wrong type: {shown(value)}")
+    return value
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _spec_fields(spec: PolicySpec) -> dict[str, Any]:

@@ -121,9 +121,16 @@ class PoolExecutor(Executor):
         return _Worker.start(self._context)
 
 
+MASTERS_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""Ctrl-C, and SIGTERM, which the command line takes for Ctrl-C: the master's to handle (it stops
+the workers after the chunk in hand), whether they reach it alone or its whole process group (a
+terminal's Ctrl-C, ``systemctl stop``, a scheduler ending a job). The forkserver and its workers
+ignore both."""
+
+
 def _start_forkserver(context: mp.context.BaseContext) -> None:
     """This process's forkserver, unless it runs already: with :mod:`antmorph.exec.lifeline`
-    preloaded, and started with SIGINT ignored.
+    preloaded, and started with SIGINT and SIGTERM ignored (:data:`MASTERS_SIGNALS`).
 
     An ignored signal stays ignored through fork and exec, and Python, finding SIGINT ignored at
     start-up, installs no ``KeyboardInterrupt`` handler; the forkserver records that disposition
@@ -138,17 +145,18 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
 
     context.set_forkserver_preload(["__main__", LIFELINE])  # "__main__" is multiprocessing's own
     if threading.current_thread() is not threading.main_thread():
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(MASTERS_SIGNALS))
         try:
             forkserver.ensure_running()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = {number: signal.signal(number, signal.SIG_IGN) for number in MASTERS_SIGNALS}
     try:
         forkserver.ensure_running()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 @dataclass(frozen=True)
@@ -218,8 +226,9 @@ class _Worker:
 
 def _serve(conn: Connection, master_pid: int) -> None:
     """A worker's life: receive chunks, reply with results or the exception, until told to stop
-    or the master is gone. Ctrl-C is the master's to handle: it stops the workers."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    or the master is gone. Ctrl-C and SIGTERM are the master's to handle: it stops the workers."""
+    for number in MASTERS_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)
     _die_with_parent(master_pid)
     pin_blas_threads()
     try:

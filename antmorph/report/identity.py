@@ -9,8 +9,9 @@ runs of a model differ by seed. A branch is its parent's identity, the merge it 
 that generation's state as its parent's do (``loop.same_until``: it changed only its length and
 later merges) stores what a run of its config from scratch stores, and is that model; any other is
 its parent's identity, the generation and rule count it starts from, and its settings. The preset
-name is only a label. A policy from elsewhere is its stored config: its name and content hash
-(:mod:`antmorph.evolution.external`).
+name is only a label. A policy from elsewhere is its policy (its content hash, or where a
+function is imported from) and the port it was played on, never its name
+(:func:`antmorph.evolution.external.identity`).
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ class IdentityResolver:
 
     def _identity(self, run: RunInfo) -> ModelIdentity:
         config = deciding_config(run.config)
+        if external.is_external(run.config):  # its policy and port, as the scoring finds it
+            config = external.identity(run.config)
         preset = PRESETS.get(run.preset) if run.preset else None
         default = None if preset is None else deciding_config(preset.to_dict())
         base = run.preset if preset is not None else f"{config.get('model', '?')} (no preset)"

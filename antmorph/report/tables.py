@@ -1,5 +1,6 @@
 """The paper's Table 1, the per-body breakdown, comparisons and lineage as rich tables, and the
-same numbers as JSON. User text (run names, labels) is never read as rich markup."""
+same numbers as JSON. User text (run names, labels) is never read as rich markup, nor sent to the
+terminal with its escape sequences."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from rich.markup import escape
+from rich.markup import escape as markup_escape
 from rich.table import Table
 
 from antmorph.evolution import external
@@ -15,7 +16,13 @@ from antmorph.evolution.evaluation import EvaluationProtocol, EvaluationResult
 from antmorph.report.scores import METRICS, ModelRow, RunScores
 from antmorph.report.statistics import BodyComparison, Comparison
 from antmorph.store import RunInfo, RunStore
-from antmorph.text import command, plural
+from antmorph.text import command, plural, printable
+
+
+def _text(value: object) -> str:
+    """User text (a name, a label, a protocol) as markup that reads as itself: no markup, and
+    no control or format character (``text.printable``)."""
+    return markup_escape(printable(value))
 
 
 def mean_std(values: Sequence[float]) -> str:
@@ -37,7 +44,7 @@ name is folded onto more lines, never cut to "medi…" (the other columns keep t
 def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
     """Parameters and scores per model, mean ± std across the runs that count."""
     table = Table(
-        title=f"Table 1: scores under protocol {escape(protocol.name)!s} ({protocol.describe()}); "
+        title=f"Table 1: scores under protocol {_text(protocol.name)!s} ({protocol.describe()}); "
         "mean ± std across runs",
         title_justify="left",
     )
@@ -55,7 +62,7 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
         table.add_column(column, justify="left" if identifier else "right", **identifier)
     for row in rows:
         table.add_row(
-            escape(row.label),
+            _text(row.label),
             row.identity.short,
             str(len(row.used)),
             str(len(row.left_out)) if row.left_out else "-",
@@ -85,7 +92,7 @@ def left_out_lines(rows: Sequence[ModelRow], *, database: object = None) -> list
     (``database``: as :func:`antmorph.text.command` takes it; None: this process's)."""
     hint = {} if database is None else {"database": database}
     lines = [
-        f"left out of {row.label}: run {scores.run.id} {scores.run.name}: {reason}"
+        printable(f"left out of {row.label}: run {scores.run.id} {scores.run.name}: {reason}")
         for row in rows
         for scores, reason in row.left_out
     ]
@@ -114,8 +121,8 @@ def runs_table(rows: Sequence[ModelRow]) -> Table:
     for row in rows:
         for s in row.used:
             table.add_row(
-                escape(row.label),
-                escape(f"{s.run.id} {s.run.name}"),
+                _text(row.label),
+                _text(f"{s.run.id} {s.run.name}"),
                 str(s.run.seed),
                 str(s.generation),
                 *(_number(s.metric(m), _digits(s.metric(m))) for m in METRICS),
@@ -132,18 +139,18 @@ def breakdown_table(scores: Sequence[RunScores], protocol: EvaluationProtocol) -
     table.add_column("body")
     table.add_column("evaluation")
     for s in scores:
-        table.add_column(escape(f"{s.run.id} {s.run.name}"), justify="right")
+        table.add_column(_text(f"{s.run.id} {s.run.name}"), justify="right")
     for body in protocol.bodies:
         if any(body.name in s.per_body for s in scores):
             cells = [_number(s.per_body.get(body.name), 1) for s in scores]
-            table.add_row(body.name, escape(protocol.name), *cells)
+            table.add_row(body.name, _text(protocol.name), *cells)
     extra = sorted({(o.label, b) for s in scores for o in s.others for b in o.per_body})
     for label, body in extra:
         cells = []
         for s in scores:
             values = [o.per_body[body] for o in s.others if o.label == label and body in o.per_body]
             cells.append(_number(values[0] if values else None, 1))
-        table.add_row(escape(body), escape(label), *cells)
+        table.add_row(_text(body), _text(label), *cells)
     return table
 
 
@@ -155,8 +162,8 @@ def comparisons_table(comparisons: Sequence[Comparison], title: str) -> Table:
         d = _digits(c.difference)
         ci = "-" if c.ci_low is None else f"[{c.ci_low:+,.{d}f}, {c.ci_high:+,.{d}f}]"
         table.add_row(
-            escape(c.a),
-            escape(c.b),
+            _text(c.a),
+            _text(c.b),
             c.metric,
             f"{len(c.a_values)} vs {len(c.b_values)}",
             _number(c.difference, _digits(c.difference), signed=True),
@@ -172,18 +179,18 @@ def comparison_lines(
 ) -> list[str]:
     lines = [f"{c.metric}: {c.sentence}" for c in comparisons]
     lines += [f"per body: {b.sentence}" for b in bodies if b is not None]
-    return lines
+    return [printable(line) for line in lines]  # sentences name the models
 
 
 def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -> Table:
     """One screen after `evaluate`: what is stored, and the scores once it is complete."""
     protocol = result.protocol
-    table = Table(title=f"Evaluation of {escape(name)}", title_justify="left", show_header=False)
+    table = Table(title=f"Evaluation of {_text(name)}", title_justify="left", show_header=False)
     table.add_column(style="bold")
     table.add_column(justify="right")
-    table.add_row("protocol", f"{escape(protocol.name)}: {protocol.describe()}")
+    table.add_row("protocol", f"{_text(protocol.name)}: {protocol.describe()}")
     if external.is_external(scores.run.config):
-        table.add_row("policy", f"external: {escape(scores.run.config.get('description') or '-')}")
+        table.add_row("policy", f"external: {_text(scores.run.config.get('description') or '-')}")
     else:
         table.add_row("ES mean of generation", str(result.generation))
     table.add_row(
@@ -215,9 +222,9 @@ def lineage_table(store: RunStore, runs: Sequence[RunInfo]) -> Table:
         lineage = store.lineage(run.id)
         parent = lineage.ancestors[0].name if lineage.ancestors else "-"
         table.add_row(
-            escape(f"{run.id} {run.name}"),
+            _text(f"{run.id} {run.name}"),
             run.state,
-            escape(parent),
+            _text(parent),
             str(run.branched_from_merge_id or "-"),
             ", ".join(str(child.id) for child in lineage.children) or "-",
         )

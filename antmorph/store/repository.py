@@ -24,16 +24,29 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy.engine import URL, Engine
 
 from antmorph.store.admin import AdminRepository
 from antmorph.store.database import Database
+from antmorph.store.engine import database_url, sqlite_file
+from antmorph.store.errors import StoreError
 from antmorph.store.evaluations import EvaluationRepository
 from antmorph.store.runs import DEFAULT_STALE_AFTER_S
 
-__all__ = ["DEFAULT_STALE_AFTER_S", "RunStore"]
+__all__ = ["DEFAULT_STALE_AFTER_S", "RunStore", "check_database_file"]
+
+
+def check_database_file(path: Path) -> None:
+    """A SQLite database is a regular file, or a path where one can be made: SQLite opening a
+    FIFO waits for a writer forever, and a device or a socket is no database. A StoreError in
+    one line for anything else that exists there (a directory is the caller's to explain)."""
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise StoreError(
+            f"{path} is not a regular file (a pipe, a device or a socket): give a database file"
+        )
 
 
 class RunStore(AdminRepository, EvaluationRepository):
@@ -51,6 +64,9 @@ class RunStore(AdminRepository, EvaluationRepository):
         create: bool = True,
         stale_after_s: float = DEFAULT_STALE_AFTER_S,
     ) -> None:
+        path = sqlite_file(database_url(target))
+        if path is not None:
+            check_database_file(path)
         super().__init__(Database(target, create=create), stale_after_s=stale_after_s)
 
     @property

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -255,15 +256,22 @@ def study_protocol(
 
 def check_report_dir(directory: Path, what: str) -> None:
     """The report directory must be creatable and writable now, not when the report task
-    fails at the end of a study: its nearest existing ancestor is a writable directory."""
+    fails at the end of a study: its nearest existing ancestor is a writable directory, and one
+    made in it (and removed at once) shows that it takes new entries. Permission bits do not
+    say so for root, nor on /proc or a read-only mount."""
     existing = directory
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
         raise ValueError(f"{what} {directory} cannot be created: {existing} is not a directory")
+    verb = "written" if existing == directory else "created"
     if not os.access(existing, os.W_OK | os.X_OK):
-        verb = "written" if existing == directory else "created"
         raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".antmorph-check-", dir=existing))
+    except OSError as error:
+        reason = error.strerror or str(error)
+        raise ValueError(f"{what} {directory} cannot be {verb}: {existing}: {reason}") from None
 
 
 def store_plan(store, plan: Plan, protocol: EvaluationProtocol) -> bool:
