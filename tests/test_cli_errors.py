@@ -712,16 +712,10 @@ def test_sigterm_in_study_run_stops_its_tasks_as_ctrl_c_does(tmp_path, cli):
     assert "Traceback" not in result.stderr, result.stderr
     last = result.stderr.splitlines()[-1]
     assert last == f"interrupted: 0/3 tasks done; continue with `antmorph study run s --db {db}`"
-    state = run_row(db)[2]
-    if result.returncode == -signal.SIGSEGV or state == "RUNNING":  # after Ctrl-C as well
-        pytest.xfail(
-            "study run ends before its slot after Ctrl-C or SIGTERM: the KeyboardInterrupt lands "
-            "in StudyRunner.run's Thread.join, which CPython 3.11 then takes for the slot's end; "
-            "the slot, still stepping MuJoCo, dies with the interpreter (a crash at exit, or its "
-            "run left RUNNING, not INTERRUPTED)"
-        )
+    # Before the runner waited on its slots' Events, the interrupt landed in Thread.join, which
+    # CPython 3.11 then took for the slot's end: a crash at exit, or the run left RUNNING.
     assert result.returncode == 143, result.stderr
-    assert state == "INTERRUPTED"
+    assert run_row(db)[2] == "INTERRUPTED"
 
 
 def small_files() -> None:

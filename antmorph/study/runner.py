@@ -95,9 +95,10 @@ class StudyRunner:
     def run(self) -> Tally:
         with StudyStore(self.target) as studies:
             study = studies.get(self.name)
+        ended = [threading.Event() for _ in range(self.concurrent)]
         slots = [
             threading.Thread(
-                target=self._slot, args=(i, study), daemon=True, name=f"study-slot-{i}"
+                target=self._slot, args=(i, study, ended[i]), daemon=True, name=f"study-slot-{i}"
             )
             for i in range(self.concurrent)
         ]
@@ -105,9 +106,7 @@ class StudyRunner:
         for thread in (*slots, beat):
             thread.start()
         try:
-            for thread in slots:
-                while thread.is_alive():
-                    thread.join(timeout=0.5)
+            _wait_for(ended)
         except KeyboardInterrupt:
             self.outcome.interrupted = True
             self.stop.set()
@@ -116,26 +115,27 @@ class StudyRunner:
                 "stopping: every task stops after its current generation or "
                 "chunk of episodes (Ctrl-C again to stop now)",
             )
-            for thread in slots:
-                while thread.is_alive():
-                    thread.join(timeout=0.5)
+            _wait_for(ended)
         self.stop.set()
         return self.outcome
 
     # -- one slot --------------------------------------------------------------------------------
 
-    def _slot(self, slot: int, study: StudyInfo) -> None:
-        with StudyStore(self.target) as studies, RunStore(self.target, create=False) as store:
-            while not self.stop.is_set():
-                task = studies.claim(study.id)
-                if task is None:
-                    if self._finished(studies):
-                        return
-                    self.stop.wait(self.poll_s)
-                    continue
-                self._hold(task)
-                self._execute(slot, task, studies, store, study)
-                self._hold(task, release=True)
+    def _slot(self, slot: int, study: StudyInfo, ended: threading.Event) -> None:
+        try:
+            with StudyStore(self.target) as studies, RunStore(self.target, create=False) as store:
+                while not self.stop.is_set():
+                    task = studies.claim(study.id)
+                    if task is None:
+                        if self._finished(studies):
+                            return
+                        self.stop.wait(self.poll_s)
+                        continue
+                    self._hold(task)
+                    self._execute(slot, task, studies, store, study)
+                    self._hold(task, release=True)
+        finally:
+            ended.set()
 
     def _finished(self, studies: StudyStore) -> bool:
         """Nothing left this process could ever claim: every task DONE, FAILED or waiting on a
@@ -178,6 +178,16 @@ class StudyRunner:
                     held = list(self._held.values())
                 with contextlib.suppress(Exception):  # a missed beat is retried; never fatal
                     studies.heartbeat(held)
+
+
+def _wait_for(ended: list[threading.Event]) -> None:
+    """Until every slot has ended. Waiting on Events and not ``Thread.join``: a Ctrl-C that
+    lands inside ``join(timeout)`` can leave CPython (3.11) taking a still-running thread for
+    ended, and the interpreter then shuts down under a slot that is inside MuJoCo (a crash at
+    exit, or a run left RUNNING instead of INTERRUPTED)."""
+    for event in ended:
+        while not event.wait(0.5):
+            pass
 
 
 def _blocked(info: StudyInfo) -> set[str]:
