@@ -222,3 +222,95 @@ def test_compare_pairs_a_branch_with_its_parent_by_seed_and_not_independent_mode
     assert all(c["p_holm"] >= c["p_value"] and c["q_bh"] >= c["p_value"] for c in family)
     assert {c["test_method"] for c in branch_vs_parent} == {statistics.SIGNED_RANK}
     assert {c["interval_method"] for c in against_static} == {statistics.WELCH}
+
+
+def test_table_one_gives_metres_walked_from_the_stored_progress_and_counts_walkers(lineages):
+    """Each run's distance is its standard-body episodes' summed progress term × the control
+    step (the potential is the distance over it), per 1,000 steps of the protocol's length."""
+    import contextlib
+    import json
+    import sqlite3
+
+    from conftest import invoke
+
+    from antmorph.env.physics import CONTROL_TIMESTEP
+    from antmorph.report.scores import WALKS_M
+
+    rows = json.loads(
+        invoke("report", "--protocol", "tiny", "--json", "--db", lineages, check=True).stdout
+    )["rows"]
+    with contextlib.closing(sqlite3.connect(lineages)) as connection:
+        progress = dict(
+            connection.execute(
+                "SELECT runs.name, avg(progress) FROM evaluations JOIN evaluation_batches b "
+                "ON b.id = batch_id JOIN runs ON runs.id = b.run_id "
+                "WHERE morphology = 'standard' GROUP BY runs.name"
+            )
+        )
+    for row in rows:
+        for run in row["runs"]:
+            expected = progress[run["name"]] * CONTROL_TIMESTEP * 1000 / 5  # 5-step episodes
+            assert run["walked_m_per_1000_steps"] == pytest.approx(expected)
+            assert run["walks"] == (expected >= WALKS_M)
+        assert row["walkers"] == sum(run["walks"] for run in row["runs"])
+
+
+def test_walker_shares_use_fishers_exact_test():
+    c = statistics.compare_walkers("static", "abcd", 9, 20, 0, 40, 4.0)
+    assert c.p_value == pytest.approx(stats.fisher_exact([[9, 11], [0, 40]]).pvalue)
+    assert c.p_value < 1e-4 and "9 of 20 runs of static" in c.sentence
+
+
+def test_power_of_a_t_test_matches_the_textbook_cases():
+    """Cohen's tables: d = 1 needs 17 a side for 80 % at 5 % two-sided; d = 0.5 paired, 34."""
+    assert statistics.seeds_for_power(1.0, 1.0, 1.0) == 17
+    assert statistics.t_test_power(1.0, 1.0, 1.0, 17, 0.05) == pytest.approx(0.807, abs=1e-3)
+    assert statistics.seeds_for_power(0.5, 1.0) == 34
+    assert statistics.seeds_for_power(0.0, 1.0, 1.0) is None
+    assert statistics.seeds_for_power(1e-6, 1.0, 1.0) is None  # beyond 1,000 seeds
+
+
+@pytest.fixture(scope="module")
+def pilot(tmp_path_factory):
+    """A pilot of three seeds each of a tiny αABCD and a tiny static network, evaluated."""
+    from conftest import TRAINED_EVALUATION, TRAINED_RUN, invoke
+
+    db = tmp_path_factory.mktemp("pilot") / "pilot.db"
+    for seed in (1, 2, 3):
+        for preset, name in (("abcd", "h"), ("static", "s")):
+            invoke("run", "--preset", preset, *TRAINED_RUN[:6], "--set", "hidden=4,4",
+                   "--executor", "serial", "--quiet", "--seed", seed, "--name", f"{name}{seed}",
+                   "--db", db, check=True)  # fmt: skip
+            invoke("evaluate", f"{name}{seed}", "--protocol", "tiny", "--morphologies",
+                   "standard,FL-0.35", *TRAINED_EVALUATION, "--db", db, check=True)  # fmt: skip
+    return db
+
+
+def test_study_plan_gives_the_seeds_a_pilot_says_each_comparison_needs(pilot, tmp_path):
+    import json
+
+    import numpy as np
+    from conftest import TINY_STUDY, invoke
+
+    db = tmp_path / "next.db"
+    invoke("study", "create", "next", *TINY_STUDY, "--report-dir", tmp_path / "r", "--db", db,
+           check=True)  # fmt: skip
+    result = invoke("study", "plan", "next", "--pilot", pilot, "--pilot-protocol", "tiny",
+                    "--smallest-effect", "0.5", "--measure-seconds", "0.2", "--json", "--db", db,
+                    check=True)  # fmt: skip
+    plan = json.loads(result.stdout)
+    rows = plan["power"]
+    assert {(r["a"], r["b"]) for r in rows} == {("abcd*", "static*")}
+    assert {r["metric"] for r in rows} == {"novel", "worst_novel"}
+    for row in rows:
+        assert not row["paired"] and row["pilot_seeds"] == 3 and row["alpha"] == 0.05 / 2
+        expected = statistics.seeds_for_power(0.5, row["spread_a"], row["spread_b"], alpha=0.05 / 2)
+        assert row["seeds_smallest"] == expected
+        if expected is not None:
+            assert row["core_hours_smallest"] == pytest.approx(
+                expected * plan["core_hours"] / 2  # the tiny study has seeds 0 and 1
+            )
+        assert np.isfinite(row["difference"])
+    text = invoke("study", "plan", "next", "--pilot", pilot, "--pilot-protocol", "tiny",
+                  "--db", db, check=True).stdout  # fmt: skip
+    assert "seeds for 80% power" in text

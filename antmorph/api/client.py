@@ -337,11 +337,14 @@ class Client:
         self, *models: int | str, protocol: str = "paper", include_unfinished: bool = False
     ) -> pd.DataFrame:
         """``antmorph compare A B [C]...``: one row per pair of models and score (``original``,
-        ``novel``, ``worst_novel``) with the difference of means, its 95% bootstrap interval
-        (``ci_low``, ``ci_high``), the two-sided Mann–Whitney U test over per-run scores
-        (``u_statistic``, ``p_value``), Cliff's δ and the sentence the command prints. A model is
-        a Table 1 label, a model id (prefix), a preset or a run; with fewer than 3 runs a side
-        the test columns are empty (``enough_runs`` False)."""
+        ``novel``, ``worst_novel``): the difference of means with its 95% interval (``ci_low``,
+        ``ci_high``; ``interval_method``: Welch's, or the paired t where the runs pair by seed,
+        ``paired`` and ``pairing`` saying why), the Hodges–Lehmann shift with its exact interval
+        and the confidence it holds (``shift_*``), the two-sided exact test (``test_method``:
+        Mann–Whitney U, or Wilcoxon signed-rank when paired; ``p_value``, raw), its Holm p and BH
+        q over every comparison of the call (``p_holm``, ``q_bh``), Cliff's δ and the sentence
+        the command prints. A model is a Table 1 label, a model id (prefix), a preset or a run;
+        with fewer than 3 runs a side the test columns are empty (``enough_runs`` False)."""
         import pandas as pd
 
         from antmorph.evolution.evaluation import resolve_protocol
@@ -353,7 +356,7 @@ class Client:
             found = build_comparison(
                 self.store, refs, chosen, include_unfinished=include_unfinished
             )
-        return pd.DataFrame([c.to_json() for c in found.comparisons])
+        return pd.DataFrame([c.to_row() for c in found.comparisons])
 
     def figures(
         self,

@@ -94,9 +94,12 @@ def compare(refs, db, protocol, include_unfinished, as_json):
 
     Each argument is a model (a row label of `antmorph report`, or its id), a preset (all its
     runs, if they are one model) or a single run. For every pair: per-run scores side by side,
-    the difference of means with a 95% bootstrap interval, a two-sided Mann–Whitney U test over
-    the per-run scores and over the per-body means, and Cliff's delta. With fewer than 3 runs
-    a side there is no test: it says so instead of printing a p-value that would mislead.
+    seed by seed where the runs share a lineage (a branch and its parent, Evolve & Merge and
+    αABCD); the difference of means with Welch's (or the paired t) 95% interval, the
+    Hodges–Lehmann shift with its exact interval, an exact Mann–Whitney U (or Wilcoxon
+    signed-rank) test with its Holm p and BH q over every comparison made, the test over the
+    per-body means, and Cliff's delta. With fewer than 3 runs a side there is no test: it says
+    so instead of printing a p-value that would mislead.
     """
     from antmorph.report.compare import build_comparison, comparison_json
     from antmorph.report.tables import comparison_lines, comparisons_table, runs_table, table_one
@@ -115,7 +118,7 @@ def compare(refs, db, protocol, include_unfinished, as_json):
             reasons = "; ".join(f"{s.run.name}: {r}" for s, r in row.left_out) or "no runs"
             out.print(printable(f"{row.label}: no run counts ({reasons})"), markup=False)
     out.print(comparisons_table(found.comparisons, f"Comparisons under protocol {chosen.name}"))
-    for line in comparison_lines(found.comparisons, found.per_body):
+    for line in comparison_lines(found.comparisons, found.per_body, found.walkers):
         out.print(line, markup=False)
 
 

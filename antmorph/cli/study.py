@@ -208,14 +208,41 @@ def create(
     show_default=True,
     help="Seconds of episodes per network when measuring.",
 )
+@click.option(
+    "--pilot",
+    metavar="PATH|URL",
+    default=None,
+    help="A database of evaluated runs (a finished smaller study): for each of its report's "
+    "comparisons, the seeds NAME needs for 80% power, and what they cost.",
+)
+@click.option(
+    "--pilot-protocol",
+    default=None,
+    metavar="NAME",
+    help="The protocol the pilot's runs were scored under [default: NAME's].",
+)
+@click.option(
+    "--smallest-effect",
+    type=Number(-1e12, 1e12),
+    default=None,
+    help="The smallest difference of scores worth finding; with --pilot, the seeds for it too.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the estimate as JSON.")
-def plan_command(name, db, cores, measure, measure_seconds, as_json):
+def plan_command(
+    name, db, cores, measure, measure_seconds, pilot, pilot_protocol, smallest_effect, as_json
+):
     """Estimate study NAME's cost: env steps, core-hours, wall time on N cores.
 
     This machine is measured once (control steps per second of one process, per network of the
     study, training episodes; the ES update per generation at each population and parameter
     count; each merge's K-Means) and the measurement is stored with the study, with the machine
     and its load then; steps are upper bounds (episodes that end early cost less).
+
+    With --pilot DB: the power of the plan. The pilot's between-seed spread gives, for each of
+    its report's comparisons (each reduced rule set against αABCD, αABCD against static; seed
+    by seed where runs share a lineage), the seeds for 80% power of a two-sided t test at the
+    observed difference (and at --smallest-effect), at the level that survives Holm's
+    adjustment over the family (0.05 / its size), with the core-hours at NAME's scale.
     """
     from antmorph.exec.base import available_cores
     from antmorph.store.studies import StudyStore
@@ -227,6 +254,10 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
         throughput = _measured(studies, info, measure_seconds, again=measure)
     elsewhere = other_machine(throughput)
     result = estimate(info, throughput, counts)
+    power = None
+    if pilot is not None:
+        power = _power(pilot, pilot_protocol or info.settings["protocol"], smallest_effect)
+    per_seed = result.core_hours / max(1, len(info.settings.get("seeds") or [1]))
     if as_json:
         click.echo(
             json.dumps(
@@ -241,6 +272,21 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
                     "wall_hours": {str(n): h for n, h in result.wall_hours.items()},
                     "throughput": throughput,
                     "measured_elsewhere": elsewhere,
+                    **(
+                        {}
+                        if power is None
+                        else {
+                            "core_hours_per_seed": per_seed,
+                            "power": [
+                                {
+                                    **row.to_json(),
+                                    "core_hours_observed": _at(row.seeds_observed, per_seed),
+                                    "core_hours_smallest": _at(row.seeds_smallest, per_seed),
+                                }
+                                for row in power
+                            ],
+                        }
+                    ),
                 },
                 indent=1,
             )
@@ -274,6 +320,57 @@ def plan_command(name, db, cores, measure, measure_seconds, as_json):
     )
     for n, hours in result.wall_hours.items():
         out.print(f"wall time on {plural(n, 'core')}: {_hours(hours)}", markup=False)
+    if power is not None:
+        out.print(_power_table(name, power, per_seed, smallest_effect))
+
+
+def _power(pilot: str, protocol: str, smallest: float | None):
+    from antmorph.study.power import power_from_pilot
+
+    with open_store(pilot) as store:
+        return power_from_pilot(store, protocol, smallest=smallest)
+
+
+def _at(seeds: int | None, per_seed: float) -> float | None:
+    return None if seeds is None else seeds * per_seed
+
+
+def _power_table(name: str, rows, per_seed: float, smallest: float | None) -> Table:
+    alpha = rows[0].alpha
+    table = Table(
+        title=f"seeds for 80% power (two-sided t test at α = {alpha:.2g}: 0.05 over the "
+        f"family of {len(rows)}); core-hours at {name}'s scale, {per_seed:,.1f} a seed",
+        title_justify="left",
+    )
+    columns = ["A", "B", "metric", "pilot", "difference", "spread", "seeds", "core-hours"]
+    if smallest is not None:
+        columns += [f"seeds at {smallest:+g}", "core-hours at it"]
+    for column in columns:
+        table.add_column(column, justify="left" if column in ("A", "B", "metric") else "right")
+    for row in rows:
+        spread = f"{row.spread_a:,.1f}" + ("" if row.paired else f" / {row.spread_b:,.1f}")
+        cells = [
+            row.a,
+            row.b,
+            row.metric,
+            f"{row.pilot_seeds} {'pairs' if row.paired else 'a side'}",
+            f"{row.difference:+,.1f}",
+            spread,
+            _seed_cell(row.seeds_observed),
+            _core_hours(row.seeds_observed, per_seed),
+        ]
+        if smallest is not None:
+            cells += [_seed_cell(row.seeds_smallest), _core_hours(row.seeds_smallest, per_seed)]
+        table.add_row(*(Text(printable(cell)) for cell in cells))
+    return table
+
+
+def _seed_cell(seeds: int | None) -> str:
+    return "> 1,000" if seeds is None else f"{seeds:,}"
+
+
+def _core_hours(seeds: int | None, per_seed: float) -> str:
+    return "-" if seeds is None else f"{seeds * per_seed:,.1f}"
 
 
 def _plan_note(studies, info, note) -> None:

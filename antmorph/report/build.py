@@ -70,6 +70,7 @@ def build_report(
     in one snapshot of the store; ``database``: what its hints call the store (see
     :class:`Report`)."""
     from antmorph.evolution.evaluation import resolve_protocol
+    from antmorph.report.pairing import LineageKeys
     from antmorph.report.scores import build_rows
     from antmorph.report.tables import lineage_table
 
@@ -83,7 +84,7 @@ def build_report(
             runs,
             protocol,
             rows,
-            paper_comparisons(rows),
+            paper_comparisons(rows, LineageKeys(store)),
             lineage_table(store, runs),
             database,
         )
@@ -163,10 +164,13 @@ def write_report(
 # -- the comparisons ------------------------------------------------------------------------------
 
 
-def paper_comparisons(rows: Sequence[ModelRow]) -> list[Comparison]:
+def paper_comparisons(rows: Sequence[ModelRow], keys) -> list[Comparison]:
     """Every reduced rule set against αABCD, and αABCD against the static network, where
-    both rows exist: the comparisons the paper's conclusions rest on."""
-    from antmorph.report.statistics import compare as compare_metric
+    both rows exist: the comparisons the paper's conclusions rest on, as one family (Holm and
+    BH over them), each seed by seed where the runs share a lineage (``keys``:
+    :class:`~antmorph.report.pairing.LineageKeys`)."""
+    from antmorph.report.pairing import compare_rows
+    from antmorph.report.statistics import adjust
 
     def kind(row) -> str | None:
         config = row.identity.config
@@ -184,13 +188,12 @@ def paper_comparisons(rows: Sequence[ModelRow]) -> list[Comparison]:
     pairs = [(r, abcd) for r in rows if abcd is not None and kind(r) == "rules" and r.used]
     if abcd is not None and static is not None:
         pairs.append((abcd, static))
-    return [
-        compare_metric(
-            metric, a.label, b.label, a.values(metric), b.values(metric), what=METRIC_WORDS[metric]
-        )
+    comparisons = [
+        compare_rows(a, b, metric, keys, what=METRIC_WORDS[metric])
         for a, b in pairs
         for metric in ("novel", "worst_novel")
     ]
+    return adjust(comparisons, "paper")
 
 
 def body_means(row: ModelRow) -> dict[str, float]:

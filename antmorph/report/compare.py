@@ -15,8 +15,8 @@ from itertools import combinations
 from antmorph.evolution.presets import PRESETS
 from antmorph.report.build import METRIC_WORDS, body_means
 from antmorph.report.pairing import LineageKeys, compare_rows
-from antmorph.report.scores import METRICS, build_rows
-from antmorph.report.statistics import adjust, compare_bodies
+from antmorph.report.scores import METRICS, WALKS_M, build_rows
+from antmorph.report.statistics import adjust, compare_bodies, compare_walkers
 from antmorph.report.tables import rows_json
 from antmorph.store import UnknownRunError
 from antmorph.text import command, plural, run_ref, shown
@@ -30,6 +30,7 @@ class Comparison:
     rows: list
     comparisons: list
     per_body: list
+    walkers: list  # WalkerComparison per pair of models
 
 
 def build_comparison(store, refs, protocol, *, include_unfinished: bool = False) -> Comparison:
@@ -51,12 +52,17 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
             if not row.used:  # a comparison of nothing: say why, and what could be compared
                 raise ValueError(_no_runs_under(ref, row, every_row, protocol))
         keys = LineageKeys(store)
-        comparisons, bodies = [], []
+        comparisons, bodies, walkers = [], [], []
         for a, b in combinations(rows, 2):
             for metric in METRICS:
                 comparisons.append(compare_rows(a, b, metric, keys, what=METRIC_WORDS[metric]))
             bodies.append(compare_bodies(a.label, b.label, body_means(a), body_means(b)))
-    return Comparison(protocol, rows, adjust(comparisons, "compare"), bodies)
+            walkers.append(
+                compare_walkers(
+                    a.label, b.label, a.walkers, len(a.used), b.walkers, len(b.used), WALKS_M
+                )
+            )
+    return Comparison(protocol, rows, adjust(comparisons, "compare"), bodies, walkers)
 
 
 def comparison_json(found: Comparison) -> dict:
@@ -66,6 +72,7 @@ def comparison_json(found: Comparison) -> dict:
         "models": rows_json(found.rows),
         "comparisons": [c.to_json() for c in found.comparisons],
         "per_body": [b.to_json() for b in found.per_body if b is not None],
+        "walkers": [w.to_json() for w in found.walkers],
     }
 
 

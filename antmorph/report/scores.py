@@ -60,6 +60,20 @@ class RunScores:
     novel_bodies: frozenset[str] = frozenset()
     """The protocol's bodies the novel columns average over (``evaluation.is_novel``): those
     with a reduced ankle, as the paper's 30, and those changed beyond the ankles."""
+    distance: dict[str, float] = field(default_factory=dict)
+    """Body name -> mean distance walked towards the target, in metres per 1,000 control steps
+    of the protocol's episodes (:func:`metres_per_1000_steps`)."""
+
+    @property
+    def walked(self) -> float | None:
+        """Metres per 1,000 steps on the standard body (the distance a walker covers)."""
+        return self.distance.get(standard().name) if self.complete else None
+
+    @property
+    def walks(self) -> bool | None:
+        """Whether the run walks: :data:`WALKS_M` metres per 1,000 steps on the standard body."""
+        walked = self.walked
+        return None if walked is None else walked >= WALKS_M
 
     @property
     def complete(self) -> bool:
@@ -96,6 +110,25 @@ class RunScores:
         return getattr(self, name)
 
 
+WALKS_M = 4.0
+"""A run walks when its ES mean covers at least this many metres per 1,000 control steps (16.5 s)
+on the standard body, averaged over the protocol's episodes: 0.24 m/s, five lengths of the ant's
+0.8 m leg span. Standing still, swaying or shuffling covers 0–1 m (αABCD's five medium-study
+runs: 0.6–1.1 m); the paper's trained ants cover roughly 25–30 m (progress of ~1,750 of their
+~2,500 score). Set after the medium study was seen (its static-family walkers went 4–10 m, its
+Hebbian runs at most 3.4 m), and fixed since: docs/evaluation.md."""
+
+
+def metres_per_1000_steps(progress: float, max_steps: int) -> float:
+    """An episode's summed progress term as metres per 1,000 control steps: the potential is
+    minus the distance to the target over the control step (env/tasks.py), so the summed
+    progress is the distance gained over CONTROL_TIMESTEP; episodes of another length are
+    scaled to 1,000 steps (one that ended early, by a fall, counts what it covered)."""
+    from antmorph.env.physics import CONTROL_TIMESTEP
+
+    return progress * CONTROL_TIMESTEP * 1000.0 / max_steps
+
+
 def run_scores(
     store: RunStore,
     run: RunInfo,
@@ -113,8 +146,12 @@ def run_scores(
     counted, others = _split(batches, generation, protocol)
     names = {body.key: body.name for body in protocol.bodies}
     by_body: dict[str, list[float]] = defaultdict(list)
+    walked: dict[str, list[float]] = defaultdict(list)
     for episode in counted:
         by_body[names[episode.body_key]].append(episode.score)
+        walked[names[episode.body_key]].append(
+            metres_per_1000_steps(episode.progress, protocol.max_steps)
+        )
     return RunScores(
         run=run,
         parameters=parameters,
@@ -129,6 +166,7 @@ def run_scores(
         reductions={body.name: body.reduction for body in protocol.bodies},
         others=others,
         novel_bodies=frozenset(body.name for body in protocol.novel_bodies()),
+        distance={body: float(np.mean(metres)) for body, metres in walked.items()},
     )
 
 
@@ -175,6 +213,11 @@ class ModelRow:
 
     def values(self, metric: str) -> np.ndarray:
         return np.array([s.metric(metric) for s in self.used], dtype=float)
+
+    @property
+    def walkers(self) -> int:
+        """How many of the counted runs walk (:data:`WALKS_M`)."""
+        return sum(bool(s.walks) for s in self.used)
 
 
 def build_rows(

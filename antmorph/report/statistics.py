@@ -323,6 +323,43 @@ def sign_test(d) -> float:
     return float(stats.binomtest(int(np.sum(d > 0)), nonzero, 0.5).pvalue)
 
 
+POWER = 0.8
+MAX_SEEDS = 1000
+
+
+def t_test_power(effect: float, sd_a: float, sd_b: float | None, n: int, alpha: float) -> float:
+    """The power of the two-sided t test at ``n`` seeds a side (``sd_b`` None: paired, ``sd_a``
+    the spread of the per-seed differences) against a true difference ``effect``: the noncentral
+    t's mass beyond the critical values (Welch–Satterthwaite degrees of freedom unpaired)."""
+    if sd_b is None:
+        scale, df = sd_a / math.sqrt(n), n - 1
+    else:
+        va, vb = sd_a**2 / n, sd_b**2 / n
+        scale = math.sqrt(va + vb)
+        df = (va + vb) ** 2 / (va**2 / (n - 1) + vb**2 / (n - 1)) if va + vb > 0 else n - 1
+    if scale == 0:
+        return 1.0 if effect != 0 else alpha
+    critical = stats.t.ppf(1 - alpha / 2, df)
+    shift = abs(effect) / scale
+    return float(stats.nct.sf(critical, df, shift) + stats.nct.cdf(-critical, df, shift))
+
+
+def seeds_for_power(
+    effect: float, sd_a: float, sd_b: float | None = None, *, alpha: float = ALPHA,
+    power: float = POWER,
+) -> int | None:  # fmt: skip
+    """The fewest seeds a side (pairs, when ``sd_b`` is None) for which the two-sided t test at
+    level ``alpha`` finds a true difference ``effect`` with probability ``power``; ``None``
+    beyond :data:`MAX_SEEDS` (no effect, or one lost in the spread). The rank tests the report
+    uses have about 95 % of the t test's efficiency on normal data, and more on heavy tails."""
+    if effect == 0 or not math.isfinite(effect):
+        return None
+    for n in range(MIN_RUNS - 1 if sd_b is None else 2, MAX_SEEDS + 1):
+        if n >= 2 and t_test_power(effect, sd_a, sd_b, n, alpha) >= power:
+            return max(n, MIN_RUNS)
+    return None
+
+
 def holm(p_values) -> list[float]:
     """Holm's step-down adjustment (family-wise error): sorted ascending, the i-th smallest p
     (from 0) becomes max over j ≤ i of min(1, (m − j) p_(j)). (scipy has no Holm; it has BH.)"""
@@ -361,6 +398,39 @@ def adjust(comparisons, family: str) -> list[Comparison]:
             c, family=family, family_size=len(tested), p_holm=p_holm, q_bh=q, sentence=sentence
         )
     return adjusted
+
+
+@dataclass(frozen=True)
+class WalkerComparison:
+    """How many runs of ``a`` and of ``b`` walk, with Fisher's exact test of the two shares:
+    a bimodal row (walkers and standers) is read by its count, which its mean hides."""
+
+    a: str
+    b: str
+    a_walkers: int
+    a_runs: int
+    b_walkers: int
+    b_runs: int
+    p_value: float
+    sentence: str
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def compare_walkers(
+    a: str, b: str, a_walkers: int, a_runs: int, b_walkers: int, b_runs: int, threshold: float
+) -> WalkerComparison:
+    """Fisher's exact two-sided test on the 2×2 table walkers/others × a/b
+    (scipy.stats.fisher_exact); ``threshold``: the walking rule's metres per 1,000 steps."""
+    table = [[a_walkers, a_runs - a_walkers], [b_walkers, b_runs - b_walkers]]
+    p = float(stats.fisher_exact(table).pvalue) if a_runs and b_runs else 1.0
+    sentence = (
+        f"{a_walkers} of {plural(a_runs, 'run')} of {a} and {b_walkers} of {b_runs} of {b} walk "
+        f"(at least {threshold:g} m per 1,000 steps on the standard body); Fisher's exact "
+        f"p = {_p(p)}"
+    )
+    return WalkerComparison(a, b, a_walkers, a_runs, b_walkers, b_runs, p, sentence)
 
 
 def compare_bodies(a: str, b: str, a_means: dict[str, float], b_means: dict[str, float]):

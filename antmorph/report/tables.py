@@ -42,7 +42,10 @@ name is folded onto more lines, never cut to "medi…" (the other columns keep t
 
 
 def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
-    """Parameters and scores per model, mean ± std across the runs that count."""
+    """Parameters and scores per model, mean ± std across the runs that count, with the distance
+    walked on the standard body (metres per 1,000 steps) and how many runs walk (at least
+    :data:`~antmorph.report.scores.WALKS_M` m): a row of walkers and standers is read by that
+    count, which its mean and std hide."""
     table = Table(
         title=f"Table 1: scores under protocol {_text(protocol.name)!s} ({protocol.describe()}); "
         "mean ± std across runs",
@@ -57,6 +60,8 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
         "orig. score",
         "novel score",
         "worst novel",
+        "m / 1k steps",
+        "walk",
     ):
         identifier = IDENTIFIER if column in ("model", "id") else {}
         table.add_column(column, justify="left" if identifier else "right", **identifier)
@@ -68,6 +73,8 @@ def table_one(rows: Sequence[ModelRow], protocol: EvaluationProtocol) -> Table:
             str(len(row.left_out)) if row.left_out else "-",
             f"{row.parameters:,}" if row.parameters else "-",
             *(mean_std(row.values(metric).tolist()) for metric in METRICS),
+            mean_std(row.values("walked").tolist()),
+            f"{row.walkers} of {len(row.used)}" if row.used else "-",
         )
     return table
 
@@ -155,30 +162,53 @@ def breakdown_table(scores: Sequence[RunScores], protocol: EvaluationProtocol) -
 
 
 def comparisons_table(comparisons: Sequence[Comparison], title: str) -> Table:
+    """One row per comparison: the runs (``5 paired`` where the design pairs them by seed), the
+    mean difference with its 95 % interval (Welch's, or the paired t), the Hodges–Lehmann shift
+    with its exact interval and the confidence it holds, the test's raw p, and the Holm p and BH
+    q within the comparisons' family; the methods are named in ``compare --json``."""
     table = Table(title=title, title_justify="left")
-    for column in ("A", "B", "metric", "runs", "mean A − B", "95% CI", "MWU p", "Cliff's δ"):
+    columns = ("A", "B", "metric", "runs", "A − B [95% CI]", "H–L [CI, level]", "test", "p")
+    for column in (*columns, "Holm p", "BH q", "δ"):
         table.add_column(column, justify="left" if column in ("A", "B", "metric") else "right")
     for c in comparisons:
         d = _digits(c.difference)
-        ci = "-" if c.ci_low is None else f"[{c.ci_low:+,.{d}f}, {c.ci_high:+,.{d}f}]"
+        difference = _number(c.difference, d, signed=True)
+        if c.ci_low is not None:
+            difference += f" [{c.ci_low:+,.{d}f}, {c.ci_high:+,.{d}f}]"
+        shift = "-"
+        if c.shift is not None:
+            shift = (
+                f"{c.shift.estimate:+,.{d}f} [{c.shift.low:+,.{d}f}, {c.shift.high:+,.{d}f}, "
+                f"{c.shift.confidence:.0%}]"
+            )
         table.add_row(
             _text(c.a),
             _text(c.b),
             c.metric,
-            f"{len(c.a_values)} vs {len(c.b_values)}",
-            _number(c.difference, _digits(c.difference), signed=True),
-            ci,
-            "-" if c.p_value is None else f"{c.p_value:.3g}",
+            f"{c.pairs} paired" if c.paired else f"{len(c.a_values)} vs {len(c.b_values)}",
+            difference,
+            shift,
+            "-" if c.test_method is None else ("signed-rank" if c.paired else "Mann–Whitney"),
+            _p_cell(c.p_value),
+            _p_cell(c.p_holm),
+            _p_cell(c.q_bh),
             "-" if c.cliffs_delta is None else f"{c.cliffs_delta:+.2f}",
         )
     return table
 
 
+def _p_cell(p: float | None) -> str:
+    return "-" if p is None else f"{p:.3g}"
+
+
 def comparison_lines(
-    comparisons: Sequence[Comparison], bodies: Sequence[BodyComparison | None] = ()
+    comparisons: Sequence[Comparison],
+    bodies: Sequence[BodyComparison | None] = (),
+    walkers: Sequence = (),
 ) -> list[str]:
     lines = [f"{c.metric}: {c.sentence}" for c in comparisons]
     lines += [f"per body: {b.sentence}" for b in bodies if b is not None]
+    lines += [f"walkers: {w.sentence}" for w in walkers]
     return [printable(line) for line in lines]  # sentences name the models
 
 
@@ -259,6 +289,8 @@ def run_json(s: RunScores) -> dict:
         "episodes_stored": s.episodes_stored,
         "episodes_needed": s.episodes_needed,
         **{metric: _finite(s.metric(metric)) for metric in METRICS},
+        "walked_m_per_1000_steps": _finite(s.walked),
+        "walks": s.walks,
         "worst_body": s.worst_body,
         "best_body": s.best_body,
         "per_body": {body: _finite(mean) for body, mean in s.per_body.items()},
@@ -285,6 +317,7 @@ def rows_json(rows: Sequence[ModelRow]) -> list[dict]:
                 "config": row.identity.config,
                 "branch": row.identity.branch,
                 **summary,
+                "walkers": row.walkers,
                 "runs": [run_json(s) for s in row.used],
                 "left_out": [{"run": run_json(s), "reason": reason} for s, reason in row.left_out],
             }
