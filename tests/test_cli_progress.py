@@ -133,11 +133,19 @@ def test_text_reporter_spacing_and_nonfinite_values():
         reporter.update(2, colour=1)
 
 
-def test_a_command_that_knows_its_remaining_time_overrides_the_per_unit_eta():
+def test_a_command_that_knows_its_remaining_time_overrides_the_per_unit_eta(monkeypatch):
+    """On a clock that moves one second a reading (no machine's speed in the verdict): 42 units
+    left at a unit's rate would be a minute or so; the study's own estimate says an hour."""
+    import itertools
+
+    from antmorph.cli import progress
+
+    clock = itertools.count(1000.0, 1.0)
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
     stream = io.StringIO()
     with progress_reporter(43, 0, "study", unit="task", log_format="json", stream=stream) as r:
-        r.update(1)  # one unit of 43 done at once: a per-unit ETA would be tiny
+        r.update(1)  # one unit of 43 done at once: a per-unit ETA would be small
         r.update(2, remaining_s=3600.0)  # the study weighs its tasks by planned steps
     first, second = (json.loads(line) for line in stream.getvalue().splitlines())
-    assert first["eta_s"] < 60
+    assert first["eta_s"] < 600
     assert 3590 <= second["eta_s"] <= 3600
