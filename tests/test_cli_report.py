@@ -3,6 +3,9 @@ protocol columns that partial checks never touch, figures a paper would print.""
 
 from __future__ import annotations
 
+import base64
+import colorsys
+import io
 import json
 import re
 import shutil
@@ -17,6 +20,7 @@ import numpy as np
 import pytest
 from conftest import antmorph_here, assert_one_error_line
 from matplotlib import image
+from matplotlib.colors import to_hex, to_rgb
 
 pytestmark = pytest.mark.xdist_group("test_cli_report")  # `trained`, built once
 
@@ -196,7 +200,7 @@ def test_report_figures_are_real_pictures(trained, tmp_path):
     assert {"novel_score_boxes.png", "score_vs_reduction.png", "training_curves.png"} <= set(names)
     assert any(name.startswith("rule_strips_run") for name in names)
     strips = [name for name in names if name.startswith("filmstrip_")]
-    assert len(strips) == 2  # one per model: standard body and its hardest body, 8 frames each
+    assert len(strips) == 2  # one per model: standard body and the run's worst, 8 frames each
     for path in plots.glob("*.png"):
         pixels = image.imread(path)
         expected = (480, 2560) if path.name in strips else (900, 1600)  # 200 dpi figures
@@ -386,6 +390,20 @@ def svg_points(path: Path) -> dict[str, list[float]]:
     return found
 
 
+def hue(colour: str) -> float:
+    """A colour's hue in degrees."""
+    return colorsys.rgb_to_hsv(*to_rgb(colour))[0] * 360
+
+
+def svg_picture_hue(path: Path) -> float:
+    """The median hue of the drawn pixels of the picture an SVG figure embeds (its rasterised
+    dots: blended over one another they change in shade, not in hue)."""
+    (data,) = re.findall(r'<image [^>]*href="data:image/png;base64,([^"]+)"', path.read_text())
+    pixels = image.imread(io.BytesIO(base64.b64decode(data)))
+    drawn = pixels[pixels[..., 3] > 0.2][:, :3]
+    return float(np.median([hue(to_hex(p)) for p in drawn[:: max(1, len(drawn) // 2000)]]))
+
+
 def svg_texts(path: Path) -> list[tuple[str, str]]:
     """(text, its style) of every text of an SVG figure (figures keep text as text)."""
     return [
@@ -410,7 +428,7 @@ def test_figures_keep_each_model_s_colour_and_say_what_they_show(trained, tmp_pa
     films = sorted(p.name for p in plots.iterdir() if p.name.startswith(("film", "rule")))
     assert films == ["filmstrip_2_run4.png", "rule_strips_run4.svg"]  # none for "three"
     assert set(svg_points(plots / "novel_score_boxes.svg")) == {TAB10[1]}
-    assert set(svg_points(plots / "rule_strips_run4.svg")) == {TAB10[1]}
+    assert svg_picture_hue(plots / "rule_strips_run4.svg") == pytest.approx(hue(TAB10[1]), abs=5)
     strokes = set(re.findall(r"stroke: (#\w+)", (plots / "training_curves.svg").read_text()))
     assert {TAB10[0], TAB10[1]} <= strokes
     sheet = image.imread(plots / "filmstrip_2_run4.png")

@@ -346,8 +346,8 @@ def test_a_merged_rule_set_branches_onto_cma_and_is_its_own_model(tmp_path):
     rows = {row["label"]: row for row in report["rows"]}
     labels = [label for label in rows if "8 rules of demo" in label]
     assert len(labels) == 2, sorted(rows)  # two rows: CMA-ES never pools with OpenES
-    assert any("optimizer=cma" in label for label in labels), labels
-    assert any("optimizer=openes" in label for label in labels), labels
+    es_label, cma_label = sorted(labels, key=len)
+    assert cma_label == f"{es_label} · optimizer=cma"  # OpenES, the usual one, goes unnamed
     difference = antmorph("diff", "es", "cma", db=db).stdout
     assert "optimizer" in difference and "openes" in difference and "cma" in difference
 

@@ -184,6 +184,22 @@ def test_two_configs_under_one_preset_are_two_rows_labelled_apart(store):
     assert sorted(len(r.used) for r in rows) == [1, 2]  # snapshot spacing decides nothing
 
 
+def test_a_label_names_an_optimizer_other_than_openes_whatever_stands_beside_it(store):
+    """Before: a CMA-ES model was "demo*" alone and "demo* · optimizer=cma" only beside an
+    OpenES model of the same label."""
+    demo = PRESETS["demo"]
+    constructed_run(store, "cma", "demo", 1, lambda b, e: 1.0, config=demo.replace(optimizer="cma"))
+    alone = build_rows(store, [store.get_run("cma")], TINY)
+    assert [r.label for r in alone] == ["demo* · optimizer=cma"]
+    constructed_run(store, "es", "demo", 2, lambda b, e: 1.0)
+    constructed_run(
+        store, "es-50", "demo", 3, lambda b, e: 1.0, config=demo.replace(generations=50)
+    )
+    together = build_rows(store, [s.run for s in store.list_runs()], TINY)
+    # nor does a model beside it gain the optimizer, nor settings only the CMA-ES one differs by
+    assert [r.label for r in together] == ["demo* · optimizer=cma", "demo", "demo*"]
+
+
 def test_compare_reports_the_sign_and_scipys_p_value():
     better, worse = [10.0, 11.0, 12.0, 13.0, 14.0], [1.0, 2.0, 3.0, 4.0, 5.0]
     result = compare("novel", "A", "B", better, worse)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -366,21 +366,29 @@ class Client:
         runs: list[int | str] | None = None,
         fmt: str = "png",
         strip_steps: int | None = None,
+        labels: Mapping[str, str] | None = None,
+        palette: str = "tab10",
+        x: str = "generations",
     ) -> list[Path]:
         """``antmorph report --plots DIRECTORY``: training curves, score boxes, score vs
         reduction, filmstrips and rule strips of the runs (default: every run), written into
-        ``directory`` (made if missing); returns the files written."""
+        ``directory`` (made if missing); returns the files written. ``labels``: a model (its
+        label in the report, or its id) → what the figures call it (``--label``); ``palette``:
+        a matplotlib colormap name (``--palette``); ``x``: ``"generations"`` or
+        ``"env-steps"``, the training curves' x axis (``--x``). A bad value is a ValueError
+        before anything is written."""
         from antmorph.evolution.evaluation import resolve_protocol
         from antmorph.report.build import build_report, write_figures
+        from antmorph.report.figures import FigureOptions
 
         if fmt not in ("png", "pdf", "svg"):
             raise ValueError(f"fmt must be png, pdf or svg, got {fmt!r}")
+        options = FigureOptions(dict(labels or {}), palette, x)
         target = Path(directory)
-        target.mkdir(parents=True, exist_ok=True)
         with self.store.reading():
             chosen = resolve_protocol(self.store, protocol)
             built = build_report(self.store, self._selected(runs), chosen)
-            return write_figures(built, target, fmt, strip_steps, warn=_warn)
+            return write_figures(built, target, fmt, strip_steps, warn=_warn, options=options)
 
     def diff(self, a: int | str, b: int | str):
         """What differs between two runs or presets, the settings that decide results first:

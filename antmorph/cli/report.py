@@ -53,8 +53,43 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print the nu
     type=count(),
     help="Episode length of the rule strip plots [default: the run's].",
 )
+@click.option(
+    "--label",
+    "labels",
+    multiple=True,
+    metavar="MODEL=TEXT",
+    callback=lambda ctx, param, value: _labels(value),
+    help="Call a model TEXT in the figures (MODEL: its label as the report prints it, or its "
+    "id); repeatable. Table 1 keeps its labels.",
+)
+@click.option(
+    "--palette",
+    metavar="NAME",
+    help="Colours of the figures' models: a matplotlib colormap (qualitative: tab10, tab20, "
+    "Set2, Dark2, okabe_ito, ...; or a ramp: viridis, cividis, ...) [default: tab10].",
+)
+@click.option(
+    "--x",
+    "x_axis",
+    type=click.Choice(["generations", "env-steps"]),
+    help="What the training curves' x axis counts: generations, or the env steps spent "
+    "[default: generations].",
+)
 @json_option
-def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, strip_steps, as_json):
+def report(
+    run_refs,
+    db,
+    presets,
+    protocol,
+    include_unfinished,
+    plots,
+    fmt,
+    strip_steps,
+    labels,
+    palette,
+    x_axis,
+    as_json,
+):
     """Table 1 for RUNs (ids or names; default: every run), per-body scores, lineage, plots.
 
     A row is a model: runs that share every setting that decides results (the config without
@@ -65,13 +100,16 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
     """
     from antmorph.report.build import build_report, render_text, report_json, write_figures
 
+    drawing = _figure_options(plots, labels, palette, x_axis)
     out = Console(highlight=False)
     with open_store(db) as store, store.reading():
         chosen = resolve_protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
         built = build_report(store, runs, chosen, include_unfinished=include_unfinished)
         written = (
-            [] if plots is None else write_figures(built, plots, fmt, strip_steps, warn=_stderr)
+            []
+            if plots is None
+            else write_figures(built, plots, fmt, strip_steps, warn=_stderr, options=drawing)
         )
         if as_json:
             click.echo(json.dumps(report_json(built, written), indent=1))
@@ -81,6 +119,41 @@ def report(run_refs, db, presets, protocol, include_unfinished, plots, fmt, stri
 
 def _stderr(message: str) -> None:
     Console(stderr=True).print(message, markup=False)
+
+
+def _labels(values: tuple[str, ...]) -> dict[str, str]:
+    """``--label MODEL=TEXT`` values as model → text (split at the first ``=``)."""
+    labels: dict[str, str] = {}
+    for value in values:
+        model, equals, text = value.partition("=")
+        if not equals or not model:
+            raise click.BadParameter(f"{value!r} is not MODEL=TEXT", param_hint="--label")
+        if model in labels:
+            raise click.BadParameter(f"model {model!r} given twice", param_hint="--label")
+        labels[model] = text
+    return labels
+
+
+def _figure_options(plots, labels, palette, x_axis):
+    """The figures' options, checked before the database is opened; without --plots there are
+    no figures for them to change, which is said rather than ignored."""
+    given = {
+        (name, option): value
+        for name, option, value in (
+            ("labels", "--label", labels),
+            ("palette", "--palette", palette),
+            ("x", "--x", x_axis),
+        )
+        if value
+    }
+    if plots is None:
+        if given:
+            named = ", ".join(option for _, option in given)
+            raise click.UsageError(f"{named}: only for figures; give --plots DIR as well")
+        return None
+    from antmorph.report.figures import FigureOptions
+
+    return FigureOptions(**{name: value for (name, _), value in given.items()})
 
 
 @click.command()

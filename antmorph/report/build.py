@@ -26,7 +26,8 @@ if TYPE_CHECKING:
     from rich.table import Table
 
     from antmorph.evolution.evaluation import EvaluationProtocol
-    from antmorph.report.scores import ModelRow
+    from antmorph.report.figures import FigureOptions
+    from antmorph.report.scores import ModelRow, RunScores
     from antmorph.report.statistics import Comparison
     from antmorph.store import RunInfo, RunStore
 
@@ -218,32 +219,40 @@ def write_figures(
     strip_steps: int | None = None,
     *,
     warn: Warn | None = None,
+    options: FigureOptions | None = None,
 ) -> list[Path]:
-    """Every figure of the report, one colour per model in all of them (built once from every
-    row). Filmstrips and rule strips show a model's first counted run: a model with no run
-    counted under the protocol gets neither (training curves show every trained run), nor does a
-    policy from elsewhere (antmorph keeps its scores, not its network)."""
+    """Every figure of the report, one style per model in all of them (built once from every
+    row, in ``options.palette``), each model called what ``options.labels`` says (Table 1
+    keeps its own labels). Filmstrips and rule strips show a model's first counted run: a model
+    with no run counted under the protocol gets neither (training curves show every trained
+    run), nor does a policy from elsewhere (antmorph keeps its scores, not its network). A label
+    for a model the report does not hold is refused before any figure is written."""
     from antmorph.report import figures
 
-    store, rows, protocol = report.store, report.rows, report.protocol
+    options = options or figures.FigureOptions()
+    store, protocol = report.store, report.protocol
+    rows = options.relabelled(report.rows)
     with store.reading():
-        colour = figures.colours(rows)
+        style = figures.styles(rows, options.palette)
         written = [
-            figures.training_curves(store, rows, directory / f"training_curves.{fmt}", colour)
+            figures.training_curves(
+                store,
+                rows,
+                directory / f"training_curves.{fmt}",
+                style,
+                options.x,
+                protocol.max_steps,
+            )
         ]
         under = f"{protocol.name} ({protocol.describe()})"
         if any(row.used for row in rows):
-            written.append(
-                figures.score_boxes(
-                    rows, directory / f"novel_score_boxes.{fmt}", colour, protocol=under
-                )
-            )
-            written.append(
-                figures.score_vs_reduction(
-                    rows, directory / f"score_vs_reduction.{fmt}", colour, protocol=under
-                )
-            )
-        written += _filmstrips(report, directory, warn)
+            for draw, name in (
+                (figures.score_boxes, "novel_score_boxes"),
+                (figures.score_vs_reduction, "score_vs_reduction"),
+            ):
+                path = directory / f"{name}.{fmt}"
+                written.append(draw(rows, path, style, under, protocol.max_steps))
+        written += _filmstrips(report, rows, directory, warn)
         for row in rows:
             if not row.used or is_external(row.used[0].run.config):
                 continue  # nothing counted; or a policy from elsewhere, whose network is not kept
@@ -257,30 +266,33 @@ def write_figures(
                     f"standard body, episode seed {seed}, {steps} steps"
                 )
                 written.append(
-                    figures.rule_strips(deltas, counts, title, path, colour[row.identity.key])
+                    figures.rule_strips(deltas, counts, title, path, style[row.identity.key].colour)
                 )
     return written
 
 
-def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path]:
+def _filmstrips(
+    report: Report, rows: Sequence[ModelRow], directory: Path, warn: Warn | None
+) -> list[Path]:
     """Per model with a counted run, 8 frames of its first run's ES mean on the standard body
-    and on the model's hardest body (the most reduced ankle of its worst leg), episode 0 as
-    `evaluate` plays it under the protocol, titled with the model and the run. Without an
-    OpenGL back end the report goes on without them and ``warn`` is told why."""
+    and on that run's own worst body (its lowest per-body mean of the novel bodies, named in
+    the title with its distance), episode 0 as `evaluate` plays it under the protocol, titled
+    with the model (as ``rows`` call it) and the run. Without an OpenGL back end the report
+    goes on without them and ``warn`` is told why."""
     from antmorph.render import filmstrip
     from antmorph.render.backend import BackendError
 
     protocol, written = report.protocol, []
-    for index, row in enumerate(report.rows, start=1):
+    for index, row in enumerate(rows, start=1):
         if not row.used or is_external(row.used[0].run.config):
             continue  # no counted run: nothing to film; a policy from elsewhere: nothing kept
 
-        run = row.used[0].run
+        scores = row.used[0]
+        run = scores.run
         path = directory / f"filmstrip_{index}_run{run.id}.png"  # frames: PNG only
-        named = {body.name: body for body in protocol.bodies}  # the body itself, not its name
-        bodies = ["standard", named.get(hardest_body(row), hardest_body(row))]
+        bodies, shown = filmstrip_bodies(scores, protocol)
         title = (
-            f"{row.label} · run {run.id} {run.name} · evaluation episode 0 of protocol "
+            f"{row.label} · run {run.id} {run.name} · {shown} · evaluation episode 0 of protocol "
             f"{protocol.name}, {protocol.max_steps} steps"
         )
         try:
@@ -294,14 +306,18 @@ def _filmstrips(report: Report, directory: Path, warn: Warn | None) -> list[Path
     return written
 
 
-def hardest_body(row: ModelRow) -> str:
-    """The most reduced body of the leg set whose most reduced body scores lowest."""
-    means = body_means(row)
-    if not means:
-        return "FL-0.35"
-    scores = row.used[0]
-    deepest = max(scores.reductions[b] for b in means)
-    return min((b for b in means if scores.reductions[b] == deepest), key=means.get)
+def filmstrip_bodies(scores: RunScores, protocol: EvaluationProtocol) -> tuple[list, str]:
+    """The bodies of a run's filmstrip, the standard body and the run's own worst body (its
+    lowest per-body mean of the protocol's novel bodies, whichever leg and reduction that is),
+    and the words of the title that name them with the worst body's distance."""
+    worst = scores.worst_body
+    if worst is None:  # no novel body scored: the standard body alone
+        return ["standard"], "standard body"
+    body = next(b for b in protocol.bodies if b.name == worst)  # the body itself, not its name
+    return ["standard", body], (
+        f"standard body and the run's worst body, {worst} ({scores.distance[worst]:+.2f} m per "
+        "1,000 steps, its mean under the protocol)"
+    )
 
 
 def _rule_deltas(store: RunStore, run, steps: int | None):

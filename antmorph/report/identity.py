@@ -138,14 +138,25 @@ class IdentityResolver:
         return next((e for e in events if e.id == run.branched_from_merge_id), None)
 
 
+ALWAYS_NAMED = {"optimizer": "openes"}
+"""Settings every label names where they are not this value (``demo* · optimizer=cma``): what
+a model is is then read from its label alone, whichever models stand beside it."""
+
+
 def labels(identities: list[ModelIdentity]) -> dict[str, str]:
-    """key → what a reader sees: the label, then the settings that tell apart models of the same
-    label (``demo* · 12 gen`` vs ``demo* · 50 gen``), then the short hash if that is not enough.
-    A star marks settings that are not the preset's own; `antmorph show` lists them."""
+    """key → what a reader sees: the label and the :data:`ALWAYS_NAMED` settings away from their
+    usual value, then the settings that tell apart models of the same label (``demo* · 12 gen``
+    vs ``demo* · 50 gen``), then the short hash if that is not enough. A star marks settings
+    that are not the preset's own; `antmorph show` lists them."""
     unique = list({i.key: i for i in identities}.values())
     groups: dict[str, list[ModelIdentity]] = {}
     for identity in unique:
-        groups.setdefault(identity.label, []).append(identity)
+        named_always = [
+            _setting(k, _value(identity.config, k))
+            for k, usual in ALWAYS_NAMED.items()
+            if _value(identity.config, k) != usual
+        ]
+        groups.setdefault(" · ".join([identity.label, *named_always]), []).append(identity)
     named: dict[str, str] = {}
     for label, members in groups.items():
         if len(members) == 1:
