@@ -314,3 +314,69 @@ def test_study_plan_gives_the_seeds_a_pilot_says_each_comparison_needs(pilot, tm
     text = invoke("study", "plan", "next", "--pilot", pilot, "--pilot-protocol", "tiny",
                   "--db", db, check=True).stdout  # fmt: skip
     assert "seeds for 80% power" in text
+
+
+def test_declared_primary_comparisons_are_a_family_apart_from_the_exploratory_ones(lineages):
+    """`report --primary`: the declared comparison is adjusted alone (Holm p = raw p), and the
+    paper's others among themselves; a side the report lacks is said, not guessed."""
+    import json
+
+    from conftest import invoke
+
+    def comparisons(*options):
+        result = invoke("report", "--protocol", "tiny", "--json", *options, "--db", lineages)
+        assert result.exit_code == 0, result.stderr
+        data = json.loads(result.stdout)
+        return data["primary"], data["comparisons"]
+
+    primary, exploratory = comparisons("--primary", "demo>small-static:novel")
+    assert [(c["a"], c["b"], c["metric"]) for c in primary] == [("demo*", "small-static*", "novel")]
+    assert primary[0]["family"] == "primary" and not primary[0]["paired"]
+    assert primary[0]["p_holm"] == pytest.approx(primary[0]["p_value"])  # a family of one
+    assert all(c["family"] in ("exploratory", None) for c in exploratory)
+    text = invoke("report", "--protocol", "tiny", "--primary", "abcd>static:novel,8rules>demo:"
+                  "novel", "--db", lineages).stdout  # fmt: skip
+    assert "primary abcd>static:novel: no evaluated row of abcd in this report" in text
+    assert "primary 8rules>demo:novel: 8rules is more than one row" in " ".join(text.split())
+
+
+@pytest.mark.parametrize(
+    ("spec", "fragment"),
+    [
+        ("abcd-static:novel", "is not A>B:METRIC"),
+        ("abcd>static:speed", "unknown metric 'speed'"),
+        ("abcd>abcd:novel", "compares abcd with itself"),
+        ("abcd>static:novel,abcd>static:novel", "twice"),
+        ("abc>static:novel", "'abc' is no model of the study"),
+        ("100rules>abcd:novel", "'100rules' is no model of the study"),
+    ],
+)
+def test_study_create_refuses_a_primary_that_cannot_be_read(spec, fragment, tmp_path):
+    from conftest import TINY_STUDY, assert_one_error_line, invoke
+
+    db = tmp_path / "s.db"
+    result = invoke("study", "create", "p", *TINY_STUDY, "--primary", spec, "--db", db)
+    assert_one_error_line(result, fragment)
+    assert not db.exists()
+
+
+def test_a_studys_primaries_are_stored_with_its_plan_and_read_by_its_report(tmp_path):
+    import json
+
+    from conftest import TINY_STUDY, invoke
+
+    db = tmp_path / "s.db"
+    report = tmp_path / "report"
+    made = invoke("study", "create", "p", *TINY_STUDY, "--primary", "176rules>abcd:novel",
+                  "--no-figures", "--report-dir", report, "--db", db)  # fmt: skip
+    assert made.exit_code == 0, made.stderr
+    shown = json.loads(invoke("study", "show", "p", "--json", "--db", db).stdout)
+    assert shown["settings"]["primary"] == [["176rules", "abcd", "novel"]]
+    again = invoke("study", "create", "p", *TINY_STUDY, "--no-figures", "--report-dir", report,
+                   "--db", db)  # fmt: skip
+    assert again.exit_code != 0  # another plan: the primaries are part of it
+    ran = invoke("study", "run", "p", "--executor", "serial", "--quiet", "--db", db)
+    assert ran.exit_code == 0, ran.stderr
+    primary = json.loads((report / "report.json").read_text())["primary"]
+    assert [(c["b"], c["metric"]) for c in primary] == [("abcd*", "novel")]  # 2 seeds: no test
+    assert "Primary comparisons (declared in advance)" in (report / "table1.txt").read_text()

@@ -504,6 +504,7 @@ class Client:
         branches: int | None = None,
         report_dir: str | os.PathLike[str] | None = None,
         figures: bool = True,
+        primary: str | None = None,
     ) -> pd.DataFrame:
         """``antmorph study create NAME --scale SCALE``: store every run, branch, evaluation
         and the report of a study, with their dependencies; returns its tasks (:meth:`study`).
@@ -512,10 +513,12 @@ class Client:
         ``seeds``: a count (5: seeds 0-4) or a list; ``models``: presets; ``settings``: typed
         settings of every run over the scale's (as :meth:`train`'s); ``protocol``,
         ``morphologies``, ``episodes``, ``episode_steps``, ``merge_at``, ``branches``,
-        ``report_dir`` (default ``./NAME-report``) and ``figures`` as the command's options.
+        ``report_dir`` (default ``./NAME-report``), ``figures`` and ``primary`` (the declared
+        comparisons, ``"abcd>static:novel,384rules>abcd:novel"``) as the command's options.
         The same study again changes nothing; another plan under an existing name is refused.
         """
         from antmorph.env.morphology import bodies
+        from antmorph.report.primary import parse_primaries
         from antmorph.study import build_plan, get_scale
         from antmorph.study.plan import check_report_dir, store_plan, study_protocol
 
@@ -552,6 +555,7 @@ class Client:
             branches=branches,
             report_dir=str(out),
             figures=figures,
+            primary=None if primary is None else parse_primaries(primary),
         )
         check_report_dir(out, "report_dir" if report_dir is not None else "the report directory")
         store_plan(store, plan, chosen)

@@ -19,6 +19,8 @@ from typing import Any
 
 from antmorph.api.client import Client
 from antmorph.env.morphology import check_port_version
+from antmorph.evolution.baselines import PREFIX as BASELINE
+from antmorph.evolution.baselines import baseline
 from antmorph.evolution.evaluation import (
     EvaluationProtocol,
     EvaluationResult,
@@ -90,6 +92,9 @@ def resolve_policy(
         return ExternalPolicy(
             loaded, name or path.stem, f"sha256:{loaded.content_hash}", str(path), port
         )
+    if isinstance(policy, str) and (built_in := baseline(policy)) is not None:
+        name_of = policy[len(BASELINE) :]
+        return ExternalPolicy(built_in, name or name_of, policy, policy, port_version)
     if isinstance(policy, str):
         return ExternalPolicy(
             _imported(policy),

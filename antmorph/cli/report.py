@@ -12,7 +12,7 @@ from rich.console import Console
 from antmorph.cli import options
 from antmorph.cli.options import count, db_option, open_store
 from antmorph.evolution.evaluation import resolve_protocol
-from antmorph.text import printable, run_ref
+from antmorph.text import command, printable, run_ref
 
 protocol_option = options.protocol_option(
     "paper",
@@ -75,6 +75,18 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print the nu
     help="What the training curves' x axis counts: generations, or the env steps spent "
     "[default: generations].",
 )
+@click.option(
+    "--primary",
+    metavar="A>B:METRIC,...",
+    help="Comparisons declared in advance, adjusted as one family apart from the paper's "
+    "others, e.g. abcd>static:novel,384rules>abcd:novel [default: a study's own, for its report].",
+)
+@click.option(
+    "--baselines/--no-baselines",
+    default=True,
+    show_default=True,
+    help="Show the floors (`antmorph evaluate --baseline zero,random`) as rows of Table 1.",
+)
 @json_option
 def report(
     run_refs,
@@ -88,6 +100,8 @@ def report(
     labels,
     palette,
     x_axis,
+    primary,
+    baselines,
     as_json,
 ):
     """Table 1 for RUNs (ids or names; default: every run), per-body scores, lineage, plots.
@@ -96,16 +110,24 @@ def report(
     name, description and seed; a branch adds its parent and merge). Only FINISHED runs whose
     evaluation under --protocol is complete count; the others are listed with the reason.
     Evaluations outside the protocol (custom bodies, short checks) appear in the per-body
-    breakdown only. Under the table: the paper's comparisons where the runs exist.
+    breakdown only. Under the table: the paper's comparisons where the runs exist. The floors
+    (a policy of zero torques, one of uniform random torques) are rows of their own where they
+    were scored under the protocol, and a line says how to score them where not.
     """
+    from antmorph.evolution.external import is_baseline
     from antmorph.report.build import build_report, render_text, report_json, write_figures
+    from antmorph.report.primary import parse_primaries
 
+    declared = () if primary is None else parse_primaries(primary)
     drawing = _figure_options(plots, labels, palette, x_axis)
     out = Console(highlight=False)
     with open_store(db) as store, store.reading():
         chosen = resolve_protocol(store, protocol)
         runs = _select_runs(store, run_refs, presets)
-        built = build_report(store, runs, chosen, include_unfinished=include_unfinished)
+        runs = [run for run in runs if baselines or not is_baseline(run.config)]
+        built = build_report(
+            store, runs, chosen, include_unfinished=include_unfinished, primary=declared
+        )
         written = (
             []
             if plots is None
@@ -115,6 +137,10 @@ def report(
             click.echo(json.dumps(report_json(built, written), indent=1))
             return
         render_text(built, out, written)
+    floors = [row for row in built.rows if row.used and is_baseline(row.used[0].run.config)]
+    if baselines and not floors and any(row.used for row in built.rows):
+        hint = command("evaluate", "--baseline", "zero,random", "--protocol", chosen.name)
+        out.print(f"no floor under protocol {chosen.name} yet: `{hint}` scores it", markup=False)
 
 
 def _stderr(message: str) -> None:

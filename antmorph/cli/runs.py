@@ -30,7 +30,7 @@ from antmorph.cli.options import (
 )
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.evolution.presets import PRESETS
-from antmorph.text import command, run_ref
+from antmorph.text import command, run_ref, shown
 
 console = Console(stderr=True)
 
@@ -427,6 +427,14 @@ def _branch_from_generation(
     "here). Stored as an external model, its own row in `antmorph report`.",
 )
 @click.option(
+    "--baseline",
+    "baselines",
+    metavar="zero,random",
+    help="Score the floors instead of a RUN: `zero` (every torque 0) and `random` (uniform "
+    "torques from each episode's own stream), comma-separated; each its own row in Table 1, "
+    "marked (baseline).",
+)
+@click.option(
     "--name",
     "policy_name",
     metavar="NAME",
@@ -453,6 +461,7 @@ def evaluate(
     episode_steps,
     generation,
     policy,
+    baselines,
     policy_name,
     policy_seed,
     as_json,
@@ -474,6 +483,7 @@ def evaluate(
     With --policy instead of RUN, a policy trained elsewhere plays the same episodes (bodies,
     episode seeds, lengths) in this process and is stored as an external model:
     `antmorph evaluate --policy ppo.npz --protocol quick`, or `--policy mymodule:act`.
+    `--baseline zero,random` scores the floors a trained model is read against.
     """
     from antmorph.evolution.evaluation import (
         evaluate_run,
@@ -485,6 +495,24 @@ def evaluate(
     from antmorph.report.tables import evaluation_summary, run_json
 
     bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
+    if baselines is not None:
+        from antmorph.evolution.baselines import BASELINES, PREFIX
+
+        names = [name.strip() for name in baselines.split(",")]
+        unknown = [name for name in names if name not in BASELINES]
+        if run_refs or policy is not None or generation is not None or policy_name is not None:
+            raise click.UsageError("--baseline scores the built-in floors: give no RUN or --policy")
+        if unknown or not names:
+            raise click.BadParameter(
+                f"unknown baseline {shown(','.join(unknown))}; choose from {', '.join(BASELINES)}",
+                param_hint="--baseline",
+            )
+        asked = dict(name=protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps)
+        for name in dict.fromkeys(names):
+            _evaluate_external(
+                db, PREFIX + name, None, policy_seed, asked, as_json, log_format, quiet
+            )
+        return
     if policy is not None:
         if run_refs or generation is not None:
             raise click.UsageError("--policy scores a policy from elsewhere: give no RUN")

@@ -125,6 +125,13 @@ def study() -> None:
     help="Whether the report task draws the `report --plots` figures (they render "
     "episodes offscreen: a machine without EGL or OSMesa needs --no-figures).",
 )
+@click.option(
+    "--primary",
+    metavar="A>B:METRIC,...",
+    help="The comparisons the study is for, declared now: its report adjusts them as one family "
+    "and the paper's others apart, e.g. abcd>static:novel,384rules>abcd:novel (a side: a "
+    "model, or NrulesS: a merging model's row with N rules).",
+)
 def create(
     name,
     db,
@@ -140,12 +147,14 @@ def create(
     branches,
     report_dir,
     figures,
+    primary,
 ):
     """Store study NAME: every run, branch, evaluation and the report, with dependencies.
 
     Creating the same study again changes nothing; another plan under an existing name is
     refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
     """
+    from antmorph.report.primary import parse_primaries
     from antmorph.study import build_plan, get_scale
     from antmorph.study.plan import check_report_dir, store_plan
 
@@ -169,6 +178,7 @@ def create(
         branches=branches,
         report_dir=out,
         figures=figures,
+        primary=None if primary is None else parse_primaries(primary),
     )
     check_report_dir(
         Path(out), "--report-dir" if report_dir is not None else "the report directory"

@@ -117,6 +117,11 @@ def is_external(config: Any) -> bool:
     return isinstance(config, dict) and EXTERNAL in config and "model" not in config
 
 
+def is_baseline(config: Any) -> bool:
+    """Whether an external config is one of the built-in floors (:mod:`.baselines`)."""
+    return is_external(config) and str(config.get(EXTERNAL, "")).startswith("baseline:")
+
+
 def external_name(config: dict[str, Any]) -> str:
     return str(config.get("name") or config[EXTERNAL])
 

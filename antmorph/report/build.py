@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,6 +20,7 @@ from rich.console import Console
 
 from antmorph.atomic import write_text
 from antmorph.evolution.external import is_external
+from antmorph.report.scores import METRIC_WORDS  # the sentences' words; compare takes them here
 from antmorph.text import command
 
 if TYPE_CHECKING:
@@ -34,11 +35,6 @@ if TYPE_CHECKING:
 TEXT_COLUMNS = 160
 """Width of table1.txt's tables (the file is read in an editor, not a terminal)."""
 
-METRIC_WORDS = {
-    "original": "original score",
-    "novel": "mean novel score",
-    "worst_novel": "worst-body score",
-}
 
 Warn = Callable[[str], None]
 
@@ -57,6 +53,10 @@ class Report:
     comparisons: list[Comparison]
     lineage: Table
     database: str | None = None
+    primary: list[Comparison] = field(default_factory=list)
+    """The declared primary comparisons, one family (:mod:`antmorph.report.primary`); with
+    them, ``comparisons`` are the paper's others, an exploratory family of their own."""
+    primary_missing: list[str] = field(default_factory=list)
 
 
 def build_report(
@@ -66,13 +66,17 @@ def build_report(
     *,
     include_unfinished: bool = False,
     database: str | None = None,
+    primary: Sequence = (),
 ) -> Report:
     """The report of ``runs`` (as the store lists them) under ``protocol`` (or its name), read
     in one snapshot of the store; ``database``: what its hints call the store (see
-    :class:`Report`)."""
+    :class:`Report`); ``primary``: the declared comparisons
+    (:class:`~antmorph.report.primary.Primary`), adjusted apart from the paper's others."""
     from antmorph.evolution.evaluation import resolve_protocol
     from antmorph.report.pairing import LineageKeys
+    from antmorph.report.primary import primary_comparisons
     from antmorph.report.scores import build_rows
+    from antmorph.report.statistics import adjust
     from antmorph.report.tables import lineage_table
 
     with store.reading():
@@ -80,14 +84,24 @@ def build_report(
             protocol = resolve_protocol(store, protocol)
         runs = list(runs)
         rows = build_rows(store, runs, protocol, include_unfinished=include_unfinished)
+        keys = LineageKeys(store)
+        declared, missing = primary_comparisons(rows, primary, keys) if primary else ([], [])
+        if primary:  # the paper's others, apart from the declared ones, as a family of their own
+            taken = {(c.a, c.b, c.metric) for c in declared}
+            others = paper_comparisons(rows, keys, family=None)
+            paper = adjust([c for c in others if (c.a, c.b, c.metric) not in taken], "exploratory")
+        else:
+            paper = paper_comparisons(rows, keys)
         return Report(
             store,
             runs,
             protocol,
             rows,
-            paper_comparisons(rows, LineageKeys(store)),
+            paper,
             lineage_table(store, runs),
             database,
+            declared,
+            missing,
         )
 
 
@@ -100,6 +114,7 @@ def report_json(report: Report, figures: Sequence[Path] = ()) -> dict:
         "protocol": {"name": protocol.name, **protocol.definition},
         "rows": rows_json(report.rows),
         "comparisons": [c.to_json() for c in report.comparisons],
+        "primary": [c.to_json() for c in report.primary],
         "figures": [str(p) for p in figures],
     }
 
@@ -127,8 +142,17 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
         out.print(line, markup=False)
     if any(row.used for row in rows):
         out.print(runs_table(rows))
+    if report.primary:
+        out.print(comparisons_table(report.primary, "Primary comparisons (declared in advance)"))
+        for line in comparison_lines(report.primary):
+            out.print(line, markup=False)
+    for line in report.primary_missing:
+        out.print(line, markup=False)
     if paper:
-        out.print(comparisons_table(paper, "The paper's comparisons (per-run scores)"))
+        title = "The paper's comparisons (per-run scores)"
+        if report.primary or report.primary_missing:
+            title = "Exploratory: the paper's other comparisons (adjusted among themselves)"
+        out.print(comparisons_table(paper, title))
         for line in comparison_lines(paper):
             out.print(line, markup=False)
     scores = [s for row in rows for s in (*row.used, *(s for s, _ in row.left_out))]
@@ -165,11 +189,13 @@ def write_report(
 # -- the comparisons ------------------------------------------------------------------------------
 
 
-def paper_comparisons(rows: Sequence[ModelRow], keys) -> list[Comparison]:
+def paper_comparisons(
+    rows: Sequence[ModelRow], keys, family: str | None = "paper"
+) -> list[Comparison]:
     """Every reduced rule set against αABCD, and αABCD against the static network, where
     both rows exist: the comparisons the paper's conclusions rest on, as one family (Holm and
-    BH over them), each seed by seed where the runs share a lineage (``keys``:
-    :class:`~antmorph.report.pairing.LineageKeys`)."""
+    BH over them; ``family`` None: unadjusted, for the caller to adjust), each seed by seed where
+    the runs share a lineage (``keys``: :class:`~antmorph.report.pairing.LineageKeys`)."""
     from antmorph.report.pairing import compare_rows
     from antmorph.report.statistics import adjust
 
@@ -194,7 +220,7 @@ def paper_comparisons(rows: Sequence[ModelRow], keys) -> list[Comparison]:
         for a, b in pairs
         for metric in ("novel", "worst_novel")
     ]
-    return adjust(comparisons, "paper")
+    return comparisons if family is None else adjust(comparisons, family)
 
 
 def body_means(row: ModelRow) -> dict[str, float]:

@@ -82,7 +82,8 @@ class IdentityResolver:
         default = None if preset is None else deciding_config(preset.to_dict())
         base = run.preset if preset is not None else f"{config.get('model', '?')} (no preset)"
         if external.is_external(run.config):
-            base = f"{external.external_name(run.config)} (external)"
+            kind = "baseline" if external.is_baseline(run.config) else "external"
+            base = f"{external.external_name(run.config)} ({kind})"
         branch = None
         if run.branched_from_merge_id is not None:
             event = self._merge_event(run)

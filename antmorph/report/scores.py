@@ -36,6 +36,13 @@ METRICS = {
     "worst_novel": "worst novel score (lowest per-body mean)",
 }
 
+METRIC_WORDS = {
+    "original": "original score",
+    "novel": "mean novel score",
+    "worst_novel": "worst-body score",
+}
+"""How a comparison's sentence names each metric."""
+
 
 @dataclass(frozen=True)
 class OtherEvaluation:

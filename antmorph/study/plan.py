@@ -21,6 +21,7 @@ from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
 from antmorph.evolution.seeding import MAX_SEED
+from antmorph.report.primary import Primary, check_sides
 from antmorph.study.scales import BRANCHED_MERGES, Scale
 from antmorph.study.specs import (
     BranchTaskSpec,
@@ -74,11 +75,15 @@ def build_plan(
     branches: int | None = None,
     report_dir: str | None = None,
     figures: bool = True,
+    primary: Sequence[Primary] | None = None,
 ) -> Plan:
     """The plan; a ValueError names the first bad name, model, seed list or setting.
 
     ``branches``: from how many of each merging run's first merges to branch; None: the paper's
     four, or every merge but the last where there are fewer. More than there are is refused.
+    ``primary``: the comparisons declared in advance (:mod:`antmorph.report.primary`), each
+    side a model of the study or a rule count its merging models reach; stored only when given,
+    so a plan without them keeps its hash.
     """
     problem = name_problem(name, "a study name")
     if problem is not None:
@@ -118,7 +123,23 @@ def build_plan(
         "branches": branches,
         "report_dir": report_dir,
     }
+    if primary:
+        check_sides(primary, list(models), _rule_counts(configs.values()))
+        settings["primary"] = [p.to_json() for p in primary]
     return Plan(name, settings, (*runs, *branched, *evaluations, report))
+
+
+def _rule_counts(configs) -> set[int]:
+    """Every rule count a merging model's runs and branches have: its start, halved per merge."""
+    counts = set()
+    for config in configs:
+        if not config.merge_at:
+            continue
+        rules = config.policy_spec(seed=0).n_rules
+        for _ in config.merge_at:
+            rules = max(1, rules // 2)
+            counts.add(rules)
+    return counts
 
 
 def _check_seeds(seeds: list) -> None:

@@ -341,6 +341,7 @@ def write_report(
     ``warn``: told why the figures lack filmstrips (no OpenGL back end)."""
     from antmorph.report import build_report
     from antmorph.report import write_report as write_files
+    from antmorph.report.primary import from_json as primaries_from_json
 
     started = _started_runs(store, study)
     if not started:  # a report of no runs has no table to show
@@ -354,7 +355,10 @@ def write_report(
         # Its hints name the database by the store's URL, as when this task ran the
         # `antmorph report` command with --db URL: table1.txt is read later, elsewhere.
         database = store.url.render_as_string(hide_password=False)
-        report = build_report(store, runs, study.settings["protocol"], database=database)
+        primary = primaries_from_json(study.settings.get("primary"))
+        report = build_report(
+            store, runs, study.settings["protocol"], database=database, primary=primary
+        )
         return write_files(report, directory, figures=figures, warn=warn)
 
 

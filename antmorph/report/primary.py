@@ -1,0 +1,125 @@
+"""Primary comparisons: the few a study declares before it runs, read apart from the rest.
+
+A 5-seed study cannot pass Holm over every comparison a report makes (5 vs 5 runs cannot go
+below p = 0.0079; Holm over 18 asks for 0.0028). So a study names its primary comparisons when
+it is created (``study create --primary "abcd>static:novel,384rules>abcd:novel"``, stored with
+its plan), and its report adjusts those as one family, and the paper's other comparisons as a
+second, exploratory one. ``antmorph report --primary …`` declares them for any report.
+
+A side is a preset (``abcd``, ``static``: the rows of its runs that are not branches) or
+``Nrules``: a merging model's row with N rules at its end (an Evolve & Merge run after its last
+merge, or a branch from a merge that left N). ``A>B`` is the order A − B is taken in and the
+direction expected; the tests stay two-sided.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from antmorph.report.scores import METRIC_WORDS, METRICS
+
+_SIDE = r"[A-Za-z0-9][\w.-]*"
+_ONE = re.compile(rf"\s*({_SIDE})\s*>\s*({_SIDE})\s*:\s*(\w+)\s*")
+_RULES = re.compile(r"(\d+)rules")
+
+
+@dataclass(frozen=True)
+class Primary:
+    """``a`` against ``b`` on ``metric`` (a − b), declared in advance."""
+
+    a: str
+    b: str
+    metric: str
+
+    def __str__(self) -> str:
+        return f"{self.a}>{self.b}:{self.metric}"
+
+    @property
+    def sides(self) -> tuple[str, str]:
+        return self.a, self.b
+
+    def to_json(self) -> list[str]:
+        return [self.a, self.b, self.metric]
+
+
+def parse_primaries(text: str) -> tuple[Primary, ...]:
+    """``A>B:METRIC[,…]`` as the option takes it; a ValueError that names the bad part."""
+    found = []
+    for part in text.split(","):
+        match = _ONE.fullmatch(part)
+        if match is None:
+            raise ValueError(
+                f"--primary: {part.strip()!r} is not A>B:METRIC (e.g. abcd>static:novel, "
+                "384rules>abcd:worst_novel)"
+            )
+        a, b, metric = match.groups()
+        if metric not in METRICS:
+            raise ValueError(
+                f"--primary: unknown metric {metric!r}; choose from {', '.join(METRICS)}"
+            )
+        if a == b:
+            raise ValueError(f"--primary: {part.strip()!r} compares {a} with itself")
+        found.append(Primary(a, b, metric))
+    if len(set(found)) != len(found):
+        raise ValueError("--primary names one comparison twice")
+    return tuple(found)
+
+
+def from_json(stored: Sequence[Sequence[str]] | None) -> tuple[Primary, ...]:
+    return tuple(Primary(*item) for item in stored or ())
+
+
+def check_sides(primaries: Sequence[Primary], models: Sequence[str], rule_counts: set[int]):
+    """Each side a model of the study, or ``Nrules`` a count its merging models reach."""
+    for primary in primaries:
+        for side in (primary.a, primary.b):
+            rules = _RULES.fullmatch(side)
+            if rules is not None and int(rules.group(1)) in rule_counts:
+                continue
+            if rules is None and side in models:
+                continue
+            reach = ", ".join(f"{n}rules" for n in sorted(rule_counts, reverse=True))
+            raise ValueError(
+                f"--primary: {side!r} is no model of the study (models: {', '.join(models)}"
+                + (f"; rule counts: {reach}" if reach else "")
+                + ")"
+            )
+
+
+def matches(row, side: str) -> bool:
+    """Whether a Table 1 row is the side a primary comparison names."""
+    rules = _RULES.fullmatch(side)
+    config = row.identity.config
+    if rules is not None:
+        merging = row.identity.branch is not None or bool(config.get("merge_at"))
+        width = 5 if config.get("model") in ("hebbian", "modulated", "recurrent") else None
+        return merging and width is not None and row.parameters == int(rules.group(1)) * width
+    presets = {s.run.preset for s in row.used} or {r.preset for r in row.trained}
+    return row.identity.branch is None and presets == {side}
+
+
+def primary_comparisons(rows, primaries: Sequence[Primary], keys) -> tuple[list, list[str]]:
+    """The declared comparisons as one family ("primary"), each seed by seed where the runs
+    pair; and a line for each that names a row this report does not have."""
+    from antmorph.report.pairing import compare_rows
+    from antmorph.report.statistics import adjust
+
+    comparisons, missing = [], []
+    for primary in primaries:
+        sides = [[row for row in rows if row.used and matches(row, side)] for side in primary.sides]
+        if not all(sides):
+            absent = primary.a if not sides[0] else primary.b
+            missing.append(f"primary {primary}: no evaluated row of {absent} in this report")
+            continue
+        if any(len(found) > 1 for found in sides):
+            side, found = next((s, f) for s, f in zip(primary.sides, sides) if len(f) > 1)
+            labels = "; ".join(row.label for row in found)
+            missing.append(f"primary {primary}: {side} is more than one row ({labels})")
+            continue
+        (a,), (b,) = sides
+        comparisons.append(
+            compare_rows(a, b, primary.metric, keys, what=METRIC_WORDS[primary.metric])
+        )
+    return adjust(comparisons, "primary"), missing
