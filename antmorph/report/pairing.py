@@ -4,10 +4,11 @@ Two runs share their lineage when they descend from the same root run (a branch 
 parent's run, or two branches of one parent: CMA-ES and OpenES continuations of one merge), or
 when their roots have the same seed and the same configuration but for the merge schedule and
 the length (Evolve & Merge and αABCD store the same first generations, bit for bit, up to the
-first merge: docs/training.md). Their scores then move together across seeds (in the medium
-study the branches' novel scores correlate with αABCD's at r = 0.73–0.92), so testing them as
-independent samples misstates the evidence: :func:`paired_values` lines them up by that shared
-root instead, for :func:`antmorph.report.statistics.compare_paired`.
+first merge: docs/training.md). Their scores can move together across seeds (in the medium
+study, over 5 seeds, three of the four branches' novel scores correlated with αABCD's at
+r = 0.73–0.92, the fourth at 0.17, Evolve & Merge's at 0.45), and the design pairs them whatever
+the sample shows: :func:`paired_values` lines them up by that shared root, for
+:func:`antmorph.report.statistics.compare_paired`.
 """
 
 from __future__ import annotations
