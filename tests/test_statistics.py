@@ -380,3 +380,62 @@ def test_a_studys_primaries_are_stored_with_its_plan_and_read_by_its_report(tmp_
     primary = json.loads((report / "report.json").read_text())["primary"]
     assert [(c["b"], c["metric"]) for c in primary] == [("abcd*", "novel")]  # 2 seeds: no test
     assert "Primary comparisons (declared in advance)" in (report / "table1.txt").read_text()
+
+
+def test_study_create_seeds_auto_takes_the_seeds_the_pilot_says_and_refuses_half_of_it(
+    pilot, tmp_path
+):
+    import json
+
+    from conftest import assert_one_error_line, invoke
+
+    small = ["--scale", "quick", "--models", "abcd,static", "--protocol", "tiny", "--morphologies",
+             "standard,FL-0.35", "--episodes", "1", "--episode-steps", "5", "--set", "popsize=4",
+             "--set", "generations=2", "--set", "hidden=4,4", "--no-figures", "--report-dir",
+             tmp_path / "r"]  # fmt: skip
+    db = tmp_path / "s.db"
+    assert invoke("study", "create", "fixed", *small, "--seeds", "2", "--db", db).exit_code == 0
+    plan = json.loads(
+        invoke(
+            "study",
+            "plan",
+            "fixed",
+            "--pilot",
+            pilot,
+            "--measure-seconds",
+            "0.2",
+            "--json",
+            "--db",
+            db,
+            check=True,
+        ).stdout  # fmt: skip
+    )
+    needed = max(r["seeds_observed"] for r in plan["power"] if r["seeds_observed"] is not None)
+    made = invoke("study", "create", "auto", *small, "--seeds", "auto", "--pilot", pilot,
+                  "--db", db)  # fmt: skip
+    assert made.exit_code == 0, made.stderr
+    assert f"seeds auto: {needed} " in made.stderr
+    shown = json.loads(invoke("study", "show", "auto", "--json", "--db", db).stdout)
+    assert shown["settings"]["seeds"] == list(range(needed))
+    before = tmp_path.joinpath("s.db").read_bytes()
+    for half in (["--seeds", "auto"], ["--seeds", "3", "--pilot", str(pilot)]):
+        result = invoke("study", "create", "other", *small, *half, "--db", db)
+        assert_one_error_line(result, "--seeds auto and --pilot go together")
+    assert tmp_path.joinpath("s.db").read_bytes() == before
+
+
+def test_create_study_from_python_sizes_it_from_a_pilot_as_the_command_does(pilot, tmp_path):
+    import antmorph
+
+    lab = antmorph.open(tmp_path / "py.db", write=True, create=True)
+    small = dict(models=["abcd", "static"], protocol="tiny", morphologies=["standard", "FL-0.35"],
+                 episodes=1, episode_steps=5, settings={"popsize": 4, "generations": 2,
+                 "hidden": (4, 4)}, figures=False, report_dir=tmp_path / "r")  # fmt: skip
+    tasks = lab.create_study("auto", "quick", seeds="auto", pilot=pilot, **small)
+    from antmorph.study.power import power_from_pilot, seeds_needed
+
+    with antmorph.open(pilot) as view:
+        needed = seeds_needed(power_from_pilot(view.store, "tiny")).seeds_observed
+    assert len([t for t in tasks.itertuples() if t.kind == "run"]) == 2 * needed
+    with pytest.raises(ValueError, match="go together"):
+        lab.create_study("half", "quick", seeds="auto", **small)

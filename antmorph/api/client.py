@@ -505,6 +505,7 @@ class Client:
         report_dir: str | os.PathLike[str] | None = None,
         figures: bool = True,
         primary: str | None = None,
+        pilot: str | os.PathLike[str] | None = None,
     ) -> pd.DataFrame:
         """``antmorph study create NAME --scale SCALE``: store every run, branch, evaluation
         and the report of a study, with their dependencies; returns its tasks (:meth:`study`).
@@ -514,7 +515,9 @@ class Client:
         settings of every run over the scale's (as :meth:`train`'s); ``protocol``,
         ``morphologies``, ``episodes``, ``episode_steps``, ``merge_at``, ``branches``,
         ``report_dir`` (default ``./NAME-report``), ``figures`` and ``primary`` (the declared
-        comparisons, ``"abcd>static:novel,384rules>abcd:novel"``) as the command's options.
+        comparisons, ``"abcd>static:novel,384rules>abcd:novel"``) as the command's options;
+        ``seeds="auto"`` with ``pilot`` (a database of evaluated runs): the seeds the pilot says
+        the comparisons need for 80% power, as ``--seeds auto --pilot``.
         The same study again changes nothing; another plan under an existing name is refused.
         """
         from antmorph.env.morphology import bodies
@@ -524,7 +527,12 @@ class Client:
 
         store = self._writing("create_study")
         chosen_scale = get_scale(scale)
-        if seeds is None:
+        declared = None if primary is None else parse_primaries(primary)
+        if (seeds == "auto") != (pilot is not None):
+            raise ValueError("seeds='auto' and pilot= go together: the pilot says how many seeds")
+        if seeds == "auto":
+            seed_list = None  # once the protocol is known
+        elif seeds is None:
             seed_list = list(range(chosen_scale.seeds))
         elif isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
             seed_list = list(range(_count(seeds, "seeds")))
@@ -543,6 +551,12 @@ class Client:
             episodes=None if episodes is None else _count(episodes, "episodes"),
             steps=None if episode_steps is None else _count(episode_steps, "episode_steps"),
         )
+        if seed_list is None:
+            from antmorph.study.power import power_from_pilot, seeds_needed
+
+            with RunStore(pilot, create=False) as p:  # only read
+                rows = power_from_pilot(p, chosen.name, primary=declared or ())
+            seed_list = list(range(seeds_needed(rows).seeds_observed))
         out = Path(f"{name}-report" if report_dir is None else report_dir).resolve()
         plan = build_plan(
             name,
@@ -555,7 +569,7 @@ class Client:
             branches=branches,
             report_dir=str(out),
             figures=figures,
-            primary=None if primary is None else parse_primaries(primary),
+            primary=declared,
         )
         check_report_dir(out, "report_dir" if report_dir is not None else "the report directory")
         store_plan(store, plan, chosen)

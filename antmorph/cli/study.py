@@ -27,6 +27,7 @@ from antmorph.cli.options import (
     open_store,
     parse_bodies,
     protocol_option,
+    read_only,
     with_executor_options,
     with_progress_options,
 )
@@ -73,7 +74,16 @@ def study() -> None:
 @click.option(
     "--seeds",
     default=None,
-    help="A count (5: seeds 0-4) or a comma list (0,1,2) [default: the scale's].",
+    help="A count (5: seeds 0-4), a comma list (0,1,2), or `auto`: as many as the --pilot "
+    "says the study's comparisons (its --primary ones, if declared) need for 80% power "
+    "[default: the scale's].",
+)
+@click.option(
+    "--pilot",
+    metavar="PATH|URL",
+    default=None,
+    help="With --seeds auto: a database of evaluated runs (a finished smaller study) whose "
+    "between-seed spread sizes the study (`study plan --pilot` shows the reading).",
 )
 @click.option(
     "--models",
@@ -148,6 +158,7 @@ def create(
     report_dir,
     figures,
     primary,
+    pilot,
 ):
     """Store study NAME: every run, branch, evaluation and the report, with dependencies.
 
@@ -161,11 +172,18 @@ def create(
     if report_dir is not None and not report_dir.strip():
         raise ValueError("--report-dir is empty: give a directory, e.g. ./quick-report")
     scale = get_scale(scale_name)
-    seed_list = _seeds(seeds, scale.seeds)
+    declared = None if primary is None else parse_primaries(primary)
+    if (seeds == "auto") != (pilot is not None):
+        raise ValueError("--seeds auto and --pilot go together: the pilot says how many seeds")
     model_list = _models(models, scale.models)
     overrides = _overrides(settings)
     with _maybe_store(db) as store:
         chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
+    seed_list = (
+        _seeds_from_pilot(pilot, chosen.name, declared or ())
+        if seeds == "auto"
+        else _seeds(seeds, scale.seeds)
+    )
     out = str(Path(f"{name}-report" if report_dir is None else report_dir).resolve())
     plan = build_plan(
         name,
@@ -178,7 +196,7 @@ def create(
         branches=branches,
         report_dir=out,
         figures=figures,
-        primary=None if primary is None else parse_primaries(primary),
+        primary=declared,
     )
     check_report_dir(
         Path(out), "--report-dir" if report_dir is not None else "the report directory"
@@ -266,7 +284,12 @@ def plan_command(
     result = estimate(info, throughput, counts)
     power = None
     if pilot is not None:
-        power = _power(pilot, pilot_protocol or info.settings["protocol"], smallest_effect)
+        from antmorph.report.primary import from_json
+
+        declared = from_json(info.settings.get("primary"))
+        power = _power(
+            pilot, pilot_protocol or info.settings["protocol"], smallest_effect, declared
+        )
     per_seed = result.core_hours / max(1, len(info.settings.get("seeds") or [1]))
     if as_json:
         click.echo(
@@ -334,11 +357,11 @@ def plan_command(
         out.print(_power_table(name, power, per_seed, smallest_effect))
 
 
-def _power(pilot: str, protocol: str, smallest: float | None):
+def _power(pilot: str, protocol: str, smallest: float | None, primary=()):
     from antmorph.study.power import power_from_pilot
 
-    with open_store(pilot) as store:
-        return power_from_pilot(store, protocol, smallest=smallest)
+    with open_store(read_only(pilot)) as store:
+        return power_from_pilot(store, protocol, smallest=smallest, primary=primary)
 
 
 def _at(seeds: int | None, per_seed: float) -> float | None:
@@ -656,6 +679,26 @@ def report(name, db, out):
 
 
 # -- helpers --------------------------------------------------------------------------------------
+
+
+def _seeds_from_pilot(pilot: str, protocol: str, primary) -> list[int]:
+    """``--seeds auto``: the most seeds any of the pilot's comparisons (the declared ones, if
+    any) needs for 80% power at the family's level, said in one line on stderr."""
+    from antmorph.study.power import seeds_needed
+
+    rows = _power(pilot, protocol, None, primary)
+    needs = seeds_needed(rows)
+    beyond = sum(row.seeds_observed is None for row in rows)
+    click.echo(
+        printable(
+            f"seeds auto: {needs.seeds_observed} (the pilot's {needs.a} vs {needs.b} on "
+            f"{needs.metric} needs them for 80% power at α = {needs.alpha:.2g}"
+            + (f"; {beyond} beyond reach" if beyond else "")
+            + ")"
+        ),
+        err=True,
+    )
+    return list(range(needs.seeds_observed))
 
 
 def _seeds(text: str | None, default: int) -> list[int]:

@@ -45,14 +45,16 @@ class PowerRow:
 
 
 def power_from_pilot(
-    store, protocol, *, smallest: float | None = None, power: float = POWER
+    store, protocol, *, smallest: float | None = None, power: float = POWER, primary=()
 ) -> list[PowerRow]:
     """Every paper comparison of the pilot's evaluated runs under ``protocol`` (a name or an
-    EvaluationProtocol) with the seeds it needs; ValueError when the pilot has no comparison
-    with 3 runs a side to read a spread from."""
+    EvaluationProtocol) with the seeds it needs, or only the declared ``primary`` ones
+    (:mod:`antmorph.report.primary`; the level then 0.05 over their number); ValueError when
+    the pilot has no such comparison with 3 runs a side to read a spread from."""
     with store.reading():
-        report = build_report(store, [s.run for s in store.list_runs()], protocol)
-    tested = [c for c in report.comparisons if c.enough_runs]
+        report = build_report(store, [s.run for s in store.list_runs()], protocol, primary=primary)
+    chosen = report.primary if primary else report.comparisons
+    tested = [c for c in chosen if c.enough_runs]
     if not tested:
         raise ValueError(
             f"the pilot {store.location} has no comparison with 3 evaluated runs a side under "
@@ -86,3 +88,15 @@ def power_from_pilot(
             )
         )
     return rows
+
+
+def seeds_needed(rows: list[PowerRow]) -> PowerRow:
+    """The comparison that needs the most seeds for its power (``study create --seeds auto``);
+    ValueError when none reaches it within the seeds a study may have."""
+    reachable = [row for row in rows if row.seeds_observed is not None]
+    if not reachable:
+        raise ValueError(
+            "--seeds auto: no comparison of the pilot reaches 80% power within 1,000 seeds "
+            "(its differences are lost in their spread); give --seeds"
+        )
+    return max(reachable, key=lambda row: row.seeds_observed)
