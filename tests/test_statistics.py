@@ -439,3 +439,38 @@ def test_create_study_from_python_sizes_it_from_a_pilot_as_the_command_does(pilo
     assert len([t for t in tasks.itertuples() if t.kind == "run"]) == 2 * needed
     with pytest.raises(ValueError, match="go together"):
         lab.create_study("half", "quick", seeds="auto", **small)
+
+
+def test_the_worst_body_comes_with_its_body_effect_test_and_a_low_quantile(tmp_path):
+    """`report --json` gives each run the one-way F test's p over its novel bodies' episodes
+    (scipy.stats.f_oneway of the stored scores) and the 10 % quantile of their means; the text
+    flags the worst-body column exactly when no run shows a body effect."""
+    import contextlib
+    import json
+    import sqlite3
+
+    from conftest import invoke
+
+    db = tmp_path / "runs.db"
+    invoke("run", "--preset", "demo", "--generations", "2", "--popsize", "4", "--episode-steps",
+           "30", "--set", "n_rules=16", "--merge-at", "none", "--executor", "serial", "--quiet",
+           "--name", "one", "--db", db, check=True)  # fmt: skip
+    invoke("evaluate", "one", "--protocol", "bodies", "--morphologies",
+           "standard,FL-0.35,BR-0.36,FR-0.37", "--episodes", "3", "--episode-steps", "40",
+           "--executor", "serial", "--quiet", "--db", db, check=True)  # fmt: skip
+    run = json.loads(
+        invoke("report", "--protocol", "bodies", "--json", "--db", db, check=True).stdout
+    )["rows"][0]["runs"][0]
+    with contextlib.closing(sqlite3.connect(db)) as connection:
+        episodes = connection.execute(
+            "SELECT morphology, score FROM evaluations WHERE morphology != 'standard'"
+        ).fetchall()
+    groups = {}
+    for body, score in episodes:
+        groups.setdefault(body, []).append(score)
+    assert run["body_effect_p"] == pytest.approx(stats.f_oneway(*groups.values()).pvalue)
+    means = [np.mean(scores) for scores in groups.values()]
+    assert run["novel_q10"] == pytest.approx(np.quantile(means, 0.1))
+    assert min(means) <= run["novel_q10"] <= np.mean(means)
+    text = " ".join(invoke("report", "--protocol", "bodies", "--db", db).stdout.split())
+    assert ("do the novel bodies score differently" in text) == (run["body_effect_p"] >= 0.05)

@@ -130,14 +130,15 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
         novel_note,
         runs_table,
         table_one,
+        worst_note,
     )
 
     rows, protocol, paper = report.rows, report.protocol, report.comparisons
     hint = {} if report.database is None else {"database": report.database}
     out.print(table_one(rows, protocol))
-    note = novel_note(protocol)
-    if note is not None:
-        out.print(note, markup=False)
+    for note in (novel_note(protocol), worst_note(rows)):
+        if note is not None:
+            out.print(note, markup=False)
     for line in left_out_lines(rows, database=report.database):
         out.print(line, markup=False)
     if any(row.used for row in rows):

@@ -70,6 +70,10 @@ class RunScores:
     distance: dict[str, float] = field(default_factory=dict)
     """Body name -> mean distance walked towards the target, in metres per 1,000 control steps
     of the protocol's episodes (:func:`metres_per_1000_steps`)."""
+    body_effect_p: float | None = None
+    """Whether the novel bodies score differently at all: the p of a one-way F test of their
+    episodes' scores (scipy.stats.f_oneway); None with under 2 episodes a body. Where it is
+    large, the worst body is the lowest of noisy means, not a body the policy handles worst."""
 
     @property
     def walked(self) -> float | None:
@@ -112,6 +116,14 @@ class RunScores:
     def worst_novel(self) -> float | None:
         worst = self.worst_body
         return None if worst is None else self.per_body[worst]
+
+    @property
+    def novel_q10(self) -> float | None:
+        """The 10 % quantile of the novel bodies' means (linear interpolation): a low score that
+        is not the single lowest of them, so less the extreme of their episodes' noise (the
+        minimum of 30 noise draws lies about 2.0 sd below their mean, the 10 % quantile 1.3)."""
+        means = self._novel_means()
+        return float(np.quantile(list(means.values()), 0.1)) if self.complete and means else None
 
     def metric(self, name: str) -> float | None:
         return getattr(self, name)
@@ -174,7 +186,20 @@ def run_scores(
         others=others,
         novel_bodies=frozenset(body.name for body in protocol.novel_bodies()),
         distance={body: float(np.mean(metres)) for body, metres in walked.items()},
+        body_effect_p=_body_effect(by_body, {body.name for body in protocol.novel_bodies()}),
     )
+
+
+def _body_effect(by_body: dict[str, list[float]], novel: set[str]) -> float | None:
+    """The one-way F test's p over the novel bodies' episode scores (see RunScores)."""
+    from scipy import stats
+
+    groups = [scores for body, scores in by_body.items() if body in novel]
+    if len(groups) < 2 or min(len(g) for g in groups) < 2:
+        return None
+    if all(np.ptp(g) == 0 for g in groups):
+        return None
+    return float(stats.f_oneway(*groups).pvalue)
 
 
 def _split(

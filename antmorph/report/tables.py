@@ -94,6 +94,20 @@ def novel_note(protocol: EvaluationProtocol) -> str | None:
     )
 
 
+def worst_note(rows: Sequence[ModelRow]) -> str | None:
+    """A line under Table 1 when its worst-body column is noise: no counted run's novel bodies
+    score differently at all (one-way F, p ≥ 0.05 in every run)."""
+    ps = [s.body_effect_p for row in rows for s in row.used if s.body_effect_p is not None]
+    if not ps or min(ps) < 0.05:
+        return None
+    return (
+        f"worst novel: in none of {plural(len(ps), 'run')} do the novel bodies score differently "
+        f"(one-way F over each run's episodes, smallest p = {min(ps):.2f}): the column is the "
+        "lowest of noisy means, not a body the policy handles worst; `report --json` gives each "
+        "run's 10 % quantile over bodies (novel_q10) and its body_effect_p"
+    )
+
+
 def left_out_lines(rows: Sequence[ModelRow], *, database: object = None) -> list[str]:
     """Why each run that is not counted was left out, one line each; what a star means
     (``database``: as :func:`antmorph.text.command` takes it; None: this process's)."""
@@ -291,6 +305,8 @@ def run_json(s: RunScores) -> dict:
         **{metric: _finite(s.metric(metric)) for metric in METRICS},
         "walked_m_per_1000_steps": _finite(s.walked),
         "walks": s.walks,
+        "novel_q10": _finite(s.novel_q10),
+        "body_effect_p": _finite(s.body_effect_p),
         "worst_body": s.worst_body,
         "best_body": s.best_body,
         "per_body": {body: _finite(mean) for body, mean in s.per_body.items()},
