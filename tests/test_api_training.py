@@ -12,7 +12,7 @@ from stores import postgres_url  # noqa: F401  (the fixture)
 
 import antmorph
 from antmorph import RunInterruptedError
-from antmorph.store import RunFinishedError
+from antmorph.store import DuplicateRunNameError, RunFinishedError
 
 SETTINGS = {
     "generations": 3,
@@ -54,7 +54,10 @@ def _trained_by_the_command(cli, path: Path) -> None:
     assert ran.exit_code == 0, ran.stderr
     with antmorph.open(path) as db:
         merge = int(db.merges("cli")["merge_id"].iloc[0])
-    branched = cli("branch", "--from-merge", str(merge), "--executor", "serial", "--db", path)
+    branched = cli(  # longer than the parent: a branch to its 3 generations would repeat it
+        "branch", "--from-merge", str(merge), "--generations", "4", "--executor", "serial",
+        "--db", path,
+    )  # fmt: skip
     assert branched.exit_code == 0, branched.stderr
     scored = cli(
         "evaluate",
@@ -95,7 +98,7 @@ def test_train_branch_and_evaluate_from_python_store_what_the_commands_store(by_
         assert [r.generation for r in reports] == [0, 1, 2]
         assert [r.merged_to for r in reports] == [8, None, None]
         merge = int(db.merges("py")["merge_id"].iloc[0])
-        child = db.branch(merge, executor="serial")
+        child = db.branch(merge, generations=4, executor="serial")
         assert child.parent.name == "py" and child.config.merge_at == ()
         scores = db.evaluate("py", "tiny", executor="serial", **EVALUATION)
         assert scores["complete"] and scores["added"] == 4 and scores["protocol"] == "tiny"
@@ -126,6 +129,15 @@ def test_a_keyboard_interrupt_in_train_leaves_a_run_that_resume_finishes_exactly
                 **SETTINGS,
             )
         assert stopped.value.generation == 2 and db.run("py").state == "INTERRUPTED"
+        before = digest(tmp_path / "py.db")
+        with pytest.raises(DuplicateRunNameError) as taken:  # before: the bare name clash
+            db.train("demo", seed=3, name="py", executor="serial", **SETTINGS)
+        on = f"--db {tmp_path / 'py.db'}"  # its database, whatever the process's last --db
+        assert str(taken.value).endswith(
+            f"; it is INTERRUPTED: antmorph resume py {on} continues it, antmorph rm py {on} "
+            "removes it, or give the new run another name"
+        ), taken.value
+        assert digest(tmp_path / "py.db") == before
         resumed = db.resume("py", executor="pool", workers=2)  # another executor: same result
         assert resumed.state == "FINISHED"
         assert [p.kind for p in resumed.provenance] == ["start", "resume"]
@@ -184,6 +196,53 @@ def test_ctrl_c_in_a_python_script_training_on_workers_stores_an_interrupted_run
     with antmorph.open(db, write=True) as resumed:
         assert resumed.resume("py", executor="serial").state == "FINISHED"
         assert resumed.generations("py")["generation"].tolist() == list(range(8))
+
+
+TRAIN_FROM_STDIN = """
+import sys
+
+import antmorph
+from antmorph.store import DuplicateRunNameError
+
+with antmorph.open(sys.argv[1], write=True, create=True) as db:
+    try:
+        run = db.train("demo", name="piped", generations=2, popsize=4, episode_steps=20,
+                       n_rules=16, merge_at=(1,), workers=2)
+        print("trained", run.state)
+    except DuplicateRunNameError as taken:
+        print("taken:", taken)
+"""
+
+
+@pytest.mark.e2e
+def test_a_script_fed_through_stdin_trains_on_workers_and_a_taken_name_says_what_to_do(tmp_path):
+    """``python - <<EOF`` has a main module with no file (``__file__ == "<stdin>"``). Before:
+    every worker tried to import it and died (``WorkerDeathError: 3 worker processes died …
+    exit code 1``), and the same script again raised the bare DuplicateRunNameError of the
+    failed run."""
+    import subprocess
+    import sys
+
+    db = tmp_path / "runs.db"
+
+    def piped() -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-", str(db)],
+            input=TRAIN_FROM_STDIN,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=tmp_path,
+        )
+
+    first = piped()
+    assert first.returncode == 0 and first.stdout == "trained FINISHED\n", first.stderr
+    again = piped()
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == (
+        f"taken: a run named 'piped' already exists in {db}; it is FINISHED: give the new run "
+        f"another name, or remove it first (antmorph rm piped --db {db})\n"
+    )
 
 
 def test_every_write_of_a_read_only_client_is_refused_and_changes_no_byte(by_command):

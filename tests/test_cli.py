@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import processes
 import pytest
-from conftest import antmorph_here, digest
+from conftest import antmorph_here, assert_one_error_line, digest
 from matplotlib import image
 
 # Small enough for CI, large enough that a generation takes a noticeable fraction of a second
@@ -124,13 +124,14 @@ def test_branch_from_every_merge_event_and_lineage(tmp_path):
         ).fetchall()
     assert len(events) == 2
     for event_id, generation, rules_after in events:
-        antmorph("branch", "--from-merge", str(event_id), "--executor", "serial", db=db)
+        longer = ["--generations", "9"] if event_id == events[-1][0] else []  # else: the parent
+        antmorph("branch", "--from-merge", str(event_id), *longer, "--executor", "serial", db=db)
         child = f"parent-{rules_after}rules"
         exported = json.loads(antmorph("export", child, db=db).stdout)
         assert exported["run"]["branched_from_merge_id"] == event_id
         assert exported["run"]["parent_run_id"] == 1
         generations = [g["generation"] for g in exported["generations"]]
-        assert generations == list(range(generation + 1, 8))  # to the parent's total
+        assert generations == list(range(generation + 1, 9 if longer else 8))  # parent's total
         assert {g["rule_count"] for g in exported["generations"]} == {rules_after}
         assert exported["merge_events"] == []  # no further merges unless asked
     shown = antmorph("show", "parent", db=db).stdout
@@ -141,10 +142,50 @@ def test_a_branch_replays_the_parent_until_it_would_merge(tmp_path):
     """Same seed, same post-merge state: the branch's first generations equal the parent's."""
     db = tmp_path / "runs.db"
     antmorph("run", *TINY, "--executor", "serial", "--name", "parent", db=db)
-    antmorph("branch", "--from-merge", "2", "--executor", "serial", "--name", "child", db=db)
+    antmorph("branch", "--from-merge", "1", "--executor", "serial", "--name", "child", db=db)
     parent = content(db, "parent")["generations"]
     child = content(db, "child")["generations"]
-    assert child == parent[6:]  # after the last merge nothing differs
+    assert child[:3] == parent[3:6]  # after the first merge nothing differs until the next
+    assert child[3:] != parent[6:]  # where the parent merged again and the branch did not
+
+
+def test_a_branch_that_would_repeat_its_parent_is_refused_unless_a_setting_differs(
+    trained_copy,
+):
+    """Before: the branch of a run's last merge with nothing changed was stored, and Table 1
+    showed the parent's own numbers a second time under another name. Refused in one line,
+    from the command and from Python, the database unchanged; any setting that acts after the
+    merge, a longer run or a merge of its own makes it a branch."""
+    import antmorph as lab
+
+    before = digest(trained_copy)
+    serial = ("--executor", "serial", "--quiet")
+    for same in ([], ["--set", "sigma_init=0.3"], ["--generations", "2"]):
+        refused = antmorph(
+            "branch", "--from-merge", "1", *same, *serial, db=trained_copy, check=False
+        )
+        assert_one_error_line(
+            refused,
+            "a branch of merge event 1 with these settings repeats its parent: run 1 (mine) "
+            "ends with that rule set and no later merge",
+            "the branch's result would be the parent's own",
+            "optimizer=cma",
+        )
+    with (
+        lab.open(trained_copy, write=True) as db,
+        pytest.raises(ValueError, match="repeats its parent"),
+    ):
+        db.branch(1, executor="serial")
+    assert digest(trained_copy) == before
+    for name, differs in (
+        ("cma", ["--set", "optimizer=cma"]),
+        ("longer", ["--generations", "3"]),
+        ("merging", ["--generations", "4", "--merge-at", "3"]),
+    ):
+        branched = antmorph(
+            "branch", "--from-merge", "1", *differs, "--name", name, *serial, db=trained_copy
+        )
+        assert branched.returncode == 0, branched.stderr  # check=True: a failure says why
 
 
 @pytest.mark.slow

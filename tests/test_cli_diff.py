@@ -247,7 +247,8 @@ def test_provenance_of_two_runs_and_a_resume_under_other_software(stored, tmp_pa
 
 
 def test_a_branch_shows_its_parent_model_and_merge_point(trained_copy):
-    branch = ["--from-merge", "1", "--name", "br", "--executor", "serial", "--quiet"]
+    branch = ["--from-merge", "1", "--generations", "3", "--name", "br", "--executor", "serial"]
+    branch.append("--quiet")  # the parent's 2 generations would repeat the parent
     branched = invoke("branch", *branch, "--db", trained_copy)
     assert branched.exit_code == 0, branched.stderr
     found = diff_json("mine", "br", db=trained_copy)

@@ -618,6 +618,43 @@ def test_ctrl_c_in_a_run_with_workers_is_one_line(tmp_path):
     ]
 
 
+def _interrupted_at_a_line(command: list[str], db: Path, line: str) -> list[str]:
+    """``antmorph COMMAND --log-format text`` as a real process, Ctrl-C to its process group
+    once a progress line holding ``line`` is on its stderr: every line it printed."""
+    from processes import finish, start
+
+    process = start(*command, "--log-format", "text", db=db, start_new_session=True)
+    seen = []
+    for text in process.stderr:  # the event is the line itself, read as it comes
+        seen.append(text)
+        if line in text:
+            os.killpg(process.pid, signal.SIGINT)
+            break
+    result = finish(process)
+    assert result.returncode == 130, (seen, result.stderr)
+    return [text.rstrip("\n") for text in [*seen, *result.stderr.splitlines(keepends=True)]]
+
+
+@pytest.mark.e2e
+def test_after_ctrl_c_each_progress_line_is_printed_once(tmp_path, cli):
+    """Issue 35 reported the last progress line of `run` and `evaluate` twice after Ctrl-C
+    with ``--log-format text``; each is printed once, then the one ``interrupted:`` line."""
+    from processes import SLOW
+
+    db = tmp_path / "runs.db"
+    run = ["run", *[a for a in SLOW if a != "--quiet"], "--workers", "2", "--name", "r"]
+    lines = _interrupted_at_a_line(run, db, "generation 1 done")
+    progress = [line for line in lines if " done (" in line]
+    assert len(progress) == len(set(progress)) >= 2, lines
+    assert lines[-1].startswith("interrupted: run 1 (r): ") and len(lines) == len(progress) + 1
+    evaluate = ["evaluate", "r", "--protocol", "long", "--morphologies", "standard,FL-0.35"]
+    evaluate += ["--episodes", "500", "--episode-steps", "200", "--workers", "2"]
+    lines = _interrupted_at_a_line(evaluate, db, "evaluate r episode ")
+    progress = [line for line in lines if " episode " in line]
+    assert len(progress) == len(set(progress)) >= 1, lines
+    assert lines[-1].startswith("interrupted: ") and len(lines) == len(progress) + 1, lines
+
+
 # -- SIGTERM is Ctrl-C (issue 31): what `kill`, `systemctl stop` and a scheduler send ---------
 
 

@@ -361,7 +361,7 @@ def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_
         "--from-merge",
         event_id,
         "--generations",
-        "4",
+        "5",  # the parent's 4 would repeat the parent
         "--executor",
         "serial",
         "--log-format",
@@ -370,10 +370,10 @@ def test_every_command_accepts_the_generation_numbers_the_others_print(cli, tmp_
         db,
     )
     assert branched.exit_code == 0, branched.stderr
-    first = re.findall(r" generation (\d+) done \((\d)/4\)", branched.stderr)
+    first = re.findall(r" generation (\d+) done \((\d)/5\)", branched.stderr)
     assert first[0] == (starts, str(int(starts) + 1)) == ("2", "3")
     branch = json.loads(cli("export", "2", "--content-only", "--db", db).stdout)
-    assert [g["generation"] for g in branch["generations"]] == [2, 3]
+    assert [g["generation"] for g in branch["generations"]] == [2, 3, 4]
 
 
 TAB10 = ["#1f77b4", "#ff7f0e", "#2ca02c"]

@@ -8,7 +8,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from conftest import assert_one_error_line, invoke
+from conftest import assert_one_error_line, digest, invoke
 
 from antmorph.cli.options import read_config_file, run_config
 from antmorph.evolution.config import RunConfig
@@ -236,3 +236,63 @@ def test_the_canonical_form_is_the_stored_form_of_every_release(name):
                 assert written.pop(setting) == implied
         assert json.dumps(written) == text
         assert config_hash(written) == stored_hash
+
+
+@pytest.mark.parametrize(
+    "preset, setting, models",
+    [
+        ("small-static", "n_rules=16", "hebbian, modulated, recurrent"),
+        ("abc", "n_rules=16", "hebbian, modulated, recurrent"),
+        ("demo", "input_noise=0.1", "static"),
+        ("small-static", "fresh_es_at_merge=true", "hebbian, abc, modulated, recurrent"),
+    ],
+)
+def test_a_setting_the_model_never_reads_is_refused_everywhere(
+    trained_copy, tmp_path, preset, setting, models
+):
+    """Before: ``--set n_rules=1536`` on a static run was stored and hashed as if it changed
+    the run, and changed nothing. Refused from ``run --set``, a ``--config`` file,
+    ``Client.train`` and ``study create --set``, naming the models it applies to; the database
+    unchanged."""
+    from antmorph import open as open_database
+
+    name, value = setting.split("=")
+    kind = get_preset(preset).model
+    before = digest(trained_copy)
+    line = f"{name}={value if name != 'fresh_es_at_merge' else 'True'} has no effect on model "
+    refused = antmorph_cli("run", "--preset", preset, "--set", setting, *SMALL, trained_copy)
+    assert_one_error_line(refused, line + kind, f"it applies to {models}")
+    config_file = tmp_path / "run.toml"
+    config_file.write_text(f"{name} = {value}\n")
+    refused = antmorph_cli("run", "--preset", preset, "--config", config_file, *SMALL, trained_copy)
+    assert_one_error_line(refused, line + kind, f"it applies to {models}")
+    study = ("study", "create", "s", "--models", preset, "--scale", "quick", "--set", setting)
+    assert_one_error_line(antmorph_cli(*study, trained_copy), f"model {preset}: {line}{kind}")
+    typed = parse_setting(name, value)
+    with (
+        open_database(trained_copy, write=True) as db,
+        pytest.raises(ValueError, match=f"it applies to {models}"),
+    ):
+        db.train(preset, executor="serial", generations=2, popsize=2, **{name: typed})
+    assert digest(trained_copy) == before
+
+
+def test_a_stored_config_with_a_setting_that_has_no_effect_still_loads():
+    """Runs stored before the check keep loading, under their hash; the presets pass it."""
+    from antmorph.evolution.config import check_effective
+    from antmorph.evolution.presets import PRESETS
+    from antmorph.store import config_hash
+
+    stored = get_preset("small-static").to_dict() | {"n_rules": 16}
+    config = RunConfig.from_dict(stored)
+    assert config.n_rules == 16 and config_hash(config.to_dict()) == config_hash(stored)
+    for preset in PRESETS.values():
+        assert check_effective(preset) is preset
+    with pytest.raises(ValueError, match="has no effect on model static"):
+        check_effective(config)
+
+
+def antmorph_cli(*args):
+    """``antmorph ARGS --db DB`` in this process, the database last."""
+    *command, db = args
+    return invoke(*command, "--db", db)

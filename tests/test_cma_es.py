@@ -317,13 +317,17 @@ def test_a_merged_rule_set_branches_onto_cma_and_is_its_own_model(tmp_path):
     antmorph("run", *TINY, "--executor", "serial", "--name", "parent", db=db)
     event = content(db, "parent")["merge_events"][0]
     serial = ("--executor", "serial", "--quiet")
-    antmorph("branch", "--from-merge", 1, "--name", "es", *serial, db=db)
-    antmorph("branch", "--from-merge", 1, "--set", "optimizer=cma", "--name", "cma", *serial, db=db)
+    longer = ("--generations", 5)  # both: OpenES to the parent's 4 would repeat the parent
+    antmorph("branch", "--from-merge", 1, *longer, "--name", "es", *serial, db=db)
+    antmorph(
+        "branch", "--from-merge", 1, *longer, "--set", "optimizer=cma", "--name", "cma", *serial,
+        db=db,
+    )  # fmt: skip
     es, cma_branch = content(db, "es"), content(db, "cma")
     assert cma_branch["run"]["config"]["optimizer"] == "cma"
     assert "optimizer" not in es["run"]["config"]
     first = event["generation"] + 1
-    assert [g["generation"] for g in cma_branch["generations"]] == list(range(first, 4))
+    assert [g["generation"] for g in cma_branch["generations"]] == list(range(first, 5))
     # the same merged rule table to start from, then another optimizer: other candidates
     assert cma_branch["generations"][0]["fitness"] != es["generations"][0]["fitness"]
     with sqlite3.connect(db) as connection:

@@ -190,7 +190,7 @@ def lineages(tmp_path_factory):
         invoke("run", "--preset", "demo", *TRAINED_RUN, "--seed", seed, "--name", f"em-{seed}",
                "--generations", "3", "--db", db, check=True)  # fmt: skip
         invoke("branch", "--from-merge", seed, "--name", f"br-{seed}", "--executor", "serial",
-               "--quiet", "--db", db, check=True)  # fmt: skip
+               "--generations", "4", "--quiet", "--db", db, check=True)  # fmt: skip
         invoke("run", "--preset", "small-static", *TRAINED_RUN[:6], "--set", "hidden=4,4",
                "--executor", "serial", "--quiet", "--seed", seed, "--name", f"st-{seed}",
                "--db", db, check=True)  # fmt: skip

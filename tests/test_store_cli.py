@@ -430,6 +430,8 @@ def test_each_start_branch_and_resume_keeps_its_provenance_and_show_lists_them(t
         "branch",
         "--from-merge",
         event.id,
+        "--generations",
+        "4",  # the parent's 3 would repeat the parent
         "--name",
         "twig",
         "--executor",
@@ -828,7 +830,7 @@ def test_db_check_of_real_runs_finds_nothing_on_both_backends(database_url, cli)
     with RunStore(database_url) as store, SerialExecutor() as executor:
         parent = loop.start(store, config, 3, executor, name="heb")
         [event] = store.merge_events(parent)
-        loop.branch(store, event.id, executor, name="twig")
+        loop.branch(store, event.id, executor, generations=4, name="twig")
     checked = cli("db", "check", "--db", database_url)
     assert checked.exit_code == 0 and "no problem found" in checked.stdout, checked.stdout
     with RunStore(database_url, create=False) as store, store._engine.begin() as connection:

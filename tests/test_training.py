@@ -321,8 +321,12 @@ def test_an_interrupted_hml_run_resumes_bit_identically(hml_reference, tmp_path)
 
 
 def test_an_hml_branch_keeps_the_protocol_and_replays_the_parent(hml_reference):
+    """Until the parent's next merge; with that merge too it would be the parent itself,
+    refused (:func:`~antmorph.evolution.loop.repeats_parent`)."""
     store, run_id, reference = hml_reference
     first_merge = store.merge_events(run_id)[0]
-    child = training_loop.branch(store, first_merge.id, SerialExecutor(), merge_at=(4,))
+    with pytest.raises(ValueError, match="repeats its parent"):
+        training_loop.branch(store, first_merge.id, SerialExecutor(), merge_at=(4,))
+    child = training_loop.branch(store, first_merge.id, SerialExecutor())
     assert store.get_run(child).config["training_protocol"] == "hml"
-    assert fingerprint(store, child)["fitness"] == reference["fitness"][2:]
+    assert fingerprint(store, child)["fitness"][:2] == reference["fitness"][2:4]

@@ -245,13 +245,45 @@ def _optimizer_checks(config: RunConfig) -> list[tuple[bool, str]]:
     ]
 
 
+APPLIES_TO = {
+    "n_rules": ("hebbian", "modulated", "recurrent"),
+    "input_noise": ("static",),
+    "fresh_es_at_merge": tuple(kind for kind in KINDS if kind != "static"),
+}
+"""The settings only some models read (:meth:`RunConfig.policy_spec`, the merge): a static
+network has no rules to count or merge, an ``abc`` network has one rule per connection, and
+only the static network is trained on noisy observations (the paper's noisy baselines)."""
+
+
+def check_effective(config: RunConfig) -> RunConfig:
+    """``config``, unless it sets a setting its model never reads to other than its default:
+    that would be stored, hashed and shown as if it changed the run, and change nothing.
+
+    A new config is checked (:func:`configure`: ``run --set``, ``--config``, ``Client.train``,
+    ``study create --set``; a branch's ``--set``), a stored one is not: a run stored before
+    this check with such a setting keeps loading, and keeps its hash."""
+    for name, models in APPLIES_TO.items():
+        default = _DEFAULTS[name]
+        value = getattr(config, name)
+        if config.model not in models and value != default:
+            raise ValueError(
+                f"{name}={shown(value)} has no effect on model {config.model}: it applies to "
+                f"{', '.join(models)}"
+            )
+    return config
+
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(RunConfig)}
+
+
 def configure(
     base: RunConfig, changes: Mapping[str, Any], *, warn: Callable[[str], None] | None = None
 ) -> RunConfig:
     """``base`` (a preset) with ``changes``; a preset cut short loses the merges past its end.
 
     Only the base's merges are dropped, with a warning: merges that ``changes`` asks for and
-    that fall outside the run stay an error (RunConfig refuses them).
+    that fall outside the run stay an error (RunConfig refuses them), as does a setting the
+    model never reads (:func:`check_effective`).
     """
     changes = dict(changes)
     generations = changes.get("generations", base.generations)
@@ -265,4 +297,4 @@ def configure(
                 "sets merges)"
             )
         changes["merge_at"] = kept
-    return base.replace(**changes)
+    return check_effective(base.replace(**changes))

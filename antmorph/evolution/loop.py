@@ -25,7 +25,7 @@ from antmorph.env.morphology import by_name
 from antmorph.evolution import external, seeding
 from antmorph.evolution.checkpoints import decode_state, network_at, state_optimizer
 from antmorph.evolution.cma_es import CMAES, CMASettings
-from antmorph.evolution.config import RunConfig
+from antmorph.evolution.config import RunConfig, check_effective
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import OpenES
 from antmorph.evolution.generation import Optimizer, State, evaluate_generation
@@ -37,6 +37,7 @@ from antmorph.policies import PolicySpec, merge
 from antmorph.store import (
     BranchStart,
     Checkpoint,
+    DuplicateRunNameError,
     GenerationRecord,
     MergeRecord,
     RunDeletedError,
@@ -48,7 +49,7 @@ from antmorph.store import (
     collect_provenance,
     version_differences,
 )
-from antmorph.text import plural
+from antmorph.text import command, plural
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,8 @@ def start(
     one run; a study's serves many and stays open); ``ended`` gets the run as that commit left it.
     """
     spec = config.policy_spec(seed)
-    run_id = store.create_run(
+    run_id = _create_run(
+        store,
         name=_default_name(preset or config.model, seed) if name is None else name,
         config=config.to_dict(),
         seed=seed,
@@ -230,7 +232,9 @@ def branch(
     differs from the parent only in the merges it does (none unless ``merge_at`` asks) and in
     ``settings`` (flat names, as ``--set``; not :data:`BRANCH_KEEPS`), e.g. ``optimizer="cma"``
     to continue a merged rule set with CMA-ES, which starts there at the merged rule table
-    (:func:`continued_state`). ``close_executor`` and ``ended`` as for :func:`start`.
+    (:func:`continued_state`). A branch that would compute the parent's own generations (of
+    its last merge, nothing changed: :func:`repeats_parent`) is refused before anything is
+    stored. ``close_executor`` and ``ended`` as for :func:`start`.
     """
     settings = _branch_settings(settings, "the merge")
     point = store.get_merge_event(merge_event_id)
@@ -251,8 +255,13 @@ def branch(
             f"{start_generation} … {total - 1}, so its merges (after that many generations) "
             f"lie in {start_generation + 1} … {total - 1}"
         )
-    config = parent_config.replace(generations=total, merge_at=tuple(merge_at), **settings)
-    run_id = store.create_run(
+    config = check_effective(
+        parent_config.replace(generations=total, merge_at=tuple(merge_at), **settings)
+    )
+    if repeats_parent(parent_config, config, start_generation):
+        raise ValueError(_repeat_message(parent, point.event, parent_config, start_generation))
+    run_id = _create_run(
+        store,
         name=f"{parent.name}-{point.event.rules_after}rules" if name is None else name,
         config=config.to_dict(),
         seed=parent.seed,
@@ -370,7 +379,9 @@ def continued_config(
             f"{generation} and runs generations {start} … {total - 1}, so its merges (after "
             f"that many generations) lie in {start} … {total - 1}"
         )
-    config = parent.replace(generations=total, merge_at=tuple(merge_at), **settings)
+    config = check_effective(
+        parent.replace(generations=total, merge_at=tuple(merge_at), **settings)
+    )
     named = preset_of(config, prefer=preset)
     if named is None:
         return config, preset, tuple(warnings)
@@ -402,7 +413,8 @@ def branch_from_generation(
     merge_record = None
     if plan.start in config.merge_at:
         spec, state, merge_record = _merge(optimizer_of(config, seed), config, seed, spec, state)
-    run_id = store.create_run(
+    run_id = _create_run(
+        store,
         name=plan.name,
         config=config.to_dict(),
         seed=seed,
@@ -415,6 +427,53 @@ def branch_from_generation(
     with _holding(store, run_id, executor, close_executor, ended):
         _evolve(store, run_id, config, seed, spec, state, executor, listener)
     return run_id
+
+
+def repeats_parent(parent: RunConfig, branch: RunConfig, start: int) -> bool:
+    """Whether a branch of ``branch``'s config from the parent's merge before generation
+    ``start`` would store the parent's own generations from there: the same seed and
+    post-merge state, the same merges after it, and no change to a setting it reads (all but
+    :data:`AT_A_START`, and :data:`AT_A_MERGE` where no merge follows and the optimizer stays;
+    ``checkpoint_every`` and the description decide nothing). Its Table 1 row would be the
+    parent's numbers again, under another name."""
+    later = [g for g in parent.merge_at if g > start]
+    if later != [g for g in branch.merge_at if g > start]:
+        return False
+    ignored = {"merge_at", "description", "checkpoint_every", *AT_A_START}
+    if not later and parent.optimizer == branch.optimizer:
+        ignored |= set(AT_A_MERGE)
+
+    def deciding(config: RunConfig) -> dict[str, Any]:
+        return {k: v for k, v in config.to_dict().items() if k not in ignored}
+
+    return deciding(parent) == deciding(branch)
+
+
+AT_A_START = ("init_std",)
+"""Settings read only when an optimizer starts from nothing, never by a branch."""
+
+AT_A_MERGE = ("sigma_init", "learning_rate", "fresh_es_at_merge")
+"""Settings a branch reads only at a merge (OpenES's fresh σ and lr, CMA-ES's new σ) or where it
+switches optimizer: the step sizes themselves go on in the state it continues."""
+
+
+def _repeat_message(parent: RunInfo, event: Any, config: RunConfig, start: int) -> str:
+    """Why a branch that :func:`repeats_parent` is refused, and what would make it differ."""
+    later = [g for g in config.merge_at if g > start]
+    ending = (
+        "ends with that rule set and no later merge"
+        if not later
+        else f"goes on from that rule set with the merges after {', '.join(map(str, later))} "
+        "generations the branch would do too"
+    )
+    return (
+        f"a branch of merge event {event.id} with these settings repeats its parent: run "
+        f"{parent.id} ({parent.name}) {ending}, with the same seed and settings, so the "
+        "branch's result would be the parent's own; branch from an earlier merge, or make it "
+        "differ: --set a setting that acts after the merge (e.g. optimizer=cma; not "
+        f"{', '.join(AT_A_START + (AT_A_MERGE if not later else ()))}), a longer --generations, "
+        "or --merge-at"
+    )
 
 
 def same_until(first: RunConfig, second: RunConfig, generation: int) -> bool:
@@ -432,6 +491,30 @@ def same_until(first: RunConfig, second: RunConfig, generation: int) -> bool:
         )
 
     return head(first) == head(second)
+
+
+def _create_run(store: RunStore, **fields: Any) -> int:
+    """``store.create_run``, a taken name refused with what to do about the run that holds it:
+    a run that failed or stopped under that name is resumed or removed, not made again."""
+    try:
+        return store.create_run(**fields)
+    except DuplicateRunNameError as error:
+        hint = _taken_hint(store.get_run(fields["name"]), store.location)
+        raise DuplicateRunNameError(f"{error}; {hint}") from None
+
+
+def _taken_hint(run: RunInfo, database: str) -> str:
+    """What the user can do with the run that holds a name they asked for, as commands on its
+    database (named: from Python no ``--db`` was typed, and the process's last one may be
+    another)."""
+    remove = command("rm", run.name, database=database)
+    if run.status is RunStatus.FINISHED:
+        return f"it is FINISHED: give the new run another name, or remove it first ({remove})"
+    resume = command("resume", run.name, database=database)
+    return (
+        f"it is {run.state}: {resume} continues it, {remove} removes it, or give the new run "
+        "another name"
+    )
 
 
 def _branch_settings(settings: Mapping[str, Any] | None, point: str) -> dict[str, Any]:

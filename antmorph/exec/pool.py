@@ -18,7 +18,9 @@ handle (it stops the workers), never a ``KeyboardInterrupt`` traceback from a wo
 still starting.
 
 As with any ``spawn``/``forkserver`` pool, a script that uses it needs the
-``if __name__ == "__main__":`` guard: workers import the main module.
+``if __name__ == "__main__":`` guard: workers import the main module. A main module with no file
+to import (a script fed through stdin, ``python - <<EOF``; the prompt) is not imported: the
+workers serve antmorph's problems, which never need it (:func:`_main_unneeded`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import multiprocessing as mp
 import os
 import pickle
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -147,16 +150,44 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
     if threading.current_thread() is not threading.main_thread():
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(MASTERS_SIGNALS))
         try:
-            forkserver.ensure_running()
+            with _main_unneeded():
+                forkserver.ensure_running()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         return
     previous = {number: signal.signal(number, signal.SIG_IGN) for number in MASTERS_SIGNALS}
     try:
-        forkserver.ensure_running()
+        with _main_unneeded():
+            forkserver.ensure_running()
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
+
+
+@contextlib.contextmanager
+def _main_unneeded():
+    """While it lasts, a main module with no file to import has no ``__file__``.
+
+    multiprocessing hands a ``spawn`` or ``forkserver`` child the main module's path, and the
+    child runs that file before anything else (the forkserver preloads it too). A script fed
+    through stdin has ``__file__ == "<stdin>"``: every child failed to import it and exited
+    with status 1, which reached the user as three worker deaths. Without ``__file__`` (as under
+    ``python -c`` or at the prompt) multiprocessing imports no main module; the workers run
+    antmorph's problems, which never needed it."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if (
+        path is None
+        or getattr(main, "__spec__", None) is not None  # ``python -m``: imported by name
+        or os.path.isfile(os.path.join(mp.process.ORIGINAL_DIR or "", path))
+    ):
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
 
 
 @dataclass(frozen=True)
@@ -191,7 +222,8 @@ class _Worker:
     def start(cls, context: mp.context.BaseContext) -> _Worker:
         conn, child_conn = context.Pipe()
         process = context.Process(target=_serve, args=(child_conn, os.getpid()), daemon=True)
-        process.start()
+        with _main_unneeded():
+            process.start()
         child_conn.close()
         return cls(process, conn)
 
