@@ -322,14 +322,23 @@ def continuation(
     parent = store.get_run(run_ref)
     external.refuse(parent, "branch")
     checkpoint = _continued_checkpoint(store, parent, generation)
+    parent_config = RunConfig.from_dict(parent.config)
     config, preset, warnings = continued_config(
-        RunConfig.from_dict(parent.config),
+        parent_config,
         parent.preset,
         generation,
         generations=generations,
         merge_at=merge_at,
         settings=settings,
     )
+    if repeats_parent(parent_config, config, generation + 1):
+        raise ValueError(
+            f"a branch of run {parent.id} ({parent.name}) after generation {generation} with "
+            "these settings repeats its parent: the same seed, state, merges and settings, so "
+            "its result would be the parent's own; make it differ: --merge-at (e.g. the "
+            "Evolve & Merge schedule), a longer --generations, or --set a setting that acts "
+            "after the branch point (e.g. optimizer=cma)"
+        )
     return Continuation(
         parent,
         generation,
