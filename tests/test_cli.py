@@ -285,7 +285,14 @@ def test_a_newer_schema_is_refused(tmp_path):
 
 
 def test_help_lists_presets_and_version(cli):
+    """`run --help` names every preset and sends the reader to `antmorph presets` for what each
+    is, so its options start on the first screen (26 descriptions took 70 lines)."""
+    from antmorph.evolution.presets import PRESETS
+
     result = cli("run", "--help")
-    assert "evolve-merge" in result.stdout and "demo" in result.stdout
+    text = " ".join(result.stdout.replace("-\n", "-").split())
+    assert all(name in text.replace("- ", "-") for name in PRESETS)
+    assert "`antmorph presets` says what each is" in text
+    assert not any(config.description in text for config in PRESETS.values())
     version = cli("--version")
     assert "antmorph, version" in version.stdout

@@ -36,7 +36,10 @@ console = Console(stderr=True)
 
 
 def _preset_help() -> str:
-    return "; ".join(f"{name}: {config.description}" for name, config in PRESETS.items())
+    """The preset option's help: the names, with `antmorph presets` for what each is (their 26
+    descriptions took 70 lines of `run --help` before its options)."""
+    names = ", ".join(PRESETS)
+    return f"Model to run [default: demo]: {names}; `antmorph presets` says what each is."
 
 
 RUN_FIELDS = (
@@ -94,7 +97,7 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
 
 
 @click.command()
-@click.option("--preset", default=None, help=f"Model to run [default: demo]. {_preset_help()}")
+@click.option("--preset", default=None, help=_preset_help())
 @db_option
 @seed_option
 @click.option("--generations", type=count(), help="Override the preset's count (at most 10^6).")
