@@ -296,3 +296,22 @@ def test_help_lists_presets_and_version(cli):
     assert not any(config.description in text for config in PRESETS.values())
     version = cli("--version")
     assert "antmorph, version" in version.stdout
+
+
+def test_presets_at_80_columns_is_a_line_a_preset_with_every_number_whole():
+    """A newcomer's first screen (issue 35): below 120 columns one line a preset, no line wider
+    than the terminal, every parameter count whole, the paper's models on the first 24 lines."""
+    from conftest import antmorph_here
+
+    from antmorph.evolution.presets import PRESETS, parameter_counts
+
+    lines = antmorph_here("presets", columns=80, check=True).stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    for name, config in PRESETS.items():
+        start, end = parameter_counts(config)
+        row = next(line for line in lines if line.split() and line.split()[0] == name)
+        assert f"{start:,}" in row and f"{end:,}" in row, row
+    first_screen = " ".join(lines[:24])
+    assert all(f" {name} " in f" {first_screen} " for name in list(PRESETS)[:9])
+    wide = antmorph_here("presets", columns=160, check=True).stdout
+    assert "┃ description" in wide and "┃" not in "\n".join(lines)  # the boxed table, wide

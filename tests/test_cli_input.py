@@ -503,8 +503,9 @@ def test_names_are_never_cut_short_in_a_narrow_terminal(cli, copy):
     assert "tags" not in listing.stdout and "parent" not in listing.stdout  # no run has one
     assert cli("tag", "mine", "best", "--db", copy).exit_code == 0
     assert "tags" in cli("runs", "--db", copy, env={"COLUMNS": "200"}).stdout
-    presets = column(cli("presets", env={"COLUMNS": "80"}).stdout, "preset")
-    assert all(name in presets for name in PRESETS), presets
+    shown = cli("presets", env={"COLUMNS": "80"}).stdout  # its compact form: a line a preset
+    first_words = {line.split()[0] for line in shown.splitlines() if line.split()}
+    assert set(PRESETS) <= first_words, shown
 
 
 def column(table: str, header: str) -> str:

@@ -347,6 +347,15 @@ def presets():
     start and, where merges reduce it, after the last merge."""
     from antmorph.evolution.presets import PRESETS, parameter_counts
 
+    console = Console()
+    if console.width < WIDE_PRESETS:
+        console.print(_compact_presets(PRESETS, parameter_counts))
+        console.print(
+            f"(at {WIDE_PRESETS} columns or more each preset's description too; the paper's "
+            "models come first)",
+            markup=False,
+        )
+        return
     table = Table(title="presets")
     for column in (
         "preset",
@@ -373,7 +382,41 @@ def presets():
             f"{start:,}" if start == end else f"{start:,} → {end:,}",
             config.description,
         )
-    Console().print(table)
+    console.print(table)
+
+
+def _merges(merges: tuple[int, ...]) -> str:
+    """A merge schedule in at most 14 characters: ``10,20``; ``600…1400 (5)``; ``-``."""
+    if len(merges) < 3:
+        return ",".join(map(str, merges)) or "-"
+    return f"{merges[0]}…{merges[-1]} ({len(merges)})"
+
+
+WIDE_PRESETS = 120
+"""Below this many columns `presets` prints its compact form: one line a preset, no number cut."""
+
+
+def _compact_presets(presets, parameter_counts) -> Table:
+    """One line a preset (80 columns hold it): its name (an ``-hml`` one trains under
+    HebbianMetaLearning's protocol), model (and optimizer, where not OpenES), generations ×
+    population, merges, parameters; no number wraps or is cut short."""
+    table = Table(title="presets", box=None, pad_edge=False)
+    table.add_column("preset", no_wrap=True)
+    table.add_column("model", no_wrap=True)
+    table.add_column("gen × pop", justify="right", no_wrap=True)
+    table.add_column("merges after", no_wrap=True)
+    table.add_column("parameters", justify="right", no_wrap=True)
+    for name, config in presets.items():
+        start, end = parameter_counts(config)
+        merges = config.merge_at
+        table.add_row(
+            name,
+            config.model + ("" if config.optimizer == "openes" else f" {config.optimizer}"),
+            f"{config.generations:,} × {config.es.popsize}",
+            _merges(merges),
+            f"{start:,}" if start == end else f"{start:,} → {end:,}",
+        )
+    return table
 
 
 @click.group()
