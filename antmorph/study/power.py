@@ -68,10 +68,7 @@ def power_from_pilot(
             spread_a, spread_b = float(np.std(a - b, ddof=1)), None
         else:
             spread_a, spread_b = float(np.std(a, ddof=1)), float(np.std(b, ddof=1))
-
-        def needed(effect, spread_a=spread_a, spread_b=spread_b):
-            return seeds_for_power(effect, spread_a, spread_b, alpha=alpha, power=power)
-
+        at = {"alpha": alpha, "power": power}
         rows.append(
             PowerRow(
                 c.a,
@@ -83,8 +80,8 @@ def power_from_pilot(
                 spread_a,
                 spread_b,
                 alpha,
-                needed(c.difference),
-                None if smallest is None else needed(smallest),
+                seeds_for_power(c.difference, spread_a, spread_b, **at),
+                None if smallest is None else seeds_for_power(smallest, spread_a, spread_b, **at),
             )
         )
     return rows
