@@ -21,6 +21,9 @@ resumed, an evaluation continues where it stopped.
    ``harsh-quick`` (the standard body and 14 harsher ones × 10 × 1,000).
 5. ``antmorph report`` (JSON and figures) under each protocol, and ``antmorph compare`` of the
    pairs docs/future.md discusses, as JSON, into ``--out``.
+6. The floors: ``antmorph evaluate --baseline zero,random`` under each protocol in a database
+   of their own beside ``--db`` (so the study's Table 1 stays the models'), their report as
+   ``floors-{protocol}.json``. ``benchmarks/future_evidence.py`` then reads ``--out``.
 """
 
 from __future__ import annotations
@@ -143,6 +146,11 @@ def main() -> None:
                 continue
             compared = antmorph(db, "compare", *labels, "--protocol", protocol, "--json")
             (out / f"compare-{protocol}-{a}-vs-{b}.json").write_text(compared.stdout)
+    floors = db.with_name(db.stem + "-floors.db")
+    for protocol in PROTOCOLS:
+        antmorph(floors, "evaluate", "--baseline", "zero,random", "--protocol", protocol, "--quiet")
+        report = antmorph(floors, "report", "--protocol", protocol, "--json")
+        (out / f"floors-{protocol}.json").write_text(report.stdout)
     print(f"done in {(time.time() - started) / 60:.1f} min", flush=True)
     for path in sorted(out.glob("compare-*.json")):
         pair = path.stem.removeprefix("compare-")
