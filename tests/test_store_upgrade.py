@@ -1,11 +1,18 @@
-"""The schema 4 → 5 upgrade (antmorph 0.3 → 0.4) of a real file made by antmorph 0.3.0
-(tests/data/make_schema4.py), through `antmorph db upgrade`: every row kept, ids never given
-again, one provenance record per run; and the upgrade of a file on a read-only mount."""
+"""Upgrades of real files made by every older antmorph (tests/data/schema*.sqlite, each made by
+its tests/data/make_schema*.py), through `antmorph db upgrade`: refused until upgraded and left
+as it was, then at the latest schema with every row kept, what the upgrade fills in filled, and
+a schema equal to a fresh file's; the same again under a throwaway schema 7 that adds a column to
+today's models (each migration reads and writes its own frozen tables, never today's models);
+what the schema 4 file adds (a deleted id, sessions from stored provenance); a file on a
+read-only mount; and PostgreSQL."""
 
 from __future__ import annotations
 
 import shutil
 import sqlite3
+import subprocess
+import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -13,22 +20,46 @@ import pytest
 from conftest import assert_one_error_line, digest
 from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
-from antmorph.store import RunStatus, RunStore
+from antmorph.store import SCHEMA_VERSION, RunStatus, RunStore, StudyStore
+from antmorph.store.records import Plan, PlannedTask
 from antmorph.version import __version__ as antmorph_version
 
-SCHEMA4 = Path(__file__).parent / "data" / "schema4.sqlite"
+DATA = Path(__file__).parent / "data"
+SCHEMA4 = DATA / "schema4.sqlite"
 
 
-def rows(path: Path) -> dict[str, list[tuple]]:
-    """Every row of every table, in rowid order (ids are rowids: a rebuild keeps them)."""
+def version_of(path: Path) -> int:
+    return int(path.stem.removeprefix("schema"))
+
+
+OLD_FILES = sorted(DATA.glob("schema*.sqlite"), key=version_of)
+"""Every file an older antmorph made: a new schema adds the previous release's file here."""
+
+old_file = pytest.mark.parametrize("old", OLD_FILES, ids=[p.stem for p in OLD_FILES])
+
+Table = tuple[list[str], list[tuple]]
+
+
+def tables(path: Path) -> dict[str, Table]:
+    """Every table's columns and rows, in rowid order (ids are rowids: a rebuild keeps them)."""
     with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
-        tables = [
+        names = [
             name
             for (name,) in raw.execute(
                 "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
             )
         ]
-        return {t: raw.execute(f"SELECT * FROM {t} ORDER BY rowid").fetchall() for t in tables}
+        found = {}
+        for name in names:
+            cursor = raw.execute(f"SELECT * FROM {name} ORDER BY rowid")
+            found[name] = ([d[0] for d in cursor.description], cursor.fetchall())
+        return found
+
+
+def sequences(path: Path) -> dict[str, int]:
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
+        known = raw.execute("SELECT 1 FROM sqlite_master WHERE name = 'sqlite_sequence'").fetchone()
+        return dict(raw.execute("SELECT name, seq FROM sqlite_sequence")) if known else {}
 
 
 def schema_sql(path: Path) -> dict[tuple[str, str], str]:
@@ -38,62 +69,170 @@ def schema_sql(path: Path) -> dict[tuple[str, str], str]:
         return {(kind, name): " ".join(sql.split()) for kind, name, sql in found}
 
 
+def filled_in(column: str, row: dict) -> object:
+    """What an upgrade puts in a column that an old row did not have: the checksum of its blob,
+    the task its body had in antmorph 0.1, else NULL (nobody held it, no note, no protocol or
+    episode length recorded, a body given by its ankles alone)."""
+    if column.endswith("_crc32"):
+        return zlib.crc32(row[column.removesuffix("_crc32")])
+    if column == "task":
+        ankles = [row[f"ankle_{leg}"] for leg in ("fl", "fr", "bl", "br")]
+        return "walk" if ankles == [0.4] * 4 else "distance"
+    return None
+
+
+def assert_every_row_kept(before: dict[str, Table], after: dict[str, Table]) -> None:
+    """Each old row is there with its old values and id; each column it gains is filled in."""
+    for name, (columns, rows) in before.items():
+        if name == "antmorph_meta":
+            continue
+        new_columns, new_rows = after[name]
+        kept = [[row[new_columns.index(c)] for c in columns] for row in new_rows]
+        assert kept == [list(row) for row in rows], name
+        for row in new_rows:
+            values = dict(zip(new_columns, row))
+            gained = {c: values[c] for c in new_columns if c not in columns}
+            assert gained == {c: filled_in(c, values) for c in gained}, (name, values)
+
+
+def assert_new_tables_filled_in(before: dict[str, Table], after: dict[str, Table]) -> None:
+    """A table the file did not have is empty, but for run_sessions: one record per run from
+    its stored provenance (``branch`` from the generation after its merge, else ``start``)."""
+    for name in set(after) - set(before):
+        columns, rows = after[name]
+        if name != "run_sessions":
+            assert rows == [], name
+            continue
+        run_columns, runs = before["runs"]
+        merge_columns, merges = before["merge_events"]
+        merged_in = {m[0]: m[merge_columns.index("generation")] for m in merges}
+        expected = []
+        for session_id, run in enumerate(runs, start=1):
+            run = dict(zip(run_columns, run))
+            merge = run["branched_from_merge_id"]
+            kind, generation = ("start", 0) if merge is None else ("branch", merged_in[merge] + 1)
+            expected.append(
+                (session_id, run["id"], kind, generation, run["created_at"], run["provenance"])
+            )
+        shown = ("id", "run_id", "kind", "generation", "recorded_at", "provenance")
+        assert [tuple(row[columns.index(c)] for c in shown) for row in rows] == expected
+
+
+def autoincrement_tables(path: Path) -> set[str]:
+    return {name for (kind, name), sql in schema_sql(path).items() if "AUTOINCREMENT" in sql}
+
+
 def new_run(store: RunStore, name: str) -> int:
     return store.create_run(
         name=name, config={"generations": 1}, seed=0, initial_assignment=np.arange(8) % 2
     )
 
 
-def test_a_schema4_file_upgrades_keeping_every_row_and_never_giving_an_id_again(tmp_path, cli):
-    path = tmp_path / "old.db"
-    shutil.copyfile(SCHEMA4, path)
-    before, untouched = rows(path), digest(path)
+@old_file
+def test_every_old_file_upgrades_to_the_latest_schema_keeping_every_row(old, tmp_path, cli):
+    """And the upgraded file is a fresh file's schema, CREATE statement by CREATE statement:
+    the same tables, columns, constraints and indexes, ids never given twice."""
+    version, path = version_of(old), tmp_path / "old.db"
+    shutil.copyfile(old, path)
+    before, untouched = tables(path), digest(path)
     refused = cli("runs", "--db", path)
-    assert_one_error_line(refused, "has schema 4", f"antmorph db upgrade --db {path}")
+    assert_one_error_line(refused, f"has schema {version}", f"antmorph db upgrade --db {path}")
     assert digest(path) == untouched
 
     upgraded = cli("db", "upgrade", "--db", path)
-    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 6"
+    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == f"schema {version} → 6"
     assert cli("db", "upgrade", "--db", path).stdout.strip() == "already at schema 6"
-    after = rows(path)
-    # Schema 6 gives every evaluation episode one more column, the parameters of its body
-    # beyond the ankles: NULL for every episode stored before (tests/test_morphology_harsh.py).
-    assert {row[-1] for row in after["evaluations"]} == {None}
-    after["evaluations"] = [row[:-1] for row in after["evaluations"]]
-    assert {table: after[table] for table in before if table != "antmorph_meta"} == {
-        table: before[table] for table in before if table != "antmorph_meta"
-    }
-    assert after["antmorph_meta"] == [(1, 6, antmorph_version)]
     fresh = tmp_path / "fresh.db"
     RunStore(fresh).close()
-    assert schema_sql(path) == schema_sql(fresh)  # the upgraded schema is the current one
-    from antmorph.store.schema import NEVER_REUSED_TABLES
-
-    with sqlite3.connect(path) as raw:
-        sequences = dict(raw.execute("SELECT name, seq FROM sqlite_sequence"))
-    largest = {
-        model.__tablename__: max(row[0] for row in before[model.__tablename__])
-        for model in NEVER_REUSED_TABLES
-    }
-    assert sequences == {**largest, "run_sessions": 3}
+    assert schema_sql(path) == schema_sql(fresh)
+    autoincrements = autoincrement_tables(fresh)
+    after = tables(path)
+    assert after["antmorph_meta"][1] == [(1, SCHEMA_VERSION, antmorph_version)]
+    assert_every_row_kept(before, after)
+    assert_new_tables_filled_in(before, after)
+    # A file from before schema 5 gets an AUTOINCREMENT sequence per table at its largest id
+    # present (0 for none); a later file keeps its own.
+    assert sequences(path) == (
+        {name: max((row[0] for row in after[name][1]), default=0) for name in autoincrements}
+        if version < 5
+        else sequences(old)
+    )
     assert cli("db", "check", "--db", path).exit_code == 0
 
     with RunStore(path, create=False) as store:
+        assert new_run(store, "after-upgrade") > max(row[0] for row in before["runs"][1])
+        tasks = (PlannedTask("report", "report", {"out": "report"}, 0),)
+        created, new = StudyStore(store).create(Plan("after-upgrade", {"seeds": [0]}, tasks))
+        assert new and [t.key for t in StudyStore(store).get("after-upgrade").tasks] == ["report"]
+
+
+SCHEMA_7 = """
+import sys
+
+import sqlalchemy as sa
+
+from antmorph.store import RunStore, models, schema, upgrade
+
+# A schema 7 made as antmorph/store/schema.py says: a nullable column in today's models (here in
+# every table but antmorph_meta), the version bumped, and its step, which adds the column.
+tables = [t for t in models.Base.metadata.sorted_tables if t.name != "antmorph_meta"]
+for table in tables:
+    table.append_column(sa.Column("remark", sa.Text))
+
+
+def add_remarks(connection):
+    for table in tables:
+        connection.exec_driver_sql(f"ALTER TABLE {table.name} ADD COLUMN remark TEXT")
+
+
+schema.SCHEMA_VERSION = 7
+schema.MIGRATIONS[6] = add_remarks
+old, fresh = sys.argv[1:]
+print(*upgrade(old))
+RunStore(fresh).close()
+with RunStore(old, create=False) as store:
+    print(len(store.list_runs()))
+"""
+
+
+@old_file
+def test_every_old_file_still_upgrades_once_a_schema_7_adds_a_column_to_the_models(old, tmp_path):
+    """Schema 1, 3 and 4 files failed at the 4 → 5 step ("it was changed by hand") and schema 5
+    files at 5 → 6 while the steps rebuilt tables from today's models. A process of its own:
+    the models it changes are every other test's too."""
+    path, fresh = tmp_path / "old.db", tmp_path / "fresh.db"
+    shutil.copyfile(old, path)
+    before = tables(path)
+    done = subprocess.run(
+        [sys.executable, "-c", SCHEMA_7, str(path), str(fresh)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [str(version_of(old)), "7", str(len(before["runs"][1]))]
+    assert schema_sql(path) == schema_sql(fresh)
+    after = tables(path)
+    assert all(after[name][0][-1] == "remark" for name in after if name != "antmorph_meta")
+    assert after["antmorph_meta"][1][0][1] == 7
+    assert_every_row_kept(before, after)
+    assert_new_tables_filled_in(before, after)
+
+
+def test_the_schema4_file_gives_its_deleted_id_once_more_and_then_never(tmp_path, cli):
+    """Its deleted run 4 was its newest and left no trace in the file: the next run gets 4, the
+    one id given twice; from then on none is. Each run's one provenance record reads as it was
+    stored by antmorph 0.3.0, and `show` lists the branch's."""
+    path = tmp_path / "old.db"
+    shutil.copyfile(SCHEMA4, path)
+    assert cli("db", "upgrade", "--db", path).exit_code == 0
+    with RunStore(path, create=False) as store:
         runs = {summary.run.name: summary.run for summary in store.list_runs()}
         assert list(runs) == ["heb-s3", "static-s1", "heb-s3-8rules"]
-        [event] = store.merge_events(runs["heb-s3"].id)
-        for name, kind, generation in (
-            ("heb-s3", "start", 0),
-            ("static-s1", "start", 0),
-            ("heb-s3-8rules", "branch", event.generation + 1),
-        ):
-            [record] = store.provenance_history(runs[name].id)
-            assert (record.kind, record.generation) == (kind, generation)
-            assert record.provenance == runs[name].provenance
-            assert record.at == runs[name].created_at
+        for run in runs.values():
+            [record] = store.provenance_history(run.id)
+            assert record.provenance == run.provenance
             assert record.provenance["versions"]["antmorph"] == "0.3.0"
-        # The deleted run 4 left no trace in the file: its id is the one id given once more.
-        # From here on, none is.
         again = new_run(store, "after-upgrade")
         assert again == 4
         store.set_status(again, RunStatus.FINISHED)
@@ -133,8 +272,6 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
         assert sorted(p.name for p in directory.iterdir()) == ["current.db", "old.db"]
     finally:
         if directory != writable:
-            import subprocess
-
             subprocess.run(["umount", str(directory)], check=False)
         else:
             writable.chmod(0o755)

@@ -3,10 +3,12 @@
 A home-made scheme rather than Alembic: the ``antmorph_meta`` row (schema version + library
 version, a layout that never changes) is read with a read-only connection before anything else
 touches the file, so a foreign file is refused without a byte changed; the models are the single
-source of the current schema (``create_all``); and each schema change is one plain function in
-:data:`MIGRATIONS`, applied inside one ``BEGIN IMMEDIATE`` transaction (SQLite DDL is
-transactional, so a killed upgrade leaves the old schema intact). This needs no dependency, no
-script directory shipped as package data, and nothing imported at CLI start-up beyond SQLAlchemy.
+source of the current schema (``create_all``); and each schema change is one step of
+:data:`~antmorph.store.migrations.MIGRATIONS`, a module that declares the tables it reads and
+writes as they were at its revision (never today's models, so a later schema cannot break an
+earlier step), applied inside one ``BEGIN IMMEDIATE`` transaction (SQLite DDL is transactional,
+so a killed upgrade leaves the old schema intact). This needs no dependency, no script directory
+shipped as package data, and nothing imported at CLI start-up beyond SQLAlchemy.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ from dataclasses import dataclass
 import sqlalchemy as sa
 from sqlalchemy.engine import URL, Engine
 
-from antmorph.store import integrity
 from antmorph.store.engine import (
     READER,
     create_engine,
@@ -37,160 +38,15 @@ from antmorph.store.errors import (
     SchemaTooOldError,
     StoreError,
 )
-from antmorph.store.models import (
-    Base,
-    EvaluationBatchRow,
-    EvaluationProtocolRow,
-    EvaluationRow,
-    MergeEventRow,
-    MetaRow,
-    RunRow,
-    RunSessionRow,
-    RunTagRow,
-    StudyRow,
-    StudyTaskDependencyRow,
-    StudyTaskRow,
-)
+from antmorph.store.migrations import MIGRATIONS
+from antmorph.store.models import Base, MetaRow
 from antmorph.text import command
 from antmorph.version import __version__
 
 SCHEMA_VERSION = 6
-"""The schema these models describe. Bump it with every change and add the migration below."""
+"""The schema the models describe. Bump it with every change and add its step to
+:data:`~antmorph.store.migrations.MIGRATIONS` (a module of its own, with its tables frozen)."""
 
-
-def _add_evaluation_protocols(connection: sa.Connection) -> None:
-    """Schema 1 → 2: named evaluation protocols; each batch keeps its protocol and episode
-    length, each episode its task. Old batches did not record their episode length, so they
-    keep NULL there (shown apart, never counted in a protocol); the task of an old episode
-    follows from its body, as antmorph 0.1 chose it."""
-    EvaluationProtocolRow.__table__.create(connection)
-    for statement in (
-        "ALTER TABLE evaluation_batches ADD COLUMN protocol_id INTEGER "
-        "REFERENCES evaluation_protocols (id)",
-        "ALTER TABLE evaluation_batches ADD COLUMN max_steps INTEGER",
-        "ALTER TABLE evaluations ADD COLUMN task VARCHAR(16)",
-        "UPDATE evaluations SET task = CASE WHEN ankle_fl = 0.4 AND ankle_fr = 0.4 "
-        "AND ankle_bl = 0.4 AND ankle_br = 0.4 THEN 'walk' ELSE 'distance' END",
-    ):
-        connection.exec_driver_sql(statement)
-
-
-def _add_holders_checksums_and_labels(connection: sa.Connection) -> None:
-    """Schema 2 → 3: each run's holder (host, pid, process start) and note, run tags, and a
-    CRC-32 beside every blob, computed here for every blob already stored."""
-    RunTagRow.__table__.create(connection)
-    for column in (
-        "holder_host VARCHAR(255)",
-        "holder_pid INTEGER",
-        "holder_start VARCHAR(128)",
-        "note TEXT",
-    ):
-        connection.exec_driver_sql(f"ALTER TABLE runs ADD COLUMN {column}")
-    for table, columns in integrity.BLOBS.items():
-        keys = ("run_id", "generation") if table == "generations" else ("id",)
-        where = " AND ".join(f"{key} = :{key}" for key in keys)
-        for column in columns:
-            crc = integrity.checksum_column(column)
-            connection.exec_driver_sql(f"ALTER TABLE {table} ADD COLUMN {crc} BIGINT")
-            read = sa.text(f"SELECT {column} FROM {table} WHERE {where}")
-            write = sa.text(f"UPDATE {table} SET {crc} = :crc WHERE {where}")
-            # One blob in memory at a time: a paper-scale database holds gigabytes of them.
-            for row in connection.exec_driver_sql(f"SELECT {', '.join(keys)} FROM {table}").all():
-                key = dict(zip(keys, row))
-                blob = connection.execute(read, key).scalar_one()
-                connection.execute(write, {**key, "crc": integrity.checksum(blob)})
-
-
-def _add_studies(connection: sa.Connection) -> None:
-    """Schema 3 → 4: studies, their tasks and the tasks' dependencies (antmorph study); new
-    tables only, nothing already stored changes."""
-    for model in (StudyRow, StudyTaskRow, StudyTaskDependencyRow):
-        model.__table__.create(connection)
-
-
-NEVER_REUSED_TABLES = (
-    RunRow,
-    MergeEventRow,
-    EvaluationProtocolRow,
-    EvaluationBatchRow,
-    StudyRow,
-    StudyTaskRow,
-)
-"""The tables whose ids users see or type, rebuilt with ``AUTOINCREMENT`` by the schema 5
-upgrade of a SQLite file (:mod:`antmorph.store.models`)."""
-
-
-def _keep_ids_and_sessions(connection: sa.Connection) -> None:
-    """Schema 4 → 5: ids are never given twice, and every start, branch and resume keeps its
-    provenance (``run_sessions``).
-
-    On SQLite each table of :data:`NEVER_REUSED_TABLES` is rebuilt with ``AUTOINCREMENT``; its
-    sequence starts at the largest id present. An id whose row was deleted before the upgrade
-    left no trace in the file: if it was the largest, the next new row gets it once more (the
-    last time). PostgreSQL's sequences never went back: nothing to rebuild there. Each run gets
-    one provenance record from the provenance it stored (``branch`` for a branch, else
-    ``start``); resumes before schema 5 were not recorded."""
-    if connection.dialect.name == "sqlite":
-        for model in NEVER_REUSED_TABLES:
-            _rebuild_sqlite_table(connection, model.__table__)
-    RunSessionRow.__table__.create(connection)
-    connection.exec_driver_sql(
-        "INSERT INTO run_sessions (run_id, kind, generation, recorded_at, provenance) "
-        "SELECT r.id, CASE WHEN r.branched_from_merge_id IS NULL THEN 'start' ELSE 'branch' END, "
-        "COALESCE(m.generation + 1, 0), r.created_at, r.provenance "
-        "FROM runs r LEFT JOIN merge_events m ON m.id = r.branched_from_merge_id ORDER BY r.id"
-    )
-
-
-def _add_body_parameters(connection: sa.Connection) -> None:
-    """Schema 5 → 6: each evaluation episode keeps the parameters of its body beyond the ankles
-    (thighs, masses, gears; antmorph.env.morphology), so that bodies with the same ankles (the
-    standard body and a lame one) are told apart. Every episode stored before ran on a body
-    given by its ankles alone: NULL. SQLite rebuilds the table, so that the upgraded file's
-    schema is the one a new file gets (ALTER TABLE would put the column after the table's
-    constraints)."""
-    if connection.dialect.name == "sqlite":
-        _rebuild_sqlite_table(connection, EvaluationRow.__table__, added=("body_parameters",))
-    else:
-        connection.exec_driver_sql("ALTER TABLE evaluations ADD COLUMN body_parameters TEXT")
-
-
-def _rebuild_sqlite_table(
-    connection: sa.Connection, table: sa.Table, added: tuple[str, ...] = ()
-) -> None:
-    """Recreate ``table`` as the models define it, rows and ids kept (SQLite's ALTER TABLE
-    cannot change a primary key). The rows wait in a temporary table; the file's foreign keys
-    are off for the upgrade and checked before it commits (:func:`upgrade_database`), the
-    procedure SQLite's documentation gives for schema changes. Inserting the old ids into an
-    ``AUTOINCREMENT`` table sets its ``sqlite_sequence`` row to the largest of them. Columns
-    in ``added`` are new: the old rows get NULL there."""
-    name, held = table.name, f"antmorph_upgrade_{table.name}"
-    stored = {row[1] for row in connection.exec_driver_sql(f"PRAGMA table_info({name})")}
-    columns = [column.name for column in table.columns if column.name not in added]
-    if stored != set(columns):
-        raise StoreError(
-            f"table {name} has columns {', '.join(sorted(stored))}; the schema before has "
-            f"{', '.join(sorted(columns))}: it was changed by hand, and is left as it was"
-        )
-    listed = ", ".join(columns)
-    connection.exec_driver_sql(f"CREATE TEMP TABLE {held} AS SELECT {listed} FROM {name}")
-    connection.exec_driver_sql(f"DROP TABLE {name}")
-    table.create(connection)
-    connection.exec_driver_sql(
-        f"INSERT INTO {name} ({listed}) SELECT {listed} FROM {held} ORDER BY id"
-    )
-    connection.exec_driver_sql(f"DROP TABLE {held}")
-
-
-MIGRATIONS: dict[int, Callable[[sa.Connection], None]] = {
-    1: _add_evaluation_protocols,
-    2: _add_holders_checksums_and_labels,
-    3: _add_studies,
-    4: _keep_ids_and_sessions,
-    5: _add_body_parameters,
-}
-"""``MIGRATIONS[v]`` takes a database from schema ``v`` to ``v + 1`` inside the upgrade
-transaction (for a SQLite column change, rebuild the table: SQLite's ALTER TABLE is limited)."""
 
 _META_QUERY = f"SELECT schema_version, library_version FROM {MetaRow.__tablename__} WHERE id = 1"
 
