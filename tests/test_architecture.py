@@ -1,7 +1,8 @@
-"""The house's floors, read from the source: every import in the package (module level or inside
-a function, ``if TYPE_CHECKING:`` blocks aside) goes down the layers or stays on its floor, the
-floors' rooms that are meant to be independent import nothing of each other, and no module
-imports itself round a circle. docs/architecture.md draws the same picture.
+"""The house's floors, read from the source: every import in the package (module level, inside
+a function, or under ``if TYPE_CHECKING:``: an import for a type is an arrow too) goes down the
+layers or stays on its floor, the floors' rooms that are meant to be independent import nothing
+of each other, and no module imports itself round a circle. docs/architecture.md draws the same
+picture.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ LAYERS = [
     # `python -m antmorph`; the package's own names (`antmorph.open`, ...), loaded on first use
     ["antmorph.__main__", "antmorph"],
     ["antmorph.cli"],  # the command line: it may import everything below
+    ["antmorph.dashboard"],  # the read-only web view, served by `antmorph dashboard`
     ["antmorph.api"],  # the library face: what the commands do, from Python
     ["antmorph.study"],  # the whole experiment as a stored plan
     ["antmorph.report"],  # Table 1, statistics, figures
@@ -31,6 +33,7 @@ LAYERS = [
         "antmorph.version",
         "antmorph.mujoco_gl",
         "antmorph.registration",
+        "antmorph.state_formats",
     ],
 ]
 """Top to bottom. A module may import its own room, any room of a lower floor, and, on its own
@@ -58,26 +61,14 @@ def room(module: str) -> tuple[int, str]:
     return best
 
 
-def _type_checking_lines(tree: ast.Module) -> set[int]:
-    lines: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            for child in node.body:
-                lines.update(range(child.lineno, (child.end_lineno or child.lineno) + 1))
-    return lines
-
-
 def imports(module: str) -> set[str]:
-    """The antmorph modules ``module`` imports at run time (``from P import m`` of a submodule
-    counts as importing ``P.m``)."""
+    """The antmorph modules ``module`` imports, for a type or at run time (``from P import m``
+    of a submodule counts as importing ``P.m``)."""
     path = MODULES[module]
     tree = ast.parse(path.read_text())
-    skip = _type_checking_lines(tree)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
     for node in ast.walk(tree):
-        if getattr(node, "lineno", None) in skip:
-            continue
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names if a.name.split(".")[0] == "antmorph")
         elif isinstance(node, ast.ImportFrom):
@@ -122,7 +113,9 @@ def test_no_module_imports_itself_round_a_circle():
     try:
         graphlib.TopologicalSorter(graph).prepare()
     except graphlib.CycleError as error:
-        raise AssertionError(f"import circle: {' -> '.join(error.args[1])}") from None
+        # graphlib lists each module before one that imports it: reversed, each imports the next
+        circle = " imports ".join(reversed(error.args[1]))
+        raise AssertionError(f"import circle: {circle}") from None
 
 
 def test_the_floors_cover_the_package():

@@ -7,7 +7,9 @@ by identity (``eq=False``): element-wise array equality has no single truth valu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import json
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
@@ -245,3 +247,35 @@ class Lineage:
     ancestors: tuple[RunInfo, ...]
     children: tuple[RunInfo, ...]
     branched_after: int | None = None
+
+
+@dataclass(frozen=True)
+class PlannedTask:
+    """One task of a study as :meth:`~antmorph.store.studies.StudyStore.create` stores it: its
+    key, kind (run, branch, evaluate, report), exact spec, and the tasks it waits for. What a
+    spec means is :mod:`antmorph.study`'s business; the store keeps it as given."""
+
+    key: str
+    kind: str  # run, branch, evaluate, report
+    spec: dict[str, Any]
+    cost_steps: int  # env steps at most (episodes that end early cost less)
+    depends: tuple[tuple[str, int | None], ...] = ()  # (task key, merge generation or None)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A study as stored: its name, settings as given, and its tasks in order
+    (:func:`antmorph.study.build_plan` makes one)."""
+
+    name: str
+    settings: dict[str, Any]
+    tasks: tuple[PlannedTask, ...] = field(default=())
+
+    @property
+    def hash(self) -> str:
+        """What a second `study create` of the same name must reproduce exactly."""
+        content = {
+            "settings": {k: v for k, v in self.settings.items() if k != "report_dir"},
+            "tasks": [[t.key, t.kind, t.spec, t.cost_steps, list(t.depends)] for t in self.tasks],
+        }
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()

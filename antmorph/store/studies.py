@@ -31,7 +31,7 @@ import enum
 import os
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.engine import URL
@@ -47,10 +47,8 @@ from antmorph.store.models import (
     StudyTaskDependencyRow,
     StudyTaskRow,
 )
+from antmorph.store.records import Plan
 from antmorph.store.runs import DEFAULT_STALE_AFTER_S, RunRepository
-
-if TYPE_CHECKING:
-    from antmorph.study.plan import Plan
 
 
 class TaskState(str, enum.Enum):
