@@ -8,12 +8,9 @@ directory. Tasks are ordered so that the runs that gate branches start first.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +19,7 @@ from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.report.primary import Primary, check_sides
+from antmorph.store.records import Plan, PlannedTask
 from antmorph.study.scales import BRANCHED_MERGES, Scale
 from antmorph.study.specs import (
     BranchTaskSpec,
@@ -36,31 +34,6 @@ REPORT_KEY = "report"
 
 MAX_SEEDS = 1000
 """Most seeds a study may have (the paper has 5): more is a typo for a seed list."""
-
-
-@dataclass(frozen=True)
-class PlannedTask:
-    key: str
-    kind: str  # run, branch, evaluate, report
-    spec: dict[str, Any]
-    cost_steps: int  # env steps at most (episodes that end early cost less)
-    depends: tuple[tuple[str, int | None], ...] = ()  # (task key, merge generation or None)
-
-
-@dataclass(frozen=True)
-class Plan:
-    name: str
-    settings: dict[str, Any]
-    tasks: tuple[PlannedTask, ...] = field(default=())
-
-    @property
-    def hash(self) -> str:
-        """What a second `study create` of the same name must reproduce exactly."""
-        content = {
-            "settings": {k: v for k, v in self.settings.items() if k != "report_dir"},
-            "tasks": [[t.key, t.kind, t.spec, t.cost_steps, list(t.depends)] for t in self.tasks],
-        }
-        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 
 def build_plan(
