@@ -499,10 +499,12 @@ def test_names_are_never_cut_short_in_a_narrow_terminal(cli, copy):
     assert cli("rename", "other", long, "--db", copy).exit_code == 0
     listing = cli("runs", "--db", copy, env={"COLUMNS": "80"})
     assert listing.exit_code == 0, listing.stderr
-    assert long in column(listing.stdout, "name"), listing.stdout  # folded, whole
+    assert any(line.endswith(f"  {long}") for line in listing.stdout.splitlines()), listing.stdout
     assert "tags" not in listing.stdout and "parent" not in listing.stdout  # no run has one
     assert cli("tag", "mine", "best", "--db", copy).exit_code == 0
     assert "tags" in cli("runs", "--db", copy, env={"COLUMNS": "200"}).stdout
+    wide = cli("runs", "--db", copy, env={"COLUMNS": "200"}).stdout
+    assert long in column(wide, "name"), wide  # the boxed table from 120 columns
     shown = cli("presets", env={"COLUMNS": "80"}).stdout  # its compact form: a line a preset
     first_words = {line.split()[0] for line in shown.splitlines() if line.split()}
     assert set(PRESETS) <= first_words, shown

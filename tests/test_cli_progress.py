@@ -33,9 +33,9 @@ TINY = [
     LONG_NAME,
 ]
 LINE = re.compile(
-    r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d demo generation (\d) done \((\d)/3\) mean \S+ max \S+ "
+    rf"^\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d run 1 \({LONG_NAME}\) generation (\d) done \((\d)/3\) mean \S+ max \S+ "
     r"rules \d+ \d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
-)
+)  # every line names the run by id and name (before: by its preset, `demo generation 0 done`)
 
 
 def antmorph(*args: str, db: Path, **env: str) -> subprocess.CompletedProcess:
@@ -48,9 +48,9 @@ def test_a_log_file_gets_one_line_per_generation_and_the_whole_last_line(tmp_pat
     progress = [LINE.match(line) for line in stderr]
     assert [(int(m[1]), int(m[2])) for m in progress if m] == [(0, 1), (1, 2), (2, 3)], stderr
     # generations are numbered from 0 as stored: --merge-at 2 merges after generation 1
-    assert any(line.endswith("demo merge after generation 1: 16 → 8 rules") for line in stderr)
+    assert any(line.endswith(") merge after generation 1: 16 → 8 rules") for line in stderr)
     assert stderr[-1].startswith(f"run 1 ({LONG_NAME}) finished in ")
-    assert "next: antmorph evaluate 1" in stderr[-1]
+    assert "next: antmorph evaluate 1 --protocol quick" in stderr[-1]  # a tiny run: not paper
     assert len(stderr) == 5
 
 
@@ -89,7 +89,7 @@ def test_the_bar_fits_80_columns_and_the_last_line_is_whole(tmp_path):
     bar = [line for line in lines if "3/3" in line]
     assert bar and all(len(line) <= 80 for line in bar), lines
     assert "eta 0:00:00" in bar[-1] and "mean" in bar[-1] and "rules" in bar[-1]
-    assert "3/3  generation 2 " in bar[-1]  # the count, and the number other commands print
+    assert "3/3  mean" in bar[-1] and "generation 2" not in bar[-1]  # the count alone
     assert lines[-1].startswith(f"run 1 ({LONG_NAME}) finished")
 
 

@@ -17,6 +17,8 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
+from antmorph.cli import columns
+from antmorph.cli.columns import NARROW
 from antmorph.cli.options import Integer, count, db_option, open_store, read_only
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, plural, printable, run_ref
@@ -83,6 +85,10 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     if not summaries:
         click.echo(_no_runs(store.location, stored))
         return
+    console = Console()
+    if console.width < NARROW:
+        _compact_runs(console, summaries, store.location)
+        return
     columns = ("id", "name", "preset", "state", "generations", "best mean", "started")
     columns += ("parent", "tags")
     rows = []
@@ -112,6 +118,64 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
     for row in rows:
         table.add_row(*(Text(printable(row[i])) for i in shown))
     Console().print(table)
+
+
+RUN_COLUMNS = (
+    columns.Column("id", right=True),
+    columns.Column("state"),
+    columns.Column("gens", right=True),
+    columns.Column("best", keep=4, right=True),
+    columns.Column("started", keep=2),
+    columns.Column("preset", keep=3),
+    columns.Column("parent", keep=1, right=True),
+    columns.Column("name"),
+    columns.Column("tags", keep=0),
+)
+"""`runs` below 120 columns: the name last, whole; best, preset, started, parent and tags
+dropped in that order's reverse where the line is too narrow for them."""
+STATE_STYLES = {"RUNNING": "green", "STALE": "bold red", "FAILED": "red", "INTERRUPTED": "yellow"}
+
+
+def _compact_runs(console: Console, summaries, location: str) -> None:
+    """One line a run that 80 columns hold: no name folded, no state or number cut; parent and
+    tags only where some run has one; what the width left out said under it."""
+    rows = []
+    for summary in summaries:
+        run = summary.run
+        done = 0 if summary.last_generation is None else summary.last_generation + 1
+        best = "-" if summary.best_mean_fitness is None else f"{summary.best_mean_fitness:,.1f}"
+        rows.append(
+            (
+                str(run.id),
+                Text(run.state, style=STATE_STYLES.get(run.state, "")),
+                _progress(run, done),
+                best,
+                _short_when(run.started_at),
+                printable(run.preset or "-"),
+                str(run.parent_run_id or "-"),
+                printable(run.name),
+                printable(", ".join(run.tags) or "-"),
+            )
+        )
+    unused = {i for i in (6, 8) if all(row[i] == "-" for row in rows)}  # parent, tags
+    wanted = [i for i in range(len(RUN_COLUMNS)) if i not in unused]
+    kept = [RUN_COLUMNS[i] for i in wanted]
+    cut = [[row[i] for i in wanted] for row in rows]
+    shown = columns.fit(kept, cut, console.width)
+    console.print(Text(printable(f"runs in {location}")), soft_wrap=True)
+    columns.print_lines(console, columns.lines(kept, cut, shown))
+    note = columns.dropped_note(kept, shown, console.width, "`runs --json` has them")
+    if note:
+        console.print(Text(note), soft_wrap=True)
+
+
+def _short_when(timestamp: float | None) -> str:
+    """A start time in 11 characters, this year's without its year: ``12-24 03:38``."""
+    if timestamp is None:
+        return "-"
+    when = time.localtime(timestamp)
+    form = "%m-%d %H:%M" if when.tm_year == time.localtime().tm_year else "%Y-%m-%d"
+    return time.strftime(form, when)
 
 
 def _progress(run, done: int) -> str:

@@ -14,9 +14,13 @@ and ``--quiet`` keeps only warnings and the summary. The summary is printed whol
 to the terminal's width. Everything goes to stderr: stdout stays for a command's data.
 
 Generations are numbered from 0, as they are stored and as every command prints them
-(docs/training.md, "How generations are numbered"): a reporter of ``numbered`` units shows the
-count done *and* the number of the last one, ``generation 23 done (24/24)``, so that the
-number a log line names is the one ``show``, ``evaluate`` and ``render --generation`` use.
+(docs/training.md, "How generations are numbered"): a log line of ``numbered`` units names the
+last one done and the count, ``generation 23 done (24/24)``, so that the number a log line
+names is the one ``show``, ``evaluate`` and ``render --generation`` use; the bar shows the
+count alone (``24/24``: two numbers a unit apart side by side read as a mistake).
+
+A reporter about one run (``for_run``) names it the same way in every line, bar and event:
+``run 3 (big)``, its id and its current name, and JSON events carry ``run_id`` and ``name``.
 """
 
 from __future__ import annotations
@@ -41,7 +45,6 @@ from antmorph.text import printable
 LOG_FORMATS = ("auto", "bar", "text", "json")
 MIN_BAR = 10  # the narrowest bar worth drawing
 MAX_BAR = 40
-LAST_KEEP = 10  # the last numbered unit's field outlasts every command's own fields
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,7 @@ def progress_reporter(
     ``every_s`` spaces text and JSON lines at least that far apart (for fast units such as
     episodes); the last unit is always reported. ``numbered``: the units have numbers from 0
     (generations), and lines name the last one done: text ``generation 23 done (24/24)``, JSON
-    ``"generation": 23, "done": 24, "total": 24``, and the bar ``generation 23`` beside 24/24.
+    ``"generation": 23, "done": 24, "total": 24``; the bar shows 24/24.
     """
     stream = stream or sys.stderr
     if log_format not in LOG_FORMATS:
@@ -126,8 +129,16 @@ class Reporter:
         self._console = Console(file=stream, highlight=False)
         self._display: Live | None = None
         self.numbered = numbered
+        self.run: tuple[int, str] | None = None  # the run the lines are about: id, name
 
     # -- what commands call --------------------------------------------------------------------
+
+    def for_run(self, run_id: int, name: str, doing: str = "") -> None:
+        """The lines from here on are about run ``run_id``, now called ``name`` (called again
+        after a rename, from the next line on): labelled ``run 3 (big)``, or with what is done
+        to it, ``evaluate run 3 (big)``; JSON events carry ``run_id`` and ``name``."""
+        self.run = (run_id, printable(name))
+        self.label = " ".join(filter(None, (doing, run_label(*self.run))))
 
     def update(
         self,
@@ -188,6 +199,8 @@ class Reporter:
         if self.log_format == "text" and not whole:
             self._text(message)
         elif self._display is not None:
+            if not whole and event != "warning" and self.label:  # a note names its run
+                message = f"{self.label} {message}"
             self._display.console.print(Text(message), soft_wrap=True)
         else:
             print(message, file=self.stream, flush=True)
@@ -199,7 +212,7 @@ class Reporter:
 
     def _json(self, event: str, **data: Any) -> None:
         now = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
-        record = {"time": now, "event": event, "label": self.label, **data}
+        record = {"time": now, "event": event, "label": self.label, **self._run_keys(), **data}
         print(json.dumps(_finite(record), ensure_ascii=False), file=self.stream, flush=True)
 
     def _progress_text(self) -> str:
@@ -213,6 +226,9 @@ class Reporter:
     def _last(self) -> int | None:
         """The number of the last unit done, for numbered units (from 0), once one is done."""
         return self.completed - 1 if self.numbered and self.completed > 0 else None
+
+    def _run_keys(self) -> dict[str, Any]:
+        return {} if self.run is None else {"run_id": self.run[0], "name": self.run[1]}
 
     def _count(self) -> dict[str, Any]:
         if not self.numbered:
@@ -263,8 +279,6 @@ class Reporter:
     def _bar(self) -> Text:
         elapsed, eta = self._times()
         parts = [(f.show(self.values.get(f.key)), f.keep) for f in self.fields]
-        if self._last() is not None:  # kept longest after the count: the number others print
-            parts.insert(0, (f"{self.unit} {self._last()}", LAST_KEEP))
         return bar_line(
             self.label,
             self.completed,
@@ -274,6 +288,11 @@ class Reporter:
             _clock(eta),
             width=self._console.width,
         )
+
+
+def run_label(run_id: int, name: str) -> str:
+    """How progress names a run, as the summaries do: ``run 3 (big)``."""
+    return f"run {run_id} ({name})"
 
 
 def bar_line(
@@ -288,8 +307,10 @@ def bar_line(
 ) -> Text:
     """The bar's one line at ``width`` columns: label, bar, count, fields, elapsed, ETA.
 
-    The count and the ETA always stay; fields go from the lowest ``keep`` up (elapsed first of
-    all), then the bar; a label that still does not fit is cut last, with an ellipsis.
+    The count and the ETA always stay. A label longer than a third of the line (a run's long
+    name) is cut to that third first, with an ellipsis, so that the mean and the rules stay at
+    80 columns; then fields go from the lowest ``keep`` up
+    (elapsed first of all), then the bar; a label that still does not fit is cut last.
     """
     count, eta_text, elapsed_text = f"{completed}/{total}", f"eta {eta}", elapsed
     kept = list(range(len(parts)))
@@ -303,6 +324,8 @@ def bar_line(
         return sum(map(len, pieces)) + 2 * (len(pieces) - 1) + (MIN_BAR + 2 if show_bar else 0)
 
     by_keep = sorted(kept, key=lambda i: (parts[i][1], -i))
+    if length() > width and len(label) > width // 3:
+        label = _cut(label, width // 3)
     if length() > width:
         show_elapsed = False
     while length() > width and by_keep:
@@ -310,8 +333,7 @@ def bar_line(
     if length() > width:
         show_bar = False
     if length() > width and label:
-        room = max(1, len(label) - (length() - width))
-        label = label[: room - 1] + "…" if room < len(label) else label
+        label = _cut(label, max(1, len(label) - (length() - width)))
     line = Text()
     if label:
         line.append(label, style="bold")
@@ -330,6 +352,11 @@ def bar_line(
         line.append("  " + elapsed_text, style="progress.elapsed")
     line.append("  " + eta_text, style="progress.remaining")
     return line
+
+
+def _cut(text: str, room: int) -> str:
+    """``text`` in ``room`` characters, its end an ellipsis where it is cut."""
+    return text if len(text) <= room else text[: room - 1] + "…"
 
 
 def _clock(seconds: float | None) -> str:

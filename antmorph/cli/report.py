@@ -137,10 +137,25 @@ def report(
             click.echo(json.dumps(report_json(built, written), indent=1))
             return
         render_text(built, out, written)
+        if not any(row.used for row in built.rows):
+            elsewhere = _scored_elsewhere(store, runs, chosen.name, run_refs, presets)
+            if elsewhere:
+                out.print(elsewhere, markup=False)
     floors = [row for row in built.rows if row.used and is_baseline(row.used[0].run.config)]
     if baselines and not floors and any(row.used for row in built.rows):
         hint = command("evaluate", "--baseline", "zero,random", "--protocol", chosen.name)
         out.print(f"no floor under protocol {chosen.name} yet: `{hint}` scores it", markup=False)
+
+
+def _scored_elsewhere(store, runs, protocol: str, run_refs, presets) -> str | None:
+    """A report under ``protocol`` that counts no run, where the runs were scored under another
+    (the demo's `evaluate --protocol quick`, then a plain `report`): the line that says so and
+    the command to type."""
+    from antmorph.cli.hints import other_protocols
+
+    evaluated = (batch.protocol for run in runs for batch in store.evaluations(run.id))
+    arguments = [*run_refs, *(word for preset in presets for word in ("--preset", preset))]
+    return other_protocols(protocol, evaluated, arguments)
 
 
 def _stderr(message: str) -> None:

@@ -9,6 +9,7 @@ import time
 import click
 from rich.console import Console
 
+from antmorph.cli.hints import evaluate_command
 from antmorph.cli.options import (
     MERGE_AT,
     Integer,
@@ -30,7 +31,7 @@ from antmorph.cli.options import (
 )
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.evolution.presets import PRESETS
-from antmorph.text import command, run_ref, shown
+from antmorph.text import run_ref, shown
 
 console = Console(stderr=True)
 
@@ -55,7 +56,8 @@ stay longest); text and JSON lines add elapsed and ETA."""
 @contextlib.contextmanager
 def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
     """A reporter (bar, log lines or JSON lines) and the listener that feeds it the run loop's
-    GenerationReports."""
+    GenerationReports; from the run's creation (``began=reporter.for_run``) on, each line names
+    the run by id and current name."""
     with progress_reporter(
         total,
         start,
@@ -67,6 +69,8 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
     ) as reporter:
 
         def listener(report) -> None:
+            if report.name is not None:  # renamed while it trains: the next line says so
+                reporter.for_run(report.run_id, report.name)
             done = report.generation + 1
             if report.merged_to is not None:  # generations count from 0, as `show` lists them
                 reporter.note(
@@ -111,7 +115,7 @@ def _progress(total: int, start: int, label: str, log_format: str, quiet: bool):
     "preset's, less those past --generations].",
 )
 @click.option("--checkpoint-every", type=count(), help="Keep a snapshot every N.")
-@name_option("Run name [default: preset, seed and time].")
+@name_option("Run name [default: PRESET-sSEED, e.g. demo-s0, or demo-s0-2 … where taken].")
 @with_settings_options
 @with_executor_options
 @with_progress_options
@@ -156,9 +160,10 @@ def run(
     seed = extra.get("seed", 0) if seed is None else seed
     if executor_kind == "pool":  # refuse before the database is created
         check_workers(workers, warn=lambda message: None)
+    label = name or extra.get("name") or preset  # until the run is stored: then run 3 (big)
     with (
         open_store(db, create=True) as store,
-        _progress(config.generations, 0, preset, log_format, quiet) as (reporter, listener),
+        _progress(config.generations, 0, label, log_format, quiet) as (reporter, listener),
         make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
     ):
         for message in warnings:
@@ -175,12 +180,13 @@ def run(
             listener=listener,
             close_executor=True,
             ended=ended.append,
+            began=reporter.for_run,
         )
     info = ended[0]
     seconds = time.perf_counter() - started
     reporter.summary(
         f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: "
-        f"{command('evaluate', run_id)}",
+        f"{evaluate_command(run_id, info.config)}",
         run_id=run_id,
         name=info.name,
         seconds=round(seconds, 1),
@@ -220,6 +226,7 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
             _progress(total, start, info.name, log_format, quiet) as (reporter, listener),
             make_executor(executor_kind, workers, ray_address, warn=reporter.warn) as executor,
         ):
+            reporter.for_run(info.id, info.name)
             loop.resume(
                 store,
                 info.id,
@@ -232,7 +239,7 @@ def resume(run_ref, db, force, workers, executor_kind, ray_address, log_format, 
             )
     info = ended[0]
     reporter.summary(
-        f"run {info.id} ({info.name}) finished; next: {command('evaluate', info.id)}",
+        f"run {info.id} ({info.name}) finished; next: {evaluate_command(info.id, info.config)}",
         run_id=info.id,
         name=info.name,
     )
@@ -335,10 +342,11 @@ def branch(
                 listener=listener,
                 close_executor=True,
                 ended=ended.append,
+                began=reporter.for_run,
             )
     reporter.summary(
         f"branch run {run_id} ({ended[0].name}) from merge event {event_id} finished; next: "
-        f"{command('evaluate', run_id)}",
+        f"{evaluate_command(run_id, ended[0].config)}",
         run_id=run_id,
         name=ended[0].name,
         merge_event=event_id,
@@ -385,11 +393,18 @@ def _branch_from_generation(
                 reporter.warn(message)
             ended = []  # the run as its last commit left it (its name now)
             run_id = loop.branch_from_generation(
-                store, plan, executor, listener=listener, close_executor=True, ended=ended.append
+                store,
+                plan,
+                executor,
+                listener=listener,
+                close_executor=True,
+                ended=ended.append,
+                began=reporter.for_run,
             )
     reporter.summary(
         f"branch run {run_id} ({ended[0].name}) from generation {generation} of run "
-        f"{plan.parent.id} ({plan.parent.name}) finished; next: {command('evaluate', run_id)}",
+        f"{plan.parent.id} ({plan.parent.name}) finished; next: "
+        f"{evaluate_command(run_id, ended[0].config)}",
         run_id=run_id,
         name=ended[0].name,
         parent_run_id=plan.parent.id,
@@ -539,6 +554,7 @@ def evaluate(
                 progress,
                 reporter,
             ):
+                reporter.for_run(info.id, info.name, "evaluate")
                 if is_training(info):
                     reporter.warn(
                         f"run {info.id} ({info.name}) is still training: scoring the ES mean "

@@ -66,11 +66,15 @@ class GenerationReport:
     wall_time_s: float
     nonfinite: int
     merged_to: int | None  # rule count after a merge in this generation
+    name: str | None = None  # the run's name as this generation's commit read it (renamed: new)
 
 
 Listener = Callable[[GenerationReport], None]
 Ended = Callable[[RunInfo], None]
 """Called with the run as its last commit left it (FINISHED, under its current name)."""
+Began = Callable[[int, str], None]
+"""Called with a new run's id and name once it is stored, before its first generation (the
+progress lines name the run from then on)."""
 
 
 class RunInterruptedError(Exception):
@@ -144,23 +148,27 @@ def start(
     listener: Listener | None = None,
     close_executor: bool = False,
     ended: Ended | None = None,
+    began: Began | None = None,
 ) -> int:
     """Create a run and evolve it to the end; returns its id.
 
     ``close_executor`` stops the executor's workers before the run's last commit, so that the
     run stays held (RUNNING) until none of its work runs (the command line's executor serves
-    one run; a study's serves many and stays open); ``ended`` gets the run as that commit left it.
+    one run; a study's serves many and stays open); ``ended`` gets the run as that commit left it,
+    ``began`` its id and name once it is stored. Without a ``name``, the run is ``PRESET-sSEED``
+    (``demo-s0``), or ``demo-s0-2`` … where that is taken: short, and never a name in use.
     """
     spec = config.policy_spec(seed)
     run_id = _create_run(
         store,
-        name=_default_name(preset or config.model, seed) if name is None else name,
+        name=f"{preset or config.model}-s{seed}" if name is None else name,
+        numbered=name is None,
         config=config.to_dict(),
         seed=seed,
         initial_assignment=spec.assignment,
         preset=preset,
     )
-    with _holding(store, run_id, executor, close_executor, ended):
+    with _holding(store, run_id, executor, close_executor, ended, began):
         state = optimizer_of(config, seed).init(spec.num_params, init_std=config.init_std)
         _evolve(store, run_id, config, seed, spec, state, executor, listener)
     return run_id
@@ -225,6 +233,7 @@ def branch(
     listener: Listener | None = None,
     close_executor: bool = False,
     ended: Ended | None = None,
+    began: Began | None = None,
 ) -> int:
     """A child run from a merge's post-merge state, to the parent's total by default.
 
@@ -234,7 +243,7 @@ def branch(
     to continue a merged rule set with CMA-ES, which starts there at the merged rule table
     (:func:`continued_state`). A branch that would compute the parent's own generations (of
     its last merge, nothing changed: :func:`repeats_parent`) is refused before anything is
-    stored. ``close_executor`` and ``ended`` as for :func:`start`.
+    stored. ``close_executor``, ``ended`` and ``began`` as for :func:`start`.
     """
     settings = _branch_settings(settings, "the merge")
     point = store.get_merge_event(merge_event_id)
@@ -269,7 +278,7 @@ def branch(
         preset=parent.preset,
         branched_from_merge_id=merge_event_id,
     )
-    with _holding(store, run_id, executor, close_executor, ended):
+    with _holding(store, run_id, executor, close_executor, ended, began):
         spec = network_at(config, parent.seed, point.checkpoint)
         state = continued_state(config, parent.seed, point.checkpoint.state, switch=True)
         _evolve(store, run_id, config, parent.seed, spec, state, executor, listener)
@@ -407,13 +416,14 @@ def branch_from_generation(
     listener: Listener | None = None,
     close_executor: bool = False,
     ended: Ended | None = None,
+    began: Began | None = None,
 ) -> int:
     """Store and evolve the branch of a :func:`continuation` to its end; returns its id.
 
     Its first checkpoint, after ``plan.generation``, is written with the run: the parent's
     state, or where the schedule merges after that generation, the merged one with its merge
     event (the parent did not merge there), exactly as a run of its config from scratch stores
-    them. ``close_executor`` and ``ended`` as for :func:`start`.
+    them. ``close_executor``, ``ended`` and ``began`` as for :func:`start`.
     """
     config, seed = plan.config, plan.parent.seed
     spec = network_at(config, seed, plan.checkpoint)
@@ -433,7 +443,7 @@ def branch_from_generation(
             plan.parent.id, plan.generation, state.to_bytes(), merge_record, config.checkpoint_every
         ),
     )
-    with _holding(store, run_id, executor, close_executor, ended):
+    with _holding(store, run_id, executor, close_executor, ended, began):
         _evolve(store, run_id, config, seed, spec, state, executor, listener)
     return run_id
 
@@ -627,17 +637,25 @@ def _evolve(
             keep_every=config.checkpoint_every,
         )
         if listener is not None:
-            listener(_report(run_id, config, record, told.nonfinite, merge_record))
+            name = store.held_name(run_id)
+            listener(_report(run_id, name, config, record, told.nonfinite, merge_record))
 
 
 @contextmanager
 def _holding(
-    store: RunStore, run_id: int, executor: Executor, close_executor: bool, ended: Ended | None
+    store: RunStore,
+    run_id: int,
+    executor: Executor,
+    close_executor: bool,
+    ended: Ended | None,
+    began: Began | None = None,
 ) -> Iterator[None]:
     """What this process does with a run it holds, from the commit that made it the holder to
     the run's last commit. Ctrl-C ends the run INTERRUPTED (resumable) and an error FAILED; a run
     deleted or taken over under it is not this process's to end, and is left as it is."""
     try:
+        if began is not None:  # within: Ctrl-C here too leaves the run INTERRUPTED
+            began(run_id, store.held_name(run_id))
         yield
         if close_executor:
             executor.close()
@@ -696,6 +714,7 @@ def _rule_count(spec: PolicySpec, merge_record: MergeRecord | None) -> int:
 
 def _report(
     run_id: int,
+    name: str | None,
     config: RunConfig,
     record: GenerationRecord,
     nonfinite: int,
@@ -713,8 +732,5 @@ def _report(
         wall_time_s=record.wall_time_s,
         nonfinite=nonfinite,
         merged_to=None if merge_record is None else len(merge_record.rule_table_after),
+        name=name,
     )
-
-
-def _default_name(label: str, seed: int) -> str:
-    return f"{label}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"

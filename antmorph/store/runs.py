@@ -29,6 +29,7 @@ checks, holder checks) are shared by the repositories built on this one
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -110,8 +111,13 @@ class RunRepository:
         provenance: dict[str, Any] | None = None,
         branched_from_merge_id: int | None = None,
         continues: BranchStart | None = None,
+        numbered: bool = False,
     ) -> int:
         """A new RUNNING run; returns its id.
+
+        ``numbered``: ``name`` is a default, not one a user typed: where a run has it, the run
+        gets the first of ``NAME-2``, ``NAME-3`` … that none has (chosen in the transaction that
+        stores it, so two processes starting at once never pick the same).
 
         ``initial_assignment`` is version 0 of the rule assignment (``None`` for a static
         network). A branch names its merge event; its parent is that event's run. A branch from
@@ -127,6 +133,7 @@ class RunRepository:
         holder = liveness.this_process()
         provenance = collect_provenance() if provenance is None else provenance
         with self.db.transaction() as session:
+            name = _first_free(session, name) if numbered else name
             self._require_free_name(session, name)
             parent_run_id, first_generation = None, 0
             if branched_from_merge_id is not None:
@@ -318,6 +325,11 @@ class RunRepository:
             run.heartbeat_at = time.time()
 
     # -- lookups and reports --------------------------------------------------------------------
+
+    def held_name(self, run_id: int) -> str | None:
+        """The name of a run this store holds, as its last commit read it (a run renamed while
+        it trains: the new name), for the lines that report on it; None for one it does not."""
+        return self._held.get(run_id)
 
     def get_run(self, ref: int | str, *, readable: bool = True) -> RunInfo:
         """A run by id or name; :class:`DamagedRecordError` naming it if its stored config or
@@ -748,6 +760,12 @@ def _check_hint() -> str:
     from antmorph.text import command
 
     return f"`{command('db', 'check')}` lists every damaged record"
+
+
+def _first_free(session: Session, base: str) -> str:
+    """``base``, or the first of ``base-2``, ``base-3`` … that no run has."""
+    names = (base if number == 1 else f"{base}-{number}" for number in itertools.count(1))
+    return next(name for name in names if RunRow.find_by_name(session, name) is None)
 
 
 def _check_name(name: str) -> None:
