@@ -121,10 +121,12 @@ def test_the_frames_are_the_export(evaluated, cli):
     runs = db.runs()
     listed = json.loads(cli("runs", "--json", "--db", evaluated).stdout)
     assert runs["name"].tolist() == [r["name"] for r in listed]
+    times = ("created_at", "started_at", "ended_at", "heartbeat_at")  # as UTC datetimes
     for column in listed[0]:
-        assert [list(v) if isinstance(v, tuple) else v for v in runs[column]] == [
-            r[column] for r in listed
-        ], column
+        expected = [r[column] for r in listed]
+        if column in times:
+            expected = [pd.Timestamp(t, unit="s", tz="UTC") for t in expected]
+        assert [list(v) if isinstance(v, tuple) else v for v in runs[column]] == expected, column
     assert runs.loc[1, "config.n_rules"] == 16 and runs.loc[1, "config.hidden"] == (4, 4)
     assert db.runs(preset="demo-hml")["name"].tolist() == ["other"]
     assert db.runs(name="mi*")["name"].tolist() == ["mine"]

@@ -267,7 +267,7 @@ class FailsAfter:
     def __init__(self, episodes: int) -> None:
         self.left = episodes
 
-    def reset(self, rng) -> None:
+    def reset(self, seed) -> None:
         self.left -= 1
 
     def act(self, observation):

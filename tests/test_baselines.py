@@ -62,10 +62,10 @@ def test_an_unknown_baseline_is_one_line_and_changes_nothing(cli, tmp_path):
 
 def test_random_torques_are_uniform_in_the_actuators_range_from_the_episodes_stream():
     policy = UniformRandom()
-    policy.reset(np.random.default_rng(3))
+    policy.reset(3)
     actions = np.array([policy.act(np.zeros(28)) for _ in range(2000)])
     assert actions.shape == (2000, 8) and actions.min() >= -1 and actions.max() <= 1
     assert abs(actions.mean()) < 0.05 and abs(actions.std() - 1 / np.sqrt(3)) < 0.02
-    policy.reset(np.random.default_rng(3))
+    policy.reset(3)
     assert np.array_equal(policy.act(np.zeros(28)), actions[0])
     assert not np.any(BASELINES["zero"]().act(np.zeros(28)))

@@ -44,6 +44,7 @@ from antmorph.text import run_ref
 if TYPE_CHECKING:
     import pandas as pd
 
+    from antmorph.api.replay import Replay
     from antmorph.verify import RunVerification
 
 GENERATION_COLUMNS = (
@@ -60,6 +61,13 @@ GENERATION_COLUMNS = (
     "wall_time_s",
 )
 """``generations()``'s columns: those of ``antmorph export --format csv``, in its order."""
+
+RUN_COLUMNS = ("run", "name", "label", "model_id", "seed")
+"""What the long form of ``generations()`` puts before every generation's columns: which run
+(its id), its name, its model (Table 1's label and the model id) and its seed."""
+
+TIME_COLUMNS = ("created_at", "started_at", "ended_at", "heartbeat_at")
+"""``runs()``'s times: epoch seconds in the store and in ``runs --json``, UTC datetimes here."""
 
 EPISODE_COLUMNS = (
     "generation",
@@ -153,29 +161,54 @@ class Client:
         preset: str | list[str] | None = None,
         tag: str | list[str] | None = None,
         name: str | None = None,
+        model: str | None = None,
+        study: str | None = None,
     ) -> pd.DataFrame:
         """One row per run, ``antmorph runs``'s filters (any of the states and presets, every
-        tag, a shell pattern for the name): the columns of ``antmorph runs --json``, then
-        ``model_id`` and every config field as ``config.<field>``."""
+        tag, a shell pattern for the name), and ``model`` (a model id, or a prefix of 6 or more
+        of its characters, or a label, as ``compare`` takes them) and ``study`` (the runs and
+        branches a study trains): the columns of ``antmorph runs --json``, its times as
+        timezone-aware UTC datetimes (``NaT`` where none) instead of epoch seconds, then
+        ``label`` and ``model_id`` (runs with the same id are one Table 1 row) and every config
+        field as ``config.<field>``."""
         import pandas as pd
 
         with self.store.reading():
             summaries = self.store.find_runs(
                 states=_listed(state), presets=_listed(preset), tags=_listed(tag), name=name
             )
+            if study is not None:
+                trained = self._study_runs(study)
+                summaries = [s for s in summaries if s.run.name in trained]
             identity = IdentityResolver(self.store)
             rows = []
             for summary in summaries:
                 row = run_summary_json(summary)
                 row["tags"] = tuple(row["tags"])
-                row["model_id"] = identity(summary.run).key
+                model_identity = identity(summary.run)
+                row["label"] = model_identity.label
+                row["model_id"] = model_identity.key
                 row["external"] = external.is_external(summary.run.config)
                 row.update({f"config.{k}": _cell(v) for k, v in _config(summary.run).items()})
                 rows.append(row)
+        if model is not None:
+            rows = [row for row in rows if _is_model(row, str(model))]
         frame = pd.DataFrame(rows)
         if frame.empty:
-            return pd.DataFrame(columns=["id", "name", "preset", "state", "model_id"])
+            return pd.DataFrame(columns=["id", "name", "preset", "state", "label", "model_id"])
+        for column in TIME_COLUMNS:
+            frame[column] = pd.to_datetime(frame[column].astype("float64"), unit="s", utc=True)
         return frame.set_index("id", drop=False).rename_axis(None)
+
+    def _study_runs(self, study: str) -> set[str]:
+        """The names of the runs and branches study ``study`` trains (an unknown study is
+        refused, naming the known ones); inside a reading."""
+        from antmorph.store.studies import StudyStore
+        from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
+
+        info = StudyStore(self.store).get(study)
+        specs = [task_spec(task) for task in info.tasks]
+        return {spec.name for spec in specs if isinstance(spec, RunTaskSpec | BranchTaskSpec)}
 
     def run(self, ref: int | str) -> RunDetails:
         """A run by id or name: config, model id, lineage and provenance."""
@@ -201,36 +234,67 @@ class Client:
 
     # -- what a run stored ------------------------------------------------------------------
 
-    def generations(self, run: int | str) -> pd.DataFrame:
-        """One row per generation: the columns of ``antmorph export --format csv`` (fitness
-        summaries; the population's fitness values are in ``fitness``, one array per row)."""
+    def generations(
+        self,
+        run: int | str | None = None,
+        *,
+        runs: list[int | str] | None = None,
+        model: str | None = None,
+        study: str | None = None,
+        tag: str | list[str] | None = None,
+        preset: str | list[str] | None = None,
+        name: str | None = None,
+        state: str | list[str] | None = None,
+    ) -> pd.DataFrame:
+        """One run's curve, or the curves of many in long form.
+
+        ``generations(run)``: one row per generation, the columns of ``antmorph export
+        --format csv`` (fitness summaries; the population's fitness values are in ``fitness``,
+        one array per row). Without ``run``: one row per generation of every run selected
+        (``runs``, a list of ids or names, in that order, and the filters of :meth:`runs`, in
+        id order; all of them: every run), the columns ``run`` (its id), ``name``, ``label``,
+        ``model_id`` and ``seed`` first, so that
+        ``frame.groupby(["label", "generation"])["fitness_mean"].mean()`` is each model's mean
+        curve across its seeds. A policy from elsewhere has no generations: no rows."""
         import pandas as pd
 
-        with self.store.reading():
-            info = self.store.get_run(run_ref(run))
-            curves = self.store.generations(info.id)
-        columns = {
-            "generation": curves.generation,
-            "fitness_mean": curves.fitness_mean,
-            "fitness_max": curves.fitness_max,
-            "fitness_min": curves.fitness_min,
-            "fitness_std": curves.fitness_std,
-            "nonfinite": curves.nonfinite_count,
-            "sigma": curves.sigma,
-            "learning_rate": curves.learning_rate,
-            "rule_count": curves.rule_count,
-            "env_steps": curves.env_steps,
-            "wall_time_s": curves.wall_time_s,
+        filters = {
+            "model": model,
+            "study": study,
+            "tag": tag,
+            "preset": preset,
+            "name": name,
+            "state": state,
         }
-        frame = pd.DataFrame(
-            {
-                name: np.asarray(values, dtype=np.int64 if _integral(name) else np.float64)
-                for name, values in columns.items()
-            },
-            columns=list(GENERATION_COLUMNS),
-        )
-        frame["fitness"] = [np.asarray(f, dtype=np.float64) for f in curves.fitness]
-        return frame
+        if run is not None:
+            if runs is not None or any(v is not None for v in filters.values()):
+                raise ValueError(
+                    "generations(run) is one run's curve: give either a run, or runs=[...] "
+                    "and filters for the long form"
+                )
+            with self.store.reading():
+                info = self.store.get_run(run_ref(run))
+                return _curve(self.store.generations(info.id))
+        with self.store.reading():
+            selected = self.runs(**filters)
+            if runs is not None:
+                wanted = [self.store.get_run(run_ref(r)).id for r in runs]
+                selected = selected.loc[[i for i in dict.fromkeys(wanted) if i in selected.index]]
+            frames = []
+            for row in selected.itertuples():
+                curve = _curve(self.store.generations(int(row.id)))
+                if curve.empty:  # a policy from elsewhere, or a run before its first generation
+                    continue
+                for column, value in zip(
+                    RUN_COLUMNS, (int(row.id), row.name, row.label, row.model_id, int(row.seed))
+                ):
+                    curve.insert(RUN_COLUMNS.index(column), column, value)
+                frames.append(curve)
+        columns = [*RUN_COLUMNS, *GENERATION_COLUMNS, "fitness"]
+        if not frames:
+            return pd.DataFrame(columns=columns)
+        frame = pd.concat(frames, ignore_index=True)
+        return frame.astype({"run": np.int64, "seed": np.int64})
 
     def merges(self, run: int | str) -> pd.DataFrame:
         """One row per merge event: generation, rules before and after, K-Means inertia, the
@@ -412,6 +476,58 @@ class Client:
             model = IdentityResolver(self.store)(info).key
         return TrainedPolicy.of(stored, run_id=info.id, model_id=model, preset=info.preset)
 
+    def replay(
+        self,
+        run: int | str,
+        *,
+        body: str = "standard",
+        episode: int = 0,
+        steps: int | None = None,
+        generation: int | None = None,
+        protocol: str | None = None,
+        policy: Any = None,
+    ) -> Replay:
+        """Evaluation episode ``episode`` of ``run`` on ``body`` (a name as ``--morphologies``
+        takes it, or a Morphology), played again as ``antmorph evaluate`` played it: a
+        :class:`~antmorph.api.replay.Replay` with its ``score``, ``steps``, ``distance``
+        (metres), summed ``terms``, the ``stored`` score (equal to the last bit: ``matches``),
+        the joint positions of every step (``qpos``, ``trajectory``), ``frames()`` to film it,
+        and the episode ``seed`` with ``env_kwargs`` that replay it in Gymnasium.
+
+        The task follows from the body (the training reward on the standard body, distance on
+        the others); the length and checkpoint from what the run stored: where it stored that
+        episode at several (two protocols of other lengths), ``steps`` or ``protocol`` (its
+        length) and ``generation`` choose. An episode never stored plays from the last
+        checkpoint at ``steps`` (1,000 by default), ``stored`` None. An external policy's run
+        replays with ``policy=`` the policy it scored (a baseline's is built in). Reads only."""
+        from antmorph.api.replay import replay
+        from antmorph.evolution.evaluation import resolve_protocol
+
+        if protocol is not None:
+            length = resolve_protocol(self.store, protocol).max_steps
+            if steps is not None and steps != length:
+                raise ValueError(
+                    f"protocol {protocol} plays {length:,} steps, not steps={steps}: give one"
+                )
+            steps = length
+        if steps is not None:
+            steps = _count(steps, "steps")
+        if generation is not None and (
+            isinstance(generation, bool) or not isinstance(generation, (int, np.integer))
+        ):
+            raise ValueError(f"generation must be an integer from 0, got {generation!r}")
+        with self.store.reading():
+            info = self.store.get_run(run_ref(run))
+            return replay(
+                self.store,
+                info,
+                body,
+                episode,
+                steps=steps,
+                generation=None if generation is None else int(generation),
+                policy=policy,
+            )
+
     def verify(
         self,
         run: int | str,
@@ -473,7 +589,10 @@ class Client:
     def study(self, name: str) -> pd.DataFrame:
         """``antmorph study show NAME --json``'s tasks: one row per task (kind, state, the run it
         trains or scores, its progress, holder, attempts, dependencies, planned env steps,
-        error), indexed by task key, in the plan's order."""
+        error), indexed by task key, in the plan's order; a training task's progress also as
+        numbers, ``generations_done`` of ``generations_total`` (``<NA>`` for the tasks that
+        score or report), so ``tasks.generations_done.sum() / tasks.generations_total.sum()``
+        is the study's training progress."""
         import pandas as pd
 
         from antmorph.store.studies import StudyStore
@@ -483,9 +602,11 @@ class Client:
             info = StudyStore(self.store).get(name)
             runs = {summary.run.name: summary for summary in self.store.list_runs()}
         rows = [task_json(task, runs) for task in info.tasks]
-        for row in rows:  # the state as the text `study show --json` prints, not the enum
-            row["state"] = getattr(row["state"], "value", row["state"])
+        for task, row in zip(info.tasks, rows):
+            row["state"] = getattr(row["state"], "value", row["state"])  # the text, not the enum
+            row["generations_done"], row["generations_total"] = _task_progress(task, runs)
         frame = pd.DataFrame(rows)
+        frame = frame.astype({"generations_done": "Int64", "generations_total": "Int64"})
         return frame.set_index("key", drop=False).rename_axis(None)
 
     def create_study(
@@ -506,6 +627,7 @@ class Client:
         figures: bool = True,
         primary: str | None = None,
         pilot: str | os.PathLike[str] | None = None,
+        grid: dict[str, list[Any]] | None = None,
     ) -> pd.DataFrame:
         """``antmorph study create NAME --scale SCALE``: store every run, branch, evaluation
         and the report of a study, with their dependencies; returns its tasks (:meth:`study`).
@@ -517,7 +639,9 @@ class Client:
         ``report_dir`` (default ``./NAME-report``), ``figures`` and ``primary`` (the declared
         comparisons, ``"abcd>static:novel,384rules>abcd:novel"``) as the command's options;
         ``seeds="auto"`` with ``pilot`` (a database of evaluated runs): the seeds the pilot says
-        the comparisons need for 80% power, as ``--seeds auto --pilot``.
+        the comparisons need for 80% power, as ``--seeds auto --pilot``; ``grid``: a sweep,
+        setting → typed values (``{"sigma_init": [0.05, 0.1], "popsize": [64, 128]}``), each
+        combination a model of its own, as ``--grid sigma_init=0.05,0.1 --grid popsize=64,128``.
         The same study again changes nothing; another plan under an existing name is refused.
         """
         from antmorph.env.morphology import bodies
@@ -570,6 +694,7 @@ class Client:
             report_dir=str(out),
             figures=figures,
             primary=declared,
+            grid=_grid(grid),
         )
         check_report_dir(out, "report_dir" if report_dir is not None else "the report directory")
         store_plan(store, plan, chosen)
@@ -914,6 +1039,21 @@ def _typed(settings: dict[str, Any]) -> dict[str, Any]:
     return {name: coerce_setting(name, value) for name, value in settings.items()}
 
 
+def _grid(grid: dict[str, Any] | None) -> dict[str, list[Any]] | None:
+    """``create_study``'s grid: each value checked as a typed setting (``_typed``); a setting's
+    values a list or tuple, never one bare value or a string (which would iterate by letter)."""
+    if grid is None:
+        return None
+    if not isinstance(grid, dict):
+        raise TypeError(f"grid must be a dict of setting -> values, got {grid!r}")
+    checked = {}
+    for name, values in grid.items():
+        if not isinstance(values, (list, tuple)):
+            raise TypeError(f"grid[{name!r}] must be a list of values, got {values!r}")
+        checked[name] = [_typed({name: value})[name] for value in values]
+    return checked
+
+
 def _count(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -940,6 +1080,53 @@ def _config(run: RunInfo) -> dict[str, Any]:
 def _cell(value: Any) -> Any:
     """A config value as a DataFrame cell: lists become tuples (hashable, comparable)."""
     return tuple(value) if isinstance(value, list) else value
+
+
+def _curve(curves) -> pd.DataFrame:
+    """A run's stored generation curves as ``generations(run)``'s frame."""
+    import pandas as pd
+
+    columns = {
+        "generation": curves.generation,
+        "fitness_mean": curves.fitness_mean,
+        "fitness_max": curves.fitness_max,
+        "fitness_min": curves.fitness_min,
+        "fitness_std": curves.fitness_std,
+        "nonfinite": curves.nonfinite_count,
+        "sigma": curves.sigma,
+        "learning_rate": curves.learning_rate,
+        "rule_count": curves.rule_count,
+        "env_steps": curves.env_steps,
+        "wall_time_s": curves.wall_time_s,
+    }
+    frame = pd.DataFrame(
+        {
+            name: np.asarray(values, dtype=np.int64 if _integral(name) else np.float64)
+            for name, values in columns.items()
+        },
+        columns=list(GENERATION_COLUMNS),
+    )
+    frame["fitness"] = [np.asarray(f, dtype=np.float64) for f in curves.fitness]
+    return frame
+
+
+def _task_progress(task, runs: dict) -> tuple[int | None, int | None]:
+    """(generations stored, generations planned) of a study task that trains, as the text
+    ``task_json`` writes (``16/16 generations``) counts them; (None, None) for any other."""
+    from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
+
+    spec = task_spec(task)
+    if not isinstance(spec, RunTaskSpec | BranchTaskSpec):
+        return None, None
+    summary = runs.get(spec.name)
+    last = None if summary is None else summary.last_generation
+    return (0 if last is None else last + 1), spec.generations
+
+
+def _is_model(row: dict[str, Any], ref: str) -> bool:
+    """Whether a run's row is of model ``ref``: its label, or its id or a prefix of 6 or more
+    characters of it (as ``compare`` takes a model)."""
+    return ref == row["label"] or (len(ref) >= 6 and row["model_id"].startswith(ref))
 
 
 def _integral(column: str) -> bool:

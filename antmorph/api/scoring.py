@@ -8,28 +8,25 @@ figures show it as a row labelled ``(external)``, never pooled with antmorph's m
 
 from __future__ import annotations
 
-import importlib
 import os
-import sys
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from antmorph.api.client import Client
-from antmorph.env.morphology import check_port_version
-from antmorph.evolution.baselines import PREFIX as BASELINE
-from antmorph.evolution.baselines import baseline
+from antmorph.api.policies import ExternalPolicy, resolve_policy
+from antmorph.env.morphology import Morphology, by_name
 from antmorph.evolution.evaluation import (
+    PAPER_STEPS,
     EvaluationProtocol,
     EvaluationResult,
     Progress,
     resolve_protocol,
     score_external,
 )
-from antmorph.evolution.external import function_identity
-from antmorph.evolution.trained import TrainedPolicy, load_policy
 from antmorph.report.scores import RunScores, run_scores
 from antmorph.store import RunStore
 from antmorph.store.engine import database_url, sqlite_file
@@ -59,118 +56,62 @@ class ExternalScore:
         return self.episodes == self.needed
 
 
-@dataclass(frozen=True)
-class ExternalPolicy:
-    """A policy from elsewhere as a user passed it, resolved: the object that plays, the name of
-    its row, its identity (``sha256:…``, ``function:MODULE:FUNCTION``, ``name:NAME``: see
-    :mod:`antmorph.evolution.external`), where it came from, and the port it plays on (None:
-    the latest)."""
-
-    target: Any
-    name: str
-    identity: str
-    source: str
-    port_version: int | None
-
-
-def resolve_policy(
-    policy: Any, name: str | None, port_version: int | None = None
-) -> ExternalPolicy:
-    """What a user passed (a ``TrainedPolicy``, a policy file, ``"module:function"``, or any
-    callable) resolved and checked, before any database is opened: a damaged file, a module
-    that does not import or an unknown port is a ValueError in one line that touches nothing.
-    A policy file or a ``TrainedPolicy`` plays on the port it was trained on unless
-    ``port_version`` says otherwise."""
-    if port_version is not None:
-        if isinstance(port_version, bool) or not isinstance(port_version, int):
-            raise ValueError(f"port_version must be an integer, got {port_version!r}")
-        check_port_version(port_version)
-    if isinstance(policy, (str, os.PathLike)) and Path(policy).suffix == ".npz":
-        path = Path(policy)
-        loaded = load_policy(path)
-        port = loaded.port_version if port_version is None else port_version
-        return ExternalPolicy(
-            loaded, name or path.stem, f"sha256:{loaded.content_hash}", str(path), port
-        )
-    if isinstance(policy, str) and (built_in := baseline(policy)) is not None:
-        name_of = policy[len(BASELINE) :]
-        return ExternalPolicy(built_in, name or name_of, policy, policy, port_version)
-    if isinstance(policy, str):
-        return ExternalPolicy(
-            _imported(policy),
-            name or policy.partition(":")[2],
-            function_identity(policy),
-            policy,
-            port_version,
-        )
-    if isinstance(policy, TrainedPolicy):
-        default = f"{policy.origin.get('run', 'policy')}-g{policy.origin.get('generation', 0)}"
-        port = policy.port_version if port_version is None else port_version
-        return ExternalPolicy(
-            policy, name or default, f"sha256:{policy.content_hash}", "TrainedPolicy", port
-        )
-    if name is None:
-        raise ValueError("name= is needed for a policy given as a Python object: the row's label")
-    return ExternalPolicy(
-        policy, name, f"name:{name}", f"python:{type(policy).__qualname__}", port_version
-    )
-
-
-def _imported(policy: str) -> Any:
-    """The function ``module:function`` names, imported from the current directory as ``python
-    -m`` would; a ValueError in one line for a module that does not import or no callable."""
-    module, _, attribute = policy.partition(":")
-    if not module or not attribute:
-        raise ValueError(
-            f"{policy!r} is neither a policy file (.npz) nor module:function, e.g. "
-            "mypolicies:walker"
-        )
-    if os.getcwd() not in sys.path:  # as `python -m` would: modules of the current folder
-        sys.path.insert(0, os.getcwd())
-    try:
-        target = getattr(importlib.import_module(module), attribute)
-    except (ImportError, AttributeError) as error:
-        raise ValueError(f"cannot load the policy {policy!r}: {error}") from None
-    except Exception as error:  # noqa: BLE001 — the module's own code failed as it loaded
-        raise ValueError(
-            f"cannot load the policy {policy!r}: importing {module} raised "
-            f"{type(error).__name__}: {error}"
-        ) from error
-    if getattr(target, "act", None) is None and not callable(target):
-        raise ValueError(
-            f"the policy {policy!r} is not callable ({type(target).__name__}): give a function "
-            "observation -> action, or an object with act"
-        )
-    return target
-
-
 MEMORY = "sqlite://"
 """Where ``db=None`` scores: a database in memory, gone with the call (nothing stored)."""
 
 
 def evaluate_policy(
     policy: Any,
-    protocol: str | EvaluationProtocol = "quick",
+    protocol: str | EvaluationProtocol | None = None,
     *,
     db: str | os.PathLike[str] | Client | RunStore | None = None,
     name: str | None = None,
     seed: int = 0,
     port_version: int | None = None,
     progress: Progress | None = None,
-) -> ExternalScore:
-    """Score ``policy`` under ``protocol`` and store the episodes in ``db`` (a path or URL,
-    created if missing, or a Client opened with ``write=True``) as external run ``NAME-sSEED``;
-    with ``db=None``, score it and store nothing (no file is made; the protocol is then a
-    built-in name or an ``EvaluationProtocol``).
+    n_episodes: int | None = None,
+    body: str | Morphology = "standard",
+    steps: int | None = None,
+    return_episode_scores: bool = False,
+) -> ExternalScore | tuple[float, float] | tuple[list[float], list[int]]:
+    """Score ``policy`` under ``protocol`` (``"quick"`` by default) and store the episodes in
+    ``db`` (a path or URL, created if missing, or a Client opened with ``write=True``) as
+    external run ``NAME-sSEED``; with ``db=None``, score it and store nothing (no file is made;
+    the protocol is then a built-in name or an ``EvaluationProtocol``).
 
     ``policy``: a ``TrainedPolicy``, a ``.npz`` policy file, ``"module:function"``, or any
-    object with ``act(observation) -> action`` (or callable so), optionally ``reset(rng)``.
-    Calling it again adds only missing episodes; several ``seed`` values give several runs of
-    one external model (one Table 1 row, n = the number of seeds). ``port_version``: the port
-    it plays on (default: a policy file's own, else the latest); one policy on two ports is two
-    models. A policy that raises or returns NaN in its first episodes stores nothing and leaves
-    no new file (``external.PolicyError``).
+    object with ``act(observation) -> action`` (or callable so), optionally ``reset(seed)``
+    (called with each episode's seed). Calling it again adds only missing episodes; several
+    ``seed`` values give several runs of one external model (one Table 1 row, n = the number of
+    seeds). ``port_version``: the port it plays on (default: a policy file's own, else the
+    latest); one policy on two ports is two models. A policy that raises or returns NaN in its
+    first episodes stores nothing and leaves no new file (``external.PolicyError``).
+
+    With ``n_episodes``, the quick check of Stable-Baselines3's ``evaluate_policy``: the
+    policy plays episodes 0 … n_episodes - 1 of ``body`` (standard: the training reward;
+    another: distance) for ``steps`` steps (1,000 by default), the same episodes a protocol of
+    that body plays, stores nothing, and returns ``(mean, std)`` of their scores (``np.std``,
+    as SB3), or with ``return_episode_scores`` ``(scores, lengths)``, as SB3's
+    ``return_episode_rewards``. It takes no ``protocol`` and no ``db``.
     """
+    if n_episodes is not None:
+        if protocol is not None or db is not None:
+            raise ValueError(
+                "n_episodes= is the quick check: it plays one body's episodes and stores "
+                "nothing; give protocol= (and db= to store) instead for a protocol's scores"
+            )
+        return _quick(
+            resolve_policy(policy, name or "policy", port_version),
+            _episodes(n_episodes),
+            body,
+            steps,
+            seed,
+            progress,
+            return_episode_scores,
+        )
+    if body != "standard" or steps is not None or return_episode_scores:
+        raise ValueError("body=, steps= and return_episode_scores= go with n_episodes=")
+    protocol = "quick" if protocol is None else protocol
     resolved = resolve_policy(policy, name, port_version)  # before any database is touched
     if isinstance(db, Client):
         if not db.writable:
@@ -190,6 +131,36 @@ def evaluate_policy(
         else:
             store = opened.enter_context(RunStore(url, create=True))
         return score_policy(store, resolved, protocol, seed=seed, progress=progress)
+
+
+def _quick(
+    policy: ExternalPolicy,
+    n_episodes: int,
+    body: str | Morphology,
+    steps: int | None,
+    seed: int,
+    progress: Progress | None,
+    return_episode_scores: bool,
+) -> tuple[float, float] | tuple[list[float], list[int]]:
+    """``evaluate_policy(..., n_episodes=N)``: a protocol of one body and N episodes, scored in
+    a database in memory (so the episodes are a protocol's, played as every score is)."""
+    chosen = by_name(body) if isinstance(body, str) else body
+    if not isinstance(chosen, Morphology):
+        raise TypeError(f"body must be a body name or a Morphology, got {body!r}")
+    length = PAPER_STEPS if steps is None else _episodes(steps, "steps")
+    protocol = EvaluationProtocol(f"{n_episodes}-episodes", (chosen,), n_episodes, length)
+    with RunStore(MEMORY) as memory:
+        played = score_policy(memory, policy, protocol, seed=seed, progress=progress).result
+    scores = [episode.score for episode in played.episodes]
+    if return_episode_scores:
+        return scores, [episode.steps for episode in played.episodes]
+    return float(np.mean(scores)), float(np.std(scores))
+
+
+def _episodes(value: Any, what: str = "n_episodes") -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{what} must be a positive integer, got {value!r}")
+    return int(value)
 
 
 def score_policy(

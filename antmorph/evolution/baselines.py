@@ -9,7 +9,8 @@ the same bodies with the same episode seeds as every run, and shown in Table 1 a
 
 - ``zero``: every torque 0 at every step; the ant falls on its belly and lies there;
 - ``random``: every torque drawn uniformly from [−1, 1] at every step, from the episode's own
-  network stream (``reset(rng)``), so an episode plays the same draws wherever it runs.
+  network stream (``reset(seed)``: ``episode_streams(seed)[1]``), so an episode plays the same
+  draws wherever it runs.
 
 ``antmorph evaluate --baseline zero,random --protocol P`` (or ``--policy baseline:zero``, or
 ``antmorph.evaluate_policy("baseline:random", …)``) scores them.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from antmorph.env import episode_streams
 from antmorph.policies.spec import ACT_DIM
 
 PREFIX = "baseline:"
@@ -37,8 +39,8 @@ class UniformRandom:
     def __init__(self) -> None:
         self._rng: np.random.Generator | None = None
 
-    def reset(self, rng: np.random.Generator) -> None:
-        self._rng = rng
+    def reset(self, seed: int) -> None:
+        self._rng = episode_streams(seed)[1]  # the stream antmorph 0.7 handed it as reset(rng)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         if self._rng is None:  # played outside an episode: a fixed stream, never the global one

@@ -270,6 +270,8 @@ class EvaluationProblem:
                 )
                 if network is not None:
                     episodes[body].policy = network
+            if network is not None:  # its reset(seed) gets the episode's seed
+                network.begin(item.seed)
             outcome = episodes[body].run(params, item.seed, training=False)
             return EvaluationEpisode(
                 body.name,

@@ -24,11 +24,16 @@ named ``name:NAME`` whose source is ``MODULE:FUNCTION`` is that function's (:fun
 scoring the same policy again finds it.
 
 A policy is anything with ``act(observation) -> action`` or a plain callable
-``policy(observation) -> action``, optionally with ``reset(rng)``, called at the start of every
-episode with that episode's network stream (:func:`antmorph.env.episode_streams`), and with
-``takes_reward = True`` where it learns from reward: its ``act(observation, reward)`` then gets
-the walk reward of the step that led to ``observation`` (None at an episode's first step); a
+``policy(observation) -> action``, optionally with ``reset(seed)``, called at the start of every
+episode with that episode's seed, the one the Gymnasium environment is reset with to replay it
+(``env.reset(seed=seed)``; ``antmorph.env.episode_streams(seed)[1]`` is the episode's network
+stream, for a policy that draws), and with ``takes_reward = True`` where it learns from reward:
+its ``act(observation, reward)`` then gets the walk reward of the step that led to
+``observation`` (None at an episode's first step); a
 :class:`~antmorph.evolution.trained.TrainedPolicy` is one, and scores exactly as its run does.
+Up to antmorph 0.7 a policy's reset was ``reset(rng)``, handed the network stream itself; a
+reset whose parameter is named ``rng`` (or annotated ``numpy.random.Generator``) is still handed
+it, so its stored scores stay what they were, with a DeprecationWarning (:func:`takes_stream`).
 Episodes play through :class:`~antmorph.evolution.episode.Episode`, the loop every antmorph
 episode uses. Whatever the policy raises, or an action that is not 8 finite numbers, is a
 :class:`PolicyError`: one line, the policy's own exception chained to it.
@@ -36,7 +41,9 @@ episode uses. Whatever the policy raises, or an action that is not 8 finite numb
 
 from __future__ import annotations
 
+import inspect
 import re
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -141,8 +148,34 @@ PLACEHOLDER_SPEC = PolicySpec.static(hidden=())
 policy (the smallest static network; it is never run)."""
 
 
+def takes_stream(reset: Callable[..., Any]) -> bool:
+    """Whether a policy's ``reset`` is the form of antmorph 0.7 and before, ``reset(rng)``,
+    handed the episode's network stream (a Generator) instead of its seed: its first parameter
+    is named ``rng`` or annotated ``numpy.random.Generator``. Such a policy is still handed the
+    stream, so that what it draws, and so its stored scores, stay the same."""
+    try:
+        parameters = list(inspect.signature(reset).parameters.values())
+    except (TypeError, ValueError):  # a builtin without a signature: the current form
+        return False
+    if not parameters:
+        return False
+    first = parameters[0]
+    return first.name == "rng" or first.annotation in GENERATOR_ANNOTATIONS
+
+
+GENERATOR_ANNOTATIONS = (
+    np.random.Generator,
+    "Generator",
+    "np.random.Generator",
+    "numpy.random.Generator",
+)
+"""How a ``reset(rng)`` of the form of antmorph 0.7 may be annotated (a string, under ``from
+__future__ import annotations``)."""
+
+
 class ExternalNetwork:
-    """An external policy behind the network interface that :class:`Episode` drives."""
+    """An external policy behind the network interface that :class:`Episode` drives: the
+    episode's seed goes to the policy's ``reset(seed)`` (:meth:`begin` names it first)."""
 
     def __init__(self, policy: Any) -> None:
         act = getattr(policy, "act", None)
@@ -152,19 +185,40 @@ class ExternalNetwork:
             )
         self._act: Callable[..., Any] = act if act is not None else policy
         self._reset = getattr(policy, "reset", None)
+        self._stream = self._reset is not None and takes_stream(self._reset)
+        if self._stream:
+            warnings.warn(
+                f"{type(policy).__name__}.reset(rng) is deprecated: antmorph calls reset(seed) "
+                "with the episode seed (the one env.reset(seed=...) takes); "
+                "antmorph.env.episode_streams(seed)[1] is the rng it is handed now",
+                DeprecationWarning,
+                stacklevel=2,
+            )
         self.takes_reward = bool(getattr(policy, "takes_reward", False))
         self._reward: float | None = None
+        self._seed: int | None = None
 
     def set_params(self, params: Any) -> None:
         """Nothing: an external policy carries its own parameters."""
 
+    def begin(self, seed: int) -> None:
+        """The seed of the episode about to start (``Episode.run`` hands ``reset`` only the
+        network stream split from it)."""
+        self._seed = int(seed)
+
     def reset(self, rng: np.random.Generator, training: bool) -> None:
         self._reward = None
-        if self._reset is not None:
-            try:
-                self._reset(rng)
-            except Exception as error:
-                raise PolicyError(f"its reset(rng) raised {_raised(error)}") from error
+        if self._reset is None:
+            return
+        if not self._stream and self._seed is None:
+            raise RuntimeError("ExternalNetwork.begin(seed) comes before every episode")
+        try:
+            self._reset(rng if self._stream else self._seed)
+        except Exception as error:
+            form = "reset(rng)" if self._stream else "reset(seed)"
+            raise PolicyError(f"its {form} raised {_raised(error)}") from error
+        finally:
+            self._seed = None
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         try:

@@ -16,7 +16,8 @@ A reward-modulated network (``takes_reward``) learns from reward: give it
 (through Gymnasium, ``info["terms"].sum()``, which is the reward itself under the walk task).
 ``reset(s)`` draws the network's stream of episode seed ``s``
 (:func:`antmorph.env.episode_streams`); with the Gymnasium environment reset with the same seed,
-that is antmorph's episode ``s``.
+that is antmorph's episode ``s``. Every policy antmorph plays has this one ``reset(seed)``: one
+from elsewhere is called so too (:mod:`antmorph.evolution.external`).
 
 The file (``antmorph export RUN --policy FILE.npz``) is a NumPy ``.npz`` archive: the genome,
 the network spec (kind, hidden sizes, rule count and assignment, input noise), the port version
@@ -31,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -90,13 +92,27 @@ class TrainedPolicy:
 
     # -- playing ------------------------------------------------------------------------------
 
-    def reset(self, seed: int | np.random.Generator = 0, *, training: bool = False) -> None:
-        """Start an episode. An int is an episode seed (its network stream is used); a Generator
-        is used as it is. ``training`` adds the spec's input noise, as in training episodes."""
+    def reset(self, seed: int = 0, *, training: bool = False) -> None:
+        """Start episode ``seed``: the Hebbian weights are drawn from its network stream
+        (``episode_streams(seed)[1]``), as antmorph's episode of that seed draws them, and as
+        every policy's ``reset(seed)`` is called when antmorph scores it. ``training`` adds the
+        spec's input noise, as in training episodes. A Generator (the stream itself, the form of
+        antmorph 0.7) is still taken, with a DeprecationWarning."""
+        if isinstance(seed, np.random.Generator):
+            warnings.warn(
+                "TrainedPolicy.reset(rng) is deprecated: pass the episode seed, reset(seed), "
+                "the one env.reset(seed=...) takes",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            rng = seed
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            rng = episode_streams(int(seed))[1]
+        else:
+            raise TypeError(f"reset takes the episode seed, an integer; got {seed!r}")
         if self._network is None:
             self._network = build_policy(self.spec)
             self._network.set_params(self.params)
-        rng = episode_streams(seed)[1] if isinstance(seed, (int, np.integer)) else seed
         self._network.reset(rng, training=training)
         self._acted = False
 
