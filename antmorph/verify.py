@@ -11,11 +11,12 @@ store derives:
   what they should be;
 - **training**: generation ``g`` again from the ES state kept before it (the checkpoint after
   generation ``g - 1``, the run's initial state for generation 0, or the merge a branch started
-  from), evaluated on the executor by :func:`antmorph.exec.evaluate_generation`, updated by the
-  run's optimizer (``OpenES.tell`` or ``CMAES.tell``) and merged by the run loop's own merge when
-  the schedule says so; compared: every individual's fitness, the generation's env-step total
-  (the store keeps the total, not each individual's count), σ and lr, the rule count, and the
-  optimizer's state after it (its bytes) when that state is kept. The run's last generation is
+  from), evaluated on the executor by :func:`antmorph.evolution.generation.evaluate_generation`,
+  updated by the run's optimizer (its ``tell``: ``OpenES.tell``, ``CMAES.tell``, ...) and
+  merged by the run loop's own merge when the schedule says so; compared: every individual's
+  fitness, the generation's env-step total (the store keeps the total, not each individual's
+  count), σ and lr, the rule count, and the optimizer's state after it (its bytes) when that
+  state is kept. The run's last generation is
   always replayed: when the state before it is not kept (it usually is not: the rolling
   checkpoint is the state after it), the replay goes on from the last kept state before it,
   generation by generation, each compared on the way, and ends at the stored latest state;
@@ -46,7 +47,6 @@ import numpy as np
 from antmorph.env.morphology import Morphology, by_name
 from antmorph.evolution import external
 from antmorph.evolution.checkpoints import OptimizerState, decode, decode_state, network_at
-from antmorph.evolution.cma_es import CMAState
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState
@@ -758,7 +758,7 @@ def _replay_training(
     compared = [f"{item.fitness.size} fitnesses", "env steps", "σ and lr", "rule count"]
     if item.after is not None:
         differences += _state_difference(decode_state(item.after.state), state)
-        compared.append("ES state" if isinstance(state, ESState) else "CMA-ES state")
+        compared.append(state.label)
         if item.after.assignment is not None and spec.assignment is not None:
             differences += _array_difference("assignment", item.after.assignment, spec.assignment)
             compared.append("assignment")
@@ -797,7 +797,9 @@ class MergeProblem:
 
 def _redo_merge(_payload: None, job: MergeJob):
     """``loop._merge`` on the stored table: the state it merges is the ES mean after the
-    merge's generation (its rule table, and the generation counter the K-Means seed comes from)."""
+    merge's generation (its rule table, and the generation counter the K-Means seed comes from).
+    The merge record reads nothing else, whatever the run's optimizer: an OpenES state, the
+    cheapest to make, carries them."""
     config = job.config
     mean = np.asarray(job.table, dtype=float).ravel()
     zeros = np.zeros_like(mean)
@@ -973,8 +975,8 @@ def _state_difference(stored: OptimizerState, replayed: OptimizerState) -> list[
     hashes."""
     if stored.to_bytes() == replayed.to_bytes():
         return []
-    label = "ES state" if isinstance(stored, ESState) else "CMA-ES state"
-    stored_parts, replayed_parts = _state_parts(stored), _state_parts(replayed)
+    label = stored.label
+    stored_parts, replayed_parts = stored.parts(), replayed.parts()
     for part in stored_parts:
         a, b = stored_parts[part], replayed_parts.get(part)
         if b is None or np.shape(a) != np.shape(b):
@@ -987,16 +989,6 @@ def _state_difference(stored: OptimizerState, replayed: OptimizerState) -> list[
         if found:
             return found
     return [Difference(f"{label} sha256", _sha(stored), _sha(replayed))]
-
-
-def _state_parts(state: OptimizerState) -> dict[str, Any]:
-    """A state's parts in the order a difference is reported: counters and step sizes, then
-    the mean, then the rest (Adam's moments; pycma's variables by name)."""
-    if isinstance(state, CMAState):
-        head = {"generation": state.generation, "sigma": state.sigma, "mean": state.mean}
-        return head | {name: state.variables[name] for name in sorted(state.variables)}
-    parts = ("generation", "t", "sigma", "learning_rate", "mean", "m", "v")
-    return {part: getattr(state, part) for part in parts}
 
 
 def _sha(state: OptimizerState) -> str:

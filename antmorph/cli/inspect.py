@@ -207,7 +207,8 @@ def _no_runs(location: str, stored: int) -> str:
 def show(run_ref, db):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
     from antmorph.env.morphology import PORT_VERSIONS
-    from antmorph.evolution.config import OPTIMIZERS, RunConfig
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.optimizers import OPTIMIZERS
     from antmorph.report.identity import IdentityResolver
 
     out = Console()
@@ -234,7 +235,8 @@ def show(run_ref, db):
     try:
         config = RunConfig.from_dict(run.config)
         out.print(Text(f"port version {config.port_version}: {PORT_VERSIONS[config.port_version]}"))
-        out.print(Text(f"optimizer {config.optimizer}: {OPTIMIZERS[config.optimizer]}"))
+        described = OPTIMIZERS[config.optimizer].description
+        out.print(Text(f"optimizer {config.optimizer}: {described}"))
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
     holder = f"  holder {escape(printable(run.holder))}" if run.holder else ""

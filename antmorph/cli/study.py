@@ -481,9 +481,13 @@ def _measurement_lines(throughput: dict) -> list[str]:
 def _update(key: str) -> str:
     """A measured ES update by its key: ``500x61440`` (OpenES's tell) as 'pop 500 x 61,440
     parameters', ``cma:500x1920`` (CMA-ES's ask + tell) as 'CMA-ES pop 500 x 1,920 …'."""
+    from antmorph.evolution.optimizers import OPTIMIZERS
+
     optimizer, _, size = key.rpartition(":")
     popsize, n_params = (int(n) for n in size.split("x"))
-    return f"{'CMA-ES ' if optimizer == 'cma' else ''}pop {popsize} x {n_params:,} parameters"
+    titled = OPTIMIZERS[optimizer].title if optimizer in OPTIMIZERS else optimizer
+    named = f"{titled} " if optimizer else ""
+    return f"{named}pop {popsize} x {n_params:,} parameters"
 
 
 def _seconds(seconds: float) -> str:

@@ -1,9 +1,9 @@
 """A stored run and generation in, a ready policy out: the one place a checkpoint is decoded.
 
 A checkpoint holds the optimizer's state (:class:`~antmorph.evolution.es.ESState` for OpenES,
-:class:`~antmorph.evolution.cma_es.CMAState` for CMA-ES, told apart by their first bytes: see
-:func:`decode_state`; either's mean is the policy's genome) and, after a merge, the rule
-assignment. The network it belongs to is the
+:class:`~antmorph.evolution.cma_es.CMAState` for CMA-ES, ..., told apart by their first bytes,
+as the registry has them: :mod:`antmorph.evolution.optimizers`; its mean is the policy's genome)
+and, after a merge, the rule assignment. The network it belongs to is the
 run's initial one (drawn from the config and the seed) with that assignment: :func:`network_at`.
 ``evaluate``, ``render``, the report and the training loop all read checkpoints through here,
 so they all mean the same policy by "run R after generation G".
@@ -17,10 +17,9 @@ import numpy as np
 
 from antmorph.env import MAX_STEPS
 from antmorph.env.morphology import PORT_VERSION
-from antmorph.evolution import external
-from antmorph.evolution.cma_es import CMAState
+from antmorph.evolution import external, optimizers
 from antmorph.evolution.config import RunConfig
-from antmorph.evolution.es import ESState
+from antmorph.evolution.optimizer import State
 from antmorph.policies import PolicySpec
 from antmorph.store import Checkpoint, RunStore
 
@@ -38,29 +37,25 @@ class StoredPolicy:
     port_version: int = PORT_VERSION
 
 
-OptimizerState = ESState | CMAState
-"""What a checkpoint's state decodes to, by the optimizer that wrote it."""
+OptimizerState = State
+"""What a checkpoint's state decodes to: the state of the optimizer that wrote it."""
 
 
 def decode_state(data: bytes) -> OptimizerState:
-    """A checkpoint's state, whichever optimizer wrote it; ValueError or struct.error for bytes
-    that are neither (``antmorph db check`` names such rows)."""
-    if data[:4] == CMAState.MAGIC:
-        return CMAState.from_bytes(data)
-    return ESState.from_bytes(data)
+    """A checkpoint's state, whichever registered optimizer wrote it; ValueError for bytes of
+    none (``antmorph db check`` names such rows)."""
+    return optimizers.decode_state(data)
 
 
 def genome(data: bytes) -> np.ndarray:
-    """A checkpoint state's mean, the policy's parameters, without decoding the rest of a
-    CMA-ES state (its covariance matrix: 59 MB at 1,920 parameters)."""
-    if data[:4] == CMAState.MAGIC:
-        return CMAState.mean_of(data)
-    return ESState.from_bytes(data).mean
+    """A checkpoint state's mean, the policy's parameters, without decoding the rest (a CMA-ES
+    state's covariance matrix: 59 MB at 1,920 parameters)."""
+    return optimizers.genome(data)
 
 
 def state_optimizer(state: OptimizerState) -> str:
-    """The optimizer (a name in ``config.OPTIMIZERS``) a state belongs to."""
-    return "cma" if isinstance(state, CMAState) else "openes"
+    """The optimizer (a name in ``optimizers.OPTIMIZERS``) a state belongs to."""
+    return optimizers.name_of(state)
 
 
 def initial_network(config: dict, seed: int) -> PolicySpec:

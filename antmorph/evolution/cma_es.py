@@ -41,16 +41,17 @@ tests/test_cma_es.py checks the means against an uninterrupted pycma object, ``=
 from __future__ import annotations
 
 import json
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, ClassVar
 
 import numpy as np
 
 from antmorph.evolution import seeding
 from antmorph.evolution.es import OpenES
+from antmorph.evolution.optimizer import Rows, Told
 from antmorph.evolution.seeding import Purpose
+from antmorph.state_formats import CMA_FORMAT, StateFormat
 
 FULL_COVARIANCE_LIMIT = 2_000
 """Most parameters with a full covariance matrix; above it, pycma's diagonal (separable) CMA."""
@@ -79,8 +80,8 @@ class CMAState:
 
     learning_rate = 1.0  # the mean's (pycma's cmean): what a generation records as its lr
 
-    _HEADER = struct.Struct("<4sHqqdqq")  # magic, version, n, generation, σ, text, float count
-    MAGIC, _VERSION = b"AMCM", 1
+    FORMAT: ClassVar[StateFormat] = CMA_FORMAT  # header, mean, JSON index, float64 values
+    label: ClassVar[str] = "CMA-ES state"
 
     def to_bytes(self) -> bytes:
         """Header, the mean, a JSON index of the variables, their float64 values: deterministic."""
@@ -90,20 +91,21 @@ class CMAState:
         text = json.dumps(index, sort_keys=True, separators=(",", ":")).encode()
         values = [a.astype("<f8").tobytes(_order(a)) for _, a in sorted(arrays.items())]
         count = sum(a.size for a in arrays.values())
-        head = self.MAGIC, self._VERSION, self.mean.size, self.generation, self.sigma
-        header = self._HEADER.pack(*head, len(text), count)
+        f = self.FORMAT
+        head = f.magic, f.version, self.mean.size, self.generation, self.sigma
+        header = f.header.pack(*head, len(text), count)
         return b"".join([header, self.mean.astype("<f8").tobytes(), text, *values])
 
     @classmethod
     def mean_of(cls, data: bytes) -> np.ndarray:
         """The mean alone (the policy's genome), without reading the rest."""
         n = cls._head(data)[2]
-        return np.frombuffer(data, "<f8", n, cls._HEADER.size).astype(float)
+        return np.frombuffer(data, "<f8", n, cls.FORMAT.header.size).astype(float)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> CMAState:
         _, _, n, generation, sigma, size, _ = cls._head(data)
-        start = cls._HEADER.size + 8 * n
+        start = cls.FORMAT.header.size + 8 * n
         index = json.loads(data[start : start + size])
         values = np.frombuffer(data, "<f8", offset=start + size).astype(float)
         variables, at = dict(index["scalars"]), 0
@@ -113,20 +115,18 @@ class CMAState:
             at += count
         return cls(cls.mean_of(data), sigma, generation, index["diagonal"], variables)
 
+    def parts(self) -> dict[str, Any]:
+        """Its parts in the order ``verify`` reports a difference: the generation, σ, the mean,
+        then pycma's variables by name."""
+        head = {"generation": self.generation, "sigma": self.sigma, "mean": self.mean}
+        return head | {name: self.variables[name] for name in sorted(self.variables)}
+
     @classmethod
     def _head(cls, data: bytes) -> tuple:
-        head = cls._HEADER.unpack_from(data)
-        if head[:2] != (cls.MAGIC, cls._VERSION):
-            raise ValueError(f"not a CMA-ES state of format {cls._VERSION}: {head[0]!r} v{head[1]}")
-        n, size, count = head[2], head[5], head[6]
-        if len(data) != cls._HEADER.size + 8 * n + size + 8 * count:
-            raise ValueError(f"CMA-ES state of {len(data)} bytes does not match its header")
+        head = cls.FORMAT.fields(data)
+        if len(data) != cls.FORMAT.size(head):
+            raise ValueError(f"{cls.label} of {len(data)} bytes does not match its header")
         return head
-
-
-class Told(NamedTuple):
-    state: CMAState
-    nonfinite: int  # individuals whose fitness was NaN or ±inf
 
 
 @dataclass(frozen=True)
@@ -141,6 +141,18 @@ class CMASettings:
 @dataclass(frozen=True)
 class CMAES:
     """The algorithm: a seed and a run's settings."""
+
+    name: ClassVar[str] = "cma"
+    title: ClassVar[str] = "CMA-ES"
+    description: ClassVar[str] = (
+        f"CMA-ES through pycma, full covariance up to {FULL_COVARIANCE_LIMIT:,} parameters, "
+        "diagonal above (evolution/cma_es.py); uses popsize and sigma_init, not the σ and "
+        "learning-rate schedules"
+    )
+    state_type: ClassVar[type[CMAState]] = CMAState
+    settings_type: ClassVar[type] = CMASettings
+    reads: ClassVar[tuple[str, ...]] = ("popsize", "sigma_init")
+    refuses: ClassVar[dict[str, str]] = {"weight_decay": "OpenES's L2 penalty on the ranks"}
 
     seed: int
     settings: CMASettings = CMASettings()
@@ -161,6 +173,10 @@ class CMAES:
         """All candidates of the generation, (popsize × n), as pycma samples them."""
         return np.array(self._asked_for(state)[1])
 
+    def travel(self, state: CMAState) -> Rows:
+        """pycma's candidates, sampled here: each row travels to the worker that evaluates it."""
+        return Rows(self.seed, state.generation, self.ask(state))
+
     def tell(self, state: CMAState, fitness: np.ndarray) -> Told:
         """pycma's update from the fitness of every candidate (higher is better)."""
         fitness = np.asarray(fitness, dtype=float)
@@ -172,7 +188,7 @@ class CMAES:
         values = np.where(finite, -fitness, np.inf)  # pycma minimises; non-finite is worst
         with _one_thread():
             strategy.tell(solutions, values.tolist())
-        told = _state_of(strategy, state.generation + 1, state.diagonal)
+        told = self._state_of(strategy, state.generation + 1, state.diagonal)
         return Told(told, int(np.count_nonzero(~finite)))
 
     def resize(self, state: CMAState, mean: np.ndarray, *, fresh: bool = False) -> CMAState:
@@ -182,8 +198,15 @@ class CMAES:
         return self._fresh(np.array(mean, dtype=float).ravel(), sigma, state.generation)
 
     def _fresh(self, mean: np.ndarray, sigma: float, generation: int) -> CMAState:
-        diagonal = mean.size > self.settings.full_covariance_limit
-        return _state_of(self._strategy(mean, sigma, generation, diagonal), generation, diagonal)
+        diagonal = self._diagonal(mean.size)
+        strategy = self._strategy(mean, sigma, generation, diagonal)
+        return self._state_of(strategy, generation, diagonal)
+
+    def _diagonal(self, n_params: int) -> bool:
+        return n_params > self.settings.full_covariance_limit
+
+    def _state_of(self, strategy, generation: int, diagonal: bool) -> CMAState:
+        return self.state_type(*_carried(strategy), generation, diagonal, _variables(strategy))
 
     def _strategy(self, mean: np.ndarray, sigma0: float, generation: int, diagonal: bool):
         import cma  # 2-4 s: imported by the master of a CMA run only
@@ -221,7 +244,13 @@ class _Draws:
         return self.rng.standard_normal(shape)
 
 
-def _state_of(strategy, generation: int, diagonal: bool) -> CMAState:
+def _carried(strategy) -> tuple[np.ndarray, float]:
+    """pycma's mean and σ."""
+    return np.array(strategy.mean, dtype=float), float(strategy.sigma)
+
+
+def _variables(strategy) -> dict[str, Any]:
+    """The :data:`CARRIED` variables pycma has, as arrays, numbers and flags."""
     variables = {}
     for name in CARRIED:
         owner, _, attribute = name.rpartition(".")
@@ -244,8 +273,7 @@ def _state_of(strategy, generation: int, diagonal: bool) -> CMAState:
         else:
             value = np.array(value, dtype=float, order="K")
         variables[name] = value
-    mean = np.array(strategy.mean, dtype=float)
-    return CMAState(mean, float(strategy.sigma), generation, diagonal, variables)
+    return variables
 
 
 def _restore(strategy, state: CMAState) -> None:

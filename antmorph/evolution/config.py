@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
-from antmorph.evolution.cma_es import FULL_COVARIANCE_LIMIT
+from antmorph.evolution import optimizers
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import get_protocol
 from antmorph.policies import PolicySpec
@@ -44,7 +44,7 @@ class RunConfig:
     checkpoint_every: int = 100  # keep an ES snapshot every this many generations
     training_protocol: str = "antbullet"  # a name in protocols.PROTOCOLS (docs/training.md)
     port_version: int = PORT_VERSION  # the port's dynamics (antmorph.env.morphology.PORT_VERSIONS)
-    optimizer: str = "openes"  # one of OPTIMIZERS: "openes" (es.py) or "cma" (cma_es.py)
+    optimizer: str = "openes"  # a name in optimizers.OPTIMIZERS: "openes" (es.py), "cma", ...
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -169,14 +169,6 @@ STORED_UNLESS_DEFAULT = {"optimizer": "openes"}
 """Settings stored only when they differ from their default: every config stored before they
 existed (and every run that leaves them alone) keeps its JSON, its hash and its model id."""
 
-OPTIMIZERS = {
-    "openes": "OpenAI-ES (estool's arithmetic; evolution/es.py)",
-    "cma": f"CMA-ES through pycma, full covariance up to {FULL_COVARIANCE_LIMIT:,} parameters, "
-    "diagonal above (evolution/cma_es.py); uses popsize and sigma_init, not the σ and "
-    "learning-rate schedules",
-}
-"""The optimizers by name, with what `antmorph show` and `presets` say of them."""
-
 
 def _count_checks(config: RunConfig) -> list[tuple[bool, str]]:
     """Every count in 1 … MAX_COUNT, the message naming the setting's range (the population's
@@ -230,19 +222,10 @@ def _start_checks(config: RunConfig) -> list[tuple[bool, str]]:
 
 
 def _optimizer_checks(config: RunConfig) -> list[tuple[bool, str]]:
-    """A known optimizer, and no OpenES-only setting CMA-ES would silently ignore (the σ and
-    learning-rate schedules, which every config has, it ignores: docs/models.md)."""
-    return [
-        (
-            config.optimizer in OPTIMIZERS,
-            f"unknown optimizer {shown(config.optimizer)}; optimizers: {', '.join(OPTIMIZERS)}",
-        ),
-        (
-            config.optimizer != "cma" or config.es.weight_decay == 0,
-            f"weight_decay (OpenES's L2 penalty on the ranks) must be 0 with optimizer=cma, got "
-            f"{shown(config.es.weight_decay)}",
-        ),
-    ]
+    """A registered optimizer, and no setting it would silently ignore where it says so
+    (CMA-ES's ``weight_decay``; the σ and learning-rate schedules, which every config has, it
+    ignores: docs/models.md)."""
+    return optimizers.problems(config.optimizer, config.es)
 
 
 APPLIES_TO = {

@@ -29,14 +29,15 @@ last bits of a sum):
 from __future__ import annotations
 
 import math
-import struct
-from dataclasses import dataclass, replace
-from typing import NamedTuple
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar
 
 import numpy as np
 
 from antmorph.evolution import seeding
+from antmorph.evolution.optimizer import Told
 from antmorph.evolution.seeding import Purpose
+from antmorph.state_formats import ES_FORMAT, StateFormat
 from antmorph.text import MAX_COUNT, shown
 
 INIT_MEAN_KEY = 0  # the mean is stream (INIT, 0); other initial draws take other keys of INIT
@@ -102,36 +103,36 @@ class ESState:
     learning_rate: float
     generation: int
 
-    _HEADER = struct.Struct("<4sHqqqdd")  # magic, format version, n, t, generation, σ, lr
-    _MAGIC, _VERSION = b"AMES", 1
+    FORMAT: ClassVar[StateFormat] = ES_FORMAT  # header, then mean, m, v as float64
+    label: ClassVar[str] = "ES state"
 
     def to_bytes(self) -> bytes:
         """A compact, deterministic encoding (header + three little-endian float64 buffers)."""
-        header = self._HEADER.pack(
-            self._MAGIC,
-            self._VERSION,
-            self.mean.size,
-            self.t,
-            self.generation,
-            self.sigma,
-            self.learning_rate,
-        )
+        f = self.FORMAT
+        head = f.magic, f.version, self.mean.size, self.t, self.generation, self.sigma
+        header = f.header.pack(*head, self.learning_rate)
         return header + b"".join(a.astype("<f8").tobytes() for a in (self.mean, self.m, self.v))
 
     @classmethod
     def from_bytes(cls, data: bytes) -> ESState:
-        magic, version, n, t, generation, sigma, lr = cls._HEADER.unpack_from(data)
-        if (magic, version) != (cls._MAGIC, cls._VERSION):
-            raise ValueError(f"not an ES state of format {cls._VERSION}: {magic!r} v{version}")
-        if len(data) != cls._HEADER.size + 3 * 8 * n:
+        head = cls.FORMAT.fields(data)
+        _, _, n, t, generation, sigma, lr = head
+        if len(data) != cls.FORMAT.size(head):
             raise ValueError(f"ES state of {len(data)} bytes, expected {3 * 8 * n} after header")
-        mean, m, v = np.frombuffer(data, "<f8", offset=cls._HEADER.size).astype(float).reshape(3, n)
+        offset = cls.FORMAT.header.size
+        mean, m, v = np.frombuffer(data, "<f8", offset=offset).astype(float).reshape(3, n)
         return cls(mean, m, v, t, sigma, lr, generation)
 
+    @classmethod
+    def mean_of(cls, data: bytes) -> np.ndarray:
+        """The mean alone (the policy's genome)."""
+        return cls.from_bytes(data).mean
 
-class Told(NamedTuple):
-    state: ESState
-    nonfinite: int  # individuals whose fitness was NaN or ±inf
+    def parts(self) -> dict[str, Any]:
+        """Its parts in the order ``verify`` reports a difference: counters and step sizes, the
+        mean, Adam's moments."""
+        names = ("generation", "t", "sigma", "learning_rate", "mean", "m", "v")
+        return {name: getattr(self, name) for name in names}
 
 
 @dataclass(frozen=True)
@@ -204,8 +205,36 @@ class ESSettings:
 
 
 @dataclass(frozen=True)
+class GenerationPayload:
+    """OpenES's candidates as they travel (:class:`~antmorph.evolution.optimizer.Seeded`): what
+    changes every generation, shipped once per chunk; a worker rebuilds candidate ``i`` from it."""
+
+    mean: np.ndarray
+    sigma: float
+    seed: int
+    generation: int
+    popsize: int
+
+    @property
+    def n_params(self) -> int:
+        return self.mean.size
+
+    def candidate(self, index: int, out: np.ndarray) -> np.ndarray:
+        args = self.mean, self.sigma, self.seed, self.generation
+        return candidate(*args, index, self.popsize, out)
+
+
+@dataclass(frozen=True)
 class OpenES:
     """The algorithm: a seed and a run's settings; estool's Adam constants fixed."""
+
+    name: ClassVar[str] = "openes"
+    title: ClassVar[str] = "OpenAI-ES"
+    description: ClassVar[str] = "OpenAI-ES (estool's arithmetic; evolution/es.py)"
+    state_type: ClassVar[type] = ESState
+    settings_type: ClassVar[type] = ESSettings
+    reads: ClassVar[tuple[str, ...]] = tuple(f.name for f in fields(ESSettings))
+    refuses: ClassVar[dict[str, str]] = {}
 
     seed: int
     settings: ESSettings = ESSettings()
@@ -240,6 +269,10 @@ class OpenES:
         for i in range(self.popsize):
             candidate(*args, i, self.popsize, out=solutions[i])
         return solutions
+
+    def travel(self, state: ESState) -> GenerationPayload:
+        """The mean and four numbers: workers rebuild every candidate (:func:`candidate`)."""
+        return GenerationPayload(state.mean, state.sigma, self.seed, state.generation, self.popsize)
 
     def tell(self, state: ESState, fitness: np.ndarray) -> Told:
         """One estool update from the fitness of every candidate (higher is better)."""

@@ -1,19 +1,22 @@
-"""One ES generation on any executor: workers rebuild their candidates from seeds.
+"""One ES generation on any executor, whatever the optimizer: candidates out, fitness back.
 
 An episode problem plugs in by convention: a :class:`~antmorph.exec.base.Problem` whose
 ``build()`` returns ``evaluate(params, seed) -> Scored`` (``Scored`` has ``.fitness`` and
-``.steps``). :class:`GenerationProblem` turns it into a problem over candidate indices: for index
-``i`` a worker rebuilds the candidate from (mean, σ, root seed, generation, i) and runs the
-episode with seed ``derive_seed(root, EPISODE, generation, i)``. Only the mean and four numbers
-travel, once per chunk; the (pop × n) candidate matrix never exists. Each worker rebuilds its
-candidates into one buffer (a fresh 491 kB array per candidate would be an mmap or a heap trim
-with fresh page faults, as it was in the ES update), so ``evaluate`` must copy what it keeps of
-``params``: the next candidate overwrites them.
+``.steps``). The optimizer says how its candidates travel
+(:meth:`~antmorph.evolution.optimizer.Optimizer.travel`), one of two ways:
 
-CMA-ES's candidates cannot be rebuilt from a seed alone (they depend on its covariance matrix):
-the master samples them (:meth:`~antmorph.evolution.cma_es.CMAES.ask`) and
-:class:`CandidatesProblem` ships each row once, with the chunk it is in, to the worker that
-evaluates it; the episode seeds are the same, ``derive_seed(root, EPISODE, generation, i)``.
+- :class:`~antmorph.evolution.optimizer.Seeded` (OpenES): :class:`GenerationProblem` is a
+  problem over candidate indices; for index ``i`` a worker rebuilds the candidate from the
+  payload (OpenES's: mean, σ, root seed, generation) and runs the episode with seed
+  ``derive_seed(root, EPISODE, generation, i)``. Only the payload travels, once per chunk; the
+  (pop × n) candidate matrix never exists. Each worker rebuilds its candidates into one buffer
+  (a fresh 491 kB array per candidate would be an mmap or a heap trim with fresh page faults, as
+  it was in the ES update), so ``evaluate`` must copy what it keeps of ``params``: the next
+  candidate overwrites them.
+- :class:`~antmorph.evolution.optimizer.Rows` (CMA-ES, whose candidates depend on its
+  covariance matrix, not on a seed alone): the master samples them and
+  :class:`CandidatesProblem` ships each row once, with the chunk it is in, to the worker that
+  evaluates it; the episode seeds are the same, ``derive_seed(root, EPISODE, generation, i)``.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from antmorph.evolution import seeding
-from antmorph.evolution.cma_es import CMAES, CMAState
-from antmorph.evolution.es import ESState, OpenES, candidate
+from antmorph.evolution.es import GenerationPayload  # noqa: F401  (OpenES's, also named here)
+from antmorph.evolution.optimizer import Optimizer, Rows, Seeded, State
 from antmorph.evolution.seeding import Purpose
 from antmorph.exec.base import Executor
 
@@ -52,19 +55,9 @@ class EvaluatorProblem(Protocol):
 
 
 @dataclass(frozen=True)
-class GenerationPayload:
-    """What changes every generation; shipped once per chunk."""
-
-    mean: np.ndarray
-    sigma: float
-    seed: int
-    generation: int
-    popsize: int
-
-
-@dataclass(frozen=True)
 class GenerationProblem:
-    """Candidate index → (fitness, steps), for an evaluator problem."""
+    """Candidate index → (fitness, steps), for an evaluator problem; the payload is a
+    :class:`~antmorph.evolution.optimizer.Seeded` (OpenES's :class:`GenerationPayload`)."""
 
     evaluator: EvaluatorProblem
 
@@ -72,7 +65,7 @@ class GenerationProblem:
     def key(self) -> str:
         return f"generation[{self.evaluator.key}]"
 
-    def build(self) -> Callable[[GenerationPayload, int], tuple[float, int]]:
+    def build(self) -> Callable[[Seeded, int], tuple[float, int]]:
         return _CandidateEvaluator(self.evaluator.build())
 
 
@@ -83,11 +76,11 @@ class _CandidateEvaluator:
         self.evaluate = evaluate
         self.params = np.empty(0)
 
-    def __call__(self, payload: GenerationPayload, index: int) -> tuple[float, int]:
+    def __call__(self, payload: Seeded, index: int) -> tuple[float, int]:
         p = payload
-        if self.params.shape != p.mean.shape:
-            self.params = np.empty_like(p.mean, dtype=np.float64)
-        params = candidate(p.mean, p.sigma, p.seed, p.generation, index, p.popsize, self.params)
+        if self.params.shape != (p.n_params,):
+            self.params = np.empty(p.n_params, dtype=np.float64)
+        params = p.candidate(index, self.params)
         episode_seed = seeding.derive_seed(p.seed, Purpose.EPISODE, p.generation, index)
         outcome = self.evaluate(params, episode_seed)
         return float(outcome.fitness), int(outcome.steps)
@@ -121,10 +114,6 @@ class _GivenEvaluator:
         return float(outcome.fitness), int(outcome.steps)
 
 
-Optimizer = OpenES | CMAES
-State = ESState | CMAState
-
-
 class Evaluated(NamedTuple):
     fitness: np.ndarray  # (popsize,) float64, by candidate index
     steps: np.ndarray  # (popsize,) int64
@@ -141,13 +130,13 @@ def evaluate_generation(
     executor: Executor, es: Optimizer, state: State, evaluator: EvaluatorProblem
 ) -> Evaluated:
     """Fitness and steps of every candidate of ``state``'s generation, in index order."""
-    if isinstance(es, OpenES):
-        payload = GenerationPayload(state.mean, state.sigma, es.seed, state.generation, es.popsize)
-        results = executor.map(GenerationProblem(evaluator), payload, range(es.popsize))
-    else:
-        items = list(enumerate(es.ask(state)))
-        payload = (es.seed, state.generation)
+    travel = es.travel(state)
+    if isinstance(travel, Rows):
+        items = list(enumerate(travel.rows))
+        payload = (travel.seed, travel.generation)
         results = executor.map(CandidatesProblem(evaluator), payload, items)
+    else:
+        results = executor.map(GenerationProblem(evaluator), travel, range(travel.popsize))
     fitness, steps = zip(*results)
     return Evaluated(np.array(fitness, dtype=float), np.array(steps, dtype=np.int64))
 

@@ -6,8 +6,9 @@ and the merge event. A run killed at any moment therefore resumes from its last 
 generation, and because every random stream is keyed by (seed, generation, index), the resumed
 run is identical to one that never stopped.
 
-The optimizer is the config's (``optimizer``: OpenES, es.py, or CMA-ES, cma_es.py); both are
-``init``/``ask``/``tell``/``resize`` over a state value whose bytes are the checkpoint.
+The optimizer is the config's (``optimizer``: OpenES, es.py, CMA-ES, cma_es.py, or another in the
+registry, optimizers.py); each is ``init``/``ask``/``tell``/``resize`` over a state value whose
+bytes are the checkpoint (optimizer.py).
 """
 
 from __future__ import annotations
@@ -22,13 +23,13 @@ from typing import Any
 import numpy as np
 
 from antmorph.env.morphology import by_name
-from antmorph.evolution import external, seeding
+from antmorph.evolution import external, optimizers, seeding
 from antmorph.evolution.checkpoints import decode_state, network_at, state_optimizer
-from antmorph.evolution.cma_es import CMAES, CMASettings
 from antmorph.evolution.config import RunConfig, check_effective
 from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import OpenES
-from antmorph.evolution.generation import Optimizer, State, evaluate_generation
+from antmorph.evolution.generation import evaluate_generation
+from antmorph.evolution.optimizer import Optimizer, State
 from antmorph.evolution.presets import PRESETS, preset_of
 from antmorph.evolution.protocols import get_protocol
 from antmorph.evolution.seeding import Purpose
@@ -107,11 +108,9 @@ def es_of(config: RunConfig, seed: int) -> OpenES:
 
 
 def optimizer_of(config: RunConfig, seed: int) -> Optimizer:
-    """The optimizer a run's config names, with its seed: OpenES, or CMA-ES with the config's
-    population and initial σ."""
-    if config.optimizer == "cma":
-        return CMAES(seed, CMASettings(config.es.popsize, config.es.sigma_init))
-    return es_of(config, seed)
+    """The optimizer a run's config names (the registry's), with its seed and the settings it
+    reads of the config's (CMA-ES: the population and initial σ)."""
+    return optimizers.build(config.optimizer, seed, config.es)
 
 
 BRANCH_KEEPS = ("model", "hidden", "n_rules", "generations", "merge_at")

@@ -14,19 +14,19 @@ readers raise :class:`~antmorph.store.errors.DamagedRecordError` naming the run 
 such data.
 
 The shapes, from the run's config and its merges: every fitness vector holds ``popsize``
-values; every checkpoint is an optimizer state (OpenES's or CMA-ES's) of as many parameters as
-the network had then (the weights of a static network; rules in force × rule width otherwise);
-every rule assignment has one rule index per connection, each below the rules of its version;
-every merge's tables are (rules before × width) and (rules after × width), its cluster sizes one
-per new rule, summing to the rules before. A run whose config is not antmorph's (no ``model``:
-stored through the store's API) has its JSON checked, not its shapes. Fitness and checkpoint
-blobs are measured in the database (``length``, a header prefix), never loaded whole.
+values; every checkpoint is an optimizer state (OpenES's, CMA-ES's or another registered
+format's: :mod:`antmorph.state_formats`) of as many parameters as the network had then (the
+weights of a static network; rules in force × rule width otherwise); every rule assignment has
+one rule index per connection, each below the rules of its version; every merge's tables are
+(rules before × width) and (rules after × width), its cluster sizes one per new rule, summing to
+the rules before. A run whose config is not antmorph's (no ``model``: stored through the store's
+API) has its JSON checked, not its shapes. Fitness and checkpoint blobs are measured in the
+database (``length``, a header prefix), never loaded whole.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -34,6 +34,7 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from antmorph.state_formats import format_of, longest_header
 from antmorph.store import arrays, integrity
 from antmorph.store.models import (
     CheckpointRow,
@@ -56,17 +57,6 @@ JSON_COLUMNS: dict[str, tuple[str, ...]] = {
 (:class:`antmorph.store.models.JSONObject`); ``studies.throughput`` may be NULL too."""
 
 OPTIONAL_JSON = {("studies", "throughput")}
-
-ES_HEADER = struct.Struct("<4sHqqqdd")
-"""The head of an ES state (antmorph.evolution.es.ESState.to_bytes): magic, format, n, t,
-generation, σ, lr; then 3 × n float64 (mean, Adam's m and v)."""
-ES_MAGIC = b"AMES"
-
-CMA_HEADER = struct.Struct("<4sHqqdqq")
-"""The head of a CMA-ES state (antmorph.evolution.cma_es.CMAState.to_bytes): magic, format, n,
-generation, σ, bytes of its JSON index, float64 values after it; then n float64 (the mean), the
-index, the values."""
-CMA_MAGIC = b"AMCM"
 
 RUN_COLUMNS = (
     RunRow.id,
@@ -309,26 +299,22 @@ class _Shapes:
         for key, generation in keys:
             blob = sa.select(CheckpointRow.state).where(CheckpointRow.id == key)
             state = bytes(self.session.scalar(blob) or b"")
-            head = state[: max(ES_HEADER.size, CMA_HEADER.size)]
+            head = state[: longest_header()]
             what = self._state_problem(generation, len(state), head) or _nonfinite_state(state)
             if what is not None:
                 yield self.problem("checkpoints", "state", f"generation {generation}", what)
 
     def _state_problem(self, generation: int, size: int, head: bytes) -> str | None:
-        if len(head) >= CMA_HEADER.size and head[:4] == CMA_MAGIC:
-            _, _, n, _, _, text, values = CMA_HEADER.unpack_from(head)
-            expected_size = CMA_HEADER.size + 8 * n + text + 8 * values
-            if size != expected_size:
-                return f"is a CMA-ES state of {size} bytes, where its header says {expected_size}"
-        elif len(head) < ES_HEADER.size or head[:4] != ES_MAGIC:
-            return f"is not an ES state ({size} bytes)"
-        else:
-            n = ES_HEADER.unpack_from(head)[2]
-            if size != ES_HEADER.size + 3 * 8 * n:
-                return (
-                    f"is an ES state of {size} bytes, where {n} parameters take "
-                    f"{ES_HEADER.size + 24 * n}"
-                )
+        found = format_of(head)
+        if found is None or len(head) < found.header.size:
+            return f"is not an optimizer state ({size} bytes)"
+        fields = found.header.unpack_from(head)
+        n, expected_size = fields[2], found.size(fields)
+        if size != expected_size:
+            return (
+                f"is {found.words} of {size} bytes, where its header ({n} parameters) says "
+                f"{expected_size}"
+            )
         expected = self.parameters_at(generation)
         if expected is not None and n != expected:
             return f"holds {n} parameters; the network then had {expected}"
@@ -385,20 +371,11 @@ class _Shapes:
 
 def _nonfinite_state(state: bytes) -> str | None:
     """Where an optimizer state (of a size that fits its header) holds NaN or ±inf in what a
-    resume continues from: OpenES's σ, lr, mean and Adam's moments; CMA-ES's σ and mean."""
-    if state[:4] == CMA_MAGIC:
-        _, _, n, _, sigma, _, _ = CMA_HEADER.unpack_from(state)
-        parts = {"σ": sigma, "mean": np.frombuffer(state, "<f8", n, CMA_HEADER.size)}
-    else:
-        _, _, n, _, _, sigma, learning_rate = ES_HEADER.unpack_from(state)
-        values = np.frombuffer(state, "<f8", 3 * n, ES_HEADER.size)
-        parts = {
-            "σ": sigma,
-            "lr": learning_rate,
-            "mean": values[:n],
-            "Adam's m": values[n : 2 * n],
-            "Adam's v": values[2 * n :],
-        }
+    resume continues from, as its format says: OpenES's σ, lr, mean and Adam's moments;
+    CMA-ES's σ and mean."""
+    found = format_of(state)
+    assert found is not None  # _state_problem has said so otherwise
+    parts = found.resumed(state, found.header.unpack_from(state))
     bad = [name for name, value in parts.items() if not np.isfinite(value).all()]
     if not bad:
         return None

@@ -7,9 +7,11 @@ Core-seconds come from this machine's measurements, stored with the study (:func
   study (the policy's act + Hebbian update included, which for the 128-64 Hebbian network costs
   about as much as the physics);
 - the ES master's update per generation, at each population × parameter count the study's runs
-  pass through (a merge halves the parameters), for the run's optimizer: OpenES's ``tell``, or
-  CMA-ES's ``ask`` + ``tell`` (an eigendecomposition of C every generation: 4 s at 1,920
-  parameters and population 500 against OpenES's 0.015 s, docs/models.md);
+  pass through (a merge halves the parameters), for the run's optimizer: what its master does
+  per generation, ``travel`` + ``tell`` (OpenES's payload is four numbers and its ``tell`` the
+  cost; CMA-ES's ``travel`` is its ``ask``, and with its ``tell`` an eigendecomposition of C
+  every generation: 4 s at 1,920 parameters and population 500 against OpenES's 0.015 s,
+  docs/models.md);
 - each merge's K-Means, per rule count: a merge from 12,288 rules took 130 s under load while a
   tiny study's whole plan said 11 s, so merges are measured, not assumed negligible.
 
@@ -209,27 +211,20 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
 
 def measure_tell(popsize: int, n_params: int, optimizer: str = "openes") -> float:
     """Seconds of one ES update at this population and parameter count (median of TELLS, after
-    one untimed): OpenES's ``tell`` (its ``ask`` is the workers'), or CMA-ES's ``ask`` +
-    ``tell``, both the master's (full covariance or diagonal as a run of that size has it)."""
+    one untimed): what the optimizer's master does per generation, ``travel`` (OpenES: a
+    payload; CMA-ES: its ``ask``) and ``tell`` (full covariance or diagonal as a run of that
+    size has it), with the registry's optimizer of that name and default settings."""
+    from antmorph.evolution import optimizers
+    from antmorph.evolution.es import ESSettings
+
     fitness = np.random.default_rng(0).normal(size=popsize)
-    if optimizer == "cma":
-        from antmorph.evolution.cma_es import CMAES, CMASettings
+    es = optimizers.build(optimizer, 0, ESSettings(popsize=popsize))
+    state = es.init(n_params, init_std=0.1)
 
-        cma = CMAES(seed=0, settings=CMASettings(popsize))
-        cma_state = cma.init(n_params, init_std=0.1)
-
-        def update() -> None:
-            nonlocal cma_state
-            cma.ask(cma_state)
-            cma_state = cma.tell(cma_state, fitness).state
-    else:
-        from antmorph.evolution.es import ESSettings, OpenES
-
-        es = OpenES(seed=0, settings=ESSettings(popsize=popsize))
-        state = es.init(n_params, init_std=0.1)
-
-        def update() -> None:
-            es.tell(state, fitness)
+    def update() -> None:
+        nonlocal state
+        es.travel(state)
+        state = es.tell(state, fitness).state
 
     update()
     times = []
