@@ -11,7 +11,6 @@ import hashlib
 import json
 import math
 import shutil
-import sqlite3
 from pathlib import Path
 
 import mujoco
@@ -464,23 +463,10 @@ def test_a_bad_body_on_the_command_line_is_one_error_line(cli, trained_copy):
 def test_a_schema5_file_upgrades_and_then_keeps_bodies_with_equal_ankles_apart(tmp_path, cli):
     path = tmp_path / "old.db"
     shutil.copyfile(SCHEMA5, path)
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
-        before = raw.execute("SELECT * FROM evaluations ORDER BY id").fetchall()
+    # Every row kept, NULL parameters for every old episode, the schema of a fresh file:
+    # tests/test_store_upgrade.py, for every old file.
     upgraded = cli("db", "upgrade", "--db", path)
     assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 5 → 6"
-    with sqlite3.connect(path) as raw:
-        after = raw.execute("SELECT * FROM evaluations ORDER BY id").fetchall()
-        columns = [row[1] for row in raw.execute("PRAGMA table_info(evaluations)")]
-    assert columns[-1] == "body_parameters" and len(before) == 6
-    assert [row[:-1] for row in after] == before and {row[-1] for row in after} == {None}
-    fresh = tmp_path / "fresh.db"
-    RunStore(fresh).close()
-    with sqlite3.connect(path) as old, sqlite3.connect(fresh) as new:
-        query = "SELECT sql FROM sqlite_master WHERE name = 'evaluations'"
-        assert " ".join(old.execute(query).fetchone()[0].split()) == " ".join(
-            new.execute(query).fetchone()[0].split()
-        )
-    assert cli("db", "check", "--db", path).exit_code == 0
 
     with RunStore(path, create=False) as store:
         run = store.get_run("static-s1")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import shutil
 import socket
 import sqlite3
 import subprocess
@@ -486,62 +485,6 @@ def test_sqlite_connection_policy(sqlite_db, tmp_path):
 
 
 # -- schema 3: integrity, consistent reads, names, management ------------------------------------
-
-SCHEMA1 = Path(__file__).parent / "data" / "schema1.sqlite"
-
-
-def table_layout(path) -> dict[str, list[tuple]]:
-    connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    tables = [
-        row[0]
-        for row in connection.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
-        )
-    ]
-    layout = {
-        table: sorted(row[1:4] for row in connection.execute(f"PRAGMA table_info({table})"))
-        for table in tables
-    }
-    connection.close()
-    return layout
-
-
-def test_a_schema1_database_upgrades_with_nothing_lost_and_checksums_filled(tmp_path):
-    path = tmp_path / "old.db"
-    shutil.copyfile(SCHEMA1, path)
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
-        counts = {
-            table: raw.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
-            for table in ("runs", "generations", "checkpoints", "merge_events", "evaluations")
-        }
-        fitness = raw.execute("SELECT fitness FROM generations ORDER BY run_id, generation")
-        fitness = [blob for (blob,) in fitness]
-    with pytest.raises(store.SchemaTooOldError, match=f"antmorph db upgrade --db {path}"):
-        RunStore(path, create=False)
-    assert store.upgrade(path) == (1, store.SCHEMA_VERSION)
-    fresh = tmp_path / "fresh.db"
-    RunStore(fresh).close()
-    assert table_layout(path) == table_layout(fresh)  # the upgraded schema is the current one
-    with RunStore(path, create=False) as db, db.reading():
-        assert db.check(network_of=initial_network) == []
-        runs = {summary.run.name: summary for summary in db.list_runs()}
-        assert set(runs) == {"heb-s3", "static-s1", "heb-s3-8rules"}
-        assert sum(len(db.generations(s.run.id).generation) for s in runs.values()) == len(fitness)
-        stored = np.concatenate([db.generations(s.run.id).fitness.ravel() for s in runs.values()])
-        assert stored.tobytes() == b"".join(fitness)
-        [event] = db.merge_events(runs["heb-s3"].run.id)
-        point = db.get_merge_event(event.id)  # checksums of old blobs verify
-        assert point.checkpoint.assignment is not None
-        branch = runs["heb-s3-8rules"].run
-        assert db.lineage(branch.id).ancestors[0].name == "heb-s3"
-        assert (
-            sum(len(b.episodes) for s in runs.values() for b in db.evaluations(s.run.id))
-            == (counts["evaluations"])
-        )
-        assert all(s.run.holder is None and s.run.tags == () for s in runs.values())
-    with sqlite3.connect(path) as raw:
-        for table in ("runs", "generations", "checkpoints", "merge_events"):
-            assert raw.execute(f"SELECT count(*) FROM {table}").fetchone()[0] == counts[table]
 
 
 def flip_a_bit(db: RunStore, table: str, column: str, where: str) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import shutil
 import signal
 import socket
 import sqlite3
@@ -24,13 +23,11 @@ from conftest import TINY_STUDY as TINY
 from conftest import TRAINED_RUN, assert_one_error_line, digest
 from stores import BACKENDS, drop_postgres_database, empty_postgres_database
 
-from antmorph.evolution.checkpoints import initial_network
 from antmorph.report.export import export_run
 from antmorph.store import RunOfAStudyError, RunStore
 from antmorph.store.studies import StudyStore
 
 TASKS = 13  # 4 runs, 2 branches, 6 evaluations, 1 report
-SCHEMA3 = Path(__file__).parent / "data" / "schema3.sqlite"
 
 
 def antmorph(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -328,51 +325,6 @@ def test_study_create_help_states_each_scales_budget_as_the_scale_sets_it(cli):
         assert f"× {scale.seeds} seeds" in said
     merges = "/".join(str(g) for g in SCALES["medium"].merge_at)
     assert f"merges at {merges}" in text
-
-
-def test_a_schema3_database_upgrades_to_studies_with_nothing_lost(tmp_path):
-    from antmorph import store
-
-    path = tmp_path / "old.db"
-    shutil.copyfile(SCHEMA3, path)
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as raw:
-        tables = [r[0] for r in raw.execute("SELECT name FROM sqlite_master WHERE type='table'")]
-        before = {
-            t: raw.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall()
-            for t in tables
-            if t != "antmorph_meta"
-        }
-    with pytest.raises(store.SchemaTooOldError, match="antmorph db upgrade"):
-        RunStore(path, create=False)
-    assert store.upgrade(path) == (3, store.SCHEMA_VERSION)
-    fresh = tmp_path / "fresh.db"
-    RunStore(fresh).close()
-    from test_store import table_layout
-
-    assert table_layout(path) == table_layout(fresh)
-    with sqlite3.connect(path) as raw:
-        after = {t: raw.execute(f"SELECT * FROM {t} ORDER BY 1").fetchall() for t in before}
-        assert raw.execute("SELECT count(*) FROM studies").fetchone() == (0,)
-    # schema 6's column of evaluations (the parameters of a body beyond its ankles): NULL before
-    assert {row[-1] for row in after["evaluations"]} == {None}
-    after["evaluations"] = [row[:-1] for row in after["evaluations"]]
-    assert after == before
-    with RunStore(path, create=False) as db:
-        assert db.check(network_of=initial_network) == []
-        assert db.get_run("heb-s3").tags == ("paper", "seed-3")
-        assert db.get_run("static-s1").note == "a static baseline"
-    later = antmorph(
-        "study",
-        "create",
-        "later",
-        "--db",
-        str(path),
-        "--scale",
-        "quick",
-        "--report-dir",
-        str(tmp_path / "later-report"),
-    )
-    assert later.returncode == 0, later.stderr  # an upgraded database takes studies
 
 
 # -- estimates and progress ------------------------------------------------------------------------
