@@ -22,6 +22,7 @@ STARTING = "interrupted during start-up: nothing was read or stored"
 
 READ_ONLY = frozenset(
     {"runs", "show", "diff", "export", "presets", "report", "compare", "render", "view", "verify"}
+    | {"dashboard"}
 )
 """Commands that never change the database (export, report and render write files: atomically)."""
 
@@ -257,7 +258,7 @@ def main() -> None:
 
 
 def _register() -> None:
-    from antmorph.cli import diff, inspect, manage, render, report, runs, study, verify
+    from antmorph.cli import dashboard, diff, inspect, manage, render, report, runs, study, verify
 
     for command in (
         runs.run,
@@ -280,6 +281,7 @@ def _register() -> None:
         manage.note,
         study.study,
         verify.verify,
+        dashboard.dashboard,
     ):
         main.add_command(command)
 
