@@ -5,8 +5,11 @@ The library face (docs/api.md)::
     import antmorph
     db = antmorph.open("antmorph.db")          # read-only unless write=True
     db.runs()                                  # a pandas DataFrame, one row per run
+    db.generations(model="abcd")               # curves in long form: groupby for mean curves
+    db.replay("paper-abcd-s0", body="FL-0.35", episode=3)   # a stored episode, bit for bit
     policy = db.policy("paper-abcd-s0")        # reset(seed), act(observation)
     antmorph.evaluate_policy(my_policy, protocol="quick", db="antmorph.db", name="mine")
+    mean, std = antmorph.evaluate_policy(my_policy, n_episodes=10)   # SB3-style, stores nothing
     lab = antmorph.open("antmorph.db", write=True)
     lab.train("demo", seed=1, workers=2)       # `antmorph run`; RunInterruptedError on Ctrl-C
 

@@ -6,7 +6,9 @@
 
 It runs the very code antmorph's own episodes run (``AntPhysics``, the task, ``FastLoop``), and
 splits a reset seed as they do (``episode_streams``), so that ``reset(seed=s)`` with a policy
-reset on ``episode_streams(s)[1]`` replays antmorph's episode ``s`` bit for bit. The spaces are
+reset on ``episode_streams(s)[1]`` (``policy.reset(s)``) replays antmorph's episode ``s`` bit for
+bit; a stored evaluation episode's ``s`` and the arguments of ``make`` are
+``db.replay(run, body=..., episode=...).seed`` and ``.env_kwargs`` (docs/api.md). The spaces are
 pybullet's AntBulletEnv-v0's, in float64: the port computes float64 observations, and float32
 would round what the policy sees, so the replay would no longer be exact. The observation
 bounds stay pybullet's (-inf, inf), although every value is clipped to ±5; Gymnasium's
