@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import sqlalchemy as sa
 from conftest import assert_one_error_line, digest
 from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
@@ -134,7 +135,7 @@ def test_every_old_file_upgrades_to_the_latest_schema_keeping_every_row(old, tmp
     the same tables, columns, constraints and indexes, ids never given twice."""
     version, path = version_of(old), tmp_path / "old.db"
     shutil.copyfile(old, path)
-    before, untouched = tables(path), digest(path)
+    before, counted, untouched = tables(path), sequences(path), digest(path)
     refused = cli("runs", "--db", path)
     assert_one_error_line(refused, f"has schema {version}", f"antmorph db upgrade --db {path}")
     assert digest(path) == untouched
@@ -155,7 +156,7 @@ def test_every_old_file_upgrades_to_the_latest_schema_keeping_every_row(old, tmp
     assert sequences(path) == (
         {name: max((row[0] for row in after[name][1]), default=0) for name in autoincrements}
         if version < 5
-        else sequences(old)
+        else counted
     )
     assert cli("db", "check", "--db", path).exit_code == 0
 
@@ -285,8 +286,6 @@ def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url,
     """PostgreSQL's ids were never reused: its upgrade adds run_sessions only, one record per
     run from its stored provenance. The schema 4 database is this schema less run_sessions and
     less schema 6's column of evaluations, which the upgrade then adds too."""
-    import sqlalchemy as sa
-
     with RunStore(postgres_url) as store:
         first = new_run(store, "first")
         store.set_status(first, RunStatus.FINISHED)
@@ -313,3 +312,156 @@ def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url,
             assert record.provenance == run.provenance
         assert new_run(store, "third") > second
     assert cli("db", "check", "--db", postgres_url).exit_code == 0
+
+
+# -- PostgreSQL: the same old databases, on a server ---------------------------------------------
+
+
+def portable(column_type: sa.types.TypeEngine) -> sa.types.TypeEngine:
+    """A type read back from a SQLite file as the models spell it for any backend."""
+    if isinstance(column_type, sa.LargeBinary):
+        return sa.LargeBinary()
+    if isinstance(column_type, sa.Float):
+        return sa.Double()
+    if isinstance(column_type, sa.JSON):
+        return sa.JSON()
+    return column_type
+
+
+def reflected(engine: sa.Engine) -> sa.MetaData:
+    metadata = sa.MetaData()
+    metadata.reflect(engine)
+    for table in metadata.tables.values():
+        for column in table.columns:
+            column.type = portable(column.type)
+    return metadata
+
+
+def contents(engine: sa.Engine) -> dict[str, Table]:
+    """Every table's columns and rows (JSON read as values, blobs as bytes), in key order."""
+    found = {}
+    with engine.connect() as connection:
+        for name, table in reflected(engine).tables.items():
+            query = sa.select(table).order_by(*table.primary_key.columns)
+            rows = [tuple(row) for row in connection.execute(query)]
+            found[name] = ([column.name for column in table.columns], rows)
+    return found
+
+
+def load_into_postgres(old: Path, url: str) -> None:
+    """An old file's tables and rows in an empty PostgreSQL database, as the antmorph that made
+    the file made them there: its CREATE statements read back as tables, its rows copied, and
+    each id sequence at the largest id (where SERIAL leaves it). ``runs.branched_from_merge_id``
+    goes round the one circle of foreign keys (runs, merge events): filled in last."""
+    source, target = sa.create_engine(f"sqlite:///{old}"), sa.create_engine(url)
+    try:
+        metadata = reflected(source)
+        circle = "branched_from_merge_id"
+        for constraint in metadata.tables["runs"].foreign_key_constraints:
+            constraint.use_alter = circle in constraint.column_keys  # as the models declare it
+        with source.connect() as read, target.begin() as write:
+            metadata.create_all(write)
+            runs = metadata.tables["runs"]
+            for table in metadata.sorted_tables:
+                rows = [dict(row._mapping) for row in read.execute(sa.select(table))]
+                if table is runs:
+                    rows = [{**row, circle: None} for row in rows]
+                if rows:
+                    write.execute(table.insert(), rows)
+            for run_id, merge_id in read.execute(sa.select(runs.c.id, runs.c[circle])):
+                write.execute(runs.update().where(runs.c.id == run_id).values({circle: merge_id}))
+            for table in metadata.sorted_tables:
+                if table.autoincrement_column is not None:
+                    write.exec_driver_sql(
+                        f"SELECT setval(pg_get_serial_sequence('{table.name}', 'id'), max(id)) "
+                        f"FROM {table.name} HAVING count(*) > 0"
+                    )
+    finally:
+        source.dispose()
+        target.dispose()
+
+
+def layout(url: str) -> dict[str, tuple]:
+    """What PostgreSQL says of each table: its columns (type, nullable, default), primary key,
+    foreign keys, unique and check constraints, and indexes."""
+    engine = sa.create_engine(url)
+    try:
+        inspector = sa.inspect(engine)
+        found = {}
+        for name in inspector.get_table_names():
+            columns = [
+                (c["name"], str(c["type"]), c["nullable"], c.get("default"))
+                for c in inspector.get_columns(name)
+            ]
+            keys = sorted(
+                (k["constrained_columns"], k["referred_table"], k["referred_columns"], k["options"])
+                for k in inspector.get_foreign_keys(name)
+            )
+            unique = sorted(u["column_names"] for u in inspector.get_unique_constraints(name))
+            checks = sorted(
+                (c["name"], c["sqltext"]) for c in inspector.get_check_constraints(name)
+            )
+            indexes = sorted(
+                (i["name"], i["column_names"], i["unique"]) for i in inspector.get_indexes(name)
+            )
+            pk = inspector.get_pk_constraint(name)["constrained_columns"]
+            found[name] = (columns, pk, keys, unique, checks, indexes)
+        return found
+    finally:
+        engine.dispose()
+
+
+@pytest.fixture
+def postgres_pair():
+    """Two fresh, empty PostgreSQL databases: one to upgrade, one to compare it with."""
+    from stores import NO_PG, PG_URL, drop_postgres_database, empty_postgres_database
+
+    if PG_URL is None:
+        pytest.skip(NO_PG)
+    urls = [empty_postgres_database(), empty_postgres_database()]
+    try:
+        yield urls
+    finally:
+        for url in urls:
+            drop_postgres_database(url)
+
+
+@pytest.mark.postgres
+@old_file
+def test_every_old_database_upgrades_on_postgresql_too(old, postgres_pair, tmp_path, cli):
+    """The ALTER TABLE path: no table is rebuilt, ids stay where SERIAL put them."""
+    url, fresh = postgres_pair
+    copy = tmp_path / "old.db"
+    shutil.copyfile(old, copy)  # reading the data file in place would leave a -wal beside it
+    load_into_postgres(copy, url)
+    source = sa.create_engine(f"sqlite:///{copy}")
+    before = contents(source)
+    source.dispose()
+    assert_one_error_line(cli("runs", "--db", url), f"has schema {version_of(old)}")
+    upgraded = cli("db", "upgrade", "--db", url)
+    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == f"schema {version_of(old)} → 6"
+    RunStore(fresh).close()
+    assert layout(url) == layout(fresh)
+    engine = sa.create_engine(url)
+    after = contents(engine)
+    engine.dispose()
+    assert_every_row_kept(before, after)
+    assert_new_tables_filled_in(before, after)
+    assert cli("db", "check", "--db", url).exit_code == 0
+    with RunStore(url, create=False) as store:
+        assert new_run(store, "after-upgrade") > max(row[0] for row in before["runs"][1])
+
+
+@pytest.mark.postgres
+@old_file
+def test_every_old_database_upgrades_on_postgresql_under_a_schema_7(old, postgres_pair, tmp_path):
+    url, fresh = postgres_pair
+    copy = tmp_path / "old.db"
+    shutil.copyfile(old, copy)
+    load_into_postgres(copy, url)
+    done = subprocess.run(
+        [sys.executable, "-c", SCHEMA_7, url, fresh], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[:2] == [str(version_of(old)), "7"]
+    assert layout(url) == layout(fresh)
