@@ -1,6 +1,7 @@
 """CMA-ES beside OpenES: pycma's own numbers over explicit state, its seeded draws, its bytes, a
-merge's restart, and tiny real runs (resume after a kill and a Ctrl-C, workers, a branch of a
-merged rule set, verify, evaluate, its own Table 1 row)."""
+merge's restart, and tiny real runs (resume after a Ctrl-C, a branch of a merged rule set,
+evaluate, its own Table 1 row). What every optimizer must do (resume after a SIGKILL, verify, 1
+and 2 workers, a non-finite fitness ranked last) is tests/test_optimizers.py's."""
 
 from __future__ import annotations
 
@@ -16,18 +17,15 @@ import numpy as np
 import pytest
 from conftest import antmorph_here, assert_one_error_line
 from threadpoolctl import threadpool_limits
-from toy import NoisyQuadratic
 
 from antmorph.evolution import seeding
 from antmorph.evolution.checkpoints import decode_state, genome
 from antmorph.evolution.cma_es import CMAES, FULL_COVARIANCE_LIMIT, CMASettings, CMAState
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESState, OpenES
-from antmorph.evolution.generation import evaluate_generation
 from antmorph.evolution.loop import optimizer_of
 from antmorph.evolution.presets import get_preset
 from antmorph.evolution.seeding import Purpose
-from antmorph.exec import PoolExecutor, SerialExecutor
 from antmorph.store import config_hash
 
 TARGET_SCALE = np.arange(1, 400) ** 0.5  # an ellipsoid's axes: C has something to learn
@@ -109,20 +107,6 @@ def test_draws_come_from_the_runs_seed_never_from_numpys_global_rng():
     assert not np.array_equal(candidates(1, seed=7), candidates(1, seed=8))
 
 
-def test_non_finite_fitness_ranks_last():
-    es = CMAES(2, CMASettings(8, 0.3))
-    state = es.init(6)
-    fitness = -np.sum(es.ask(state) ** 2, axis=1)
-    broken, lowest = fitness.copy(), fitness.copy()
-    broken[[1, 4, 6]] = [np.nan, np.inf, -np.inf]
-    lowest[[1, 4, 6]] = fitness.min() - [3.0, 2.0, 1.0]  # below every finite one
-    told = es.tell(state, broken)
-    assert told.nonfinite == 3
-    expected = es.tell(state, lowest).state
-    assert np.array_equal(told.state.mean, expected.mean)
-    assert told.state.sigma == expected.sigma
-
-
 def test_the_state_bytes_round_trip_and_name_their_optimizer():
     es = CMAES(1, CMASettings(6, 0.2))
     state = es.init(9, init_std=0.1)
@@ -168,17 +152,6 @@ def test_a_merge_restarts_cma_on_the_merged_table():
     others = [k for k in fresh.variables if k not in steps]
     assert all(np.array_equal(restarted.variables[k], fresh.variables[k]) for k in others)
     assert es.resize(state, merged, fresh=True).sigma == 0.2
-
-
-def test_the_population_and_its_fitness_do_not_depend_on_the_workers():
-    es = CMAES(9, CMASettings(10, 0.3))
-    state = es.init(12, init_std=0.2)
-    problem = NoisyQuadratic(dim=12)
-    serial = evaluate_generation(SerialExecutor(), es, state, problem)
-    with PoolExecutor(workers=2) as pool:
-        pooled = evaluate_generation(pool, es, state, problem)
-    assert np.array_equal(serial.fitness, pooled.fitness)
-    assert np.array_equal(serial.steps, pooled.steps)
 
 
 # -- the config ----------------------------------------------------------------------------------
@@ -266,22 +239,15 @@ def test_a_cma_run_stores_its_generations_its_merge_and_cma_states(reference):
     assert "every blob" in antmorph("db", "check", db=db).stdout
 
 
-@pytest.mark.xdist_group("cma_reference")
-def test_a_cma_run_replays_bit_for_bit(reference):
-    db, _ = reference
-    result = antmorph("verify", "straight", "--generations", "4", "--executor", "serial", db=db)
-    assert "verdict: ok" in result.stdout, result.stdout
-    assert "CMA-ES state" in result.stdout and "DIFFERS" not in result.stdout
-
-
 @pytest.mark.e2e
 @pytest.mark.xdist_group("cma_reference")
-@pytest.mark.parametrize("how, after", [("SIGKILL", 2), ("SIGINT", 1)])
+@pytest.mark.parametrize("how, after", [("SIGINT", 1)])
 def test_a_stopped_cma_run_resumes_to_exactly_the_uninterrupted_result(
     reference, tmp_path, how, after
 ):
-    """A real SIGKILL right after the merge's generation is committed, a real Ctrl-C before
-    it; `antmorph resume` then ends where the run that never stopped ended."""
+    """A real Ctrl-C before the merge's generation is committed; `antmorph resume` then ends
+    where the run that never stopped ended (a SIGKILL, for every optimizer:
+    tests/test_optimizers.py, as are verify, the workers and a non-finite fitness)."""
     db = tmp_path / "runs.db"
     command = [sys.executable, "-c", SIGNAL_AFTER, how, str(after), "run", *CMA]
     command += ["--executor", "serial", "--name", "stopped", "--db", str(db)]
@@ -302,14 +268,6 @@ def test_a_stopped_cma_run_resumes_to_exactly_the_uninterrupted_result(
         assert connection.execute("SELECT count(*) FROM generations").fetchone()[0] == after
     antmorph("resume", "stopped", "--executor", "serial", db=db)
     assert content(db, "stopped") == reference[1]
-
-
-@pytest.mark.slow
-@pytest.mark.xdist_group("cma_reference")
-def test_a_cma_run_does_not_depend_on_the_number_of_workers(reference, tmp_path):
-    db = tmp_path / "runs.db"
-    antmorph("run", *CMA, "--workers", "2", "--name", "straight", db=db)
-    assert content(db, "straight") == reference[1]
 
 
 def test_a_merged_rule_set_branches_onto_cma_and_is_its_own_model(tmp_path):
