@@ -317,3 +317,33 @@ def test_a_merged_rule_set_branches_onto_cma_and_is_its_own_model(tmp_path):
 def test_presets_show_their_optimizer(tmp_path):
     listed = antmorph_here("presets", columns=250).stdout
     assert "optimizer" in listed and "openes" in listed
+
+
+def test_separable_cma_is_pycmas_diagonal_at_every_size_under_its_own_magic():
+    """optimizer=sepcma (evolution/sepcma.py): where CMA-ES keeps a full C, it is pycma with
+    CMA_diagonal=True, its state CMA-ES's layout under the magic AMSC."""
+    from antmorph.evolution.sepcma import SepCMAES, SepCMASettings, SepCMAState
+
+    seed, n = 3, 10
+    ours = SepCMAES(seed, SepCMASettings(8, 0.3))
+    state = ours.init(n, init_std=0.5)
+    assert state.diagonal and "sm.C" not in state.variables
+    assert not CMAES(seed, CMASettings(8, 0.3)).init(n).diagonal
+    draws = StreamDraws()
+    options = {"popsize": 8, "CMA_diagonal": True, "randn": draws, "seed": np.nan}
+    options |= {"verbose": -9, "verb_disp": 0, "verb_log": 0}
+    with threadpool_limits(limits=1, user_api="blas"):
+        direct = cma.CMAEvolutionStrategy(state.mean.copy(), 0.3, options)
+    for generation in range(10):
+        draws.rng = seeding.rng(seed, Purpose.CMA_SAMPLES, generation)
+        with threadpool_limits(limits=1, user_api="blas"):
+            solutions = direct.ask()
+            direct.tell(solutions, [quadratic(x) for x in solutions])
+        state = SepCMAState.from_bytes(state.to_bytes())
+        candidates = ours.ask(state)
+        assert np.array_equal(candidates, np.array(solutions)), generation
+        state = ours.tell(state, -np.array([quadratic(x) for x in candidates])).state
+        assert np.array_equal(state.mean, direct.mean) and state.sigma == direct.sigma
+    data = state.to_bytes()
+    assert data[:4] == b"AMSC" and isinstance(decode_state(data), SepCMAState)
+    assert data[4:] == CMAState(state.mean, state.sigma, 10, True, state.variables).to_bytes()[4:]

@@ -17,6 +17,7 @@ import numpy as np
 from antmorph.evolution.cma_es import CMAES
 from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.optimizer import Optimizer, State
+from antmorph.evolution.sepcma import SepCMAES
 from antmorph.state_formats import format_of, register_format
 from antmorph.text import shown
 
@@ -40,6 +41,7 @@ def register(optimizer: type[Optimizer]) -> type[Optimizer]:
 
 register(OpenES)
 register(CMAES)
+register(SepCMAES)
 
 
 def named(name: str) -> type[Optimizer]:
