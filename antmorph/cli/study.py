@@ -110,6 +110,16 @@ def study() -> None:
     help="A setting of every run, over the scale's (repeatable): --set popsize=8.",
 )
 @click.option(
+    "--grid",
+    "grid",
+    multiple=True,
+    metavar="NAME=V1,V2,...",
+    help="A sweep (repeatable): every combination of the values is a model of its own for each "
+    "of --models, with its runs, branches, evaluations and report row, e.g. --grid "
+    "sigma_init=0.05,0.1 --grid popsize=64,128 (values of a list setting apart with ;: "
+    "hidden=64,32;128).",
+)
+@click.option(
     "--merge-at",
     type=MERGE_AT,
     help="Merge schedule of the models that merge [default: the paper's, scaled].",
@@ -153,6 +163,7 @@ def create(
     episodes,
     eval_steps,
     settings,
+    grid,
     merge_at,
     branches,
     report_dir,
@@ -177,6 +188,7 @@ def create(
         raise ValueError("--seeds auto and --pilot go together: the pilot says how many seeds")
     model_list = _models(models, scale.models)
     overrides = _overrides(settings)
+    axes = _grid(grid)
     with _maybe_store(db) as store:
         chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
     seed_list = (
@@ -197,6 +209,7 @@ def create(
         report_dir=out,
         figures=figures,
         primary=declared,
+        grid=axes,
     )
     check_report_dir(
         Path(out), "--report-dir" if report_dir is not None else "the report directory"
@@ -206,8 +219,9 @@ def create(
     runs = sum(t.kind == "run" for t in plan.tasks)
     branched = sum(t.kind == "branch" for t in plan.tasks)
     verb = "created" if created else "exists, unchanged:"
+    points = _grid_words(axes, len(model_list))
     click.echo(
-        f"study {name} {verb} {plural(len(plan.tasks), 'task')} ({plural(runs, 'run')}, "
+        f"study {name} {verb} {plural(len(plan.tasks), 'task')} ({plural(runs, 'run')}{points}, "
         f"{plural(branched, 'branch')}, {plural(runs + branched, 'evaluation')} under protocol "
         f"{chosen.name}, 1 report into {out}); next: {command('study', 'plan', name)}, then "
         f"{command('study', 'run', name)}",
@@ -759,6 +773,34 @@ def _overrides(settings) -> dict:
             raise ValueError("--set merge_at: use --merge-at (it applies to the models that merge)")
         overrides[key.strip()] = parse_setting(key.strip(), value)
     return overrides
+
+
+def _grid(items) -> dict:
+    """``--grid NAME=V1,V2`` options as setting → values, each value parsed as ``--set`` parses
+    it (one `error:` line for a bad name or value); values apart at ``;`` where the text has one
+    (a list setting's values hold commas), else at commas."""
+    from antmorph.evolution.settings import parse_setting
+
+    axes: dict = {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        key = key.strip()
+        if not equals or not key:
+            raise ValueError(f"--grid takes NAME=V1,V2,..., got {shown(item)}")
+        if key in axes:
+            raise ValueError(f"--grid {key} is given twice: give its values once, {key}=A,B")
+        parts = text.split(";") if ";" in text else text.split(",")
+        axes[key] = [parse_setting(key, part) for part in parts]
+    return axes
+
+
+def _grid_words(axes: dict, models: int) -> str:
+    """`` of 2 x 2 grid points`` (× the models where there are several), or nothing."""
+    if not axes:
+        return ""
+    sizes = " × ".join(str(len(values)) for values in axes.values())
+    times = f" for each of {models} models" if models > 1 else ""
+    return f": {sizes} grid points{times}"
 
 
 class _NoProtocols:

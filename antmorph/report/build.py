@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -57,6 +57,10 @@ class Report:
     """The declared primary comparisons, one family (:mod:`antmorph.report.primary`); with
     them, ``comparisons`` are the paper's others, an exploratory family of their own."""
     primary_missing: list[str] = field(default_factory=list)
+    grid: Mapping[str, Sequence] = field(default_factory=dict)
+    """A sweep's settings and their values (a study's ``--grid``): its rows are named by them
+    and :attr:`grid_comparisons` compare the rows one setting apart."""
+    grid_comparisons: list[Comparison] = field(default_factory=list)
 
 
 def build_report(
@@ -67,11 +71,13 @@ def build_report(
     include_unfinished: bool = False,
     database: str | None = None,
     primary: Sequence = (),
+    grid: Mapping[str, Sequence] | None = None,
 ) -> Report:
     """The report of ``runs`` (as the store lists them) under ``protocol`` (or its name), read
     in one snapshot of the store; ``database``: what its hints call the store (see
     :class:`Report`); ``primary``: the declared comparisons
-    (:class:`~antmorph.report.primary.Primary`), adjusted apart from the paper's others."""
+    (:class:`~antmorph.report.primary.Primary`), adjusted apart from the paper's others;
+    ``grid``: a sweep's settings → values (:attr:`Report.grid`)."""
     from antmorph.evolution.evaluation import resolve_protocol
     from antmorph.report.pairing import LineageKeys
     from antmorph.report.primary import primary_comparisons
@@ -84,6 +90,8 @@ def build_report(
             protocol = resolve_protocol(store, protocol)
         runs = list(runs)
         rows = build_rows(store, runs, protocol, include_unfinished=include_unfinished)
+        grid = dict(grid or {})
+        name_by_grid(rows, grid)
         keys = LineageKeys(store)
         declared, missing = primary_comparisons(rows, primary, keys) if primary else ([], [])
         if primary:  # the paper's others, apart from the declared ones, as a family of their own
@@ -91,7 +99,7 @@ def build_report(
             others = paper_comparisons(rows, keys, family=None)
             paper = adjust([c for c in others if (c.a, c.b, c.metric) not in taken], "exploratory")
         else:
-            paper = paper_comparisons(rows, keys)
+            paper = paper_comparisons(rows, keys, grid=grid)
         return Report(
             store,
             runs,
@@ -102,6 +110,8 @@ def build_report(
             database,
             declared,
             missing,
+            grid,
+            grid_comparisons(rows, grid, keys) if grid else [],
         )
 
 
@@ -115,6 +125,7 @@ def report_json(report: Report, figures: Sequence[Path] = ()) -> dict:
         "rows": rows_json(report.rows),
         "comparisons": [c.to_json() for c in report.comparisons],
         "primary": [c.to_json() for c in report.primary],
+        **({"grid": [c.to_json() for c in report.grid_comparisons]} if report.grid else {}),
         "figures": [str(p) for p in figures],
     }
 
@@ -156,6 +167,12 @@ def render_text(report: Report, out: Console, figures: Sequence[Path] = ()) -> N
         out.print(comparisons_table(paper, title))
         for line in comparison_lines(paper):
             out.print(line, markup=False)
+    if report.grid_comparisons:
+        settings = ", ".join(report.grid)
+        title = f"The grid's comparisons: rows one setting apart ({settings}), the rest held"
+        out.print(comparisons_table(report.grid_comparisons, title))
+        for line in comparison_lines(report.grid_comparisons):
+            out.print(line, markup=False)
     scores = [s for row in rows for s in (*row.used, *(s for s, _ in row.left_out))]
     evaluated = [s for s in scores if s.per_body or s.others]
     if evaluated:
@@ -191,14 +208,25 @@ def write_report(
 
 
 def paper_comparisons(
-    rows: Sequence[ModelRow], keys, family: str | None = "paper"
+    rows: Sequence[ModelRow],
+    keys,
+    family: str | None = "paper",
+    grid: Mapping[str, Sequence] | None = None,
 ) -> list[Comparison]:
     """Every reduced rule set against αABCD, and αABCD against the static network, where
     both rows exist: the comparisons the paper's conclusions rest on, as one family (Holm and
     BH over them; ``family`` None: unadjusted, for the caller to adjust), each seed by seed where
-    the runs share a lineage (``keys``: :class:`~antmorph.report.pairing.LineageKeys`)."""
+    the runs share a lineage (``keys``: :class:`~antmorph.report.pairing.LineageKeys`). With a
+    ``grid``, within each grid point: its rule sets against its αABCD, never another point's."""
     from antmorph.report.pairing import compare_rows
     from antmorph.report.statistics import adjust
+
+    if grid:
+        points: dict[tuple, list[ModelRow]] = {}
+        for row in rows:
+            points.setdefault(_grid_point(row, grid), []).append(row)
+        found = [c for point in points.values() for c in paper_comparisons(point, keys, None)]
+        return found if family is None else adjust(found, family)
 
     def kind(row) -> str | None:
         config = row.identity.config
@@ -222,6 +250,86 @@ def paper_comparisons(
         for metric in ("novel", "worst_novel")
     ]
     return comparisons if family is None else adjust(comparisons, family)
+
+
+GRID_METRICS = ("original", "novel")
+"""What a sweep's rows are compared on: the training objective and the bodies it never saw."""
+
+
+def grid_comparisons(
+    rows: Sequence[ModelRow], grid: Mapping[str, Sequence], keys
+) -> list[Comparison]:
+    """Each pair of evaluated rows one grid setting apart (the same model, or branches from
+    the same merge, with every other setting equal): that setting's effect with the others held,
+    the later value of the grid's order against the earlier (A − B), on :data:`GRID_METRICS`,
+    adjusted as one family ("grid")."""
+    from antmorph.report.pairing import compare_rows
+    from antmorph.report.statistics import adjust
+
+    evaluated = [row for row in rows if row.used]
+    pairs = []
+    for i, first in enumerate(evaluated):
+        for second in evaluated[i + 1 :]:
+            setting = _one_apart(first, second, grid)
+            if setting is None:
+                continue
+            order = [_key(v) for v in grid[setting]]
+            places = [_key(row.identity.config.get(setting)) for row in (first, second)]
+            earlier, later = (order.index(p) if p in order else len(order) for p in places)
+            pairs.append((second, first) if later > earlier else (first, second))
+    comparisons = [
+        compare_rows(a, b, metric, keys, what=METRIC_WORDS[metric])
+        for a, b in pairs
+        for metric in GRID_METRICS
+    ]
+    return adjust(comparisons, "grid")
+
+
+def _one_apart(a: ModelRow, b: ModelRow, grid: Mapping[str, Sequence]) -> str | None:
+    """The one grid setting two rows differ in, where they are the same model (or branches of
+    the same merge generation and rule count) otherwise; None for any other pair."""
+    shape = [None if r.identity.branch is None else r.identity.branch[1:] for r in (a, b)]
+    if shape[0] != shape[1]:
+        return None
+    x, y = a.identity.config, b.identity.config
+    differ = {k for k in {*x, *y} if x.get(k) != y.get(k)}
+    return differ.pop() if len(differ) == 1 and next(iter(differ)) in grid else None
+
+
+def name_by_grid(rows: Sequence[ModelRow], grid: Mapping[str, Sequence]) -> None:
+    """A sweep's rows named by their model and grid settings, in the grid's order (``abcd* ·
+    sigma_init=0.05 · popsize=64``), also the point that is the preset's own (unstarred); rows
+    that would read alike keep the labels :func:`~antmorph.report.identity.labels` gave."""
+    if not grid:
+        return
+    named = {
+        row.identity.key: " · ".join(
+            [row.identity.label, *(f"{k}={_shown(row.identity.config.get(k))}" for k in grid)]
+        )
+        for row in rows
+    }
+    values = list(named.values())
+    for row in rows:
+        if values.count(named[row.identity.key]) == 1:
+            row.label = named[row.identity.key]
+
+
+def _grid_point(row: ModelRow, grid: Mapping[str, Sequence]) -> tuple[str, ...]:
+    return tuple(_key(row.identity.config.get(setting)) for setting in grid)
+
+
+def _key(value) -> str:
+    """A setting's value to compare by: a stored grid's (JSON) and a config's alike."""
+    return json.dumps(list(value) if isinstance(value, tuple) else value)
+
+
+def _shown(value) -> str:
+    """A setting's value as `--set` takes it: ``0.05``, ``64,32``, ``true``, ``none``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return ",".join(map(_shown, value)) or "none"
+    return "none" if value is None else str(value)
 
 
 def body_means(row: ModelRow) -> dict[str, float]:

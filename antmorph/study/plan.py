@@ -8,9 +8,11 @@ directory. Tasks are ordered so that the runs that gate branches start first.
 
 from __future__ import annotations
 
+import itertools
+import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +37,15 @@ REPORT_KEY = "report"
 MAX_SEEDS = 1000
 """Most seeds a study may have (the paper has 5): more is a typo for a seed list."""
 
+NOT_GRIDDED = {
+    "merge_at": "--merge-at (it applies to the models that merge)",
+    "model": "--models",
+}
+"""Settings a grid does not take, and what sets them instead."""
+
+MAX_GRID_POINTS = 1000
+"""Most combinations a grid may have: more is a typo for a value list."""
+
 
 def build_plan(
     name: str,
@@ -49,6 +60,7 @@ def build_plan(
     report_dir: str | None = None,
     figures: bool = True,
     primary: Sequence[Primary] | None = None,
+    grid: Mapping[str, Sequence[Any]] | None = None,
 ) -> Plan:
     """The plan; a ValueError names the first bad name, model, seed list or setting.
 
@@ -57,6 +69,10 @@ def build_plan(
     ``primary``: the comparisons declared in advance (:mod:`antmorph.report.primary`), each
     side a model of the study or a rule count its merging models reach; stored only when given,
     so a plan without them keeps its hash.
+    ``grid``: setting → its values (typed, as ``overrides``); every combination of them is a
+    model of its own, for each of ``models``: its runs, branches and evaluations, a row of the
+    report, named by its settings (``abcd-sigma_init=0.05-popsize=64``). Stored only when
+    given, as ``primary`` is.
     """
     problem = name_problem(name, "a study name")
     if problem is not None:
@@ -66,15 +82,25 @@ def build_plan(
     if not models:
         raise ValueError("a study needs at least one model")
     overrides = dict(overrides or {})
-    configs = {model: _config(model, scale, overrides, merge_at) for model in models}
-    branches = _branch_count(configs, branches)
-    order = sorted(models, key=lambda m: (not configs[m].merge_at, list(models).index(m)))
+    axes = _check_grid(grid, overrides)
+    points = grid_points(axes)
+    configs = {
+        (model, point): _config(model, scale, {**overrides, **dict(point)}, merge_at)
+        for model in models
+        for point in points
+    }
+    _check_distinct(configs)
+    first = {model: configs[model, points[0]] for model in models}  # every point merges alike
+    branches = _branch_count(first, branches)
+    order = sorted(models, key=lambda m: (not first[m].merge_at, list(models).index(m)))
     runs, branched, evaluations = [], [], []
     for model in order:
-        for seed in seeds:
-            run = _run_task(name, model, seed, configs[model])
-            runs.append(run)
-            branched += _branch_tasks(run, configs[model], seed, branches)
+        for point in points:
+            config, key = configs[model, point], model_key(model, point)
+            for seed in seeds:
+                run = _run_task(name, model, seed, config, key)
+                runs.append(run)
+                branched += _branch_tasks(run, config, seed, branches, key)
     for task in [*runs, *branched]:
         _check_run_name(name, task_spec(task).name)
         evaluations.append(_evaluate_task(task, protocol))
@@ -96,10 +122,98 @@ def build_plan(
         "branches": branches,
         "report_dir": report_dir,
     }
+    if primary and axes:
+        raise ValueError(
+            "--primary with --grid: each model is a row per grid point, so a side would be "
+            "several rows; the report compares the grid's rows one setting apart"
+        )
     if primary:
         check_sides(primary, list(models), _rule_counts(configs.values()))
         settings["primary"] = [p.to_json() for p in primary]
+    if axes:
+        settings["grid"] = {setting: list(values) for setting, values in axes}
     return Plan(name, settings, (*runs, *branched, *evaluations, report))
+
+
+Point = tuple[tuple[str, Any], ...]
+"""One combination of a grid: (setting, value) in the grid's order; () without a grid."""
+
+
+def grid_points(axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Point]:
+    """Every combination of the axes' values, the first axis slowest; [()] without axes."""
+    names = [setting for setting, _ in axes]
+    return [tuple(zip(names, values)) for values in itertools.product(*(v for _, v in axes))]
+
+
+def model_key(model: str, point: Point) -> str:
+    """A model at a grid point as its tasks' keys and runs' names hold it: the preset and each
+    setting (``abcd-sigma_init=0.05-popsize=64``); the preset alone without a grid."""
+    return "-".join([model, *(f"{setting}={shown_value(v)}" for setting, v in point)])
+
+
+def shown_value(value: Any) -> str:
+    """A setting's value as `--set` takes it: ``0.05``, ``64,32``, ``true``, ``none``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "none"
+    if isinstance(value, (list, tuple)):
+        return ",".join(map(shown_value, value)) or "none"
+    return str(value)
+
+
+def _check_grid(
+    grid: Mapping[str, Sequence[Any]] | None, overrides: dict[str, Any]
+) -> list[tuple[str, tuple[Any, ...]]]:
+    """The grid as (setting, values) pairs: each setting one a run can take and a grid can
+    vary, not also a --set, with at least one value and none twice; at most MAX_GRID_POINTS
+    combinations."""
+    from antmorph.report.identity import NOT_RESULT_DECIDING
+
+    axes = []
+    for setting, values in (grid or {}).items():
+        if setting in NOT_GRIDDED:
+            raise ValueError(f"--grid {setting}: use {NOT_GRIDDED[setting]}")
+        if setting in NOT_RESULT_DECIDING:
+            raise ValueError(
+                f"--grid {setting}: {setting} decides no result, so every grid point would be "
+                "the same model"
+            )
+        if setting in overrides:
+            raise ValueError(f"{setting} is both a --set and a --grid setting: give it once")
+        values = tuple(values)
+        if not values:
+            raise ValueError(f"--grid {setting}= has no values: give them, e.g. {setting}=A,B")
+        shown_values = [shown_value(v) for v in values]
+        repeated = sorted({v for v in shown_values if shown_values.count(v) > 1})
+        if repeated:
+            raise ValueError(f"--grid {setting} repeats {', '.join(repeated)}: each value once")
+        axes.append((setting, values))
+    size = 1
+    for _, values in axes:
+        size *= len(values)
+    if size > MAX_GRID_POINTS:
+        raise ValueError(
+            f"the grid has {size:,} combinations; a study takes at most {MAX_GRID_POINTS:,}"
+        )
+    return axes
+
+
+def _check_distinct(configs: dict[tuple[str, Point], RunConfig]) -> None:
+    """Two grid points of a model that decide the same results would be one model, one row of
+    the report: refused, naming them."""
+    from antmorph.report.identity import deciding_config
+
+    seen: dict[tuple[str, str], Point] = {}
+    for (model, point), config in configs.items():
+        identity = (model, json.dumps(deciding_config(config.to_dict()), sort_keys=True))
+        if identity in seen:
+            raise ValueError(
+                f"model {model}: grid points {model_key(model, seen[identity])} and "
+                f"{model_key(model, point)} are the same model (the setting changes nothing "
+                "it runs)"
+            )
+        seen[identity] = point
 
 
 def _rule_counts(configs) -> set[int]:
@@ -180,14 +294,17 @@ def _config(model: str, scale: Scale, overrides: dict[str, Any], merge_at) -> Ru
         raise ValueError(f"model {model}: {error}") from None
 
 
-def _run_task(study: str, model: str, seed: int, config: RunConfig) -> PlannedTask:
-    spec = RunTaskSpec(model, seed, f"{study}-{model}-s{seed}", config.to_dict())
+def _run_task(study: str, model: str, seed: int, config: RunConfig, key: str) -> PlannedTask:
+    """``key``: the model at its grid point (:func:`model_key`), in the task's key and name."""
+    spec = RunTaskSpec(model, seed, f"{study}-{key}-s{seed}", config.to_dict())
     return PlannedTask(
-        f"run/{model}/s{seed}", "run", spec.to_json(), _steps(config, config.generations)
+        f"run/{key}/s{seed}", "run", spec.to_json(), _steps(config, config.generations)
     )
 
 
-def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) -> list[PlannedTask]:
+def _branch_tasks(
+    run: PlannedTask, config: RunConfig, seed: int, limit: int, key: str
+) -> list[PlannedTask]:
     """Branches from the run's merges but the last (whose rule set is the run's own end)."""
     tasks, rules = [], config.policy_spec(seed).n_rules if config.model != "static" else 0
     branch_config = config.replace(merge_at=())
@@ -205,7 +322,7 @@ def _branch_tasks(run: PlannedTask, config: RunConfig, seed: int, limit: int) ->
         )
         tasks.append(
             PlannedTask(
-                f"branch/{parent.preset}/s{seed}/{rules}rules",
+                f"branch/{key}/s{seed}/{rules}rules",
                 "branch",
                 spec.to_json(),
                 _steps(config, config.generations - generation),

@@ -357,7 +357,12 @@ def write_report(
         database = store.url.render_as_string(hide_password=False)
         primary = primaries_from_json(study.settings.get("primary"))
         report = build_report(
-            store, runs, study.settings["protocol"], database=database, primary=primary
+            store,
+            runs,
+            study.settings["protocol"],
+            database=database,
+            primary=primary,
+            grid=study.settings.get("grid"),
         )
         return write_files(report, directory, figures=figures, warn=warn)
 
