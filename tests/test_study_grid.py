@@ -238,3 +238,23 @@ def test_a_grid_point_that_is_the_presets_own_still_names_its_settings():
     ]
     name_by_grid(rows, {"sigma_init": [0.1, 0.05]})
     assert [row.label for row in rows] == ["abcd · sigma_init=0.1", "abcd* · sigma_init=0.05"]
+
+
+def test_the_papers_comparisons_stay_within_a_grid_point(tmp_path):
+    """αABCD against the static network at each σ, never one σ's αABCD against another's
+    static network (before, the report took the first row of each)."""
+    db = tmp_path / "runs.db"
+    grid = ["--grid", "sigma_init=0.05,0.1", "--set", "popsize=4"]
+    created = create(db, "two", "--models", "static,abcd", *grid)
+    assert created.exit_code == 0, created.stderr
+    ran = invoke("study", "run", "two", "--executor", "serial", "--quiet", "--db", db)
+    assert ran.exit_code == 0, ran.stderr
+    report = json.loads((tmp_path / "two-report" / "report.json").read_text())
+    pairs = sorted({(c["a"], c["b"]) for c in report["comparisons"]})
+    assert pairs == [
+        (f"abcd* · sigma_init={s}", f"static* · sigma_init={s}") for s in ("0.05", "0.1")
+    ]
+    assert {(c["a"], c["b"]) for c in report["grid"]} == {
+        (f"{model}* · sigma_init=0.1", f"{model}* · sigma_init=0.05")
+        for model in ("abcd", "static")
+    }
