@@ -94,7 +94,9 @@ def test_a_studys_progress_is_numbers_and_its_runs_are_a_filter(tmp_path):
         assert planned.loc[~trains, "generations_done"].isna().all()
         assert str(planned["generations_done"].dtype) == "Int64"
         assert db.runs(study="s").empty
+        assert db.studies().loc["s", ["generations_done", "generations_total"]].tolist() == [0, 4]
         tasks = db.run_study("s", executor="serial")
+        assert db.studies().loc["s", ["generations_done", "generations_total"]].tolist() == [4, 4]
         for row in tasks[tasks["kind"] == "run"].itertuples():
             assert row.progress == f"{row.generations_done}/{row.generations_total} generations"
         assert tasks["generations_done"].sum() / tasks["generations_total"].sum() == 1.0

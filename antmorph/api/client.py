@@ -560,7 +560,8 @@ class Client:
 
     def studies(self) -> pd.DataFrame:
         """``antmorph study list``: one row per study (scale, seeds, models, protocol, tasks and
-        how many are in each state), indexed by name."""
+        how many are in each state, and its training so far as numbers: ``generations_done`` of
+        ``generations_total`` over its runs and branches), indexed by name."""
         import pandas as pd
 
         from antmorph.store.studies import StudyStore
@@ -568,9 +569,12 @@ class Client:
         with self.store.reading():
             studies = StudyStore(self.store)
             infos = [studies.get(name) for name in studies.names()]
+            runs = {summary.run.name: summary for summary in self.store.list_runs()}
         rows = []
         for info in infos:
             settings = info.settings
+            progress = [_task_progress(task, runs) for task in info.tasks]
+            trained = [(done, total) for done, total in progress if total is not None]
             rows.append(
                 {
                     "study": info.name,
@@ -580,6 +584,8 @@ class Client:
                     "protocol": settings["protocol"],
                     "tasks": len(info.tasks),
                     **{state.lower(): n for state, n in info.counts().items()},
+                    "generations_done": sum(done for done, _ in trained),
+                    "generations_total": sum(total for _, total in trained),
                 }
             )
         columns = ["study", "scale", "seeds", "models", "protocol", "tasks"]

@@ -55,7 +55,7 @@ class Replay:
     steps: int
     distance: float
     """Metres walked towards +x (the summed progress term times the control step)."""
-    terms: dict[str, float]
+    terms: dict[str, float] = field(repr=False)
     """Each AntBullet reward term summed over the episode (``antmorph.env.REWARD_TERMS``)."""
     stored: float | None
     """The score ``evaluate`` stored for this episode; None where it never played it."""
