@@ -76,6 +76,26 @@ def test_runs_have_utc_datetimes_a_label_and_a_model_id(notebook, cli):
         db.runs(study="nope")
 
 
+def test_two_models_of_one_preset_are_told_apart_by_label_as_table_1_tells_them(trained_copy, cli):
+    """The label is Table 1's (``demo* · 2 gen`` beside ``demo* · 3 gen``), so a groupby on it
+    never pools two models; model= takes either that label or the starred preset for both."""
+    longer = [*TRAINED_RUN]
+    longer[longer.index("--generations") + 1] = "3"
+    cli("run", "--preset", "demo", *longer, "--name", "longer", "--db", trained_copy, check=True)
+    db = antmorph.open(trained_copy)
+    runs = db.runs().set_index("name")
+    assert runs.loc["mine", "label"] != runs.loc["longer", "label"]
+    assert runs["label"].nunique() == runs["model_id"].nunique() == 3
+    report = json.loads(cli("report", "--protocol", "tiny", "--json", "--db", trained_copy).stdout)
+    assert runs.loc["mine", "label"] == report["rows"][0]["label"]  # the row 'mine' counts in
+    assert set(db.table1("tiny")["label"]) == set(runs["label"])
+    assert db.run("longer").label == runs.loc["longer", "label"]
+    assert db.runs(model="demo*")["name"].tolist() == ["mine", "longer"]
+    assert db.runs(model=runs.loc["longer", "label"])["name"].tolist() == ["longer"]
+    curves = db.generations(model="demo*")
+    assert curves.groupby("label")["run"].nunique().tolist() == [1, 1]
+
+
 def test_a_studys_progress_is_numbers_and_its_runs_are_a_filter(tmp_path):
     """Before: db.study() gave progress only as the text '2/2 generations'; db.runs() and
     db.generations() had no study= filter."""

@@ -36,7 +36,7 @@ from antmorph.evolution.trained import TrainedPolicy
 from antmorph.exec import Executor
 from antmorph.exec.factory import check_workers, make_executor
 from antmorph.report.export import export_run, run_summary_json
-from antmorph.report.identity import IdentityResolver
+from antmorph.report.identity import IdentityResolver, ModelIdentity
 from antmorph.store import Lineage, ProvenanceRecord, RunInfo, RunStore, StoreError
 from antmorph.store.engine import database_url, sqlite_file
 from antmorph.text import run_ref
@@ -117,6 +117,8 @@ class RunDetails:
     model_id: str
     """The model identity's hash: runs with the same id are one Table 1 row."""
     label: str
+    """The model's label as ``antmorph report`` shows it, told apart from the database's other
+    models (``demo* · 12 gen`` beside ``demo* · 50 gen``)."""
     lineage: Lineage
     provenance: tuple[ProvenanceRecord, ...]
     """The software and machine of each stint (start, every resume), oldest first."""
@@ -166,11 +168,13 @@ class Client:
     ) -> pd.DataFrame:
         """One row per run, ``antmorph runs``'s filters (any of the states and presets, every
         tag, a shell pattern for the name), and ``model`` (a model id, or a prefix of 6 or more
-        of its characters, or a label, as ``compare`` takes them) and ``study`` (the runs and
+        of its characters, or a label, Table 1's or the starred preset alone, as ``compare``
+        takes them) and ``study`` (the runs and
         branches a study trains): the columns of ``antmorph runs --json``, its times as
         timezone-aware UTC datetimes (``NaT`` where none) instead of epoch seconds, then
-        ``label`` and ``model_id`` (runs with the same id are one Table 1 row) and every config
-        field as ``config.<field>``."""
+        ``label`` (Table 1's, told apart from every other model of the database) and
+        ``model_id`` (runs with the same id are one Table 1 row) and every config field as
+        ``config.<field>``."""
         import pandas as pd
 
         with self.store.reading():
@@ -181,18 +185,19 @@ class Client:
                 trained = self._study_runs(study)
                 summaries = [s for s in summaries if s.run.name in trained]
             identity = IdentityResolver(self.store)
+            shown = _shown_labels(self.store, identity)
             rows = []
             for summary in summaries:
+                model_identity = identity(summary.run)
+                if model is not None and not _is_model(model_identity, shown, str(model)):
+                    continue
                 row = run_summary_json(summary)
                 row["tags"] = tuple(row["tags"])
-                model_identity = identity(summary.run)
-                row["label"] = model_identity.label
+                row["label"] = shown[model_identity.key]
                 row["model_id"] = model_identity.key
                 row["external"] = external.is_external(summary.run.config)
                 row.update({f"config.{k}": _cell(v) for k, v in _config(summary.run).items()})
                 rows.append(row)
-        if model is not None:
-            rows = [row for row in rows if _is_model(row, str(model))]
         frame = pd.DataFrame(rows)
         if frame.empty:
             return pd.DataFrame(columns=["id", "name", "preset", "state", "label", "model_id"])
@@ -214,7 +219,9 @@ class Client:
         """A run by id or name: config, model id, lineage and provenance."""
         with self.store.reading():
             run = self.store.get_run(run_ref(ref))
-            identity = IdentityResolver(self.store)(run)
+            resolver = IdentityResolver(self.store)
+            identity = resolver(run)
+            label = _shown_labels(self.store, resolver)[identity.key]
             is_external = external.is_external(run.config)
             return RunDetails(
                 run.id,
@@ -224,7 +231,7 @@ class Client:
                 run.state,
                 run.config if is_external else RunConfig.from_dict(run.config),
                 identity.key,
-                identity.label,
+                label,
                 self.store.lineage(run.id),
                 tuple(self.store.provenance_history(run.id)),
                 run.tags,
@@ -1129,10 +1136,21 @@ def _task_progress(task, runs: dict) -> tuple[int | None, int | None]:
     return (0 if last is None else last + 1), spec.generations
 
 
-def _is_model(row: dict[str, Any], ref: str) -> bool:
-    """Whether a run's row is of model ``ref``: its label, or its id or a prefix of 6 or more
-    characters of it (as ``compare`` takes a model)."""
-    return ref == row["label"] or (len(ref) >= 6 and row["model_id"].startswith(ref))
+def _shown_labels(store: RunStore, identity: IdentityResolver) -> dict[str, str]:
+    """model id → the label ``antmorph report`` shows the model under, told apart from every
+    other model of the database (``demo* · 12 gen`` beside ``demo* · 50 gen``); inside a
+    reading."""
+    from antmorph.report.identity import labels
+
+    return labels([identity(summary.run) for summary in store.list_runs()])
+
+
+def _is_model(identity: ModelIdentity, shown: dict[str, str], ref: str) -> bool:
+    """Whether a model is ``ref``: its label as Table 1 shows it or as its base and star
+    alone, or its id or 6 or more of its first characters (as ``compare`` takes a model)."""
+    if ref in (shown[identity.key], identity.label):
+        return True
+    return len(ref) >= 6 and identity.key.startswith(ref)
 
 
 def _integral(column: str) -> bool:
