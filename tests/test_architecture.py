@@ -25,8 +25,10 @@ LAYERS = [
     ["antmorph.evolution"],  # the core pipeline: config, ES, episodes, the training loop
     # the parts the pipeline is built from, independent of each other
     ["antmorph.env", "antmorph.policies", "antmorph.store", "antmorph.exec"],
-    # the ground: text, files, processes, the version, the GL choice, the Gymnasium id
+    # the ground: text, files, processes, the version, the GL choice, the Gymnasium id, the ant's
+    # observation and action sizes
     [
+        "antmorph.ant",
         "antmorph.text",
         "antmorph.atomic",
         "antmorph.processes",

@@ -8,6 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
+from antmorph.ant import ACT_DIM, OBS_DIM
 from antmorph.policies import Layout, PolicySpec, build_policy
 from antmorph.policies.spec import SMALL_HIDDEN
 
@@ -273,3 +274,20 @@ def test_policies_run_in_fresh_worker_processes() -> None:
     with multiprocessing.get_context("spawn").Pool(1) as pool:
         remote = pool.apply(_actions_in_fresh_process, (spec,))
     np.testing.assert_array_equal(remote, _actions_in_fresh_process(spec))
+
+
+def test_the_ants_sizes_are_those_of_the_mujoco_model_and_the_observation_kernel():
+    """One definition (antmorph.ant), tied to what the body has: an actuator per joint; the
+    body's 8 values, a relative position and a speed per joint and a contact per foot observed
+    (env/_kernels.py writes them in that order)."""
+    from antmorph.env import AntPhysics, make_task, tasks
+    from antmorph.env.physics import FEET, JOINTS
+
+    physics = AntPhysics.from_morphology(None)
+    task = make_task("walk", 0)
+    task.initialize_episode(physics)
+    assert physics.model.nu == len(JOINTS) == ACT_DIM
+    assert 8 + 2 * len(JOINTS) + len(FEET) == OBS_DIM
+    assert task.observation.shape == (OBS_DIM,) and task.action_spec(physics).shape == (ACT_DIM,)
+    assert (tasks.OBSERVATION_SIZE, tasks.ACTION_SIZE) == (OBS_DIM, ACT_DIM)
+    assert (PolicySpec.static().obs_dim, PolicySpec.static().act_dim) == (OBS_DIM, ACT_DIM)

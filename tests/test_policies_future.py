@@ -20,7 +20,7 @@ from antmorph.evolution.presets import PRESETS, parameter_counts
 from antmorph.evolution.protocols import TrainingProtocol
 from antmorph.evolution.trained import TrainedPolicy, load_policy
 from antmorph.policies import DeltaRecorder, Layout, PolicySpec, build_policy
-from antmorph.policies.spec import KINDS
+from antmorph.policies.kinds import kind_names, rule_kind
 from antmorph.store import RunStore
 
 RTOL = 1e-12
@@ -29,7 +29,7 @@ RTOL = 1e-12
 
 def tiny(kind: str, hidden: tuple[int, ...] = (2,)) -> PolicySpec:
     """A 3-2-2 network (3 observations, 2 hidden units, 2 actions), one rule per connection."""
-    n = Layout.of(3, hidden, 2, kind == "recurrent").n_connections
+    n = rule_kind(kind).layout(3, hidden, 2).n_connections
     return PolicySpec(kind, hidden, n, np.arange(n), obs_dim=3, act_dim=2)
 
 
@@ -183,7 +183,7 @@ def test_the_recorder_sees_each_kinds_applied_updates(kind):
     for obs, reward in zip(OBSERVATIONS, [1.0, -0.5, 0.7]):
         before = policy.weights.copy()
         policy.act(obs)
-        policy.learn(reward) if policy.takes_reward else policy.learn()
+        policy.learn(reward)
         applied.append(policy.weights - before)
     recorded = np.array(
         [[recorder.deltas(rule)[step, 0] for rule in recorder.rules] for step in range(3)]
@@ -192,8 +192,8 @@ def test_the_recorder_sees_each_kinds_applied_updates(kind):
 
 
 def test_each_policy_says_whether_it_learns_from_reward_as_its_spec_does():
-    for kind in KINDS:
-        spec = PolicySpec.static((2,)) if kind == "static" else tiny(kind)
+    for kind in kind_names():
+        spec = tiny(kind) if rule_kind(kind).has_rules else PolicySpec.static((2,))
         assert build_policy(spec).takes_reward is spec.takes_reward is (kind == "modulated")
 
 
@@ -229,9 +229,22 @@ def test_the_modulated_network_learns_from_each_steps_walk_reward_and_only_it(ta
     assert len(rewards) == outcome.steps > 10 and len(calls) == outcome.steps - 1  # not the last
     assert calls == [(float(r),) for r in rewards[:-1]]  # every term, whatever the task scores
     hebbian = Episode(PolicySpec.hebbian_per_connection(SMALL), task=task, max_steps=40)
-    plain = spied(hebbian)
-    steps = hebbian.run(params, seed=3, training=False).steps
-    assert plain == [()] * (steps - 1)
+    plain, rewards = spied(hebbian), []
+    outcome = hebbian.run(
+        params, 3, False, on_step=lambda loop, _: rewards.append(loop.task.terms.sum())
+    )
+    # every network is handed the reward; ABCD ignores it: its weights are learn()'s
+    assert plain == [(float(r),) for r in rewards[: outcome.steps - 1]]
+    again = build_policy(hebbian.policy_spec)
+    again.set_params(params)
+    again.reset(np.random.default_rng(0), training=False)
+    hebbian.policy.reset(np.random.default_rng(0), training=False)
+    for obs, reward in zip(np.random.default_rng(1).normal(0, 1, (5, 28)), rewards):
+        again.act(obs)
+        hebbian.policy.act(obs)
+        again.learn()
+        hebbian.policy.learn(float(reward))
+    assert np.array_equal(again.weights, hebbian.policy.weights)
 
 
 def test_a_protocol_that_learns_during_burn_in_hands_over_the_burn_in_rewards_too():

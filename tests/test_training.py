@@ -112,7 +112,7 @@ class RecordingPolicy:
         self.seen.append(int(observation[0]))
         return np.ones(8)
 
-    def learn(self) -> None:
+    def learn(self, reward: float) -> None:
         self.learned += 1
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from dm_control.rl import control
 from dm_env import specs
 
+from antmorph.ant import ACT_DIM, OBS_DIM
 from antmorph.env._kernels import measure
 from antmorph.env.physics import CONTROL_TIMESTEP, FOOT_CONTACT_DISTANCE, AntPhysics
 
@@ -49,8 +50,8 @@ JOINTS_AT_LIMIT_COST = -0.1
 MAX_STEPS = 1000
 """gym's TimeLimit for AntBulletEnv-v0, in control steps."""
 
-OBSERVATION_SIZE = 28
-ACTION_SIZE = 8
+OBSERVATION_SIZE, ACTION_SIZE = OBS_DIM, ACT_DIM
+"""The ant's interface, defined once on the ground floor (:mod:`antmorph.ant`)."""
 
 
 class RewardTerms(NamedTuple):

@@ -18,7 +18,8 @@ from antmorph.evolution import optimizers
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import get_protocol
 from antmorph.policies import PolicySpec
-from antmorph.policies.spec import ACT_DIM, KINDS, OBS_DIM, PAPER_HIDDEN
+from antmorph.policies.kinds import RULE_KINDS, kind_names
+from antmorph.policies.spec import ACT_DIM, OBS_DIM, PAPER_HIDDEN
 from antmorph.text import MAX_COUNT, plural, shown
 
 MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
@@ -29,8 +30,8 @@ MAX_HIDDEN_UNITS, MAX_HIDDEN_LAYERS = 4096, 8
 class RunConfig:
     """A model and its ES settings (paper values as defaults)."""
 
-    model: str  # one of antmorph.policies.spec.KINDS: "static", "hebbian", "abc", "modulated"
-    #   (reward-modulated ABCD rules) or "recurrent" (ABCD rules, recurrent first hidden layer)
+    model: str  # a kind in antmorph.policies.kinds.RULE_KINDS: "static", "hebbian", "abc",
+    #   "modulated" (reward-modulated ABCD rules), "recurrent" (recurrent first hidden layer)
     hidden: tuple[int, ...] = PAPER_HIDDEN
     n_rules: int | None = None  # None: one rule per connection; K: K rules, random assignment
     input_noise: float = 0.0  # σ of the observation noise in training episodes
@@ -51,9 +52,9 @@ class RunConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
         object.__setattr__(self, "merge_at", tuple(sorted(int(g) for g in self.merge_at)))
         checks = [
-            (self.model in KINDS, f"unknown model {shown(self.model)}"),
+            (self.model in RULE_KINDS, f"unknown model {shown(self.model)}"),
             *_count_checks(self),
-            (not (self.model == "static" and self.merge_at), "a static network has no rules"),
+            (not (self.merge_at and not _has_rules(self)), f"a {self.model} network has no rules"),
             (
                 all(0 < g < self.generations for g in self.merge_at),
                 f"merges must fall inside the run's {plural(self.generations, 'generation')}",
@@ -76,22 +77,17 @@ class RunConfig:
             )
 
     def policy_spec(self, seed: int) -> PolicySpec:
-        """The network at generation 0 (the random assignment is drawn from the run's seed)."""
+        """The network at generation 0 (the random assignment is drawn from the run's seed).
+
+        Only the settings its kind reads (``kinds.RuleKind``, :func:`applies_to`) reach the spec:
+        a config stored before :func:`check_effective` with another one set keeps its network."""
         from antmorph.evolution import seeding
 
-        if self.model == "static":
-            return PolicySpec.static(self.hidden, self.input_noise)
-        if self.model == "abc":
-            return PolicySpec.abc(self.hidden)
-        if self.model in ("modulated", "recurrent"):  # docs/models.md
-            factory = PolicySpec.modulated if self.model == "modulated" else PolicySpec.recurrent
-            if self.n_rules is None:
-                return factory(self.hidden)
-            return factory(self.hidden, self.n_rules, seeding.rng(seed, seeding.Purpose.INIT, 1))
-        if self.n_rules is None:
-            return PolicySpec.hebbian_per_connection(self.hidden)
-        assignment_rng = seeding.rng(seed, seeding.Purpose.INIT, 1)
-        return PolicySpec.hebbian_random_rules(self.n_rules, assignment_rng, self.hidden)
+        kind = RULE_KINDS[self.model]
+        n_rules = self.n_rules if kind.random_rules else None
+        rng = None if n_rules is None else seeding.rng(seed, seeding.Purpose.INIT, 1)
+        noise = self.input_noise if kind.noisy_inputs else 0.0
+        return PolicySpec.of_kind(self.model, self.hidden, n_rules, rng, noise)
 
     def setting(self, name: str) -> Any:
         """A setting by its flat name (``popsize`` as well as ``generations``)."""
@@ -188,15 +184,18 @@ def _count_checks(config: RunConfig) -> list[tuple[bool, str]]:
 def _network_checks(config: RunConfig) -> list[tuple[bool, str]]:
     """Layer widths a machine can hold, and no more rules than connections to follow them."""
     hidden = config.hidden
-    layers = (OBS_DIM, *hidden, ACT_DIM)
-    connections = sum(a * b for a, b in zip(layers, layers[1:]))
-    recurrent = config.model == "recurrent"
-    if recurrent and hidden:
-        connections += hidden[0] ** 2  # W_rec of the first hidden layer
+    kind = RULE_KINDS.get(config.model)  # an unknown model is refused before these
+    recurrent = kind is not None and kind.recurrent
+    sizes_ok = len(hidden) <= MAX_HIDDEN_LAYERS and all(1 <= h <= MAX_HIDDEN_UNITS for h in hidden)
+    connections = (
+        kind.layout(OBS_DIM, hidden, ACT_DIM).n_connections
+        if kind is not None and sizes_ok and (hidden or not recurrent)
+        else 0  # a message above says why there is no network to count
+    )
     n_rules = config.n_rules
     return [
         (
-            len(hidden) <= MAX_HIDDEN_LAYERS and all(1 <= h <= MAX_HIDDEN_UNITS for h in hidden),
+            sizes_ok,
             f"hidden takes at most {MAX_HIDDEN_LAYERS} layers of 1 … {MAX_HIDDEN_UNITS:,} units, "
             f"got {shown(','.join(map(str, hidden)))}",
         ),
@@ -228,14 +227,21 @@ def _optimizer_checks(config: RunConfig) -> list[tuple[bool, str]]:
     return optimizers.problems(config.optimizer, config.es)
 
 
-APPLIES_TO = {
-    "n_rules": ("hebbian", "modulated", "recurrent"),
-    "input_noise": ("static",),
-    "fresh_es_at_merge": tuple(kind for kind in KINDS if kind != "static"),
-}
-"""The settings only some models read (:meth:`RunConfig.policy_spec`, the merge): a static
-network has no rules to count or merge, an ``abc`` network has one rule per connection, and
-only the static network is trained on noisy observations (the paper's noisy baselines)."""
+def _has_rules(config: RunConfig) -> bool:
+    kind = RULE_KINDS.get(config.model)
+    return kind is None or kind.has_rules  # an unknown model is refused by its own check
+
+
+def applies_to() -> dict[str, tuple[str, ...]]:
+    """The settings only some models read (:meth:`RunConfig.policy_spec`, the merge), from the
+    kinds' records: a static network has no rules to count or merge, an ``abc`` network has one
+    rule per connection, and only the static network is trained on noisy observations (the
+    paper's noisy baselines)."""
+    return {
+        "n_rules": kind_names(lambda kind: kind.random_rules),
+        "input_noise": kind_names(lambda kind: kind.noisy_inputs),
+        "fresh_es_at_merge": kind_names(lambda kind: kind.has_rules),
+    }
 
 
 def check_effective(config: RunConfig) -> RunConfig:
@@ -245,7 +251,7 @@ def check_effective(config: RunConfig) -> RunConfig:
     A new config is checked (:func:`configure`: ``run --set``, ``--config``, ``Client.train``,
     ``study create --set``; a branch's ``--set``), a stored one is not: a run stored before
     this check with such a setting keeps loading, and keeps its hash."""
-    for name, models in APPLIES_TO.items():
+    for name, models in applies_to().items():
         default = _DEFAULTS[name]
         value = getattr(config, name)
         if config.model not in models and value != default:

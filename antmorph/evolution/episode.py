@@ -3,12 +3,12 @@
 The per-step order is the one of the code the paper built on (enajx/HebbianMetaLearning,
 ``fitness_functions.py``, the episode's inner loop):
 forward with the current weights → act → physics → reward → Hebbian update of every layer from
-this step's activations; the step that ends the episode gets no update. A network that learns
-from reward (``policy.takes_reward``: the reward-modulated kind) is handed the step's walk reward
-in that update, ``learn(r)`` with ``r`` every AntBullet term of the step summed, in training and
-evaluation alike and whatever the episode's fitness sums (progress only, on the novel bodies and
-under ``hml``): the reward is what the ant feels, the fitness what we score. Every other network
-is called ``learn()``, as before. What ends a training
+this step's activations; the step that ends the episode gets no update. Every network is handed
+the step's walk reward in that update, ``learn(r)`` with ``r`` every AntBullet term of the step
+summed, in training and evaluation alike and whatever the episode's fitness sums (progress only,
+on the novel bodies and under ``hml``): the reward is what the ant feels, the fitness what we
+score. Only a kind that learns from reward (the reward-modulated one, ``takes_reward``) uses it;
+every other network ignores it and learns as it always did. What ends a training
 episode, and what its fitness sums, is the run's training protocol
 (:mod:`antmorph.evolution.protocols`); the default, ``antbullet``, is AntBulletEnv-v0's own
 episode, and evaluation always uses it.
@@ -103,7 +103,6 @@ class Episode:
         totals = np.zeros(len(REWARD_TERMS))
         self._burn_in(on_step, totals)
         policy_steps, negative_run = 0, 0
-        rewarded = _takes_reward(policy)
         while True:
             action = policy.act(observation)
             next_observation, terms, done = loop.step(action)
@@ -118,10 +117,7 @@ class Episode:
                 negative_run = negative_run + 1 if terms[PROGRESS] < 0.0 else 0
                 if negative_run > protocol.negative_progress_limit:
                     break
-            if rewarded:
-                policy.learn(float(terms.sum()))  # the walk reward of this step
-            else:
-                policy.learn()
+            policy.learn(float(terms.sum()))  # the walk reward of this step
             np.copyto(observation, next_observation)
         return Outcome(
             fitness=float(totals[self._fitness_terms].sum()),
@@ -140,7 +136,6 @@ class Episode:
         """
         policy, loop, observation = self.policy, self.loop, self._observation
         learn = self.protocol.learn_during_burn_in
-        rewarded = _takes_reward(policy)
         for _ in range(self.protocol.burn_in_steps):
             if learn:
                 policy.act(observation)
@@ -148,17 +143,8 @@ class Episode:
             if on_step is not None:
                 on_step(loop, totals)
             if learn:
-                if rewarded:
-                    policy.learn(float(terms.sum()))
-                else:
-                    policy.learn()
+                policy.learn(float(terms.sum()))
                 np.copyto(observation, next_observation)
-
-
-def _takes_reward(policy) -> bool:
-    """Whether ``policy.learn`` takes the step's reward; a stand-in network that does not say
-    (the tests' scripted ones) learns with ``learn()``, as every network did before."""
-    return getattr(policy, "takes_reward", False)
 
 
 @dataclass(frozen=True, eq=False)

@@ -60,7 +60,7 @@ def forward(obs, noise, sigma, weights, sizes, acts):  # pragma: no cover - comp
 
 
 @njit(**_JIT)
-def _layer_update(weights, A, B, C, D, eta, pre, post):  # pragma: no cover - compiled
+def _layer_update(weights, A, B, C, D, eta, pre, post, m):  # pragma: no cover - compiled
     n_out = post.shape[0]
     for i in range(pre.shape[0]):
         x = pre[i]
@@ -68,16 +68,13 @@ def _layer_update(weights, A, B, C, D, eta, pre, post):  # pragma: no cover - co
         for j in range(n_out):
             k = row + j
             y = post[j]
-            weights[k] += eta[k] * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
+            weights[k] += (m * eta[k]) * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
 
 
 @njit(**_JIT)
-def hebbian_update(weights, coeffs, sizes, acts):  # pragma: no cover - compiled
-    """``w += η·(A·o_i·o_j + B·o_i + C·o_j + D)`` for every connection, in place, from the
-    activations of the last forward pass (so every layer learns from the same snapshot).
-
-    ``coeffs`` is ``(5, n_connections)``: rows A, B, C, D, η, already gathered per connection.
-    """
+def _update_layers(weights, coeffs, sizes, acts, m):  # pragma: no cover - compiled
+    """Every feed-forward layer's ``w += (m·η)·(A·o_i·o_j + B·o_i + C·o_j + D)``, in place, from
+    the activations of the last forward pass (so every layer learns from the same snapshot)."""
     w_start = 0
     pre_start = 0
     for layer in range(sizes.shape[0] - 1):
@@ -92,24 +89,25 @@ def hebbian_update(weights, coeffs, sizes, acts):  # pragma: no cover - compiled
             coeffs[4, w_start:w_stop],
             acts[pre_start:post_start],
             acts[post_start : post_start + sizes[layer + 1]],
+            m,
         )
         w_start = w_stop
         pre_start = post_start
 
 
-# -- reward-modulated rules ------------------------------------------------------------------------
-
-
 @njit(**_JIT)
-def _layer_update_modulated(weights, A, B, C, D, eta, pre, post, m):  # pragma: no cover
-    n_out = post.shape[0]
-    for i in range(pre.shape[0]):
-        x = pre[i]
-        row = i * n_out
-        for j in range(n_out):
-            k = row + j
-            y = post[j]
-            weights[k] += (m * eta[k]) * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
+def hebbian_update(weights, coeffs, sizes, acts):  # pragma: no cover - compiled
+    """``w += η·(A·o_i·o_j + B·o_i + C·o_j + D)`` for every connection, in place, from the
+    activations of the last forward pass (so every layer learns from the same snapshot).
+
+    ``coeffs`` is ``(5, n_connections)``: rows A, B, C, D, η, already gathered per connection.
+    The loop is the reward-modulated one's with ``m = 1``: ``1·η`` is ``η`` exactly, so the
+    weights are those of a loop of its own, bit for bit.
+    """
+    _update_layers(weights, coeffs, sizes, acts, 1.0)
+
+
+# -- reward-modulated rules ------------------------------------------------------------------------
 
 
 @njit(**_JIT)
@@ -122,24 +120,7 @@ def modulated_update(weights, coeffs, sizes, acts, m):  # pragma: no cover - com
     """
     if m == 0.0:
         return
-    w_start = 0
-    pre_start = 0
-    for layer in range(sizes.shape[0] - 1):
-        post_start = pre_start + sizes[layer]
-        w_stop = w_start + sizes[layer] * sizes[layer + 1]
-        _layer_update_modulated(
-            weights[w_start:w_stop],
-            coeffs[0, w_start:w_stop],
-            coeffs[1, w_start:w_stop],
-            coeffs[2, w_start:w_stop],
-            coeffs[3, w_start:w_stop],
-            coeffs[4, w_start:w_stop],
-            acts[pre_start:post_start],
-            acts[post_start : post_start + sizes[layer + 1]],
-            m,
-        )
-        w_start = w_stop
-        pre_start = post_start
+    _update_layers(weights, coeffs, sizes, acts, m)
 
 
 # -- a recurrent first hidden layer ----------------------------------------------------------------
@@ -222,4 +203,5 @@ def recurrent_update(weights, coeffs, sizes, acts):  # pragma: no cover - compil
         coeffs[4, start:],
         acts[previous_start:],
         acts[hidden_start : hidden_start + n_hidden],
+        1.0,
     )

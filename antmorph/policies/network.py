@@ -6,11 +6,12 @@ Life cycle (one policy per worker, reused across episodes; ``build_policy(spec)`
     policy.reset(rng, training=True)         # per episode: initial weights, input noise on/off
     loop:  action = policy.act(obs)          # forward with the current weights
            ... physics step ...
-           policy.learn()                    # Hebbian update from this step's activations
+           policy.learn(reward)              # Hebbian update from this step's activations
 
-A policy whose ``takes_reward`` is True (the reward-modulated kind) learns with
-``policy.learn(reward)`` instead: the walk reward of the physics step just taken; every other
-policy is called exactly as above.
+``reward`` is the walk reward of the physics step just taken. Every network takes it; only a kind
+whose record says ``takes_reward`` (the reward-modulated one) uses it, the others ignore it (and
+may be called ``learn()``). Each kind's record (``kinds.RuleKind``) is registered below its
+network class, in one line: ``build_policy`` reads the class from it.
 
 Random draws, all from the ``rng`` given to ``reset``: the initial weights (Hebbian, in
 ``reset``), then the input noise (``act``, training only, ``obs_dim`` normals per step).
@@ -30,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from antmorph.policies import kernels, rules
+from antmorph.policies.kinds import RuleKind, register, rule_kind
 from antmorph.policies.spec import PolicySpec
 
 if TYPE_CHECKING:
@@ -50,9 +52,6 @@ def _read_only(view: np.ndarray) -> np.ndarray:
 
 class Policy(ABC):
     """What is common to all networks: buffers, the forward pass, input noise."""
-
-    takes_reward = False
-    """True: ``learn(reward)`` takes the step's walk reward; False: ``learn()``."""
 
     def __init__(self, spec: PolicySpec) -> None:
         self.spec = spec
@@ -98,8 +97,14 @@ class Policy(ABC):
         return self._action
 
     @abstractmethod
-    def learn(self) -> None:
-        """Plasticity step, after the physics step, from the activations of the last ``act``."""
+    def learn(self, reward: float) -> None:
+        """Plasticity step, after the physics step, from the activations of the last ``act``;
+        ``reward``: that physics step's walk reward (used where ``takes_reward``)."""
+
+    @property
+    def takes_reward(self) -> bool:
+        """Whether ``learn`` uses the reward it is handed (the kind's record says)."""
+        return self.spec.takes_reward
 
     @property
     def weights(self) -> np.ndarray:
@@ -125,8 +130,11 @@ class StaticPolicy(Policy):
         self._weights[:] = values
         self._has_params = True
 
-    def learn(self) -> None:
+    def learn(self, reward: float = 0.0) -> None:
         """Nothing: the weights are the genome."""
+
+
+register(RuleKind("static", StaticPolicy, random_rules=False, noisy_inputs=True))
 
 
 class HebbianPolicy(Policy):
@@ -159,8 +167,9 @@ class HebbianPolicy(Policy):
         super().reset(rng, training)
         self._weights[:] = rng.uniform(-INIT_WEIGHT_BOUND, INIT_WEIGHT_BOUND, self._weights.size)
 
-    def learn(self) -> None:
-        """``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)`` on every layer, from the last ``act``."""
+    def learn(self, reward: float = 0.0) -> None:
+        """``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)`` on every layer, from the last ``act``; the
+        reward is not used."""
         if self.recorder is not None:
             self.recorder.record(self._acts, self._coeffs)
         kernels.hebbian_update(self._weights, self._coeffs, self._sizes, self._acts)
@@ -169,6 +178,10 @@ class HebbianPolicy(Policy):
     def coefficients(self) -> np.ndarray:
         """``(5, n_connections)``: rows A, B, C, D, η of each connection's rule (read-only)."""
         return _read_only(self._coeffs[:])
+
+
+register(RuleKind("hebbian", HebbianPolicy, rules.ABCD_COLUMNS))
+register(RuleKind("abc", HebbianPolicy, rules.ABC_COLUMNS, random_rules=False))
 
 
 class ModulatedPolicy(HebbianPolicy):
@@ -183,8 +196,6 @@ class ModulatedPolicy(HebbianPolicy):
     worse applies them reversed, and one as good as expected changes nothing. The baseline
     starts at zero in every episode (``reset``).
     """
-
-    takes_reward = True
 
     def __init__(self, spec: PolicySpec) -> None:
         self._baseline = 0.0
@@ -219,6 +230,9 @@ class ModulatedPolicy(HebbianPolicy):
         return self._baseline
 
 
+register(RuleKind("modulated", ModulatedPolicy, rules.MODULATED_COLUMNS, takes_reward=True))
+
+
 class RecurrentPolicy(HebbianPolicy):
     """ABCD rules on a network whose first hidden layer is recurrent::
 
@@ -246,9 +260,9 @@ class RecurrentPolicy(HebbianPolicy):
             )
         return self._action
 
-    def learn(self) -> None:
+    def learn(self, reward: float = 0.0) -> None:
         """``Δw = η·(A·o_i·o_j + B·o_i + C·o_j + D)`` on every feed-forward layer and on
-        ``W_rec``, from the last ``act``."""
+        ``W_rec``, from the last ``act``; the reward is not used."""
         if self.recorder is not None:
             self.recorder.record(self._acts, self._coeffs)
         kernels.recurrent_update(self._weights, self._coeffs, self._sizes, self._acts)
@@ -260,16 +274,10 @@ class RecurrentPolicy(HebbianPolicy):
         return self._previous
 
 
-_POLICIES = {
-    "static": StaticPolicy,
-    "hebbian": HebbianPolicy,
-    "abc": HebbianPolicy,
-    "modulated": ModulatedPolicy,
-    "recurrent": RecurrentPolicy,
-}
-"""The network of each kind (``spec.KINDS``)."""
+register(RuleKind("recurrent", RecurrentPolicy, rules.ABCD_COLUMNS, recurrent=True))
 
 
 def build_policy(spec: PolicySpec) -> Policy:
-    """A policy for ``spec`` with every buffer allocated, to be reused across episodes."""
-    return _POLICIES[spec.kind](spec)
+    """A policy for ``spec`` with every buffer allocated, to be reused across episodes: the
+    network its kind's record names."""
+    return rule_kind(spec.kind).network(spec)

@@ -12,6 +12,9 @@ included, which is the table flattened row by row):
 - Recurrent network: ABCD rules, width 5, on its recurrent connections as on the feed-forward
   ones (``layout.Layout`` with ``recurrent=True``).
 
+Which columns a kind's rules have is its record's (``kinds.RuleKind.columns``, registered with
+its network in ``network.py``); a rule's width is their number.
+
 An assignment is an int32 array with one rule index per connection, in the connection order of
 ``layout.Layout``.
 """
@@ -24,13 +27,6 @@ ABCD_COLUMNS = ("A", "B", "C", "D", "eta")
 ABC_COLUMNS = ("A", "B", "C")
 MODULATED_COLUMNS = ABCD_COLUMNS
 """The reward-modulated rule is ABCD with η; the modulation is the network's, not evolved."""
-RULE_WIDTH = {
-    "hebbian": len(ABCD_COLUMNS),
-    "abc": len(ABC_COLUMNS),
-    "modulated": len(MODULATED_COLUMNS),
-    "recurrent": len(ABCD_COLUMNS),
-}
-"""Parameters per rule, by policy kind."""
 
 ASSIGNMENT_DTYPE = np.int32
 

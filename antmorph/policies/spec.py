@@ -12,6 +12,10 @@ evolves:
 - ``recurrent``: as ``hebbian``, over a network whose first hidden layer also takes its own
   previous activation; its recurrent connections follow rules of the same table
   (``layout.Layout``, ``recurrent=True``).
+
+Each kind is a record (:class:`~antmorph.policies.kinds.RuleKind`, registered beside its network
+in ``network.py``); the spec reads from it whether the kind has rules, their width and whether its
+layout is recurrent.
 """
 
 from __future__ import annotations
@@ -22,16 +26,15 @@ from functools import cached_property
 
 import numpy as np
 
+from antmorph.ant import ACT_DIM, OBS_DIM
 from antmorph.policies import rules
+from antmorph.policies.kinds import RuleKind, rule_kind
 from antmorph.policies.layout import Layout
 
-KINDS = ("static", "hebbian", "abc", "modulated", "recurrent")
-REWARDED_KINDS = ("modulated",)
-"""The kinds whose ``learn`` takes the step's reward (``network.Policy.takes_reward``)."""
+__all__ = ["ACT_DIM", "OBS_DIM", "PAPER_HIDDEN", "SMALL_HIDDEN", "PolicySpec"]
+
 PAPER_HIDDEN = (128, 64)
 SMALL_HIDDEN = (32, 16)
-OBS_DIM = 28
-ACT_DIM = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,16 +54,17 @@ class PolicySpec:
     act_dim: int = ACT_DIM
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f"unknown policy kind {self.kind!r}; expected one of {KINDS}")
+        kind = rule_kind(self.kind)  # raises on a kind nobody registered
         object.__setattr__(self, "hidden", tuple(int(n) for n in self.hidden))
         if not (np.isfinite(self.input_noise) and self.input_noise >= 0):
             raise ValueError(f"input_noise must be a finite σ >= 0, got {self.input_noise}")
         object.__setattr__(self, "input_noise", float(self.input_noise))
         n_connections = self.n_connections
-        if self.kind == "static":
+        if not kind.has_rules:
             if self.n_rules is not None or self.assignment is not None:
-                raise ValueError("a static network has no rules: leave n_rules and assignment out")
+                raise ValueError(
+                    f"a {self.kind} network has no rules: leave n_rules and assignment out"
+                )
             return
         if self.n_rules is None or self.assignment is None:
             raise ValueError(f"a {self.kind!r} network needs n_rules and an assignment")
@@ -80,42 +84,24 @@ class PolicySpec:
     @classmethod
     def static(cls, hidden: tuple[int, ...] = PAPER_HIDDEN, input_noise: float = 0.0) -> PolicySpec:
         """Evolved weights, no plasticity (plain, small ``(32, 16)`` and noisy baselines)."""
-        return cls("static", hidden=hidden, input_noise=input_noise)
+        return cls.of_kind("static", hidden, input_noise=input_noise)
 
     @classmethod
     def hebbian_per_connection(cls, hidden: tuple[int, ...] = PAPER_HIDDEN) -> PolicySpec:
         """One ABCD rule per connection (αABCD; where Evolve & Merge starts)."""
-        n_connections = Layout.of(OBS_DIM, hidden, ACT_DIM).n_connections
-        return cls(
-            "hebbian",
-            hidden=hidden,
-            n_rules=n_connections,
-            assignment=rules.one_rule_per_connection(n_connections),
-        )
+        return cls.of_kind("hebbian", hidden)
 
     @classmethod
     def hebbian_random_rules(
         cls, n_rules: int, seed: int | np.random.Generator, hidden: tuple[int, ...] = PAPER_HIDDEN
     ) -> PolicySpec:
         """``n_rules`` ABCD rules, each connection assigned one at random ("500 from start")."""
-        n_connections = Layout.of(OBS_DIM, hidden, ACT_DIM).n_connections
-        return cls(
-            "hebbian",
-            hidden=hidden,
-            n_rules=n_rules,
-            assignment=rules.random_assignment(n_connections, n_rules, seed),
-        )
+        return cls.of_kind("hebbian", hidden, n_rules, seed)
 
     @classmethod
     def abc(cls, hidden: tuple[int, ...] = PAPER_HIDDEN) -> PolicySpec:
         """One 3-parameter ABC rule (no D, no η) per connection."""
-        n_connections = Layout.of(OBS_DIM, hidden, ACT_DIM).n_connections
-        return cls(
-            "abc",
-            hidden=hidden,
-            n_rules=n_connections,
-            assignment=rules.one_rule_per_connection(n_connections),
-        )
+        return cls.of_kind("abc", hidden)
 
     @classmethod
     def modulated(
@@ -126,7 +112,7 @@ class PolicySpec:
     ) -> PolicySpec:
         """Reward-modulated ABCD rules: one per connection, or ``n_rules`` assigned at random
         from ``seed`` (docs/models.md)."""
-        return cls._with_rule_table("modulated", hidden, n_rules, seed)
+        return cls.of_kind("modulated", hidden, n_rules, seed)
 
     @classmethod
     def recurrent(
@@ -137,40 +123,50 @@ class PolicySpec:
     ) -> PolicySpec:
         """ABCD rules on a network whose first hidden layer is recurrent: one per connection
         (recurrent ones included), or ``n_rules`` assigned at random from ``seed``."""
-        return cls._with_rule_table("recurrent", hidden, n_rules, seed)
+        return cls.of_kind("recurrent", hidden, n_rules, seed)
 
     @classmethod
-    def _with_rule_table(
+    def of_kind(
         cls,
         kind: str,
-        hidden: tuple[int, ...],
-        n_rules: int | None,
-        seed: int | np.random.Generator | None,
+        hidden: tuple[int, ...] = PAPER_HIDDEN,
+        n_rules: int | None = None,
+        seed: int | np.random.Generator | None = None,
+        input_noise: float = 0.0,
     ) -> PolicySpec:
-        n_connections = Layout.of(OBS_DIM, hidden, ACT_DIM, kind == "recurrent").n_connections
+        """A network of any registered kind at the start of a run: without rules (the weights
+        are the genome), with one rule per connection, or with ``n_rules`` assigned at random
+        from ``seed``. Every factory above is this one with its kind's name."""
+        record = rule_kind(kind)
+        if not record.has_rules:
+            if n_rules is not None:
+                raise ValueError(f"a {kind} network has no rules to count")
+            return cls(kind, hidden=hidden, input_noise=input_noise)
+        n_connections = record.layout(OBS_DIM, tuple(hidden), ACT_DIM).n_connections
         if n_rules is None:
-            return cls(
-                kind,
-                hidden=hidden,
-                n_rules=n_connections,
-                assignment=rules.one_rule_per_connection(n_connections),
-            )
+            assignment = rules.one_rule_per_connection(n_connections)
+            return cls(kind, hidden, n_connections, assignment, input_noise)
         if seed is None:
             raise ValueError("a random rule assignment needs a seed")
         assignment = rules.random_assignment(n_connections, n_rules, seed)
-        return cls(kind, hidden=hidden, n_rules=n_rules, assignment=assignment)
+        return cls(kind, hidden, n_rules, assignment, input_noise)
 
     def with_rules(self, n_rules: int, assignment: np.ndarray) -> PolicySpec:
         """The same network with another rule set, e.g. after a merge."""
-        if self.kind == "static":
-            raise ValueError("a static network has no rules to replace")
+        if not self.rule_kind.has_rules:
+            raise ValueError(f"a {self.kind} network has no rules to replace")
         return dataclasses.replace(self, n_rules=n_rules, assignment=assignment)
 
     # -- derived sizes ------------------------------------------------------------------------
 
+    @property
+    def rule_kind(self) -> RuleKind:
+        """The record of this spec's kind (``kinds.RULE_KINDS``)."""
+        return rule_kind(self.kind)
+
     @cached_property
     def layout(self) -> Layout:
-        return Layout.of(self.obs_dim, self.hidden, self.act_dim, self.kind == "recurrent")
+        return self.rule_kind.layout(self.obs_dim, self.hidden, self.act_dim)
 
     @property
     def n_connections(self) -> int:
@@ -181,17 +177,18 @@ class PolicySpec:
     def rule_width(self) -> int | None:
         """Parameters per rule (5 for ABCD and the kinds built on it, 3 for ABC); None for a
         static network."""
-        return rules.RULE_WIDTH.get(self.kind)
+        return self.rule_kind.rule_width
 
     @property
     def takes_reward(self) -> bool:
-        """Whether the network learns from each step's reward (``learn(reward)``)."""
-        return self.kind in REWARDED_KINDS
+        """Whether the network learns from each step's reward (every network is handed it,
+        ``learn(reward)``; the others ignore it)."""
+        return self.rule_kind.takes_reward
 
     @property
     def num_params(self) -> int:
         """Genome length: the weights (static) or the rule table (every other kind)."""
-        if self.kind == "static":
+        if not self.rule_kind.has_rules:
             return self.n_connections
         return self.n_rules * self.rule_width
 
