@@ -9,9 +9,11 @@ policy), the repositories over it (``runs.py``: runs, generations, checkpoints, 
 and holders; ``evaluations.py``: protocols and evaluations; ``admin.py``: rm, rename, tag,
 note, find, check, backup; ``studies.py``: studies and their tasks), ``repository.py``
 (:class:`RunStore`, the first three mixed into one class), ``models.py`` (the tables, as
-``...Row`` classes), ``records.py`` (what the store returns), ``schema.py`` (opening, checking and
-upgrading the schema), ``engine.py`` (URLs and connection settings), and the helpers ``arrays``,
-``integrity``, ``validity``, ``liveness``, ``provenance`` and ``errors``.
+``...Row`` classes), ``records.py`` (what goes in and comes out, a study's plan included),
+``schema.py`` (opening, checking and upgrading the schema), ``migrations/`` (each schema step,
+with the tables it touches frozen at its revision), ``engine.py`` (URLs and connection
+settings), and the helpers ``arrays``, ``integrity``, ``validity``, ``liveness``,
+``provenance`` and ``errors``.
 """
 
 from __future__ import annotations
