@@ -3,8 +3,8 @@ its tests/data/make_schema*.py), through `antmorph db upgrade`: refused until up
 as it was, then at the latest schema with every row kept, what the upgrade fills in filled, and
 a schema equal to a fresh file's; the same again under a throwaway schema 7 that adds a column to
 today's models (each migration reads and writes its own frozen tables, never today's models);
-what the schema 4 file adds (a deleted id, sessions from stored provenance); a file on a
-read-only mount; and PostgreSQL."""
+all of it again with each file copied into PostgreSQL; what the schema 4 file adds (a deleted
+id, sessions from stored provenance); and a file on a read-only mount."""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 import sqlalchemy as sa
 from conftest import assert_one_error_line, digest
-from stores import postgres_url  # noqa: F401  (the PostgreSQL fixture)
 
 from antmorph.store import SCHEMA_VERSION, RunStatus, RunStore, StudyStore
 from antmorph.store.records import Plan, PlannedTask
@@ -35,6 +34,8 @@ def version_of(path: Path) -> int:
 
 OLD_FILES = sorted(DATA.glob("schema*.sqlite"), key=version_of)
 """Every file an older antmorph made: a new schema adds the previous release's file here."""
+
+pytestmark = pytest.mark.timeout(600)
 
 old_file = pytest.mark.parametrize("old", OLD_FILES, ids=[p.stem for p in OLD_FILES])
 
@@ -276,42 +277,6 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
             subprocess.run(["umount", str(directory)], check=False)
         else:
             writable.chmod(0o755)
-
-
-pytestmark = pytest.mark.timeout(600)
-
-
-@pytest.mark.postgres
-def test_a_schema4_postgresql_database_gets_its_provenance_records(postgres_url, cli):  # noqa: F811
-    """PostgreSQL's ids were never reused: its upgrade adds run_sessions only, one record per
-    run from its stored provenance. The schema 4 database is this schema less run_sessions and
-    less schema 6's column of evaluations, which the upgrade then adds too."""
-    with RunStore(postgres_url) as store:
-        first = new_run(store, "first")
-        store.set_status(first, RunStatus.FINISHED)
-        second = store.create_run(
-            name="second",
-            config={},
-            seed=1,
-            initial_assignment=None,
-            provenance={"versions": {"antmorph": "0.3.0"}},
-        )
-        store.set_status(second, RunStatus.FINISHED)
-        with store._engine.begin() as connection:
-            connection.execute(sa.text("DROP TABLE run_sessions"))
-            connection.execute(sa.text("ALTER TABLE evaluations DROP COLUMN body_parameters"))
-            connection.execute(sa.text("UPDATE antmorph_meta SET schema_version = 4"))
-    assert_one_error_line(cli("runs", "--db", postgres_url), "has schema 4")
-    upgraded = cli("db", "upgrade", "--db", postgres_url)
-    assert upgraded.exit_code == 0 and upgraded.stdout.strip() == "schema 4 → 6"
-    with RunStore(postgres_url, create=False) as store:
-        for run_id in (first, second):
-            [record] = store.provenance_history(run_id)
-            run = store.get_run(run_id)
-            assert (record.kind, record.generation, record.at) == ("start", 0, run.created_at)
-            assert record.provenance == run.provenance
-        assert new_run(store, "third") > second
-    assert cli("db", "check", "--db", postgres_url).exit_code == 0
 
 
 # -- PostgreSQL: the same old databases, on a server ---------------------------------------------
