@@ -9,7 +9,8 @@ from antmorph.store import integrity
 
 METADATA = sa.MetaData()
 
-sa.Table("runs", METADATA, sa.Column("id", sa.Integer, primary_key=True))  # referred to only
+# Referred to by a foreign key only, never created here.
+sa.Table("runs", METADATA, sa.Column("id", sa.Integer, primary_key=True))
 
 RUN_TAGS = sa.Table(
     "run_tags",

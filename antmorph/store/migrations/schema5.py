@@ -11,8 +11,9 @@ METADATA = sa.MetaData()
 
 NEVER_REUSED = {"sqlite_autoincrement": True}
 
-for _name in ("checkpoints", "rule_assignments"):  # referred to only
-    sa.Table(_name, METADATA, sa.Column("id", sa.Integer, primary_key=True))
+# Referred to by foreign keys only, never created here.
+sa.Table("checkpoints", METADATA, sa.Column("id", sa.Integer, primary_key=True))
+sa.Table("rule_assignments", METADATA, sa.Column("id", sa.Integer, primary_key=True))
 
 RUNS = sa.Table(
     "runs",

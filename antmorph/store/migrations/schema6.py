@@ -10,6 +10,7 @@ from antmorph.store.migrations.rebuild import rebuild_sqlite_table
 
 METADATA = sa.MetaData()
 
+# Referred to by a foreign key only, never created here.
 sa.Table("evaluation_batches", METADATA, sa.Column("id", sa.Integer, primary_key=True))
 
 EVALUATIONS = sa.Table(
