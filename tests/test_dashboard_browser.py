@@ -166,6 +166,23 @@ def test_off_loopback_the_page_needs_the_token_and_its_live_polls_carry_it(brows
         watched.close()
 
 
+def _until(page, predicate, what: str) -> None:
+    """Wait until ``predicate()`` holds, letting the page run (its polls) in between; the
+    page's own Content Security Policy forbids the string evaluation wait_for_function uses."""
+    import time
+
+    deadline = time.monotonic() + WAIT_MS / 1000
+    while not predicate():
+        assert time.monotonic() < deadline, f"the page never showed {what}"
+        page.wait_for_timeout(250)
+
+
+def _done(page) -> int:
+    """The DONE count a study page shows (0 while none is)."""
+    found = page.locator("#study-counts [data-state=DONE]")
+    return int(found.inner_text().split()[0]) if found.count() else 0
+
+
 def _train(db: Path, name: str, generations: int) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "antmorph", "run", "--preset", "demo", "--name", name,
@@ -212,18 +229,17 @@ def test_a_curve_gains_points_while_a_run_trains_and_shows_stale_when_it_is_kill
             page.goto(served.base + "/runs/1")
             page.wait_for_selector("#fitness-chart canvas")
             first = int(page.get_attribute("#fitness-chart", "data-points"))
-            page.wait_for_function(
-                f"+document.getElementById('fitness-chart').dataset.points >= {max(first, 4) + 2}",
-                timeout=WAIT_MS,
-            )
+            target = max(first, 4) + 2  # past the merge after generation 3, and two more
+
+            def points() -> int:
+                return int(page.get_attribute("#fitness-chart", "data-points"))
+
+            _until(page, lambda: points() >= target, f"{target} generations")
             assert page.locator("#run-state").inner_text() == "RUNNING"
             assert page.evaluate("window.location.pathname") == "/runs/1"  # never reloaded
             trainer.send_signal(signal.SIGKILL)
             trainer.wait()
-            page.wait_for_function(
-                "document.getElementById('run-state').innerText.trim() === 'STALE'",
-                timeout=WAIT_MS,
-            )
+            _until(page, lambda: page.inner_text("#run-state").strip() == "STALE", "STALE")
             assert page.locator("#stale-note").is_visible()
             assert not watched.errors
             watched.close()
@@ -256,17 +272,10 @@ def test_a_study_pages_counts_follow_a_study_run(browser, tmp_path):
             text=True,
         )  # fmt: skip
         try:
-            page.wait_for_function(  # some done, the rest still to do: counts that move
-                "(() => { const d = document.querySelector('#study-counts [data-state=DONE]');"
-                f" return d && parseInt(d.innerText) > 0 && parseInt(d.innerText) < {total}; }})()",
-                timeout=WAIT_MS,
-            )
+            # some done, the rest still to do: counts that move on a page never reloaded
+            _until(page, lambda: 0 < _done(page) < total, "a count between 0 and all")
             assert runner.wait(timeout=WAIT_MS / 1000) == 0, runner.stderr.read()
-            page.wait_for_function(
-                "(() => { const d = document.querySelector('#study-counts [data-state=DONE]');"
-                f" return d && parseInt(d.innerText) === {total}; }})()",
-                timeout=WAIT_MS,
-            )
+            _until(page, lambda: _done(page) == total, f"{total} DONE")
             assert page.evaluate("window.location.pathname") == "/studies/tiny"
         finally:
             if runner.poll() is None:

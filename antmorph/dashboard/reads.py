@@ -511,7 +511,7 @@ def compare(client: Client, models: list[str], protocol: str) -> dict[str, Any]:
         "bodies": _bodies(rows),
         "strips": {metric: strips(rows, metric) for metric in METRICS},
         "comparisons": [c.to_row() for c in found.comparisons],
-        "per_body": [b.to_json() for b in found.per_body],
+        "per_body": [b.to_json() for b in found.per_body if b is not None],
     }
 
 
@@ -533,7 +533,7 @@ def strips(rows: list[dict[str, Any]], metric: str) -> dict[str, Any]:
     low, high = min(every), max(every)
     pad = (high - low) * 0.05 or 1.0
     low, high = low - pad, high + pad
-    left, width = 150, STRIP_WIDTH - 160
+    left, width = 200, STRIP_WIDTH - 210
 
     def x(value: float) -> float:
         return round(left + (value - low) / (high - low) * width, 1)

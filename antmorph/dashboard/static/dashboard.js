@@ -64,13 +64,13 @@
       ctx.setLineDash([5, 4]);
       ctx.lineWidth = 1;
       ctx.font = (11 * devicePixelRatio) + "px sans-serif";
-      merges.forEach(function (m) {
+      merges.forEach(function (m, i) {
         var x = Math.round(u.valToPos(m.generation + 0.5, "x", true));
         if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) return;
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, bottom); ctx.stroke();
         var label = m.rules_before + "\u2192" + m.rules_after +
           (m.inertia === null ? "" : " (" + m.inertia.toPrecision(3) + ")");
-        ctx.fillText(label, x + 4, top + 14 * devicePixelRatio);
+        ctx.fillText(label, x + 4, top + (14 + 13 * (i % 3)) * devicePixelRatio);  /* staggered */
       });
       ctx.restore();
     };
@@ -198,9 +198,9 @@
         var lo = m.mean.map(function (v, j) { return v === null || m.std[j] === null ? v : v - m.std[j]; });
         series.push({ label: m.label + " (" + m.runs.length + " runs)", stroke: color, width: 2 });
         columns.push(pad(m.mean));
-        series.push({ label: m.label + " +sd", stroke: color, width: 0, points: { show: false } });
+        series.push({ label: m.label + " +sd", stroke: color, width: 0, points: { show: false }, band: true });
         columns.push(pad(hi));
-        series.push({ label: m.label + " \u2212sd", stroke: color, width: 0, points: { show: false } });
+        series.push({ label: m.label + " \u2212sd", stroke: color, width: 0, points: { show: false }, band: true });
         columns.push(pad(lo));
         var top = columns.length - 2, bottom = columns.length - 1;
         bands.push({ series: [top, bottom], fill: color + "33" });
@@ -212,6 +212,10 @@
         axes: [GEN_AXIS, { label: "fitness", size: 60 }],
         series: series
       }, columns, node);
+      var rows = chart.root.querySelectorAll(".u-legend .u-series");
+      series.forEach(function (s, i) {  /* the bands' edges need no legend of their own */
+        if (s.band && rows[i]) rows[i].style.display = "none";
+      });
       node.dataset.series = series.length - 1;
       window.antmorphCharts = { models: chart, columns: columns, series: series };
     }
