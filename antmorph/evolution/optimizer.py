@@ -96,7 +96,7 @@ class Optimizer(Protocol):
     state_type: ClassVar[type[State]]
     settings_type: ClassVar[type]
     reads: ClassVar[tuple[str, ...]]  # the ES settings (flat names) its settings take
-    refuses: ClassVar[Mapping[str, str]]  # ES settings it would ignore → what they are: kept 0
+    refuses: ClassVar[Mapping[str, str]]  # ES settings it ignores that must stay at default
 
     seed: int
     settings: Any  # a settings_type
