@@ -96,20 +96,21 @@ def decode(path: Path) -> np.ndarray:
     return frames[..., :3]
 
 
-def frame_count(output: str) -> int:
-    """Frames of an episode of the printed length: steps 1, 3, 5, ... and always the last."""
+def frame_count(output: str, every: int = 2) -> int:
+    """Frames of an episode of the printed length: steps 1, 3, 5, ... (``every`` 2) and always
+    the last."""
     steps = int(re.search(r", (\d+) of \d+ steps", output)[1])
-    return len(frame_steps(steps, 2))
+    return len(frame_steps(steps, every))
 
 
 def test_render_writes_a_gif_and_an_mp4_of_the_episode(db, tmp_path):
-    for name in ("walk.gif", "walk.mp4"):
+    for name, every in (("walk.gif", 4), ("walk.mp4", 2)):  # a GIF draws every 4th step
         result = ok(
             antmorph(
                 "render", "tiny", *SMALL, "--steps", str(STEPS), "-o", str(tmp_path / name), db=db
             )
         )
-        frames, count = decode(tmp_path / name), frame_count(result.stdout)
+        frames, count = decode(tmp_path / name), frame_count(result.stdout, every)
         assert count > 5
         assert frames.shape == (count, 120, 160, 3), name
         changes = [np.abs(frames[i].astype(int) - frames[0]).mean() for i in (1, count - 1)]
@@ -145,7 +146,7 @@ def test_the_printed_scores_are_the_ones_evaluate_computes(db, tmp_path):
         outcome = Episode(spec, body, task_for(body), STEPS).run(
             mean, episode_seed(run.seed, body, 3), training=False
         )
-        assert float(printed[name]) == outcome.fitness  # printed exactly (repr)
+        assert printed[name] == f"{round(outcome.fitness, 2) + 0.0:,.2f}"  # rounded to 2 places
     pngs = sorted((tmp_path / "frames").glob("*.png"))
     assert len(pngs) == max(
         len(frame_steps(int(n), 2)) for n in re.findall(r"(\d+) of \d+ steps", result.stdout)
@@ -175,6 +176,38 @@ def test_a_kept_generation_can_be_rendered_and_a_missing_one_is_one_line(db, tmp
         "error: run 1 kept no checkpoint of generation 7; kept generations: 0, 1 (generations "
         "are numbered from 0: this run's last is 1)"
     ]
+
+
+GIF_BYTES_PER_PIXEL = 0.15
+"""What a GIF of the ant may cost per pixel of its frames: one shared palette without dithering
+gave 0.118 here at 320x240 tiles, Pillow's own per-frame palettes with dithering 0.176."""
+
+
+def _wrote(output: str) -> tuple[Path, float, str, int]:
+    """The path, size, unit and frames `render` printed last."""
+    match = re.search(r"^wrote (\S+) \(([\d.,]+) (kB|MB), (\d+) frames?\) in ", output, re.M)
+    assert match is not None, output
+    return Path(match[1]), float(match[2].replace(",", "")), match[3], int(match[4])
+
+
+def test_a_gif_is_small_and_the_line_names_its_size(db, tmp_path):
+    """Two bodies, by default: quarter tiles (320x240), every fourth step, one palette; its
+    bytes bounded by its frames' pixels. The same bound holds at the video's frame step."""
+    two = ["--morphology", "standard,FL-0.35", "--steps", str(STEPS)]
+    for extra, every in (([], 4), (["--every", "2", "--size", "320x240"], 2)):
+        path = tmp_path / f"every{every}.gif"
+        result = ok(antmorph("render", "tiny", *two, *extra, "-o", str(path), db=db))
+        frames = decode(path)
+        steps = max(int(n) for n in re.findall(r"(\d+) of \d+ steps", result.stdout))
+        count = len(frame_steps(steps, every))
+        assert frames.shape == (count, 240, 640, 3), extra
+        size = path.stat().st_size
+        assert size <= count * 640 * 240 * GIF_BYTES_PER_PIXEL, (extra, size / (count * 640 * 240))
+        written, shown, unit, frame_count = _wrote(result.stdout)
+        assert written == path and frame_count == count
+        assert shown == round(size / (1e3 if unit == "kB" else 1e6), 0 if unit == "kB" else 1)
+        for score in re.findall(r": score (\S+) ", result.stdout):
+            assert re.fullmatch(r"-?[\d,]+\.\d\d", score), score  # rounded: 34.24
 
 
 WALK_FROM = 30
@@ -223,6 +256,25 @@ def _ant_x(frame: np.ndarray) -> float:
     ant = (red > green) & (green > blue) & (red - blue > 50)
     assert ant.sum() > 50, "no ant in the frame"
     return float(np.nonzero(ant)[1].mean())
+
+
+def test_a_score_is_printed_rounded_and_a_stored_one_compared_exactly():
+    """Rounded to two places; a stored score that differs by less than the rounding shows is
+    printed in full beside this episode's, never passed off as the same."""
+    from antmorph.cli.render import _score_line
+
+    spec = PolicySpec.static(SMALL_HIDDEN)
+    policy = StoredPolicy("zero", 0, 0, spec, np.zeros(spec.num_params), 20)
+    recording = record(policy, standard())
+    score = recording.outcome.fitness
+    rounded = f"{round(score, 2) + 0.0:,.2f}"
+    same = _score_line(recording, policy, "tiny", score)
+    assert same.startswith(f"standard: score {rounded} (walk: all reward terms)")
+    assert same.endswith("of protocol tiny; evaluate stored the same score)")
+    close = _score_line(recording, policy, "tiny", score + 1e-9)
+    assert f"; evaluate stored {score + 1e-9!r}, this episode scored {score!r})" in close
+    apart = _score_line(recording, policy, "tiny", score + 100)
+    assert apart.endswith(f"; evaluate stored {round(score + 100, 2):,.2f})")
 
 
 def test_a_filmstrip_has_a_row_per_body_and_the_frames_asked_for(tmp_path):
@@ -284,8 +336,8 @@ def test_render_plays_the_episode_evaluate_stored_under_the_protocol(db, tmp_pat
         )
     )
     assert set(printed) == {"FL-0.35", "standard"}, result.stdout
-    for body, score in printed.items():
-        assert float(score) == stored[(body, 1)]
+    for body, score in printed.items():  # compared exactly by the command, printed rounded
+        assert score == f"{round(stored[(body, 1)], 2) + 0.0:,.2f}"
     default = ok(
         antmorph(
             "render", "tiny", "--every", "1000", *SMALL, "-o", str(tmp_path / "paper.gif"), db=db

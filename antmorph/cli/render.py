@@ -67,7 +67,9 @@ def _with_policy_options(command):
 _ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
 
 
-def _size(_ctx, _param, value: str) -> tuple[int, int]:
+def _size(_ctx, _param, value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
     match = re.fullmatch(r"\s*([0-9]+)\s*[x×]\s*([0-9]+)\s*", value)  # ASCII digits, not \d
     if match is None or not all(1 <= int(side) <= MAX_TILE for side in match.groups()):
         raise click.BadParameter(
@@ -87,14 +89,17 @@ def _size(_ctx, _param, value: str) -> tuple[int, int]:
     help="walk.mp4, walk.gif, or a folder for PNG frames [default: RUN.mp4].",
 )
 @click.option(
-    "--size", default="640x480", show_default=True, callback=_size, help="Size of each body's tile."
+    "--size",
+    default=None,
+    callback=_size,
+    help="Size of each body's tile [default: 640x480; 320x240 for a .gif].",
 )
 @click.option(
     "--every",
     type=count(),
-    default=2,
-    show_default=True,
-    help="Draw every N-th control step (2: ~30 frames per simulated second).",
+    default=None,
+    help="Draw every N-th control step (2: ~30 frames per simulated second) [default: 2; 4 "
+    "for a .gif].",
 )
 @click.option("--fps", type=Integer(1, 1000), help="[default: real time, 1 / (0.0165 s x N)]")
 @click.option(
@@ -143,8 +148,14 @@ def render(
         MofNCompleteColumn(),
         TimeRemainingColumn(),
     )
+    frames = [0]
     with Progress(*columns, console=console, transient=True) as progress:
         task = progress.add_task("frames", total=None)
+
+        def advance(done: int, total: int) -> None:
+            frames[0] = done
+            progress.update(task, completed=done, total=total)
+
         written = render_video(
             recordings,
             path,
@@ -153,11 +164,34 @@ def render(
             fps=fps,
             camera=camera,
             shadows=shadows,
-            progress=lambda done, total: progress.update(task, completed=done, total=total),
+            progress=advance,
         )
     for r in recordings:
         click.echo(_score_line(r, policy, protocol_name, stored_score(batches, policy, r)))
-    click.echo(f"wrote {written} in {time.perf_counter() - started:.1f} s")
+    seconds = time.perf_counter() - started
+    click.echo(f"wrote {written} ({_written(written, frames[0])}) in {seconds:.1f} s")
+    if written.suffix.lower() == ".gif" and _bytes(written) > BIG_GIF:
+        click.echo(
+            f"note: an .mp4 of the same frames is several times smaller: -o {written.stem}.mp4"
+        )
+
+
+BIG_GIF = 10_000_000
+"""A GIF above this many bytes gets a line that names the smaller MP4."""
+
+
+def _bytes(path) -> int:
+    """A file's size, or a folder's files' together."""
+    if path.is_dir():
+        return sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+    return path.stat().st_size
+
+
+def _written(path, frames: int) -> str:
+    """What was written, as a reader weighs it: its size in kB or MB and its frames."""
+    size = _bytes(path)
+    shown = f"{size / 1e6:,.1f} MB" if size >= 1e6 else f"{size / 1e3:,.0f} kB"
+    return f"{shown}, {plural(frames, 'frame')}"
 
 
 def _policy(store, run_ref: str, generation, protocol: str, steps):
@@ -177,24 +211,37 @@ def _policy(store, run_ref: str, generation, protocol: str, steps):
     return policy, chosen.name if policy.max_steps == chosen.max_steps else None
 
 
+SCORE_DIGITS = 2
+"""Decimals of a printed score (the report's tables show one; the last frame four)."""
+
+
 def _score_line(recording, policy, protocol: str | None, stored: float | None) -> str:
-    """The score exactly (Python's shortest repr of the float, as evaluate stores it), what it
-    sums, and which stored evaluation it is."""
+    """The score to SCORE_DIGITS decimals, what it sums, and which stored evaluation it is:
+    whether evaluate stored this very float (compared exactly, not as printed), and where it
+    stored another, that one (both exactly where the rounding would show them alike)."""
     r = recording
     what = "all reward terms" if r.task == "walk" else "progress only"
     of = f" of protocol {protocol}" if protocol else ""
+    score = _score(r.outcome.fitness)
     if stored is None:
         check = ""
     elif stored == r.outcome.fitness:
         check = "; evaluate stored the same score"
+    elif _score(stored) == score:
+        check = f"; evaluate stored {stored!r}, this episode scored {r.outcome.fitness!r}"
     else:
-        check = f"; evaluate stored {stored!r}"
+        check = f"; evaluate stored {_score(stored)}"
     return (
-        f"{r.morphology.name}: score {r.outcome.fitness!r} ({r.task}: {what}), "
+        f"{r.morphology.name}: score {score} ({r.task}: {what}), "
         f"distance {round(float(r.distance[-1]), 2) + 0.0:+.2f} m, {r.outcome.steps} of "
         f"{r.max_steps} steps (generation {policy.generation}, evaluation episode "
         f"{r.episode}{of}{check})"
     )
+
+
+def _score(value: float) -> str:
+    """``1,234.57``; a zero without its sign (a standing ant scores 0.00, not -0.00)."""
+    return f"{round(float(value), SCORE_DIGITS) + 0.0:,.{SCORE_DIGITS}f}"
 
 
 @click.command()

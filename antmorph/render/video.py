@@ -1,8 +1,16 @@
 """Recorded episodes to a video, a GIF or a folder of PNGs; several bodies side by side.
 
 Bodies are drawn in lock-step, one tile each, and every composed frame goes straight to the
-writer, so memory does not grow with the episode (GIF aside: Pillow assembles it at the end).
-A body whose episode ended early holds its last frame while the others go on.
+writer, so memory does not grow with the episode (GIF aside: Pillow assembles it at the end,
+from frames kept as one byte a pixel). A body whose episode ended early holds its last frame
+while the others go on.
+
+A GIF is small by default: quarter-size tiles, every fourth step, and one palette of
+GIF_COLORS made from the first frame without dithering. Per-frame palettes with
+Floyd–Steinberg dithering (Pillow's own conversion) cost 0.17–0.18 bytes a pixel here, the
+shared palette 0.11–0.12; the tiles and the step do the rest: the demo's 1,000 steps on two
+bodies went from 34.5 MB (501 frames of 1280x480) to 4.5 MB (251 of 640x240); an MP4 of the
+first's frames is 2.3 MB.
 """
 
 from __future__ import annotations
@@ -24,6 +32,15 @@ EVERY = 2
 SIZE = (640, 480)
 """Width, height of one body's tile."""
 
+GIF_EVERY = 4
+"""A GIF draws every fourth step by default: ~15 frames per simulated second."""
+
+GIF_SIZE = (320, 240)
+"""A GIF's tile by default: a quarter of a video's pixels."""
+
+GIF_COLORS = 128
+"""Colours of a GIF's one palette: the floor's shading bands a little, the text stays sharp."""
+
 VIDEO_SUFFIXES = (".mp4",)
 GIF_SUFFIX = ".gif"
 CAMERAS = ("track", "fixed")
@@ -44,19 +61,30 @@ def default_fps(every: int = EVERY) -> int:
     return max(1, round(1.0 / (CONTROL_TIMESTEP * every)))
 
 
+def defaults(path: str | Path) -> tuple[tuple[int, int], int]:
+    """The tile size and frame step a file of this name gets when none is asked for: a GIF's
+    smaller ones (GIF_SIZE, GIF_EVERY), a video's or a folder's SIZE and EVERY."""
+    is_gif = Path(path).suffix.lower() == GIF_SUFFIX
+    return (GIF_SIZE, GIF_EVERY) if is_gif else (SIZE, EVERY)
+
+
 def render_video(
     recordings: Sequence[Recording],
     path: str | Path,
     *,
-    size: tuple[int, int] = SIZE,
-    every: int = EVERY,
+    size: tuple[int, int] | None = None,
+    every: int | None = None,
     fps: int | None = None,
     camera: str = "track",
     shadows: bool = SHADOWS,
     progress: ProgressCallback | None = None,
 ) -> Path:
-    """Write the episodes as one video (``.mp4``), GIF (``.gif``) or PNG folder; its path."""
+    """Write the episodes as one video (``.mp4``), GIF (``.gif``) or PNG folder; its path.
+    ``size`` (of each body's tile) and ``every`` (the step between frames): by default the
+    format's (:func:`defaults`)."""
     path = Path(path)
+    default_size, default_every = defaults(path)
+    size, every = size or default_size, every or default_every
     width, height = _check_size(size)
     if camera not in CAMERAS:
         raise ValueError(f"unknown camera {camera!r}; choose from {', '.join(CAMERAS)}")
@@ -179,25 +207,38 @@ class _VideoWriter(_Writer):
 
 
 class _GifWriter(_Writer):
+    """Every frame mapped, as it comes, onto one palette made from the first (GIF_COLORS, no
+    dithering: a dithered frame's noise changes from frame to frame and defeats LZW), and kept
+    at one byte a pixel until Pillow writes them all."""
+
     def __init__(self, path: Path, fps: int) -> None:
         super().__init__(path, fps)
-        self._frames: list[np.ndarray] = []
+        self._frames: list = []
+        self._palette = None
 
     def append(self, frame: np.ndarray) -> None:
-        self._frames.append(frame.copy())
+        from PIL import Image
+
+        image = Image.fromarray(frame)
+        if self._palette is None:
+            self._palette = image.quantize(
+                GIF_COLORS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+            )
+        self._frames.append(image.quantize(palette=self._palette, dither=Image.Dither.NONE))
         self.count += 1
 
     def close(self) -> None:
-        import imageio.v3 as iio
-
         if self._frames:
+            first, *rest = self._frames
             # GIF delays are whole centiseconds; loop=0 repeats for ever.
-            iio.imwrite(
+            first.save(
                 self.path,
-                np.stack(self._frames),
-                plugin="pillow",
+                format="GIF",
+                save_all=True,
+                append_images=rest,
                 duration=1000.0 / self.fps,
                 loop=0,
+                optimize=False,
             )
             self._frames = []
 
