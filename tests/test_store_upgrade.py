@@ -168,6 +168,23 @@ def test_every_old_file_upgrades_to_the_latest_schema_keeping_every_row(old, tmp
         assert new and [t.key for t in StudyStore(store).get("after-upgrade").tasks] == ["report"]
 
 
+@pytest.mark.parametrize("old", [DATA / "schema3.sqlite", SCHEMA4], ids=["schema3", "schema4"])
+def test_a_table_changed_by_hand_is_refused_and_the_file_left_byte_for_byte(old, tmp_path, cli):
+    """A file in its rollback journal (schemas 3 and 4 here) upgrades in it: switching it to WAL
+    before the upgrade is known to commit wrote its header, so a refused upgrade changed 4 bytes
+    of a file it said it left as it was."""
+    path = tmp_path / "old.db"
+    shutil.copyfile(old, path)
+    with sqlite3.connect(path) as connection:
+        connection.execute("ALTER TABLE runs ADD COLUMN extra TEXT")
+    connection.close()
+    untouched = digest(path)
+    refused = cli("db", "upgrade", "--db", path)
+    assert_one_error_line(refused, "table runs has columns it should not: extra", "by hand")
+    assert digest(path) == untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.db"]
+
+
 SCHEMA_7 = """
 import sys
 

@@ -82,8 +82,11 @@ def reader_options(url: URL) -> dict[str, object]:
     return READER | (POSTGRES_READER if url.get_backend_name() == "postgresql" else {})
 
 
-def create_engine(url: URL) -> Engine:
-    """An engine with antmorph's connection policy (see the module docstring)."""
+def create_engine(url: URL, *, wal: bool = True) -> Engine:
+    """An engine with antmorph's connection policy (see the module docstring). ``wal=False``
+    leaves a SQLite file in the journal mode it has: an upgrade of a file that is not in WAL mode
+    runs in its rollback journal, so that one refused and rolled back leaves it byte for byte
+    as it was (switching to WAL writes the file's header at once)."""
     path = sqlite_file(url)
     read_only = path is not None and path.exists() and (asks_read_only(url) or not _writable(path))
     if path is not None and not read_only:
@@ -105,7 +108,7 @@ def create_engine(url: URL) -> Engine:
         engine = sa.create_engine(
             url, connect_args={"timeout": BUSY_TIMEOUT_S}, json_deserializer=read_json
         )
-        event.listen(engine, "connect", _configure_sqlite_connection)
+        event.listen(engine, "connect", _configure_sqlite_connection if wal else _configure_kept)
         event.listen(engine, "begin", _begin_sqlite_transaction)
     _live_engines.add(engine)
     return engine
@@ -233,6 +236,19 @@ def _configure_sqlite_connection(dbapi_connection: sqlite3.Connection, _record: 
     dbapi_connection.isolation_level = None
     for pragma in ("journal_mode=WAL", "synchronous=NORMAL", "foreign_keys=ON"):
         dbapi_connection.execute(f"PRAGMA {pragma}")
+
+
+def _configure_kept(dbapi_connection: sqlite3.Connection, _record: object) -> None:
+    """As :func:`_configure_sqlite_connection`, the file's journal mode left as it is."""
+    dbapi_connection.isolation_level = None
+    for pragma in ("synchronous=NORMAL", "foreign_keys=ON"):
+        dbapi_connection.execute(f"PRAGMA {pragma}")
+
+
+def is_wal_file(path: Path) -> bool:
+    """Whether a SQLite file's header says WAL mode (file format bytes 18 and 19 are 2)."""
+    header = read_header(path)
+    return len(header) >= 20 and header[18] == 2 and header[19] == 2
 
 
 def _begin_sqlite_transaction(connection: sa.Connection) -> None:

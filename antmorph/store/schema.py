@@ -27,6 +27,7 @@ from antmorph.store.engine import (
     create_engine,
     describe,
     is_read_only,
+    is_wal_file,
     open_sqlite_read_only,
     sqlite_file,
 )
@@ -93,7 +94,9 @@ def upgrade_database(url: URL) -> tuple[int, int]:
     current already.
     """
     location = describe(url)
-    engine = _engine_on_existing(url, location, allow_empty=False)
+    path = sqlite_file(url)
+    keep_journal = path is not None and path.exists() and not is_wal_file(path)
+    engine = _engine_on_existing(url, location, allow_empty=False, wal=not keep_journal)
     try:
         if is_read_only(engine):
             return _upgrade_read_only(engine, location)
@@ -119,6 +122,12 @@ def upgrade_database(url: URL) -> tuple[int, int]:
                 .values(schema_version=SCHEMA_VERSION, library_version=__version__)
             )
             _require_foreign_keys(connection, location)
+        if keep_journal:  # committed: now the file takes antmorph's journal mode (outside
+            driver = engine.raw_connection()  # a transaction, so on the driver's connection)
+            try:
+                driver.execute("PRAGMA journal_mode=WAL")
+            finally:
+                driver.close()
     finally:
         engine.dispose()
     return old, SCHEMA_VERSION
@@ -164,7 +173,7 @@ def _require_foreign_keys(connection: sa.Connection, location: str) -> None:
 
 
 def _engine_on_existing(
-    url: URL, location: str, *, allow_empty: bool, require_current: bool = False
+    url: URL, location: str, *, allow_empty: bool, require_current: bool = False, wal: bool = True
 ) -> Engine:
     """An engine, once a SQLite file has been checked read-only: a read-write connection
     switches the file to WAL, which a foreign file must never see, nor one of another schema
@@ -174,7 +183,7 @@ def _engine_on_existing(
         raise MissingDatabaseError(f"no antmorph database at {location}")
     if state is not None and require_current:
         _require_current(state, location)
-    return create_engine(url)
+    return create_engine(url, wal=wal)
 
 
 INSPECT_ATTEMPTS = 5

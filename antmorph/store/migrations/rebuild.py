@@ -22,9 +22,15 @@ def rebuild_sqlite_table(
     stored = {row[1] for row in connection.exec_driver_sql(f"PRAGMA table_info({name})")}
     columns = [column.name for column in table.columns if column.name not in added]
     if stored != set(columns):
+        extra, missing = sorted(stored - set(columns)), sorted(set(columns) - stored)
+        differs = "; ".join(
+            f"{what} {', '.join(names)}"
+            for what, names in (("has columns it should not:", extra), ("lacks", missing))
+            if names
+        )
         raise StoreError(
-            f"table {name} has columns {', '.join(sorted(stored))}; the schema before has "
-            f"{', '.join(sorted(columns))}: it was changed by hand, and is left as it was"
+            f"table {name} {differs} (the schema before is its own): it was changed by hand, "
+            "and the file is left as it was"
         )
     listed = ", ".join(columns)
     connection.exec_driver_sql(f"CREATE TEMP TABLE {held} AS SELECT {listed} FROM {name}")
