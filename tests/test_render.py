@@ -210,6 +210,23 @@ def test_a_gif_is_small_and_the_line_names_its_size(db, tmp_path):
             assert re.fullmatch(r"-?[\d,]+\.\d\d", score), score  # rounded: 34.24
 
 
+def test_a_large_gif_names_the_smaller_mp4(db, tmp_path, cli, monkeypatch):
+    """Above BIG_GIF bytes (10 MB; lowered here to this GIF's size) the command says that an MP4
+    of the same frames is smaller, and how to ask for it; below it, nothing."""
+    import antmorph.cli.render as command
+
+    path = tmp_path / "walk.gif"
+    quiet = cli("render", "tiny", "--steps", "8", *SMALL, "-o", path, "--db", db)
+    assert quiet.exit_code == 0, quiet.stderr
+    assert "note:" not in quiet.stdout
+    monkeypatch.setattr(command, "BIG_GIF", path.stat().st_size - 1)
+    loud = cli("render", "tiny", "--steps", "8", *SMALL, "-o", path, "--db", db)
+    assert loud.exit_code == 0, loud.stderr
+    assert loud.stdout.splitlines()[-1] == (
+        f"note: an .mp4 of the same frames is several times smaller: -o {tmp_path / 'walk.mp4'}"
+    )
+
+
 WALK_FROM = 30
 """Compare the frame of this step (the ant has landed from its start 0.75 m up) with the last."""
 

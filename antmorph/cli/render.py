@@ -171,9 +171,8 @@ def render(
     seconds = time.perf_counter() - started
     click.echo(f"wrote {written} ({_written(written, frames[0])}) in {seconds:.1f} s")
     if written.suffix.lower() == ".gif" and _bytes(written) > BIG_GIF:
-        click.echo(
-            f"note: an .mp4 of the same frames is several times smaller: -o {written.stem}.mp4"
-        )
+        mp4 = written.with_suffix(".mp4")
+        click.echo(f"note: an .mp4 of the same frames is several times smaller: -o {mp4}")
 
 
 BIG_GIF = 10_000_000
