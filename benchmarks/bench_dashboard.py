@@ -28,8 +28,9 @@ import time
 import urllib.request
 from pathlib import Path
 
-RUN = ["--preset", "demo", "--popsize", "8", "--episode-steps", "200", "--merge-at", "10",
-       "--executor", "serial", "--quiet"]  # fmt: skip
+RUN = ["--preset", "demo", "--popsize", "8", "--episode-steps", "200", "--executor", "serial",
+       "--quiet"]  # fmt: skip
+MERGE = ["--merge-at", "10"]  # one merge in each measured run: its K-Means too
 
 
 def antmorph(*args: str, **kwargs) -> subprocess.CompletedProcess:
@@ -82,7 +83,7 @@ def one_run(db: str, generations: int, name: str, watched: bool) -> float:
         poller = Poller(address)
         poller.start()
     try:
-        antmorph("run", *RUN, "--generations", str(generations), "--name", name, "--db", db)
+        antmorph("run", *RUN, *MERGE, "--generations", str(generations), "--name", name, "--db", db)
     finally:
         if poller is not None:
             poller.stop.set()
@@ -90,15 +91,17 @@ def one_run(db: str, generations: int, name: str, watched: bool) -> float:
         if server is not None:
             server.send_signal(signal.SIGINT)
             server.wait(timeout=60)
-    exported = antmorph("export", name, "--format", "csv", "--db", db).stdout.splitlines()
-    header = exported[0].split(",")
-    column = header.index("wall_time_s")
-    seconds = sum(float(line.split(",")[column]) for line in exported[1:])
+    import antmorph as library
+
+    with library.open(db) as view:
+        seconds = float(view.generations(name)["wall_time_s"].sum())
     return generations / seconds
 
 
 def measure(db: str, generations: int, repeats: int, label: str) -> None:
-    antmorph("run", *RUN, "--generations", "2", "--name", "warm-up", "--db", db)
+    antmorph(
+        "run", *RUN, "--generations", "2", "--merge-at", "none", "--name", "warm-up", "--db", db
+    )
     alone, watched = [], []
     for i in range(repeats):
         alone.append(one_run(db, generations, f"alone-{i}", watched=False))

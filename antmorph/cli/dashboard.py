@@ -32,11 +32,12 @@ HOST_HELP = (
 def dashboard(db, host, port, token):
     """Watch runs, studies and Table 1 live in a web browser (read-only).
 
-    Opens the database read-only, as `runs` and `report` do, and serves its runs (filtered,
-    sorted, live), each run's curves (new points within seconds of each generation), merges,
-    lineage, settings, provenance and evaluations, the studies with their progress and ETA,
-    Table 1 with `compare`'s statistics, and several models' curves with CSV, PNG and SVG
-    export. It never writes to the database. Ctrl-C stops it.
+    Opens the database read-only (a SQLite file mode=ro, PostgreSQL in read-only
+    transactions, as antmorph.open does) and serves its runs (filtered, sorted, live), each
+    run's curves (new points within seconds of each generation), merges, lineage, settings,
+    provenance and evaluations, the studies with their progress and ETA, Table 1 with
+    `compare`'s statistics, and several models' curves with CSV, PNG and SVG export. It never
+    writes to the database. Ctrl-C stops it. docs/dashboard.md says more.
     """
     from antmorph.api.client import open as open_database
     from antmorph.dashboard.app import needs_token

@@ -562,6 +562,7 @@ def strips(rows: list[dict[str, Any]], metric: str) -> dict[str, Any]:
         "left": left,
         "ticks": ticks,
         "axis_y": 14 + len(rows) * STRIP_ROW - 6,
+        "digits": 0 if high - low > 20 else 1,
     }
 
 
