@@ -309,10 +309,11 @@ def test_the_next_hint_of_run_names_the_database(cli, tmp_path, monkeypatch):
     result = cli("run", "--preset", "demo", *TINY, "--db", "my dir/other.db")
     assert result.exit_code == 0, result.stderr
     suggested = hint(result.stderr, "next: ")
-    assert suggested == ["antmorph", "evaluate", "1", "--db", "my dir/other.db"], result.stderr
+    quick = ["--protocol", "quick"]  # a short run's: issue 35
+    assert suggested == ["antmorph", "evaluate", "1", *quick, "--db", "my dir/other.db"], suggested
     default = cli("run", "--preset", "demo", *TINY)
     assert default.exit_code == 0, default.stderr
-    assert hint(default.stderr, "next: ") == ["antmorph", "evaluate", "1"], default.stderr
+    assert hint(default.stderr, "next: ") == ["antmorph", "evaluate", "1", *quick], default.stderr
     named = cli("run", "--preset", "demo", *TINY, env={"ANTMORPH_DB": str(tmp_path / "env.db")})
     assert hint(named.stderr, "next: ")[-2:] == ["--db", str(tmp_path / "env.db")], named.stderr
 

@@ -195,3 +195,174 @@ def test_runs_at_80_columns_cut_no_name_state_or_number(tmp_path):
     assert rows["2"].split()[1:3] == ["FINISHED", "3/3"] and rows["2"].endswith("  demo-s0")
     assert all(len(line) <= 80 for line in listing[1:]) and "…" not in "".join(listing)
     assert "┃" in run("runs", db=db, columns=160).stdout  # the boxed table where it fits
+
+
+# -- study show at 80 × 24 -------------------------------------------------------------------
+
+
+@pytest.fixture
+def study_db(tmp_path) -> Path:
+    """A study of 31 tasks (5 seeds of two models), one DONE, one FAILED, one RUNNING (claimed
+    by this process, as `study run` claims them), the rest PENDING."""
+    from conftest import TINY_STUDY
+
+    from antmorph.store.studies import StudyStore
+
+    db = tmp_path / "runs.db"
+    args = [a if a != "0,1" else "0,1,2,3,4" for a in TINY_STUDY]
+    run("study", "create", "big", *args, db=db)
+    with StudyStore(db) as studies:
+        study_id = studies.get("big").id
+        studies.finish(studies.claim(study_id))
+        studies.fail(studies.claim(study_id), "boom: the second task\nits traceback")
+        studies.claim(study_id)
+    return db
+
+
+def test_study_show_fits_a_screen_with_the_tasks_that_need_an_eye(study_db):
+    """Before: every task of 31 in a boxed table, ~60 lines at 80 columns."""
+    lines = run("study", "show", "big", db=study_db).stdout.splitlines()
+    assert len(lines) <= 24 and all(len(line) <= 80 for line in lines), lines
+    assert lines[0] == "study big (quick scale, protocol tiny): 31 tasks", lines
+    assert lines[1] == "28 PENDING, 1 RUNNING, 1 DONE, 1 FAILED"
+    assert lines[2] == "done: runs 1/10, branches 0/5, evaluations 0/15, report 0/1"
+    assert lines[3].split() == ["task", "state", "progress", "run", "holder"]
+    rows = [line for line in lines[4:] if not line.startswith("(") and " failed: " not in line]
+    states = [row.split()[1] for row in rows]
+    assert states[:2] == ["FAILED", "RUNNING"] and set(states[2:]) == {"PENDING"}, lines
+    assert "DONE" not in states  # counted above, not listed
+    assert any(line.startswith("(not listed: ") and "1 DONE" in line for line in lines)
+    assert lines[-1].endswith("failed: boom: the second task")
+    every = run("study", "show", "big", "--all", db=study_db).stdout
+    listed = [line.split()[1] for line in every.splitlines()[4:] if " failed: " not in line]
+    assert len(listed) == 31 and listed.count("DONE") == 1
+
+
+def test_study_show_state_filters(study_db):
+    running = run("study", "show", "big", "--state", "running", db=study_db).stdout.splitlines()
+    assert [line.split()[1] for line in running[4:]] == ["RUNNING"]
+    pending = run("study", "show", "big", "--state", "PENDING", db=study_db).stdout
+    assert pending.count(" PENDING ") == 28  # every one: a filter lists all it matches
+    assert "no task is STALE" in run("study", "show", "big", "--state", "STALE", db=study_db).stdout
+    shown = json.loads(
+        run("study", "show", "big", "--json", "--state", "FAILED", db=study_db).stdout
+    )
+    assert [t["state"] for t in shown["tasks"]] == ["FAILED"] and shown["counts"]["PENDING"] == 28
+
+
+# -- the live views, in a real terminal ------------------------------------------------------
+
+
+def in_a_terminal(*args: object, keys: bytes, until: bytes) -> tuple[int, bytes, list]:
+    """``python -m antmorph ARGS`` on a pseudo-terminal of 80 × 24: once its output holds
+    ``until``, ``keys`` are typed; returns its exit status, everything it wrote, and the
+    terminal's modes after it ended (a watch leaves them as it found them)."""
+    import fcntl
+    import os
+    import pty
+    import select
+    import struct
+    import sys
+    import termios
+    import time
+
+    from processes import command_of, default_sigint
+
+    deadline_s = 120.0  # a listing is a second's work: no end by then is a hang
+
+    pid, master = pty.fork()
+    if pid == 0:  # the child: a terminal of its own, as a shell would start it
+        default_sigint()
+        os.environ.update(TERM="xterm-256color", COLUMNS="80", LINES="24")
+        os.execv(sys.executable, command_of(*args))
+    fcntl.ioctl(master, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    before = termios.tcgetattr(master)
+    out, typed, deadline = b"", False, time.time() + deadline_s
+    while time.time() < deadline:
+        if not typed and until in out:
+            os.write(master, keys)
+            typed = True
+        if select.select([master], [], [], 1.0)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the child has ended: its side of the terminal is closed
+                break
+            if not chunk:
+                break
+            out += chunk
+    else:
+        os.kill(pid, 9)
+        raise AssertionError(f"no end after {deadline_s} s: {out[-2000:]!r}")
+    after = termios.tcgetattr(master)
+    _, status = os.waitpid(pid, 0)
+    os.close(master)
+    return os.waitstatus_to_exitcode(status), out, [before[3], after[3]]
+
+
+@pytest.mark.parametrize("key", [b"q", b"\x03"], ids=["q", "ctrl-c"])
+def test_runs_watch_redraws_in_place_and_leaves_on_q_or_ctrl_c(tmp_path, key):
+    """Before: no --watch (a usage error). q, or Ctrl-C (the terminal's SIGINT), ends it with
+    status 0 and no traceback, the terminal's modes as they were."""
+    db = tmp_path / "runs.db"
+    run("run", "--preset", "demo", *TINY, "--quiet", db=db)
+    status, out, (before, after) = in_a_terminal(
+        "runs", "--watch", "--interval", "0.5", "--db", db, keys=key, until=b"leaves"
+    )
+    text = out.decode()
+    assert status == 0, text
+    assert "demo-s0" in text and "q or Ctrl-C leaves" in text and "Traceback" not in text
+    assert after == before  # echo and line editing back on
+
+
+def test_study_show_watch_follows_the_study_in_a_terminal(study_db):
+    status, out, _ = in_a_terminal(
+        "study", "show", "big", "--watch", "--db", study_db, keys=b"q", until=b"leaves"
+    )
+    text = out.decode()
+    assert status == 0 and "28 PENDING, 1 RUNNING" in text and "Traceback" not in text
+
+
+def test_a_watch_whose_output_is_a_file_prints_it_again_until_stopped(tmp_path):
+    """stdin and stdout not terminals (nohup, `> log`): the listing again every --interval,
+    under its time, until SIGTERM or Ctrl-C; status 0."""
+    import signal
+    import subprocess
+
+    from processes import command_of, default_sigint, wait_until
+
+    db = tmp_path / "runs.db"
+    run("run", "--preset", "demo", *TINY, "--quiet", db=db)
+    log = tmp_path / "watch.log"
+    with log.open("w") as out:
+        watcher = subprocess.Popen(
+            command_of("runs", "--watch", "--interval", "0.2", "--db", db),
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=default_sigint,
+        )
+        wait_until(lambda: log.read_text().count("\n-- ") >= 2, watcher, "a third listing")
+        watcher.send_signal(signal.SIGINT)
+        assert watcher.wait(timeout=60) == 0, watcher.stderr.read()
+    listings = log.read_text().split("-- ")[1:]
+    assert len(listings) >= 3 and all("demo-s0" in listing for listing in listings[:2])
+    watcher = subprocess.Popen(
+        command_of("runs", "--watch", "--interval", "0.2", "--db", db),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    wait_until(lambda: watcher.stdout.readline().startswith("-- "), watcher, "a listing")
+    watcher.terminate()
+    assert watcher.wait(timeout=60) == 0
+    assert "Traceback" not in watcher.stderr.read()
+
+
+def test_watch_and_json_together_are_refused(cli, tmp_path):
+    from conftest import assert_one_error_line
+
+    db = tmp_path / "runs.db"
+    run("run", "--preset", "demo", *TINY, "--quiet", db=db)
+    assert_one_error_line(cli("runs", "--watch", "--json", "--db", db), "--json prints it once")

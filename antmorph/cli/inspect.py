@@ -20,6 +20,8 @@ from rich.text import Text
 from antmorph.cli import columns
 from antmorph.cli.columns import NARROW
 from antmorph.cli.options import Integer, count, db_option, open_store, read_only
+from antmorph.cli.watch import watch as watch_view
+from antmorph.cli.watch import watch_options
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, plural, printable, run_ref
 
@@ -62,35 +64,74 @@ def _when(timestamp: float | None) -> str:
 )
 @click.option("--limit", type=Integer(1, 2**63 - 1), help="At most this many runs.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
-def runs(db, states, presets, tags, name, sort, limit, as_json):
+@watch_options
+def runs(db, states, presets, tags, name, sort, limit, as_json, watch, interval):
     """List runs: state (STALE = its process died; resumable), progress, best mean, tags.
 
-    A run whose stored record is damaged is left out of the listing and named on stderr after
-    it, one `error:` line each (exit status 1).
+    Below 120 columns one line a run, its name last and whole. A run whose stored record is
+    damaged is left out of the listing and named on stderr after it, one `error:` line each
+    (exit status 1). `--watch` redraws the listing as the runs train, until q or Ctrl-C.
     """
     from antmorph.report.export import run_summary_json
 
+    if watch and as_json:
+        raise click.UsageError("--watch redraws the listing for a person; --json prints it once")
+    filters = dict(states=states, presets=presets, tags=tags, name=name, sort=sort, limit=limit)
+    if watch:
+        watch_view(
+            lambda width, height: _runs_view(*_read_runs(db, **filters), width, height), interval
+        )
+        return
+    summaries, stored, damaged, location = _read_runs(db, **filters)
+    click.get_current_context().call_on_close(lambda: _refuse_damaged(damaged))
+    if as_json:
+        click.echo(json.dumps([run_summary_json(s) for s in summaries], indent=1))
+        return
+    console = Console()
+    for part in _runs_view(summaries, stored, [], location, console.width, None):
+        console.print(part, soft_wrap=isinstance(part, Text), crop=not isinstance(part, Text))
+
+
+def _read_runs(db, *, states, presets, tags, name, sort, limit):
+    """The runs the filters select, in the order asked; how many the database holds; the damaged
+    ones' lines; the database's location. One snapshot."""
     damaged: list[str] = []
     with open_store(db) as store, store.reading():
         summaries = store.find_runs(
             states=states, presets=presets, tags=tags, name=name, damaged=damaged
         )
         stored = len(summaries) if summaries else len(store.list_runs(damaged=[])) + len(damaged)
-    click.get_current_context().call_on_close(lambda: _refuse_damaged(damaged))
     summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
     summaries = summaries[:limit] if limit else summaries
-    if as_json:
-        click.echo(json.dumps([run_summary_json(s) for s in summaries], indent=1))
-        return
+    return summaries, stored, damaged, store.location
+
+
+def _runs_view(summaries, stored, damaged, location, width, height) -> list:
+    """What `runs` prints at ``width`` columns: the compact lines below 120, the boxed table
+    from there; at most ``height`` lines (a watch's screen; None: every run)."""
+    errors = [Text(f"error: {printable(line)}", style="red") for line in damaged]
     if not summaries:
-        click.echo(_no_runs(store.location, stored))
-        return
-    console = Console()
-    if console.width < NARROW:
-        _compact_runs(console, summaries, store.location)
-        return
-    columns = ("id", "name", "preset", "state", "generations", "best mean", "started")
-    columns += ("parent", "tags")
+        return [Text(_no_runs(location, stored)), *errors]
+    if width < NARROW:
+        return [*_compact_runs(summaries, location, width, height), *errors]
+    room = None if height is None else max(1, height - 7 - len(errors))
+    return [*_runs_table(summaries[:room], location), *_more(summaries, room), *errors]
+
+
+def _more(summaries, room) -> list[Text]:
+    """The line under a listing cut to a screen: how many runs it leaves out."""
+    if room is None or len(summaries) <= room:
+        return []
+    return [
+        Text(
+            f"… {plural(len(summaries) - room, 'more run')} (--state, --limit or a taller terminal)"
+        )
+    ]
+
+
+def _runs_table(summaries, location: str) -> list:
+    headers = ("id", "name", "preset", "state", "generations", "best mean", "started")
+    headers += ("parent", "tags")
     rows = []
     for summary in summaries:
         run = summary.run
@@ -110,14 +151,14 @@ def runs(db, states, presets, tags, name, sort, limit, as_json):
             )
         )
     # parent and tags only where some run has one: the table fits narrower terminals
-    optional = {columns.index("parent"), columns.index("tags")}
-    shown = [i for i in range(len(columns)) if i not in optional or any(r[i] != "-" for r in rows)]
-    table = Table(title=Text(printable(f"runs in {store.location}")))
+    optional = {headers.index("parent"), headers.index("tags")}
+    shown = [i for i in range(len(headers)) if i not in optional or any(r[i] != "-" for r in rows)]
+    table = Table(title=Text(printable(f"runs in {location}")))
     for i in shown:  # a name is what users type next: folded if need be, never cut short
-        table.add_column(columns[i], **IDENTIFIER if columns[i] in ("name", "preset") else {})
+        table.add_column(headers[i], **IDENTIFIER if headers[i] in ("name", "preset") else {})
     for row in rows:
         table.add_row(*(Text(printable(row[i])) for i in shown))
-    Console().print(table)
+    return [table]
 
 
 RUN_COLUMNS = (
@@ -136,11 +177,12 @@ dropped in that order's reverse where the line is too narrow for them."""
 STATE_STYLES = {"RUNNING": "green", "STALE": "bold red", "FAILED": "red", "INTERRUPTED": "yellow"}
 
 
-def _compact_runs(console: Console, summaries, location: str) -> None:
+def _compact_runs(summaries, location: str, width: int, height: int | None) -> list[Text]:
     """One line a run that 80 columns hold: no name folded, no state or number cut; parent and
     tags only where some run has one; what the width left out said under it."""
+    room = None if height is None else max(1, height - 4)
     rows = []
-    for summary in summaries:
+    for summary in summaries[:room]:
         run = summary.run
         done = 0 if summary.last_generation is None else summary.last_generation + 1
         best = "-" if summary.best_mean_fitness is None else f"{summary.best_mean_fitness:,.1f}"
@@ -161,12 +203,14 @@ def _compact_runs(console: Console, summaries, location: str) -> None:
     wanted = [i for i in range(len(RUN_COLUMNS)) if i not in unused]
     kept = [RUN_COLUMNS[i] for i in wanted]
     cut = [[row[i] for i in wanted] for row in rows]
-    shown = columns.fit(kept, cut, console.width)
-    console.print(Text(printable(f"runs in {location}")), soft_wrap=True)
-    columns.print_lines(console, columns.lines(kept, cut, shown))
-    note = columns.dropped_note(kept, shown, console.width, "`runs --json` has them")
-    if note:
-        console.print(Text(note), soft_wrap=True)
+    shown = columns.fit(kept, cut, width)
+    note = columns.dropped_note(kept, shown, width, "`runs --json` has them")
+    return [
+        Text(printable(f"runs in {location}")),
+        *columns.lines(kept, cut, shown),
+        *_more(summaries, room),
+        *([Text(note)] if note else []),
+    ]
 
 
 def _short_when(timestamp: float | None) -> str:

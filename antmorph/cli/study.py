@@ -32,6 +32,8 @@ from antmorph.cli.options import (
     with_progress_options,
 )
 from antmorph.cli.progress import Field, progress_reporter
+from antmorph.cli.study_view import TASK_STATES, show_study
+from antmorph.cli.watch import watch_options
 from antmorph.report.tables import IDENTIFIER
 from antmorph.study.scales import SCALES
 from antmorph.text import command, parse_int, plural, printable, shown
@@ -513,43 +515,24 @@ def _seconds(seconds: float) -> str:
 @study.command()
 @click.argument("name")
 @db_option
+@click.option(
+    "--state",
+    "states",
+    multiple=True,
+    type=click.Choice(TASK_STATES, case_sensitive=False),
+    help="Only the tasks in this state, all of them (repeatable). STALE: RUNNING, but its "
+    "process died.",
+)
+@click.option(
+    "--all", "show_all", is_flag=True, help="Every task, DONE too [default: what needs an eye]."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print every task as JSON.")
-def show(name, db, as_json):
-    """Every task of study NAME: state, run progress, holder, what it waits for."""
-    from antmorph.store.studies import StudyStore
-    from antmorph.study.specs import task_json
-
-    with open_store(db) as store, StudyStore(store.url) as studies:
-        info = studies.get(name)
-        runs = {s.run.name: s for s in store.list_runs()}
-    tasks = [task_json(task, runs) for task in info.tasks]
-    if as_json:
-        click.echo(
-            json.dumps(
-                {"study": name, "settings": info.settings, "counts": info.counts(), "tasks": tasks},
-                indent=1,
-            )
-        )
-        return
-    counts = ", ".join(f"{n} {s}" for s, n in info.counts().items() if n)
-    table = Table(
-        title=Text(
-            printable(
-                f"study {name} ({info.settings['scale']} scale, protocol "
-                f"{info.settings['protocol']}): {counts}"
-            )
-        )
-    )
-    for column in ("task", "state", "progress", "run", "holder"):
-        table.add_column(column, **IDENTIFIER if column in ("task", "run") else {})
-    for task in tasks:
-        state = task["state"] + (" (stale)" if task["stale"] else "")
-        cells = (task["key"], state, task["progress"], task["run"] or "-", task["holder"] or "-")
-        table.add_row(*(Text(printable(cell)) for cell in cells))
-    Console(highlight=False).print(table)
-    for task in info.tasks:
-        if task.error:
-            click.echo(printable(f"{task.key} failed: {task.error.splitlines()[0]}"))
+@watch_options
+def show(name, db, states, show_all, as_json, watch, interval):
+    """Where study NAME stands: its counts, then the tasks RUNNING, STALE, FAILED and the
+    next PENDING ones, as many as a screen holds (--all: every task): state, run progress,
+    run, holder. `--watch` redraws it as the study runs, until q or Ctrl-C."""
+    show_study(name, db, states, show_all, as_json, watch, interval)
 
 
 @study.command(name="list")
@@ -569,7 +552,7 @@ def list_command(db):
             info.name,
             s["scale"],
             ",".join(map(str, s["seeds"])),
-            ",".join(s["models"]),
+            ",".join(s["models"]) + _grid_words(s.get("grid") or {}, 1).replace(":", " ×"),
             s["protocol"],
             f"{counts['DONE']}/{len(info.tasks)}",
         )
