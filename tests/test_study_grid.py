@@ -115,6 +115,8 @@ def test_a_grid_study_is_planned_and_costed_point_by_point(swept):
     assert estimate["steps"]["evaluate"] == 12 * 4 * 30
     tells = set(estimate["throughput"]["tell_s"])
     assert {key.split("x")[0] for key in tells} == {"4", "8"}  # each population's ES update
+    listed = invoke("study", "list", "--db", swept, env={"COLUMNS": "120"})
+    assert "abcd (2 × 2 grid)" in listed.stdout, listed.stdout
 
 
 def test_the_same_grid_again_changes_nothing_and_python_makes_the_same_study(swept, tmp_path):

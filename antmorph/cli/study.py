@@ -552,7 +552,7 @@ def list_command(db):
             info.name,
             s["scale"],
             ",".join(map(str, s["seeds"])),
-            ",".join(s["models"]) + _grid_words(s.get("grid") or {}, 1).replace(":", " ×"),
+            ",".join(s["models"]) + (f" ({_grid_size(s['grid'])} grid)" if s.get("grid") else ""),
             s["protocol"],
             f"{counts['DONE']}/{len(info.tasks)}",
         )
@@ -778,12 +778,16 @@ def _grid(items) -> dict:
 
 
 def _grid_words(axes: dict, models: int) -> str:
-    """`` of 2 x 2 grid points`` (× the models where there are several), or nothing."""
+    """``: 2 × 2 grid points`` (for each of the models where there are several), or nothing."""
     if not axes:
         return ""
-    sizes = " × ".join(str(len(values)) for values in axes.values())
     times = f" for each of {models} models" if models > 1 else ""
-    return f": {sizes} grid points{times}"
+    return f": {_grid_size(axes)} grid points{times}"
+
+
+def _grid_size(axes: dict) -> str:
+    """``2 × 2``: the values of each grid setting."""
+    return " × ".join(str(len(values)) for values in axes.values())
 
 
 class _NoProtocols:
