@@ -366,3 +366,30 @@ def test_watch_and_json_together_are_refused(cli, tmp_path):
     db = tmp_path / "runs.db"
     run("run", "--preset", "demo", *TINY, "--quiet", db=db)
     assert_one_error_line(cli("runs", "--watch", "--json", "--db", db), "--json prints it once")
+
+
+def test_runs_of_a_model_or_a_study(cli, trained_copy):
+    """`runs --model` and `--study` select as the notebooks' ``db.runs(model=, study=)`` do."""
+    listed = cli("runs", "--model", "demo*", "--json", "--db", trained_copy)
+    assert [r["name"] for r in json.loads(listed.stdout)] == ["mine"], listed.stderr
+    hml = cli("runs", "--model", "demo-hml*", "--db", trained_copy, env={"COLUMNS": "80"}).stdout
+    assert hml.splitlines()[-1].endswith("  other") and "mine" not in hml
+    none = cli("runs", "--model", "zzzzzzz", "--db", trained_copy)
+    assert "no run matches these filters (2 runs" in none.stdout
+
+
+def test_a_study_runs_progress_names_each_run_it_trains(tmp_path):
+    """A study's line at each task's first generation carries the run's id and name, as `run`'s
+    own lines do."""
+    from conftest import TINY_STUDY
+
+    db = tmp_path / "runs.db"
+    args = list(TINY_STUDY)
+    args[args.index("0,1")], args[args.index("abcd,evolve-merge")] = "1", "abcd"  # one run
+    run("study", "create", "one", *args, "--no-figures", db=db)
+    stderr = run(
+        "study", "run", "one", "--executor", "serial", "--log-format", "json", db=db
+    ).stderr  # fmt: skip
+    started = [e for e in records(stderr) if e["event"] == "task_progress"]
+    names = {r["id"]: r["name"] for r in json.loads(run("runs", "--json", db=db).stdout)}
+    assert started and all(names[e["run_id"]] == e["name"] for e in started), started

@@ -56,6 +56,13 @@ def _when(timestamp: float | None) -> str:
 @click.option("--tag", "tags", multiple=True, help="Only runs with this tag (repeatable: all).")
 @click.option("--name", "name", metavar="GLOB", help="Only names matching, e.g. 'paper-*'.")
 @click.option(
+    "--model",
+    metavar="MODEL",
+    help="Only the runs of this model: a label as `report` prints it (demo*), or its id (6 or "
+    "more of its first characters).",
+)
+@click.option("--study", metavar="NAME", help="Only the runs and branches study NAME trains.")
+@click.option(
     "--sort",
     type=click.Choice(sorted(SORTS)),
     default="id",
@@ -65,7 +72,7 @@ def _when(timestamp: float | None) -> str:
 @click.option("--limit", type=Integer(1, 2**63 - 1), help="At most this many runs.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
 @watch_options
-def runs(db, states, presets, tags, name, sort, limit, as_json, watch, interval):
+def runs(db, states, presets, tags, name, model, study, sort, limit, as_json, watch, interval):
     """List runs: state (STALE = its process died; resumable), progress, best mean, tags.
 
     Below 120 columns one line a run, its name last and whole. A run whose stored record is
@@ -76,7 +83,8 @@ def runs(db, states, presets, tags, name, sort, limit, as_json, watch, interval)
 
     if watch and as_json:
         raise click.UsageError("--watch redraws the listing for a person; --json prints it once")
-    filters = dict(states=states, presets=presets, tags=tags, name=name, sort=sort, limit=limit)
+    filters = dict(states=states, presets=presets, tags=tags, name=name, model=model, study=study)
+    filters.update(sort=sort, limit=limit)
     if watch:
         watch_view(
             lambda width, height: _runs_view(*_read_runs(db, **filters), width, height), interval
@@ -92,7 +100,7 @@ def runs(db, states, presets, tags, name, sort, limit, as_json, watch, interval)
         console.print(part, soft_wrap=isinstance(part, Text), crop=not isinstance(part, Text))
 
 
-def _read_runs(db, *, states, presets, tags, name, sort, limit):
+def _read_runs(db, *, states, presets, tags, name, model, study, sort, limit):
     """The runs the filters select, in the order asked; how many the database holds; the damaged
     ones' lines; the database's location. One snapshot."""
     damaged: list[str] = []
@@ -100,6 +108,11 @@ def _read_runs(db, *, states, presets, tags, name, sort, limit):
         summaries = store.find_runs(
             states=states, presets=presets, tags=tags, name=name, damaged=damaged
         )
+        if model is not None or study is not None:  # as the notebooks' db.runs() selects them
+            from antmorph.api.client import Client
+
+            chosen = set(Client(store).runs(model=model, study=study)["id"])
+            summaries = [s for s in summaries if s.run.id in chosen]
         stored = len(summaries) if summaries else len(store.list_runs(damaged=[])) + len(damaged)
     summaries.sort(key=SORTS[sort], reverse=sort in ("best", "generations"))
     summaries = summaries[:limit] if limit else summaries

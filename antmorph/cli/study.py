@@ -882,6 +882,8 @@ def _events(reporter, info, clock=time.monotonic):
                 f"{where} (its first generation here, {seconds:.0f} s after it started)",
                 event="task_progress",
                 task=task.key,
+                run_id=report.run_id,
+                name=report.name,
                 done=report.generation + 1,
                 total=report.total,
             )
