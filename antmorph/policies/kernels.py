@@ -61,6 +61,10 @@ def forward(obs, noise, sigma, weights, sizes, acts):  # pragma: no cover - comp
 
 @njit(**_JIT)
 def _layer_update(weights, A, B, C, D, eta, pre, post, m):  # pragma: no cover - compiled
+    """One layer's ABCD update; ``m``: None for ABCD's ``η·(…)``, a number for the modulated
+    ``(m·η)·(…)``. numba compiles one loop for each type of ``m`` and drops the branch not taken
+    (an argument's ``is None``), so ABCD's loop has no multiply by ``m`` (one measured 1.1-1.3x
+    slower: the loop is that short)."""
     n_out = post.shape[0]
     for i in range(pre.shape[0]):
         x = pre[i]
@@ -68,13 +72,17 @@ def _layer_update(weights, A, B, C, D, eta, pre, post, m):  # pragma: no cover -
         for j in range(n_out):
             k = row + j
             y = post[j]
-            weights[k] += (m * eta[k]) * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
+            if m is None:
+                weights[k] += eta[k] * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
+            else:
+                weights[k] += (m * eta[k]) * (A[k] * x * y + B[k] * x + C[k] * y + D[k])
 
 
 @njit(**_JIT)
 def _update_layers(weights, coeffs, sizes, acts, m):  # pragma: no cover - compiled
-    """Every feed-forward layer's ``w += (m·η)·(A·o_i·o_j + B·o_i + C·o_j + D)``, in place, from
-    the activations of the last forward pass (so every layer learns from the same snapshot)."""
+    """Every feed-forward layer's update (``_layer_update``; ``m`` None for ABCD's), in place,
+    from the activations of the last forward pass (so every layer learns from the same
+    snapshot)."""
     w_start = 0
     pre_start = 0
     for layer in range(sizes.shape[0] - 1):
@@ -101,10 +109,9 @@ def hebbian_update(weights, coeffs, sizes, acts):  # pragma: no cover - compiled
     activations of the last forward pass (so every layer learns from the same snapshot).
 
     ``coeffs`` is ``(5, n_connections)``: rows A, B, C, D, η, already gathered per connection.
-    The loop is the reward-modulated one's with ``m = 1``: ``1·η`` is ``η`` exactly, so the
-    weights are those of a loop of its own, bit for bit.
+    The layer loop is the reward-modulated update's, compiled without ``m``.
     """
-    _update_layers(weights, coeffs, sizes, acts, 1.0)
+    _update_layers(weights, coeffs, sizes, acts, None)
 
 
 # -- reward-modulated rules ------------------------------------------------------------------------
@@ -203,5 +210,5 @@ def recurrent_update(weights, coeffs, sizes, acts):  # pragma: no cover - compil
         coeffs[4, start:],
         acts[previous_start:],
         acts[hidden_start : hidden_start + n_hidden],
-        1.0,
+        None,
     )

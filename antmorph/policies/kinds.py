@@ -7,9 +7,9 @@ suite adds a task beside its domain): ``network.py`` registers the five it defin
 imports it, so every kind is known wherever a spec is made. Everything that differs between
 kinds is read from its record: the spec's checks, genome length and layout (``spec.py``), the
 network ``build_policy`` makes, and the settings a run's config applies to it
-(``RunConfig.policy_spec``, ``config.APPLIES_TO``). Nothing else names a kind; a new one
-(docs/architecture.md, "A new rule type") is a network class, its kernels and one
-``register(RuleKind(...))``.
+(``RunConfig.policy_spec``, ``config.applies_to``), so a new kind (docs/architecture.md, "A new
+rule type") is a network class, its kernels and one ``register(RuleKind(...))``, and
+tests/test_rule_kinds.py holds it to the contract every kind keeps.
 """
 
 from __future__ import annotations
