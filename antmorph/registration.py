@@ -13,6 +13,9 @@ without Gymnasium installed nothing happens. Standard library only (floor 0).
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
+from importlib.machinery import ModuleSpec
+from types import ModuleType
 
 ENV_ID = "antmorph/AntBullet-v0"
 
@@ -44,12 +47,14 @@ class _RegisterAfterImport:
     """A meta path finder that finds nothing itself: it hands ``gymnasium``'s spec, found by the
     finders after it, back with ``register`` run after the module's code."""
 
-    def find_spec(self, name, path=None, target=None):
+    def find_spec(
+        self, name: str, path: Sequence[str] | None = None, target: ModuleType | None = None
+    ) -> ModuleSpec | None:
         if name != _GYMNASIUM:
             return None
         for finder in sys.meta_path[sys.meta_path.index(self) + 1 :]:
             find = getattr(finder, "find_spec", None)
-            spec = None if find is None else find(name, path, target)
+            spec: ModuleSpec | None = None if find is None else find(name, path, target)
             if spec is not None:
                 break
         else:
@@ -59,7 +64,7 @@ class _RegisterAfterImport:
             return spec
         exec_module = loader.exec_module
 
-        def exec_then_register(module):
+        def exec_then_register(module: ModuleType) -> None:
             exec_module(module)
             if module.__name__ != _GYMNASIUM:
                 return  # a loader shared with its submodules (a zip archive's)
@@ -68,5 +73,6 @@ class _RegisterAfterImport:
                 sys.meta_path.remove(self)
             register()
 
-        loader.exec_module = exec_then_register  # this module's loader object only
+        # this module's loader object only (an instance attribute over its class's method)
+        loader.exec_module = exec_then_register  # type: ignore[method-assign]
         return spec

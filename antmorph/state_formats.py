@@ -20,6 +20,9 @@ from typing import Any
 
 import numpy as np
 
+Fields = tuple[Any, ...]
+"""A header's fields, as :meth:`struct.Struct.unpack_from` gives them."""
+
 
 @dataclass(frozen=True)
 class StateFormat:
@@ -33,14 +36,14 @@ class StateFormat:
     magic: bytes  # its first four bytes
     version: int
     header: struct.Struct
-    body: Callable[[tuple], int]  # the bytes after the header, from the header's fields
-    resumed: Callable[[bytes, tuple], Mapping[str, Any]]  # what a resume continues from, by name
+    body: Callable[[Fields], int]  # the bytes after the header, from the header's fields
+    resumed: Callable[[bytes, Fields], Mapping[str, Any]]  # what a resume continues from, by name
 
     def __post_init__(self) -> None:
         if len(self.magic) != 4 or not self.header.format.startswith("<4sHq"):
             raise ValueError(f"a state header begins <4sHq (magic, version, n): {self.words}")
 
-    def fields(self, data: bytes) -> tuple:
+    def fields(self, data: bytes) -> Fields:
         """The header's fields; ValueError for bytes of another format or version."""
         if len(data) < self.header.size:
             raise ValueError(f"not {self.words}: {len(data)} bytes, its header takes more")
@@ -51,12 +54,12 @@ class StateFormat:
             )
         return fields
 
-    def size(self, fields: tuple) -> int:
+    def size(self, fields: Fields) -> int:
         """The whole state's bytes, as its header gives them."""
         return self.header.size + self.body(fields)
 
 
-def _es_resumed(data: bytes, fields: tuple) -> dict[str, Any]:
+def _es_resumed(data: bytes, fields: Fields) -> dict[str, Any]:
     _, _, n, _, _, sigma, learning_rate = fields
     values = np.frombuffer(data, "<f8", 3 * n, ES_FORMAT.header.size)
     return {
@@ -68,12 +71,12 @@ def _es_resumed(data: bytes, fields: tuple) -> dict[str, Any]:
     }
 
 
-def _cma_body(fields: tuple) -> int:
+def _cma_body(fields: Fields) -> int:
     _, _, n, _, _, text, values = fields
-    return 8 * n + text + 8 * values
+    return int(8 * n + text + 8 * values)  # struct's ints, as a checker knows them
 
 
-def cma_resumed(data: bytes, fields: tuple) -> dict[str, Any]:
+def cma_resumed(data: bytes, fields: Fields) -> dict[str, Any]:
     """σ and the mean, which a pycma state (CMA-ES's, the separable one's) begins with."""
     n, sigma = fields[2], fields[4]
     return {"σ": sigma, "mean": np.frombuffer(data, "<f8", n, struct.calcsize(CMA_HEADER))}

@@ -26,7 +26,8 @@ import math
 import os
 import sqlite3
 import time
-from collections.abc import Collection, Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,6 +206,7 @@ class AdminRepository(RunRepository):
             }
             for table, columns in integrity.BLOBS.items():
                 model = tables[table]
+                assert isinstance(model.__table__, sa.Table)  # declared by a class: a Table
                 keys = list(model.__table__.primary_key.columns)
                 position = [c for c in ("generation", "version") if c in model.__table__.c]
                 for key in session.execute(sa.select(*keys).order_by(*keys)).all():
@@ -278,18 +280,20 @@ class AdminRepository(RunRepository):
                     os.remove(leftover)
         return os.path.getsize(target)
 
-    def _backup_source(self, path) -> sqlite3.Connection:
+    def _backup_source(self, path: Path) -> sqlite3.Connection:
         """A connection that reads the file as every reader does, with WAL locks: it sees one
         committed state however writers commit and checkpoint meanwhile. In a directory this
         process cannot write, no ``-shm`` (the locks) can be made: it is the read-only
         connection every read there uses, which is a snapshot only while nobody writes."""
         if self.read_only:
-            return open_sqlite_read_only(path)
+            connection = open_sqlite_read_only(path)
+            assert connection is not None  # the store's own file: a SQLite one
+            return connection
         return sqlite3.connect(path, timeout=BUSY_TIMEOUT_S)
 
 
 def summary_differences(
-    fitness: np.ndarray, stored: Mapping[str, Any]
+    fitness: np.ndarray, stored: Mapping[Any, Any]
 ) -> list[tuple[str, Any, Any]]:
     """``(column, stored, derived)`` for each of :data:`SUMMARY_COLUMNS` whose stored value is
     not what ``fitness`` gives, computed as ``record_generation`` computes it (so equal means
@@ -308,7 +312,7 @@ def _same_summary(stored: Any, derived: Any) -> bool:
 
     if missing(stored) or missing(derived):
         return missing(stored) and missing(derived)
-    return stored == derived
+    return bool(stored == derived)
 
 
 def _summary_problems(session: Session, location: str, names: dict[int, str]) -> Iterator[str]:
@@ -342,7 +346,7 @@ def _summary_problems(session: Session, location: str, names: dict[int, str]) ->
         )
 
 
-def _and(words) -> str:
+def _and(words: Iterable[str]) -> str:
     """'a', 'a and b', 'a, b and c'."""
     words = list(words)
     return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} and {words[-1]}"
@@ -366,7 +370,7 @@ def _check_tag(tag: str) -> None:
         )
 
 
-def _planned_by(session, name: str) -> str | None:
+def _planned_by(session: Session, name: str) -> str | None:
     """Which study task's run or branch ``name`` is ("task run/abcd/s0 of study 'medium'"), or
     None: a study finds its runs by the names its plan gives them."""
     tasks = session.execute(

@@ -64,8 +64,9 @@ class Database:
         self.url = database_url(target)
         self.location = describe(self.url)
         """How messages name the database (the path, or the URL without its password)."""
-        self._shared = _acquire(self.url, create=create)
-        self.engine: Engine = self._shared.engine
+        shared = _acquire(self.url, create=create)
+        self._shared: _SharedEngine | None = shared  # None once closed
+        self.engine: Engine = shared.engine
         self.read_only = is_read_only(self.engine)
         self._writes = sessionmaker(self.engine, expire_on_commit=False)
         self._reads = sessionmaker(

@@ -94,6 +94,7 @@ def create_engine(url: URL, *, wal: bool = True) -> Engine:
     if url.get_backend_name() != "sqlite":
         engine = sa.create_engine(url, pool_pre_ping=True)
     elif read_only:
+        assert path is not None  # only a file that exists is read-only
         engine = sa.create_engine(  # one kept connection: its locks stay as long as it does
             "sqlite://",
             creator=lambda: _connect_read_only(path),

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
@@ -31,6 +31,9 @@ from antmorph.store.models import (
 )
 from antmorph.store.records import EvaluationBatch, EvaluationEpisode, StoredProtocol
 from antmorph.store.runs import RunRepository
+
+if TYPE_CHECKING:
+    from antmorph.store.models import AnyRow
 
 
 class EvaluationRepository(RunRepository):
@@ -63,7 +66,7 @@ class EvaluationRepository(RunRepository):
 
     def evaluated(
         self, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple, str, int]]:
+    ) -> set[tuple[tuple[Any, ...], str | None, int]]:
         """(body, task, episode) already stored for this ES mean and episode length
         (``EvaluationEpisode.key``)."""
         with self.db.transaction(write=False) as session:
@@ -106,7 +109,7 @@ class EvaluationRepository(RunRepository):
                 session.add(batch)
                 session.flush()
                 batch_id = batch.id
-            done: set[tuple[tuple, str, int]] = set()
+            done: set[tuple[tuple[Any, ...], str | None, int]] = set()
             if max_steps is not None:
                 done = EvaluationRow.keys_of(session, run_id, int(generation), int(max_steps))
             rows = [_evaluation_row(batch_id, e) for e in episodes if e.key not in done]
@@ -178,7 +181,7 @@ def _describe_protocol(definition: dict[str, Any]) -> str:
     )
 
 
-def _evaluation_episode(row: sa.Row) -> EvaluationEpisode:
+def _evaluation_episode(row: AnyRow) -> EvaluationEpisode:
     return EvaluationEpisode(
         morphology=row.morphology,
         ankles=(row.ankle_fl, row.ankle_fr, row.ankle_bl, row.ankle_br),

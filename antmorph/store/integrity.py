@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import json
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 from antmorph.store.errors import DamagedRecordError
 from antmorph.text import command
@@ -64,7 +64,7 @@ class BlobProblem:
         return f"{line}; `{command('db', 'check')}` lists every damaged blob" if hint else line
 
 
-def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[BlobProblem]:
+def scan_rows(rows: Iterable[Any], table: str, names: dict[int, str]) -> Iterator[BlobProblem]:
     """Problems among rows of ``table`` carrying ``run_id``, a position and each blob with its
     checksum (as :meth:`antmorph.store.admin.AdminRepository.check` selects them)."""
     for row in rows:
@@ -81,8 +81,9 @@ def scan_rows(rows: Iterator, table: str, names: dict[int, str]) -> Iterator[Blo
                 )
 
 
-def position(table: str, row) -> str:
-    """Where in its run a row is, as messages say it."""
+def position(table: str, row: Any) -> str:
+    """Where in its run a row is, as messages say it (a selected row or a mapped one: anything
+    with the table's columns as attributes)."""
     if table == "rule_assignments":
         made = "run start" if row.generation is None else f"generation {row.generation}"
         return f"assignment version {row.version} ({made})"
@@ -103,7 +104,7 @@ class UnreadableJSON:
     def __init__(self, text: str | bytes, reason: str, what: str = "not valid JSON") -> None:
         self.text, self.reason, self.what = text, reason, what
 
-    def refuse(self, *_args: object, **_kwargs: object):
+    def refuse(self, *_args: object, **_kwargs: object) -> NoReturn:
         raise DamagedRecordError(
             f"a stored JSON value is {self.what} ({self.reason}); `{command('db', 'check')}` "
             "names its row"
@@ -111,7 +112,7 @@ class UnreadableJSON:
 
     __getitem__ = __iter__ = __len__ = __contains__ = refuse
 
-    def __getattr__(self, name: str):  # .get, .items, .keys …
+    def __getattr__(self, name: str) -> NoReturn:  # .get, .items, .keys …
         if name.startswith("__"):
             raise AttributeError(name)
         self.refuse()

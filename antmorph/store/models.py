@@ -19,7 +19,7 @@ go back.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, aliased, mapped_column, relationship
@@ -27,10 +27,16 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, aliased, mapped_col
 from antmorph.store.errors import UnknownMergeEventError, UnknownRunError
 from antmorph.store.integrity import object_or_unreadable
 
+if TYPE_CHECKING:
+    from typing import TypeAlias, Unpack
+
+    AnyRow: TypeAlias = sa.Row[Unpack[tuple[Any, ...]]]
+    """A row of columns chosen as the query runs (``*cls.__table__.columns``), read by name."""
+
 RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "INTERRUPTED")
 KEEP_REASONS = ("merge", "periodic")
 SESSION_KINDS = ("start", "resume", "branch")
-NEVER_REUSED = {"sqlite_autoincrement": True}
+NEVER_REUSED: dict[str, Any] = {"sqlite_autoincrement": True}
 """Table options of a table whose ids users see: SQLite's ``AUTOINCREMENT`` never reuses an id."""
 
 
@@ -38,7 +44,7 @@ def _in(column: str, values: tuple[str, ...]) -> str:
     return f"{column} IN ({', '.join(repr(value) for value in values)})"
 
 
-class JSONObject(sa.TypeDecorator):
+class JSONObject(sa.TypeDecorator[Any]):
     """A JSON column that holds an object (a config, a provenance record, a study's settings):
     any other JSON value in it reads as :class:`~antmorph.store.integrity.UnreadableJSON`, as
     text that does not parse does, so that the reader names the row. ``optional``: SQL NULL
@@ -159,6 +165,7 @@ class RunRow(Base):
             return f"{message}: it has no runs yet; start one with `{start}`"
         if by_id:
             return message
+        assert isinstance(ref, str)  # not an int: that is by id
         close = [n for n in names if n.startswith(ref)][:3]
         close += [n for n in difflib.get_close_matches(ref, names, n=3) if n not in close]
         if not close:
@@ -175,7 +182,7 @@ class RunRow(Base):
         return list(session.scalars(query))
 
     @classmethod
-    def select_with_progress(cls) -> sa.Select:
+    def select_with_progress(cls) -> sa.Select[RunRow, int | None, float | None]:
         """Runs with their last generation and best mean fitness: one statement, two index
         seeks per run (the primary key and ``ix_generations_run_mean``), never a table scan."""
         last_generation = (
@@ -272,7 +279,7 @@ class GenerationRow(Base):
     fitness_crc32: Mapped[int | None] = mapped_column(sa.BigInteger)
 
     @classmethod
-    def curves(cls, session: Session, run_id: int) -> list[sa.Row]:
+    def curves(cls, session: Session, run_id: int) -> list[AnyRow]:
         """Every generation of a run in order, one query."""
         columns = [column for column in cls.__table__.columns if column.name != "run_id"]
         query = sa.select(*columns).where(cls.run_id == run_id).order_by(cls.generation)
@@ -454,7 +461,7 @@ class EvaluationRow(Base):
     body_parameters: Mapped[str | None] = mapped_column(sa.Text)
 
     @classmethod
-    def of_run(cls, session: Session, run_id: int) -> list[sa.Row]:
+    def of_run(cls, session: Session, run_id: int) -> list[AnyRow]:
         """Every episode of every batch of a run, in the order they were recorded: one query."""
         query = (
             sa.select(*cls.__table__.columns)
@@ -467,7 +474,7 @@ class EvaluationRow(Base):
     @classmethod
     def keys_of(
         cls, session: Session, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple, str, int]]:
+    ) -> set[tuple[tuple[Any, ...], str | None, int]]:
         """(body, task, episode) of every episode stored for this ES mean and episode length;
         the body is its ankles, then its other parameters' text if it has any
         (``EvaluationEpisode.key``)."""

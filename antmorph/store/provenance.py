@@ -41,7 +41,7 @@ def collect_provenance() -> dict[str, Any]:
     """Versions, platform, host, BLAS/thread set-up and the source commit, as JSON-able data."""
     from threadpoolctl import threadpool_info
 
-    versions = {"python": platform.python_version()}
+    versions: dict[str, str | None] = {"python": platform.python_version()}
     for package in PACKAGES:
         try:
             versions[package] = metadata.version(package)

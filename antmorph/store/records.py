@@ -76,14 +76,14 @@ class EvaluationEpisode:
     body was before schema 6."""
 
     @property
-    def body_key(self) -> tuple:
+    def body_key(self) -> tuple[Any, ...]:
         """What identifies the body: its ankles, then its other parameters' text if it has any
         (``Morphology.key`` of the body it ran on)."""
         ankles = tuple(self.ankles)
         return ankles if self.body_parameters is None else (*ankles, self.body_parameters)
 
     @property
-    def key(self) -> tuple[tuple, str | None, int]:
+    def key(self) -> tuple[tuple[Any, ...], str | None, int]:
         """(body, task, episode index): what an episode is stored once per, for one ES mean and
         episode length."""
         return self.body_key, self.task, self.episode

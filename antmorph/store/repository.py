@@ -78,7 +78,7 @@ class RunStore(AdminRepository, EvaluationRepository):
         return {"url": self.url, "stale_after_s": self.stale_after_s}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["url"], create=False, stale_after_s=state["stale_after_s"])
+        type(self).__init__(self, state["url"], create=False, stale_after_s=state["stale_after_s"])
 
     def __enter__(self) -> RunStore:
         return self

@@ -33,6 +33,7 @@ import itertools
 import math
 import os
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -240,7 +241,9 @@ class RunRepository:
             if checkpoint is not None:
                 first = checkpoint.generation + 1
             elif run.branched_from_merge_id is not None:
-                first = session.get(MergeEventRow, run.branched_from_merge_id).generation + 1
+                event = session.get(MergeEventRow, run.branched_from_merge_id)
+                assert event is not None  # a foreign key keeps the event a branch came from
+                first = event.generation + 1
             else:
                 first = 0
             _add_session(session, run.id, "resume", first, provenance, time.time())
@@ -390,7 +393,7 @@ class RunRepository:
         columns = dict(zip(rows[0]._fields, zip(*rows))) if rows else {}
 
         def column(name: str, dtype: type) -> np.ndarray:
-            values = columns.get(name, ())
+            values: Sequence[Any] = columns.get(name, ())
             if dtype is float:
                 values = [math.nan if value is None else value for value in values]
             return np.array(values, dtype=dtype)
@@ -427,6 +430,7 @@ class RunRepository:
         with self.db.transaction(write=False) as session:
             event = MergeEventRow.find_or_raise(session, event_id, self.location)
             checkpoint = session.get(CheckpointRow, event.checkpoint_id)
+            assert checkpoint is not None  # a merge's checkpoint is kept for good
             return BranchPoint(
                 self._merge_event(session, event), self._checkpoint(session, checkpoint)
             )
@@ -474,6 +478,7 @@ class RunRepository:
         if state is Liveness.GONE:
             return
         if state is Liveness.ALIVE:
+            assert holder is not None  # only a recorded process is known to be alive
             raise RunInProgressError(
                 f"run {run.name!r} is running: process {holder.pid} on this host holds it "
                 f"(heartbeat {age:.0f} s ago); stop it first (Ctrl-C, or kill {holder.pid}), "
@@ -495,11 +500,14 @@ class RunRepository:
         taken over :class:`RunTakenOverError`; either way the holder stops, storing nothing."""
         if run_id not in self._held:  # not a run this store made or resumed: look it up
             run = RunRow.find_or_raise(session, run_id, self.location, for_update=True)
-        elif (run := RunRow.find(session, run_id, for_update=True)) is None:
-            raise RunDeletedError(
-                f"run {run_id} ({self._held[run_id]}) was deleted while it trained; nothing "
-                "more is stored"
-            )
+        else:
+            found = RunRow.find(session, run_id, for_update=True)
+            if found is None:
+                raise RunDeletedError(
+                    f"run {run_id} ({self._held[run_id]}) was deleted while it trained; nothing "
+                    "more is stored"
+                )
+            run = found
         self._require_holder(run)
         self._held[run.id] = run.name  # renamed meanwhile: the holder's lines use the new name
         return run
@@ -523,7 +531,7 @@ class RunRepository:
     ) -> bytes:
         """The blob ``row.<column>`` once it matches its checksum; else :class:`CorruptBlobError`
         naming the run, where in it, and the column."""
-        blob = getattr(row, column)
+        blob: bytes = getattr(row, column)
         stored = getattr(row, integrity.checksum_column(column))
         if integrity.matches(blob, stored):
             return blob
@@ -570,7 +578,7 @@ class RunRepository:
             ) from error
 
     @staticmethod
-    def _decoded_merge_event(event: MergeEventRow, blob) -> MergeEvent:
+    def _decoded_merge_event(event: MergeEventRow, blob: Callable[[str], bytes]) -> MergeEvent:
         return MergeEvent(
             id=event.id,
             run_id=event.run_id,
@@ -632,7 +640,9 @@ class RunRepository:
                 f"run {run.name!r} in {self.location} branched from merge event "
                 f"{run.branched_from_merge_id}, which is gone: it has no state to resume from"
             )
-        return self._checkpoint(session, session.get(CheckpointRow, event.checkpoint_id))
+        checkpoint = session.get(CheckpointRow, event.checkpoint_id)
+        assert checkpoint is not None  # a merge's checkpoint is kept for good
+        return self._checkpoint(session, checkpoint)
 
 
 def _add_checkpoint(
@@ -673,6 +683,7 @@ def _add_checkpoint(
     session.add(saved)
     if merge is None:
         return None
+    assert assignment is not None  # the merge's, made above
     session.flush()
     blobs = {
         "cluster_sizes": arrays.encode_indices(merge.cluster_sizes),

@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import sqlalchemy as sa
 from sqlalchemy.engine import URL, Engine
@@ -154,6 +155,7 @@ def _foreign_keys_off(connection: sa.Connection) -> Iterator[None]:
         yield
         return
     driver = connection.connection.dbapi_connection
+    assert driver is not None  # a connection in use holds its driver's
     driver.execute("PRAGMA foreign_keys=OFF")
     try:
         yield
@@ -213,7 +215,7 @@ def _inspect_sqlite_file(url: URL) -> SchemaState | None:
     raise AssertionError("unreachable")
 
 
-def _read_sqlite_state(path, location: str) -> SchemaState:
+def _read_sqlite_state(path: Path, location: str) -> SchemaState:
     if not path.exists():
         return SchemaState(None)
     connection = open_sqlite_read_only(path, glance=True)

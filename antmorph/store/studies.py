@@ -50,6 +50,9 @@ from antmorph.store.models import (
 from antmorph.store.records import Plan
 from antmorph.store.runs import DEFAULT_STALE_AFTER_S, RunRepository
 
+Depends = dict[int, list[tuple[int, int | None]]]
+"""Task id → (the task it waits for, the merge generation it waits for or None: its end)."""
+
 
 class TaskState(str, enum.Enum):
     """Where a study task is; the value is what ``study_tasks.state`` stores. A member equals its
@@ -131,7 +134,9 @@ class StudyStore:
         if isinstance(target, RunRepository):
             target = target.db
         self._owns_db = not isinstance(target, Database)
-        self.db = Database(target, create=False) if self._owns_db else target
+        self.db: Database = (
+            target if isinstance(target, Database) else Database(target, create=False)
+        )
         self.url = self.db.url
         self.location = self.db.location
         self.stale_after_s = stale_after_s
@@ -250,7 +255,8 @@ class StudyStore:
                 if chosen is None:
                     return None
                 seen = chosen.claim
-                changed = session.execute(
+                changed = _rows_changed(
+                    session,
                     sa.update(StudyTaskRow)
                     .where(StudyTaskRow.id == chosen.id, StudyTaskRow.claim == seen)
                     .values(
@@ -264,10 +270,11 @@ class StudyStore:
                         started_at=now,
                         error=None,
                     )
-                    .execution_options(synchronize_session=False)
-                ).rowcount
+                    .execution_options(synchronize_session=False),
+                )
                 if changed == 1:
                     row = session.get(StudyTaskRow, chosen.id, populate_existing=True)
+                    assert row is not None  # just updated in this transaction
                     return self._task_info(row, depends, now)
             # another process took it between our read and our write: look again
 
@@ -295,7 +302,8 @@ class StudyStore:
 
     def _end(self, task: TaskInfo, state: TaskState, error: str | None = None) -> None:
         with self.db.transaction() as session:
-            changed = session.execute(
+            changed = _rows_changed(
+                session,
                 sa.update(StudyTaskRow)
                 .where(StudyTaskRow.id == task.id, StudyTaskRow.claim == task.claim)
                 .values(
@@ -306,8 +314,8 @@ class StudyStore:
                     holder_start=None,
                     finished_at=time.time() if state == DONE else None,
                 )
-                .execution_options(synchronize_session=False)
-            ).rowcount
+                .execution_options(synchronize_session=False),
+            )
             if changed != 1:
                 raise TaskLostError(
                     f"task {task.key} was taken over by another process; this one stopped"
@@ -335,13 +343,13 @@ class StudyStore:
         query = sa.select(StudyTaskRow).where(StudyTaskRow.study_id == study_id)
         return list(session.scalars(query.order_by(StudyTaskRow.position)))
 
-    def _depends(self, session: Session, study_id: int) -> dict[int, list[tuple[int, int | None]]]:
+    def _depends(self, session: Session, study_id: int) -> Depends:
         query = (
             sa.select(StudyTaskDependencyRow)
             .join(StudyTaskRow, StudyTaskRow.id == StudyTaskDependencyRow.task_id)
             .where(StudyTaskRow.study_id == study_id)
         )
-        depends: dict[int, list[tuple[int, int | None]]] = {}
+        depends: Depends = {}
         for row in session.scalars(query):
             depends.setdefault(row.task_id, []).append((row.depends_on_id, row.merge_generation))
         return depends
@@ -356,7 +364,9 @@ class StudyStore:
             return state is live.Liveness.GONE
         return now - (task.heartbeat_at or 0.0) > self.stale_after_s
 
-    def _ready(self, session, task: StudyTaskRow, tasks, depends) -> bool:
+    def _ready(
+        self, session: Session, task: StudyTaskRow, tasks: list[StudyTaskRow], depends: Depends
+    ) -> bool:
         by_id = {t.id: t for t in tasks}
         for depends_on, merge_generation in depends.get(task.id, []):
             other = by_id[depends_on]
@@ -379,7 +389,13 @@ class StudyStore:
             tasks,
         )
 
-    def _task_info(self, row: StudyTaskRow, depends, now: float, tasks=None) -> TaskInfo:
+    def _task_info(
+        self,
+        row: StudyTaskRow,
+        depends: Depends,
+        now: float,
+        tasks: list[StudyTaskRow] | None = None,
+    ) -> TaskInfo:
         keys = {t.id: t.key for t in tasks} if tasks is not None else {}
         holder = _holder(row)
         return TaskInfo(
@@ -398,6 +414,14 @@ class StudyStore:
             tuple(keys.get(d, str(d)) for d, _ in depends.get(row.id, [])),
             stale=row.state == RUNNING and self._dead(row, now),
         )
+
+
+def _rows_changed(session: Session, statement: sa.Update) -> int:
+    """The rows an UPDATE changed (Session.execute types its result as a plain Result; an
+    UPDATE's is a CursorResult, which counts them)."""
+    result = session.execute(statement)
+    assert isinstance(result, sa.CursorResult)
+    return result.rowcount
 
 
 def _merged(session: Session, task: StudyTaskRow, merge_generation: int) -> bool:

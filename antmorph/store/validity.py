@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import sqlalchemy as sa
@@ -45,6 +45,9 @@ from antmorph.store.models import (
     RunSessionRow,
 )
 from antmorph.store.provenance import config_hash
+
+if TYPE_CHECKING:
+    from antmorph.store.models import AnyRow
 
 JSON_COLUMNS: dict[str, tuple[str, ...]] = {
     "runs": ("config", "provenance"),
@@ -112,13 +115,26 @@ def json_reason(value: Any) -> str | None:
     return None
 
 
-NetworkOf = Callable[[dict, int], Any]
+class Network(Protocol):
+    """What the shapes are measured by: a network (a PolicySpec), read-only."""
+
+    @property
+    def kind(self) -> str: ...
+    @property
+    def n_rules(self) -> int | None: ...
+    @property
+    def n_connections(self) -> int: ...
+    @property
+    def rule_width(self) -> int | None: ...
+
+
+NetworkOf = Callable[[dict[str, Any], int], Network]
 """``network_of(config, seed)``: the network (a PolicySpec) of a stored config and seed; raises
 ValueError or TypeError for a config that is not a valid one."""
 
 
 def run_problems(
-    session: Session, location: str, run: sa.Row, network_of: NetworkOf | None = None
+    session: Session, location: str, run: AnyRow, network_of: NetworkOf | None = None
 ) -> Iterator[str]:
     """Everything about one run's config, history and blobs that readers would trip on."""
     config = run.config
@@ -155,7 +171,7 @@ def run_problems(
 class _Shapes:
     """The expected shapes of one run's blobs, and the rows that do not have them."""
 
-    def __init__(self, session: Session, location: str, run: sa.Row, spec) -> None:
+    def __init__(self, session: Session, location: str, run: AnyRow, spec: Network) -> None:
         self.session, self.location, self.run, self.spec = session, location, run, spec
         self.events = session.execute(
             sa.select(
@@ -164,7 +180,7 @@ class _Shapes:
             .where(MergeEventRow.run_id == run.id)
             .order_by(MergeEventRow.generation)
         ).all()
-        self.start_rules = spec.n_rules
+        self.start_rules: int | None = spec.n_rules
         if run.branched_from_merge_id is not None:
             parent = session.get(MergeEventRow, run.branched_from_merge_id)
             self.start_rules = None if parent is None else parent.rules_after
@@ -186,8 +202,9 @@ class _Shapes:
     def parameters_at(self, generation: int) -> int | None:
         if self.spec.kind == "static":
             return self.spec.n_connections
-        rules = self.rules_at(generation)
-        return None if rules is None else rules * self.spec.rule_width
+        rules, width = self.rules_at(generation), self.spec.rule_width
+        assert width is not None  # a network with rules: each rule has a width
+        return None if rules is None else rules * width
 
     def first_generation(self) -> int:
         """The first generation the run computed: its first session's (a branch begins after
@@ -331,6 +348,7 @@ class _Shapes:
             blob = self.session.scalar(
                 sa.select(RuleAssignmentRow.rule_index).where(RuleAssignmentRow.id == key)
             )
+            assert blob is not None  # the row just read by its id
             rules = self.start_rules if generation is None else made_by.get(generation)
             where = f"assignment version {version} " + (
                 "(run start)" if generation is None else f"(generation {generation})"

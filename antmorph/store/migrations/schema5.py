@@ -3,13 +3,15 @@ keeps its provenance (``run_sessions``)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import sqlalchemy as sa
 
 from antmorph.store.migrations.rebuild import rebuild_sqlite_table
 
 METADATA = sa.MetaData()
 
-NEVER_REUSED = {"sqlite_autoincrement": True}
+NEVER_REUSED: dict[str, Any] = {"sqlite_autoincrement": True}
 
 # Referred to by foreign keys only, never created here.
 sa.Table("checkpoints", METADATA, sa.Column("id", sa.Integer, primary_key=True))
