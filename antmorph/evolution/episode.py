@@ -183,7 +183,7 @@ class EpisodeProblem:
         digest.update(f"port {self.port_version}".encode())
         return digest.hexdigest()[:16]
 
-    def build(self):
+    def build(self) -> Callable[[np.ndarray, int], Outcome]:
         """The worker-side evaluator ``evaluate(params, seed) -> Outcome``."""
         episode = Episode(
             self.policy_spec,
