@@ -649,7 +649,7 @@ def test_after_ctrl_c_each_progress_line_is_printed_once(tmp_path, cli):
     assert lines[-1].startswith("interrupted: run 1 (r): ") and len(lines) == len(progress) + 1
     evaluate = ["evaluate", "r", "--protocol", "long", "--morphologies", "standard,FL-0.35"]
     evaluate += ["--episodes", "500", "--episode-steps", "200", "--workers", "2"]
-    lines = _interrupted_at_a_line(evaluate, db, "evaluate r episode ")
+    lines = _interrupted_at_a_line(evaluate, db, "evaluate run 1 (r) episode ")
     progress = [line for line in lines if " episode " in line]
     assert len(progress) == len(set(progress)) >= 1, lines
     assert lines[-1].startswith("interrupted: ") and len(lines) == len(progress) + 1, lines
