@@ -179,14 +179,14 @@ RUN_COLUMNS = (
     columns.Column("state"),
     columns.Column("gens", right=True),
     columns.Column("best", keep=4, right=True),
-    columns.Column("started", keep=2),
+    columns.Column("started", keep=0),
     columns.Column("preset", keep=3),
-    columns.Column("parent", keep=1, right=True),
+    columns.Column("parent", keep=2, right=True),
     columns.Column("name"),
-    columns.Column("tags", keep=0),
+    columns.Column("tags", keep=1),
 )
-"""`runs` below 120 columns: the name last, whole; best, preset, started, parent and tags
-dropped in that order's reverse where the line is too narrow for them."""
+"""`runs` below 120 columns: the name whole, after every fixed-width column; where the line is
+too narrow, started goes first, then tags, parent, preset and best (`runs --json` has all)."""
 STATE_STYLES = {"RUNNING": "green", "STALE": "bold red", "FAILED": "red", "INTERRUPTED": "yellow"}
 
 
