@@ -83,8 +83,9 @@ def _live(console: Console, view: View, interval: float) -> None:
 
 def _log(console: Console, view: View, interval: float) -> None:
     while True:
+        parts = view(console.width, 10**6)  # read first: an error is the one line it prints
         console.print(Text(f"-- {time.strftime('%Y-%m-%d %H:%M:%S')}", style="dim"))
-        for part in view(console.width, 10**6):
+        for part in parts:
             console.print(part, soft_wrap=True)
         console.file.flush()
         time.sleep(interval)
