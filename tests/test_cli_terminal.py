@@ -366,6 +366,7 @@ def test_watch_and_json_together_are_refused(cli, tmp_path):
     db = tmp_path / "runs.db"
     run("run", "--preset", "demo", *TINY, "--quiet", db=db)
     assert_one_error_line(cli("runs", "--watch", "--json", "--db", db), "--json prints it once")
+    assert_one_error_line(cli("runs", "--interval", "5", "--db", db), "give --watch too")
     missing = cli("study", "show", "nope", "--watch", "--db", db)  # refused before a listing
     assert_one_error_line(missing, "no study named 'nope'")
     assert missing.stdout == ""

@@ -20,8 +20,8 @@ from rich.text import Text
 from antmorph.cli import columns
 from antmorph.cli.columns import NARROW
 from antmorph.cli.options import Integer, count, db_option, open_store, read_only
+from antmorph.cli.watch import refuse_interval, watch_options
 from antmorph.cli.watch import watch as watch_view
-from antmorph.cli.watch import watch_options
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import command, plural, printable, run_ref
 
@@ -85,6 +85,7 @@ def runs(db, states, presets, tags, name, model, study, sort, limit, as_json, wa
         raise click.UsageError("--watch redraws the listing for a person; --json prints it once")
     filters = dict(states=states, presets=presets, tags=tags, name=name, model=model, study=study)
     filters.update(sort=sort, limit=limit)
+    refuse_interval(interval, watch)
     if watch:
         watch_view(
             lambda width, height: _runs_view(*_read_runs(db, **filters), width, height), interval

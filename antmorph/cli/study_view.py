@@ -20,7 +20,7 @@ from rich.text import Text
 from antmorph.cli import columns
 from antmorph.cli.columns import NARROW
 from antmorph.cli.options import open_store
-from antmorph.cli.watch import watch
+from antmorph.cli.watch import refuse_interval, watch
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import plural, printable
 
@@ -43,6 +43,7 @@ TASK_COLUMNS = (
 def show_study(name, db, states, show_all, as_json, watching, interval) -> None:
     """The `study show` command: JSON, the listing once, or the listing watched."""
     wanted = {state.upper() for state in states}
+    refuse_interval(interval, watching)
     if watching:
         if as_json:
             raise click.UsageError(

@@ -36,15 +36,17 @@ View = Callable[[int, int], list[RenderableType]]
 """What a watch redraws: the listing for a terminal of (width, height) columns and lines."""
 
 
+INTERVAL_S = 2.0
+
+
 def watch_options(function):
-    """``--watch`` and ``--interval SECONDS`` of a listing command."""
+    """``--watch`` and ``--interval SECONDS`` of a listing command (``interval``: None where
+    not given; :func:`watch` takes it so, and refuses it without ``--watch``)."""
     function = click.option(
         "--interval",
         type=Number(0.2, 3600),
-        default=2.0,
-        show_default=True,
         metavar="SECONDS",
-        help="With --watch: read the database again this often.",
+        help=f"With --watch: read the database again this often [default: {INTERVAL_S:g}].",
     )(function)
     return click.option(
         "--watch",
@@ -54,8 +56,9 @@ def watch_options(function):
     )(function)
 
 
-def watch(view: View, interval: float, *, console: Console | None = None) -> None:
+def watch(view: View, interval: float | None, *, console: Console | None = None) -> None:
     """Show ``view`` again every ``interval`` seconds until the user leaves (see the module)."""
+    interval = INTERVAL_S if interval is None else interval
     console = console or Console(highlight=False)
     try:
         if console.is_terminal:
@@ -64,6 +67,12 @@ def watch(view: View, interval: float, *, console: Console | None = None) -> Non
             _log(console, view, interval)
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (antmorph.cli.signals): the way out
         return
+
+
+def refuse_interval(interval: float | None, watching: bool) -> None:
+    """``--interval`` without ``--watch`` would be ignored: refused instead."""
+    if interval is not None and not watching:
+        raise click.UsageError("--interval is how often --watch reads again: give --watch too")
 
 
 def _live(console: Console, view: View, interval: float) -> None:
