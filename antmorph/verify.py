@@ -468,9 +468,9 @@ def _training_plan(
         return [], []
     row = {int(g): i for i, g in enumerate(curves.generation)}
     starts = {start.generation: (start.source, start.checkpoint)}
-    for generation, checkpoint in sorted(kept.items()):
+    for generation, saved in sorted(kept.items()):
         starts.setdefault(
-            generation + 1, (f"from the checkpoint after generation {generation}", checkpoint)
+            generation + 1, (f"from the checkpoint after generation {generation}", saved)
         )
     replayable = sorted(g for g in starts if g in row)
     chain = _to_the_last(replayable, row)
@@ -547,6 +547,7 @@ def _merge_plan(store: RunStore, run: RunInfo, config: RunConfig) -> list[MergeR
     plans = []
     for event in store.merge_events(run.id):
         after = store.get_merge_event(event.id).checkpoint.assignment
+        assert before is not None and after is not None  # a network with rules has assignments
         plans.append(MergeReplay(event, before, after))
         before = after
     return plans
@@ -736,7 +737,12 @@ def _replay_training(
     config, seed = plan.config, plan.run.seed
     es = optimizer_of(config, seed)
     protocol = get_protocol(config.training_protocol)
-    spec, before = (item.spec, item.state) if item.state is not None else carried
+    if item.state is not None:
+        assert item.spec is not None  # kept with the state
+        spec, before = item.spec, item.state
+    else:
+        assert carried is not None  # no state kept before it: the previous replay's goes on
+        spec, before = carried
     problem = EpisodeProblem.of_protocol(
         protocol,
         spec,
@@ -980,7 +986,8 @@ def _state_difference(stored: OptimizerState, replayed: OptimizerState) -> list[
     for part in stored_parts:
         a, b = stored_parts[part], replayed_parts.get(part)
         if b is None or np.shape(a) != np.shape(b):
-            return [Difference(f"{label} {part}", np.shape(a), np.shape(b))]
+            # np.shape(None) is (), which numpy's stubs do not allow for
+            return [Difference(f"{label} {part}", np.shape(a), np.shape(b))]  # type: ignore[arg-type]
         what = f"{label} {part}"
         if np.ndim(a):
             found = _vector_difference(what, np.ravel(a), np.ravel(b))

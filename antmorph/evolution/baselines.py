@@ -48,11 +48,11 @@ class UniformRandom:
         return self._rng.uniform(-1.0, 1.0, ACT_DIM)
 
 
-BASELINES = {"zero": Zero, "random": UniformRandom}
+BASELINES: dict[str, type[Zero | UniformRandom]] = {"zero": Zero, "random": UniformRandom}
 """The built-in baselines by name."""
 
 
-def baseline(source: str):
+def baseline(source: str) -> Zero | UniformRandom | None:
     """The baseline ``baseline:NAME`` names (a new object: each scoring has its own stream), or
     None when ``source`` names no baseline; a ValueError for an unknown NAME."""
     if not source.startswith(PREFIX):

@@ -12,6 +12,7 @@ so they all mean the same policy by "run R after generation G".
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -58,7 +59,7 @@ def state_optimizer(state: OptimizerState) -> str:
     return optimizers.name_of(state)
 
 
-def initial_network(config: dict, seed: int) -> PolicySpec:
+def initial_network(config: dict[str, Any], seed: int) -> PolicySpec:
     """The network a stored config and seed begin with (what ``antmorph db check`` measures a
     run's blobs against); ValueError or TypeError for a config that is not a valid RunConfig."""
     return RunConfig.from_dict(config).policy_spec(seed)
@@ -67,9 +68,10 @@ def initial_network(config: dict, seed: int) -> PolicySpec:
 def network_at(config: RunConfig, seed: int, checkpoint: Checkpoint | None) -> PolicySpec:
     """The network in force at a checkpoint: the initial one with the stored rule assignment."""
     spec = config.policy_spec(seed)
-    if checkpoint is None or checkpoint.assignment is None or spec.kind == "static":
+    width = spec.rule_width  # None: a static network, whose weights are the genome
+    if checkpoint is None or checkpoint.assignment is None or width is None:
         return spec
-    rules = genome(checkpoint.state).size // spec.rule_width
+    rules = genome(checkpoint.state).size // width
     return spec.with_rules(rules, checkpoint.assignment)
 
 

@@ -42,16 +42,17 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from antmorph.evolution import seeding
 from antmorph.evolution.es import OpenES
-from antmorph.evolution.optimizer import Rows, Told
+from antmorph.evolution.optimizer import Rows, State, Told
 from antmorph.evolution.seeding import Purpose
-from antmorph.state_formats import CMA_FORMAT, StateFormat
+from antmorph.state_formats import CMA_FORMAT, Fields, StateFormat
 
 FULL_COVARIANCE_LIMIT = 2_000
 """Most parameters with a full covariance matrix; above it, pycma's diagonal (separable) CMA."""
@@ -122,7 +123,7 @@ class CMAState:
         return head | {name: self.variables[name] for name in sorted(self.variables)}
 
     @classmethod
-    def _head(cls, data: bytes) -> tuple:
+    def _head(cls, data: bytes) -> Fields:
         head = cls.FORMAT.fields(data)
         if len(data) != cls.FORMAT.size(head):
             raise ValueError(f"{cls.label} of {len(data)} bytes does not match its header")
@@ -149,14 +150,16 @@ class CMAES:
         "diagonal above (evolution/cma_es.py); uses popsize and sigma_init, not the σ and "
         "learning-rate schedules"
     )
-    state_type: ClassVar[type[CMAState]] = CMAState
+    state_type: ClassVar[type[State]] = CMAState
     settings_type: ClassVar[type] = CMASettings
     reads: ClassVar[tuple[str, ...]] = ("popsize", "sigma_init")
-    refuses: ClassVar[dict[str, str]] = {"weight_decay": "OpenES's L2 penalty on the ranks"}
+    refuses: ClassVar[Mapping[str, str]] = {"weight_decay": "OpenES's L2 penalty on the ranks"}
 
     seed: int
     settings: CMASettings = CMASettings()
-    _asked: list = field(default_factory=list, compare=False, repr=False)  # (state, pycma, X)
+    _asked: list[tuple[CMAState, Any, list[np.ndarray]]] = field(  # (state, pycma, X)
+        default_factory=list, compare=False, repr=False
+    )
 
     @property
     def popsize(self) -> int:
@@ -205,10 +208,12 @@ class CMAES:
     def _diagonal(self, n_params: int) -> bool:
         return n_params > self.settings.full_covariance_limit
 
-    def _state_of(self, strategy, generation: int, diagonal: bool) -> CMAState:
-        return self.state_type(*_carried(strategy), generation, diagonal, _variables(strategy))
+    def _state_of(self, strategy: Any, generation: int, diagonal: bool) -> CMAState:
+        state_type = self.state_type
+        assert issubclass(state_type, CMAState)  # a pycma optimizer's states are CMA states
+        return state_type(*_carried(strategy), generation, diagonal, _variables(strategy))
 
-    def _strategy(self, mean: np.ndarray, sigma0: float, generation: int, diagonal: bool):
+    def _strategy(self, mean: np.ndarray, sigma0: float, generation: int, diagonal: bool) -> Any:
         import cma  # 2-4 s: imported by the master of a CMA run only
 
         options = {
@@ -244,14 +249,14 @@ class _Draws:
         return self.rng.standard_normal(shape)
 
 
-def _carried(strategy) -> tuple[np.ndarray, float]:
+def _carried(strategy: Any) -> tuple[np.ndarray, float]:
     """pycma's mean and σ."""
     return np.array(strategy.mean, dtype=float), float(strategy.sigma)
 
 
-def _variables(strategy) -> dict[str, Any]:
+def _variables(strategy: Any) -> dict[str, Any]:
     """The :data:`CARRIED` variables pycma has, as arrays, numbers and flags."""
-    variables = {}
+    variables: dict[str, Any] = {}
     for name in CARRIED:
         owner, _, attribute = name.rpartition(".")
         holder = strategy if not owner else getattr(strategy, owner)
@@ -276,7 +281,7 @@ def _variables(strategy) -> dict[str, Any]:
     return variables
 
 
-def _restore(strategy, state: CMAState) -> None:
+def _restore(strategy: Any, state: CMAState) -> None:
     """``state`` onto a fresh pycma object of the same settings (copies: pycma works in place)."""
     for name, value in state.variables.items():
         owner, _, attribute = name.rpartition(".")
@@ -301,17 +306,18 @@ def _restore(strategy, state: CMAState) -> None:
         strategy.timer = ElapsedWCTime()
 
 
-def _shapes(arrays: Mapping[str, np.ndarray]) -> list:
+def _shapes(arrays: Mapping[str, np.ndarray]) -> list[list[Any]]:
     return [[name, list(a.shape), _order(a)] for name, a in sorted(arrays.items())]
 
 
-def _order(array: np.ndarray) -> str:
+def _order(array: np.ndarray) -> Literal["C", "F"]:
     """An array's memory layout, which decides BLAS's summation order in pycma's products (the
     eigenvectors B come from LAPACK column-major): kept, so a restored pycma multiplies alike."""
     return "F" if array.flags.f_contiguous and not array.flags.c_contiguous else "C"
 
 
-def _one_thread():
+def _one_thread() -> AbstractContextManager[object]:
     from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    limits: AbstractContextManager[object] = threadpool_limits(limits=1, user_api="blas")
+    return limits

@@ -29,13 +29,14 @@ last bits of a sum):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
 from antmorph.evolution import seeding
-from antmorph.evolution.optimizer import Told
+from antmorph.evolution.optimizer import State, Told
 from antmorph.evolution.seeding import Purpose
 from antmorph.state_formats import ES_FORMAT, StateFormat
 from antmorph.text import MAX_COUNT, shown
@@ -163,7 +164,7 @@ class ESSettings:
     def checks(self) -> list[tuple[bool, str]]:
         """(whether it holds, what to say if not) for every rule, in the order they are told."""
 
-        def finite(value) -> bool:
+        def finite(value: object) -> bool:
             return isinstance(value, (int, float)) and math.isfinite(value)
 
         def check(name: str, ok: bool, words: str) -> tuple[bool, str]:
@@ -231,10 +232,10 @@ class OpenES:
     name: ClassVar[str] = "openes"
     title: ClassVar[str] = "OpenAI-ES"
     description: ClassVar[str] = "OpenAI-ES (estool's arithmetic; evolution/es.py)"
-    state_type: ClassVar[type] = ESState
+    state_type: ClassVar[type[State]] = ESState
     settings_type: ClassVar[type] = ESSettings
     reads: ClassVar[tuple[str, ...]] = tuple(f.name for f in fields(ESSettings))
-    refuses: ClassVar[dict[str, str]] = {}
+    refuses: ClassVar[Mapping[str, str]] = {}
 
     seed: int
     settings: ESSettings = ESSettings()
@@ -250,9 +251,9 @@ class OpenES:
         self, n_params: int | None = None, *, init_std: float = 0.0, mean: np.ndarray | None = None
     ) -> ESState:
         """Generation 0 at ``mean``, or at zeros (estool), or N(0, init_std²) (the paper: 0.1)."""
-        if n_params is None and mean is None:
-            raise ValueError("give the number of parameters or the initial mean")
         if mean is None:
+            if n_params is None:
+                raise ValueError("give the number of parameters or the initial mean")
             rng = seeding.rng(self.seed, Purpose.INIT, INIT_MEAN_KEY)
             mean = rng.normal(0.0, init_std, n_params) if init_std else np.zeros(n_params)
         elif n_params is not None and np.size(mean) != n_params:

@@ -21,6 +21,7 @@ import json
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from antmorph.store import (
     RunStore,
     UnknownRunError,
 )
+from antmorph.store.records import EpisodeKey
 from antmorph.text import plural, shown
 
 PAPER_EPISODES = 100
@@ -95,7 +97,7 @@ class EvaluationProtocol:
             raise ValueError(f"evaluation protocol {self.name!r} names a body twice")
 
     @property
-    def definition(self) -> dict:
+    def definition(self) -> dict[str, Any]:
         """What the database keeps (and compares) under the protocol's name: per body its name,
         ankles and task, and a parameter beyond the ankles only where the body changes it, so
         that the definitions stored before those parameters existed read back unchanged."""
@@ -114,7 +116,7 @@ class EvaluationProtocol:
         }
 
     @classmethod
-    def from_definition(cls, name: str, definition: dict) -> EvaluationProtocol:
+    def from_definition(cls, name: str, definition: dict[str, Any]) -> EvaluationProtocol:
         bodies = tuple(
             Morphology.from_stored(
                 b["ankles"],
@@ -130,7 +132,7 @@ class EvaluationProtocol:
     def size(self) -> int:
         return len(self.bodies) * self.episodes
 
-    def keys(self) -> set[tuple[tuple, str, int]]:
+    def keys(self) -> set[EpisodeKey]:
         """(body key, task, episode) of every episode the protocol needs."""
         return {(b.key, task_for(b), e) for b in self.bodies for e in range(self.episodes)}
 
@@ -252,13 +254,15 @@ class EvaluationProblem:
             digest.update(np.ascontiguousarray(spec.assignment).tobytes())
         return cls(spec, max_steps, f"evaluate[{digest.hexdigest()[:16]}]", port_version)
 
-    def build(self, network: object | None = None):
+    def build(
+        self, network: external.ExternalNetwork | None = None
+    ) -> Callable[[Any, EvaluationItem], EvaluationEpisode]:
         """The worker-side evaluator ``evaluate(params, item) -> EvaluationEpisode``; with
         ``network`` (an :class:`~antmorph.evolution.external.ExternalNetwork`), its episodes
         play that network instead of the spec's (``params`` is then ignored)."""
         episodes: dict[Morphology, Episode] = {}
 
-        def evaluate(params: np.ndarray, item: EvaluationItem) -> EvaluationEpisode:
+        def evaluate(params: Any, item: EvaluationItem) -> EvaluationEpisode:  # None: network's
             body = item.morphology
             if body not in episodes:
                 episodes[body] = Episode(
@@ -268,17 +272,22 @@ class EvaluationProblem:
                     self.max_steps,
                     port_version=self.port_version,
                 )
-                if network is not None:
-                    episodes[body].policy = network
+                if network is not None:  # played through a Policy's calls, duck-typed
+                    episodes[body].policy = network  # type: ignore[assignment]
             if network is not None:  # its reset(seed) gets the episode's seed
                 network.begin(item.seed)
             outcome = episodes[body].run(params, item.seed, training=False)
+            alive, progress, electricity, joints_at_limit, feet_collision = outcome.terms
             return EvaluationEpisode(
                 body.name,
                 body.ankles,
                 item.episode,
                 outcome.fitness,
-                *outcome.terms,
+                alive,
+                progress,
+                electricity,
+                joints_at_limit,
+                feet_collision,
                 steps=outcome.steps,
                 task=task_for(body),
                 body_parameters=body.parameters_text,
@@ -491,7 +500,10 @@ def score_external(
     target = store if isinstance(store, RunStore) else None
     run = None if target is None else _external_run(target, config, name, seed)
     generation, steps = EXTERNAL_GENERATION, protocol.max_steps
-    done = set() if run is None else target.evaluated(run.id, generation, steps)
+    done: set[EpisodeKey] = set()
+    if run is not None:
+        assert target is not None  # the run was found in it
+        done = target.evaluated(run.id, generation, steps)
     todo = [
         EvaluationItem(body, e, episode_seed(seed, body, e))
         for body in protocol.bodies
@@ -508,9 +520,12 @@ def score_external(
         for start in range(0, len(todo), CHUNK_EPISODES):
             results = [evaluate(None, item) for item in todo[start : start + CHUNK_EPISODES]]
             if batch is None:  # the first chunk has played: now there is something to store
-                target = target if target is not None else store()
+                if target is None:
+                    assert not isinstance(store, RunStore)  # a store given is the target at once
+                    target = store()
                 target.define_protocol(protocol.name, protocol.definition)
                 run = run or _external_run(target, config, name, seed, create=True)
+            assert target is not None and run is not None  # both there once a chunk is stored
             batch = target.record_evaluation(
                 run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
             )
@@ -520,6 +535,7 @@ def score_external(
     except KeyboardInterrupt:
         if batch is None:  # nothing of this call is stored: Ctrl-C as anywhere
             raise
+        assert target is not None and run is not None  # a chunk is stored
         stored = len(protocol.keys() & target.evaluated(run.id, generation, steps))
         raise EvaluationInterruptedError(run, protocol, stored) from None
     except external.PolicyError as error:
@@ -532,6 +548,7 @@ def score_external(
         raise external.PolicyError(f"the policy {name} ({source}): {error}; {kept}") from (
             error.__cause__ or error
         )
+    assert target is not None and run is not None  # found, or made by the first chunk
     return EvaluationResult(
         run.id,
         generation,
@@ -542,7 +559,7 @@ def score_external(
 
 
 def _external_run(
-    store: RunStore, config: dict, name: str, seed: int, *, create: bool = False
+    store: RunStore, config: dict[str, Any], name: str, seed: int, *, create: bool = False
 ) -> RunInfo | None:
     """The run of this external policy, port and seed: found by identity (whatever its name),
     else created (``create``), else None. A name that another policy's rows use, or this
@@ -565,7 +582,7 @@ def _external_run(
     return store.set_status(run_id, RunStatus.FINISHED)
 
 
-def _taken(run: RunInfo, config: dict) -> str:
+def _taken(run: RunInfo, config: dict[str, Any]) -> str:
     """Why the name of ``config``'s rows is not this policy's to use."""
     if not external.is_external(run.config):
         return (
@@ -592,7 +609,7 @@ def protocol_episodes(
     """The stored episodes of ``protocol`` for the ES mean of ``generation``, by body and index,
     whichever `evaluate` calls stored them."""
     needed = protocol.keys()
-    found: dict[tuple[tuple, str, int], EvaluationEpisode] = {}
+    found: dict[EpisodeKey, EvaluationEpisode] = {}
     for batch in store.evaluations(run_id):
         if batch.generation != generation or batch.max_steps != protocol.max_steps:
             continue

@@ -87,7 +87,7 @@ def external_config(
 ) -> dict[str, Any]:
     """The stored config of an external policy (module docstring): ``identity`` as
     :func:`identity` reads it back (``sha256:…``, ``function:…``, ``name:…``)."""
-    config = {EXTERNAL: identity, "name": name, "description": source}
+    config: dict[str, Any] = {EXTERNAL: identity, "name": name, "description": source}
     if port_version != UNRECORDED_PORT:
         config[PORT] = port_version
     return config
@@ -99,9 +99,9 @@ def identity(config: dict[str, Any]) -> dict[str, Any]:
     these are equal; for every row but 0.6's function rows, they are the config less its labels,
     as the model id always read it."""
     policy, source = config[EXTERNAL], config.get("description")
-    if _named_function(policy, source):  # 0.6 named a function's row by its name alone
+    if isinstance(source, str) and _named_function(policy, source):  # 0.6: by its name alone
         policy = function_identity(source)
-    deciding = {EXTERNAL: policy}
+    deciding: dict[str, Any] = {EXTERNAL: policy}
     if config.get(PORT, UNRECORDED_PORT) != UNRECORDED_PORT:
         deciding[PORT] = config[PORT]
     return deciding
@@ -116,7 +116,8 @@ def _named_function(policy: Any, source: Any) -> bool:
 
 def port_of(config: dict[str, Any]) -> int:
     """The port version an external row's episodes were played on."""
-    return config.get(PORT, UNRECORDED_PORT)
+    port: int = config.get(PORT, UNRECORDED_PORT)  # an int, as external_config stores it
+    return port
 
 
 def is_external(config: Any) -> bool:

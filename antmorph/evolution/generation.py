@@ -38,8 +38,10 @@ class Scored(Protocol):
     """What an evaluator returns: an episode's :class:`~antmorph.evolution.episode.Outcome`,
     or anything else with these two fields (the test toys)."""
 
-    fitness: float
-    steps: int  # environment steps taken
+    @property
+    def fitness(self) -> float: ...
+    @property
+    def steps(self) -> int: ...  # environment steps taken
 
 
 Evaluate = Callable[[np.ndarray, int], Scored]  # evaluate(params, episode_seed); params reused

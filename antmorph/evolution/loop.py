@@ -654,7 +654,9 @@ def _holding(
     deleted or taken over under it is not this process's to end, and is left as it is."""
     try:
         if began is not None:  # within: Ctrl-C here too leaves the run INTERRUPTED
-            began(run_id, store.held_name(run_id))
+            name = store.held_name(run_id)
+            assert name is not None  # this store made or resumed it: it holds it
+            began(run_id, name)
         yield
         if close_executor:
             executor.close()
@@ -685,11 +687,12 @@ def _merge(
 ) -> tuple[PolicySpec, State, MergeRecord]:
     """Halve the rule count with K-Means on the optimizer mean's rule table; the optimizer goes
     on from the centres (OpenES: Adam restarts; CMA-ES: a fresh pycma, :meth:`CMAES.resize`)."""
-    width = spec.rule_width
-    table = state.mean.reshape(spec.n_rules, width)
-    target = max(1, spec.n_rules // 2)
+    n_rules, width, assignment = spec.n_rules, spec.rule_width, spec.assignment
+    assert n_rules is not None and width is not None and assignment is not None  # rules to merge
+    table = state.mean.reshape(n_rules, width)
+    target = max(1, n_rules // 2)
     kmeans_seed = seeding.derive_seed(seed, Purpose.MERGE, state.generation)
-    result = merge(table, spec.assignment, target, seed=kmeans_seed)
+    result = merge(table, assignment, target, seed=kmeans_seed)
     merged_spec = spec.with_rules(result.n_rules, result.assignment)
     merged_state = es.resize(state, result.rules.ravel(), fresh=config.fresh_es_at_merge)
     record = MergeRecord(
@@ -708,6 +711,7 @@ def _rule_count(spec: PolicySpec, merge_record: MergeRecord | None) -> int:
         return 0
     if merge_record is not None:
         return len(merge_record.rule_table_before)
+    assert spec.n_rules is not None  # not static: a network with rules
     return spec.n_rules
 
 

@@ -33,11 +33,17 @@ class State(Protocol):
 
     FORMAT: ClassVar[StateFormat]
     label: ClassVar[str]  # what ``verify`` calls it: "ES state"
+    __dataclass_fields__: ClassVar[dict[str, Any]]  # a dataclass: ``dataclasses.replace`` works
 
-    mean: np.ndarray  # the policy's genome
-    sigma: float  # what a generation records as its σ
-    learning_rate: float  # ... and as its lr
-    generation: int  # generations told so far
+    # read-only: a state is a value (a frozen dataclass)
+    @property
+    def mean(self) -> np.ndarray: ...  # the policy's genome
+    @property
+    def sigma(self) -> float: ...  # what a generation records as its σ
+    @property
+    def learning_rate(self) -> float: ...  # ... and as its lr
+    @property
+    def generation(self) -> int: ...  # generations told so far
 
     def to_bytes(self) -> bytes: ...
 
@@ -71,10 +77,12 @@ class Seeded(Protocol):
     """Candidates a worker rebuilds alone from a payload shipped once per chunk: only what
     changes every generation travels, and the (pop × n) matrix never exists."""
 
-    seed: int
-    generation: int
-    popsize: int
-
+    @property
+    def seed(self) -> int: ...
+    @property
+    def generation(self) -> int: ...
+    @property
+    def popsize(self) -> int: ...
     @property
     def n_params(self) -> int: ...
 
@@ -98,8 +106,12 @@ class Optimizer(Protocol):
     reads: ClassVar[tuple[str, ...]]  # the ES settings (flat names) its settings take
     refuses: ClassVar[Mapping[str, str]]  # ES settings it ignores that must stay at default
 
-    seed: int
-    settings: Any  # a settings_type
+    def __init__(self, seed: int, settings: Any) -> None: ...
+
+    @property
+    def seed(self) -> int: ...
+    @property
+    def settings(self) -> Any: ...  # a settings_type
 
     @property
     def popsize(self) -> int: ...

@@ -10,8 +10,6 @@ with :mod:`antmorph.state_formats`), ``verify``'s comparison and ``study plan``'
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from antmorph.evolution.cma_es import CMAES
@@ -83,7 +81,7 @@ def state_type(data: bytes) -> type[State]:
     raise ValueError(f"not an optimizer state: it begins {bytes(data[:4])!r}")
 
 
-def decode_state(data: bytes) -> Any:
+def decode_state(data: bytes) -> State:
     """A checkpoint's state, whichever optimizer wrote it."""
     return state_type(data).from_bytes(data)
 

@@ -102,6 +102,7 @@ def parameter_counts(config: RunConfig) -> tuple[int, int]:
     if spec.rule_width is None:
         return spec.num_params, spec.num_params
     n_rules = spec.n_rules
+    assert n_rules is not None  # a network with rules (rule_width) has a count of them
     for _ in config.merge_at:
         n_rules = max(1, n_rules // 2)
     return spec.num_params, n_rules * spec.rule_width

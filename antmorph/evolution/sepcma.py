@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from antmorph.evolution.cma_es import CMAES, CMAState
+from antmorph.evolution.optimizer import State
 from antmorph.state_formats import StateFormat, cma_like
 
 
@@ -52,7 +53,7 @@ class SepCMAES(CMAES):
         "separable CMA-ES through pycma, a diagonal covariance at every size (evolution/"
         "sepcma.py); uses popsize and sigma_init, not the σ and learning-rate schedules"
     )
-    state_type: ClassVar[type[CMAState]] = SepCMAState
+    state_type: ClassVar[type[State]] = SepCMAState
     settings_type: ClassVar[type] = SepCMASettings
 
     settings: SepCMASettings = SepCMASettings()  # type: ignore[assignment]

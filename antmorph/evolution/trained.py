@@ -41,7 +41,7 @@ import numpy as np
 from antmorph.env import MAX_STEPS, episode_streams
 from antmorph.env.morphology import PORT_VERSION, check_port_version
 from antmorph.evolution.checkpoints import StoredPolicy
-from antmorph.policies import PolicySpec, build_policy, rules
+from antmorph.policies import Policy, PolicySpec, build_policy, rules
 from antmorph.policies.spec import ACT_DIM, OBS_DIM
 from antmorph.text import MAX_COUNT, shown
 from antmorph.version import __version__
@@ -71,7 +71,7 @@ class TrainedPolicy:
             )
         params.flags.writeable = False
         self.params = params
-        self._network = None
+        self._network: Policy | None = None  # built at the first reset
         self._acted = False
 
     @classmethod
@@ -98,6 +98,7 @@ class TrainedPolicy:
         every policy's ``reset(seed)`` is called when antmorph scores it. ``training`` adds the
         spec's input noise, as in training episodes. A Generator (the stream itself, the form of
         antmorph 0.7) is still taken, with a DeprecationWarning."""
+        rng: np.random.Generator
         if isinstance(seed, np.random.Generator):
             warnings.warn(
                 "TrainedPolicy.reset(rng) is deprecated: pass the episode seed, reset(seed), "
@@ -126,7 +127,7 @@ class TrainedPolicy:
             raise RuntimeError("call reset(seed) before act(): it starts an episode")
         if self._acted:  # learn from the previous step's activations, as the episode does
             if not self._network.takes_reward:
-                self._network.learn()
+                self._network.learn(0.0)  # a reward it does not read
             elif reward is None:
                 raise ValueError(
                     f"a {self.spec.kind} network learns from each step's reward: "
@@ -170,9 +171,10 @@ class TrainedPolicy:
     def rule_table(self) -> np.ndarray | None:
         """``(n_rules, width)``: the rules' coefficients, columns as in
         :mod:`antmorph.policies.rules` (None for a static network)."""
-        if self.spec.kind == "static":
+        n_rules, width = self.spec.n_rules, self.spec.rule_width
+        if n_rules is None or width is None:  # a static network
             return None
-        return rules.rule_table(self.params, self.spec.n_rules, self.spec.rule_width).copy()
+        return rules.rule_table(self.params, n_rules, width).copy()
 
     @property
     def content_hash(self) -> str:
@@ -206,7 +208,10 @@ class TrainedPolicy:
             "spec": _spec_fields(spec),
             "origin": self.origin,
         }
-        arrays = {"params": self.params, "meta": np.array(json.dumps(meta, sort_keys=True))}
+        arrays: dict[str, Any] = {
+            "params": self.params,
+            "meta": np.array(json.dumps(meta, sort_keys=True)),
+        }
         if spec.assignment is not None:
             arrays["assignment"] = spec.assignment
         np.savez(path, **arrays)
@@ -251,7 +256,9 @@ def load_policy(path: str | os.PathLike[str]) -> TrainedPolicy:
         raise ValueError(f"{where} is a damaged policy file: {error}") from None
 
 
-def _policy_of(meta: dict, params: np.ndarray, assignment: np.ndarray | None) -> TrainedPolicy:
+def _policy_of(
+    meta: dict[str, Any], params: np.ndarray, assignment: np.ndarray | None
+) -> TrainedPolicy:
     """The policy a file's fields describe, each checked; a ValueError naming the first that is
     missing or wrong."""
     spec = _field(meta, "spec", dict)
@@ -293,7 +300,7 @@ def _policy_of(meta: dict, params: np.ndarray, assignment: np.ndarray | None) ->
     return TrainedPolicy(spec, params, port_version, max_steps, origin)
 
 
-def _field(fields: dict, key: str, kind: type | tuple[type, ...]) -> Any:
+def _field(fields: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
     """``fields[key]``, which must be of ``kind`` (a bool is no number, as JSON's true is not)."""
     if key not in fields:
         raise ValueError(f"{key} is missing")

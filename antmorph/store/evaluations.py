@@ -29,7 +29,12 @@ from antmorph.store.models import (
     EvaluationRow,
     RunRow,
 )
-from antmorph.store.records import EvaluationBatch, EvaluationEpisode, StoredProtocol
+from antmorph.store.records import (
+    EpisodeKey,
+    EvaluationBatch,
+    EvaluationEpisode,
+    StoredProtocol,
+)
 from antmorph.store.runs import RunRepository
 
 if TYPE_CHECKING:
@@ -64,9 +69,7 @@ class EvaluationRepository(RunRepository):
             )
             return [StoredProtocol(r.name, r.definition, r.created_at) for r in rows]
 
-    def evaluated(
-        self, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple[Any, ...], str | None, int]]:
+    def evaluated(self, run_id: int, generation: int, max_steps: int) -> set[EpisodeKey]:
         """(body, task, episode) already stored for this ES mean and episode length
         (``EvaluationEpisode.key``)."""
         with self.db.transaction(write=False) as session:
@@ -109,7 +112,7 @@ class EvaluationRepository(RunRepository):
                 session.add(batch)
                 session.flush()
                 batch_id = batch.id
-            done: set[tuple[tuple[Any, ...], str | None, int]] = set()
+            done: set[EpisodeKey] = set()
             if max_steps is not None:
                 done = EvaluationRow.keys_of(session, run_id, int(generation), int(max_steps))
             rows = [_evaluation_row(batch_id, e) for e in episodes if e.key not in done]

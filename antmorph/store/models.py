@@ -30,6 +30,8 @@ from antmorph.store.integrity import object_or_unreadable
 if TYPE_CHECKING:
     from typing import TypeAlias, Unpack
 
+    from antmorph.store.records import EpisodeKey
+
     AnyRow: TypeAlias = sa.Row[Unpack[tuple[Any, ...]]]
     """A row of columns chosen as the query runs (``*cls.__table__.columns``), read by name."""
 
@@ -474,7 +476,7 @@ class EvaluationRow(Base):
     @classmethod
     def keys_of(
         cls, session: Session, run_id: int, generation: int, max_steps: int
-    ) -> set[tuple[tuple[Any, ...], str | None, int]]:
+    ) -> set[EpisodeKey]:
         """(body, task, episode) of every episode stored for this ES mean and episode length;
         the body is its ankles, then its other parameters' text if it has any
         (``EvaluationEpisode.key``)."""

@@ -30,6 +30,9 @@ STALE = "STALE"
 gone from this host, or, held on another host, its heartbeat is older than the grace period. It
 can be resumed at once."""
 
+EpisodeKey = tuple[tuple[Any, ...], str | None, int]
+"""(body, task, episode index): what an episode is stored once per (``EvaluationEpisode.key``)."""
+
 
 @dataclass(frozen=True, eq=False)
 class GenerationRecord:
@@ -83,7 +86,7 @@ class EvaluationEpisode:
         return ankles if self.body_parameters is None else (*ankles, self.body_parameters)
 
     @property
-    def key(self) -> tuple[tuple[Any, ...], str | None, int]:
+    def key(self) -> EpisodeKey:
         """(body, task, episode index): what an episode is stored once per, for one ES mean and
         episode length."""
         return self.body_key, self.task, self.episode
