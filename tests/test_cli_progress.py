@@ -33,8 +33,9 @@ TINY = [
     LONG_NAME,
 ]
 LINE = re.compile(
-    rf"^\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d run 1 \({LONG_NAME}\) generation (\d) done \((\d)/3\) mean \S+ max \S+ "
-    r"rules \d+ \d+ steps/s elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
+    rf"^\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d run 1 \({LONG_NAME}\) "
+    r"generation (\d) done \((\d)/3\) mean \S+ max \S+ rules \d+ \d+ steps/s "
+    r"elapsed \d+:\d\d:\d\d eta \d+:\d\d:\d\d$"
 )  # every line names the run by id and name (before: by its preset, `demo generation 0 done`)
 
 
