@@ -47,8 +47,8 @@ class ExternalScore:
     original: float | None
     novel: float | None
     worst_novel: float | None
-    result: EvaluationResult = field(repr=False, compare=False, default=None)
-    scores: RunScores = field(repr=False, compare=False, default=None)
+    result: EvaluationResult | None = field(repr=False, compare=False, default=None)
+    scores: RunScores | None = field(repr=False, compare=False, default=None)
     """The run's scores as ``antmorph evaluate`` prints them (per body, episodes stored)."""
 
     @property
@@ -126,6 +126,7 @@ def evaluate_policy(
     url = database_url(db)
     path = sqlite_file(url)
     with ExitStack() as opened:
+        store: RunStore | Callable[[], RunStore]
         if path is not None and not path.exists():  # made once the first episodes have played
             store = lambda: opened.enter_context(RunStore(url, create=True))  # noqa: E731
         else:
@@ -151,6 +152,7 @@ def _quick(
     protocol = EvaluationProtocol(f"{n_episodes}-episodes", (chosen,), n_episodes, length)
     with RunStore(MEMORY) as memory:
         played = score_policy(memory, policy, protocol, seed=seed, progress=progress).result
+    assert played is not None  # score_policy's ExternalScore carries its result
     scores = [episode.score for episode in played.episodes]
     if return_episode_scores:
         return scores, [episode.steps for episode in played.episodes]
@@ -175,11 +177,15 @@ def score_policy(
     is the database, or the function that creates it once there is something to store
     (:func:`antmorph.evolution.evaluation.score_external`)."""
     existing = store if isinstance(store, RunStore) else None
-    chosen = protocol if isinstance(protocol, EvaluationProtocol) else None
-    chosen = chosen or resolve_protocol(existing, protocol)
+    chosen = (
+        protocol
+        if isinstance(protocol, EvaluationProtocol)
+        else resolve_protocol(existing, protocol)
+    )
     opened: list[RunStore] = []
 
     def created() -> RunStore:
+        assert not isinstance(store, RunStore)  # handed over only when there is no store yet
         opened.append(store())
         return opened[0]
 

@@ -32,6 +32,7 @@ import signal
 import sys
 import threading
 import time
+from types import FrameType
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
@@ -79,7 +80,7 @@ def _imported_by_a_forkserver() -> bool:
     """Whether multiprocessing's forkserver is importing this module as one of its preloads."""
     from multiprocessing import forkserver
 
-    frame = sys._getframe()
+    frame: FrameType | None = sys._getframe()
     while frame is not None:
         if frame.f_code is forkserver.main.__code__:
             return True

@@ -88,7 +88,7 @@ class PoolExecutor(Executor):
                     busy[worker.conn] = worker, chunk
                 sentinels = {w.process.sentinel: w.conn for w, _ in busy.values()}
                 for ready in wait([*busy, *sentinels]):
-                    conn = sentinels.get(ready, ready)
+                    conn = sentinels.get(ready, ready) if isinstance(ready, int) else ready
                     if conn not in busy:
                         continue  # its reply and its sentinel were both ready
                     worker, chunk = busy.pop(conn)
@@ -200,6 +200,7 @@ class _Reply:
         """The results, or the worker's exception raised here with its traceback chained."""
         if self.error is not None:
             raise self.error from WorkerError(self.remote_traceback)
+        assert self.results is not None  # a reply without an error carries the results
         return self.results
 
 
@@ -221,7 +222,10 @@ class _Worker:
     @classmethod
     def start(cls, context: mp.context.BaseContext) -> _Worker:
         conn, child_conn = context.Pipe()
-        process = context.Process(target=_serve, args=(child_conn, os.getpid()), daemon=True)
+        # every context get_context returns has Process; typeshed's BaseContext does not
+        process = context.Process(  # type: ignore[attr-defined]
+            target=_serve, args=(child_conn, os.getpid()), daemon=True
+        )
         with _main_unneeded():
             process.start()
         child_conn.close()

@@ -57,7 +57,10 @@ class RayExecutor(Executor):
 
         self._owns_ray = not ray.is_initialized()
         if self._owns_ray:
-            local = {"num_cpus": workers or available_cores(), "include_dashboard": False}
+            local: dict[str, Any] = {
+                "num_cpus": workers or available_cores(),
+                "include_dashboard": False,
+            }
             ray.init(
                 address=address,
                 logging_level=logging.WARNING,
@@ -66,8 +69,9 @@ class RayExecutor(Executor):
             )
         self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
         self.max_deaths = max_deaths
-        self._actor_class = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
-        self._actors = [self._actor_class.remote() for _ in range(self.workers)]
+        # Any: Ray's types do not follow a class through ray.remote to its actors' .remote calls
+        self._actor_class: Any = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
+        self._actors: list[Any] = [self._actor_class.remote() for _ in range(self.workers)]
 
     def map(self, problem: Problem, payload: Any, items: Sequence[Any]) -> list[Any]:
         import ray

@@ -463,7 +463,7 @@ def _rule_deltas(store: RunStore, run, steps: int | None):
     from antmorph.evolution.config import RunConfig
     from antmorph.evolution.episode import Episode
     from antmorph.evolution.evaluation import episode_seed
-    from antmorph.policies import DeltaRecorder, rule_usage
+    from antmorph.policies import DeltaRecorder, HebbianPolicy, rule_usage
 
     checkpoint = store.latest_checkpoint(run.id)
     config = RunConfig.from_dict(run.config)
@@ -475,9 +475,11 @@ def _rule_deltas(store: RunStore, run, steps: int | None):
     steps = steps or config.episode_steps
     episode = Episode(spec, max_steps=steps, port_version=config.port_version)
     recorder = DeltaRecorder(spec, max_steps=steps)
+    assert isinstance(episode.policy, HebbianPolicy)  # a network with rules: a Hebbian one
     episode.policy.recorder = recorder
     seed = episode_seed(run.seed, standard(), 0)
     outcome = episode.run(params, seed=seed, training=False)
+    assert spec.n_rules is not None  # set with the assignment
     usage = rule_usage(spec.assignment, spec.n_rules)
     counts = {int(rule): int(usage[rule]) for rule in recorder.rules}
     return recorder.as_dict(), counts, outcome.steps, seed

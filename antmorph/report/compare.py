@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
+from typing import TYPE_CHECKING
 
 from antmorph.evolution.presets import PRESETS
 from antmorph.report.build import METRIC_WORDS, body_means
@@ -21,12 +22,15 @@ from antmorph.report.tables import rows_json
 from antmorph.store import UnknownRunError
 from antmorph.text import command, plural, run_ref, shown
 
+if TYPE_CHECKING:
+    from antmorph.evolution.evaluation import EvaluationProtocol
+
 
 @dataclass(frozen=True)
 class Comparison:
     """The models compared (report rows), every pair's metric comparisons and per-body test."""
 
-    protocol: object  # an EvaluationProtocol
+    protocol: EvaluationProtocol
     rows: list
     comparisons: list
     per_body: list

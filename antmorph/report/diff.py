@@ -69,6 +69,12 @@ class Side:
     parent: str | None = None  # a branch's parent: "run 3 'mine'", or "a deleted run"
 
     @property
+    def stored_run(self) -> RunInfo:
+        """The run of a run side (what only a comparison of two runs reads)."""
+        assert self.run is not None, f"{self.ref} is a preset, not a stored run"
+        return self.run
+
+    @property
     def also_a_preset(self) -> bool:
         """A run whose name is a preset's too: the run is meant (say so)."""
         return self.run is not None and self.name in PRESETS
@@ -124,7 +130,7 @@ class Resumed:
     def describe(self, who: Side) -> str:
         when = time.strftime("%Y-%m-%d %H:%M", time.localtime(self.at))
         return (
-            f"{self.side.upper()} (run {who.run.id} {shown(who.name)}): its {self.kind} at "
+            f"{self.side.upper()} (run {who.stored_run.id} {shown(who.name)}): its {self.kind} at "
             f"generation {self.generation} ({when}) ran under other software or another machine "
             f"than its start: {'; '.join(self.changes)}"
         )
@@ -253,6 +259,7 @@ def _side(store: RunStore | None, resolver: IdentityResolver | None, ref: str, w
         if is_id(ref) or ref not in PRESETS:
             raise UnknownRunError(f"{which}: {error}{_no_preset(ref)}") from None
         return _preset_side(ref)
+    assert resolver is not None  # given with the store
     return Side(
         ref,
         "run",
@@ -386,7 +393,8 @@ def _other_differences(a: Side, b: Side) -> list[Difference]:
 
 
 def _seed_difference(a: Side, b: Side) -> list[Difference]:
-    return [] if a.run.seed == b.run.seed else [Difference("seed", a.run.seed, b.run.seed)]
+    seed_a, seed_b = a.stored_run.seed, b.stored_run.seed
+    return [] if seed_a == seed_b else [Difference("seed", seed_a, seed_b)]
 
 
 def _first(side: Side) -> dict[str, Any]:
@@ -394,7 +402,7 @@ def _first(side: Side) -> dict[str, Any]:
     install records them (:func:`~antmorph.store.provenance.comparable`)."""
     if side.history:
         return comparable(dict(side.history[0].provenance or {}))
-    return comparable(dict(side.run.provenance or {}))  # no history kept: the run's own
+    return comparable(dict(side.stored_run.provenance or {}))  # no history kept: the run's own
 
 
 def _provenance_differences(a: Side, b: Side) -> list[Difference]:

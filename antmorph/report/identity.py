@@ -65,8 +65,8 @@ def deciding_config(config: dict[str, Any]) -> dict[str, Any]:
 class IdentityResolver:
     """Identities of runs, parents looked up once (a branch's identity includes its parent's)."""
 
-    def __init__(self, store: RunStore) -> None:
-        self.store = store
+    def __init__(self, store: RunStore | None) -> None:
+        self.store = store  # None: no run of a branch to look up (a preset's unchanged run)
         self._cache: dict[int, ModelIdentity] = {}
 
     def __call__(self, run: RunInfo) -> ModelIdentity:
@@ -78,9 +78,10 @@ class IdentityResolver:
         config = deciding_config(run.config)
         if external.is_external(run.config):  # its policy and port, as the scoring finds it
             config = external.identity(run.config)
-        preset = PRESETS.get(run.preset) if run.preset else None
+        name = run.preset
+        preset = PRESETS.get(name) if name else None
         default = None if preset is None else deciding_config(preset.to_dict())
-        base = run.preset if preset is not None else f"{config.get('model', '?')} (no preset)"
+        base = name if preset is not None and name else f"{config.get('model', '?')} (no preset)"
         if external.is_external(run.config):
             kind = "baseline" if external.is_baseline(run.config) else "external"
             base = f"{external.external_name(run.config)} ({kind})"
@@ -88,7 +89,7 @@ class IdentityResolver:
         if run.branched_from_merge_id is not None:
             event = self._merge_event(run)
             if event is not None:
-                parent = self(self.store.get_run(event.run_id))
+                parent = self(self._stored().get_run(event.run_id))
                 branch = (parent.key, event.generation, event.rules_after)
                 base = f"{plural(event.rules_after, 'rule')} of {parent.label}"
                 default = None  # a branch's settings follow its parent's, shown by the base
@@ -112,7 +113,7 @@ class IdentityResolver:
         that decides that generation is its parent's."""
         from antmorph.evolution.loop import same_until
 
-        lineage = self.store.lineage(run.id)
+        lineage = self._stored().lineage(run.id)
         generation = lineage.branched_after
         if not lineage.ancestors or generation is None:  # only a hand edit gets here
             return ("", -1, 0), f"run {run.parent_run_id}"
@@ -128,12 +129,16 @@ class IdentityResolver:
             exact, rules = False, 0
         return None if exact else ((identity.key, generation, rules), identity.label)
 
+    def _stored(self) -> RunStore:
+        assert self.store is not None, "a branch is looked up in its store"
+        return self.store
+
     def _merge_event(self, run: RunInfo):
         parent_id = run.parent_run_id
         if parent_id is None:
             return None
         try:
-            events = self.store.merge_events(parent_id)
+            events = self._stored().merge_events(parent_id)
         except Exception:  # noqa: BLE001 — a parent deleted under us reads as gone
             return None
         return next((e for e in events if e.id == run.branched_from_merge_id), None)

@@ -14,7 +14,6 @@ the sample shows: :func:`paired_values` lines them up by that shared root, for
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 
 import numpy as np
 
@@ -48,7 +47,7 @@ class LineageKeys:
 
 
 def paired_values(
-    a_row, b_row, keys: Callable, metric: str
+    a_row, b_row, keys: LineageKeys, metric: str
 ) -> tuple[np.ndarray, np.ndarray, str] | None:
     """The two rows' per-run values of ``metric`` lined up by lineage, with why, when every run
     of each row has exactly one partner in the other (at least :data:`MIN_RUNS` of them);
@@ -71,7 +70,7 @@ def paired_values(
     return x, y, reason
 
 
-def compare_rows(a_row, b_row, metric: str, keys: Callable, what: str | None = None):
+def compare_rows(a_row, b_row, metric: str, keys: LineageKeys, what: str | None = None):
     """Two report rows on one metric: seed by seed where their runs share their lineage
     (:func:`paired_values`), as independent samples otherwise."""
     from antmorph.report.statistics import compare, compare_paired

@@ -105,12 +105,12 @@ class RunScores:
     @property
     def worst_body(self) -> str | None:
         means = self._novel_means()
-        return min(means, key=means.get) if self.complete and means else None
+        return min(means, key=means.__getitem__) if self.complete and means else None
 
     @property
     def best_body(self) -> str | None:
         means = self._novel_means()
-        return max(means, key=means.get) if self.complete and means else None
+        return max(means, key=means.__getitem__) if self.complete and means else None
 
     @property
     def worst_novel(self) -> float | None:

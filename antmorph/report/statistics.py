@@ -243,12 +243,9 @@ def mann_whitney_null(m: int, n: int) -> np.ndarray:
     """P(U = u) for u = 0 … m·n under the null, exactly: the number of arrangements of m and n
     values with U = u is the coefficient of q^u in the Gaussian binomial [m+n choose m]_q,
     counted by the recursion f(m, n) = q^n f(m−1, n) + f(m, n−1)."""
-    table = [[None] * (n + 1) for _ in range(m + 1)]
-    for i in range(m + 1):
-        for j in range(n + 1):
-            if i == 0 or j == 0:
-                table[i][j] = np.ones(1)
-                continue
+    table: list[list[np.ndarray]] = [[np.ones(1)] * (n + 1) for _ in range(m + 1)]  # i or j 0
+    for i in range(1, m + 1):
+        for j in range(1, n + 1):
             counts = np.zeros(i * j + 1)
             shifted = table[i - 1][j]
             counts[j : j + shifted.size] += shifted
@@ -331,6 +328,7 @@ def t_test_power(effect: float, sd_a: float, sd_b: float | None, n: int, alpha: 
     """The power of the two-sided t test at ``n`` seeds a side (``sd_b`` None: paired, ``sd_a``
     the spread of the per-seed differences) against a true difference ``effect``: the noncentral
     t's mass beyond the critical values (Welch–Satterthwaite degrees of freedom unpaired)."""
+    df: float
     if sd_b is None:
         scale, df = sd_a / math.sqrt(n), n - 1
     else:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from rich.markup import escape as markup_escape
@@ -36,7 +37,7 @@ def mean_std(values: Sequence[float]) -> str:
     return f"{np.mean(values):,.{digits}f} ± {np.std(values, ddof=1):,.{digits}f}"
 
 
-IDENTIFIER = {"overflow": "fold"}
+IDENTIFIER: dict[str, Any] = {"overflow": "fold"}  # add_column keywords
 """A column of names users type next (runs, presets, models, tasks): in a narrow terminal such a
 name is folded onto more lines, never cut to "medi…" (the other columns keep their share)."""
 
@@ -166,12 +167,12 @@ def breakdown_table(scores: Sequence[RunScores], protocol: EvaluationProtocol) -
             cells = [_number(s.per_body.get(body.name), 1) for s in scores]
             table.add_row(body.name, _text(protocol.name), *cells)
     extra = sorted({(o.label, b) for s in scores for o in s.others for b in o.per_body})
-    for label, body in extra:
+    for label, name in extra:
         cells = []
         for s in scores:
-            values = [o.per_body[body] for o in s.others if o.label == label and body in o.per_body]
+            values = [o.per_body[name] for o in s.others if o.label == label and name in o.per_body]
             cells.append(_number(values[0] if values else None, 1))
-        table.add_row(_text(body), _text(label), *cells)
+        table.add_row(_text(name), _text(label), *cells)
     return table
 
 
@@ -246,9 +247,11 @@ def evaluation_summary(name: str, result: EvaluationResult, scores: RunScores) -
         if scores.original is not None:
             table.add_row("original score", _number(scores.original, 1))
         if scores.novel is not None:
+            worst, best = scores.worst_body, scores.best_body
+            assert worst is not None and best is not None  # a novel mean: bodies to rank
             table.add_row("novel mean", _number(scores.novel, 1))
-            table.add_row("worst body", f"{scores.worst_body}  {by_body[scores.worst_body]:,.1f}")
-            table.add_row("best body", f"{scores.best_body}  {by_body[scores.best_body]:,.1f}")
+            table.add_row("worst body", f"{worst}  {by_body[worst]:,.1f}")
+            table.add_row("best body", f"{best}  {by_body[best]:,.1f}")
         if scores.novel is None and scores.original is None:
             for body, mean in by_body.items():
                 table.add_row(body, _number(mean, 1))
