@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -29,6 +30,19 @@ from antmorph.policies import PolicySpec, build_policy
 
 FITNESS_TERMS = {"walk": slice(None), "distance": slice(1, 2)}
 """Which reward terms a task's fitness sums: all of them (walk), or progress only (distance)."""
+
+
+class Network(Protocol):
+    """What an episode drives: the network its spec builds (a Policy), or a policy from
+    elsewhere behind the same calls (:class:`~antmorph.evolution.external.ExternalNetwork`)."""
+
+    def set_params(self, params: np.ndarray, /) -> None: ...
+
+    def reset(self, rng: np.random.Generator, /, training: bool) -> None: ...
+
+    def act(self, observation: np.ndarray, /) -> np.ndarray: ...
+
+    def learn(self, reward: float, /) -> None: ...
 
 
 StepObserver = Callable[[FastLoop, np.ndarray], None]
@@ -74,7 +88,7 @@ class Episode:
             make_task(self.task),
             self.max_steps,
         )
-        self.policy = build_policy(self.policy_spec)
+        self.policy: Network = build_policy(self.policy_spec)
         self._fitness_terms = FITNESS_TERMS[self.task]
         self._observation = np.zeros(self.loop.task.observation.shape)
         self._still = np.zeros(self.loop.task.action_spec(self.loop.physics).shape)

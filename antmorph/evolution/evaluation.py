@@ -272,8 +272,8 @@ class EvaluationProblem:
                     self.max_steps,
                     port_version=self.port_version,
                 )
-                if network is not None:  # played through a Policy's calls, duck-typed
-                    episodes[body].policy = network  # type: ignore[assignment]
+                if network is not None:
+                    episodes[body].policy = network
             if network is not None:  # its reset(seed) gets the episode's seed
                 network.begin(item.seed)
             outcome = episodes[body].run(params, item.seed, training=False)
