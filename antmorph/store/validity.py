@@ -115,7 +115,7 @@ def json_reason(value: Any) -> str | None:
     return None
 
 
-class Network(Protocol):
+class NetworkShape(Protocol):
     """What the shapes are measured by: a network (a PolicySpec), read-only."""
 
     @property
@@ -128,7 +128,7 @@ class Network(Protocol):
     def rule_width(self) -> int | None: ...
 
 
-NetworkOf = Callable[[dict[str, Any], int], Network]
+NetworkOf = Callable[[dict[str, Any], int], NetworkShape]
 """``network_of(config, seed)``: the network (a PolicySpec) of a stored config and seed; raises
 ValueError or TypeError for a config that is not a valid one."""
 
@@ -171,7 +171,7 @@ def run_problems(
 class _Shapes:
     """The expected shapes of one run's blobs, and the rows that do not have them."""
 
-    def __init__(self, session: Session, location: str, run: AnyRow, spec: Network) -> None:
+    def __init__(self, session: Session, location: str, run: AnyRow, spec: NetworkShape) -> None:
         self.session, self.location, self.run, self.spec = session, location, run, spec
         self.events = session.execute(
             sa.select(
