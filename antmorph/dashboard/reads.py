@@ -93,6 +93,15 @@ def _seconds_per_generation(client: Client, run_id: int) -> float | None:
     return sum(times) / len(times) if times else None
 
 
+def _shown_labels(identity: IdentityResolver, summaries) -> dict[int, str]:
+    """Run id → its model's label as Table 1 and ``antmorph.open(...).runs()`` show it: told
+    apart from the other models of the database (``demo* · 12 gen`` vs ``demo* · 50 gen``)."""
+    from antmorph.report.identity import labels
+
+    shown = labels([identity(s.run) for s in summaries])
+    return {s.run.id: shown[identity(s.run).key] for s in summaries}
+
+
 def study_of_runs(client: Client) -> dict[str, list[str]]:
     """Run name → the studies that plan it (a run of a study is named by its plan)."""
     from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
@@ -116,11 +125,12 @@ def runs(client: Client) -> list[dict[str, Any]]:
         identity = IdentityResolver(client.store)
         latest = _latest_means(client)
         studies = study_of_runs(client)
+        shown = _shown_labels(identity, summaries)
         rows = []
         for summary in summaries:
             row = run_summary_json(summary)
             run = summary.run
-            row["label"] = identity(run).label
+            row["label"] = shown[run.id]
             row["model_id"] = identity(run).key
             row["external"] = external.is_external(run.config)
             row["latest_mean"], row["latest_max"] = latest.get(run.id, (None, None))
@@ -602,11 +612,12 @@ def model_curves(client: Client, labels: list[str] | None = None) -> dict[str, A
             points: dict[int, list[tuple[int, float]]] = defaultdict(list)
             for run_id, generation, mean in session.execute(query):
                 points[run_id].append((generation, math.nan if mean is None else mean))
+        shown = _shown_labels(identity, summaries)
         for summary in summaries:
             run = summary.run
             if external.is_external(run.config) or not points.get(run.id):
                 continue
-            label = identity(run).label
+            label = shown[run.id]
             if labels and label not in labels:
                 continue
             g, m = zip(*points[run.id])
