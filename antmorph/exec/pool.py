@@ -71,6 +71,7 @@ class PoolExecutor(Executor):
         self._idle: list[_Worker] = []
         self._calls = 0
         self._forkserver_checked = False
+        self._ensure_forkserver()  # now, before any progress line: see _start_forkserver
 
     def map(self, problem: Problem, payload: Any, items: Sequence[Any]) -> list[Any]:
         items = list(items)
@@ -118,10 +119,13 @@ class PoolExecutor(Executor):
     def _worker(self) -> _Worker:
         if self._idle:
             return self._idle.pop()
+        self._ensure_forkserver()
+        return _Worker.start(self._context)
+
+    def _ensure_forkserver(self) -> None:
         if not self._forkserver_checked and self._context.get_start_method() == "forkserver":
             _start_forkserver(self._context)
             self._forkserver_checked = True
-        return _Worker.start(self._context)
 
 
 MASTERS_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -141,9 +145,18 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
     Blocking SIGINT instead (as multiprocessing starts its resource tracker) does not reach the
     forkserver: the child of ``_posixsubprocess.fork_exec`` unblocks every signal (SigBlk 0 in
     its /proc status), and a worker still importing raised ``KeyboardInterrupt`` under a Ctrl-C
-    (seen in one of five full test runs under load). A Ctrl-C in the few milliseconds of the
-    spawn is ignored by the master too; off the main thread, where handlers cannot be set, the
-    old mask is all there is."""
+    (seen in one of five full test runs under load). The master blocks the two signals while
+    they are ignored: Linux keeps a blocked signal pending even when its action is to ignore it,
+    so a Ctrl-C during the spawn (5-20 ms here under load: 16 ms for the forkserver) reaches
+    the master's own handler once it is back, instead of being lost and the command going on
+    to the end. multiprocessing's resource tracker is started before that window, since its
+    own start unblocks the two signals (``SIG_UNBLOCK``, whatever the mask was), which would
+    let a pending Ctrl-C fall on the ignore. What is left: the mask is the main thread's, and
+    the kernel may hand a Ctrl-C in those 5-20 ms to another thread of the master (OpenBLAS
+    keeps some), where it is ignored and lost. So the executor starts the forkserver as it is
+    made, before a command prints its first progress line, not at its first map (a Ctrl-C at an
+    evaluation's first line was lost in 2 of 3 tries under load). Off the main thread, where
+    handlers cannot be set, the mask is all there is."""
     from multiprocessing import forkserver
 
     context.set_forkserver_preload(["__main__", LIFELINE])  # "__main__" is multiprocessing's own
@@ -155,6 +168,10 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()  # first: its spawn unblocks both signals when it is done
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(MASTERS_SIGNALS))
     previous = {number: signal.signal(number, signal.SIG_IGN) for number in MASTERS_SIGNALS}
     try:
         with _main_unneeded():
@@ -162,6 +179,7 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)  # a pending one is delivered now
 
 
 @contextlib.contextmanager
