@@ -54,7 +54,9 @@ def progress(db, runs) -> dict:
             "best_population_mean": _float(curve["fitness_mean"].max()) if len(curve) else None,
             "last_population_max": _float(curve["fitness_max"].iloc[-1]) if len(curve) else None,
             "env_steps": int(curve["env_steps"].sum()) if len(curve) else 0,
-            "hours_since_start": round((end - row["started_at"]) / 3600.0, 2),
+            # since the first start (started_at is the latest session's), and the training's own
+            "hours_since_start": round((end - row["created_at"]).total_seconds() / 3600.0, 2),
+            "training_hours": round(float(curve["wall_time_s"].sum()) / 3600.0, 2),
         }
     return out
 
@@ -126,7 +128,7 @@ def main() -> None:
         print(
             f"RESULT {name} generations={run['generations_done']}/{run['generations']} "
             f"population_mean={run['last_population_mean']} best={run['best_population_mean']} "
-            f"hours_since_start={run['hours_since_start']}"
+            f"hours_since_start={run['hours_since_start']} training_hours={run['training_hours']}"
         )
 
 
