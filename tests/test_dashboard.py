@@ -290,6 +290,19 @@ def test_user_errors_are_one_line(tmp_path, tagged_db):
     assert_one_error_line(result, "--token")
 
 
+def test_without_the_extra_the_command_says_how_to_add_it(tagged_db):
+    """`pip install antmorph` without `[dashboard]`: one line naming the extra, no traceback."""
+    hide = "import sys; sys.modules['starlette'] = None; sys.modules['uvicorn'] = None; "
+    run = "from antmorph.cli import main; main()"
+    result = subprocess.run(
+        [sys.executable, "-c", hide + run, "dashboard", "--db", str(tagged_db)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert_one_error_line(result, "starlette, uvicorn", "antmorph[dashboard]")
+
+
 @needs_postgres
 @pytest.mark.postgres
 def test_no_database_password_reaches_the_browser(tmp_path):

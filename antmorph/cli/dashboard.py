@@ -39,6 +39,7 @@ def dashboard(db, host, port, token):
     `compare`'s statistics, and several models' curves with CSV, PNG and SVG export. It never
     writes to the database. Ctrl-C stops it. docs/dashboard.md says more.
     """
+    _require_the_extra()
     from antmorph.api.client import open as open_database
     from antmorph.dashboard.app import needs_token
     from antmorph.dashboard.server import new_token, serve
@@ -62,3 +63,19 @@ def dashboard(db, host, port, token):
         click.echo("Ctrl-C stops it.")
 
     serve(db, host, port, token, db, say)
+
+
+def _require_the_extra() -> None:
+    """The web stack is the ``dashboard`` extra: without it, one line that says how to add it."""
+    import importlib
+
+    missing = []
+    for module in ("starlette", "uvicorn", "jinja2"):
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            missing.append(module)
+    if missing:
+        raise click.ClickException(
+            f"the dashboard needs {', '.join(missing)}: pip install 'antmorph[dashboard]'"
+        )
