@@ -26,6 +26,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib import resources
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -109,10 +110,18 @@ BULLET_MARGIN = 0.04
 inertia of a link without <inertial>) includes."""
 
 
-_STANDARD_LEGS = {
-    "thighs": (STANDARD_THIGH,) * len(LEGS),
-    "masses": (STANDARD_FACTOR,) * len(LEGS),
-    "gears": (STANDARD_FACTOR,) * len(LEGS),
+PerLeg = tuple[float, float, float, float]
+"""One value for each leg, in ``LEGS`` order (FL, FR, BL, BR)."""
+
+
+def _every_leg(value: float) -> PerLeg:
+    return (value, value, value, value)
+
+
+_STANDARD_LEGS: dict[str, PerLeg] = {
+    "thighs": _every_leg(STANDARD_THIGH),
+    "masses": _every_leg(STANDARD_FACTOR),
+    "gears": _every_leg(STANDARD_FACTOR),
 }
 
 _WHAT = {
@@ -157,11 +166,11 @@ class Morphology:
     """Four ankle lengths (FL, FR, BL, BR) and a stable name; per leg, optionally, a thigh
     length, a mass factor and a gear factor (0: a lame leg), each standard by default."""
 
-    ankles: tuple[float, float, float, float]
+    ankles: PerLeg  # any four numbers given: checked, and kept as floats (__post_init__)
     name: str
-    thighs: tuple[float, float, float, float] = _STANDARD_LEGS["thighs"]
-    masses: tuple[float, float, float, float] = _STANDARD_LEGS["masses"]
-    gears: tuple[float, float, float, float] = _STANDARD_LEGS["gears"]
+    thighs: PerLeg = _STANDARD_LEGS["thighs"]
+    masses: PerLeg = _STANDARD_LEGS["masses"]
+    gears: PerLeg = _STANDARD_LEGS["gears"]
 
     def __post_init__(self) -> None:
         for parameter in ("ankles", *PARAMETERS):
@@ -234,7 +243,7 @@ class Morphology:
 
 def standard() -> Morphology:
     """The body the paper trains on: every ankle 0.4."""
-    return Morphology((STANDARD_ANKLE,) * len(LEGS), "standard")
+    return Morphology(_every_leg(STANDARD_ANKLE), "standard")
 
 
 def novel() -> list[Morphology]:
@@ -245,8 +254,8 @@ def novel() -> list[Morphology]:
     variants = []
     for legs in NOVEL_LEG_SETS:
         for length in NOVEL_LENGTHS:
-            ankles = tuple(length if leg in legs else STANDARD_ANKLE for leg in LEGS)
-            variants.append(Morphology(ankles, f"{'+'.join(legs)}-{length:.2f}"))
+            fl, fr, bl, br = (length if leg in legs else STANDARD_ANKLE for leg in LEGS)
+            variants.append(Morphology((fl, fr, bl, br), f"{'+'.join(legs)}-{length:.2f}"))
     return variants
 
 
@@ -319,15 +328,18 @@ def by_name(name: str) -> Morphology:
         pass
     else:
         return Morphology.from_lengths(lengths)
-    changes = [_parse_change(name, part) for part in name.split(CHANGE_SEPARATOR)]
-    if not all(changes):
+    parsed = [_parse_change(name, part) for part in name.split(CHANGE_SEPARATOR)]
+    changes = [change for change in parsed if change is not None]
+    if len(changes) != len(parsed):
         raise ValueError(
             f"unknown morphology {shown(name)}: use 'standard', a novel name such as 'FL-0.35', "
             "changes such as 'thigh-FL-0.30', 'mass-FL-2', 'gear-FL+BR-0.5' or 'lame-FL' "
             f"(several joined by '{CHANGE_SEPARATOR}'), or four ankle lengths (FL/FR/BL/BR) "
             f"such as '{LENGTHS_EXAMPLE}'"
         )
-    values = {p: list(_STANDARD_LEGS.get(p, standard().ankles)) for p in ("ankles", *PARAMETERS)}
+    values: dict[str, Any] = {  # lists of four, each changed in place; Morphology checks them
+        p: list(_STANDARD_LEGS.get(p, standard().ankles)) for p in ("ankles", *PARAMETERS)
+    }
     given: set[tuple[str, str]] = set()
     for parameter, legs, value in changes:
         for leg in legs:
@@ -356,13 +368,13 @@ def _parse_change(name: str, text: str) -> tuple[str, tuple[str, ...], float] | 
         parameter, legs, value = "ankles", parts[0], parts[1]
     else:
         return None
-    legs = tuple(legs.split("+"))
-    if not all(leg in LEGS for leg in legs):
+    named = tuple(legs.split("+"))
+    if not all(leg in LEGS for leg in named):
         return None
-    if len(set(legs)) != len(legs):
+    if len(set(named)) != len(named):
         raise ValueError(f"morphology {shown(name)} names a leg twice in {shown(text)}")
     try:
-        return parameter, legs, parse_float(value)
+        return parameter, named, parse_float(value)
     except ValueError:
         return None
 
