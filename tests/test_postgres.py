@@ -198,3 +198,26 @@ def generations_of(url: str, name: str) -> int:
             return len(db.generations(db.get_run(name).id).generation)
     except Exception:
         return 0
+
+
+def test_a_sqlite_file_made_after_a_postgresql_database_has_every_foreign_key(
+    postgres_url,  # noqa: F811
+    tmp_path,
+):
+    """SQLAlchemy's ALTER for the schema's one circular key (runs.branched_from_merge_id →
+    merge_events) switched that key off for every later CREATE TABLE in the process: a SQLite
+    file made after a PostgreSQL database lacked it."""
+    import sqlite3
+
+    first = tmp_path / "first.db"
+    RunStore(first).close()
+    RunStore(postgres_url).close()
+    later = tmp_path / "later.db"
+    RunStore(later).close()
+
+    def keys(path):
+        with sqlite3.connect(path) as connection:
+            return connection.execute("PRAGMA foreign_key_list(runs)").fetchall()
+
+    assert ("merge_events", "branched_from_merge_id") in {(k[2], k[3]) for k in keys(later)}
+    assert keys(later) == keys(first)

@@ -259,7 +259,7 @@ def _initialize(engine: Engine, location: str) -> SchemaState:
         _lock_schema(connection)
         state = _state_of(connection, location)
         if state.schema_version is None:
-            Base.metadata.create_all(connection)
+            _create_all(connection)
             connection.execute(
                 sa.insert(MetaRow).values(
                     id=1, schema_version=SCHEMA_VERSION, library_version=__version__
@@ -271,6 +271,29 @@ def _initialize(engine: Engine, location: str) -> SchemaState:
 
 SCHEMA_LOCK = 0x616E746D6F727068  # "antmorph"
 """The PostgreSQL advisory lock that creating or upgrading the schema holds."""
+
+
+def _create_all(connection: sa.Connection) -> None:
+    """Today's tables, and nothing changed for the next database this process creates.
+
+    On a dialect with ``ALTER TABLE ... ADD CONSTRAINT`` (PostgreSQL) SQLAlchemy adds a
+    ``use_alter`` foreign key (``runs.branched_from_merge_id``, the one circle of the schema)
+    after the tables, and its ``AddConstraint`` disables the constraint's inline form for good
+    (``_create_rule``): a SQLite file created later in the same process lacked the key (and
+    "upgraded equals fresh" failed whenever a PostgreSQL test had run first). The rule is put
+    back as it was."""
+    circular = [
+        constraint
+        for table in Base.metadata.tables.values()
+        for constraint in table.foreign_key_constraints
+        if constraint.use_alter
+    ]
+    rules = [getattr(constraint, "_create_rule", None) for constraint in circular]
+    try:
+        Base.metadata.create_all(connection)
+    finally:
+        for constraint, rule in zip(circular, rules, strict=True):
+            constraint._create_rule = rule
 
 
 def _lock_schema(connection: sa.Connection) -> None:
