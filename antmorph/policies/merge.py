@@ -19,13 +19,14 @@ measurable (12,288 → 6,144: 33 s on 1 thread, 40 s on 2, on the same busy mach
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from antmorph.policies.rules import ASSIGNMENT_DTYPE
 
-KMEANS_SETTINGS = {"n_init": 10, "init": "k-means++", "algorithm": "lloyd"}
+KMEANS_SETTINGS: dict[str, Any] = {"n_init": 10, "init": "k-means++", "algorithm": "lloyd"}
 """Passed to ``sklearn.cluster.KMeans`` at every merge (recorded with each merge event)."""
 
 

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from antmorph.store.studies import StudyInfo, TaskInfo
-from antmorph.study.specs import BranchTaskSpec, task_spec
+from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, task_spec, training_spec
 
 MEASURE_S = 3.0
 """Seconds of episodes per network when `study plan` measures (after a short warm-up)."""
@@ -127,20 +127,23 @@ def segments(task: TaskInfo) -> list[Segment]:
     """A run's or branch's generations, split at its merges (a merge halves the rule count)."""
     from antmorph.evolution.config import RunConfig
 
-    spec = task_spec(task)
+    spec = training_spec(task)
     config = RunConfig.from_dict(spec.config)
     network = config.policy_spec(spec.seed)
     width = network.rule_width
     start = spec.start_generation
-    rules = spec.rules if isinstance(spec, BranchTaskSpec) else network.n_rules
-    parts, generation = [], start
     popsize, optimizer = config.es.popsize, config.optimizer
-    for merge_at in [g for g in config.merge_at if g > start] if width else []:
+    if width is None:  # a static network: its weights, and nothing to merge
+        return [Segment(config.generations - start, popsize, network.num_params, None, optimizer)]
+    rules = spec.rules if isinstance(spec, BranchTaskSpec) else network.n_rules
+    assert rules is not None  # a network with rules has their count (PolicySpec.__post_init__)
+    parts: list[Segment] = []
+    generation = start
+    for merge_at in [g for g in config.merge_at if g > start]:
         merge = (rules, width)
         parts.append(Segment(merge_at - generation, popsize, rules * width, merge, optimizer))
         generation, rules = merge_at, max(1, rules // 2)
-    n_params = rules * width if width else network.num_params
-    parts.append(Segment(config.generations - generation, popsize, n_params, None, optimizer))
+    parts.append(Segment(config.generations - generation, popsize, rules * width, None, optimizer))
     return parts
 
 
@@ -185,10 +188,10 @@ def measure_steps(study: StudyInfo, seconds: float = MEASURE_S) -> dict[str, flo
     from antmorph.evolution.episode import EpisodeProblem
     from antmorph.evolution.protocols import get_protocol
 
-    configs = {}
+    configs: dict[str, dict] = {}
     for task in _training(study):
-        config = task_spec(task).config
-        configs.setdefault(network_of(config), config)
+        stored = training_spec(task).config
+        configs.setdefault(network_of(stored), stored)
     rates = {}
     for network, data in configs.items():
         config = RunConfig.from_dict(data)
@@ -293,9 +296,11 @@ class _Costs:
 
     def rate(self, task: TaskInfo) -> float:
         if task.kind == "evaluate":
-            task = self.by_key[task_spec(task).target]
+            spec = task_spec(task)
+            assert isinstance(spec, EvaluateTaskSpec)  # a task's kind names its spec's class
+            task = self.by_key[spec.target]
         if task.kind in ("run", "branch"):
-            return self.rates.get(network_of(task_spec(task).config), self.slowest)
+            return self.rates.get(network_of(training_spec(task).config), self.slowest)
         return self.slowest
 
     def tell(self, part: Segment) -> float:
@@ -306,12 +311,12 @@ class _Costs:
 
     def generation(self, task: TaskInfo, part: Segment) -> float:
         """One generation with unlimited cores: one episode, then the master's update."""
-        return task_spec(task).config["episode_steps"] / self.rate(task) + self.tell(part)
+        return training_spec(task).config["episode_steps"] / self.rate(task) + self.tell(part)
 
     def until(self, task: TaskInfo, generation: int | None = None) -> float:
         """A run's or branch's seconds with unlimited cores, to the merge after ``generation``
         generations (committed with that generation), or to its end."""
-        seconds, at = 0.0, task_spec(task).start_generation
+        seconds, at = 0.0, training_spec(task).start_generation
         for part in segments(task):
             if generation is not None and at >= generation:
                 break
@@ -354,7 +359,7 @@ def _critical_path_s(study: StudyInfo, costs: _Costs, done: frozenset[str]) -> f
             other = costs.by_key[key]
             if task.kind == "branch":  # from the merge, part of the parent's way
                 at = starts[key] + (
-                    0.0 if key in done else costs.until(other, task_spec(task).start_generation)
+                    0.0 if key in done else costs.until(other, training_spec(task).start_generation)
                 )
                 start = max(start, at)
             else:

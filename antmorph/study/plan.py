@@ -28,7 +28,7 @@ from antmorph.study.specs import (
     EvaluateTaskSpec,
     ReportTaskSpec,
     RunTaskSpec,
-    task_spec,
+    training_spec,
 )
 from antmorph.text import name_problem, plural, shown
 
@@ -102,7 +102,7 @@ def build_plan(
                 runs.append(run)
                 branched += _branch_tasks(run, config, seed, branches, key)
     for task in [*runs, *branched]:
-        _check_run_name(name, task_spec(task).name)
+        _check_run_name(name, training_spec(task).name)
         evaluations.append(_evaluate_task(task, protocol))
     report = PlannedTask(
         REPORT_KEY,
@@ -111,7 +111,7 @@ def build_plan(
         0,
         tuple((task.key, None) for task in evaluations),
     )
-    settings = {
+    settings: dict[str, Any] = {
         "scale": scale.name,
         "seeds": list(seeds),
         "models": list(models),
@@ -306,11 +306,13 @@ def _branch_tasks(
     run: PlannedTask, config: RunConfig, seed: int, limit: int, key: str
 ) -> list[PlannedTask]:
     """Branches from the run's merges but the last (whose rule set is the run's own end)."""
-    tasks, rules = [], config.policy_spec(seed).n_rules if config.model != "static" else 0
+    tasks: list[PlannedTask] = []
+    rules = config.policy_spec(seed).n_rules if config.model != "static" else 0
+    assert rules is not None  # every model but the static one has rules
     branch_config = config.replace(merge_at=())
     for generation in config.merge_at[:-1][:limit]:
         rules = max(1, rules // 2)
-        parent = task_spec(run)
+        parent = training_spec(run)
         spec = BranchTaskSpec(
             parent.preset,
             seed,
@@ -333,7 +335,7 @@ def _branch_tasks(
 
 
 def _evaluate_task(target: PlannedTask, protocol: EvaluationProtocol) -> PlannedTask:
-    spec = EvaluateTaskSpec(target.key, task_spec(target).name, protocol.name)
+    spec = EvaluateTaskSpec(target.key, training_spec(target).name, protocol.name)
     cost = protocol.size * protocol.max_steps
     return PlannedTask(
         f"evaluate/{target.key}", "evaluate", spec.to_json(), cost, ((target.key, None),)

@@ -90,10 +90,10 @@ def power_from_pilot(
 def seeds_needed(rows: list[PowerRow]) -> PowerRow:
     """The comparison that needs the most seeds for its power (``study create --seeds auto``);
     ValueError when none reaches it within the seeds a study may have."""
-    reachable = [row for row in rows if row.seeds_observed is not None]
+    reachable = [(row.seeds_observed, row) for row in rows if row.seeds_observed is not None]
     if not reachable:
         raise ValueError(
             "--seeds auto: no comparison of the pilot reaches 80% power within 1,000 seeds "
             "(its differences are lost in their spread); give --seeds"
         )
-    return max(reachable, key=lambda row: row.seeds_observed)
+    return max(reachable, key=lambda pair: pair[0])[1]

@@ -28,10 +28,17 @@ from pathlib import Path
 from antmorph.evolution import loop
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
+from antmorph.exec.base import Executor
 from antmorph.exec.factory import EXECUTORS, make_executor
 from antmorph.store import RunStatus, RunStore, UnknownRunError
 from antmorph.store.studies import StudyInfo, StudyStore, TaskInfo
-from antmorph.study.specs import BranchTaskSpec, EvaluateTaskSpec, RunTaskSpec, task_spec
+from antmorph.study.specs import (
+    BranchTaskSpec,
+    EvaluateTaskSpec,
+    RunTaskSpec,
+    task_spec,
+    training_spec,
+)
 
 POLL_S = 2.0
 """How often an idle slot looks for a task that another process's work has made ready."""
@@ -278,7 +285,7 @@ def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo, l
             _check_config(run, spec)
             loop.resume(store, run.id, executor, listener=listener)
         return
-    parent_spec = next(task_spec(t) for t in study.tasks if t.key == spec.parent)
+    parent_spec = next(training_spec(t) for t in study.tasks if t.key == spec.parent)
     parent = store.get_run(parent_spec.name)
     merge = next(
         (m for m in store.merge_events(parent.id) if m.generation == spec.merge_generation - 1),
@@ -311,7 +318,7 @@ def _check_config(run, spec: RunTaskSpec | BranchTaskSpec) -> None:
 
 def study_runs(study: StudyInfo) -> list[str]:
     """The run names of a study's runs and branches, in plan order."""
-    return [task_spec(t).name for t in study.tasks if t.kind in ("run", "branch")]
+    return [training_spec(t).name for t in study.tasks if t.kind in ("run", "branch")]
 
 
 def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:
@@ -387,7 +394,7 @@ class SlotExecutors:
             raise ValueError("the ray executor needs Ray: pip install 'antmorph[ray]'")
         self.kind, self.workers, self.address, self.warn = kind, workers, address, warn
         self.option = option
-        self.made: dict[int, object] = {}
+        self.made: dict[int, Executor] = {}
         self._lock = threading.Lock()
 
     def __enter__(self) -> SlotExecutors:

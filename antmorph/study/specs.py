@@ -9,14 +9,16 @@ this version does not know is refused (ValueError): it was written by another an
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
+
+_S = TypeVar("_S", bound="_Spec")
 
 
 class _Spec:
     kind: ClassVar[str]
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]):
+    def from_json(cls: type[_S], data: dict[str, Any]) -> _S:
         names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
         if sorted(data) != sorted(names):
             missing = sorted(set(names) - set(data))
@@ -102,8 +104,9 @@ class ReportTaskSpec(_Spec):
 
 
 TaskSpec = RunTaskSpec | BranchTaskSpec | EvaluateTaskSpec | ReportTaskSpec
+TrainingSpec = RunTaskSpec | BranchTaskSpec
 
-SPECS: dict[str, type] = {
+SPECS: dict[str, type[TaskSpec]] = {
     spec.kind: spec for spec in (RunTaskSpec, BranchTaskSpec, EvaluateTaskSpec, ReportTaskSpec)
 }
 
@@ -122,21 +125,31 @@ def task_spec(task) -> TaskSpec:
     return parse_spec(task.kind, task.spec)
 
 
+def training_spec(task) -> TrainingSpec:
+    """A run's or branch's spec: the tasks that train a run (one of another kind is the
+    caller's mistake: TypeError)."""
+    spec = task_spec(task)
+    if not isinstance(spec, RunTaskSpec | BranchTaskSpec):
+        raise TypeError(f"a {task.kind} task trains no run")
+    return spec
+
+
 def task_json(task, runs: dict) -> dict:
     """A stored task as `study show --json` lists it: its key, kind, state (and whether its
     holder is stale), the run it trains or scores (once that run exists), the run's progress in
     generations, its holder, attempts, dependencies, planned env steps and error. ``runs``: the
     database's run summaries by name."""
     spec = task_spec(task)
-    trains = isinstance(spec, RunTaskSpec | BranchTaskSpec)
-    run_name = spec.name if trains else spec.run if isinstance(spec, EvaluateTaskSpec) else None
+    trains = spec if isinstance(spec, RunTaskSpec | BranchTaskSpec) else None
+    scores = spec.run if isinstance(spec, EvaluateTaskSpec) else None
+    run_name = trains.name if trains is not None else scores
     summary = runs.get(run_name)
     progress = "-"
-    if trains and summary is not None:
+    if trains is not None and summary is not None:
         done = (summary.last_generation + 1) if summary.last_generation is not None else 0
-        progress = f"{done}/{spec.generations} generations"
-    elif trains:
-        progress = f"0/{spec.generations} generations"
+        progress = f"{done}/{trains.generations} generations"
+    elif trains is not None:
+        progress = f"0/{trains.generations} generations"
     return {
         "key": task.key,
         "kind": task.kind,
