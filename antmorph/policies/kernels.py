@@ -18,10 +18,21 @@ but check the observation, which comes from outside.
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
 from numba import njit
 
-_JIT = {"cache": True, "fastmath": False, "nogil": True}
+
+class _JitOptions(TypedDict):
+    """``njit``'s keywords by name, so a type checker matches them to its parameters."""
+
+    cache: bool
+    fastmath: bool
+    nogil: bool
+
+
+_JIT: _JitOptions = {"cache": True, "fastmath": False, "nogil": True}
 
 
 @njit(**_JIT)

@@ -147,7 +147,6 @@ class HebbianPolicy(Policy):
     """
 
     def __init__(self, spec: PolicySpec) -> None:
-        self._width = spec.rule_width
         # Rows A, B, C, D, η per connection; the ABC kind keeps D = 0, η = 1.
         self._coeffs = np.zeros((len(rules.ABCD_COLUMNS), spec.n_connections))
         self._coeffs[4] = 1.0
@@ -157,9 +156,12 @@ class HebbianPolicy(Policy):
 
     def set_params(self, params: np.ndarray) -> None:
         """Gather each connection's rule from the table, once per genome (not per step)."""
-        table = rules.rule_table(params, self.spec.n_rules, self._width)
-        for column in range(self._width):
-            np.take(table[:, column], self.spec.assignment, out=self._coeffs[column])
+        n_rules, width = self.spec.rule_table_shape
+        assignment = self.spec.assignment
+        assert assignment is not None  # a network with rules has their assignment
+        table = rules.rule_table(params, n_rules, width)
+        for column in range(width):
+            np.take(table[:, column], assignment, out=self._coeffs[column])
         self._has_params = True
 
     def reset(self, rng: np.random.Generator, training: bool) -> None:

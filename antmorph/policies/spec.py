@@ -180,6 +180,14 @@ class PolicySpec:
         return self.rule_kind.rule_width
 
     @property
+    def rule_table_shape(self) -> tuple[int, int]:
+        """``(n_rules, rule_width)``: the rule table a network with rules evolves (a static
+        network has none: ValueError)."""
+        if self.n_rules is None or self.rule_width is None:
+            raise ValueError(f"a {self.kind} network has no rule table")
+        return self.n_rules, self.rule_width
+
+    @property
     def takes_reward(self) -> bool:
         """Whether the network learns from each step's reward (every network is handed it,
         ``learn(reward)``; the others ignore it)."""
@@ -190,7 +198,8 @@ class PolicySpec:
         """Genome length: the weights (static) or the rule table (every other kind)."""
         if not self.rule_kind.has_rules:
             return self.n_connections
-        return self.n_rules * self.rule_width
+        n_rules, width = self.rule_table_shape
+        return n_rules * width
 
     # -- value semantics (the assignment is an array) -----------------------------------------
 
