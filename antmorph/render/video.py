@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from antmorph.env import CONTROL_TIMESTEP
 from antmorph.render.offscreen import SHADOWS, Offscreen
 from antmorph.render.recording import Recording, frame_steps
 from antmorph.render.scene import fixed_camera, tracking_camera, visual_model
+
+if TYPE_CHECKING:
+    import PIL.Image
 
 EVERY = 2
 """Draw every other control step: 1,000 steps give 500 frames, ~30 frames per simulated second."""
@@ -214,7 +218,7 @@ class _GifWriter(_Writer):
     def __init__(self, path: Path, fps: int) -> None:
         super().__init__(path, fps)
         self._frames: list = []
-        self._palette = None
+        self._palette: PIL.Image.Image | None = None
 
     def append(self, frame: np.ndarray) -> None:
         from PIL import Image

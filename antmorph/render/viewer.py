@@ -64,7 +64,7 @@ def _check_glfw() -> None:
 
             started = glfw.init()
         except Exception as error:  # no libglfw, or glfw's own error reporting raised
-            started, caught = False, [*caught, warnings.WarningMessage(error, Warning, "", 0)]
+            started, caught = False, [*caught, warnings.WarningMessage(str(error), Warning, "", 0)]
     if not started:
         reason = glfw_reason(caught[0].message) if caught else "GLFW could not start"
         raise NoDisplayError(
