@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -283,7 +283,9 @@ class Client:
                 info = self.store.get_run(run_ref(run))
                 return _curve(self.store.generations(info.id))
         with self.store.reading():
-            selected = self.runs(**filters)
+            selected = self.runs(
+                state=state, preset=preset, tag=tag, name=name, model=model, study=study
+            )
             if runs is not None:
                 wanted = [self.store.get_run(run_ref(r)).id for r in runs]
                 selected = selected.loc[[i for i in dict.fromkeys(wanted) if i in selected.index]]
@@ -581,7 +583,11 @@ class Client:
         for info in infos:
             settings = info.settings
             progress = [_task_progress(task, runs) for task in info.tasks]
-            trained = [(done, total) for done, total in progress if total is not None]
+            trained = [
+                (done, total)
+                for done, total in progress
+                if done is not None and total is not None  # both, or neither: a task that trains
+            ]
             rows.append(
                 {
                     "study": info.name,
@@ -627,7 +633,7 @@ class Client:
         name: str,
         scale: str = "paper",
         *,
-        seeds: int | list[int] | None = None,
+        seeds: int | list[int] | Literal["auto"] | None = None,
         models: list[str] | None = None,
         protocol: str | None = None,
         morphologies: list[str] | None = None,
@@ -671,7 +677,9 @@ class Client:
             seed_list = None  # once the protocol is known
         elif seeds is None:
             seed_list = list(range(chosen_scale.seeds))
-        elif isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        elif isinstance(seeds, bool):
+            raise TypeError(f"seeds must be a count, a list of seeds or 'auto', got {seeds!r}")
+        elif isinstance(seeds, (int, np.integer)):
             seed_list = list(range(_count(seeds, "seeds")))
         else:
             seed_list = [_seed(seed) for seed in seeds]
@@ -693,7 +701,9 @@ class Client:
 
             with RunStore(pilot, create=False) as p:  # only read
                 rows = power_from_pilot(p, chosen.name, primary=declared or ())
-            seed_list = list(range(seeds_needed(rows).seeds_observed))
+            needs = seeds_needed(rows).seeds_observed
+            assert needs is not None  # seeds_needed picks a comparison within reach
+            seed_list = list(range(needs))
         out = Path(f"{name}-report" if report_dir is None else report_dir).resolve()
         plan = build_plan(
             name,

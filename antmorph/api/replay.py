@@ -181,10 +181,10 @@ def _stored(
     episode: int,
     steps: int | None,
     generation: int | None,
-) -> dict[tuple[int, int], float]:
+) -> dict[tuple[int, int | None], float]:
     """(generation, episode length) → the stored score of this body, task and index, for every
     checkpoint and length the run stored it under that ``steps`` and ``generation`` allow."""
-    found: dict[tuple[int, int], float] = {}
+    found: dict[tuple[int, int | None], float] = {}
     for batch in batches:
         if (steps is not None and batch.max_steps != steps) or (
             generation is not None and batch.generation != generation
@@ -233,7 +233,7 @@ def _play(
         network.begin(seed)
     qpos: list[np.ndarray] = []
     outcome = runner.run(
-        params,
+        np.empty(0) if params is None else params,  # None: the network carries its own
         seed,
         training=False,
         on_step=lambda loop, _totals: qpos.append(loop.physics.data.qpos.copy()),
