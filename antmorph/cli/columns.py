@@ -62,7 +62,8 @@ def lines(
     for cells, style in ((tuple(c.header for c in columns), "bold"), *((r, "") for r in rows)):
         line = Text(style=style)
         for n, i in enumerate(shown):
-            cell = cells[i] if isinstance(cells[i], Text) else Text(cells[i])
+            value = cells[i]
+            cell = value if isinstance(value, Text) else Text(value)
             pad = " " * (widths[i] - len(cell.plain))
             last = n == len(shown) - 1
             if columns[i].right:

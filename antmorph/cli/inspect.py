@@ -144,7 +144,15 @@ def _more(summaries, room) -> list[Text]:
 
 
 def _runs_table(summaries, location: str) -> list:
-    headers = ("id", "name", "preset", "state", "generations", "best mean", "started")
+    headers: tuple[str, ...] = (
+        "id",
+        "name",
+        "preset",
+        "state",
+        "generations",
+        "best mean",
+        "started",
+    )
     headers += ("parent", "tags")
     rows = []
     for summary in summaries:

@@ -9,6 +9,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import NoReturn
 
 import click
 
@@ -80,14 +81,18 @@ class AntmorphGroup(click.Group):
         args = self.argv
         named = self.list_commands(ctx)
         at = next((i for i, arg in enumerate(args) if arg in named), None)
-        command, end = self, at
-        while at is not None and isinstance(command, click.Group) and end < len(args):
+        misplaced = f"{option} is an option of a command: it goes after the command's name"
+        if at is None:  # no command named
+            return misplaced
+        command: click.Command = self
+        end = at
+        while isinstance(command, click.Group) and end < len(args):
             sub = command.get_command(ctx, args[end])  # `study` then `list`: the whole path
             if sub is None:
                 break
             command, end = sub, end + 1
-        if at is None or isinstance(command, click.Group):  # no command named, or only its group
-            return f"{option} is an option of a command: it goes after the command's name"
+        if isinstance(command, click.Group):  # only its group named
+            return misplaced
         fixed = shlex.join(["antmorph", *args[at:end], *args[:at], *args[end:]])
         return f"{option} is an option of the command, not of antmorph: `{fixed}`"
 
@@ -95,14 +100,14 @@ class AntmorphGroup(click.Group):
         try:
             return super().invoke(ctx)
         except KeyboardInterrupt:
-            _exit_interrupted(self._interrupted(ctx, None))
+            _exit_interrupted(self._interrupted(ctx))
         except BrokenPipeError:  # `antmorph runs | head`: the reader left, nothing to say
             _silence_stdout()
             sys.exit(1)
         except click.exceptions.Exit:
             raise
         except Exception as error:
-            interrupted = self._interrupted(ctx, error)
+            interrupted = _stopped_work(error, self._again())
             if interrupted is not None:
                 _exit_interrupted(interrupted)
             message = one_line_error(error)
@@ -114,13 +119,11 @@ class AntmorphGroup(click.Group):
             click.echo(f"error: {cut_long_words(printable(message))}", err=True)
             sys.exit(1)
 
-    def _interrupted(self, ctx: click.Context, error: Exception | None) -> str | None:
-        """The ``interrupted:`` line for Ctrl-C (``error`` None) or for the run loop's or the
-        evaluation's report of one; None for any other error."""
+    def _interrupted(self, ctx: click.Context) -> str:
+        """The ``interrupted:`` line for Ctrl-C (for the run loop's or the evaluation's report
+        of one: :func:`_stopped_work`)."""
         from antmorph.text import command
 
-        if error is not None:
-            return _stopped_work(error, self._again())
         name = ctx.invoked_subcommand
         if name in ("run", "resume", "branch"):
             return (
@@ -190,7 +193,7 @@ def _is_the_command_line() -> bool:
     return main_thread and (script == "antmorph" or sys.argv[0].endswith("antmorph/__main__.py"))
 
 
-def _exit_interrupted(line: str):
+def _exit_interrupted(line: str) -> NoReturn:
     from antmorph.text import printable
 
     click.echo(printable(line), err=True)

@@ -4,6 +4,7 @@ output and settings, each checked here so that a mistake is one line before anyt
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -155,6 +156,8 @@ def read_only(db: str | None) -> str | None:
     try:
         url = database_url(db)
         path = sqlite_file(url)
+        if path is None:  # not a SQLite file: open_store opens it as given
+            return db
         header = read_header(path)  # never open()/close(): see read_header
     except Exception:  # not a file path, no such file, unreadable: open_store says which
         return db
@@ -230,6 +233,9 @@ def _url(db: str | None):
     try:
         return database_url(db)
     except (ArgumentError, ValueError) as error:
+        # None is $ANTMORPH_DB's (click reads it into --db) or else ./antmorph.db: a path,
+        # which always parses
+        assert db is not None
         masked = without_password(db)
         reason = str(error)
         if masked != db:  # a reason that quotes the URL quotes it masked
@@ -418,9 +424,9 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     as --set checks it."""
     from antmorph.evolution.settings import coerce_setting, setting_names
 
-    try:
+    if sys.version_info >= (3, 11):
         import tomllib
-    except ModuleNotFoundError:  # Python 3.10
+    else:  # Python 3.10
         try:
             import tomli as tomllib
         except ModuleNotFoundError:

@@ -591,12 +591,13 @@ def _evaluate_external(db, policy, name, seed, protocol, as_json, log_format, qu
         chosen = resolve_protocol(existing, **protocol)
         with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, _):
             score = score_policy(store, resolved, chosen, seed=seed, progress=progress)
+    assert score.result is not None and score.scores is not None  # score_policy stores both
     if as_json:
         summary = run_json(score.scores) | {"protocol": chosen.name, "added": score.added}
         click.echo(json.dumps([summary | {"external": True}], indent=1))
     else:
-        summary = evaluation_summary(score.run_name, score.result, score.scores)
-        Console(highlight=False).print(summary)
+        table = evaluation_summary(score.run_name, score.result, score.scores)
+        Console(highlight=False).print(table)
 
 
 EVALUATE_FIELDS = (Field("rate", "episodes/s", "{:.1f}", suffix=True),)

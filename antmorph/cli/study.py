@@ -699,6 +699,7 @@ def _seeds_from_pilot(pilot: str, protocol: str, primary) -> list[int]:
         ),
         err=True,
     )
+    assert needs.seeds_observed is not None  # seeds_needed picks a comparison within reach
     return list(range(needs.seeds_observed))
 
 

@@ -11,6 +11,7 @@ columns in aligned columns (antmorph.cli.columns), the boxed table from there.
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
 
 import click
 from rich.console import Console, RenderableType
@@ -23,6 +24,10 @@ from antmorph.cli.options import open_store
 from antmorph.cli.watch import refuse_interval, watch
 from antmorph.report.tables import IDENTIFIER
 from antmorph.text import plural, printable
+
+if TYPE_CHECKING:
+    from antmorph.store.records import RunSummary
+    from antmorph.store.studies import StudyInfo
 
 TASK_STATES = ("PENDING", "RUNNING", "STALE", "DONE", "FAILED")
 """What `--state` takes: a task's stored state, or STALE (RUNNING, its holder dead)."""
@@ -65,7 +70,7 @@ def show_study(name, db, states, show_all, as_json, watching, interval) -> None:
         console.print(part, soft_wrap=isinstance(part, Text), crop=not isinstance(part, Text))
 
 
-def _read(name: str, db):
+def _read(name: str, db: str | None) -> tuple[StudyInfo, dict[str, RunSummary]]:
     """The study and the database's runs by name: one reading."""
     from antmorph.store.studies import StudyStore
 
@@ -178,7 +183,7 @@ def _row(task: dict, *, compact: bool) -> tuple:
     if compact:  # 12/80 generations → 12/80 gens
         progress = progress.replace(" generations", " gens")
     cells = (task["key"], state, progress, task["run"] or "-", task["holder"] or "-")
-    printed = [printable(cell) for cell in cells]
+    printed: list[str | Text] = [printable(cell) for cell in cells]
     printed[1] = Text(state, style=STYLES.get(state, ""))
     return tuple(printed)
 
