@@ -189,7 +189,9 @@ def test_live_curves_send_only_the_generations_after_the_one_asked(tagged_db):
     with serve(tagged_db) as served:
         _, _, every = served.get("/api/runs/1/curves?after=-1")
         _, _, newer = served.get("/api/runs/1/curves?after=0")
-    every, newer = json.loads(every), json.loads(newer)
+        _, _, named = served.get("/api/runs/mine/curves?after=-1")  # by name, as pages link
+    every, newer, named = json.loads(every), json.loads(newer), json.loads(named)
+    assert named["id"] == every["id"] == 1 and named["columns"] == every["columns"]
     assert every["columns"]["generation"] == [0, 1]
     assert newer["columns"]["generation"] == [1]
     assert newer["last"] == 1 and newer["state"] == "FINISHED"

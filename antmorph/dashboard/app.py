@@ -21,7 +21,7 @@ import hmac
 import io
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime, timezone
 from typing import Any
@@ -151,6 +151,7 @@ class Guard:
         await self.app(scope, receive, _secured(send))
 
     def _matches(self, given: str) -> bool:
+        assert self.token is not None  # asked only where a token is required
         return hmac.compare_digest(given.encode(), self.token.encode())
 
 
@@ -176,7 +177,7 @@ SECURITY_HEADERS = [
 
 
 def _secured(send: Send) -> Send:
-    async def wrapped(message: dict) -> None:
+    async def wrapped(message: MutableMapping[str, Any]) -> None:
         if message["type"] == "http.response.start":
             message.setdefault("headers", [])
             message["headers"] = list(message["headers"]) + SECURITY_HEADERS

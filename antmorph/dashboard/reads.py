@@ -208,17 +208,19 @@ def choices(rows: list[dict[str, Any]]) -> dict[str, list[str]]:
 # -- a run ----------------------------------------------------------------------------------------
 
 
-def curves(client: Client, run_id: int, after: int = -1) -> dict[str, Any]:
+def curves(client: Client, run: int | str, after: int = -1) -> dict[str, Any]:
     """The run's state and every generation after ``after`` (summaries, columns of
-    :data:`CURVE_COLUMNS`), with all its merges: what the run page's poll appends."""
+    :data:`CURVE_COLUMNS`), with all its merges: what the run page's poll appends. ``run`` is
+    an id or a name, as in the page's address (a name once matched no generation)."""
     columns = [getattr(GenerationRow, name) for name in CURVE_COLUMNS]
-    query = (
-        sa.select(*columns)
-        .where(GenerationRow.run_id == run_id, GenerationRow.generation > after)
-        .order_by(GenerationRow.generation)
-    )
     with client.store.reading():
-        info = client.store.get_run(run_id)
+        info = client.store.get_run(run)
+        run_id = info.id
+        query = (
+            sa.select(*columns)
+            .where(GenerationRow.run_id == run_id, GenerationRow.generation > after)
+            .order_by(GenerationRow.generation)
+        )
         with client.store.db.transaction(write=False) as session:
             found = list(session.execute(query))
         merges = client.store.merge_events(run_id)
@@ -620,8 +622,10 @@ def model_curves(client: Client, labels: list[str] | None = None) -> dict[str, A
             label = shown[run.id]
             if labels and label not in labels:
                 continue
-            g, m = zip(*points[run.id])
-            by_model[label].append((run.id, run.name, np.array(g), np.array(m, dtype=float)))
+            generations, means = zip(*points[run.id])
+            by_model[label].append(
+                (run.id, run.name, np.array(generations), np.array(means, dtype=float))
+            )
     models = []
     for label, members in by_model.items():
         length = max(int(g.max()) + 1 for _, _, g, _ in members)
@@ -629,20 +633,20 @@ def model_curves(client: Client, labels: list[str] | None = None) -> dict[str, A
         for i, (_, _, g, m) in enumerate(members):
             grid[i, g] = m
         counts = np.sum(~np.isnan(grid), axis=0)
-        mean, std = np.full(length, np.nan), np.full(length, np.nan)
+        across, spread = np.full(length, np.nan), np.full(length, np.nan)
         for j in range(length):
             column = grid[:, j][~np.isnan(grid[:, j])]
             if column.size:
-                mean[j] = column.mean()
+                across[j] = column.mean()
             if column.size > 1:
-                std[j] = column.std(ddof=1)
+                spread[j] = column.std(ddof=1)
         models.append(
             {
                 "label": label,
                 "runs": [{"id": r, "name": n} for r, n, _, _ in members],
                 "generation": list(range(length)),
-                "mean": [_number(v) for v in mean],
-                "std": [_number(v) for v in std],
+                "mean": [_number(v) for v in across],
+                "std": [_number(v) for v in spread],
                 "count": [int(c) for c in counts],
                 "each": [[_number(v) for v in row] for row in grid],
             }

@@ -58,5 +58,6 @@ def serve(
     try:
         uvicorn.Server(config).run(sockets=[sock])
     finally:
+        assert app.dashboard is not None  # make_app sets it
         app.dashboard.close()
         sock.close()

@@ -211,9 +211,10 @@ class ModulatedPolicy(HebbianPolicy):
         self._baseline = 0.0
         self._modulation = 0.0
 
-    def learn(self, reward: float) -> None:
+    def learn(self, reward: float = 0.0) -> None:
         """``m = reward − r̄``, then ``r̄ += α·m`` and ``Δw = m·η·(A·o_i·o_j + B·o_i + C·o_j +
-        D)`` on every layer, from the last ``act``."""
+        D)`` on every layer, from the last ``act``. ``learn()`` alone, as any network takes it,
+        is a step that earned no reward (the episode always passes the step's reward)."""
         modulation = float(reward) - self._baseline
         self._baseline += REWARD_BASELINE_RATE * modulation
         self._modulation = modulation
