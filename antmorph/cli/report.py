@@ -140,11 +140,15 @@ def report(
         if not any(row.used for row in built.rows):
             elsewhere = _scored_elsewhere(store, runs, chosen.name, run_refs, presets)
             if elsewhere:
-                out.print(elsewhere, markup=False)
+                out.print(elsewhere, markup=False, soft_wrap=True)  # a command: never folded
     floors = [row for row in built.rows if row.used and is_baseline(row.used[0].run.config)]
     if baselines and not floors and any(row.used for row in built.rows):
         hint = command("evaluate", "--baseline", "zero,random", "--protocol", chosen.name)
-        out.print(f"no floor under protocol {chosen.name} yet: `{hint}` scores it", markup=False)
+        out.print(
+            f"no floor under protocol {chosen.name} yet: `{hint}` scores it",
+            markup=False,
+            soft_wrap=True,  # a command a user copies: never folded into pieces
+        )
 
 
 def _scored_elsewhere(store, runs, protocol: str, run_refs, presets) -> str | None:
