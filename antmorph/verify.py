@@ -20,9 +20,9 @@ store derives:
   always replayed: when the state before it is not kept (it usually is not: the rolling
   checkpoint is the state after it), the replay goes on from the last kept state before it,
   generation by generation, each compared on the way, and ends at the stored latest state;
-- **merge**: the run loop's merge (:func:`antmorph.evolution.loop._merge`, scikit-learn K-Means with
-  the merge's seed) on the stored rule table before it; compared: the new rule table, the new
-  assignment, the cluster sizes and the inertia;
+- **merge**: the run loop's merge (:func:`antmorph.evolution.loop.merge_rules`, scikit-learn
+  K-Means with the merge's seed) on the stored rule table before it; compared: the new rule
+  table, the new assignment, the cluster sizes and the inertia;
 - **evaluation**: a deterministic sample of stored evaluation episodes, spread across bodies,
   replayed by :class:`antmorph.evolution.evaluation.EvaluationProblem` with each episode's own seed;
   compared: score, steps and every reward term.
@@ -52,9 +52,9 @@ from antmorph.evolution.episode import EpisodeProblem
 from antmorph.evolution.es import ESState
 from antmorph.evolution.evaluation import EvaluationItem, EvaluationProblem, episode_seed
 from antmorph.evolution.generation import evaluate_generation
-from antmorph.evolution.loop import _merge as run_loop_merge
-from antmorph.evolution.loop import _rule_count as run_loop_rule_count
 from antmorph.evolution.loop import continued_state, es_of, optimizer_of
+from antmorph.evolution.loop import merge_rules as run_loop_merge
+from antmorph.evolution.loop import rules_in_force as run_loop_rule_count
 from antmorph.evolution.protocols import get_protocol
 from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
@@ -802,7 +802,7 @@ class MergeProblem:
 
 
 def _redo_merge(_payload: None, job: MergeJob):
-    """``loop._merge`` on the stored table: the state it merges is the ES mean after the
+    """``loop.merge_rules`` on the stored table: the state it merges is the ES mean after the
     merge's generation (its rule table, and the generation counter the K-Means seed comes from).
     The merge record reads nothing else, whatever the run's optimizer: an OpenES state, the
     cheapest to make, carries them."""

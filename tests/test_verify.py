@@ -336,7 +336,7 @@ def alter_fitness(
     columns to match (computed as the store computes them), so that only a replay can tell."""
     import numpy as np
 
-    from antmorph.store.runs import _fitness_summary
+    from antmorph.store.runs import fitness_summary
 
     with closing(sqlite3.connect(db)) as connection, connection:
         (blob,) = connection.execute(
@@ -347,7 +347,7 @@ def alter_fitness(
         fitness = np.frombuffer(blob, "<f8").copy()
         fitness[index] = np.nextafter(fitness[index], np.inf) if by is None else fitness[index] + by
         altered = encode_float64(fitness)
-        derived = _fitness_summary(fitness) if summaries else {}
+        derived = fitness_summary(fitness) if summaries else {}
         assignments = "".join(f", {column} = :{column}" for column in derived)
         connection.execute(
             f"UPDATE generations SET fitness = :fitness, fitness_crc32 = :crc{assignments} "

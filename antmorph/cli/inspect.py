@@ -36,7 +36,7 @@ SORTS = {
 }
 
 
-_ref = run_ref  # a run as typed: ASCII digits are an id, anything else a name
+ref_of = run_ref  # a run as typed (the commands name their argument run_ref)
 
 
 def _when(timestamp: float | None) -> str:
@@ -279,7 +279,7 @@ def show(run_ref, db):
 
     out = Console()
     with open_store(db) as store, store.reading():
-        run = store.get_run(_ref(run_ref))
+        run = store.get_run(ref_of(run_ref))
         curves = store.generations(run.id)
         events = store.merge_events(run.id)
         batches = store.evaluations(run.id)
@@ -457,7 +457,7 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
                 "the policy file's name must end in .npz", param_hint="--policy"
             )
         with open_store(read_only(db)) as store:
-            policy = Client(store).policy(_ref(run_ref), generation)
+            policy = Client(store).policy(ref_of(run_ref), generation)
         with replacing(policy_file) as partial, open(partial, "wb") as file:
             policy.save(file)
         click.echo(f"{policy!r} → {policy_file}")
@@ -465,7 +465,7 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
     if generation is not None:
         raise click.UsageError("--generation picks the checkpoint of --policy")
     with open_store(read_only(db)) as store:
-        data = export_run(store, _ref(run_ref), content_only=content_only)
+        data = export_run(store, ref_of(run_ref), content_only=content_only)
     text = json.dumps(data, indent=1, sort_keys=True) if fmt == "json" else generations_csv(data)
     if output:
         write_text(output, text)

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import click
 
-from antmorph.cli.inspect import _ref
 from antmorph.cli.options import db_option, open_store
 from antmorph.text import plural, printable
+from antmorph.text import run_ref as ref_of
 
 
 @click.command()
@@ -27,7 +27,7 @@ def rm(run_refs, db, yes):
     """
     with open_store(db) as store:
         with store.reading():
-            runs = [store.get_run(_ref(ref), readable=False) for ref in run_refs]  # damaged too
+            runs = [store.get_run(ref_of(ref), readable=False) for ref in run_refs]  # damaged too
             named = {run.id for run in runs}
             branches = {
                 branch.id: branch
@@ -69,7 +69,7 @@ def rename(run_ref, new_name, db):
     can be renamed: its process names it by id, and its last line gives the new name. A run of
     a study keeps the name the study's plan gives it (the study finds it by that name)."""
     with open_store(db) as store:
-        old = store.get_run(_ref(run_ref))
+        old = store.get_run(ref_of(run_ref))
         run = store.rename_run(old.id, new_name)
     click.echo(f"run {run.id}: {printable(old.name)} → {printable(run.name)}")
 
@@ -83,9 +83,9 @@ def tag(run_ref, tags, db, untag):
     """Label RUN with TAGs (or remove them with --untag); `antmorph runs --tag T` selects."""
     with open_store(db) as store:
         run = (
-            store.tag_run(_ref(run_ref), remove=tags)
+            store.tag_run(ref_of(run_ref), remove=tags)
             if untag
-            else store.tag_run(_ref(run_ref), add=tags)
+            else store.tag_run(ref_of(run_ref), add=tags)
         )
     click.echo(printable(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}"))
 
@@ -99,9 +99,9 @@ def note(run_ref, text, db, clear):
     """Attach a free-text note to RUN (shown by `antmorph show`); without TEXT, print it."""
     with open_store(db) as store:
         if text is None and not clear:
-            run = store.get_run(_ref(run_ref))
+            run = store.get_run(ref_of(run_ref))
             click.echo("\n".join(map(printable, (run.note or "").split("\n"))))
             return
-        run = store.note_run(_ref(run_ref), None if clear else text)
+        run = store.note_run(ref_of(run_ref), None if clear else text)
     done = "note cleared" if run.note is None else "noted"
     click.echo(f"run {run.id} ({printable(run.name)}): {done}")

@@ -90,11 +90,11 @@ def count(low: int = 1, high: int | None = None) -> Integer:
 def _run_name(_ctx, _param, value: str | None) -> str | None:
     """``--name`` checked as the store checks it, before any database is opened or created:
     an empty name is refused, never taken to mean the default one."""
-    from antmorph.store.runs import _check_name  # the store's rule, one place
+    from antmorph.store.runs import check_name  # the store's rule, one place
 
     if value is not None:
         try:
-            _check_name(value)
+            check_name(value)
         except ValueError as error:
             raise click.BadParameter(str(error)) from None
     return value
@@ -443,10 +443,10 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     if "seed" in extra and not 0 <= extra["seed"] <= MAX_SEED:
         raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {shown(extra['seed'])}")
     if "name" in extra:
-        from antmorph.store.runs import _check_name
+        from antmorph.store.runs import check_name
 
         try:
-            _check_name(extra["name"])
+            check_name(extra["name"])
         except ValueError as error:
             raise ValueError(f"{path}: name: {error}") from None
     settings = {}

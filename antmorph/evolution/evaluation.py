@@ -491,11 +491,11 @@ def score_external(
     keeps the chunks committed before it, as Ctrl-C does, and its message says so.
     """
     from antmorph.env.morphology import PORT_VERSION, check_port_version
-    from antmorph.store.runs import _check_name  # the store's rule for names, one place
+    from antmorph.store.runs import check_name  # the store's rule for names, one place
 
     port = PORT_VERSION if port_version is None else port_version
     check_port_version(port)
-    _check_name(f"{name}-s{seed}")  # the run's name, refused before anything plays
+    check_name(f"{name}-s{seed}")  # the run's name, refused before anything plays
     config = external.external_config(name, identity or f"name:{name}", source, port)
     target = store if isinstance(store, RunStore) else None
     run = None if target is None else _external_run(target, config, name, seed)

@@ -430,7 +430,9 @@ def branch_from_generation(
     state = continued_state(config, seed, plan.checkpoint.state, switch=True)
     merge_record = None
     if plan.start in config.merge_at:
-        spec, state, merge_record = _merge(optimizer_of(config, seed), config, seed, spec, state)
+        spec, state, merge_record = merge_rules(
+            optimizer_of(config, seed), config, seed, spec, state
+        )
     run_id = _create_run(
         store,
         name=plan.name,
@@ -615,7 +617,7 @@ def _evolve(
         told = es.tell(state, evaluated.fitness)
         state, merge_record = told.state, None
         if generation + 1 in config.merge_at:
-            spec, state, merge_record = _merge(es, config, seed, spec, state)
+            spec, state, merge_record = merge_rules(es, config, seed, spec, state)
             problem = EpisodeProblem.of_protocol(
                 protocol, spec, body, config.episode_steps, config.port_version
             )
@@ -624,7 +626,7 @@ def _evolve(
             fitness=evaluated.fitness,
             sigma=sigma,
             learning_rate=learning_rate,
-            rule_count=_rule_count(spec, merge_record),
+            rule_count=rules_in_force(spec, merge_record),
             env_steps=int(evaluated.steps.sum()),
             wall_time_s=time.perf_counter() - started,
         )
@@ -682,7 +684,7 @@ def _committed(store: RunStore, run_id: int) -> int:
     return 0 if checkpoint is None else checkpoint.generation + 1
 
 
-def _merge(
+def merge_rules(
     es: Optimizer, config: RunConfig, seed: int, spec: PolicySpec, state: State
 ) -> tuple[PolicySpec, State, MergeRecord]:
     """Halve the rule count with K-Means on the optimizer mean's rule table; the optimizer goes
@@ -705,7 +707,7 @@ def _merge(
     return merged_spec, merged_state, record
 
 
-def _rule_count(spec: PolicySpec, merge_record: MergeRecord | None) -> int:
+def rules_in_force(spec: PolicySpec, merge_record: MergeRecord | None) -> int:
     """Rules in force during the generation (before its merge, if any)."""
     if spec.kind == "static":
         return 0

@@ -18,7 +18,7 @@ from antmorph.evolution.checkpoints import stored_policy
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.recording import Recording, record
 from antmorph.render.scene import tracking_camera, visual_model
-from antmorph.render.video import _check_size, overlay
+from antmorph.render.video import check_size, overlay
 from antmorph.store import RunStore
 
 FRAMES = 8
@@ -68,7 +68,7 @@ def write_filmstrip(
 
     if frames < 1:
         raise ValueError(f"a filmstrip needs at least one frame, got {frames}")
-    width, height = _check_size(size)
+    width, height = check_size(size)
     sheet = np.zeros((len(recordings) * height, frames * width, 3), dtype=np.uint8)
     for row, recording in enumerate(recordings):
         with Offscreen(visual_model(recording.morphology), width, height) as renderer:

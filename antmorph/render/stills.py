@@ -25,7 +25,7 @@ from antmorph.env.tasks import ACTION_SIZE
 from antmorph.render.filmstrip import title_band
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.scene import visual_model
-from antmorph.render.video import _check_size
+from antmorph.render.video import check_size
 
 SETTLE_STEPS = 60
 """Control steps (1 s) with the motors off: the ant drops from 0.75 m and comes to rest."""
@@ -86,7 +86,7 @@ def body_sheet(
     bodies = [by_name(b) if isinstance(b, str) else b for b in bodies]
     if not bodies:
         raise ValueError("a sheet of bodies needs at least one body")
-    width, height = _check_size(size)
+    width, height = check_size(size)
     columns = max(1, min(columns, len(bodies)))
     rows = math.ceil(len(bodies) / columns)
     tile_height = height + LABEL_PX

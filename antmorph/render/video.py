@@ -89,7 +89,7 @@ def render_video(
     path = Path(path)
     default_size, default_every = defaults(path)
     size, every = size or default_size, every or default_every
-    width, height = _check_size(size)
+    width, height = check_size(size)
     if camera not in CAMERAS:
         raise ValueError(f"unknown camera {camera!r}; choose from {', '.join(CAMERAS)}")
     columns = math.ceil(math.sqrt(len(recordings)))
@@ -159,7 +159,7 @@ def _signed_zero(value: float, digits: int) -> float:
     return round(float(value), digits) + 0.0
 
 
-def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+def check_size(size: tuple[int, int]) -> tuple[int, int]:
     width, height = (int(x) for x in size)
     if not (16 <= width <= 4096 and 16 <= height <= 4096) or width % 2 or height % 2:
         raise ValueError(

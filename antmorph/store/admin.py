@@ -55,7 +55,7 @@ from antmorph.store.models import (
     StudyTaskRow,
 )
 from antmorph.store.records import RunInfo, RunStatus, RunSummary
-from antmorph.store.runs import RunRepository, _check_name, _fitness_summary
+from antmorph.store.runs import RunRepository, check_name, fitness_summary
 
 MAX_TAG_LENGTH = 64
 
@@ -115,7 +115,7 @@ class AdminRepository(RunRepository):
 
     def rename_run(self, ref: int | str, name: str) -> RunInfo:
         """Give a run a new (unique, not all-digit) name."""
-        _check_name(name)
+        check_name(name)
         with self.db.transaction() as session:
             run = RunRow.find_or_raise(session, ref, self.location, for_update=True)
             if run.name != name:
@@ -298,7 +298,7 @@ def summary_differences(
     """``(column, stored, derived)`` for each of :data:`SUMMARY_COLUMNS` whose stored value is
     not what ``fitness`` gives, computed as ``record_generation`` computes it (so equal means
     the same float64; NULL, read as NaN or ``None``, matches a summary of no finite value)."""
-    derived = _fitness_summary(fitness)
+    derived = fitness_summary(fitness)
     return [
         (column, stored[column], derived[column])
         for column in SUMMARY_COLUMNS

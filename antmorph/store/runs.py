@@ -130,7 +130,7 @@ class RunRepository:
         if branched_from_merge_id is not None and continues is not None:
             raise ValueError("a branch starts from a merge event or from a generation, not both")
         now = time.time()
-        _check_name(name)
+        check_name(name)
         holder = liveness.this_process()
         provenance = collect_provenance() if provenance is None else provenance
         with self.db.transaction() as session:
@@ -209,7 +209,7 @@ class RunRepository:
                 GenerationRow(
                     run_id=run_id,
                     generation=index,
-                    **_fitness_summary(generation.fitness),
+                    **fitness_summary(generation.fitness),
                     sigma=float(generation.sigma),
                     learning_rate=float(generation.learning_rate),
                     rule_count=int(generation.rule_count),
@@ -738,7 +738,7 @@ def _branched_after(session: Session, run: RunRow) -> int | None:
     return None if first is None else first.generation - 1
 
 
-def _fitness_summary(fitness: np.ndarray) -> dict[str, Any]:
+def fitness_summary(fitness: np.ndarray) -> dict[str, Any]:
     values = np.asarray(fitness, dtype=np.float64)
     finite = values[np.isfinite(values)]
     nonfinite_count = int(values.size - finite.size)
@@ -779,7 +779,7 @@ def _first_free(session: Session, base: str) -> str:
     return next(name for name in names if RunRow.find_by_name(session, name) is None)
 
 
-def _check_name(name: str) -> None:
+def check_name(name: str) -> None:
     """Names are what people type and read back: not empty, no surrounding spaces or control
     characters (antmorph.text.name_problem), not all digits (those read as run ids)."""
     from antmorph.text import name_problem, shown

@@ -267,10 +267,10 @@ def _branch_count(configs: dict[str, RunConfig], asked: int | None) -> int:
 def _check_run_name(study: str, run_name: str) -> None:
     """A run name the store would refuse (too long) is refused now, not by a task that fails
     forever."""
-    from antmorph.store.runs import _check_name
+    from antmorph.store.runs import check_name
 
     try:
-        _check_name(run_name)
+        check_name(run_name)
     except ValueError as error:
         raise ValueError(f"study {shown(study)}: its run {shown(run_name)}: {error}") from None
 
