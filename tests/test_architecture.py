@@ -122,3 +122,17 @@ def test_no_module_imports_itself_round_a_circle():
 
 def test_the_floors_cover_the_package():
     assert all(room(module) for module in MODULES)
+
+
+def test_no_module_imports_another_modules_private_names():
+    """A leading underscore says "this module's own": a name another module needs is public
+    (issue 36 found loop._merge, store.runs._check_name and four more imported across)."""
+    wrong = []
+    for module, path in sorted(MODULES.items()):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("antmorph"):
+                names = [a.name for a in node.names]
+                private = [n for n in names if n.startswith("_") and not n.startswith("__")]
+                if private and node.module != module:
+                    wrong.append(f"{module} imports {', '.join(private)} from {node.module}")
+    assert not wrong, "\n".join(wrong)
