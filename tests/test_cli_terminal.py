@@ -390,7 +390,7 @@ def test_a_study_runs_progress_names_each_run_it_trains(tmp_path):
     db = tmp_path / "runs.db"
     args = list(TINY_STUDY)
     args[args.index("0,1")], args[args.index("abcd,evolve-merge")] = "1", "abcd"  # one run
-    run("study", "create", "one", *args, "--no-figures", db=db)
+    run("study", "create", "one", *args, "--no-figures", "--report-dir", tmp_path / "r", db=db)
     stderr = run(
         "study", "run", "one", "--executor", "serial", "--log-format", "json", db=db
     ).stderr  # fmt: skip
