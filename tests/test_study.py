@@ -14,6 +14,7 @@ import signal
 import socket
 import sqlite3
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -431,6 +432,9 @@ def test_a_run_of_a_study_keeps_its_name_and_others_can_be_renamed(cli, tmp_path
     assert made.exit_code == 0, made.stderr
     ran = cli("study", "run", "one", "--db", db, "--executor", "serial", "--quiet")
     assert ran.exit_code == 0, ran.stderr
+    # no thread of the run left holding the file: its heartbeat's close, landing after `before`
+    # below, folded the log into the file and changed its bytes (a flaky failure here)
+    assert "study-heartbeat" not in {thread.name for thread in threading.enumerate()}
     assert cli("runs", "--db", db).exit_code == 0  # a reader folds the study's WAL in first
     before = digest(db)
     line = assert_one_error_line(

@@ -109,7 +109,10 @@ class StudyRunner:
             )
             for i in range(self.concurrent)
         ]
-        beat = threading.Thread(target=self._beat, daemon=True, name="study-heartbeat")
+        beaten = threading.Event()
+        beat = threading.Thread(
+            target=self._beat, args=(beaten,), daemon=True, name="study-heartbeat"
+        )
         for thread in (*slots, beat):
             thread.start()
         try:
@@ -124,6 +127,10 @@ class StudyRunner:
             )
             _wait_for(ended)
         self.stop.set()
+        # the heartbeat's store closed before returning: a caller that reads the file next
+        # (Client.run_study, then anything) never has a thread of this one still holding it,
+        # its last beat or its close (which folds the log into the file) landing later
+        _wait_for([beaten])
         return self.outcome
 
     # -- one slot --------------------------------------------------------------------------------
@@ -178,13 +185,16 @@ class StudyRunner:
             else:
                 self._held[task.id] = task
 
-    def _beat(self) -> None:
-        with StudyStore(self.target) as studies:
-            while not self.stop.wait(HEARTBEAT_S):
-                with self._lock:
-                    held = list(self._held.values())
-                with contextlib.suppress(Exception):  # a missed beat is retried; never fatal
-                    studies.heartbeat(held)
+    def _beat(self, ended: threading.Event) -> None:
+        try:
+            with StudyStore(self.target) as studies:
+                while not self.stop.wait(HEARTBEAT_S):
+                    with self._lock:
+                        held = list(self._held.values())
+                    with contextlib.suppress(Exception):  # a missed beat is retried; never fatal
+                        studies.heartbeat(held)
+        finally:
+            ended.set()
 
 
 def _wait_for(ended: list[threading.Event]) -> None:
