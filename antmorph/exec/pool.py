@@ -35,7 +35,7 @@ import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -183,6 +183,31 @@ def _start_forkserver(context: mp.context.BaseContext) -> None:
 
 
 @contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Ctrl-C and SIGTERM held while a worker is asked of the forkserver, then handled as
+    usual. A ``KeyboardInterrupt`` between the request's connect and its file descriptors left
+    the forkserver reading half a request: it died with a traceback on the command's stderr
+    (``recvfds``), under the one ``interrupted:`` line. A signal that arrives is noted by a
+    handler of its own and sent again, to this thread, once the request is whole. Only the
+    main thread can set handlers; elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = {
+        number: signal.signal(number, lambda number, _frame: held.append(number))
+        for number in MASTERS_SIGNALS
+    }
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        if held:
+            signal.raise_signal(held[0])
+
+
+@contextlib.contextmanager
 def _main_unneeded():
     """While it lasts, a main module with no file to import has no ``__file__``.
 
@@ -244,7 +269,7 @@ class _Worker:
         process = context.Process(  # type: ignore[attr-defined]
             target=_serve, args=(child_conn, os.getpid()), daemon=True
         )
-        with _main_unneeded():
+        with _main_unneeded(), _signals_held():
             process.start()
         child_conn.close()
         return cls(process, conn)
