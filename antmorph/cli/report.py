@@ -157,7 +157,7 @@ def _scored_elsewhere(store, runs, protocol: str, run_refs, presets) -> str | No
     the command to type."""
     from antmorph.cli.hints import other_protocols
 
-    evaluated = (batch.protocol for run in runs for batch in store.evaluations(run.id))
+    evaluated = store.protocols_scored(run.id for run in runs)
     arguments = [*run_refs, *(word for preset in presets for word in ("--preset", preset))]
     return other_protocols(protocol, evaluated, arguments)
 

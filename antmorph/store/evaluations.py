@@ -9,6 +9,7 @@ by ``antmorph evaluate``.
   its own transaction, so an evaluation stopped halfway keeps what it finished; an episode
   already stored for the same ES mean, episode length, body, task and index is not stored
   twice) and :meth:`~EvaluationRepository.evaluated` (what is stored already);
+- :meth:`~EvaluationRepository.protocols_scored` (the protocols some runs were scored under);
 - :meth:`~EvaluationRepository.evaluations` (every batch of a run, episodes in recorded order,
   NaN where SQLite stored NULL).
 """
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
@@ -68,6 +69,18 @@ class EvaluationRepository(RunRepository):
                 sa.select(EvaluationProtocolRow).order_by(EvaluationProtocolRow.id)
             )
             return [StoredProtocol(r.name, r.definition, r.created_at) for r in rows]
+
+    def protocols_scored(self, run_ids: Iterable[int]) -> set[str]:
+        """The protocols these runs' evaluations were stored under: one query over the batches,
+        no episode read (what `report` names when it counts no run under its own)."""
+        query = (
+            sa.select(EvaluationProtocolRow.name)
+            .join(EvaluationBatchRow, EvaluationProtocolRow.id == EvaluationBatchRow.protocol_id)
+            .where(EvaluationBatchRow.run_id.in_(list(run_ids)))
+            .distinct()
+        )
+        with self.db.transaction(write=False) as session:
+            return set(session.scalars(query))
 
     def evaluated(self, run_id: int, generation: int, max_steps: int) -> set[EpisodeKey]:
         """(body, task, episode) already stored for this ES mean and episode length
