@@ -37,6 +37,8 @@ LAYERS = [
         "antmorph.registration",
         "antmorph.state_formats",
     ],
+    # beneath everything: what antmorph raises on purpose, told apart from a bug
+    ["antmorph.errors"],
 ]
 """Top to bottom. A module may import its own room, any room of a lower floor, and, on its own
 floor, no other room (the rooms of a floor are independent). ``antmorph`` names the package's

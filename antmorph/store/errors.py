@@ -6,8 +6,10 @@ message names the database and, where there is one, the command that fixes the p
 
 from __future__ import annotations
 
+from antmorph.errors import AntmorphError
 
-class StoreError(Exception):
+
+class StoreError(AntmorphError):
     """Anything the run store refuses or cannot do."""
 
 
