@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from antmorph.errors import ConfigError
+
 Fields = tuple[Any, ...]
 """A header's fields, as :meth:`struct.Struct.unpack_from` gives them."""
 
@@ -46,10 +48,10 @@ class StateFormat:
     def fields(self, data: bytes) -> Fields:
         """The header's fields; ValueError for bytes of another format or version."""
         if len(data) < self.header.size:
-            raise ValueError(f"not {self.words}: {len(data)} bytes, its header takes more")
+            raise ConfigError(f"not {self.words}: {len(data)} bytes, its header takes more")
         fields = self.header.unpack_from(data)
         if fields[:2] != (self.magic, self.version):
-            raise ValueError(
+            raise ConfigError(
                 f"not {self.words} of format {self.version}: {fields[0]!r} v{fields[1]}"
             )
         return fields

@@ -15,6 +15,8 @@ import re
 import shlex
 import unicodedata
 
+from antmorph.errors import ConfigError
+
 ECHO_LIMIT = 40
 """Characters of a value a message repeats; a longer one is cut, with its length."""
 
@@ -85,7 +87,7 @@ def run_ref(text: str | int) -> int | str:
             raise TypeError(f"a run is an id or a name, not {type(text).__name__} {text!r}")
         return int(text)
     if text.isdigit() and not is_id(text):
-        raise ValueError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
+        raise ConfigError(f"run {shown(text)}: a run id is written in ASCII digits (0-9)")
     return int(text) if is_id(text) else text
 
 

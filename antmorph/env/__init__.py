@@ -14,6 +14,7 @@ from antmorph.env.fast import FastLoop, episode_streams
 from antmorph.env.morphology import PORT_VERSION, Morphology
 from antmorph.env.physics import CONTROL_TIMESTEP, JOINTS, N_SUBSTEPS, AntPhysics
 from antmorph.env.tasks import MAX_STEPS, REWARD_TERMS, Distance, RewardTerms, Walk
+from antmorph.errors import ConfigError
 
 TASKS = {"walk": Walk, "distance": Distance}
 """walk: the training task (AntBullet reward); distance: progress only (novel-body score)."""
@@ -41,7 +42,7 @@ def make_task(task: str, seed: int | np.random.Generator | None = None) -> Walk:
     try:
         return TASKS[task](random=seed)
     except KeyError:
-        raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}") from None
+        raise ConfigError(f"unknown task {task!r}; choose from {', '.join(TASKS)}") from None
 
 
 def load(

@@ -29,6 +29,7 @@ from antmorph.env import REWARD_TERMS, AntPhysics, FastLoop, episode_streams, ma
 from antmorph.env.morphology import PORT_VERSION, Morphology, by_name, standard
 from antmorph.env.physics import CONTROL_TIMESTEP
 from antmorph.env.tasks import ACTION_SIZE, OBSERVATION_SIZE
+from antmorph.errors import ConfigError
 
 NO_STEP_LIMIT = sys.maxsize
 """FastLoop's own step limit, never reached: Gymnasium's TimeLimit decides truncation."""
@@ -74,7 +75,7 @@ class AntBulletEnv(gymnasium.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             modes = ", ".join(self.metadata["render_modes"])
-            raise ValueError(f"unknown render_mode {render_mode!r}; choose None or {modes}")
+            raise ConfigError(f"unknown render_mode {render_mode!r}; choose None or {modes}")
         self.morphology = _morphology(morphology)
         self.port_version = port_version
         self.task = task
@@ -106,7 +107,7 @@ class AntBulletEnv(gymnasium.Env):
         if not self._started:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         if np.shape(action) != self.action_space.shape:
-            raise ValueError(f"expected an action of shape (8,), got shape {np.shape(action)}")
+            raise ConfigError(f"expected an action of shape (8,), got shape {np.shape(action)}")
         loop = self.loop
         observation, terms, _ = loop.step(action)
         info = dict(zip(REWARD_TERMS, map(float, terms)))

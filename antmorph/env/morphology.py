@@ -31,6 +31,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.text import parse_float, shown
 
 LEGS = ("FL", "FR", "BL", "BR")
@@ -147,17 +148,17 @@ def _checked(parameter: str, values) -> tuple[float, ...]:
     one, four = _WHAT[parameter]
     values = tuple(values)
     if len(values) != len(LEGS):
-        raise ValueError(
+        raise ConfigError(
             f"a morphology needs {len(LEGS)} {four} (FL, FR, BL, BR), got {len(values)}"
         )
     low, high, closed = _RANGES[parameter]
     for leg, value in zip(LEGS, values):
         if not isinstance(value, (int, float, np.floating, np.integer)):
-            raise ValueError(f"{one} of {leg} must be a number, got {shown(value)}")
+            raise ConfigError(f"{one} of {leg} must be a number, got {shown(value)}")
         above = value >= low if closed else value > low
         if not math.isfinite(value) or not above or value > high:
             interval = f"{'[' if closed else '('}{low:g}, {high}]"
-            raise ValueError(f"{one} of {leg} must be in {interval}, got {shown(value)}")
+            raise ConfigError(f"{one} of {leg} must be in {interval}, got {shown(value)}")
     return tuple(float(x) + 0.0 for x in values)  # + 0.0: a gear of -0.0 is the lame leg's 0.0
 
 
@@ -225,7 +226,7 @@ class Morphology:
         parameters = dict(parameters or {})
         unknown = sorted(set(parameters) - set(PARAMETERS))
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"{what} {shown(name)} has parameters this antmorph does not know: "
                 f"{', '.join(unknown)} (it knows {', '.join(PARAMETERS)})"
             )
@@ -331,7 +332,7 @@ def by_name(name: str) -> Morphology:
     parsed = [_parse_change(name, part) for part in name.split(CHANGE_SEPARATOR)]
     changes = [change for change in parsed if change is not None]
     if len(changes) != len(parsed):
-        raise ValueError(
+        raise ConfigError(
             f"unknown morphology {shown(name)}: use 'standard', a novel name such as 'FL-0.35', "
             "changes such as 'thigh-FL-0.30', 'mass-FL-2', 'gear-FL+BR-0.5' or 'lame-FL' "
             f"(several joined by '{CHANGE_SEPARATOR}'), or four ankle lengths (FL/FR/BL/BR) "
@@ -344,7 +345,7 @@ def by_name(name: str) -> Morphology:
     for parameter, legs, value in changes:
         for leg in legs:
             if (parameter, leg) in given:
-                raise ValueError(
+                raise ConfigError(
                     f"morphology {shown(name)} sets the {_WHAT[parameter][0]} of {leg} twice"
                 )
             given.add((parameter, leg))
@@ -352,7 +353,7 @@ def by_name(name: str) -> Morphology:
     try:
         body = Morphology(name="custom", **values)
     except ValueError as error:
-        raise ValueError(f"morphology {shown(name)}: {error}") from None
+        raise ConfigError(f"morphology {shown(name)}: {error}") from None
     return standard() if body.key == standard().key else replace(body, name=label(body))
 
 
@@ -372,7 +373,7 @@ def _parse_change(name: str, text: str) -> tuple[str, tuple[str, ...], float] | 
     if not all(leg in LEGS for leg in named):
         return None
     if len(set(named)) != len(named):
-        raise ValueError(f"morphology {shown(name)} names a leg twice in {shown(text)}")
+        raise ConfigError(f"morphology {shown(name)} names a leg twice in {shown(text)}")
     try:
         return parameter, named, parse_float(value)
     except ValueError:
@@ -477,7 +478,7 @@ def build(morphology: Morphology | None = None, port_version: int = PORT_VERSION
 def check_port_version(port_version: int) -> None:
     if port_version not in PORT_VERSIONS:
         known = ", ".join(f"{v} ({text})" for v, text in PORT_VERSIONS.items())
-        raise ValueError(f"unknown port version {port_version!r}; this antmorph knows {known}")
+        raise ConfigError(f"unknown port version {port_version!r}; this antmorph knows {known}")
 
 
 def _set_bullet_inertias(model_spec: mujoco.MjSpec) -> None:

@@ -18,6 +18,8 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
 
+from antmorph.errors import AntmorphError
+
 BuiltProblem = Callable[[Any, Any], Any]  # fn(payload, item) -> result
 MAX_DEATHS = 3  # worker deaths tolerated in one map call before it fails
 _CACHE_SIZE = 4  # built problems kept per worker (training, evaluation, a merge's old and new)
@@ -63,7 +65,7 @@ class Executor(Protocol):
 E = TypeVar("E", bound=Executor)
 
 
-class WorkerDeathError(RuntimeError):
+class WorkerDeathError(AntmorphError, RuntimeError):
     """Workers kept dying (killed, segfault, out of memory) while running a problem."""
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from antmorph.errors import ConfigError
 from antmorph.exec.base import Executor, available_cores
 from antmorph.text import plural
 
@@ -34,7 +35,7 @@ def make_executor(
     """The executor of ``kind`` with ``workers`` (``None``: one per core). ``option`` is how the
     caller's user spells the worker count in a message (``--workers``, ``workers=``)."""
     if kind not in EXECUTORS:
-        raise ValueError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
+        raise ConfigError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
     if kind == "serial":
         from antmorph.exec.serial import SerialExecutor
 
@@ -43,7 +44,7 @@ def make_executor(
         try:
             from antmorph.exec.ray_executor import RayExecutor
         except ImportError:
-            raise ValueError("the ray executor needs Ray: pip install 'antmorph[ray]'") from None
+            raise ConfigError("the ray executor needs Ray: pip install 'antmorph[ray]'") from None
         return RayExecutor(workers=workers, address=ray_address)
     from antmorph.exec.pool import PoolExecutor
 
@@ -59,7 +60,7 @@ def check_workers(workers: int | None, *, warn: Warn, option: str = "--workers")
     cores = available_cores()
     limit = WORKERS_PER_CORE_LIMIT * cores
     if workers > limit:
-        raise ValueError(
+        raise ConfigError(
             f"{shown} on {plural(cores, 'core')}: at most {limit} "
             f"({WORKERS_PER_CORE_LIMIT} per core); more only cost memory and time, and results do "
             "not depend on the count"

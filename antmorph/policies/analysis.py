@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.policies.spec import PolicySpec
 
 
@@ -41,9 +42,9 @@ class DeltaRecorder:
         seed: int | np.random.Generator = 0,
     ) -> None:
         if spec.assignment is None:
-            raise ValueError("only plastic networks (every kind but static) have rules to record")
+            raise ConfigError("only plastic networks (every kind but static) have rules to record")
         if per_rule < 1 or max_steps < 1 or every < 1:
-            raise ValueError("per_rule, max_steps and every must be >= 1")
+            raise ConfigError("per_rule, max_steps and every must be >= 1")
         self.rules = top_rules(spec.assignment) if rules is None else np.asarray(rules)
         rng = np.random.default_rng(seed)
         samples = []

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from antmorph.errors import ConfigError
 from antmorph.policies.layout import Layout
 
 
@@ -80,7 +81,7 @@ def rule_kind(name: Any) -> RuleKind:
     """The kind named ``name``, or a ValueError naming the kinds there are."""
     kind = RULE_KINDS.get(name) if isinstance(name, str) else None
     if kind is None:
-        raise ValueError(f"unknown policy kind {name!r}; expected one of {kind_names()}")
+        raise ConfigError(f"unknown policy kind {name!r}; expected one of {kind_names()}")
     return kind
 
 

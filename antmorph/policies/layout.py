@@ -23,6 +23,8 @@ from functools import cached_property
 
 import numpy as np
 
+from antmorph.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Layout:
@@ -36,9 +38,9 @@ class Layout:
     def __post_init__(self) -> None:
         sizes = tuple(int(n) for n in self.sizes)
         if len(sizes) < 2 or min(sizes) < 1:
-            raise ValueError(f"a network needs at least two layers of >= 1 unit, got {sizes}")
+            raise ConfigError(f"a network needs at least two layers of >= 1 unit, got {sizes}")
         if self.recurrent and len(sizes) < 3:
-            raise ValueError("a recurrent network needs a hidden layer to carry its state")
+            raise ConfigError("a recurrent network needs a hidden layer to carry its state")
         object.__setattr__(self, "sizes", sizes)
         object.__setattr__(self, "recurrent", bool(self.recurrent))
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from antmorph.errors import ConfigError
 from antmorph.policies.rules import ASSIGNMENT_DTYPE
 
 KMEANS_SETTINGS: dict[str, Any] = {"n_init": 10, "init": "k-means++", "algorithm": "lloyd"}
@@ -71,14 +72,14 @@ def merge(rules: np.ndarray, assignment: np.ndarray, n_rules: int, seed: int) ->
         raise ValueError(f"the rule table must be 2-D (rules x parameters), got {table.shape}")
     current = table.shape[0]
     if isinstance(n_rules, bool) or not isinstance(n_rules, (int, np.integer)):
-        raise ValueError(f"the target rule count must be an integer, got {n_rules!r}")
+        raise ConfigError(f"the target rule count must be an integer, got {n_rules!r}")
     if not 1 <= n_rules < current:
-        raise ValueError(
+        raise ConfigError(
             f"a merge must reduce the rule count: target must be in [1, {current - 1}] "
             f"for {current} rules, got {n_rules}"
         )
     if not np.isfinite(table).all():
-        raise ValueError("the rule table holds NaN or infinite values")
+        raise ConfigError("the rule table holds NaN or infinite values")
     old_assignment = np.asarray(assignment)
     if old_assignment.size and (old_assignment.min() < 0 or old_assignment.max() >= current):
         raise ValueError(f"the assignment refers to rules outside [0, {current})")

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.policies import kernels, rules
 from antmorph.policies.kinds import RuleKind, register, rule_kind
 from antmorph.policies.spec import PolicySpec
@@ -124,7 +125,7 @@ class StaticPolicy(Policy):
     def set_params(self, params: np.ndarray) -> None:
         values = np.asarray(params, dtype=np.float64)
         if values.shape != self._weights.shape:
-            raise ValueError(
+            raise ConfigError(
                 f"a static genome holds {self._weights.size} weights, got shape {values.shape}"
             )
         self._weights[:] = values

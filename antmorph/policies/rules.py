@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from antmorph.errors import ConfigError
+
 ABCD_COLUMNS = ("A", "B", "C", "D", "eta")
 ABC_COLUMNS = ("A", "B", "C")
 MODULATED_COLUMNS = ABCD_COLUMNS
@@ -42,7 +44,7 @@ def random_assignment(
     """Each connection follows a rule drawn uniformly at random (the paper's "500 rules from
     start"; PALM's ``random_shared_population``). ``rng`` is a Generator or a seed for one."""
     if not 1 <= n_rules <= n_connections:
-        raise ValueError(f"n_rules must be in [1, {n_connections}], got {n_rules}")
+        raise ConfigError(f"n_rules must be in [1, {n_connections}], got {n_rules}")
     return np.random.default_rng(rng).integers(
         0, n_rules, size=n_connections, dtype=ASSIGNMENT_DTYPE
     )
@@ -52,14 +54,14 @@ def checked_assignment(assignment: np.ndarray, n_connections: int, n_rules: int)
     """A read-only int32 copy of ``assignment``, or a ValueError saying what is wrong with it."""
     values = np.asarray(assignment)
     if values.shape != (n_connections,):
-        raise ValueError(
+        raise ConfigError(
             f"the assignment needs one rule index per connection, shape ({n_connections},), "
             f"got {values.shape}"
         )
     if not np.issubdtype(values.dtype, np.integer):
-        raise ValueError(f"the assignment must hold integers, got {values.dtype}")
+        raise ConfigError(f"the assignment must hold integers, got {values.dtype}")
     if values.size and (values.min() < 0 or values.max() >= n_rules):
-        raise ValueError(
+        raise ConfigError(
             f"rule indices must lie in [0, {n_rules}), got [{values.min()}, {values.max()}]"
         )
     checked = values.astype(ASSIGNMENT_DTYPE, copy=True)
@@ -71,7 +73,7 @@ def rule_table(params: np.ndarray, n_rules: int, width: int) -> np.ndarray:
     """The ``(n_rules, width)`` view of a flat genome (or a table of that shape, unchanged)."""
     values = np.asarray(params, dtype=np.float64)
     if values.size != n_rules * width:
-        raise ValueError(
+        raise ConfigError(
             f"expected {n_rules} rules x {width} parameters = {n_rules * width} values, "
             f"got {values.size}"
         )

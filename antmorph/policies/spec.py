@@ -27,6 +27,7 @@ from functools import cached_property
 import numpy as np
 
 from antmorph.ant import ACT_DIM, OBS_DIM
+from antmorph.errors import ConfigError
 from antmorph.policies import rules
 from antmorph.policies.kinds import RuleKind, rule_kind
 from antmorph.policies.layout import Layout
@@ -57,21 +58,21 @@ class PolicySpec:
         kind = rule_kind(self.kind)  # raises on a kind nobody registered
         object.__setattr__(self, "hidden", tuple(int(n) for n in self.hidden))
         if not (np.isfinite(self.input_noise) and self.input_noise >= 0):
-            raise ValueError(f"input_noise must be a finite σ >= 0, got {self.input_noise}")
+            raise ConfigError(f"input_noise must be a finite σ >= 0, got {self.input_noise}")
         object.__setattr__(self, "input_noise", float(self.input_noise))
         n_connections = self.n_connections
         if not kind.has_rules:
             if self.n_rules is not None or self.assignment is not None:
-                raise ValueError(
+                raise ConfigError(
                     f"a {self.kind} network has no rules: leave n_rules and assignment out"
                 )
             return
         if self.n_rules is None or self.assignment is None:
-            raise ValueError(f"a {self.kind!r} network needs n_rules and an assignment")
+            raise ConfigError(f"a {self.kind!r} network needs n_rules and an assignment")
         if not isinstance(self.n_rules, (int, np.integer)):
-            raise ValueError(f"n_rules must be an integer, got {self.n_rules!r}")
+            raise ConfigError(f"n_rules must be an integer, got {self.n_rules!r}")
         if not 1 <= self.n_rules <= n_connections:
-            raise ValueError(f"n_rules must be in [1, {n_connections}], got {self.n_rules}")
+            raise ConfigError(f"n_rules must be in [1, {n_connections}], got {self.n_rules}")
         object.__setattr__(self, "n_rules", int(self.n_rules))
         object.__setattr__(
             self,
@@ -140,14 +141,14 @@ class PolicySpec:
         record = rule_kind(kind)
         if not record.has_rules:
             if n_rules is not None:
-                raise ValueError(f"a {kind} network has no rules to count")
+                raise ConfigError(f"a {kind} network has no rules to count")
             return cls(kind, hidden=hidden, input_noise=input_noise)
         n_connections = record.layout(OBS_DIM, tuple(hidden), ACT_DIM).n_connections
         if n_rules is None:
             assignment = rules.one_rule_per_connection(n_connections)
             return cls(kind, hidden, n_connections, assignment, input_noise)
         if seed is None:
-            raise ValueError("a random rule assignment needs a seed")
+            raise ConfigError("a random rule assignment needs a seed")
         assignment = rules.random_assignment(n_connections, n_rules, seed)
         return cls(kind, hidden, n_rules, assignment, input_noise)
 

@@ -37,6 +37,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import URL
 from sqlalchemy.orm import Session
 
+from antmorph.errors import ConfigError
 from antmorph.store import liveness as live
 from antmorph.store.database import Database
 from antmorph.store.errors import StoreError
@@ -162,7 +163,7 @@ class StudyStore:
             ).first()
             if existing is not None:
                 if existing.plan_hash != plan.hash:
-                    raise ValueError(
+                    raise ConfigError(
                         f"a study named {plan.name!r} exists in {self.location} with another "
                         f"plan ({_differences(existing.settings, plan.settings)}); choose another "
                         "name, or run the existing one"
