@@ -17,6 +17,7 @@ where there is none.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 from collections.abc import Callable, Iterator, Mapping
@@ -663,64 +664,45 @@ class Client:
         combination a model of its own, as ``--grid sigma_init=0.05,0.1 --grid popsize=64,128``.
         The same study again changes nothing; another plan under an existing name is refused.
         """
+        from antmorph.api.commands import plan_study
         from antmorph.env.morphology import bodies
-        from antmorph.report.primary import parse_primaries
-        from antmorph.study import build_plan, get_scale
-        from antmorph.study.plan import check_report_dir, store_plan, study_protocol
+        from antmorph.study.plan import store_plan
 
         store = self._writing("create_study")
-        chosen_scale = get_scale(scale)
-        declared = None if primary is None else parse_primaries(primary)
-        if (seeds == "auto") != (pilot is not None):
-            raise ValueError("seeds='auto' and pilot= go together: the pilot says how many seeds")
-        if seeds == "auto":
-            seed_list = None  # once the protocol is known
-        elif seeds is None:
-            seed_list = list(range(chosen_scale.seeds))
-        elif isinstance(seeds, bool):
+        if isinstance(seeds, bool):
             raise TypeError(f"seeds must be a count, a list of seeds or 'auto', got {seeds!r}")
-        elif isinstance(seeds, (int, np.integer)):
-            seed_list = list(range(_count(seeds, "seeds")))
+        if isinstance(seeds, (int, np.integer)):
+            chosen_seeds: int | list[int] | Literal["auto"] | None = _count(seeds, "seeds")
+        elif seeds is None or seeds == "auto":
+            chosen_seeds = seeds
         else:
-            seed_list = [_seed(seed) for seed in seeds]
-        overrides = _typed(dict(settings or {}))
-        if "merge_at" in overrides:
-            raise ValueError(
-                "settings: give merge_at= instead (it applies to the models that merge)"
+            chosen_seeds = [_seed(seed) for seed in seeds]
+        with contextlib.ExitStack() as opened:
+            pilot_store = None
+            if pilot is not None:  # only read
+                pilot_store = opened.enter_context(RunStore(os.fspath(pilot), create=False))
+            planned = plan_study(
+                store,
+                name,
+                scale,
+                seeds=chosen_seeds,
+                pilot=pilot_store,
+                models=None if models is None else list(_listed(models)),
+                protocol=protocol,
+                bodies=None if morphologies is None else bodies(_listed(morphologies)),
+                episodes=None if episodes is None else _count(episodes, "episodes"),
+                episode_steps=(
+                    None if episode_steps is None else _count(episode_steps, "episode_steps")
+                ),
+                settings=_typed(dict(settings or {})),
+                merge_at=None if merge_at is None else _typed({"merge_at": merge_at})["merge_at"],
+                branches=branches,
+                report_dir=report_dir,
+                figures=figures,
+                primary=primary,
+                grid=_grid(grid),
             )
-        chosen = study_protocol(
-            store,
-            chosen_scale,
-            protocol,
-            bodies=None if morphologies is None else bodies(_listed(morphologies)),
-            episodes=None if episodes is None else _count(episodes, "episodes"),
-            steps=None if episode_steps is None else _count(episode_steps, "episode_steps"),
-        )
-        if seed_list is None:
-            from antmorph.study.power import power_from_pilot, seeds_needed
-
-            with RunStore(pilot, create=False) as p:  # only read
-                rows = power_from_pilot(p, chosen.name, primary=declared or ())
-            needs = seeds_needed(rows).seeds_observed
-            assert needs is not None  # seeds_needed picks a comparison within reach
-            seed_list = list(range(needs))
-        out = Path(f"{name}-report" if report_dir is None else report_dir).resolve()
-        plan = build_plan(
-            name,
-            chosen_scale,
-            seeds=seed_list,
-            models=list(chosen_scale.models if models is None else _listed(models)),
-            protocol=chosen,
-            overrides=overrides,
-            merge_at=None if merge_at is None else _typed({"merge_at": merge_at})["merge_at"],
-            branches=branches,
-            report_dir=str(out),
-            figures=figures,
-            primary=declared,
-            grid=_grid(grid),
-        )
-        check_report_dir(out, "report_dir" if report_dir is not None else "the report directory")
-        store_plan(store, plan, chosen)
+        store_plan(store, planned.plan, planned.protocol)
         return self.study(name)
 
     def run_study(
@@ -816,24 +798,22 @@ class Client:
         :class:`~antmorph.evolution.loop.RunInterruptedError`, which names it: :meth:`resume`
         continues it to the result it would have had.
         """
-        from antmorph.evolution import loop
-        from antmorph.evolution.config import configure
-        from antmorph.evolution.presets import get_preset
+        from antmorph.api import commands
 
         store = self._writing("train")
-        config = configure(get_preset(preset), _typed(settings), warn=_warn)
+        config = commands.training_config(preset, _typed(settings), warn=_warn)
         with self._executor(executor, workers, ray_address) as (chosen, owned):
-            run_id = loop.start(
+            info = commands.train(
                 store,
                 config,
                 _seed(seed),
                 chosen,
-                name=name,
                 preset=preset,
+                name=name,
                 listener=on_generation,
                 close_executor=owned,
             )
-        return self.run(run_id)
+        return self.run(info.id)
 
     def resume(
         self,
@@ -963,10 +943,9 @@ class Client:
         ``"novel"`` and ``"harsh"`` included), ``episodes`` and ``episode_steps`` make another
         protocol, as the options do; ``generation`` scores a checkpoint kept after it (a run
         still training is scored only so). ``progress(done, total)`` after every commit."""
+        from antmorph.api import commands
         from antmorph.env.morphology import bodies
-        from antmorph.evolution.evaluation import evaluate_run, resolve_protocol, scored_checkpoint
-        from antmorph.report.scores import run_scores
-        from antmorph.report.tables import run_json
+        from antmorph.evolution.evaluation import resolve_protocol
 
         store = self._writing("evaluate")
         chosen_protocol = resolve_protocol(
@@ -976,14 +955,18 @@ class Client:
             episodes=None if episodes is None else _count(episodes, "episodes"),
             max_steps=None if episode_steps is None else _count(episode_steps, "episode_steps"),
         )
-        info = store.get_run(run_ref(run))
-        scored_checkpoint(store, info, generation)  # a refusal before any worker starts
+        [info] = commands.runs_to_evaluate(store, [run_ref(run)], generation)
         with self._executor(executor, workers, ray_address) as (chosen, _):
-            result = evaluate_run(
-                store, info.id, chosen, chosen_protocol, progress=progress, generation=generation
+            evaluated = commands.evaluate(
+                store,
+                info,
+                chosen,
+                chosen_protocol,
+                generation=generation,
+                progress=progress,
+                warn=_warn,
             )
-        scores = run_scores(store, store.get_run(info.id), chosen_protocol, result.checkpoint)
-        return run_json(scores) | {"protocol": chosen_protocol.name, "added": result.added}
+        return evaluated.summary()
 
     def rename(self, run: int | str, new_name: str) -> RunDetails:
         """``antmorph rename RUN NEW_NAME`` (a study's run keeps its planned name)."""
@@ -1051,7 +1034,9 @@ def _listed(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
 
 
 def _warn(message: str) -> None:
-    warnings.warn(message, stacklevel=4)
+    from antmorph.errors import spelled
+
+    warnings.warn(spelled(message), stacklevel=4)
 
 
 def _typed(settings: dict[str, Any]) -> dict[str, Any]:

@@ -204,6 +204,8 @@ def one_line_error(error: BaseException) -> str | None:
     """The message for an error a user can act on; ``None`` for a bug (its traceback shows)."""
     from sqlalchemy.exc import SQLAlchemyError
 
+    from antmorph.cli.options import SPELLING
+    from antmorph.errors import AntmorphError
     from antmorph.exec import WorkerDeathError
     from antmorph.store import MissingDatabaseError, StoreError
 
@@ -219,6 +221,8 @@ def one_line_error(error: BaseException) -> str | None:
         return _os_error(error)
     if isinstance(error, SQLAlchemyError):
         return f"database error: {_one_line(getattr(error, 'orig', None) or error)}"
+    if isinstance(error, AntmorphError):
+        return _one_line(error.message(SPELLING))
     if isinstance(error, (StoreError, ValueError, WorkerDeathError)):
         return _one_line(error)
     return None

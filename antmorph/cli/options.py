@@ -11,15 +11,20 @@ from typing import Any
 
 import click
 
+from antmorph.errors import command_line_spelling, spelled
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
 from antmorph.text import name_problem, parse_float, parse_int, printable, shown, use_database
 
 Warn = Callable[[str], None]
 
+SPELLING = command_line_spelling({"settings": "--set"})
+"""How the commands name a parameter a library message names (:func:`antmorph.errors.option`):
+``merge_at`` is ``--merge-at``, a setting's ``settings`` is ``--set``."""
+
 
 def _plain_warning(message: str) -> None:
-    click.echo(f"warning: {printable(message)}", err=True)
+    click.echo(f"warning: {printable(spelled(message, SPELLING))}", err=True)
 
 
 # -- numbers and names as typed -------------------------------------------------------------------
@@ -476,8 +481,7 @@ def run_config(
     An option and a --set of the same setting must agree; a preset cut short by --generations
     loses its later merges with a warning, while merges asked for outside the run are an error.
     """
-    from antmorph.evolution.config import configure
-    from antmorph.evolution.presets import get_preset
+    from antmorph.api.commands import training_config
 
     from_file, extra = read_config_file(config_file) if config_file else ({}, {})
     for name, value in explicit.items():
@@ -488,7 +492,7 @@ def run_config(
     if preset is None:  # an empty --preset is an unknown preset, not the default one
         preset = extra.get("preset", "demo")
     changes = {**from_file, **explicit, **settings}
-    return configure(get_preset(preset), changes, warn=warn), preset, extra
+    return training_config(preset, changes, warn=warn), preset, extra
 
 
 # -- progress output ------------------------------------------------------------------------------

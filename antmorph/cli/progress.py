@@ -39,7 +39,8 @@ from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
-from antmorph.cli.options import is_terminal
+from antmorph.cli.options import SPELLING, is_terminal
+from antmorph.errors import spelled
 from antmorph.text import printable
 
 LOG_FORMATS = ("auto", "bar", "text", "json")
@@ -180,6 +181,7 @@ class Reporter:
 
     def warn(self, message: str) -> None:
         """A warning: shown even with ``--quiet``."""
+        message = spelled(message, SPELLING)
         if self.log_format == "json":
             self._json("warning", message=message)
         else:

@@ -143,7 +143,7 @@ def run(
     (`antmorph run --preset evolve-merge --set sigma_init=0.05 --set n_rules=768`). Ctrl-C
     stops after storing what is done; `antmorph resume RUN` continues it exactly.
     """
-    from antmorph.evolution import loop
+    from antmorph.api import commands
 
     explicit = {
         "generations": generations,
@@ -169,20 +169,18 @@ def run(
         for message in warnings:
             reporter.warn(message)
         started = time.perf_counter()
-        ended = []  # the run as its last commit left it: its current name, had it been renamed
-        run_id = loop.start(
+        info = commands.train(  # the run as its last commit left it (its name, if renamed)
             store,
             config,
             seed,
             executor,
-            name=extra.get("name") if name is None else name,
             preset=preset,
+            name=extra.get("name") if name is None else name,
             listener=listener,
             close_executor=True,
-            ended=ended.append,
             began=reporter.for_run,
         )
-    info = ended[0]
+    run_id = info.id
     seconds = time.perf_counter() - started
     reporter.summary(
         f"run {run_id} ({info.name}) finished in {seconds:.0f} s; next: "
@@ -503,14 +501,9 @@ def evaluate(
     `antmorph evaluate --policy ppo.npz --protocol quick`, or `--policy mymodule:act`.
     `--baseline zero,random` scores the floors a trained model is read against.
     """
-    from antmorph.evolution.evaluation import (
-        evaluate_run,
-        is_training,
-        resolve_protocol,
-        scored_checkpoint,
-    )
-    from antmorph.report.scores import run_scores
-    from antmorph.report.tables import evaluation_summary, run_json
+    from antmorph.api import commands
+    from antmorph.evolution.evaluation import resolve_protocol
+    from antmorph.report.tables import evaluation_summary
 
     bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
     if baselines is not None:
@@ -546,27 +539,25 @@ def evaluate(
         chosen = resolve_protocol(
             store, protocol, bodies=bodies, episodes=episodes, max_steps=episode_steps
         )
-        infos = [store.get_run(_ref(ref)) for ref in run_refs]
-        for info in infos:  # every refusal (a run still training, no such checkpoint) first
-            scored_checkpoint(store, info, generation)
-        for info in infos:
+        for info in commands.runs_to_evaluate(store, [_ref(ref) for ref in run_refs], generation):
             with _episode_progress(f"evaluate {info.name}", log_format, quiet) as (
                 progress,
                 reporter,
             ):
                 reporter.for_run(info.id, info.name, "evaluate")
-                if is_training(info):
-                    reporter.warn(
-                        f"run {info.id} ({info.name}) is still training: scoring the ES mean "
-                        f"of generation {generation}, a checkpoint it keeps for good"
-                    )
-                result = evaluate_run(
-                    store, info.id, executor, chosen, progress=progress, generation=generation
+                evaluated = commands.evaluate(
+                    store,
+                    info,
+                    executor,
+                    chosen,
+                    generation=generation,
+                    progress=progress,
+                    warn=reporter.warn,
                 )
-            scores = run_scores(store, store.get_run(info.id), chosen, result.checkpoint)
-            summaries.append(run_json(scores) | {"protocol": chosen.name, "added": result.added})
+            summaries.append(evaluated.summary())
             if not as_json:
-                Console(highlight=False).print(evaluation_summary(info.name, result, scores))
+                table = evaluation_summary(info.name, evaluated.result, evaluated.scores)
+                Console(highlight=False).print(table)
     if as_json:
         click.echo(json.dumps(summaries, indent=1))
 

@@ -178,50 +178,40 @@ def create(
     Creating the same study again changes nothing; another plan under an existing name is
     refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
     """
-    from antmorph.report.primary import parse_primaries
-    from antmorph.study import build_plan, get_scale
-    from antmorph.study.plan import check_report_dir, store_plan
+    from antmorph.api.commands import plan_study
+    from antmorph.study.plan import store_plan
 
-    if report_dir is not None and not report_dir.strip():
-        raise ValueError("--report-dir is empty: give a directory, e.g. ./quick-report")
-    scale = get_scale(scale_name)
-    declared = None if primary is None else parse_primaries(primary)
-    if (seeds == "auto") != (pilot is not None):
-        raise ValueError("--seeds auto and --pilot go together: the pilot says how many seeds")
-    model_list = _models(models, scale.models)
-    overrides = _overrides(settings)
     axes = _grid(grid)
-    with _maybe_store(db) as store:
-        chosen = _protocol(store, scale, protocol, morphologies, episodes, eval_steps)
-    seed_list = (
-        _seeds_from_pilot(pilot, chosen.name, declared or ())
-        if seeds == "auto"
-        else _seeds(seeds, scale.seeds)
-    )
-    out = str(Path(f"{name}-report" if report_dir is None else report_dir).resolve())
-    plan = build_plan(
-        name,
-        scale,
-        seeds=seed_list,
-        models=model_list,
-        protocol=chosen,
-        overrides=overrides,
-        merge_at=merge_at,
-        branches=branches,
-        report_dir=out,
-        figures=figures,
-        primary=declared,
-        grid=axes,
-    )
-    check_report_dir(
-        Path(out), "--report-dir" if report_dir is not None else "the report directory"
-    )
+    with contextlib.ExitStack() as opened:
+        protocols = opened.enter_context(_maybe_store(db))
+        planned = plan_study(
+            protocols,
+            name,
+            scale_name,
+            seeds="auto" if seeds == "auto" else _seeds(seeds),
+            pilot=None if pilot is None else opened.enter_context(open_store(read_only(pilot))),
+            models=None if models is None else _models(models),
+            protocol=protocol,
+            bodies=None if morphologies is None else parse_bodies(morphologies, "--morphologies"),
+            episodes=episodes,
+            episode_steps=eval_steps,
+            settings=_overrides(settings),
+            merge_at=merge_at,
+            branches=branches,
+            report_dir=report_dir,
+            figures=figures,
+            primary=primary,
+            grid=axes,
+        )
+    if planned.power is not None:
+        _said_seeds(planned.power, planned.beyond)
+    plan, chosen, out = planned.plan, planned.protocol, planned.report_dir
     with open_store(db, create=True) as store:
         created = store_plan(store, plan, chosen)
     runs = sum(t.kind == "run" for t in plan.tasks)
     branched = sum(t.kind == "branch" for t in plan.tasks)
     verb = "created" if created else "exists, unchanged:"
-    points = _grid_words(axes, len(model_list))
+    points = _grid_words(axes, len(plan.settings["models"]))
     click.echo(
         f"study {name} {verb} {plural(len(plan.tasks), 'task')} ({plural(runs, 'run')}{points}, "
         f"{plural(branched, 'branch')}, {plural(runs + branched, 'evaluation')} under protocol "
@@ -682,14 +672,8 @@ def report(name, db, out):
 # -- helpers --------------------------------------------------------------------------------------
 
 
-def _seeds_from_pilot(pilot: str, protocol: str, primary) -> list[int]:
-    """``--seeds auto``: the most seeds any of the pilot's comparisons (the declared ones, if
-    any) needs for 80% power at the family's level, said in one line on stderr."""
-    from antmorph.study.power import seeds_needed
-
-    rows = _power(pilot, protocol, None, primary)
-    needs = seeds_needed(rows)
-    beyond = sum(row.seeds_observed is None for row in rows)
+def _said_seeds(needs, beyond: int) -> None:
+    """``--seeds auto``: the seeds the pilot's comparison needs, said in one line on stderr."""
     click.echo(
         printable(
             f"seeds auto: {needs.seeds_observed} (the pilot's {needs.a} vs {needs.b} on "
@@ -699,26 +683,14 @@ def _seeds_from_pilot(pilot: str, protocol: str, primary) -> list[int]:
         ),
         err=True,
     )
-    assert needs.seeds_observed is not None  # seeds_needed picks a comparison within reach
-    return list(range(needs.seeds_observed))
 
 
-def _seeds(text: str | None, default: int) -> list[int]:
-    """``5``: seeds 0-4; ``0,1,2``: those seeds. Zero seeds, or more than a study may have, are
-    refused (build_plan)."""
-    from antmorph.study.plan import MAX_SEEDS
-
+def _seeds(text: str | None) -> int | list[int] | None:
+    """``5``: a count (seeds 0-4, checked by plan_study); ``0,1,2``: those seeds."""
     if text is None:
-        return list(range(default))
+        return None
     values = _int_list(text, "--seeds")
-    if len(values) == 1 and "," not in text:
-        if not 1 <= values[0] <= MAX_SEEDS:
-            raise ValueError(
-                f"--seeds {shown(text)}: a study has 1 … {MAX_SEEDS:,} seeds (a "
-                "count such as 5, or a list such as 0,1,2)"
-            )
-        return list(range(values[0]))
-    return values
+    return values[0] if len(values) == 1 and "," not in text else values
 
 
 def _int_list(text: str, option: str, low: int = 0) -> list[int]:
@@ -736,13 +708,8 @@ def _int_list(text: str, option: str, low: int = 0) -> list[int]:
     return values
 
 
-def _models(text: str | None, default) -> list[str]:
-    from antmorph.evolution.presets import get_preset
-
-    models = list(default) if text is None else [m.strip() for m in text.split(",") if m.strip()]
-    for model in models:
-        get_preset(model)  # one line naming the presets
-    return models
+def _models(text: str) -> list[str]:
+    return [m.strip() for m in text.split(",") if m.strip()]
 
 
 def _overrides(settings) -> dict:
@@ -753,8 +720,6 @@ def _overrides(settings) -> dict:
         key, equals, value = item.partition("=")
         if not equals:
             raise ValueError(f"--set takes NAME=VALUE, got {item!r}")
-        if key.strip() == "merge_at":
-            raise ValueError("--set merge_at: use --merge-at (it applies to the models that merge)")
         overrides[key.strip()] = parse_setting(key.strip(), value)
     return overrides
 
@@ -813,13 +778,6 @@ def _maybe_store(db):
         return open_store(db)
     except MissingDatabaseError:
         return nullcontext(_NoProtocols())
-
-
-def _protocol(store, scale, name, morphologies, episodes, steps):
-    from antmorph.study.plan import study_protocol
-
-    bodies = None if morphologies is None else parse_bodies(morphologies, "--morphologies")
-    return study_protocol(store, scale, name, bodies=bodies, episodes=episodes, steps=steps)
 
 
 def _hours(hours: float) -> str:
