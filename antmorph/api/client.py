@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.evolution import external
 from antmorph.evolution.checkpoints import stored_policy
 from antmorph.evolution.config import RunConfig
@@ -94,7 +95,7 @@ def open(  # noqa: A001 — antmorph.open, as sqlite3.connect or h5py.File: the 
     read-only unless ``write``. A missing file is an error, never a new empty database, unless
     ``create`` (which needs ``write``) asks for one."""
     if create and not write:
-        raise ValueError("create=True makes a database to write: pass write=True too")
+        raise ConfigError("create=True makes a database to write: pass write=True too")
     url = database_url(target)
     path = sqlite_file(url)
     if path is not None and not path.exists() and not create:
@@ -276,7 +277,7 @@ class Client:
         }
         if run is not None:
             if runs is not None or any(v is not None for v in filters.values()):
-                raise ValueError(
+                raise ConfigError(
                     "generations(run) is one run's curve: give either a run, or runs=[...] "
                     "and filters for the long form"
                 )
@@ -456,7 +457,7 @@ class Client:
         from antmorph.report.figures import FigureOptions
 
         if fmt not in ("png", "pdf", "svg"):
-            raise ValueError(f"fmt must be png, pdf or svg, got {fmt!r}")
+            raise ConfigError(f"fmt must be png, pdf or svg, got {fmt!r}")
         options = FigureOptions(dict(labels or {}), palette, x)
         target = Path(directory)
         with self.store.reading():
@@ -516,7 +517,7 @@ class Client:
         if protocol is not None:
             length = resolve_protocol(self.store, protocol).max_steps
             if steps is not None and steps != length:
-                raise ValueError(
+                raise ConfigError(
                     f"protocol {protocol} plays {length:,} steps, not steps={steps}: give one"
                 )
             steps = length
@@ -525,7 +526,7 @@ class Client:
         if generation is not None and (
             isinstance(generation, bool) or not isinstance(generation, (int, np.integer))
         ):
-            raise ValueError(f"generation must be an integer from 0, got {generation!r}")
+            raise ConfigError(f"generation must be an integer from 0, got {generation!r}")
         with self.store.reading():
             info = self.store.get_run(run_ref(run))
             return replay(
@@ -557,9 +558,9 @@ class Client:
         from antmorph.verify import plan_run, replay
 
         if isinstance(generations, bool) or not isinstance(generations, int) or generations < 0:
-            raise ValueError(f"generations must be a count (0 or more), got {generations!r}")
+            raise ConfigError(f"generations must be a count (0 or more), got {generations!r}")
         if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 0:
-            raise ValueError(f"episodes must be a count (0 or more), got {episodes!r}")
+            raise ConfigError(f"episodes must be a count (0 or more), got {episodes!r}")
         with self.store.reading():
             info = self.store.get_run(run_ref(run))
             plan = plan_run(self.store, info.id, generations=generations, episodes=episodes)
@@ -728,7 +729,7 @@ class Client:
 
         store = self._writing("run_study")
         if isinstance(concurrent, bool) or not isinstance(concurrent, int) or concurrent < 1:
-            raise ValueError(f"concurrent must be a positive integer, got {concurrent!r}")
+            raise ConfigError(f"concurrent must be a positive integer, got {concurrent!r}")
         with StudyStore(store) as studies:
             studies.get(name)  # an unknown study is refused before any worker starts
             if retry_failed:
@@ -900,7 +901,7 @@ class Client:
         from antmorph.evolution import loop
 
         if isinstance(generation, bool) or not isinstance(generation, (int, np.integer)):
-            raise ValueError(f"generation must be an integer from 0, got {generation!r}")
+            raise ConfigError(f"generation must be an integer from 0, got {generation!r}")
         merges = None if merge_at is None else tuple(_typed({"merge_at": merge_at})["merge_at"])
         store = self._writing("branch")
         plan = loop.continuation(
@@ -999,7 +1000,7 @@ class Client:
             unnamed = [b for r in named for b in store.branches(r.id) if b.id not in ids]
         if unnamed and not branches:
             listed = ", ".join(f"{b.id} {b.name!r}" for b in unnamed)
-            raise ValueError(f"these runs have branches: {listed}; branches=True deletes them too")
+            raise ConfigError(f"these runs have branches: {listed}; branches=True deletes them too")
         return store.delete_runs(sorted(ids), confirmed=ids | {b.id for b in unnamed})
 
     def _selected(self, runs: list[int | str] | None) -> list[RunInfo]:
@@ -1010,7 +1011,7 @@ class Client:
 
     def _writing(self, verb: str) -> RunStore:
         if not self.writable:
-            raise ValueError(
+            raise ConfigError(
                 f"{verb} writes to the database: open it with antmorph.open(..., write=True)"
             )
         return self.store
@@ -1064,7 +1065,7 @@ def _grid(grid: dict[str, Any] | None) -> dict[str, list[Any]] | None:
 
 def _count(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
 
 
@@ -1072,7 +1073,7 @@ def _seed(value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise TypeError(f"seed must be an integer, got {value!r}")
     if not 0 <= value <= MAX_SEED:
-        raise ValueError(f"seed must be 0 … 2**63 - 1, got {value}")
+        raise ConfigError(f"seed must be 0 … 2**63 - 1, got {value}")
     return int(value)
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from antmorph.env.morphology import check_port_version
+from antmorph.errors import ConfigError
 from antmorph.evolution.baselines import PREFIX as BASELINE
 from antmorph.evolution.baselines import baseline
 from antmorph.evolution.external import function_identity
@@ -44,7 +45,7 @@ def resolve_policy(
     ``port_version`` says otherwise."""
     if port_version is not None:
         if isinstance(port_version, bool) or not isinstance(port_version, int):
-            raise ValueError(f"port_version must be an integer, got {port_version!r}")
+            raise ConfigError(f"port_version must be an integer, got {port_version!r}")
         check_port_version(port_version)
     if isinstance(policy, (str, os.PathLike)) and Path(policy).suffix == ".npz":
         path = Path(policy)
@@ -71,7 +72,7 @@ def resolve_policy(
             policy, name or default, f"sha256:{policy.content_hash}", "TrainedPolicy", port
         )
     if name is None:
-        raise ValueError("name= is needed for a policy given as a Python object: the row's label")
+        raise ConfigError("name= is needed for a policy given as a Python object: the row's label")
     return ExternalPolicy(
         policy, name, f"name:{name}", f"python:{type(policy).__qualname__}", port_version
     )
@@ -82,7 +83,7 @@ def _imported(policy: str) -> Any:
     -m`` would; a ValueError in one line for a module that does not import or no callable."""
     module, _, attribute = policy.partition(":")
     if not module or not attribute:
-        raise ValueError(
+        raise ConfigError(
             f"{policy!r} is neither a policy file (.npz) nor module:function, e.g. "
             "mypolicies:walker"
         )
@@ -91,14 +92,14 @@ def _imported(policy: str) -> Any:
     try:
         target = getattr(importlib.import_module(module), attribute)
     except (ImportError, AttributeError) as error:
-        raise ValueError(f"cannot load the policy {policy!r}: {error}") from None
+        raise ConfigError(f"cannot load the policy {policy!r}: {error}") from None
     except Exception as error:  # noqa: BLE001 — the module's own code failed as it loaded
-        raise ValueError(
+        raise ConfigError(
             f"cannot load the policy {policy!r}: importing {module} raised "
             f"{type(error).__name__}: {error}"
         ) from error
     if getattr(target, "act", None) is None and not callable(target):
-        raise ValueError(
+        raise ConfigError(
             f"the policy {policy!r} is not callable ({type(target).__name__}): give a function "
             "observation -> action, or an object with act"
         )

@@ -23,6 +23,7 @@ import numpy as np
 from antmorph.api.policies import resolve_policy
 from antmorph.env import CONTROL_TIMESTEP, MAX_STEPS, REWARD_TERMS
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.errors import ConfigError
 from antmorph.evolution import external
 from antmorph.evolution.checkpoints import stored_policy
 from antmorph.evolution.episode import Episode, Outcome
@@ -116,12 +117,12 @@ def replay(
     an external run's scores are of (a baseline's is built in)."""
     morphology = _body(body)
     if isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0:
-        raise ValueError(f"episode must be an index from 0, got {episode!r}")
+        raise ConfigError(f"episode must be an index from 0, got {episode!r}")
     episode, task = int(episode), task_for(morphology)
     found = _stored(store.evaluations(run.id), morphology, task, episode, steps, generation)
     if len(found) > 1:
         listed = "; ".join(f"steps={s}, generation={g}" for g, s in sorted(found))
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) stored episode {episode} on {morphology.name} "
             f"{plural(len(found), 'time')}: choose one with {listed}"
         )
@@ -136,7 +137,7 @@ def replay(
         steps = steps or MAX_STEPS
     else:
         if policy is not None:
-            raise ValueError(
+            raise ConfigError(
                 f"run {run.id} ({run.name}) is antmorph's: it plays its own checkpoint "
                 "(policy= is for a policy from elsewhere's scores)"
             )
@@ -203,13 +204,13 @@ def _network(run: RunInfo, policy: Any) -> external.ExternalNetwork:
     if policy is None and external.is_baseline(run.config):
         policy = identity
     if policy is None:
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) holds the scores of a policy from elsewhere "
             f"({external.external_name(run.config)}): pass it as policy= to replay them"
         )
     resolved = resolve_policy(policy, external.external_name(run.config))
     if identity.startswith("sha256:") and resolved.identity != identity:
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) holds the scores of policy {identity[:15]}…, not of "
             f"{resolved.identity[:15]}… ({resolved.source})"
         )

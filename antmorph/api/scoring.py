@@ -19,6 +19,7 @@ import numpy as np
 from antmorph.api.client import Client
 from antmorph.api.policies import ExternalPolicy, resolve_policy
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.errors import ConfigError
 from antmorph.evolution.evaluation import (
     PAPER_STEPS,
     EvaluationProtocol,
@@ -96,7 +97,7 @@ def evaluate_policy(
     """
     if n_episodes is not None:
         if protocol is not None or db is not None:
-            raise ValueError(
+            raise ConfigError(
                 "n_episodes= is the quick check: it plays one body's episodes and stores "
                 "nothing; give protocol= (and db= to store) instead for a protocol's scores"
             )
@@ -110,12 +111,12 @@ def evaluate_policy(
             return_episode_scores,
         )
     if body != "standard" or steps is not None or return_episode_scores:
-        raise ValueError("body=, steps= and return_episode_scores= go with n_episodes=")
+        raise ConfigError("body=, steps= and return_episode_scores= go with n_episodes=")
     protocol = "quick" if protocol is None else protocol
     resolved = resolve_policy(policy, name, port_version)  # before any database is touched
     if isinstance(db, Client):
         if not db.writable:
-            raise ValueError("evaluate_policy stores episodes: open the database with write=True")
+            raise ConfigError("evaluate_policy stores episodes: open the database with write=True")
         return score_policy(db.store, resolved, protocol, seed=seed, progress=progress)
     if isinstance(db, RunStore):
         return score_policy(db, resolved, protocol, seed=seed, progress=progress)
@@ -161,7 +162,7 @@ def _quick(
 
 def _episodes(value: Any, what: str = "n_episodes") -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{what} must be a positive integer, got {value!r}")
+        raise ConfigError(f"{what} must be a positive integer, got {value!r}")
     return int(value)
 
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from antmorph.errors import command_line_spelling, spelled
+from antmorph.errors import ConfigError, command_line_spelling, spelled
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
 from antmorph.text import name_problem, parse_float, parse_int, printable, shown, use_database
@@ -435,36 +435,36 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         try:
             import tomli as tomllib
         except ModuleNotFoundError:
-            raise ValueError("--config needs Python 3.11 or `pip install tomli`") from None
+            raise ConfigError("--config needs Python 3.11 or `pip install tomli`") from None
     try:
         with path.open("rb") as file:
             data = tomllib.load(file)
     except tomllib.TOMLDecodeError as error:
-        raise ValueError(f"{path} is not valid TOML: {error}") from None
+        raise ConfigError(f"{path} is not valid TOML: {error}") from None
     extra = {key: data.pop(key) for key in FILE_KEYS if key in data}
     for key, kind in (("preset", str), ("name", str), ("seed", int)):
         if key in extra and (not isinstance(extra[key], kind) or isinstance(extra[key], bool)):
-            raise ValueError(f"{path}: {key} must be {'an integer' if kind is int else 'text'}")
+            raise ConfigError(f"{path}: {key} must be {'an integer' if kind is int else 'text'}")
     if "seed" in extra and not 0 <= extra["seed"] <= MAX_SEED:
-        raise ValueError(f"{path}: seed must be 0 … 2**63 - 1, got {shown(extra['seed'])}")
+        raise ConfigError(f"{path}: seed must be 0 … 2**63 - 1, got {shown(extra['seed'])}")
     if "name" in extra:
         from antmorph.store.runs import check_name
 
         try:
             check_name(extra["name"])
         except ValueError as error:
-            raise ValueError(f"{path}: name: {error}") from None
+            raise ConfigError(f"{path}: name: {error}") from None
     settings = {}
     for key, value in data.items():
         if isinstance(value, dict):
-            raise ValueError(
+            raise ConfigError(
                 f"{path}: [{key}] is a table; settings are top-level keys: "
                 f"{', '.join([*FILE_KEYS, *setting_names()])}"
             )
         try:
             settings[key] = coerce_setting(key, value)
         except ValueError as error:
-            raise ValueError(f"{path}: {error}") from None
+            raise ConfigError(f"{path}: {error}") from None
     return settings, extra
 
 
@@ -486,7 +486,7 @@ def run_config(
     from_file, extra = read_config_file(config_file) if config_file else ({}, {})
     for name, value in explicit.items():
         if name in settings and settings[name] != value:
-            raise ValueError(
+            raise ConfigError(
                 f"{name} is given twice: --{name.replace('_', '-')} and --set {name}=…"
             )
     if preset is None:  # an empty --preset is an unknown preset, not the default one
@@ -532,5 +532,5 @@ def parse_bodies(value: str, option: str):
 
     chosen = bodies(filter(None, (part.strip() for part in value.split(","))))
     if not chosen:
-        raise ValueError(f"{option} names no body")
+        raise ConfigError(f"{option} names no body")
     return chosen

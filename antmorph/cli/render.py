@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from antmorph.cli.options import Integer, count, db_option, open_store, parse_bodies
+from antmorph.errors import ConfigError
 from antmorph.text import plural, run_ref, shown
 
 MAX_TILE = 8192
@@ -201,7 +202,7 @@ def _policy(store, run_ref: str, generation, protocol: str, steps):
 
     known = sorted({*BUILTIN_PROTOCOLS, *(p.name for p in stored_protocols(store))})
     if protocol not in known:
-        raise ValueError(
+        raise ConfigError(
             f"unknown evaluation protocol {protocol!r}; known: {', '.join(known)} "
             "(--steps N plays an episode of another length)"
         )

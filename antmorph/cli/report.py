@@ -11,6 +11,7 @@ from rich.console import Console
 
 from antmorph.cli import options
 from antmorph.cli.options import count, db_option, open_store
+from antmorph.errors import ConfigError
 from antmorph.evolution.evaluation import resolve_protocol
 from antmorph.text import command, printable, run_ref
 
@@ -247,7 +248,7 @@ def _select_runs(store, run_refs, presets):
         runs += [s.run for s in store.list_runs() if not wanted or s.run.preset in wanted]
     runs = list({run.id: run for run in runs}.values())
     if not runs:
-        raise ValueError(f"no runs to report in {store.location}")
+        raise ConfigError(f"no runs to report in {store.location}")
     return runs
 
 

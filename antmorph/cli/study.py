@@ -34,6 +34,7 @@ from antmorph.cli.options import (
 from antmorph.cli.progress import Field, progress_reporter
 from antmorph.cli.study_view import TASK_STATES, show_study
 from antmorph.cli.watch import watch_options
+from antmorph.errors import ConfigError
 from antmorph.report.tables import IDENTIFIER
 from antmorph.study.scales import SCALES
 from antmorph.text import command, parse_int, plural, printable, shown
@@ -620,7 +621,7 @@ def run_command(
     if counts["FAILED"]:
         first = outcome.failed[0] if outcome.failed else f"see {command('study', 'show', name)}"
         again = command("study", "run", name, "--retry-failed")
-        raise ValueError(
+        raise ConfigError(
             f"study {name}: {plural(counts['FAILED'], 'task')} failed ({first}); "
             f"fix, then `{again}`"
         )
@@ -657,7 +658,7 @@ def report(name, db, out):
     from antmorph.study.specs import task_spec
 
     if out is not None and not out.strip():  # Path("") is the working directory: not by accident
-        raise ValueError("--out is empty: give a directory, e.g. ./quick-report")
+        raise ConfigError("--out is empty: give a directory, e.g. ./quick-report")
     with open_store(db) as store, StudyStore(store.url) as studies:
         info = studies.get(name)
         report_task = next(t for t in info.tasks if t.kind == "report")
@@ -699,12 +700,12 @@ def _int_list(text: str, option: str, low: int = 0) -> list[int]:
     try:
         values = [parse_int(part) for part in text.split(",")]
     except ValueError:
-        raise ValueError(
+        raise ConfigError(
             f"{option} takes a count or a comma list of integers (digits 0-9), got {shown(text)}"
         ) from None
     if not values or any(v < low for v in values):
         words = "non-negative integers" if low == 0 else f"integers of at least {low}"
-        raise ValueError(f"{option} takes {words}, got {shown(text)}")
+        raise ConfigError(f"{option} takes {words}, got {shown(text)}")
     return values
 
 
@@ -719,7 +720,7 @@ def _overrides(settings) -> dict:
     for item in settings:
         key, equals, value = item.partition("=")
         if not equals:
-            raise ValueError(f"--set takes NAME=VALUE, got {item!r}")
+            raise ConfigError(f"--set takes NAME=VALUE, got {item!r}")
         overrides[key.strip()] = parse_setting(key.strip(), value)
     return overrides
 
@@ -735,9 +736,9 @@ def _grid(items) -> dict:
         key, equals, text = item.partition("=")
         key = key.strip()
         if not equals or not key:
-            raise ValueError(f"--grid takes NAME=V1,V2,..., got {shown(item)}")
+            raise ConfigError(f"--grid takes NAME=V1,V2,..., got {shown(item)}")
         if key in axes:
-            raise ValueError(f"--grid {key} is given twice: give its values once, {key}=A,B")
+            raise ConfigError(f"--grid {key} is given twice: give its values once, {key}=A,B")
         parts = text.split(";") if ";" in text else text.split(",")
         axes[key] = [parse_setting(key, part) for part in parts]
     return axes
