@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from antmorph.errors import ConfigError, command_line_spelling, spelled
+from antmorph.errors import AntmorphError, ConfigError, command_line_spelling, spelled
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
 from antmorph.text import name_problem, parse_float, parse_int, printable, shown, use_database
@@ -21,6 +21,11 @@ Warn = Callable[[str], None]
 SPELLING = command_line_spelling({"settings": "--set"})
 """How the commands name a parameter a library message names (:func:`antmorph.errors.option`):
 ``merge_at`` is ``--merge-at``, a setting's ``settings`` is ``--set``."""
+
+
+def said(error: Exception) -> str:
+    """An error's message as the command line says it (the parameters it names as options)."""
+    return error.message(SPELLING) if isinstance(error, AntmorphError) else str(error)
 
 
 def _plain_warning(message: str) -> None:
@@ -47,7 +52,7 @@ class Integer(click.ParamType):
             try:
                 number = parse_int(str(value))
             except ValueError as error:
-                self.fail(str(error), param, ctx)
+                self.fail(said(error), param, ctx)
         if number < self.low:
             self.fail(f"{shown(number)} is too small: at least {_readable(self.low)}", param, ctx)
         if number > self.high:
@@ -79,7 +84,7 @@ class Number(click.ParamType):
             try:
                 number = parse_float(str(value))
             except ValueError as error:
-                self.fail(str(error), param, ctx)
+                self.fail(said(error), param, ctx)
         if not self.low <= number <= self.high:
             self.fail(f"{number:g} is not in {self.low:g} … {self.high:g}", param, ctx)
         return number
@@ -101,7 +106,7 @@ def _run_name(_ctx, _param, value: str | None) -> str | None:
         try:
             check_name(value)
         except ValueError as error:
-            raise click.BadParameter(str(error)) from None
+            raise click.BadParameter(said(error)) from None
     return value
 
 
@@ -360,7 +365,7 @@ class MergeAt(click.ParamType):
         try:
             return parse_setting("merge_at", value)
         except ValueError as error:
-            self.fail(str(error).replace("merge_at=", "").replace("merge_at", "--merge-at"))
+            self.fail(said(error).replace("merge_at=", "").replace("merge_at", "--merge-at"))
 
 
 MERGE_AT = MergeAt()
@@ -379,7 +384,7 @@ def _settings(_ctx, _param, values: tuple[str, ...]) -> dict[str, Any]:
         try:
             settings[name.strip()] = parse_setting(name.strip(), text)
         except ValueError as error:
-            raise click.BadParameter(str(error)) from None
+            raise click.BadParameter(said(error)) from None
     return settings
 
 
@@ -453,7 +458,7 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         try:
             check_name(extra["name"])
         except ValueError as error:
-            raise ConfigError(f"{path}: name: {error}") from None
+            raise ConfigError(f"{path}: name: {said(error)}") from None
     settings = {}
     for key, value in data.items():
         if isinstance(value, dict):
@@ -464,7 +469,7 @@ def read_config_file(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         try:
             settings[key] = coerce_setting(key, value)
         except ValueError as error:
-            raise ConfigError(f"{path}: {error}") from None
+            raise ConfigError(f"{path}: {said(error)}") from None
     return settings, extra
 
 
