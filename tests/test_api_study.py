@@ -101,7 +101,10 @@ def test_study_calls_refuse_bad_input_and_change_no_byte(by_command, tmp_path):
             (lambda: db.create_study("x", "quick", seeds=0), "positive integer"),
             (lambda: db.create_study("x", "quick", models=["nope"]), "unknown preset"),
             (lambda: db.create_study("x", "quick", settings={"popsize": 3}), "even"),
-            (lambda: db.create_study("x", "quick", settings={"merge_at": (2,)}), "set by merge_at,"),
+            (
+                lambda: db.create_study("x", "quick", settings={"merge_at": (2,)}),
+                "set by merge_at,",
+            ),
             (lambda: db.create_study("x", "quick", report_dir=path / "x"), "not a directory"),
             (lambda: db.run_study("tiny", executor="threads"), "unknown executor"),
             (lambda: db.run_study("tiny", workers=too_many), f"workers={too_many}"),

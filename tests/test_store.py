@@ -665,8 +665,8 @@ def read_only_dir(tmp_path):
     directory = read_only_directory(tmp_path)
     writable = tmp_path / "data"
     yield directory, writable
-    if directory != writable:
-        subprocess.run(["umount", str(directory)], check=False)
+    if directory != writable:  # lazily: an engine this process caches may still hold the file
+        subprocess.run(["umount", "--lazy", str(directory)], check=False)
     else:
         writable.chmod(0o755)
 

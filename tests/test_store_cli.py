@@ -334,7 +334,7 @@ def test_read_commands_work_in_a_read_only_directory(tmp_path):
         assert sorted(p.name for p in directory.iterdir()) == ["runs.db"]
     finally:
         if directory != writable:
-            subprocess.run(["umount", str(directory)], check=False)
+            subprocess.run(["umount", "--lazy", str(directory)], check=False)
         else:
             writable.chmod(0o755)
 

@@ -291,7 +291,7 @@ def test_the_upgrade_of_a_file_on_a_read_only_mount_says_read_only_here(tmp_path
         assert sorted(p.name for p in directory.iterdir()) == ["current.db", "old.db"]
     finally:
         if directory != writable:
-            subprocess.run(["umount", str(directory)], check=False)
+            subprocess.run(["umount", "--lazy", str(directory)], check=False)
         else:
             writable.chmod(0o755)
 
