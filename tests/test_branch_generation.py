@@ -209,7 +209,7 @@ def test_abcd_with_the_papers_merges_from_generation_599_is_the_evolve_merge_pre
         (["em", "--from-generation", "5"], ["after generation 5", "--from-merge 2"]),
         (["abcd", "--from-generation", "3", "--merge-at", "3"], ["lie in 4 … 7"]),
         (["abcd", "--from-generation", "7"], ["larger than 8, got 8"]),
-        (["abcd", "--from-generation", "1", "--set", "hidden=4,4"], ["cannot --set hidden"]),
+        (["abcd", "--from-generation", "1", "--set", "hidden=4,4"], ["cannot set hidden (--set)"]),
         (["abcd", "--from-generation", "3"], ["repeats its parent", "--merge-at"]),
         (["--from-generation", "3"], ["continues a RUN"]),
         (["abcd", "--from-merge", "1"], ["give no RUN"]),

@@ -298,7 +298,7 @@ def test_a_merged_rule_set_branches_onto_cma_and_is_its_own_model(tmp_path):
     refused = antmorph(
         "branch", "--from-merge", 1, "--set", "n_rules=4", *serial, db=db, check=False
     )
-    assert_one_error_line(refused, "a branch cannot --set n_rules")
+    assert_one_error_line(refused, "a branch cannot set n_rules (--set)")
     protocol = ("--protocol", "cma-check", "--morphologies", "standard,FL-0.35")
     for run in ("es", "cma"):
         antmorph(

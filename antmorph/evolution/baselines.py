@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from antmorph.env import episode_streams
+from antmorph.errors import ConfigError
 from antmorph.policies.spec import ACT_DIM
 
 PREFIX = "baseline:"
@@ -59,5 +60,5 @@ def baseline(source: str) -> Zero | UniformRandom | None:
         return None
     name = source[len(PREFIX) :]
     if name not in BASELINES:
-        raise ValueError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}")
+        raise ConfigError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}")
     return BASELINES[name]()

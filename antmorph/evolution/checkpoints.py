@@ -18,6 +18,7 @@ import numpy as np
 
 from antmorph.env import MAX_STEPS
 from antmorph.env.morphology import PORT_VERSION
+from antmorph.errors import ConfigError, option
 from antmorph.evolution import external, optimizers
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.optimizer import State
@@ -93,12 +94,12 @@ def stored_policy(
     if generation is None:
         checkpoint = store.latest_checkpoint(run.id)
         if checkpoint is None:
-            raise ValueError(f"run {run.name!r} has no finished generation to render")
+            raise ConfigError(f"run {run.name!r} has no finished generation to render")
     else:
         checkpoint = checkpoint_at(store, run.id, generation)
     config = RunConfig.from_dict(run.config)
     if steps is not None and steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {steps}")
+        raise ConfigError(f"{option('steps')} must be at least 1, got {steps}")
     spec, params = decode(config, run.seed, checkpoint)
     return StoredPolicy(
         run_name=run.name,
@@ -122,7 +123,7 @@ def checkpoint_at(store: RunStore, run_id: int, generation: int) -> Checkpoint:
     if start is not None and start.generation == generation and start.run_id != run_id:
         return start
     listed = ", ".join(map(str, kept_generations(store, run_id))) or "none"
-    raise ValueError(
+    raise ConfigError(
         f"run {run_id} kept no checkpoint of generation {generation}; kept generations: {listed}"
         f"{_numbering_hint(store, run_id, generation)}"
     )

@@ -48,6 +48,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.evolution import seeding
 from antmorph.evolution.es import OpenES
 from antmorph.evolution.optimizer import Rows, State, Told
@@ -126,7 +127,7 @@ class CMAState:
     def _head(cls, data: bytes) -> Fields:
         head = cls.FORMAT.fields(data)
         if len(data) != cls.FORMAT.size(head):
-            raise ValueError(f"{cls.label} of {len(data)} bytes does not match its header")
+            raise ConfigError(f"{cls.label} of {len(data)} bytes does not match its header")
         return head
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
+from antmorph.errors import ConfigError
 from antmorph.evolution import optimizers
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import get_protocol
@@ -66,13 +67,13 @@ class RunConfig:
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise ConfigError(message)
         by_name(self.morphology)  # raises on a bad body
         check_port_version(self.port_version)
         protocol = get_protocol(self.training_protocol)  # raises on an unknown protocol
         if self.episode_steps <= protocol.burn_in_steps:
-            raise ValueError(
-                f"episode-steps must exceed the {protocol.name} protocol's "
+            raise ConfigError(
+                f"episode_steps must exceed the {protocol.name} protocol's "
                 f"{protocol.burn_in_steps} burn-in steps"
             )
 
@@ -113,7 +114,7 @@ class RunConfig:
         it keeps replaying there."""
         unknown = set(data) - set(STORED_ORDER)
         if unknown:
-            raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
+            raise ConfigError(f"unknown config fields: {', '.join(sorted(unknown))}")
         return cls.of(**{"port_version": 1, **data})
 
     @classmethod
@@ -255,7 +256,7 @@ def check_effective(config: RunConfig) -> RunConfig:
         default = _DEFAULTS[name]
         value = getattr(config, name)
         if config.model not in models and value != default:
-            raise ValueError(
+            raise ConfigError(
                 f"{name}={shown(value)} has no effect on model {config.model}: it applies to "
                 f"{', '.join(models)}"
             )

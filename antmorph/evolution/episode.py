@@ -25,6 +25,7 @@ import numpy as np
 
 from antmorph.env import MAX_STEPS, REWARD_TERMS, AntPhysics, FastLoop, episode_streams, make_task
 from antmorph.env.morphology import PORT_VERSION, Morphology, standard
+from antmorph.errors import ConfigError
 from antmorph.evolution.protocols import ANTBULLET, PROGRESS, TrainingProtocol
 from antmorph.policies import PolicySpec, build_policy
 
@@ -79,7 +80,7 @@ class Episode:
         burn_in = self.protocol.burn_in_steps
         if self.max_steps <= burn_in:
             after = f" after the {self.protocol.name} protocol's {burn_in} burn-in steps"
-            raise ValueError(
+            raise ConfigError(
                 f"episodes need at least one step{after if burn_in else ''}, "
                 f"got max_steps={self.max_steps}"
             )

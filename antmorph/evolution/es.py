@@ -35,6 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.evolution import seeding
 from antmorph.evolution.optimizer import State, Told
 from antmorph.evolution.seeding import Purpose
@@ -119,7 +120,7 @@ class ESState:
         head = cls.FORMAT.fields(data)
         _, _, n, t, generation, sigma, lr = head
         if len(data) != cls.FORMAT.size(head):
-            raise ValueError(f"ES state of {len(data)} bytes, expected {3 * 8 * n} after header")
+            raise ConfigError(f"ES state of {len(data)} bytes, expected {3 * 8 * n} after header")
         offset = cls.FORMAT.header.size
         mean, m, v = np.frombuffer(data, "<f8", offset=offset).astype(float).reshape(3, n)
         return cls(mean, m, v, t, sigma, lr, generation)
@@ -159,7 +160,7 @@ class ESSettings:
     def __post_init__(self) -> None:
         for ok, message in self.checks():
             if not ok:
-                raise ValueError(message)
+                raise ConfigError(message)
 
     def checks(self) -> list[tuple[bool, str]]:
         """(whether it holds, what to say if not) for every rule, in the order they are told."""

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from antmorph.env.morphology import Morphology, harsh, novel, standard
+from antmorph.errors import AntmorphError, ConfigError, option
 from antmorph.evolution import external, seeding
 from antmorph.evolution.checkpoints import decode
 from antmorph.evolution.config import RunConfig
@@ -35,6 +36,7 @@ from antmorph.exec import Executor
 from antmorph.policies import PolicySpec
 from antmorph.store import (
     Checkpoint,
+    DamagedRecordError,
     EvaluationEpisode,
     RunDeletedError,
     RunInfo,
@@ -90,11 +92,11 @@ class EvaluationProtocol:
 
     def __post_init__(self) -> None:
         if not self.bodies:
-            raise ValueError(f"evaluation protocol {self.name!r} names no body")
+            raise ConfigError(f"evaluation protocol {self.name!r} names no body")
         if self.episodes < 1 or self.max_steps < 1:
-            raise ValueError("an evaluation protocol needs at least one episode of one step")
+            raise ConfigError("an evaluation protocol needs at least one episode of one step")
         if len({body.key for body in self.bodies}) != len(self.bodies):
-            raise ValueError(f"evaluation protocol {self.name!r} names a body twice")
+            raise ConfigError(f"evaluation protocol {self.name!r} names a body twice")
 
     @property
     def definition(self) -> dict[str, Any]:
@@ -188,9 +190,9 @@ def resolve_protocol(
     base = known.get(name or "paper")
     if base is None and bodies is None and episodes is None and max_steps is None:
         names = ", ".join(sorted(known))
-        raise ValueError(
+        raise ConfigError(
             f"unknown evaluation protocol {shown(name)}; known: {names} (or define one with "
-            "--morphologies/--episodes/--episode-steps)"
+            f"{option('morphologies')}/{option('episodes')}/{option('episode_steps')})"
         )
     template = base or PAPER
     protocol = EvaluationProtocol(
@@ -213,15 +215,32 @@ def resolve_protocol(
             protocol.max_steps,
         )
     if base is not None:
-        raise ValueError(
+        raise ConfigError(
             f"evaluation protocol {name!r} is {base.describe()}; to evaluate otherwise, "
-            "give the new protocol its own name with --protocol NAME"
+            f"give the new protocol its own name with {option('protocol')} NAME"
         )
     return protocol
 
 
 def stored_protocols(store: RunStore) -> list[EvaluationProtocol]:
-    return [EvaluationProtocol.from_definition(p.name, p.definition) for p in store.protocols()]
+    return [_stored_protocol(store, p.name, p.definition) for p in store.protocols()]
+
+
+def _stored_protocol(store: RunStore, name: str, definition: Any) -> EvaluationProtocol:
+    """A stored protocol. A definition that does not read as one (a key missing, ``"ten"``
+    episodes: a hand-edited database) is a damaged record that names the protocol, not a
+    KeyError or int()'s ValueError; a body parameter this antmorph does not know stays the
+    ConfigError that says so."""
+    try:
+        return EvaluationProtocol.from_definition(name, definition)
+    except AntmorphError:
+        raise
+    except (KeyError, TypeError, ValueError) as error:
+        problem = f"{error.args[0]!r} missing" if isinstance(error, KeyError) else str(error)
+        raise DamagedRecordError(
+            f"evaluation protocol {name!r} in {store.location} is damaged: its definition does "
+            f"not read as bodies, episodes and max_steps ({problem})"
+        ) from error
 
 
 @dataclass(frozen=True)
@@ -355,7 +374,7 @@ def scored_checkpoint(store: RunStore, run: RunInfo, generation: int | None) -> 
     if generation is None and not training:
         checkpoint = store.latest_checkpoint(run.id)
         if checkpoint is None:
-            raise ValueError(f"run {run.name!r} has no finished generation to evaluate")
+            raise ConfigError(f"run {run.name!r} has no finished generation to evaluate")
         return checkpoint
     kept = store.kept_checkpoints(run.id)
     start = store.latest_checkpoint(run.id)
@@ -364,11 +383,11 @@ def scored_checkpoint(store: RunStore, run: RunInfo, generation: int | None) -> 
     if training:
         kept = {g: checkpoint for g, checkpoint in kept.items() if _stays(run, checkpoint)}
     if generation is None:
-        raise ValueError(_still_training(run, sorted(kept)))
+        raise ConfigError(_still_training(run, sorted(kept)))
     if generation not in kept:
         listed = ", ".join(map(str, sorted(kept))) or "none"
         still = " (it is still training: the latest is not kept for good)" if training else ""
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) kept no checkpoint of generation {generation}{still}; "
             f"kept generations: {listed}"
         )
@@ -575,7 +594,7 @@ def _external_run(
     for run in runs:
         named = external.is_external(run.config) and run.config.get("name") == name
         if run.name == run_name or (named and external.identity(run.config) != model):
-            raise ValueError(_taken(run, config))
+            raise ConfigError(_taken(run, config))
     if not create:
         return None
     run_id = store.create_run(name=run_name, config=config, seed=seed, initial_assignment=None)

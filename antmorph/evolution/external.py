@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.policies import PolicySpec
 from antmorph.policies.spec import ACT_DIM
 from antmorph.text import shown
@@ -72,9 +73,10 @@ _FUNCTION = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 source of a function's row)."""
 
 
-class PolicyError(ValueError):
+class PolicyError(ConfigError):
     """An external policy failed while it played: it raised (its exception is the cause), or
-    returned something that is not 8 finite numbers. A ValueError: the user's to fix, one line."""
+    returned something that is not 8 finite numbers. A ConfigError: the user's to fix, one
+    line."""
 
 
 def function_identity(source: str) -> str:
@@ -137,7 +139,7 @@ def external_name(config: dict[str, Any]) -> str:
 def refuse(run: Any, doing: str) -> None:
     """A ValueError in one line when ``run`` (a RunInfo) holds an external policy's scores."""
     if is_external(run.config):
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) holds the scores of an external policy "
             f"({external_name(run.config)}): it has no training to {doing}; score it again with "
             "`antmorph evaluate --policy ...` or antmorph.evaluate_policy"

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from antmorph.env.morphology import by_name
+from antmorph.errors import ConfigError, option
 from antmorph.evolution import external, optimizers, seeding
 from antmorph.evolution.checkpoints import decode_state, network_at, state_optimizer
 from antmorph.evolution.config import RunConfig, check_effective
@@ -128,7 +129,7 @@ def continued_state(config: RunConfig, seed: int, data: bytes, *, switch: bool =
     if written == config.optimizer:
         return state
     if not switch:
-        raise ValueError(
+        raise ConfigError(
             f"the checkpoint holds a state of optimizer {written}, the run's config names "
             f"{config.optimizer}"
         )
@@ -251,15 +252,15 @@ def branch(
     start_generation = point.event.generation + 1
     total = generations or parent_config.generations
     if total <= start_generation:
-        raise ValueError(
+        raise ConfigError(
             f"the branch starts at generation {start_generation} (the merge came after "
-            f"generation {start_generation - 1}); --generations, a count, must be larger than "
-            f"{start_generation}, got {total}"
+            f"generation {start_generation - 1}); {option('generations')}, a count, must be "
+            f"larger than {start_generation}, got {total}"
         )
     outside = [g for g in merge_at if not start_generation < g < total]
     if outside:  # a merge the branch would never reach: refused, never silently dropped
-        raise ValueError(
-            f"--merge-at {','.join(map(str, outside))}: the branch runs generations "
+        raise ConfigError(
+            f"{option('merge_at')} {','.join(map(str, outside))}: the branch runs generations "
             f"{start_generation} … {total - 1}, so its merges (after that many generations) "
             f"lie in {start_generation + 1} … {total - 1}"
         )
@@ -267,7 +268,7 @@ def branch(
         parent_config.replace(generations=total, merge_at=tuple(merge_at), **settings)
     )
     if repeats_parent(parent_config, config, start_generation):
-        raise ValueError(_repeat_message(parent, point.event, parent_config, start_generation))
+        raise ConfigError(_repeat_message(parent, point.event, parent_config, start_generation))
     run_id = _create_run(
         store,
         name=f"{parent.name}-{point.event.rules_after}rules" if name is None else name,
@@ -340,12 +341,12 @@ def continuation(
         settings=settings,
     )
     if repeats_parent(parent_config, config, generation + 1):
-        raise ValueError(
+        raise ConfigError(
             f"a branch of run {parent.id} ({parent.name}) after generation {generation} with "
             "these settings repeats its parent: the same seed, state, merges and settings, so "
-            "its result would be the parent's own; make it differ: --merge-at (e.g. the "
-            "Evolve & Merge schedule), a longer --generations, or --set a setting that acts "
-            "after the branch point (e.g. optimizer=cma)"
+            f"its result would be the parent's own; make it differ: {option('merge_at')} (e.g. the "
+            f"Evolve & Merge schedule), a longer {option('generations')}, or a setting in "
+            f"{option('settings')} that acts after the branch point (e.g. optimizer=cma)"
         )
     return Continuation(
         parent,
@@ -375,9 +376,9 @@ def continued_config(
     start = generation + 1
     total = generations or parent.generations
     if total <= start:
-        raise ValueError(
+        raise ConfigError(
             f"the branch continues after generation {generation}, so it starts at generation "
-            f"{start}; --generations, a count, must be larger than {start}, got {total}"
+            f"{start}; {option('generations')}, a count, must be larger than {start}, got {total}"
         )
     warnings = []
     if merge_at is None:  # the parent's schedule, as far as the branch runs
@@ -391,10 +392,10 @@ def continued_config(
             )
     outside = [g for g in merge_at if not start <= g < total]
     if outside:  # a merge the branch would never reach: refused, never silently dropped
-        raise ValueError(
-            f"--merge-at {','.join(map(str, outside))}: the branch continues after generation "
-            f"{generation} and runs generations {start} … {total - 1}, so its merges (after "
-            f"that many generations) lie in {start} … {total - 1}"
+        raise ConfigError(
+            f"{option('merge_at')} {','.join(map(str, outside))}: the branch continues after "
+            f"generation {generation} and runs generations {start} … {total - 1}, so its merges "
+            f"(after that many generations) lie in {start} … {total - 1}"
         )
     config = check_effective(
         parent.replace(generations=total, merge_at=tuple(merge_at), **settings)
@@ -490,9 +491,9 @@ def _repeat_message(parent: RunInfo, event: Any, config: RunConfig, start: int) 
         f"a branch of merge event {event.id} with these settings repeats its parent: run "
         f"{parent.id} ({parent.name}) {ending}, with the same seed and settings, so the "
         "branch's result would be the parent's own; branch from an earlier merge, or make it "
-        "differ: --set a setting that acts after the merge (e.g. optimizer=cma; not "
-        f"{', '.join(AT_A_START + (AT_A_MERGE if not later else ()))}), a longer --generations, "
-        "or --merge-at"
+        f"differ: a setting in {option('settings')} that acts after the merge (e.g. "
+        f"optimizer=cma; not {', '.join(AT_A_START + (AT_A_MERGE if not later else ()))}), a "
+        f"longer {option('generations')}, or {option('merge_at')}"
     )
 
 
@@ -542,10 +543,10 @@ def _branch_settings(settings: Mapping[str, Any] | None, point: str) -> dict[str
     settings = dict(settings or {})
     kept = [name for name in BRANCH_KEEPS if name in settings]
     if kept:
-        raise ValueError(
-            f"a branch cannot --set {', '.join(kept)}: it continues its parent's network "
-            f"(model, hidden, n_rules) from {point}; --generations and --merge-at give its "
-            "length and merges"
+        raise ConfigError(
+            f"a branch cannot set {', '.join(kept)} ({option('settings')}): it continues its "
+            f"parent's network (model, hidden, n_rules) from {point}; {option('generations')} "
+            f"and {option('merge_at')} give its length and merges"
         )
     return settings
 
@@ -555,12 +556,12 @@ def _continued_checkpoint(store: RunStore, run: RunInfo, generation: int) -> Che
     naming the nearest kept ones, or the merge to branch from instead."""
     kept = store.kept_checkpoints(run.id)
     if generation not in kept:
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) kept no checkpoint of generation {generation}; "
             f"{_nearest(sorted(kept), generation)}"
         )
     if run.branched_from_merge_id is not None:
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) is a branch of merge event {run.branched_from_merge_id}: "
             "its network is that merge's, not the one its seed draws; a branch from a generation "
             "continues a run before its first merge (`antmorph branch --from-merge` continues a "
@@ -569,7 +570,7 @@ def _continued_checkpoint(store: RunStore, run: RunInfo, generation: int) -> Che
     earlier = [e for e in store.merge_events(run.id) if e.generation <= generation]
     if earlier:
         event = earlier[-1]
-        raise ValueError(
+        raise ConfigError(
             f"run {run.id} ({run.name}) merged its rules after generation {event.generation} "
             f"(merge event {event.id}); a branch from a generation continues a run before its "
             f"first merge: `antmorph branch --from-merge {event.id}` continues that rule set"

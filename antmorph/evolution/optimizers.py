@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from antmorph.errors import ConfigError
 from antmorph.evolution.cma_es import CMAES
 from antmorph.evolution.es import ESSettings, OpenES
 from antmorph.evolution.optimizer import Optimizer, State
@@ -45,7 +46,7 @@ register(SepCMAES)
 def named(name: str) -> type[Optimizer]:
     """The optimizer registered as ``name``; ValueError naming the choices."""
     if name not in OPTIMIZERS:
-        raise ValueError(f"unknown optimizer {shown(name)}; optimizers: {', '.join(OPTIMIZERS)}")
+        raise ConfigError(f"unknown optimizer {shown(name)}; optimizers: {', '.join(OPTIMIZERS)}")
     return OPTIMIZERS[name]
 
 
@@ -78,7 +79,7 @@ def state_type(data: bytes) -> type[State]:
     for optimizer in OPTIMIZERS.values():
         if found is not None and found == optimizer.state_type.FORMAT:
             return optimizer.state_type
-    raise ValueError(f"not an optimizer state: it begins {bytes(data[:4])!r}")
+    raise ConfigError(f"not an optimizer state: it begins {bytes(data[:4])!r}")
 
 
 def decode_state(data: bytes) -> State:

@@ -6,6 +6,7 @@ from one and options override single settings (``configure``).
 
 from __future__ import annotations
 
+from antmorph.errors import ConfigError
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import HML
@@ -126,4 +127,4 @@ def get_preset(name: str) -> RunConfig:
         return PRESETS[name]
     except KeyError:
         known = ", ".join(PRESETS)
-        raise ValueError(f"unknown preset {shown(name)}; choose from {known}") from None
+        raise ConfigError(f"unknown preset {shown(name)}; choose from {known}") from None

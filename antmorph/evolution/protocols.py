@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from antmorph.env import REWARD_TERMS, TASKS
+from antmorph.errors import ConfigError
 
 PROGRESS = REWARD_TERMS.index("progress")
 """Index of the progress term (the potential difference: distance walked in +x / 0.0165 s)."""
@@ -64,7 +65,7 @@ class TrainingProtocol:
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise ConfigError(message)
 
 
 ANTBULLET = TrainingProtocol(
@@ -102,6 +103,6 @@ def get_protocol(name: str) -> TrainingProtocol:
     try:
         return PROTOCOLS[name]
     except KeyError:
-        raise ValueError(
+        raise ConfigError(
             f"unknown training protocol {name!r}; choose from {', '.join(PROTOCOLS)}"
         ) from None

@@ -12,6 +12,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from antmorph.errors import ConfigError
+
 MAX_SEED = 2**63 - 1
 """The largest root seed: seeds are stored as 64-bit signed integers (SQLite INTEGER,
 PostgreSQL BIGINT)."""
@@ -31,7 +33,7 @@ class Purpose(IntEnum):
 def seed_sequence(root: int, purpose: Purpose, *key: int) -> np.random.SeedSequence:
     """The SeedSequence of one stream."""
     if root < 0:
-        raise ValueError(f"seeds must be non-negative, got {root}")
+        raise ConfigError(f"seeds must be non-negative, got {root}")
     return np.random.SeedSequence(int(root), spawn_key=(int(purpose), *map(int, key)))
 
 

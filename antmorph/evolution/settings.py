@@ -13,6 +13,7 @@ import types
 import typing
 from typing import Any
 
+from antmorph.errors import ConfigError
 from antmorph.evolution.config import ES_SETTINGS, STORED_ORDER, RunConfig
 from antmorph.evolution.es import ESSettings
 from antmorph.text import parse_float, parse_int, shown
@@ -34,12 +35,12 @@ def parse_setting(name: str, text: str) -> Any:
     ``８`` is refused, not read as 8)."""
     hint = _setting_type(name)
     if not text.strip():
-        raise ValueError(f"{name}= is empty: {name} takes {_describe(hint)}")
+        raise ConfigError(f"{name}= is empty: {name} takes {_describe(hint)}")
     try:
         value = _parse(text.strip(), hint)
     except ValueError:
         ascii_only = " in ASCII digits (0-9)" if _foreign_digits(text) else ""
-        raise ValueError(
+        raise ConfigError(
             f"{name}={shown(text)}: {name} takes {_describe(hint)}{ascii_only}"
         ) from None
     _check_setting(name, value)
@@ -55,7 +56,7 @@ def coerce_setting(name: str, value: Any) -> Any:
     try:
         value = _coerce(value, hint)
     except ValueError:
-        raise ValueError(f"{name} = {shown(value)}: {name} takes {_describe(hint)}") from None
+        raise ConfigError(f"{name} = {shown(value)}: {name} takes {_describe(hint)}") from None
     _check_setting(name, value)
     return value
 
@@ -65,7 +66,7 @@ def _setting_type(name: str) -> Any:
     if name not in hints or name not in setting_names():
         close = difflib.get_close_matches(name, setting_names(), n=1)
         maybe = f" (did you mean {close[0]}?)" if close else ""
-        raise ValueError(
+        raise ConfigError(
             f"unknown setting {shown(name)}{maybe}; settings: {', '.join(setting_names())}"
         )
     return hints[name]
@@ -75,7 +76,7 @@ def _check_setting(name: str, value: Any) -> None:
     """What the type cannot say: merges are given in order, never silently reordered."""
     if name == "merge_at" and list(value) != sorted(set(value)):
         suggestion = ",".join(map(str, sorted(set(value)))) or "none"
-        raise ValueError(
+        raise ConfigError(
             f"merge generations must increase without repeats, got "
             f"{','.join(map(str, value))}; did you mean {suggestion}?"
         )

@@ -40,6 +40,7 @@ import numpy as np
 
 from antmorph.env import MAX_STEPS, episode_streams
 from antmorph.env.morphology import PORT_VERSION, check_port_version
+from antmorph.errors import ConfigError
 from antmorph.evolution.checkpoints import StoredPolicy
 from antmorph.policies import Policy, PolicySpec, build_policy, rules
 from antmorph.policies.spec import ACT_DIM, OBS_DIM
@@ -65,7 +66,7 @@ class TrainedPolicy:
     def __post_init__(self) -> None:
         params = np.array(self.params, dtype=np.float64)
         if params.shape != (self.spec.num_params,):
-            raise ValueError(
+            raise ConfigError(
                 f"a {self.spec.kind} network of this size takes {self.spec.num_params} "
                 f"parameters, got shape {params.shape}"
             )
@@ -129,7 +130,7 @@ class TrainedPolicy:
             if not self._network.takes_reward:
                 self._network.learn(0.0)  # a reward it does not read
             elif reward is None:
-                raise ValueError(
+                raise ConfigError(
                     f"a {self.spec.kind} network learns from each step's reward: "
                     "act(observation, reward) with the walk reward of the step just taken"
                 )
@@ -228,13 +229,13 @@ def load_policy(path: str | os.PathLike[str]) -> TrainedPolicy:
     try:
         archive = np.load(path, allow_pickle=False)
     except OSError as error:  # no such file, a directory, unreadable
-        raise ValueError(f"{where}: {error.strerror or error}") from None
+        raise ConfigError(f"{where}: {error.strerror or error}") from None
     except EOFError:
-        raise ValueError(f"{where} is not an antmorph policy file (it is empty)") from None
+        raise ConfigError(f"{where} is not an antmorph policy file (it is empty)") from None
     except Exception:  # noqa: BLE001 — whatever bytes that are no NumPy file raise
-        raise ValueError(f"{where} is not an antmorph policy file (not an .npz archive)") from None
+        raise ConfigError(f"{where} is not an antmorph policy file (not an .npz archive)") from None
     if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise ValueError(f"{where} is not an antmorph policy file (one array (.npy), no .npz)")
+        raise ConfigError(f"{where} is not an antmorph policy file (one array (.npy), no .npz)")
     try:
         with archive:
             meta = json.loads(str(archive["meta"]))
@@ -242,18 +243,18 @@ def load_policy(path: str | os.PathLike[str]) -> TrainedPolicy:
             assignment = archive["assignment"] if "assignment" in archive.files else None
     except Exception as error:  # noqa: BLE001 — a damaged archive: a member missing, cut short
         reason = str(error).splitlines()[0] if str(error).strip() else type(error).__name__
-        raise ValueError(f"{where} is not an antmorph policy file ({reason})") from None
+        raise ConfigError(f"{where} is not an antmorph policy file ({reason})") from None
     if not isinstance(meta, dict) or meta.get("format") != FILE_FORMAT:
-        raise ValueError(f"{where} is not an antmorph policy file")
+        raise ConfigError(f"{where} is not an antmorph policy file")
     if meta.get("format_version") != FILE_VERSION or isinstance(meta["format_version"], bool):
-        raise ValueError(
+        raise ConfigError(
             f"{where} is a policy file of format {shown(meta.get('format_version'))}; "
             f"antmorph {__version__} reads format {FILE_VERSION}"
         )
     try:
         return _policy_of(meta, params, assignment)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"{where} is a damaged policy file: {error}") from None
+        raise ConfigError(f"{where} is a damaged policy file: {error}") from None
 
 
 def _policy_of(
@@ -264,29 +265,29 @@ def _policy_of(
     spec = _field(meta, "spec", dict)
     hidden = _field(spec, "hidden", list)
     if not all(_is_int(n) and 1 <= n <= MAX_COUNT for n in hidden):
-        raise ValueError(f"spec.hidden must be layer sizes 1 … {MAX_COUNT:,}, got {shown(hidden)}")
+        raise ConfigError(f"spec.hidden must be layer sizes 1 … {MAX_COUNT:,}, got {shown(hidden)}")
     for key, size in (("obs_dim", OBS_DIM), ("act_dim", ACT_DIM)):
         if _field(spec, key, int) != size:
-            raise ValueError(f"spec.{key} must be {size} (the ant's), got {shown(spec[key])}")
+            raise ConfigError(f"spec.{key} must be {size} (the ant's), got {shown(spec[key])}")
     n_rules = spec.get("n_rules")
     if n_rules is not None and not _is_int(n_rules):
-        raise ValueError(f"spec.n_rules must be an integer or null, got {shown(n_rules)}")
+        raise ConfigError(f"spec.n_rules must be an integer or null, got {shown(n_rules)}")
     if params.ndim != 1 or params.dtype.kind != "f":
-        raise ValueError(f"params must be a 1-D float array, got {params.dtype} {params.shape}")
+        raise ConfigError(f"params must be a 1-D float array, got {params.dtype} {params.shape}")
     if not np.all(np.isfinite(params)):
-        raise ValueError(f"{np.count_nonzero(~np.isfinite(params)):,} params are not finite")
+        raise ConfigError(f"{np.count_nonzero(~np.isfinite(params)):,} params are not finite")
     if assignment is not None and (assignment.ndim != 1 or assignment.dtype.kind not in "iu"):
-        raise ValueError(
+        raise ConfigError(
             f"assignment must be a 1-D integer array, got {assignment.dtype} {assignment.shape}"
         )
     port_version = _field(meta, "port_version", int)
     check_port_version(port_version)
     max_steps = _field(meta, "max_steps", int)
     if not 1 <= max_steps <= MAX_COUNT:
-        raise ValueError(f"max_steps must be 1 … {MAX_COUNT:,}, got {max_steps:,}")
+        raise ConfigError(f"max_steps must be 1 … {MAX_COUNT:,}, got {max_steps:,}")
     origin = meta.get("origin", {})
     if not isinstance(origin, dict):
-        raise ValueError(f"origin must be an object, got {shown(origin)}")
+        raise ConfigError(f"origin must be an object, got {shown(origin)}")
     spec = PolicySpec(
         _field(spec, "kind", str),
         hidden=tuple(hidden),
@@ -303,10 +304,10 @@ def _policy_of(
 def _field(fields: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
     """``fields[key]``, which must be of ``kind`` (a bool is no number, as JSON's true is not)."""
     if key not in fields:
-        raise ValueError(f"{key} is missing")
+        raise ConfigError(f"{key} is missing")
     value = fields[key]
     if not isinstance(value, kind) or isinstance(value, bool):
-        raise ValueError(f"{key} has the wrong type: {shown(value)}")
+        raise ConfigError(f"{key} has the wrong type: {shown(value)}")
     return value
 
 
