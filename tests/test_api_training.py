@@ -318,7 +318,7 @@ def test_bad_arguments_from_python_are_refused_before_anything_is_stored(by_comm
                 ValueError,
                 f"workers={too_many}",
             ),
-            (lambda: db.branch(merge, n_rules=4), ValueError, "cannot --set n_rules"),
+            (lambda: db.branch(merge, n_rules=4), ValueError, r"cannot set n_rules \(settings\)"),
             (lambda: db.branch(merge, generations=0), ValueError, "positive integer"),
             (lambda: db.evaluate("cli", "tiny", episodes=0), ValueError, "positive integer"),
             (lambda: db.evaluate("cli", morphologies=["FL-9"]), ValueError, "ankle length"),

@@ -186,7 +186,7 @@ def test_a_study_without_a_grid_keeps_the_hash_an_older_antmorph_stored():
         (["--grid", "sigma_init=0.1,0.10"], "--grid sigma_init repeats 0.1"),
         (["--grid", "popsize"], "--grid takes NAME=V1,V2"),
         (["--grid", "popsize=4", "--grid", "popsize=8"], "--grid popsize is given twice"),
-        (["--grid", "generations=2,4"], "generations is both a --set and a --grid"),
+        (["--grid", "generations=2,4"], "generations is both in --set and in --grid"),
         (["--grid", "merge_at=1,2"], "--grid merge_at: use --merge-at"),
         (["--grid", "model=static,abcd"], "--grid model: use --models"),
         (["--grid", "checkpoint_every=1,2"], "decides no result"),

@@ -26,6 +26,8 @@ import subprocess
 import sys
 import warnings
 
+from antmorph.errors import ConfigError
+
 AUTO_ORDER = ("egl", "osmesa")
 """Tried in this order when ``MUJOCO_GL`` is unset: EGL uses a GPU where there is one."""
 
@@ -61,10 +63,11 @@ except Exception as error:
 """Creates and frees one small context; on failure its last stderr line is the cause."""
 
 
-class BackendError(ValueError):
+class BackendError(ConfigError):
     """No OpenGL back end works: a problem the user fixes by installing a package.
 
-    A ``ValueError``, so that the command line prints it as its one ``error:`` line.
+    A :class:`~antmorph.errors.ConfigError` (``MUJOCO_GL`` or what is installed), so that the
+    command line prints it as its one ``error:`` line.
     """
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from antmorph.atomic import replacing
 from antmorph.env.morphology import Morphology, by_name
+from antmorph.errors import ConfigError
 from antmorph.evolution.checkpoints import stored_policy
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.recording import Recording, record
@@ -50,7 +51,7 @@ def filmstrip(
     policy = stored_policy(store, run_id, steps=steps)
     bodies = [by_name(m) if isinstance(m, str) else m for m in morphologies]
     if not bodies:
-        raise ValueError("a filmstrip needs at least one body")
+        raise ConfigError("a filmstrip needs at least one body")
     recordings = [record(policy, body) for body in bodies]
     return write_filmstrip(recordings, path, frames, size, title=title)
 
@@ -67,7 +68,7 @@ def write_filmstrip(
     import imageio.v3 as iio
 
     if frames < 1:
-        raise ValueError(f"a filmstrip needs at least one frame, got {frames}")
+        raise ConfigError(f"a filmstrip needs at least one frame, got {frames}")
     width, height = check_size(size)
     sheet = np.zeros((len(recordings) * height, frames * width, 3), dtype=np.uint8)
     for row, recording in enumerate(recordings):

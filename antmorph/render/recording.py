@@ -16,6 +16,7 @@ import numpy as np
 
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.env.morphology import Morphology
+from antmorph.errors import ConfigError, option
 from antmorph.evolution.checkpoints import StoredPolicy
 from antmorph.evolution.episode import FITNESS_TERMS, Episode, Outcome
 from antmorph.evolution.evaluation import episode_seed, task_for
@@ -73,7 +74,7 @@ def stored_score(
 def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Recording:
     """Evaluation episode ``episode`` of the policy on a body, exactly as ``evaluate`` runs it."""
     if episode < 0:
-        raise ValueError(f"the episode index must be 0 or more, got {episode}")
+        raise ConfigError(f"the episode index must be 0 or more, got {episode}")
     task = task_for(morphology)
     seed = episode_seed(policy.run_seed, morphology, episode)
     runner = Episode(
@@ -101,6 +102,6 @@ def record(policy: StoredPolicy, morphology: Morphology, episode: int = 0) -> Re
 def frame_steps(steps: int, every: int) -> np.ndarray:
     """Indices of the steps drawn: every ``every``-th from the first, and always the last."""
     if every < 1:
-        raise ValueError(f"--every must be at least 1, got {every}")
+        raise ConfigError(f"{option('every')} must be at least 1, got {every}")
     chosen = np.arange(0, steps, every)
     return chosen if chosen[-1] == steps - 1 else np.append(chosen, steps - 1)

@@ -22,6 +22,7 @@ from antmorph.env import FastLoop, make_task
 from antmorph.env.morphology import PORT_VERSION, Morphology, by_name
 from antmorph.env.physics import AntPhysics
 from antmorph.env.tasks import ACTION_SIZE
+from antmorph.errors import ConfigError
 from antmorph.render.filmstrip import title_band
 from antmorph.render.offscreen import Offscreen
 from antmorph.render.scene import visual_model
@@ -85,7 +86,7 @@ def body_sheet(
 
     bodies = [by_name(b) if isinstance(b, str) else b for b in bodies]
     if not bodies:
-        raise ValueError("a sheet of bodies needs at least one body")
+        raise ConfigError("a sheet of bodies needs at least one body")
     width, height = check_size(size)
     columns = max(1, min(columns, len(bodies)))
     rows = math.ceil(len(bodies) / columns)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from antmorph.env import CONTROL_TIMESTEP
+from antmorph.errors import ConfigError
 from antmorph.render.offscreen import SHADOWS, Offscreen
 from antmorph.render.recording import Recording, frame_steps
 from antmorph.render.scene import fixed_camera, tracking_camera, visual_model
@@ -91,7 +92,7 @@ def render_video(
     size, every = size or default_size, every or default_every
     width, height = check_size(size)
     if camera not in CAMERAS:
-        raise ValueError(f"unknown camera {camera!r}; choose from {', '.join(CAMERAS)}")
+        raise ConfigError(f"unknown camera {camera!r}; choose from {', '.join(CAMERAS)}")
     columns = math.ceil(math.sqrt(len(recordings)))
     rows = math.ceil(len(recordings) / columns)
     schedules = [frame_steps(r.steps, every) for r in recordings]
@@ -162,7 +163,7 @@ def _signed_zero(value: float, digits: int) -> float:
 def check_size(size: tuple[int, int]) -> tuple[int, int]:
     width, height = (int(x) for x in size)
     if not (16 <= width <= 4096 and 16 <= height <= 4096) or width % 2 or height % 2:
-        raise ValueError(
+        raise ConfigError(
             f"frame size must be even numbers from 16 to 4096 (video encoders need even sizes), "
             f"got {width}x{height}"
         )
@@ -276,6 +277,6 @@ def _open_writer(path: Path, fps: int) -> _Writer:
         return _GifWriter(path, fps)
     if suffix == "" or path.is_dir():
         return _FolderWriter(path, fps)
-    raise ValueError(
+    raise ConfigError(
         f"cannot write {path.name!r}: name a .mp4 or .gif file, or a folder for PNG frames"
     )

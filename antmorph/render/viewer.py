@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from antmorph.env import CONTROL_TIMESTEP
 from antmorph.env.morphology import Morphology
+from antmorph.errors import ConfigError
 from antmorph.render.backend import glfw_reason
 from antmorph.render.recording import Recording
 from antmorph.render.scene import TRACKING, visual_model
@@ -34,7 +35,7 @@ HOLD_AT_END_S = 1.5
 """The last frame stays this long before the episode starts again."""
 
 
-class NoDisplayError(ValueError):
+class NoDisplayError(ConfigError):
     """The viewer needs a desktop; printed by the command line as its one ``error:`` line."""
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from itertools import combinations
 from typing import TYPE_CHECKING
 
+from antmorph.errors import ConfigError
 from antmorph.evolution.presets import PRESETS
 from antmorph.report.build import METRIC_WORDS, body_means
 from antmorph.report.pairing import LineageKeys, compare_rows
@@ -42,11 +43,11 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
     line that says what to compare instead when a name matches nothing or a model has no run
     that counts."""
     if len(refs) < 2:
-        raise ValueError("compare needs at least two models, runs or presets")
+        raise ConfigError("compare needs at least two models, runs or presets")
     with store.reading():
         everything = [s.run for s in store.list_runs()]
         if not everything:
-            raise ValueError(
+            raise ConfigError(
                 f"{store.location} has no runs yet: nothing to compare; start one "
                 f"with `{command('run', '--preset', 'demo')}`"
             )
@@ -54,7 +55,7 @@ def build_comparison(store, refs, protocol, *, include_unfinished: bool = False)
         rows = [find_model(store, ref, every_row, protocol, include_unfinished) for ref in refs]
         for ref, row in zip(refs, rows):
             if not row.used:  # a comparison of nothing: say why, and what could be compared
-                raise ValueError(_no_runs_under(ref, row, every_row, protocol))
+                raise ConfigError(_no_runs_under(ref, row, every_row, protocol))
         keys = LineageKeys(store)
         comparisons, bodies, walkers = [], [], []
         for a, b in combinations(rows, 2):
@@ -93,7 +94,7 @@ def find_model(store, ref: str, rows, protocol, include_unfinished: bool):
         return of_preset[0]
     if len(of_preset) > 1:
         labels = "; ".join(row.label for row in of_preset)
-        raise ValueError(
+        raise ConfigError(
             f"preset {ref!r} has runs of {len(of_preset)} different models ({labels}): "
             "name one of them"
         )
@@ -101,7 +102,7 @@ def find_model(store, ref: str, rows, protocol, include_unfinished: bool):
         run = store.get_run(run_ref(ref))
     except UnknownRunError as error:
         if ref in PRESETS:
-            raise ValueError(
+            raise ConfigError(
                 f"preset {ref} has no runs in {store.location}; {_candidates(rows, protocol)}"
             ) from None
         raise UnknownRunError(

@@ -22,6 +22,7 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import EngFormatter, MaxNLocator  # noqa: E402
 
+from antmorph.errors import ConfigError
 from antmorph.report.scores import ModelRow  # noqa: E402
 from antmorph.store import RunStore  # noqa: E402
 
@@ -89,7 +90,7 @@ def colormap(name: str):
             if _qualitative(matplotlib.colormaps[n]) and not n.endswith("_r")
         )
         listed = ", ".join(sorted(qualitative, key=str.lower))
-        raise ValueError(
+        raise ConfigError(
             f"unknown palette {name!r}: a matplotlib colormap, e.g. a qualitative one ({listed}) "
             "or a ramp (viridis, plasma, cividis); any of them reversed with _r"
         ) from None
@@ -140,10 +141,10 @@ class FigureOptions:
     def __post_init__(self) -> None:
         colormap(self.palette)
         if self.x not in X_AXES:
-            raise ValueError(f"x must be {' or '.join(X_AXES)}, got {self.x!r}")
+            raise ConfigError(f"x must be {' or '.join(X_AXES)}, got {self.x!r}")
         for model, text in self.labels.items():
             if not str(text).strip():
-                raise ValueError(f"the label of {model!r} is empty: give it a text")
+                raise ConfigError(f"the label of {model!r} is empty: give it a text")
 
     def relabelled(self, rows: Sequence[ModelRow]) -> list[ModelRow]:
         """``rows`` as the figures name them; a model no row is, or one named twice, is an
@@ -152,7 +153,7 @@ class FigureOptions:
         for model, text in self.labels.items():
             row = _model(rows, model)
             if row.identity.key in texts:
-                raise ValueError(f"model {row.identity.short} ({row.label}) is labelled twice")
+                raise ConfigError(f"model {row.identity.short} ({row.label}) is labelled twice")
             texts[row.identity.key] = text
         return [replace(row, label=texts.get(row.identity.key, row.label)) for row in rows]
 
@@ -164,7 +165,7 @@ def _model(rows: Sequence[ModelRow], ref: str) -> ModelRow:
         if ref == row.label or (len(ref) >= 6 and row.identity.key.startswith(ref)):
             return row
     listed = "; ".join(f"{row.identity.short} ({row.label})" for row in rows) or "none"
-    raise ValueError(f"no model {ref!r} in this report to label; its models: {listed}")
+    raise ConfigError(f"no model {ref!r} in this report to label; its models: {listed}")
 
 
 # -- training curves ------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from antmorph.errors import ConfigError, option
 from antmorph.report.scores import METRIC_WORDS, METRICS
 
 _SIDE = r"[A-Za-z0-9][\w.-]*"
@@ -50,20 +51,20 @@ def parse_primaries(text: str) -> tuple[Primary, ...]:
     for part in text.split(","):
         match = _ONE.fullmatch(part)
         if match is None:
-            raise ValueError(
-                f"--primary: {part.strip()!r} is not A>B:METRIC (e.g. abcd>static:novel, "
+            raise ConfigError(
+                f"{option('primary')}: {part.strip()!r} is not A>B:METRIC (e.g. abcd>static:novel, "
                 "384rules>abcd:worst_novel)"
             )
         a, b, metric = match.groups()
         if metric not in METRICS:
-            raise ValueError(
-                f"--primary: unknown metric {metric!r}; choose from {', '.join(METRICS)}"
+            raise ConfigError(
+                f"{option('primary')}: unknown metric {metric!r}; choose from {', '.join(METRICS)}"
             )
         if a == b:
-            raise ValueError(f"--primary: {part.strip()!r} compares {a} with itself")
+            raise ConfigError(f"{option('primary')}: {part.strip()!r} compares {a} with itself")
         found.append(Primary(a, b, metric))
     if len(set(found)) != len(found):
-        raise ValueError("--primary names one comparison twice")
+        raise ConfigError(f"{option('primary')} names one comparison twice")
     return tuple(found)
 
 
@@ -81,10 +82,9 @@ def check_sides(primaries: Sequence[Primary], models: Sequence[str], rule_counts
             if rules is None and side in models:
                 continue
             reach = ", ".join(f"{n}rules" for n in sorted(rule_counts, reverse=True))
-            raise ValueError(
-                f"--primary: {side!r} is no model of the study (models: {', '.join(models)}"
-                + (f"; rule counts: {reach}" if reach else "")
-                + ")"
+            raise ConfigError(
+                f"{option('primary')}: {side!r} is no model of the study "
+                f"(models: {', '.join(models)}" + (f"; rule counts: {reach}" if reach else "") + ")"
             )
 
 

@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from antmorph.errors import ConfigError, option
 from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
@@ -38,8 +39,8 @@ MAX_SEEDS = 1000
 """Most seeds a study may have (the paper has 5): more is a typo for a seed list."""
 
 NOT_GRIDDED = {
-    "merge_at": "--merge-at (it applies to the models that merge)",
-    "model": "--models",
+    "merge_at": f"{option('merge_at')} (it applies to the models that merge)",
+    "model": option("models"),
 }
 """Settings a grid does not take, and what sets them instead."""
 
@@ -76,11 +77,11 @@ def build_plan(
     """
     problem = name_problem(name, "a study name")
     if problem is not None:
-        raise ValueError(problem)
+        raise ConfigError(problem)
     _check_seeds(list(seeds))
     _check_unique("model", list(models))
     if not models:
-        raise ValueError("a study needs at least one model")
+        raise ConfigError("a study needs at least one model")
     overrides = dict(overrides or {})
     axes = _check_grid(grid, overrides)
     points = grid_points(axes)
@@ -123,8 +124,9 @@ def build_plan(
         "report_dir": report_dir,
     }
     if primary and axes:
-        raise ValueError(
-            "--primary with --grid: each model is a row per grid point, so a side would be "
+        raise ConfigError(
+            f"{option('primary')} with {option('grid')}: each model is a row per grid point, so a "
+            "side would be "
             "several rows; the report compares the grid's rows one setting apart"
         )
     if primary:
@@ -173,27 +175,33 @@ def _check_grid(
     axes = []
     for setting, values in (grid or {}).items():
         if setting in NOT_GRIDDED:
-            raise ValueError(f"--grid {setting}: use {NOT_GRIDDED[setting]}")
+            raise ConfigError(f"{option('grid')} {setting}: use {NOT_GRIDDED[setting]}")
         if setting in NOT_RESULT_DECIDING:
-            raise ValueError(
-                f"--grid {setting}: {setting} decides no result, so every grid point would be "
-                "the same model"
+            raise ConfigError(
+                f"{option('grid')} {setting}: {setting} decides no result, so every grid "
+                "point would be the same model"
             )
         if setting in overrides:
-            raise ValueError(f"{setting} is both a --set and a --grid setting: give it once")
+            raise ConfigError(
+                f"{setting} is both in {option('settings')} and in {option('grid')}: give it once"
+            )
         values = tuple(values)
         if not values:
-            raise ValueError(f"--grid {setting}= has no values: give them, e.g. {setting}=A,B")
+            raise ConfigError(
+                f"{option('grid')} {setting}= has no values: give them, e.g. {setting}=A,B"
+            )
         shown_values = [shown_value(v) for v in values]
         repeated = sorted({v for v in shown_values if shown_values.count(v) > 1})
         if repeated:
-            raise ValueError(f"--grid {setting} repeats {', '.join(repeated)}: each value once")
+            raise ConfigError(
+                f"{option('grid')} {setting} repeats {', '.join(repeated)}: each value once"
+            )
         axes.append((setting, values))
     size = 1
     for _, values in axes:
         size *= len(values)
     if size > MAX_GRID_POINTS:
-        raise ValueError(
+        raise ConfigError(
             f"the grid has {size:,} combinations; a study takes at most {MAX_GRID_POINTS:,}"
         )
     return axes
@@ -208,7 +216,7 @@ def _check_distinct(configs: dict[tuple[str, Point], RunConfig]) -> None:
     for (model, point), config in configs.items():
         identity = (model, json.dumps(deciding_config(config.to_dict()), sort_keys=True))
         if identity in seen:
-            raise ValueError(
+            raise ConfigError(
                 f"model {model}: grid points {model_key(model, seen[identity])} and "
                 f"{model_key(model, point)} are the same model (the setting changes nothing "
                 "it runs)"
@@ -233,12 +241,12 @@ def _check_seeds(seeds: list) -> None:
     """At least one seed (a study of none has a report that can never be written), each a
     stored seed, no more than MAX_SEEDS."""
     if not seeds:
-        raise ValueError("a study needs at least one seed: a count such as 5, or a list 0,1,2")
+        raise ConfigError("a study needs at least one seed: a count such as 5, or a list 0,1,2")
     if len(seeds) > MAX_SEEDS:
-        raise ValueError(f"a study has at most {MAX_SEEDS:,} seeds, got {len(seeds):,}")
+        raise ConfigError(f"a study has at most {MAX_SEEDS:,} seeds, got {len(seeds):,}")
     bad = next((s for s in seeds if isinstance(s, bool) or not 0 <= s <= MAX_SEED), None)
     if bad is not None:
-        raise ValueError(f"seeds are 0 … 2**63 - 1, got {shown(bad)}")
+        raise ConfigError(f"seeds are 0 … 2**63 - 1, got {shown(bad)}")
     _check_unique("seed", seeds)
 
 
@@ -251,13 +259,13 @@ def _branch_count(configs: dict[str, RunConfig], asked: int | None) -> int:
     if asked is None or asked <= available:
         return BRANCHED_MERGES if asked is None else asked
     if not merging:
-        raise ValueError(
-            f"--branches {asked}: no model of the study merges ({', '.join(configs)}), so "
-            "there is nothing to branch from"
+        raise ConfigError(
+            f"{option('branches')} {asked}: no model of the study merges "
+            f"({', '.join(configs)}), so there is nothing to branch from"
         )
     longest = max(merging.values(), key=len)
-    raise ValueError(
-        f"--branches {asked}: the merging models merge {len(longest)} times (after "
+    raise ConfigError(
+        f"{option('branches')} {asked}: the merging models merge {len(longest)} times (after "
         f"{', '.join(map(str, longest))} generations), so at most "
         f"{plural(available, 'branch')} (never from the last merge, whose rules are the run's "
         "own end)"
@@ -272,13 +280,13 @@ def _check_run_name(study: str, run_name: str) -> None:
     try:
         check_name(run_name)
     except ValueError as error:
-        raise ValueError(f"study {shown(study)}: its run {shown(run_name)}: {error}") from None
+        raise ConfigError(f"study {shown(study)}: its run {shown(run_name)}: {error}") from None
 
 
 def _check_unique(what: str, values: list) -> None:
     repeated = sorted({str(v) for v in values if values.count(v) > 1})
     if repeated:
-        raise ValueError(f"the {what} list repeats {', '.join(repeated)}: each {what} once")
+        raise ConfigError(f"the {what} list repeats {', '.join(repeated)}: each {what} once")
 
 
 def _config(model: str, scale: Scale, overrides: dict[str, Any], merge_at) -> RunConfig:
@@ -291,7 +299,7 @@ def _config(model: str, scale: Scale, overrides: dict[str, Any], merge_at) -> Ru
     try:
         return configure(base, changes)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"model {model}: {error}") from None
+        raise ConfigError(f"model {model}: {error}") from None
 
 
 def _run_task(study: str, model: str, seed: int, config: RunConfig, key: str) -> PlannedTask:
@@ -376,15 +384,15 @@ def check_report_dir(directory: Path, what: str) -> None:
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise ValueError(f"{what} {directory} cannot be created: {existing} is not a directory")
+        raise ConfigError(f"{what} {directory} cannot be created: {existing} is not a directory")
     verb = "written" if existing == directory else "created"
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise ValueError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
+        raise ConfigError(f"{what} {directory} cannot be {verb}: {existing} is not writable here")
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".antmorph-check-", dir=existing))
     except OSError as error:
         reason = error.strerror or str(error)
-        raise ValueError(f"{what} {directory} cannot be {verb}: {existing}: {reason}") from None
+        raise ConfigError(f"{what} {directory} cannot be {verb}: {existing}: {reason}") from None
 
 
 def store_plan(store, plan: Plan, protocol: EvaluationProtocol) -> bool:

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from antmorph.errors import ConfigError, option
 from antmorph.report.build import build_report
 from antmorph.report.statistics import ALPHA, POWER, seeds_for_power
 
@@ -56,7 +57,7 @@ def power_from_pilot(
     chosen = report.primary if primary else report.comparisons
     tested = [c for c in chosen if c.enough_runs]
     if not tested:
-        raise ValueError(
+        raise ConfigError(
             f"the pilot {store.location} has no comparison with 3 evaluated runs a side under "
             f"protocol {report.protocol.name}: nothing to read a spread from"
         )
@@ -92,8 +93,8 @@ def seeds_needed(rows: list[PowerRow]) -> PowerRow:
     ValueError when none reaches it within the seeds a study may have."""
     reachable = [(row.seeds_observed, row) for row in rows if row.seeds_observed is not None]
     if not reachable:
-        raise ValueError(
-            "--seeds auto: no comparison of the pilot reaches 80% power within 1,000 seeds "
-            "(its differences are lost in their spread); give --seeds"
+        raise ConfigError(
+            f"{option('seeds')} auto: no comparison of the pilot reaches 80% power within 1,000 "
+            f"seeds (its differences are lost in their spread); give {option('seeds')}"
         )
     return max(reachable, key=lambda pair: pair[0])[1]

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from antmorph.errors import ConfigError
 from antmorph.evolution import loop
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.evaluation import EvaluationProtocol, evaluate_run
@@ -320,7 +321,7 @@ def _branch(spec: BranchTaskSpec, store: RunStore, executor, study: StudyInfo, l
 def _check_config(run, spec: RunTaskSpec | BranchTaskSpec) -> None:
     """A run found under a task's name must be the task's run, not one made by hand."""
     if RunConfig.from_dict(run.config) != RunConfig.from_dict(spec.config):
-        raise ValueError(
+        raise ConfigError(
             f"run {run.name!r} exists with another config than the study plans; "
             "rename or remove it (antmorph rename / rm)"
         )
@@ -362,7 +363,7 @@ def write_report(
 
     started = _started_runs(store, study)
     if not started:  # a report of no runs has no table to show
-        raise ValueError(
+        raise ConfigError(
             f"no run of study {study.name!r} has started yet: nothing to report "
             "(study show lists its tasks)"
         )
@@ -399,9 +400,9 @@ class SlotExecutors:
         option: str = "--workers",
     ) -> None:
         if kind not in EXECUTORS:  # here, not in a slot, where it would fail a task
-            raise ValueError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
+            raise ConfigError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
         if kind == "ray" and importlib.util.find_spec("ray") is None:
-            raise ValueError("the ray executor needs Ray: pip install 'antmorph[ray]'")
+            raise ConfigError("the ray executor needs Ray: pip install 'antmorph[ray]'")
         self.kind, self.workers, self.address, self.warn = kind, workers, address, warn
         self.option = option
         self.made: dict[int, Executor] = {}

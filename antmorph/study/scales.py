@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from antmorph.errors import ConfigError
 from antmorph.evolution.evaluation import PAPER, QUICK, EvaluationProtocol, default_morphologies
 from antmorph.evolution.presets import PAPER_MERGES
 
@@ -110,4 +111,4 @@ def get_scale(name: str) -> Scale:
     try:
         return SCALES[name]
     except KeyError:
-        raise ValueError(f"unknown scale {name!r}; choose from {', '.join(SCALES)}") from None
+        raise ConfigError(f"unknown scale {name!r}; choose from {', '.join(SCALES)}") from None

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, TypeVar
 
+from antmorph.errors import ConfigError
+
 _S = TypeVar("_S", bound="_Spec")
 
 
@@ -23,7 +25,7 @@ class _Spec:
         if sorted(data) != sorted(names):
             missing = sorted(set(names) - set(data))
             unknown = sorted(set(data) - set(names))
-            raise ValueError(
+            raise ConfigError(
                 f"a {cls.kind} task's spec has keys {sorted(data)}: "
                 f"missing {missing}, unknown {unknown}"
             )
@@ -116,7 +118,7 @@ def parse_spec(kind: str, data: dict[str, Any]) -> TaskSpec:
     try:
         cls = SPECS[kind]
     except KeyError:
-        raise ValueError(f"unknown task kind {kind!r}") from None
+        raise ConfigError(f"unknown task kind {kind!r}") from None
     return cls.from_json(data)
 
 
