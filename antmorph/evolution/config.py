@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from antmorph.env.morphology import PORT_VERSION, by_name, check_port_version
-from antmorph.errors import ConfigError
+from antmorph.errors import ConfigError, option
 from antmorph.evolution import optimizers
 from antmorph.evolution.es import ESSettings
 from antmorph.evolution.protocols import get_protocol
@@ -283,8 +283,8 @@ def configure(
         if dropped and warn is not None:
             warn(
                 f"the preset's merges after {', '.join(map(str, dropped))} generations fall "
-                f"outside the run's {plural(generations, 'generation')}: dropped (--merge-at "
-                "sets merges)"
+                f"outside the run's {plural(generations, 'generation')}: dropped "
+                f"({option('merge_at')} sets merges)"
             )
         changes["merge_at"] = kept
     return check_effective(base.replace(**changes))

@@ -387,8 +387,8 @@ def continued_config(
         if dropped:
             warnings.append(
                 f"the parent's merges after {', '.join(map(str, dropped))} generations fall "
-                f"outside the branch's {plural(total, 'generation')}: dropped (--merge-at sets "
-                "its merges)"
+                f"outside the branch's {plural(total, 'generation')}: dropped "
+                f"({option('merge_at')} sets its merges)"
             )
     outside = [g for g in merge_at if not start <= g < total]
     if outside:  # a merge the branch would never reach: refused, never silently dropped
