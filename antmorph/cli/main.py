@@ -206,7 +206,6 @@ def one_line_error(error: BaseException) -> str | None:
 
     from antmorph.cli.options import SPELLING
     from antmorph.errors import AntmorphError
-    from antmorph.exec import WorkerDeathError
     from antmorph.store import MissingDatabaseError, StoreError
 
     if isinstance(error, MissingDatabaseError):  # a first command, or a mistyped path
@@ -221,11 +220,9 @@ def one_line_error(error: BaseException) -> str | None:
         return _os_error(error)
     if isinstance(error, SQLAlchemyError):
         return f"database error: {_one_line(getattr(error, 'orig', None) or error)}"
-    if isinstance(error, AntmorphError):
+    if isinstance(error, AntmorphError):  # a store's refusal, a ConfigError, dying workers
         return _one_line(error.message(SPELLING))
-    if isinstance(error, (StoreError, ValueError, WorkerDeathError)):
-        return _one_line(error)
-    return None
+    return None  # anything else (a ValueError from numpy, a KeyError) is a bug
 
 
 def _usage(error: click.UsageError) -> str:
