@@ -24,7 +24,9 @@ from antmorph.version import __version__
 
 __all__ = [
     "ENV_ID",
+    "AntmorphError",
     "Client",
+    "ConfigError",
     "ExternalScore",
     "RunInterruptedError",
     "TrainedPolicy",
@@ -37,6 +39,8 @@ __all__ = [
 ENV_ID = _registration.ENV_ID
 
 _LAZY = {
+    "AntmorphError": "antmorph.errors",
+    "ConfigError": "antmorph.errors",
     "open": "antmorph.api",
     "Client": "antmorph.api",
     "evaluate_policy": "antmorph.api",
