@@ -286,6 +286,34 @@ def planned(tmp_path_factory) -> tuple[str, dict]:
 
 
 @pytest.mark.xdist_group("study_planned")  # shares the module's `planned`
+def test_the_same_study_from_elsewhere_is_unchanged_and_keeps_its_report_directory(
+    cli, tmp_path, monkeypatch
+):
+    """A report directory is where results go, not what they are: `study create` again from
+    another directory (the default ./NAME-report moves with it) or with another --report-dir is
+    the same study, stored once; its report stays where it was created, and the command says so."""
+    db, first = tmp_path / "study.db", tmp_path / "first"
+    made = cli("study", "create", "s", "--db", db, *TINY, "--report-dir", first, "--no-figures")
+    assert made.exit_code == 0 and f"1 report into {first})" in made.stderr, made.stderr
+    sqlite3.connect(db).close()
+    before = digest(db)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    for where in ([], ["--report-dir", tmp_path / "second"]):
+        again = cli("study", "create", "s", "--db", db, *TINY, *where, "--no-figures")
+        assert again.exit_code == 0, again.stderr
+        said = again.stderr.splitlines()
+        assert (
+            said[0] == f"warning: study s exists: its report goes to {first}, where it was created"
+        )
+        assert "exists, unchanged" in said[1] and f"1 report into {first})" in said[1]
+        sqlite3.connect(db).close()
+        assert digest(db) == before
+    other = cli("study", "create", "s", "--db", db, *TINY, "--seeds", "0,2", "--no-figures")
+    assert other.exit_code == 1 and "another plan (seeds" in other.stderr
+
+
 def test_study_plan_estimates_and_stores_the_throughput_it_measured(planned):
     db, estimate = planned
     assert estimate["total_steps"] == 4 * 5 * 8 * 30 + 2 * 3 * 8 * 30 + 6 * 4 * 30

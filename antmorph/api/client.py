@@ -703,7 +703,7 @@ class Client:
                 primary=primary,
                 grid=_grid(grid),
             )
-        store_plan(store, planned.plan, planned.protocol)
+        store_plan(store, planned.plan, planned.protocol, warn=_warn)
         return self.study(name)
 
     def run_study(

@@ -28,7 +28,7 @@ def said(error: Exception) -> str:
     return error.message(SPELLING) if isinstance(error, AntmorphError) else str(error)
 
 
-def _plain_warning(message: str) -> None:
+def plain_warning(message: str) -> None:
     click.echo(f"warning: {printable(spelled(message, SPELLING))}", err=True)
 
 
@@ -321,7 +321,7 @@ def with_executor_options(command):
 
 
 def make_executor(
-    kind: str, workers: int | None, ray_address: str | None, *, warn: Warn = _plain_warning
+    kind: str, workers: int | None, ray_address: str | None, *, warn: Warn = plain_warning
 ):
     """The executor the options ask for (:func:`antmorph.exec.factory.make_executor`), its
     warnings the command's (results do not depend on the choice)."""
@@ -330,7 +330,7 @@ def make_executor(
     return factory.make_executor(kind, workers, ray_address, warn=warn)
 
 
-def check_workers(workers: int | None, *, warn: Warn = _plain_warning) -> int | None:
+def check_workers(workers: int | None, *, warn: Warn = plain_warning) -> int | None:
     """``--workers`` checked before anything starts (``exec.factory.check_workers``)."""
     from antmorph.exec import factory
 
@@ -479,7 +479,7 @@ def run_config(
     explicit: dict[str, Any],
     settings: dict[str, Any],
     *,
-    warn: Warn = _plain_warning,
+    warn: Warn = plain_warning,
 ):
     """(config, preset name, file extras) with preset < config file < options and --set.
 

@@ -26,6 +26,7 @@ from antmorph.cli.options import (
     db_option,
     open_store,
     parse_bodies,
+    plain_warning,
     protocol_option,
     read_only,
     with_executor_options,
@@ -180,6 +181,7 @@ def create(
     refused. Nothing runs yet: `antmorph study plan NAME` estimates, `study run NAME` runs.
     """
     from antmorph.api.commands import plan_study
+    from antmorph.store.studies import StudyStore
     from antmorph.study.plan import store_plan
 
     axes = _grid(grid)
@@ -208,7 +210,10 @@ def create(
         _said_seeds(planned.power, planned.beyond)
     plan, chosen, out = planned.plan, planned.protocol, planned.report_dir
     with open_store(db, create=True) as store:
-        created = store_plan(store, plan, chosen)
+        created = store_plan(store, plan, chosen, warn=plain_warning)
+        if not created:  # its report goes where it was created
+            with StudyStore(store) as studies:
+                out = studies.get(name).settings["report_dir"]
     runs = sum(t.kind == "run" for t in plan.tasks)
     branched = sum(t.kind == "branch" for t in plan.tasks)
     verb = "created" if created else "exists, unchanged:"

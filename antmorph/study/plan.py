@@ -12,7 +12,8 @@ import itertools
 import json
 import os
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -395,16 +396,39 @@ def check_report_dir(directory: Path, what: str) -> None:
         raise ConfigError(f"{what} {directory} cannot be {verb}: {existing}: {reason}") from None
 
 
-def store_plan(store, plan: Plan, protocol: EvaluationProtocol) -> bool:
+def store_plan(
+    store, plan: Plan, protocol: EvaluationProtocol, *, warn: Callable[[str], None] | None = None
+) -> bool:
     """Store ``plan`` and its protocol in ``store`` (a RunStore); whether it was created. The same
-    plan again changes nothing; another plan under an existing name is refused (ValueError)."""
+    plan again changes nothing, also from another directory or with another report directory
+    (its report still goes where it was created, which ``warn`` is told); another plan under an
+    existing name is refused (ConfigError)."""
     from antmorph.store.studies import StudyStore
 
     with StudyStore(store) as studies:
-        if plan.name in studies.names() and studies.get(plan.name).plan_hash == plan.hash:
-            return False
         if plan.name in studies.names():
+            existing = studies.get(plan.name)
+            stored_dir = existing.settings.get("report_dir")
+            if existing.plan_hash in (plan.hash, with_report_dir(plan, stored_dir).hash):
+                if stored_dir != plan.settings.get("report_dir") and warn is not None:
+                    warn(
+                        f"study {plan.name} exists: its report goes to {stored_dir}, where it "
+                        "was created"
+                    )
+                return False
             studies.create(plan)  # raises: another plan under this name
         store.define_protocol(protocol.name, protocol.definition)
         _, created = studies.create(plan)
     return created
+
+
+def with_report_dir(plan: Plan, report_dir: str | None) -> Plan:
+    """``plan`` with its report written to ``report_dir``: the same study (a report directory is
+    where results go, not what they are)."""
+    tasks = tuple(
+        replace(task, spec={**task.spec, "out": report_dir})
+        if task.kind == "report" and "out" in task.spec
+        else task
+        for task in plan.tasks
+    )
+    return replace(plan, settings={**plan.settings, "report_dir": report_dir}, tasks=tasks)
