@@ -425,13 +425,19 @@ def test_study_create_seeds_auto_takes_the_seeds_the_pilot_says_and_refuses_half
 
 
 def test_create_study_from_python_sizes_it_from_a_pilot_as_the_command_does(pilot, tmp_path):
+    from conftest import digest, invoke
+
     import antmorph
 
     lab = antmorph.open(tmp_path / "py.db", write=True, create=True)
     small = dict(models=["abcd", "static"], protocol="tiny", morphologies=["standard", "FL-0.35"],
                  episodes=1, episode_steps=5, settings={"popsize": 4, "generations": 2,
                  "hidden": (4, 4)}, figures=False, report_dir=tmp_path / "r")  # fmt: skip
-    tasks = lab.create_study("auto", "quick", seeds="auto", pilot=pilot, **small)
+    copy = tmp_path / "pilot-copy.db"  # a `db backup` copy is not in WAL mode: a writer's open
+    invoke("db", "backup", copy, "--db", pilot, check=True)  # would switch it
+    before = digest(copy)
+    tasks = lab.create_study("auto", "quick", seeds="auto", pilot=copy, **small)
+    assert digest(copy) == before  # the pilot is only read
     from antmorph.study.power import power_from_pilot, seeds_needed
 
     with antmorph.open(pilot) as view:

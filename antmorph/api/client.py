@@ -96,13 +96,21 @@ def open(  # noqa: A001 — antmorph.open, as sqlite3.connect or h5py.File: the 
     ``create`` (which needs ``write``) asks for one."""
     if create and not write:
         raise ConfigError("create=True makes a database to write: pass write=True too")
+    return Client(_store(target, write=write, create=create), writable=write)
+
+
+def _store(
+    target: str | os.PathLike[str] | None, *, write: bool = False, create: bool = False
+) -> RunStore:
+    """The store at ``target``; a SQLite file not to ``write`` is opened ``mode=ro`` (its bytes
+    stay, whatever journal mode it is in)."""
     url = database_url(target)
     path = sqlite_file(url)
     if path is not None and not path.exists() and not create:
         raise StoreError(f"no database at {path}")
     if path is not None and not write:
         url = url.update_query_dict({"mode": "ro"})
-    return Client(RunStore(url, create=create), writable=write)
+    return RunStore(url, create=create)
 
 
 @dataclass(frozen=True)
@@ -680,8 +688,8 @@ class Client:
             chosen_seeds = [_seed(seed) for seed in seeds]
         with contextlib.ExitStack() as opened:
             pilot_store = None
-            if pilot is not None:  # only read
-                pilot_store = opened.enter_context(RunStore(os.fspath(pilot), create=False))
+            if pilot is not None:  # only read, as antmorph.open(pilot) reads
+                pilot_store = opened.enter_context(_store(pilot))
             planned = plan_study(
                 store,
                 name,
