@@ -66,8 +66,10 @@ def _float(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def curves(db, runs, out: Path) -> Path:
-    """Population mean and max per generation, one line style per run, merges dotted."""
+def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
+    """Population mean and max per generation, one line style per run, merges dotted; the ES
+    mean's score on the standard body at each scored checkpoint (``scored``: checkpoints.json)
+    as points: the mean itself is not played every generation, only kept checkpoints are."""
     fig, ax = plt.subplots(figsize=(10, 5), constrained_layout=True)
     for i, name in enumerate(runs["name"]):
         curve = db.generations(name)
@@ -77,13 +79,21 @@ def curves(db, runs, out: Path) -> Path:
         (line,) = ax.plot(curve["generation"], curve["fitness_mean"], style, label=f"{name}: mean")
         ax.plot(curve["generation"], curve["fitness_max"], style, alpha=0.35,
                 color=line.get_color(), label=f"{name}: max")  # fmt: skip
+        points = sorted(
+            (int(g), rows[0]["original"]) for g, rows in (scored or {}).get(name, {}).items()
+        )
+        if points:
+            ax.plot(*zip(*points), "o", color=line.get_color(), markeredgecolor="black",
+                    label=f"{name}: ES mean, standard body ({PROTOCOL})")  # fmt: skip
         for _, merge in db.merges(name).iterrows():
             ax.axvline(merge["generation"] + 0.5, color=line.get_color(), lw=0.8, ls=":")
             ax.annotate(f"{merge['rules_after']:,} rules", (merge["generation"], 0.02),
                         xycoords=("data", "axes fraction"), rotation=90, fontsize=7)  # fmt: skip
     ax.set_xlabel("generation (population 500, 1,000-step training episodes)")
     ax.set_ylabel("training fitness (1,000-step episodes)")
-    ax.set_title("Paper-scale runs, seed 0: population fitness as stored")
+    ax.set_title(
+        "Paper-scale runs, seed 0: population fitness as stored; ES mean at kept checkpoints"
+    )
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.grid(alpha=0.3)
     path = out / "training_curves.png"
@@ -120,10 +130,10 @@ def main() -> None:
     runs = db.runs()
     state = progress(db, runs)
     (args.out / "progress.json").write_text(json.dumps(state, indent=1) + "\n")
-    curves(db, runs, args.out)
+    kept = args.out / "checkpoints.json"
     if args.score:
-        scored = score_checkpoints(args.db, db, runs)
-        (args.out / "checkpoints.json").write_text(json.dumps(scored, indent=1) + "\n")
+        kept.write_text(json.dumps(score_checkpoints(args.db, db, runs), indent=1) + "\n")
+    curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
     for name, run in state.items():
         print(
             f"RESULT {name} generations={run['generations_done']}/{run['generations']} "
