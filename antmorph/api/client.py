@@ -219,11 +219,9 @@ class Client:
         """The names of the runs and branches study ``study`` trains (an unknown study is
         refused, naming the known ones); inside a reading."""
         from antmorph.store.studies import StudyStore
-        from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
+        from antmorph.study.specs import trained_names
 
-        info = StudyStore(self.store).get(study)
-        specs = [task_spec(task) for task in info.tasks]
-        return {spec.name for spec in specs if isinstance(spec, RunTaskSpec | BranchTaskSpec)}
+        return set(trained_names(StudyStore(self.store).get(study).tasks))
 
     def run(self, ref: int | str) -> RunDetails:
         """A run by id or name: config, model id, lineage and provenance."""
@@ -1130,10 +1128,10 @@ def _curve(curves) -> pd.DataFrame:
 def _task_progress(task, runs: dict) -> tuple[int | None, int | None]:
     """(generations stored, generations planned) of a study task that trains, as the text
     ``task_json`` writes (``16/16 generations``) counts them; (None, None) for any other."""
-    from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
+    from antmorph.study.specs import training_of
 
-    spec = task_spec(task)
-    if not isinstance(spec, RunTaskSpec | BranchTaskSpec):
+    spec = training_of(task)
+    if spec is None:
         return None, None
     summary = runs.get(spec.name)
     last = None if summary is None else summary.last_generation

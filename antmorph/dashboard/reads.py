@@ -104,15 +104,13 @@ def _shown_labels(identity: IdentityResolver, summaries) -> dict[int, str]:
 
 def study_of_runs(client: Client) -> dict[str, list[str]]:
     """Run name → the studies that plan it (a run of a study is named by its plan)."""
-    from antmorph.study.specs import BranchTaskSpec, RunTaskSpec, task_spec
+    from antmorph.study.specs import trained_names
 
     found: dict[str, list[str]] = defaultdict(list)
     studies = StudyStore(client.store)
     for name in studies.names():
-        for task in studies.get(name).tasks:
-            spec = task_spec(task)
-            if isinstance(spec, RunTaskSpec | BranchTaskSpec):
-                found[spec.name].append(name)
+        for run in trained_names(studies.get(name).tasks):
+            found[run].append(name)
     return found
 
 

@@ -38,6 +38,7 @@ from antmorph.study.specs import (
     EvaluateTaskSpec,
     RunTaskSpec,
     task_spec,
+    trained_names,
     training_spec,
 )
 
@@ -329,7 +330,7 @@ def _check_config(run, spec: RunTaskSpec | BranchTaskSpec) -> None:
 
 def study_runs(study: StudyInfo) -> list[str]:
     """The run names of a study's runs and branches, in plan order."""
-    return [training_spec(t).name for t in study.tasks if t.kind in ("run", "branch")]
+    return trained_names(study.tasks)
 
 
 def _started_runs(store: RunStore, study: StudyInfo) -> list[str]:

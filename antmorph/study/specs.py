@@ -136,13 +136,26 @@ def training_spec(task) -> TrainingSpec:
     return spec
 
 
+def training_of(task) -> TrainingSpec | None:
+    """The spec of a task that trains a run (a run or a branch); None for one that scores or
+    reports."""
+    spec = task_spec(task)
+    return spec if isinstance(spec, RunTaskSpec | BranchTaskSpec) else None
+
+
+def trained_names(tasks) -> list[str]:
+    """The names of the runs and branches that ``tasks`` (a study's) train, in plan order: a
+    study's run is named by its plan."""
+    return [spec.name for spec in map(training_of, tasks) if spec is not None]
+
+
 def task_json(task, runs: dict) -> dict:
     """A stored task as `study show --json` lists it: its key, kind, state (and whether its
     holder is stale), the run it trains or scores (once that run exists), the run's progress in
     generations, its holder, attempts, dependencies, planned env steps and error. ``runs``: the
     database's run summaries by name."""
     spec = task_spec(task)
-    trains = spec if isinstance(spec, RunTaskSpec | BranchTaskSpec) else None
+    trains = training_of(task)
     scores = spec.run if isinstance(spec, EvaluateTaskSpec) else None
     run_name = trains.name if trains is not None else scores
     summary = runs.get(run_name)
