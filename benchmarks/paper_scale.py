@@ -1,19 +1,28 @@
 """Issue 33's paper-scale runs, as they stand: progress, curves, and scores of kept checkpoints.
 
     python benchmarks/paper_scale.py --db /root/antmorph-paper/paper.db --out docs/paper-scale \
-        [--log /root/antmorph-paper/abcd-s0.log ...] [--score]
+        [--score] [--final] [--antmorph /root/antmorph-paper/v2/.venv/bin/antmorph]
 
 Reads the database read-only (``antmorph.open``) while the runs train and writes into ``--out``:
 
 - ``progress.json``: per run, generations stored of its total, the last and best population
   mean and the last max, env steps, and the hours from its start to its last commit (stops
   between sessions included);
-- ``training_curves.png``: population mean and max against generation (and against env steps
-  on a second x axis), the merges marked with their rule counts;
+- ``training_curves.png``: population mean and max against generation (env steps on the top
+  axis), the merges marked with their rule counts, the ES mean's scores at kept checkpoints;
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
-  metres walked per 1,000 steps on the standard body (when it first stands, first walks).
+  metres walked per 1,000 steps on the standard body (when it first stands, first walks);
+- with ``--final``, for the runs that have FINISHED: each scored under ``paper`` (31 bodies ×
+  100 episodes × 1,000 steps; resumable: only missing episodes play), the zero and random
+  baselines under it, then ``table1.txt``, ``report.json`` and the report's figures (filmstrips
+  of each run's standard and worst body among them), ``final.md`` (each row beside the paper's
+  Table 1), ``db_check.txt`` and ``verify.json`` (`antmorph verify`: 3 generations of each run,
+  every merge, 3 episodes).
+
+Scoring (``--score``, ``--final``) writes with ``--antmorph`` (default: this Python's), so that
+the frozen install that trained the runs also scores them; everything else only reads.
 
 Prints ``RESULT`` lines (generations per run, population means) for the closing notes.
 """
@@ -22,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -37,6 +47,13 @@ import antmorph  # noqa: E402
 
 SCORE_EVERY = 200
 PROTOCOL = "quick"
+FINAL_PROTOCOL = "paper"
+
+PAPER = {  # Table 1 of Pedersen & Risi (GECCO 2021): orig. score, novel score (mean ± std of 5)
+    "abcd": ((2528, 52), (2173, 126)),
+    "evolve-merge": ((2516, 44), (2267, 186)),  # the 384-rule row
+    "static": ((3513, 221), (2095, 442)),
+}
 
 
 def progress(db, runs) -> dict:
@@ -89,6 +106,18 @@ def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
             ax.axvline(merge["generation"] + 0.5, color=line.get_color(), lw=0.8, ls=":")
             ax.annotate(f"{merge['rules_after']:,} rules", (merge["generation"], 0.02),
                         xycoords=("data", "axes fraction"), rotation=90, fontsize=7)  # fmt: skip
+    first = db.generations(runs["name"].iloc[0]) if len(runs) else None
+    if first is not None and len(first) > 1:  # env steps, as the medium study's curves count
+        generation = first["generation"].to_numpy(dtype=float)
+        steps = first["env_steps"].cumsum().to_numpy(dtype=float)  # after each generation
+        per = steps[-1] / (generation[-1] + 1)  # beyond the stored ones: the average rate
+        generation = np.concatenate([[-1e4, -1], generation, [generation[-1] + 1e4]])
+        steps = np.concatenate([[-1e4 * per, 0], steps, [steps[-1] + 1e4 * per]])
+        top = ax.secondary_xaxis("top", functions=(
+            lambda g: np.interp(g, generation, steps / 1e6),
+            lambda m: np.interp(m, steps / 1e6, generation),
+        ))  # fmt: skip
+        top.set_xlabel(f"million env steps ({runs['name'].iloc[0]})")
     ax.set_xlabel("generation (population 500, 1,000-step training episodes)")
     ax.set_ylabel("training fitness (1,000-step episodes)")
     ax.set_title(
@@ -102,13 +131,13 @@ def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
     return path
 
 
-def score_checkpoints(db_path: str, db, runs) -> dict:
+def score_checkpoints(db_path: str, db, runs, writer: list[str]) -> dict:
     scored = {}
     for name in runs["name"]:
         done = len(db.generations(name))
         for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
             command = [
-                sys.executable, "-m", "antmorph", "evaluate", name, "--generation", str(generation),
+                *writer, "evaluate", name, "--generation", str(generation),
                 "--protocol", PROTOCOL, "--workers", "2", "--json", "--db", db_path,
             ]  # fmt: skip
             result = subprocess.run(command, capture_output=True, text=True)
@@ -119,21 +148,97 @@ def score_checkpoints(db_path: str, db, runs) -> dict:
     return scored
 
 
+def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
+    """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
+    finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
+    if not finished:
+        return ["RESULT final=none_finished"]
+
+    def command(*args: str, tool: list[str] | None = None, check: bool = True):
+        line = [*(tool or [sys.executable, "-m", "antmorph"]), *args, "--db", db_path]
+        print(" ".join(line), file=sys.stderr, flush=True)
+        wide = os.environ | {"COLUMNS": "160"}  # Table 1 as text, not cut to 80 columns
+        done = subprocess.run(line, capture_output=True, text=True, env=wide)
+        if check and done.returncode != 0:
+            raise SystemExit(f"failed: {' '.join(line)}\n{done.stderr}")
+        return done
+
+    for name in finished:
+        command("evaluate", name, "--protocol", protocol, "--workers", "2", "-q", tool=writer)
+    command("evaluate", "--baseline", "zero,random", "--protocol", protocol, "-q")
+    (out / "table1.txt").write_text(command("report", "--protocol", protocol).stdout)
+    report = json.loads(command("report", "--protocol", protocol, "--json").stdout)
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    command("report", "--protocol", protocol, "--plots", str(out))
+    checked = command("db", "check", check=False)
+    (out / "db_check.txt").write_text(checked.stdout + checked.stderr)
+    verified = command("verify", *finished, "--episodes", "3", "--workers", "2", "--json", "-q",
+                       check=False)  # fmt: skip
+    (out / "verify.json").write_text(verified.stdout)
+    lines = ["| model | runs | original score | novel score | worst novel body | paper: original, "
+             "novel (mean ± std of 5) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    results = []
+    for row in report["rows"]:
+        paper = PAPER.get(_paper_row(row.get("config") or {}))
+        told = (
+            ""
+            if paper is None
+            else f"{paper[0][0]:,} ± {paper[0][1]}, {paper[1][0]:,} ± {paper[1][1]}"
+        )
+        cells = [_mean(row, "original"), _mean(row, "novel"), _mean(row, "worst_novel")]
+        lines.append(
+            f"| {row['label']} | {len(row['runs'])} | " + " | ".join(cells) + f" | {told} |"
+        )
+        results.append(
+            f"RESULT final-{row['label'].replace(' ', '_')} "
+            + " ".join(
+                f"{k}={c.replace(',', '')}"
+                for k, c in zip(("original", "novel", "worst_novel"), cells)
+            )
+        )
+    (out / "final.md").write_text("\n".join(lines) + "\n")
+    return [*results, f"RESULT db_check_rc={checked.returncode} verify_rc={verified.returncode}"]
+
+
+def _paper_row(config: dict) -> str:
+    """Which of the paper's rows a report row is: by what decides it, not by its label."""
+    if "model" not in config:  # an external model: a baseline
+        return ""
+    if config["model"] == "static":
+        return "static"
+    return "evolve-merge" if config.get("merge_at") else "abcd"
+
+
+def _mean(row: dict, metric: str) -> str:
+    value = row.get(metric, {})
+    value = value.get("mean") if isinstance(value, dict) else value
+    return "n/a" if value is None else f"{value:,.0f}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--db", required=True)
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--score", action="store_true")
+    parser.add_argument("--final", action="store_true")
+    parser.add_argument("--final-protocol", default=FINAL_PROTOCOL, help="(a smaller one to try)")
+    parser.add_argument("--antmorph", default=None, help="the antmorph that scores (writes)")
     args = parser.parse_args()
+    writer = [args.antmorph] if args.antmorph else [sys.executable, "-m", "antmorph"]
     args.out.mkdir(parents=True, exist_ok=True)
     db = antmorph.open(args.db)
     runs = db.runs()
+    runs = runs[~runs["external"].astype(bool)]  # the baselines --final scores are no training
     state = progress(db, runs)
     (args.out / "progress.json").write_text(json.dumps(state, indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
-        kept.write_text(json.dumps(score_checkpoints(args.db, db, runs), indent=1) + "\n")
+        kept.write_text(json.dumps(score_checkpoints(args.db, db, runs, writer), indent=1) + "\n")
     curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
+    if args.final:
+        db.close()
+        for line in final(args.db, runs, writer, args.out, args.final_protocol):
+            print(line)
     for name, run in state.items():
         print(
             f"RESULT {name} generations={run['generations_done']}/{run['generations']} "
