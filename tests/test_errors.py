@@ -66,3 +66,28 @@ def test_the_spelling_of_a_parameter_is_the_callers():
     assert spelled(message, cli) == "--merge-at 600: outside; --set optimizer=cma"
     assert str(ConfigError(message)) == spelled(message)
     assert ConfigError(message).message(cli) == spelled(message, cli)
+
+
+def test_a_run_held_on_another_host_names_force_as_each_caller_spells_it(trained_copy, cli):
+    """A resume refused because the holder cannot be checked from here points at the way out,
+    ``--force`` on the command line and ``force`` from Python."""
+    import sqlite3
+    import time
+
+    connection = sqlite3.connect(trained_copy)
+    with connection:
+        connection.execute(
+            "UPDATE runs SET status = 'RUNNING', ended_at = NULL, holder_host = 'elsewhere', "
+            "holder_pid = 1, heartbeat_at = ? WHERE name = 'mine'",
+            (time.time(),),
+        )
+    connection.close()
+    before = digest(trained_copy)
+    with antmorph.open(trained_copy, write=True) as db, pytest.raises(AntmorphError) as refused:
+        db.resume("mine", executor="serial")
+    assert "or with force if you know it is dead" in str(refused.value)
+    result = cli("resume", "mine", "--executor", "serial", "--db", trained_copy)
+    assert_one_error_line(
+        result, "process 1 on elsewhere", "or with --force if you know it is dead"
+    )
+    assert digest(trained_copy) == before

@@ -40,6 +40,7 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from antmorph.errors import option
 from antmorph.store import arrays, integrity, liveness, validity
 from antmorph.store.database import Database
 from antmorph.store.errors import (
@@ -491,7 +492,7 @@ class RunRepository:
             f"run {run.name!r} is held by {who}, which cannot be checked from "
             f"{liveness.this_process().host}, and its heartbeat is {age:.0f} s old (stale after "
             f"{self.stale_after_s:.0f} s); {verb} it once that process has stopped"
-            + (", or with --force if you know it is dead" if verb == "resume" else "")
+            + (f", or with {option('force')} if you know it is dead" if verb == "resume" else "")
         )
 
     def _held_run(self, session: Session, run_id: int) -> RunRow:
