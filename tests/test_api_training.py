@@ -4,6 +4,7 @@ leaves a run that resumes to the result it would have had."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -109,6 +110,19 @@ def test_train_branch_and_evaluate_from_python_store_what_the_commands_store(by_
             assert ours.drop(columns="runs").equals(their.drop(columns="runs"))
         again = db.evaluate("py", "tiny", executor="serial", **EVALUATION)
         assert again["added"] == 0 and again["novel"] == scores["novel"]
+    # what `evaluate --json` prints for the command's run, the same summary but its id and name
+    import shutil
+
+    from conftest import invoke
+
+    shutil.copyfile(by_command, tmp_path / "cli.db")  # the module's database stays as it was
+    printed = invoke("evaluate", "cli", "--protocol", "tiny", "--json", "--executor", "serial",
+                     "--quiet", "--db", tmp_path / "cli.db", check=True)  # fmt: skip
+    [theirs] = json.loads(printed.stdout)
+    differ = {"id", "name"}
+    assert {k: v for k, v in theirs.items() if k not in differ} == {
+        k: v for k, v in again.items() if k not in differ
+    }
 
 
 def test_a_keyboard_interrupt_in_train_leaves_a_run_that_resume_finishes_exactly(
