@@ -70,7 +70,7 @@ def _open(db: str | None, refs: tuple[str, str]):
 
 
 def _print(found) -> None:
-    from antmorph.report.diff import shown_value
+    from antmorph.evolution.settings import setting_text
 
     out = Console(highlight=False)
     out.print(Text(printable(f"A: {found.a.describe()}")), soft_wrap=True)
@@ -84,7 +84,7 @@ def _print(found) -> None:
             table.add_row(
                 *(
                     Text(printable(cell))
-                    for cell in (row.setting, *map(shown_value, (row.a, row.b)))
+                    for cell in (row.setting, *map(setting_text, (row.a, row.b)))
                 )
             )
         out.print(table)

@@ -28,6 +28,20 @@ def setting_names() -> list[str]:
     return list(STORED_ORDER)
 
 
+def setting_text(value: Any) -> str:
+    """A setting's value as `--set` takes it (what :func:`parse_setting` reads back): ``0.05``,
+    ``64,32``, ``true``, ``none``; a mapping as ``key value, ...``."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return ",".join(map(setting_text, value)) or "none"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {setting_text(v)}" for k, v in value.items())
+    return str(value)
+
+
 def parse_setting(name: str, text: str) -> Any:
     """The value of ``name`` from command-line text: ``768``, ``0.05``, ``true``, ``64,32``,
     ``none``. An unknown name, an empty value or a value of the wrong type is a one-line

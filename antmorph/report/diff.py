@@ -230,19 +230,6 @@ def diff_configs(store: RunStore | None, a: str, b: str) -> ConfigDiff:
     )
 
 
-def shown_value(value: Any) -> str:
-    """A setting's value as `--set` takes it: ``64,32``, ``none``, ``true``, ``0.9999``."""
-    if value is None:
-        return "none"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return ",".join(map(shown_value, value)) or "none"
-    if isinstance(value, dict):
-        return ", ".join(f"{k} {shown_value(v)}" for k, v in value.items())
-    return str(value)
-
-
 # -- the sides ------------------------------------------------------------------------------------
 
 

@@ -22,6 +22,7 @@ from antmorph.evolution.config import RunConfig, configure
 from antmorph.evolution.evaluation import EvaluationProtocol
 from antmorph.evolution.presets import get_preset
 from antmorph.evolution.seeding import MAX_SEED
+from antmorph.evolution.settings import setting_text
 from antmorph.report.primary import Primary, check_sides
 from antmorph.store.records import Plan, PlannedTask
 from antmorph.study.scales import BRANCHED_MERGES, Scale
@@ -151,18 +152,7 @@ def grid_points(axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Point]:
 def model_key(model: str, point: Point) -> str:
     """A model at a grid point as its tasks' keys and runs' names hold it: the preset and each
     setting (``abcd-sigma_init=0.05-popsize=64``); the preset alone without a grid."""
-    return "-".join([model, *(f"{setting}={shown_value(v)}" for setting, v in point)])
-
-
-def shown_value(value: Any) -> str:
-    """A setting's value as `--set` takes it: ``0.05``, ``64,32``, ``true``, ``none``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "none"
-    if isinstance(value, (list, tuple)):
-        return ",".join(map(shown_value, value)) or "none"
-    return str(value)
+    return "-".join([model, *(f"{setting}={setting_text(v)}" for setting, v in point)])
 
 
 def _check_grid(
@@ -191,7 +181,7 @@ def _check_grid(
             raise ConfigError(
                 f"{option('grid')} {setting}= has no values: give them, e.g. {setting}=A,B"
             )
-        shown_values = [shown_value(v) for v in values]
+        shown_values = [setting_text(v) for v in values]
         repeated = sorted({v for v in shown_values if shown_values.count(v) > 1})
         if repeated:
             raise ConfigError(
