@@ -106,6 +106,28 @@ def test_the_report_compares_the_rows_one_grid_setting_apart(swept):
     assert "The grid's comparisons: rows one setting apart (sigma_init, popsize)" in text
 
 
+def test_a_grid_point_can_be_a_declared_comparison(swept, tmp_path):
+    """A sweep declares its primary comparisons between grid points, named as the study names
+    its models; a side that is a model alone (a row per point there) is refused."""
+    wanted = "abcd-sigma_init=0.05-popsize=8>abcd-sigma_init=0.1-popsize=8:novel"
+    made = create(tmp_path / "new.db", "declared", *GRID, "--primary", wanted)
+    assert made.exit_code == 0, made.stderr
+    with StudyStore(tmp_path / "new.db") as studies:
+        stored = studies.get("declared").settings["primary"]
+    assert stored == [["abcd-sigma_init=0.05-popsize=8", "abcd-sigma_init=0.1-popsize=8", "novel"]]
+    reported = invoke("report", "--protocol", "tiny", "--primary", wanted, "--json", "--db", swept)
+    [compared] = json.loads(reported.stdout)["primary"]
+    assert "sigma_init=0.05" in compared["a"] and "sigma_init=0.1" in compared["b"]
+    assert "popsize=8" in compared["a"] and "popsize=8" in compared["b"]
+    assert len(compared["a_values"]) == len(compared["b_values"]) == 3
+    assert compared["family"] == "primary" and compared["family_size"] == 1
+    refused = create(
+        tmp_path / "other.db", "x", *GRID, "--primary", "abcd-sigma_init=0.1-popsize=4>abcd:novel"
+    )
+    assert_one_error_line(refused, "--primary: 'abcd' is no grid point", "abcd-sigma_init=0.05")
+    assert not (tmp_path / "other.db").exists()
+
+
 def test_a_grid_study_is_planned_and_costed_point_by_point(swept):
     result = invoke("study", "plan", "sweep", "--measure-seconds", "0.2", "--json", "--db", swept)
     assert result.exit_code == 0, result.stderr
@@ -190,7 +212,7 @@ def test_a_study_without_a_grid_keeps_the_hash_an_older_antmorph_stored():
         (["--grid", "merge_at=1,2"], "--grid merge_at: use --merge-at"),
         (["--grid", "model=static,abcd"], "--grid model: use --models"),
         (["--grid", "checkpoint_every=1,2"], "decides no result"),
-        (["--grid", "popsize=4,8", "--primary", "abcd>static:novel"], "--primary with --grid"),
+        (["--grid", "popsize=4,8", "--primary", "abcd>static:novel"], "'abcd' is no grid point"),
         (
             ["--grid", "popsize=" + ",".join(str(2 * n) for n in range(2, 40))]
             + ["--grid", "sigma_init=" + ",".join(str(n / 100) for n in range(1, 40))],

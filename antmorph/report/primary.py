@@ -6,10 +6,12 @@ it is created (``study create --primary "abcd>static:novel,384rules>abcd:novel"`
 its plan), and its report adjusts those as one family, and the paper's other comparisons as a
 second, exploratory one. ``antmorph report --primary …`` declares them for any report.
 
-A side is a preset (``abcd``, ``static``: the rows of its runs that are not branches) or
+A side is a preset (``abcd``, ``static``: the rows of its runs that are not branches),
 ``Nrules``: a merging model's row with N rules at its end (an Evolve & Merge run after its last
-merge, or a branch from a merge that left N). ``A>B`` is the order A − B is taken in and the
-direction expected; the tests stay two-sided.
+merge, or a branch from a merge that left N), or, in a sweep, a grid point as the study names
+its model (``abcd-sigma_init=0.05-popsize=64``: the preset's runs with those settings; a point
+whose value holds a comma, a list setting's, cannot be named in the comma-separated list).
+``A>B`` is the order A − B is taken in and the direction expected; the tests stay two-sided.
 """
 
 from __future__ import annotations
@@ -19,9 +21,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from antmorph.errors import ConfigError, option
+from antmorph.evolution.settings import setting_names, setting_text
 from antmorph.report.scores import METRIC_WORDS, METRICS
 
-_SIDE = r"[A-Za-z0-9][\w.-]*"
+_SIDE = r"[A-Za-z0-9][\w.=+-]*"
 _ONE = re.compile(rf"\s*({_SIDE})\s*>\s*({_SIDE})\s*:\s*(\w+)\s*")
 _RULES = re.compile(r"(\d+)rules")
 
@@ -72,10 +75,25 @@ def from_json(stored: Sequence[Sequence[str]] | None) -> tuple[Primary, ...]:
     return tuple(Primary(*item) for item in stored or ())
 
 
-def check_sides(primaries: Sequence[Primary], models: Sequence[str], rule_counts: set[int]):
-    """Each side a model of the study, or ``Nrules`` a count its merging models reach."""
+def check_sides(
+    primaries: Sequence[Primary],
+    models: Sequence[str],
+    rule_counts: set[int],
+    points: Sequence[str] = (),
+):
+    """Each side a model of the study, or ``Nrules`` a count its merging models reach; in a
+    sweep (``points``: its models at each grid point, as the study names them) a grid point,
+    since a model or a rule count is a row per point there."""
     for primary in primaries:
         for side in (primary.a, primary.b):
+            if points:
+                if side not in points:
+                    raise ConfigError(
+                        f"{option('primary')}: {side!r} is no grid point of the study: with "
+                        f"{option('grid')}, each side is a model at a grid point, one of "
+                        f"{', '.join(points[:4])}" + (", …" if len(points) > 4 else "")
+                    )
+                continue
             rules = _RULES.fullmatch(side)
             if rules is not None and int(rules.group(1)) in rule_counts:
                 continue
@@ -92,12 +110,31 @@ def matches(row, side: str) -> bool:
     """Whether a Table 1 row is the side a primary comparison names."""
     rules = _RULES.fullmatch(side)
     config = row.identity.config
+    preset, settings = grid_side(side)
+    if settings:
+        shown = {s.run.preset for s in row.used} or {r.preset for r in row.trained}
+        return (
+            row.identity.branch is None
+            and shown == {preset}
+            and all(setting_text(config.get(k)) == v for k, v in settings.items())
+        )
     if rules is not None:
         merging = row.identity.branch is not None or bool(config.get("merge_at"))
         width = 5 if config.get("model") in ("hebbian", "modulated", "recurrent") else None
         return merging and width is not None and row.parameters == int(rules.group(1)) * width
     presets = {s.run.preset for s in row.used} or {r.preset for r in row.trained}
     return row.identity.branch is None and presets == {side}
+
+
+def grid_side(side: str) -> tuple[str, dict[str, str]]:
+    """A side as (preset, setting → value as `--set` takes it): ``abcd-sigma_init=0.05`` is
+    ``("abcd", {"sigma_init": "0.05"})``, a preset alone ``(side, {})``. A setting starts where
+    ``-NAME=`` names one, so presets and values with hyphens in them (``noisy-0.05``, ``1e-3``)
+    stay whole."""
+    names = "|".join(sorted(map(re.escape, setting_names()), key=len, reverse=True))
+    parts = re.split(rf"-(?=(?:{names})=)", side)
+    settings = dict(part.split("=", 1) for part in parts[1:])
+    return parts[0], settings
 
 
 def primary_comparisons(rows, primaries: Sequence[Primary], keys) -> tuple[list, list[str]]:

@@ -125,14 +125,9 @@ def build_plan(
         "branches": branches,
         "report_dir": report_dir,
     }
-    if primary and axes:
-        raise ConfigError(
-            f"{option('primary')} with {option('grid')}: each model is a row per grid point, so a "
-            "side would be "
-            "several rows; the report compares the grid's rows one setting apart"
-        )
     if primary:
-        check_sides(primary, list(models), _rule_counts(configs.values()))
+        named = [model_key(model, point) for model in models for point in points] if axes else []
+        check_sides(primary, list(models), _rule_counts(configs.values()), named)
         settings["primary"] = [p.to_json() for p in primary]
     if axes:
         settings["grid"] = {setting: list(values) for setting, values in axes}
