@@ -365,3 +365,44 @@ def test_the_package_ships_its_chart_library():
     static = Path(antmorph.dashboard.__file__).parent / "static"
     assert (static / "uPlot.iife.min.js").stat().st_size > 40_000
     assert "MIT" in (static / "uPlot.LICENSE").read_text()
+
+
+def test_a_studys_eta_is_the_work_left_at_the_running_tasks_present_pace(tmp_path):
+    """As `study show --watch`: a study whose training task commits a generation every 10 s
+    and is half done has the rest of its planned steps ahead at that pace, whatever its start
+    cost (the average since the start would carry a slow first minute along)."""
+    import sqlite3
+
+    import antmorph
+    from antmorph.dashboard import reads
+
+    db = tmp_path / "study.db"
+    small = ["--scale", "quick", "--models", "abcd", "--seeds", "1", "--protocol", "tiny",
+             "--morphologies", "standard", "--episodes", "1", "--episode-steps", "10",
+             "--set", "generations=4", "--set", "popsize=4", "--set", "episode_steps=10",
+             "--set", "hidden=4,4", "--branches", "0", "--no-figures",
+             "--report-dir", tmp_path / "report"]  # fmt: skip
+    invoke("study", "create", "s", *small, "--db", db, check=True)
+    invoke("study", "run", "s", "--executor", "serial", "--quiet", "--db", db, check=True)
+    connection = sqlite3.connect(db)
+    with connection:  # back to the middle of its run: 4 of 8 generations, 10 s each
+        connection.execute(
+            "UPDATE study_tasks SET state = CASE kind WHEN 'run' THEN 'RUNNING' ELSE 'PENDING' "
+            "END, finished_at = NULL, started_at = CASE kind WHEN 'run' THEN 1 ELSE NULL END"
+        )
+        connection.execute(
+            "UPDATE runs SET status = 'RUNNING', ended_at = NULL, heartbeat_at = 1e12, "
+            "config = json_set(config, '$.generations', 8)"
+        )
+        connection.execute("UPDATE generations SET wall_time_s = 10")
+        costs = dict(
+            connection.execute("SELECT kind, sum(cost_steps) FROM study_tasks GROUP BY kind")
+        )
+    connection.close()
+    with antmorph.open(db) as client:
+        shown = reads.study(client, "s", now=10_000.0)
+    left = costs["run"] / 2 + costs["evaluate"] + costs.get("report", 0)
+    assert shown["fraction"] == pytest.approx(costs["run"] / 2 / sum(costs.values()))
+    assert shown["eta_s"] == pytest.approx(left / (costs["run"] / 8 / 10))
+    average = shown["wall_s"] * (1 - shown["fraction"]) / shown["fraction"]  # 10,000 s for half
+    assert shown["eta_s"] < average / 10

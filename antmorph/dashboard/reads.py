@@ -385,7 +385,9 @@ def studies(client: Client) -> list[dict[str, Any]]:
 def study(client: Client, name: str, now: float | None = None) -> dict[str, Any]:
     """A study's tasks (``study show --json``) with its planned work done so far, wall time,
     the plan's core-hour estimate where ``study plan`` or ``study run`` measured this machine,
-    and an ETA at the average rate so far."""
+    and an ETA: the work left at the pace of the running training tasks' last ten generations
+    (a slow start, a merge or numba's compile, then fades from it), else at the average rate
+    so far."""
     from antmorph.study.specs import task_json
 
     now = time.time() if now is None else now
@@ -394,6 +396,7 @@ def study(client: Client, name: str, now: float | None = None) -> dict[str, Any]
         summaries = {s.run.name: s for s in client.store.list_runs(damaged=[])}
     tasks = []
     done_steps = 0.0
+    rate = 0.0  # planned env steps per second, at the running tasks' recent pace
     for task in info.tasks:
         row = task_json(task, summaries)
         row["state"] = getattr(row["state"], "value", row["state"])
@@ -403,6 +406,9 @@ def study(client: Client, name: str, now: float | None = None) -> dict[str, Any]
             total = summary.run.config.get("generations") or 0
             done = 0 if summary.last_generation is None else summary.last_generation + 1
             fraction = done / total if total else 0.0
+            per = _seconds_per_generation(client, summary.run.id) if total else None
+            if per:  # this task's share of the plan, a generation's worth every `per` seconds
+                rate += task.cost_steps / total / per
         row["fraction"] = fraction
         row["run_id"] = None if summary is None else summary.run.id
         row["started_at"], row["finished_at"] = task.started_at, task.finished_at
@@ -417,7 +423,9 @@ def study(client: Client, name: str, now: float | None = None) -> dict[str, Any]
         wall_s = (max(ended) if info.done and ended else now) - begun
     fraction = done_steps / total_steps if total_steps else 0.0
     eta_s = None
-    if wall_s and 0 < fraction < 1:
+    if rate > 0 and fraction < 1:  # as `study show --watch`: the present pace, not the average
+        eta_s = (total_steps - done_steps) / rate
+    elif wall_s and 0 < fraction < 1:  # no training task running: the average since the start
         eta_s = wall_s * (1 - fraction) / fraction
     plan = None
     if info.throughput is not None:
