@@ -173,10 +173,12 @@ def score_policy(
     *,
     seed: int = 0,
     progress: Progress | None = None,
+    began: Callable[[int, str], None] | None = None,
 ) -> ExternalScore:
     """``evaluate_policy`` and ``antmorph evaluate --policy`` on a resolved policy: ``store``
     is the database, or the function that creates it once there is something to store
-    (:func:`antmorph.evolution.evaluation.score_external`)."""
+    (:func:`antmorph.evolution.evaluation.score_external`, which tells ``began`` the run's id
+    and name once there is one)."""
     existing = store if isinstance(store, RunStore) else None
     chosen = (
         protocol
@@ -200,6 +202,7 @@ def score_policy(
         source=policy.source,
         port_version=policy.port_version,
         progress=progress,
+        began=began,
     )
     target = existing or opened[0]
     run = target.get_run(result.run_id)

@@ -580,8 +580,15 @@ def _evaluate_external(db, policy, name, seed, protocol, as_json, log_format, qu
         else:
             existing = store = opened.enter_context(open_store(db, create=True))
         chosen = resolve_protocol(existing, **protocol)
-        with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, _):
-            score = score_policy(store, resolved, chosen, seed=seed, progress=progress)
+        with _episode_progress(f"evaluate {policy}", log_format, quiet) as (progress, reporter):
+            score = score_policy(
+                store,
+                resolved,
+                chosen,
+                seed=seed,
+                progress=progress,
+                began=lambda run_id, name: reporter.for_run(run_id, name, "evaluate"),
+            )
     assert score.result is not None and score.scores is not None  # score_policy stores both
     if as_json:
         summary = run_json(score.scores) | {"protocol": chosen.name, "added": score.added}

@@ -491,6 +491,7 @@ def score_external(
     source: str = "",
     port_version: int | None = None,
     progress: Progress | None = None,
+    began: Callable[[int, str], None] | None = None,
 ) -> EvaluationResult:
     """Score a policy from elsewhere (:mod:`antmorph.evolution.external`) under ``protocol``,
     as `evaluate` scores a run of seed ``seed``, on port ``port_version`` (the latest by
@@ -507,7 +508,8 @@ def score_external(
     once (it raises, or returns NaN or the wrong shape: a :class:`external.PolicyError`) leaves
     the database as it was; ``store`` given as the function that creates it (a database that
     does not exist yet) is called only then, so that no file is left either. A failure later
-    keeps the chunks committed before it, as Ctrl-C does, and its message says so.
+    keeps the chunks committed before it, as Ctrl-C does, and its message says so. ``began``
+    gets the run's id and name once it is known (found, or stored with the first chunk).
     """
     from antmorph.env.morphology import PORT_VERSION, check_port_version
     from antmorph.store.runs import check_name  # the store's rule for names, one place
@@ -523,6 +525,8 @@ def score_external(
     if run is not None:
         assert target is not None  # the run was found in it
         done = target.evaluated(run.id, generation, steps)
+        if began is not None:
+            began(run.id, run.name)
     todo = [
         EvaluationItem(body, e, episode_seed(seed, body, e))
         for body in protocol.bodies
@@ -543,7 +547,10 @@ def score_external(
                     assert not isinstance(store, RunStore)  # a store given is the target at once
                     target = store()
                 target.define_protocol(protocol.name, protocol.definition)
-                run = run or _external_run(target, config, name, seed, create=True)
+                if run is None:
+                    run = _external_run(target, config, name, seed, create=True)
+                    if began is not None and run is not None:  # created: never None here
+                        began(run.id, run.name)
             assert target is not None and run is not None  # both there once a chunk is stored
             batch = target.record_evaluation(
                 run.id, generation, results, max_steps=steps, protocol=protocol.name, batch_id=batch
