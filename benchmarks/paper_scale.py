@@ -132,19 +132,25 @@ def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
 
 
 def score_checkpoints(db_path: str, db, runs, writer: list[str]) -> dict:
+    """Each kept checkpoint at a multiple of SCORE_EVERY scored by ``writer`` (the frozen
+    install: it plays the missing episodes), then read back by this one, whose ``--json``
+    has the newer fields (the body effect's p, the low quantile), adding nothing."""
     scored = {}
     for name in runs["name"]:
         done = len(db.generations(name))
         for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
-            command = [
-                *writer, "evaluate", name, "--generation", str(generation),
-                "--protocol", PROTOCOL, "--workers", "2", "--json", "--db", db_path,
-            ]  # fmt: skip
-            result = subprocess.run(command, capture_output=True, text=True)
-            if result.returncode != 0:
-                print(f"evaluate {name} {generation}: {result.stderr.strip()}", file=sys.stderr)
+            asked = ["evaluate", name, "--generation", str(generation), "--protocol", PROTOCOL,
+                     "--workers", "2", "--db", db_path]  # fmt: skip
+            played = subprocess.run([*writer, *asked, "-q"], capture_output=True, text=True)
+            read = subprocess.run([sys.executable, "-m", "antmorph", *asked, "--json"],
+                                  capture_output=True, text=True)  # fmt: skip
+            if played.returncode != 0 or read.returncode != 0:
+                said = (played.stderr or read.stderr).strip()
+                print(f"evaluate {name} {generation}: {said}", file=sys.stderr)
                 continue
-            scored.setdefault(name, {})[str(generation)] = json.loads(result.stdout)
+            [summary] = json.loads(read.stdout)
+            assert summary["added"] == 0, "the reading played episodes the writer had not"
+            scored.setdefault(name, {})[str(generation)] = [summary]
     return scored
 
 
