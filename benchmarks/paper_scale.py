@@ -10,6 +10,8 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   between sessions included);
 - ``training_curves.png``: population mean and max against generation (env steps on the top
   axis), the merges marked with their rule counts, the ES mean's scores at kept checkpoints;
+- ``drift.json``: per kept checkpoint, where the ES mean is (its norm, each rule column's root
+  mean square, its largest magnitude) and how far it moved from the one before;
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -154,6 +156,30 @@ def score_checkpoints(db_path: str, db, runs, writer: list[str]) -> dict:
     return scored
 
 
+def drift(db, runs) -> dict:
+    """Where each kept checkpoint's ES mean is: its norm, the root mean square of each rule
+    column (A, B, C, D and the learning rate η for a Hebbian run), the largest magnitude, and
+    how far it moved from the kept checkpoint before. Updates dominated by noise make the
+    parameters diffuse: the rms grows like the square root of the generations, the step
+    between checkpoints stays the same."""
+    out: dict[str, list[dict]] = {}
+    for name, run_id in zip(runs["name"], runs["id"], strict=True):
+        before = None
+        for generation in db.store.kept_checkpoints(int(run_id)):
+            policy = db.policy(name, generation=generation)
+            theta = np.asarray(policy.params, dtype=float)
+            row = {"generation": generation, "norm": float(np.linalg.norm(theta)),
+                   "max_abs": float(np.abs(theta).max())}  # fmt: skip
+            table = getattr(policy, "rule_table", None)
+            if table is not None:
+                row["rule_column_rms"] = np.sqrt((np.asarray(table) ** 2).mean(axis=0)).tolist()
+            if before is not None and before.shape == theta.shape:
+                row["step_from_previous"] = float(np.linalg.norm(theta - before))
+            before = theta
+            out.setdefault(name, []).append(row)
+    return out
+
+
 def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
     """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
     finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
@@ -237,6 +263,7 @@ def main() -> None:
     runs = runs[~runs["external"].astype(bool)]  # the baselines --final scores are no training
     state = progress(db, runs)
     (args.out / "progress.json").write_text(json.dumps(state, indent=1) + "\n")
+    (args.out / "drift.json").write_text(json.dumps(drift(db, runs), indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
         kept.write_text(json.dumps(score_checkpoints(args.db, db, runs, writer), indent=1) + "\n")
