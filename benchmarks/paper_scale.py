@@ -12,6 +12,8 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   axis), the merges marked with their rule counts, the ES mean's scores at kept checkpoints;
 - ``drift.json``: per kept checkpoint, where the ES mean is (its norm, each rule column's root
   mean square, its largest magnitude) and how far it moved from the one before;
+- ``episode_dynamics.json``: one standard-body episode of each kept checkpoint at a multiple
+  of 200 generations, its weights' growth and the share of saturated actions, window by window;
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -180,6 +182,46 @@ def drift(db, runs) -> dict:
     return out
 
 
+def within_episode(db, runs, steps: int = 1000, window: int = 200) -> dict:
+    """One standard-body episode (evaluation seed 0, through the Gymnasium environment) of the
+    ES mean of each kept checkpoint at a multiple of SCORE_EVERY: its return and length, how
+    large the network's weights have grown (largest magnitude, root mean square) after each
+    ``window`` steps, and the share of actions at the tanh's limit (|a| > 0.99) in each window.
+    A Hebbian rule with its constant term D changes every weight by about η·D each step, so
+    unnormalised weights (the Ant's, as in the code the paper built on) grow with time."""
+    import gymnasium as gym
+
+    out: dict[str, dict] = {}
+    for name in runs["name"]:
+        done = len(db.generations(name))
+        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
+            policy = db.policy(name, generation=generation)
+            env = gym.make(antmorph.ENV_ID)
+            obs, _ = env.reset(seed=0)
+            policy.reset()
+            total, rows, saturated = 0.0, [], []
+            for t in range(1, steps + 1):
+                action = np.asarray(policy.act(obs))
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += float(reward)
+                saturated.append(float(np.mean(np.abs(action) > 0.99)))
+                if t % window == 0 or terminated or truncated:
+                    w = policy.weights
+                    rows.append({"step": t, "max_abs_weight": float(np.abs(w).max()),
+                                 "rms_weight": float(np.sqrt(np.mean(w**2))),
+                                 "saturated_actions": float(np.mean(saturated))})  # fmt: skip
+                    saturated = []
+                if terminated or truncated:
+                    break
+            env.close()
+            out.setdefault(name, {})[str(generation)] = {
+                "return": total,
+                "steps": t,
+                "windows": rows,
+            }
+    return out
+
+
 def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
     """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
     finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
@@ -264,6 +306,8 @@ def main() -> None:
     state = progress(db, runs)
     (args.out / "progress.json").write_text(json.dumps(state, indent=1) + "\n")
     (args.out / "drift.json").write_text(json.dumps(drift(db, runs), indent=1) + "\n")
+    dynamics = within_episode(db, runs)
+    (args.out / "episode_dynamics.json").write_text(json.dumps(dynamics, indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
         kept.write_text(json.dumps(score_checkpoints(args.db, db, runs, writer), indent=1) + "\n")
