@@ -118,6 +118,7 @@ def tagged_db(trained_copy) -> Path:
     return trained_copy
 
 
+@pytest.mark.e2e
 def test_every_page_answers_and_the_database_keeps_its_bytes(tagged_db):
     """Every page and live answer is 200, with no traceback; the file is byte-identical after
     all of them (the dashboard reads mode=ro), and it leaves no -wal or -shm holding data."""
@@ -135,6 +136,7 @@ def test_every_page_answers_and_the_database_keeps_its_bytes(tagged_db):
     assert not wal.exists() or wal.stat().st_size == 0
 
 
+@pytest.mark.e2e
 def test_only_get_is_answered(tagged_db):
     """No endpoint writes: a POST, PUT or DELETE anywhere is refused (405)."""
     with serve(tagged_db) as served:
@@ -146,6 +148,7 @@ def test_only_get_is_answered(tagged_db):
                 assert refused.value.code == 405, (method, path)
 
 
+@pytest.mark.e2e
 def test_stored_text_is_shown_as_text_never_as_html(tagged_db):
     with serve(tagged_db) as served:
         for path in ("/", "/runs/1", "/runs/2", "/runs/rows"):
@@ -161,6 +164,7 @@ def test_stored_text_is_shown_as_text_never_as_html(tagged_db):
         assert "&lt;img src=x onerror=&#34;alert(2)&#34;&gt; &amp; more" in other
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "path",
     [
@@ -179,12 +183,14 @@ def test_an_unknown_id_is_a_404_page_not_a_traceback(tagged_db, path):
     assert "Traceback" not in body and "Not found" in body
 
 
+@pytest.mark.e2e
 def test_a_bad_live_query_is_refused_with_one_line(tagged_db):
     with serve(tagged_db) as served:
         status, _, body = served.get("/api/runs/1/curves?after=x")
     assert status == 400 and "Traceback" not in body
 
 
+@pytest.mark.e2e
 def test_live_curves_send_only_the_generations_after_the_one_asked(tagged_db):
     with serve(tagged_db) as served:
         _, _, every = served.get("/api/runs/1/curves?after=-1")
@@ -198,6 +204,7 @@ def test_live_curves_send_only_the_generations_after_the_one_asked(tagged_db):
     assert [m["generation"] for m in newer["merges"]] == [0]
 
 
+@pytest.mark.e2e
 def test_loopback_refuses_other_host_headers(tagged_db):
     """A page elsewhere that rebinds its name to 127.0.0.1 still sends its own Host header."""
     with serve(tagged_db) as served:
@@ -213,6 +220,7 @@ def _free_loopback_alias() -> str:
     return "127.0.0.2"
 
 
+@pytest.mark.e2e
 def test_off_loopback_every_request_needs_the_token(tagged_db):
     host = _free_loopback_alias()
     with serve(tagged_db, "--host", host) as served:
@@ -232,6 +240,7 @@ def test_off_loopback_every_request_needs_the_token(tagged_db):
         assert served.get("/api/runs/1/curves", {"Cookie": value}, token=False)[0] == 200
 
 
+@pytest.mark.e2e
 def test_a_token_given_on_loopback_is_required_too(tagged_db):
     with serve(tagged_db, "--token", "correct-horse-battery") as served:
         assert served.token == "correct-horse-battery"
@@ -239,6 +248,7 @@ def test_a_token_given_on_loopback_is_required_too(tagged_db):
         assert served.get("/")[0] == 200
 
 
+@pytest.mark.e2e
 def test_the_dashboards_database_descriptor_is_read_only(tagged_db):
     """The dashboard's process holds the database file open O_RDONLY (mode=ro): it cannot
     write it, whatever a page asks."""
@@ -258,6 +268,7 @@ def test_the_dashboards_database_descriptor_is_read_only(tagged_db):
     assert all(flag & os.O_ACCMODE == os.O_RDONLY for flag in flags), [oct(f) for f in flags]
 
 
+@pytest.mark.e2e
 def test_user_errors_are_one_line(tmp_path, tagged_db):
     missing = tmp_path / "none.db"
     result = subprocess.run(
@@ -292,6 +303,7 @@ def test_user_errors_are_one_line(tmp_path, tagged_db):
     assert_one_error_line(result, "--token")
 
 
+@pytest.mark.e2e
 def test_without_the_extra_the_command_says_how_to_add_it(tagged_db):
     """`pip install antmorph` without `[dashboard]`: one line naming the extra, no traceback."""
     hide = "import sys; sys.modules['starlette'] = None; sys.modules['uvicorn'] = None; "
@@ -307,6 +319,7 @@ def test_without_the_extra_the_command_says_how_to_add_it(tagged_db):
 
 @needs_postgres
 @pytest.mark.postgres
+@pytest.mark.e2e
 def test_no_database_password_reaches_the_browser(tmp_path):
     """On PostgreSQL with a password in the URL (the test server trusts its socket, so any
     password connects): no page, live answer or printed address holds it."""

@@ -43,6 +43,7 @@ except ImportError:  # pragma: no cover - the skip below says so
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.e2e,  # each test serves the dashboard from an `antmorph dashboard` process
     pytest.mark.skipif(
         sync_playwright is None or not Path(CHROMIUM).exists(),
         reason="no browser: apt-get install chromium and pip install playwright (see .ci/run)",
