@@ -121,12 +121,14 @@ def test_a_policy_from_elsewhere_is_named_by_its_run_once_it_has_one(tmp_path, m
     """`evaluate --policy`: the run that keeps its scores exists once the first chunk is stored;
     from then on each line names it, as a run's evaluation is named (and on a second call, which
     finds it, from the first line)."""
-    (tmp_path / "mine.py").write_text("import numpy as np\ndef act(obs):\n    return np.zeros(8)\n")
+    (tmp_path / "still_policy.py").write_text(
+        "import numpy as np\ndef act(obs):\n    return np.zeros(8)\n"
+    )
     monkeypatch.chdir(tmp_path)
     db = tmp_path / "runs.db"
     protocol = ["--protocol", "t", "--morphologies", "standard", "--episode-steps", 5]
     for first in (None, 1):  # the second call finds the run, and has nothing left to play
-        said = run("evaluate", "--policy", "mine:act", *protocol, "--episodes", 150,
+        said = run("evaluate", "--policy", "still_policy:act", *protocol, "--episodes", 150,
                    "--log-format", "json", db=db).stderr  # fmt: skip
         progress = [e for e in records(said) if e["event"] == "progress"]
         assert progress[0].get("run_id") == first
