@@ -154,7 +154,8 @@ def study() -> None:
     metavar="A>B:METRIC,...",
     help="The comparisons the study is for, declared now: its report adjusts them as one family "
     "and the paper's others apart, e.g. abcd>static:novel,384rules>abcd:novel (a side: a "
-    "model, or NrulesS: a merging model's row with N rules).",
+    "model, Nrules: a merging model's row with N rules, or with --grid a grid point as the "
+    "study names it, abcd-sigma_init=0.05).",
 )
 def create(
     name,
