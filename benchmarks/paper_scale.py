@@ -14,6 +14,9 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   mean square, its largest magnitude) and how far it moved from the one before;
 - ``episode_dynamics.json``: one standard-body episode of each kept checkpoint at a multiple
   of 200 generations, its weights' growth and the share of saturated actions, window by window;
+- with ``--engines`` (needs ``antmorph[parity]``: pybullet and gym 0.23.1): ``engines.json``,
+  each scored checkpoint's ES mean played from 10 replay seeds on the port and on pybullet's
+  AntBulletEnv-v0 with the same network code (benchmarks/parity_learning.py's episodes);
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -222,6 +225,36 @@ def within_episode(db, runs, steps: int = 1000, window: int = 200) -> dict:
     return out
 
 
+def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
+    """The ES mean of each kept checkpoint at a multiple of SCORE_EVERY played on the port and
+    on pybullet's AntBulletEnv-v0 from the same replay seeds, with the same network code
+    (benchmarks/parity_learning.py's episodes): mean fitness (the training reward on the
+    standard body), falls, mean |action|. Needs pybullet and gym 0.23.1 (``antmorph[parity]``)."""
+    from parity_learning import BulletEpisode, PortEpisode
+
+    out: dict[str, dict] = {}
+    for name in runs["name"]:
+        done = len(db.generations(name))
+        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
+            policy = db.policy(name, generation=generation)
+            params = np.asarray(policy.params)
+            engines = {
+                "port": PortEpisode(policy.spec, steps, policy.port_version),
+                "pybullet": BulletEpisode(policy.spec, steps),
+            }
+            row = {}
+            for engine, episode in engines.items():
+                played = [episode.run(params, seed) for seed in range(seeds)]
+                row[engine] = {
+                    "fitness_mean": float(np.mean([p.fitness for p in played])),
+                    "fitness": [float(p.fitness) for p in played],
+                    "falls": int(sum(p.fell for p in played)),
+                    "saturation": float(np.mean([p.saturation for p in played])),
+                }
+            out.setdefault(name, {})[str(generation)] = row
+    return out
+
+
 def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
     """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
     finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
@@ -297,6 +330,7 @@ def main() -> None:
     parser.add_argument("--final", action="store_true")
     parser.add_argument("--final-protocol", default=FINAL_PROTOCOL, help="(a smaller one to try)")
     parser.add_argument("--antmorph", default=None, help="the antmorph that scores (writes)")
+    parser.add_argument("--engines", action="store_true", help="replay on pybullet too")
     args = parser.parse_args()
     writer = [args.antmorph] if args.antmorph else [sys.executable, "-m", "antmorph"]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -308,6 +342,9 @@ def main() -> None:
     (args.out / "drift.json").write_text(json.dumps(drift(db, runs), indent=1) + "\n")
     dynamics = within_episode(db, runs)
     (args.out / "episode_dynamics.json").write_text(json.dumps(dynamics, indent=1) + "\n")
+    if args.engines:
+        both = on_both_engines(db, runs)
+        (args.out / "engines.json").write_text(json.dumps(both, indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
         kept.write_text(json.dumps(score_checkpoints(args.db, db, runs, writer), indent=1) + "\n")
