@@ -164,9 +164,9 @@ def score_checkpoints(db_path: str, db, runs, writer: list[str]) -> dict:
 def drift(db, runs) -> dict:
     """Where each kept checkpoint's ES mean is: its norm, the root mean square of each rule
     column (A, B, C, D and the learning rate η for a Hebbian run), the largest magnitude, and
-    how far it moved from the kept checkpoint before. Updates dominated by noise make the
-    parameters diffuse: the rms grows like the square root of the generations, the step
-    between checkpoints stays the same."""
+    how far it moved from the kept checkpoint before, and the cosine between that step and
+    the mean it started from (> 0: outward, the coefficients growing; a direction at random
+    gives about ±1/sqrt(dimensions))."""
     out: dict[str, list[dict]] = {}
     for name, run_id in zip(runs["name"], runs["id"], strict=True):
         before = None
@@ -179,7 +179,12 @@ def drift(db, runs) -> dict:
             if table is not None:
                 row["rule_column_rms"] = np.sqrt((np.asarray(table) ** 2).mean(axis=0)).tolist()
             if before is not None and before.shape == theta.shape:
-                row["step_from_previous"] = float(np.linalg.norm(theta - before))
+                step = theta - before
+                row["step_from_previous"] = float(np.linalg.norm(step))
+                # outward (> 0) or inward; a direction at random: about ±1/sqrt(dimensions)
+                row["cos_previous_mean_step"] = float(
+                    before @ step / (np.linalg.norm(before) * np.linalg.norm(step) or 1.0)
+                )
             before = theta
             out.setdefault(name, []).append(row)
     return out
