@@ -138,26 +138,34 @@ def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
     return path
 
 
-def score_checkpoints(db_path: str, db, runs, writer: list[str]) -> dict:
+def scored_checkpoints(runs) -> list[tuple[str, int]]:
+    """(run, generation) of each checkpoint a run keeps at a multiple of SCORE_EVERY, from the
+    runs' generation counts (no curve loaded to count them)."""
+    return [
+        (name, generation)
+        for name, done in zip(runs["name"], runs["generations_done"], strict=True)
+        for generation in range(SCORE_EVERY - 1, int(done), SCORE_EVERY)
+    ]
+
+
+def score_checkpoints(db_path: str, runs, writer: list[str]) -> dict:
     """Each kept checkpoint at a multiple of SCORE_EVERY scored by ``writer`` (the frozen
     install: it plays the missing episodes), then read back by this one, whose ``--json``
     has the newer fields (the body effect's p, the low quantile), adding nothing."""
     scored = {}
-    for name in runs["name"]:
-        done = len(db.generations(name))
-        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
-            asked = ["evaluate", name, "--generation", str(generation), "--protocol", PROTOCOL,
-                     "--workers", "2", "--db", db_path]  # fmt: skip
-            played = subprocess.run([*writer, *asked, "-q"], capture_output=True, text=True)
-            read = subprocess.run([sys.executable, "-m", "antmorph", *asked, "--json"],
-                                  capture_output=True, text=True)  # fmt: skip
-            if played.returncode != 0 or read.returncode != 0:
-                said = (played.stderr or read.stderr).strip()
-                print(f"evaluate {name} {generation}: {said}", file=sys.stderr)
-                continue
-            [summary] = json.loads(read.stdout)
-            assert summary["added"] == 0, "the reading played episodes the writer had not"
-            scored.setdefault(name, {})[str(generation)] = [summary]
+    for name, generation in scored_checkpoints(runs):
+        asked = ["evaluate", name, "--generation", str(generation), "--protocol", PROTOCOL,
+                 "--workers", "2", "--db", db_path]  # fmt: skip
+        played = subprocess.run([*writer, *asked, "-q"], capture_output=True, text=True)
+        read = subprocess.run([sys.executable, "-m", "antmorph", *asked, "--json"],
+                              capture_output=True, text=True)  # fmt: skip
+        if played.returncode != 0 or read.returncode != 0:
+            said = (played.stderr or read.stderr).strip()
+            print(f"evaluate {name} {generation}: {said}", file=sys.stderr)
+            continue
+        [summary] = json.loads(read.stdout)
+        assert summary["added"] == 0, "the reading played episodes the writer had not"
+        scored.setdefault(name, {})[str(generation)] = [summary]
     return scored
 
 
@@ -200,33 +208,31 @@ def within_episode(db, runs, steps: int = 1000, window: int = 200) -> dict:
     import gymnasium as gym
 
     out: dict[str, dict] = {}
-    for name in runs["name"]:
-        done = len(db.generations(name))
-        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
-            policy = db.policy(name, generation=generation)
-            env = gym.make(antmorph.ENV_ID)
-            obs, _ = env.reset(seed=0)
-            policy.reset()
-            total, rows, saturated = 0.0, [], []
-            for t in range(1, steps + 1):
-                action = np.asarray(policy.act(obs))
-                obs, reward, terminated, truncated, _ = env.step(action)
-                total += float(reward)
-                saturated.append(float(np.mean(np.abs(action) > 0.99)))
-                if t % window == 0 or terminated or truncated:
-                    w = policy.weights
-                    rows.append({"step": t, "max_abs_weight": float(np.abs(w).max()),
-                                 "rms_weight": float(np.sqrt(np.mean(w**2))),
-                                 "saturated_actions": float(np.mean(saturated))})  # fmt: skip
-                    saturated = []
-                if terminated or truncated:
-                    break
-            env.close()
-            out.setdefault(name, {})[str(generation)] = {
-                "return": total,
-                "steps": t,
-                "windows": rows,
-            }
+    for name, generation in scored_checkpoints(runs):
+        policy = db.policy(name, generation=generation)
+        env = gym.make(antmorph.ENV_ID)
+        obs, _ = env.reset(seed=0)
+        policy.reset()
+        total, rows, saturated = 0.0, [], []
+        for t in range(1, steps + 1):
+            action = np.asarray(policy.act(obs))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            saturated.append(float(np.mean(np.abs(action) > 0.99)))
+            if t % window == 0 or terminated or truncated:
+                w = policy.weights
+                rows.append({"step": t, "max_abs_weight": float(np.abs(w).max()),
+                             "rms_weight": float(np.sqrt(np.mean(w**2))),
+                             "saturated_actions": float(np.mean(saturated))})  # fmt: skip
+                saturated = []
+            if terminated or truncated:
+                break
+        env.close()
+        out.setdefault(name, {})[str(generation)] = {
+            "return": total,
+            "steps": t,
+            "windows": rows,
+        }
     return out
 
 
@@ -238,25 +244,23 @@ def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
     from parity_learning import BulletEpisode, PortEpisode
 
     out: dict[str, dict] = {}
-    for name in runs["name"]:
-        done = len(db.generations(name))
-        for generation in range(SCORE_EVERY - 1, done, SCORE_EVERY):
-            policy = db.policy(name, generation=generation)
-            params = np.asarray(policy.params)
-            engines = {
-                "port": PortEpisode(policy.spec, steps, policy.port_version),
-                "pybullet": BulletEpisode(policy.spec, steps),
+    for name, generation in scored_checkpoints(runs):
+        policy = db.policy(name, generation=generation)
+        params = np.asarray(policy.params)
+        engines = {
+            "port": PortEpisode(policy.spec, steps, policy.port_version),
+            "pybullet": BulletEpisode(policy.spec, steps),
+        }
+        row = {}
+        for engine, episode in engines.items():
+            played = [episode.run(params, seed) for seed in range(seeds)]
+            row[engine] = {
+                "fitness_mean": float(np.mean([p.fitness for p in played])),
+                "fitness": [float(p.fitness) for p in played],
+                "falls": int(sum(p.fell for p in played)),
+                "saturation": float(np.mean([p.saturation for p in played])),
             }
-            row = {}
-            for engine, episode in engines.items():
-                played = [episode.run(params, seed) for seed in range(seeds)]
-                row[engine] = {
-                    "fitness_mean": float(np.mean([p.fitness for p in played])),
-                    "fitness": [float(p.fitness) for p in played],
-                    "falls": int(sum(p.fell for p in played)),
-                    "saturation": float(np.mean([p.saturation for p in played])),
-                }
-            out.setdefault(name, {})[str(generation)] = row
+        out.setdefault(name, {})[str(generation)] = row
     return out
 
 
@@ -352,7 +356,7 @@ def main() -> None:
         (args.out / "engines.json").write_text(json.dumps(both, indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
-        kept.write_text(json.dumps(score_checkpoints(args.db, db, runs, writer), indent=1) + "\n")
+        kept.write_text(json.dumps(score_checkpoints(args.db, runs, writer), indent=1) + "\n")
     curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
     if args.final:
         db.close()

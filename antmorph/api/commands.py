@@ -12,7 +12,7 @@ parameters as its caller spells them (:func:`antmorph.errors.option`).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -25,12 +25,11 @@ if TYPE_CHECKING:
     from antmorph.evolution.evaluation import EvaluationProtocol, EvaluationResult, Progress
     from antmorph.evolution.loop import Began, Listener
     from antmorph.exec.base import Executor
+    from antmorph.exec.factory import Warn
     from antmorph.report.scores import RunScores
     from antmorph.store import RunInfo, RunStore
     from antmorph.study.plan import Plan
     from antmorph.study.power import PowerRow
-
-Warn = Callable[[str], None]
 
 
 # -- antmorph run -------------------------------------------------------------------------------
@@ -136,8 +135,10 @@ def evaluate(
     result = evaluate_run(
         store, run.id, executor, protocol, progress=progress, generation=generation
     )
-    scores = run_scores(store, store.get_run(run.id), protocol, result.checkpoint)
-    return Evaluated(store.get_run(run.id), protocol.name, result, scores)
+    scored = store.get_run(run.id)  # as the evaluation's last commit left it
+    return Evaluated(
+        scored, protocol.name, result, run_scores(store, scored, protocol, result.checkpoint)
+    )
 
 
 # -- antmorph study create ----------------------------------------------------------------------
