@@ -17,6 +17,13 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
 - with ``--engines`` (needs ``antmorph[parity]``: pybullet and gym 0.23.1): ``engines.json``,
   each scored checkpoint's ES mean played from 10 replay seeds on the port and on pybullet's
   AntBulletEnv-v0 with the same network code (benchmarks/parity_learning.py's episodes);
+- with ``--medium-db``: ``env_steps.png``, the population means of these runs and of the
+  medium study's runs of the same models against env steps. The study's database is gone, so
+  its seed-0 runs are trained again into that database (same config and seed: the same stored
+  generations; their `quick` scores are checked against docs/medium/report.json):
+  `antmorph run --preset P --seed 0 --generations 320 --popsize 64 --episode-steps 500
+  --merge-at M --name medium-P-s0` for P = abcd, static (M = none) and evolve-merge
+  (M = 120,160,200,240,280);
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -264,6 +271,63 @@ def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
     return out
 
 
+MODEL_COLOURS = {"abcd": "tab:blue", "evolve-merge": "tab:orange", "static": "tab:green"}
+
+
+def _model_of(row) -> str:
+    """abcd, evolve-merge or static, from what decides it (a runs() row's config columns)."""
+    config = {"model": row["config.model"], "merge_at": row["config.merge_at"]}
+    return _paper_row(config) or "other"
+
+
+def _cumulative_steps(db, runs, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps after each generation, population mean) of a run, counted from its first
+    parent's generation 0: a branch's curve starts where its parent's stood when it left."""
+    by_id = {int(r.id): r for r in runs.itertuples()}
+    curve = db.generations(name)
+    steps = curve["env_steps"].cumsum().to_numpy(dtype=float)
+    row = next(r for r in runs.itertuples() if r.name == name)
+    parent = row.parent_run_id
+    if parent is not None and pd.notna(parent) and int(parent) in by_id and len(curve):
+        before = db.generations(by_id[int(parent)].name)
+        start = int(curve["generation"].iloc[0])
+        steps += float(before.loc[before["generation"] < start, "env_steps"].sum())
+    return steps, curve["fitness_mean"].to_numpy(dtype=float)
+
+
+def against_env_steps(db, runs, medium, out: Path) -> Path:
+    """Population mean against env steps (log scale) for the paper-scale runs (thick) and the
+    medium study's runs of the same models (thin; ``medium``: a database of them, trained
+    again from the study's configs and seeds, as the module's docstring says),
+    each model one colour. The medium runs' episodes last 500 steps, so their fitness is that
+    of half an episode of the paper's: the axes compare budgets, not scores."""
+    fig, ax = plt.subplots(figsize=(10, 5), constrained_layout=True)
+    sources = [(db, runs, 2.0, "paper scale")]
+    if medium is not None:
+        sources.append((medium, medium.runs(), 0.9, "medium"))
+    for source, frame, width, tag in sources:
+        frame = frame[~frame["external"].astype(bool)]
+        for row in frame.to_dict("records"):
+            steps, mean = _cumulative_steps(source, frame, row["name"])
+            if not len(steps):
+                continue
+            model = _model_of(row)
+            episode = int(row["config.episode_steps"])
+            ax.plot(steps, mean, lw=width, color=MODEL_COLOURS.get(model, "grey"),
+                    label=f"{row['name']} ({tag}: pop {int(row['config.popsize'])}, "
+                          f"{episode:,}-step episodes)")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("env steps since generation 0 (a branch: since its parent's)")
+    ax.set_ylabel("population mean fitness (per training episode)")
+    ax.set_title("The medium study's budget against the paper's: the same models, seed 0")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    path = out / "env_steps.png"
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
     """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
     finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
@@ -340,6 +404,7 @@ def main() -> None:
     parser.add_argument("--final-protocol", default=FINAL_PROTOCOL, help="(a smaller one to try)")
     parser.add_argument("--antmorph", default=None, help="the antmorph that scores (writes)")
     parser.add_argument("--engines", action="store_true", help="replay on pybullet too")
+    parser.add_argument("--medium-db", default=None, help="the medium runs, for env_steps.png")
     args = parser.parse_args()
     writer = [args.antmorph] if args.antmorph else [sys.executable, "-m", "antmorph"]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -358,6 +423,8 @@ def main() -> None:
     if args.score:
         kept.write_text(json.dumps(score_checkpoints(args.db, runs, writer), indent=1) + "\n")
     curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
+    if args.medium_db:
+        against_env_steps(db, runs, antmorph.open(args.medium_db), args.out)
     if args.final:
         db.close()
         for line in final(args.db, runs, writer, args.out, args.final_protocol):

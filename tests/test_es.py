@@ -101,6 +101,25 @@ def test_tell_matches_estool_formulas(weight_decay):
     assert state.sigma == 0.0125 and state.learning_rate == 0.025  # stopped one step past a limit
 
 
+def test_gradient_is_estools_change_mu_and_points_uphill():
+    """What benchmarks/es_signal.py weighs a replayed generation by: tell's own gradient."""
+    es = OpenES(seed=3, settings=ESSettings(popsize=200))
+    state = es.init(6, init_std=0.1)
+    reference = EstoolReference(es, state.mean)
+    uphill = np.array([1.0, -2.0, 0.5, 0.0, 3.0, -1.0])
+    fitness = reference.ask(state.generation) @ uphill
+    gradient, nonfinite = es.gradient(state, fitness)
+    ranks = estool_centered_ranks(fitness)
+    z = (ranks - np.mean(ranks)) / np.std(ranks)
+    expected = np.dot(reference.epsilon.T, z) / (es.popsize * reference.sigma)
+    np.testing.assert_allclose(gradient, expected, rtol=1e-12, atol=1e-12)
+    assert nonfinite == 0
+    assert gradient @ uphill / (np.linalg.norm(gradient) * np.linalg.norm(uphill)) > 0.95
+    # tell steps along it: Adam's first step from zero moments has the gradient's signs
+    step = es.tell(state, fitness).state.mean - state.mean
+    np.testing.assert_array_equal(np.sign(step), np.sign(gradient))
+
+
 def test_centered_ranks_are_estools_on_finite_input_ties_included():
     fitness = np.random.default_rng(1).integers(0, 5, size=40).astype(float)
     ranks, nonfinite = centered_ranks(fitness)

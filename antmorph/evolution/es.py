@@ -278,6 +278,25 @@ class OpenES:
 
     def tell(self, state: ESState, fitness: np.ndarray) -> Told:
         """One estool update from the fitness of every candidate (higher is better)."""
+        gradient, nonfinite = self.gradient(state, fitness)
+        # estool's Adam on −g: bias correction folded into the step size.
+        t = state.t + 1
+        a = state.learning_rate * np.sqrt(1 - self.beta2**t) / (1 - self.beta1**t)
+        g = -gradient
+        m = self.beta1 * state.m + (1 - self.beta1) * g
+        v = self.beta2 * state.v + (1 - self.beta2) * (g * g)
+        step = -a * m / (np.sqrt(v) + self.epsilon)
+        sigma, lr = state.sigma, state.learning_rate
+        s = self.settings
+        sigma = sigma * s.sigma_decay if sigma > s.sigma_limit else sigma
+        lr = lr * s.learning_rate_decay if lr > s.learning_rate_limit else lr
+        return Told(ESState(state.mean + step, m, v, t, sigma, lr, state.generation + 1), nonfinite)
+
+    def gradient(self, state: ESState, fitness: np.ndarray) -> tuple[np.ndarray, int]:
+        """The search gradient (uphill) whose Adam step :meth:`tell` takes: εᵀz / (pop·σ) over
+        the generation's mirrored pairs, z the standardised centred ranks of ``fitness``; and the
+        number of non-finite values. :meth:`tell`'s first half, public so that a generation can
+        be weighed again from other episodes (benchmarks/es_signal.py)."""
         fitness = np.asarray(fitness, dtype=float)
         if fitness.shape != (self.popsize,):
             raise ValueError(f"expected {self.popsize} fitness values, got shape {fitness.shape}")
@@ -293,18 +312,7 @@ class OpenES:
             row *= weight
             gradient += row
         gradient *= 1.0 / (self.popsize * state.sigma)
-        # estool's Adam on −g: bias correction folded into the step size.
-        t = state.t + 1
-        a = state.learning_rate * np.sqrt(1 - self.beta2**t) / (1 - self.beta1**t)
-        g = -gradient
-        m = self.beta1 * state.m + (1 - self.beta1) * g
-        v = self.beta2 * state.v + (1 - self.beta2) * (g * g)
-        step = -a * m / (np.sqrt(v) + self.epsilon)
-        sigma, lr = state.sigma, state.learning_rate
-        s = self.settings
-        sigma = sigma * s.sigma_decay if sigma > s.sigma_limit else sigma
-        lr = lr * s.learning_rate_decay if lr > s.learning_rate_limit else lr
-        return Told(ESState(state.mean + step, m, v, t, sigma, lr, state.generation + 1), nonfinite)
+        return gradient, nonfinite
 
     def resize(self, state: ESState, mean: np.ndarray, *, fresh: bool = False) -> ESState:
         """Continue on new coordinates, e.g. the K-Means centres at a merge.

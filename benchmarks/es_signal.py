@@ -1,0 +1,296 @@
+"""How much of an OpenES step is signal: stored generations played again from fresh episode seeds.
+
+    python benchmarks/es_signal.py --db RUNS.db --run abcd-s0 [--every 200] [--engines]
+        [--pybullet-pairs 50] [--workers 2] [--out signal.json]
+
+The ES moves its mean along ``Σ_k ε_k (z_k − z_{k+pop/2})``, where ``z`` are the centred ranks
+of one episode per candidate, each from its own seed (its initial joint angles and weights).
+Where episodes of the same network differ more than mirrored candidates ``θ ± σε_k`` do, that
+sum is mostly the episodes' luck and the step a random one. This measures how much, on the
+generations a run actually trained: for each kept checkpoint G at a multiple of ``--every``
+(the ES state after generation G) it rebuilds generation G+1's population bit for bit
+(``es.candidate``), checks the first candidates against the fitness the run stored for them
+(``replayed``: played with training's own episode seeds, they must give the stored values), and
+plays the whole population again from fresh seeds (candidate i from
+``derive_seed(seed, EPISODE, G+1, pop + i)``, indices training never draws). Per generation:
+
+- ``pair_signal``: the correlation, over the pop/2 mirrored pairs, of the stored and the
+  replayed differences ``f(θ+σε_k) − f(θ−σε_k)``: the share of their variance that belongs to
+  the landscape (1: the episodes agree; 0: the step is the episodes' noise);
+- ``pair_signal_ranks``: the same of the centred ranks' differences, the weights the ES gives
+  its pairs (robust to a fall's outsized difference);
+- ``gradient_cosine``: the cosine between the two ES gradients (``OpenES.gradient``, what
+  ``OpenES.tell`` steps along): how far two draws of the same step agree;
+- ``outward``: the cosine between the stored gradient and the mean (> 0: the step makes the
+  coefficients larger; a direction at random: about ±1/√n);
+- the population's mean, spread and falls (episodes ended before their last step), both draws.
+
+With ``--engines`` (pybullet and gym 0.23.1: ``antmorph[parity]``; run from benchmarks/) the
+first ``--pybullet-pairs`` pairs are played on pybullet's AntBulletEnv-v0 too, from the
+training seeds and the fresh ones, with benchmarks/parity_learning.py's episodes, and the port's
+numbers over the same pairs stand beside them: whether the same networks are as noisy there
+(``--engines-at``: only at some of the generations). With ``--sigma S`` the same means and
+noise rows are played at σ = S instead of the run's (both draws, the first from training's
+seeds): whether wider perturbations would have stood out of the episodes' noise.
+
+Also, from each kept checkpoint's optimizer state alone (:func:`adam`; ``--no-episodes``: only
+that): how much of Adam's momentum is steady direction rather than noise, and whether its next
+step points outward.
+
+Reads the database only (``antmorph.open``); prints one ``RESULT`` line per generation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+import antmorph
+from antmorph.env.morphology import standard
+from antmorph.evolution import seeding
+from antmorph.evolution.checkpoints import decode_state, network_at
+from antmorph.evolution.config import RunConfig
+from antmorph.evolution.episode import EpisodeProblem
+from antmorph.evolution.es import candidate, centered_ranks
+from antmorph.evolution.loop import es_of
+from antmorph.evolution.protocols import get_protocol
+from antmorph.evolution.seeding import Purpose
+
+CHECKED = 8  # candidates replayed with training's own seeds, to check the replay
+
+# What the forked workers play: set before each pool starts (fork copies it; the 61,440-value
+# mean never travels per job).
+_SETUP: dict = {}
+_EPISODES: dict = {}
+
+
+def _play(job: tuple[str, int, int]) -> tuple[float, bool]:
+    """(fitness, fell) of candidate ``index`` on ``engine`` from episode seed ``episode_seed``."""
+    engine, index, episode_seed = job
+    s = _SETUP
+    if engine not in _EPISODES:
+        if engine == "pybullet":
+            from parity_learning import BulletEpisode
+
+            _EPISODES[engine] = BulletEpisode(s["spec"], s["steps"])
+        else:
+            problem = EpisodeProblem.of_protocol(
+                get_protocol(s["protocol"]), s["spec"], standard(), s["steps"], s["port_version"]
+            )
+            _EPISODES[engine] = problem.build()
+    params = candidate(s["mean"], s["sigma"], s["seed"], s["generation"], index, s["popsize"])
+    if engine == "pybullet":
+        played = _EPISODES[engine].run(params, episode_seed)
+        return float(played.fitness), bool(played.fell)
+    outcome = _EPISODES[engine](params, episode_seed)
+    return float(outcome.fitness), int(outcome.steps) < s["steps"]
+
+
+def _cos(a: np.ndarray, b: np.ndarray) -> float:
+    norm = float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(a @ b / norm) if norm else 0.0
+
+
+def _pairs(fitness: np.ndarray) -> np.ndarray:
+    half = fitness.size // 2
+    return fitness[:half] - fitness[half:]
+
+
+def _ranks(fitness: np.ndarray) -> np.ndarray:
+    """The centred ranks OpenES weighs its pairs by (a fall is one rank down, not −1,000)."""
+    return centered_ranks(fitness)[0].astype(float)
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else 0.0
+
+
+def adam(db, name: str) -> list[dict]:
+    """Where the optimizer's own state says each kept checkpoint is going: no episodes.
+
+    ``adam_ratio_rms``: the root mean square of Adam's m/√v over the parameters. For a gradient
+    that is pure noise it is √((1−β1)/(1+β1)) = 0.071 with estool's β1 = 0.99 (``noise_ratio``);
+    for a steady one, 1. ``step_outward``: the cosine between the next Adam step and the mean
+    (> 0: it makes the coefficients larger). Momentum carries the recent steps on, and the mean
+    holds them, so even steps of noise alone point outward this way; compare ``outward`` of
+    :func:`measure`, the gradient's own direction."""
+    from antmorph.evolution.es import OpenES
+
+    beta1 = OpenES.beta1
+    info = db.store.get_run(name)
+    rows = []
+    for generation, kept in sorted(db.store.kept_checkpoints(info.id).items()):
+        state = decode_state(kept.state)
+        if not hasattr(state, "m") or state.t == 0:
+            continue
+        ratio = state.m / (np.sqrt(state.v) + OpenES.epsilon)
+        rows.append({
+            "generation": generation,
+            "adam_ratio_rms": float(np.sqrt(np.mean(ratio**2))),
+            "noise_ratio": float(np.sqrt((1 - beta1) / (1 + beta1))),
+            "step_outward": _cos(-ratio, state.mean),
+            "sigma": state.sigma,
+            "learning_rate": state.learning_rate,
+        })  # fmt: skip
+    return rows
+
+
+def measure(
+    db,
+    name: str,
+    checkpoint: int,
+    workers: int,
+    engines: bool,
+    pybullet_pairs: int,
+    sigma: float | None = None,
+) -> dict:
+    """The numbers of one generation: the one after kept checkpoint ``checkpoint``. With
+    ``sigma``, the same mean and noise rows at another σ: both draws are played then (the stored
+    fitness belongs to the run's σ), the first from training's seeds."""
+    info = db.store.get_run(name)
+    config = RunConfig.from_dict(info.config)
+    kept = db.store.kept_checkpoints(info.id)[checkpoint]
+    state = decode_state(kept.state)
+    if sigma is not None:
+        state = replace(state, sigma=sigma)
+    generation = checkpoint + 1
+    curve = db.generations(name)
+    stored = np.asarray(curve.loc[curve["generation"] == generation, "fitness"].iloc[0], float)
+    popsize = stored.size
+    _SETUP.clear()
+    _EPISODES.clear()
+    _SETUP.update(
+        spec=network_at(config, info.seed, kept), mean=state.mean, sigma=state.sigma,
+        seed=info.seed, generation=generation, popsize=popsize, steps=config.episode_steps,
+        protocol=config.training_protocol, port_version=config.port_version,
+    )  # fmt: skip
+    fresh = [seeding.derive_seed(info.seed, Purpose.EPISODE, generation, popsize + i)
+             for i in range(popsize)]  # fmt: skip
+    own = [seeding.derive_seed(info.seed, Purpose.EPISODE, generation, i) for i in range(popsize)]
+    half = popsize // 2
+    subset = [*range(min(pybullet_pairs, half)), *range(half, half + min(pybullet_pairs, half))]
+    first = popsize if sigma is not None else CHECKED  # training's seeds: all, or a check
+    jobs = [("port", i, own[i]) for i in range(first)]
+    jobs += [("port", i, fresh[i]) for i in range(popsize)]
+    if engines:
+        jobs += [("pybullet", i, seed) for i in subset for seed in (own[i], fresh[i])]
+    with mp.get_context("fork").Pool(workers) as pool:
+        played = pool.map(_play, jobs, chunksize=2)
+    replayed = np.array([f for f, _ in played[:first]])
+    if sigma is not None:
+        stored = replayed
+    again = np.array([f for f, _ in played[first : first + popsize]])
+    fell_again = sum(fell for _, fell in played[first : first + popsize])
+    es = es_of(config, info.seed)  # the run's own OpenES: its gradient as tell forms it
+    g_stored, g_again = es.gradient(state, stored)[0], es.gradient(state, again)[0]
+    row = {
+        "generation": generation,
+        "sigma": state.sigma,
+        "sigma_as_trained": sigma is None,
+        "popsize": popsize,
+        "replayed": bool(np.array_equal(replayed[:CHECKED], stored[:CHECKED])),
+        "population_mean": [float(stored.mean()), float(again.mean())],
+        "population_std": [float(stored.std()), float(again.std())],
+        "falls_again": int(fell_again),
+        "pair_signal": _corr(_pairs(stored), _pairs(again)),
+        "pair_signal_ranks": _corr(_pairs(_ranks(stored)), _pairs(_ranks(again))),
+        "gradient_cosine": _cos(g_stored, g_again),
+        "outward": _cos(g_stored, state.mean),
+        "outward_again": _cos(g_again, state.mean),
+        "random_direction": 1.0 / float(np.sqrt(state.mean.size)),
+    }
+    if engines:
+        bullet = played[first + popsize :]
+        own_b = np.array([f for f, _ in bullet[0::2]])
+        fresh_b = np.array([f for f, _ in bullet[1::2]])
+        n = len(subset) // 2
+        sub = np.array(subset)
+        row["pybullet"] = {
+            "pairs": n,
+            "pair_signal": _corr(own_b[:n] - own_b[n:], fresh_b[:n] - fresh_b[n:]),
+            "pair_signal_ranks": _corr(_pairs(_ranks(own_b)), _pairs(_ranks(fresh_b))),
+            "population_mean": [float(own_b.mean()), float(fresh_b.mean())],
+            "falls": int(sum(fell for _, fell in bullet)),
+            "port_pair_signal_same_pairs": _corr(
+                stored[sub[:n]] - stored[sub[n:]], again[sub[:n]] - again[sub[n:]]
+            ),
+            "port_pair_signal_ranks_same_pairs": _corr(
+                _pairs(_ranks(stored[sub])), _pairs(_ranks(again[sub]))
+            ),
+            "port_population_mean_same_pairs": float(stored[sub].mean()),
+        }
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--db", required=True)
+    parser.add_argument("--run", required=True)
+    parser.add_argument("--every", type=int, default=200)
+    parser.add_argument("--checkpoints", default=None, help="kept generations, comma-separated")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--engines", action="store_true", help="the same pairs on pybullet too")
+    parser.add_argument("--engines-at", default=None, help="only at these kept generations")
+    parser.add_argument("--sigma", type=float, default=None, help="replay at this σ instead")
+    parser.add_argument("--pybullet-pairs", type=int, default=50)
+    parser.add_argument("--no-episodes", action="store_true", help="only the optimizer's state")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    db = antmorph.open(args.db)
+    info = db.store.get_run(args.run)
+    done = int(len(db.generations(args.run)))
+    kept = sorted(db.store.kept_checkpoints(info.id))
+    wanted = (
+        [int(g) for g in args.checkpoints.split(",")]
+        if args.checkpoints
+        else [g for g in kept if (g + 1) % args.every == 0]
+    )
+    moves = adam(db, args.run)
+    for row in moves:
+        print(f"RESULT {args.run} checkpoint={row['generation']} "
+              f"adam_ratio_rms={row['adam_ratio_rms']:.3f} (noise {row['noise_ratio']:.3f}) "
+              f"step_outward={row['step_outward']:.3f}")  # fmt: skip
+
+    def write() -> None:
+        if args.out is not None:
+            text = json.dumps({args.run: {"generations": rows, "adam": moves}}, indent=1)
+            args.out.write_text(text + "\n")
+
+    rows: list[dict] = []
+    write()
+    for checkpoint in [] if args.no_episodes else wanted:
+        if checkpoint not in kept or checkpoint + 1 >= done:
+            print(f"skipped {checkpoint}: no kept checkpoint with a stored generation after it")
+            continue
+        engines = args.engines and (
+            args.engines_at is None or checkpoint in {int(g) for g in args.engines_at.split(",")}
+        )
+        row = measure(db, args.run, checkpoint, args.workers, engines, args.pybullet_pairs,
+                      args.sigma)  # fmt: skip
+        rows.append(row)
+        extra = ""
+        if "pybullet" in row:
+            b = row["pybullet"]
+            extra = (
+                f" pybullet_ranks={b['pair_signal_ranks']:.3f}"
+                f" port_ranks_same_pairs={b['port_pair_signal_ranks_same_pairs']:.3f}"
+            )
+        print(
+            f"RESULT {args.run} generation={row['generation']} sigma={row['sigma']:.4f} "
+            f"replayed={row['replayed']} "
+            f"pair_signal={row['pair_signal']:.3f} ranks={row['pair_signal_ranks']:.3f} "
+            f"gradient_cosine={row['gradient_cosine']:.3f} "
+            f"outward={row['outward']:.4f} mean={row['population_mean'][0]:.0f}/"
+            f"{row['population_mean'][1]:.0f}{extra}",
+            flush=True,
+        )
+        write()
+
+
+if __name__ == "__main__":
+    main()
