@@ -31,13 +31,16 @@ training seeds and the fresh ones, with benchmarks/parity_learning.py's episodes
 numbers over the same pairs stand beside them: whether the same networks are as noisy there
 (``--engines-at``: only at some of the generations). With ``--sigma S`` the same means and
 noise rows are played at σ = S instead of the run's (both draws, the first from training's
-seeds): whether wider perturbations would have stood out of the episodes' noise.
+seeds): whether wider perturbations would have stood out of the episodes' noise. With
+``--paired-seeds`` both candidates of each mirrored pair play from one episode seed (common
+random numbers: the pair's difference no longer holds two starts' luck), in both draws.
 
 Also, from each kept checkpoint's optimizer state alone (:func:`adam`; ``--no-episodes``: only
 that): how much of Adam's momentum is steady direction rather than noise, and whether its next
 step points outward.
 
 Reads the database only (``antmorph.open``); prints one ``RESULT`` line per generation.
+``--out`` adds to the file it names: other runs and generations it holds stay.
 """
 
 from __future__ import annotations
@@ -110,29 +113,47 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else 0.0
 
 
+def noise_ratio(sigmas: np.ndarray, beta1: float, beta2: float) -> float:
+    """The root mean square Adam's m/√v would have if every gradient it was given had been
+    noise, independent from step to step, of a size ∝ 1/σ (the ES gradient's ``1/(pop·σ)``),
+    after one update per σ in ``sigmas`` from m = v = 0: √(E m² / E v). With a constant σ it
+    tends to √((1−β1)/(1+β1)) = 0.071 (estool's β1 = 0.99); fewer updates (m, v still biased
+    towards 0) and a decaying σ (v remembers the smaller gradients of a wider σ) raise it."""
+    scale = 1.0 / np.asarray(sigmas, dtype=float) ** 2  # each gradient's variance, up to a factor
+    age = np.arange(scale.size)[::-1]  # updates since each one
+    m2 = np.sum((1 - beta1) ** 2 * beta1 ** (2 * age) * scale)
+    v = np.sum((1 - beta2) * beta2**age * scale)
+    return float(np.sqrt(m2 / v))
+
+
 def adam(db, name: str) -> list[dict]:
     """Where the optimizer's own state says each kept checkpoint is going: no episodes.
 
-    ``adam_ratio_rms``: the root mean square of Adam's m/√v over the parameters. For a gradient
-    that is pure noise it is √((1−β1)/(1+β1)) = 0.071 with estool's β1 = 0.99 (``noise_ratio``);
-    for a steady one, 1. ``step_outward``: the cosine between the next Adam step and the mean
-    (> 0: it makes the coefficients larger). Momentum carries the recent steps on, and the mean
-    holds them, so even steps of noise alone point outward this way; compare ``outward`` of
-    :func:`measure`, the gradient's own direction."""
+    ``adam_ratio_rms``: the root mean square of Adam's m/√v over the parameters, beside
+    ``noise_ratio``, what it would be for gradients of pure noise with the run's σ schedule
+    (:func:`noise_ratio`), and 1 for a steady gradient. ``step_outward``: the cosine between the
+    next Adam step and the mean (> 0: it makes the coefficients larger). Momentum carries the
+    recent steps on, and the mean holds them, so even steps of noise alone point outward this
+    way; compare ``outward`` of :func:`measure`, the gradient's own direction."""
     from antmorph.evolution.es import OpenES
 
-    beta1 = OpenES.beta1
     info = db.store.get_run(name)
+    curve = db.generations(name)
+    sigma_of = dict(zip(curve["generation"].astype(int), curve["sigma"].astype(float)))
     rows = []
     for generation, kept in sorted(db.store.kept_checkpoints(info.id).items()):
         state = decode_state(kept.state)
         if not hasattr(state, "m") or state.t == 0:
             continue
+        # the σ of each update since Adam last started (a merge restarts it: t counts since then)
+        since = range(generation - state.t + 1, generation + 1)
+        told = [sigma_of[g] for g in since if g in sigma_of]
         ratio = state.m / (np.sqrt(state.v) + OpenES.epsilon)
         rows.append({
             "generation": generation,
+            "adam_updates": state.t,
             "adam_ratio_rms": float(np.sqrt(np.mean(ratio**2))),
-            "noise_ratio": float(np.sqrt((1 - beta1) / (1 + beta1))),
+            "noise_ratio": noise_ratio(np.array(told), OpenES.beta1, OpenES.beta2),
             "step_outward": _cos(-ratio, state.mean),
             "sigma": state.sigma,
             "learning_rate": state.learning_rate,
@@ -148,10 +169,13 @@ def measure(
     engines: bool,
     pybullet_pairs: int,
     sigma: float | None = None,
+    paired: bool = False,
 ) -> dict:
     """The numbers of one generation: the one after kept checkpoint ``checkpoint``. With
     ``sigma``, the same mean and noise rows at another σ: both draws are played then (the stored
-    fitness belongs to the run's σ), the first from training's seeds."""
+    fitness belongs to the run's σ), the first from training's seeds. With ``paired``, both
+    candidates of a mirrored pair play from one seed (pair k from candidate k's), in both draws:
+    common random numbers, which training does not use."""
     info = db.store.get_run(name)
     config = RunConfig.from_dict(info.config)
     kept = db.store.kept_checkpoints(info.id)[checkpoint]
@@ -173,8 +197,12 @@ def measure(
              for i in range(popsize)]  # fmt: skip
     own = [seeding.derive_seed(info.seed, Purpose.EPISODE, generation, i) for i in range(popsize)]
     half = popsize // 2
+    if paired:
+        own = [own[i % half] for i in range(popsize)]
+        fresh = [fresh[i % half] for i in range(popsize)]
     subset = [*range(min(pybullet_pairs, half)), *range(half, half + min(pybullet_pairs, half))]
-    first = popsize if sigma is not None else CHECKED  # training's seeds: all, or a check
+    trained = sigma is None and not paired  # the stored fitness is this draw's
+    first = CHECKED if trained else popsize  # training's seeds: a check, or all
     jobs = [("port", i, own[i]) for i in range(first)]
     jobs += [("port", i, fresh[i]) for i in range(popsize)]
     if engines:
@@ -182,7 +210,7 @@ def measure(
     with mp.get_context("fork").Pool(workers) as pool:
         played = pool.map(_play, jobs, chunksize=2)
     replayed = np.array([f for f, _ in played[:first]])
-    if sigma is not None:
+    if not trained:
         stored = replayed
     again = np.array([f for f, _ in played[first : first + popsize]])
     fell_again = sum(fell for _, fell in played[first : first + popsize])
@@ -192,8 +220,9 @@ def measure(
         "generation": generation,
         "sigma": state.sigma,
         "sigma_as_trained": sigma is None,
+        "paired_seeds": paired,
         "popsize": popsize,
-        "replayed": bool(np.array_equal(replayed[:CHECKED], stored[:CHECKED])),
+        "replayed": trained and bool(np.array_equal(replayed, stored[:CHECKED])),
         "population_mean": [float(stored.mean()), float(again.mean())],
         "population_std": [float(stored.std()), float(again.std())],
         "falls_again": int(fell_again),
@@ -227,6 +256,51 @@ def measure(
     return row
 
 
+def plot(measured: dict, path: Path) -> None:
+    """Each run's pair signal (centred ranks) against generation, ±2 standard errors of a
+    correlation of that many pairs about 0 (1/√(pairs − 3)), the gradient cosine, pybullet's
+    pair signal where measured, and the population mean on a second axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    right = ax.twinx()
+    for name, held in measured.items():
+        rows = held["generations"]
+        if not rows:
+            continue
+        g = np.array([r["generation"] for r in rows])
+        signal = np.array([r["pair_signal_ranks"] for r in rows])
+        band = 2.0 / np.sqrt(np.array([r["popsize"] // 2 for r in rows]) - 3.0)
+        ax.fill_between(g, -band, band, color="grey", alpha=0.15, lw=0)
+        ax.plot(g, signal, "o-", color="tab:blue", label=f"{name}: pair signal, port")
+        ax.plot(g, [r["gradient_cosine"] for r in rows], "s--", color="tab:blue", alpha=0.6,
+                label=f"{name}: gradient cosine, port")  # fmt: skip
+        bullet = [(r["generation"], r["pybullet"]) for r in rows if "pybullet" in r]
+        if bullet:
+            at = [b[0] for b in bullet]
+            ax.errorbar(at, [b[1]["pair_signal_ranks"] for b in bullet],
+                        yerr=[2.0 / np.sqrt(b[1]["pairs"] - 3.0) for b in bullet], fmt="D",
+                        color="tab:red", capsize=3, label="pybullet")  # fmt: skip
+            ax.plot(at, [b[1]["port_pair_signal_ranks_same_pairs"] for b in bullet], "x",
+                    color="tab:blue", ms=9, label="port, the same pairs")  # fmt: skip
+        right.plot(g, [r["population_mean"][0] for r in rows], ":", color="black", alpha=0.6,
+                   label=f"{name}: population mean")  # fmt: skip
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("correlation between two draws of episodes")
+    right.set_ylabel("population mean fitness (stored)")
+    ax.set_title("How much of each ES step is signal (grey: ±2 s.e. about 0)")
+    lines = ax.get_legend_handles_labels()
+    more = right.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--db", required=True)
@@ -237,9 +311,11 @@ def main() -> None:
     parser.add_argument("--engines", action="store_true", help="the same pairs on pybullet too")
     parser.add_argument("--engines-at", default=None, help="only at these kept generations")
     parser.add_argument("--sigma", type=float, default=None, help="replay at this σ instead")
+    parser.add_argument("--paired-seeds", action="store_true", help="one seed per mirrored pair")
     parser.add_argument("--pybullet-pairs", type=int, default=50)
     parser.add_argument("--no-episodes", action="store_true", help="only the optimizer's state")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--plot", type=Path, default=None, help="a figure of --out's contents")
     args = parser.parse_args()
     db = antmorph.open(args.db)
     info = db.store.get_run(args.run)
@@ -256,13 +332,23 @@ def main() -> None:
               f"adam_ratio_rms={row['adam_ratio_rms']:.3f} (noise {row['noise_ratio']:.3f}) "
               f"step_outward={row['step_outward']:.3f}")  # fmt: skip
 
+    # --out keeps what it holds for other runs and generations: one measurement can be added
+    # at a time (the generations of a run still training, as they come)
+    held = json.loads(args.out.read_text()) if args.out is not None and args.out.exists() else {}
+    before = held.get(args.run, {}).get("generations", [])
+
     def write() -> None:
         if args.out is not None:
-            text = json.dumps({args.run: {"generations": rows, "adam": moves}}, indent=1)
-            args.out.write_text(text + "\n")
+            new = {row["generation"] for row in rows}
+            kept_rows = [row for row in before if row["generation"] not in new]
+            merged = sorted([*kept_rows, *rows], key=lambda row: row["generation"])
+            held[args.run] = {"generations": merged, "adam": moves}
+            args.out.write_text(json.dumps(held, indent=1) + "\n")
 
     rows: list[dict] = []
     write()
+    if args.plot is not None and args.out is None:
+        parser.error("--plot draws what --out holds: give --out")
     for checkpoint in [] if args.no_episodes else wanted:
         if checkpoint not in kept or checkpoint + 1 >= done:
             print(f"skipped {checkpoint}: no kept checkpoint with a stored generation after it")
@@ -271,7 +357,7 @@ def main() -> None:
             args.engines_at is None or checkpoint in {int(g) for g in args.engines_at.split(",")}
         )
         row = measure(db, args.run, checkpoint, args.workers, engines, args.pybullet_pairs,
-                      args.sigma)  # fmt: skip
+                      args.sigma, args.paired_seeds)  # fmt: skip
         rows.append(row)
         extra = ""
         if "pybullet" in row:
@@ -290,6 +376,8 @@ def main() -> None:
             flush=True,
         )
         write()
+    if args.plot is not None:
+        plot(json.loads(args.out.read_text()), args.plot)
 
 
 if __name__ == "__main__":

@@ -299,13 +299,14 @@ def against_env_steps(db, runs, medium, out: Path) -> Path:
     """Population mean against env steps (log scale) for the paper-scale runs (thick) and the
     medium study's runs of the same models (thin; ``medium``: a database of them, trained
     again from the study's configs and seeds, as the module's docstring says),
-    each model one colour. The medium runs' episodes last 500 steps, so their fitness is that
-    of half an episode of the paper's: the axes compare budgets, not scores."""
+    each model one colour (a medium Evolve & Merge run is its αABCD run until its first merge).
+    The medium runs' episodes last 500 steps, so their fitness is that of half an episode of
+    the paper's: the axes compare budgets, not scores."""
     fig, ax = plt.subplots(figsize=(10, 5), constrained_layout=True)
-    sources = [(db, runs, 2.0, "paper scale")]
+    sources = [(db, runs, 2.0, "-", "paper scale")]
     if medium is not None:
-        sources.append((medium, medium.runs(), 0.9, "medium"))
-    for source, frame, width, tag in sources:
+        sources.append((medium, medium.runs(), 1.0, "--", "medium"))
+    for source, frame, width, style, tag in sources:
         frame = frame[~frame["external"].astype(bool)]
         for row in frame.to_dict("records"):
             steps, mean = _cumulative_steps(source, frame, row["name"])
@@ -313,7 +314,7 @@ def against_env_steps(db, runs, medium, out: Path) -> Path:
                 continue
             model = _model_of(row)
             episode = int(row["config.episode_steps"])
-            ax.plot(steps, mean, lw=width, color=MODEL_COLOURS.get(model, "grey"),
+            ax.plot(steps, mean, style, lw=width, color=MODEL_COLOURS.get(model, "grey"),
                     label=f"{row['name']} ({tag}: pop {int(row['config.popsize'])}, "
                           f"{episode:,}-step episodes)")  # fmt: skip
     ax.set_xscale("log")
