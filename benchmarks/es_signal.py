@@ -134,17 +134,31 @@ def adam(db, name: str) -> list[dict]:
     (:func:`noise_ratio`), and 1 for a steady gradient. ``step_outward``: the cosine between the
     next Adam step and the mean (> 0: it makes the coefficients larger). Momentum carries the
     recent steps on, and the mean holds them, so even steps of noise alone point outward this
-    way; compare ``outward`` of :func:`measure`, the gradient's own direction."""
+    way; compare ``outward`` of :func:`measure`, the gradient's own direction.
+    ``step_over_sigma``: the next step's size per parameter (root mean square) in units of σ,
+    the radius the ES samples its gradient in; ``moved_over_sigma``: the same of the distance
+    the mean went since the kept checkpoint before (``moved_over_generations`` earlier)."""
     from antmorph.evolution.es import OpenES
 
     info = db.store.get_run(name)
     curve = db.generations(name)
     sigma_of = dict(zip(curve["generation"].astype(int), curve["sigma"].astype(float)))
     rows = []
+    before = None
     for generation, kept in sorted(db.store.kept_checkpoints(info.id).items()):
         state = decode_state(kept.state)
         if not hasattr(state, "m") or state.t == 0:
             continue
+        # how far the mean goes against how far it looks: the next step and the distance since
+        # the kept checkpoint before (per parameter, root mean square), in units of σ
+        scale = (
+            state.learning_rate * np.sqrt(1 - OpenES.beta2**state.t) / (1 - OpenES.beta1**state.t)
+        )
+        moved = None
+        if before is not None and before[1].shape == state.mean.shape:
+            moved = float(np.sqrt(np.mean((state.mean - before[1]) ** 2)) / state.sigma)
+            moved_over = generation - before[0]
+        before = (generation, state.mean)
         # the σ of each update since Adam last started (a merge restarts it: t counts since then)
         since = range(generation - state.t + 1, generation + 1)
         told = [sigma_of[g] for g in since if g in sigma_of]
@@ -155,6 +169,9 @@ def adam(db, name: str) -> list[dict]:
             "adam_ratio_rms": float(np.sqrt(np.mean(ratio**2))),
             "noise_ratio": noise_ratio(np.array(told), OpenES.beta1, OpenES.beta2),
             "step_outward": _cos(-ratio, state.mean),
+            "step_over_sigma": float(scale * np.sqrt(np.mean(ratio**2)) / state.sigma),
+            "moved_over_sigma": moved,
+            "moved_over_generations": None if moved is None else moved_over,
             "sigma": state.sigma,
             "learning_rate": state.learning_rate,
         })  # fmt: skip
@@ -259,13 +276,15 @@ def measure(
 def plot(measured: dict, path: Path) -> None:
     """Each run's pair signal (centred ranks) against generation, ±2 standard errors of a
     correlation of that many pairs about 0 (1/√(pairs − 3)), the gradient cosine, pybullet's
-    pair signal where measured, and the population mean on a second axis."""
+    pair signal where measured, and the population mean on a second axis; below, Adam's next
+    step in units of σ at each kept checkpoint, with σ and the learning rate."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    fig, (ax, below) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True, constrained_layout=True,
+                                    height_ratios=(3, 2))  # fmt: skip
     right = ax.twinx()
     for name, held in measured.items():
         rows = held["generations"]
@@ -288,8 +307,20 @@ def plot(measured: dict, path: Path) -> None:
                     color="tab:blue", ms=9, label="port, the same pairs")  # fmt: skip
         right.plot(g, [r["population_mean"][0] for r in rows], ":", color="black", alpha=0.6,
                    label=f"{name}: population mean")  # fmt: skip
+        moves = [r for r in held.get("adam", []) if r.get("step_over_sigma") is not None]
+        if moves:
+            below.plot([r["generation"] for r in moves], [r["step_over_sigma"] for r in moves],
+                       "o-", color="tab:purple", label=f"{name}: Adam's next step / σ")  # fmt: skip
+            below.plot([r["generation"] for r in moves], [r["sigma"] for r in moves], ":",
+                       color="tab:green", label="σ")  # fmt: skip
+            below.plot([r["generation"] for r in moves], [r["learning_rate"] for r in moves],
+                       "--", color="tab:olive", label="learning rate")  # fmt: skip
+    below.set_xlabel("generation")
+    below.set_ylabel("step / σ (per parameter, rms); σ; lr")
+    below.set_title("How far each step goes, against how far the ES looks (σ)", fontsize=10)
+    below.legend(fontsize=8)
+    below.grid(alpha=0.3)
     ax.axhline(0.0, color="black", lw=0.6)
-    ax.set_xlabel("generation")
     ax.set_ylabel("correlation between two draws of episodes")
     right.set_ylabel("population mean fitness (stored)")
     ax.set_title("How much of each ES step is signal (grey: ±2 s.e. about 0)")
@@ -330,7 +361,9 @@ def main() -> None:
     for row in moves:
         print(f"RESULT {args.run} checkpoint={row['generation']} "
               f"adam_ratio_rms={row['adam_ratio_rms']:.3f} (noise {row['noise_ratio']:.3f}) "
-              f"step_outward={row['step_outward']:.3f}")  # fmt: skip
+              f"step_outward={row['step_outward']:.3f} "
+              f"step_over_sigma={row['step_over_sigma']:.3f} "
+              f"moved_over_sigma={row['moved_over_sigma']}")  # fmt: skip
 
     # --out keeps what it holds for other runs and generations: one measurement can be added
     # at a time (the generations of a run still training, as they come)
