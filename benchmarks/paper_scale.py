@@ -30,10 +30,11 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   metres walked per 1,000 steps on the standard body (when it first stands, first walks);
 - with ``--final``, for the runs that have FINISHED: each scored under ``paper`` (31 bodies ×
   100 episodes × 1,000 steps; resumable: only missing episodes play), the zero and random
-  baselines under it, then ``table1.txt``, ``report.json`` and the report's figures (filmstrips
-  of each run's standard and worst body among them), ``final.md`` (each row beside the paper's
-  Table 1), ``db_check.txt`` and ``verify.json`` (`antmorph verify`: 3 generations of each run,
-  every merge, 3 episodes).
+  baselines under it, then ``table1.txt``, ``report.json`` and the report's figures in
+  ``report/`` (filmstrips of each run's standard and worst body among them), ``final.md``
+  (each row beside the paper's Table 1), ``db_check.txt`` and ``verify.json`` (`antmorph
+  verify`: 3 generations of each run and its last, every merge, 3 episodes; the last
+  generation replays from the last kept state before it, up to 100 generations).
 
 Scoring (``--score``, ``--final``) writes with ``--antmorph`` (default: this Python's), so that
 the frozen install that trained the runs also scores them; everything else only reads.
@@ -145,22 +146,23 @@ def curves(db, runs, out: Path, scored: dict | None = None) -> Path:
     return path
 
 
-def scored_checkpoints(runs) -> list[tuple[str, int]]:
-    """(run, generation) of each checkpoint a run keeps at a multiple of SCORE_EVERY, from the
-    runs' generation counts (no curve loaded to count them)."""
+def scored_checkpoints(db, runs) -> list[tuple[str, int]]:
+    """(run, generation) of each checkpoint a run keeps itself at a multiple of SCORE_EVERY:
+    a branch's own, not the parent's it started from (Evolve & Merge's 599 is αABCD's)."""
     return [
         (name, generation)
-        for name, done in zip(runs["name"], runs["generations_done"], strict=True)
-        for generation in range(SCORE_EVERY - 1, int(done), SCORE_EVERY)
+        for name, run_id in zip(runs["name"], runs["id"], strict=True)
+        for generation in sorted(db.store.kept_checkpoints(int(run_id)))
+        if (generation + 1) % SCORE_EVERY == 0
     ]
 
 
-def score_checkpoints(db_path: str, runs, writer: list[str]) -> dict:
+def score_checkpoints(db, db_path: str, runs, writer: list[str]) -> dict:
     """Each kept checkpoint at a multiple of SCORE_EVERY scored by ``writer`` (the frozen
     install: it plays the missing episodes), then read back by this one, whose ``--json``
     has the newer fields (the body effect's p, the low quantile), adding nothing."""
     scored = {}
-    for name, generation in scored_checkpoints(runs):
+    for name, generation in scored_checkpoints(db, runs):
         asked = ["evaluate", name, "--generation", str(generation), "--protocol", PROTOCOL,
                  "--workers", "2", "--db", db_path]  # fmt: skip
         played = subprocess.run([*writer, *asked, "-q"], capture_output=True, text=True)
@@ -215,7 +217,7 @@ def within_episode(db, runs, steps: int = 1000, window: int = 200) -> dict:
     import gymnasium as gym
 
     out: dict[str, dict] = {}
-    for name, generation in scored_checkpoints(runs):
+    for name, generation in scored_checkpoints(db, runs):
         policy = db.policy(name, generation=generation)
         env = gym.make(antmorph.ENV_ID)
         obs, _ = env.reset(seed=0)
@@ -251,7 +253,7 @@ def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
     from parity_learning import BulletEpisode, PortEpisode
 
     out: dict[str, dict] = {}
-    for name, generation in scored_checkpoints(runs):
+    for name, generation in scored_checkpoints(db, runs):
         policy = db.policy(name, generation=generation)
         params = np.asarray(policy.params)
         engines = {
@@ -350,7 +352,8 @@ def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> li
     (out / "table1.txt").write_text(command("report", "--protocol", protocol).stdout)
     report = json.loads(command("report", "--protocol", protocol, "--json").stdout)
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
-    command("report", "--protocol", protocol, "--plots", str(out))
+    # into report/: the report's own training_curves.png must not overwrite curves()'s
+    command("report", "--protocol", protocol, "--plots", str(out / "report"))
     checked = command("db", "check", check=False)
     (out / "db_check.txt").write_text(checked.stdout + checked.stderr)
     verified = command("verify", *finished, "--episodes", "3", "--workers", "2", "--json", "-q",
@@ -422,7 +425,7 @@ def main() -> None:
         (args.out / "engines.json").write_text(json.dumps(both, indent=1) + "\n")
     kept = args.out / "checkpoints.json"
     if args.score:
-        kept.write_text(json.dumps(score_checkpoints(args.db, runs, writer), indent=1) + "\n")
+        kept.write_text(json.dumps(score_checkpoints(db, args.db, runs, writer), indent=1) + "\n")
     curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
     if args.medium_db:
         against_env_steps(db, runs, antmorph.open(args.medium_db), args.out)
