@@ -50,6 +50,7 @@ import json
 import multiprocessing as mp
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -113,6 +114,22 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else 0.0
 
 
+class StoredRun(NamedTuple):
+    """What every measurement reads of one run, read once: its row, its config, its curve (with
+    each generation's fitness vector) and its kept checkpoints."""
+
+    info: Any
+    config: RunConfig
+    curve: Any  # pandas.DataFrame: Client.generations
+    kept: dict  # generation -> Checkpoint
+
+
+def stored_run(db, name: str) -> StoredRun:
+    info = db.store.get_run(name)
+    config = RunConfig.from_dict(info.config)
+    return StoredRun(info, config, db.generations(name), db.store.kept_checkpoints(info.id))
+
+
 def noise_ratio(sigmas: np.ndarray, beta1: float, beta2: float) -> float:
     """The root mean square Adam's m/√v would have if every gradient it was given had been
     noise, independent from step to step, of a size ∝ 1/σ (the ES gradient's ``1/(pop·σ)``),
@@ -126,7 +143,7 @@ def noise_ratio(sigmas: np.ndarray, beta1: float, beta2: float) -> float:
     return float(np.sqrt(m2 / v))
 
 
-def adam(db, name: str) -> list[dict]:
+def adam(run: StoredRun) -> list[dict]:
     """Where the optimizer's own state says each kept checkpoint is going: no episodes.
 
     ``adam_ratio_rms``: the root mean square of Adam's m/√v over the parameters, beside
@@ -140,12 +157,11 @@ def adam(db, name: str) -> list[dict]:
     the mean went since the kept checkpoint before (``moved_over_generations`` earlier)."""
     from antmorph.evolution.es import OpenES
 
-    info = db.store.get_run(name)
-    curve = db.generations(name)
+    curve = run.curve
     sigma_of = dict(zip(curve["generation"].astype(int), curve["sigma"].astype(float)))
     rows = []
     before = None
-    for generation, kept in sorted(db.store.kept_checkpoints(info.id).items()):
+    for generation, kept in sorted(run.kept.items()):
         state = decode_state(kept.state)
         if not hasattr(state, "m") or state.t == 0:
             continue
@@ -163,13 +179,14 @@ def adam(db, name: str) -> list[dict]:
         since = range(generation - state.t + 1, generation + 1)
         told = [sigma_of[g] for g in since if g in sigma_of]
         ratio = state.m / (np.sqrt(state.v) + OpenES.epsilon)
+        ratio_rms = float(np.sqrt(np.mean(ratio**2)))
         rows.append({
             "generation": generation,
             "adam_updates": state.t,
-            "adam_ratio_rms": float(np.sqrt(np.mean(ratio**2))),
+            "adam_ratio_rms": ratio_rms,
             "noise_ratio": noise_ratio(np.array(told), OpenES.beta1, OpenES.beta2),
             "step_outward": _cos(-ratio, state.mean),
-            "step_over_sigma": float(scale * np.sqrt(np.mean(ratio**2)) / state.sigma),
+            "step_over_sigma": float(scale * ratio_rms / state.sigma),
             "moved_over_sigma": moved,
             "moved_over_generations": None if moved is None else moved_over,
             "sigma": state.sigma,
@@ -179,8 +196,7 @@ def adam(db, name: str) -> list[dict]:
 
 
 def measure(
-    db,
-    name: str,
+    run: StoredRun,
     checkpoint: int,
     workers: int,
     engines: bool,
@@ -193,14 +209,12 @@ def measure(
     fitness belongs to the run's σ), the first from training's seeds. With ``paired``, both
     candidates of a mirrored pair play from one seed (pair k from candidate k's), in both draws:
     common random numbers, which training does not use."""
-    info = db.store.get_run(name)
-    config = RunConfig.from_dict(info.config)
-    kept = db.store.kept_checkpoints(info.id)[checkpoint]
+    info, config, curve = run.info, run.config, run.curve
+    kept = run.kept[checkpoint]
     state = decode_state(kept.state)
     if sigma is not None:
         state = replace(state, sigma=sigma)
     generation = checkpoint + 1
-    curve = db.generations(name)
     stored = np.asarray(curve.loc[curve["generation"] == generation, "fitness"].iloc[0], float)
     popsize = stored.size
     _SETUP.clear()
@@ -254,17 +268,14 @@ def measure(
         bullet = played[first + popsize :]
         own_b = np.array([f for f, _ in bullet[0::2]])
         fresh_b = np.array([f for f, _ in bullet[1::2]])
-        n = len(subset) // 2
-        sub = np.array(subset)
+        sub = np.array(subset)  # its pairs at (k, k + n), as _pairs takes them
         row["pybullet"] = {
-            "pairs": n,
-            "pair_signal": _corr(own_b[:n] - own_b[n:], fresh_b[:n] - fresh_b[n:]),
+            "pairs": len(subset) // 2,
+            "pair_signal": _corr(_pairs(own_b), _pairs(fresh_b)),
             "pair_signal_ranks": _corr(_pairs(_ranks(own_b)), _pairs(_ranks(fresh_b))),
             "population_mean": [float(own_b.mean()), float(fresh_b.mean())],
             "falls": int(sum(fell for _, fell in bullet)),
-            "port_pair_signal_same_pairs": _corr(
-                stored[sub[:n]] - stored[sub[n:]], again[sub[:n]] - again[sub[n:]]
-            ),
+            "port_pair_signal_same_pairs": _corr(_pairs(stored[sub]), _pairs(again[sub])),
             "port_pair_signal_ranks_same_pairs": _corr(
                 _pairs(_ranks(stored[sub])), _pairs(_ranks(again[sub]))
             ),
@@ -349,15 +360,15 @@ def main() -> None:
     parser.add_argument("--plot", type=Path, default=None, help="a figure of --out's contents")
     args = parser.parse_args()
     db = antmorph.open(args.db)
-    info = db.store.get_run(args.run)
-    done = int(len(db.generations(args.run)))
-    kept = sorted(db.store.kept_checkpoints(info.id))
+    run = stored_run(db, args.run)
+    done = int(len(run.curve))
+    kept = sorted(run.kept)
     wanted = (
         [int(g) for g in args.checkpoints.split(",")]
         if args.checkpoints
         else [g for g in kept if (g + 1) % args.every == 0]
     )
-    moves = adam(db, args.run)
+    moves = adam(run)
     for row in moves:
         print(f"RESULT {args.run} checkpoint={row['generation']} "
               f"adam_ratio_rms={row['adam_ratio_rms']:.3f} (noise {row['noise_ratio']:.3f}) "
@@ -389,8 +400,8 @@ def main() -> None:
         engines = args.engines and (
             args.engines_at is None or checkpoint in {int(g) for g in args.engines_at.split(",")}
         )
-        row = measure(db, args.run, checkpoint, args.workers, engines, args.pybullet_pairs,
-                      args.sigma, args.paired_seeds)  # fmt: skip
+        row = measure(run, checkpoint, args.workers, engines, args.pybullet_pairs, args.sigma,
+                      args.paired_seeds)  # fmt: skip
         rows.append(row)
         extra = ""
         if "pybullet" in row:

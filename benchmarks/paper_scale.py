@@ -282,16 +282,15 @@ def _model_of(row) -> str:
     return _paper_row(config) or "other"
 
 
-def _cumulative_steps(db, runs, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps after each generation, population mean) of a run, counted from its first
-    parent's generation 0: a branch's curve starts where its parent's stood when it left."""
-    by_id = {int(r.id): r for r in runs.itertuples()}
-    curve = db.generations(name)
+def _cumulative_steps(db, names: dict[int, str], row: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps after each generation, population mean) of a run (a runs() row), counted
+    from its parent's generation 0: a branch's curve starts where its parent's stood when it
+    left (``names``: run id → name, where the parent is looked up)."""
+    curve = db.generations(row["name"])
     steps = curve["env_steps"].cumsum().to_numpy(dtype=float)
-    row = next(r for r in runs.itertuples() if r.name == name)
-    parent = row.parent_run_id
-    if parent is not None and pd.notna(parent) and int(parent) in by_id and len(curve):
-        before = db.generations(by_id[int(parent)].name)
+    parent = row["parent_run_id"]
+    if parent is not None and pd.notna(parent) and int(parent) in names and len(curve):
+        before = db.generations(names[int(parent)])
         start = int(curve["generation"].iloc[0])
         steps += float(before.loc[before["generation"] < start, "env_steps"].sum())
     return steps, curve["fitness_mean"].to_numpy(dtype=float)
@@ -310,8 +309,9 @@ def against_env_steps(db, runs, medium, out: Path) -> Path:
         sources.append((medium, medium.runs(), 1.0, "--", "medium"))
     for source, frame, width, style, tag in sources:
         frame = frame[~frame["external"].astype(bool)]
+        names = dict(zip(frame["id"].astype(int), frame["name"]))
         for row in frame.to_dict("records"):
-            steps, mean = _cumulative_steps(source, frame, row["name"])
+            steps, mean = _cumulative_steps(source, names, row)
             if not len(steps):
                 continue
             model = _model_of(row)
