@@ -80,7 +80,9 @@ def progress(db, runs) -> dict:
             "id": int(row["id"]),
             "state": row["state"],
             "preset": row["preset"],
-            "generations_done": int(len(curve)),
+            # numbered as the run's generations: a branch's count its parent's before it
+            "generations_done": int(curve["generation"].iloc[-1]) + 1 if len(curve) else 0,
+            "own_generations": int(len(curve)),
             "generations": int(row["generations"]),
             "last_population_mean": _float(curve["fitness_mean"].iloc[-1]) if len(curve) else None,
             "best_population_mean": _float(curve["fitness_mean"].max()) if len(curve) else None,
@@ -436,6 +438,7 @@ def main() -> None:
     for name, run in state.items():
         print(
             f"RESULT {name} generations={run['generations_done']}/{run['generations']} "
+            f"own={run['own_generations']} "
             f"population_mean={run['last_population_mean']} best={run['best_population_mean']} "
             f"hours_since_start={run['hours_since_start']} training_hours={run['training_hours']}"
         )

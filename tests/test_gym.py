@@ -226,7 +226,8 @@ def test_actions_are_clipped_for_the_motors_only_as_in_pybullet():
         steps.append(env.step(action))
     np.testing.assert_array_equal(steps[0][0], steps[1][0])  # the motors got the same torques
     assert steps[0][4]["electricity"] != steps[1][4]["electricity"]  # the costs see the action
-    for wrong in (0.5, np.ones(1), np.ones(3)):  # no broadcasting of one value to 8 motors
+    ragged = [[0.0, 1.0], [0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # eight items, no shape
+    for wrong in (0.5, np.ones(1), np.ones(3), ragged):  # no broadcasting of one to 8 motors
         with pytest.raises(ValueError, match="an action of shape"):
             env.step(wrong)
 

@@ -106,8 +106,12 @@ class AntBulletEnv(gymnasium.Env):
         """One control step (4 physics substeps, 0.0165 s); terminated when the ant fell."""
         if not self._started:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
-        if np.shape(action) != self.action_space.shape:
-            raise ConfigError(f"expected an action of shape (8,), got shape {np.shape(action)}")
+        try:
+            shape = np.shape(action)
+        except ValueError:  # a ragged sequence has no shape
+            raise ConfigError(f"expected an action of shape (8,), got {action!r}") from None
+        if shape != self.action_space.shape:
+            raise ConfigError(f"expected an action of shape (8,), got shape {shape}")
         loop = self.loop
         observation, terms, _ = loop.step(action)
         info = dict(zip(REWARD_TERMS, map(float, terms)))
