@@ -201,13 +201,18 @@ def _wait_for_generation(db: Path, process: subprocess.Popen, generations: int =
     import time
 
     import antmorph
+    from antmorph.store import MissingDatabaseError
 
     while process.poll() is None:
-        if db.exists():
-            with antmorph.open(db) as view:
-                runs = view.runs()
-            if len(runs) and int(runs["generations_done"].iloc[-1]) >= generations:
-                return
+        runs = ()
+        try:
+            if db.exists():
+                with antmorph.open(db) as view:
+                    runs = view.runs()
+        except MissingDatabaseError:  # the file is there, its schema not yet committed
+            pass
+        if len(runs) and int(runs["generations_done"].iloc[-1]) >= generations:
+            return
         time.sleep(0.2)
     raise AssertionError(f"the run stopped first: {process.stderr.read()}")
 
