@@ -122,12 +122,29 @@ class StoredRun(NamedTuple):
     config: RunConfig
     curve: Any  # pandas.DataFrame: Client.generations
     kept: dict  # generation -> Checkpoint
+    sigmas: dict  # generation -> σ it was trained with, a branch's parents' generations too
 
 
 def stored_run(db, name: str) -> StoredRun:
     info = db.store.get_run(name)
     config = RunConfig.from_dict(info.config)
-    return StoredRun(info, config, db.generations(name), db.store.kept_checkpoints(info.id))
+    curve = db.generations(name)
+    sigmas: dict[int, float] = {}
+    # a branch continues its parent's optimizer state (Adam's t counts the parent's updates),
+    # so the σ schedule its state remembers begins in the parent's curve, or the parent's parent's
+    for ancestor in _lineage(db, info):
+        held = curve if ancestor.id == info.id else db.generations(ancestor.name)
+        for g, sigma in zip(held["generation"].astype(int), held["sigma"].astype(float)):
+            sigmas.setdefault(int(g), float(sigma))
+    return StoredRun(info, config, curve, db.store.kept_checkpoints(info.id), sigmas)
+
+
+def _lineage(db, info) -> list:
+    """The run, then its parent, its parent's parent …: the nearest's generation first."""
+    chain = [info]
+    while chain[-1].parent_run_id is not None:
+        chain.append(db.store.get_run(chain[-1].parent_run_id))
+    return chain
 
 
 def noise_ratio(sigmas: np.ndarray, beta1: float, beta2: float) -> float:
@@ -157,8 +174,7 @@ def adam(run: StoredRun) -> list[dict]:
     the mean went since the kept checkpoint before (``moved_over_generations`` earlier)."""
     from antmorph.evolution.es import OpenES
 
-    curve = run.curve
-    sigma_of = dict(zip(curve["generation"].astype(int), curve["sigma"].astype(float)))
+    sigma_of = run.sigmas
     rows = []
     before = None
     for generation, kept in sorted(run.kept.items()):

@@ -222,17 +222,25 @@ def report(args: argparse.Namespace) -> None:
             "generations": [part[0]["generation"], part[-1]["generation"]],
             "pybullet_mean": b, "port_mean": p, "ratio": b / p,
             "pybullet_falls": float(np.mean([r["pybullet_falls"] for r in part])),
+            # the port keeps each generation's steps, not each episode's: steps per episode
+            # compare how soon the two engines' episodes end
+            "pybullet_steps_per_episode": float(np.mean([r["pybullet_env_steps"] for r in part]))
+            / bullet.shape[1],
+            "port_steps_per_episode": float(np.mean([r["port_env_steps"] for r in part]))
+            / bullet.shape[1],
         })  # fmt: skip
     result = {
         "run": args.run, **meta, "generations": len(rows), "wall_s": float(held["wall"].sum()),
         "windows": smooth, "rows": rows,
     }  # fmt: skip
     Path(args.report).write_text(json.dumps(result, indent=1) + "\n")
-    print(f"{'generations':>12} {'port':>8} {'pybullet':>9} {'ratio':>6} {'falls':>6}")
+    print(f"{'generations':>12} {'port':>8} {'pybullet':>9} {'ratio':>6} {'falls':>6} "
+          f"{'steps/episode: port':>20} {'pybullet':>9}")  # fmt: skip
     for w in smooth:
         span = f"{w['generations'][0]}-{w['generations'][1]}"
         print(f"{span:>12} {w['port_mean']:8.1f} {w['pybullet_mean']:9.1f} {w['ratio']:6.2f} "
-              f"{w['pybullet_falls']:6.1f}")  # fmt: skip
+              f"{w['pybullet_falls']:6.1f} {w['port_steps_per_episode']:20.0f} "
+              f"{w['pybullet_steps_per_episode']:9.0f}")  # fmt: skip
     last = smooth[-1]
     print(f"RESULT generations={len(rows)} ratio_last_window={last['ratio']:.3f} "
           f"pybullet_last_window={last['pybullet_mean']:.1f} "
