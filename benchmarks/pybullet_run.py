@@ -55,38 +55,42 @@ CHECKED = 4  # candidates played on the port first: they must give the stored fi
 CHUNK = 25  # candidates per job (the mean travels once per job)
 
 _SETUP: dict = {}
-_EPISODES: dict = {}
 
 
-def _play(job: tuple[str, np.ndarray, float, int, list[int]]) -> list[tuple[float, int, bool]]:
-    """(fitness, steps, fell) of candidates ``indices`` of ``generation`` on ``engine``, each from
-    its training episode seed."""
+def _play(job: tuple[str, np.ndarray, float, int, list[int]]) -> list[tuple[float, int]]:
+    """(fitness, steps) of candidates ``indices`` of ``generation`` on ``engine``, each from its
+    training episode seed.
+
+    Each job gets an engine of its own: pybullet's episodes depend a little on what the same
+    engine played before (its reset keeps solver state), so a job plays the same whichever
+    worker takes it, and a resumed run continues exactly."""
     engine, mean, sigma, generation, indices = job
     s = _SETUP
     if engine == "pybullet":
-        # a fresh engine per job: pybullet's episodes depend a little on what the same engine
-        # played before (its reset keeps solver state), so a job plays the same whichever
-        # worker takes it, and a resumed run continues exactly
         from parity_learning import BulletEpisode
 
-        _EPISODES[engine] = BulletEpisode(s["spec"], s["steps"])
-    elif engine not in _EPISODES:
+        bullet = BulletEpisode(s["spec"], s["steps"])
+
+        def play(params: np.ndarray, seed: int) -> tuple[float, int]:
+            played = bullet.run(params, seed)
+            return float(played.fitness), int(played.steps)
+    else:
         problem = EpisodeProblem.of_protocol(
             get_protocol(s["protocol"]), s["spec"], standard(), s["steps"], s["port_version"]
         )
-        _EPISODES[engine] = problem.build()
-    out = []
-    for index in indices:
-        params = candidate(mean, sigma, s["seed"], generation, index, s["popsize"])
-        episode_seed = seeding.derive_seed(s["seed"], Purpose.EPISODE, generation, index)
-        if engine == "pybullet":
-            played = _EPISODES[engine].run(params, episode_seed)
-            out.append((float(played.fitness), int(played.steps), bool(played.fell)))
-        else:
-            outcome = _EPISODES[engine](params, episode_seed)
-            out.append((float(outcome.fitness), int(outcome.steps), outcome.steps < s["steps"]))
+        episode = problem.build()
+
+        def play(params: np.ndarray, seed: int) -> tuple[float, int]:
+            outcome = episode(params, seed)
+            return float(outcome.fitness), int(outcome.steps)
+
+    out = [
+        play(candidate(mean, sigma, s["seed"], generation, index, s["popsize"]),
+             seeding.derive_seed(s["seed"], Purpose.EPISODE, generation, index))
+        for index in indices
+    ]  # fmt: skip
     if engine == "pybullet":
-        _EPISODES.pop(engine).env.close()
+        bullet.env.close()
     return out
 
 
@@ -104,10 +108,9 @@ def _save(path: Path, state, fitness: list, steps: list, wall: list, first: int)
     os.replace(tmp, path)
 
 
-def _stored_fitness(db, run: str) -> dict[int, np.ndarray]:
-    """Each stored generation's fitness vector, by generation."""
-    stored = db.generations(run)
-    return {int(g): np.asarray(f, float) for g, f in zip(stored["generation"], stored["fitness"])}
+def _by_generation(curve, column: str) -> dict:
+    """A stored curve's column (``Client.generations``) by generation."""
+    return dict(zip(curve["generation"].astype(int), curve[column]))
 
 
 def train(args: argparse.Namespace) -> None:
@@ -128,7 +131,7 @@ def train(args: argparse.Namespace) -> None:
     merges = [g for g in config.merge_at if start.generation < g <= end]
     if merges:
         raise SystemExit(f"error: {args.run} merges after generations {merges}: not supported")
-    fitness_of = _stored_fitness(db, args.run)
+    fitness_of = _by_generation(db.generations(args.run), "fitness")
     out = Path(args.dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "run.npz"
@@ -143,11 +146,6 @@ def train(args: argparse.Namespace) -> None:
         state = decode_state(held["state"].tobytes())
         fitness, steps, wall = list(held["fitness"]), list(held["steps"]), list(held["wall"])
         print(f"resumed at generation {state.generation} ({len(fitness)} done)", flush=True)
-    (out / "meta.json").write_text(json.dumps({
-        "db": str(args.db), "run": args.run, "seed": info.seed, "first": start.generation,
-        "popsize": es.popsize, "episode_steps": config.episode_steps,
-        "port_version": config.port_version, "es": str(config.es),
-    }, indent=1))  # fmt: skip
     _SETUP.update(
         spec=spec, seed=info.seed, popsize=es.popsize, steps=config.episode_steps,
         protocol=config.training_protocol, port_version=config.port_version,
@@ -157,15 +155,18 @@ def train(args: argparse.Namespace) -> None:
         if not fitness:  # the same experiment: the port replays the stored fitness
             check = pool.map(_play, [("port", start.mean, start.sigma, start.generation,
                                       list(range(CHECKED)))])[0]  # fmt: skip
-            stored0 = fitness_of[start.generation][:CHECKED]
-            same = np.array_equal([f for f, _, _ in check], stored0)
+            stored0 = np.asarray(fitness_of[start.generation], float)[:CHECKED]
+            same = np.array_equal([f for f, _ in check], stored0)
             print(f"port_replayed={same} (candidates 0-{CHECKED - 1} of generation "
                   f"{start.generation} on the port, training's seeds)", flush=True)  # fmt: skip
             if not same:
                 raise SystemExit("error: the port does not replay the stored run's candidates")
-            (out / "meta.json").write_text(json.dumps(
-                {**json.loads((out / "meta.json").read_text()), "port_replayed": same}, indent=1
-            ))  # fmt: skip
+            (out / "meta.json").write_text(json.dumps({
+                "db": str(args.db), "run": args.run, "seed": info.seed, "first": start.generation,
+                "popsize": es.popsize, "episode_steps": config.episode_steps,
+                "port_version": config.port_version, "es": str(config.es),
+                "port_replayed": same,
+            }, indent=1))  # fmt: skip
         while state.generation < end:
             began = time.perf_counter()
             jobs = [("pybullet", state.mean, state.sigma, state.generation, c) for c in chunks]
@@ -179,7 +180,7 @@ def train(args: argparse.Namespace) -> None:
             _save(path, state, fitness, steps, wall, start.generation)
             if state.generation % args.keep_every == 0:
                 np.save(out / f"state-{generation}.npy", state.mean)
-            port = fitness_of.get(generation)
+            port = None if generation not in fitness_of else np.asarray(fitness_of[generation])
             falls = int((steps[-1] < config.episode_steps).sum())
             print(
                 f"{time.strftime('%Y-%m-%d %H:%M:%S')} generation {generation} pybullet mean "
@@ -195,8 +196,8 @@ def report(args: argparse.Namespace) -> None:
     meta = json.loads((Path(args.dir) / "meta.json").read_text())
     db = antmorph.open(args.db)
     stored = db.generations(args.run)
-    port = _stored_fitness(db, args.run)
-    port_steps = {int(g): int(s) for g, s in zip(stored["generation"], stored["env_steps"])}
+    port = _by_generation(stored, "fitness")
+    port_steps = _by_generation(stored, "env_steps")
     first, limit = int(held["first"]), int(meta["episode_steps"])
     bullet, bsteps = held["fitness"], held["steps"]
     rows = []
@@ -208,9 +209,9 @@ def report(args: argparse.Namespace) -> None:
             "pybullet_max": float(bullet[i].max()),
             "pybullet_falls": int((bsteps[i] < limit).sum()),
             "pybullet_env_steps": int(bsteps[i].sum()),
-            "port_mean": float(port[g].mean()),
-            "port_max": float(port[g].max()),
-            "port_env_steps": port_steps[g],
+            "port_mean": float(np.mean(port[g])),
+            "port_max": float(np.max(port[g])),
+            "port_env_steps": int(port_steps[g]),
         })  # fmt: skip
     window = max(1, args.every)
     smooth = []  # means over each window of generations: one generation's mean is noisy
