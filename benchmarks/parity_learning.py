@@ -69,17 +69,21 @@ class Stats:
 
 class BulletEpisode:
     """antmorph's network on AntBulletEnv-v0, run as ``rollout.Episode`` runs the port: the
-    same seed split (body's initial angles, network), the same step order, fall = done."""
+    same seed split (body's initial angles, network), the same step order, fall = done.
 
-    def __init__(self, spec: PolicySpec, max_steps: int) -> None:
+    ``lean`` (the default) plays pybullet_envs' Ant with fewer calls into pybullet and the
+    same numbers (``_lean``); ``lean=False`` plays it as shipped."""
+
+    def __init__(self, spec: PolicySpec, max_steps: int, lean: bool = True) -> None:
         import gym
         import pybullet_envs  # noqa: F401  (registers AntBulletEnv-v0)
 
         self.env = gym.make("AntBulletEnv-v0").unwrapped
         self.policy = build_policy(spec)
         self.max_steps = max_steps
+        self.lean = lean
 
-    def run(self, params: np.ndarray, seed: int) -> Stats:
+    def _reset(self, params: np.ndarray, seed: int) -> np.ndarray:
         body_stream, network_stream = np.random.SeedSequence(seed).spawn(2)
         env, policy = self.env, self.policy
         env.np_random = np.random.default_rng(body_stream)  # gym 0.23.1's generator type
@@ -87,6 +91,13 @@ class BulletEpisode:
         policy.reset(np.random.default_rng(network_stream), training=True)
         env.robot.np_random = env.np_random
         observation = env.reset()
+        if self.lean:
+            _lean(env)
+        return observation
+
+    def run(self, params: np.ndarray, seed: int) -> Stats:
+        env, policy = self.env, self.policy
+        observation = self._reset(params, seed)
         totals, speeds, saturation, steps = np.zeros(len(REWARD_TERMS)), np.zeros(8), 0.0, 0
         while True:
             action = policy.act(observation)
@@ -101,6 +112,193 @@ class BulletEpisode:
         return Stats(
             float(totals.sum()), steps, bool(done), totals, speeds / steps, saturation / steps
         )
+
+    def play(self, params: np.ndarray, seed: int) -> tuple[float, int]:
+        """(fitness, steps) of ``run``'s episode, without its observations (training's cost)."""
+        env, policy = self.env, self.policy
+        observation = self._reset(params, seed)
+        totals, steps = np.zeros(len(REWARD_TERMS)), 0
+        while True:
+            observation, _, done, _ = env.step(policy.act(observation))
+            totals += env.rewards
+            steps += 1
+            if done or steps >= self.max_steps:
+                break
+            policy.learn()
+        return float(totals.sum()), steps
+
+
+def _lean(env) -> None:
+    """pybullet_envs' Ant with the same numbers and fewer calls: its bullet client keeps the
+    functions it looks up (each call otherwise wraps one anew), and the robot reads its 22
+    parts' poses and its 8 joints' states in one call per body and sets its 8 torques in one.
+
+    pybullet_envs spends about three quarters of an Ant step in Python around the physics
+    (``calc_state`` alone makes 33 calls into pybullet). This keeps every value and every
+    arithmetic step of ``WalkerBase.calc_state`` and ``apply_action``, so observations,
+    rewards and episodes are the shipped ones to the last bit (``pybullet_run.py
+    --check-lean`` plays both side by side). Idempotent: called after every reset."""
+    client = env._p
+    if not isinstance(client, _keeping_client()):
+        client.__class__ = _keeping_client()
+    robot = env.robot
+    if getattr(robot, "_lean_parts", None) is not robot.parts:
+        parts = [(part.bodies[part.bodyIndex], part.bodyPartIndex) for part in robot.parts.values()]
+        joints = {j.bodies[j.bodyIndex] for j in robot.ordered_joints}
+        base = robot.robot_body
+        if len(joints) != 1 or base.bodyPartIndex != -1:
+            raise RuntimeError("_lean expects the Ant: its joints on one body, the torso its base")
+        robot._lean_parts = robot.parts
+        robot._lean_layout = _Layout(
+            parts=parts,
+            links={b: [link for body, link in parts if body == b and link >= 0] for b, _ in parts},
+            joint_body=joints.pop(),
+            joint_indices=[j.jointIndex for j in robot.ordered_joints],
+            limits=[(j.lowerLimit, j.upperLimit) for j in robot.ordered_joints],
+            base=base.bodies[base.bodyIndex],
+        )
+        robot.calc_state = _lean_calc_state.__get__(robot)
+        robot.apply_action = _lean_apply_action.__get__(robot)
+
+
+def lean_differences(
+    spec: PolicySpec, episodes: list[tuple[np.ndarray, int]], max_steps: int
+) -> int:
+    """Steps at which the lean Ant and the shipped one differ in any bit of the observation,
+    the reward terms or ``done``, over ``episodes`` (params, seed) played side by side: each
+    engine runs its own copy of the network, so a difference anywhere shows up downstream."""
+    lean, shipped = BulletEpisode(spec, max_steps), BulletEpisode(spec, max_steps, lean=False)
+    differing = 0
+    for params, seed in episodes:
+        seen = [lean._reset(params, seed), shipped._reset(params, seed)]
+        for _ in range(max_steps):
+            differing += int(not np.array_equal(seen[0], seen[1]))
+            outcome = []
+            for k, episode in enumerate((lean, shipped)):
+                seen[k], _, done, _ = episode.env.step(episode.policy.act(seen[k]))
+                outcome.append((list(episode.env.rewards), bool(done)))
+            differing += int(outcome[0] != outcome[1])
+            if outcome[0][1] or outcome[1][1]:
+                break
+            lean.policy.learn()
+            shipped.policy.learn()
+    lean.env.close()
+    shipped.env.close()
+    return differing
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where the Ant's parts and joints live in pybullet, read once per loaded robot."""
+
+    parts: list  # (body id, link index or -1), in ``robot.parts`` order
+    links: dict  # body id -> its link indices among the parts, in that order
+    joint_body: int
+    joint_indices: list
+    limits: list  # (lower, upper) per ordered joint
+    base: int  # the torso's body id
+
+
+_KEEPING: list = []
+
+
+def _keeping_client():
+    """pybullet_utils' BulletClient keeping what it looks up (``disconnect`` excepted: looking
+    it up marks the client closed)."""
+    if not _KEEPING:
+        from pybullet_utils import bullet_client
+
+        class KeepingClient(bullet_client.BulletClient):
+            def __getattr__(self, name):
+                attribute = bullet_client.BulletClient.__getattr__(self, name)
+                if name != "disconnect":
+                    self.__dict__[name] = attribute
+                return attribute
+
+        _KEEPING.append(KeepingClient)
+    return _KEEPING[0]
+
+
+def _pose(position, orientation) -> np.ndarray:
+    """``BodyPart.get_pose``'s array."""
+    (x, y, z), (a, b, c, d) = position, orientation
+    return np.array([x, y, z, a, b, c, d])
+
+
+def _lean_calc_state(self):
+    """``WalkerBase.calc_state`` (pybullet_envs/robot_locomotors.py) reading pybullet in
+    batches; from ``self.body_rpy`` on, its own lines."""
+    import pybullet
+
+    layout, p = self._lean_layout, self._p
+    j = np.array(
+        [
+            (2 * (pos - 0.5 * (low + high)) / (high - low), 0.1 * vel)
+            for (pos, vel, _, _), (low, high) in zip(
+                p.getJointStates(layout.joint_body, layout.joint_indices), layout.limits
+            )
+        ],
+        dtype=np.float32,
+    ).flatten()
+    self.joint_speeds = j[1::2]
+    self.joints_at_limit = np.count_nonzero(np.abs(j[0::2]) > 0.99)
+
+    states = {b: iter(p.getLinkStates(b, links)) for b, links in layout.links.items() if links}
+    parts_xyz = np.array(
+        [
+            p.getBasePositionAndOrientation(body)[0] if link < 0 else next(states[body])[0]
+            for body, link in layout.parts
+        ]
+    ).flatten()
+    body_pose = _pose(*p.getBasePositionAndOrientation(layout.base))
+    self.body_xyz = (parts_xyz[0::3].mean(), parts_xyz[1::3].mean(), body_pose[:3][2])
+    self.body_real_xyz = body_pose[:3]
+    self.body_rpy = pybullet.getEulerFromQuaternion(body_pose[3:])
+    z = self.body_xyz[2]
+    if self.initial_z is None:
+        self.initial_z = z
+    r, p_, yaw = self.body_rpy
+    self.walk_target_theta = np.arctan2(
+        self.walk_target_y - self.body_xyz[1], self.walk_target_x - self.body_xyz[0]
+    )
+    self.walk_target_dist = np.linalg.norm(
+        [self.walk_target_y - self.body_xyz[1], self.walk_target_x - self.body_xyz[0]]
+    )
+    angle_to_target = self.walk_target_theta - yaw
+    rot_speed = np.array(
+        [[np.cos(-yaw), -np.sin(-yaw), 0], [np.sin(-yaw), np.cos(-yaw), 0], [0, 0, 1]]
+    )
+    (vx, vy, vz), _ = p.getBaseVelocity(layout.base)
+    vx, vy, vz = np.dot(rot_speed, np.array([vx, vy, vz]))
+    more = np.array(
+        [
+            z - self.initial_z,
+            np.sin(angle_to_target),
+            np.cos(angle_to_target),
+            0.3 * vx,
+            0.3 * vy,
+            0.3 * vz,
+            r,
+            p_,
+        ],
+        dtype=np.float32,
+    )
+    return np.clip(np.concatenate([more] + [j] + [self.feet_contact]), -5, +5)
+
+
+def _lean_apply_action(self, a):
+    """``WalkerBase.apply_action``: the same torques, set in one call."""
+    import pybullet
+
+    assert np.isfinite(a).all()
+    layout = self._lean_layout
+    clipped = np.clip(a, -1, +1)  # elementwise: ``np.clip(a[n], -1, +1)`` for each n
+    forces = [
+        self.power * j.power_coef * float(clipped[n]) for n, j in enumerate(self.ordered_joints)
+    ]
+    self._p.setJointMotorControlArray(
+        layout.joint_body, layout.joint_indices, pybullet.TORQUE_CONTROL, forces=forces
+    )
 
 
 class PortEpisode:

@@ -24,9 +24,16 @@ training loop's store).
 ``--every`` generations, the falls per generation (episodes ended before their last step) and
 the ratio pybullet / port, and prints one ``RESULT`` line; ``--plot`` draws both curves.
 
+``--check-lean N`` (no training) checks the lean Ant it plays (parity_learning.py's ``_lean``:
+pybullet_envs' Ant with fewer calls into pybullet, the same numbers) against what the run
+stored: the first N candidates of its first generation must replay their stored fitness and
+steps, two candidates of its latest generation must agree with the shipped Ant at every step,
+and it prints ``RESULT lean_speedup=…`` (one process, the same two episodes).
+
 Needs pybullet and gym 0.23.1 (``pip install 'antmorph[parity]'``), never the tool itself.
-pybullet runs at about a sixth of the port's speed for the paper's Hebbian network (1,000-step
-episodes of 500 candidates: about 2.5 minutes a generation on one idle core).
+pybullet_envs' Ant runs at about a sixth of the port's speed for the paper's Hebbian network,
+the lean one at about a quarter (measured in one process on the shared machine: 1,115 and 1,680
+steps/s, the port 7,800–9,400).
 """
 
 from __future__ import annotations
@@ -69,11 +76,8 @@ def _play(job: tuple[str, np.ndarray, float, int, list[int]]) -> list[tuple[floa
     if engine == "pybullet":
         from parity_learning import BulletEpisode
 
-        bullet = BulletEpisode(s["spec"], s["steps"])
-
-        def play(params: np.ndarray, seed: int) -> tuple[float, int]:
-            played = bullet.run(params, seed)
-            return float(played.fitness), int(played.steps)
+        bullet = BulletEpisode(s["spec"], s["steps"])  # the lean Ant (--check-lean checks it)
+        play = bullet.play
     else:
         problem = EpisodeProblem.of_protocol(
             get_protocol(s["protocol"]), s["spec"], standard(), s["steps"], s["port_version"]
@@ -113,7 +117,8 @@ def _by_generation(curve, column: str) -> dict:
     return dict(zip(curve["generation"].astype(int), curve[column]))
 
 
-def train(args: argparse.Namespace) -> None:
+def _start(args: argparse.Namespace):
+    """The stored run's database, config, OpenES, network and the state this run starts from."""
     db = antmorph.open(args.db)
     info = db.store.get_run(args.run)
     config = RunConfig.from_dict(info.config)
@@ -127,6 +132,15 @@ def train(args: argparse.Namespace) -> None:
             raise SystemExit(f"error: {args.run} keeps no checkpoint after {args.from_generation}")
         spec = network_at(config, info.seed, kept[args.from_generation])
         start = decode_state(kept[args.from_generation].state)
+    _SETUP.update(
+        spec=spec, seed=info.seed, popsize=es.popsize, steps=config.episode_steps,
+        protocol=config.training_protocol, port_version=config.port_version,
+    )  # fmt: skip
+    return db, info, config, es, spec, start
+
+
+def train(args: argparse.Namespace) -> None:
+    db, info, config, es, spec, start = _start(args)
     end = start.generation + args.generations
     merges = [g for g in config.merge_at if start.generation < g <= end]
     if merges:
@@ -146,10 +160,6 @@ def train(args: argparse.Namespace) -> None:
         state = decode_state(held["state"].tobytes())
         fitness, steps, wall = list(held["fitness"]), list(held["steps"]), list(held["wall"])
         print(f"resumed at generation {state.generation} ({len(fitness)} done)", flush=True)
-    _SETUP.update(
-        spec=spec, seed=info.seed, popsize=es.popsize, steps=config.episode_steps,
-        protocol=config.training_protocol, port_version=config.port_version,
-    )  # fmt: skip
     chunks = [list(range(i, min(i + CHUNK, es.popsize))) for i in range(0, es.popsize, CHUNK)]
     with mp.get_context("fork").Pool(args.workers) as pool:
         if not fitness:  # the same experiment: the port replays the stored fitness
@@ -189,6 +199,49 @@ def train(args: argparse.Namespace) -> None:
                 + f" {wall[-1]:.0f} s",
                 flush=True,
             )
+
+
+def check_lean(args: argparse.Namespace) -> None:
+    """The lean Ant (parity_learning's ``_lean``) against what this run stored with pybullet_envs'
+    own: the first ``--check-lean`` candidates of the run's first generation replayed in
+    training's jobs must give its stored fitness and steps, and two candidates of the latest
+    generation, played on both side by side, must agree at every step. Prints the speed of
+    both on one episode, measured in this process."""
+    from parity_learning import BulletEpisode, lean_differences
+
+    _, info, _, es, spec, start = _start(args)
+    held = np.load(Path(args.dir) / "run.npz")
+    if int(held["first"]) != start.generation:
+        raise SystemExit(f"error: {args.dir} starts at generation {int(held['first'])}")
+    n = min(args.check_lean, es.popsize)
+    chunks = [list(range(i, min(i + CHUNK, n))) for i in range(0, n, CHUNK)]
+    with mp.get_context("fork").Pool(args.workers) as pool:
+        jobs = [("pybullet", start.mean, start.sigma, start.generation, c) for c in chunks]
+        played = [p for part in pool.map(_play, jobs) for p in part]
+    replayed = np.array_equal([f for f, _ in played], held["fitness"][0][:n]) and np.array_equal(
+        [k for _, k in played], held["steps"][0][:n]
+    )
+    latest = decode_state(held["state"].tobytes())
+    episodes = [
+        (candidate(latest.mean, latest.sigma, info.seed, latest.generation, i, es.popsize),
+         seeding.derive_seed(info.seed, Purpose.EPISODE, latest.generation, i))
+        for i in range(2)
+    ]  # fmt: skip
+    differing = lean_differences(spec, episodes, _SETUP["steps"])
+    speed = {}
+    for lean in (False, True):
+        bullet = BulletEpisode(spec, _SETUP["steps"], lean=lean)
+        began = time.perf_counter()
+        played_steps = sum(bullet.play(*episode)[1] for episode in episodes)
+        speed[lean] = played_steps / (time.perf_counter() - began)
+        bullet.env.close()
+    print(f"generation {start.generation}: candidates 0-{n - 1} replayed by the lean Ant: "
+          f"{replayed}; generation {latest.generation}: {differing} differing steps; "
+          f"steps/s shipped {speed[False]:.0f}, lean {speed[True]:.0f}")  # fmt: skip
+    print(f"RESULT lean_replayed={replayed} lean_differing_steps={differing} "
+          f"lean_speedup={speed[True] / speed[False]:.2f}")  # fmt: skip
+    if not replayed or differing:
+        raise SystemExit(1)
 
 
 def report(args: argparse.Namespace) -> None:
@@ -282,8 +335,15 @@ def main() -> None:
     parser.add_argument("--report", metavar="OUT.json", help="write the comparison; no episodes")
     parser.add_argument("--every", type=int, default=10, help="generations per window (report)")
     parser.add_argument("--plot", metavar="OUT.png")
+    lean = "replay N stored candidates with the lean Ant, then stop"
+    parser.add_argument("--check-lean", type=int, metavar="N", help=lean)
     args = parser.parse_args()
-    report(args) if args.report else train(args)
+    if args.check_lean:
+        check_lean(args)
+    elif args.report:
+        report(args)
+    else:
+        train(args)
 
 
 if __name__ == "__main__":

@@ -141,7 +141,7 @@ def test_the_frames_are_the_export(evaluated, cli):
 
 
 def test_run_details_and_read_only(evaluated):
-    from antmorph.store import StoreError
+    from antmorph.store import MissingDatabaseError
 
     before = evaluated.read_bytes()
     with antmorph.open(evaluated) as db:
@@ -154,8 +154,11 @@ def test_run_details_and_read_only(evaluated):
         with pytest.raises(ValueError, match="write=True"):
             antmorph.evaluate_policy(lambda o: np.zeros(8), "walk150", db=db, name="x")
     assert evaluated.read_bytes() == before
-    with pytest.raises(StoreError, match="no database"):
-        antmorph.open(evaluated.parent / "missing.db")
+    with pytest.raises(MissingDatabaseError, match="no antmorph database at"):
+        antmorph.open(
+            evaluated.parent / "missing.db"
+        )  # as the store says it (and a FileNotFoundError)
+    assert not (evaluated.parent / "missing.db").exists()
 
 
 def test_a_run_is_taken_by_its_id_as_an_int_numpy_int_or_digits_as_by_its_name(evaluated):

@@ -39,7 +39,13 @@ from antmorph.exec import Executor
 from antmorph.exec.factory import check_workers, make_executor
 from antmorph.report.export import export_run, run_summary_json
 from antmorph.report.identity import IdentityResolver, ModelIdentity
-from antmorph.store import Lineage, ProvenanceRecord, RunInfo, RunStore, StoreError
+from antmorph.store import (
+    Lineage,
+    MissingDatabaseError,
+    ProvenanceRecord,
+    RunInfo,
+    RunStore,
+)
 from antmorph.store.engine import database_url, sqlite_file
 from antmorph.text import run_ref
 
@@ -107,7 +113,7 @@ def _store(
     url = database_url(target)
     path = sqlite_file(url)
     if path is not None and not path.exists() and not create:
-        raise StoreError(f"no database at {path}")
+        raise MissingDatabaseError(f"no antmorph database at {path}")
     if path is not None and not write:
         url = url.update_query_dict({"mode": "ro"})
     return RunStore(url, create=create)
