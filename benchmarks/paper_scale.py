@@ -2,6 +2,7 @@
 
     python benchmarks/paper_scale.py --db /root/antmorph-paper/paper.db --out docs/paper-scale \
         [--score] [--final] [--antmorph /root/antmorph-paper/v2/.venv/bin/antmorph]
+        [--medium-db /root/medium-rerun/medium.db] [--diag-db /root/antmorph-diag/diag.db]
 
 Reads the database read-only (``antmorph.open``) while the runs train and writes into ``--out``:
 
@@ -24,6 +25,11 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   `antmorph run --preset P --seed 0 --generations 320 --popsize 64 --episode-steps 500
   --merge-at M --name medium-P-s0` for P = abcd, static (M = none) and evolve-merge
   (M = 120,160,200,240,280);
+- with ``--diag-db``: the diagnostic branch (a copy of the database whose one branch continues
+  αABCD with other settings) beside the run it branched from: ``diag.json`` (both population
+  means over 25-generation windows), ``diag.png`` (those curves, the ES means' scores, Adam's
+  next step against σ from es_signal.py's ``signal.json``/``signal_diag.json``) and, with
+  ``--score``, ``diag_checkpoints.json`` (the branch's kept checkpoints under ``quick``);
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -333,6 +339,84 @@ def against_env_steps(db, runs, medium, out: Path) -> Path:
     return path
 
 
+WINDOW = 25  # generations per window of the diagnostic's table
+
+
+def diagnostic(db, diag, out: Path, writer: list[str], diag_path: str, score: bool) -> Path:
+    """The diagnostic branch (``--diag-db``: a copy of the paper's database holding a branch of
+    αABCD) beside the run it branched from: ``diag_checkpoints.json`` (its own kept checkpoints
+    at multiples of SCORE_EVERY under ``quick``, scored with ``--score``), ``diag.json`` (both
+    population means over windows of WINDOW generations from the branch point) and ``diag.png``
+    (the two curves, the ES means' scores, and Adam's next step against σ from es_signal.py's
+    ``signal.json`` and ``signal_diag.json`` where they are in ``out``)."""
+    runs = diag.runs()
+    branches = runs[runs["parent_run_id"].notna()]
+    if len(branches) != 1:
+        raise SystemExit(f"error: --diag-db holds {len(branches)} branches; it takes one")
+    name = str(branches["name"].iloc[0])
+    parent = str(runs.loc[int(branches["parent_run_id"].iloc[0]), "name"])
+    kept = out / "diag_checkpoints.json"
+    if score:
+        kept.write_text(json.dumps(score_checkpoints(diag, diag_path, branches, writer), indent=1)
+                        + "\n")  # fmt: skip
+    scored = {**_json(out / "checkpoints.json"), **_json(kept)}
+    branch = diag.generations(name)
+    original = db.generations(parent)  # the paper's database: the parent as it finished
+    first = int(branch["generation"].iloc[0])
+    last = int(branch["generation"].iloc[-1])
+    windows = []
+    for at in range(first, last + 1 - WINDOW + 1, WINDOW):
+        span = (at, at + WINDOW - 1)
+        mean = {
+            key: float(curve.loc[curve["generation"].between(*span), "fitness_mean"].mean())
+            for key, curve in ((parent, original), (name, branch))
+        }
+        windows.append({"generations": list(span), **mean})
+    (out / "diag.json").write_text(json.dumps({
+        "branch": name, "parent": parent, "first": first, "last": last, "window": WINDOW,
+        "windows": windows,
+    }, indent=1) + "\n")  # fmt: skip
+    signal = {**_json(out / "signal.json"), **_json(out / "signal_diag.json")}
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, height_ratios=(3, 1.3),
+                                      constrained_layout=True)  # fmt: skip
+    for key, curve, color, label in (
+        (parent, original, "tab:blue", f"{parent} (learning rate × 0.9999 a generation)"),
+        (name, branch, "tab:red", f"{name} (× 0.999, as σ)"),
+    ):
+        shown = curve[curve["generation"] >= first - 2 * WINDOW]
+        g, mean = shown["generation"], shown["fitness_mean"]
+        top.plot(g, mean, color=color, alpha=0.25, lw=0.7)
+        top.plot(g, mean.rolling(WINDOW, center=True).mean(), color=color,
+                 label=f"{label}: population mean ({WINDOW}-generation average)")  # fmt: skip
+        points = sorted((int(k), v[0]["original"]) for k, v in scored.get(key, {}).items()
+                        if int(k) >= first - 2 * WINDOW)  # fmt: skip
+        if points:
+            top.plot(*zip(*points), "o", color=color, markeredgecolor="black",
+                     label=f"{key}: ES mean, standard body ({PROTOCOL})")  # fmt: skip
+        adam = signal.get(key, {}).get("adam", [])
+        steps = sorted((a["generation"], a["step_over_sigma"]) for a in adam
+                       if a["generation"] >= first - 1)  # fmt: skip
+        if steps:
+            bottom.plot(*zip(*steps), "o-", color=color, ms=4)
+    top.axvline(first - 0.5, color="gray", lw=0.8, ls=":")
+    top.annotate(" branch point", (first, 0.95), xycoords=("data", "axes fraction"), fontsize=8)
+    top.set_ylabel("training fitness (1,000-step episodes)")
+    top.set_title("The diagnostic branch: αABCD after 600 generations, learning rate decaying as σ")
+    top.legend(fontsize=8, loc="lower left")
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("Adam's next step / σ")
+    bottom.set_xlabel("generation")
+    bottom.grid(alpha=0.3)
+    path = out / "diag.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def final(db_path: str, runs, writer: list[str], out: Path, protocol: str) -> list[str]:
     """The end of the experiment, for the runs that have finished; the RESULT lines it adds."""
     finished = [r.name for r in runs.itertuples() if r.state == "FINISHED"]
@@ -411,6 +495,7 @@ def main() -> None:
     parser.add_argument("--antmorph", default=None, help="the antmorph that scores (writes)")
     parser.add_argument("--engines", action="store_true", help="replay on pybullet too")
     parser.add_argument("--medium-db", default=None, help="the medium runs, for env_steps.png")
+    parser.add_argument("--diag-db", default=None, help="the diagnostic branch's database")
     args = parser.parse_args()
     writer = [args.antmorph] if args.antmorph else [sys.executable, "-m", "antmorph"]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -431,6 +516,9 @@ def main() -> None:
     curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
     if args.medium_db:
         against_env_steps(db, runs, antmorph.open(args.medium_db), args.out)
+    if args.diag_db:
+        with antmorph.open(args.diag_db) as diag:
+            diagnostic(db, diag, args.out, writer, args.diag_db, args.score)
     if args.final:
         db.close()
         for line in final(args.db, runs, writer, args.out, args.final_protocol):
