@@ -65,6 +65,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import antmorph  # noqa: E402
+from antmorph.env import REWARD_TERMS  # noqa: E402
 
 SCORE_EVERY = 200
 PROTOCOL = "quick"
@@ -257,7 +258,8 @@ def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
     """The ES mean of each kept checkpoint at a multiple of SCORE_EVERY played on the port and
     on pybullet's AntBulletEnv-v0 from the same replay seeds, with the same network code
     (benchmarks/parity_learning.py's episodes): mean fitness (the training reward on the
-    standard body), falls, mean |action|. Needs pybullet and gym 0.23.1 (``antmorph[parity]``)."""
+    standard body) and its reward terms, falls, mean |action|. Needs pybullet and gym 0.23.1
+    (``antmorph[parity]``)."""
     from parity_learning import BulletEpisode, PortEpisode
 
     out: dict[str, dict] = {}
@@ -276,6 +278,10 @@ def on_both_engines(db, runs, seeds: int = 10, steps: int = 1000) -> dict:
                 "fitness": [float(p.fitness) for p in played],
                 "falls": int(sum(p.fell for p in played)),
                 "saturation": float(np.mean([p.saturation for p in played])),
+                # what the fitness is made of: each reward term's episode sum, averaged
+                "terms": dict(
+                    zip(REWARD_TERMS, np.mean([p.terms for p in played], axis=0).tolist())
+                ),
             }
         out.setdefault(name, {})[str(generation)] = row
     return out
