@@ -22,7 +22,9 @@ training loop's store).
 
 ``--report`` (no episodes) writes the two population-mean curves side by side, every
 ``--every`` generations, the falls per generation (episodes ended before their last step) and
-the ratio pybullet / port, and prints one ``RESULT`` line; ``--plot`` draws both curves.
+the ratio pybullet / port, and prints one ``RESULT`` line; ``--plot`` draws both curves;
+``--cross SEEDS`` adds (``crossed``) each kept ``state-G.npy`` mean played on both engines from
+SEEDS replay seeds, beside the stored run's own mean at G where it keeps one.
 
 ``--check-lean N`` (no training) checks the lean Ant it plays (parity_learning.py's ``_lean``:
 pybullet_envs' Ant with fewer calls into pybullet, the same numbers) against what the run
@@ -283,9 +285,10 @@ def report(args: argparse.Namespace) -> None:
             "port_steps_per_episode": float(np.mean([r["port_env_steps"] for r in part]))
             / bullet.shape[1],
         })  # fmt: skip
+    kept = sorted(Path(args.dir).glob("state-*.npy"), key=lambda path: int(path.stem[6:]))
     result = {
         "run": args.run, **meta, "generations": len(rows), "wall_s": float(held["wall"].sum()),
-        "windows": smooth, "rows": rows,
+        "windows": smooth, "rows": rows, "crossed": crossed(args, db, kept) if args.cross else {},
     }  # fmt: skip
     Path(args.report).write_text(json.dumps(result, indent=1) + "\n")
     print(f"{'generations':>12} {'port':>8} {'pybullet':>9} {'ratio':>6} {'falls':>6} "
@@ -301,6 +304,37 @@ def report(args: argparse.Namespace) -> None:
           f"port_last_window={last['port_mean']:.1f}")  # fmt: skip
     if args.plot:
         plot(rows, Path(args.plot), args.run)
+
+
+def crossed(args: argparse.Namespace, db, kept: list[Path]) -> dict:
+    """Each kept ES mean of this run (``state-G.npy``: trained on pybullet) played on both
+    engines from ``--cross`` replay seeds, and the stored run's own mean at G (trained on the
+    port) where it keeps one: does a walker evolved on one engine walk on the other?"""
+    from parity_learning import BulletEpisode, PortEpisode
+
+    _, info, config, _, spec, _ = _start(args)
+    ports = db.store.kept_checkpoints(info.id)
+    engines = {
+        "port": PortEpisode(spec, config.episode_steps, config.port_version),
+        "pybullet": BulletEpisode(spec, config.episode_steps),
+    }
+    out: dict = {}
+    for path in kept:
+        generation = int(path.stem.split("-")[1])
+        means = {"pybullet-trained": np.load(path)}
+        if generation in ports:
+            means["port-trained"] = decode_state(ports[generation].state).mean
+        for trained, mean in means.items():
+            for engine, episode in engines.items():
+                played = [episode.run(mean, seed) for seed in range(args.cross)]
+                out.setdefault(str(generation), {}).setdefault(trained, {})[engine] = {
+                    "fitness_mean": float(np.mean([p.fitness for p in played])),
+                    "falls": int(sum(p.fell for p in played)),
+                }
+                print(f"generation {generation} {trained} on {engine}: "
+                      f"{out[str(generation)][trained][engine]['fitness_mean']:.1f}")  # fmt: skip
+    engines["pybullet"].env.close()
+    return out
 
 
 def plot(rows: list[dict], path: Path, run: str) -> None:
@@ -335,6 +369,8 @@ def main() -> None:
     parser.add_argument("--report", metavar="OUT.json", help="write the comparison; no episodes")
     parser.add_argument("--every", type=int, default=10, help="generations per window (report)")
     parser.add_argument("--plot", metavar="OUT.png")
+    cross = "(with --report) play the kept means on both engines from SEEDS replay seeds"
+    parser.add_argument("--cross", type=int, default=0, metavar="SEEDS", help=cross)
     lean = "replay N stored candidates with the lean Ant, then stop"
     parser.add_argument("--check-lean", type=int, metavar="N", help=lean)
     args = parser.parse_args()
