@@ -519,7 +519,7 @@ def main() -> None:
     kept = args.out / "checkpoints.json"
     if args.score:
         kept.write_text(json.dumps(score_checkpoints(db, args.db, runs, writer), indent=1) + "\n")
-    curves(db, runs, args.out, json.loads(kept.read_text()) if kept.exists() else None)
+    curves(db, runs, args.out, _json(kept))
     if args.medium_db:
         against_env_steps(db, runs, antmorph.open(args.medium_db), args.out)
     if args.diag_db:

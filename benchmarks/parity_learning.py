@@ -29,6 +29,7 @@ the port version) are kept in ``--cache`` and reused when the same settings come
 from __future__ import annotations
 
 import argparse
+import functools
 import multiprocessing as mp
 import time
 from dataclasses import dataclass
@@ -96,36 +97,40 @@ class BulletEpisode:
         return observation
 
     def run(self, params: np.ndarray, seed: int) -> Stats:
-        env, policy = self.env, self.policy
-        observation = self._reset(params, seed)
-        totals, speeds, saturation, steps = np.zeros(len(REWARD_TERMS)), np.zeros(8), 0.0, 0
-        while True:
-            action = policy.act(observation)
-            observation, _, done, _ = env.step(action)
-            totals += env.rewards
-            speeds += np.abs([j.current_position()[1] for j in env.robot.ordered_joints])
-            saturation += float(np.abs(np.clip(action, -1, 1)).mean())
-            steps += 1
-            if done or steps >= self.max_steps:
-                break
-            policy.learn()
+        speeds, saturation = np.zeros(8), [0.0]
+        robot = self.env.robot  # its joints are the reset's
+
+        def observe(action: np.ndarray) -> None:
+            speeds[:] += np.abs([j.current_position()[1] for j in robot.ordered_joints])
+            saturation[0] += float(np.abs(np.clip(action, -1, 1)).mean())
+
+        totals, steps, done = self._episode(params, seed, observe)
         return Stats(
-            float(totals.sum()), steps, bool(done), totals, speeds / steps, saturation / steps
+            float(totals.sum()), steps, done, totals, speeds / steps, saturation[0] / steps
         )
 
     def play(self, params: np.ndarray, seed: int) -> tuple[float, int]:
         """(fitness, steps) of ``run``'s episode, without its observations (training's cost)."""
+        totals, steps, _ = self._episode(params, seed)
+        return float(totals.sum()), steps
+
+    def _episode(self, params: np.ndarray, seed: int, observe=None) -> tuple[np.ndarray, int, bool]:
+        """The summed reward terms, the steps and whether it fell; ``observe(action)`` after
+        each step's physics."""
         env, policy = self.env, self.policy
         observation = self._reset(params, seed)
         totals, steps = np.zeros(len(REWARD_TERMS)), 0
         while True:
-            observation, _, done, _ = env.step(policy.act(observation))
+            action = policy.act(observation)
+            observation, _, done, _ = env.step(action)
             totals += env.rewards
+            if observe is not None:
+                observe(action)
             steps += 1
             if done or steps >= self.max_steps:
                 break
             policy.learn()
-        return float(totals.sum()), steps
+        return totals, steps, bool(done)
 
 
 def _lean(env) -> None:
@@ -144,6 +149,7 @@ def _lean(env) -> None:
     robot = env.robot
     if getattr(robot, "_lean_parts", None) is not robot.parts:
         parts = [(part.bodies[part.bodyIndex], part.bodyPartIndex) for part in robot.parts.values()]
+        bodies = {body for body, _ in parts}
         joints = {j.bodies[j.bodyIndex] for j in robot.ordered_joints}
         base = robot.robot_body
         if len(joints) != 1 or base.bodyPartIndex != -1:
@@ -151,7 +157,7 @@ def _lean(env) -> None:
         robot._lean_parts = robot.parts
         robot._lean_layout = _Layout(
             parts=parts,
-            links={b: [link for body, link in parts if body == b and link >= 0] for b, _ in parts},
+            links={b: [link for body, link in parts if body == b and link >= 0] for b in bodies},
             joint_body=joints.pop(),
             joint_indices=[j.jointIndex for j in robot.ordered_joints],
             limits=[(j.lowerLimit, j.upperLimit) for j in robot.ordered_joints],
@@ -199,24 +205,20 @@ class _Layout:
     base: int  # the torso's body id
 
 
-_KEEPING: list = []
-
-
+@functools.cache
 def _keeping_client():
     """pybullet_utils' BulletClient keeping what it looks up (``disconnect`` excepted: looking
     it up marks the client closed)."""
-    if not _KEEPING:
-        from pybullet_utils import bullet_client
+    from pybullet_utils import bullet_client
 
-        class KeepingClient(bullet_client.BulletClient):
-            def __getattr__(self, name):
-                attribute = bullet_client.BulletClient.__getattr__(self, name)
-                if name != "disconnect":
-                    self.__dict__[name] = attribute
-                return attribute
+    class KeepingClient(bullet_client.BulletClient):
+        def __getattr__(self, name):
+            attribute = bullet_client.BulletClient.__getattr__(self, name)
+            if name != "disconnect":
+                self.__dict__[name] = attribute
+            return attribute
 
-        _KEEPING.append(KeepingClient)
-    return _KEEPING[0]
+    return KeepingClient
 
 
 def _pose(position, orientation) -> np.ndarray:

@@ -285,7 +285,7 @@ def report(args: argparse.Namespace) -> None:
             "port_steps_per_episode": float(np.mean([r["port_env_steps"] for r in part]))
             / bullet.shape[1],
         })  # fmt: skip
-    kept = sorted(Path(args.dir).glob("state-*.npy"), key=lambda path: int(path.stem[6:]))
+    kept = sorted(Path(args.dir).glob("state-*.npy"), key=_kept_generation)
     result = {
         "run": args.run, **meta, "generations": len(rows), "wall_s": float(held["wall"].sum()),
         "windows": smooth, "rows": rows, "crossed": crossed(args, db, kept) if args.cross else {},
@@ -306,6 +306,11 @@ def report(args: argparse.Namespace) -> None:
         plot(rows, Path(args.plot), args.run)
 
 
+def _kept_generation(path: Path) -> int:
+    """G of a ``state-G.npy`` (train's name for the ES mean kept after generation G)."""
+    return int(path.stem.removeprefix("state-"))
+
+
 def crossed(args: argparse.Namespace, db, kept: list[Path]) -> dict:
     """Each kept ES mean of this run (``state-G.npy``: trained on pybullet) played on both
     engines from ``--cross`` replay seeds, and the stored run's own mean at G (trained on the
@@ -320,7 +325,7 @@ def crossed(args: argparse.Namespace, db, kept: list[Path]) -> dict:
     }
     out: dict = {}
     for path in kept:
-        generation = int(path.stem.split("-")[1])
+        generation = _kept_generation(path)
         means = {"pybullet-trained": np.load(path)}
         if generation in ports:
             means["port-trained"] = decode_state(ports[generation].state).mean

@@ -154,10 +154,9 @@ def test_run_details_and_read_only(evaluated):
         with pytest.raises(ValueError, match="write=True"):
             antmorph.evaluate_policy(lambda o: np.zeros(8), "walk150", db=db, name="x")
     assert evaluated.read_bytes() == before
+    # as the store says it (a MissingDatabaseError is also a FileNotFoundError)
     with pytest.raises(MissingDatabaseError, match="no antmorph database at"):
-        antmorph.open(
-            evaluated.parent / "missing.db"
-        )  # as the store says it (and a FileNotFoundError)
+        antmorph.open(evaluated.parent / "missing.db")
     assert not (evaluated.parent / "missing.db").exists()
 
 

@@ -39,13 +39,7 @@ from antmorph.exec import Executor
 from antmorph.exec.factory import check_workers, make_executor
 from antmorph.report.export import export_run, run_summary_json
 from antmorph.report.identity import IdentityResolver, ModelIdentity
-from antmorph.store import (
-    Lineage,
-    MissingDatabaseError,
-    ProvenanceRecord,
-    RunInfo,
-    RunStore,
-)
+from antmorph.store import Lineage, MissingDatabaseError, ProvenanceRecord, RunInfo, RunStore
 from antmorph.store.engine import database_url, sqlite_file
 from antmorph.text import run_ref
 
