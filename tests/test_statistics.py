@@ -316,6 +316,31 @@ def test_study_plan_gives_the_seeds_a_pilot_says_each_comparison_needs(pilot, tm
     assert "seeds for 80% power" in text
 
 
+def test_a_damaged_stored_primary_declaration_is_one_error_line_not_a_type_error(pilot, tmp_path):
+    """`study plan --pilot` reads the comparisons the study declared; a stored declaration that
+    is not [a, b, metric] lists (hand-edited, or written by something else) used to surface as a
+    TypeError from inside Primary(); it is a damaged record, and the database stays as it was."""
+    import json
+    import sqlite3
+
+    from conftest import TINY_STUDY, assert_one_error_line, digest, invoke
+
+    db = tmp_path / "next.db"
+    invoke("study", "create", "next", *TINY_STUDY, "--primary", "abcd>evolve-merge:novel",
+           "--report-dir", tmp_path / "r", "--db", db, check=True)  # fmt: skip
+    plan = ["study", "plan", "next", "--measure-seconds", "0.2", "--db", db]
+    invoke(*plan, check=True)  # measures this machine once and stores it with the study
+    with sqlite3.connect(db) as con:
+        (settings,) = con.execute("SELECT settings FROM studies WHERE name = 'next'").fetchone()
+        damaged = {**json.loads(settings), "primary": [["abcd", "evolve-merge"]]}
+        con.execute("UPDATE studies SET settings = ? WHERE name = 'next'", (json.dumps(damaged),))
+    con.close()
+    before = digest(db)
+    refused = invoke(*plan, "--pilot", pilot, "--pilot-protocol", "tiny")
+    assert_one_error_line(refused, "stored primary comparisons are not [a, b, metric] lists")
+    assert digest(db) == before
+
+
 def test_declared_primary_comparisons_are_a_family_apart_from_the_exploratory_ones(lineages):
     """`report --primary`: the declared comparison is adjusted alone (Holm p = raw p), and the
     paper's others among themselves; a side the report lacks is said, not guessed."""

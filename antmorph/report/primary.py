@@ -71,8 +71,24 @@ def parse_primaries(text: str) -> tuple[Primary, ...]:
     return tuple(found)
 
 
-def from_json(stored: Sequence[Sequence[str]] | None) -> tuple[Primary, ...]:
-    return tuple(Primary(*item) for item in stored or ())
+def from_json(stored: object) -> tuple[Primary, ...]:
+    """A study's stored declaration (``[[a, b, metric], …]``, as :meth:`Primary.to_json` wrote
+    it; none: ``None``). It was checked when the study was created, so anything else is a
+    damaged record, which names itself rather than failing later as a TypeError."""
+    items = [] if stored is None else stored
+    if not isinstance(items, list) or not all(
+        isinstance(item, list)
+        and len(item) == 3
+        and all(isinstance(side, str) for side in item)
+        and item[2] in METRICS
+        for item in items
+    ):
+        from antmorph.store.errors import DamagedRecordError
+
+        raise DamagedRecordError(
+            f"a study's stored primary comparisons are not [a, b, metric] lists: {stored!r}"
+        )
+    return tuple(Primary(*item) for item in items)
 
 
 def check_sides(
