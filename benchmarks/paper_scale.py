@@ -29,7 +29,9 @@ Reads the database read-only (``antmorph.open``) while the runs train and writes
   αABCD with other settings) beside the run it branched from: ``diag.json`` (both population
   means over 25-generation windows), ``diag.png`` (those curves, the ES means' scores, Adam's
   next step against σ from es_signal.py's ``signal.json``/``signal_diag.json``) and, with
-  ``--score``, ``diag_checkpoints.json`` (the branch's kept checkpoints under ``quick``);
+  ``--score``, ``diag_checkpoints.json`` (the branch's kept checkpoints under ``quick``); and
+  where it also holds αABCD trained under ``hml`` (a run of its own), ``hml.json``, ``hml.png``
+  and, with ``--score``, ``hml_checkpoints.json``: its ES means beside ``abcd-s0``'s;
 - with ``--score``: each kept checkpoint at a multiple of 200 generations scored under ``quick``
   (31 bodies × 10 episodes × 1,000 steps; `antmorph evaluate RUN --generation G`), skipped when
   stored already, and ``checkpoints.json``: per checkpoint its original and novel score and the
@@ -65,7 +67,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import antmorph  # noqa: E402
-from antmorph.env import REWARD_TERMS  # noqa: E402
+from antmorph.env import CONTROL_TIMESTEP, REWARD_TERMS  # noqa: E402
 
 SCORE_EVERY = 200
 PROTOCOL = "quick"
@@ -419,6 +421,78 @@ def diagnostic(db, diag, out: Path, writer: list[str], diag_path: str, score: bo
     return path
 
 
+def other_protocol(diag, out: Path, writer: list[str], diag_path: str, score: bool):
+    """αABCD trained under `hml` (a run of its own in the diagnostic's database, not a branch)
+    beside `abcd-s0`, trained under `antbullet`: ``hml_checkpoints.json`` (its kept checkpoints
+    at multiples of SCORE_EVERY under ``quick``, scored with ``--score``), ``hml.json`` (its
+    population mean over windows of WINDOW generations, also in metres per training episode:
+    its fitness is progress only, Δdistance / CONTROL_TIMESTEP summed; the scored checkpoints
+    of both runs) and ``hml.png`` (the ES means' walk on the standard body and their novel
+    score at each scored checkpoint, the same evaluation whatever the training, and its
+    population's metres per training episode). None when the database holds no such run."""
+    runs = diag.runs()
+    hml = runs[runs["parent_run_id"].isna() & (runs["config.training_protocol"] == "hml")]
+    if not len(hml):
+        return None
+    if len(hml) != 1:
+        raise SystemExit(f"error: --diag-db holds {len(hml)} hml runs; it takes one")
+    name = str(hml["name"].iloc[0])
+    compared = "abcd-s0"
+    kept = out / "hml_checkpoints.json"
+    if score:
+        kept.write_text(json.dumps(score_checkpoints(diag, diag_path, hml, writer), indent=1)
+                        + "\n")  # fmt: skip
+    scored = {**_json(out / "checkpoints.json"), **_json(kept)}
+    curve = diag.generations(name)
+    windows = []
+    if len(curve):
+        last = int(curve["generation"].iloc[-1])
+        for at in range(0, last + 1 - WINDOW + 1, WINDOW):
+            mean = float(curve.loc[curve["generation"].between(at, at + WINDOW - 1),
+                                   "fitness_mean"].mean())  # fmt: skip
+            windows.append({"generations": [at, at + WINDOW - 1], "population_mean": mean,
+                            "metres_per_episode": mean * CONTROL_TIMESTEP})  # fmt: skip
+    picked = ("original", "novel", "worst_novel", "walked_m_per_1000_steps")
+    both = {
+        key: {g: {k: rows[0][k] for k in picked} for g, rows in scored.get(key, {}).items()}
+        for key in (compared, name)
+    }
+    (out / "hml.json").write_text(json.dumps({
+        "run": name, "compared_with": compared, "window": WINDOW, "windows": windows,
+        "scored": both,
+    }, indent=1) + "\n")  # fmt: skip
+    fig, (walk, novel, trained) = plt.subplots(3, 1, figsize=(9, 8), sharex=True,
+                                               constrained_layout=True)  # fmt: skip
+    for key, color, label in ((compared, "tab:blue", "antbullet"), (name, "tab:green", "hml")):
+        points = sorted((int(g), v) for g, v in both[key].items())
+        if points:
+            g = [p[0] for p in points]
+            walk.plot(g, [p[1]["walked_m_per_1000_steps"] for p in points], "o-", color=color,
+                      label=f"{key} (trained under {label})")  # fmt: skip
+            novel.plot(g, [p[1]["novel"] for p in points], "o-", color=color, label=key)
+    walk.axhline(4.0, color="gray", lw=0.8, ls=":")
+    walk.annotate(" walks (4 m)", (0.0, 4.0), xycoords=("axes fraction", "data"), fontsize=8)
+    walk.set_ylabel("ES mean: m per 1,000 steps\n(standard body)")
+    walk.set_title(f"αABCD under the two training episodes: the ES means under {PROTOCOL}")
+    walk.legend(fontsize=8, loc="upper right")
+    novel.set_ylabel("ES mean: novel score\n(30 bodies, by distance)")
+    if len(curve):
+        metres = curve["fitness_mean"] * CONTROL_TIMESTEP
+        trained.plot(curve["generation"], metres, color="tab:green", alpha=0.25, lw=0.7)
+        trained.plot(curve["generation"], metres.rolling(WINDOW, center=True).mean(),
+                     color="tab:green", label=f"{name}: population mean ({WINDOW}-generation "
+                     "average)")  # fmt: skip
+        trained.legend(fontsize=8, loc="lower right")
+    trained.set_ylabel("metres per training\nepisode (hml)")
+    trained.set_xlabel("generation (population 500, 1,000-step training episodes)")
+    for ax in (walk, novel, trained):
+        ax.grid(alpha=0.3)
+    path = out / "hml.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
@@ -525,6 +599,7 @@ def main() -> None:
     if args.diag_db:
         with antmorph.open(args.diag_db) as diag:
             diagnostic(db, diag, args.out, writer, args.diag_db, args.score)
+            other_protocol(diag, args.out, writer, args.diag_db, args.score)
     if args.final:
         db.close()
         for line in final(args.db, runs, writer, args.out, args.final_protocol):
