@@ -199,7 +199,10 @@ def drift(db, runs) -> dict:
     for name, run_id in zip(runs["name"], runs["id"], strict=True):
         before = None
         for generation in db.store.kept_checkpoints(int(run_id)):
-            policy = db.policy(name, generation=generation)
+            try:
+                policy = db.policy(name, generation=generation)
+            except antmorph.ConfigError:  # a live run's latest state: the next one replaced it
+                continue
             theta = np.asarray(policy.params, dtype=float)
             row = {"generation": generation, "norm": float(np.linalg.norm(theta)),
                    "max_abs": float(np.abs(theta).max())}  # fmt: skip
