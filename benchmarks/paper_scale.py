@@ -366,11 +366,7 @@ def diagnostic(db, diag, out: Path, writer: list[str], diag_path: str, score: bo
         raise SystemExit(f"error: --diag-db holds {len(branches)} branches; it takes one")
     name = str(branches["name"].iloc[0])
     parent = str(runs.loc[int(branches["parent_run_id"].iloc[0]), "name"])
-    kept = out / "diag_checkpoints.json"
-    if score:
-        kept.write_text(json.dumps(score_checkpoints(diag, diag_path, branches, writer), indent=1)
-                        + "\n")  # fmt: skip
-    scored = {**_json(out / "checkpoints.json"), **_json(kept)}
+    scored = _scored_beside(diag, diag_path, branches, writer, out / "diag_checkpoints.json", score)
     branch = diag.generations(name)
     original = db.generations(parent)  # the paper's database: the parent as it finished
     first = int(branch["generation"].iloc[0])
@@ -441,11 +437,7 @@ def other_protocol(diag, out: Path, writer: list[str], diag_path: str, score: bo
         raise SystemExit(f"error: --diag-db holds {len(hml)} hml runs; it takes one")
     name = str(hml["name"].iloc[0])
     compared = "abcd-s0"
-    kept = out / "hml_checkpoints.json"
-    if score:
-        kept.write_text(json.dumps(score_checkpoints(diag, diag_path, hml, writer), indent=1)
-                        + "\n")  # fmt: skip
-    scored = {**_json(out / "checkpoints.json"), **_json(kept)}
+    scored = _scored_beside(diag, diag_path, hml, writer, out / "hml_checkpoints.json", score)
     curve = diag.generations(name)
     windows = []
     if len(curve):
@@ -494,6 +486,15 @@ def other_protocol(diag, out: Path, writer: list[str], diag_path: str, score: bo
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _scored_beside(diag, diag_path: str, runs, writer: list[str], kept: Path, score: bool) -> dict:
+    """The diagnostic database's ``runs`` scored into ``kept`` (with ``score``; else as kept
+    last time), together with the paper's runs' ``checkpoints.json`` beside it in ``out``."""
+    if score:
+        kept.write_text(json.dumps(score_checkpoints(diag, diag_path, runs, writer), indent=1)
+                        + "\n")  # fmt: skip
+    return {**_json(kept.parent / "checkpoints.json"), **_json(kept)}
 
 
 def _json(path: Path) -> dict:
