@@ -371,14 +371,11 @@ def diagnostic(db, diag, out: Path, writer: list[str], diag_path: str, score: bo
     original = db.generations(parent)  # the paper's database: the parent as it finished
     first = int(branch["generation"].iloc[0])
     last = int(branch["generation"].iloc[-1])
-    windows = []
-    for at in range(first, last + 1 - WINDOW + 1, WINDOW):
-        span = (at, at + WINDOW - 1)
-        mean = {
-            key: float(curve.loc[curve["generation"].between(*span), "fitness_mean"].mean())
-            for key, curve in ((parent, original), (name, branch))
-        }
-        windows.append({"generations": list(span), **mean})
+    windows = [
+        {"generations": list(span), parent: _window_mean(original, span),
+         name: _window_mean(branch, span)}
+        for span in _spans(first, last)
+    ]  # fmt: skip
     (out / "diag.json").write_text(json.dumps({
         "branch": name, "parent": parent, "first": first, "last": last, "window": WINDOW,
         "windows": windows,
@@ -440,13 +437,10 @@ def other_protocol(diag, out: Path, writer: list[str], diag_path: str, score: bo
     scored = _scored_beside(diag, diag_path, hml, writer, out / "hml_checkpoints.json", score)
     curve = diag.generations(name)
     windows = []
-    if len(curve):
-        last = int(curve["generation"].iloc[-1])
-        for at in range(0, last + 1 - WINDOW + 1, WINDOW):
-            mean = float(curve.loc[curve["generation"].between(at, at + WINDOW - 1),
-                                   "fitness_mean"].mean())  # fmt: skip
-            windows.append({"generations": [at, at + WINDOW - 1], "population_mean": mean,
-                            "metres_per_episode": mean * CONTROL_TIMESTEP})  # fmt: skip
+    for span in _spans(0, int(curve["generation"].iloc[-1])) if len(curve) else ():
+        mean = _window_mean(curve, span)
+        windows.append({"generations": list(span), "population_mean": mean,
+                        "metres_per_episode": mean * CONTROL_TIMESTEP})  # fmt: skip
     picked = ("original", "novel", "worst_novel", "walked_m_per_1000_steps")
     both = {
         key: {g: {k: rows[0][k] for k in picked} for g, rows in scored.get(key, {}).items()}
@@ -486,6 +480,16 @@ def other_protocol(diag, out: Path, writer: list[str], diag_path: str, score: bo
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _spans(first: int, last: int) -> list[tuple[int, int]]:
+    """The whole windows of WINDOW generations from ``first`` up to ``last``."""
+    return [(at, at + WINDOW - 1) for at in range(first, last + 2 - WINDOW, WINDOW)]
+
+
+def _window_mean(curve, span: tuple[int, int]) -> float:
+    """A stored curve's population mean averaged over the generations of ``span``."""
+    return float(curve.loc[curve["generation"].between(*span), "fitness_mean"].mean())
 
 
 def _scored_beside(diag, diag_path: str, runs, writer: list[str], kept: Path, score: bool) -> dict:

@@ -288,7 +288,7 @@ def report(args: argparse.Namespace) -> None:
     kept = sorted(Path(args.dir).glob("state-*.npy"), key=_kept_generation)
     result = {
         "run": args.run, **meta, "generations": len(rows), "wall_s": float(held["wall"].sum()),
-        "windows": smooth, "rows": rows, "crossed": crossed(args, db, kept) if args.cross else {},
+        "windows": smooth, "rows": rows, "crossed": crossed(args, kept) if args.cross else {},
     }  # fmt: skip
     Path(args.report).write_text(json.dumps(result, indent=1) + "\n")
     print(f"{'generations':>12} {'port':>8} {'pybullet':>9} {'ratio':>6} {'falls':>6} "
@@ -311,13 +311,13 @@ def _kept_generation(path: Path) -> int:
     return int(path.stem.removeprefix("state-"))
 
 
-def crossed(args: argparse.Namespace, db, kept: list[Path]) -> dict:
+def crossed(args: argparse.Namespace, kept: list[Path]) -> dict:
     """Each kept ES mean of this run (``state-G.npy``: trained on pybullet) played on both
     engines from ``--cross`` replay seeds, and the stored run's own mean at G (trained on the
     port) where it keeps one: does a walker evolved on one engine walk on the other?"""
     from parity_learning import BulletEpisode, PortEpisode
 
-    _, info, config, _, spec, _ = _start(args)
+    db, info, config, _, spec, _ = _start(args)
     ports = db.store.kept_checkpoints(info.id)
     engines = {
         "port": PortEpisode(spec, config.episode_steps, config.port_version),
