@@ -83,6 +83,27 @@ def test_a_study_created_and_run_from_python_is_the_commands_study(by_command, t
         assert db.run_study("tiny", executor="serial")["state"].eq("DONE").all()  # nothing left
 
 
+def test_study_list_json_is_the_studies_frame_for_scripts(by_command, cli):
+    """`study list --json` prints what ``studies()`` returns, one object per study, so a script
+    can follow a study's training (generations_done of generations_total) without parsing a
+    table; the table says the same counts."""
+    listed = cli("study", "list", "--json", "--db", by_command)
+    assert listed.exit_code == 0, listed.stderr
+    rows = json.loads(listed.stdout)
+    with antmorph.open(by_command) as db:
+        frame = db.studies()
+    assert [row["study"] for row in rows] == frame["study"].tolist() == ["tiny"]
+    (row,) = rows
+    assert row["seeds"] == [0, 1] and row["models"] == ["abcd", "evolve-merge"]
+    assert (row["tasks"], row["done"], row["pending"]) == (13, 13, 0)
+    assert (
+        row["generations_done"] == row["generations_total"] == frame.loc["tiny"].generations_total
+    )
+    assert row["generations_total"] > 0 and row["grid"] == {}
+    table = cli("study", "list", "--db", by_command, env={"COLUMNS": "120"})
+    assert table.exit_code == 0 and "13/13" in table.stdout and "abcd,evolve-merge" in table.stdout
+
+
 def test_study_calls_refuse_bad_input_and_change_no_byte(by_command, tmp_path):
     import shutil
 

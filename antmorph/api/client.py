@@ -576,7 +576,8 @@ class Client:
     # -- studies --------------------------------------------------------------------------
 
     def studies(self) -> pd.DataFrame:
-        """``antmorph study list``: one row per study (scale, seeds, models, protocol, tasks and
+        """``antmorph study list --json``: one row per study (scale, seeds, models, the grid
+        swept for each model as ``{setting: values}``, empty where none, protocol, tasks and
         how many are in each state, and its training so far as numbers: ``generations_done`` of
         ``generations_total`` over its runs and branches), indexed by name."""
         import pandas as pd
@@ -602,6 +603,7 @@ class Client:
                     "scale": settings["scale"],
                     "seeds": tuple(settings["seeds"]),
                     "models": tuple(settings["models"]),
+                    "grid": dict(settings.get("grid") or {}),
                     "protocol": settings["protocol"],
                     "tasks": len(info.tasks),
                     **{state.lower(): n for state, n in info.counts().items()},
@@ -609,7 +611,7 @@ class Client:
                     "generations_total": sum(total for _, total in trained),
                 }
             )
-        columns = ["study", "scale", "seeds", "models", "protocol", "tasks"]
+        columns = ["study", "scale", "seeds", "models", "grid", "protocol", "tasks"]
         frame = pd.DataFrame(rows, columns=None if rows else columns)
         return frame.set_index("study", drop=False).rename_axis(None)
 

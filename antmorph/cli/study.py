@@ -534,26 +534,38 @@ def show(name, db, states, show_all, as_json, watch, interval):
 
 @study.command(name="list")
 @db_option
-def list_command(db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="One JSON array, for scripts: each study's settings, its tasks in each state and its "
+    "training so far (generations_done of generations_total), as `antmorph.open(DB).studies()`.",
+)
+def list_command(db, as_json):
     """Every study in the database, with its progress."""
-    from antmorph.store.studies import StudyStore
+    from antmorph.api.client import Client
 
-    with open_store(db) as store, StudyStore(store.url) as studies:
-        infos = [studies.get(name) for name in studies.names()]
+    with open_store(db) as store:
+        studies = Client(store).studies()
+    if as_json:
+        rows = studies.to_dict(orient="records")
+        for row in rows:  # tuples read as JSON arrays; counts as plain ints
+            row.update({k: list(v) if isinstance(v, tuple) else v for k, v in row.items()})
+        click.echo(json.dumps(rows, indent=1, default=int))
+        return
     table = Table(title="studies")
     for column in ("study", "scale", "seeds", "models", "protocol", "tasks done"):
         table.add_column(column, **IDENTIFIER if column == "study" else {})
-    for info in infos:
-        counts, s = info.counts(), info.settings
+    for row in studies.to_dict(orient="records"):
         cells = (
-            info.name,
-            s["scale"],
-            ",".join(map(str, s["seeds"])),
-            ",".join(s["models"]) + (f" ({_grid_size(s['grid'])} grid)" if s.get("grid") else ""),
-            s["protocol"],
-            f"{counts['DONE']}/{len(info.tasks)}",
+            row["study"],
+            row["scale"],
+            ",".join(map(str, row["seeds"])),
+            ",".join(row["models"]) + (f" ({_grid_size(row['grid'])} grid)" if row["grid"] else ""),
+            row["protocol"],
+            f"{row.get('done', 0)}/{row['tasks']}",
         )
-        table.add_row(*(Text(printable(cell)) for cell in cells))  # text, never markup
+        table.add_row(*(Text(printable(str(cell))) for cell in cells))  # text, never markup
     Console(highlight=False).print(table)
 
 
