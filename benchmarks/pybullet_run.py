@@ -303,7 +303,7 @@ def report(args: argparse.Namespace) -> None:
           f"pybullet_last_window={last['pybullet_mean']:.1f} "
           f"port_last_window={last['port_mean']:.1f}")  # fmt: skip
     if args.plot:
-        plot(rows, Path(args.plot), args.run)
+        plot(rows, Path(args.plot), args.run, first)
 
 
 def _kept_generation(path: Path) -> int:
@@ -342,7 +342,7 @@ def crossed(args: argparse.Namespace, kept: list[Path]) -> dict:
     return out
 
 
-def plot(rows: list[dict], path: Path, run: str) -> None:
+def plot(rows: list[dict], path: Path, run: str, first: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -356,7 +356,8 @@ def plot(rows: list[dict], path: Path, run: str) -> None:
     ax.plot(g, [r["pybullet_max"] for r in rows], color="tab:red", alpha=0.3, lw=0.8)
     ax.set_xlabel("generation")
     ax.set_ylabel("population mean fitness (one 1,000-step episode each)")
-    ax.set_title("The same OpenES on two engines: αABCD, population 500, seed 0")
+    start = "from the same start" if first == 0 else f"from its state after generation {first - 1}"
+    ax.set_title(f"The same OpenES on two engines, {start}\nαABCD, population 500, seed 0")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.savefig(path, dpi=110)
