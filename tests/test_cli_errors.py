@@ -584,7 +584,7 @@ def test_ctrl_c_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path,
         in line
     ), line
     stored = int(line.split(": ")[2].split(" of ")[0])
-    assert 100 <= stored < 200
+    assert 100 <= stored <= 200  # 200: the signal landed in a finalizer in the last chunk
     again = antmorph(*command, "--json", "--db", str(db))
     assert again.returncode == 0, again.stderr
     [summary] = json.loads(again.stdout)
@@ -729,7 +729,58 @@ def test_sigterm_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path
         "of 200 episodes of protocol big stored; the same command continues: `antmorph evaluate",
     )
     stored = int(line.split(": ")[2].split(" of ")[0])
-    assert 100 <= stored < 200
+    assert 100 <= stored <= 200  # 200: the signal landed in a finalizer in the last chunk
+
+
+SIGNAL_IN_A_FINALIZER = """
+import os, runpy, signal, sys
+from antmorph.store.evaluations import EvaluationRepository
+
+class Dropped:
+    def __del__(self):  # the handler runs here, and Python cannot raise out of a finalizer
+        os.kill(os.getpid(), signal.SIGTERM)
+        sum(range(1000))
+
+record = EvaluationRepository.record_evaluation
+def first_then_signal(self, *args, **kwargs):
+    batch = record(self, *args, **kwargs)
+    if not getattr(first_then_signal, "sent", False):
+        first_then_signal.sent = True
+        Dropped()  # dropped at once: SIGTERM arrives inside its finalizer
+    return batch
+EvaluationRepository.record_evaluation = first_then_signal
+runpy.run_module("antmorph", run_name="__main__", alter_sys=True)
+"""
+"""The real command line, where SIGTERM lands in a finalizer just after the first chunk's commit
+(the way a weakref callback caught it once): only that is arranged, from outside."""
+
+
+@pytest.mark.e2e
+def test_sigterm_that_lands_in_a_finalizer_still_stops_evaluate(tmp_path, cli):
+    """Before: Python swallowed the KeyboardInterrupt ("Exception ignored in …", a traceback on
+    stderr), and `evaluate` carried on to its 200th episode and exited 0, as if never signalled.
+    Now the interrupt waits for the next progress update, after the first chunk's commit."""
+    import subprocess
+    import sys
+
+    from processes import default_sigint, query
+
+    db = tmp_path / "runs.db"
+    assert cli("run", *QUICK, "--name", "one", "--db", db).exit_code == 0
+    command = ["evaluate", "one", "--protocol", "big", "--morphologies", "standard,FL-0.35"]
+    command += ["--episodes", "100", "--episode-steps", "30", "--executor", "serial", "--quiet"]
+    result = subprocess.run(
+        [sys.executable, "-c", SIGNAL_IN_A_FINALIZER, *command, "--db", str(db)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=default_sigint,
+    )
+    _one_interrupted_line(result, "interrupted: run 1 (one): 100 of 200 episodes of protocol big")
+    assert query(db, "SELECT count(*) FROM evaluations")[0][0] == 100
+    again = cli(*command, "--db", db)
+    assert again.exit_code == 0, again.stderr
+    assert query(db, "SELECT count(*) FROM evaluations")[0][0] == 200
 
 
 @pytest.mark.e2e

@@ -41,8 +41,9 @@ class AntmorphGroup(click.Group):
     def main(self, args=None, *rest, **extra):
         self.argv = list(sys.argv[1:] if args is None else args)  # "the same command", to retype
         command_line = args is None and _is_the_command_line()
-        if command_line:  # a program that calls main() keeps its own SIGTERM
+        if command_line:  # a program that calls main() keeps its own SIGTERM and hook
             signal.signal(signal.SIGTERM, signals.terminated)
+            sys.unraisablehook = signals.unraisable  # an interrupt a finalizer swallowed
         try:
             return super().main(args, *rest, **extra)
         finally:
