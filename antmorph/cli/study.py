@@ -546,26 +546,23 @@ def list_command(db, as_json):
     from antmorph.api.client import Client
 
     with open_store(db) as store:
-        studies = Client(store).studies()
-    if as_json:
-        rows = studies.to_dict(orient="records")
-        for row in rows:  # tuples read as JSON arrays; counts as plain ints
-            row.update({k: list(v) if isinstance(v, tuple) else v for k, v in row.items()})
+        rows = Client(store).studies().to_dict(orient="records")
+    if as_json:  # tuples are JSON arrays; numpy's integers plain ones
         click.echo(json.dumps(rows, indent=1, default=int))
         return
     table = Table(title="studies")
     for column in ("study", "scale", "seeds", "models", "protocol", "tasks done"):
         table.add_column(column, **IDENTIFIER if column == "study" else {})
-    for row in studies.to_dict(orient="records"):
+    for row in rows:
         cells = (
             row["study"],
             row["scale"],
             ",".join(map(str, row["seeds"])),
             ",".join(row["models"]) + (f" ({_grid_size(row['grid'])} grid)" if row["grid"] else ""),
             row["protocol"],
-            f"{row.get('done', 0)}/{row['tasks']}",
+            f"{row['done']}/{row['tasks']}",
         )
-        table.add_row(*(Text(printable(str(cell))) for cell in cells))  # text, never markup
+        table.add_row(*(Text(printable(cell)) for cell in cells))  # text, never markup
     Console(highlight=False).print(table)
 
 
