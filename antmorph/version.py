@@ -1,3 +1,3 @@
 """The version of antmorph (stored in every run's provenance and in each database it creates)."""
 
-__version__ = "0.9.1"
+__version__ = "0.9.2"

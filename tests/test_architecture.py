@@ -26,9 +26,10 @@ LAYERS = [
     # the parts the pipeline is built from, independent of each other
     ["antmorph.env", "antmorph.policies", "antmorph.store", "antmorph.exec"],
     # the ground: text, files, processes, the version, the GL choice, the Gymnasium id, the ant's
-    # observation and action sizes
+    # observation and action sizes, an interrupt kept for a safe point
     [
         "antmorph.ant",
+        "antmorph.interrupts",
         "antmorph.text",
         "antmorph.atomic",
         "antmorph.processes",

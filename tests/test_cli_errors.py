@@ -806,6 +806,72 @@ def test_sigterm_in_study_run_stops_its_tasks_as_ctrl_c_does(tmp_path, cli):
     assert run_row(db)[2] == "INTERRUPTED"
 
 
+SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS = """
+import os, runpy, signal, sys, threading
+from antmorph.store.runs import RunRepository
+
+class Dropped:
+    def __del__(self):  # the handler runs here, and Python cannot raise out of a finalizer
+        os.kill(os.getpid(), signal.SIGTERM)
+        sum(range(1000))
+
+committed = threading.Event()
+record = RunRepository.record_generation
+def record_then_say_so(self, *args, **kwargs):
+    done = record(self, *args, **kwargs)
+    committed.set()
+    return done
+RunRepository.record_generation = record_then_say_so
+
+wait = threading.Event.wait
+def wait_in_main(self, timeout=None):
+    if (threading.current_thread() is threading.main_thread() and committed.is_set()
+            and not getattr(wait_in_main, "sent", False)):
+        wait_in_main.sent = True
+        Dropped()  # dropped at once, in the main thread: SIGTERM arrives inside its finalizer
+    return wait(self, timeout)
+threading.Event.wait = wait_in_main
+runpy.run_module("antmorph", run_name="__main__", alter_sys=True)
+"""
+"""The real command line running a study, where SIGTERM lands in a finalizer in the main thread
+(which only waits for the study's slots) once a slot has committed a generation."""
+
+
+@pytest.mark.e2e
+def test_sigterm_that_lands_in_a_finalizer_still_stops_study_run(tmp_path, cli):
+    """The study's progress comes from its slots' threads, so the progress update is no safe
+    point for it: without the one in the runner's wait, Python swallowed the interrupt ("Exception
+    ignored in …") and the study ran its 40 generations, its evaluation and its report, and
+    exited 0. Now it stops as after any SIGTERM, and the same command finishes it."""
+    import subprocess
+    import sys
+
+    from processes import default_sigint, run_row
+
+    db = tmp_path / "study.db"
+    slow = ["--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one"]
+    slow += ["--morphologies", "standard", "--episodes", "1", "--episode-steps", "15"]
+    slow += ["--set", "popsize=4", "--set", "episode_steps=400", "--set", "generations=40"]
+    slow += ["--set", "hidden=4,4", "--no-figures", "--report-dir", str(tmp_path / "report")]
+    assert cli("study", "create", "s", *slow, "--db", db).exit_code == 0
+    command = ["study", "run", "s", "--executor", "serial", "--quiet", "--db", str(db)]
+    result = subprocess.run(
+        [sys.executable, "-c", SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS, *command],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=default_sigint,
+    )
+    assert result.returncode == 143, result.stderr
+    assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr
+    last = result.stderr.splitlines()[-1]
+    assert last == f"interrupted: 0/3 tasks done; continue with `antmorph study run s --db {db}`"
+    assert run_row(db)[2] == "INTERRUPTED"
+    again = cli(*command[:-2], "--db", db)
+    assert again.exit_code == 0, again.stderr
+    assert run_row(db)[2] == "FINISHED"
+
+
 def small_files() -> None:
     """A 4 KiB file-size limit: a write beyond it fails (EFBIG, as a full disk gives ENOSPC)."""
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process

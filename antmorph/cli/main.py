@@ -13,6 +13,7 @@ from typing import NoReturn
 
 import click
 
+from antmorph import interrupts
 from antmorph.cli import signals
 from antmorph.version import __version__
 
@@ -43,7 +44,7 @@ class AntmorphGroup(click.Group):
         command_line = args is None and _is_the_command_line()
         if command_line:  # a program that calls main() keeps its own SIGTERM and hook
             signal.signal(signal.SIGTERM, signals.terminated)
-            sys.unraisablehook = signals.unraisable  # an interrupt a finalizer swallowed
+            sys.unraisablehook = interrupts.unraisable  # an interrupt a finalizer swallowed
         try:
             return super().main(args, *rest, **extra)
         finally:

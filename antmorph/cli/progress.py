@@ -39,7 +39,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
-from antmorph.cli import signals
+from antmorph import interrupts
 from antmorph.cli.options import SPELLING, is_terminal
 from antmorph.errors import spelled
 from antmorph.text import printable
@@ -154,9 +154,9 @@ class Reporter:
         smaller); ``values`` for the fields (missing ones keep theirs). ``remaining_s`` is the
         command's own estimate of the time left, for units of very unequal size (a study's
         tasks); without it the ETA assumes every unit costs the same. A Ctrl-C or SIGTERM that
-        a finalizer swallowed is raised here (``signals.safe_point``): a progress update comes
+        a finalizer swallowed is raised here (``interrupts.safe_point``): a progress update comes
         after a commit, where a command stops cleanly."""
-        signals.safe_point()
+        interrupts.safe_point()
         unknown = set(values) - {f.key for f in self.fields}
         if unknown:
             raise TypeError(f"no such progress fields: {', '.join(sorted(unknown))}")

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from antmorph import interrupts
 from antmorph.errors import ConfigError
 from antmorph.evolution import loop
 from antmorph.evolution.config import RunConfig
@@ -203,10 +204,12 @@ def _wait_for(ended: list[threading.Event]) -> None:
     """Until every slot has ended. Waiting on Events and not ``Thread.join``: a Ctrl-C that
     lands inside ``join(timeout)`` can leave CPython (3.11) taking a still-running thread for
     ended, and the interpreter then shuts down under a slot that is inside MuJoCo (a crash at
-    exit, or a run left RUNNING instead of INTERRUPTED)."""
+    exit, or a run left RUNNING instead of INTERRUPTED). Each turn is a safe point: a Ctrl-C or
+    SIGTERM a finalizer swallowed in this (the main) thread is raised here, where the study stops
+    as after any Ctrl-C (``antmorph.interrupts``)."""
     for event in ended:
         while not event.wait(0.5):
-            pass
+            interrupts.safe_point()
 
 
 def _blocked(info: StudyInfo) -> set[str]:
