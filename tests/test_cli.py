@@ -315,3 +315,20 @@ def test_presets_at_80_columns_is_a_line_a_preset_with_every_number_whole():
     assert all(f" {name} " in f" {first_screen} " for name in list(PRESETS)[:9])
     wide = antmorph_here("presets", columns=160, check=True).stdout
     assert "┃ description" in wide and "┃" not in "\n".join(lines)  # the boxed table, wide
+
+
+def test_presets_json_gives_each_preset_a_config_that_runs_as_the_preset_does(cli):
+    """`presets --json` for scripts: every preset in the table's order, its parameter counts, and
+    a config that, read back as a run's stored config, is the preset's own."""
+    import json
+
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.presets import PRESETS, parameter_counts
+
+    rows = json.loads(cli("presets", "--json").stdout)
+    assert [row["preset"] for row in rows] == list(PRESETS)
+    for row in rows:
+        config = PRESETS[row["preset"]]
+        assert (row["parameters"], row["parameters_after_merges"]) == parameter_counts(config)
+        assert RunConfig.from_dict(row["config"]) == config
+        assert row["optimizer"] == config.optimizer and row["model"] == config.model

@@ -474,11 +474,35 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
 
 
 @click.command()
-def presets():
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="One JSON array, for scripts: each preset's name, model, optimizer, parameter counts "
+    "and its config as a run stores it (settings by their flat names, as `--set` spells them).",
+)
+def presets(as_json):
     """The named models of `antmorph run --preset`; parameters: the genome's length at the
     start and, where merges reduce it, after the last merge."""
     from antmorph.evolution.presets import PRESETS, parameter_counts
 
+    if as_json:
+        rows = []
+        for name, config in PRESETS.items():
+            start, end = parameter_counts(config)
+            rows.append(
+                {
+                    "preset": name,
+                    "model": config.model,
+                    "optimizer": config.optimizer,
+                    "description": config.description,
+                    "parameters": start,
+                    "parameters_after_merges": end,
+                    "config": config.to_dict(),
+                }
+            )
+        click.echo(json.dumps(rows, indent=2))
+        return
     console = Console()
     if console.width < WIDE_PRESETS:
         console.print(_compact_presets(PRESETS, parameter_counts))
