@@ -783,16 +783,21 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_evaluate(tmp_path, cli):
     assert query(db, "SELECT count(*) FROM evaluations")[0][0] == 200
 
 
+SLOW_STUDY = ["--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one"]
+SLOW_STUDY += ["--morphologies", "standard", "--episodes", "1", "--episode-steps", "15"]
+SLOW_STUDY += ["--set", "popsize=4", "--set", "episode_steps=400", "--set", "generations=40"]
+SLOW_STUDY += ["--set", "hidden=4,4", "--no-figures"]
+"""A study of three tasks whose run takes seconds (40 generations of 4 × 400 steps): time for a
+signal to land while it trains."""
+
+
 @pytest.mark.e2e
 def test_sigterm_in_study_run_stops_its_tasks_as_ctrl_c_does(tmp_path, cli):
     from processes import committed, finish, run_row, start, wait_until
 
     db = tmp_path / "study.db"
-    slow = ["--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one"]
-    slow += ["--morphologies", "standard", "--episodes", "1", "--episode-steps", "15"]
-    slow += ["--set", "popsize=4", "--set", "episode_steps=400", "--set", "generations=40"]
-    slow += ["--set", "hidden=4,4", "--no-figures", "--report-dir", str(tmp_path / "report")]
-    assert cli("study", "create", "s", *slow, "--db", db).exit_code == 0
+    report = ["--report-dir", str(tmp_path / "report")]
+    assert cli("study", "create", "s", *SLOW_STUDY, *report, "--db", db).exit_code == 0
     process = start("study", "run", "s", "--executor", "serial", "--quiet", db=db)
     wait_until(lambda: committed(db) >= 1, process, "the study's first committed generation")
     process.send_signal(signal.SIGTERM)
@@ -849,11 +854,8 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_study_run(tmp_path, cli):
     from processes import default_sigint, run_row
 
     db = tmp_path / "study.db"
-    slow = ["--scale", "quick", "--seeds", "1", "--models", "abcd", "--protocol", "one"]
-    slow += ["--morphologies", "standard", "--episodes", "1", "--episode-steps", "15"]
-    slow += ["--set", "popsize=4", "--set", "episode_steps=400", "--set", "generations=40"]
-    slow += ["--set", "hidden=4,4", "--no-figures", "--report-dir", str(tmp_path / "report")]
-    assert cli("study", "create", "s", *slow, "--db", db).exit_code == 0
+    report = ["--report-dir", str(tmp_path / "report")]
+    assert cli("study", "create", "s", *SLOW_STUDY, *report, "--db", db).exit_code == 0
     command = ["study", "run", "s", "--executor", "serial", "--quiet", "--db", str(db)]
     result = subprocess.run(
         [sys.executable, "-c", SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS, *command],
