@@ -353,11 +353,18 @@ def plot(rows: list[dict], path: Path, run: str, first: int) -> None:
     fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
     ax.plot(g, [r["port_mean"] for r in rows], color="tab:blue", label=f"port ({run}, stored)")
     ax.plot(g, [r["pybullet_mean"] for r in rows], color="tab:red", label="pybullet: same ES")
-    ax.plot(g, [r["port_max"] for r in rows], color="tab:blue", alpha=0.3, lw=0.8, label="max")
-    ax.plot(g, [r["pybullet_max"] for r in rows], color="tab:red", alpha=0.3, lw=0.8)
+    ax.plot(g, [r["port_max"] for r in rows], color="tab:blue", alpha=0.3, lw=0.8, label="port max")
+    ax.plot(
+        g,
+        [r["pybullet_max"] for r in rows],
+        color="tab:red",
+        alpha=0.3,
+        lw=0.8,
+        label="pybullet max",
+    )
     ax.set_xlabel("generation")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # generations, never 1,002.5
-    ax.set_ylabel("population mean fitness (one 1,000-step episode each)")
+    ax.set_ylabel("population fitness (one 1,000-step episode each)")
     start = "from the same start" if first == 0 else f"from its state after generation {first - 1}"
     ax.set_title(f"The same OpenES on two engines, {start}\nαABCD, population 500, seed 0")
     ax.grid(alpha=0.3)
