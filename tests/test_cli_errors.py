@@ -732,15 +732,41 @@ def test_sigterm_in_evaluate_is_one_line_and_the_same_command_continues(tmp_path
     assert 100 <= stored <= 200  # 200: the signal landed in a finalizer in the last chunk
 
 
-SIGNAL_IN_A_FINALIZER = """
-import os, runpy, signal, sys
-from antmorph.store.evaluations import EvaluationRepository
+DROPPED_SENDS_SIGTERM = """
+import os, runpy, signal, sys, threading
 
 class Dropped:
     def __del__(self):  # the handler runs here, and Python cannot raise out of a finalizer
         os.kill(os.getpid(), signal.SIGTERM)
         sum(range(1000))
+"""
+"""The start of a wrapper of the command line: an object whose finalizer sends SIGTERM."""
 
+RUN_THE_COMMAND_LINE = """
+runpy.run_module("antmorph", run_name="__main__", alter_sys=True)
+"""
+
+
+def _command_line_arranged(arrangement: str, *args: str):
+    """``antmorph ARGS`` as a real process, with only ``arrangement`` (code that decides where a
+    ``Dropped()`` is dropped) added before the command line runs."""
+    import subprocess
+    import sys
+
+    from processes import default_sigint
+
+    script = DROPPED_SENDS_SIGTERM + arrangement + RUN_THE_COMMAND_LINE
+    return subprocess.run(
+        [sys.executable, "-c", script, *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=default_sigint,
+    )
+
+
+SIGNAL_IN_A_FINALIZER = """
+from antmorph.store.evaluations import EvaluationRepository
 record = EvaluationRepository.record_evaluation
 def first_then_signal(self, *args, **kwargs):
     batch = record(self, *args, **kwargs)
@@ -749,7 +775,6 @@ def first_then_signal(self, *args, **kwargs):
         Dropped()  # dropped at once: SIGTERM arrives inside its finalizer
     return batch
 EvaluationRepository.record_evaluation = first_then_signal
-runpy.run_module("antmorph", run_name="__main__", alter_sys=True)
 """
 """The real command line, where SIGTERM lands in a finalizer just after the first chunk's commit
 (the way a weakref callback caught it once): only that is arranged, from outside."""
@@ -760,22 +785,13 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_evaluate(tmp_path, cli):
     """Before: Python swallowed the KeyboardInterrupt ("Exception ignored in …", a traceback on
     stderr), and `evaluate` carried on to its 200th episode and exited 0, as if never signalled.
     Now the interrupt waits for the next progress update, after the first chunk's commit."""
-    import subprocess
-    import sys
-
-    from processes import default_sigint, query
+    from processes import query
 
     db = tmp_path / "runs.db"
     assert cli("run", *QUICK, "--name", "one", "--db", db).exit_code == 0
     command = ["evaluate", "one", "--protocol", "big", "--morphologies", "standard,FL-0.35"]
     command += ["--episodes", "100", "--episode-steps", "30", "--executor", "serial", "--quiet"]
-    result = subprocess.run(
-        [sys.executable, "-c", SIGNAL_IN_A_FINALIZER, *command, "--db", str(db)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        preexec_fn=default_sigint,
-    )
+    result = _command_line_arranged(SIGNAL_IN_A_FINALIZER, *command, "--db", str(db))
     _one_interrupted_line(result, "interrupted: run 1 (one): 100 of 200 episodes of protocol big")
     assert query(db, "SELECT count(*) FROM evaluations")[0][0] == 100
     again = cli(*command, "--db", db)
@@ -812,14 +828,7 @@ def test_sigterm_in_study_run_stops_its_tasks_as_ctrl_c_does(tmp_path, cli):
 
 
 SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS = """
-import os, runpy, signal, sys, threading
 from antmorph.store.runs import RunRepository
-
-class Dropped:
-    def __del__(self):  # the handler runs here, and Python cannot raise out of a finalizer
-        os.kill(os.getpid(), signal.SIGTERM)
-        sum(range(1000))
-
 committed = threading.Event()
 record = RunRepository.record_generation
 def record_then_say_so(self, *args, **kwargs):
@@ -836,7 +845,6 @@ def wait_in_main(self, timeout=None):
         Dropped()  # dropped at once, in the main thread: SIGTERM arrives inside its finalizer
     return wait(self, timeout)
 threading.Event.wait = wait_in_main
-runpy.run_module("antmorph", run_name="__main__", alter_sys=True)
 """
 """The real command line running a study, where SIGTERM lands in a finalizer in the main thread
 (which only waits for the study's slots) once a slot has committed a generation."""
@@ -848,22 +856,13 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_study_run(tmp_path, cli):
     point for it: without the one in the runner's wait, Python swallowed the interrupt ("Exception
     ignored in …") and the study ran its 40 generations, its evaluation and its report, and
     exited 0. Now it stops as after any SIGTERM, and the same command finishes it."""
-    import subprocess
-    import sys
-
-    from processes import default_sigint, run_row
+    from processes import run_row
 
     db = tmp_path / "study.db"
     report = ["--report-dir", str(tmp_path / "report")]
     assert cli("study", "create", "s", *SLOW_STUDY, *report, "--db", db).exit_code == 0
     command = ["study", "run", "s", "--executor", "serial", "--quiet", "--db", str(db)]
-    result = subprocess.run(
-        [sys.executable, "-c", SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS, *command],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        preexec_fn=default_sigint,
-    )
+    result = _command_line_arranged(SIGNAL_IN_A_FINALIZER_WHILE_A_STUDY_WAITS, *command)
     assert result.returncode == 143, result.stderr
     assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr
     last = result.stderr.splitlines()[-1]
