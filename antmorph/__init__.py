@@ -12,6 +12,7 @@ The library face (docs/api.md)::
     mean, std = antmorph.evaluate_policy(my_policy, n_episodes=10)   # SB3-style, stores nothing
     lab = antmorph.open("antmorph.db", write=True)
     lab.train("demo", seed=1, workers=2)       # `antmorph run`; RunInterruptedError on Ctrl-C
+    antmorph.presets()                         # the named models, their settings as columns
 
 ``import antmorph`` stays light: the names below load their modules on first use, and the
 Gymnasium environment ``antmorph/AntBullet-v0`` is registered without importing Gymnasium
@@ -34,6 +35,7 @@ __all__ = [
     "evaluate_policy",
     "load_policy",
     "open",
+    "presets",
 ]
 
 ENV_ID = _registration.ENV_ID
@@ -45,6 +47,7 @@ _LAZY = {
     "Client": "antmorph.api",
     "evaluate_policy": "antmorph.api",
     "ExternalScore": "antmorph.api",
+    "presets": "antmorph.api",
     "RunInterruptedError": "antmorph.evolution.loop",
     "TrainedPolicy": "antmorph.evolution.trained",
     "load_policy": "antmorph.evolution.trained",

@@ -70,6 +70,33 @@ def test_import_antmorph_loads_nothing_heavy_and_the_public_names_are_documented
 # -- DataFrames -----------------------------------------------------------------------------------
 
 
+def test_presets_frame_is_presets_json_with_each_setting_a_column_that_trains_as_the_preset(cli):
+    """``antmorph.presets()`` for scripts: the rows of ``presets --json`` in its order, and each
+    preset's settings as ``config.<name>`` columns that, read back as a stored config, are the
+    preset itself, so ``lab.train(preset, popsize=frame.loc[preset, "config.popsize"] // 2)``
+    changes exactly one setting."""
+    from antmorph.evolution.config import RunConfig
+    from antmorph.evolution.presets import PAPER_MERGES, PRESETS
+
+    frame = antmorph.presets()
+    listed = json.loads(cli("presets", "--json").stdout)
+    assert list(frame.index) == [row["preset"] for row in listed] == list(PRESETS)
+    for row in listed:
+        shown = frame.loc[row["preset"]]
+        assert {k: shown[k] for k in row if k != "config"} == {
+            k: v for k, v in row.items() if k != "config"
+        }
+        settings = {
+            k.removeprefix("config."): v for k, v in shown.items() if k.startswith("config.")
+        }
+        assert settings == {
+            k: tuple(v) if isinstance(v, list) else v for k, v in row["config"].items()
+        }
+        assert RunConfig.from_dict(row["config"]) == PRESETS[row["preset"]]
+    assert frame.loc["evolve-merge", "config.merge_at"] == PAPER_MERGES
+    assert frame.loc["evolve-merge", "parameters_after_merges"] == 384 * 5
+
+
 def test_the_frames_are_the_export(evaluated, cli):
     db = antmorph.open(evaluated)
     data = json.loads(cli("export", "mine", "--db", evaluated).stdout)

@@ -484,23 +484,10 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
 def presets(as_json):
     """The named models of `antmorph run --preset`; parameters: the genome's length at the
     start and, where merges reduce it, after the last merge."""
-    from antmorph.evolution.presets import PRESETS, parameter_counts
+    from antmorph.evolution.presets import PRESETS, parameter_counts, summaries
 
     if as_json:
-        rows = []
-        for name, config in PRESETS.items():
-            start, end = parameter_counts(config)
-            rows.append(
-                {
-                    "preset": name,
-                    "model": config.model,
-                    "optimizer": config.optimizer,
-                    "description": config.description,
-                    "parameters": start,
-                    "parameters_after_merges": end,
-                    "config": config.to_dict(),
-                }
-            )
+        rows = summaries()
         click.echo(json.dumps(rows, indent=2))
         return
     console = Console()

@@ -6,6 +6,8 @@ from one and options override single settings (``configure``).
 
 from __future__ import annotations
 
+from typing import Any
+
 from antmorph.errors import ConfigError
 from antmorph.evolution.config import RunConfig
 from antmorph.evolution.es import ESSettings
@@ -107,6 +109,27 @@ def parameter_counts(config: RunConfig) -> tuple[int, int]:
     for _ in config.merge_at:
         n_rules = max(1, n_rules // 2)
     return spec.num_params, n_rules * spec.rule_width
+
+
+def summaries() -> list[dict[str, Any]]:
+    """Each preset as ``antmorph presets --json`` lists it and ``antmorph.presets()`` frames it,
+    in the table's order (the paper's models first): its name, model, optimizer, description,
+    parameter counts (:func:`parameter_counts`) and its config as a run stores it."""
+    rows = []
+    for name, config in PRESETS.items():
+        start, end = parameter_counts(config)
+        rows.append(
+            {
+                "preset": name,
+                "model": config.model,
+                "optimizer": config.optimizer,
+                "description": config.description,
+                "parameters": start,
+                "parameters_after_merges": end,
+                "config": config.to_dict(),
+            }
+        )
+    return rows
 
 
 def preset_of(config: RunConfig, prefer: str | None = None) -> str | None:
