@@ -332,3 +332,63 @@ def test_presets_json_gives_each_preset_a_config_that_runs_as_the_preset_does(cl
         assert (row["parameters"], row["parameters_after_merges"]) == parameter_counts(config)
         assert RunConfig.from_dict(row["config"]) == config
         assert row["optimizer"] == config.optimizer and row["model"] == config.model
+
+
+def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branch(
+    trained_copy, cli
+):
+    """`show --json` for scripts: the run, its model, config, last generation, kept
+    checkpoints, merges, evaluation batches, lineage and provenance, each the number the text
+    `show`, `export` and `runs --json` print for it; a branch names its parent, its parent the
+    branch; a run that is not there is one error line."""
+    db = trained_copy
+    branched = cli(
+        "branch", "--from-merge", "1", "--generations", "3", "--executor", "serial", "--quiet",
+        "--name", "child", "--db", db,
+    )  # fmt: skip
+    assert branched.exit_code == 0, branched.stderr
+    shown = json.loads(cli("show", "mine", "--json", "--db", db).stdout)
+    exported = json.loads(cli("export", "mine", "--db", db).stdout)
+    (listed,) = [r for r in json.loads(cli("runs", "--json", "--db", db).stdout) if r["id"] == 1]
+    for key in ("id", "name", "preset", "seed", "config_hash", "status", "tags", "note"):
+        assert shown[key] == exported["run"][key] == listed[key], key
+    assert shown["state"] == listed["state"] == "FINISHED"
+    assert shown["config"] == exported["run"]["config"]
+    last = exported["generations"][-1]
+    assert shown["generations"] == {
+        "stored": len(exported["generations"]),
+        "first": 0,
+        "last": last["generation"],
+        "fitness_mean": last["fitness_mean"],
+        "fitness_max": last["fitness_max"],
+        "sigma": last["sigma"],
+        "rule_count": last["rule_count"],
+        "env_steps": sum(g["env_steps"] for g in exported["generations"]),
+    }
+    assert [
+        {k: e[k] for k in ("id", "generation", "rules_before", "rules_after", "inertia")}
+        for e in exported["merge_events"]
+    ] == shown["merge_events"]
+    assert shown["evaluation_batches"] == exported["evaluation_batches"] != []
+    text = cli("show", "mine", "--db", db).stdout
+    kept = ", ".join(map(str, shown["kept_generations"]))
+    assert f"--generation G): generations {kept}\n" in text
+    assert f"model {shown['model']['id'][:8]} ({shown['model']['label']})" in text
+    assert [p["kind"] for p in shown["provenance"]] == ["start"]
+    assert shown["provenance"][0]["provenance"] == exported["run"]["provenance"]
+    assert shown["lineage"]["children"] == [{"id": 3, "name": "child"}]
+
+    child = json.loads(cli("show", "child", "--json", "--db", db).stdout)
+    assert child["lineage"] == {
+        "ancestors": [{"id": 1, "name": "mine"}],
+        "children": [],
+        "parent_run_id": 1,
+        "branched_from_merge_id": 1,
+        "branched_after_generation": shown["merge_events"][0]["generation"],
+    }
+    assert child["generations"]["first"] == shown["merge_events"][0]["generation"] + 1
+    assert child["kept_generations"][-1] == child["generations"]["last"] == 2
+
+    before = digest(db)
+    assert_one_error_line(cli("show", "nobody", "--json", "--db", db), "nobody")
+    assert digest(db) == before

@@ -270,8 +270,21 @@ def _no_runs(location: str, stored: int) -> str:
 @click.command()
 @click.argument("run_ref", metavar="RUN")
 @db_option
-def show(run_ref, db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="The same as one JSON object, for scripts (`export` adds every generation and episode).",
+)
+def show(run_ref, db, as_json):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
+    if as_json:
+        from antmorph.report.export import show_run
+
+        with open_store(db) as store:
+            data = show_run(store, ref_of(run_ref))
+        click.echo(json.dumps(data, indent=1))
+        return
     from antmorph.env.morphology import PORT_VERSIONS
     from antmorph.evolution.config import RunConfig
     from antmorph.evolution.optimizers import OPTIMIZERS

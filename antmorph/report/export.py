@@ -58,6 +58,75 @@ def run_summary_json(summary: RunSummary) -> dict:
     }
 
 
+def show_run(store: RunStore, run_ref: int | str) -> dict:
+    """What `antmorph show RUN` prints, as data (`show --json`): the run and its model, its
+    lineage, config, last generation, kept checkpoints, merge events, evaluation batches and
+    every stint's provenance, from one snapshot. `export` adds every generation's fitnesses,
+    the rule tables and every episode."""
+    from antmorph.evolution.checkpoints import kept_generations
+    from antmorph.report.identity import IdentityResolver
+
+    with store.reading():
+        run = store.get_run(run_ref)
+        curves = store.generations(run.id)
+        lineage = store.lineage(run.id)
+        model = IdentityResolver(store)(run)
+        last = None
+        if curves.generation.size:
+            i = curves.generation.size - 1
+            last = {
+                "stored": int(curves.generation.size),
+                "first": int(curves.generation[0]),
+                "last": int(curves.generation[i]),
+                "fitness_mean": _number(curves.fitness_mean[i]),
+                "fitness_max": _number(curves.fitness_max[i]),
+                "sigma": float(curves.sigma[i]),
+                "rule_count": int(curves.rule_count[i]),
+                "env_steps": int(curves.env_steps.sum()),
+            }
+        return {
+            "id": run.id,
+            "name": run.name,
+            "preset": run.preset,
+            "seed": run.seed,
+            "state": run.state,
+            "status": run.status.value,
+            "config_hash": run.config_hash,
+            "model": {"id": model.key, "label": model.label},
+            "created_at": run.created_at,
+            "started_at": run.started_at,
+            "ended_at": run.ended_at,
+            "holder": run.holder,
+            "tags": list(run.tags),
+            "note": run.note,
+            "lineage": {
+                "ancestors": [{"id": r.id, "name": r.name} for r in lineage.ancestors],
+                "children": [{"id": r.id, "name": r.name} for r in lineage.children],
+                "parent_run_id": run.parent_run_id,
+                "branched_from_merge_id": run.branched_from_merge_id,
+                "branched_after_generation": lineage.branched_after,
+            },
+            "config": run.config,
+            "generations": last,
+            "kept_generations": kept_generations(store, run.id),
+            "merge_events": [
+                {
+                    "id": event.id,
+                    "generation": event.generation,
+                    "rules_before": event.rules_before,
+                    "rules_after": event.rules_after,
+                    "inertia": _number(event.inertia),
+                }
+                for event in store.merge_events(run.id)
+            ],
+            "evaluation_batches": [_batch(b) for b in store.evaluations(run.id)],
+            "provenance": [
+                {"kind": r.kind, "at": r.at, "generation": r.generation, "provenance": r.provenance}
+                for r in store.provenance_history(run.id)
+            ],
+        }
+
+
 def export_run(store: RunStore, run_ref: int | str, *, content_only: bool = False) -> dict:
     """The run, its generations, merge events, checkpoints' generations and evaluations, all
     read from one snapshot: a run writing meanwhile never shows half a generation."""
@@ -114,17 +183,7 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
         "evaluations": evaluations,
     }
     if not content_only:
-        data["evaluation_batches"] = [
-            {
-                "id": b.id,
-                "generation": b.generation,
-                "max_steps": b.max_steps,
-                "protocol": b.protocol,
-                "recorded_at": b.recorded_at,
-                "episodes": len(b.episodes),
-            }
-            for b in batches
-        ]
+        data["evaluation_batches"] = [_batch(b) for b in batches]
         data["run"].update(
             id=run.id,
             name=run.name,
@@ -137,6 +196,18 @@ def _export(store: RunStore, run_ref: int | str, *, content_only: bool) -> dict:
             note=run.note,
         )
     return data
+
+
+def _batch(batch) -> dict:
+    """One `evaluate` call's stored batch, by what it scored and how many episodes it holds."""
+    return {
+        "id": batch.id,
+        "generation": batch.generation,
+        "max_steps": batch.max_steps,
+        "protocol": batch.protocol,
+        "recorded_at": batch.recorded_at,
+        "episodes": len(batch.episodes),
+    }
 
 
 def _evaluations(batches) -> list[dict]:
