@@ -278,103 +278,104 @@ def _no_runs(location: str, stored: int) -> str:
 )
 def show(run_ref, db, as_json):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
-    if as_json:
-        from antmorph.report.export import show_run
+    from antmorph.report.export import show_run
 
-        with open_store(db) as store:
-            data = show_run(store, ref_of(run_ref))
+    with open_store(db) as store:
+        data = show_run(store, ref_of(run_ref))
+    if as_json:
         click.echo(json.dumps(data, indent=1))
-        return
+    else:
+        _print_shown(data)
+
+
+def _print_shown(run: dict) -> None:
+    """``show``'s text: the same data as ``show --json`` (:func:`antmorph.report.export.show_run`),
+    for a person."""
     from antmorph.env.morphology import PORT_VERSIONS
     from antmorph.evolution.config import RunConfig
     from antmorph.evolution.optimizers import OPTIMIZERS
-    from antmorph.report.identity import IdentityResolver
+    from antmorph.store.records import ProvenanceRecord
 
     out = Console()
-    with open_store(db) as store, store.reading():
-        run = store.get_run(ref_of(run_ref))
-        curves = store.generations(run.id)
-        events = store.merge_events(run.id)
-        batches = store.evaluations(run.id)
-        lineage = store.lineage(run.id)
-        kept = _kept_line(store, run.id)
-        history = store.provenance_history(run.id)
-        model = IdentityResolver(store)(run)
     out.print(
-        f"[bold]run {run.id}[/] {escape(printable(run.name))}  "
-        f"preset={escape(printable(run.preset))}  "
-        f"seed={run.seed}  state={run.state}  config={run.config_hash[:12]}"
+        f"[bold]run {run['id']}[/] {escape(printable(run['name']))}  "
+        f"preset={escape(printable(run['preset']))}  "
+        f"seed={run['seed']}  state={run['state']}  config={run['config_hash'][:12]}"
     )
+    model = run["model"]
     out.print(
         Text(
-            f"model {model.short} ({printable(model.label)}): the Table 1 row of every run with "
-            "the same result-deciding settings"
+            f"model {model['id'][:8]} ({printable(model['label'])}): the Table 1 row of every "
+            "run with the same result-deciding settings"
         )
     )
     try:
-        config = RunConfig.from_dict(run.config)
+        config = RunConfig.from_dict(run["config"])
         out.print(Text(f"port version {config.port_version}: {PORT_VERSIONS[config.port_version]}"))
         described = OPTIMIZERS[config.optimizer].description
         out.print(Text(f"optimizer {config.optimizer}: {described}"))
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
-    holder = f"  holder {escape(printable(run.holder))}" if run.holder else ""
-    out.print(f"started {_when(run.started_at)}  ended {_when(run.ended_at)}{holder}")
-    if run.tags:
-        out.print(Text("tags: " + printable(", ".join(run.tags))))
-    for i, line in enumerate(run.note.split("\n") if run.note else ()):  # its lines as lines
+    holder = f"  holder {escape(printable(run['holder']))}" if run["holder"] else ""
+    out.print(f"started {_when(run['started_at'])}  ended {_when(run['ended_at'])}{holder}")
+    if run["tags"]:
+        out.print(Text("tags: " + printable(", ".join(run["tags"]))))
+    for i, line in enumerate(run["note"].split("\n") if run["note"] else ()):  # lines as lines
         out.print(Text(("note: " if i == 0 else "      ") + printable(line)))
+    lineage = run["lineage"]
     origin = (
-        f"merge event {run.branched_from_merge_id}"
-        if run.branched_from_merge_id is not None
-        else f"generation {lineage.branched_after}"  # branch --from-generation
+        f"merge event {lineage['branched_from_merge_id']}"
+        if lineage["branched_from_merge_id"] is not None
+        else f"generation {lineage['branched_after_generation']}"  # branch --from-generation
     )
-    if lineage.ancestors:
-        chain = " ← ".join(f"{r.id} {printable(r.name)}" for r in lineage.ancestors)
+    if lineage["ancestors"]:
+        chain = " ← ".join(f"{r['id']} {printable(r['name'])}" for r in lineage["ancestors"])
         out.print(Text(f"branched from {origin} of: {chain}"))
-    elif run.branched_from_merge_id is not None or run.parent_run_id is not None:
+    elif lineage["branched_from_merge_id"] is not None or lineage["parent_run_id"] is not None:
         out.print(f"branched from {origin} of a deleted run")
-    if lineage.children:
-        names = ", ".join(f"{r.id} {printable(r.name)}" for r in lineage.children)
+    if lineage["children"]:
+        names = ", ".join(f"{r['id']} {printable(r['name'])}" for r in lineage["children"])
         out.print(Text(f"branches: {names}"))
-    out.print_json(data=_printable_json(run.config))
-    if curves.generation.size:
-        last = curves.generation.size - 1
-        first_number, last_number = int(curves.generation[0]), int(curves.generation[last])
+    out.print_json(data=_printable_json(run["config"]))
+    last = run["generations"]
+    if last:
         out.print(
-            f"{plural(curves.generation.size, 'generation')} ({first_number} to {last_number}; "
-            f"generations are numbered from 0); last: mean {curves.fitness_mean[last]:,.1f} "
-            f"max {curves.fitness_max[last]:,.1f}  σ {curves.sigma[last]:.4f}  "
-            f"rules {curves.rule_count[last]}  env steps {int(curves.env_steps.sum()):,}"
+            f"{plural(last['stored'], 'generation')} ({last['first']} to {last['last']}; "
+            f"generations are numbered from 0); last: mean {float(last['fitness_mean']):,.1f} "
+            f"max {float(last['fitness_max']):,.1f}  σ {last['sigma']:.4f}  "
+            f"rules {last['rule_count']}  env steps {last['env_steps']:,}"
         )
-        out.print(kept)
+        kept = ", ".join(map(str, run["kept_generations"])) or "none"
+        out.print(f"kept checkpoints (render/view/evaluate --generation G): generations {kept}")
     table = Table(title="merge events (branch with: antmorph branch --from-merge ID)")
     for column in ("id", "after generation", "rules", "inertia", "a branch starts at"):
         table.add_column(column)
-    for event in events:  # stored numbers, from 0: `render --generation` takes them as shown
-        rules = f"{event.rules_before} → {event.rules_after}"
+    for event in run["merge_events"]:  # stored numbers, from 0: `render --generation` takes them
         table.add_row(
-            str(event.id),
-            str(event.generation),
-            rules,
-            f"{event.inertia:.4g}",
-            f"generation {event.generation + 1}",
+            str(event["id"]),
+            str(event["generation"]),
+            f"{event['rules_before']} → {event['rules_after']}",
+            f"{float(event['inertia']):.4g}",
+            f"generation {event['generation'] + 1}",
         )
-    if events:
+    if run["merge_events"]:
         out.print(table)
-    if not curves.generation.size:
+    if not last:
         out.print("no generation stored yet")
-    for batch in batches:
+    for batch in run["evaluation_batches"]:
         steps = (
-            "length not recorded" if batch.max_steps is None else plural(batch.max_steps, "step")
+            "length not recorded"
+            if batch["max_steps"] is None
+            else plural(batch["max_steps"], "step")
         )
         out.print(
             Text(
-                f"evaluation {batch.id}: ES mean of generation {batch.generation}, "
-                f"{plural(len(batch.episodes), 'episode')} of {steps}, protocol "
-                f"{printable(batch.protocol or '-')}"
+                f"evaluation {batch['id']}: ES mean of generation {batch['generation']}, "
+                f"{plural(batch['episodes'], 'episode')} of {steps}, protocol "
+                f"{printable(batch['protocol'] or '-')}"
             )
         )
+    history = [ProvenanceRecord(**record) for record in run["provenance"]]
     for line in _provenance_lines(history):
         out.print(Text(printable(line)))
 
@@ -412,15 +413,6 @@ def _provenance_lines(history) -> list[str]:
             lines.append(head + ("changed: " + "; ".join(changed) if changed else "no change"))
         previous = record
     return lines
-
-
-def _kept_line(store, run_id: int) -> str:
-    """The generations whose ES mean is kept: what `render`/`view`/`evaluate --generation`
-    accept, numbered as this command prints every generation."""
-    from antmorph.evolution.checkpoints import kept_generations
-
-    kept = ", ".join(map(str, kept_generations(store, run_id))) or "none"
-    return f"kept checkpoints (render/view/evaluate --generation G): generations {kept}"
 
 
 @click.command()
