@@ -21,7 +21,8 @@ config and seed stores the same generations, so they add nothing new until the e
 Table 1 needs them in the same database. Each step skips what is done and resumes what stopped
 (a killed process's run resumes at once on the same host), so the same command continues the
 whole experiment bit for bit after any stop. One plain line per committed generation goes to
-stdout.
+stdout, and at the end, finished or stopped, one ``RESULT`` line per run (its state, generations
+stored of its total, last population mean) for the closing notes.
 """
 
 from __future__ import annotations
@@ -74,6 +75,24 @@ def _continue(db: antmorph.Client, name: str, workers: int, stop_after: int | No
     return db.resume(name, workers=workers, on_generation=_printer(stop_after))
 
 
+RUNS = ("abcd-s0", "em-s0", "static-s0")
+
+
+def _results(db: antmorph.Client) -> None:
+    """One ``RESULT`` line per run of the experiment that is stored."""
+    for name in RUNS:
+        rows = db.runs(name=name)
+        if rows.empty:
+            continue
+        row = rows.iloc[0]
+        last = db.generations(name)["fitness_mean"].iloc[-1] if row["generations_done"] else None
+        print(
+            f"RESULT {name} state={row['state']} "
+            f"generations={row['generations_done']}/{row['generations']} population_mean={last}",
+            flush=True,
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--db", required=True, help="the experiment's database (made if missing)")
@@ -82,15 +101,22 @@ def main(argv: list[str] | None = None) -> int:
     os.nice(19 - os.nice(0))
     db = antmorph.open(args.db, write=True, create=not os.path.exists(args.db))
     print(f"antmorph {antmorph.__version__} from {os.path.dirname(antmorph.__file__)}", flush=True)
+    try:
+        return _train(db, args.workers)
+    finally:  # finished or stopped: where each run stands
+        _results(db)
 
+
+def _train(db: antmorph.Client, workers: int) -> int:
+    """The four steps of the module docstring, each skipped when done and resumed when stopped."""
     state, done = _state(db, "abcd-s0")
     try:
         if state is None:
             print("training abcd-s0", flush=True)
             stop = _printer(BRANCH_AT)
-            db.train("abcd", seed=0, name="abcd-s0", workers=args.workers, on_generation=stop)
+            db.train("abcd", seed=0, name="abcd-s0", workers=workers, on_generation=stop)
         elif done <= BRANCH_AT:
-            _continue(db, "abcd-s0", args.workers, BRANCH_AT)
+            _continue(db, "abcd-s0", workers, BRANCH_AT)
     except RunInterruptedError:
         if _state(db, "abcd-s0")[1] <= BRANCH_AT:
             raise  # a real Ctrl-C before the branch point: stop here, resumable
@@ -104,21 +130,21 @@ def main(argv: list[str] | None = None) -> int:
             BRANCH_AT,
             merge_at=PAPER_MERGES,
             name="em-s0",
-            workers=args.workers,
+            workers=workers,
             on_generation=_printer(),
         )
     elif state != "FINISHED":
-        _continue(db, "em-s0", args.workers)
+        _continue(db, "em-s0", workers)
 
     state, _ = _state(db, "static-s0")
     if state is None:
         print("training static-s0", flush=True)
-        db.train("static", seed=0, name="static-s0", workers=args.workers, on_generation=_printer())
+        db.train("static", seed=0, name="static-s0", workers=workers, on_generation=_printer())
     elif state != "FINISHED":
-        _continue(db, "static-s0", args.workers)
+        _continue(db, "static-s0", workers)
 
     if _state(db, "abcd-s0")[0] != "FINISHED":
-        _continue(db, "abcd-s0", args.workers)
+        _continue(db, "abcd-s0", workers)
     print("all three runs finished", flush=True)
     return 0
 
