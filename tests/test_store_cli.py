@@ -272,7 +272,11 @@ def test_a_flipped_bit_stops_branch_and_db_check_lists_it(tmp_path):
         "hit",
         db=db,
     )
-    assert antmorph("db", "check", db=db).returncode == 0
+    assert json.loads(antmorph("db", "check", "--json", db=db).stdout) == {
+        "database": db,
+        "ok": True,
+        "problems": [],
+    }
     flip_a_bit_in_the_first_merge_checkpoint(db)
     with sqlite3.connect(db) as raw:  # SQLite's own check cannot see it
         assert raw.execute("PRAGMA integrity_check").fetchone() == ("ok",)
@@ -284,6 +288,13 @@ def test_a_flipped_bit_stops_branch_and_db_check_lists_it(tmp_path):
         f"corrupt data in {db}: checkpoints.state of run 'hit' (id 1), generation 1, does not "
         "match its checksum"
     ]
+    as_json = antmorph("db", "check", "--json", db=db, check=False)
+    assert as_json.returncode == 1
+    assert json.loads(as_json.stdout) == {
+        "database": db,
+        "ok": False,
+        "problems": checked.stdout.strip().splitlines(),
+    }
     assert len(json.loads(antmorph("runs", "--json", db=db).stdout)) == 1  # nothing branched
 
 

@@ -584,17 +584,30 @@ def upgrade(db):
 
 @db.command()
 @db_option
-def check(db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='One JSON object, for scripts: {"database", "ok", "problems"}.',
+)
+def check(db, as_json):
     """Check every stored blob against its checksum, and what every reader relies on: JSON
     that parses, configs that are RunConfigs, blob shapes that fit them (and SQLite's own
     structure).
 
-    Exit status 1 and one line per problem when anything is damaged.
+    Exit status 1 and one line per problem when anything is damaged (with --json: the
+    problems as a list, and the same exit status).
     """
     from antmorph.evolution.checkpoints import initial_network
 
     with open_store(db) as store:
         problems = store.check(network_of=initial_network)
+    if as_json:
+        found = {"database": store.location, "ok": not problems, "problems": problems}
+        click.echo(json.dumps(found, indent=1, ensure_ascii=False))
+        if problems:
+            raise SystemExit(1)
+        return
     for problem in problems:
         click.echo(problem)
     if problems:
