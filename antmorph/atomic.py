@@ -6,6 +6,11 @@ halfway leaves the target as it was (absent, or the previous version) and no tem
 never an empty or truncated one that looks like a result. The rename is atomic within one file
 system, which "beside the target" guarantees.
 
+The rename is also a safe point (:mod:`antmorph.interrupts`): a Ctrl-C or SIGTERM that a
+finalizer swallowed while the file was being made stops the command there, so a command told to
+stop does not go on to leave a new result behind (``report`` stops at its next file, ``export``
+and ``render`` leave the target as it was).
+
 A target that exists and is not a regular file (``/dev/stdout``, ``/dev/full``, a FIFO) is
 written in place: it cannot be replaced, and renaming onto a device node would replace the node.
 """
@@ -17,6 +22,8 @@ import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
+
+from antmorph import interrupts
 
 PARTIAL = ".partial-"
 """Between a target's stem and its suffix in the temporary file's name (``walk.partial-42.mp4``:
@@ -39,6 +46,7 @@ def replacing(target: str | os.PathLike[str]) -> Iterator[Path]:
     partial = target.with_name(f"{target.stem}{PARTIAL}{os.getpid()}{target.suffix}")
     try:
         yield partial
+        interrupts.safe_point()  # told to stop: the target stays as it was
         os.replace(partial, target)
     except OSError as error:
         _remove(partial)

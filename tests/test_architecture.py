@@ -25,13 +25,14 @@ LAYERS = [
     ["antmorph.evolution"],  # the core pipeline: config, ES, episodes, the training loop
     # the parts the pipeline is built from, independent of each other
     ["antmorph.env", "antmorph.policies", "antmorph.store", "antmorph.exec"],
-    # the ground: text, files, processes, the version, the GL choice, the Gymnasium id, the ant's
+    # whole files, each made the result at a safe point
+    ["antmorph.atomic"],
+    # the ground: text, processes, the version, the GL choice, the Gymnasium id, the ant's
     # observation and action sizes, an interrupt kept for a safe point
     [
         "antmorph.ant",
         "antmorph.interrupts",
         "antmorph.text",
-        "antmorph.atomic",
         "antmorph.processes",
         "antmorph.version",
         "antmorph.mujoco_gl",

@@ -873,6 +873,41 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_study_run(tmp_path, cli):
     assert run_row(db)[2] == "FINISHED"
 
 
+SIGNAL_IN_A_FINALIZER_WHILE_EXPORTING = """
+import antmorph.report.export as export
+read = export.export_run
+def read_then_signal(*args, **kwargs):
+    data = read(*args, **kwargs)
+    Dropped()  # dropped at once: SIGTERM arrives inside its finalizer, after every read
+    return data
+export.export_run = read_then_signal
+"""
+"""The real command line, where SIGTERM lands in a finalizer once `export` has read the run: the
+only safe points left are the file's rename and the command's end."""
+
+
+@pytest.mark.e2e
+def test_sigterm_that_lands_in_a_finalizer_still_stops_export(stored, tmp_path):
+    """Before: Python swallowed the interrupt, and `export -o FILE` wrote FILE and exited 0 as if
+    never signalled. Now FILE stays as it was, and to stdout the export ends with exit 143."""
+    before = digest(stored)
+    exports = tmp_path / "exports"
+    exports.mkdir()
+    out = exports / "out.json"
+    out.write_text("the previous export\n")
+    command = ["export", "mine", "--db", str(stored)]
+    arranged = SIGNAL_IN_A_FINALIZER_WHILE_EXPORTING
+    to_file = _command_line_arranged(arranged, *command, "-o", str(out))
+    _one_interrupted_line(to_file, "nothing was changed, and no file is left half-written")
+    assert "Exception ignored" not in to_file.stderr
+    assert out.read_text() == "the previous export\n"
+    assert [p.name for p in exports.iterdir()] == ["out.json"]  # no partial file
+    to_stdout = _command_line_arranged(arranged, *command)
+    _one_interrupted_line(to_stdout, "nothing was changed")
+    assert to_stdout.stdout == antmorph(*command).stdout  # printed whole before the stop
+    assert digest(stored) == before
+
+
 def small_files() -> None:
     """A 4 KiB file-size limit: a write beyond it fails (EFBIG, as a full disk gives ENOSPC)."""
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process

@@ -100,7 +100,9 @@ class AntmorphGroup(click.Group):
 
     def invoke(self, ctx: click.Context):
         try:
-            return super().invoke(ctx)
+            done = super().invoke(ctx)
+            interrupts.safe_point()  # stopped after its last safe point: exit 130/143, not 0
+            return done
         except KeyboardInterrupt:
             _exit_interrupted(self._interrupted(ctx))
         except BrokenPipeError:  # `antmorph runs | head`: the reader left, nothing to say
