@@ -9,6 +9,10 @@ The lost database is gone, but docs/paper-scale keeps numbers it held at full pr
 
 - each generation's population mean, max and env steps of ``abcd-s0`` for generations 0–66
   (``pybullet_run.json``'s ``port_*`` columns) and 1,000–1,040 (``pybullet_from999.json``);
+- ``abcd-s0``'s population mean averaged over each window of 25 generations from 600 to 1,199
+  (``diag.json``'s column of the run the diagnostic branched from);
+- what ``progress.json`` says of each run, over the generations the lost one had, once the
+  rerun has them all (its last and best population mean, its last max, its env steps in all);
 - each kept checkpoint's ES mean (``drift.json``: its norm, largest magnitude and the root
   mean square of each rule column) of ``abcd-s0`` and ``em-s0``;
 - each kept checkpoint's score under ``quick`` (``checkpoints.json``: original and novel),
@@ -26,7 +30,7 @@ import argparse
 import json
 from pathlib import Path
 
-from paper_scale import drift
+from paper_scale import _window_mean, drift
 
 import antmorph
 
@@ -63,6 +67,48 @@ def generations(db, published: Path) -> dict:
                 pairs.append((f"{run} generation {g} {ours}", row[theirs], value))
         out[source] = _tally(pairs)
     return out
+
+
+def windows(db, published: Path) -> dict:
+    """``diag.json``'s window means of the run its branch left, each once the rerun has all
+    of its window's generations."""
+    lost = json.loads((published / "diag.json").read_text())
+    run = lost["parent"]
+    curve = None if db.runs(name=run).empty else db.generations(run)
+    pairs = []
+    for row in lost["windows"]:
+        first, last = row["generations"]
+        if curve is None or curve["generation"].between(first, last).sum() != last - first + 1:
+            continue  # not trained again yet
+        mean = _window_mean(curve, (first, last))
+        pairs.append((f"{run} generations {first}-{last} mean", row[run], mean))
+    return _tally(pairs)
+
+
+PROGRESS_FIELDS = ("last_population_mean", "best_population_mean", "last_population_max",
+                   "env_steps")  # fmt: skip
+
+
+def progress(db, published: Path) -> dict:
+    """``progress.json``'s numbers of each run, over as many generations as the lost one had,
+    for each run the rerun has trained that far."""
+    lost = json.loads((published / "progress.json").read_text())
+    pairs = []
+    for name, theirs in lost.items():
+        if db.runs(name=name).empty:
+            continue
+        curve = db.generations(name)
+        if len(curve) < theirs["own_generations"]:
+            continue  # not as far yet
+        curve = curve.iloc[: theirs["own_generations"]]  # as far as the lost one went
+        ours = {
+            "last_population_mean": float(curve["fitness_mean"].iloc[-1]),
+            "best_population_mean": float(curve["fitness_mean"].max()),
+            "last_population_max": float(curve["fitness_max"].iloc[-1]),
+            "env_steps": int(curve["env_steps"].sum()),
+        }
+        pairs += [(f"{name} {field}", theirs[field], ours[field]) for field in PROGRESS_FIELDS]
+    return _tally(pairs)
 
 
 def checkpoints(db, published: Path) -> dict:
@@ -107,12 +153,19 @@ def main() -> None:
                 str(row["name"]): int(row["generations_done"]) for _, row in db.runs().iterrows()
             },
             "generations": generations(db, args.published),
+            "windows": windows(db, args.published),
+            "progress": progress(db, args.published),
             "checkpoints": checkpoints(db, args.published),
         }
     if args.scored is not None and args.scored.exists():
         report["scores"] = scores(args.published, args.scored)
     args.out.write_text(json.dumps(report, indent=1) + "\n")
-    tallies = {**report["generations"], "drift.json": report["checkpoints"]}
+    tallies = {
+        **report["generations"],
+        "diag.json": report["windows"],
+        "progress.json": report["progress"],
+        "drift.json": report["checkpoints"],
+    }
     if "scores" in report:
         tallies["checkpoints.json"] = report["scores"]
     for source, tally in tallies.items():
