@@ -178,3 +178,20 @@ def without_password(text: str) -> str:
     except Exception:  # a URL that does not parse: its password found by its shape
         return _USERINFO.sub(r"\1***@", text, count=1)
     return url.render_as_string(hide_password=True) if url.password else text
+
+
+def duration(seconds: float | None) -> str:
+    """3 h 20 min, 4 min 10 s, 12 s: what an ETA or a wall time reads as ("-" for none)."""
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    seconds = max(0, int(round(seconds)))
+    days, rest = divmod(seconds, 86400)
+    hours, rest = divmod(rest, 3600)
+    minutes, secs = divmod(rest, 60)
+    if days:
+        return f"{days} d {hours} h"
+    if hours:
+        return f"{hours} h {minutes} min"
+    if minutes:
+        return f"{minutes} min {secs} s"
+    return f"{secs} s"

@@ -99,6 +99,7 @@ def test_presets_frame_is_presets_json_with_each_setting_a_column_that_trains_as
 
 def test_the_frames_are_the_export(evaluated, cli):
     db = antmorph.open(evaluated)
+    assert db.show("mine") == json.loads(cli("show", "mine", "--json", "--db", evaluated).stdout)
     data = json.loads(cli("export", "mine", "--db", evaluated).stdout)
     generations = db.generations("mine")
     import io

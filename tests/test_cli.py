@@ -355,16 +355,24 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
     assert shown["state"] == listed["state"] == "FINISHED"
     assert shown["config"] == exported["run"]["config"]
     last = exported["generations"][-1]
-    assert shown["generations"] == {
-        "stored": len(exported["generations"]),
-        "first": 0,
-        "last": last["generation"],
-        "fitness_mean": last["fitness_mean"],
-        "fitness_max": last["fitness_max"],
-        "sigma": last["sigma"],
-        "rule_count": last["rule_count"],
-        "env_steps": sum(g["env_steps"] for g in exported["generations"]),
-    }
+    assert (
+        shown["generations"]
+        == {
+            "stored": len(exported["generations"]),
+            "first": 0,
+            "last": last["generation"],
+            "fitness_mean": last["fitness_mean"],
+            "fitness_max": last["fitness_max"],
+            "sigma": last["sigma"],
+            "rule_count": last["rule_count"],
+            "env_steps": sum(g["env_steps"] for g in exported["generations"]),
+            "wall_time_s": pytest.approx(sum(g["wall_time_s"] for g in exported["generations"])),
+            "seconds_per_generation": pytest.approx(  # the last ten, or fewer where fewer
+                np.mean([g["wall_time_s"] for g in exported["generations"][-10:]])
+            ),
+            "eta_s": None,  # finished
+        }
+    )
     assert [
         {k: e[k] for k in ("id", "generation", "rules_before", "rules_after", "inertia")}
         for e in exported["merge_events"]
@@ -392,3 +400,29 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
     before = digest(db)
     assert_one_error_line(cli("show", "nobody", "--json", "--db", db), "nobody")
     assert digest(db) == before
+
+
+@pytest.mark.e2e
+def test_show_gives_a_running_runs_pace_and_eta_and_none_once_it_stops(tmp_path, cli):
+    """While a run's process trains it, `show` says how long it has trained, its pace over its
+    last ten generations and about how long the rest will take; once it stops (interrupted,
+    resumable) it keeps the pace and drops the ETA."""
+    from processes import SLOW, committed, finish, start, wait_until
+
+    db = tmp_path / "runs.db"
+    process = start("run", *SLOW, "--generations", "40", "--executor", "serial", db=db)
+    wait_until(lambda: committed(db) >= 3, process, "the third committed generation")
+    live = json.loads(cli("show", "1", "--json", "--db", db).stdout)
+    text = " ".join(cli("show", "1", "--db", db).stdout.split())  # unwrapped
+    process.send_signal(signal.SIGINT)
+    assert finish(process).returncode == 130
+    assert live["state"] == "RUNNING"
+    last = live["generations"]
+    pace = last["seconds_per_generation"]
+    assert 0 < pace <= last["wall_time_s"]
+    left = 40 - last["last"] - 1
+    assert last["eta_s"] == pytest.approx(pace * left)
+    assert f"{pace:,.1f} s a generation" in text and f"{left} generations left" in text
+    stopped = json.loads(cli("show", "1", "--json", "--db", db).stdout)
+    assert stopped["state"] == "INTERRUPTED" and stopped["generations"]["eta_s"] is None
+    assert "generations left" not in " ".join(cli("show", "1", "--db", db).stdout.split())

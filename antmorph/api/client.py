@@ -37,7 +37,7 @@ from antmorph.evolution.seeding import MAX_SEED
 from antmorph.evolution.trained import TrainedPolicy
 from antmorph.exec import Executor
 from antmorph.exec.factory import check_workers, make_executor
-from antmorph.report.export import export_run, run_summary_json
+from antmorph.report.export import export_run, run_summary_json, show_run
 from antmorph.report.identity import IdentityResolver, ModelIdentity
 from antmorph.store import Lineage, MissingDatabaseError, ProvenanceRecord, RunInfo, RunStore
 from antmorph.store.engine import database_url, sqlite_file
@@ -378,6 +378,13 @@ class Client:
                     },
                 )
         return pd.DataFrame([seen[k] for k in sorted(seen)], columns=list(EPISODE_COLUMNS))
+
+    def show(self, run: int | str) -> dict:
+        """What ``antmorph show RUN`` prints, as ``show --json`` gives it (JSON-able): the run
+        and its model, lineage, config, last generation (with its training time, pace and, while
+        its process trains it, ``eta_s``), kept checkpoints, merges, evaluation batches and
+        each stint's provenance."""
+        return show_run(self.store, run_ref(run))
 
     def export(self, run: int | str, *, content_only: bool = False) -> dict:
         """Everything stored for a run, as ``antmorph export`` prints it (JSON-able)."""

@@ -288,6 +288,21 @@ def show(run_ref, db, as_json):
         _print_shown(data)
 
 
+def _pace(last: dict, config: dict) -> str:
+    """Training time so far, its pace and, while its process runs it, when it should end."""
+    from antmorph.report.export import PACE_GENERATIONS
+    from antmorph.text import duration
+
+    line = f"training time {duration(last['wall_time_s'])}"
+    if last["seconds_per_generation"] is not None:
+        pace = f"{last['seconds_per_generation']:,.1f} s a generation"
+        line += f"; {pace} (the last {PACE_GENERATIONS} stored)"
+    if last["eta_s"] is not None:
+        left = config["generations"] - last["last"] - 1
+        line += f"; about {duration(last['eta_s'])} for the {plural(left, 'generation')} left"
+    return line
+
+
 def _print_shown(run: dict) -> None:
     """``show``'s text: the same data as ``show --json`` (:func:`antmorph.report.export.show_run`),
     for a person."""
@@ -345,6 +360,7 @@ def _print_shown(run: dict) -> None:
             f"max {float(last['fitness_max']):,.1f}  σ {last['sigma']:.4f}  "
             f"rules {last['rule_count']}  env steps {last['env_steps']:,}"
         )
+        out.print(Text(_pace(last, run["config"])))
         kept = ", ".join(map(str, run["kept_generations"])) or "none"
         out.print(f"kept checkpoints (render/view/evaluate --generation G): generations {kept}")
     table = Table(title="merge events (branch with: antmorph branch --from-merge ID)")

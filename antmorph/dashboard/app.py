@@ -39,7 +39,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from antmorph.api.client import Client
 from antmorph.dashboard import reads
 from antmorph.store import StoreError
-from antmorph.text import run_ref
+from antmorph.text import duration, run_ref
 
 COOKIE = "antmorph_dashboard"
 """The cookie that carries the token after its first use."""
@@ -65,23 +65,6 @@ def _when(timestamp: float | None) -> str:
     if not timestamp:
         return "-"
     return datetime.fromtimestamp(timestamp, timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
-
-
-def duration(seconds: float | None) -> str:
-    """3 h 20 min, 4 min 10 s, 12 s: what an ETA or a wall time reads as."""
-    if seconds is None or not math.isfinite(seconds):
-        return "-"
-    seconds = max(0, int(round(seconds)))
-    days, rest = divmod(seconds, 86400)
-    hours, rest = divmod(rest, 3600)
-    minutes, secs = divmod(rest, 60)
-    if days:
-        return f"{days} d {hours} h"
-    if hours:
-        return f"{hours} h {minutes} min"
-    if minutes:
-        return f"{minutes} min {secs} s"
-    return f"{secs} s"
 
 
 def _number(value: Any, digits: int = 1) -> str:

@@ -23,7 +23,7 @@ import sqlalchemy as sa
 
 from antmorph.api.client import Client
 from antmorph.evolution import external
-from antmorph.report.export import run_summary_json
+from antmorph.report.export import PACE_GENERATIONS, run_summary_json, seconds_per_generation
 from antmorph.report.identity import IdentityResolver
 from antmorph.store.models import GenerationRow
 from antmorph.store.studies import StudyStore
@@ -44,9 +44,6 @@ CURVE_COLUMNS = (
 """The per-generation columns a curve poll sends: the summaries, never the fitness blob."""
 
 INTEGRAL = frozenset({"generation", "rule_count", "env_steps"})
-
-ETA_GENERATIONS = 10
-"""A running run's ETA: its remaining generations at the mean wall time of its last ten."""
 
 
 def _number(value: Any) -> float | None:
@@ -82,15 +79,17 @@ def _latest_means(client: Client) -> dict[int, tuple[float | None, float | None]
 
 
 def _seconds_per_generation(client: Client, run_id: int) -> float | None:
+    """The run's pace (``seconds_per_generation``, as `show` gives it), reading only the wall
+    times it averages."""
     query = (
         sa.select(GenerationRow.wall_time_s)
         .where(GenerationRow.run_id == run_id)
         .order_by(GenerationRow.generation.desc())
-        .limit(ETA_GENERATIONS)
+        .limit(PACE_GENERATIONS)
     )
     with client.store.db.transaction(write=False) as session:
-        times = [t for (t,) in session.execute(query) if t is not None and t > 0]
-    return sum(times) / len(times) if times else None
+        times = [t for (t,) in session.execute(query)]
+    return seconds_per_generation(times[::-1])
 
 
 def _shown_labels(identity: IdentityResolver, summaries) -> dict[int, str]:

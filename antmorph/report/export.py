@@ -32,6 +32,18 @@ def _floats(array: np.ndarray) -> list:
     return [_number(v) for v in np.asarray(array, dtype=float).ravel()]
 
 
+PACE_GENERATIONS = 10
+"""A running run's pace: the mean wall time of its last ten stored generations (its ETA: the
+generations left at that pace; `show` and the dashboard alike)."""
+
+
+def seconds_per_generation(wall_times_s) -> float | None:
+    """The pace of a run from its latest generations' wall times (newest last; the last
+    PACE_GENERATIONS that took any time count), or None when none did."""
+    times = [float(t) for t in list(wall_times_s)[-PACE_GENERATIONS:] if t is not None and t > 0]
+    return sum(times) / len(times) if times else None
+
+
 def run_summary_json(summary: RunSummary) -> dict:
     """A run as `antmorph runs --json` lists it (and ``antmorph.open(...).runs()`` frames it)."""
     run = summary.run
@@ -74,6 +86,10 @@ def show_run(store: RunStore, run_ref: int | str) -> dict:
         last = None
         if curves.generation.size:
             i = curves.generation.size - 1
+            total = run.config.get("generations") if isinstance(run.config, dict) else None
+            left = total - (int(curves.generation[i]) + 1) if isinstance(total, int) else 0
+            pace = seconds_per_generation(curves.wall_time_s)
+            live = run.state == "RUNNING" and left > 0  # not STALE
             last = {
                 "stored": int(curves.generation.size),
                 "first": int(curves.generation[0]),
@@ -83,6 +99,9 @@ def show_run(store: RunStore, run_ref: int | str) -> dict:
                 "sigma": float(curves.sigma[i]),
                 "rule_count": int(curves.rule_count[i]),
                 "env_steps": int(curves.env_steps.sum()),
+                "wall_time_s": float(curves.wall_time_s.sum()),  # training, not waiting
+                "seconds_per_generation": pace,
+                "eta_s": pace * left if live and pace is not None else None,  # while it runs
             }
         return {
             "id": run.id,
