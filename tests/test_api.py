@@ -154,7 +154,11 @@ def test_the_frames_are_the_export(evaluated, cli):
         expected = [r[column] for r in listed]
         if column in times:
             expected = [pd.Timestamp(t, unit="s", tz="UTC") for t in expected]
-        assert [list(v) if isinstance(v, tuple) else v for v in runs[column]] == expected, column
+        got = [list(v) if isinstance(v, tuple) else v for v in runs[column]]
+        if column in ("seconds_per_generation", "eta_s"):  # floats: NaN where JSON has null
+            assert runs[column].dtype == np.float64
+            got = [None if np.isnan(v) else v for v in got]
+        assert got == expected, column
     assert runs.loc[1, "config.n_rules"] == 16 and runs.loc[1, "config.hidden"] == (4, 4)
     assert db.runs(preset="demo-hml")["name"].tolist() == ["other"]
     assert db.runs(name="mi*")["name"].tolist() == ["mine"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sqlite3
 import subprocess
@@ -414,6 +415,8 @@ def test_show_gives_a_running_runs_pace_and_eta_and_none_once_it_stops(tmp_path,
     wait_until(lambda: committed(db) >= 3, process, "the third committed generation")
     live = json.loads(cli("show", "1", "--json", "--db", db).stdout)
     text = " ".join(cli("show", "1", "--db", db).stdout.split())  # unwrapped
+    [listed] = json.loads(cli("runs", "--json", "--db", db).stdout)
+    listing = cli("runs", "--db", db).stdout
     process.send_signal(signal.SIGINT)
     assert finish(process).returncode == 130
     assert live["state"] == "RUNNING"
@@ -423,6 +426,15 @@ def test_show_gives_a_running_runs_pace_and_eta_and_none_once_it_stops(tmp_path,
     left = 40 - last["last"] - 1
     assert last["eta_s"] == pytest.approx(pace * left)
     assert f"{pace:,.1f} s a generation" in text and f"{left} generations left" in text
+    per, done = listed["seconds_per_generation"], listed["generations_done"]
+    assert listed["state"] == "RUNNING" and per > 0
+    assert listed["eta_s"] == pytest.approx(per * (40 - done))
+    header = listing.splitlines()[1].split()
+    assert header[:4] == ["id", "state", "gens", "eta"]
+    assert re.search(r"RUNNING +\d+/40 +(\d+ min )?\d+ s ", listing.splitlines()[2])
     stopped = json.loads(cli("show", "1", "--json", "--db", db).stdout)
     assert stopped["state"] == "INTERRUPTED" and stopped["generations"]["eta_s"] is None
     assert "generations left" not in " ".join(cli("show", "1", "--db", db).stdout.split())
+    [after] = json.loads(cli("runs", "--json", "--db", db).stdout)
+    assert after["eta_s"] is None and after["seconds_per_generation"] is None
+    assert "eta" not in cli("runs", "--db", db).stdout.splitlines()[1].split()

@@ -213,6 +213,8 @@ class Client:
             return pd.DataFrame(columns=["id", "name", "preset", "state", "label", "model_id"])
         for column in TIME_COLUMNS:
             frame[column] = pd.to_datetime(frame[column].astype("float64"), unit="s", utc=True)
+        for column in ("seconds_per_generation", "eta_s"):  # NaN unless the run trains now
+            frame[column] = frame[column].astype("float64")
         return frame.set_index("id", drop=False).rename_axis(None)
 
     def _study_runs(self, study: str) -> set[str]:

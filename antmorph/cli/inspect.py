@@ -151,6 +151,7 @@ def _runs_table(summaries, location: str) -> list:
         "state",
         "generations",
         "best mean",
+        "eta",
         "started",
     )
     headers += ("parent", "tags")
@@ -167,13 +168,14 @@ def _runs_table(summaries, location: str) -> list:
                 run.state,
                 _progress(run, done),
                 best,
+                _eta(summary),
                 _when(run.started_at),
                 str(run.parent_run_id or "-"),
                 ", ".join(run.tags) or "-",
             )
         )
-    # parent and tags only where some run has one: the table fits narrower terminals
-    optional = {headers.index("parent"), headers.index("tags")}
+    # eta, parent and tags only where some run has one: the table fits narrower terminals
+    optional = {headers.index("eta"), headers.index("parent"), headers.index("tags")}
     shown = [i for i in range(len(headers)) if i not in optional or any(r[i] != "-" for r in rows)]
     table = Table(title=Text(printable(f"runs in {location}")))
     for i in shown:  # a name is what users type next: folded if need be, never cut short
@@ -187,6 +189,7 @@ RUN_COLUMNS = (
     columns.Column("id", right=True),
     columns.Column("state"),
     columns.Column("gens", right=True),
+    columns.Column("eta", keep=5, right=True),
     columns.Column("best", keep=4, right=True),
     columns.Column("started", keep=0),
     columns.Column("preset", keep=3),
@@ -195,7 +198,9 @@ RUN_COLUMNS = (
     columns.Column("tags", keep=1),
 )
 """`runs` below 120 columns: the name whole, after every fixed-width column; where the line is
-too narrow, started goes first, then tags, parent, preset and best (`runs --json` has all)."""
+too narrow, started goes first, then tags, parent, preset, best and eta (`runs --json` has
+all). eta, parent and tags only where some run has one."""
+OPTIONAL_RUN_COLUMNS = ("eta", "parent", "tags")
 STATE_STYLES = {"RUNNING": "green", "STALE": "bold red", "FAILED": "red", "INTERRUPTED": "yellow"}
 
 
@@ -213,6 +218,7 @@ def _compact_runs(summaries, location: str, width: int, height: int | None) -> l
                 str(run.id),
                 Text(run.state, style=STATE_STYLES.get(run.state, "")),
                 _progress(run, done),
+                _eta(summary),
                 best,
                 _short_when(run.started_at),
                 printable(run.preset or "-"),
@@ -221,7 +227,8 @@ def _compact_runs(summaries, location: str, width: int, height: int | None) -> l
                 printable(", ".join(run.tags) or "-"),
             )
         )
-    unused = {i for i in (6, 8) if all(row[i] == "-" for row in rows)}  # parent, tags
+    optional = [i for i, c in enumerate(RUN_COLUMNS) if c.header in OPTIONAL_RUN_COLUMNS]
+    unused = {i for i in optional if all(row[i] == "-" for row in rows)}
     wanted = [i for i in range(len(RUN_COLUMNS)) if i not in unused]
     kept = [RUN_COLUMNS[i] for i in wanted]
     cut = [[row[i] for i in wanted] for row in rows]
@@ -233,6 +240,13 @@ def _compact_runs(summaries, location: str, width: int, height: int | None) -> l
         *_more(summaries, room),
         *([Text(note)] if note else []),
     ]
+
+
+def _eta(summary) -> str:
+    """About how long a training run has left at its pace (``-``: it is not training)."""
+    from antmorph.text import duration
+
+    return duration(summary.eta_s)
 
 
 def _short_when(timestamp: float | None) -> str:
@@ -290,7 +304,7 @@ def show(run_ref, db, as_json):
 
 def _pace(last: dict, config: dict) -> str:
     """Training time so far, its pace and, while its process runs it, when it should end."""
-    from antmorph.report.export import PACE_GENERATIONS
+    from antmorph.store.records import PACE_GENERATIONS
     from antmorph.text import duration
 
     line = f"training time {duration(last['wall_time_s'])}"

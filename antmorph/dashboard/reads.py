@@ -23,7 +23,7 @@ import sqlalchemy as sa
 
 from antmorph.api.client import Client
 from antmorph.evolution import external
-from antmorph.report.export import PACE_GENERATIONS, run_summary_json, seconds_per_generation
+from antmorph.report.export import run_summary_json
 from antmorph.report.identity import IdentityResolver
 from antmorph.store.models import GenerationRow
 from antmorph.store.studies import StudyStore
@@ -78,20 +78,6 @@ def _latest_means(client: Client) -> dict[int, tuple[float | None, float | None]
         return {run: (_number(m), _number(x)) for run, m, x in session.execute(query)}
 
 
-def _seconds_per_generation(client: Client, run_id: int) -> float | None:
-    """The run's pace (``seconds_per_generation``, as `show` gives it), reading only the wall
-    times it averages."""
-    query = (
-        sa.select(GenerationRow.wall_time_s)
-        .where(GenerationRow.run_id == run_id)
-        .order_by(GenerationRow.generation.desc())
-        .limit(PACE_GENERATIONS)
-    )
-    with client.store.db.transaction(write=False) as session:
-        times = [t for (t,) in session.execute(query)]
-    return seconds_per_generation(times[::-1])
-
-
 def _shown_labels(identity: IdentityResolver, summaries) -> dict[int, str]:
     """Run id → its model's label as Table 1 and ``antmorph.open(...).runs()`` show it: told
     apart from the other models of the database (``demo* · 12 gen`` vs ``demo* · 50 gen``)."""
@@ -135,10 +121,6 @@ def runs(client: Client) -> list[dict[str, Any]]:
             row["studies"] = studies.get(run.name, [])
             total, done = row["generations"], row["generations_done"]
             row["progress"] = done / total if total else None
-            row["eta_s"] = None
-            if row["state"] == "RUNNING" and total and done < total:
-                per = _seconds_per_generation(client, run.id)
-                row["eta_s"] = None if per is None else per * (total - done)
             rows.append(row)
     return rows
 
@@ -223,7 +205,7 @@ def curves(client: Client, run: int | str, after: int = -1) -> dict[str, Any]:
         merges = client.store.merge_events(run_id)
         last = after if not found else int(found[-1][0])
         total = info.config.get("generations") if isinstance(info.config, dict) else None
-        per = _seconds_per_generation(client, run_id) if info.state == "RUNNING" else None
+        per = client.store.pace(run_id) if info.state == "RUNNING" else None
     done = last + 1
     return {
         "id": info.id,
@@ -405,7 +387,7 @@ def study(client: Client, name: str, now: float | None = None) -> dict[str, Any]
             total = summary.run.config.get("generations") or 0
             done = 0 if summary.last_generation is None else summary.last_generation + 1
             fraction = done / total if total else 0.0
-            per = _seconds_per_generation(client, summary.run.id) if total else None
+            per = summary.seconds_per_generation if total else None
             if per:  # this task's share of the plan, a generation's worth every `per` seconds
                 rate += task.cost_steps / total / per
         row["fraction"] = fraction

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from antmorph.store import RunStore, RunSummary
+from antmorph.store.records import seconds_per_generation
 from antmorph.text import command
 
 
@@ -32,18 +33,6 @@ def _floats(array: np.ndarray) -> list:
     return [_number(v) for v in np.asarray(array, dtype=float).ravel()]
 
 
-PACE_GENERATIONS = 10
-"""A running run's pace: the mean wall time of its last ten stored generations (its ETA: the
-generations left at that pace; `show` and the dashboard alike)."""
-
-
-def seconds_per_generation(wall_times_s) -> float | None:
-    """The pace of a run from its latest generations' wall times (newest last; the last
-    PACE_GENERATIONS that took any time count), or None when none did."""
-    times = [float(t) for t in list(wall_times_s)[-PACE_GENERATIONS:] if t is not None and t > 0]
-    return sum(times) / len(times) if times else None
-
-
 def run_summary_json(summary: RunSummary) -> dict:
     """A run as `antmorph runs --json` lists it (and ``antmorph.open(...).runs()`` frames it)."""
     run = summary.run
@@ -58,6 +47,8 @@ def run_summary_json(summary: RunSummary) -> dict:
         "generations_done": 0 if summary.last_generation is None else summary.last_generation + 1,
         "generations": run.config.get("generations"),
         "best_mean": summary.best_mean_fitness,
+        "seconds_per_generation": summary.seconds_per_generation,  # while it trains
+        "eta_s": summary.eta_s,
         "created_at": run.created_at,
         "started_at": run.started_at,
         "ended_at": run.ended_at,

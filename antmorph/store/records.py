@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -136,6 +137,18 @@ class ProvenanceRecord:
     provenance: dict[str, Any]
 
 
+PACE_GENERATIONS = 10
+"""A run's pace: the mean wall time of its last ten stored generations; a running run's ETA is
+the generations it has left at that pace (`runs`, `show` and the dashboard alike)."""
+
+
+def seconds_per_generation(wall_times_s: Iterable[float | None]) -> float | None:
+    """The pace from a run's latest generations' wall times (oldest first; of the last
+    PACE_GENERATIONS, those that took any time), or None when none did."""
+    times = [float(t) for t in list(wall_times_s)[-PACE_GENERATIONS:] if t is not None and t > 0]
+    return sum(times) / len(times) if times else None
+
+
 @dataclass(frozen=True)
 class RunSummary:
     """A run as listings show it."""
@@ -143,6 +156,17 @@ class RunSummary:
     run: RunInfo
     last_generation: int | None
     best_mean_fitness: float | None
+    seconds_per_generation: float | None = None
+    """Its pace, for a run whose process is training it (RUNNING, not STALE); else None."""
+
+    @property
+    def eta_s(self) -> float | None:
+        """About how long the generations it has left take at its pace (None unless it trains)."""
+        total = self.run.config.get("generations") if isinstance(self.run.config, dict) else None
+        done = 0 if self.last_generation is None else self.last_generation + 1
+        if self.seconds_per_generation is None or not isinstance(total, int) or done >= total:
+            return None
+        return self.seconds_per_generation * (total - done)
 
 
 @dataclass(frozen=True, eq=False)

@@ -65,6 +65,7 @@ from antmorph.store.models import (
 )
 from antmorph.store.provenance import collect_provenance, config_hash
 from antmorph.store.records import (
+    PACE_GENERATIONS,
     BranchPoint,
     BranchStart,
     Checkpoint,
@@ -77,6 +78,7 @@ from antmorph.store.records import (
     RunInfo,
     RunStatus,
     RunSummary,
+    seconds_per_generation,
 )
 
 DEFAULT_STALE_AFTER_S = 300.0
@@ -362,8 +364,26 @@ class RunRepository:
                         raise
                     damaged.append(str(error))
                     continue
-                summaries.append(RunSummary(self._run_info(run, now), last, best))
+                info = self._run_info(run, now)
+                pace = self._pace(session, run.id) if info.state == "RUNNING" else None
+                summaries.append(RunSummary(info, last, best, pace))
         return summaries
+
+    def pace(self, run_id: int) -> float | None:
+        """The run's seconds per generation over its last PACE_GENERATIONS (None: none stored
+        that took any time), whatever its state."""
+        with self.db.transaction(write=False) as session:
+            return self._pace(session, run_id)
+
+    @staticmethod
+    def _pace(session: Session, run_id: int) -> float | None:
+        query = (
+            sa.select(GenerationRow.wall_time_s)
+            .where(GenerationRow.run_id == run_id)
+            .order_by(GenerationRow.generation.desc())
+            .limit(PACE_GENERATIONS)
+        )
+        return seconds_per_generation([t for (t,) in session.execute(query)][::-1])
 
     def stale_runs(self) -> list[RunInfo]:
         """RUNNING runs whose process died (its holder is gone from this host, or on another
