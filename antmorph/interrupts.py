@@ -13,7 +13,8 @@ where the command can stop the usual way.
 Safe points are where the main thread waits for work it can stop: every progress update (after
 each committed generation or chunk of episodes, ``cli/progress.py``) and each turn of a study's
 wait for its slots (``study/runner.py``, whose progress comes from the slots' threads), the
-moment a written file becomes its target (``atomic.py``: an export, a figure, a video) and the
+moment a written file becomes its target (``atomic.py``: an export, a figure, a video; and
+``db backup``'s copy, ``store/admin.py``) and the
 end of every command (``cli/main.py``: its exit status then says it was stopped). A
 program that calls the Python API keeps its own hook: nothing is pending there, and a safe point
 does nothing.

@@ -908,6 +908,32 @@ def test_sigterm_that_lands_in_a_finalizer_still_stops_export(stored, tmp_path):
     assert digest(stored) == before
 
 
+SIGNAL_IN_A_FINALIZER_WHILE_BACKING_UP = """
+from antmorph.store.admin import AdminRepository
+source = AdminRepository._backup_source
+def source_then_signal(self, path):
+    connection = source(self, path)
+    Dropped()  # dropped at once: SIGTERM arrives inside its finalizer, before the copy
+    return connection
+AdminRepository._backup_source = source_then_signal
+"""
+
+
+@pytest.mark.e2e
+def test_sigterm_that_lands_in_a_finalizer_still_stops_db_backup(stored, tmp_path):
+    """Before: `db backup` copied the database, kept DEST and exited 0 as if never signalled.
+    Now DEST is not made, nothing is left beside it, and the line says so."""
+    before = digest(stored)
+    backups = tmp_path / "backups"
+    backups.mkdir()
+    copy = backups / "copy.db"
+    arranged = SIGNAL_IN_A_FINALIZER_WHILE_BACKING_UP
+    result = _command_line_arranged(arranged, "db", "backup", str(copy), "--db", str(stored))
+    _one_interrupted_line(result, "interrupted: nothing was changed, and no backup file is left")
+    assert list(backups.iterdir()) == []
+    assert digest(stored) == before
+
+
 def small_files() -> None:
     """A 4 KiB file-size limit: a write beyond it fails (EFBIG, as a full disk gives ENOSPC)."""
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process

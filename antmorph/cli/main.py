@@ -139,7 +139,11 @@ class AntmorphGroup(click.Group):
                 "interrupted: everything committed before it is kept, nothing half-done; the "
                 f"same command continues: `{self._again()}`"
             )
-        if name in READ_ONLY:
+        if name == "db":  # its own commands: one reads, one copies, one changes the schema
+            name = {"check": "check", "backup": "backup"}.get(self._after("db"), name)
+        if name == "backup":
+            return "interrupted: nothing was changed, and no backup file is left"
+        if name in READ_ONLY or name == "check":
             return "interrupted: nothing was changed, and no file is left half-written"
         if name is None:
             return STARTING
@@ -147,6 +151,11 @@ class AntmorphGroup(click.Group):
             f"interrupted: `antmorph {name}` changes the database in one transaction, whole or "
             f"not at all; `{command('runs')}` shows which"
         )
+
+    def _after(self, group: str) -> str | None:
+        """The word that follows ``group`` on the command line (its subcommand), if any."""
+        args = getattr(self, "argv", [])
+        return next((args[i + 1] for i, a in enumerate(args[:-1]) if a == group), None)
 
     def _again(self) -> str:
         return shlex.join(["antmorph", *getattr(self, "argv", ())])

@@ -34,6 +34,7 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from antmorph import interrupts
 from antmorph.store import arrays, integrity, validity
 from antmorph.store.engine import BUSY_TIMEOUT_S, open_sqlite_read_only, sqlite_file
 from antmorph.store.errors import (
@@ -270,6 +271,7 @@ class AdminRepository(RunRepository):
                     f"the copy of {self.location} failed its check: table {orphans[0][0]} row "
                     f"{orphans[0][1]} refers to a missing row of {orphans[0][2]}"
                 )
+            interrupts.safe_point()  # told to stop meanwhile: no backup file, as after Ctrl-C
             os.replace(partial, target)
         except sqlite3.Error as error:
             raise StoreError(f"cannot back up {self.location} to {target}: {error}") from error
