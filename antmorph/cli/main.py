@@ -140,7 +140,7 @@ class AntmorphGroup(click.Group):
                 f"same command continues: `{self._again()}`"
             )
         if name == "db":  # its own commands: one reads, one copies, one changes the schema
-            name = {"check": "check", "backup": "backup"}.get(self._after("db"), name)
+            name = {"check": "check", "backup": "backup"}.get(self._after("db") or "", name)
         if name == "backup":
             return "interrupted: nothing was changed, and no backup file is left"
         if name in READ_ONLY or name == "check":
