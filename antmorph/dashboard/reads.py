@@ -26,6 +26,7 @@ from antmorph.evolution import external
 from antmorph.report.export import run_summary_json
 from antmorph.report.identity import IdentityResolver
 from antmorph.store.models import GenerationRow
+from antmorph.store.records import RunSummary
 from antmorph.store.studies import StudyStore
 from antmorph.text import command
 
@@ -214,7 +215,7 @@ def curves(client: Client, run: int | str, after: int = -1) -> dict[str, Any]:
         "last": last,
         "generations_done": done,
         "generations": total,
-        "eta_s": None if per is None or not total or done >= total else per * (total - done),
+        "eta_s": RunSummary(info, last, None, per).eta_s,
         "columns": {
             name: [int(row[i]) if name in INTEGRAL else _number(row[i]) for row in found]
             for i, name in enumerate(CURVE_COLUMNS)

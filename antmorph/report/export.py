@@ -77,10 +77,9 @@ def show_run(store: RunStore, run_ref: int | str) -> dict:
         last = None
         if curves.generation.size:
             i = curves.generation.size - 1
-            total = run.config.get("generations") if isinstance(run.config, dict) else None
-            left = total - (int(curves.generation[i]) + 1) if isinstance(total, int) else 0
             pace = seconds_per_generation(curves.wall_time_s)
-            live = run.state == "RUNNING" and left > 0  # not STALE
+            live = RunSummary(run, int(curves.generation[i]), None, pace)  # while it trains:
+            eta_s = live.eta_s if run.state == "RUNNING" else None  # not STALE, not stopped
             last = {
                 "stored": int(curves.generation.size),
                 "first": int(curves.generation[0]),
@@ -92,7 +91,7 @@ def show_run(store: RunStore, run_ref: int | str) -> dict:
                 "env_steps": int(curves.env_steps.sum()),
                 "wall_time_s": float(curves.wall_time_s.sum()),  # training, not waiting
                 "seconds_per_generation": pace,
-                "eta_s": pace * left if live and pace is not None else None,  # while it runs
+                "eta_s": eta_s,
             }
         return {
             "id": run.id,
