@@ -47,7 +47,7 @@ start)
 status)
     echo "driver: $(driver)"
     [ -f "$dir/paper.db" ] && nice -n 19 "$antmorph" runs --db "$dir/paper.db"
-    tail -n 2 "$dir/run.out"
+    tail -n 2 "$(ls -t "$dir"/run.out* | head -n 1)"  # the log written last
     ;;
 stop)
     mkdir -p "$dir/backups" "$dir/out"
