@@ -80,6 +80,20 @@ PAPER = {  # Table 1 of Pedersen & Risi (GECCO 2021): orig. score, novel score (
 }
 
 
+def curve_numbers(curve) -> dict:
+    """What ``progress.json`` says of a stored curve: its last and best population mean, its
+    last max and its env steps in all (``paper_scale_rerun.py`` compares them)."""
+    if not len(curve):
+        return {"last_population_mean": None, "best_population_mean": None,
+                "last_population_max": None, "env_steps": 0}  # fmt: skip
+    return {
+        "last_population_mean": _float(curve["fitness_mean"].iloc[-1]),
+        "best_population_mean": _float(curve["fitness_mean"].max()),
+        "last_population_max": _float(curve["fitness_max"].iloc[-1]),
+        "env_steps": int(curve["env_steps"].sum()),
+    }
+
+
 def progress(db, runs) -> dict:
     out = {}
     for _, row in runs.iterrows():
@@ -93,10 +107,7 @@ def progress(db, runs) -> dict:
             "generations_done": int(curve["generation"].iloc[-1]) + 1 if len(curve) else 0,
             "own_generations": int(len(curve)),
             "generations": int(row["generations"]),
-            "last_population_mean": _float(curve["fitness_mean"].iloc[-1]) if len(curve) else None,
-            "best_population_mean": _float(curve["fitness_mean"].max()) if len(curve) else None,
-            "last_population_max": _float(curve["fitness_max"].iloc[-1]) if len(curve) else None,
-            "env_steps": int(curve["env_steps"].sum()) if len(curve) else 0,
+            **curve_numbers(curve),
             # since the first start (started_at is the latest session's), and the training's own
             "hours_since_start": round((end - row["created_at"]).total_seconds() / 3600.0, 2),
             "training_hours": round(float(curve["wall_time_s"].sum()) / 3600.0, 2),

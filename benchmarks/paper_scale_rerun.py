@@ -30,7 +30,7 @@ import argparse
 import json
 from pathlib import Path
 
-from paper_scale import _window_mean, drift
+from paper_scale import _window_mean, curve_numbers, drift
 
 import antmorph
 
@@ -85,10 +85,6 @@ def windows(db, published: Path) -> dict:
     return _tally(pairs)
 
 
-PROGRESS_FIELDS = ("last_population_mean", "best_population_mean", "last_population_max",
-                   "env_steps")  # fmt: skip
-
-
 def progress(db, published: Path) -> dict:
     """``progress.json``'s numbers of each run, over as many generations as the lost one had,
     for each run the rerun has trained that far."""
@@ -100,14 +96,8 @@ def progress(db, published: Path) -> dict:
         curve = db.generations(name)
         if len(curve) < theirs["own_generations"]:
             continue  # not as far yet
-        curve = curve.iloc[: theirs["own_generations"]]  # as far as the lost one went
-        ours = {
-            "last_population_mean": float(curve["fitness_mean"].iloc[-1]),
-            "best_population_mean": float(curve["fitness_mean"].max()),
-            "last_population_max": float(curve["fitness_max"].iloc[-1]),
-            "env_steps": int(curve["env_steps"].sum()),
-        }
-        pairs += [(f"{name} {field}", theirs[field], ours[field]) for field in PROGRESS_FIELDS]
+        ours = curve_numbers(curve.iloc[: theirs["own_generations"]])  # as far as the lost one
+        pairs += [(f"{name} {field}", theirs[field], mine) for field, mine in ours.items()]
     return _tally(pairs)
 
 

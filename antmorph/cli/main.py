@@ -139,8 +139,8 @@ class AntmorphGroup(click.Group):
                 "interrupted: everything committed before it is kept, nothing half-done; the "
                 f"same command continues: `{self._again()}`"
             )
-        if name == "db":  # its own commands: one reads, one copies, one changes the schema
-            name = {"check": "check", "backup": "backup"}.get(self._after("db") or "", name)
+        if name == "db" and self._after("db") in ("check", "backup"):  # one reads, one copies
+            name = self._after("db")
         if name == "backup":
             return "interrupted: nothing was changed, and no backup file is left"
         if name in READ_ONLY or name == "check":
