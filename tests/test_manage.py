@@ -151,6 +151,41 @@ def test_rename_tag_note_and_the_runs_filters(tmp_path):
     assert bad.returncode != 0 and "Traceback" not in bad.stderr
 
 
+def test_rm_rename_tag_and_note_print_what_they_did_as_json(tmp_path):
+    """For scripts: each prints one JSON value, the names as stored, and changes what it says."""
+    db = str(tmp_path / "runs.db")
+    ids = make_runs(db)
+
+    def as_json(*args: str, stdin: str | None = None):
+        return json.loads(antmorph(*args, "--json", db=db, stdin=stdin).stdout)
+
+    renamed = as_json("rename", "other", "static «s2»")
+    assert renamed == {
+        "id": ids["other"],
+        "old_name": "other",
+        "name": "static «s2»",
+        "tags": [],
+        "note": None,
+    }
+    labels = {key: value for key, value in renamed.items() if key != "old_name"}
+    assert as_json("tag", "static «s2»", "b", "a") == {**labels, "tags": ["a", "b"]}
+    assert as_json("tag", str(ids["other"]), "--untag", "b") == {**labels, "tags": ["a"]}
+    assert as_json("note", "child", "two rules")["note"] == "two rules"
+    assert as_json("note", "child") == {
+        "id": ids["child"],
+        "name": "child",
+        "tags": [],
+        "note": "two rules",
+    }
+    assert as_json("note", "child", "--clear")["note"] is None
+    assert as_json("rm", "parent", stdin="y\n") == [
+        {"id": ids["parent"], "name": "parent"},
+        {"id": ids["child"], "name": "child"},
+    ]
+    names = [run["name"] for run in json.loads(antmorph("runs", "--json", db=db).stdout)]
+    assert names == ["static «s2»", "busy"]
+
+
 pytestmark = pytest.mark.timeout(900)
 
 

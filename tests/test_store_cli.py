@@ -305,6 +305,8 @@ def test_a_schema1_database_says_upgrade_then_reads_everything(tmp_path):
     assert f"antmorph db upgrade --db {db}" in message
     upgraded = antmorph("db", "upgrade", db=db)
     assert "schema 1 → 6" in upgraded.stdout
+    again = json.loads(antmorph("db", "upgrade", "--json", db=db).stdout)
+    assert again == {"database": db, "from_schema": 6, "schema": 6, "upgraded": False}
     assert antmorph("db", "check", db=db).returncode == 0
     listed = json.loads(antmorph("runs", "--json", db=db).stdout)
     assert [run["name"] for run in listed] == ["heb-s3", "static-s1", "heb-s3-8rules"]
@@ -369,6 +371,10 @@ def test_backup_of_a_live_database_is_one_file_that_opens(tmp_path):
     antmorph("db", "backup", str(copy), db=db)
     assert not Path(f"{copy}-wal").exists()
     assert content(str(copy), "kept") == content(db, "kept")
+    scripted = tmp_path / "scripted.db"
+    done = json.loads(antmorph("db", "backup", str(scripted), "--json", db=db).stdout)
+    assert done == {"database": db, "destination": str(scripted), "bytes": scripted.stat().st_size}
+    assert content(str(scripted), "kept") == content(db, "kept")
     again = one_line_error(antmorph("db", "backup", str(copy), db=db, check=False))
     assert "never overwrites" in again
     if os.environ.get("ANTMORPH_TEST_PG_URL"):

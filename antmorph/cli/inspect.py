@@ -604,11 +604,23 @@ def db():
 
 @db.command()
 @db_option
-def upgrade(db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='One JSON object, for scripts: {"database", "from_schema", "schema", "upgraded"}.',
+)
+def upgrade(db, as_json):
     """Bring a database written by an older antmorph to the current schema."""
+    from antmorph.store import database_url
     from antmorph.store import upgrade as upgrade_database
+    from antmorph.store.engine import describe
 
     old, new = upgrade_database(db)
+    if as_json:
+        done = {"database": describe(database_url(db)), "from_schema": old, "schema": new}
+        click.echo(json.dumps({**done, "upgraded": old != new}, indent=1, ensure_ascii=False))
+        return
     click.echo(f"schema {old} → {new}" if old != new else f"already at schema {new}")
 
 
@@ -651,7 +663,13 @@ def check(db, as_json):
 @db.command()
 @click.argument("destination", metavar="DEST", type=click.Path(dir_okay=False))
 @db_option
-def backup(destination, db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='One JSON object, for scripts: {"database", "destination", "bytes"} (once checked).',
+)
+def backup(destination, db, as_json):
     """Copy a SQLite database, live runs and all, into one consistent file DEST.
 
     A WAL database is the .db file plus its -wal file (committed data not yet folded in): never
@@ -668,4 +686,8 @@ def backup(destination, db):
         )
     with open_store(db) as store:
         size = store.backup(destination)
+    if as_json:
+        done = {"database": store.location, "destination": destination, "bytes": size}
+        click.echo(json.dumps(done, indent=1, ensure_ascii=False))
+        return
     click.echo(f"{store.location} → {destination} ({size / 1e6:.1f} MB, checked)")

@@ -1,10 +1,13 @@
 """Commands that manage runs: rm, rename, tag, note.
 
 A run is named by its id (digits) or its name (never all digits). Each command is one
-transaction: it happens completely or not at all, and no other run changes.
+transaction: it happens completely or not at all, and no other run changes. With --json each
+prints what it did as one JSON value, for scripts (the same exit status).
 """
 
 from __future__ import annotations
+
+import json
 
 import click
 
@@ -17,7 +20,10 @@ from antmorph.text import run_ref as ref_of
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
 @click.option("--yes", "-y", is_flag=True, help="Do not ask before deleting branches too.")
-def rm(run_refs, db, yes):
+@click.option(
+    "--json", "as_json", is_flag=True, help='The deleted runs as one JSON array: [{"id", "name"}].'
+)
+def rm(run_refs, db, yes, as_json):
     """Delete runs and everything stored for them (generations, checkpoints, merges, evaluations).
 
     A running run is refused (its process is alive on this host, or on another host its
@@ -45,8 +51,21 @@ def rm(run_refs, db, yes):
                 raise click.ClickException("nothing deleted (not confirmed; --yes does not ask)")
             confirmed = named | set(branches)
         deleted = store.delete_runs([run.id for run in runs], confirmed=confirmed)
+    if as_json:
+        _echo_json([{"id": run.id, "name": run.name} for run in deleted])
+        return
     for run in deleted:
         click.echo(f"deleted run {run.id} ({printable(run.name)})")
+
+
+def _echo_json(value) -> None:
+    """What a command did, as `runs --json` writes its values (names as stored, unescaped)."""
+    click.echo(json.dumps(value, indent=1, ensure_ascii=False))
+
+
+def _labels(run) -> dict:
+    """A run's id, name, tags and note: what rename, tag and note print with --json."""
+    return {"id": run.id, "name": run.name, "tags": list(run.tags), "note": run.note}
 
 
 def _confirm(question: str) -> bool:
@@ -64,13 +83,22 @@ def _confirm(question: str) -> bool:
 @click.argument("run_ref", metavar="RUN")
 @click.argument("new_name", metavar="NEW_NAME")
 @db_option
-def rename(run_ref, new_name, db):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='One JSON object: {"id", "old_name", "name", "tags", "note"}.',
+)
+def rename(run_ref, new_name, db, as_json):
     """Give RUN a new name (unique; not all digits, which would read as an id). A running run
     can be renamed: its process names it by id, and its last line gives the new name. A run of
     a study keeps the name the study's plan gives it (the study finds it by that name)."""
     with open_store(db) as store:
         old = store.get_run(ref_of(run_ref))
         run = store.rename_run(old.id, new_name)
+    if as_json:
+        _echo_json({"id": run.id, "old_name": old.name, **_labels(run)})
+        return
     click.echo(f"run {run.id}: {printable(old.name)} → {printable(run.name)}")
 
 
@@ -79,7 +107,10 @@ def rename(run_ref, new_name, db):
 @click.argument("tags", metavar="TAG...", nargs=-1, required=True)
 @db_option
 @click.option("--untag", is_flag=True, help="Remove these tags instead of adding them.")
-def tag(run_ref, tags, db, untag):
+@click.option(
+    "--json", "as_json", is_flag=True, help='One JSON object: {"id", "name", "tags", "note"}.'
+)
+def tag(run_ref, tags, db, untag, as_json):
     """Label RUN with TAGs (or remove them with --untag); `antmorph runs --tag T` selects."""
     with open_store(db) as store:
         run = (
@@ -87,6 +118,9 @@ def tag(run_ref, tags, db, untag):
             if untag
             else store.tag_run(ref_of(run_ref), add=tags)
         )
+    if as_json:
+        _echo_json(_labels(run))
+        return
     click.echo(printable(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}"))
 
 
@@ -95,13 +129,25 @@ def tag(run_ref, tags, db, untag):
 @click.argument("text", metavar="TEXT", required=False)
 @db_option
 @click.option("--clear", is_flag=True, help="Remove the note.")
-def note(run_ref, text, db, clear):
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help='One JSON object: {"id", "name", "tags", "note"} (the note null where there is none).',
+)
+def note(run_ref, text, db, clear, as_json):
     """Attach a free-text note to RUN (shown by `antmorph show`); without TEXT, print it."""
     with open_store(db) as store:
         if text is None and not clear:
             run = store.get_run(ref_of(run_ref))
+            if as_json:
+                _echo_json(_labels(run))
+                return
             click.echo("\n".join(map(printable, (run.note or "").split("\n"))))
             return
         run = store.note_run(ref_of(run_ref), None if clear else text)
+    if as_json:
+        _echo_json(_labels(run))
+        return
     done = "note cleared" if run.note is None else "noted"
     click.echo(f"run {run.id} ({printable(run.name)}): {done}")
