@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import db_option, open_store, read_only  # its bytes stay
+from antmorph.cli.options import db_option, json_option, open_store, read_only  # its bytes stay
 from antmorph.text import is_id, printable
 
 
@@ -23,7 +23,7 @@ from antmorph.text import is_id, printable
 @click.argument("a", metavar="A")
 @click.argument("b", metavar="B")
 @db_option
-@click.option("--json", "as_json", is_flag=True, help="One JSON object, for scripts.")
+@json_option("One JSON object, for scripts.")
 def diff(a, b, db, as_json):
     """The settings that differ between A and B, those that decide results first.
 

@@ -19,7 +19,7 @@ from rich.text import Text
 
 from antmorph.cli import columns
 from antmorph.cli.columns import NARROW
-from antmorph.cli.options import Integer, count, db_option, open_store, read_only
+from antmorph.cli.options import Integer, count, db_option, json_option, open_store, read_only
 from antmorph.cli.watch import refuse_interval, watch_options
 from antmorph.cli.watch import watch as watch_view
 from antmorph.report.tables import IDENTIFIER
@@ -70,7 +70,7 @@ def _when(timestamp: float | None) -> str:
     help="Order of the listing (best and generations: highest first).",
 )
 @click.option("--limit", type=Integer(1, 2**63 - 1), help="At most this many runs.")
-@click.option("--json", "as_json", is_flag=True, help="One JSON array, for scripts.")
+@json_option("One JSON array, for scripts.")
 @watch_options
 def runs(db, states, presets, tags, name, model, study, sort, limit, as_json, watch, interval):
     """List runs: state (STALE = its process died; resumable), progress, best mean, tags.
@@ -284,11 +284,8 @@ def _no_runs(location: str, stored: int) -> str:
 @click.command()
 @click.argument("run_ref", metavar="RUN")
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="The same as one JSON object, for scripts (`export` adds every generation and episode).",
+@json_option(
+    "The same as one JSON object, for scripts (`export` adds every generation and episode)."
 )
 def show(run_ref, db, as_json):
     """Everything about one run: config, provenance, merges, evaluations, lineage."""
@@ -509,12 +506,9 @@ def export(run_ref, db, fmt, content_only, output, policy_file, generation):
 
 
 @click.command()
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="One JSON array, for scripts: each preset's name, model, optimizer, parameter counts "
-    "and its config as a run stores it (settings by their flat names, as `--set` spells them).",
+@json_option(
+    "One JSON array, for scripts: each preset's name, model, optimizer, parameter counts "
+    "and its config as a run stores it (settings by their flat names, as `--set` spells them)."
 )
 def presets(as_json):
     """The named models of `antmorph run --preset`; parameters: the genome's length at the
@@ -604,12 +598,7 @@ def db():
 
 @db.command()
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help='One JSON object, for scripts: {"database", "from_schema", "schema", "upgraded"}.',
-)
+@json_option('One JSON object, for scripts: {"database", "from_schema", "schema", "upgraded"}.')
 def upgrade(db, as_json):
     """Bring a database written by an older antmorph to the current schema."""
     from antmorph.store import database_url
@@ -626,12 +615,7 @@ def upgrade(db, as_json):
 
 @db.command()
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help='One JSON object, for scripts: {"database", "ok", "problems"}.',
-)
+@json_option('One JSON object, for scripts: {"database", "ok", "problems"}.')
 def check(db, as_json):
     """Check every stored blob against its checksum, and what every reader relies on: JSON
     that parses, configs that are RunConfigs, blob shapes that fit them (and SQLite's own
@@ -663,12 +647,7 @@ def check(db, as_json):
 @db.command()
 @click.argument("destination", metavar="DEST", type=click.Path(dir_okay=False))
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help='One JSON object, for scripts: {"database", "destination", "bytes"} (once checked).',
-)
+@json_option('One JSON object, for scripts: {"database", "destination", "bytes"} (once checked).')
 def backup(destination, db, as_json):
     """Copy a SQLite database, live runs and all, into one consistent file DEST.
 

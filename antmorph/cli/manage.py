@@ -11,7 +11,7 @@ import json
 
 import click
 
-from antmorph.cli.options import db_option, open_store
+from antmorph.cli.options import db_option, json_option, open_store
 from antmorph.text import plural, printable
 from antmorph.text import run_ref as ref_of
 
@@ -20,9 +20,7 @@ from antmorph.text import run_ref as ref_of
 @click.argument("run_refs", metavar="RUN...", nargs=-1, required=True)
 @db_option
 @click.option("--yes", "-y", is_flag=True, help="Do not ask before deleting branches too.")
-@click.option(
-    "--json", "as_json", is_flag=True, help='The deleted runs as one JSON array: [{"id", "name"}].'
-)
+@json_option('The deleted runs as one JSON array: [{"id", "name"}].')
 def rm(run_refs, db, yes, as_json):
     """Delete runs and everything stored for them (generations, checkpoints, merges, evaluations).
 
@@ -83,12 +81,7 @@ def _confirm(question: str) -> bool:
 @click.argument("run_ref", metavar="RUN")
 @click.argument("new_name", metavar="NEW_NAME")
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help='One JSON object: {"id", "old_name", "name", "tags", "note"}.',
-)
+@json_option('One JSON object: {"id", "old_name", "name", "tags", "note"}.')
 def rename(run_ref, new_name, db, as_json):
     """Give RUN a new name (unique; not all digits, which would read as an id). A running run
     can be renamed: its process names it by id, and its last line gives the new name. A run of
@@ -107,9 +100,7 @@ def rename(run_ref, new_name, db, as_json):
 @click.argument("tags", metavar="TAG...", nargs=-1, required=True)
 @db_option
 @click.option("--untag", is_flag=True, help="Remove these tags instead of adding them.")
-@click.option(
-    "--json", "as_json", is_flag=True, help='One JSON object: {"id", "name", "tags", "note"}.'
-)
+@json_option('One JSON object: {"id", "name", "tags", "note"}.')
 def tag(run_ref, tags, db, untag, as_json):
     """Label RUN with TAGs (or remove them with --untag); `antmorph runs --tag T` selects."""
     with open_store(db) as store:
@@ -129,12 +120,7 @@ def tag(run_ref, tags, db, untag, as_json):
 @click.argument("text", metavar="TEXT", required=False)
 @db_option
 @click.option("--clear", is_flag=True, help="Remove the note.")
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help='One JSON object: {"id", "name", "tags", "note"} (the note null where there is none).',
-)
+@json_option('One JSON object: {"id", "name", "tags", "note"} (the note null where there is none).')
 def note(run_ref, text, db, clear, as_json):
     """Attach a free-text note to RUN (shown by `antmorph show`); without TEXT, print it."""
     with open_store(db) as store:

@@ -152,6 +152,12 @@ db_option = click.option(
 )
 
 
+def json_option(help: str):
+    """``--json`` (the parameter ``as_json``): a command prints what it shows or did as one JSON
+    value for scripts, with the exit status it has without it. ``help`` says what the value is."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
 def read_only(db: str | None) -> str | None:
     """``--db`` as the commands that only read it open it (verify, diff, export), for
     :func:`open_store`, so that its bytes stay. A SQLite file that is not in WAL mode (a ``db

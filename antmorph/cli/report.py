@@ -10,7 +10,7 @@ import click
 from rich.console import Console
 
 from antmorph.cli import options
-from antmorph.cli.options import count, db_option, open_store
+from antmorph.cli.options import count, db_option, json_option, open_store
 from antmorph.errors import ConfigError
 from antmorph.evolution.evaluation import resolve_protocol
 from antmorph.text import command, printable, run_ref
@@ -27,7 +27,6 @@ unfinished_option = click.option(
     is_flag=True,
     help="Count runs that are not FINISHED (scored at their last checkpoint).",
 )
-json_option = click.option("--json", "as_json", is_flag=True, help="Print the numbers as JSON.")
 
 
 @click.command()
@@ -88,7 +87,7 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print the nu
     show_default=True,
     help="Show the floors (`antmorph evaluate --baseline zero,random`) as rows of Table 1.",
 )
-@json_option
+@json_option("Print the numbers as JSON.")
 def report(
     run_refs,
     db,
@@ -207,7 +206,7 @@ def _figure_options(plots, labels, palette, x_axis):
 @db_option
 @protocol_option
 @unfinished_option
-@json_option
+@json_option("Print the numbers as JSON.")
 def compare(refs, db, protocol, include_unfinished, as_json):
     """Compare models: is A more robust than B, and how sure are we?
 

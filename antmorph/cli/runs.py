@@ -17,6 +17,7 @@ from antmorph.cli.options import (
     check_workers,
     count,
     db_option,
+    json_option,
     make_executor,
     missing_database,
     name_option,
@@ -465,7 +466,7 @@ def _branch_from_generation(
     show_default=True,
     help="With --policy: play the episodes a run of this seed gets (one row pools the seeds).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@json_option("Print the summary as JSON.")
 @with_executor_options
 @with_progress_options
 def evaluate(

@@ -24,6 +24,7 @@ from antmorph.cli.options import (
     check_workers,
     count,
     db_option,
+    json_option,
     open_store,
     parse_bodies,
     plain_warning,
@@ -268,7 +269,7 @@ def create(
     default=None,
     help="The smallest difference of scores worth finding; with --pilot, the seeds for it too.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the estimate as JSON.")
+@json_option("Print the estimate as JSON.")
 def plan_command(
     name, db, cores, measure, measure_seconds, pilot, pilot_protocol, smallest_effect, as_json
 ):
@@ -523,7 +524,7 @@ def _seconds(seconds: float) -> str:
 @click.option(
     "--all", "show_all", is_flag=True, help="Every task, DONE too [default: what needs an eye]."
 )
-@click.option("--json", "as_json", is_flag=True, help="Print every task as JSON.")
+@json_option("Print every task as JSON.")
 @watch_options
 def show(name, db, states, show_all, as_json, watch, interval):
     """Where study NAME stands: its counts, then the tasks RUNNING, STALE, FAILED and the
@@ -534,12 +535,9 @@ def show(name, db, states, show_all, as_json, watch, interval):
 
 @study.command(name="list")
 @db_option
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="One JSON array, for scripts: each study's settings, its tasks in each state and its "
-    "training so far (generations_done of generations_total), as `antmorph.open(DB).studies()`.",
+@json_option(
+    "One JSON array, for scripts: each study's settings, its tasks in each state and its "
+    "training so far (generations_done of generations_total), as `antmorph.open(DB).studies()`."
 )
 def list_command(db, as_json):
     """Every study in the database, with its progress."""

@@ -18,6 +18,7 @@ from rich.text import Text
 from antmorph.cli.options import (
     count,
     db_option,
+    json_option,
     make_executor,
     open_store,
     read_only,
@@ -52,7 +53,7 @@ DEFAULT_EPISODES = 5
     show_default=True,
     help="Stored evaluation episodes to replay per run, spread across bodies (0: none).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the checks and verdict as JSON.")
+@json_option("Print the checks and verdict as JSON.")
 @click.option(
     "--force-port-version",
     type=count(),
