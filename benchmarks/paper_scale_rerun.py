@@ -15,6 +15,10 @@ The lost database is gone, but docs/paper-scale keeps numbers it held at full pr
   rerun has them all (its last and best population mean, its last max, its env steps in all);
 - each kept checkpoint's ES mean (``drift.json``: its norm, largest magnitude and the root
   mean square of each rule column) of ``abcd-s0`` and ``em-s0``;
+- each kept checkpoint's optimizer state as ``es_signal.adam`` describes it (``signal.json`` of
+  ``abcd-s0``, ``signal_em.json`` of ``em-s0``: Adam's m/√v, the next step, σ and the learning
+  rate, the σ history the state remembers), a check of Adam's moments where ``drift.json``
+  checks the mean;
 - each kept checkpoint's score under ``quick`` (``checkpoints.json``: original and novel),
   compared with ``--scored``, the same file written by ``paper_scale.py --score --out`` for the
   rerun's database (kept outside docs/ until the rerun has passed the lost runs).
@@ -30,6 +34,7 @@ import argparse
 import json
 from pathlib import Path
 
+from es_signal import adam, stored_run
 from paper_scale import _window_mean, curve_numbers, drift
 
 import antmorph
@@ -37,6 +42,7 @@ import antmorph
 GENERATION_SOURCES = {"pybullet_run.json": "abcd-s0", "pybullet_from999.json": "abcd-s0"}
 GENERATION_FIELDS = {"port_mean": "fitness_mean", "port_max": "fitness_max",
                      "port_env_steps": "env_steps"}  # fmt: skip
+SIGNAL_SOURCES = {"signal.json": "abcd-s0", "signal_em.json": "em-s0"}
 DRIFT_FIELDS = ("norm", "max_abs", "rule_column_rms")
 SCORE_FIELDS = ("original", "novel")
 
@@ -117,6 +123,29 @@ def checkpoints(db, published: Path) -> dict:
     return _tally(pairs)
 
 
+def optimizer(db, published: Path) -> dict:
+    """``es_signal.adam``'s rows of each kept checkpoint both the lost run and the rerun hold
+    (the lost files' last row is the checkpoint that was latest then: compared only where the
+    rerun holds that generation too), every field."""
+    out = {}
+    for source, run in SIGNAL_SOURCES.items():
+        lost = json.loads((published / source).read_text())[run]["adam"]
+        ours = (
+            {}
+            if db.runs(name=run).empty
+            else {r["generation"]: r for r in adam(stored_run(db, run))}
+        )
+        pairs = [
+            (f"{run} {row['generation']} {field}", value, ours[row["generation"]][field])
+            for row in lost
+            if row["generation"] in ours
+            for field, value in row.items()
+            if field != "generation"
+        ]
+        out[source] = _tally(pairs)
+    return out
+
+
 def scores(published: Path, scored: Path) -> dict:
     lost = json.loads((published / "checkpoints.json").read_text())
     mine = json.loads(scored.read_text())
@@ -146,6 +175,7 @@ def main() -> None:
             "windows": windows(db, args.published),
             "progress": progress(db, args.published),
             "checkpoints": checkpoints(db, args.published),
+            "optimizer": optimizer(db, args.published),
         }
     if args.scored is not None and args.scored.exists():
         report["scores"] = scores(args.published, args.scored)
@@ -155,6 +185,7 @@ def main() -> None:
         "diag.json": report["windows"],
         "progress.json": report["progress"],
         "drift.json": report["checkpoints"],
+        **report["optimizer"],
     }
     if "scores" in report:
         tallies["checkpoints.json"] = report["scores"]
