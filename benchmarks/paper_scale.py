@@ -1,7 +1,7 @@
 """Issue 33's paper-scale runs, as they stand: progress, curves, and scores of kept checkpoints.
 
     python benchmarks/paper_scale.py --db /root/antmorph-paper/paper.db --out docs/paper-scale \
-        [--score] [--final] [--antmorph /root/antmorph-paper/v2/.venv/bin/antmorph]
+        [--score] [--final] [--antmorph /root/antmorph-paper/frozen/.venv/bin/antmorph]
         [--medium-db /root/medium-rerun/medium.db] [--diag-db /root/antmorph-diag/diag.db]
 
 Reads the database read-only (``antmorph.open``) while the runs train and writes into ``--out``:
