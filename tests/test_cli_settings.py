@@ -273,7 +273,7 @@ def test_a_setting_the_model_never_reads_is_refused_everywhere(
         open_database(trained_copy, write=True) as db,
         pytest.raises(ValueError, match=f"it applies to {models}"),
     ):
-        db.train(preset, executor="serial", generations=2, popsize=2, **{name: typed})
+        db.train(preset, executor="serial", generations=2, popsize=2, merge_at=(), **{name: typed})
     assert digest(trained_copy) == before
 
 
