@@ -380,6 +380,13 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
     ] == shown["merge_events"]
     assert shown["evaluation_batches"] == exported["evaluation_batches"] != []
     text = cli("show", "mine", "--db", db).stdout
+    narrow = antmorph_here("show", "mine", db=db, columns=80, check=True).stdout.splitlines()
+    generation = shown["generations"]  # on its own line, whole, at 80 columns
+    assert (
+        f"last: mean {generation['fitness_mean']:,.1f}  max {generation['fitness_max']:,.1f}  "
+        f"σ {generation['sigma']:.4f}  rules {generation['rule_count']}  "
+        f"env steps {generation['env_steps']:,}"
+    ) in narrow
     kept = ", ".join(map(str, shown["kept_generations"]))
     assert f"--generation G): generations {kept}\n" in text
     assert f"model {shown['model']['id'][:8]} ({shown['model']['label']})" in text

@@ -299,8 +299,10 @@ def show(run_ref, db, as_json):
         _print_shown(data)
 
 
-def _pace(last: dict, config: dict) -> str:
-    """Training time so far, its pace and, while its process runs it, when it should end."""
+def _pace(last: dict, config: dict) -> list[str]:
+    """Training time so far and its pace; while its process runs it, a line of its own for when
+    it should end (each line fits 80 columns, so that no terminal parts a number from its
+    name)."""
     from antmorph.store.records import PACE_GENERATIONS
     from antmorph.text import duration
 
@@ -308,10 +310,10 @@ def _pace(last: dict, config: dict) -> str:
     if last["seconds_per_generation"] is not None:
         pace = f"{last['seconds_per_generation']:,.1f} s a generation"
         line += f"; {pace} (the last {PACE_GENERATIONS} stored)"
-    if last["eta_s"] is not None:
-        left = config["generations"] - last["last"] - 1
-        line += f"; about {duration(last['eta_s'])} for the {plural(left, 'generation')} left"
-    return line
+    if last["eta_s"] is None:
+        return [line]
+    left = config["generations"] - last["last"] - 1
+    return [line, f"about {duration(last['eta_s'])} for the {plural(left, 'generation')} left"]
 
 
 def _print_shown(run: dict) -> None:
@@ -367,11 +369,14 @@ def _print_shown(run: dict) -> None:
     if last:
         out.print(
             f"{plural(last['stored'], 'generation')} ({last['first']} to {last['last']}; "
-            f"generations are numbered from 0); last: mean {float(last['fitness_mean']):,.1f} "
-            f"max {float(last['fitness_max']):,.1f}  σ {last['sigma']:.4f}  "
-            f"rules {last['rule_count']}  env steps {last['env_steps']:,}"
+            "generations are numbered from 0)"
         )
-        out.print(Text(_pace(last, run["config"])))
+        out.print(
+            f"last: mean {float(last['fitness_mean']):,.1f}  max {float(last['fitness_max']):,.1f}"
+            f"  σ {last['sigma']:.4f}  rules {last['rule_count']}  env steps {last['env_steps']:,}"
+        )
+        for line in _pace(last, run["config"]):
+            out.print(Text(line))
         kept = ", ".join(map(str, run["kept_generations"])) or "none"
         out.print(f"kept checkpoints (render/view/evaluate --generation G): generations {kept}")
     table = Table(title="merge events (branch with: antmorph branch --from-merge ID)")
