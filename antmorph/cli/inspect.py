@@ -19,7 +19,15 @@ from rich.text import Text
 
 from antmorph.cli import columns
 from antmorph.cli.columns import NARROW
-from antmorph.cli.options import Integer, count, db_option, json_option, open_store, read_only
+from antmorph.cli.options import (
+    Integer,
+    count,
+    db_option,
+    echo_json,
+    json_option,
+    open_store,
+    read_only,
+)
 from antmorph.cli.watch import refuse_interval, watch_options
 from antmorph.cli.watch import watch as watch_view
 from antmorph.report.tables import IDENTIFIER
@@ -613,7 +621,7 @@ def upgrade(db, as_json):
     old, new = upgrade_database(db)
     if as_json:
         done = {"database": describe(database_url(db)), "from_schema": old, "schema": new}
-        click.echo(json.dumps({**done, "upgraded": old != new}, indent=1, ensure_ascii=False))
+        echo_json({**done, "upgraded": old != new})
         return
     click.echo(f"schema {old} → {new}" if old != new else f"already at schema {new}")
 
@@ -635,7 +643,7 @@ def check(db, as_json):
         problems = store.check(network_of=initial_network)
     if as_json:
         found = {"database": store.location, "ok": not problems, "problems": problems}
-        click.echo(json.dumps(found, indent=1, ensure_ascii=False))
+        echo_json(found)
         if problems:
             raise SystemExit(1)
         return
@@ -672,6 +680,6 @@ def backup(destination, db, as_json):
         size = store.backup(destination)
     if as_json:
         done = {"database": store.location, "destination": destination, "bytes": size}
-        click.echo(json.dumps(done, indent=1, ensure_ascii=False))
+        echo_json(done)
         return
     click.echo(f"{store.location} → {destination} ({size / 1e6:.1f} MB, checked)")

@@ -7,11 +7,9 @@ prints what it did as one JSON value, for scripts (the same exit status).
 
 from __future__ import annotations
 
-import json
-
 import click
 
-from antmorph.cli.options import db_option, json_option, open_store
+from antmorph.cli.options import db_option, echo_json, json_option, open_store
 from antmorph.text import plural, printable
 from antmorph.text import run_ref as ref_of
 
@@ -50,15 +48,10 @@ def rm(run_refs, db, yes, as_json):
             confirmed = named | set(branches)
         deleted = store.delete_runs([run.id for run in runs], confirmed=confirmed)
     if as_json:
-        _echo_json([{"id": run.id, "name": run.name} for run in deleted])
+        echo_json([{"id": run.id, "name": run.name} for run in deleted])
         return
     for run in deleted:
         click.echo(f"deleted run {run.id} ({printable(run.name)})")
-
-
-def _echo_json(value) -> None:
-    """What a command did, as `runs --json` writes its values (names as stored, unescaped)."""
-    click.echo(json.dumps(value, indent=1, ensure_ascii=False))
 
 
 def _labels(run) -> dict:
@@ -90,7 +83,7 @@ def rename(run_ref, new_name, db, as_json):
         old = store.get_run(ref_of(run_ref))
         run = store.rename_run(old.id, new_name)
     if as_json:
-        _echo_json({"id": run.id, "old_name": old.name, **_labels(run)})
+        echo_json({"id": run.id, "old_name": old.name, **_labels(run)})
         return
     click.echo(f"run {run.id}: {printable(old.name)} → {printable(run.name)}")
 
@@ -110,7 +103,7 @@ def tag(run_ref, tags, db, untag, as_json):
             else store.tag_run(ref_of(run_ref), add=tags)
         )
     if as_json:
-        _echo_json(_labels(run))
+        echo_json(_labels(run))
         return
     click.echo(printable(f"run {run.id} ({run.name}) tags: {', '.join(run.tags) or '-'}"))
 
@@ -123,17 +116,18 @@ def tag(run_ref, tags, db, untag, as_json):
 @json_option('One JSON object: {"id", "name", "tags", "note"} (the note null where there is none).')
 def note(run_ref, text, db, clear, as_json):
     """Attach a free-text note to RUN (shown by `antmorph show`); without TEXT, print it."""
+    reading = text is None and not clear
     with open_store(db) as store:
-        if text is None and not clear:
-            run = store.get_run(ref_of(run_ref))
-            if as_json:
-                _echo_json(_labels(run))
-                return
-            click.echo("\n".join(map(printable, (run.note or "").split("\n"))))
-            return
-        run = store.note_run(ref_of(run_ref), None if clear else text)
+        run = (
+            store.get_run(ref_of(run_ref))
+            if reading
+            else store.note_run(ref_of(run_ref), None if clear else text)
+        )
     if as_json:
-        _echo_json(_labels(run))
+        echo_json(_labels(run))
+        return
+    if reading:
+        click.echo("\n".join(map(printable, (run.note or "").split("\n"))))
         return
     done = "note cleared" if run.note is None else "noted"
     click.echo(f"run {run.id} ({printable(run.name)}): {done}")

@@ -3,6 +3,7 @@ output and settings, each checked here so that a mistake is one line before anyt
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from collections.abc import Callable
@@ -156,6 +157,12 @@ def json_option(help: str):
     """``--json`` (the parameter ``as_json``): a command prints what it shows or did as one JSON
     value for scripts, with the exit status it has without it. ``help`` says what the value is."""
     return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def echo_json(value) -> None:
+    """What the database commands (rm, rename, tag, note, db …) print with ``--json``: one
+    indented value, names as stored (not ASCII-escaped)."""
+    click.echo(json.dumps(value, indent=1, ensure_ascii=False))
 
 
 def read_only(db: str | None) -> str | None:
