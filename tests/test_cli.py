@@ -387,6 +387,10 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
         f"σ {generation['sigma']:.4f}  rules {generation['rule_count']}  "
         f"env steps {generation['env_steps']:,}"
     ) in narrow
+    heading = "provenance (each start, branch and resume, oldest first):"
+    entries = narrow[narrow.index(heading) + 1 :]
+    assert len(entries) > len(shown["provenance"])  # the start's versions and host fold ...
+    assert all(line.startswith("  ") for line in entries), entries  # ... indented, one entry
     kept = ", ".join(map(str, shown["kept_generations"]))
     assert f"--generation G): generations {kept}\n" in text
     assert f"model {shown['model']['id'][:8]} ({shown['model']['label']})" in text

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 import time
 
 import click
@@ -324,6 +325,23 @@ def _pace(last: dict, config: dict) -> list[str]:
     return [line, f"about {duration(last['eta_s'])} for the {plural(left, 'generation')} left"]
 
 
+def _folded(line: str, width: int, indent: str | None = None) -> Text:
+    """One of ``show``'s lines folded between words to the terminal's width, its continuation
+    indented two spaces past the line's own indent: a folded line still reads as one entry
+    (left to the terminal, "generations 599, 699," would end one line and "799" start the next,
+    flush left, like an entry of its own)."""
+    if indent is None:
+        indent = " " * (len(line) - len(line.lstrip(" "))) + "  "
+    folded = textwrap.wrap(
+        line,
+        width=max(width, 20),
+        subsequent_indent=indent,
+        break_long_words=False,  # a name or a number is never cut; the terminal folds it
+        break_on_hyphens=False,
+    )
+    return Text("\n".join(folded) if folded else line)
+
+
 def _print_shown(run: dict) -> None:
     """``show``'s text: the same data as ``show --json`` (:func:`antmorph.report.export.show_run`),
     for a person."""
@@ -333,31 +351,33 @@ def _print_shown(run: dict) -> None:
     from antmorph.store.records import ProvenanceRecord
 
     out = Console()
+
+    def say(line: str, indent: str | None = None) -> None:
+        out.print(_folded(line, out.width, indent))
+
     out.print(
         f"[bold]run {run['id']}[/] {escape(printable(run['name']))}  "
         f"preset={escape(printable(run['preset']))}  "
         f"seed={run['seed']}  state={run['state']}  config={run['config_hash'][:12]}"
     )
     model = run["model"]
-    out.print(
-        Text(
-            f"model {model['id'][:8]} ({printable(model['label'])}): the Table 1 row of every "
-            "run with the same result-deciding settings"
-        )
+    say(
+        f"model {model['id'][:8]} ({printable(model['label'])}): the Table 1 row of every run "
+        "with the same result-deciding settings"
     )
     try:
         config = RunConfig.from_dict(run["config"])
-        out.print(Text(f"port version {config.port_version}: {PORT_VERSIONS[config.port_version]}"))
+        say(f"port version {config.port_version}: {PORT_VERSIONS[config.port_version]}")
         described = OPTIMIZERS[config.optimizer].description
-        out.print(Text(f"optimizer {config.optimizer}: {described}"))
+        say(f"optimizer {config.optimizer}: {described}")
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
-    holder = f"  holder {escape(printable(run['holder']))}" if run["holder"] else ""
-    out.print(f"started {_when(run['started_at'])}  ended {_when(run['ended_at'])}{holder}")
+    holder = f"  holder {printable(run['holder'])}" if run["holder"] else ""
+    say(f"started {_when(run['started_at'])}  ended {_when(run['ended_at'])}{holder}")
     if run["tags"]:
-        out.print(Text("tags: " + printable(", ".join(run["tags"]))))
+        say("tags: " + printable(", ".join(run["tags"])))
     for i, line in enumerate(run["note"].split("\n") if run["note"] else ()):  # lines as lines
-        out.print(Text(("note: " if i == 0 else "      ") + printable(line)))
+        say(("note: " if i == 0 else "      ") + printable(line), indent="      ")
     lineage = run["lineage"]
     origin = (
         f"merge event {lineage['branched_from_merge_id']}"
@@ -366,27 +386,27 @@ def _print_shown(run: dict) -> None:
     )
     if lineage["ancestors"]:
         chain = " ← ".join(f"{r['id']} {printable(r['name'])}" for r in lineage["ancestors"])
-        out.print(Text(f"branched from {origin} of: {chain}"))
+        say(f"branched from {origin} of: {chain}")
     elif lineage["branched_from_merge_id"] is not None or lineage["parent_run_id"] is not None:
-        out.print(f"branched from {origin} of a deleted run")
+        say(f"branched from {origin} of a deleted run")
     if lineage["children"]:
         names = ", ".join(f"{r['id']} {printable(r['name'])}" for r in lineage["children"])
-        out.print(Text(f"branches: {names}"))
+        say(f"branches: {names}")
     out.print_json(data=_printable_json(run["config"]))
     last = run["generations"]
     if last:
-        out.print(
+        say(
             f"{plural(last['stored'], 'generation')} ({last['first']} to {last['last']}; "
             "generations are numbered from 0)"
         )
-        out.print(
+        say(
             f"last: mean {float(last['fitness_mean']):,.1f}  max {float(last['fitness_max']):,.1f}"
             f"  σ {last['sigma']:.4f}  rules {last['rule_count']}  env steps {last['env_steps']:,}"
         )
         for line in _pace(last, run["config"]):
-            out.print(Text(line))
+            say(line)
         kept = ", ".join(map(str, run["kept_generations"])) or "none"
-        out.print(f"kept checkpoints (render/view/evaluate --generation G): generations {kept}")
+        say(f"kept checkpoints (render/view/evaluate --generation G): generations {kept}")
     table = Table(title="merge events (branch with: antmorph branch --from-merge ID)")
     for column in ("id", "after generation", "rules", "inertia", "a branch starts at"):
         table.add_column(column)
@@ -408,16 +428,14 @@ def _print_shown(run: dict) -> None:
             if batch["max_steps"] is None
             else plural(batch["max_steps"], "step")
         )
-        out.print(
-            Text(
-                f"evaluation {batch['id']}: ES mean of generation {batch['generation']}, "
-                f"{plural(batch['episodes'], 'episode')} of {steps}, protocol "
-                f"{printable(batch['protocol'] or '-')}"
-            )
+        say(
+            f"evaluation {batch['id']}: ES mean of generation {batch['generation']}, "
+            f"{plural(batch['episodes'], 'episode')} of {steps}, protocol "
+            f"{printable(batch['protocol'] or '-')}"
         )
     history = [ProvenanceRecord(**record) for record in run["provenance"]]
     for line in _provenance_lines(history):
-        out.print(Text(printable(line)))
+        say(printable(line))
 
 
 def _printable_json(value):
