@@ -394,6 +394,7 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
     kept = ", ".join(map(str, shown["kept_generations"]))
     assert f"--generation G): generations {kept}\n" in text
     assert f"model {shown['model']['id'][:8]} ({shown['model']['label']})" in text
+    assert f"  last held by {shown['holder']}\n" in text  # finished: it has no holder now
     assert [p["kind"] for p in shown["provenance"]] == ["start"]
     assert shown["provenance"][0]["provenance"] == exported["run"]["provenance"]
     assert shown["lineage"]["children"] == [{"id": 3, "name": "child"}]

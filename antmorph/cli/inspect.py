@@ -372,7 +372,8 @@ def _print_shown(run: dict) -> None:
         say(f"optimizer {config.optimizer}: {described}")
     except (TypeError, ValueError):  # a run stored through the API with a config of its own
         out.print("port version: - (its config is not a RunConfig)")
-    holder = f"  holder {printable(run['holder'])}" if run["holder"] else ""
+    held = "holder" if run["state"] == "RUNNING" else "last held by"  # a stopped run keeps it
+    holder = f"  {held} {printable(run['holder'])}" if run["holder"] else ""
     say(f"started {_when(run['started_at'])}  ended {_when(run['ended_at'])}{holder}")
     if run["tags"]:
         say("tags: " + printable(", ".join(run["tags"])))
