@@ -167,6 +167,28 @@ def test_off_loopback_the_page_needs_the_token_and_its_live_polls_carry_it(brows
         watched.close()
 
 
+def test_a_branchs_opening_merge_is_drawn_on_its_curve(browser, tmp_path):
+    """A branch that merges at once (`branch --from-generation G --merge-at G+1`, as Evolve &
+    Merge continues αABCD) stores its merge after G and its generations from G+1: the chart
+    reaches back to the merge, so that its line is drawn."""
+    db = tmp_path / "branched.db"
+    serial = ["--executor", "serial", "--quiet", "--db", db]
+    invoke("run", "--preset", "demo", "--generations", "2", "--popsize", "4",
+           "--episode-steps", "50", "--set", "n_rules=16", "--set", "hidden=4,4",
+           "--merge-at", "none", "--name", "straight", *serial, check=True)  # fmt: skip
+    invoke("branch", "straight", "--from-generation", "1", "--merge-at", "2",
+           "--generations", "4", *serial, check=True)  # fmt: skip
+    with serve(db) as served:
+        watched = Watched(browser)
+        for path, merges in (("/runs/1", "0"), ("/runs/2", "1")):
+            watched.page.goto(served.base + path)
+            watched.page.wait_for_selector("#fitness-chart canvas")
+            assert watched.page.get_attribute("#fitness-chart", "data-points") == "2", path
+            assert watched.page.get_attribute("#fitness-chart", "data-merge-lines") == merges
+        assert not watched.errors
+        watched.close()
+
+
 def _until(page, predicate, what: str) -> None:
     """Wait until ``predicate()`` holds, letting the page run (its polls) in between; the
     page's own Content Security Policy forbids the string evaluation wait_for_function uses."""

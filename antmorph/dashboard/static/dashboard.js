@@ -54,9 +54,10 @@
     });
   }
 
-  /* merges as dashed vertical lines, labelled "384→64 (0.12)" */
+  /* merges as dashed vertical lines, labelled "384→64 (0.12)"; returns how many it drew */
   function mergeLines(merges) {
     return function (u) {
+      var drawn = 0;
       var ctx = u.ctx, top = u.bbox.top, bottom = u.bbox.top + u.bbox.height;
       ctx.save();
       ctx.strokeStyle = "#555";
@@ -68,12 +69,30 @@
         var x = Math.round(u.valToPos(m.generation + 0.5, "x", true));
         if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) return;
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, bottom); ctx.stroke();
+        drawn += 1;
         var label = m.rules_before + "\u2192" + m.rules_after +
           (m.inertia === null ? "" : " (" + m.inertia.toPrecision(3) + ")");
-        ctx.fillText(label, x + 4, top + (14 + 13 * (i % 3)) * devicePixelRatio);  /* staggered */
+        /* right of its line, or left of it where it would run past the chart's right edge
+           (set here: uPlot leaves the canvas right-aligned from drawing its axes) */
+        var fits = x + 4 + ctx.measureText(label).width <= u.bbox.left + u.bbox.width;
+        ctx.textAlign = fits ? "left" : "right";
+        ctx.fillText(label, fits ? x + 4 : x - 4, top + (14 + 13 * (i % 3)) * devicePixelRatio);  /* staggered */
       });
       ctx.restore();
+      return drawn;
     };
+  }
+
+  function blank(u, values) { return values.map(function () { return ""; }); }
+
+  /* The generations' x range, reaching back to a merge stored just before the first of them:
+     a branch's own opening merge (`branch --from-generation 599 --merge-at 600` merges after
+     599 and stores from 600), whose line would otherwise fall half a generation left of the
+     chart. */
+  function generationRange(merges, min, max) {
+    if (min === null || max === null) return [min, max];
+    merges.forEach(function (m) { if (m.generation + 1 === min) min = m.generation; });
+    return min === max ? [min - 1, max + 1] : [min, max];
   }
 
   /* -- a run -------------------------------------------------------------------------- */
@@ -85,19 +104,23 @@
     var fitNode = byId("fitness-chart"), esNode = byId("es-chart");
     function fitData() { return [cols.generation, cols.fitness_mean, cols.fitness_max, cols.fitness_min]; }
     function esData() { return [cols.generation, cols.sigma, cols.learning_rate]; }
+    function xScale() {  /* one for each chart: the two share their x range, not an object */
+      return { time: false, range: function (u, min, max) { return generationRange(merges, min, max); } };
+    }
     var fitness = new uPlot({
       width: width(fitNode), height: 320, title: "population fitness",
-      scales: { x: { time: false } },
-      axes: [GEN_AXIS, { label: "fitness", size: 60 }],
+      scales: { x: xScale() },
+      axes: [GEN_AXIS, { label: "fitness", size: 70 },  /* the ES chart's margins: generations align */
+        { side: 1, label: " ", size: 80, grid: { show: false }, ticks: { show: false }, values: blank }],
       series: [{ label: "generation" },
         { label: "mean", stroke: COLORS[0], width: 2 },
         { label: "max", stroke: COLORS[1] },
         { label: "min", stroke: "#aaa" }],
-      hooks: { draw: [function (u) { mergeLines(merges)(u); }] }
+      hooks: { draw: [function (u) { fitNode.dataset.mergeLines = mergeLines(merges)(u); }] }
     }, fitData(), fitNode);
     var es = new uPlot({
       width: width(esNode), height: 200, title: "ES step size and learning rate",
-      scales: { x: { time: false } },
+      scales: { x: xScale() },
       axes: [GEN_AXIS, { scale: "sigma", label: "\u03c3", size: 70, values: precise },
         { scale: "lr", label: "learning rate", side: 1, grid: { show: false }, size: 80, values: precise }],
       series: [{ label: "generation" },
