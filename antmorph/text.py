@@ -9,6 +9,7 @@ every number antmorph reads from text goes through :func:`parse_int` or :func:`p
 
 from __future__ import annotations
 
+import json
 import math
 import numbers
 import re
@@ -116,6 +117,18 @@ def printable(text: object) -> str:
     if not any(_is_control(c) for c in text):  # the common case: no copy
         return text
     return "".join(_escaped(c) if _is_control(c) else c for c in text)
+
+
+def printable_json(document: str) -> str:
+    """A JSON document, written with its text as it is (``ensure_ascii=False``), as a terminal
+    may be sent it: every control or format character JSON leaves raw (a C1 control such as
+    the CSI U+009B, a right-to-left override, DEL) as its ``\\u`` escape. A parser reads the
+    same value; a terminal gets nothing it would act on. JSON escapes C0 controls in strings
+    itself, so a raw newline is the document's own indentation and stays."""
+    if not any(_is_control(c) and c != "\n" for c in document):  # the common case: no copy
+        return document
+    escape = json.JSONEncoder(ensure_ascii=True).encode
+    return "".join(escape(c)[1:-1] if _is_control(c) and c != "\n" else c for c in document)
 
 
 def _is_control(character: str) -> bool:

@@ -177,6 +177,11 @@ def test_rm_rename_tag_and_note_print_what_they_did_as_json(tmp_path):
         "tags": [],
         "note": "two rules",
     }
+    hostile = "red \x9b31m, reversed \u202e, tag \U000e0001, DEL \x7f «kept»"
+    printed = antmorph("note", "child", hostile, "--json", db=db).stdout
+    assert json.loads(printed)["note"] == hostile  # the same value to a parser ...
+    assert "«kept»" in printed and not any(c in printed for c in "\x9b\u202e\U000e0001\x7f")
+    assert "\\u009b31m" in printed  # ... and to a terminal, text it shows, not a sequence
     assert as_json("note", "child", "--clear")["note"] is None
     assert as_json("rm", "parent", stdin="y\n") == [
         {"id": ids["parent"], "name": "parent"},

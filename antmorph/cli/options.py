@@ -161,8 +161,11 @@ def json_option(help: str):
 
 def echo_json(value) -> None:
     """What the database commands (rm, rename, tag, note, db …) print with ``--json``: one
-    indented value, names as stored (not ASCII-escaped)."""
-    click.echo(json.dumps(value, indent=1, ensure_ascii=False))
+    indented value, names as stored (not ASCII-escaped) but for the control and format
+    characters a terminal would act on (:func:`antmorph.text.printable_json`)."""
+    from antmorph.text import printable_json
+
+    click.echo(printable_json(json.dumps(value, indent=1, ensure_ascii=False)))
 
 
 def read_only(db: str | None) -> str | None:
