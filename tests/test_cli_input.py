@@ -410,6 +410,23 @@ def test_counts_agree_with_their_nouns():
     assert plural(1, "branch") == "1 branch" and plural(1600, "generation") == "1,600 generations"
 
 
+def test_json_for_a_terminal_escapes_what_a_terminal_would_act_on_and_keeps_the_value():
+    """The database commands' --json: UTF-8 as stored, but no C1 control, DEL, format character
+    or line separator reaches the terminal raw; a parser reads exactly what was stored."""
+    import json
+    import unicodedata
+
+    from antmorph.text import printable_json
+
+    hostile = [chr(c) for c in (*range(0x7F, 0xA0), 0x200B, 0x202E, 0x2028, 0x2029, 0xFEFF)]
+    value = {"note": "«é» " + "".join(hostile) + "\U000e0001 \x1b[2J\n", "names": ["ø"]}
+    printed = printable_json(json.dumps(value, indent=1, ensure_ascii=False))
+    assert json.loads(printed) == value
+    assert "«é»" in printed and '"ø"' in printed  # not ASCII-escaped
+    raw = {unicodedata.category(c) for c in printed if c != "\n"}  # the indentation's own
+    assert not raw & {"Cc", "Cf", "Zl", "Zp"}, raw
+
+
 # -- item 5: lookups say what exists ------------------------------------------------------------
 
 

@@ -8,14 +8,18 @@ and reads one snapshot. With no database at all, two presets are still compared.
 
 from __future__ import annotations
 
-import json
-
 import click
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from antmorph.cli.options import db_option, json_option, open_store, read_only  # its bytes stay
+from antmorph.cli.options import (  # read_only: its bytes stay
+    db_option,
+    echo_json,
+    json_option,
+    open_store,
+    read_only,
+)
 from antmorph.text import is_id, printable
 
 
@@ -50,7 +54,7 @@ def diff(a, b, db, as_json):
         with store, store.reading():
             found = diff_configs(store, a, b)
     if as_json:
-        click.echo(json.dumps(found.to_json(), indent=1, ensure_ascii=False))
+        echo_json(found.to_json())
         return
     _print(found)
 

@@ -42,7 +42,7 @@ from rich.text import Text
 from antmorph import interrupts
 from antmorph.cli.options import SPELLING, is_terminal
 from antmorph.errors import spelled
-from antmorph.text import printable
+from antmorph.text import printable, printable_json
 
 LOG_FORMATS = ("auto", "bar", "text", "json")
 MIN_BAR = 10  # the narrowest bar worth drawing
@@ -219,7 +219,8 @@ class Reporter:
     def _json(self, event: str, **data: Any) -> None:
         now = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
         record = {"time": now, "event": event, "label": self.label, **self._run_keys(), **data}
-        print(json.dumps(_finite(record), ensure_ascii=False), file=self.stream, flush=True)
+        line = printable_json(json.dumps(_finite(record), ensure_ascii=False))
+        print(line, file=self.stream, flush=True)
 
     def _progress_text(self) -> str:
         shown = [f.show(self.values.get(f.key)) for f in self.fields]

@@ -8,7 +8,6 @@ and 1 with one ``error:`` line for a mistake (an unknown run). Nothing is writte
 
 from __future__ import annotations
 
-import json
 import time
 
 import click
@@ -18,6 +17,7 @@ from rich.text import Text
 from antmorph.cli.options import (
     count,
     db_option,
+    echo_json,
     json_option,
     make_executor,
     open_store,
@@ -117,7 +117,7 @@ def verify(
                 _print_run(results[-1])
     differs = any(result.differs for result in results)
     if as_json:
-        click.echo(json.dumps(_json(results), indent=1, ensure_ascii=False))
+        echo_json(_json(results))
     else:
         _console().print(Text(_verdict(results)))
     if differs:
