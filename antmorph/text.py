@@ -125,10 +125,14 @@ def printable_json(document: str) -> str:
     the CSI U+009B, a right-to-left override, DEL) as its ``\\u`` escape. A parser reads the
     same value; a terminal gets nothing it would act on. JSON escapes C0 controls in strings
     itself, so a raw newline is the document's own indentation and stays."""
-    if not any(_is_control(c) and c != "\n" for c in document):  # the common case: no copy
+
+    def raw(c: str) -> bool:
+        return c != "\n" and _is_control(c)
+
+    if not any(map(raw, document)):  # the common case: no copy
         return document
     escape = json.JSONEncoder(ensure_ascii=True).encode
-    return "".join(escape(c)[1:-1] if _is_control(c) and c != "\n" else c for c in document)
+    return "".join(escape(c)[1:-1] if raw(c) else c for c in document)
 
 
 def _is_control(character: str) -> bool:

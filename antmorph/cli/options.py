@@ -15,7 +15,15 @@ import click
 from antmorph.errors import AntmorphError, ConfigError, command_line_spelling, spelled
 from antmorph.evolution.seeding import MAX_SEED
 from antmorph.exec.factory import EXECUTORS, WORKERS_PER_CORE_LIMIT
-from antmorph.text import name_problem, parse_float, parse_int, printable, shown, use_database
+from antmorph.text import (
+    name_problem,
+    parse_float,
+    parse_int,
+    printable,
+    printable_json,
+    shown,
+    use_database,
+)
 
 Warn = Callable[[str], None]
 
@@ -163,8 +171,6 @@ def echo_json(value) -> None:
     """What the database commands (rm, rename, tag, note, db …) print with ``--json``: one
     indented value, names as stored (not ASCII-escaped) but for the control and format
     characters a terminal would act on (:func:`antmorph.text.printable_json`)."""
-    from antmorph.text import printable_json
-
     click.echo(printable_json(json.dumps(value, indent=1, ensure_ascii=False)))
 
 
