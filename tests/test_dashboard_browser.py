@@ -189,6 +189,34 @@ def test_a_branchs_opening_merge_is_drawn_on_its_curve(browser, tmp_path):
         watched.close()
 
 
+def test_merge_labels_stay_inside_the_plot_and_never_overlap(browser, tmp_path):
+    """Merges one generation apart, as Evolve & Merge's 200 are on a phone's 160-pixel plot:
+    every label is drawn inside the plot, and no two labels in one row overlap."""
+    import json
+
+    db = tmp_path / "merges.db"
+    invoke("run", "--preset", "demo", "--generations", "5", "--popsize", "4",
+           "--episode-steps", "50", "--set", "n_rules=16", "--set", "hidden=4,4",
+           "--merge-at", "1,2,3,4", "--executor", "serial", "--quiet", "--db", db,
+           check=True)  # fmt: skip
+    with serve(db) as served:
+        for width, height in ((390, 844), (1280, 800)):
+            watched = Watched(browser, width, height)
+            watched.page.goto(served.base + "/runs/1")
+            watched.page.wait_for_selector("#fitness-chart canvas")
+            assert watched.page.get_attribute("#fitness-chart", "data-merge-lines") == "4"
+            labels = json.loads(watched.page.get_attribute("#fitness-chart", "data-merge-labels"))
+            (left, right), boxes = labels["plot"], labels["boxes"]
+            assert len(boxes) == 4
+            for i, (start, end, row) in enumerate(boxes):
+                assert left <= start < end <= right + 1, (width, boxes)
+                for other_start, other_end, other_row in boxes[:i]:
+                    assert row != other_row or end <= other_start or other_end <= start, (
+                        width, boxes)  # fmt: skip
+            assert not watched.errors
+            watched.close()
+
+
 def _until(page, predicate, what: str) -> None:
     """Wait until ``predicate()`` holds, letting the page run (its polls) in between; the
     page's own Content Security Policy forbids the string evaluation wait_for_function uses."""

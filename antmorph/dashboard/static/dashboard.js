@@ -54,32 +54,61 @@
     });
   }
 
-  /* merges as dashed vertical lines, labelled "384→64 (0.12)"; returns how many it drew */
+  /* Where a merge's label goes: the first of (full label, then without its inertia) × (right
+     of its line, then left of it) that stays inside the plot, or the short one pushed inside;
+     then the first row of labels where it overlaps none (a phone's narrow plot puts merges 200
+     generations apart within a label's width of each other). Boxes are [left, right, row] in
+     canvas pixels. */
+  function placeLabel(ctx, texts, x, plotLeft, plotRight, rows) {
+    var pad = 4 * devicePixelRatio, gap = 6 * devicePixelRatio, box = null, text = null;
+    texts.some(function (t) {
+      var w = ctx.measureText(t).width;
+      return [[x + pad, x + pad + w], [x - pad - w, x - pad]].some(function (b) {
+        if (b[0] < plotLeft || b[1] > plotRight) return false;
+        box = b; text = t; return true;
+      });
+    });
+    if (box === null) {
+      text = texts[texts.length - 1];
+      var w = ctx.measureText(text).width;
+      var start = Math.max(plotLeft, Math.min(x + pad, plotRight - w));
+      box = [start, start + w];
+    }
+    var row = 0;
+    while ((rows[row] || []).some(function (b) { return box[0] < b[1] + gap && b[0] < box[1] + gap; })) row += 1;
+    (rows[row] = rows[row] || []).push(box);
+    return { text: text, box: [box[0], box[1], row] };
+  }
+
+  /* merges as dashed vertical lines, labelled "384→64 (0.12)"; returns how many it drew and
+     where their labels went */
   function mergeLines(merges) {
     return function (u) {
-      var drawn = 0;
+      var boxes = [], rows = [];
       var ctx = u.ctx, top = u.bbox.top, bottom = u.bbox.top + u.bbox.height;
+      var plotLeft = u.bbox.left, plotRight = u.bbox.left + u.bbox.width;
       ctx.save();
-      ctx.strokeStyle = "#555";
-      ctx.fillStyle = "#333";
-      ctx.setLineDash([5, 4]);
-      ctx.lineWidth = 1;
       ctx.font = (11 * devicePixelRatio) + "px sans-serif";
-      merges.forEach(function (m, i) {
+      ctx.textAlign = "left";  /* set here: uPlot leaves the canvas right-aligned from its axes */
+      ctx.lineWidth = 1;
+      merges.forEach(function (m) {
         var x = Math.round(u.valToPos(m.generation + 0.5, "x", true));
-        if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) return;
+        if (x < plotLeft || x > plotRight) return;
+        ctx.strokeStyle = "#555";
+        ctx.setLineDash([5, 4]);
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, bottom); ctx.stroke();
-        drawn += 1;
-        var label = m.rules_before + "\u2192" + m.rules_after +
-          (m.inertia === null ? "" : " (" + m.inertia.toPrecision(3) + ")");
-        /* right of its line, or left of it where it would run past the chart's right edge
-           (set here: uPlot leaves the canvas right-aligned from drawing its axes) */
-        var fits = x + 4 + ctx.measureText(label).width <= u.bbox.left + u.bbox.width;
-        ctx.textAlign = fits ? "left" : "right";
-        ctx.fillText(label, fits ? x + 4 : x - 4, top + (14 + 13 * (i % 3)) * devicePixelRatio);  /* staggered */
+        var short = m.rules_before + "\u2192" + m.rules_after;
+        var texts = m.inertia === null ? [short] : [short + " (" + m.inertia.toPrecision(3) + ")", short];
+        var placed = placeLabel(ctx, texts, x, plotLeft, plotRight, rows);
+        var y = top + (14 + 13 * placed.box[2]) * devicePixelRatio;
+        ctx.fillStyle = "rgba(255, 255, 255, 0.8)";  /* legible over the curves */
+        ctx.fillRect(placed.box[0] - 1, y - 10 * devicePixelRatio, placed.box[1] - placed.box[0] + 2, 13 * devicePixelRatio);
+        ctx.fillStyle = "#333";
+        ctx.fillText(placed.text, placed.box[0], y);
+        boxes.push(placed.box.map(Math.round));
       });
       ctx.restore();
-      return drawn;
+      return { drawn: boxes.length, boxes: boxes };
     };
   }
 
@@ -116,7 +145,11 @@
         { label: "mean", stroke: COLORS[0], width: 2 },
         { label: "max", stroke: COLORS[1] },
         { label: "min", stroke: "#aaa" }],
-      hooks: { draw: [function (u) { fitNode.dataset.mergeLines = mergeLines(merges)(u); }] }
+      hooks: { draw: [function (u) {
+        var lines = mergeLines(merges)(u);
+        fitNode.dataset.mergeLines = lines.drawn;
+        fitNode.dataset.mergeLabels = JSON.stringify({ plot: [u.bbox.left, u.bbox.left + u.bbox.width], boxes: lines.boxes });
+      }] }
     }, fitData(), fitNode);
     var es = new uPlot({
       width: width(esNode), height: 200, title: "ES step size and learning rate",
