@@ -368,8 +368,8 @@ def test_show_json_is_what_show_prints_and_agrees_with_export_runs_and_the_branc
             "rule_count": last["rule_count"],
             "env_steps": sum(g["env_steps"] for g in exported["generations"]),
             "wall_time_s": pytest.approx(sum(g["wall_time_s"] for g in exported["generations"])),
-            "seconds_per_generation": pytest.approx(  # the last ten, or fewer where fewer
-                np.mean([g["wall_time_s"] for g in exported["generations"][-10:]])
+            "seconds_per_generation": pytest.approx(  # the last ten's median (fewer where fewer)
+                np.median([g["wall_time_s"] for g in exported["generations"][-10:]])
             ),
             "eta_s": None,  # finished
         }

@@ -3,6 +3,7 @@ files and, where ``$ANTMORPH_TEST_PG_URL`` names a server, on real PostgreSQL da
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import socket
@@ -200,6 +201,19 @@ def test_generation_curves_keep_every_fitness_bit_exact(db):
     summary = db.list_runs()[0]
     assert summary.last_generation == 4
     assert summary.best_mean_fitness == np.nanmax(curves.fitness_mean)
+
+
+def test_a_runs_pace_is_its_last_ten_generations_median(db):
+    """One slow generation (a merge's K-Means, a kept checkpoint, a resume's first) does not
+    move the pace, and so the ETA, that ``runs``, ``show`` and the dashboard give; generations
+    older than the last ten do not count."""
+    run_id = new_run(db)
+    walls = [90.0] * 9 + [30.0] * 5 + [300.0] + [30.0] * 4  # the last ten: one merge among them
+    for index, wall in enumerate(walls):
+        db.record_generation(run_id, dataclasses.replace(generation(index), wall_time_s=wall), b"s")
+    assert db.pace(run_id) == 30.0
+    db.record_generation(run_id, dataclasses.replace(generation(19), wall_time_s=0.0), b"s")
+    assert db.pace(run_id) == 30.0  # a generation that took no time is not counted
 
 
 def test_checkpoints_roll_and_are_kept_at_merges_and_every_k(db):

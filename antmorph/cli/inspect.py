@@ -318,7 +318,7 @@ def _pace(last: dict, config: dict) -> list[str]:
     line = f"training time {duration(last['wall_time_s'])}"
     if last["seconds_per_generation"] is not None:
         pace = f"{last['seconds_per_generation']:,.1f} s a generation"
-        line += f"; {pace} (the last {PACE_GENERATIONS} stored)"
+        line += f"; {pace} (median of the last {PACE_GENERATIONS})"
     if last["eta_s"] is None:
         return [line]
     left = config["generations"] - last["last"] - 1

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import statistics
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -138,15 +139,17 @@ class ProvenanceRecord:
 
 
 PACE_GENERATIONS = 10
-"""A run's pace: the mean wall time of its last ten stored generations; a running run's ETA is
-the generations it has left at that pace (`runs`, `show` and the dashboard alike)."""
+"""A run's pace: the median wall time of its last ten stored generations; a running run's ETA
+is the generations it has left at that pace (`runs`, `show` and the dashboard alike). The
+median, not the mean: a merge's K-Means, a kept checkpoint or a resume's first generation takes
+longer once, and a mean would carry that into ten ETAs in a row."""
 
 
 def seconds_per_generation(wall_times_s: Iterable[float | None]) -> float | None:
     """The pace from a run's latest generations' wall times (oldest first; of the last
     PACE_GENERATIONS, those that took any time), or None when none did."""
     times = [float(t) for t in list(wall_times_s)[-PACE_GENERATIONS:] if t is not None and t > 0]
-    return sum(times) / len(times) if times else None
+    return statistics.median(times) if times else None
 
 
 @dataclass(frozen=True)
