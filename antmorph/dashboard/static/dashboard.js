@@ -80,8 +80,8 @@
     return { text: text, box: [box[0], box[1], row] };
   }
 
-  /* merges as dashed vertical lines, labelled "384→64 (0.12)"; returns how many it drew and
-     where their labels went */
+  /* merges as dashed vertical lines, labelled "384→64 (0.12)"; returns the plot's edges and
+     each drawn label's box */
   function mergeLines(merges) {
     return function (u) {
       var boxes = [], rows = [];
@@ -91,11 +91,11 @@
       ctx.font = (11 * devicePixelRatio) + "px sans-serif";
       ctx.textAlign = "left";  /* set here: uPlot leaves the canvas right-aligned from its axes */
       ctx.lineWidth = 1;
+      ctx.strokeStyle = "#555";
+      ctx.setLineDash([5, 4]);
       merges.forEach(function (m) {
         var x = Math.round(u.valToPos(m.generation + 0.5, "x", true));
         if (x < plotLeft || x > plotRight) return;
-        ctx.strokeStyle = "#555";
-        ctx.setLineDash([5, 4]);
         ctx.beginPath(); ctx.moveTo(x, top); ctx.lineTo(x, bottom); ctx.stroke();
         var short = m.rules_before + "\u2192" + m.rules_after;
         var texts = m.inertia === null ? [short] : [short + " (" + m.inertia.toPrecision(3) + ")", short];
@@ -108,7 +108,7 @@
         boxes.push(placed.box.map(Math.round));
       });
       ctx.restore();
-      return { drawn: boxes.length, boxes: boxes };
+      return { plot: [plotLeft, plotRight], boxes: boxes };
     };
   }
 
@@ -146,9 +146,9 @@
         { label: "max", stroke: COLORS[1] },
         { label: "min", stroke: "#aaa" }],
       hooks: { draw: [function (u) {
-        var lines = mergeLines(merges)(u);
-        fitNode.dataset.mergeLines = lines.drawn;
-        fitNode.dataset.mergeLabels = JSON.stringify({ plot: [u.bbox.left, u.bbox.left + u.bbox.width], boxes: lines.boxes });
+        var labels = mergeLines(merges)(u);
+        fitNode.dataset.mergeLines = labels.boxes.length;
+        fitNode.dataset.mergeLabels = JSON.stringify(labels);
       }] }
     }, fitData(), fitNode);
     var es = new uPlot({
